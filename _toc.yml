@@ -1,0 +1,23 @@
+# Table of contents. Every notebook listed here is executed by
+# `dynlcd book execute` (papermill) before `jupyter-book build` renders it.
+format: jb-book
+root: book/intro
+parts:
+  - caption: Getting started
+    chapters:
+      - file: notebooks/00_quickstart
+  - caption: Data and evaluation
+    chapters:
+      - file: book/data_and_evaluation
+  - caption: "Paper 1: dynamic-object suppression"
+    chapters:
+      - file: book/seed001
+  - caption: "Paper 2: ROMS sequence matching"
+    chapters:
+      - file: book/seed002
+  - caption: "Paper 3: fixed-partition SURF"
+    chapters:
+      - file: book/seed004
+  - caption: Back matter
+    chapters:
+      - file: book/bibliography

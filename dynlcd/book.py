@@ -1,0 +1,284 @@
+"""Execute the book's notebooks with papermill and render them with jupyter-book.
+
+The committed notebooks carry no outputs. :func:`execute_notebooks` runs each
+notebook of the table of contents with the parameters of a *profile*
+(``notebooks/params/<profile>.yml``) and writes the executed copy under
+``_build/executed``; :func:`build_book` stages the book sources with those
+executed copies and renders them without re-executing.
+
+A profile file is a flat mapping of parameter names to values. A notebook
+receives only the keys its ``parameters`` cell declares, so one file can
+shrink every notebook (each key is commented with the notebooks that use it).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import yaml
+
+log = logging.getLogger(__name__)
+
+#: Tag papermill puts on the cell it injects; the rendered page hides it.
+INJECTED_TAG = "injected-parameters"
+HIDE_TAG = "remove-cell"
+
+
+class NotebookFailed(RuntimeError):
+    """A notebook raised while being executed."""
+
+    def __init__(self, notebook: Path, cell: int | None, reason: str):
+        self.notebook, self.cell, self.reason = notebook, cell, reason
+        where = f"cell {cell}" if cell is not None else "before any cell ran"
+        super().__init__(f"{notebook}: failed at {where}: {reason}")
+
+
+@dataclass
+class RunResult:
+    """Outcome of one notebook execution."""
+
+    notebook: Path
+    output: Path | None
+    seconds: float
+    parameters: dict[str, Any] = field(default_factory=dict)
+    error: NotebookFailed | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def project_root(start: str | os.PathLike | None = None) -> Path:
+    """The folder holding ``_config.yml`` and ``_toc.yml``, searched upwards."""
+    here = Path(start or Path.cwd()).resolve()
+    for p in (here, *here.parents):
+        if (p / "_config.yml").is_file() and (p / "_toc.yml").is_file():
+            return p
+    raise FileNotFoundError(f"no _config.yml and _toc.yml in {here} or its parents")
+
+
+def _toc_files(node: Any) -> Iterable[str]:
+    if isinstance(node, dict):
+        if "file" in node:
+            yield node["file"]
+        for key in ("root",):
+            if key in node:
+                yield node[key]
+        for key in ("parts", "chapters", "sections"):
+            for child in node.get(key, []) or []:
+                yield from _toc_files(child)
+    elif isinstance(node, list):
+        for child in node:
+            yield from _toc_files(child)
+
+
+def toc_notebooks(root: Path) -> list[Path]:
+    """Notebooks listed in ``_toc.yml``, in reading order, relative to ``root``."""
+    toc = yaml.safe_load((root / "_toc.yml").read_text())
+    out = []
+    for entry in _toc_files(toc):
+        p = Path(entry)
+        if p.suffix == "":
+            found = [p.with_suffix(s) for s in (".ipynb", ".md") if (root / p.with_suffix(s)).is_file()]
+            if not found:
+                raise FileNotFoundError(f"_toc.yml lists {entry!r} but neither {entry}.ipynb nor {entry}.md exists in {root}")
+            p = found[0]
+        elif not (root / p).is_file():
+            raise FileNotFoundError(f"_toc.yml lists {entry!r} but {root / p} does not exist")
+        if p.suffix == ".ipynb":
+            out.append(p)
+    return out
+
+
+def load_profile(root: Path, profile: str | os.PathLike) -> dict[str, Any]:
+    """Read a parameters profile: a name under ``notebooks/params`` or a path."""
+    p = Path(profile)
+    if p.suffix not in (".yml", ".yaml"):
+        p = root / "notebooks" / "params" / f"{profile}.yml"
+    if not p.is_file():
+        known = sorted(q.stem for q in (root / "notebooks" / "params").glob("*.yml"))
+        raise FileNotFoundError(f"no parameters profile {str(profile)!r} (known: {', '.join(known)})")
+    data = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{p}: expected a mapping of parameter names to values, got {type(data).__name__}")
+    return data
+
+
+def declared_parameters(notebook: Path) -> dict[str, Any]:
+    """Names (and papermill's inferred info) declared in a notebook's ``parameters`` cell."""
+    import papermill
+
+    return dict(papermill.inspect_notebook(str(notebook)))
+
+
+def _hide_injected(path: Path) -> None:
+    import nbformat
+
+    nb = nbformat.read(path, as_version=4)
+    for cell in nb.cells:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if INJECTED_TAG in tags and HIDE_TAG not in tags:
+            tags.append(HIDE_TAG)
+    nbformat.write(nb, path)
+
+
+def execute_notebook(
+    root: Path,
+    notebook: Path,
+    out_dir: Path,
+    parameters: dict[str, Any],
+    *,
+    timeout: int | None = None,
+) -> RunResult:
+    """Execute one notebook with papermill, keeping only declared parameters.
+
+    The executed copy goes to ``out_dir / notebook`` (written to a temporary
+    name and renamed, so a failed run never leaves a complete-looking file; on
+    failure the partial copy is kept as ``*.failed.ipynb`` for inspection).
+    """
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    src = root / notebook
+    declared = declared_parameters(src)
+    params = {k: v for k, v in parameters.items() if k in declared}
+    dst = out_dir / notebook
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.stem + ".partial.ipynb")
+    failed = dst.with_name(dst.stem + ".failed.ipynb")
+    for stale in (dst, failed):
+        stale.unlink(missing_ok=True)
+    t0 = time.perf_counter()
+    error = None
+    try:
+        papermill.execute_notebook(
+            str(src),
+            str(tmp),
+            parameters=params,
+            cwd=str(src.parent),
+            kernel_name="python3",
+            progress_bar=False,
+            log_output=False,
+            execution_timeout=timeout,
+        )
+    except PapermillExecutionError as exc:
+        error = NotebookFailed(notebook, exc.exec_count, f"{exc.ename}: {exc.evalue}")
+    except Exception as exc:  # kernel death, timeout, bad notebook
+        error = NotebookFailed(notebook, None, f"{type(exc).__name__}: {exc}")
+    seconds = time.perf_counter() - t0
+    if error is not None:
+        if tmp.exists():
+            tmp.replace(failed)
+        return RunResult(notebook, None, seconds, params, error)
+    _hide_injected(tmp)
+    tmp.replace(dst)
+    return RunResult(notebook, dst, seconds, params)
+
+
+def execute_notebooks(
+    root: Path,
+    profile: str | os.PathLike = "full",
+    *,
+    out_dir: Path | None = None,
+    only: Iterable[str] | None = None,
+    overrides: dict[str, Any] | None = None,
+    timeout: int | None = None,
+    on_start: Callable[[int, int, Path], None] | None = None,
+    on_result: Callable[[int, int, RunResult], None] | None = None,
+) -> list[RunResult]:
+    """Execute every notebook of the TOC (or those named in ``only``).
+
+    Parameters
+    ----------
+    root : Path
+        Project root (see :func:`project_root`).
+    profile : str or path
+        Parameters profile name or YAML path.
+    out_dir : Path, optional
+        Where executed copies go; default ``root / "_build" / "executed"``.
+    only : iterable of str, optional
+        Notebook stems or paths to restrict to.
+    overrides : dict, optional
+        Parameters that take precedence over the profile.
+    on_start, on_result : callable, optional
+        Progress callbacks ``(index, total, notebook_or_result)``.
+
+    Returns
+    -------
+    list of RunResult
+        One per notebook; all notebooks are attempted even after a failure.
+    """
+    params = load_profile(root, profile)
+    params.update(overrides or {})
+    out_dir = out_dir or root / "_build" / "executed"
+    notebooks = toc_notebooks(root)
+    if only:
+        wanted = {Path(o).stem for o in only}
+        unknown = wanted - {n.stem for n in notebooks}
+        if unknown:
+            raise ValueError(f"not in _toc.yml: {', '.join(sorted(unknown))}")
+        notebooks = [n for n in notebooks if n.stem in wanted]
+    results = []
+    for i, nb in enumerate(notebooks, 1):
+        if on_start:
+            on_start(i, len(notebooks), nb)
+        res = execute_notebook(root, nb, out_dir, params, timeout=timeout)
+        log.info("%s: %s in %.1f s", nb, "ok" if res.ok else "FAILED", res.seconds)
+        if on_result:
+            on_result(i, len(notebooks), res)
+        results.append(res)
+    return results
+
+
+def stage_sources(root: Path, executed_dir: Path, stage_dir: Path) -> Path:
+    """Copy the book sources into ``stage_dir``, notebooks replaced by executed copies."""
+    if stage_dir.exists():
+        shutil.rmtree(stage_dir)
+    stage_dir.mkdir(parents=True)
+    for name in ("_config.yml", "_toc.yml"):
+        shutil.copy2(root / name, stage_dir / name)
+    shutil.copytree(root / "book", stage_dir / "book")
+    for nb in toc_notebooks(root):
+        executed = executed_dir / nb
+        if not executed.is_file():
+            raise FileNotFoundError(
+                f"{nb} has not been executed ({executed} missing): run `dynlcd book execute` first"
+            )
+        (stage_dir / nb).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(executed, stage_dir / nb)
+    return stage_dir
+
+
+def build_book(root: Path, *, strict: bool = True, executed_dir: Path | None = None) -> Path:
+    """Render the executed notebooks into ``root/_build/html`` with jupyter-book.
+
+    ``strict`` turns every Sphinx warning (a broken reference, a missing
+    citation) into an error, as the QuantEcon lectures do.
+    """
+    executed_dir = executed_dir or root / "_build" / "executed"
+    stage = stage_sources(root, executed_dir, root / "_build" / "src")
+    exe = Path(sys.executable).with_name("jupyter-book")
+    if not exe.is_file():
+        found = shutil.which("jupyter-book")
+        if found is None:
+            raise FileNotFoundError("jupyter-book is not installed: pip install -e '.[book]'")
+        exe = Path(found)
+    cmd = [str(exe), "build", str(stage), "--path-output", str(root)]
+    if strict:
+        cmd += ["-W", "-n", "--keep-going"]
+    log.info("running %s", " ".join(cmd))
+    proc = subprocess.run(cmd, cwd=root)
+    if proc.returncode != 0:
+        raise RuntimeError(f"jupyter-book build failed (exit {proc.returncode})")
+    index = root / "_build" / "html" / "index.html"
+    if not index.is_file():
+        raise RuntimeError(f"jupyter-book finished but {index} is missing")
+    return index

@@ -1,0 +1,126 @@
+"""The ``dynlcd`` console script.
+
+Heavy imports (papermill, torch, jupyter-book) happen inside the command
+bodies so ``dynlcd --help`` and ``dynlcd --version`` answer at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from dynlcd._version import __version__
+
+
+class CliError(Exception):
+    """An error reported to the user as one line (a traceback with ``--debug``)."""
+
+
+def _parse_param(text: str) -> tuple[str, object]:
+    import yaml
+
+    if "=" in text:
+        key, value = text.split("=", 1)
+    else:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return key.strip(), yaml.safe_load(value)
+
+
+def _book_execute(args) -> int:
+    from dynlcd import book
+
+    root = book.project_root(args.root)
+    overrides = dict(args.param or [])
+    failures = []
+
+    def on_start(i, n, nb):
+        print(f"[{i}/{n}] {nb} ...", flush=True)
+
+    def on_result(i, n, res):
+        status = "ok" if res.ok else "FAILED"
+        print(f"[{i}/{n}] {res.notebook}  {res.seconds:7.1f} s  {status}", flush=True)
+        if not res.ok:
+            failures.append(res)
+            print(f"        {res.error}", flush=True)
+
+    results = book.execute_notebooks(
+        root,
+        args.profile,
+        only=args.notebook or None,
+        overrides=overrides,
+        timeout=args.timeout,
+        on_start=on_start,
+        on_result=on_result,
+    )
+    total = sum(r.seconds for r in results)
+    print(f"executed {len(results)} notebook(s) in {total:.1f} s, {len(failures)} failed", flush=True)
+    if failures:
+        names = "; ".join(str(f.error) for f in failures)
+        raise CliError(f"notebook execution failed: {names}")
+    return 0
+
+
+def _book_build(args) -> int:
+    from dynlcd import book
+
+    root = book.project_root(args.root)
+    index = book.build_book(root, strict=not args.no_strict)
+    print(f"book built: {index}", flush=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dynlcd",
+        description="Loop-closure detection with dynamic-object suppression, ROMS and fixed-partition SURF.",
+        epilog="examples:\n"
+        "  dynlcd book execute --profile smoke\n"
+        "  dynlcd book execute --notebook 00_quickstart -p data_root=/data/kitti\n"
+        "  dynlcd book build",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"dynlcd {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p_book = sub.add_parser("book", help="execute and render the Jupyter Book")
+    book_sub = p_book.add_subparsers(dest="book_command", metavar="ACTION")
+    p_exec = book_sub.add_parser("execute", help="execute notebooks with papermill")
+    p_exec.add_argument("--profile", default="full", help="parameters profile: full, smoke or a YAML path")
+    p_exec.add_argument("--notebook", action="append", help="only this notebook (stem); repeatable")
+    p_exec.add_argument("-p", "--param", action="append", type=_parse_param, metavar="NAME=VALUE",
+                        help="override one parameter (YAML value); repeatable")
+    p_exec.add_argument("--timeout", type=int, default=None, help="per-cell timeout in seconds")
+    p_exec.add_argument("--root", default=None, help="project root (default: search upwards)")
+    p_exec.set_defaults(func=_book_execute)
+    p_build = book_sub.add_parser("build", help="render executed notebooks to _build/html")
+    p_build.add_argument("--no-strict", action="store_true", help="do not turn warnings into errors")
+    p_build.add_argument("--root", default=None, help="project root (default: search upwards)")
+    p_build.set_defaults(func=_book_build)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 2
+    try:
+        return func(args)
+    except (CliError, FileNotFoundError, ValueError, RuntimeError) as exc:
+        if args.debug:
+            raise
+        print(f"dynlcd: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

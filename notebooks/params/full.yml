@@ -1,0 +1,6 @@
+# Parameters of the `full` profile: what `make book` runs.
+# A notebook receives only the keys its `parameters` cell declares.
+# Each key says which notebooks use it (checked by tests/test_notebooks.py).
+
+n_frames: 400        # used by: 00_quickstart
+seed: 0              # used by: 00_quickstart

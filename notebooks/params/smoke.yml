@@ -1,0 +1,7 @@
+# Parameters of the `smoke` profile: what `make test` (and CI) runs.
+# Each notebook should finish in under about two minutes with these.
+# A notebook receives only the keys its `parameters` cell declares.
+# Each key says which notebooks use it (checked by tests/test_notebooks.py).
+
+n_frames: 200        # used by: 00_quickstart
+seed: 0              # used by: 00_quickstart

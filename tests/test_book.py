@@ -1,0 +1,72 @@
+"""The papermill runner: parameters filtering, hidden injected cell, failure reporting."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dynlcd import book
+
+
+def _nb(path, cells):
+    nb = {
+        "cells": [
+            {"cell_type": "code", "execution_count": None, "id": f"c{i}", "metadata": meta, "outputs": [], "source": src}
+            for i, (src, meta) in enumerate(cells)
+        ],
+        "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}},
+        "nbformat": 4,
+        "nbformat_minor": 5,
+    }
+    path.write_text(json.dumps(nb))
+
+
+@pytest.fixture
+def mini_project(tmp_path):
+    (tmp_path / "notebooks" / "params").mkdir(parents=True)
+    (tmp_path / "_config.yml").write_text("title: t\n")
+    (tmp_path / "intro.md").write_text("# intro\n")
+    (tmp_path / "_toc.yml").write_text(
+        "format: jb-book\nroot: intro\nchapters:\n  - file: notebooks/good\n  - file: notebooks/bad\n"
+    )
+    (tmp_path / "notebooks" / "params" / "smoke.yml").write_text("n: 3\nunused: 1\n")
+    _nb(tmp_path / "notebooks" / "good.ipynb", [("import math", {}), ("n = 1", {"tags": ["parameters"]}), ("print(n * 2)", {})])
+    _nb(tmp_path / "notebooks" / "bad.ipynb", [("import math", {}), ("n = 1", {"tags": ["parameters"]}), ("x = 1", {}), ("raise ValueError('boom')", {})])
+    return tmp_path
+
+
+def test_toc_lists_notebooks(mini_project):
+    assert [p.stem for p in book.toc_notebooks(mini_project)] == ["good", "bad"]
+
+
+def test_unknown_profile_names_known_ones(mini_project):
+    with pytest.raises(FileNotFoundError, match="smoke"):
+        book.load_profile(mini_project, "nope")
+
+
+def test_execute_passes_only_declared_parameters_and_hides_injected(mini_project):
+    out = mini_project / "_build" / "executed"
+    res = book.execute_notebook(mini_project, book.toc_notebooks(mini_project)[0], out, {"n": 3, "unused": 1})
+    assert res.ok and res.parameters == {"n": 3}
+    nb = json.loads(res.output.read_text())
+    injected = [c for c in nb["cells"] if book.INJECTED_TAG in c["metadata"].get("tags", [])]
+    assert len(injected) == 1 and book.HIDE_TAG in injected[0]["metadata"]["tags"]
+    texts = [o.get("text", "") for c in nb["cells"] for o in c.get("outputs", [])]
+    printed = "".join("".join(t) if isinstance(t, list) else t for t in texts)
+    assert printed.strip() == "6"
+
+
+def test_failure_names_notebook_and_cell_and_leaves_no_output(mini_project):
+    results = book.execute_notebooks(mini_project, "smoke")
+    good, bad = results
+    assert good.ok and not bad.ok
+    assert "bad.ipynb" in str(bad.error) and "ValueError" in str(bad.error) and "boom" in str(bad.error)
+    assert bad.error.cell is not None
+    out = mini_project / "_build" / "executed" / "notebooks"
+    assert not (out / "bad.ipynb").exists() and (out / "bad.failed.ipynb").exists()
+
+
+def test_only_rejects_unknown_notebook(mini_project):
+    with pytest.raises(ValueError, match="missing"):
+        book.execute_notebooks(mini_project, "smoke", only=["missing"])
