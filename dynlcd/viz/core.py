@@ -1,12 +1,10 @@
-"""Plotting helpers for the notebooks.
-
-Every figure of the book is drawn here so notebooks stay short and figures
-look alike. matplotlib is imported inside each function.
-"""
+"""Generic plotting helpers: trajectories and matrices."""
 
 from __future__ import annotations
 
 import numpy as np
+
+__all__ = ["plot_trajectory", "plot_matrix"]
 
 
 def _axes(ax=None, figsize=(5, 4)):
