@@ -1,0 +1,106 @@
+"""Claims of the papers beside our numbers, recorded by the executed notebooks.
+
+A notebook calls :func:`claim` for each paper number it reproduces. The call
+displays one line in the notebook (so the reader sees it where it is computed)
+and attaches a machine-readable copy to the cell's output under the
+:data:`MIME` type. :func:`collect` reads those copies back from executed
+notebooks, so the book's scorecard is generated from what ran, never typed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Iterable
+
+__all__ = ["Claim", "claim", "collect", "STATUSES", "MIME"]
+
+MIME = "application/vnd.dynlcd.claim+json"
+STATUSES = ("reproduced", "differs", "not reproducible here")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of a paper and what we measured.
+
+    Attributes
+    ----------
+    paper : str
+        ``"001"``, ``"002"`` or ``"004"`` (file prefix in ``shared/papers``).
+    item : str
+        Where the claim is, e.g. ``"Table 3, fused, AP"`` or ``"Eq. 2"``.
+    paper_value : str
+        The paper's number or statement, as printed.
+    ours : str
+        Our number or finding.
+    data : str
+        The data ours ran on.
+    settings : str
+        The exact settings (profile, sizes, seeds).
+    status : str
+        One of :data:`STATUSES`.
+    why : str
+        Required unless ``status == "reproduced"``: why it differs or cannot run.
+    notebook : str
+        Filled by :func:`collect` from the notebook the claim came from.
+    """
+
+    paper: str
+    item: str
+    paper_value: str
+    ours: str
+    data: str
+    settings: str
+    status: str
+    why: str = ""
+    notebook: str = ""
+
+    def __post_init__(self):
+        if self.paper not in ("001", "002", "004"):
+            raise ValueError(f"paper: expected '001', '002' or '004', got {self.paper!r}")
+        if self.status not in STATUSES:
+            raise ValueError(f"status: expected one of {STATUSES}, got {self.status!r}")
+        if self.status != "reproduced" and not self.why.strip():
+            raise ValueError(f"why: required when status is {self.status!r} ({self.item})")
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4g}"
+    return str(value)
+
+
+def claim(paper: str, item: str, *, paper_value, ours, data: str, settings: str, status: str, why: str = "") -> Claim:
+    """Record one claim: display it, and attach it to the cell output for :func:`collect`.
+
+    Numbers are formatted with 4 significant digits; pass strings to control
+    the text. Returns the :class:`Claim`.
+    """
+    c = Claim(paper, item, _fmt(paper_value), _fmt(ours), data, settings, status, why)
+    text = f"**[{c.paper} · {c.item}]** paper: {c.paper_value} · ours: {c.ours} · {c.status}"
+    if c.why:
+        text += f" ({c.why})"
+    try:
+        from IPython.display import display
+
+        display({"text/markdown": text, "text/plain": text, MIME: asdict(c)}, raw=True)
+    except ImportError:  # outside IPython: nothing to attach to
+        pass
+    return c
+
+
+def collect(notebooks: Iterable[Path]) -> list[Claim]:
+    """Read every claim attached to the outputs of executed notebooks, in order."""
+    out = []
+    for path in notebooks:
+        nb = json.loads(Path(path).read_text())
+        for cell in nb.get("cells", []):
+            for output in cell.get("outputs", []):
+                data = output.get("data", {}).get(MIME)
+                if data is not None:
+                    fields = dict(data)
+                    fields["notebook"] = Path(path).stem
+                    out.append(Claim(**fields))
+    return out
