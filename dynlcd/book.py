@@ -257,6 +257,16 @@ def stage_sources(root: Path, executed_dir: Path, stage_dir: Path) -> Path:
     return stage_dir
 
 
+def _jupyter_book() -> Path:
+    exe = Path(sys.executable).with_name("jupyter-book")
+    if exe.is_file():
+        return exe
+    found = shutil.which("jupyter-book")
+    if found is None:
+        raise FileNotFoundError("jupyter-book is not installed: pip install -e '.[book]'")
+    return Path(found)
+
+
 def build_book(root: Path, *, strict: bool = True, executed_dir: Path | None = None) -> Path:
     """Render the executed notebooks into ``root/_build/html`` with jupyter-book.
 
@@ -265,12 +275,7 @@ def build_book(root: Path, *, strict: bool = True, executed_dir: Path | None = N
     """
     executed_dir = executed_dir or root / "_build" / "executed"
     stage = stage_sources(root, executed_dir, root / "_build" / "src")
-    exe = Path(sys.executable).with_name("jupyter-book")
-    if not exe.is_file():
-        found = shutil.which("jupyter-book")
-        if found is None:
-            raise FileNotFoundError("jupyter-book is not installed: pip install -e '.[book]'")
-        exe = Path(found)
+    exe = _jupyter_book()
     cmd = [str(exe), "build", str(stage), "--path-output", str(root)]
     if strict:
         cmd += ["-W", "-n", "--keep-going"]
@@ -282,3 +287,44 @@ def build_book(root: Path, *, strict: bool = True, executed_dir: Path | None = N
     if not index.is_file():
         raise RuntimeError(f"jupyter-book finished but {index} is missing")
     return index
+
+
+def render_page(root: Path, executed: Path, out_dir: Path) -> Path:
+    """Render one executed notebook as a standalone HTML page (no re-execution).
+
+    The page uses the book's ``_config.yml`` (offline MathJax, citations).
+    Returns the path of the page's HTML file.
+    """
+    exe = _jupyter_book()
+    stage = out_dir / "src"
+    if stage.exists():
+        shutil.rmtree(stage)
+    (stage / "book").mkdir(parents=True)
+    shutil.copy2(root / "book" / "references.bib", stage / "book" / "references.bib")
+    page = stage / executed.name
+    shutil.copy2(executed, page)
+    cmd = [str(exe), "build", str(page), "--config", str(root / "_config.yml"), "--path-output", str(out_dir)]
+    proc = subprocess.run(cmd, cwd=stage, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"rendering {executed.name} failed:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+    pages = sorted((out_dir / "_build" / "_page").glob(f"*{page.stem}/html/{page.stem}.html"))
+    if not pages:
+        raise RuntimeError(f"jupyter-book finished but no {page.stem}.html under {out_dir / '_build' / '_page'}")
+    return pages[-1]
+
+
+def notebook_parameters(root: Path) -> dict[str, dict[str, dict[str, str]]]:
+    """Every TOC notebook's parameters: ``{stem: {name: {"default", "type", "help"}}}``.
+
+    Read from the ``parameters`` cells (papermill's inspection), so the list
+    cannot go stale.
+    """
+    out = {}
+    for nb in toc_notebooks(root):
+        params = declared_parameters(root / nb)
+        out[nb.stem] = {
+            name: {"default": str(p.get("default", "")), "type": str(p.get("inferred_type_name", "")),
+                   "help": str(p.get("help", ""))}
+            for name, p in params.items()
+        }
+    return out
