@@ -1,0 +1,367 @@
+"""Geometric and temporal verification of loop candidates (seed 001, Sec. 2.4).
+
+Geometry: a 2-D rigid transform (rotation + translation, no scale) between
+matched BEV keypoints of a candidate pair, estimated by RANSAC with a
+two-point minimal solver and refined by Kabsch (least squares) on the inliers.
+The paper's geometric score is the Euclidean norm of the recovered
+translation: smaller means the two frames were taken closer together.
+
+Time: among the verified candidates the offsets :math:`\\Delta j = j - i`
+are collected, their mode :math:`\\Delta^*` is the reference, and candidates
+with :math:`|\\Delta j - \\Delta^*| > \\delta_\\Delta` are rejected, the
+tolerance coming from the median absolute deviation of the offsets.
+Candidates are then ranked "time-consistency first, geometry dominated".
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "RansacConfig",
+    "RigidTransform2D",
+    "two_point_rigid",
+    "kabsch_2d",
+    "ransac_rigid_2d",
+    "TemporalConfig",
+    "TemporalResult",
+    "temporal_consistency",
+    "rank_candidates",
+    "TIER_CONSISTENT",
+    "TIER_VERIFIED",
+    "TIER_UNVERIFIED",
+]
+
+log = logging.getLogger(__name__)
+
+TIER_CONSISTENT = 2
+TIER_VERIFIED = 1
+TIER_UNVERIFIED = 0
+
+
+@dataclass(frozen=True)
+class RansacConfig:
+    """RANSAC settings.
+
+    Attributes
+    ----------
+    threshold : float
+        Inlier residual (same unit as the points, e.g. BEV pixels).
+    iterations : int
+        Hypotheses drawn (all evaluated at once, vectorised).
+    min_inliers : int
+        A pair is verified when the refined model has at least this many inliers...
+    min_inlier_ratio : float
+        ...and at least this fraction of the matches.
+    refine_steps : int
+        Kabsch re-fits on the growing inlier set.
+    """
+
+    threshold: float = 3.0
+    iterations: int = 500
+    min_inliers: int = 12
+    min_inlier_ratio: float = 0.0
+    refine_steps: int = 3
+
+
+@dataclass
+class RigidTransform2D:
+    """A 2-D rigid transform ``dst ≈ R @ src + t`` and its support.
+
+    Attributes
+    ----------
+    R : ndarray, shape (2, 2), float64
+    t : ndarray, shape (2,), float64
+    inliers : ndarray, shape (N,), bool
+    verified : bool
+        Enough inliers by the :class:`RansacConfig` rules.
+    rmse : float
+        Root-mean-square residual of the inliers.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    inliers: np.ndarray
+    verified: bool
+    rmse: float = float("nan")
+
+    @property
+    def n_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+    @property
+    def angle(self) -> float:
+        """Rotation angle in radians, in (-pi, pi]."""
+        return float(np.arctan2(self.R[1, 0], self.R[0, 0]))
+
+    @property
+    def translation_norm(self) -> float:
+        """The paper's geometric score ``||t||`` (smaller = closer)."""
+        return float(np.linalg.norm(self.t))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """Homogeneous ``(3, 3)`` matrix."""
+        m = np.eye(3)
+        m[:2, :2] = self.R
+        m[:2, 2] = self.t
+        return m
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform ``(N, 2)`` points."""
+        return np.asarray(points, float) @ self.R.T + self.t
+
+    @classmethod
+    def failed(cls, n: int) -> "RigidTransform2D":
+        return cls(np.eye(2), np.zeros(2), np.zeros(n, bool), False)
+
+
+def _rot(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def two_point_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimal solver: the rigid transform taking two points onto two points.
+
+    The rotation aligns the direction ``src[1] - src[0]`` with
+    ``dst[1] - dst[0]``; the translation maps the midpoint onto the midpoint
+    (the least-squares choice for that rotation).
+
+    Parameters
+    ----------
+    src, dst : ndarray, shape (2, 2) or (H, 2, 2)
+        Point pairs (one hypothesis, or H stacked).
+
+    Returns
+    -------
+    R : ndarray, shape (2, 2) or (H, 2, 2)
+    t : ndarray, shape (2,) or (H, 2)
+    """
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    if p.shape[-2:] != (2, 2) or q.shape != p.shape:
+        raise ValueError(f"src/dst: expected equal shapes (..., 2, 2), got {p.shape}, {q.shape}")
+    dp = p[..., 1, :] - p[..., 0, :]
+    dq = q[..., 1, :] - q[..., 0, :]
+    theta = np.arctan2(dq[..., 1], dq[..., 0]) - np.arctan2(dp[..., 1], dp[..., 0])
+    R = _rot(theta)
+    mp = p.mean(-2)
+    mq = q.mean(-2)
+    t = mq - np.einsum("...ij,...j->...i", R, mp)
+    return R, t
+
+
+def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rigid transform (Kabsch / Umeyama without scale) in 2-D.
+
+    Parameters
+    ----------
+    src, dst : ndarray, shape (N, 2), N >= 2
+    weights : ndarray, shape (N,), optional
+
+    Returns
+    -------
+    R : ndarray (2, 2), det +1
+    t : ndarray (2,)
+    """
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    if p.ndim != 2 or p.shape[1] != 2 or q.shape != p.shape:
+        raise ValueError(f"src/dst: expected equal shapes (N, 2), got {p.shape}, {q.shape}")
+    if len(p) < 2:
+        raise ValueError(f"src: need at least 2 points, got {len(p)}")
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mp = w @ p
+    mq = w @ q
+    h = (p - mp).T @ ((q - mq) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    R = vt.T @ np.diag([1.0, d]) @ u.T
+    t = mq - R @ mp
+    return R, t
+
+
+def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = RansacConfig(), *,
+                    seed: int | np.random.Generator = 0) -> RigidTransform2D:
+    """Robust 2-D rigid transform between matched points.
+
+    Parameters
+    ----------
+    src, dst : ndarray, shape (N, 2)
+        Matched points: ``dst[n]`` is the match of ``src[n]``.
+    config : RansacConfig
+    seed : int or numpy.random.Generator
+        Same seed, same result.
+
+    Returns
+    -------
+    RigidTransform2D
+        ``verified`` is False when fewer than 2 matches or too few inliers.
+    """
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    if p.ndim != 2 or p.shape[1] != 2 or q.shape != p.shape:
+        raise ValueError(f"src/dst: expected equal shapes (N, 2), got {p.shape}, {q.shape}")
+    n = len(p)
+    if n < 2:
+        return RigidTransform2D.failed(n)
+    rng = np.random.default_rng(seed)
+    thr2 = config.threshold**2
+    # draw distinct pairs
+    a = rng.integers(0, n, config.iterations)
+    b = (a + rng.integers(1, n, config.iterations)) % n
+    P = np.stack([p[a], p[b]], 1)
+    Q = np.stack([q[a], q[b]], 1)
+    lp = np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
+    lq = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=1)
+    # a rigid motion keeps distances: drop degenerate or inconsistent samples early
+    ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
+    if not ok.any():
+        return RigidTransform2D.failed(n)
+    R, t = two_point_rigid(P[ok], Q[ok])
+    pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
+    r2 = ((pred - q[None]) ** 2).sum(-1)
+    # MSAC cost: truncated squared residuals; fewest cost wins
+    cost = np.minimum(r2, thr2).sum(1)
+    best = int(np.argmin(cost))
+    inl = r2[best] <= thr2
+    Rb, tb = R[best], t[best]
+    for _ in range(config.refine_steps):
+        if inl.sum() < 2:
+            break
+        Rb, tb = kabsch_2d(p[inl], q[inl])
+        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+        new = res2 <= thr2
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+    k = int(inl.sum())
+    rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
+    verified = k >= max(config.min_inliers, 2) and k >= config.min_inlier_ratio * n
+    return RigidTransform2D(Rb, tb, inl, bool(verified), rmse)
+
+
+# --------------------------------------------------------------------------- temporal consistency
+
+
+@dataclass(frozen=True)
+class TemporalConfig:
+    """Temporal-consistency settings.
+
+    Attributes
+    ----------
+    mode_bin : int
+        Width (frames) of the window used to take the mode of the offsets:
+        the modal offset is the one with the most offsets within ``mode_bin``
+        of it (ties: the best-ranked candidate), and the reference
+        :math:`\\Delta^*` is the median of those offsets.
+    mad_scale : float
+        :math:`\\delta_\\Delta = ` ``mad_scale`` × 1.4826 × MAD of the offsets...
+    min_tolerance, max_tolerance : float
+        ...clipped to this range (frames).
+    """
+
+    mode_bin: int = 5
+    mad_scale: float = 3.0
+    min_tolerance: float = 5.0
+    max_tolerance: float = 50.0
+
+
+@dataclass
+class TemporalResult:
+    """Outcome of :func:`temporal_consistency` for one query.
+
+    Attributes
+    ----------
+    consistent : ndarray, shape (K,), bool
+        Verified and within the tolerance of the reference offset.
+    delta_star : float
+        Reference offset (nan if no candidate was verified).
+    tolerance : float
+        :math:`\\delta_\\Delta` used.
+    """
+
+    consistent: np.ndarray
+    delta_star: float
+    tolerance: float
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def temporal_consistency(query: int, candidates: np.ndarray, verified: np.ndarray,
+                         config: TemporalConfig = TemporalConfig(), *,
+                         history: np.ndarray | None = None) -> TemporalResult:
+    """Keep verified candidates whose offset agrees with the modal offset.
+
+    Parameters
+    ----------
+    query : int
+        Query frame i.
+    candidates : ndarray, shape (K,), int
+        Candidate frames j, best-ranked first (``-1`` = padding).
+    verified : ndarray, shape (K,), bool
+        Geometric verification outcome per candidate.
+    config : TemporalConfig
+    history : ndarray of float, optional
+        Offsets of verified pairs of recent queries, pooled with this query's
+        to take the mode and the MAD (``None``: this query's alone, the
+        paper's literal reading).
+
+    Returns
+    -------
+    TemporalResult
+    """
+    cand = np.asarray(candidates, dtype=np.int64)
+    ver = np.asarray(verified, dtype=bool)
+    if cand.ndim != 1 or ver.shape != cand.shape:
+        raise ValueError(f"candidates/verified: expected equal shapes (K,), got {cand.shape}, {ver.shape}")
+    ver = ver & (cand >= 0)
+    offsets = (cand - int(query)).astype(float)
+    own = offsets[ver]
+    pool = own if history is None else np.concatenate([own, np.asarray(history, float).ravel()])
+    if len(pool) == 0:
+        return TemporalResult(np.zeros(len(cand), bool), float("nan"), float("nan"), own)
+    # mode of the offsets: the offset with the most others within mode_bin (ties: best-ranked first)
+    support = (np.abs(pool[:, None] - pool[None, :]) <= config.mode_bin).sum(1)
+    chosen = int(np.argmax(support))
+    delta_star = float(np.median(pool[np.abs(pool - pool[chosen]) <= config.mode_bin]))
+    mad = float(np.median(np.abs(pool - np.median(pool))))
+    tol = float(np.clip(config.mad_scale * 1.4826 * mad, config.min_tolerance, config.max_tolerance))
+    consistent = ver & (np.abs(offsets - delta_star) <= tol)
+    return TemporalResult(consistent, delta_star, tol, own)
+
+
+def rank_candidates(similarity: np.ndarray, verified: np.ndarray, consistent: np.ndarray,
+                    translation_norm: np.ndarray) -> np.ndarray:
+    """The paper's "time-consistency-first, geometry-dominated" order.
+
+    Consistent candidates first, then verified but inconsistent ones, then
+    the rest; within a group by translation norm (ascending), then by
+    similarity (descending).
+
+    Parameters
+    ----------
+    similarity, translation_norm : ndarray, shape (K,), float
+    verified, consistent : ndarray, shape (K,), bool
+
+    Returns
+    -------
+    order : ndarray, shape (K,), int
+        Indices into the K candidates, best first.
+    tiers : via :func:`candidate_tiers`.
+    """
+    sim = np.asarray(similarity, float)
+    ver = np.asarray(verified, bool)
+    con = np.asarray(consistent, bool) & ver
+    tn = np.asarray(translation_norm, float)
+    if not (sim.shape == ver.shape == con.shape == tn.shape) or sim.ndim != 1:
+        raise ValueError(f"inputs: expected equal (K,) shapes, got {sim.shape}, {ver.shape}, {con.shape}, {tn.shape}")
+    tier = np.where(con, TIER_CONSISTENT, np.where(ver, TIER_VERIFIED, TIER_UNVERIFIED))
+    geo = np.where(ver, tn, np.inf)
+    geo = np.where(np.isnan(geo), np.inf, geo)
+    return np.lexsort((-np.nan_to_num(sim, nan=-np.inf), geo, -tier))

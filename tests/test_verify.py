@@ -1,0 +1,136 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dynlcd.verify import (
+    RansacConfig,
+    TemporalConfig,
+    kabsch_2d,
+    rank_candidates,
+    ransac_rigid_2d,
+    temporal_consistency,
+    two_point_rigid,
+)
+
+
+def _rot(a):
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+
+
+def _scene(seed, n=200, outlier_frac=0.5, noise=0.5, angle=0.7, t=(30.0, -12.0)):
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(0, 400, size=(n, 2))
+    R = _rot(angle)
+    dst = src @ R.T + np.asarray(t) + noise * rng.normal(size=(n, 2))
+    bad = rng.random(n) < outlier_frac
+    dst[bad] = rng.uniform(0, 400, size=(bad.sum(), 2))
+    return src, dst, R, np.asarray(t), ~bad
+
+
+def test_two_point_solver_exact():
+    R = _rot(-1.1)
+    t = np.array([3.0, 4.0])
+    p = np.array([[0.0, 0.0], [5.0, 2.0]])
+    q = p @ R.T + t
+    Rh, th = two_point_rigid(p, q)
+    np.testing.assert_allclose(Rh, R, atol=1e-12)
+    np.testing.assert_allclose(th, t, atol=1e-12)
+    # stacked hypotheses
+    Rs, ts = two_point_rigid(np.stack([p, p]), np.stack([q, q]))
+    assert Rs.shape == (2, 2, 2) and ts.shape == (2, 2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(angle=st.floats(-np.pi, np.pi), tx=st.floats(-100, 100), ty=st.floats(-100, 100), seed=st.integers(0, 1000))
+def test_kabsch_recovers_exact_transforms(angle, tx, ty, seed):
+    p = np.random.default_rng(seed).normal(size=(10, 2)) * 10
+    R = _rot(angle)
+    q = p @ R.T + [tx, ty]
+    Rh, th = kabsch_2d(p, q)
+    np.testing.assert_allclose(Rh, R, atol=1e-8)
+    np.testing.assert_allclose(th, [tx, ty], atol=1e-6)
+    assert np.isclose(np.linalg.det(Rh), 1.0)
+
+
+def test_kabsch_never_returns_a_reflection():
+    p = np.array([[0.0, 0], [1, 0], [0, 1], [1, 1]])
+    q = p * [1, -1]  # a mirror image
+    R, _ = kabsch_2d(p, q)
+    assert np.isclose(np.linalg.det(R), 1.0)
+
+
+def test_ransac_recovers_pose_with_half_outliers():
+    src, dst, R, t, good = _scene(0)
+    res = ransac_rigid_2d(src, dst, RansacConfig(threshold=2.0), seed=1)
+    assert res.verified
+    assert abs(res.angle - 0.7) < np.deg2rad(0.5)
+    np.testing.assert_allclose(res.t, t, atol=1.0)
+    np.testing.assert_allclose(res.translation_norm, np.linalg.norm(t), atol=1.0)
+    # inliers are (almost exactly) the true matches
+    assert (res.inliers == good).mean() > 0.97
+    assert res.rmse < 1.5
+
+
+def test_ransac_is_seeded():
+    src, dst, *_ = _scene(2)
+    a = ransac_rigid_2d(src, dst, seed=5)
+    b = ransac_rigid_2d(src, dst, seed=5)
+    assert a.R.tobytes() == b.R.tobytes() and np.array_equal(a.inliers, b.inliers)
+
+
+def test_ransac_rejects_random_matches():
+    rng = np.random.default_rng(3)
+    src, dst = rng.uniform(0, 400, (150, 2)), rng.uniform(0, 400, (150, 2))
+    res = ransac_rigid_2d(src, dst, RansacConfig(threshold=2.0, min_inliers=12), seed=0)
+    assert not res.verified
+    assert ransac_rigid_2d(src[:1], dst[:1]).verified is False
+
+
+def test_ransac_agrees_with_opencv():
+    cv2 = pytest.importorskip("cv2")
+    src, dst, R, t, _ = _scene(4, outlier_frac=0.4, noise=0.3)
+    ours = ransac_rigid_2d(src, dst, RansacConfig(threshold=2.0), seed=0)
+    M, inl = cv2.estimateAffinePartial2D(src.astype(np.float32), dst.astype(np.float32),
+                                         method=cv2.RANSAC, ransacReprojThreshold=2.0, maxIters=2000,
+                                         confidence=0.999, refineIters=10)
+    assert M is not None
+    scale = np.hypot(M[0, 0], M[1, 0])
+    angle_cv = np.arctan2(M[1, 0], M[0, 0])
+    assert abs(scale - 1.0) < 0.01  # OpenCV fits a similarity; the data are rigid
+    assert abs(ours.angle - angle_cv) < np.deg2rad(0.3)
+    np.testing.assert_allclose(ours.t, M[:, 2], atol=1.5)
+    agree = (ours.inliers == inl.ravel().astype(bool)).mean()
+    assert agree > 0.97
+
+
+def test_temporal_consistency_keeps_the_mode_and_rejects_outliers():
+    # query 500; a true revisit near j=100 (offset -400), one stray verified match at j=300
+    cand = np.array([101, 99, 300, 103, 250])
+    ver = np.array([True, True, True, True, False])
+    res = temporal_consistency(500, cand, ver, TemporalConfig(mode_bin=5, mad_scale=3.0, min_tolerance=5.0))
+    assert res.delta_star == pytest.approx(-399.0)
+    assert res.consistent.tolist() == [True, True, False, True, False]
+    # tolerance = clip(3 * 1.4826 * MAD, 5, 50); offsets -399,-401,-200,-397 -> median -398, MAD 2
+    assert res.tolerance == pytest.approx(3 * 1.4826 * 2.0)
+
+
+def test_temporal_consistency_without_verified_candidates():
+    res = temporal_consistency(10, np.array([1, 2]), np.array([False, False]))
+    assert not res.consistent.any() and np.isnan(res.delta_star)
+
+
+def test_temporal_history_pools_offsets():
+    # this query alone: one verified candidate at offset -50; history says -400 is the loop
+    res = temporal_consistency(500, np.array([450, 100]), np.array([True, True]), history=np.array([-400.0, -401, -399]))
+    assert res.consistent.tolist() == [False, True]
+
+
+def test_rank_time_first_then_geometry():
+    sim = np.array([0.9, 0.8, 0.7, 0.95])
+    ver = np.array([True, True, True, False])
+    con = np.array([False, True, True, False])
+    tn = np.array([1.0, 20.0, 5.0, 0.0])
+    order = rank_candidates(sim, ver, con, tn)
+    # consistent (2: t=5, 1: t=20), then verified-inconsistent (0), then unverified (3)
+    assert order.tolist() == [2, 1, 0, 3]
