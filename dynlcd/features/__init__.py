@@ -1,5 +1,84 @@
-"""Local-feature extractors behind one protocol (see :mod:`dynlcd.features.base`)."""
+"""Local-feature extractors behind one protocol (see :mod:`dynlcd.features.base`).
+
+Get an extractor by name::
+
+    from dynlcd.features import get_extractor
+    ex = get_extractor("alike-t", weights="path/to/weights/alike")  # or $DYNLCD_ALIKE_WEIGHTS
+    ex = get_extractor("builtin")                                    # needs no weights
+    feats = ex.extract(image)              # Features
+    desc = ex.describe_at(image, points)   # (P, ex.dim)
+
+``import dynlcd.features`` does not import torch: the ALIKE module is
+imported when an ALIKE extractor is asked for.
+"""
+
+from __future__ import annotations
 
 from dynlcd.features.base import Extractor, Features, check_image, check_points, to_gray
 
-__all__ = ["Extractor", "Features", "check_image", "check_points", "to_gray"]
+__all__ = [
+    "Extractor",
+    "Features",
+    "check_image",
+    "check_points",
+    "to_gray",
+    "get_extractor",
+    "EXTRACTORS",
+    "alike_available",
+]
+
+#: Names accepted by :func:`get_extractor`.
+EXTRACTORS = ("alike-t", "alike-s", "alike-n", "alike-l", "builtin")
+
+
+def get_extractor(name: str, **kw) -> Extractor:
+    """Build a local-feature extractor by name.
+
+    Parameters
+    ----------
+    name : {"alike-t", "alike-s", "alike-n", "alike-l", "builtin"}
+        ALIKE variants need weights; ``"builtin"`` (corners + gradient
+        histograms, :class:`dynlcd.features.builtin.Builtin`) needs none.
+    **kw
+        Passed to the extractor: for ALIKE (:class:`dynlcd.features.alike.Alike`)
+        ``weights=`` (a ``.pth`` file or a folder with ``alike-X.pth``; default
+        ``$DYNLCD_ALIKE_WEIGHTS``), ``top_k``, ``score_threshold``,
+        ``n_limit``, ``radius``, ``subpixel``, ``keep_dense``; for builtin see
+        :class:`~dynlcd.features.builtin.BuiltinConfig` fields or ``config=``.
+
+    Returns
+    -------
+    Extractor
+        With ``name``, ``dim``, ``extract(image) -> Features`` and
+        ``describe_at(image, points) -> (P, dim)``.
+
+    Raises
+    ------
+    ValueError
+        Unknown name.
+    FileNotFoundError
+        ALIKE weights not found (nothing is downloaded).
+    """
+    key = str(name).lower()
+    if key.startswith("alike-"):
+        from dynlcd.features.alike import ARCHS, Alike
+
+        if key in ARCHS:
+            return Alike(key, **kw)
+    elif key == "builtin":
+        from dynlcd.features.builtin import Builtin
+
+        return Builtin(**kw)
+    raise ValueError(f"name: expected one of {EXTRACTORS}, got {name!r}")
+
+
+def alike_available(variant: str = "alike-t", weights=None) -> bool:
+    """Whether the weights of ``variant`` can be found (``weights=`` or the env var); imports no torch."""
+    import os
+    from pathlib import Path
+
+    src = weights if weights is not None else os.environ.get("DYNLCD_ALIKE_WEIGHTS")
+    if not src:
+        return False
+    p = Path(src).expanduser()
+    return (p / f"{variant}.pth").is_file() if p.is_dir() else p.is_file()
