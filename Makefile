@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 export PYTHONHASHSEED := 0
 
-.PHONY: setup test book clean
+.PHONY: setup browser test book clean
 
 setup: $(STAMP)
 
@@ -15,10 +15,18 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e ".[test,book]"
 	touch $@
 
-test: setup
-	MPLBACKEND=Agg $(BIN)/python -m pytest
+# Headless Chromium for the rendered-book check (Debian packages; needs root).
+browser:
+	@if command -v chromium >/dev/null && command -v chromedriver >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; \
+	else echo "note: install Debian's chromium and chromium-driver for the browser check"; fi
+
+test: setup browser
+	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
 	$(BIN)/dynlcd book execute --profile smoke
 	$(BIN)/dynlcd book build
+	$(BIN)/python -m pytest tests/browser
 
 book: setup
 	$(BIN)/dynlcd book execute --profile full

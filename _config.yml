@@ -30,7 +30,10 @@ latex:
 sphinx:
   extra_extensions:
     - sphinx-mathjax-offline
+  local_extensions:
+    dynlcd_sphinx: book/_ext
   config:
     bibtex_reference_style: author_year
     nb_merge_streams: true
+    nb_render_markdown_format: myst
     suppress_warnings: ["mystnb.unknown_mime_type"]

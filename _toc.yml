@@ -18,6 +18,12 @@ parts:
   - caption: "Paper 3: fixed-partition SURF"
     chapters:
       - file: book/seed004
+  - caption: Reproduction and your data
+    chapters:
+      - file: notebooks/90_scorecard
+      - file: book/run_on_your_data
+        sections:
+          - file: notebooks/91_parameters
   - caption: Back matter
     chapters:
       - file: book/bibliography

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Iterable
 
-__all__ = ["Claim", "claim", "collect", "STATUSES", "MIME"]
+__all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "STATUSES", "MIME"]
 
 MIME = "application/vnd.dynlcd.claim+json"
 STATUSES = ("reproduced", "differs", "not reproducible here")
@@ -103,4 +103,27 @@ def collect(notebooks: Iterable[Path]) -> list[Claim]:
                     fields = dict(data)
                     fields["notebook"] = Path(path).stem
                     out.append(Claim(**fields))
+    return out
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(claims: Iterable[Claim]) -> str:
+    """A Markdown table of claims: item, paper, ours, status (with why), data, settings, notebook."""
+    rows = ["| item | paper | ours | status | data | settings | notebook |", "|---|---|---|---|---|---|---|"]
+    for c in claims:
+        status = c.status if not c.why else f"{c.status}: {c.why}"
+        rows.append("| " + " | ".join(_cell(x) for x in (
+            c.item, c.paper_value, c.ours, status, c.data, c.settings, f"{{doc}}`{c.notebook}`")) + " |")
+    return "\n".join(rows)
+
+
+def counts(claims: Iterable[Claim]) -> dict[str, dict[str, int]]:
+    """``{paper: {status: count}}`` over the claims."""
+    out: dict[str, dict[str, int]] = {}
+    for c in claims:
+        per = out.setdefault(c.paper, {s: 0 for s in STATUSES})
+        per[c.status] += 1
     return out
