@@ -13,6 +13,7 @@ shrink every notebook (each key is commented with the notebooks that use it).
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
@@ -191,6 +192,7 @@ def execute_notebooks(
     only: Iterable[str] | None = None,
     overrides: dict[str, Any] | None = None,
     timeout: int | None = None,
+    jobs: int = 1,
     on_start: Callable[[int, int, Path], None] | None = None,
     on_result: Callable[[int, int, RunResult], None] | None = None,
 ) -> list[RunResult]:
@@ -208,6 +210,9 @@ def execute_notebooks(
         Notebook stems or paths to restrict to.
     overrides : dict, optional
         Parameters that take precedence over the profile.
+    jobs : int
+        Notebooks executed at once (each in its own kernel). Notebooks marked
+        ``after_all`` in their metadata run afterwards, one at a time.
     on_start, on_result : callable, optional
         Progress callbacks ``(index, total, notebook_or_result)``.
 
@@ -226,16 +231,36 @@ def execute_notebooks(
         if unknown:
             raise ValueError(f"not in _toc.yml: {', '.join(sorted(unknown))}")
         notebooks = [n for n in notebooks if n.stem in wanted]
-    results = []
-    for i, nb in enumerate(notebooks, 1):
+    index = {nb: i for i, nb in enumerate(notebooks, 1)}
+
+    def run(nb: Path) -> RunResult:
         if on_start:
-            on_start(i, len(notebooks), nb)
+            on_start(index[nb], len(notebooks), nb)
         res = execute_notebook(root, nb, out_dir, params, timeout=timeout)
         log.info("%s: %s in %.1f s", nb, "ok" if res.ok else "FAILED", res.seconds)
         if on_result:
-            on_result(i, len(notebooks), res)
-        results.append(res)
-    return results
+            on_result(index[nb], len(notebooks), res)
+        return res
+
+    # Notebooks that read the others' executed copies (the scorecard) run last.
+    first = [nb for nb in notebooks if not runs_after_all(root / nb)]
+    last = [nb for nb in notebooks if runs_after_all(root / nb)]
+    done: dict[Path, RunResult] = {}
+    if jobs > 1 and len(first) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            done.update(zip(first, pool.map(run, first)))
+    else:
+        done.update((nb, run(nb)) for nb in first)
+    done.update((nb, run(nb)) for nb in last)
+    return [done[nb] for nb in notebooks]
+
+
+def runs_after_all(notebook: Path) -> bool:
+    """True when the notebook's metadata says ``{"dynlcd": {"after_all": true}}``."""
+    meta = json.loads(notebook.read_text()).get("metadata", {})
+    return bool(meta.get("dynlcd", {}).get("after_all", False))
 
 
 def stage_sources(root: Path, executed_dir: Path, stage_dir: Path) -> Path:

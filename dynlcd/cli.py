@@ -48,6 +48,7 @@ def _book_execute(args) -> int:
         only=args.notebook or None,
         overrides=overrides,
         timeout=args.timeout,
+        jobs=getattr(args, "jobs", 1),
         on_start=on_start,
         on_result=on_result,
     )
@@ -128,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_exec.add_argument("-p", "--param", action="append", nargs=2, metavar=("NAME", "VALUE"),
                         help="override one parameter (VALUE parsed as YAML); repeatable")
     p_exec.add_argument("--timeout", type=int, default=None, help="per-cell timeout in seconds")
+    p_exec.add_argument("-j", "--jobs", type=int, default=1, help="notebooks executed at once (default 1)")
     p_exec.add_argument("--root", default=None, help="project root (default: search upwards)")
     p_exec.set_defaults(func=_book_execute)
     p_build = book_sub.add_parser("build", help="render executed notebooks to _build/html")

@@ -70,3 +70,22 @@ def test_failure_names_notebook_and_cell_and_leaves_no_output(mini_project):
 def test_only_rejects_unknown_notebook(mini_project):
     with pytest.raises(ValueError, match="missing"):
         book.execute_notebooks(mini_project, "smoke", only=["missing"])
+
+
+def test_parallel_jobs_keep_order_and_run_after_all_last(mini_project):
+    late = mini_project / "notebooks" / "late.ipynb"
+    _nb(late, [("import math", {}), ("n = 1", {"tags": ["parameters"]})])
+    nb = json.loads(late.read_text())
+    nb["metadata"]["dynlcd"] = {"after_all": True}
+    late.write_text(json.dumps(nb))
+    toc = mini_project / "_toc.yml"
+    toc.write_text("format: jb-book\nroot: intro\nchapters:\n  - file: notebooks/late\n  - file: notebooks/good\n  - file: notebooks/bad\n")
+    events = []
+    results = book.execute_notebooks(
+        mini_project, "smoke", jobs=2,
+        on_start=lambda i, n, p: events.append(("start", p.stem)),
+        on_result=lambda i, n, r: events.append(("end", r.notebook.stem)),
+    )
+    assert [r.notebook.stem for r in results] == ["late", "good", "bad"]
+    assert [r.ok for r in results] == [True, True, False]
+    assert events.index(("start", "late")) > max(events.index(("end", "good")), events.index(("end", "bad")))
