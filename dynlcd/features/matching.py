@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pairwise_distances", "mutual_nn", "ratio_test", "fundamental_inliers"]
+__all__ = ["pairwise_distances", "mutual_nn", "ratio_test", "fundamental_inliers", "verified_matches"]
 
 # Rows of d1 handled at a time, so a 20k x 20k problem never builds the full matrix.
 _CHUNK = 4096
@@ -172,3 +172,27 @@ def fundamental_inliers(
     if F is None or mask is None:
         return np.zeros(len(pts1), bool)
     return mask.ravel().astype(bool)
+
+
+def verified_matches(f1, f2, *, threshold: float = 1.0, ratio: float | None = None, seed: int = 0):
+    """Mutual-NN matches between two :class:`~dynlcd.features.base.Features`, checked by a fundamental matrix.
+
+    The inlier ratio ``inliers.mean()`` measures matching quality on an
+    image pair of a static scene.
+
+    Parameters
+    ----------
+    f1, f2 : Features
+    threshold : float
+        Epipolar distance in pixels (see :func:`fundamental_inliers`).
+    ratio : float, optional
+        Also apply the ratio test in :func:`mutual_nn`.
+
+    Returns
+    -------
+    matches : ndarray, shape (K, 2), int64
+    inliers : ndarray, shape (K,), bool
+    """
+    m = mutual_nn(f1.descriptors, f2.descriptors, ratio=ratio)
+    inl = fundamental_inliers(f1.keypoints[m[:, 0]], f2.keypoints[m[:, 1]], threshold=threshold, seed=seed)
+    return m, inl
