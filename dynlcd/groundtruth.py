@@ -274,7 +274,7 @@ def _gap_ok(i, j, min_gap, times, causal):
 
 
 def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = True, *,
-               gap_unit: str = "frames", times=None, axes=None,
+               gap_unit: str = "frames", times=None, frame_ids=None, axes=None,
                reverse_angle: float | None = None, forward_axis: int = 2) -> LoopTruth:
     """True loop pairs of one sequence from its poses.
 
@@ -296,6 +296,9 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
     gap_unit : {"frames", "seconds"}
     times : array_like, shape (N,), optional
         Timestamps in seconds; required for ``gap_unit="seconds"``.
+    frame_ids : array_like, shape (N,), int, optional
+        The dataset's own frame numbers, when rows skip frames (KITTI-360's
+        posed frames): the frame gap is then ``frame_ids[i] - frame_ids[j]``.
     axes : sequence of int, optional
         Coordinates used for the distance; default all (3-D for poses).
         ``(0, 2)`` gives ground-plane distance for KITTI camera-frame poses.
@@ -335,11 +338,18 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
         t = np.asarray(times, dtype=np.float64)
         if t.shape != (n,):
             raise ValueError(f"times: expected shape ({n},), got {t.shape}")
-    elif times is not None:
-        log.debug("times given but gap_unit='frames'; times ignored")
+    else:
+        if times is not None:
+            log.debug("times given but gap_unit='frames'; times ignored")
+        if frame_ids is not None:
+            t = np.asarray(frame_ids, dtype=np.int64)
+            if t.shape != (n,):
+                raise ValueError(f"frame_ids: expected shape ({n},), got {t.shape}")
+            if n > 1 and np.any(np.diff(t) <= 0):
+                raise ValueError("frame_ids: expected strictly increasing frame numbers")
 
     convention = dict(source="poses", radius=float(radius), min_gap=float(min_gap), gap_unit=gap_unit,
-                      causal=bool(causal), dims=int(x.shape[1]),
+                      causal=bool(causal), dims=int(x.shape[1]), frame_ids=frame_ids is not None,
                       axes=None if axes is None else list(int(a) for a in axes),
                       reverse_angle_deg=None if reverse_angle is None else float(reverse_angle))
 
