@@ -55,6 +55,13 @@ __all__ = [
     "SuppressorOutput",
     "DynamicSuppressor",
     "check_rigid",
+    "CrossPathSample",
+    "sample_cross_path",
+    "moving_features",
+    "FrameResult",
+    "run_sequence",
+    "replay",
+    "auc_table",
 ]
 
 #: The four cue combinations of the paper's Table 3 ablation.
@@ -888,3 +895,220 @@ class DynamicSuppressor:
             q = beta_fusion(px, po, rx, ro, cfg.alpha0, cfg.beta0, cfg.c)
         self.frame += 1
         return SuppressorOutput(q=q, w=1.0 - q, s1=s1, s2=s2, px=px, po=po, rx=rx, ro=ro, cells=cells)
+
+
+# --------------------------------------------------------------------------
+# building one frame's inputs from a scan and an image
+# --------------------------------------------------------------------------
+
+@dataclass
+class CrossPathSample:
+    """One frame's inputs to :meth:`DynamicSuppressor.step`, built by :func:`sample_cross_path`.
+
+    Attributes
+    ----------
+    bev : dynlcd.bev.BevImage
+        The scan's BEV image.
+    bev_xy : ndarray, shape (N, 2), float32
+        BEV keypoints ``(col, row)`` detected on the BEV image.
+    f_bev : ndarray, shape (N, D), float32
+        Their BEV descriptors.
+    f_img : ndarray, shape (N, D), float32
+        Image descriptors at their projections (zero rows where invalid).
+    valid : ndarray, shape (N,), bool
+        The keypoint's cell projects in front of the camera, inside the image.
+    uv : ndarray, shape (N, 2), float64
+        Image pixels of the projections (NaN where behind the camera).
+    scores : ndarray, shape (N,), float32
+        Detector scores on the BEV image.
+    """
+
+    bev: Any
+    bev_xy: np.ndarray
+    f_bev: np.ndarray
+    f_img: np.ndarray
+    valid: np.ndarray
+    uv: np.ndarray
+    scores: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.bev_xy)
+
+
+def sample_cross_path(scan, image, P, Tr, extractor, bev_config=None, *, image_extractor=None,
+                      min_depth: float = 0.5) -> CrossPathSample:
+    """Detect BEV features of a scan and describe them in both paths.
+
+    The scan is rasterised (:func:`dynlcd.bev.point_cloud_to_bev`), the
+    extractor detects keypoints on the BEV image and describes them there;
+    each keypoint's cell is lifted to 3-D, projected into the camera, and the
+    (image) extractor describes the image at the projection.
+
+    Parameters
+    ----------
+    scan : ndarray, shape (N, 3) or (N, 4)
+    image : ndarray, shape (H, W) or (H, W, 3)
+    P, Tr : ndarray
+        Projection (3, 4) of this camera and LiDAR → camera-0 transform.
+    extractor : dynlcd.features.base.Extractor
+        Used on the BEV image (and on the camera image unless ``image_extractor``).
+    bev_config : dynlcd.bev.BevConfig, optional
+
+    Returns
+    -------
+    CrossPathSample
+    """
+    from dynlcd.bev import align_to_camera, point_cloud_to_bev
+
+    bev = point_cloud_to_bev(scan, bev_config)
+    feats = extractor.extract(bev.image)
+    al = align_to_camera(bev, P, Tr, np.asarray(image).shape, bev_xy=feats.keypoints, min_depth=min_depth)
+    img_ex = extractor if image_extractor is None else image_extractor
+    f_img = np.zeros((len(feats), img_ex.dim), dtype=np.float32)
+    if al.valid.any():
+        f_img[al.valid] = img_ex.describe_at(image, al.uv[al.valid])
+    return CrossPathSample(bev=bev, bev_xy=feats.keypoints.astype(np.float32), f_bev=feats.descriptors,
+                           f_img=f_img, valid=al.valid, uv=al.uv, scores=feats.scores)
+
+
+def moving_features(bev, labels, bev_xy, radius: int = 1) -> np.ndarray:
+    """Ground truth per feature: a moving point lies in its BEV cell or within ``radius`` cells.
+
+    Parameters
+    ----------
+    bev : dynlcd.bev.BevImage
+        The BEV image of the scan the labels belong to.
+    labels : ndarray, shape (N_points,), uint32
+        SemanticKITTI labels (low 16 bits: class; 252-259 are moving).
+    bev_xy : ndarray, shape (N, 2)
+        Feature positions in BEV pixels.
+    radius : int
+        Chebyshev radius in cells (1: the 3 x 3 neighbourhood).
+
+    Returns
+    -------
+    ndarray, shape (N,), bool
+    """
+    from scipy import ndimage
+
+    labels = np.asarray(labels)
+    cls = labels & 0xFFFF
+    cells = bev.labels_per_cell((cls >= 252) & (cls <= 259))
+    if radius > 0:
+        cells = ndimage.binary_dilation(cells, np.ones((2 * radius + 1,) * 2, bool))
+    h, w = cells.shape
+    pix = np.round(np.asarray(bev_xy, dtype=float)).astype(np.int64)
+    col, row = np.clip(pix[:, 0], 0, w - 1), np.clip(pix[:, 1], 0, h - 1)
+    return cells[row, col]
+
+
+@dataclass
+class FrameResult:
+    """One frame of :func:`run_sequence`: the inputs, the suppressor's output and the truth."""
+
+    index: int
+    sample: CrossPathSample
+    out: SuppressorOutput
+    moving: np.ndarray | None
+
+
+def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default", *, bev_config=None,
+                 cam: int = 0, frames=None, projection: CrossModalProjection | None = None,
+                 image_extractor=None, label_radius: int = 1, keep_bev: bool = True) -> list[FrameResult]:
+    """Run :class:`DynamicSuppressor` over a KITTI-layout sequence.
+
+    Parameters
+    ----------
+    dataset : dynlcd.datasets.KittiOdometry
+        Anything with ``len``, ``ds[i]`` frame records (``.scan``,
+        ``.image_0``/``.image_2``, optional ``.labels``), ``.calib``
+        (``P0``/``P2``, ``Tr``) and ``.poses_lidar`` ``(N, 4, 4)``.
+    extractor : dynlcd.features.base.Extractor
+    config : SuppressorConfig or preset name
+    cam : {0, 2}
+        Which camera the image path uses.
+    frames : iterable of int, optional
+        Frame indices in order (default all).
+    projection : CrossModalProjection, optional
+        Applied to BEV descriptors before Eq. 2.
+    label_radius : int
+        See :func:`moving_features`.
+    keep_bev : bool
+        Keep each frame's BEV image in the result (set False to save memory).
+
+    Returns
+    -------
+    list of FrameResult
+        Frames without features are skipped (with a log message).
+    """
+    from dynlcd.bev import BevConfig
+
+    bev_config = BevConfig() if bev_config is None else bev_config
+    sup = DynamicSuppressor(config, bev=bev_config, projection=projection)
+    P = dataset.calib[f"P{cam}"]
+    Tr = dataset.calib["Tr"]
+    poses = dataset.poses_lidar
+    if poses is None:
+        raise ValueError("dataset: has no poses; the world-fixed persistence grid needs them")
+    results = []
+    for i in range(len(dataset)) if frames is None else frames:
+        fr = dataset[i]
+        image = getattr(fr, f"image_{cam}")
+        if fr.scan is None or image is None:
+            raise ValueError(f"dataset[{i}]: needs a scan and image_{cam}")
+        smp = sample_cross_path(fr.scan, image, P, Tr, extractor, bev_config, image_extractor=image_extractor)
+        if len(smp) == 0:
+            log.info("frame %d: no BEV features, skipped", i)
+            continue
+        out = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[i])
+        moving = None if fr.labels is None else moving_features(smp.bev, fr.labels, smp.bev_xy, label_radius)
+        if not keep_bev:
+            smp.bev = None
+        results.append(FrameResult(index=int(i), sample=smp, out=out, moving=moving))
+    return results
+
+
+def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "default", *, bev_config=None,
+           projection: CrossModalProjection | None = None) -> list[FrameResult]:
+    """Re-run only the suppressor on the samples of a previous :func:`run_sequence`.
+
+    Feature extraction dominates the cost of a run; a parameter sweep (lambda,
+    gamma, pseudo-count scale, variants) reuses the samples.
+
+    Parameters
+    ----------
+    results : list of FrameResult
+    poses : ndarray, shape (N, 4, 4)
+        LiDAR-frame poses of the dataset (indexed by ``FrameResult.index``).
+    """
+    from dynlcd.bev import BevConfig
+
+    sup = DynamicSuppressor(config, bev=BevConfig() if bev_config is None else bev_config, projection=projection)
+    out = []
+    for r in results:
+        smp = r.sample
+        o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index])
+        out.append(FrameResult(index=r.index, sample=smp, out=o, moving=r.moving))
+    return out
+
+
+def auc_table(results: list[FrameResult], names=("s1", "s2", "q"), skip: int = 0) -> dict[str, float]:
+    """ROC AUC of per-feature scores for moving vs static features, pooled over frames.
+
+    ``s1`` is scored on features with a valid image sample only; NaN when a
+    score has only one class. ``skip`` drops the first frames (warm-up).
+    Also returns the counts under ``"n_moving"``, ``"n_static"``.
+    """
+    from sklearn.metrics import roc_auc_score
+
+    res = [r for r in results[skip:] if r.moving is not None]
+    if not res:
+        raise ValueError("results: no frame has labels")
+    mov = np.concatenate([r.moving for r in res])
+    out = {"n_moving": int(mov.sum()), "n_static": int((~mov).sum())}
+    for name in names:
+        s = np.concatenate([getattr(r.out, name) for r in res])
+        ok = np.isfinite(s)
+        y = mov[ok]
+        out[name] = float(roc_auc_score(y, s[ok])) if 0 < y.sum() < len(y) else float("nan")
+    return out
