@@ -113,7 +113,9 @@ def read_scan(path, *, check_nan: bool = True) -> np.ndarray:
         raise DatasetFormatError(
             f"{path}: corrupted scan, {raw.size * 4} bytes is not a multiple of 16 (4 float32 per point)")
     pts = raw.reshape(-1, 4)
-    if check_nan and not np.isfinite(pts).all():
+    # fast screen: the dot product is finite when every value is (NaN/inf propagate);
+    # an overflow to inf on huge values falls through to the exact test
+    if check_nan and not np.isfinite(np.dot(raw, raw)) and not np.isfinite(raw).all():
         bad = int((~np.isfinite(pts)).any(axis=1).sum())
         raise DatasetFormatError(f"{path}: {bad} of {len(pts)} points contain NaN or inf")
     return pts
