@@ -106,6 +106,111 @@ def _book_params(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- run / eval (seed 001 pipeline)
+
+
+def _open_dataset(name: str, root: str, sequence: str):
+    if name == "kitti":
+        from dynlcd.datasets.kitti import KittiOdometry
+
+        return KittiOdometry(root, sequence, strict=False)
+    if name == "kitti360":
+        from dynlcd.datasets.kitti360 import Kitti360
+
+        return Kitti360(root, sequence)
+    raise CliError(f"--dataset: expected 'kitti' or 'kitti360', got {name!r}")
+
+
+def _frame_range(text: str | None, n: int) -> tuple[int, int]:
+    if not text:
+        return 0, n
+    try:
+        a, b = (text.split(":") + [""])[:2]
+        start, stop = int(a or 0), int(b) if b else n
+    except ValueError as exc:
+        raise CliError(f"--frames: expected START:STOP, got {text!r}") from exc
+    if not 0 <= start < stop <= n:
+        raise CliError(f"--frames: expected 0 <= START < STOP <= {n}, got {text!r}")
+    return start, stop
+
+
+class _Subset:
+    """Frames start..stop of a dataset, re-indexed from 0."""
+
+    def __init__(self, ds, start, stop):
+        self.ds, self.start, self.stop = ds, start, stop
+        self.calib = getattr(ds, "calib", None)
+
+    def __len__(self):
+        return self.stop - self.start
+
+    def __getitem__(self, i):
+        return self.ds[self.start + int(i)]
+
+
+def _run(args) -> int:
+    from dynlcd.groundtruth import loop_pairs
+    from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
+
+    config = PipelineConfig.preset(args.config)
+    ds = _open_dataset(args.dataset, args.root, args.sequence)
+    if ds.poses is None:
+        raise CliError(f"{args.dataset} sequence {args.sequence}: no ground-truth poses (needed for suppression and metrics)")
+    start, stop = _frame_range(args.frames, len(ds))
+    have = set(ds.available("velodyne").tolist()) if hasattr(ds, "available") else None
+    if have is not None:
+        missing = [i for i in range(start, stop) if i not in have]
+        if missing:
+            raise CliError(f"{len(missing)} frame(s) in {start}:{stop} have no LiDAR scan (first: {missing[0]:06d}); "
+                           "choose a range with --frames")
+    sub = _Subset(ds, start, stop)
+    netvlad = None
+    if args.vocabulary:
+        from dynlcd.netvlad import load_layer
+
+        netvlad = load_layer(args.vocabulary)
+    pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
+    poses_lidar = ds.poses_lidar[start:stop]
+    result = pipe.run(sub, poses_lidar=poses_lidar)
+    positions = ds.poses[start:stop, :3, 3]
+    truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal)
+    metrics = result.metrics(truth, k=min(100, config.k))
+    meta = dict(dataset=args.dataset, root=str(args.root), sequence=str(args.sequence), frames=[start, stop],
+                vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
+                convention=truth.convention, top_k=int(min(100, config.k)))
+    out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta)
+    print(f"run written to {out}: {len(result.closures)} verified closures, "
+          f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}", flush=True)
+    return 0
+
+
+def _eval(args) -> int:
+    import json
+
+    import numpy as np
+
+    from dynlcd import metrics as M
+    from dynlcd.groundtruth import loop_pairs
+    from dynlcd.pipeline import read_run
+
+    record, arrays = read_run(args.run_dir, config=args.config)
+    conv = record["meta"]["convention"]
+    radius = conv["radius"] if args.radius is None else args.radius
+    min_gap = conv["min_gap"] if args.min_gap is None else args.min_gap
+    truth = loop_pairs(arrays["positions"], radius=radius, min_gap=min_gap, causal=conv["causal"])
+    q = arrays["queries"]
+    s, c, h = M.per_query(arrays["best"], arrays["score"], truth, queries=q)
+    out = M.summary(s, c, h)
+    k = int(record["meta"].get("top_k", 100))
+    out["recall_at_top_k"] = M.recall_at_top_k(arrays["indices"], truth, k, queries=q)
+    out["top_k"] = k
+    out["convention"] = truth.convention
+    out["config"] = record["config"]["name"]
+    print(json.dumps({key: (None if isinstance(v, float) and not np.isfinite(v) else v) for key, v in out.items()},
+                     indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dynlcd",
@@ -157,6 +262,34 @@ def build_parser() -> argparse.ArgumentParser:
     p_params = book_sub.add_parser("params", help="list every notebook's parameters and defaults")
     p_params.add_argument("--root", default=None, help="project root (default: search upwards)")
     p_params.set_defaults(func=_book_params)
+    p_lcd_run = sub.add_parser(
+        "run", help="run the seed 001 loop-closure pipeline on a sequence",
+        description="BEV + local features + dynamic suppression + NetVLAD retrieval + RANSAC/temporal "
+        "verification on one sequence; writes per-query candidates, scores, verified closures "
+        "(CSV/NPZ, g2o, TUM-style) and metrics.json to --out.",
+        epilog="example:\n  dynlcd run --dataset kitti --root DIR --sequence 00 --config fused --out runs/00",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_lcd_run.add_argument("--dataset", default="kitti", help="kitti (odometry layout, also the synthetic world) or kitti360")
+    p_lcd_run.add_argument("--root", required=True, help="dataset root folder")
+    p_lcd_run.add_argument("--sequence", required=True, help="sequence number (KITTI-360: drive)")
+    p_lcd_run.add_argument("--config", default="fused", help="pipeline preset (dynlcd.pipeline.PIPELINE_PRESETS)")
+    p_lcd_run.add_argument("--out", required=True, help="run folder to write")
+    p_lcd_run.add_argument("--frames", default=None, help="START:STOP frame range (default all)")
+    p_lcd_run.add_argument("--weights", default=None, help="ALIKE weights file or folder (default $DYNLCD_ALIKE_WEIGHTS)")
+    p_lcd_run.add_argument("--vocabulary", default=None, help="NetVLAD layer saved by dynlcd.netvlad.save_layer")
+    p_lcd_run.add_argument("--radius", type=float, default=4.0, help="loop radius in metres (default 4)")
+    p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
+    p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p_lcd_run.set_defaults(func=_run)
+    p_lcd_eval = sub.add_parser(
+        "eval", help="recompute the metrics of a run folder",
+        description="Check a run folder written by 'dynlcd run' (complete, unchanged, from the expected "
+        "config) and print its metrics as JSON; refuses it with the reason otherwise.")
+    p_lcd_eval.add_argument("run_dir", help="folder written by dynlcd run")
+    p_lcd_eval.add_argument("--config", default=None, help="refuse the folder unless it ran this preset")
+    p_lcd_eval.add_argument("--radius", type=float, default=None, help="loop radius (default: the run's)")
+    p_lcd_eval.add_argument("--min-gap", type=int, default=None, help="minimum frame gap (default: the run's)")
+    p_lcd_eval.set_defaults(func=_eval)
     return parser
 
 

@@ -1,0 +1,804 @@
+"""The seed 001 loop-closure pipeline, end to end, on one sequence.
+
+Stages (each a method, so experiments can share the expensive ones):
+
+1. :meth:`LoopPipeline.extract` — per frame: LiDAR scan → BEV image
+   (:mod:`dynlcd.bev`), local features on the BEV image, the same features'
+   descriptors in the camera image at their projections (when the frame has
+   an image and calibration). Shared by every suppression variant.
+2. :meth:`LoopPipeline.suppress` — soft weights ``w = 1 - q`` per feature from
+   :class:`dynlcd.dynamics.DynamicSuppressor` (variant ``none`` gives w = 1).
+3. :meth:`LoopPipeline.describe` — NetVLAD global descriptors of the weighted
+   local descriptors (:mod:`dynlcd.netvlad`).
+4. :meth:`LoopPipeline.retrieve` — cosine top-k, causal, with the temporal
+   exclusion window (:mod:`dynlcd.retrieval`).
+5. :meth:`LoopPipeline.verify` — 2-D rigid RANSAC on matched BEV keypoints
+   (metric sensor coordinates, so the translation is in metres), temporal
+   consistency and the "time-consistency-first, geometry-dominated" ranking
+   (:mod:`dynlcd.verify`).
+
+:meth:`LoopPipeline.run` chains them; :func:`write_run` / :func:`read_run`
+store a run folder (what ``dynlcd run`` writes and ``dynlcd eval`` reads).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from dynlcd.retrieval import Candidates
+from dynlcd.verify import RansacConfig, TemporalConfig
+
+__all__ = [
+    "PipelineConfig",
+    "PIPELINE_PRESETS",
+    "FrameFeatures",
+    "PairCheck",
+    "RunResult",
+    "LoopPipeline",
+    "verify_pair",
+    "write_run",
+    "read_run",
+    "RunFolderError",
+    "RUN_FILES",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every setting of a run (stored in the run folder).
+
+    Attributes
+    ----------
+    name : str
+        Preset name (what ``--config`` selects).
+    extractor : str
+        :func:`dynlcd.features.get_extractor` name (``"alike-t"``, ``"builtin"``).
+    top_k : int
+        Keypoints per BEV image.
+    bev : str
+        :data:`dynlcd.bev.BEV_PRESETS` name.
+    min_range : float
+        Features closer than this to the sensor (m) are dropped: the ego
+        vehicle's blind spot looks the same in every scan and would
+        "verify" any pair with a zero translation.
+    camera : int
+        Camera for the image branch (2: colour, 0: grey); falls back to the other.
+    suppressor : str
+        :data:`dynlcd.dynamics.SUPPRESSOR_PRESETS` name.
+    variant : str
+        ``"none"``, ``"cross-path"``, ``"persistence"`` or ``"fused"``.
+    n_clusters : int
+        NetVLAD K.
+    weighting : str
+        ``"scale"`` (the paper's f~ = w f) or ``"contribution"``.
+    vocab_frames : int
+        Frames sampled to fit the NetVLAD centres when no vocabulary is given.
+    k : int
+        Retrieval candidates per query (also the list ``recall_at_top_k`` uses).
+    exclusion : int
+        Temporal exclusion window (frames).
+    causal : bool
+        Search only earlier frames.
+    verify_top : int
+        Candidates per query that get geometric verification.
+    rotations : int
+        Query BEV rotations tried when matching (360/rotations degree steps);
+        BEV descriptors are not rotation invariant, and reverse loops need this.
+    ransac : RansacConfig
+        Thresholds in metres (BEV features are matched in sensor coordinates).
+    temporal : TemporalConfig
+    temporal_window : int
+        Pool verified offsets of this many previous queries for the mode
+        (0 = each query alone, the paper's literal reading).
+    score : str
+        Within-tier query score: ``"geometry"`` (the paper's: smaller
+        translation = better, ``1 / (1 + ||t|| / geometry_scale)``),
+        ``"inliers"`` or ``"similarity"``.
+    geometry_scale : float
+        Metres in the geometry score.
+    seed : int
+        RANSAC and vocabulary sampling.
+    """
+
+    name: str = "fused"
+    extractor: str = "alike-t"
+    top_k: int = 500
+    bev: str = "default"
+    min_range: float = 4.0
+    camera: int = 2
+    suppressor: str = "default"
+    variant: str = "fused"
+    n_clusters: int = 16
+    weighting: str = "scale"
+    vocab_frames: int = 100
+    k: int = 100
+    exclusion: int = 50
+    causal: bool = True
+    verify_top: int = 5
+    rotations: int = 8
+    ransac: RansacConfig = field(default_factory=lambda: RansacConfig(threshold=0.8, min_inliers=25))
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+    temporal_window: int = 0
+    score: str = "geometry"
+    geometry_scale: float = 4.0
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.variant not in ("none", "cross-path", "persistence", "fused"):
+            raise ValueError(f"variant: expected none, cross-path, persistence or fused, got {self.variant!r}")
+        if self.score not in ("geometry", "inliers", "similarity"):
+            raise ValueError(f"score: expected geometry, inliers or similarity, got {self.score!r}")
+        if self.rotations < 1 or self.verify_top < 0 or self.k < 1:
+            raise ValueError("rotations >= 1, verify_top >= 0 and k >= 1 are required")
+        if self.verify_top > self.k:
+            raise ValueError(f"verify_top ({self.verify_top}) cannot exceed k ({self.k})")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PipelineConfig":
+        d = dict(d)
+        d["ransac"] = RansacConfig(**d["ransac"])
+        d["temporal"] = TemporalConfig(**d["temporal"])
+        return cls(**d)
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "PipelineConfig":
+        """A named preset of :data:`PIPELINE_PRESETS`, with field overrides."""
+        if name not in PIPELINE_PRESETS:
+            raise KeyError(f"config: expected one of {sorted(PIPELINE_PRESETS)}, got {name!r}")
+        return replace(PIPELINE_PRESETS[name], **overrides)
+
+
+def _presets() -> dict[str, PipelineConfig]:
+    base = PipelineConfig()
+    out = {
+        # the four rows of Table 3 (same everything but the cues)
+        "baseline": replace(base, name="baseline", variant="none"),
+        "cross-path": replace(base, name="cross-path", variant="cross-path"),
+        "persistence": replace(base, name="persistence", variant="persistence"),
+        "fused": base,
+        # the other reading of the soft weights
+        "fused-contribution": replace(base, name="fused-contribution", weighting="contribution"),
+        # no weights needed (the built-in extractor), fewer rotations: quick runs
+        "fast": replace(base, name="fast", extractor="builtin", rotations=4, top_k=300),
+    }
+    return out
+
+
+#: Named configurations for ``dynlcd run --config NAME``.
+PIPELINE_PRESETS: dict[str, PipelineConfig] = _presets()
+
+
+# --------------------------------------------------------------------------- features
+
+
+@dataclass
+class FrameFeatures:
+    """Local features of one frame.
+
+    Attributes
+    ----------
+    xy : ndarray, shape (N, 2), float64
+        Feature positions in the LiDAR frame (m).
+    pix : ndarray, shape (N, 2), float32
+        The same in BEV pixels ``(col, row)``.
+    desc : ndarray, shape (N, D), float32
+        BEV-branch descriptors.
+    img_desc : ndarray, shape (N, D), float32
+        Image-branch descriptors at the projections (zeros where invalid).
+    valid : ndarray, shape (N,), bool
+        The projection lands in the image.
+    """
+
+    xy: np.ndarray
+    pix: np.ndarray
+    desc: np.ndarray
+    img_desc: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+@dataclass
+class PairCheck:
+    """Geometric verification of one (query, candidate) pair.
+
+    ``R``, ``t`` take query LiDAR-frame points to the candidate's frame
+    (metres); ``angle`` in radians.
+    """
+
+    verified: bool
+    n_inliers: int
+    n_matches: int
+    R: np.ndarray
+    t: np.ndarray
+    angle: float
+    rotation_tried: float
+
+    @property
+    def translation_norm(self) -> float:
+        return float(np.linalg.norm(self.t))
+
+
+def _rotate_image(img: np.ndarray, degrees: float):
+    """Rotate an image about its centre; return it and the pixel map back to the original."""
+    import cv2
+
+    h, w = img.shape[:2]
+    M = cv2.getRotationMatrix2D(((w - 1) / 2.0, (h - 1) / 2.0), degrees, 1.0)
+    out = cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
+    return out, cv2.invertAffineTransform(M)
+
+
+def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: RansacConfig, *,
+                angles: np.ndarray, seed: int = 0) -> PairCheck:
+    """Match a query (at several BEV rotations) with a candidate; keep the best RANSAC model.
+
+    Parameters
+    ----------
+    query_feats : list of FrameFeatures
+        The query's features extracted from its BEV image rotated by each of
+        ``angles`` (positions already mapped back to the unrotated frame).
+    cand : FrameFeatures
+        The candidate's features (unrotated).
+    ransac : RansacConfig
+    angles : ndarray (R,)
+        Degrees, for the record.
+    seed : int
+
+    Returns
+    -------
+    PairCheck
+        The rotation with the most inliers.
+    """
+    from dynlcd.features.matching import mutual_nn
+    from dynlcd.verify import ransac_rigid_2d
+
+    best = None
+    for qf, ang in zip(query_feats, angles):
+        if len(qf) < 2 or len(cand) < 2:
+            continue
+        m = mutual_nn(qf.desc, cand.desc)
+        if len(m) < 2:
+            continue
+        res = ransac_rigid_2d(qf.xy[m[:, 0]], cand.xy[m[:, 1]], ransac, seed=seed)
+        key = (res.n_inliers, -res.rmse if np.isfinite(res.rmse) else -np.inf)
+        if best is None or key > best[0]:
+            best = (key, res, len(m), ang)
+    if best is None:
+        return PairCheck(False, 0, 0, np.eye(2), np.zeros(2), 0.0, 0.0)
+    _, res, nm, ang = best
+    return PairCheck(res.verified, res.n_inliers, nm, res.R, res.t, res.angle, float(ang))
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced.
+
+    Attributes
+    ----------
+    candidates : Candidates
+        Retrieval output (similarity order), ``(Q, k)``.
+    ranked : ndarray, shape (Q, verify_top), int64
+        Verified candidates re-ranked (time first, geometry second).
+    tiers : ndarray, shape (Q, verify_top), int8
+        2 consistent, 1 verified only, 0 unverified, -1 padding.
+    translation : ndarray, shape (Q, verify_top), float64
+        ``||t||`` (m) per ranked candidate (NaN if unverified).
+    inliers : ndarray, shape (Q, verify_top), int64
+    best : ndarray, shape (Q,), int64
+        Final loop candidate per query (``-1``: none).
+    score : ndarray, shape (Q,), float64
+        Its score: tier + a within-tier value in (0, 1) (larger = more confident).
+    closures : list of dict
+        Best candidates in tier 2: query, match, dx, dy, dyaw, inliers.
+    stage_seconds : dict
+    """
+
+    candidates: Candidates
+    ranked: np.ndarray
+    tiers: np.ndarray
+    translation: np.ndarray
+    inliers: np.ndarray
+    best: np.ndarray
+    score: np.ndarray
+    closures: list[dict]
+    stage_seconds: dict = field(default_factory=dict)
+    descriptors: np.ndarray | None = None
+
+    def metrics(self, truth, *, k: int = 100) -> dict:
+        """AP, F1max, recall at 100 % precision and recall within the top k retrieved.
+
+        Parameters
+        ----------
+        truth : dynlcd.groundtruth.LoopTruth
+        k : int
+        """
+        from dynlcd import metrics as M
+
+        s, c, h = M.per_query(self.best, self.score, truth, queries=self.candidates.queries)
+        out = M.summary(s, c, h)
+        out["recall_at_top_k"] = M.recall_at_top_k(self.candidates.indices, truth, k, queries=self.candidates.queries)
+        out["top_k"] = int(k)
+        out["convention"] = dict(getattr(truth, "convention", {}) or {})
+        return out
+
+
+def _query_score(tier: int, translation: float, inliers: int, similarity: float, cfg: PipelineConfig) -> float:
+    if tier <= 0:
+        return float(tier) + 0.5 * (1.0 + float(similarity)) * 0.999
+    if cfg.score == "geometry":
+        inner = 1.0 / (1.0 + translation / cfg.geometry_scale)
+    elif cfg.score == "inliers":
+        inner = inliers / (inliers + cfg.ransac.min_inliers)
+    else:
+        inner = 0.5 * (1.0 + similarity) * 0.999
+    return float(tier) + float(inner)
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+
+class LoopPipeline:
+    """Seed 001's loop-closure detector on one sequence.
+
+    Parameters
+    ----------
+    config : PipelineConfig or str
+        Settings or a preset name.
+    extractor : Extractor, optional
+        Built from ``config.extractor`` (and ``weights``) when not given.
+    weights : path, optional
+        ALIKE weights (file or folder); default ``$DYNLCD_ALIKE_WEIGHTS``.
+    netvlad : dynlcd.netvlad.NetVLADLayer, optional
+        A fitted/trained layer; otherwise centres are fitted on
+        ``vocab_frames`` frames of the sequence itself (unsupervised).
+    progress : bool
+        Show tqdm progress bars.
+    """
+
+    def __init__(self, config: PipelineConfig | str = "fused", *, extractor=None, weights=None,
+                 netvlad=None, progress: bool = False):
+        from dynlcd.bev import BevConfig
+
+        self.config = PipelineConfig.preset(config) if isinstance(config, str) else config
+        if extractor is None:
+            from dynlcd.features import get_extractor
+
+            if self.config.extractor.startswith("alike"):
+                kw = {"top_k": self.config.top_k, "weights": weights}
+            else:
+                kw = {"max_keypoints": self.config.top_k}
+            extractor = get_extractor(self.config.extractor, **kw)
+        self.extractor = extractor
+        self.bev_config = BevConfig.preset(self.config.bev)
+        self.netvlad = netvlad
+        self.progress = progress
+        self._rotated: dict[int, list[FrameFeatures]] = {}
+
+    # -- helpers ----------------------------------------------------------
+    def _bar(self, it, total, desc):
+        if not self.progress:
+            return it
+        from tqdm.auto import tqdm
+
+        return tqdm(it, total=total, desc=desc, unit="frame", leave=False)
+
+    @property
+    def angles(self) -> np.ndarray:
+        return np.arange(self.config.rotations) * (360.0 / self.config.rotations)
+
+    def _bev_features(self, bev_image: np.ndarray, degrees: float = 0.0):
+        img = bev_image
+        back = None
+        if degrees:
+            img, back = _rotate_image(bev_image, degrees)
+        f = self.extractor.extract(img)
+        pix = f.keypoints.astype(np.float64)
+        if back is not None:
+            pix = pix @ back[:, :2].T + back[:, 2]
+        xy = self.bev_config.pixel_to_metric(pix) if len(pix) else np.zeros((0, 2))
+        keep = np.linalg.norm(xy, axis=1) > self.config.min_range
+        return xy[keep], pix[keep].astype(np.float32), f.descriptors[keep]
+
+    def frame_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray]:
+        """Features of one dataset frame (and its BEV image ``(H, W, 3)`` float32).
+
+        Parameters
+        ----------
+        frame : dynlcd.datasets.base.Frame
+            Needs ``.scan``; ``.image_2`` / ``.image_0`` are used when present.
+        calib : dict, optional
+            ``P0``/``P2`` and ``Tr`` for the image branch.
+        """
+        from dynlcd.bev import align_to_camera, point_cloud_to_bev
+
+        if frame.scan is None:
+            raise ValueError(f"frame {getattr(frame, 'index', '?')}: has no LiDAR scan")
+        bev = point_cloud_to_bev(frame.scan, self.bev_config)
+        xy, pix, desc = self._bev_features(bev.image)
+        n = len(xy)
+        img_desc = np.zeros_like(desc)
+        valid = np.zeros(n, bool)
+        cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
+        for cam in cams:
+            image = getattr(frame, f"image_{cam}", None)
+            if image is None or calib is None or f"P{cam}" not in calib or n == 0:
+                continue
+            al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], image.shape[:2], bev_xy=pix)
+            valid = np.asarray(al.valid, bool)
+            if valid.any():
+                img_desc[valid] = self.extractor.describe_at(image, al.uv[valid].astype(np.float32))
+            break
+        return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
+
+    # -- stage 1 ----------------------------------------------------------
+    def extract(self, dataset, frames: np.ndarray | None = None) -> list[FrameFeatures]:
+        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``); also caches rotated query features."""
+        idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
+        calib = getattr(dataset, "calib", None)
+        feats = []
+        self._rotated = {}
+        for n, i in enumerate(self._bar(idx, len(idx), "features")):
+            ff, bev_img = self.frame_features(dataset[int(i)], calib)
+            feats.append(ff)
+            # rotated copies of frames that will be queries with candidates
+            if self.config.rotations > 1 and n > self.config.exclusion:
+                self._rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in self.angles[1:]]
+        return feats
+
+    def _rotated_features(self, bev_img, degrees) -> FrameFeatures:
+        xy, pix, desc = self._bev_features(bev_img, degrees)
+        z = np.zeros_like(desc)
+        return FrameFeatures(xy, pix, desc, z, np.zeros(len(xy), bool))
+
+    # -- stage 2 ----------------------------------------------------------
+    def suppress(self, feats: list[FrameFeatures], poses_lidar: np.ndarray, variant: str | None = None) -> list[np.ndarray]:
+        """Soft weights per frame (``(N_i,)`` float64), in frame order.
+
+        Parameters
+        ----------
+        feats : list of FrameFeatures
+        poses_lidar : ndarray, shape (F, 4, 4)
+            LiDAR → world poses (ground truth or odometry).
+        variant : str, optional
+            Override ``config.variant``.
+        """
+        from dynlcd.dynamics import DynamicSuppressor, SuppressorConfig
+
+        variant = self.config.variant if variant is None else variant
+        poses = np.asarray(poses_lidar, float)
+        if poses.shape != (len(feats), 4, 4):
+            raise ValueError(f"poses_lidar: expected shape ({len(feats)}, 4, 4), got {poses.shape}")
+        if variant == "none":
+            return [np.ones(len(f)) for f in feats]
+        sup = DynamicSuppressor(SuppressorConfig.preset(self.config.suppressor, variant=variant), bev=self.bev_config)
+        out = []
+        for f, T in zip(feats, poses):
+            if len(f) == 0:
+                out.append(np.ones(0))
+                continue
+            res = sup.step(f.pix, f.desc, f.img_desc, f.valid, T)
+            out.append(np.asarray(res.w, float))
+        return out
+
+    # -- stage 3 ----------------------------------------------------------
+    def fit_vocabulary(self, feats: list[FrameFeatures]):
+        """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames."""
+        from dynlcd.netvlad import NetVLADLayer
+
+        if not feats:
+            raise ValueError("feats: no frames to fit the vocabulary on")
+        dim = next((f.desc.shape[1] for f in feats if len(f)), None)
+        if dim is None:
+            raise ValueError("feats: every frame is empty; cannot fit the vocabulary")
+        pick = np.unique(np.linspace(0, len(feats) - 1, min(self.config.vocab_frames, len(feats))).astype(int))
+        pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
+        self.netvlad = NetVLADLayer(dim=dim, n_clusters=self.config.n_clusters,
+                                    weighting=self.config.weighting).init_from_descriptors(pool, seed=self.config.seed)
+        return self.netvlad
+
+    def describe(self, feats: list[FrameFeatures], weights: list[np.ndarray] | None = None) -> np.ndarray:
+        """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames)."""
+        from dynlcd.netvlad import NetVLADConfig
+
+        if self.netvlad is None:
+            self.fit_vocabulary(feats)
+        layer = self.netvlad
+        if layer.config.weighting != self.config.weighting:
+            layer.config = NetVLADConfig(**{**asdict(layer.config), "weighting": self.config.weighting})
+        out = np.zeros((len(feats), layer.output_dim), np.float32)
+        for i, f in enumerate(feats):
+            if len(f):
+                out[i] = layer.describe(f.desc, None if weights is None else weights[i])
+        return out
+
+    # -- stage 4 ----------------------------------------------------------
+    def retrieve(self, descriptors: np.ndarray) -> Candidates:
+        """Causal top-k cosine retrieval with the exclusion window."""
+        from dynlcd.retrieval import search
+
+        return search(descriptors, k=self.config.k, exclusion=self.config.exclusion, causal=self.config.causal)
+
+    # -- stage 5 ----------------------------------------------------------
+    def _query_feats(self, feats, q) -> list[FrameFeatures]:
+        if self.config.rotations == 1:
+            return [feats[q]]
+        if q not in self._rotated:
+            raise RuntimeError(f"frame {q}: rotated features missing; run extract() first")
+        return self._rotated[q]
+
+    def verify(self, feats: list[FrameFeatures], cands: Candidates) -> RunResult:
+        """Geometric + temporal verification of the top ``verify_top`` candidates of every query."""
+        from dynlcd.verify import (TIER_CONSISTENT, rank_candidates, temporal_consistency)
+
+        cfg = self.config
+        Q, V = len(cands), cfg.verify_top
+        ranked = np.full((Q, V), -1, np.int64)
+        tiers = np.full((Q, V), -1, np.int8)
+        trans = np.full((Q, V), np.nan)
+        inl = np.zeros((Q, V), np.int64)
+        best = np.full(Q, -1, np.int64)
+        score = np.full(Q, -np.inf)
+        closures = []
+        history: list[tuple[int, np.ndarray]] = []
+        angles = self.angles
+        for r in self._bar(range(Q), Q, "verify"):
+            q = int(cands.queries[r])
+            top = cands.indices[r, :V]
+            ok = top >= 0
+            if not ok.any():
+                continue
+            top = top[ok]
+            sims = cands.scores[r, :V][ok]
+            qf = self._query_feats(feats, q)
+            checks = [verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed) for j in top]
+            ver = np.array([c.verified for c in checks])
+            tn = np.array([c.translation_norm if c.verified else np.nan for c in checks])
+            hist = None
+            if cfg.temporal_window > 0:
+                recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
+                hist = np.concatenate(recent) if recent else np.zeros(0)
+            tc = temporal_consistency(q, top, ver, cfg.temporal, history=hist)
+            if cfg.temporal_window > 0 and ver.any():
+                history.append((q, (top[ver] - q).astype(float)))
+            order = rank_candidates(sims, ver, tc.consistent, tn)
+            t = np.where(tc.consistent & ver, 2, np.where(ver, 1, 0))
+            n = len(order)
+            ranked[r, :n] = top[order]
+            tiers[r, :n] = t[order]
+            trans[r, :n] = tn[order]
+            inl[r, :n] = [checks[o].n_inliers for o in order]
+            b = int(order[0])
+            best[r] = top[b]
+            score[r] = _query_score(int(t[b]), float(tn[b]) if ver[b] else np.inf, checks[b].n_inliers, float(sims[b]), cfg)
+            if t[b] == TIER_CONSISTENT:
+                c = checks[b]
+                closures.append(dict(query=q, match=int(top[b]), dx=float(c.t[0]), dy=float(c.t[1]),
+                                     dyaw=float(c.angle), inliers=int(c.n_inliers), score=float(score[r])))
+        return RunResult(cands, ranked, tiers, trans, inl, best, score, closures)
+
+    # -- all stages -------------------------------------------------------
+    def run(self, dataset, *, poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None,
+            variant: str | None = None) -> RunResult:
+        """Run every stage on a dataset; ``feats`` skips stage 1 (shared between variants)."""
+        t = {}
+        t0 = time.perf_counter()
+        if feats is None:
+            feats = self.extract(dataset)
+        t["extract"] = time.perf_counter() - t0
+        if poses_lidar is None:
+            poses_lidar = dataset.poses_lidar
+        if poses_lidar is None:
+            raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
+        t0 = time.perf_counter()
+        w = self.suppress(feats, poses_lidar, variant)
+        t["suppress"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        g = self.describe(feats, w)
+        t["netvlad"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cands = self.retrieve(g)
+        t["retrieve"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = self.verify(feats, cands)
+        t["verify"] = time.perf_counter() - t0
+        res.stage_seconds = t
+        res.descriptors = g
+        return res
+
+
+# --------------------------------------------------------------------------- run folders
+
+#: Files of a complete run folder (``run.json`` lists them with their hashes).
+RUN_FILES = ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt", "metrics.json")
+
+
+class RunFolderError(ValueError):
+    """A run folder is incomplete, corrupted or from another configuration."""
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    tmp.replace(path)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return 0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))
+
+
+def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, metrics: dict,
+              positions: np.ndarray, meta: dict[str, Any]) -> Path:
+    """Write a run folder: candidates (NPZ + CSV), closures (CSV, g2o, TUM-style), metrics, ``run.json``.
+
+    ``run.json`` is written last and lists every file with its SHA-256, so a
+    folder without it (or with a file that changed) is incomplete.
+
+    Parameters
+    ----------
+    out : path
+    result : RunResult
+    config : PipelineConfig
+    metrics : dict
+    positions : ndarray, shape (F, 2|3)
+        Ground-truth positions (m) used for the truth, kept so ``eval`` needs no dataset.
+    meta : dict
+        Dataset, root, sequence, convention ...
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stale = out / "run.json"
+    if stale.exists():
+        stale.unlink()  # an interrupted rewrite must not look complete
+    c = result.candidates
+
+    def npz(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, queries=c.queries, indices=c.indices, similarity=c.scores, ranked=result.ranked,
+                     tiers=result.tiers, translation=result.translation, inliers=result.inliers,
+                     best=result.best, score=result.score, positions=np.asarray(positions, float))
+
+    _atomic_write(out / "candidates.npz", npz)
+
+    def cand_csv(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["query", "rank", "candidate", "tier", "translation_m", "inliers", "best", "score"])
+            for r, q in enumerate(c.queries):
+                for k in range(result.ranked.shape[1]):
+                    if result.ranked[r, k] < 0:
+                        continue
+                    w.writerow([int(q), k, int(result.ranked[r, k]), int(result.tiers[r, k]),
+                                f"{result.translation[r, k]:.4f}", int(result.inliers[r, k]),
+                                int(result.best[r]), f"{result.score[r]:.6f}"])
+
+    _atomic_write(out / "candidates.csv", cand_csv)
+
+    def clo_csv(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["query", "match", "dx_m", "dy_m", "dyaw_rad", "inliers", "score"])
+            for e in result.closures:
+                w.writerow([e["query"], e["match"], f"{e['dx']:.4f}", f"{e['dy']:.4f}", f"{e['dyaw']:.6f}",
+                            e["inliers"], f"{e['score']:.6f}"])
+
+    _atomic_write(out / "closures.csv", clo_csv)
+
+    def g2o(tmp):
+        # EDGE_SE2 from the match to the query frame; information from the inlier count
+        with open(tmp, "w") as fh:
+            fh.write("# loop edges: EDGE_SE2 match query dx dy dyaw I11 I12 I13 I22 I23 I33 (query LiDAR frame -> match)\n")
+            for e in result.closures:
+                info = float(e["inliers"])
+                fh.write(f"EDGE_SE2 {e['match']} {e['query']} {e['dx']:.6f} {e['dy']:.6f} {e['dyaw']:.6f} "
+                         f"{info:.1f} 0 0 {info:.1f} 0 {info * 10:.1f}\n")
+
+    _atomic_write(out / "closures.g2o", g2o)
+
+    def tum(tmp):
+        with open(tmp, "w") as fh:
+            fh.write("# query match tx ty tz qx qy qz qw  (TUM pose fields; relative pose query -> match)\n")
+            for e in result.closures:
+                qx, qy, qz, qw = _yaw_quat(e["dyaw"])
+                fh.write(f"{e['query']} {e['match']} {e['dx']:.6f} {e['dy']:.6f} 0.0 {qx:.6f} {qy:.6f} {qz:.6f} {qw:.6f}\n")
+
+    _atomic_write(out / "closures_tum.txt", tum)
+    _atomic_write(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(_jsonable(metrics), indent=2)))
+    from dynlcd._version import __version__
+
+    record = dict(status="complete", config=config.to_dict(), meta=_jsonable(meta), version=__version__,
+                  n_queries=int(len(c)), stage_seconds=result.stage_seconds,
+                  files={name: _sha256(out / name) for name in RUN_FILES})
+    _atomic_write(out / "run.json", lambda tmp: tmp.write_text(json.dumps(_jsonable(record), indent=2)))
+    return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, dict]:
+    """Check a run folder and load it.
+
+    Parameters
+    ----------
+    run_dir : path
+    config : str, optional
+        Expected preset name; a run from another config is refused. The
+        stored settings must also equal the current preset of that name.
+
+    Returns
+    -------
+    record : dict
+        ``run.json``.
+    arrays : dict of ndarray
+        ``candidates.npz``.
+
+    Raises
+    ------
+    RunFolderError
+        With the reason: missing ``run.json`` (incomplete run), a missing or
+        changed file, or a config mismatch.
+    """
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RunFolderError(f"{d}: not a folder")
+    rj = d / "run.json"
+    if not rj.is_file():
+        raise RunFolderError(f"{d}: incomplete run (no run.json; the run did not finish)")
+    try:
+        record = json.loads(rj.read_text())
+    except json.JSONDecodeError as exc:
+        raise RunFolderError(f"{rj}: not valid JSON ({exc})") from exc
+    if record.get("status") != "complete":
+        raise RunFolderError(f"{rj}: status is {record.get('status')!r}, not 'complete'")
+    for name in RUN_FILES:
+        p = d / name
+        if not p.is_file():
+            raise RunFolderError(f"{d}: incomplete run ({name} is missing)")
+        want = record.get("files", {}).get(name)
+        if want is None or _sha256(p) != want:
+            raise RunFolderError(f"{p}: changed since the run wrote it (SHA-256 differs from run.json)")
+    name = record.get("config", {}).get("name")
+    if config is not None:
+        if name != config:
+            raise RunFolderError(f"{d}: run used config {name!r}, not {config!r}")
+        if config in PIPELINE_PRESETS and PIPELINE_PRESETS[config].to_dict() != record["config"]:
+            raise RunFolderError(f"{d}: run's {config!r} settings differ from the current preset {config!r}")
+    with np.load(d / "candidates.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    return record, arrays

@@ -1,0 +1,238 @@
+"""The pipeline end to end on a small synthetic pole world, run folders, the CLI, and the real KITTI loop."""
+
+import json
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from dynlcd.pipeline import (
+    PIPELINE_PRESETS,
+    LoopPipeline,
+    PipelineConfig,
+    RunFolderError,
+    read_run,
+    verify_pair,
+    write_run,
+)
+from dynlcd.verify import RansacConfig
+
+
+@dataclass
+class _Frame:
+    index: int
+    scan: np.ndarray
+    image_0: None = None
+    image_2: None = None
+
+
+class PoleWorld:
+    """A tiny dataset: poles of random radius in a 160 m square, a circle driven twice."""
+
+    def __init__(self, n_per_lap=40, laps=2, radius=25.0, seed=0):
+        rng = np.random.default_rng(seed)
+        self.poles = rng.uniform(-80, 80, size=(260, 2))
+        self.heights = rng.uniform(0.5, 1.4, size=260)
+        self.sizes = rng.uniform(0.2, 1.2, size=260)
+        th = np.tile(np.linspace(0, 2 * np.pi, n_per_lap, endpoint=False), laps)
+        lap = np.repeat(np.arange(laps), n_per_lap)
+        r = radius + 0.4 * lap
+        yaw = th + np.pi / 2
+        T = np.tile(np.eye(4), (len(th), 1, 1))
+        T[:, 0, 3], T[:, 1, 3] = r * np.cos(th), r * np.sin(th)
+        T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+        self.poses_lidar = T
+        self.calib = None
+        self.rng = rng
+
+    def __len__(self):
+        return len(self.poses_lidar)
+
+    def __getitem__(self, i):
+        T = self.poses_lidar[i]
+        d = np.linalg.norm(self.poles - T[:2, 3], axis=1)
+        sel = np.flatnonzero((d < 45) & (d > 2))
+        pts = []
+        for p in sel:
+            a = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+            z = np.linspace(-1.6, self.heights[p], 8)
+            ring = self.poles[p] + self.sizes[p] * np.c_[np.cos(a), np.sin(a)]
+            xy = np.repeat(ring, len(z), axis=0)
+            pts.append(np.c_[xy, np.tile(z, len(a))])
+        w = np.concatenate(pts)
+        local = (w[:, :2] - T[:2, 3]) @ T[:2, :2]
+        scan = np.c_[local, w[:, 2], np.full(len(w), 0.5)].astype(np.float32)
+        return _Frame(i, scan)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return PoleWorld()
+
+
+@pytest.fixture(scope="module")
+def small_config():
+    return replace(PIPELINE_PRESETS["fast"], name="fast", exclusion=15, k=10, verify_top=3, rotations=1,
+                   vocab_frames=40, n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+
+
+@pytest.fixture(scope="module")
+def run_result(world, small_config):
+    from dynlcd.groundtruth import loop_pairs
+
+    pl = LoopPipeline(small_config)
+    feats = pl.extract(world)
+    res = pl.run(world, feats=feats, variant="none")
+    truth = loop_pairs(world.poses_lidar[:, :3, 3], radius=4.0, min_gap=15)
+    return pl, feats, res, truth
+
+
+def test_presets_are_valid_and_named():
+    for name, cfg in PIPELINE_PRESETS.items():
+        assert cfg.name == name
+        assert PipelineConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(KeyError, match="config"):
+        PipelineConfig.preset("nope")
+    with pytest.raises(ValueError, match="variant"):
+        PipelineConfig(variant="both")
+
+
+def test_pipeline_finds_the_second_lap(run_result, world):
+    pl, feats, res, truth = run_result
+    m = res.metrics(truth, k=10)
+    assert m["n_loops"] >= 30
+    # most second-lap queries get a verified, correct closure
+    assert m["average_precision"] > 0.8
+    assert m["recall_at_top_k"] > 0.9
+    assert len(res.closures) >= 25
+    # the recovered relative pose matches ground truth for verified closures (metres)
+    errs = []
+    for c in res.closures:
+        T = np.linalg.inv(world.poses_lidar[c["match"]]) @ world.poses_lidar[c["query"]]
+        errs.append(np.hypot(c["dx"] - T[0, 3], c["dy"] - T[1, 3]))
+    assert np.median(errs) < 0.5
+
+
+def test_suppression_variants_give_weights_in_unit_interval(run_result, world):
+    pl, feats, *_ = run_result
+    for variant in ("cross-path", "persistence", "fused"):
+        w = pl.suppress(feats, world.poses_lidar, variant)
+        assert len(w) == len(feats)
+        allw = np.concatenate(w)
+        assert np.all((allw >= 0) & (allw <= 1))
+    w = pl.suppress(feats, world.poses_lidar, "none")
+    assert all(np.all(x == 1) for x in w)
+
+
+def test_run_folder_roundtrip_and_refusals(run_result, small_config, tmp_path, world):
+    pl, feats, res, truth = run_result
+    m = res.metrics(truth, k=10)
+    out = write_run(tmp_path / "run", res, small_config, metrics=m, positions=world.poses_lidar[:, :3, 3],
+                    meta=dict(dataset="poles", convention=truth.convention))
+    for name in ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt",
+                 "metrics.json", "run.json"):
+        assert (out / name).is_file()
+    assert not list(out.glob("*.tmp"))
+    record, arrays = read_run(out)
+    assert record["config"]["name"] == "fast"
+    np.testing.assert_array_equal(arrays["best"], res.best)
+    g2o = (out / "closures.g2o").read_text().splitlines()
+    assert sum(line.startswith("EDGE_SE2") for line in g2o) == len(res.closures)
+    # another config is refused, with the reason
+    with pytest.raises(RunFolderError, match="fused"):
+        read_run(out, config="fused")
+    # same name but different settings than the current preset: refused
+    with pytest.raises(RunFolderError, match="differ"):
+        read_run(out, config="fast")
+    # a changed file is refused
+    (out / "closures.csv").write_text("tampered\n")
+    with pytest.raises(RunFolderError, match="changed"):
+        read_run(out)
+    # an incomplete folder is refused
+    (out / "run.json").unlink()
+    with pytest.raises(RunFolderError, match="incomplete"):
+        read_run(out)
+
+
+def _write_kitti_layout(world, root, n=None):
+    seq = root / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    (root / "poses").mkdir()
+    n = len(world) if n is None else n
+    Tr = np.eye(4)
+    for i in range(n):
+        world[i].scan.tofile(seq / "velodyne" / f"{i:06d}.bin")
+    rows = world.poses_lidar[:n, :3, :].reshape(n, 12)
+    np.savetxt(root / "poses" / "00.txt", rows, fmt="%.9e")
+    np.savetxt(seq / "times.txt", np.arange(n) * 0.1, fmt="%.6e")
+    P = np.array([[700.0, 0, 600, 0], [0, 700, 180, 0], [0, 0, 1, 0]])
+    with open(seq / "calib.txt", "w") as fh:
+        for k in ("P0", "P1", "P2", "P3"):
+            fh.write(f"{k}: " + " ".join(f"{v:.6e}" for v in P.ravel()) + "\n")
+        fh.write("Tr: " + " ".join(f"{v:.6e}" for v in Tr[:3].ravel()) + "\n")
+
+
+def test_cli_run_then_eval(world, tmp_path, capsys, monkeypatch):
+    from dynlcd import pipeline as P
+    from dynlcd.cli import main
+
+    cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
+                  n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    root = tmp_path / "kitti"
+    _write_kitti_layout(world, root)
+    out = tmp_path / "run"
+    rc = main(["run", "--dataset", "kitti", "--root", str(root), "--sequence", "00", "--config", "fast",
+               "--out", str(out), "--min-gap", "15", "--no-progress"])
+    assert rc == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["average_precision"] > 0.8
+    assert metrics["convention"]["min_gap"] == 15
+    capsys.readouterr()
+    assert main(["eval", str(out), "--config", "fast"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["average_precision"] == pytest.approx(metrics["average_precision"])
+    # refused: another config, and an incomplete folder
+    assert main(["eval", str(out), "--config", "fused"]) == 1
+    assert "fused" in capsys.readouterr().err
+    (out / "metrics.json").unlink()
+    assert main(["eval", str(out)]) == 1
+    assert "incomplete" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- real KITTI
+
+
+def _lidar_scan(root, seq, i):
+    p = root / "kitti" / "odometry" / "dataset" / "sequences" / seq / "velodyne" / f"{i:06d}.bin"
+    if not p.is_file():
+        pytest.skip(f"{p} not in the shared data")
+    return np.fromfile(p, np.float32).reshape(-1, 4)
+
+
+def test_real_kitti_08_reverse_loop_and_00_rejections(shared_data):
+    from dynlcd.datasets.kitti import KittiOdometry
+    from dynlcd.features import alike_available
+
+    weights = shared_data / "weights" / "alike"
+    if not alike_available("alike-t", weights):
+        pytest.skip("ALIKE weights not in the shared data")
+    root = shared_data / "kitti" / "odometry" / "dataset"
+    ds8 = KittiOdometry(root, "08", strict=False)
+    pl = LoopPipeline("fused", weights=weights)
+    f720, _ = pl.frame_features(_Frame(720, _lidar_scan(shared_data, "08", 720)))
+    f1500, bev1500 = pl.frame_features(_Frame(1500, _lidar_scan(shared_data, "08", 1500)))
+    rotated = [f1500] + [pl._rotated_features(bev1500, a) for a in pl.angles[1:]]
+    chk = verify_pair(rotated, f720, pl.config.ransac, angles=pl.angles, seed=0)
+    T = np.linalg.inv(ds8.poses_lidar[720]) @ ds8.poses_lidar[1500]
+    assert chk.verified
+    assert np.hypot(*(chk.t - T[:2, 3])) < 1.0
+    yaw = np.arctan2(T[1, 0], T[0, 0])
+    assert abs(np.angle(np.exp(1j * (chk.angle - yaw)))) < np.deg2rad(5)
+    # the 00 scans are other places: never verified against either 08 frame, at any rotation
+    for i in (0, 1, 5, 15):
+        f0, bev0 = pl.frame_features(_Frame(i, _lidar_scan(shared_data, "00", i)))
+        rot0 = [f0] + [pl._rotated_features(bev0, a) for a in pl.angles[1:]]
+        for target in (f720, f1500):
+            c = verify_pair(rot0, target, pl.config.ransac, angles=pl.angles, seed=0)
+            assert not c.verified, (i, c.n_inliers)
