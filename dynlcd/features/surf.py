@@ -14,6 +14,9 @@ Detector (Fast-Hessian)
     (image intensities in 0..255, as OpenCV's ``hessianThreshold``). Extrema are
     local maxima over the 3x3x3 (scale, y, x) neighbourhood above the Hessian
     threshold, refined to sub-pixel / sub-scale by fitting a 3-D quadratic.
+    (On a Gaussian blob of standard deviation b these box filters peak at the
+    nominal scale s ~ 0.7 b, not at b as exact Gaussian derivatives do; the
+    ratio is the same at every size, so detection stays scale-covariant.)
 
 Orientation
     Haar-wavelet responses of side ``4s`` at the 109 sample points of spacing

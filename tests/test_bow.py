@@ -1,0 +1,95 @@
+"""Incremental vocabulary and signature similarities (dynlcd.bow)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dynlcd.bow import Signature, Vocabulary, similarity
+
+
+def unit(rng, n, d=16):
+    x = rng.normal(size=(n, d)).astype(np.float32)
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def test_first_image_makes_words_and_repeats_map_to_them():
+    d = np.eye(16, dtype=np.float32)  # all pairs equidistant: every ratio is 1, all new words
+    v = Vocabulary(16)
+    ids = v.quantize(d)
+    assert ids.tolist() == list(range(16)) and len(v) == 16
+    again = v.quantize(d + 1e-3)
+    assert again.tolist() == ids.tolist() and len(v) == 16
+    np.testing.assert_array_equal(v.words, d)
+
+
+def test_nndr_test_by_hand_plain_and_squared():
+    words = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], np.float32)
+    # query at distance 1 from word 0 and 1.15 from a word placed for the test
+    for second, plain_ok, squared_ok in ((2.0, True, True), (1.1, False, False), (1.15, False, True)):
+        for squared, ok in ((False, plain_ok), (True, squared_ok)):
+            v = Vocabulary(2, nndr=0.8, squared=squared, compare_new_together=False)
+            v.quantize(np.r_[words, [[1.0 + second, 0.0]]].astype(np.float32))
+            got = v.quantize(np.array([[1.0, 0.0]], np.float32), add=False)[0]
+            assert (got == 0) == ok, (second, squared)
+
+
+def test_new_words_of_one_image_are_compared_together():
+    a, b = np.array([1.0, 0.0], np.float32), np.array([0.0, 1.0], np.float32)
+    img = np.stack([a, b, a + np.float32([0.01, 0.0])])
+    v = Vocabulary(2)
+    assert v.quantize(img).tolist() == [0, 1, 0]
+    v2 = Vocabulary(2, compare_new_together=False)
+    assert v2.quantize(img).tolist() == [0, 1, 2]
+
+
+def test_kdtree_and_brute_force_agree():
+    rng = np.random.default_rng(1)
+    frames = [unit(rng, 40) for _ in range(6)]
+    frames += [f + 0.05 * unit(rng, 40) for f in frames[:3]]
+    a = Vocabulary(16, index="brute")
+    b = Vocabulary(16, index="kdtree", rebuild_every=50)
+    for f in frames:
+        assert a.quantize(f).tolist() == b.quantize(f).tolist()
+    dist, ids = a.knn2(frames[0])
+    assert np.all(dist[:, 0] <= dist[:, 1])
+    d_all = np.linalg.norm(frames[0][:, None] - a.words[None], axis=2)
+    np.testing.assert_allclose(dist[:, 0], d_all.min(1), atol=1e-3)  # float32 BLAS
+
+
+def test_empty_vocabulary_and_bad_descriptors_are_clear_errors():
+    v = Vocabulary(8)
+    with pytest.raises(ValueError, match="vocabulary is empty"):
+        v.quantize(np.zeros((3, 8), np.float32), add=False)
+    with pytest.raises(ValueError, match=r"expected shape \(N, 8\)"):
+        v.quantize(np.zeros((3, 4), np.float32))
+    with pytest.raises(TypeError, match="float"):
+        v.quantize(np.zeros((3, 8), np.int64))
+    with pytest.raises(ValueError, match="index"):
+        Vocabulary(8, index="lsh")
+    assert v.quantize(np.zeros((0, 8), np.float32)).shape == (0,)
+
+
+def test_signature_from_ids():
+    s = Signature.from_ids(np.array([3, 1, 3, -1, 3]))
+    assert s.words.tolist() == [1, 3] and s.counts.tolist() == [1, 3] and s.size == 4
+
+
+def test_similarities_by_hand():
+    q = Signature.from_ids(np.array([0, 1, 1]))
+    a = Signature.from_ids(np.array([0, 1, 2, 3]))  # shares words 0, 1
+    b = Signature.from_ids(np.array([1, 4]))  # shares word 1
+    c = Signature.from_ids(np.array([5]))  # nothing
+    sigs = [a, b, c]
+    # tf-idf (RTAB-Map): sum over query words of n_jw / n_j * log(N / N_w); N = 3, N_0 = 1, N_1 = 2
+    expect_a = 1 / 4 * np.log(3 / 1) + 1 / 4 * np.log(3 / 2)
+    expect_b = 1 / 2 * np.log(3 / 2)
+    np.testing.assert_allclose(similarity(q, sigs, "tfidf"), [expect_a, expect_b, 0.0])
+    # pairs: sum_w min(n_qw, n_jw) / max(n_q, n_j)
+    np.testing.assert_allclose(similarity(q, sigs, "pairs"), [2 / 4, 1 / 3, 0.0])
+    cos = similarity(q, sigs, "cosine")
+    assert cos[2] == 0 and 0 < cos[1] < 1 and 0 < cos[0] < 1
+    np.testing.assert_allclose(similarity(a, [a, c], "cosine")[0], 1.0)
+    assert similarity(q, [], "tfidf").shape == (0,)
+    with pytest.raises(ValueError, match="method"):
+        similarity(q, sigs, "bm25")
