@@ -9,6 +9,9 @@ parts:
   - caption: Data and evaluation
     chapters:
       - file: book/data_and_evaluation
+        sections:
+          - file: notebooks/11_ground_truth
+          - file: notebooks/12_metrics
   - caption: "Paper 1: dynamic-object suppression"
     chapters:
       - file: book/seed001

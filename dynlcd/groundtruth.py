@@ -173,6 +173,26 @@ class LoopTruth:
         m[p[:, 0], p[:, 1]] = True
         return m
 
+    @property
+    def reverse_only(self) -> np.ndarray | None:
+        """``(Q,)`` bool: the query has a loop and every one of its matches is reverse-direction
+        (None when reverse tagging was not requested)."""
+        if self.reverse is None:
+            return None
+        rows = self.pairs[:, 0]
+        n_rev = np.bincount(rows[self.reverse], minlength=self.shape[0])
+        return self.has_loop & (n_rev == np.diff(self.indptr))
+
+    def stats(self) -> dict:
+        """Counts: queries, loop queries, pairs and, when tagged, queries with a reverse match
+        (``n_reverse_queries``) and with only reverse matches (``n_reverse_only_queries``)."""
+        out = dict(n_queries=int(self.shape[0]), n_loop_queries=self.n_loop_queries, n_pairs=int(len(self.indices)))
+        if self.reverse is not None:
+            rows = self.pairs[:, 0]
+            out["n_reverse_queries"] = int(len(np.unique(rows[self.reverse])))
+            out["n_reverse_only_queries"] = int(self.reverse_only.sum())
+        return out
+
     def describe(self) -> str:
         """One line naming the convention and the counts."""
         conv = ", ".join(f"{k}={v}" for k, v in self.convention.items())

@@ -173,12 +173,16 @@ def average_precision(scores, correct, has_loop) -> float:
     .. math:: \mathrm{AP} = \sum_k (R_k - R_{k-1})\, P_k, \qquad R_0 = 0,
 
     over the points of :func:`pr_curve`. Each recall step is weighted by the
-    precision *at* the new point; there is no interpolation. The trapezoidal
-    area under the PR curve (``sklearn.metrics.auc(recall, precision)``)
-    instead averages ``P_{k-1}`` and ``P_k`` on each step, which is
-    optimistic where precision drops (it draws a straight line between
-    points that are not achievable) and depends on how the curve is started
-    at recall 0. The step-wise AP is never above the maximum precision.
+    precision *at* the new point; there is no interpolation: AP is the mean,
+    over the loop queries recovered, of the precision at which each was
+    recovered (times the reachable recall). The trapezoidal area under the
+    PR curve (``sklearn.metrics.auc(recall, precision)``) instead averages
+    ``P_{k-1}`` and ``P_k`` on each step. Points on those straight lines are
+    not reached by any threshold, so the trapezoid can land above AP (a
+    precision drop between two points) or below it (a vertical drop at
+    constant recall, then a rise), and it also depends on where the curve is
+    started at recall 0 (from the first point it misses the area below the
+    first recall). The step-wise AP is never above the maximum precision.
 
     Recall counts over ``has_loop`` (see the module notes), so AP is at most
     the largest achievable recall. NaN when no query has a loop.

@@ -107,6 +107,10 @@ def test_reverse_tag_from_heading():
     gp = loop_pairs(poses[:, :3, 3], 0.5, 10, reverse_angle=90)
     np.testing.assert_array_equal(gp.pairs, gt.pairs)
     assert gp.reverse[gp.pairs[:, 0] > 62].all()
+    st = gt.stats()
+    assert st["n_loop_queries"] == gt.n_loop_queries and st["n_reverse_queries"] == st["n_loop_queries"]
+    assert "n_reverse_queries" not in loop_pairs(poses, 0.5, 10).stats()
+    assert gt.reverse_only.tolist() == gt.has_loop.tolist() and loop_pairs(poses, 0.5, 10).reverse_only is None
     assert loop_pairs(poses, 0.5, 10).reverse is None
 
 
@@ -200,3 +204,22 @@ def test_kitti_08_pair_is_reverse(shared_data):
     assert gt.is_match(1500, 720)
     k = np.flatnonzero((gt.pairs[:, 0] == 1500) & (gt.pairs[:, 1] == 720))[0]
     assert gt.reverse[k]
+
+
+def test_plot_revisits_colours_reverse_queries():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dynlcd import viz
+
+    x = np.r_[np.arange(60.0), np.arange(59.0, -1, -1)]
+    xy = np.c_[x, np.zeros_like(x)]
+    gt = loop_pairs(xy, 0.5, 10, reverse_angle=90)
+    ax = viz.plot_revisits(xy, gt)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(lab.startswith("reverse revisit") for lab in labels)
+    with pytest.raises(ValueError, match="truth"):
+        viz.plot_revisits(xy[:10], gt)
+    plt.close("all")

@@ -170,3 +170,22 @@ def test_per_query_marks_missing_candidates():
     out = M.summary(s, c, h)
     assert out["average_precision"] == pytest.approx(0.5)  # q1's wrong claim ranks above the hit
     assert out["recall_at_full_precision"] == 0.0 and out["n_loops"] == 1
+
+
+def test_evaluation_plots_draw(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dynlcd import viz
+
+    s, c, h = random_case(2, q=50)
+    curve = M.pr_curve(s, c, h)
+    ax = viz.plot_pr_curves({"a": curve})
+    assert len(ax.lines) >= 1
+    assert len(viz.plot_score_ranking(s, c, h, threshold=0.0).patches) >= 50
+    assert viz.plot_ap_vs_trapezoid(curve).collections
+    ax = viz.plot_recall_at_k([1, 10], {"a": [0.2, 0.5]}, full_precision={"a": 0.1})
+    assert len(ax.lines) == 2
+    plt.close("all")

@@ -4,3 +4,4 @@
 
 n_frames: 400        # used by: 00_quickstart
 seed: 0              # used by: 00_quickstart
+metrics_frames: 3000   # used by: 12_metrics

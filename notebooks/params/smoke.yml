@@ -5,3 +5,4 @@
 
 n_frames: 200        # used by: 00_quickstart
 seed: 0              # used by: 00_quickstart
+metrics_frames: 1000   # used by: 12_metrics
