@@ -101,10 +101,25 @@ def test_fundamental_inliers_separate_a_two_view_scene_from_outliers():
         return p[:, :2] / p[:, 2:]
 
     x1 = proj(X)
-    x2 = proj((R @ X.T).T + t) + rng.normal(0, 0.1, (200, 2))
+    exact = proj((R @ X.T).T + t)
+    # the fundamental matrix of the known motion puts exact matches on their epipolar lines
+    F = M.fundamental_from_motion(K, R, t)
+    assert M.epipolar_distances(x1, exact, F).max() < 1e-6
+    # a point moved 3 px off the line in image 2, perpendicular to it, is 3 px away there
+    l2 = F @ np.r_[x1[0], 1]
+    n = l2[:2] / np.linalg.norm(l2[:2])
+    assert M.epipolar_distances(x1[:1], exact[:1] + 3 * n, F)[0] == pytest.approx(3.0, rel=0.05)
+    x2 = exact + rng.normal(0, 0.1, (200, 2))
     x2[150:] = rng.uniform([0, 0], [1241, 376], (50, 2))  # 50 outliers
     inl = M.fundamental_inliers(x1, x2, threshold=1.0, seed=0)
     assert inl[:150].mean() > 0.9
     assert inl[150:].mean() < 0.2
     assert np.array_equal(inl, M.fundamental_inliers(x1, x2, threshold=1.0, seed=0))
     assert not M.fundamental_inliers(x1[:5], x2[:5]).any()
+
+
+def test_transfer_errors_hand_computed():
+    A = np.array([[0.0, -1, 10], [1, 0, 0], [0, 0, 1]])  # rotate 90 degrees, shift 10 in x
+    p1 = np.array([[1.0, 0], [0, 2]])
+    p2 = np.array([[10.0, 1], [8, 3]])
+    np.testing.assert_allclose(M.transfer_errors(p1, p2, A), [0.0, 3.0])

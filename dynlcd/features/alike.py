@@ -417,12 +417,17 @@ class Alike:
         self.weights_path = resolve_weights(variant, weights)
         self.net = ALNet(self.arch)
         self.net.load_state_dict(load_state_dict(self.weights_path, variant), strict=True)
-        self.net.eval()
+        # channels-last is faster for these narrow convolutions on CPU; the parameters are unchanged
+        self.net.eval().to(memory_format=torch.channels_last)
         self._cache: tuple[bytes, torch.Tensor, torch.Tensor] | None = None
         log.info("loaded %s from %s", variant, self.weights_path)
 
     def __repr__(self) -> str:
         return f"Alike({self.name!r}, weights={str(self.weights_path)!r}, top_k={self.top_k})"
+
+    def clear_cache(self) -> None:
+        """Forget the dense maps of the last image."""
+        self._cache = None
 
     # dense maps ---------------------------------------------------------
     def _dense(self, image: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -435,9 +440,9 @@ class Alike:
         x = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))[None]
         x = F.pad(x, (0, wp - w, 0, hp - h))  # zeros bottom/right
         with torch.inference_mode():
-            scores, desc = self.net(x)
-        scores = scores[0, 0, :h, :w].clone()
-        desc = desc[0, :, :h, :w].clone()
+            scores, desc = self.net(x.contiguous(memory_format=torch.channels_last))
+            scores = scores[0, 0, :h, :w].contiguous()
+            desc = desc[0, :, :h, :w].contiguous()
         self._cache = (key, scores, desc)
         return scores, desc
 

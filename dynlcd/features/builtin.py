@@ -172,6 +172,10 @@ class Builtin:
     def __repr__(self) -> str:
         return f"Builtin({self.config})"
 
+    def clear_cache(self) -> None:
+        """Forget the dense maps of the last image."""
+        self._cache = None
+
     def _maps(self, image: np.ndarray):
         gray = check_image(image, "image", channels=1)
         key = hashlib.blake2b(gray.tobytes(), digest_size=16).digest() + bytes(str(gray.shape), "ascii")

@@ -10,7 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pairwise_distances", "mutual_nn", "ratio_test", "fundamental_inliers", "verified_matches"]
+__all__ = [
+    "pairwise_distances",
+    "mutual_nn",
+    "ratio_test",
+    "fundamental_inliers",
+    "verified_matches",
+    "fundamental_from_motion",
+    "epipolar_distances",
+    "transfer_errors",
+]
 
 # Rows of d1 handled at a time, so a 20k x 20k problem never builds the full matrix.
 _CHUNK = 4096
@@ -196,3 +205,81 @@ def verified_matches(f1, f2, *, threshold: float = 1.0, ratio: float | None = No
     m = mutual_nn(f1.descriptors, f2.descriptors, ratio=ratio)
     inl = fundamental_inliers(f1.keypoints[m[:, 0]], f2.keypoints[m[:, 1]], threshold=threshold, seed=seed)
     return m, inl
+
+
+# ------------------------------------------------- checks against known geometry
+
+
+def fundamental_from_motion(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Fundamental matrix of a camera ``K`` moved by ``X2 = R X1 + t``.
+
+    Parameters
+    ----------
+    K : ndarray, shape (3, 3)
+        Intrinsics of both views.
+    R : ndarray, shape (3, 3); t : ndarray, shape (3,)
+        Maps points from camera 1 coordinates to camera 2 coordinates.
+
+    Returns
+    -------
+    ndarray, shape (3, 3), float64
+        ``F`` with ``x2^T F x1 = 0`` for homogeneous pixels, scaled to unit
+        Frobenius norm.
+    """
+    K = np.asarray(K, float)
+    R = np.asarray(R, float)
+    t = np.asarray(t, float).reshape(-1)
+    if K.shape != (3, 3) or R.shape != (3, 3) or t.shape != (3,):
+        raise ValueError(f"K, R, t: expected shapes (3, 3), (3, 3), (3,), got {K.shape}, {R.shape}, {t.shape}")
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    Kinv = np.linalg.inv(K)
+    F = Kinv.T @ tx @ R @ Kinv
+    return F / np.linalg.norm(F)
+
+
+def epipolar_distances(pts1: np.ndarray, pts2: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Distance in pixels of each match to its epipolar lines, the larger of the two images.
+
+    Parameters
+    ----------
+    pts1, pts2 : ndarray, shape (K, 2)
+    F : ndarray, shape (3, 3), with ``x2^T F x1 = 0``
+
+    Returns
+    -------
+    ndarray, shape (K,), float64
+    """
+    pts1 = np.asarray(pts1, float)
+    pts2 = np.asarray(pts2, float)
+    if pts1.ndim != 2 or pts1.shape[1] != 2 or pts1.shape != pts2.shape:
+        raise ValueError(f"pts1, pts2: expected two arrays of shape (K, 2), got {pts1.shape} and {pts2.shape}")
+    x1 = np.c_[pts1, np.ones(len(pts1))]
+    x2 = np.c_[pts2, np.ones(len(pts2))]
+    l2 = x1 @ np.asarray(F, float).T  # lines in image 2
+    l1 = x2 @ np.asarray(F, float)  # lines in image 1
+    alg = np.abs((x2 * l2).sum(1))
+    d2 = alg / np.maximum(np.hypot(l2[:, 0], l2[:, 1]), 1e-300)
+    d1 = alg / np.maximum(np.hypot(l1[:, 0], l1[:, 1]), 1e-300)
+    return np.maximum(d1, d2)
+
+
+def transfer_errors(pts1: np.ndarray, pts2: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Pixel distance between ``A`` applied to ``pts1`` and ``pts2`` (e.g. BEV images under a known motion).
+
+    Parameters
+    ----------
+    pts1, pts2 : ndarray, shape (K, 2)
+    A : ndarray, shape (3, 3)
+        Homogeneous 2-D transform from image 1 pixels to image 2 pixels.
+
+    Returns
+    -------
+    ndarray, shape (K,), float64
+    """
+    pts1 = np.asarray(pts1, float)
+    pts2 = np.asarray(pts2, float)
+    A = np.asarray(A, float)
+    if pts1.ndim != 2 or pts1.shape[1] != 2 or pts1.shape != pts2.shape or A.shape != (3, 3):
+        raise ValueError(f"pts1, pts2, A: expected (K, 2), (K, 2), (3, 3), got {pts1.shape}, {pts2.shape}, {A.shape}")
+    y = np.c_[pts1, np.ones(len(pts1))] @ A.T
+    return np.linalg.norm(y[:, :2] / y[:, 2:] - pts2, axis=1)
