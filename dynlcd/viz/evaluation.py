@@ -98,10 +98,11 @@ def plot_score_ranking(scores, correct, has_loop, *, threshold: float | None = N
         ax.axhline(threshold, ls="--", color="k", lw=1)
     ax.set_xlabel("queries, by decreasing score")
     ax.set_ylabel("best-candidate score")
-    for col, lab in (("tab:green", "correct candidate"), ("tab:orange", "wrong candidate, loop exists"),
-                     ("0.6", "no loop exists")):
-        ax.bar([], [], color=col, label=lab)
-    ax.legend(loc="upper right", fontsize="small")
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=col, label=lab) for col, lab in (
+        ("tab:green", "correct candidate"), ("tab:orange", "wrong candidate, loop exists"), ("0.6", "no loop exists"))]
+    ax.legend(handles=handles, loc="upper right", fontsize="small")
     if title:
         ax.set_title(title)
     return ax
