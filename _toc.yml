@@ -15,6 +15,8 @@ parts:
   - caption: "Paper 1: dynamic-object suppression"
     chapters:
       - file: book/seed001
+        sections:
+          - file: notebooks/20_features
   - caption: "Paper 2: ROMS sequence matching"
     chapters:
       - file: book/seed002

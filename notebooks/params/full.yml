@@ -4,4 +4,6 @@
 
 n_frames: 400        # used by: 00_quickstart
 seed: 0              # used by: 00_quickstart
+features_kitti_frames: 5   # used by: 20_features
+features_synth_frames: 6   # used by: 20_features
 metrics_frames: 3000   # used by: 12_metrics
