@@ -1,0 +1,306 @@
+"""Generate a dataset: build the world, drive it, render and write KITTI layout.
+
+:func:`generate` is the entry point. Output goes to a temporary folder that
+is renamed into place only when complete (``meta.json`` is written last), so
+an interrupted run never leaves a folder that looks finished. Without an
+explicit ``out`` the dataset lands in the cache (``$DATA_SYNTH_CACHE`` or
+``~/.cache/dynlcd/data_synth``) under a name holding the hash of the config
+and the generator version, and an existing complete folder is reused.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from data_synth import __version__
+from data_synth.agents import Agents, make_agents, parked_cars
+from data_synth.config import Appearance, SynthConfig
+from data_synth.render import Renderer, develop
+from data_synth.route import MULTI_TRAVERSAL_NODES, Route
+from data_synth.scene import LABELS, Prims, World
+from data_synth.sensors import Camera, velo_to_cam
+from data_synth.trajectory import EgoTrack, drive_route
+from data_synth.writer import KittiWriter
+
+log = logging.getLogger(__name__)
+
+CACHE_ENV = "DATA_SYNTH_CACHE"
+STREAM = {"world": 1, "track": 2, "agents": 3, "parked": 4, "camera": 5, "lidar": 6, "calib": 7}
+
+
+def rng_for(seed: int, *keys: int) -> np.random.Generator:
+    """Independent random stream for (seed, keys...)."""
+    return np.random.default_rng([int(seed), *[int(k) for k in keys]])
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get(CACHE_ENV)
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "dynlcd" / "data_synth"
+
+
+def config_hash(cfg: SynthConfig) -> str:
+    """Hash of the config, the generator version and (kitti-trajectory) the poses file's content."""
+    payload = {"config": cfg.to_dict(), "generator": __version__}
+    if cfg.route == "kitti-trajectory" and cfg.poses_path:
+        p = Path(cfg.poses_path)
+        payload["poses_sha256"] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
+        payload["config"]["poses_path"] = p.name
+    blob = json.dumps(payload, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+@dataclass
+class SequencePlan:
+    """Everything needed to render one sequence."""
+
+    number: int
+    world: World
+    track: EgoTrack
+    agents: Agents | None
+    appearance: Appearance
+    route: Route
+    events: list
+    intensity: float
+
+
+def _world_and_route(cfg: SynthConfig):
+    """Static world, road centre line and parking slots for the route kind."""
+    rng = rng_for(cfg.seed, STREAM["world"])
+    if cfg.route in ("town-loop", "multi-traversal"):
+        from data_synth.town import build_town
+
+        world, route, slots = build_town(cfg.world, rng, cfg.seed)
+        if cfg.route == "multi-traversal":
+            m = cfg.world.margin_blocks
+            xs, ys = world.info["xs"], world.info["ys"]
+            route = Route.from_nodes(np.array([(xs[i + m], ys[j + m]) for i, j in MULTI_TRAVERSAL_NODES]), radius=10.0)
+        return world, route, slots
+    if cfg.route == "kitti-trajectory":
+        from data_synth.kitti_world import build_around_track
+
+        return build_around_track(cfg, rng)
+    if cfg.route == "corridor":
+        from data_synth.corridor import build_corridor
+
+        return build_corridor(cfg, rng)
+    raise ValueError(f"route: unknown route {cfg.route!r}")
+
+
+def plan(cfg: SynthConfig) -> list[SequencePlan]:
+    """Build the world(s), tracks and agents of every sequence of ``cfg`` (no rendering)."""
+    cfg.validate()
+    world, route, slots = _world_and_route(cfg)
+    base_track = None
+    plans = []
+    for k, app in enumerate(cfg.appearances()):
+        seq = cfg.sequence + k
+        rng_t = rng_for(cfg.seed, STREAM["track"], k)
+        if cfg.route == "kitti-trajectory":
+            track = world.info["track"]
+        else:
+            lane = world.info.get("lane_offset", cfg.world.lane_width / 2)
+            s_prof = None if base_track is None else base_track.s
+            track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.frame_rate, lane_offset=lane,
+                                cam_height=cfg.camera.height_m, rng=rng_t, lateral_jitter=cfg.lateral_jitter,
+                                s_profile=s_prof)
+            if base_track is None:
+                base_track = track
+        w = _seasonal(world, app)
+        mats = copy.deepcopy(world.info["materials"])
+        ground_fn = world.info.get("ground_fn")
+        parked, events = parked_cars(slots, track.t, track.xy, rng_for(cfg.seed, STREAM["parked"], k), mats,
+                                     cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn)
+        intensity = cfg.dynamic_ratio / 0.1
+        agents = None
+        if intensity > 0:
+            agents = make_agents(route, track.t, track.s, track.xy, intensity, rng_for(cfg.seed, STREAM["agents"], k),
+                                 mats, lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
+                                 sidewalk_width=cfg.world.sidewalk_width, first_instance=1 + len(np.unique(parked.instance)))
+        w = World(prims=Prims.concat([w.prims, parked]), materials=mats.arrays(), ground=w.ground, lamps=w.lamps,
+                  indoor=w.indoor, ceiling=w.ceiling, info=w.info)
+        plans.append(SequencePlan(seq, w, track, agents, app, route, events, intensity))
+    return plans
+
+
+def _seasonal(world: World, app: Appearance) -> World:
+    """Season-dependent geometry: bare, smaller crowns in winter."""
+    if app.season != "winter":
+        return world
+    p = world.prims
+    veg = (p.label == LABELS["vegetation"]) & (p.kind == 2)
+    half = p.half.copy()
+    half[veg] *= 0.6
+    return World(prims=Prims(p.kind, p.center, half, p.yaw, p.label, p.instance, p.material, p.t_on, p.t_off),
+                 materials=world.materials, ground=world.ground, lamps=world.lamps, indoor=world.indoor,
+                 ceiling=world.ceiling, info=world.info)
+
+
+def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | None = None, progress=None):
+    """Render (and optionally write) every frame of a sequence; returns per-frame statistics."""
+    r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+    Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
+    n_pts, n_mov, n_pix_mov = [], [], []
+    for i in range(len(sp.track)):
+        T_cam = sp.track.T_w_cam[i]
+        t = float(sp.track.t[i])
+        gz = float(sp.track.ground_z[i])
+        out = {}
+        if cfg.write_images:
+            cf = r.camera(T_cam, t + cfg.camera_time_offset, gz)
+            rng = rng_for(cfg.seed, STREAM["camera"], sp.number, i)
+            rgb, grey = develop(cf.radiance, cfg.camera, rng, night=sp.appearance.is_night and not sp.world.indoor,
+                                rain=1.0 if sp.appearance.weather == "rain" else 0.0,
+                                snowfall=1.0 if sp.appearance.weather == "snow" else 0.0)
+            out.update(rgb=rgb, grey=grey, mask=cf.moving)
+            n_pix_mov.append(float(cf.moving.mean()))
+        if cfg.write_lidar:
+            lf = r.lidar(T_cam @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, i))
+            out.update(points=lf.points, labels=lf.label, times=lf.time)
+            n_pts.append(len(lf.points))
+            n_mov.append(int(lf.moving.sum()))
+        if writer is not None:
+            writer.write_frame(i, **out)
+        if progress is not None:
+            progress.update(1)
+    return {"points": n_pts, "moving_points": n_mov, "moving_pixel_share": n_pix_mov}
+
+
+def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overwrite: bool = False,
+             progress: bool = False, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Generate the dataset described by ``config`` and return its root folder.
+
+    Parameters
+    ----------
+    config : SynthConfig
+        Validated first; an impossible parameter raises ValueError naming it.
+    out : path, optional
+        Output folder. If omitted, the cache folder for the config hash is
+        used and reused when already complete.
+    overwrite : bool
+        Replace an existing ``out`` (otherwise FileExistsError).
+    progress : bool
+        Show a tqdm progress bar on stderr.
+    cache_dir : path, optional
+        Cache root (default ``$DATA_SYNTH_CACHE`` or ``~/.cache/dynlcd/data_synth``).
+
+    Returns
+    -------
+    pathlib.Path
+        The KITTI-layout root (``sequences/``, ``poses/``, ``meta.json``).
+    """
+    if not isinstance(config, SynthConfig):
+        raise TypeError(f"config: expected a SynthConfig (see data_synth.presets.get), got {type(config).__name__}")
+    config.validate()
+    h = config_hash(config)
+    if out is None:
+        root = Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
+        out = root / f"{config.preset}-{h}"
+        if (out / "meta.json").is_file():
+            try:
+                if json.loads((out / "meta.json").read_text()).get("config_hash") == h:
+                    log.info("data_synth: reusing %s", out)
+                    return out
+            except json.JSONDecodeError:
+                pass
+        overwrite = True
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"out: {out} exists; pass overwrite=True (CLI: --overwrite) to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    t0 = time.perf_counter()
+    try:
+        plans = plan(config)
+        total = sum(len(p.track) for p in plans)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, desc=f"data_synth {config.preset}", unit="frame")
+        cam = Camera(config.camera)
+        Tr = velo_to_cam(config.camera.height_m, config.lidar.height_m)
+        seqs = {}
+        for sp in plans:
+            w = KittiWriter(tmp, sp.number, images=config.write_images, lidar=config.write_lidar)
+            w.write_calib(cam.projection(0.0), cam.projection(0.54), cam.projection(0.0), cam.projection(0.54), Tr)
+            w.write_times(sp.track.t)
+            w.write_poses(sp.track.kitti_poses())
+            stats = render_sequence(sp, config, w, bar)
+            seqs[f"{sp.number:02d}"] = _sequence_meta(sp, stats, config)
+        if bar is not None:
+            bar.close()
+        meta = {
+            "generator": "data_synth", "version": __version__, "config_hash": h, "seed": config.seed,
+            "preset": config.preset, "config": config.to_dict(), "sequences": seqs,
+            "labels": {k: v for k, v in LABELS.items()},
+            "conventions": {
+                "label": "uint32: semantic class in the low 16 bits (SemanticKITTI ids; 252-254 = moving car, "
+                         "bicyclist, person), instance id in the high 16 bits",
+                "poses": "KITTI: camera-0 pose of frame i in the camera-0 frame of frame 0, 3x4 row-major",
+                "calib": "P0..P3 3x4 projections (P2 = P0: image_2 is rendered from camera 0's centre); "
+                         "Tr velodyne -> camera 0",
+                "velodyne_time": "float32 seconds from the frame time; the forward-facing column fires at 0",
+                "lidar_deskew": "scans are in the sensor frame at the frame time (ego motion compensated); "
+                                "moving objects are placed at each point's firing time",
+                "dynamic_masks": "uint8 PNG, 255 where the pixel sees a moving object at the camera time",
+                "camera_time": "frame time + camera_time_offset",
+            },
+        }
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True, default=_json_default) + "\n")
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    log.info("data_synth: wrote %s (%d frames) in %.1f s", out, total, time.perf_counter() - t0)
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _sequence_meta(sp: SequencePlan, stats: dict, cfg: SynthConfig) -> dict:
+    xy = sp.track.xy
+    path = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+    pts, mov = np.asarray(stats["points"], float), np.asarray(stats["moving_points"], float)
+    share = float(mov.sum() / pts.sum()) if pts.sum() > 0 else 0.0
+    per_frame = mov / np.maximum(pts, 1)
+    return {
+        "frames": len(sp.track),
+        "appearance": sp.appearance.__dict__.copy(),
+        "route_length_m": round(sp.route.length, 3),
+        "path_length_m": round(path, 3),
+        "dynamic_ratio_requested": cfg.dynamic_ratio,
+        "dynamic_share_measured": round(share, 6),
+        "dynamic_share_per_frame_quartiles": [round(float(q), 6) for q in
+                                              (np.percentile(per_frame, [25, 50, 75]) if len(per_frame) else [0, 0, 0])],
+        "moving_pixel_share": round(float(np.mean(stats["moving_pixel_share"])) if stats["moving_pixel_share"] else 0.0, 6),
+        "traffic_intensity": round(sp.intensity, 6),
+        "agents": {"moving": 0 if sp.agents is None else len(sp.agents)},
+        "semi_static_events": sp.events,
+        "points_per_scan_mean": round(float(pts.mean()) if len(pts) else 0.0, 1),
+    }

@@ -1,0 +1,266 @@
+"""Configuration dataclasses of the synthetic world.
+
+Every knob of a generated dataset lives in one of these dataclasses, so a
+dataset is fully described by its :class:`SynthConfig` (written to
+``meta.json`` and hashed for the cache). :func:`SynthConfig.validate` fails at
+once, naming the parameter, when a value is impossible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+#: Trajectory kinds understood by the generator.
+ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
+SEASONS = ("spring", "summer", "autumn", "winter")
+WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
+
+# KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
+KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
+
+
+@dataclass
+class CameraConfig:
+    """Pinhole camera; default is KITTI's camera 0 at half resolution."""
+
+    width: int = 620
+    height: int = 188
+    fx: float = KITTI_FULL["fx"] / 2
+    fy: float = KITTI_FULL["fy"] / 2
+    cx: float = KITTI_FULL["cx"] / 2
+    cy: float = KITTI_FULL["cy"] / 2
+    height_m: float = 1.65          # camera height above the road (KITTI rig)
+    noise_sigma: float = 2.0        # read noise, 8-bit grey levels
+    shot_noise: float = 0.6         # photon noise scale, grey levels at mid-grey
+    exposure: float = 1.0           # exposure multiplier applied after auto-exposure
+    auto_exposure: bool = True      # scale each frame towards a target mean brightness
+    blur_sigma: float = 0.5         # optics blur in pixels (0 disables)
+    vignetting: float = 0.25        # brightness loss in the image corners
+
+    def validate(self, name: str = "camera") -> None:
+        _positive(f"{name}.width", self.width, integer=True)
+        _positive(f"{name}.height", self.height, integer=True)
+        for k in ("fx", "fy", "height_m"):
+            _positive(f"{name}.{k}", getattr(self, k))
+        for k in ("noise_sigma", "shot_noise", "blur_sigma", "vignetting"):
+            _nonneg(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.exposure", self.exposure)
+
+
+@dataclass
+class LidarConfig:
+    """Spinning 64-beam LiDAR (HDL-64E-like)."""
+
+    beams: int = 64
+    fov_up: float = 2.0             # degrees
+    fov_down: float = -24.9         # degrees
+    azimuth_resolution: float = 0.2  # degrees per column
+    max_range: float = 80.0         # metres
+    min_range: float = 2.0          # metres
+    rate_hz: float = 10.0           # sweeps per second
+    range_noise: float = 0.02       # metres, 1 sigma
+    dropout: float = 0.02           # share of returns lost at random
+    height_m: float = 1.73          # LiDAR height above the road (KITTI rig)
+
+    def validate(self, name: str = "lidar") -> None:
+        _positive(f"{name}.beams", self.beams, integer=True)
+        if not self.fov_down < self.fov_up:
+            raise ValueError(f"{name}.fov_down must be < {name}.fov_up, got {self.fov_down} and {self.fov_up}")
+        if not 0 < self.azimuth_resolution <= 10:
+            raise ValueError(f"{name}.azimuth_resolution must be in (0, 10] degrees, got {self.azimuth_resolution}")
+        _positive(f"{name}.max_range", self.max_range)
+        _nonneg(f"{name}.min_range", self.min_range)
+        if self.min_range >= self.max_range:
+            raise ValueError(f"{name}.min_range must be < max_range, got {self.min_range} >= {self.max_range}")
+        _positive(f"{name}.rate_hz", self.rate_hz)
+        _nonneg(f"{name}.range_noise", self.range_noise)
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"{name}.dropout must be in [0, 1), got {self.dropout}")
+        _positive(f"{name}.height_m", self.height_m)
+
+
+@dataclass
+class Appearance:
+    """Illumination, season and weather of one traversal."""
+
+    hour: float = 13.0              # local solar time, 0..24; night when the sun is down
+    season: str = "summer"          # spring | summer | autumn | winter
+    weather: str = "clear"          # clear | overcast | fog | rain | snow
+    fog_visibility: float = 0.0     # metres; 0 = default for the weather
+    name: str = ""                  # free label for the traversal ("night", ...)
+
+    def validate(self, name: str = "appearance") -> None:
+        if not 0 <= self.hour <= 24:
+            raise ValueError(f"{name}.hour must be in [0, 24], got {self.hour}")
+        if self.season not in SEASONS:
+            raise ValueError(f"{name}.season must be one of {SEASONS}, got {self.season!r}")
+        if self.weather not in WEATHERS:
+            raise ValueError(f"{name}.weather must be one of {WEATHERS}, got {self.weather!r}")
+        _nonneg(f"{name}.fog_visibility", self.fog_visibility)
+
+    @property
+    def is_night(self) -> bool:
+        return self.hour < 6.5 or self.hour > 19.5
+
+
+@dataclass
+class WorldConfig:
+    """Procedural town (or office floor) layout."""
+
+    block_min: float = 55.0         # block side length range, metres (centre line to centre line)
+    block_max: float = 85.0
+    lane_width: float = 3.5
+    parking_width: float = 2.2
+    sidewalk_width: float = 3.0
+    building_height_min: float = 6.0
+    building_height_max: float = 28.0
+    tree_spacing: float = 11.0      # mean spacing of street trees where a street has them
+    lamp_spacing: float = 28.0
+    park_share: float = 0.12        # share of blocks that are parks (trees, no buildings)
+    margin_blocks: int = 1          # ring of blocks around the route
+
+    def validate(self, name: str = "world") -> None:
+        _positive(f"{name}.block_min", self.block_min)
+        if self.block_max < self.block_min:
+            raise ValueError(f"{name}.block_max must be >= block_min, got {self.block_max} < {self.block_min}")
+        road_half = self.lane_width + self.parking_width
+        if self.block_min < 2 * (road_half + self.sidewalk_width) + 20:
+            raise ValueError(
+                f"{name}.block_min={self.block_min} leaves no room for buildings: it must be at least "
+                f"{2 * (road_half + self.sidewalk_width) + 20:.1f} m with these road widths")
+        for k in ("lane_width", "parking_width", "sidewalk_width", "tree_spacing", "lamp_spacing"):
+            _positive(f"{name}.{k}", getattr(self, k))
+        if not 0 < self.building_height_min <= self.building_height_max:
+            raise ValueError(f"{name}.building_height_min/max must satisfy 0 < min <= max, got "
+                             f"{self.building_height_min}, {self.building_height_max}")
+        if not 0 <= self.park_share <= 1:
+            raise ValueError(f"{name}.park_share must be in [0, 1], got {self.park_share}")
+        if self.margin_blocks < 0:
+            raise ValueError(f"{name}.margin_blocks must be >= 0, got {self.margin_blocks}")
+
+    @property
+    def road_half_width(self) -> float:
+        return self.lane_width + self.parking_width
+
+
+@dataclass
+class SynthConfig:
+    """Everything that defines one generated dataset.
+
+    Attributes
+    ----------
+    route : str
+        ``town-loop``, ``kitti-trajectory``, ``multi-traversal`` or ``corridor``.
+    seed : int
+        Seed of the town, its traffic and the sensor noise. Different seeds
+        give different towns.
+    frames : int or None
+        Frames per sequence; None drives the whole route.
+    step : float
+        Mean distance between frames in metres (speed = step * frame_rate).
+    dynamic_ratio : float
+        Expected share of LiDAR points on moving objects (0 .. ~0.3).
+    """
+
+    preset: str = "town-loop"
+    route: str = "town-loop"
+    seed: int = 0
+    frames: int | None = None
+    step: float = 1.0
+    frame_rate: float = 10.0
+    sequence: int = 0               # number of the first sequence written
+    dynamic_ratio: float = 0.1
+    parked_share: float = 0.5       # share of parking slots along the route holding a car
+    parked_change: float = 0.35     # share of parked cars that arrive or leave during the sequence
+    camera_time_offset: float = 0.0  # seconds; camera exposure minus LiDAR forward-facing time
+    traversals: int = 1             # multi-traversal: number of sequences
+    conditions: list[Appearance] = field(default_factory=list)  # one per traversal (multi-traversal)
+    poses_path: str = ""            # kitti-trajectory: KITTI poses file to drive
+    poses_start: int = 0            # kitti-trajectory: first pose used
+    lateral_jitter: float = 0.25    # metres of smooth lateral wander (multi-traversal: per traversal)
+    write_lidar: bool = True
+    write_images: bool = True
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    appearance: Appearance = field(default_factory=Appearance)
+    world: WorldConfig = field(default_factory=WorldConfig)
+
+    def validate(self) -> "SynthConfig":
+        """Check every parameter; raise ValueError naming the first bad one."""
+        if self.route not in ROUTES:
+            raise ValueError(f"route must be one of {ROUTES}, got {self.route!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        if self.frames is not None:
+            if not isinstance(self.frames, int) or isinstance(self.frames, bool) or self.frames <= 0:
+                raise ValueError(f"frames must be a positive int or None, got {self.frames!r}")
+        _positive("step", self.step)
+        if self.step > 20:
+            raise ValueError(f"step must be <= 20 m per frame, got {self.step}")
+        _positive("frame_rate", self.frame_rate)
+        if not isinstance(self.sequence, int) or not 0 <= self.sequence <= 99:
+            raise ValueError(f"sequence must be an int in 0..99, got {self.sequence!r}")
+        if not (0.0 <= self.dynamic_ratio <= 0.5):
+            raise ValueError(f"dynamic_ratio must be in [0, 0.5] (about 0.3 is the useful maximum), "
+                             f"got {self.dynamic_ratio}")
+        for k in ("parked_share", "parked_change"):
+            v = getattr(self, k)
+            if not 0 <= v <= 1:
+                raise ValueError(f"{k} must be in [0, 1], got {v}")
+        if abs(self.camera_time_offset) > 0.5:
+            raise ValueError(f"camera_time_offset must be within +-0.5 s, got {self.camera_time_offset}")
+        if not isinstance(self.traversals, int) or self.traversals < 1 or self.sequence + self.traversals > 100:
+            raise ValueError(f"traversals must be an int >= 1 with sequence + traversals <= 100, got {self.traversals!r}")
+        if self.conditions and len(self.conditions) != self.traversals:
+            raise ValueError(f"conditions: expected one Appearance per traversal ({self.traversals}), "
+                             f"got {len(self.conditions)}")
+        if self.route != "multi-traversal" and self.traversals != 1:
+            raise ValueError(f"traversals > 1 needs route='multi-traversal', got route={self.route!r}")
+        if self.route == "kitti-trajectory" and not self.poses_path:
+            raise ValueError("poses_path: route 'kitti-trajectory' needs a KITTI poses file (e.g. poses/00.txt)")
+        if self.poses_start < 0:
+            raise ValueError(f"poses_start must be >= 0, got {self.poses_start}")
+        _nonneg("lateral_jitter", self.lateral_jitter)
+        if not (self.write_lidar or self.write_images):
+            raise ValueError("write_lidar and write_images are both False: nothing to generate")
+        self.camera.validate()
+        self.lidar.validate()
+        self.appearance.validate()
+        for i, a in enumerate(self.conditions):
+            a.validate(f"conditions[{i}]")
+        self.world.validate()
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def appearances(self) -> list[Appearance]:
+        """The appearance of each sequence written."""
+        if self.conditions:
+            return list(self.conditions)
+        return [self.appearance] * self.traversals
+
+
+def from_dict(d: dict) -> SynthConfig:
+    """Rebuild a :class:`SynthConfig` from :meth:`SynthConfig.to_dict` output."""
+    d = dict(d)
+    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
+    for k, cls in sub.items():
+        if k in d and isinstance(d[k], dict):
+            d[k] = cls(**d[k])
+    if "conditions" in d:
+        d["conditions"] = [a if isinstance(a, Appearance) else Appearance(**a) for a in d["conditions"]]
+    return SynthConfig(**d)
+
+
+def _positive(name, v, integer=False):
+    if integer and (not isinstance(v, int) or isinstance(v, bool)):
+        raise ValueError(f"{name} must be a positive int, got {v!r}")
+    if not v > 0:
+        raise ValueError(f"{name} must be > 0, got {v!r}")
+
+
+def _nonneg(name, v):
+    if not v >= 0:
+        raise ValueError(f"{name} must be >= 0, got {v!r}")

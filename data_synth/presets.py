@@ -1,0 +1,96 @@
+"""Named presets: each is a :class:`~data_synth.config.SynthConfig` with its own defaults.
+
+>>> from data_synth import presets
+>>> cfg = presets.get("town-loop", seed=3, frames=300, dynamic_ratio=0.2)
+>>> cfg = presets.get("town-loop", **{"camera.width": 320, "camera.height": 96})
+
+Any field can be overridden, nested ones with a dotted name or a dict
+(``camera={"width": 320}``). Unknown presets and fields raise ValueError.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig
+
+#: Appearance conditions cycled through by ``multi-traversal``.
+TRAVERSAL_CONDITIONS = (
+    Appearance(hour=11.0, season="summer", weather="clear", name="summer-day"),
+    Appearance(hour=23.0, season="summer", weather="clear", name="night"),
+    Appearance(hour=12.5, season="winter", weather="snow", name="winter-snow"),
+    Appearance(hour=9.0, season="autumn", weather="fog", name="autumn-fog"),
+    Appearance(hour=16.5, season="spring", weather="rain", name="spring-rain"),
+    Appearance(hour=18.8, season="summer", weather="overcast", name="dusk-overcast"),
+)
+
+
+def _town_loop() -> SynthConfig:
+    return SynthConfig(preset="town-loop", route="town-loop")
+
+
+def _kitti_trajectory() -> SynthConfig:
+    return SynthConfig(preset="kitti-trajectory", route="kitti-trajectory")
+
+
+def _multi_traversal() -> SynthConfig:
+    n = 4
+    return SynthConfig(preset="multi-traversal", route="multi-traversal", traversals=n,
+                       conditions=[copy.deepcopy(TRAVERSAL_CONDITIONS[i]) for i in range(n)])
+
+
+def _corridor() -> SynthConfig:
+    return SynthConfig(preset="corridor", route="corridor", step=0.5, dynamic_ratio=0.05, parked_share=0.0,
+                       camera=CameraConfig(height_m=1.5), lidar=LidarConfig(height_m=1.2, min_range=0.5, max_range=40.0),
+                       appearance=Appearance(hour=12.0, name="indoor"))
+
+
+PRESETS = {"town-loop": _town_loop, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
+           "corridor": _corridor}
+
+
+def names() -> list[str]:
+    """Names of the presets."""
+    return list(PRESETS)
+
+
+def get(name: str, **overrides) -> SynthConfig:
+    """The preset ``name`` with ``overrides`` applied, validated.
+
+    Raises
+    ------
+    ValueError
+        Unknown preset or field, or an impossible value (the message names it).
+    """
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; expected one of {names()}")
+    cfg = PRESETS[name]()
+    nested = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
+    top = {f.name for f in dataclasses.fields(SynthConfig)}
+    for key, value in overrides.items():
+        if "." in key:
+            head, sub = key.split(".", 1)
+            if head not in nested:
+                raise ValueError(f"unknown config field {key!r}")
+            _set(getattr(cfg, head), sub, value, key)
+        elif key in nested and isinstance(value, dict):
+            for sub, v in value.items():
+                _set(getattr(cfg, key), sub, v, f"{key}.{sub}")
+        elif key in top:
+            if key == "conditions":
+                value = [v if isinstance(v, Appearance) else Appearance(**v) for v in value]
+            setattr(cfg, key, value)
+        else:
+            raise ValueError(f"unknown config field {key!r}; fields are {sorted(top)}")
+    if cfg.route == "multi-traversal" and "conditions" not in overrides and len(cfg.conditions) != cfg.traversals:
+        cfg.conditions = [copy.deepcopy(TRAVERSAL_CONDITIONS[i % len(TRAVERSAL_CONDITIONS)])
+                          for i in range(cfg.traversals)]
+    return cfg.validate()
+
+
+def _set(obj, field, value, full):
+    names_ = {f.name for f in dataclasses.fields(obj)}
+    if field not in names_:
+        raise ValueError(f"unknown config field {full!r}; {type(obj).__name__} has {sorted(names_)}")
+    setattr(obj, field, value)

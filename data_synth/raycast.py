@@ -1,0 +1,151 @@
+"""Vectorised ray casting against the ground plane, boxes, cylinders and spheres.
+
+Rays form a 2-D grid (camera pixels, or LiDAR beams x azimuth columns) that
+start at one sensor origin. Each primitive is tested only against the rays
+inside its bounding window on that grid (computed by the sensor, see
+``sensors.py``), nearest primitive first, and skipped altogether when the
+window is already covered by nearer hits (occlusion culling). All
+coordinates here are relative to the sensor origin, in float32.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from data_synth.scene import BOX, CYLINDER, SPHERE
+
+INF = np.float32(np.inf)
+EPS = np.float32(1e-4)
+NO_HIT = -2      # id of a ray that hits nothing (sky, beyond range)
+GROUND = -1      # id of a ray that hits the ground plane
+
+
+def hit_box(dx, dy, dz, c, h, yaw):
+    """Ray parameter of the first hit of rays from the origin with an oriented box.
+
+    Parameters
+    ----------
+    dx, dy, dz : ndarray (...), float32   unit ray directions
+    c : (3,) box centre relative to the origin; h : (3,) half extents; yaw : float
+
+    Returns
+    -------
+    t : ndarray (...), float32, inf where missed (or the origin is inside).
+    """
+    cy, sy = np.float32(np.cos(yaw)), np.float32(np.sin(yaw))
+    # Origin and directions in the box frame.
+    ox = -(cy * c[0] + sy * c[1])
+    oy = -(-sy * c[0] + cy * c[1])
+    oz = -c[2]
+    lx = cy * dx + sy * dy
+    ly = cy * dy - sy * dx
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ix = np.float32(1.0) / lx
+        iy = np.float32(1.0) / ly
+        iz = np.float32(1.0) / dz
+        t1 = (np.float32(-h[0] - ox)) * ix
+        t2 = (np.float32(h[0] - ox)) * ix
+        tn = np.minimum(t1, t2)
+        tf = np.maximum(t1, t2)
+        t1 = (np.float32(-h[1] - oy)) * iy
+        t2 = (np.float32(h[1] - oy)) * iy
+        tn = np.maximum(tn, np.minimum(t1, t2))
+        tf = np.minimum(tf, np.maximum(t1, t2))
+        t1 = (np.float32(-h[2] - oz)) * iz
+        t2 = (np.float32(h[2] - oz)) * iz
+        tn = np.maximum(tn, np.minimum(t1, t2))
+        tf = np.minimum(tf, np.maximum(t1, t2))
+    return np.where((tn <= tf) & (tn > EPS), tn, INF)
+
+
+def hit_cylinder(dx, dy, dz, c, h):
+    """First hit with a vertical cylinder (side and top cap); c centre, h = (r, r, half height)."""
+    r = np.float32(h[0])
+    px, py, pz = np.float32(-c[0]), np.float32(-c[1]), np.float32(-c[2])
+    hz = np.float32(h[2])
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = dx * dx + dy * dy
+        b = dx * px + dy * py
+        cc = px * px + py * py - r * r
+        disc = b * b - a * cc
+        t = (-b - np.sqrt(np.maximum(disc, 0))) / a
+        z = pz + t * dz
+        side = (disc >= 0) & (t > EPS) & (np.abs(z) <= hz)
+        t_side = np.where(side, t, INF)
+        # Top cap (seen from above).
+        tc = (hz - pz) / dz
+        xc = px + tc * dx
+        yc = py + tc * dy
+        cap = (tc > EPS) & (xc * xc + yc * yc <= r * r) & (pz > hz)
+    return np.where(cap, np.minimum(tc, t_side), t_side).astype(np.float32)
+
+
+def hit_sphere(dx, dy, dz, c, h):
+    """First hit with a sphere of radius h[0] at c."""
+    r = np.float32(h[0])
+    px, py, pz = np.float32(-c[0]), np.float32(-c[1]), np.float32(-c[2])
+    b = dx * px + dy * py + dz * pz
+    cc = px * px + py * py + pz * pz - r * r
+    disc = b * b - cc
+    with np.errstate(invalid="ignore"):
+        t = -b - np.sqrt(np.maximum(disc, 0))
+    return np.where((disc >= 0) & (t > EPS), t, INF).astype(np.float32)
+
+
+def hit(kind, dx, dy, dz, c, h, yaw):
+    if kind == BOX:
+        return hit_box(dx, dy, dz, c, h, yaw)
+    if kind == CYLINDER:
+        return hit_cylinder(dx, dy, dz, c, h)
+    if kind == SPHERE:
+        return hit_sphere(dx, dy, dz, c, h)
+    raise ValueError(f"kind: unknown primitive kind {kind}")
+
+
+def ground_hit(dz, ground_z: float, max_range: float):
+    """Hit of rays from the origin with the plane z = ground_z (< 0 below the sensor)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.float32(ground_z) / dz
+    ok = (dz < 0) & (t > 0) & (t <= max_range)
+    return np.where(ok, t, INF).astype(np.float32), ok
+
+
+def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True):
+    """Cast primitive windows into the depth buffer ``t`` and id buffer ``pid`` in place.
+
+    Parameters
+    ----------
+    D : tuple of three (R, C) float32 arrays      unit ray directions (x, y, z)
+    kind, center, half, yaw : per-primitive arrays; center relative to the origin
+    windows : ndarray (K, 6) int64                rows (prim index, r0, r1, c0, c1, order key)
+                                                  already sorted nearest first
+    t : (R, C) float32, pid : (R, C) int32        buffers, updated in place
+    ids : (P,) int32                               id written for each primitive
+    cull : bool                                    skip windows already covered by nearer hits
+    """
+    dmin = np.maximum(np.linalg.norm(center, axis=1) - np.linalg.norm(half, axis=1), 0).astype(np.float32)
+    dx, dy, dz = D
+    tested = 0
+    for p, r0, r1, c0, c1 in windows[:, :5]:
+        tb = t[r0:r1, c0:c1]
+        if tb.size == 0:
+            continue
+        if cull and dmin[p] >= tb.max():
+            continue
+        tested += tb.size
+        th = hit(kind[p], dx[r0:r1, c0:c1], dy[r0:r1, c0:c1], dz[r0:r1, c0:c1], center[p], half[p], yaw[p])
+        m = th < tb
+        if m.any():
+            tb[m] = th[m]
+            pid[r0:r1, c0:c1][m] = ids[p]
+    return tested
+
+
+def cast_naive(D, kind, center, half, yaw, t, pid, ids):
+    """Reference: test every ray against every primitive (no windows, no culling)."""
+    dx, dy, dz = D
+    for p in range(len(kind)):
+        th = hit(kind[p], dx, dy, dz, center[p], half[p], yaw[p])
+        m = th < t
+        t[m] = th[m]
+        pid[m] = ids[p]

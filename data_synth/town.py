@@ -1,0 +1,335 @@
+"""Procedural town: road grid, blocks, buildings, street furniture.
+
+The town is an irregular grid of streets (block sides drawn between
+``block_min`` and ``block_max``); each block stands on a 15 cm plinth whose
+edge is the kerb and whose top is sidewalk or grass. Buildings line the
+block fronts with varied footprints, heights and facades; lamps, signs and
+trees stand on the sidewalks; lane and centre markings, parking lanes and
+zebra crossings are painted in the ground raster.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from data_synth.config import WorldConfig
+from data_synth.route import TOWN_LOOP_NODES, Route
+from data_synth.scene import (
+    G_MARKING, G_PARKING, G_ROAD, G_SIDEWALK, G_TERRAIN, LABELS, MAT_BARK, MAT_FACADE, MAT_FOLIAGE, MAT_GROUND,
+    MAT_METAL, MAT_SIGN, GroundMap, Materials, PrimBuilder, World,
+)
+
+PLINTH = 0.15  # kerb height, metres
+
+# Facade wall colours (linear RGB): plaster, brick, concrete, ochre, white, blue-grey...
+WALL_PALETTE = np.array([
+    [0.55, 0.50, 0.42], [0.42, 0.16, 0.10], [0.35, 0.35, 0.34], [0.60, 0.42, 0.18], [0.72, 0.70, 0.66],
+    [0.30, 0.34, 0.40], [0.50, 0.28, 0.22], [0.62, 0.58, 0.50], [0.25, 0.22, 0.20], [0.46, 0.50, 0.40],
+], np.float32)
+
+
+@dataclass
+class Slot:
+    """A parking slot: centre, heading of the car, and the road edge it belongs to."""
+
+    x: float
+    y: float
+    yaw: float
+
+
+def add_facade_material(mats: Materials, rng: np.random.Generator, height: float, style: int | None = None) -> int:
+    """A random facade: wall colour, floor height, window bays, ground floor, shop signs."""
+    base = WALL_PALETTE[rng.integers(len(WALL_PALETTE))] * rng.uniform(0.8, 1.15, 3)
+    style = int(rng.integers(3)) if style is None else style
+    params = [
+        rng.uniform(2.8, 3.6),        # 0 floor height
+        rng.uniform(2.0, 4.2),        # 1 bay width
+        rng.uniform(0.35, 0.7),       # 2 window width share of the bay
+        rng.uniform(0.38, 0.62),      # 3 window height share of the floor
+        rng.uniform(3.2, 4.6),        # 4 ground-floor height
+        style,                        # 5 0 plain, 1 shops, 2 banded
+        rng.uniform(0.6, 1.4),        # 6 window-frame brightness
+        rng.integers(3, 9),           # 7 door every n bays
+        rng.uniform(0, 1),            # 8 sign hue
+        rng.uniform(0.05, 0.2),       # 9 wall grime strength
+        height,                       # 10 building height
+        rng.uniform(0, 1),            # 11 glass tint
+    ]
+    return mats.add(MAT_FACADE, np.clip(base, 0.03, 0.9), refl=rng.uniform(0.25, 0.55), params=params,
+                    seed=int(rng.integers(1 << 30)))
+
+
+def _edges(nodes):
+    return [(tuple(a), tuple(b)) for a, b in zip(nodes[:-1], nodes[1:])]
+
+
+def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[World, Route, list[Slot]]:
+    """Build a town and its ``town-loop`` road centre line.
+
+    Returns
+    -------
+    world : World
+    route : Route       road centre line of the route (ego drives at +lane_width/2)
+    slots : list[Slot]  parking slots along every street
+    """
+    m = cfg.margin_blocks
+    n_nodes = 4 + 2 * m
+    xs = np.r_[0.0, np.cumsum(rng.uniform(cfg.block_min, cfg.block_max, n_nodes - 1))]
+    ys = np.r_[0.0, np.cumsum(rng.uniform(cfg.block_min, cfg.block_max, n_nodes - 1))]
+    hw, sw = cfg.road_half_width, cfg.sidewalk_width
+    outer = 32.0  # depth of the backdrop ring beyond the outermost streets
+    lines_x = np.r_[xs[0] - hw - outer, xs, xs[-1] + hw + outer]
+    lines_y = np.r_[ys[0] - hw - outer, ys, ys[-1] + hw + outer]
+    real_x = np.r_[False, np.ones(len(xs), bool), False]
+    real_y = np.r_[False, np.ones(len(ys), bool), False]
+
+    # Ground raster.
+    res = 0.1
+    x0, y0 = lines_x[0] - 20, lines_y[0] - 20
+    W = int(np.ceil((lines_x[-1] + 20 - x0) / res))
+    H = int(np.ceil((lines_y[-1] + 20 - y0) / res))
+    code = np.full((H, W), G_TERRAIN, np.uint8)
+
+    def ix(x):
+        return int(np.clip(round((x - x0) / res), 0, W))
+
+    def iy(y):
+        return int(np.clip(round((y - y0) / res), 0, H))
+
+    xa, xb, ya, yb = xs[0] - hw, xs[-1] + hw, ys[0] - hw, ys[-1] + hw
+    lw, pw = cfg.lane_width, cfg.parking_width
+    for x in xs:   # streets along y
+        code[iy(ya):iy(yb), ix(x - hw):ix(x + hw)] = G_PARKING
+        code[iy(ya):iy(yb), ix(x - lw):ix(x + lw)] = G_ROAD
+    for y in ys:   # streets along x
+        code[iy(y - hw):iy(y + hw), ix(xa):ix(xb)] = G_PARKING
+        code[iy(y - lw):iy(y + lw), ix(xa):ix(xb)] = G_ROAD
+    for x in xs:   # intersections are plain road
+        for y in ys:
+            code[iy(y - hw):iy(y + hw), ix(x - hw):ix(x + hw)] = G_ROAD
+    # Markings: dashed centre line, solid lane edges, zebra crossings.
+    dash = 3.0
+    for x in xs:
+        for j in range(len(ys) - 1):
+            a, b = ys[j] + hw + 1.0, ys[j + 1] - hw - 1.0
+            for y in np.arange(a, b - dash, 2.5 * dash):
+                code[iy(y):iy(y + dash), ix(x - 0.075):ix(x + 0.075)] = G_MARKING
+            for e in (x - lw, x + lw):
+                code[iy(a):iy(b), ix(e - 0.06):ix(e + 0.06)] = G_MARKING
+            for e in (a - 1.0, b + 1.0 - 3.0):
+                if rng.random() < 0.5:
+                    for k in np.arange(x - lw + 0.3, x + lw - 0.3, 1.0):
+                        code[iy(e):iy(e + 3.0), ix(k):ix(k + 0.5)] = G_MARKING
+    for y in ys:
+        for i in range(len(xs) - 1):
+            a, b = xs[i] + hw + 1.0, xs[i + 1] - hw - 1.0
+            for x in np.arange(a, b - dash, 2.5 * dash):
+                code[iy(y - 0.075):iy(y + 0.075), ix(x):ix(x + dash)] = G_MARKING
+            for e in (y - lw, y + lw):
+                code[iy(e - 0.06):iy(e + 0.06), ix(a):ix(b)] = G_MARKING
+            for e in (a - 1.0, b + 1.0 - 3.0):
+                if rng.random() < 0.5:
+                    for k in np.arange(y - lw + 0.3, y + lw - 0.3, 1.0):
+                        code[iy(k):iy(k + 0.5), ix(e):ix(e + 3.0)] = G_MARKING
+
+    pb = PrimBuilder()
+    mats = Materials()
+    m_ground = mats.add(MAT_GROUND, (0.4, 0.4, 0.38), refl=0.3)
+    m_pole = mats.add(MAT_METAL, (0.30, 0.31, 0.32), refl=0.35)
+    m_lamp = mats.add(MAT_METAL, (0.15, 0.15, 0.16), refl=0.3, params=[1.0])  # lamp head (emissive at night)
+    m_sign = [mats.add(MAT_SIGN, c, refl=0.9, params=[k]) for k, c in enumerate(
+        [(0.6, 0.05, 0.04), (0.04, 0.12, 0.5), (0.7, 0.6, 0.05), (0.7, 0.7, 0.7)])]
+    m_hedge = mats.add(MAT_FOLIAGE, (0.05, 0.16, 0.04), refl=0.45, params=[1.0], seed=int(rng.integers(1 << 30)))
+    lamps = []
+    slots: list[Slot] = []
+
+    # Blocks.
+    for bi in range(len(lines_x) - 1):
+        for bj in range(len(lines_y) - 1):
+            ax0, ax1 = lines_x[bi], lines_x[bi + 1]
+            by0, by1 = lines_y[bj], lines_y[bj + 1]
+            road = [real_x[bi], real_x[bi + 1], real_y[bj], real_y[bj + 1]]  # W, E, S, N sides
+            # Plinth from kerb to kerb.
+            px0 = ax0 + hw if road[0] else ax0
+            px1 = ax1 - hw if road[1] else ax1
+            py0 = by0 + hw if road[2] else by0
+            py1 = by1 - hw if road[3] else by1
+            pb.box(((px0 + px1) / 2, (py0 + py1) / 2, PLINTH / 2), ((px1 - px0) / 2, (py1 - py0) / 2, PLINTH / 2),
+                   label=LABELS["sidewalk"], material=m_ground)
+            # Lot inside the sidewalks.
+            lx0 = px0 + (sw if road[0] else 0)
+            lx1 = px1 - (sw if road[1] else 0)
+            ly0 = py0 + (sw if road[2] else 0)
+            ly1 = py1 - (sw if road[3] else 0)
+            paved = rng.random() < 0.35
+            code[iy(py0):iy(py1), ix(px0):ix(px1)] = G_SIDEWALK
+            if not paved:
+                code[iy(ly0):iy(ly1), ix(lx0):ix(lx1)] = G_TERRAIN
+            park = rng.random() < cfg.park_share and all(road)
+            if park:
+                _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge)
+            else:
+                _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge)
+            # Street furniture along the road-facing sides.
+            _furniture(pb, mats, rng, cfg, (px0, px1, py0, py1), road, m_pole, m_lamp, lamps)
+
+    # Signs at intersections.
+    for x in xs:
+        for y in ys:
+            for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                if rng.random() < 0.35:
+                    px, py = x + sx * (hw + 0.6), y + sy * (hw + 0.6)
+                    h = rng.uniform(2.3, 2.9)
+                    pb.cylinder(px, py, PLINTH, h, 0.04, label=LABELS["pole"], material=m_pole)
+                    yaw = rng.choice([0.0, np.pi / 2])
+                    pb.box((px, py, h + 0.25), (0.03, 0.32, 0.32) if yaw == 0 else (0.32, 0.03, 0.32),
+                           label=LABELS["traffic-sign"], material=m_sign[int(rng.integers(len(m_sign)))])
+
+    # Parking slots along every street (both sides), away from intersections.
+    off = hw - pw / 2
+    for x in xs:
+        for j in range(len(ys) - 1):
+            for y in np.arange(ys[j] + hw + 8, ys[j + 1] - hw - 8, 6.5):
+                slots.append(Slot(x + off, y, np.pi / 2))
+                slots.append(Slot(x - off, y, -np.pi / 2))
+    for y in ys:
+        for i in range(len(xs) - 1):
+            for x in np.arange(xs[i] + hw + 8, xs[i + 1] - hw - 8, 6.5):
+                slots.append(Slot(x, y - off, 0.0))
+                slots.append(Slot(x, y + off, np.pi))
+
+    nodes = np.array([(xs[i + m], ys[j + m]) for i, j in TOWN_LOOP_NODES])
+    route = Route.from_nodes(nodes, radius=10.0)
+    ground = GroundMap(code=code, x0=x0, y0=y0, res=res, seed=seed)
+    world = World(prims=pb.build(), materials=mats.arrays(), ground=ground, lamps=np.asarray(lamps).reshape(-1, 3),
+                  info={"xs": xs.tolist(), "ys": ys.tolist(), "road_half_width": hw, "materials": mats,
+                        "lane_offset": cfg.lane_width / 2})
+    return world, route, slots
+
+
+def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
+    """Buildings along the four lot sides, deepest first on S/N so corners do not overlap."""
+    style_h = rng.uniform(cfg.building_height_min, cfg.building_height_max)
+    lot_w, lot_h = lx1 - lx0, ly1 - ly0
+    dmax = min(18.0, 0.45 * lot_w, 0.45 * lot_h)
+    if dmax < 5:
+        return
+    depth_sn = rng.uniform(7.0, dmax, 2)
+    for side in range(4):  # 0 S, 1 N, 2 W, 3 E
+        if side < 2:
+            a0, a1 = lx0, lx1
+        else:
+            a0, a1 = ly0 + depth_sn[0] + 0.5, ly1 - depth_sn[1] - 0.5
+        a = a0
+        while a < a1 - 5:
+            if rng.random() < 0.2:  # gap (driveway, alley)
+                a += rng.uniform(2, 7)
+                continue
+            w = min(rng.uniform(8, 24), a1 - a)
+            if w < 5:
+                break
+            depth = depth_sn[side] if side < 2 else rng.uniform(7.0, dmax)
+            setback = rng.uniform(0, 2.5) if rng.random() < 0.45 else 0.0
+            h = float(np.clip(style_h * rng.uniform(0.6, 1.4), cfg.building_height_min, cfg.building_height_max))
+            mat = add_facade_material(mats, rng, h)
+            # Footprint rectangle (world axis-aligned).
+            if side == 0:
+                rect = (a, a + w, ly0 + setback, ly0 + setback + depth)
+            elif side == 1:
+                rect = (a, a + w, ly1 - setback - depth, ly1 - setback)
+            elif side == 2:
+                rect = (lx0 + setback, lx0 + setback + depth, a, a + w)
+            else:
+                rect = (lx1 - setback - depth, lx1 - setback, a, a + w)
+            x0, x1, y0, y1 = rect
+            pb.box(((x0 + x1) / 2, (y0 + y1) / 2, h / 2), ((x1 - x0) / 2, (y1 - y0) / 2, h / 2),
+                   label=LABELS["building"], material=mat)
+            if rng.random() < 0.3:  # a second volume: tower or wing set back from the street
+                hh = h * rng.uniform(1.2, 1.8)
+                shrink = rng.uniform(0.5, 0.8)
+                cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+                hx, hy = (x1 - x0) / 2 * shrink, (y1 - y0) / 2 * shrink
+                shift = [(0, 1), (0, -1), (1, 0), (-1, 0)][side]
+                cx += shift[0] * ((x1 - x0) / 2 - hx)
+                cy += shift[1] * ((y1 - y0) / 2 - hy)
+                pb.box((cx, cy, hh / 2), (hx, hy, hh / 2), label=LABELS["building"],
+                       material=add_facade_material(mats, rng, hh))
+            if setback > 1.4 and rng.random() < 0.5:  # hedge in the front garden
+                hh = rng.uniform(0.8, 1.4)
+                if side == 0:
+                    pb.box(((x0 + x1) / 2, ly0 + 0.4, PLINTH + hh / 2), (w / 2, 0.3, hh / 2), label=70, material=m_hedge)
+                elif side == 1:
+                    pb.box(((x0 + x1) / 2, ly1 - 0.4, PLINTH + hh / 2), (w / 2, 0.3, hh / 2), label=70, material=m_hedge)
+                elif side == 2:
+                    pb.box((lx0 + 0.4, (y0 + y1) / 2, PLINTH + hh / 2), (0.3, w / 2, hh / 2), label=70, material=m_hedge)
+                else:
+                    pb.box((lx1 - 0.4, (y0 + y1) / 2, PLINTH + hh / 2), (0.3, w / 2, hh / 2), label=70, material=m_hedge)
+            a += w
+
+
+def add_tree(pb, mats, rng, x, y, z0=PLINTH, scale=1.0):
+    """A trunk cylinder with a spherical crown."""
+    h = rng.uniform(2.2, 3.6) * scale
+    r = rng.uniform(1.6, 3.0) * scale
+    bark = mats.add(MAT_BARK, (0.18, 0.13, 0.09), refl=0.4, seed=int(rng.integers(1 << 30)))
+    crown = mats.add(MAT_FOLIAGE, (0.06, 0.18, 0.04) * rng.uniform(0.7, 1.3, 3), refl=0.45,
+                     params=[0.0, r], seed=int(rng.integers(1 << 30)))
+    pb.cylinder(x, y, z0, z0 + h + 0.6 * r, rng.uniform(0.12, 0.25) * scale, label=LABELS["trunk"], material=bark)
+    pb.sphere((x, y, z0 + h + 0.8 * r), r, label=LABELS["vegetation"], material=crown)
+
+
+def _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge):
+    n = int((lx1 - lx0) * (ly1 - ly0) / 120)
+    for _ in range(n):
+        add_tree(pb, mats, rng, rng.uniform(lx0 + 2, lx1 - 2), rng.uniform(ly0 + 2, ly1 - 2), scale=rng.uniform(0.9, 1.5))
+    for _ in range(int(rng.integers(1, 4))):
+        x, y = rng.uniform(lx0 + 5, lx1 - 5), rng.uniform(ly0 + 5, ly1 - 5)
+        ln = rng.uniform(4, 12)
+        if rng.random() < 0.5:
+            pb.box((x, y, PLINTH + 0.5), (ln / 2, 0.4, 0.5), label=70, material=m_hedge)
+        else:
+            pb.box((x, y, PLINTH + 0.5), (0.4, ln / 2, 0.5), label=70, material=m_hedge)
+
+
+def _furniture(pb, mats, rng, cfg, plinth, road, m_pole, m_lamp, lamps):
+    """Lamps and trees along the road-facing sides of one block."""
+    px0, px1, py0, py1 = plinth
+    sides = []  # (start xy, end xy, inward normal)
+    if road[2]:
+        sides.append(((px0, py0), (px1, py0), (0, 1)))
+    if road[3]:
+        sides.append(((px1, py1), (px0, py1), (0, -1)))
+    if road[0]:
+        sides.append(((px0, py1), (px0, py0), (1, 0)))
+    if road[1]:
+        sides.append(((px1, py0), (px1, py1), (-1, 0)))
+    for (sx, sy), (ex, ey), (nx, ny) in sides:
+        length = np.hypot(ex - sx, ey - sy)
+        ux, uy = (ex - sx) / length, (ey - sy) / length
+        # Lamps near the kerb.
+        phase = rng.uniform(0, cfg.lamp_spacing)
+        for s in np.arange(4 + phase % cfg.lamp_spacing, length - 4, cfg.lamp_spacing):
+            x, y = sx + ux * s + nx * 0.5, sy + uy * s + ny * 0.5
+            h = rng.uniform(6.5, 8.0)
+            pb.cylinder(x, y, PLINTH, h, 0.11, label=LABELS["pole"], material=m_pole)
+            hx, hy = x - nx * 0.9, y - ny * 0.9
+            pb.box((hx, hy, h - 0.1), (0.5 if nx else 0.22, 0.5 if ny else 0.22, 0.1), label=LABELS["pole"],
+                   material=m_lamp)
+            lamps.append((hx, hy, h - 0.25))
+        # Street trees on some streets.
+        if rng.random() < 0.5:
+            sp = cfg.tree_spacing
+            for s in np.arange(rng.uniform(3, sp), length - 3, sp):
+                s2 = s + rng.uniform(-1.5, 1.5)
+                x, y = sx + ux * s2 + nx * 1.6, sy + uy * s2 + ny * 1.6
+                add_tree(pb, mats, rng, x, y)
+        # A few traffic signs along the street.
+        if rng.random() < 0.3:
+            s = rng.uniform(10, max(11, length - 10))
+            x, y = sx + ux * s + nx * 0.4, sy + uy * s + ny * 0.4
+            pb.cylinder(x, y, PLINTH, 2.6, 0.04, label=LABELS["pole"], material=m_pole)
+            half = (0.03, 0.3, 0.3) if nx else (0.3, 0.03, 0.3)
+            pb.box((x, y, 2.85), half, label=LABELS["traffic-sign"],
+                   material=mats.add(MAT_SIGN, (0.05, 0.15, 0.55), refl=0.9, params=[rng.integers(4)]))
