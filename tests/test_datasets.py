@@ -294,3 +294,17 @@ def test_real_calib_matches_file(shared_data):
     c = read_kitti_calib(shared_data / "kitti" / "odometry" / "dataset" / "sequences" / "08" / "calib.txt")
     assert c["P0"][0, 0] == pytest.approx(707.0912) and c["Tr"].shape == (4, 4)
     np.testing.assert_allclose(c["Tr"][:3, :3] @ c["Tr"][:3, :3].T, np.eye(3), atol=1e-5)
+
+
+def test_point_times_of_the_synthetic_world(tmp_path):
+    make_tree(tmp_path, n=2)
+    d = tmp_path / "sequences" / "03" / "velodyne_time"
+    d.mkdir()
+    np.linspace(-0.05, 0.05, 10, dtype=np.float32).tofile(d / "000000.bin")
+    np.zeros(3, np.float32).tofile(d / "000001.bin")  # frame 1 has 11 points
+    ds = KittiOdometry(tmp_path, 3)
+    assert "velodyne_time" in ds.modalities
+    np.testing.assert_allclose(ds[0].extra["point_time"], np.linspace(-0.05, 0.05, 10), rtol=1e-6)
+    assert ds.point_time(1).shape == (3,)
+    with pytest.raises(DatasetFormatError, match="3 point times but the scan has 11 points"):
+        ds[1]

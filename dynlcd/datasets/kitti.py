@@ -8,6 +8,8 @@ Layout read (``root`` is the folder holding ``sequences/`` and ``poses/``)::
     sequences/NN/labels/000000.label     SemanticKITTI uint32 labels
     sequences/NN/dynamic_0/000000.png    per-pixel dynamic masks (synthetic world)
     sequences/NN/dynamic_2/000000.png
+    sequences/NN/velodyne_time/000000.bin  float32 firing time of each point minus the frame time
+                                         (synthetic world; ``frame.extra["point_time"]``)
     sequences/NN/calib.txt               P0..P3 (3x4) and Tr (velodyne -> camera 0)
     sequences/NN/times.txt               one timestamp (s) per frame
     poses/NN.txt                         12 values per frame: camera-0 pose, row-major 3x4
@@ -52,6 +54,7 @@ MODALITIES = {
     "labels": (".label",),
     "dynamic_0": (".png", ".npy"),
     "dynamic_2": (".png", ".npy"),
+    "velodyne_time": (".bin",),
 }
 
 #: SemanticKITTI classes of moving objects (moving-car ... moving-other-vehicle).
@@ -267,6 +270,19 @@ class KittiOdometry:
         """SemanticKITTI labels of frame ``i``: ``(N,) uint32``; checked against ``n_points`` if given."""
         return read_labels(self._need("labels", i), n_points)
 
+    @staticmethod
+    def _point_time(path: Path, n_points: int | None) -> np.ndarray:
+        t = np.fromfile(path, dtype=np.float32)
+        if path.stat().st_size % 4:
+            raise DatasetFormatError(f"{path}: size is not a multiple of 4 (one float32 per point)")
+        if n_points is not None and len(t) != n_points:
+            raise DatasetFormatError(f"{path}: {len(t)} point times but the scan has {n_points} points")
+        return t
+
+    def point_time(self, i: int) -> np.ndarray:
+        """Per-point firing time minus the frame time, ``(N,) float32`` (synthetic world's ``velodyne_time``)."""
+        return self._point_time(self._need("velodyne_time", i), None)
+
     def image(self, i: int, cam: int = 0) -> np.ndarray:
         """Camera image ``cam`` (0: grey ``(H, W)``, 2: RGB ``(H, W, 3)``), uint8."""
         if cam not in (0, 2):
@@ -289,6 +305,8 @@ class KittiOdometry:
             f.scan = read_scan(files["velodyne"], check_nan=self.check_nan)
         if files.get("labels") is not None:
             f.labels = read_labels(files["labels"], None if f.scan is None else len(f.scan))
+        if files.get("velodyne_time") is not None:
+            f.extra["point_time"] = self._point_time(files["velodyne_time"], None if f.scan is None else len(f.scan))
         for cam in (0, 2):
             if files.get(f"image_{cam}") is not None:
                 setattr(f, f"image_{cam}", read_image(files[f"image_{cam}"], gray=cam == 0))
