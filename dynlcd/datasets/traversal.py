@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import numpy as np
 
 from dynlcd.datasets.base import DatasetFormatError, Frame, natural_key
 from dynlcd.datasets.imagefolder import IMAGE_SUFFIXES, ImageSequence, positions_to_poses, read_positions
