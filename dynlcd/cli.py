@@ -211,20 +211,39 @@ def _eval(args) -> int:
     return 0
 
 
+def _synth(args) -> int:
+    # data_synth is a separate package that dynlcd never imports: run it as a program.
+    import subprocess
+
+    argv = list(args.synth_args)
+    if argv[:1] == ["--"]:
+        argv = argv[1:]
+    return subprocess.call([sys.executable, "-m", "data_synth", *(argv or ["--help"])])
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dynlcd",
         description="Loop-closure detection with dynamic-object suppression, ROMS and fixed-partition SURF.",
         epilog="examples:\n"
-        "  dynlcd book execute --profile smoke\n"
-        "  dynlcd book execute --notebook 00_quickstart -p n_frames 800\n"
+        "  dynlcd synth generate --preset town-loop --out data/town --seed 1\n"
+        "  dynlcd run --dataset kitti --root data/town --sequence 00 --config fused --out runs/town\n"
+        "  dynlcd eval runs/town\n"
+        "  dynlcd book execute --profile smoke --jobs 2\n"
         "  dynlcd book run NOTEBOOK -p data_root /data/kitti -p sequence 05\n"
-        "  dynlcd book build",
+        "  dynlcd book build\n"
+        "\nerrors are one line; --debug shows the traceback.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"dynlcd {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p_synth = sub.add_parser(
+        "synth", help="render a synthetic dataset (runs `python -m data_synth`)", add_help=False,
+        description="Forwards its arguments to `python -m data_synth`; `dynlcd synth --help` lists them.")
+    p_synth.add_argument("synth_args", nargs=argparse.REMAINDER)
+    p_synth.set_defaults(func=_synth)
 
     p_book = sub.add_parser("book", help="execute and render the Jupyter Book")
     book_sub = p_book.add_subparsers(dest="book_command", metavar="ACTION")
@@ -306,10 +325,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return func(args)
-    except (CliError, FileNotFoundError, ValueError, RuntimeError) as exc:
+    except KeyboardInterrupt:
+        print("dynlcd: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
         if args.debug:
             raise
-        print(f"dynlcd: error: {exc}", file=sys.stderr)
+        kind = "" if isinstance(exc, (CliError, FileNotFoundError, ValueError)) else f"{type(exc).__name__}: "
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"dynlcd: error: {kind}{first} (--debug for the traceback)", file=sys.stderr)
         return 1
 
 
