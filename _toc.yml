@@ -23,6 +23,8 @@ parts:
   - caption: "Paper 3: fixed-partition SURF"
     chapters:
       - file: book/seed004
+        sections:
+          - file: notebooks/40_surf
   - caption: Reproduction and your data
     chapters:
       - file: notebooks/90_scorecard

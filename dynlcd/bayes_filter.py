@@ -67,6 +67,7 @@ __all__ = [
     "RtabmapDetector",
     "LcdResult",
     "RTABMAP_PREDICTION",
+    "traversals_truth",
 ]
 
 log = logging.getLogger(__name__)
@@ -312,6 +313,79 @@ class LcdResult:
     n_words: np.ndarray
     seconds: np.ndarray
     config: RtabmapConfig = field(default_factory=RtabmapConfig)
+
+    def __len__(self) -> int:
+        return len(self.hypothesis)
+
+    def outcome(self, truth, frames=None):
+        """Per-frame metric inputs (see :mod:`dynlcd.metrics`).
+
+        Parameters
+        ----------
+        truth : LoopTruth or (T, T) bool matrix
+            True matches between frames of the processed sequence.
+        frames : array_like of int, optional
+            Frames to evaluate (e.g. a validation or test part); default all.
+
+        Returns
+        -------
+        scores (F,) float64, correct (F,) bool, has_loop (F,) bool
+            Scores are ``-inf`` where WM was empty.
+        """
+        from dynlcd import metrics
+
+        f = np.arange(len(self)) if frames is None else np.asarray(frames, dtype=np.int64)
+        return metrics.per_query(self.hypothesis[f], self.score[f], truth, queries=f)
+
+    def evaluate(self, truth, frames=None) -> dict:
+        """Precision at the acceptance threshold (the paper's measure), recall at 100 %
+        precision, AP and counts over ``frames``.
+
+        Precision counts accepted loops only: a frame whose hypothesis was
+        rejected by ``verify`` does not count, whatever its score.
+        """
+        from dynlcd import metrics
+
+        s, c, h = self.outcome(truth, frames)
+        f = np.arange(len(self)) if frames is None else np.asarray(frames, dtype=np.int64)
+        acc = self.accepted[f]
+        tp, fp = int((acc & c).sum()), int((acc & ~c).sum())
+        return dict(
+            precision=tp / (tp + fp) if tp + fp else float("nan"),
+            recall=tp / h.sum() if h.sum() else float("nan"),
+            recall_at_full_precision=metrics.recall_at_full_precision(s, c, h),
+            average_precision=metrics.average_precision(s, c, h),
+            n_accepted=int(acc.sum()), tp=tp, fp=fp, n_frames=int(len(f)), n_loops=int(h.sum()),
+        )
+
+
+def traversals_truth(truth, n_ref: int | None = None):
+    """Truth for one sequence made of a reference traversal followed by a query traversal.
+
+    Parameters
+    ----------
+    truth : LoopTruth
+        ``(n_query, n_ref)`` matches of query frame i to reference frames.
+    n_ref : int, optional
+        Reference length (default ``truth.shape[1]``).
+
+    Returns
+    -------
+    LoopTruth
+        ``(n_ref + n_query, n_ref + n_query)``: frame ``n_ref + i`` matches the
+        reference frames of query i; reference frames match nothing (they
+        come first, so a causal detector cannot close a loop there).
+    """
+    from dynlcd.groundtruth import LoopTruth
+
+    nq, nr = truth.shape
+    nr = nr if n_ref is None else int(n_ref)
+    pairs = np.asarray(truth.pairs, dtype=np.int64).reshape(-1, 2).copy()
+    pairs[:, 0] += nr
+    n = nr + nq
+    conv = dict(truth.convention)
+    conv["layout"] = f"reference ({nr}) then query ({nq}) as one sequence"
+    return LoopTruth.from_pairs((n, n), pairs, conv)
 
 
 class RtabmapDetector:

@@ -55,6 +55,10 @@ __all__ = [
     "orientations",
     "describe",
     "PRESETS",
+    "warp_homography",
+    "apply_homography",
+    "repeatability",
+    "matching_score",
 ]
 
 log = logging.getLogger(__name__)
@@ -549,3 +553,113 @@ class Surf:
         else:
             a = orientations(ii, pts, s, self.config.batch)
         return describe(ii, pts, s, a, self.config.extended, self.config.batch)
+
+
+# ----------------------------------------------------------------------------
+# evaluation of a detector / descriptor under a known homography
+
+
+def warp_homography(kind: str, value: float, shape: tuple[int, int]) -> np.ndarray:
+    """A 3x3 homography about the image centre for a named change.
+
+    Parameters
+    ----------
+    kind : {"rotation", "scale", "viewpoint", "identity"}
+        ``value`` is degrees for "rotation", a zoom factor for "scale", and for
+        "viewpoint" the perspective strength (fraction of the width by which
+        the top edge shrinks, e.g. 0.2).
+    shape : (H, W)
+
+    Returns
+    -------
+    ndarray, shape (3, 3), float64
+        Maps ``(x, y, 1)`` of the original to the warped image.
+    """
+    h, w = shape[:2]
+    cx, cy = (w - 1) / 2, (h - 1) / 2
+    T = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
+    Ti = np.array([[1, 0, cx], [0, 1, cy], [0, 0, 1.0]])
+    if kind == "identity":
+        M = np.eye(3)
+    elif kind == "rotation":
+        a = np.deg2rad(value)
+        M = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+    elif kind == "scale":
+        if value <= 0:
+            raise ValueError(f"value: a scale factor must be > 0, got {value}")
+        M = np.diag([value, value, 1.0])
+    elif kind == "viewpoint":
+        # shrink the top edge by `value` of the width: a camera turning about a horizontal axis
+        import cv2
+
+        src = np.float32([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+        d = value * w / 2
+        dst = np.float32([[d, 0], [w - 1 - d, 0], [w - 1, h - 1], [0, h - 1]])
+        return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
+    else:
+        raise ValueError(f"kind: expected 'rotation', 'scale', 'viewpoint' or 'identity', got {kind!r}")
+    return Ti @ M @ T
+
+
+def apply_homography(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Map points ``(N, 2)`` by a 3x3 homography; returns ``(N, 2)`` float64."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    p = np.c_[xy, np.ones(len(xy))] @ np.asarray(H, float).T
+    return p[:, :2] / p[:, 2:3]
+
+
+def repeatability(kp1: np.ndarray, kp2: np.ndarray, H: np.ndarray, shape1, shape2, tol: float = 2.5) -> float:
+    """Fraction of keypoints re-detected under a known homography.
+
+    Keypoints of image 1 are mapped by ``H`` into image 2; only points whose
+    image lies inside the other image are counted (the common region). The
+    score is the number of points of image 1 with a point of image 2 within
+    ``tol`` pixels, over ``min(n1, n2)`` in the common region (a simplified
+    version of Mikolajczyk et al.'s criterion, position only). NaN if either
+    image has no keypoint in the common region.
+    """
+    in1, in2 = _common(kp1, kp2, H, shape1, shape2)
+    n = min(len(in1), len(in2))
+    if n == 0:
+        return float("nan")
+    m = apply_homography(H, in1)
+    d = np.sqrt(((m[:, None] - in2[None]) ** 2).sum(-1))
+    return float(min((d.min(1) <= tol).sum(), n) / n)
+
+
+def matching_score(f1: Features, f2: Features, H: np.ndarray, shape1, shape2, tol: float = 2.5) -> float:
+    """Fraction of keypoints whose mutual-nearest descriptor match is geometrically correct.
+
+    Mutual nearest neighbours in descriptor space between the keypoints of
+    the common region; a match is correct when the mapped position of the
+    first lies within ``tol`` pixels of the second. Score = correct matches
+    over ``min(n1, n2)`` in the common region (NaN if empty).
+    """
+    k1, k2 = f1.keypoints.astype(np.float64), f2.keypoints.astype(np.float64)
+    s1 = _inside(apply_homography(H, k1), shape2)
+    s2 = _inside(apply_homography(np.linalg.inv(H), k2), shape1)
+    n = min(s1.sum(), s2.sum())
+    if n == 0:
+        return float("nan")
+    d1, d2 = f1.descriptors[s1].astype(np.float32), f2.descriptors[s2].astype(np.float32)
+    if d1.dtype != d2.dtype or d1.shape[1] != d2.shape[1]:
+        raise ValueError("f1, f2: descriptors of different sizes")
+    dist = (d1 * d1).sum(1)[:, None] + (d2 * d2).sum(1)[None] - 2 * d1 @ d2.T
+    a = np.argmin(dist, axis=1)
+    b = np.argmin(dist, axis=0)
+    mutual = b[a] == np.arange(len(a))
+    m = apply_homography(H, k1[s1][mutual])
+    ok = np.linalg.norm(m - k2[s2][a[mutual]], axis=1) <= tol
+    return float(ok.sum() / n)
+
+
+def _inside(xy, shape):
+    h, w = shape[:2]
+    return (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
+
+
+def _common(kp1, kp2, H, shape1, shape2):
+    kp1, kp2 = np.asarray(kp1, np.float64), np.asarray(kp2, np.float64)
+    a = kp1[_inside(apply_homography(H, kp1), shape2)]
+    b = kp2[_inside(apply_homography(np.linalg.inv(H), kp2), shape1)]
+    return a, b

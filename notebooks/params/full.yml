@@ -7,3 +7,9 @@ seed: 0              # used by: 00_quickstart
 features_kitti_frames: 5   # used by: 20_features
 features_synth_frames: 6   # used by: 20_features
 metrics_frames: 3000   # used by: 12_metrics
+surf_kitti_frames: [0, 2, 4]   # used by: 40_surf
+surf_rotations: [0, 15, 30, 45, 60, 90, 135, 180]   # used by: 40_surf
+surf_scales: [0.5, 0.7, 0.85, 1.25, 1.5, 2.0]   # used by: 40_surf
+surf_viewpoints: [0.1, 0.2, 0.3, 0.4, 0.5]   # used by: 40_surf
+surf_blurs: [1.0, 2.0, 3.0, 4.0]   # used by: 40_surf
+surf_gains: [0.4, 0.6, 0.8, 1.3, 1.6]   # used by: 40_surf

@@ -8,3 +8,9 @@ seed: 0              # used by: 00_quickstart
 features_kitti_frames: 2   # used by: 20_features
 features_synth_frames: 3   # used by: 20_features
 metrics_frames: 1000   # used by: 12_metrics
+surf_kitti_frames: [0]   # used by: 40_surf
+surf_rotations: [0, 30, 45, 90]   # used by: 40_surf
+surf_scales: [0.7, 1.5]   # used by: 40_surf
+surf_viewpoints: [0.2, 0.4]   # used by: 40_surf
+surf_blurs: [2.0]   # used by: 40_surf
+surf_gains: [0.5, 1.5]   # used by: 40_surf
