@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_keypoints", "plot_matches", "plot_bars"]
+__all__ = ["plot_feature_keypoints", "plot_feature_matches", "plot_method_bars"]
 
 
 def _axes(ax=None, figsize=(10, 3.5)):
@@ -25,7 +25,7 @@ def _show(ax, image):
     ax.set_yticks([])
 
 
-def plot_keypoints(image: np.ndarray, keypoints: np.ndarray, scores: np.ndarray | None = None, *, ax=None,
+def plot_feature_keypoints(image: np.ndarray, keypoints: np.ndarray, scores: np.ndarray | None = None, *, ax=None,
                    title: str | None = None, size: float = 4.0, cmap: str = "autumn"):
     """Draw keypoints on an image, coloured by score when given.
 
@@ -48,7 +48,7 @@ def plot_keypoints(image: np.ndarray, keypoints: np.ndarray, scores: np.ndarray 
     return ax
 
 
-def plot_matches(image1: np.ndarray, image2: np.ndarray, kp1: np.ndarray, kp2: np.ndarray, matches: np.ndarray,
+def plot_feature_matches(image1: np.ndarray, image2: np.ndarray, kp1: np.ndarray, kp2: np.ndarray, matches: np.ndarray,
                  inliers: np.ndarray | None = None, *, ax=None, title: str | None = None, max_lines: int = 400,
                  stack: str = "auto", seed: int = 0):
     """Draw matches between two images placed one above the other (or side by side).
@@ -109,7 +109,7 @@ def plot_matches(image1: np.ndarray, image2: np.ndarray, kp1: np.ndarray, kp2: n
     return ax
 
 
-def plot_bars(labels, values, *, ax=None, title: str | None = None, ylabel: str = "", fmt: str = "{:.2f}",
+def plot_method_bars(labels, values, *, ax=None, title: str | None = None, ylabel: str = "", fmt: str = "{:.2f}",
               colors=None):
     """Bar chart of one number per method, values written on the bars.
 
