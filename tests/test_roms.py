@@ -1,0 +1,195 @@
+"""dynlcd.roms: Eq. 8, Algorithm 1 (IRLS) against cvxpy, Theorem 1, variants, bad input."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from dynlcd import roms
+
+
+def _problem(m, n, s, group, seed, rank=None, noise=0.1):
+    rng = np.random.default_rng(seed)
+    if rank is None:
+        D = rng.standard_normal((m, n))
+    else:  # rank-deficient templates
+        D = rng.standard_normal((m, rank)) @ rng.standard_normal((rank, n))
+    D /= np.linalg.norm(D, axis=0)
+    # the query is explained by one template group, plus noise
+    j0 = (n // 2 // group) * group
+    A_true = np.zeros((n, s))
+    A_true[j0:j0 + group, :] = rng.random((min(group, n - j0), s))
+    B = D @ A_true + noise * rng.standard_normal((m, s)) / np.sqrt(m)
+    return D, B, roms.contiguous_groups(n, group)
+
+
+def test_objective_hand_computed():
+    D = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    B = np.array([[1.0, 0.0], [0.0, 2.0]])
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [3.0, 4.0]])
+    groups = np.array([0, 0, 1])
+    # residuals: col0 0, col1 (0, -1) -> 1 ; rows: 1, 1, 5 ; groups per frame: (1, 3), (1, 4)
+    assert roms.roms_objective(A, D, B, groups, 0, 0) == pytest.approx(1.0)
+    assert roms.roms_objective(A, D, B, groups, 2.0, 0) == pytest.approx(1.0 + 2 * 7)
+    assert roms.roms_objective(A, D, B, groups, 0, 0.5) == pytest.approx(1.0 + 0.5 * 9)
+    z = 1e-2
+    expect = (np.sqrt(0 + z) + np.sqrt(1 + z)) + 1.0 * sum(np.sqrt(v + z) for v in (1, 1, 25)) \
+        + 1.0 * sum(np.sqrt(v + z) for v in (1, 9, 1, 16))
+    assert roms.roms_objective_smoothed(A, D, B, groups, 1.0, 1.0, z) == pytest.approx(expect)
+
+
+@pytest.mark.parametrize(
+    "m,n,s,group,lam1,lam2,rank",
+    [
+        (30, 20, 4, 5, 0.3, 0.3, None),  # n <= m: Gram / Cholesky systems
+        (20, 60, 5, 6, 0.2, 0.5, None),  # m < n: Woodbury
+        (25, 40, 3, 4, 0.5, 0.0, None),  # l2,1 only
+        (25, 40, 3, 4, 0.0, 0.8, None),  # G1 only
+        (30, 40, 4, 5, 0.2, 0.4, 8),  # rank-deficient D
+        (40, 12, 6, 3, 1.0, 2.0, None),  # strong regularisation
+    ],
+)
+def test_irls_matches_cvxpy(m, n, s, group, lam1, lam2, rank):
+    D, B, g = _problem(m, n, s, group, seed=m + n + s, rank=rank)
+    res = roms.solve_roms(D, B, g, lam1, lam2)
+    A_ref, val = roms.solve_roms_cvxpy(D, B, g, lam1, lam2)
+    assert res.converged
+    assert res.A.shape == (n, s)
+    ours = roms.roms_objective(res.A, D, B, g, lam1, lam2)
+    assert ours == pytest.approx(res.final_objective, rel=1e-12)
+    # equal optimum within a relative gap of 1e-4 (never meaningfully below the solver's)
+    assert abs(ours - val) / val <= 1e-4
+    assert roms.roms_objective(A_ref, D, B, g, lam1, lam2) == pytest.approx(val, rel=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_theorem1_monotone_decrease(seed):
+    rng = np.random.default_rng(100 + seed)
+    m, n, s, group = rng.integers(8, 30), rng.integers(10, 50), rng.integers(2, 6), rng.integers(2, 6)
+    D = rng.standard_normal((m, n))
+    B = rng.standard_normal((m, s))
+    lam1, lam2 = rng.uniform(0, 1.5, size=2)
+    res = roms.solve_roms(D, B, roms.contiguous_groups(n, group), lam1, lam2, zeta=1e-8, max_iter=300, prune=0)
+    f = res.smoothed
+    assert len(f) == res.iterations + 1
+    assert np.all(np.diff(f) <= 1e-12 * f[:-1]), np.diff(f).max()
+    assert f[-1] < f[0]
+
+
+def test_woodbury_and_cholesky_forms_agree():
+    D, B, g = _problem(15, 40, 3, 5, seed=7)
+    a = roms.solve_roms(D, B, g, 0.3, 0.3, method="woodbury", max_iter=15, tol=1e-15, prune=0)
+    b = roms.solve_roms(D, B, g, 0.3, 0.3, method="cholesky", max_iter=15, tol=1e-15, prune=0)
+    np.testing.assert_allclose(a.A, b.A, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(a.smoothed, b.smoothed, rtol=1e-10)
+
+
+def test_zero_lambdas_is_a_least_absolute_deviation_fit():
+    # lam1 = lam2 = 0: each frame minimises ||D a_i - b_i||_2, a least-squares fit
+    rng = np.random.default_rng(3)
+    D = rng.standard_normal((30, 10))
+    B = rng.standard_normal((30, 4))
+    g = roms.contiguous_groups(10, 5)
+    res = roms.solve_roms(D, B, g, 0, 0)
+    ls = np.linalg.lstsq(D, B, rcond=None)[0]
+    np.testing.assert_allclose(res.A, ls, atol=1e-10)
+    expect = np.linalg.norm(D @ ls - B, axis=0).sum()
+    assert res.final_objective == pytest.approx(expect)
+    _, val = roms.solve_roms_cvxpy(D, B, g, 0, 0)
+    assert abs(res.final_objective - val) / val <= 1e-6
+    # with more templates than features (and full row rank) the fit is exact
+    D2 = rng.standard_normal((8, 20))
+    res2 = roms.solve_roms(D2, rng.standard_normal((8, 3)), roms.contiguous_groups(20, 4), 0, 0)
+    assert res2.final_objective < 1e-10
+
+
+def test_variants_and_large_lambda():
+    assert roms.variant_lambdas("l21", 1, 2) == (1.0, 0.0)
+    assert roms.variant_lambdas("g1", 1, 2) == (0.0, 2.0)
+    assert roms.variant_lambdas("full", 1, 2) == (1.0, 2.0)
+    with pytest.raises(ValueError, match="variant"):
+        roms.variant_lambdas("lasso", 1, 2)
+    # regularisation far above ||D^T r||: the optimum is A = 0, objective sum ||b_i||
+    D, B, g = _problem(20, 30, 3, 5, seed=1)
+    res = roms.solve_roms(D, B, g, 50.0, 50.0)
+    assert np.abs(res.A).max() < 1e-5
+    assert res.final_objective == pytest.approx(np.linalg.norm(B, axis=0).sum(), rel=1e-5)
+
+
+def test_g1_selects_the_true_group_and_decision_rule():
+    rng = np.random.default_rng(5)
+    m, n, s, group = 60, 40, 5, 5
+    D = rng.standard_normal((m, n))
+    D /= np.linalg.norm(D, axis=0)
+    B = D[:, 20:25] + 0.02 * rng.standard_normal((m, s))  # frame i = template 20 + i
+    g = roms.contiguous_groups(n, group)
+    res = roms.solve_roms(D, B, g, 0.05, 0.2)
+    sc = roms.group_scores(res.A, g)
+    assert sc.shape == (8,)
+    assert int(np.argmax(sc)) == 4
+    gid, score = roms.detect_loop(res.A, g, tau=0.5)
+    assert gid == 4 and score == pytest.approx(sc[4])
+    assert roms.detect_loop(res.A, g, tau=score + 1)[0] == -1
+    m_ = roms.roms_match(D, g, B, roms.PRESETS["full"], lam1=0.05, lam2=0.2)
+    assert m_.best_group == 4 and 20 <= m_.template < 25
+
+
+def test_update_templates():
+    D = np.ones((3, 4))
+    g = np.array([0, 0, 1, 1])
+    D2, g2 = roms.update_templates(D, g, np.zeros((3, 2)))
+    assert D2.shape == (3, 6) and g2.tolist() == [0, 0, 1, 1, 2, 2]
+    with pytest.raises(ValueError, match="already used"):
+        roms.update_templates(D, g, np.zeros((3, 2)), group_id=1)
+    with pytest.raises(ValueError, match="rows"):
+        roms.update_templates(D, g, np.zeros((2, 2)))
+
+
+def test_bad_input():
+    D = np.ones((5, 6))
+    B = np.ones((5, 2))
+    g = roms.contiguous_groups(6, 2)
+    with pytest.raises(ValueError, match="contiguous"):
+        roms.solve_roms(D, B, np.array([0, 0, 1, 1, 0, 0]), 1, 1)
+    with pytest.raises(ValueError, match=r"groups: expected shape \(6,\)"):
+        roms.solve_roms(D, B, g[:5], 1, 1)
+    with pytest.raises(TypeError, match="integer"):
+        roms.solve_roms(D, B, g.astype(float), 1, 1)
+    with pytest.raises(ValueError, match="B: expected 5 rows"):
+        roms.solve_roms(D, np.ones((4, 2)), g, 1, 1)
+    with pytest.raises(ValueError, match="D: expected a 2-D"):
+        roms.solve_roms(np.ones(5), B, g, 1, 1)
+    bad = D.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError, match="D: contains non-finite"):
+        roms.solve_roms(bad, B, g, 1, 1)
+    with pytest.raises(ValueError, match="B: contains non-finite"):
+        roms.solve_roms(D, np.full((5, 2), np.inf), g, 1, 1)
+    with pytest.raises(ValueError, match="lam1"):
+        roms.solve_roms(D, B, g, -0.1, 1)
+    with pytest.raises(ValueError, match="lam2"):
+        roms.solve_roms(D, B, g, 0.1, np.nan)
+    with pytest.raises(ValueError, match="A: expected shape"):
+        roms.roms_objective(np.ones((6, 3)), D, B, g, 1, 1)
+    with pytest.raises(ValueError, match="max_iter"):
+        roms.solve_roms(D, B, g, 1, 1, max_iter=0)
+    with pytest.raises(ValueError, match="method"):
+        roms.solve_roms(D, B, g, 1, 1, method="qr")
+
+
+def test_non_convergence_is_reported(caplog):
+    D, B, g = _problem(20, 40, 4, 5, seed=2)
+    with caplog.at_level(logging.WARNING, logger="dynlcd.roms"):
+        res = roms.solve_roms(D, B, g, 0.2, 0.2, max_iter=3, tol=1e-14)
+    assert not res.converged
+    assert res.iterations == 3 and len(res.objective) == 4
+    assert "not converged" in caplog.text
+
+
+def test_pruning_changes_the_optimum_negligibly():
+    D, B, g = _problem(20, 80, 4, 8, seed=9)
+    a = roms.solve_roms(D, B, g, 0.2, 0.3, prune=0)
+    b = roms.solve_roms(D, B, g, 0.2, 0.3, prune=1e-6)
+    assert abs(a.final_objective - b.final_objective) / a.final_objective < 1e-5
