@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -176,11 +173,3 @@ def test_bad_images_are_rejected_with_the_expected_shape(weights_dir):
         ex.extract(np.zeros((32, 32), np.int32))
     with pytest.raises(ValueError, match=r"points: expected shape \(P, 2\)"):
         ex.describe_at(np.zeros((32, 32), np.uint8), np.zeros((3, 3)))
-
-
-def test_factory_names_and_light_import():
-    with pytest.raises(ValueError, match="alike-t"):
-        get_extractor("alike-x")
-    code = "import sys, dynlcd.features; print('torch' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"

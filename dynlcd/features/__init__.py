@@ -25,7 +25,11 @@ __all__ = [
     "get_extractor",
     "EXTRACTORS",
     "alike_available",
+    "ALIKE_WEIGHTS_ENV",
 ]
+
+#: Environment variable naming an ALIKE weights file or a folder of ``alike-X.pth``.
+ALIKE_WEIGHTS_ENV = "DYNLCD_ALIKE_WEIGHTS"
 
 #: Names accepted by :func:`get_extractor`.
 EXTRACTORS = ("alike-t", "alike-s", "alike-n", "alike-l", "builtin")
@@ -77,7 +81,7 @@ def alike_available(variant: str = "alike-t", weights=None) -> bool:
     import os
     from pathlib import Path
 
-    src = weights if weights is not None else os.environ.get("DYNLCD_ALIKE_WEIGHTS")
+    src = weights if weights is not None else os.environ.get(ALIKE_WEIGHTS_ENV)
     if not src:
         return False
     p = Path(src).expanduser()

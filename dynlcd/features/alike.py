@@ -38,6 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dynlcd.features import ALIKE_WEIGHTS_ENV
 from dynlcd.features.base import Features, check_image, check_points
 
 __all__ = [
@@ -54,7 +55,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Environment variable naming a weights file or a folder of ``alike-X.pth``.
-WEIGHTS_ENV = "DYNLCD_ALIKE_WEIGHTS"
+WEIGHTS_ENV = ALIKE_WEIGHTS_ENV
 
 
 @dataclass(frozen=True)
@@ -266,8 +267,11 @@ def _nms_mask(scores: torch.Tensor, radius: int) -> torch.Tensor:
     one does not hide a genuine peak further away (as SuperPoint/ALIKE do).
     """
 
-    def pool(x):
-        return F.max_pool2d(x, kernel_size=2 * radius + 1, stride=1, padding=radius)
+    k = 2 * radius + 1
+
+    def pool(x):  # a (2r+1)^2 max filter, as two separable 1-D passes (same result, faster)
+        x = F.max_pool2d(x, kernel_size=(1, k), stride=1, padding=(0, radius))
+        return F.max_pool2d(x, kernel_size=(k, 1), stride=1, padding=(radius, 0))
 
     zeros = torch.zeros_like(scores)
     is_max = scores == pool(scores)
