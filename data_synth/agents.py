@@ -60,6 +60,7 @@ class Agents:
     ego_s: np.ndarray     # ego arc length along the route at those times
     ego_xy: np.ndarray    # (N, 2) ego positions
     keep_out: float = 3.0
+    key: np.ndarray | None = None  # (A,) uniform keys: thinning the pool keeps agents with key < fraction
 
     def __len__(self):
         return len(self.kind)
@@ -105,6 +106,21 @@ class Agents:
                      half=self.part_half[keep], yaw=np.where(self.part_kind[keep] == BOX, yaw[a], 0.0),
                      label=self.part_label[keep], instance=self.part_instance[keep],
                      material=self.part_material[keep], t_on=np.full(n, -np.inf), t_off=np.full(n, np.inf))
+
+    def select(self, keep: np.ndarray) -> tuple["Agents", np.ndarray]:
+        """The agents where ``keep`` (A,) is True, and the indices of their parts in this set."""
+        keep = np.asarray(keep, bool)
+        new_index = np.cumsum(keep) - 1
+        pk = keep[self.part_agent]
+        sub = Agents(
+            kind=self.kind[keep], mode=self.mode[keep], s0=self.s0[keep], speed=self.speed[keep],
+            offset=self.offset[keep], gap=self.gap[keep], t_on=self.t_on[keep], t_off=self.t_off[keep],
+            p0=self.p0[keep], p1=self.p1[keep], part_agent=new_index[self.part_agent[pk]],
+            part_kind=self.part_kind[pk], part_off=self.part_off[pk], part_half=self.part_half[pk],
+            part_label=self.part_label[pk], part_material=self.part_material[pk],
+            part_instance=self.part_instance[pk], route=self.route, ego_t=self.ego_t, ego_s=self.ego_s,
+            ego_xy=self.ego_xy, keep_out=self.keep_out, key=self.key[keep])
+        return sub, np.flatnonzero(pk)
 
     def prims_at_times(self, times, ground_z: float = 0.0):
         """Part geometry at several times: centres (K, Q, 3), yaw (K, Q), active (K, Q)."""
@@ -240,7 +256,8 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
         part_off=np.asarray(pcols[2], float).reshape(Q, 3), part_half=np.asarray(pcols[3], float).reshape(Q, 3),
         part_label=np.asarray(pcols[4], np.uint16).reshape(Q), part_material=np.asarray(pcols[5], np.int32).reshape(Q),
         part_instance=np.asarray(pcols[6], np.uint16).reshape(Q),
-        route=route, ego_t=np.asarray(ego_t, float), ego_s=np.asarray(ego_s, float), ego_xy=np.asarray(ego_xy, float))
+        route=route, ego_t=np.asarray(ego_t, float), ego_s=np.asarray(ego_s, float), ego_xy=np.asarray(ego_xy, float),
+        key=rng.random(A))
 
 
 def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change: float, first_instance: int,

@@ -120,16 +120,83 @@ def plan(cfg: SynthConfig) -> list[SequencePlan]:
         ground_fn = world.info.get("ground_fn")
         parked, events = parked_cars(slots, track.t, track.xy, rng_for(cfg.seed, STREAM["parked"], k), mats,
                                      cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn)
-        intensity = cfg.dynamic_ratio / 0.1
-        agents = None
-        if intensity > 0:
-            agents = make_agents(route, track.t, track.s, track.xy, intensity, rng_for(cfg.seed, STREAM["agents"], k),
-                                 mats, lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
-                                 sidewalk_width=cfg.world.sidewalk_width, first_instance=1 + len(np.unique(parked.instance)))
         w = World(prims=Prims.concat([w.prims, parked]), materials=mats.arrays(), ground=w.ground, lamps=w.lamps,
                   indoor=w.indoor, ceiling=w.ceiling, info=w.info)
+        first = 1 + len(np.unique(parked.instance))
+        agents, intensity, mats = _traffic(cfg, w, route, track, mats, first, k)
+        w.materials = mats.arrays()
         plans.append(SequencePlan(seq, w, track, agents, app, route, events, intensity))
     return plans
+
+
+POOL_INTENSITY = 16.0
+
+
+def _traffic(cfg: SynthConfig, world: World, route: Route, track: EgoTrack, mats, first_instance: int, k: int,
+             iterations: int = 4, sample: int = 12):
+    """Spawn agents whose LiDAR share matches ``cfg.dynamic_ratio``.
+
+    A pool of agents is spawned at a high traffic intensity (agent densities
+    ``POOL_INTENSITY`` times ``agents.DENSITY``), each with a uniform key; the
+    traffic keeps the agents whose key is below a fraction ``f``, so the share
+    of moving points grows monotonically with ``f``. ``f`` is found by
+    bracketing with a coarse (1 degree) LiDAR on ``sample`` frames. The share
+    achieved by the full sweeps is measured again while rendering (meta.json).
+    """
+    if cfg.dynamic_ratio <= 0:
+        return None, 0.0, mats
+    target = cfg.dynamic_ratio
+    pool = make_agents(route, track.t, track.s, track.xy, POOL_INTENSITY, rng_for(cfg.seed, STREAM["agents"], k), mats,
+                       lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
+                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance)
+    coarse = copy.deepcopy(cfg.lidar)
+    coarse.azimuth_resolution = 1.0
+    coarse.dropout = 0.0
+    Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
+    frames = np.unique(np.linspace(0, len(track) - 1, min(sample, len(track))).astype(int))
+    w = World(prims=world.prims, materials=mats.arrays(), ground=world.ground, lamps=world.lamps,
+              indoor=world.indoor, ceiling=world.ceiling, info=world.info)
+
+    r = Renderer(w, None, cfg.camera, coarse, Appearance())
+
+    def share(f):
+        r.agents, _ = pool.select(pool.key < f)
+        tot = mov = 0
+        for i in frames:
+            lf = r.lidar(track.T_w_cam[i] @ Tr, float(track.t[i]), float(track.ground_z[i]), cache_key=int(i))
+            tot += len(lf.points)
+            mov += int(lf.moving.sum())
+        return mov / max(tot, 1)
+
+    # Bracket the fraction: start from the typical share per unit intensity, widen until above the target.
+    lo, s_lo = 0.0, 0.0
+    hi = min(1.0, 2.0 * target / 0.075 / POOL_INTENSITY)
+    s_hi = share(hi)
+    while s_hi < target and hi < 1.0:
+        lo, s_lo = hi, s_hi
+        hi = min(1.0, hi * 2.5)
+        s_hi = share(hi)
+    best = (abs(s_hi - target), hi)
+    if abs(s_lo - target) < best[0] and lo > 0:
+        best = (abs(s_lo - target), lo)
+    if s_hi > target:
+        f = lo + (hi - lo) * (target - s_lo) / max(s_hi - s_lo, 1e-9)
+        for _ in range(iterations):
+            sf = share(f)
+            log.debug("traffic fraction %.4f -> share %.4f (target %.4f)", f, sf, target)
+            if abs(sf - target) < best[0]:
+                best = (abs(sf - target), f)
+            if abs(sf - target) < 0.05 * target:
+                break
+            if sf < target:
+                lo, s_lo = f, sf
+            else:
+                hi, s_hi = f, sf
+            f = lo + (hi - lo) * (target - s_lo) / max(s_hi - s_lo, 1e-9)
+            f = float(np.clip(f, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+    f = best[1]
+    agents, _ = pool.select(pool.key < f)
+    return agents, f * POOL_INTENSITY, mats
 
 
 def _seasonal(world: World, app: Appearance) -> World:

@@ -110,6 +110,18 @@ def ground_hit(dz, ground_z: float, max_range: float):
     return np.where(ok, t, INF).astype(np.float32), ok
 
 
+def cast_one(D, kind, c, h, yaw, r0, r1, c0, c1, t, pid, id_, dmin=0.0, cull=True) -> int:
+    """Cast one primitive into the window rows r0:r1, columns c0:c1 of the buffers; returns rays tested."""
+    tb = t[r0:r1, c0:c1]
+    if tb.size == 0 or (cull and dmin >= tb.max()):
+        return 0
+    th = hit(kind, D[0][r0:r1, c0:c1], D[1][r0:r1, c0:c1], D[2][r0:r1, c0:c1], c, h, yaw)
+    m = th < tb
+    tb[m] = th[m]
+    pid[r0:r1, c0:c1][m] = id_
+    return tb.size
+
+
 def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True):
     """Cast primitive windows into the depth buffer ``t`` and id buffer ``pid`` in place.
 

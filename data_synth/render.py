@@ -15,7 +15,7 @@ import numpy as np
 
 from data_synth.agents import Agents
 from data_synth.config import Appearance, CameraConfig, LidarConfig
-from data_synth.raycast import GROUND, NO_HIT, cast_windows, ground_hit
+from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit
 from data_synth.scene import BOX, Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
 from data_synth.shading import albedo, lamp_light, lighting, reflectance, resolve_ground_materials, shade, sky, surface
@@ -133,8 +133,13 @@ class Renderer:
 
     # -- LiDAR -----------------------------------------------------------------------------------------------
     def lidar(self, T_w_velo: np.ndarray, t: float, ground_z: float = 0.0,
-              rng: np.random.Generator | None = None) -> LidarFrame:
-        """Sweep the LiDAR at pose ``T_w_velo`` (4x4, velodyne axes); ``t`` is the forward-facing time."""
+              rng: np.random.Generator | None = None, cache_key=None) -> LidarFrame:
+        """Sweep the LiDAR at pose ``T_w_velo`` (4x4, velodyne axes); ``t`` is the forward-facing time.
+
+        ``cache_key``: keep the static part of this sweep under that key and
+        reuse it on the next call with the same key (only the agents are cast
+        again), for repeated sweeps of one pose with different traffic.
+        """
         cfg = self.lcfg
         o = T_w_velo[:3, 3]
         R = T_w_velo[:3, :3]
@@ -143,20 +148,27 @@ class Renderer:
         max_range = cfg.max_range
         if np.isfinite(self.lit.visibility):
             max_range = min(max_range, 2.0 * self.lit.visibility)
-        tb, ok = ground_hit(D[2], ground_z - o[2], max_range)
-        pid = np.where(ok, GROUND, NO_HIT).astype(np.int32)
         heading = float(np.arctan2(R[1, 0], R[0, 0]))
         tilt = float(np.arccos(np.clip(R[2, 2], -1, 1)))
-        idx = self._static(o, t, max_range)
-        sp = self.world.prims.subset(idx)
-        rel = sp.center - o[None]
-        wl = self.lid.windows(sp, o, heading, tilt)
-        if wl:
-            w = np.asarray(wl, np.int64)
-            dmin = np.linalg.norm(rel[w[:, 0]], axis=1) - np.linalg.norm(sp.half[w[:, 0]], axis=1)
-            w = w[np.argsort(dmin, kind="stable")]
-            self.stats["rays_tested"] += cast_windows(D, sp.kind, rel.astype(np.float32), sp.half.astype(np.float32),
-                                                      sp.yaw, w, tb, pid, idx.astype(np.int32), cull=self.cull)
+        cached = getattr(self, "_cache", {}).get(cache_key) if cache_key is not None else None
+        if cached is not None:
+            tb, pid = cached[0].copy(), cached[1].copy()
+        else:
+            tb, ok = ground_hit(D[2], ground_z - o[2], max_range)
+            pid = np.where(ok, GROUND, NO_HIT).astype(np.int32)
+            idx = self._static(o, t, max_range)
+            sp = self.world.prims.subset(idx)
+            rel = sp.center - o[None]
+            wl = self.lid.windows(sp, o, heading, tilt)
+            if wl:
+                w = np.asarray(wl, np.int64)
+                dmin = np.linalg.norm(rel[w[:, 0]], axis=1) - np.linalg.norm(sp.half[w[:, 0]], axis=1)
+                w = w[np.argsort(dmin, kind="stable")]
+                self.stats["rays_tested"] += cast_windows(D, sp.kind, rel.astype(np.float32),
+                                                          sp.half.astype(np.float32), sp.yaw, w, tb, pid,
+                                                          idx.astype(np.int32), cull=self.cull)
+            if cache_key is not None:
+                self.__dict__.setdefault("_cache", {})[cache_key] = (tb.copy(), pid.copy())
         ap_frame = Prims.empty()
         if self.agents is not None and len(self.agents.part_agent):
             ap_frame = self._cast_agents(D, o, heading, tilt, t, ground_z, tb, pid, max_range)
@@ -185,13 +197,20 @@ class Renderer:
         return LidarFrame(pts, lab, self.lid.col_time[cols].astype(np.float32), moving, rows, cols)
 
     def _cast_agents(self, D, o, heading, tilt, t, ground_z, tb, pid, max_range):
-        ag = self.agents
+        full = self.agents
         C = self.lid.C
         ch = self.chunk
+        # Frame-time geometry of every part (for surface lookups), then only the agents near the sensor.
+        cen0, yw0, _ = full.prims_at_times([t], ground_z)
+        xy, _, speed, _ = full.poses(t)
+        near_a = np.linalg.norm(xy - o[None, :2], axis=1) < max_range + 8.0 + speed / self.lcfg.rate_hz
+        cen_s, yw_s = cen0[0].copy(), yw0[0].copy()
+        if not near_a.any():
+            return self._agent_surface_prims(cen_s, yw_s)
+        ag, part_idx = full.select(near_a)
         K = (C + ch - 1) // ch
         mids = np.minimum(np.arange(K) * ch + ch // 2, C - 1)
-        times = t + self.lid.col_time[mids]
-        cen, yw, act = ag.prims_at_times(times, ground_z)
+        cen, yw, act = ag.prims_at_times(t + self.lid.col_time[mids], ground_z)
         # Windows at the mid-sweep geometry, widened by the motion within half a sweep.
         Q = len(ag.part_agent)
         k_mid = K // 2
@@ -199,23 +218,23 @@ class Renderer:
         allp = Prims(kind=ag.part_kind, center=cen[k_mid], half=ag.part_half + move[:, None] * np.array([1, 1, 0]),
                      yaw=yw[k_mid], label=ag.part_label, instance=ag.part_instance, material=ag.part_material,
                      t_on=np.full(Q, -np.inf), t_off=np.full(Q, np.inf))
-        near = np.flatnonzero(act.any(0) & (np.linalg.norm(cen[k_mid, :, :2] - o[None, :2], axis=1)
-                                            < max_range + np.linalg.norm(allp.half, axis=1)))
-        if len(near) == 0:
-            return self._agent_surface_prims(cen[k_mid], yw[k_mid])
-        wl = self.lid.windows(allp.subset(near), o, heading, tilt)
+        live = np.flatnonzero(act.any(0))
+        wl = self.lid.windows(allp.subset(live), o, heading, tilt) if len(live) else []
         half32 = ag.part_half.astype(np.float32)
+        rel_all = (cen - o[None, None]).astype(np.float32)
+        dmin = np.linalg.norm(rel_all, axis=2) - np.linalg.norm(half32, axis=1)[None]
+        tested = 0
         for q_local, r0, r1, c0, c1 in wl:
-            q = near[q_local]
+            q = live[q_local]
+            kind, h, id_ = ag.part_kind[q], half32[q], self.n_static + part_idx[q]
             for k in range(c0 // ch, (c1 - 1) // ch + 1):
-                if not act[k, q]:
-                    continue
-                a, b = max(c0, k * ch), min(c1, (k + 1) * ch)
-                rel = (cen[k, q] - o)[None].astype(np.float32)
-                self.stats["rays_tested"] += cast_windows(
-                    D, ag.part_kind[q:q + 1], rel, half32[q:q + 1], yw[k, q:q + 1], np.array([[0, r0, r1, a, b]]),
-                    tb, pid, np.array([self.n_static + q], np.int32), cull=self.cull)
-        return self._agent_surface_prims(cen[k_mid], yw[k_mid])
+                if act[k, q]:
+                    tested += cast_one(D, kind, rel_all[k, q], h, yw[k, q], r0, r1, max(c0, k * ch),
+                                       min(c1, (k + 1) * ch), tb, pid, id_, dmin[k, q], self.cull)
+        self.stats["rays_tested"] += tested
+        cen_s[part_idx] = cen[k_mid]
+        yw_s[part_idx] = yw[k_mid]
+        return self._agent_surface_prims(cen_s, yw_s)
 
     def _agent_surface_prims(self, cen, yw):
         ag = self.agents

@@ -8,15 +8,18 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Template of the ``town-loop`` route on the town's node grid (i, j).
-#: A loop around one block, a bigger loop, the first loop in reverse, a third
-#: loop and the start of the first loop again, with no U-turn anywhere.
+#: Template of the ``town-loop`` route on the town's node grid (i, j): a loop
+#: around one block, its first street again (same-direction revisit after
+#: about 280 m), a second loop, the first block in reverse, a third loop and a
+#: long way back; no U-turn anywhere.
 TOWN_LOOP_NODES = [
-    (1, 1), (2, 1), (2, 2), (1, 2), (1, 1),          # block loop, counter-clockwise
-    (1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (2, 2),  # bigger loop
-    (2, 1), (1, 1), (1, 2), (2, 2),                  # the first block in reverse
-    (2, 3), (3, 3), (3, 2), (3, 1), (2, 1),          # a third loop, partly reversed
-    (2, 2), (1, 2),                                  # first loop again, same direction
+    (1, 1), (2, 1), (2, 2), (1, 2), (1, 1),   # block loop, counter-clockwise
+    (2, 1),                                   # its first street again, same direction
+    (3, 1), (3, 2), (2, 2),                   # second loop
+    (2, 1), (1, 1), (1, 2), (2, 2),           # the first block in reverse
+    (2, 3), (3, 3), (3, 2),                   # third loop
+    (3, 1), (3, 0), (2, 0), (1, 0), (1, 1),   # back along the south streets
+    (1, 2),                                   # the west street again
 ]
 
 #: Route of the ``multi-traversal`` preset: one loop around two blocks.
