@@ -17,6 +17,11 @@ parts:
       - file: book/seed001
         sections:
           - file: notebooks/20_features
+          - file: notebooks/21_dyn_crosspath
+          - file: notebooks/22_dyn_persistence
+          - file: notebooks/23_dyn_rank_ema
+          - file: notebooks/24_dyn_fusion
+          - file: notebooks/25_dyn_detection
   - caption: "Paper 2: ROMS sequence matching"
     chapters:
       - file: book/seed002

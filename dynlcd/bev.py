@@ -30,7 +30,6 @@ __all__ = [
     "project_points",
     "Alignment",
     "align_to_camera",
-    "read_kitti_calib",
     "edge_alignment_ratio",
 ]
 
@@ -158,7 +157,7 @@ class BevImage:
         """``(H, W)`` bool: cells holding at least one point."""
         return self.count > 0
 
-    def cell_points(self, pix=None) -> np.ndarray:
+    def cell_points(self, pix=None, search: int = 0) -> np.ndarray:
         """3-D sensor point of BEV cells: centre ``(x, y)`` and mean height.
 
         Parameters
@@ -166,11 +165,15 @@ class BevImage:
         pix : array_like, shape (P, 2), optional
             BEV pixels ``(col, row)`` (rounded to their cell); default every cell
             in row-major order.
+        search : int
+            An empty cell takes the mean height of the occupied cells within
+            this many cells (a keypoint often sits just beside the points
+            that made it); 0 keeps empty cells empty.
 
         Returns
         -------
         ndarray, shape (P, 3), float64
-            NaN height for empty cells.
+            NaN height for cells with no points within ``search``.
         """
         h, w = self.config.shape
         if pix is None:
@@ -180,7 +183,18 @@ class BevImage:
         col = np.clip(np.round(pix[:, 0]).astype(np.int64), 0, w - 1)
         row = np.clip(np.round(pix[:, 1]).astype(np.int64), 0, h - 1)
         xy = self.config.pixel_to_metric(np.c_[col, row])
-        return np.c_[xy, self.mean_height[row, col]]
+        z = self.mean_height[row, col].astype(np.float64)
+        if search > 0:
+            from scipy import ndimage
+
+            occ = self.occupied.astype(np.float64)
+            k = np.ones((2 * search + 1,) * 2)
+            zsum = ndimage.convolve(np.nan_to_num(self.mean_height.astype(np.float64)) * occ, k, mode="constant")
+            cnt = ndimage.convolve(occ, k, mode="constant")
+            near = np.divide(zsum, cnt, out=np.full_like(zsum, np.nan), where=cnt > 0)
+            empty = ~np.isfinite(z)
+            z[empty] = near[row[empty], col[empty]]
+        return np.c_[xy, z]
 
     def labels_per_cell(self, point_mask) -> np.ndarray:
         """``(H, W)`` bool: cells holding at least one point where ``point_mask`` is True."""
@@ -326,7 +340,8 @@ class Alignment:
     valid: np.ndarray
 
 
-def align_to_camera(bev: BevImage, P, Tr, image_shape, bev_xy=None, min_depth: float = 0.5) -> Alignment:
+def align_to_camera(bev: BevImage, P, Tr, image_shape, bev_xy=None, min_depth: float = 0.5,
+                    search: int = 1) -> Alignment:
     """BEV-to-camera alignment of (selected) BEV cells.
 
     Parameters
@@ -337,47 +352,26 @@ def align_to_camera(bev: BevImage, P, Tr, image_shape, bev_xy=None, min_depth: f
     bev_xy : array_like, shape (P, 2), optional
         BEV pixels ``(col, row)`` to align (e.g. keypoints); default all
         occupied cells.
+    search : int
+        See :meth:`BevImage.cell_points`: an empty cell borrows the mean height
+        of occupied cells within this many cells (default 1, the 3 x 3 block).
 
     Returns
     -------
     Alignment
-        Empty cells (no height) are invalid.
+        Cells with no points within ``search`` (no height) are invalid.
     """
     if bev_xy is None:
         rows, cols = np.nonzero(bev.occupied)
         bev_xy = np.c_[cols, rows].astype(float)
     bev_xy = _points(bev_xy, "bev_xy", 2) if len(np.asarray(bev_xy)) else np.zeros((0, 2))
-    xyz = bev.cell_points(bev_xy) if len(bev_xy) else np.zeros((0, 3))
+    xyz = bev.cell_points(bev_xy, search=search) if len(bev_xy) else np.zeros((0, 3))
     empty = ~np.isfinite(xyz[:, 2])
     xyz_safe = np.where(empty[:, None], np.nan, xyz)
     uv, depth, valid = project_points(np.nan_to_num(xyz_safe, nan=0.0), P, Tr, image_shape, min_depth)
     valid &= ~empty
     uv[empty] = np.nan
     return Alignment(bev_xy=bev_xy, xyz=xyz, uv=uv, depth=depth, valid=valid)
-
-
-def read_kitti_calib(path) -> dict[str, np.ndarray]:
-    """Read a KITTI odometry ``calib.txt``: ``P0..P3`` (3, 4) and ``Tr`` (4, 4).
-
-    A small reader for the geometry examples; :mod:`dynlcd.datasets` is the
-    loader for whole sequences.
-    """
-    from pathlib import Path
-
-    out = {}
-    for line in Path(path).read_text().splitlines():
-        if ":" not in line:
-            continue
-        key, vals = line.split(":", 1)
-        nums = np.array(vals.split(), dtype=float)
-        if nums.size != 12:
-            raise ValueError(f"{path}: {key.strip()}: expected 12 numbers, got {nums.size}")
-        out[key.strip()] = nums.reshape(3, 4)
-    for k in ("P0", "Tr"):
-        if k not in out:
-            raise ValueError(f"{path}: missing {k!r} (found {sorted(out)})")
-    out["Tr"] = _as_h(out["Tr"], "Tr")
-    return out
 
 
 def edge_alignment_ratio(points, image, P, Tr, jump: float = 1.0, sigma: float = 1.0) -> float:

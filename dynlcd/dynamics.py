@@ -768,6 +768,23 @@ class DynamicSuppressor:
         self.ema_o = Ema(cfg.gamma, cfg.ema_init)
         self.frame = 0
 
+    def persistence_at(self, cells) -> np.ndarray:
+        """S2 that world cells ``(K, 2)`` (``SuppressorOutput.cells`` rows) would read now.
+
+        Cells never in view read the prior ``1 - init_hit / (init_exposure + c)``.
+        """
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        cfg = self.config
+        out = np.full(len(cells), np.clip(1.0 - cfg.init_hit / (cfg.init_exposure + cfg.c), 0.0, 1.0))
+        w = self.world
+        if w.grid is None:
+            return out
+        rel = cells - w.lo
+        inside = ((rel >= 0) & (rel < np.array(w.grid.shape))).all(axis=1)
+        f = w.flat(cells[inside])
+        out[inside] = np.clip(1.0 - w.grid.H.reshape(-1)[f] / (w.grid.M.reshape(-1)[f] + cfg.c), 0.0, 1.0)
+        return out
+
     def _world_cells(self, xy: np.ndarray, T: np.ndarray) -> np.ndarray:
         # sensor-frame (x, y) on the ground plane → world-fixed (ix, iy) cell indices
         p = xy @ T[:2, :2].T + T[:2, 3]
@@ -1012,9 +1029,36 @@ class FrameResult:
     moving: np.ndarray | None
 
 
+#: What counts as a hit (Eq. 3) in :func:`run_sequence`: ``"features"``, the
+#: cells holding a detected BEV keypoint (the local maxima of the BEV score
+#: the detector keeps); ``"structure"``, cells holding points more than
+#: ``STRUCTURE_HEIGHT`` m above the road.
+HITS = ("features", "structure")
+#: What counts as exposed: ``"fov"``, every cell of the BEV extent;
+#: ``"returns"``, cells holding any LiDAR return (observed, not occluded).
+EXPOSURES = ("fov", "returns")
+#: Height above the road (m) for ``hit="structure"``, with the road at
+#: ``GROUND_Z`` m in the sensor frame (KITTI's Velodyne is 1.73 m up).
+STRUCTURE_HEIGHT, GROUND_Z = 0.5, -1.73
+__all__ += ["HITS", "EXPOSURES"]
+
+
+def _frame_maps(bev, hit: str, exposure: str):
+    if hit not in HITS:
+        raise ValueError(f"hit: expected one of {HITS}, got {hit!r}")
+    if exposure not in EXPOSURES:
+        raise ValueError(f"exposure: expected one of {EXPOSURES}, got {exposure!r}")
+    hit_map = None
+    if hit == "structure":
+        hit_map = np.nan_to_num(bev.max_height, nan=-np.inf) > GROUND_Z + STRUCTURE_HEIGHT
+    exposed = None if exposure == "fov" else bev.occupied
+    return hit_map, exposed
+
+
 def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default", *, bev_config=None,
                  cam: int = 0, frames=None, projection: CrossModalProjection | None = None,
-                 image_extractor=None, label_radius: int = 1, keep_bev: bool = True) -> list[FrameResult]:
+                 image_extractor=None, label_radius: int = 1, keep_bev: bool = True,
+                 hit: str = "features", exposure: str = "fov") -> list[FrameResult]:
     """Run :class:`DynamicSuppressor` over a KITTI-layout sequence.
 
     Parameters
@@ -1034,7 +1078,10 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
     label_radius : int
         See :func:`moving_features`.
     keep_bev : bool
-        Keep each frame's BEV image in the result (set False to save memory).
+        Keep each frame's BEV image in the result (set False to save memory;
+        :func:`replay` then only supports ``hit="features"``, ``exposure="fov"``).
+    hit, exposure : str
+        See :data:`HITS` and :data:`EXPOSURES`.
 
     Returns
     -------
@@ -1060,7 +1107,9 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
         if len(smp) == 0:
             log.info("frame %d: no BEV features, skipped", i)
             continue
-        out = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[i])
+        hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
+        out = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[i], hit_map=hit_map,
+                       exposed_map=None if exposed is None else exposed | (hit_map if hit_map is not None else False))
         moving = None if fr.labels is None else moving_features(smp.bev, fr.labels, smp.bev_xy, label_radius)
         if not keep_bev:
             smp.bev = None
@@ -1069,7 +1118,8 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
 
 
 def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "default", *, bev_config=None,
-           projection: CrossModalProjection | None = None) -> list[FrameResult]:
+           projection: CrossModalProjection | None = None, hit: str = "features",
+           exposure: str = "fov") -> list[FrameResult]:
     """Re-run only the suppressor on the samples of a previous :func:`run_sequence`.
 
     Feature extraction dominates the cost of a run; a parameter sweep (lambda,
@@ -1080,6 +1130,8 @@ def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "
     results : list of FrameResult
     poses : ndarray, shape (N, 4, 4)
         LiDAR-frame poses of the dataset (indexed by ``FrameResult.index``).
+    hit, exposure : str
+        As :func:`run_sequence` (other than the defaults need the BEV kept).
     """
     from dynlcd.bev import BevConfig
 
@@ -1087,7 +1139,14 @@ def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "
     out = []
     for r in results:
         smp = r.sample
-        o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index])
+        hit_map = exposed = None
+        if (hit, exposure) != ("features", "fov"):
+            if smp.bev is None:
+                raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
+            hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
+            if exposed is not None and hit_map is not None:
+                exposed = exposed | hit_map
+        o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index], hit_map=hit_map, exposed_map=exposed)
         out.append(FrameResult(index=r.index, sample=smp, out=o, moving=r.moving))
     return out
 

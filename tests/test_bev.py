@@ -13,8 +13,8 @@ from dynlcd.bev import (
     edge_alignment_ratio,
     point_cloud_to_bev,
     project_points,
-    read_kitti_calib,
 )
+from dynlcd.datasets.kitti import read_kitti_calib
 
 
 def test_default_geometry():
@@ -139,3 +139,12 @@ def test_real_bev_alignment(kitti00):
     assert (xy[:, 0] > 0).all()
     half_fov = np.arctan(image.shape[1] / 2 / calib["P0"][0, 0])
     assert (np.abs(np.arctan2(xy[:, 1], xy[:, 0])) < half_fov + 0.05).all()
+
+
+def test_cell_points_search_borrows_neighbour_height():
+    b = point_cloud_to_bev(np.array([[10.2, 5.05, 0.5, 0.1]]))  # cell (row 74, col 87)
+    empty_neighbour = np.array([[88.0, 74.0]])  # column 88: empty, next to it
+    far = np.array([[120.0, 74.0]])
+    assert np.isnan(b.cell_points(empty_neighbour)[0, 2])
+    assert b.cell_points(empty_neighbour, search=1)[0, 2] == pytest.approx(0.5)
+    assert np.isnan(b.cell_points(far, search=1)[0, 2])

@@ -397,3 +397,15 @@ def test_ema_key_ego_smooths_per_bev_pixel():
         np.testing.assert_allclose(out.px[1], expected)
     with pytest.raises(ValueError, match="ema_key"):
         SuppressorConfig(ema_key="track")
+
+
+def test_persistence_at_reads_the_world_grid():
+    sup = DynamicSuppressor(SuppressorConfig.preset("default"))
+    out = None
+    for _ in range(3):
+        out = sup.step([[10.0, 10.0]], np.ones((1, 2)), np.ones((1, 2)), [True], np.eye(4))
+    s2 = sup.persistence_at(np.vstack([out.cells, [[10**6, 10**6]]]))
+    # a cell hit in every frame: H = M; far away: the prior (H0 = M0: p = 1, S2 = 0)
+    np.testing.assert_allclose(s2, [0.0, 0.0], atol=1e-7)
+    sup2 = DynamicSuppressor(SuppressorConfig.preset("neutral-prior"))
+    np.testing.assert_allclose(sup2.persistence_at([[0, 0]]), [0.5], atol=1e-7)

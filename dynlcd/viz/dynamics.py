@@ -52,9 +52,11 @@ def plot_bev(bev_image, *, ax=None, title: str | None = None, channel: int | Non
 def _scores_on(ax, background, xy, values, moving, vmin, vmax, cmap, size, colorbar):
     bg, bcmap = _rgb(background)
     if bg.ndim == 3:
-        bg = bg.mean(axis=2)
-        bcmap = "gray"
-    ax.imshow(bg, cmap=bcmap, interpolation="nearest", alpha=0.6)
+        # a BEV image (black = empty): occupied cells in grey on white, so scores stand out
+        bg = 1.0 - 0.45 * np.clip(bg.mean(axis=2) * 3, 0, 1)
+        ax.imshow(bg, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    else:
+        ax.imshow(bg, cmap=bcmap, interpolation="nearest", alpha=0.7)
     xy = np.asarray(xy, dtype=float)
     values = np.asarray(values, dtype=float)
     if xy.ndim != 2 or xy.shape[1] != 2 or len(values) != len(xy):
@@ -76,7 +78,7 @@ def _scores_on(ax, background, xy, values, moving, vmin, vmax, cmap, size, color
 
 
 def plot_bev_scores(bev_image, xy, values, moving=None, *, ax=None, title: str | None = None,
-                    vmin: float = 0.0, vmax: float = 1.0, cmap: str = "magma", size: float = 8,
+                    vmin: float = 0.0, vmax: float = 1.0, cmap: str = "magma", size: float = 14,
                     colorbar: str | None = "score"):
     """Per-feature scores (S1, S2, q, ...) over a BEV image, truly moving features circled red.
 
@@ -98,7 +100,7 @@ def plot_bev_scores(bev_image, xy, values, moving=None, *, ax=None, title: str |
 
 
 def plot_image_scores(image, uv, values, moving=None, *, ax=None, title: str | None = None,
-                      vmin: float = 0.0, vmax: float = 1.0, cmap: str = "magma", size: float = 10,
+                      vmin: float = 0.0, vmax: float = 1.0, cmap: str = "magma", size: float = 16,
                       colorbar: str | None = "score"):
     """Per-feature scores at their camera-image projections ``uv`` ``(N, 2)``."""
     ax = _axes(ax, figsize=(9, 3))

@@ -13,3 +13,11 @@ surf_scales: [0.5, 0.7, 0.85, 1.25, 1.5, 2.0]   # used by: 40_surf
 surf_viewpoints: [0.1, 0.2, 0.3, 0.4, 0.5]   # used by: 40_surf
 surf_blurs: [1.0, 2.0, 3.0, 4.0]   # used by: 40_surf
 surf_gains: [0.4, 0.6, 0.8, 1.3, 1.6]   # used by: 40_surf
+dyn_frames: 60   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_extractor: auto   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+det_train_frames: 60   # used by: 25_dyn_detection
+det_test_frames: 40   # used by: 25_dyn_detection
+det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
+det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection

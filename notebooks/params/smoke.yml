@@ -14,3 +14,11 @@ surf_scales: [0.7, 1.5]   # used by: 40_surf
 surf_viewpoints: [0.2, 0.4]   # used by: 40_surf
 surf_blurs: [2.0]   # used by: 40_surf
 surf_gains: [0.5, 1.5]   # used by: 40_surf
+dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_extractor: builtin   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+det_train_frames: 15   # used by: 25_dyn_detection
+det_test_frames: 12   # used by: 25_dyn_detection
+det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
+det_extractors: [builtin]   # used by: 25_dyn_detection
