@@ -153,6 +153,10 @@ def _run(args) -> int:
     from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
 
     config = PipelineConfig.preset(args.config)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     ds = _open_dataset(args.dataset, args.root, args.sequence)
     if ds.poses is None:
         raise CliError(f"{args.dataset} sequence {args.sequence}: no ground-truth poses (needed for suppression and metrics)")
@@ -298,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--vocabulary", default=None, help="NetVLAD layer saved by dynlcd.netvlad.save_layer")
     p_lcd_run.add_argument("--radius", type=float, default=4.0, help="loop radius in metres (default 4)")
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
+    p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.set_defaults(func=_run)
     p_lcd_eval = sub.add_parser(

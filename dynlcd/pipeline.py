@@ -172,6 +172,9 @@ def _presets() -> dict[str, PipelineConfig]:
         "fused": base,
         # the other reading of the soft weights
         "fused-contribution": replace(base, name="fused-contribution", weighting="contribution"),
+        # grid-aligned towns (the synthetic world): revisits differ by multiples of 90 degrees
+        "town": replace(base, name="town", rotations=4),
+        "town-baseline": replace(base, name="town-baseline", rotations=4, variant="none"),
         # no weights needed (the built-in extractor), fewer rotations: quick runs
         "fast": replace(base, name="fast", extractor="builtin", rotations=4, top_k=300),
     }
@@ -392,6 +395,9 @@ class LoopPipeline:
         self.netvlad = netvlad
         self.progress = progress
         self._rotated: dict[int, list[FrameFeatures]] = {}
+        # geometric checks depend on the features only, not on the suppression variant:
+        # cached per (query, candidate) so ablation variants share them
+        self._pairs: dict[tuple[int, int], PairCheck] = {}
 
     # -- helpers ----------------------------------------------------------
     def _bar(self, it, total, desc):
@@ -456,6 +462,7 @@ class LoopPipeline:
         calib = getattr(dataset, "calib", None)
         feats = []
         self._rotated = {}
+        self._pairs = {}
         for n, i in enumerate(self._bar(idx, len(idx), "features")):
             ff, bev_img = self.frame_features(dataset[int(i)], calib)
             feats.append(ff)
@@ -569,7 +576,12 @@ class LoopPipeline:
             top = top[ok]
             sims = cands.scores[r, :V][ok]
             qf = self._query_feats(feats, q)
-            checks = [verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed) for j in top]
+            checks = []
+            for j in top:
+                key = (q, int(j))
+                if key not in self._pairs:
+                    self._pairs[key] = verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
+                checks.append(self._pairs[key])
             ver = np.array([c.verified for c in checks])
             tn = np.array([c.translation_norm if c.verified else np.nan for c in checks])
             hist = None

@@ -51,13 +51,18 @@ class RansacConfig:
     threshold : float
         Inlier residual (same unit as the points, e.g. BEV pixels).
     iterations : int
-        Hypotheses drawn (all evaluated at once, vectorised).
+        At most this many hypotheses.
     min_inliers : int
         A pair is verified when the refined model has at least this many inliers...
     min_inlier_ratio : float
         ...and at least this fraction of the matches.
     refine_steps : int
         Kabsch re-fits on the growing inlier set.
+    confidence : float
+        Adaptive stop: sampling ends once an all-inlier pair has been drawn
+        with this probability, given the best inlier ratio so far.
+    chunk : int
+        Hypotheses scored at once (vectorised).
     """
 
     threshold: float = 3.0
@@ -65,6 +70,8 @@ class RansacConfig:
     min_inliers: int = 12
     min_inlier_ratio: float = 0.0
     refine_steps: int = 3
+    confidence: float = 0.999
+    chunk: int = 64
 
 
 @dataclass
@@ -212,25 +219,45 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
         return RigidTransform2D.failed(n)
     rng = np.random.default_rng(seed)
     thr2 = config.threshold**2
-    # draw distinct pairs
+    # all samples drawn up front (same seed, same draws whatever the early stop)
     a = rng.integers(0, n, config.iterations)
     b = (a + rng.integers(1, n, config.iterations)) % n
-    P = np.stack([p[a], p[b]], 1)
-    Q = np.stack([q[a], q[b]], 1)
-    lp = np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
-    lq = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=1)
-    # a rigid motion keeps distances: drop degenerate or inconsistent samples early
-    ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
-    if not ok.any():
+    best_cost, best_R, best_t, best_k = np.inf, None, None, 0
+    done = 0
+    needed = config.iterations
+    for s0 in range(0, config.iterations, config.chunk):
+        if done >= needed:
+            break
+        sl = slice(s0, s0 + config.chunk)
+        done += len(a[sl])
+        P = np.stack([p[a[sl]], p[b[sl]]], 1)
+        Q = np.stack([q[a[sl]], q[b[sl]]], 1)
+        lp = np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
+        lq = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=1)
+        # a rigid motion keeps distances: drop degenerate or inconsistent samples early
+        ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
+        if not ok.any():
+            continue
+        R, t = two_point_rigid(P[ok], Q[ok])
+        pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
+        r2 = ((pred - q[None]) ** 2).sum(-1)
+        # MSAC cost: truncated squared residuals; the lowest wins
+        cost = np.minimum(r2, thr2).sum(1)
+        h = int(np.argmin(cost))
+        if cost[h] < best_cost:
+            best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
+            best_k = int((r2[h] <= thr2).sum())
+            # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
+            w = best_k / n
+            if w >= 1.0:
+                needed = 0
+            elif w > 0:
+                needed = min(config.iterations,
+                             int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
+    if best_R is None:
         return RigidTransform2D.failed(n)
-    R, t = two_point_rigid(P[ok], Q[ok])
-    pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
-    r2 = ((pred - q[None]) ** 2).sum(-1)
-    # MSAC cost: truncated squared residuals; fewest cost wins
-    cost = np.minimum(r2, thr2).sum(1)
-    best = int(np.argmin(cost))
-    inl = r2[best] <= thr2
-    Rb, tb = R[best], t[best]
+    inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
+    Rb, tb = best_R, best_t
     for _ in range(config.refine_steps):
         if inl.sum() < 2:
             break
