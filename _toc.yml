@@ -30,6 +30,7 @@ parts:
       - file: book/seed004
         sections:
           - file: notebooks/40_surf
+          - file: notebooks/41_partition_table1
   - caption: Reproduction and your data
     chapters:
       - file: notebooks/90_scorecard

@@ -453,36 +453,51 @@ class RtabmapDetector:
 
     # -- one frame -----------------------------------------------------------
 
-    def process(self, descriptors: np.ndarray) -> dict:
+    def process(self, descriptors: np.ndarray, *, localize: bool = False) -> dict:
         """Add one location (the descriptors of one image) and search for a loop.
 
         Parameters
         ----------
         descriptors : ndarray, shape (N, dim), float
+        localize : bool
+            Localisation mode (RTAB-Map ``Mem/IncrementalMemory = false``):
+            the map is fixed. The descriptors are looked up in the vocabulary
+            without adding words (those failing the NNDR test are dropped),
+            the location is not stored, and the search covers the whole map
+            (WM and STM; LTM stays out).
 
         Returns
         -------
         dict
-            ``id`` of the new location, ``hypothesis``, ``score``, ``accepted``,
-            ``p_new``, ``wm_size``, ``ltm_size``, ``n_words``, ``seconds``.
+            ``id`` of the new location (``-1`` in localisation mode),
+            ``hypothesis``, ``score``, ``accepted``, ``p_new``, ``wm_size``,
+            ``ltm_size``, ``n_words``, ``seconds``.
         """
         t0 = time.perf_counter()
         cfg = self.config
-        t = len(self.signatures)
-        words = self.vocabulary.quantize(descriptors)
-        sig = Signature.from_ids(words)
-        self.signatures.append(sig)
-        weight = 0
-        if self.stm:  # rehearsal with the previous location
-            prev = self.stm[-1]
-            if similarity(sig, [self.signatures[prev]], "pairs")[0] >= cfg.rehearsal_similarity:
-                weight = self.weights[prev] + 1
-        self.weights.append(weight)
-        self.stm.append(t)
-        while len(self.stm) > cfg.stm_size:
-            self.wm.append(self.stm.pop(0))  # ids grow, so WM stays sorted
+        if localize:
+            if not self.signatures:
+                raise ValueError("localize: the map is empty; process some frames with localize=False first")
+            words = self.vocabulary.quantize(descriptors, add=False)
+            sig = Signature.from_ids(words)
+            t = -1
+            ids = np.asarray(sorted(self.wm + self.stm), dtype=np.int64)
+        else:
+            t = len(self.signatures)
+            words = self.vocabulary.quantize(descriptors)
+            sig = Signature.from_ids(words)
+            self.signatures.append(sig)
+            weight = 0
+            if self.stm:  # rehearsal with the previous location
+                prev = self.stm[-1]
+                if similarity(sig, [self.signatures[prev]], "pairs")[0] >= cfg.rehearsal_similarity:
+                    weight = self.weights[prev] + 1
+            self.weights.append(weight)
+            self.stm.append(t)
+            while len(self.stm) > cfg.stm_size:
+                self.wm.append(self.stm.pop(0))  # ids grow, so WM stays sorted
+            ids = np.asarray(self.wm, dtype=np.int64)
         hyp, score, accepted, p_new = -1, 0.0, False, 1.0
-        ids = np.asarray(self.wm, dtype=np.int64)
         if len(ids):
             s = similarity(sig, [self.signatures[j] for j in ids], cfg.similarity)
             p_new, post = self.filter.update(ids, s)
@@ -494,13 +509,13 @@ class RtabmapDetector:
         protected: set[int] = set()
         if hyp >= 0:
             protected = {hyp + d for d in range(-cfg.max_retrieved, cfg.max_retrieved + 1)}
-        if accepted:
+        if accepted and not localize:
             self._retrieve(hyp)
         # memory management: size limit, then time budget
-        if cfg.memory_threshold and len(self.wm) > cfg.memory_threshold:
+        if not localize and cfg.memory_threshold and len(self.wm) > cfg.memory_threshold:
             self._to_ltm(len(self.wm) - cfg.memory_threshold, protected)
         elapsed = time.perf_counter() - t0
-        if cfg.time_budget_ms and elapsed * 1e3 > cfg.time_budget_ms and self.wm:
+        if not localize and cfg.time_budget_ms and elapsed * 1e3 > cfg.time_budget_ms and self.wm:
             excess = 1.0 - cfg.time_budget_ms / (elapsed * 1e3)
             self._to_ltm(int(np.ceil(excess * len(self.wm))), protected)
         row = dict(id=t, hypothesis=hyp, score=score, accepted=bool(accepted), p_new=float(p_new),
@@ -509,7 +524,7 @@ class RtabmapDetector:
         self._rows.append(row)
         return row
 
-    def run(self, frames: Iterable[np.ndarray], extractor=None) -> LcdResult:
+    def run(self, frames: Iterable[np.ndarray], extractor=None, *, localize: bool = False) -> LcdResult:
         """Process a whole sequence.
 
         Parameters
@@ -518,6 +533,8 @@ class RtabmapDetector:
             Descriptor arrays ``(N, dim)``, or images when ``extractor`` is given.
         extractor : Extractor, optional
             Applied to each frame (``extractor.extract(img).descriptors``).
+        localize : bool
+            Localisation mode against the map built so far (see :meth:`process`).
 
         Returns
         -------
@@ -527,7 +544,7 @@ class RtabmapDetector:
         start = len(self._rows)
         for f in frames:
             d = extractor.extract(f).descriptors if extractor is not None else f
-            self.process(d)
+            self.process(d, localize=localize)
         rows = self._rows[start:]
         col = lambda k, dt: np.array([r[k] for r in rows], dtype=dt)  # noqa: E731
         return LcdResult(col("hypothesis", np.int64), col("score", float), col("accepted", bool),

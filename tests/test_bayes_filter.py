@@ -13,7 +13,9 @@ from dynlcd.bayes_filter import (
     RtabmapConfig,
     RtabmapDetector,
     TransitionModel,
+    LcdResult,
     likelihood,
+    traversals_truth,
 )
 
 
@@ -166,3 +168,40 @@ def test_bad_configuration_and_input():
     det = RtabmapDetector(dim=8)
     with pytest.raises(ValueError, match=r"expected shape \(N, 8\)"):
         det.process(np.zeros((3, 5), np.float32))
+
+
+def test_localization_mode_leaves_the_map_alone():
+    rng = np.random.default_rng(4)
+    places = route(rng, n_places=10)
+    det = RtabmapDetector(dim=16, stm_size=2)
+    det.run(places)
+    n_words, n_sig, wm, stm = len(det.vocabulary), len(det.signatures), list(det.wm), list(det.stm)
+    queries = [p + 0.02 * rng.normal(size=p.shape).astype(np.float32) for p in places]
+    res = det.run(queries, localize=True)
+    assert len(det.vocabulary) == n_words and len(det.signatures) == n_sig
+    assert det.wm == wm and det.stm == stm
+    # the whole map (STM included) is searched: late queries find their place
+    assert np.mean(np.abs(res.hypothesis[3:] - np.arange(3, 10)) <= 1) > 0.7
+    assert res.hypothesis[-1] in stm or res.hypothesis[-1] in wm
+    with pytest.raises(ValueError, match="map is empty"):
+        RtabmapDetector(dim=16).process(places[0], localize=True)
+
+
+def test_traversals_truth_and_evaluate():
+    from dynlcd.groundtruth import LoopTruth
+
+    t = LoopTruth.from_pairs((3, 4), [(0, 0), (0, 1), (2, 3)])
+    seq = traversals_truth(t)
+    assert seq.shape == (7, 7)
+    assert seq.matches(4).tolist() == [0, 1] and seq.matches(6).tolist() == [3] and not seq.has_loop[:4].any()
+    res = LcdResult(hypothesis=np.array([-1, 0, 3, 2]), score=np.array([0.0, 0.5, 0.2, 0.05]),
+                    accepted=np.array([False, True, True, False]), p_new=np.zeros(4), wm_size=np.zeros(4, int),
+                    ltm_size=np.zeros(4, int), n_words=np.zeros(4, int), seconds=np.zeros(4))
+    truth = LoopTruth.from_pairs((4, 4), [(1, 0), (2, 1), (3, 2)])
+    e = res.evaluate(truth)
+    # frame 1 accepted right, frame 2 accepted wrong (3 is not a match of 2)
+    assert (e["tp"], e["fp"], e["n_accepted"], e["n_loops"]) == (1, 1, 2, 3)
+    assert e["precision"] == 0.5 and e["recall"] == pytest.approx(1 / 3)
+    s, c, h = res.outcome(truth, frames=[1, 3])
+    assert c.tolist() == [True, True] and h.tolist() == [True, True]
+    assert res.evaluate(truth, frames=[0])["precision"] != res.evaluate(truth, frames=[0])["precision"]  # NaN

@@ -21,3 +21,7 @@ det_train_frames: 60   # used by: 25_dyn_detection
 det_test_frames: 40   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
+fp_counts: [2, 4, 6, 8, 10, 14, 20]   # used by: 41_partition_table1
+fp_cells: [20]   # used by: 41_partition_table1
+fp_per_cell: [4, 8]   # used by: 41_partition_table1
+fp_synth_frames: 300   # used by: 41_partition_table1

@@ -22,3 +22,7 @@ det_train_frames: 15   # used by: 25_dyn_detection
 det_test_frames: 12   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [builtin]   # used by: 25_dyn_detection
+fp_counts: [4, 6]   # used by: 41_partition_table1
+fp_cells: []   # used by: 41_partition_table1
+fp_per_cell: []   # used by: 41_partition_table1
+fp_synth_frames: 0   # used by: 41_partition_table1
