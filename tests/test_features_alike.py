@@ -73,6 +73,11 @@ def test_describe_at_agrees_with_extract_at_keypoints(weights_dir, crop):
     ref = desc[:, 20, 10] + desc[:, 20, 11]
     np.testing.assert_allclose(mid, ref / np.linalg.norm(ref), atol=1e-5)
     assert ex.describe_at(crop, np.zeros((0, 2))).shape == (0, ex.dim)
+    # the dense maps are read-only views of the cache
+    with pytest.raises(ValueError, match="read-only"):
+        desc[0, 0, 0] = 0
+    g = Alike("alike-t", weights_dir, keep_dense=True).extract(crop)
+    assert g.dense["descriptors"].shape == (ex.dim, *crop.shape) and g.dense["scores"].shape == crop.shape
 
 
 def test_deterministic_and_grey_equals_three_equal_channels(weights_dir, crop):

@@ -365,6 +365,13 @@ def _sample(maps: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
 # ----------------------------------------------------------------- extractor
 
 
+def _readonly(t: torch.Tensor) -> np.ndarray:
+    """A read-only numpy view of a cached tensor, so callers cannot corrupt the cache."""
+    a = t.numpy()
+    a.flags.writeable = False
+    return a
+
+
 class Alike:
     """ALIKE extractor implementing :class:`dynlcd.features.base.Extractor`.
 
@@ -451,9 +458,12 @@ class Alike:
         return scores, desc
 
     def dense(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Dense maps: ``scores (H, W)`` in (0, 1), ``descriptors (D, H, W)`` unit per pixel."""
+        """Dense maps: ``scores (H, W)`` in (0, 1), ``descriptors (D, H, W)`` unit per pixel.
+
+        Read-only views of the cached maps (copy them to modify).
+        """
         scores, desc = self._dense(image)
-        return scores.numpy(), desc.numpy()
+        return _readonly(scores), _readonly(desc)
 
     # protocol ------------------------------------------------------------
     def extract(self, image: np.ndarray) -> Features:
@@ -480,7 +490,7 @@ class Alike:
                 subpixel=self.subpixel,
             )
             d = F.normalize(_sample(desc, kp).T, p=2, dim=1) if len(kp) else torch.zeros((0, self.dim))
-        dense = {"scores": scores.numpy(), "descriptors": desc.numpy()} if self.keep_dense else {}
+        dense = {"scores": _readonly(scores), "descriptors": _readonly(desc)} if self.keep_dense else {}
         return Features(
             keypoints=kp.numpy().astype(np.float32),
             descriptors=d.numpy().astype(np.float32),
