@@ -178,14 +178,25 @@ def cyclist_parts(rng, mats: Materials):
 
 
 def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.random.Generator, mats: Materials,
-                *, lane_width: float, road_half_width: float, sidewalk_width: float, first_instance: int = 1) -> Agents:
-    """Spawn agents along ``route`` with densities ``DENSITY * intensity`` per 100 m."""
+                *, lane_width: float, road_half_width: float, sidewalk_width: float, first_instance: int = 1,
+                indoor: bool = False) -> Agents:
+    """Spawn agents along ``route`` with densities ``DENSITY * intensity`` per 100 m.
+
+    ``indoor``: only pedestrians, walking both ways within the corridor width.
+    """
     T = float(ego_t[-1]) + 1.0
     L = route.length
     rows = []   # (kind, mode, s0, speed, offset, gap, t_on, t_off, p0, p1)
 
     def count(per100, span):
         return int(rng.poisson(max(per100 * intensity, 0) * span / 100.0))
+
+    if indoor:
+        for _ in range(count(DENSITY["pedestrian"] * 1.5, L + 3 * T)):
+            v = rng.uniform(0.8, 1.5) * (1 if rng.random() < 0.5 else -1)
+            off = np.sign(v) * rng.uniform(0.45, 0.75)
+            rows.append((PERSON, 0, rng.uniform(-2 * T, L + 2 * T), v, off, 0, -np.inf, np.inf, (0, 0), (0, 0)))
+        return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=0.9)
 
     lane = lane_width / 2
     sidewalk = road_half_width + sidewalk_width * 0.5
@@ -231,7 +242,10 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
         t_arrive = ego_t[k]
         t0 = t_arrive - dur - rng.uniform(1.5, 5) if rng.random() < 0.6 else t_arrive + rng.uniform(1.0, 4)
         rows.append((PERSON, 2, s, v, 0, 0, t0, t0 + dur, tuple(a), tuple(b)))
+    return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance)
 
+
+def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=3.0) -> Agents:
     A = len(rows)
     pb_rows = []
     for i, r in enumerate(rows):
@@ -257,7 +271,7 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
         part_label=np.asarray(pcols[4], np.uint16).reshape(Q), part_material=np.asarray(pcols[5], np.int32).reshape(Q),
         part_instance=np.asarray(pcols[6], np.uint16).reshape(Q),
         route=route, ego_t=np.asarray(ego_t, float), ego_s=np.asarray(ego_s, float), ego_xy=np.asarray(ego_xy, float),
-        key=rng.random(A))
+        keep_out=keep_out, key=rng.random(A))
 
 
 def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change: float, first_instance: int,

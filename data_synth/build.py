@@ -148,7 +148,7 @@ def _traffic(cfg: SynthConfig, world: World, route: Route, track: EgoTrack, mats
     target = cfg.dynamic_ratio
     pool = make_agents(route, track.t, track.s, track.xy, POOL_INTENSITY, rng_for(cfg.seed, STREAM["agents"], k), mats,
                        lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
-                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance)
+                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor)
     coarse = copy.deepcopy(cfg.lidar)
     coarse.azimuth_resolution = 1.0
     coarse.dropout = 0.0

@@ -192,7 +192,7 @@ def albedo(s: Surface, mats: MaterialArrays, ground: GroundMap, app: Appearance,
         sel = kind == k
         if sel.any():
             mi = s.mat[sel]
-            a, e, r = fn(s, sel, mats.color[mi], mats.params[mi], mats.seed[mi], mats.refl[mi], night)
+            a, e, r = fn(s, sel, mats.color[mi], mats.params[mi], mats.seed[mi], mats.refl[mi], app)
             rgb[sel], emit[sel], refl[sel] = a, e, r
     return rgb, emit, refl
 
@@ -219,7 +219,8 @@ def reflectance(s: Surface, mats: MaterialArrays, ground: GroundMap) -> np.ndarr
     return refl * (0.8 + 0.4 * fine)
 
 
-def _facade(s, sel, col, p, seed, refl, night):
+def _facade(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     fh, bay, ww, wh, gf, style, frame, door_n, hue, grime, H, tint = (p[:, i] for i in range(12))
     side = face < 4
@@ -293,25 +294,47 @@ def _hue(h):
     return (0.1 + 0.6 * rgb).astype(F)
 
 
-def _foliage(s, sel, col, p, seed, refl, night):
+def _foliage(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     u, v = s.u[sel], s.v[sel]
     n1 = value_noise(u * 3.0, v * 3.0, seed=11)
     n2 = hash01(np.floor(u * 14), np.floor(v * 14), seed=12)
     k = 0.45 + 0.7 * n1 * (0.6 + 0.6 * n2)
+    hedge = p[:, 0] > 0.5
+    col = col.copy()
+    season = SEASON_FOLIAGE.get(app.season)
+    if season is not None:
+        # Season palette for tree crowns (hedges stay evergreen), varying from tree to tree.
+        var = hash01(seed, seed=3)[:, None]
+        c = season[0] * (1 - var) + season[1] * var
+        col[~hedge] = c[~hedge] * (col[~hedge].sum(1, keepdims=True) / 0.28)
+        if app.season == "winter":
+            # Bare branches: dark twigs with sky showing through as light speckles.
+            twig = n2 > 0.55
+            k = np.where(~hedge & twig, 1.6, k)
     rgb = col * k[:, None]
     # Light from above: crowns darker underneath.
     rgb *= (0.75 + 0.35 * np.clip(s.normal[sel, 2], -1, 1))[:, None]
     return rgb, np.zeros_like(rgb), refl * (0.7 + 0.6 * n2)
 
 
-def _bark(s, sel, col, p, seed, refl, night):
+SEASON_FOLIAGE = {
+    "spring": (np.array([0.10, 0.26, 0.05], F), np.array([0.35, 0.25, 0.30], F)),
+    "autumn": (np.array([0.30, 0.13, 0.02], F), np.array([0.32, 0.24, 0.03], F)),
+    "winter": (np.array([0.10, 0.085, 0.07], F), np.array([0.14, 0.12, 0.10], F)),
+}
+
+
+def _bark(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     u, v = s.u[sel], s.v[sel]
     k = 0.6 + 0.6 * value_noise(u * 20, v * 2, seed=13)
     rgb = col * k[:, None]
     return rgb, np.zeros_like(rgb), refl * k
 
 
-def _metal(s, sel, col, p, seed, refl, night):
+def _metal(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     k = 0.85 + 0.3 * value_noise(s.u[sel] * 5, s.v[sel] * 5, seed=14)
     rgb = col * k[:, None]
     emit = np.zeros_like(rgb)
@@ -321,7 +344,8 @@ def _metal(s, sel, col, p, seed, refl, night):
     return rgb, emit, refl * k
 
 
-def _sign(s, sel, col, p, seed, refl, night):
+def _sign(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     # Plate faces: coloured disc with a white rim and symbol; edges and back grey.
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     front = face < 4
@@ -337,7 +361,8 @@ def _sign(s, sel, col, p, seed, refl, night):
     return rgb.astype(F), np.zeros_like(rgb, F), refl * np.where(front, 1.0, 0.3)
 
 
-def _car(s, sel, col, p, seed, refl, night):
+def _car(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     glass = p[:, 0] > 0.5
     lx, lz, face = s.lx[sel], s.lz[sel], s.face[sel]
     u = s.u[sel]
@@ -363,7 +388,8 @@ def _car(s, sel, col, p, seed, refl, night):
     return rgb, emit, r
 
 
-def _person(s, sel, col, p, seed, refl, night):
+def _person(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     lz = s.lz[sel]
     height = p[:, 3]
     rgb = np.where((lz > 0.5 * height)[:, None], col, p[:, :3])
@@ -373,15 +399,17 @@ def _person(s, sel, col, p, seed, refl, night):
     return rgb.astype(F), np.zeros_like(rgb, F), refl * np.ones(len(lz), F)
 
 
-def _wall(s, sel, col, p, seed, refl, night):
+def _wall(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     # Indoor walls: paint, skirting board, doors every p0 metres, posters.
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     pitch, door_w, door_h = p[:, 0], p[:, 1], p[:, 2]
     k = 0.9 + 0.1 * value_noise(u * 1.5, v * 1.5, seed=18) + 0.05 * hash01(np.floor(u * 40), np.floor(v * 40), seed=19)
     rgb = col * k[:, None]
     side = face < 4
-    iu = np.floor(u / pitch)
-    fu = u - iu * pitch - pitch / 2
+    safe = np.where(pitch > 0, pitch, 1.0)
+    iu = np.floor(u / safe)
+    fu = u - iu * safe - safe / 2
     door = side & (pitch > 0) & (np.abs(fu) < door_w / 2) & (v < door_h)
     frame = side & (pitch > 0) & ~door & (np.abs(fu) < door_w / 2 + 0.08) & (v < door_h + 0.08)
     rgb[door] = np.array([0.32, 0.2, 0.1], F) * (0.9 + 0.2 * value_noise(u[door] * 10, v[door] * 0.5, seed=20))[:, None]
@@ -405,7 +433,8 @@ def _wall(s, sel, col, p, seed, refl, night):
     return rgb, np.zeros_like(rgb), refl * k
 
 
-def _plain(s, sel, col, p, seed, refl, night):
+def _plain(s, sel, col, p, seed, refl, app):
+    night = app.is_night
     k = 0.85 + 0.3 * value_noise(s.u[sel] * 3, s.v[sel] * 3, seed=21)
     return col * k[:, None], np.zeros((sel.sum(), 3), F), refl * k
 
