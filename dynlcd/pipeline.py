@@ -221,7 +221,9 @@ class PairCheck:
     """Geometric verification of one (query, candidate) pair.
 
     ``R``, ``t`` take query LiDAR-frame points to the candidate's frame
-    (metres); ``angle`` in radians.
+    (metres); ``angle`` in radians. ``pix_query``/``pix_cand`` ``(M, 2)``
+    are the matched BEV pixels of the best rotation (query pixels in its
+    unrotated image) and ``inliers`` ``(M,)`` their RANSAC inliers.
     """
 
     verified: bool
@@ -231,6 +233,9 @@ class PairCheck:
     t: np.ndarray
     angle: float
     rotation_tried: float
+    pix_query: np.ndarray | None = None
+    pix_cand: np.ndarray | None = None
+    inliers: np.ndarray | None = None
 
     @property
     def translation_norm(self) -> float:
@@ -281,11 +286,12 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
         res = ransac_rigid_2d(qf.xy[m[:, 0]], cand.xy[m[:, 1]], ransac, seed=seed)
         key = (res.n_inliers, -res.rmse if np.isfinite(res.rmse) else -np.inf)
         if best is None or key > best[0]:
-            best = (key, res, len(m), ang)
+            best = (key, res, m, ang, qf)
     if best is None:
         return PairCheck(False, 0, 0, np.eye(2), np.zeros(2), 0.0, 0.0)
-    _, res, nm, ang = best
-    return PairCheck(res.verified, res.n_inliers, nm, res.R, res.t, res.angle, float(ang))
+    _, res, m, ang, qf = best
+    return PairCheck(res.verified, res.n_inliers, len(m), res.R, res.t, res.angle, float(ang),
+                     qf.pix[m[:, 0]], cand.pix[m[:, 1]], res.inliers)
 
 
 # --------------------------------------------------------------------------- results
@@ -470,6 +476,16 @@ class LoopPipeline:
             if self.config.rotations > 1 and n > self.config.exclusion:
                 self._rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in self.angles[1:]]
         return feats
+
+    def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
+        """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
+
+        The list's first element is the unrotated features; the others come
+        from the BEV image rotated about its centre, positions mapped back to
+        the unrotated frame. This is what :func:`verify_pair` takes as the query.
+        """
+        f, bev = self.frame_features(frame, calib)
+        return f, bev, [f] + [self._rotated_features(bev, a) for a in self.angles[1:]]
 
     def _rotated_features(self, bev_img, degrees) -> FrameFeatures:
         xy, pix, desc = self._bev_features(bev_img, degrees)

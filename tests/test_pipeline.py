@@ -221,8 +221,8 @@ def test_real_kitti_08_reverse_loop_and_00_rejections(shared_data):
     ds8 = KittiOdometry(root, "08", strict=False)
     pl = LoopPipeline("fused", weights=weights)
     f720, _ = pl.frame_features(_Frame(720, _lidar_scan(shared_data, "08", 720)))
-    f1500, bev1500 = pl.frame_features(_Frame(1500, _lidar_scan(shared_data, "08", 1500)))
-    rotated = [f1500] + [pl._rotated_features(bev1500, a) for a in pl.angles[1:]]
+    f1500, _, rotated = pl.query_features(_Frame(1500, _lidar_scan(shared_data, "08", 1500)))
+    assert len(rotated) == pl.config.rotations and rotated[0] is f1500
     chk = verify_pair(rotated, f720, pl.config.ransac, angles=pl.angles, seed=0)
     T = np.linalg.inv(ds8.poses_lidar[720]) @ ds8.poses_lidar[1500]
     assert chk.verified
@@ -231,8 +231,7 @@ def test_real_kitti_08_reverse_loop_and_00_rejections(shared_data):
     assert abs(np.angle(np.exp(1j * (chk.angle - yaw)))) < np.deg2rad(5)
     # the 00 scans are other places: never verified against either 08 frame, at any rotation
     for i in (0, 1, 5, 15):
-        f0, bev0 = pl.frame_features(_Frame(i, _lidar_scan(shared_data, "00", i)))
-        rot0 = [f0] + [pl._rotated_features(bev0, a) for a in pl.angles[1:]]
+        _, _, rot0 = pl.query_features(_Frame(i, _lidar_scan(shared_data, "00", i)))
         for target in (f720, f1500):
             c = verify_pair(rot0, target, pl.config.ransac, angles=pl.angles, seed=0)
             assert not c.verified, (i, c.n_inliers)
