@@ -51,6 +51,7 @@ __all__ = [
     "check_groups",
     "contiguous_groups",
     "roms_objective",
+    "lambda_max",
     "roms_objective_smoothed",
     "solve_roms",
     "solve_roms_cvxpy",
@@ -59,6 +60,8 @@ __all__ = [
     "update_templates",
     "RomsMatch",
     "roms_match",
+    "SequenceMatches",
+    "match_sequences",
 ]
 
 log = logging.getLogger(__name__)
@@ -221,6 +224,27 @@ def _smoothed(res2, row2, grp2, lam1, lam2, zeta):
     return float(f)
 
 
+def lambda_max(D, B, groups) -> tuple[float, float]:
+    """Smallest λ1 (with λ2 = 0) and smallest λ2 (with λ1 = 0) for which A = 0 is optimal.
+
+    At A = 0 the loss has subgradient ``-D^T [b_1/||b_1||, …, b_s/||b_s||]``
+    =: ``-C`` (n, s). A = 0 is optimal for the ℓ2,1-only problem iff
+    ``λ1 >= max_j ||c^j||_2`` (rows), and for the G1-only problem iff
+    ``λ2 >= max_{i,g} ||c_i^g||_2`` (per-frame group blocks). Useful to put λ
+    on a scale that does not depend on the features.
+
+    Returns
+    -------
+    lam1_max, lam2_max : float
+    """
+    D, B, starts, _, _, _ = _check_problem(D, B, groups, 0.0, 0.0)
+    nb = np.linalg.norm(B, axis=0)
+    C = D.T @ (B / np.where(nb > 0, nb, 1.0))
+    lam1 = float(np.sqrt((C * C).sum(axis=1)).max())
+    lam2 = float(np.sqrt(np.add.reduceat(C * C, starts, axis=0)).max())
+    return lam1, lam2
+
+
 # --------------------------------------------------------------------- solver
 
 
@@ -294,6 +318,9 @@ class _Systems:
         m, n = self.D.shape
         s = cinv.shape[1]
         A = np.empty((n, s))
+        keep_all = cinv * self.colsq[:, None] > self.prune
+        if self.method in ("auto", "woodbury") and m < n and keep_all.all():
+            return self._woodbury_all(cinv)
         self.kept = []
         for i in range(s):
             w = cinv[:, i]
@@ -323,6 +350,19 @@ class _Systems:
                 y = linalg.cho_solve(cf, self.B[:, i], check_finite=False)
                 A[:, i] = w * (self.DT @ y)
         return A
+
+    def _woodbury_all(self, cinv):
+        """Every template kept, m < n: all s matrices ``I + D C_i^-1 D^T`` from one matrix product."""
+        m, n = self.D.shape
+        s = cinv.shape[1]
+        self.kept = [n] * s
+        M = ((cinv.T[:, None, :] * self.D[None, :, :]).reshape(s * m, n) @ self.DT).reshape(s, m, m)
+        M[:, np.arange(m), np.arange(m)] += 1.0
+        Y = np.empty((m, s))
+        for i in range(s):
+            cf = linalg.cho_factor(M[i], lower=True, overwrite_a=True, check_finite=False)
+            Y[:, i] = linalg.cho_solve(cf, self.B[:, i], check_finite=False)
+        return cinv * (self.DT @ Y)
 
 
 def solve_roms(
@@ -630,3 +670,79 @@ def roms_match(D, groups, B, config: RomsConfig = PRESETS["full"], **overrides) 
     rows = np.abs(res.A[starts[j]:starts[j] + sizes[j]]).sum(axis=1)
     tpl = int(starts[j] + np.argmax(rows))
     return RomsMatch(gid if scores[j] >= config.tau else -1, gid, float(scores[j]), tpl, res)
+
+
+@dataclass(frozen=True)
+class SequenceMatches:
+    """ROMS run over many query sequences against one map.
+
+    Attributes
+    ----------
+    starts : ndarray, shape (K,), int
+        First query frame of each sequence.
+    group : ndarray, shape (K,), int
+        Best template group (index in order of appearance).
+    centre : ndarray, shape (K,), float
+        Predicted map position of the sequence centre: the |A|-weighted mean
+        template index inside the best group.
+    score : ndarray, shape (K,), float
+        Decision score of the best group (higher = more confident).
+    iterations : ndarray, shape (K,), int
+    converged : ndarray, shape (K,), bool
+    """
+
+    starts: np.ndarray
+    group: np.ndarray
+    centre: np.ndarray
+    score: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int, lam1: float, lam2: float,
+                    *, tol: float = 1e-3, max_iter: int = 100, prune: float = 1e-10) -> SequenceMatches:
+    """Match query sequences ``query_feats[t : t + seq_len]`` (t in ``starts``) against a grouped map.
+
+    Parameters
+    ----------
+    map_feats : array_like, shape (N, m)
+        One template per row, in traversal order; grouped into runs of ``group_len``.
+    query_feats : array_like, shape (Q, m)
+    starts : array_like of int, shape (K,)
+    seq_len, group_len : int
+    lam1, lam2 : float
+    tol, max_iter, prune
+        Passed to :func:`solve_roms` (a loose ``tol`` suffices for ranking).
+
+    Returns
+    -------
+    SequenceMatches
+    """
+    M = _as_matrix(map_feats, "map_feats")
+    Qf = _as_matrix(query_feats, "query_feats")
+    if M.shape[1] != Qf.shape[1]:
+        raise ValueError(f"query_feats: expected {M.shape[1]} columns (as map_feats), got {Qf.shape[1]}")
+    starts = np.asarray(starts, dtype=np.intp)
+    if np.any(starts < 0) or np.any(starts + seq_len > len(Qf)):
+        raise ValueError(f"starts: each sequence must lie inside the {len(Qf)} query frames")
+    D = np.ascontiguousarray(M.T)
+    groups = contiguous_groups(D.shape[1], group_len)
+    gstart, gsize = check_groups(groups, D.shape[1])
+    G = D.T @ D
+    K = len(starts)
+    out = {k: np.empty(K, dtype=t) for k, t in
+           [("group", np.intp), ("centre", float), ("score", float), ("iterations", np.intp), ("converged", bool)]}
+    for q, t in enumerate(starts):
+        res = solve_roms(D, Qf[t:t + seq_len].T, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G,
+                         prune=prune)
+        absA = np.abs(res.A)
+        sc = np.add.reduceat(absA, gstart, axis=0).sum(axis=1) / absA.shape[1]
+        j = int(np.argmax(sc))
+        w = absA[gstart[j]:gstart[j] + gsize[j]].sum(axis=1)
+        idx = np.arange(gstart[j], gstart[j] + gsize[j])
+        out["group"][q] = j
+        out["centre"][q] = float((w * idx).sum() / w.sum()) if w.sum() > 0 else float(idx.mean())
+        out["score"][q] = sc[j]
+        out["iterations"][q] = res.iterations
+        out["converged"][q] = res.converged
+    return SequenceMatches(starts, **out)

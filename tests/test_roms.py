@@ -193,3 +193,14 @@ def test_pruning_changes_the_optimum_negligibly():
     a = roms.solve_roms(D, B, g, 0.2, 0.3, prune=0)
     b = roms.solve_roms(D, B, g, 0.2, 0.3, prune=1e-6)
     assert abs(a.final_objective - b.final_objective) / a.final_objective < 1e-5
+
+
+@pytest.mark.parametrize("variant", ["l21", "g1"])
+def test_lambda_max_is_the_zero_threshold(variant):
+    D, B, g = _problem(20, 30, 3, 5, seed=4)
+    l1max, l2max = roms.lambda_max(D, B, g)
+    lam = l1max if variant == "l21" else l2max
+    for scale, zero in [(1.05, True), (0.8, False)]:
+        l1, l2 = roms.variant_lambdas(variant, scale * lam, scale * lam)
+        A, _ = roms.solve_roms_cvxpy(D, B, g, l1, l2)
+        assert (np.abs(A).max() < 1e-6) == zero

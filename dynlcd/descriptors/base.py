@@ -50,10 +50,9 @@ def gray_float(image: np.ndarray) -> np.ndarray:
     """Grey float32 image in [0, 1] (uint8 scaled by 1/255; floats kept)."""
     from dynlcd.features.base import to_gray
 
-    g = to_gray(np.asarray(image))
-    if g.dtype == np.uint8:
-        return g.astype(np.float32) / 255.0
-    return g.astype(np.float32)
+    image = np.asarray(image)
+    scale = 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
+    return to_gray(image.astype(np.float32)) * np.float32(scale)
 
 
 def l2_rows(x: np.ndarray) -> np.ndarray:
