@@ -22,6 +22,7 @@ parts:
           - file: notebooks/23_dyn_rank_ema
           - file: notebooks/24_dyn_fusion
           - file: notebooks/25_dyn_detection
+          - file: notebooks/26_netvlad_retrieval
           - file: notebooks/27_verification
   - caption: "Paper 2: ROMS sequence matching"
     chapters:

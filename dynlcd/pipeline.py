@@ -49,6 +49,8 @@ __all__ = [
     "read_run",
     "RunFolderError",
     "RUN_FILES",
+    "candidates_metrics",
+    "run_variants",
 ]
 
 log = logging.getLogger(__name__)
@@ -651,6 +653,36 @@ class LoopPipeline:
         res.stage_seconds = t
         res.descriptors = g
         return res
+
+
+def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
+    """Metrics of a plain retrieval output (a baseline): best candidate and its score per query.
+
+    Same protocol as :meth:`RunResult.metrics`: AP, F1max, recall at 100 %
+    precision from the first column, ``recall_at_top_k`` over the first k.
+    """
+    from dynlcd import metrics as M
+
+    best, score = cands.best
+    s, c, h = M.per_query(best, score, truth, queries=cands.queries)
+    out = M.summary(s, c, h)
+    out["recall_at_top_k"] = M.recall_at_top_k(cands.indices, truth, k, queries=cands.queries)
+    out["top_k"] = int(k)
+    out["convention"] = dict(getattr(truth, "convention", {}) or {})
+    return out
+
+
+def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", "persistence", "fused"), *,
+                 poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None) -> dict:
+    """Run several suppression variants on one sequence, sharing features and geometric checks.
+
+    Returns
+    -------
+    dict of str to RunResult
+    """
+    if feats is None:
+        feats = pipe.extract(dataset)
+    return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
 
 
 # --------------------------------------------------------------------------- run folders

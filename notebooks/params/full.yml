@@ -27,3 +27,6 @@ fp_per_cell: [4, 8]   # used by: 41_partition_table1
 fp_synth_frames: 300   # used by: 41_partition_table1
 verify_trials: 20   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
+netvlad_clusters: 16   # used by: 26_netvlad_retrieval
+netvlad_seed: 0   # used by: 26_netvlad_retrieval
+netvlad_epochs: 8   # used by: 26_netvlad_retrieval

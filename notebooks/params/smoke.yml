@@ -28,3 +28,6 @@ fp_per_cell: []   # used by: 41_partition_table1
 fp_synth_frames: 0   # used by: 41_partition_table1
 verify_trials: 5   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
+netvlad_clusters: 16   # used by: 26_netvlad_retrieval
+netvlad_seed: 0   # used by: 26_netvlad_retrieval
+netvlad_epochs: 3   # used by: 26_netvlad_retrieval
