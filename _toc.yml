@@ -33,6 +33,7 @@ parts:
         sections:
           - file: notebooks/40_surf
           - file: notebooks/41_partition_table1
+          - file: notebooks/42_bayes_filter
   - caption: Reproduction and your data
     chapters:
       - file: notebooks/90_scorecard

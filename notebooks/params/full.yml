@@ -30,3 +30,4 @@ verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
+fb_grid: 8   # used by: 42_bayes_filter

@@ -31,3 +31,4 @@ verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
+fb_grid: 6   # used by: 42_bayes_filter
