@@ -8,10 +8,11 @@ one warm-up; the median time is reported as frames per second, and the
 ratio to SIFT (``cv2.SIFT_create()``, default settings) measured in the same
 process on the same image.
 
-    .venv/bin/python benchmarks/features_speed.py [--data-root DIR] [--weights DIR] [--repeat 5]
+    .venv/bin/python benchmarks/features_speed.py [--data-root DIR] [--weights DIR] [--repeat 5] [--threads N]
 
 The CPU may be shared with other jobs: compare the ratios, not the absolute
-numbers, across runs.
+numbers, across runs. With other jobs running, ``--threads 1`` can be faster
+than two threads that wait on each other.
 """
 
 from __future__ import annotations
@@ -64,10 +65,16 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default=None, help="ALIKE weights folder (default: <data-root>/weights/alike)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--variants", default="alike-t", help="comma-separated, e.g. alike-t,alike-n")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch and OpenCV threads (default: their own); on a loaded machine 1 can be faster")
     args = ap.parse_args(argv)
 
     import cv2
     import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+        cv2.setNumThreads(args.threads)
 
     root = data_root(args.data_root)
     weights = args.weights or (root / "weights" / "alike" if root else None)
