@@ -76,7 +76,7 @@ class Camera:
         cross = (za - near) * (zb - near) < 0
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (near - za) / (zb - za)
-        pc = a + s[..., None] * (b - a)
+            pc = a + s[..., None] * (b - a)
         pts = np.concatenate([corners_cam, pc], 1)
         ok = np.concatenate([z >= near, cross], 1)
         zz = np.where(ok, pts[..., 2], 1.0)

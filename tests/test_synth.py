@@ -1,0 +1,223 @@
+"""data_synth: configs, presets, output layout, determinism, cache, CLI, errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import data_synth
+from data_synth import presets
+from data_synth.build import config_hash, generate, plan
+from data_synth.cli import main as cli_main
+from data_synth.writer import read_calib
+
+# A small, fast configuration: few frames, small images, a coarse LiDAR.
+SMALL = {"frames": 3, "camera.width": 160, "camera.height": 48, "camera.fx": 92.8, "camera.fy": 92.8,
+         "camera.cx": 78.4, "camera.cy": 23.9, "lidar.azimuth_resolution": 1.0, "dynamic_ratio": 0.1}
+
+
+def small(name="town-loop", **kw):
+    return presets.get(name, **{**SMALL, **kw})
+
+
+def digest(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth") / "ds"
+    return generate(small(seed=5), root)
+
+
+def test_presets_names_and_overrides():
+    assert presets.names() == ["town-loop", "kitti-trajectory", "multi-traversal", "corridor"]
+    cfg = presets.get("town-loop", seed=3, frames=10, **{"camera.width": 320}, lidar={"beams": 32})
+    assert (cfg.seed, cfg.frames, cfg.camera.width, cfg.lidar.beams) == (3, 10, 320, 32)
+    assert presets.get("multi-traversal", traversals=3).conditions[2].name == "winter-snow"
+
+
+@pytest.mark.parametrize("kw, word", [
+    ({"dynamic_ratio": -0.1}, "dynamic_ratio"),
+    ({"frames": 0}, "frames"),
+    ({"seed": -1}, "seed"),
+    ({"step": 0}, "step"),
+    ({"camera.width": 0}, "camera.width"),
+    ({"lidar.fov_down": 5.0}, "lidar.fov_down"),
+    ({"appearance.season": "monsoon"}, "appearance.season"),
+    ({"bogus": 1}, "bogus"),
+    ({"camera.bogus": 1}, "camera.bogus"),
+    ({"traversals": 2}, "traversals"),
+])
+def test_impossible_parameters_name_the_parameter(kw, word):
+    with pytest.raises(ValueError, match=word.replace(".", r"\.")):
+        presets.get("town-loop", **kw)
+
+
+def test_unknown_preset_and_missing_poses():
+    with pytest.raises(ValueError, match="unknown preset 'nope'"):
+        presets.get("nope")
+    with pytest.raises(ValueError, match="poses_path"):
+        presets.get("kitti-trajectory")
+
+
+def test_too_many_frames_for_the_route():
+    with pytest.raises(ValueError, match="frames=100000"):
+        plan(presets.get("town-loop", frames=100000, dynamic_ratio=0.0))
+
+
+def test_layout_is_readable_with_plain_numpy(dataset):
+    seq = dataset / "sequences" / "00"
+    meta = json.loads((dataset / "meta.json").read_text())
+    assert meta["version"] == data_synth.__version__ and meta["seed"] == 5
+    assert meta["config"]["frames"] == 3
+    import cv2
+
+    for i in range(3):
+        pts = np.fromfile(seq / "velodyne" / f"{i:06d}.bin", dtype=np.float32).reshape(-1, 4)
+        lab = np.fromfile(seq / "labels" / f"{i:06d}.label", dtype=np.uint32)
+        tim = np.fromfile(seq / "velodyne_time" / f"{i:06d}.bin", dtype=np.float32)
+        assert len(pts) == len(lab) == len(tim) > 1000
+        r = np.linalg.norm(pts[:, :3], axis=1)
+        assert r.min() >= 1.9 and r.max() <= 80.5
+        assert 0 <= pts[:, 3].min() and pts[:, 3].max() <= 1
+        assert np.abs(tim).max() <= 0.05 + 1e-6
+        sem = lab & 0xFFFF
+        assert set(np.unique(sem)) <= set(meta["labels"].values())
+        assert {40, 50}.issubset(set(np.unique(sem)))
+        g = cv2.imread(str(seq / "image_0" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        c = cv2.imread(str(seq / "image_2" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        m = cv2.imread(str(seq / "dynamic_0" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        assert g.shape == (48, 160) and g.dtype == np.uint8 and c.shape == (48, 160, 3)
+        assert m.shape == (48, 160) and set(np.unique(m)) <= {0, 255}
+        assert g.std() > 10  # textured, not flat
+    calib = read_calib(seq / "calib.txt")
+    assert set(calib) == {"P0", "P1", "P2", "P3", "Tr"}
+    np.testing.assert_allclose(calib["P0"][:, :3], [[92.8, 0, 78.4], [0, 92.8, 23.9], [0, 0, 1]])
+    np.testing.assert_allclose(calib["Tr"][:3, :3] @ calib["Tr"][:3, :3].T, np.eye(3), atol=1e-12)
+    times = np.loadtxt(seq / "times.txt")
+    np.testing.assert_allclose(times, [0.0, 0.1, 0.2])
+    poses = np.loadtxt(dataset / "poses" / "00.txt").reshape(-1, 3, 4)
+    assert poses.shape == (3, 3, 4)
+    np.testing.assert_allclose(poses[0], np.eye(4)[:3], atol=1e-9)
+    # About 1 m per frame, forward along the camera z axis (KITTI convention).
+    assert 0.6 < poses[1, 2, 3] < 1.4 and abs(poses[1, 0, 3]) < 0.3
+
+
+def test_same_config_and_seed_give_identical_bytes(dataset, tmp_path):
+    again = generate(small(seed=5), tmp_path / "again")
+    assert digest(again) == digest(dataset)
+
+
+def test_different_seeds_give_different_towns():
+    a, b = plan(small(seed=1, dynamic_ratio=0.0))[0], plan(small(seed=2, dynamic_ratio=0.0))[0]
+    assert len(a.world.prims) != len(b.world.prims) or not np.allclose(a.world.prims.center, b.world.prims.center)
+    assert config_hash(small(seed=1)) != config_hash(small(seed=2))
+
+
+def test_existing_folder_refused_unless_overwrite(dataset):
+    with pytest.raises(FileExistsError, match="overwrite"):
+        generate(small(seed=5), dataset)
+
+
+def test_interrupted_run_leaves_nothing(tmp_path, monkeypatch):
+    import data_synth.build as build
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build, "render_sequence", boom)
+    with pytest.raises(KeyboardInterrupt):
+        generate(small(seed=6), tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cache_reuses_a_complete_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("DATA_SYNTH_CACHE", str(tmp_path))
+    cfg = small(seed=7, frames=1)
+    p1 = generate(cfg)
+    assert p1.parent == tmp_path and config_hash(cfg) in p1.name
+    stamp = (p1 / "meta.json").stat().st_mtime_ns
+    p2 = generate(small(seed=7, frames=1))
+    assert p2 == p1 and (p2 / "meta.json").stat().st_mtime_ns == stamp
+    assert generate(small(seed=7, frames=2)) != p1
+
+
+def test_cli_generate_and_errors(tmp_path, capsys):
+    out = tmp_path / "cli"
+    args = ["generate", "--preset", "town-loop", "--out", str(out), "--seed", "3", "--frames", "1",
+            "--dynamic-ratio", "0", "--no-progress", "--set", "camera.width=64", "--set", "camera.height=20",
+            "--set", "lidar.azimuth_resolution=2.0"]
+    assert cli_main(args) == 0
+    assert (out / "meta.json").is_file()
+    assert cli_main(args) == 1
+    assert "exists" in capsys.readouterr().err
+    assert cli_main(args + ["--overwrite"]) == 0
+    assert cli_main(["generate", "--preset", "nope", "--out", str(tmp_path / "x")]) == 1
+    assert cli_main(["generate", "--preset", "town-loop", "--dynamic-ratio", "-1", "--out", str(tmp_path / "x")]) == 1
+    assert "dynamic_ratio" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_town_loop_route_revisits_with_reverse():
+    sp = plan(presets.get("town-loop", dynamic_ratio=0.0, parked_share=0.0))[0]
+    xy = sp.track.xy
+    steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert steps.sum() >= 1000 and 0.9 < steps.mean() < 1.1
+    fwd = sp.track.T_w_cam[:, :2, 2]
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+    i = np.arange(len(xy))
+    loop = (d <= 4.0) & (i[:, None] - i[None] > 50)
+    same = loop & (np.einsum("ik,jk->ij", fwd, fwd) > 0.5)
+    rev = loop & (np.einsum("ik,jk->ij", fwd, fwd) < -0.5)
+    assert same.any(1).sum() > 50 and rev.any(1).sum() > 50
+    # Several separate revisit episodes; the first comes before frame 300.
+    has = loop.any(1)
+    assert np.flatnonzero(has)[0] < 300
+    assert (np.diff(has.astype(int)) == 1).sum() >= 3
+
+
+def test_multi_traversal_frames_aligned_by_place():
+    cfg = presets.get("multi-traversal", frames=40, traversals=3, dynamic_ratio=0.0)
+    plans = plan(cfg)
+    assert [p.number for p in plans] == [0, 1, 2]
+    assert [p.appearance.name for p in plans] == ["summer-day", "night", "winter-snow"]
+    for p in plans[1:]:
+        assert np.linalg.norm(p.track.xy - plans[0].track.xy, axis=1).max() < 1.0
+
+
+def test_kitti_trajectory_reproduces_the_poses(tmp_path):
+    # A made-up KITTI poses file: an S-curve with a climb, camera frame (x right, y down, z forward).
+    n = 60
+    s = np.arange(n) * 1.0
+    x = 8 * np.sin(s / 20)
+    yaw = np.arctan2(np.gradient(x), 1.0)
+    P = np.zeros((n, 3, 4))
+    for k in range(n):
+        c, si = np.cos(yaw[k]), np.sin(yaw[k])
+        P[k, :, :3] = [[c, 0, si], [0, 1, 0], [-si, 0, c]]
+        P[k, :, 3] = [x[k], -0.02 * s[k], s[k]]
+    P[:, :, :3] = P[:, :, :3] @ P[0, :, :3].T
+    path = tmp_path / "07.txt"
+    np.savetxt(path, P.reshape(n, 12))
+    cfg = presets.get("kitti-trajectory", poses_path=str(path), frames=50, poses_start=5, dynamic_ratio=0.0,
+                      **{k: v for k, v in SMALL.items() if k not in ("frames", "dynamic_ratio")})
+    sp = plan(cfg)[0]
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3] = P
+    expect = np.linalg.inv(T[5])[None] @ T[5:55]
+    np.testing.assert_allclose(sp.track.kitti_poses(), expect, atol=1e-9)
+    assert len(sp.world.prims) > 10
+
+
+def test_corridor_plan_has_walls_and_reversal():
+    sp = plan(presets.get("corridor", frames=300, dynamic_ratio=0.0))[0]
+    assert sp.world.indoor and (sp.world.prims.label == 50).sum() >= 9
+    fwd = sp.track.T_w_cam[:, :2, 2]
+    assert np.abs(np.diff(sp.track.s)).mean() == pytest.approx(0.5, rel=0.2)
+    assert fwd.shape == (300, 2)
