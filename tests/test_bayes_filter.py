@@ -205,3 +205,22 @@ def test_traversals_truth_and_evaluate():
     s, c, h = res.outcome(truth, frames=[1, 3])
     assert c.tolist() == [True, True] and h.tolist() == [True, True]
     assert res.evaluate(truth, frames=[0])["precision"] != res.evaluate(truth, frames=[0])["precision"]  # NaN
+
+
+def test_vectorised_prediction_equals_the_dense_transition_matrix():
+    tm = TransitionModel()
+    rng = np.random.default_rng(5)
+    ids = np.sort(rng.choice(300, size=80, replace=False))
+    post = rng.random(80)
+    post *= 0.6 / post.sum()
+    k = len(ids)
+    w = np.asarray(tm.prediction[1:])
+    T = np.zeros((k + 1, k + 1))
+    T[0, 0], T[1:, 0] = 0.9, 0.1 / k
+    d = np.abs(ids[:, None] - ids[None, :])
+    W = np.where(d < len(w), w[np.minimum(d, len(w) - 1)], 0.0)
+    T[1:, 1:] = 0.9 * W / W.sum(0, keepdims=True)
+    T[0, 1:] = 0.1
+    ref = T @ np.r_[0.4, post]
+    pn, prior = tm.predict(0.4, ids, post)
+    np.testing.assert_allclose(np.r_[pn, prior], ref, atol=1e-14)

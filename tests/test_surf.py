@@ -201,3 +201,24 @@ def test_bad_input_is_a_clear_error():
         SurfConfig(n_intervals=2)
     # an image too small for any filter gives no keypoints, not an error
     assert len(surf.extract(np.zeros((8, 8), np.float32))) == 0
+
+
+def test_homographies_and_evaluation_helpers():
+    from dynlcd.features.surf import apply_homography, matching_score, repeatability, warp_homography
+
+    shape = (120, 160)
+    c = np.array([[79.5, 59.5]])
+    for kind, v in (("rotation", 30.0), ("scale", 1.5), ("identity", 0.0)):
+        np.testing.assert_allclose(apply_homography(warp_homography(kind, v, shape), c), c, atol=1e-9)
+    R = warp_homography("rotation", 90.0, shape)
+    np.testing.assert_allclose(apply_homography(R, [[89.5, 59.5]]), [[79.5, 69.5]], atol=1e-9)
+    Hv = warp_homography("viewpoint", 0.2, shape)
+    np.testing.assert_allclose(apply_homography(Hv, [[0.0, 0.0]]), [[16.0, 0.0]], atol=1e-4)
+    with pytest.raises(ValueError, match="kind"):
+        warp_homography("shear", 1.0, shape)
+    img = textured(7)
+    f = Surf().extract(img)
+    assert repeatability(f.keypoints, f.keypoints, np.eye(3), shape, shape) == 1.0
+    assert matching_score(f, f, np.eye(3), shape, shape) == 1.0
+    # a shifted copy of the keypoints is not repeated
+    assert repeatability(f.keypoints, f.keypoints + 10, np.eye(3), shape, shape) < 0.2
