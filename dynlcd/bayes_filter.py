@@ -529,8 +529,10 @@ class RtabmapDetector:
 
         Parameters
         ----------
-        frames : iterable of ndarray
-            Descriptor arrays ``(N, dim)``, or images when ``extractor`` is given.
+        frames : iterable of ndarray or of dataset frames
+            Descriptor arrays ``(N, dim)``, or images when ``extractor`` is
+            given; a loader's frame records (:class:`dynlcd.datasets.base.Frame`)
+            give their ``image`` or else ``image_0``.
         extractor : Extractor, optional
             Applied to each frame (``extractor.extract(img).descriptors``).
         localize : bool
@@ -543,6 +545,11 @@ class RtabmapDetector:
         """
         start = len(self._rows)
         for f in frames:
+            if not isinstance(f, np.ndarray):  # a dataset frame record
+                img = getattr(f, "image", None)
+                f = img if img is not None else getattr(f, "image_0", None)
+                if f is None:
+                    raise ValueError("frames: a frame record without 'image' or 'image_0'")
             d = extractor.extract(f).descriptors if extractor is not None else f
             self.process(d, localize=localize)
         rows = self._rows[start:]

@@ -224,3 +224,18 @@ def test_vectorised_prediction_equals_the_dense_transition_matrix():
     ref = T @ np.r_[0.4, post]
     pn, prior = tm.predict(0.4, ids, post)
     np.testing.assert_allclose(np.r_[pn, prior], ref, atol=1e-14)
+
+
+def test_runs_on_loader_frames(tmp_path):
+    import cv2
+
+    from dynlcd.datasets.imagefolder import ImageSequence
+    from dynlcd.features.grid import GridSurf
+
+    rng = np.random.default_rng(6)
+    imgs = [np.uint8(255 * rng.random((40, 48))) for _ in range(5)]
+    for i, im in enumerate(imgs + imgs):
+        cv2.imwrite(str(tmp_path / f"{i:03d}.png"), im)
+    seq = ImageSequence(tmp_path, gray=True)
+    res = RtabmapDetector(dim=64, stm_size=1).run(seq, extractor=GridSurf(rows=4, cols=4))
+    assert len(res) == 10 and res.hypothesis[-1] == 4
