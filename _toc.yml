@@ -10,6 +10,7 @@ parts:
     chapters:
       - file: book/data_and_evaluation
         sections:
+          - file: notebooks/10_synthetic_world
           - file: notebooks/11_ground_truth
           - file: notebooks/12_metrics
   - caption: "Paper 1: dynamic-object suppression"

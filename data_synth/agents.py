@@ -226,7 +226,7 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
         off = (sidewalk + rng.uniform(-0.8, 0.8)) * (1 if rng.random() < 0.5 else -1)
         rows.append((PERSON, 0, rng.uniform(-2 * T, L + 2 * T), v, off, 0, -np.inf, np.inf, (0, 0), (0, 0)))
     # Pedestrians crossing the road ahead of the ego (finished 1.5 s before it arrives) or behind it.
-    for _ in range(count(DENSITY["crossing"], L)):
+    for _ in range(count(DENSITY["crossing"], L) if L > 50 else 0):
         s = rng.uniform(20, L - 20)
         xy, h, _ = route.at(s)
         nrm = np.array([np.sin(h), -np.cos(h)])

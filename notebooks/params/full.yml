@@ -31,3 +31,10 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
 fb_grid: 8   # used by: 42_bayes_filter
+synth_seed: 0   # used by: 10_synthetic_world
+synth_frames: 300   # used by: 10_synthetic_world
+synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
+synth_share_frames: 60   # used by: 10_synthetic_world
+synth_share_presets: [town-loop, multi-traversal, corridor, kitti-trajectory]   # used by: 10_synthetic_world
+synth_mt_frames: 40   # used by: 10_synthetic_world
+synth_kitti_frames: 200   # used by: 10_synthetic_world

@@ -32,3 +32,10 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
 fb_grid: 6   # used by: 42_bayes_filter
+synth_seed: 0   # used by: 10_synthetic_world
+synth_frames: 24   # used by: 10_synthetic_world
+synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
+synth_share_frames: 6   # used by: 10_synthetic_world
+synth_share_presets: [town-loop, corridor]   # used by: 10_synthetic_world
+synth_mt_frames: 6   # used by: 10_synthetic_world
+synth_kitti_frames: 4   # used by: 10_synthetic_world
