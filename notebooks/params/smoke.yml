@@ -6,7 +6,7 @@
 n_frames: 200        # used by: 00_quickstart
 seed: 0              # used by: 00_quickstart
 features_kitti_frames: 2   # used by: 20_features
-features_synth_frames: 3   # used by: 20_features
+features_synth_frames: 2   # used by: 20_features
 metrics_frames: 1000   # used by: 12_metrics
 surf_kitti_frames: [0]   # used by: 40_surf
 surf_rotations: [0, 30, 45, 90]   # used by: 40_surf
