@@ -25,6 +25,8 @@ parts:
           - file: notebooks/25_dyn_detection
           - file: notebooks/26_netvlad_retrieval
           - file: notebooks/27_verification
+          - file: notebooks/28_seed001_tables
+          - file: notebooks/29_run_and_eval
   - caption: "Paper 2: ROMS sequence matching"
     chapters:
       - file: book/seed002

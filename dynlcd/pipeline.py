@@ -51,6 +51,7 @@ __all__ = [
     "RUN_FILES",
     "candidates_metrics",
     "run_variants",
+    "variant_descriptors",
 ]
 
 log = logging.getLogger(__name__)
@@ -174,9 +175,9 @@ def _presets() -> dict[str, PipelineConfig]:
         "fused": base,
         # the other reading of the soft weights
         "fused-contribution": replace(base, name="fused-contribution", weighting="contribution"),
-        # grid-aligned towns (the synthetic world): revisits differ by multiples of 90 degrees
-        "town": replace(base, name="town", rotations=4),
-        "town-baseline": replace(base, name="town-baseline", rotations=4, variant="none"),
+        # the synthetic town's revisits are same-direction or reverse: 0 and 180 degrees only
+        "town": replace(base, name="town", rotations=2),
+        "town-baseline": replace(base, name="town-baseline", rotations=2, variant="none"),
         # no weights needed (the built-in extractor), fewer rotations: quick runs
         "fast": replace(base, name="fast", extractor="builtin", rotations=4, top_k=300),
     }
@@ -404,8 +405,8 @@ class LoopPipeline:
         self.progress = progress
         self._rotated: dict[int, list[FrameFeatures]] = {}
         # geometric checks depend on the features only, not on the suppression variant:
-        # cached per (query, candidate) so ablation variants share them
-        self._pairs: dict[tuple[int, int], PairCheck] = {}
+        # cached per (query, candidate, RANSAC settings) so ablation variants share them
+        self._pairs: dict[tuple, PairCheck] = {}
 
     # -- helpers ----------------------------------------------------------
     def _bar(self, it, total, desc):
@@ -595,13 +596,17 @@ class LoopPipeline:
             sims = cands.scores[r, :V][ok]
             qf = self._query_feats(feats, q)
             checks = []
+            rk = (cfg.ransac.threshold, cfg.ransac.iterations, cfg.ransac.refine_steps, cfg.ransac.confidence,
+                  cfg.rotations, cfg.seed)
             for j in top:
-                key = (q, int(j))
+                key = (q, int(j), rk)
                 if key not in self._pairs:
                     self._pairs[key] = verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
                 checks.append(self._pairs[key])
-            ver = np.array([c.verified for c in checks])
-            tn = np.array([c.translation_norm if c.verified else np.nan for c in checks])
+            # the decision from the inlier counts, so a cached check serves any min_inliers
+            ver = np.array([c.n_inliers >= max(cfg.ransac.min_inliers, 2)
+                            and c.n_inliers >= cfg.ransac.min_inlier_ratio * c.n_matches for c in checks])
+            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver)])
             hist = None
             if cfg.temporal_window > 0:
                 recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
@@ -627,23 +632,33 @@ class LoopPipeline:
 
     # -- all stages -------------------------------------------------------
     def run(self, dataset, *, poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None,
-            variant: str | None = None) -> RunResult:
-        """Run every stage on a dataset; ``feats`` skips stage 1 (shared between variants)."""
+            variant: str | None = None, descriptors: np.ndarray | None = None) -> RunResult:
+        """Run every stage on a dataset.
+
+        ``feats`` skips stage 1 (shared between variants); ``descriptors``
+        (global descriptors of this variant) also skips stages 2–3, e.g. to
+        compare verification settings.
+        """
         t = {}
         t0 = time.perf_counter()
         if feats is None:
             feats = self.extract(dataset)
         t["extract"] = time.perf_counter() - t0
-        if poses_lidar is None:
-            poses_lidar = dataset.poses_lidar
-        if poses_lidar is None:
-            raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
-        t0 = time.perf_counter()
-        w = self.suppress(feats, poses_lidar, variant)
-        t["suppress"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        g = self.describe(feats, w)
-        t["netvlad"] = time.perf_counter() - t0
+        if descriptors is None:
+            if poses_lidar is None:
+                poses_lidar = dataset.poses_lidar
+            if poses_lidar is None:
+                raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
+            t0 = time.perf_counter()
+            w = self.suppress(feats, poses_lidar, variant)
+            t["suppress"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            g = self.describe(feats, w)
+            t["netvlad"] = time.perf_counter() - t0
+        else:
+            g = np.asarray(descriptors)
+            if len(g) != len(feats):
+                raise ValueError(f"descriptors: expected {len(feats)} rows, got {len(g)}")
         t0 = time.perf_counter()
         cands = self.retrieve(g)
         t["retrieve"] = time.perf_counter() - t0
@@ -683,6 +698,16 @@ def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", 
     if feats is None:
         feats = pipe.extract(dataset)
     return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
+
+
+def variant_descriptors(pipe: "LoopPipeline", feats: list[FrameFeatures], poses_lidar: np.ndarray,
+                        variants=("none", "cross-path", "persistence", "fused")) -> dict:
+    """Global descriptors ``(F, K*D)`` of each suppression variant (stages 2–3 only).
+
+    Pass one to :meth:`LoopPipeline.run` as ``descriptors=`` to compare
+    verification settings without recomputing the suppression.
+    """
+    return {v: pipe.describe(feats, pipe.suppress(feats, poses_lidar, v)) for v in variants}
 
 
 # --------------------------------------------------------------------------- run folders

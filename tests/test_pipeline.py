@@ -235,3 +235,22 @@ def test_real_kitti_08_reverse_loop_and_00_rejections(shared_data):
         for target in (f720, f1500):
             c = verify_pair(rot0, target, pl.config.ransac, angles=pl.angles, seed=0)
             assert not c.verified, (i, c.n_inliers)
+
+
+def test_precomputed_descriptors_and_min_inliers_from_the_cache(run_result, world, small_config):
+    from dynlcd.pipeline import candidates_metrics, run_variants, variant_descriptors
+
+    pl, feats, res, truth = run_result
+    desc = variant_descriptors(pl, feats, world.poses_lidar, ("none",))
+    again = pl.run(world, feats=feats, descriptors=desc["none"])
+    np.testing.assert_array_equal(again.best, res.best)
+    np.testing.assert_allclose(again.score, res.score)
+    # a stricter inlier threshold re-decides from the cached checks: never more verified pairs
+    pl.config = replace(small_config, ransac=RansacConfig(threshold=0.8, min_inliers=1000))
+    strict = pl.run(world, feats=feats, descriptors=desc["none"])
+    pl.config = small_config
+    assert (strict.tiers >= 1).sum() == 0 and not strict.closures
+    runs = run_variants(pl, world, ("none",), feats=feats)
+    np.testing.assert_array_equal(runs["none"].best, res.best)
+    m = candidates_metrics(res.candidates, truth, k=10)
+    assert m["recall_at_top_k"] == pytest.approx(res.metrics(truth, k=10)["recall_at_top_k"])

@@ -31,6 +31,15 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
 fb_grid: 8   # used by: 42_bayes_filter
+lcd_frames: 180   # used by: 28_seed001_tables
+lcd_step: 4.0   # used by: 28_seed001_tables
+lcd_train_seed: 101   # used by: 28_seed001_tables
+lcd_train_ratio: 0.15   # used by: 28_seed001_tables
+lcd_test_seeds: [201, 202]   # used by: 28_seed001_tables
+lcd_test_ratios: [0.3, 0.05]   # used by: 28_seed001_tables
+lcd_config: town   # used by: 28_seed001_tables
+lcd_threads: 1   # used by: 28_seed001_tables
+lcd_baselines: true   # used by: 28_seed001_tables
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 300   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
@@ -38,3 +47,6 @@ synth_share_frames: 60   # used by: 10_synthetic_world
 synth_share_presets: [town-loop, multi-traversal, corridor, kitti-trajectory]   # used by: 10_synthetic_world
 synth_mt_frames: 40   # used by: 10_synthetic_world
 synth_kitti_frames: 200   # used by: 10_synthetic_world
+cli_frames: 70   # used by: 29_run_and_eval
+cli_seed: 101   # used by: 29_run_and_eval
+cli_config: fast   # used by: 29_run_and_eval

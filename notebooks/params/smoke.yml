@@ -32,6 +32,15 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
 fb_grid: 6   # used by: 42_bayes_filter
+lcd_frames: 70   # used by: 28_seed001_tables
+lcd_step: 4.0   # used by: 28_seed001_tables
+lcd_train_seed: 101   # used by: 28_seed001_tables
+lcd_train_ratio: 0.15   # used by: 28_seed001_tables
+lcd_test_seeds: [201]   # used by: 28_seed001_tables
+lcd_test_ratios: [0.3]   # used by: 28_seed001_tables
+lcd_config: town   # used by: 28_seed001_tables
+lcd_threads: 1   # used by: 28_seed001_tables
+lcd_baselines: false   # used by: 28_seed001_tables
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
@@ -39,3 +48,6 @@ synth_share_frames: 6   # used by: 10_synthetic_world
 synth_share_presets: [town-loop, corridor]   # used by: 10_synthetic_world
 synth_mt_frames: 6   # used by: 10_synthetic_world
 synth_kitti_frames: 4   # used by: 10_synthetic_world
+cli_frames: 70   # used by: 29_run_and_eval
+cli_seed: 101   # used by: 29_run_and_eval
+cli_config: fast   # used by: 29_run_and_eval
