@@ -30,6 +30,11 @@ parts:
   - caption: "Paper 2: ROMS sequence matching"
     chapters:
       - file: book/seed002
+        sections:
+          - file: notebooks/30_roms_solver
+          - file: notebooks/31_roms_nordland
+          - file: notebooks/32_roms_parameters
+          - file: notebooks/33_roms_synthetic
   - caption: "Paper 3: fixed-partition SURF"
     chapters:
       - file: book/seed004

@@ -62,6 +62,7 @@ __all__ = [
     "roms_match",
     "SequenceMatches",
     "match_sequences",
+    "evaluate_sequences",
 ]
 
 log = logging.getLogger(__name__)
@@ -352,15 +353,16 @@ class _Systems:
         return A
 
     def _woodbury_all(self, cinv):
-        """Every template kept, m < n: all s matrices ``I + D C_i^-1 D^T`` from one matrix product."""
+        """Every template kept, m < n: ``M_i = I + (D C_i^-1/2)(D C_i^-1/2)^T`` by a symmetric rank-k update each."""
         m, n = self.D.shape
         s = cinv.shape[1]
         self.kept = [n] * s
-        M = ((cinv.T[:, None, :] * self.D[None, :, :]).reshape(s * m, n) @ self.DT).reshape(s, m, m)
-        M[:, np.arange(m), np.arange(m)] += 1.0
         Y = np.empty((m, s))
+        sq = np.sqrt(cinv)
         for i in range(s):
-            cf = linalg.cho_factor(M[i], lower=True, overwrite_a=True, check_finite=False)
+            X = np.asfortranarray(self.D * sq[:, i])
+            M = linalg.blas.dsyrk(1.0, X, beta=1.0, c=np.eye(m, order="F"), lower=0)  # upper triangle of I + X X^T
+            cf = linalg.cho_factor(M, lower=False, overwrite_a=True, check_finite=False)
             Y[:, i] = linalg.cho_solve(cf, self.B[:, i], check_finite=False)
         return cinv * (self.DT @ Y)
 
@@ -746,3 +748,41 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         out["iterations"][q] = res.iterations
         out["converged"][q] = res.converged
     return SequenceMatches(starts, **out)
+
+
+def evaluate_sequences(centre, score, starts, seq_len: int, tolerance: float | None = None) -> dict:
+    """Score sequence matches against aligned ground truth (query place t = map place t).
+
+    A query sequence starting at ``t`` is correct when the predicted map place
+    of its centre is within ``tolerance`` (default ``seq_len``) places of
+    ``t + (seq_len - 1) / 2``. Every query has a true match.
+
+    Parameters
+    ----------
+    centre : array_like, shape (K,), float
+        Predicted map place of each sequence centre.
+    score : array_like, shape (K,), float
+        Confidence (higher = more confident).
+    starts : array_like, shape (K,), int
+    seq_len : int
+    tolerance : float, optional
+
+    Returns
+    -------
+    dict
+        ``correct`` (K,) bool, ``r100`` (recall at 100 % precision), ``ap``,
+        ``acc`` (fraction correct), ``pr`` (:class:`dynlcd.metrics.PRCurve`).
+    """
+    from dynlcd import metrics
+
+    centre = np.asarray(centre, dtype=float)
+    starts = np.asarray(starts)
+    if centre.shape != starts.shape or np.shape(score) != starts.shape:
+        raise ValueError(f"centre, score, starts: expected equal shapes, got {centre.shape}, "
+                         f"{np.shape(score)}, {starts.shape}")
+    tol = float(seq_len if tolerance is None else tolerance)
+    correct = np.abs(centre - (starts + (seq_len - 1) / 2)) <= tol
+    has_loop = np.ones_like(correct)
+    return dict(correct=correct, r100=metrics.recall_at_full_precision(score, correct, has_loop),
+                ap=metrics.average_precision(score, correct, has_loop), acc=float(correct.mean()),
+                pr=metrics.pr_curve(score, correct, has_loop))

@@ -204,3 +204,21 @@ def test_lambda_max_is_the_zero_threshold(variant):
         l1, l2 = roms.variant_lambdas(variant, scale * lam, scale * lam)
         A, _ = roms.solve_roms_cvxpy(D, B, g, l1, l2)
         assert (np.abs(A).max() < 1e-6) == zero
+
+
+def test_match_and_evaluate_sequences():
+    rng = np.random.default_rng(8)
+    n, m, s = 60, 40, 5
+    mapf = rng.standard_normal((n, m))
+    mapf /= np.linalg.norm(mapf, axis=1, keepdims=True)
+    query = mapf + 0.05 * rng.standard_normal((n, m))
+    starts = np.arange(0, n - s + 1, s)
+    res = roms.match_sequences(mapf, query, starts, s, s, 0.05, 0.2, tol=1e-4)
+    np.testing.assert_array_equal(res.group, starts // s)
+    ev = roms.evaluate_sequences(res.centre, res.score, starts, s)
+    assert ev["acc"] == 1.0 and ev["r100"] == 1.0
+    # a prediction one sequence too far is wrong
+    ev2 = roms.evaluate_sequences(res.centre + s + 1, res.score, starts, s)
+    assert ev2["acc"] == 0.0
+    with pytest.raises(ValueError, match="starts"):
+        roms.match_sequences(mapf, query, [n - 2], s, s, 0.1, 0.1)

@@ -56,7 +56,7 @@ class OrbBow:
             return np.zeros((0, 256), dtype=np.float32)
         return np.unpackbits(d, axis=1).astype(np.float32)
 
-    def fit(self, images, *, seed: int | np.random.Generator = 0, max_descriptors: int = 20000) -> "OrbBow":
+    def fit(self, images, *, seed: int | np.random.Generator = 0, max_descriptors: int = 5000) -> "OrbBow":
         """Learn the vocabulary (k-means on unpacked ORB bits) and the idf weights.
 
         Parameters
@@ -75,8 +75,11 @@ class OrbBow:
             raise ValueError(f"images: {len(allx)} ORB descriptors found, fewer than words={self.words}")
         if len(allx) > max_descriptors:
             allx = allx[rng.choice(len(allx), max_descriptors, replace=False)]
+        from threadpoolctl import threadpool_limits
+
         km = KMeans(self.words, n_init=1, max_iter=50, random_state=int(rng.integers(2**31 - 1)))
-        km.fit(allx)
+        with threadpool_limits(1):  # small problem: thread start-up costs more than it saves
+            km.fit(allx)
         self.centres = km.cluster_centers_.astype(np.float32)
         df = np.zeros(self.words)
         for x in per:
@@ -119,12 +122,16 @@ class AlikePooled:
         (width, height) the network runs on (the image is resized first).
     grid : (int, int)
         Pooling cells (columns, rows).
+    threads : int
+        torch threads while describing (restored after): on these small
+        images one thread is ~40x faster than the default on a busy machine.
     """
 
     variant: str = "alike-t"
     weights: str | None = None
     size: tuple[int, int] = (128, 64)
     grid: tuple[int, int] = (4, 2)
+    threads: int = 1
     name: str = "alike"
     _ex: object = field(default=None, repr=False)
 
@@ -141,12 +148,23 @@ class AlikePooled:
 
     def describe(self, images) -> np.ndarray:
         """(N, dim) float64 rows."""
-        import cv2
+        import torch
 
         ex = self._extractor()
         ims = as_images(images)
         gw, gh = int(self.grid[0]), int(self.grid[1])
         out = np.empty((len(ims), self.dim))
+        before = torch.get_num_threads()
+        torch.set_num_threads(int(self.threads))
+        try:
+            self._describe_into(ex, ims, out, gw, gh)
+        finally:
+            torch.set_num_threads(before)
+        return out
+
+    def _describe_into(self, ex, ims, out, gw, gh):
+        import cv2
+
         for k, im in enumerate(ims):
             g = gray_float(im)
             g = cv2.resize(g, (int(self.size[0]), int(self.size[1])), interpolation=cv2.INTER_LINEAR)
@@ -156,4 +174,3 @@ class AlikePooled:
             pooled = pooled.reshape(gh * gw, D)
             pooled /= np.maximum(np.linalg.norm(pooled, axis=1, keepdims=True), 1e-12)
             out[k] = pooled.ravel()
-        return out
