@@ -54,6 +54,7 @@ def main(argv=None):
     ap.add_argument("--naive-frames", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--write", action="store_true", help="also write the KITTI files (PNG, .bin) to a temp dir")
+    ap.add_argument("--workers", type=int, default=1, help="also time rendering with this many processes")
     args = ap.parse_args(argv)
 
     cfg = presets.get("town-loop", seed=args.seed, frames=args.frames)
@@ -68,6 +69,11 @@ def main(argv=None):
         render_sequence(sp, cfg, writer)
         t_ours = (time.perf_counter() - t0) / args.frames
         c_ours = (time.process_time() - c0) / args.frames
+        t_par = None
+        if args.workers > 1:
+            t0 = time.perf_counter()
+            render_sequence(sp, cfg, KittiWriter(tmp, 1) if args.write else None, workers=args.workers)
+            t_par = (time.perf_counter() - t0) / args.frames
     r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
     t0, c0 = time.perf_counter(), time.process_time()
     for i in np.linspace(0, args.frames - 1, args.naive_frames).astype(int):
@@ -81,6 +87,9 @@ def main(argv=None):
     what = "camera + LiDAR" + (" + writing" if args.write else "")
     print(f"data_synth {what}: wall {t_ours * 1e3:7.1f} ms/frame = {1 / t_ours:5.2f} fps; "
           f"CPU {c_ours * 1e3:7.1f} ms/frame = {1 / c_ours:5.2f} fps per core  ({args.frames} frames)")
+    if t_par is not None:
+        print(f"data_synth {what} with {args.workers} worker processes: wall {t_par * 1e3:7.1f} ms/frame = "
+              f"{1 / t_par:5.2f} fps")
     print(f"naive ray casting only (no shading): wall {t_naive * 1e3:7.1f} ms/frame = {1 / t_naive:5.2f} fps; "
           f"CPU {c_naive * 1e3:7.1f} ms/frame  ({args.naive_frames} frames)")
     print(f"speed-up over naive: {t_naive / t_ours:.1f}x wall, {c_naive / c_ours:.1f}x CPU   "

@@ -212,16 +212,19 @@ def _seasonal(world: World, app: Appearance) -> World:
                  ceiling=world.ceiling, info=world.info)
 
 
-def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | None = None, progress=None):
-    """Render (and optionally write) every frame of a sequence; returns per-frame statistics."""
-    r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWriter | None, progress=None,
+                   renderer: Renderer | None = None):
+    """Render (and write) the given frames; returns a list of (frame, points, moving points, moving pixel share)."""
+    r = renderer or Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
     Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
-    n_pts, n_mov, n_pix_mov = [], [], []
-    for i in range(len(sp.track)):
+    rows = []
+    for i in frames:
         T_cam = sp.track.T_w_cam[i]
         t = float(sp.track.t[i])
         gz = float(sp.track.ground_z[i])
         out = {}
+        n_pts = n_mov = 0
+        pix = float("nan")
         if cfg.write_images:
             cf = r.camera(T_cam, t + cfg.camera_time_offset, gz)
             rng = rng_for(cfg.seed, STREAM["camera"], sp.number, i)
@@ -229,21 +232,71 @@ def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | No
                                 rain=1.0 if sp.appearance.weather == "rain" else 0.0,
                                 snowfall=1.0 if sp.appearance.weather == "snow" else 0.0)
             out.update(rgb=rgb, grey=grey, mask=cf.moving)
-            n_pix_mov.append(float(cf.moving.mean()))
+            pix = float(cf.moving.mean())
         if cfg.write_lidar:
             lf = r.lidar(T_cam @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, i))
             out.update(points=lf.points, labels=lf.label, times=lf.time)
-            n_pts.append(len(lf.points))
-            n_mov.append(int(lf.moving.sum()))
+            n_pts, n_mov = len(lf.points), int(lf.moving.sum())
         if writer is not None:
-            writer.write_frame(i, **out)
+            writer.write_frame(int(i), **out)
         if progress is not None:
             progress.update(1)
-    return {"points": n_pts, "moving_points": n_mov, "moving_pixel_share": n_pix_mov}
+        rows.append((int(i), n_pts, n_mov, pix))
+    return rows
+
+
+_WORK = {}  # the sequence being rendered by forked worker processes
+
+
+def _worker(frames):
+    sp, cfg, root = _WORK["job"]
+    if "renderer" not in _WORK:
+        _WORK["renderer"] = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+    w = KittiWriter(root, sp.number, images=cfg.write_images, lidar=cfg.write_lidar) if root is not None else None
+    return _render_frames(sp, cfg, frames, w, renderer=_WORK["renderer"])
+
+
+def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | None = None, progress=None,
+                    workers: int = 1):
+    """Render (and optionally write) every frame of a sequence; returns per-frame statistics.
+
+    ``workers > 1`` renders chunks of frames in forked processes (POSIX only);
+    each frame depends only on its index, so the files are the same.
+    """
+    n = len(sp.track)
+    if workers > 1 and n >= 16 and hasattr(os, "fork"):
+        import multiprocessing as mp
+
+        chunks = [list(range(k, min(k + 8, n))) for k in range(0, n, 8)]
+        _WORK.clear()
+        _WORK["job"] = (sp, cfg, writer.root if writer is not None else None)
+        rows = []
+        try:
+            with mp.get_context("fork").Pool(workers) as pool:
+                for part in pool.imap(_worker, chunks):
+                    rows.extend(part)
+                    if progress is not None:
+                        progress.update(len(part))
+        finally:
+            _WORK.clear()
+    else:
+        rows = _render_frames(sp, cfg, range(n), writer, progress)
+    rows.sort()
+    return {"points": [r[1] for r in rows] if cfg.write_lidar else [],
+            "moving_points": [r[2] for r in rows] if cfg.write_lidar else [],
+            "moving_pixel_share": [r[3] for r in rows] if cfg.write_images else []}
+
+
+def default_workers() -> int:
+    """Worker processes used by :func:`generate`: ``$DATA_SYNTH_WORKERS``, else 1."""
+    try:
+        return max(1, int(os.environ.get("DATA_SYNTH_WORKERS", "1")))
+    except ValueError:
+        raise ValueError(f"$DATA_SYNTH_WORKERS must be an int, got {os.environ['DATA_SYNTH_WORKERS']!r}") from None
 
 
 def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overwrite: bool = False,
-             progress: bool = False, cache_dir: str | os.PathLike | None = None) -> Path:
+             progress: bool = False, cache_dir: str | os.PathLike | None = None, workers: int | None = None) -> Path:
     """Generate the dataset described by ``config`` and return its root folder.
 
     Parameters
@@ -259,6 +312,9 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
         Show a tqdm progress bar on stderr.
     cache_dir : path, optional
         Cache root (default ``$DATA_SYNTH_CACHE`` or ``~/.cache/dynlcd/data_synth``).
+    workers : int, optional
+        Processes rendering frames in parallel (default :func:`default_workers`);
+        the output does not depend on it.
 
     Returns
     -------
@@ -304,7 +360,7 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             w.write_calib(cam.projection(0.0), cam.projection(0.54), cam.projection(0.0), cam.projection(0.54), Tr)
             w.write_times(sp.track.t)
             w.write_poses(sp.track.kitti_poses())
-            stats = render_sequence(sp, config, w, bar)
+            stats = render_sequence(sp, config, w, bar, workers=workers or default_workers())
             seqs[f"{sp.number:02d}"] = _sequence_meta(sp, stats, config)
         if bar is not None:
             bar.close()

@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     g.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override any config field, e.g. --set camera.width=320 --set step=0.8")
     g.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    g.add_argument("--workers", type=int, default=None,
+                   help="processes rendering frames in parallel (default $DATA_SYNTH_WORKERS or 1)")
     g.add_argument("--no-progress", action="store_true")
     sub.add_parser("presets", help="list the presets and their configs")
     args = ap.parse_args(argv)
@@ -65,7 +67,7 @@ def main(argv=None) -> int:
         cfg = presets.get(args.preset, **over)
         from data_synth.build import generate
 
-        root = generate(cfg, args.out, overwrite=args.overwrite, progress=not args.no_progress)
+        root = generate(cfg, args.out, overwrite=args.overwrite, progress=not args.no_progress, workers=args.workers)
     except (ValueError, FileExistsError, FileNotFoundError) as e:
         sys.stderr.write(f"error: {e}\n")
         return 1

@@ -18,7 +18,9 @@ from data_synth.config import Appearance, CameraConfig, LidarConfig
 from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit
 from data_synth.scene import BOX, Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
-from data_synth.shading import albedo, lamp_light, lighting, reflectance, resolve_ground_materials, shade, sky, surface
+from data_synth.shading import (
+    albedo, lamp_light, lighting, reflectance, resolve_ground_materials, shade, shadow_raster, sky, surface,
+)
 
 CAMERA_FAR = 250.0
 
@@ -57,6 +59,9 @@ class Renderer:
         self.app = appearance
         self.lit = lighting(appearance, world.indoor)
         self.lamps = lamp_light(world.ground, world.lamps) if appearance.is_night and len(world.lamps) else None
+        self.shadows = None
+        if not world.indoor and float(self.lit.sun_rgb.max()) > 0.3:
+            self.shadows = shadow_raster(world.prims, world.materials, world.ground, self.lit.sun)
         self.chunk = chunk
         self.cull = cull
         p = world.prims
@@ -126,7 +131,8 @@ class Renderer:
             if shade_image:
                 alb, emit, _ = albedo(s, self.world.materials, self.world.ground, self.app)
                 rad[hit] = shade(s, alb, emit, tb[hit], d3, self.lit, self.lamps,
-                                 ceiling_lamps=self.world.info.get("lamp_pitch") if self.world.indoor else None)
+                                 ceiling_lamps=self.world.info.get("lamp_pitch") if self.world.indoor else None,
+                                 shadows=self.shadows)
         if shade_image:
             rad[~hit] = sky(D[2][~hit], self.lit)
         return CameraFrame(rad, tb, depth, pid, label, inst, moving)

@@ -513,10 +513,54 @@ def lamp_light(ground: GroundMap, lamps: np.ndarray, res: float = 1.0) -> tuple[
     return img, ground.x0, ground.y0, res
 
 
-def shade(s: Surface, rgb, emit, t, dirs, lit: Lighting, lamp_raster=None, ceiling_lamps=None):
+def shadow_raster(prims: Prims, mats: MaterialArrays, ground: GroundMap, sun: np.ndarray, res: float = 0.25):
+    """Cast shadows of the static boxes and tree crowns on the ground plane, as a raster in [0, 1].
+
+    Each box's shadow is the convex hull of its footprint and its roof
+    outline projected along the sun direction; each crown casts an ellipse.
+    """
+    import cv2
+
+    if sun[2] <= 0.05:
+        return None
+    h, w = ground.code.shape
+    H, W = int(np.ceil(h * ground.res / res)), int(np.ceil(w * ground.res / res))
+    img = np.zeros((H, W), np.uint8)
+    shift = -np.asarray(sun[:2]) / sun[2]
+    box = (prims.kind == BOX) & (prims.half[:, 2] > 0.3)
+    box[box] = mats.kind[prims.material[box]] != MAT_GROUND
+    for i in np.flatnonzero(box):
+        c, hh, yaw = prims.center[i], prims.half[i], prims.yaw[i]
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        fp = np.array([[c[0] + cy * a * hh[0] - sy * b * hh[1], c[1] + sy * a * hh[0] + cy * b * hh[1]]
+                       for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        top = fp + shift * (c[2] + hh[2])
+        pts = np.r_[fp, top]
+        px = np.c_[(pts[:, 0] - ground.x0) / res, (pts[:, 1] - ground.y0) / res].astype(np.int32)
+        cv2.fillConvexPoly(img, cv2.convexHull(px), 255)
+    el = np.arcsin(np.clip(sun[2], 0, 1))
+    ang = float(np.degrees(np.arctan2(shift[1], shift[0]))) if np.hypot(*shift) > 1e-6 else 0.0
+    for i in np.flatnonzero(prims.kind == SPHERE):
+        c, r = prims.center[i], prims.half[i, 0]
+        cx, cy_ = c[:2] + shift * c[2]
+        centre = (int((cx - ground.x0) / res), int((cy_ - ground.y0) / res))
+        axes = (max(1, int(r / max(np.sin(el), 0.2) / res)), max(1, int(r / res)))
+        cv2.ellipse(img, centre, axes, ang, 0, 360, 200, -1)
+    img = cv2.GaussianBlur(img, (5, 5), 1.0)
+    return img, ground.x0, ground.y0, res
+
+
+def shade(s: Surface, rgb, emit, t, dirs, lit: Lighting, lamp_raster=None, ceiling_lamps=None, shadows=None):
     """Radiance (N, 3) of the hits: diffuse sun + sky ambient + lamps + emission, then fog."""
     n = s.normal
-    diff = np.clip(n @ lit.sun, 0, None)[:, None] * lit.sun_rgb
+    direct = np.clip(n @ lit.sun, 0, None)
+    if shadows is not None:
+        img, x0, y0, res = shadows
+        flat = s.gcode != 255
+        i = np.clip(((s.xyz[flat, 1] - y0) / res).astype(np.int64), 0, img.shape[0] - 1)
+        j = np.clip(((s.xyz[flat, 0] - x0) / res).astype(np.int64), 0, img.shape[1] - 1)
+        direct[flat] *= 1.0 - img[i, j].astype(F) / 255.0
+    diff = direct[:, None] * lit.sun_rgb
     amb = lit.ambient[None] * (0.75 + 0.25 * n[:, 2:3])
     # Ambient occlusion near the ground on vertical surfaces.
     ao = np.where((np.abs(n[:, 2]) < 0.5) & (s.lz < 1.0), 0.7 + 0.3 * np.clip(s.lz, 0, 1), 1.0)[:, None]

@@ -114,6 +114,13 @@ def test_same_config_and_seed_give_identical_bytes(dataset, tmp_path):
     assert digest(again) == digest(dataset)
 
 
+def test_parallel_workers_give_the_same_bytes(tmp_path):
+    cfg = small(seed=8, frames=16, **{"camera.width": 64, "camera.height": 20, "lidar.azimuth_resolution": 2.0})
+    a = generate(cfg, tmp_path / "one", workers=1)
+    b = generate(cfg, tmp_path / "two", workers=2)
+    assert digest(a) == digest(b)
+
+
 def test_different_seeds_give_different_towns():
     a, b = plan(small(seed=1, dynamic_ratio=0.0))[0], plan(small(seed=2, dynamic_ratio=0.0))[0]
     assert len(a.world.prims) != len(b.world.prims) or not np.allclose(a.world.prims.center, b.world.prims.center)
