@@ -31,8 +31,9 @@ class CameraConfig:
     cx: float = KITTI_FULL["cx"] / 2
     cy: float = KITTI_FULL["cy"] / 2
     height_m: float = 1.65          # camera height above the road (KITTI rig)
-    noise_sigma: float = 2.0        # read noise, 8-bit grey levels
-    shot_noise: float = 0.6         # photon noise scale, grey levels at mid-grey
+    noise_sigma: float = 1.2        # read noise, 8-bit grey levels
+    shot_noise: float = 0.35        # photon noise: sigma = shot_noise * sqrt(grey level)
+    contrast: float = 1.25          # slope of the tone curve around mid-grey
     exposure: float = 1.0           # exposure multiplier applied after auto-exposure
     auto_exposure: bool = True      # scale each frame towards a target mean brightness
     blur_sigma: float = 0.5         # optics blur in pixels (0 disables)
@@ -43,6 +44,7 @@ class CameraConfig:
         _positive(f"{name}.height", self.height, integer=True)
         for k in ("fx", "fy", "height_m"):
             _positive(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.contrast", self.contrast)
         for k in ("noise_sigma", "shot_noise", "blur_sigma", "vignetting"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.exposure", self.exposure)

@@ -276,7 +276,7 @@ def develop(radiance: np.ndarray, cfg: CameraConfig, rng: np.random.Generator, n
     H, W = img.shape[:2]
     if cfg.auto_exposure:
         lum = float(np.mean(img @ np.array([0.299, 0.587, 0.114], np.float32)))
-        target = 0.07 if night else 0.2
+        target = 0.07 if night else 0.18
         gain = np.clip(target / max(lum, 1e-4), 0.5, 4.0 if night else 3.0)
     else:
         gain = 1.0
@@ -294,7 +294,8 @@ def develop(radiance: np.ndarray, cfg: CameraConfig, rng: np.random.Generator, n
         img = img + flakes[..., None] * 0.6
     if cfg.blur_sigma > 0:
         img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma)
-    img = np.clip(img, 0, 1) ** (1 / 2.2) * 255.0
+    # Gamma, then a mild contrast curve (KITTI's grey images are contrasty).
+    img = np.clip((np.clip(img, 0, 1) ** (1 / 2.2) - 0.45) * cfg.contrast + 0.42, 0, 1) * 255.0
     noise_scale = (2.5 if night else 1.0)
     sig = np.sqrt(cfg.noise_sigma ** 2 + (cfg.shot_noise ** 2) * img) * noise_scale
     rgb = img + rng.normal(0, 1, img.shape).astype(np.float32) * sig

@@ -270,14 +270,21 @@ def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
 
 
 def add_tree(pb, mats, rng, x, y, z0=PLINTH, scale=1.0):
-    """A trunk cylinder with a spherical crown."""
+    """A trunk cylinder with an irregular crown of three overlapping spheres."""
     h = rng.uniform(2.2, 3.6) * scale
     r = rng.uniform(1.6, 3.0) * scale
     bark = mats.add(MAT_BARK, (0.18, 0.13, 0.09), refl=0.4, seed=int(rng.integers(1 << 30)))
-    crown = mats.add(MAT_FOLIAGE, (0.06, 0.18, 0.04) * rng.uniform(0.7, 1.3, 3), refl=0.45,
+    crown = mats.add(MAT_FOLIAGE, np.array([0.10, 0.26, 0.06]) * rng.uniform(0.7, 1.3, 3), refl=0.45,
                      params=[0.0, r], seed=int(rng.integers(1 << 30)))
     pb.cylinder(x, y, z0, z0 + h + 0.6 * r, rng.uniform(0.12, 0.25) * scale, label=LABELS["trunk"], material=bark)
-    pb.sphere((x, y, z0 + h + 0.8 * r), r, label=LABELS["vegetation"], material=crown)
+    cz = z0 + h + 0.8 * r
+    pb.sphere((x, y, cz), r, label=LABELS["vegetation"], material=crown)
+    for _ in range(2):
+        a = rng.uniform(0, 2 * np.pi)
+        rr = r * rng.uniform(0.5, 0.75)
+        d = r * rng.uniform(0.45, 0.7)
+        pb.sphere((x + d * np.cos(a), y + d * np.sin(a), cz + r * rng.uniform(-0.3, 0.35)), rr,
+                  label=LABELS["vegetation"], material=crown)
 
 
 def _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge):
