@@ -10,7 +10,7 @@ matches (same process, same data).
 
 Usage::
 
-    python benchmarks/pipeline_speed.py --data-root ../shared/data [--repeat 5]
+    python benchmarks/pipeline_speed.py --data-root ../shared/data [--repeat 5] [--threads 1]
 
 Without the real data (or the ALIKE weights) it uses a synthetic scan and the
 built-in extractor and says so.
@@ -39,7 +39,12 @@ def main(argv=None):
     ap.add_argument("--data-root", default=None, help="shared data folder (default: dynlcd.paths.data_root())")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--map-size", type=int, default=1000)
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     args = ap.parse_args(argv)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
 
     import cv2
 
@@ -85,7 +90,12 @@ def main(argv=None):
     rows = []
     bev = point_cloud_to_bev(scan, pipe.bev_config)
     rows.append(("BEV rasterisation", _timeit(lambda: point_cloud_to_bev(scan, pipe.bev_config), args.repeat)))
-    rows.append(("ALIKE on BEV (1 rotation)", _timeit(lambda: pipe._bev_features(bev.image), args.repeat)))
+    def bev_once():
+        if hasattr(ex, "_cache"):
+            ex._cache = None  # force the network to run (ALIKE caches the last image)
+        pipe._bev_features(bev.image)
+
+    rows.append(("ALIKE on BEV (1 rotation)", _timeit(bev_once, args.repeat)))
     xy, pix, desc = pipe._bev_features(bev.image)
     if calib is not None:
         al = align_to_camera(bev, calib["P0"], calib["Tr"], image.shape, bev_xy=pix)

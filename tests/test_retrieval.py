@@ -94,3 +94,28 @@ def test_faiss_returns_the_same_neighbours():
 def test_faiss_missing_says_how_to_get_it():
     with pytest.raises(RuntimeError, match="faiss"):
         search(np.ones((3, 2)), backend="faiss")
+
+
+def test_retrieval_plots_draw_and_check_shapes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dynlcd import viz
+
+    rng = np.random.default_rng(0)
+    a, b = rng.random((20, 20, 3)), rng.random((20, 20, 3))
+    ax = viz.plot_bev_pair(a, b, rng.random((5, 2)) * 19, rng.random((5, 2)) * 19, np.array([1, 0, 1, 1, 0], bool))
+    assert len(ax.lines) == 3
+    with pytest.raises(ValueError, match="bev_b"):
+        viz.plot_bev_pair(a, b[:10])
+    ax = viz.plot_gain_vs_dynamic([0.3, 0.05], {"AP": [0.02, -0.01]})
+    assert len(ax.lines) == 2  # the series and the zero line
+    with pytest.raises(ValueError, match="gains"):
+        viz.plot_gain_vs_dynamic([0.3, 0.05], {"AP": [0.02]})
+    ax = viz.plot_grouped_bars({"s1": {"base": 0.5, "ours": 0.6}, "s2": {"base": 0.4, "ours": 0.3}})
+    assert len(ax.patches) == 4
+    assert viz.plot_loop_gallery([]) is None
+    fig = viz.plot_loop_gallery([dict(query=a, candidate=b, caption="x")] * 3, ncols=2)
+    assert len(fig.axes) == 4
+    viz.plot_offsets(np.array([-400.0, -399, -200]), -399.5, 5.0, np.array([True, True, False]))
+    matplotlib.pyplot.close("all")
