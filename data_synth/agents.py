@@ -278,6 +278,9 @@ def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change
                 ground_z=None):
     """Static car primitives in parking slots; a share ``change`` arrive or leave when the ego is far away.
 
+    A changing car whose slot is passed twice changes between the first and
+    the second visit, so it is present on one visit and gone on the next.
+
     Returns
     -------
     prims : Prims   label 10 (car), instance ids from ``first_instance``
@@ -293,16 +296,28 @@ def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change
         parts, lab = car_parts(rng, mats, False)
         t_on, t_off = -np.inf, np.inf
         if rng.random() < change and T > 0:
-            for _ in range(20):
-                tc = rng.uniform(0, T)
-                k = np.searchsorted(ego_t, tc)
-                k = min(k, len(ego_t) - 1)
-                if np.hypot(*(ego_xy[k] - (sl.x, sl.y))) > 70:
-                    arrive = rng.random() < 0.5
-                    t_on, t_off = (tc, np.inf) if arrive else (-np.inf, tc)
-                    events.append({"x": round(sl.x, 3), "y": round(sl.y, 3), "t": round(float(tc), 3),
-                                   "event": "arrive" if arrive else "leave", "instance": inst})
-                    break
+            # Change between two visits when the slot is seen twice (gap of the ego's distance > 70 m),
+            # else at a random time when the ego is far away.
+            dist = np.hypot(ego_xy[:, 0] - sl.x, ego_xy[:, 1] - sl.y)
+            near = dist < 40
+            far = np.flatnonzero(dist > 70)
+            tc = None
+            if near.any():
+                first_visit_end = np.flatnonzero(near)[0]
+                while first_visit_end + 1 < len(near) and near[first_visit_end + 1]:
+                    first_visit_end += 1
+                later = np.flatnonzero(near[first_visit_end + 1:])
+                if len(later):
+                    gap = far[(far > first_visit_end) & (far < first_visit_end + 1 + later[0])]
+                    if len(gap):
+                        tc = float(ego_t[gap[rng.integers(len(gap))]])
+            if tc is None and len(far):
+                tc = float(ego_t[far[rng.integers(len(far))]])
+            if tc is not None:
+                arrive = rng.random() < 0.5
+                t_on, t_off = (tc, np.inf) if arrive else (-np.inf, tc)
+                events.append({"x": round(sl.x, 3), "y": round(sl.y, 3), "t": round(tc, 3),
+                               "event": "arrive" if arrive else "leave", "instance": inst})
         c, s = np.cos(sl.yaw), np.sin(sl.yaw)
         gz = 0.0 if ground_z is None else ground_z(sl.x, sl.y)
         for kind, off, half, m in parts:

@@ -189,6 +189,22 @@ def test_town_loop_route_revisits_with_reverse():
     assert (np.diff(has.astype(int)) == 1).sum() >= 3
 
 
+def test_semi_static_parked_cars_change_between_visits():
+    sp = plan(presets.get("town-loop", dynamic_ratio=0.0, parked_change=0.5))[0]
+    p = sp.world.prims
+    changing = np.isfinite(p.t_on) | np.isfinite(p.t_off)
+    assert changing.any() and (p.label[changing] == 10).all()
+    xy, t = sp.track.xy, sp.track.t
+    seen_both = 0
+    for ev in sp.events:
+        d = np.hypot(xy[:, 0] - ev["x"], xy[:, 1] - ev["y"])
+        before = (d < 20) & (t < ev["t"])
+        after = (d < 20) & (t > ev["t"])
+        assert d[np.argmin(np.abs(t - ev["t"]))] > 70   # never changes in view
+        seen_both += bool(before.any() and after.any())
+    assert seen_both >= 10
+
+
 def test_multi_traversal_frames_aligned_by_place():
     cfg = presets.get("multi-traversal", frames=40, traversals=3, dynamic_ratio=0.0)
     plans = plan(cfg)
