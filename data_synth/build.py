@@ -328,14 +328,12 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     if out is None:
         root = Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
         out = root / f"{config.preset}-{h}"
-        if (out / "meta.json").is_file():
-            try:
-                if json.loads((out / "meta.json").read_text()).get("config_hash") == h:
-                    log.info("data_synth: reusing %s", out)
-                    return out
-            except json.JSONDecodeError:
-                pass
-        overwrite = True
+        if _complete(out, h):
+            log.info("data_synth: reusing %s", out)
+            return out
+        overwrite = reuse = True
+    else:
+        reuse = False
     out = Path(out)
     if out.exists() and not overwrite:
         raise FileExistsError(f"out: {out} exists; pass overwrite=True (CLI: --overwrite) to replace it")
@@ -382,18 +380,35 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             },
         }
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True, default=_json_default) + "\n")
+        if reuse and _complete(out, h):
+            # Another process finished the same cached dataset meanwhile: keep theirs.
+            shutil.rmtree(tmp, ignore_errors=True)
+            return out
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
             out.rename(old)
             tmp.rename(out)
             shutil.rmtree(old, ignore_errors=True)
         else:
-            tmp.rename(out)
+            try:
+                tmp.rename(out)
+            except OSError:
+                if not (reuse and _complete(out, h)):
+                    raise
+                shutil.rmtree(tmp, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     log.info("data_synth: wrote %s (%d frames) in %.1f s", out, total, time.perf_counter() - t0)
     return out
+
+
+def _complete(out: Path, h: str) -> bool:
+    """True when ``out`` holds a finished dataset with config hash ``h``."""
+    try:
+        return json.loads((out / "meta.json").read_text()).get("config_hash") == h
+    except (OSError, json.JSONDecodeError):
+        return False
 
 
 def _json_default(o):
