@@ -222,3 +222,23 @@ def test_match_and_evaluate_sequences():
     assert ev2["acc"] == 0.0
     with pytest.raises(ValueError, match="starts"):
         roms.match_sequences(mapf, query, [n - 2], s, s, 0.1, 0.1)
+
+
+def test_viz_roms_plots_run():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dynlcd import metrics, viz
+
+    D, B, g = _problem(15, 30, 3, 5, seed=11)
+    res = roms.solve_roms(D, B, g, 0.2, 0.2, max_iter=20)
+    assert viz.plot_roms_convergence(res.objective, res.final_objective * 0.99, smoothed=res.smoothed) is not None
+    assert viz.plot_roms_weights(res.A, g, true_rows=(10, 14)) is not None
+    pr = metrics.pr_curve(np.array([0.9, 0.5, 0.1]), np.array([True, False, True]), np.ones(3, bool))
+    assert viz.plot_pr_curves({"a": pr}) is not None
+    assert viz.plot_lambda_grid(np.eye(2), [0.1, 0.2], [0.1, 0.2]) is not None
+    assert viz.plot_speed([100, 200], [0.1, 0.3], [1.0, np.nan]) is not None
+    assert viz.plot_sequence_match([np.zeros((8, 16))] * 2, [np.ones((8, 16))] * 2) is not None
+    plt.close("all")
