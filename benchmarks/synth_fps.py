@@ -20,7 +20,7 @@ import numpy as np
 
 from data_synth import presets
 from data_synth.build import plan, render_sequence
-from data_synth.raycast import INF, cast_naive, ground_hit
+from data_synth.raycast import cast_naive, ground_hit
 from data_synth.render import CAMERA_FAR
 from data_synth.sensors import velo_to_cam
 from data_synth.writer import KittiWriter

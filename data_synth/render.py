@@ -16,7 +16,7 @@ import numpy as np
 from data_synth.agents import Agents
 from data_synth.config import Appearance, CameraConfig, LidarConfig
 from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit
-from data_synth.scene import BOX, Prims, World
+from data_synth.scene import Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
 from data_synth.shading import (
     albedo, lamp_light, lighting, reflectance, resolve_ground_materials, shade, shadow_raster, sky, surface,
