@@ -244,3 +244,14 @@ def test_corridor_plan_has_walls_and_reversal():
     fwd = sp.track.T_w_cam[:, :2, 2]
     assert np.abs(np.diff(sp.track.s)).mean() == pytest.approx(0.5, rel=0.2)
     assert fwd.shape == (300, 2)
+
+
+def test_kitti_trajectory_on_real_kitti_poses(shared_data, tmp_path):
+    poses = shared_data / "kitti" / "odometry" / "dataset" / "poses" / "00.txt"
+    if not poses.is_file():
+        pytest.skip(f"{poses} not found")
+    cfg = presets.get("kitti-trajectory", poses_path=str(poses), **{**SMALL, "frames": 2})
+    root = generate(cfg, tmp_path / "k00")
+    written = np.loadtxt(root / "poses" / "00.txt")
+    np.testing.assert_allclose(written, np.loadtxt(poses)[:2], atol=1e-8)
+    assert json.loads((root / "meta.json").read_text())["config"]["route"] == "kitti-trajectory"
