@@ -34,7 +34,10 @@ Memory (:class:`RtabmapDetector`)
     (``time_budget_ms``, RTAB-Map ``Rtabmap/TimeThr``; 0/None = no limit) or
     WM exceeds ``memory_threshold`` locations (``Rtabmap/MemoryThr``), the
     WM locations of lowest weight, oldest first, move to Long-Term Memory
-    (LTM); the current best hypothesis and its neighbours are protected. When a
+    (LTM); the current best hypothesis and its neighbours are protected.
+    Words referenced only by LTM locations leave the vocabulary search (as
+    RTAB-Map removes them from its dictionary) until a location using them is
+    retrieved. When a
     loop to j is accepted, j's neighbours (up to ``max_retrieved`` = 2,
     ``Rtabmap/MaxRetrieved``) come back from LTM. Rehearsal: when a new
     location is at least ``rehearsal_similarity`` (0.6,
@@ -435,6 +438,8 @@ class RtabmapDetector:
         cand = [j for j in self.wm if j not in protected]
         cand.sort(key=lambda j: (self.weights[j], j))
         moved = cand[:n]
+        for j in moved:  # words seen only in LTM leave the search (RTAB-Map's dictionary upkeep)
+            self.vocabulary.reference(self.signatures[j].words, -1)
         if moved:
             gone = set(moved)
             self.wm = [j for j in self.wm if j not in gone]
@@ -447,6 +452,7 @@ class RtabmapDetector:
         back = back[: self.config.max_retrieved]
         for i in back:
             self.ltm.discard(i)
+            self.vocabulary.reference(self.signatures[i].words, +1)
         if back:
             self.wm = sorted(self.wm + back)
         return back
@@ -487,6 +493,7 @@ class RtabmapDetector:
             words = self.vocabulary.quantize(descriptors)
             sig = Signature.from_ids(words)
             self.signatures.append(sig)
+            self.vocabulary.reference(sig.words, +1)
             weight = 0
             if self.stm:  # rehearsal with the previous location
                 prev = self.stm[-1]

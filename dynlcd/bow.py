@@ -126,6 +126,9 @@ class Vocabulary:
         self.compare_new_together = bool(compare_new_together)
         self._words = np.zeros((0, self.dim), dtype=np.float32)
         self._norms = np.zeros(0, dtype=np.float32)
+        self._refs = np.zeros(0, dtype=np.int64)
+        self._tracking = False
+        self._active = None  # cached ids of searchable words
         self._n = 0
         self._tree = None
         self._n_indexed = 0
@@ -168,21 +171,24 @@ class Vocabulary:
                 k = min(2, self._n_indexed)
                 dd, ii = self._tree.query(d, k=k)
                 dist[:, :k], ids[:, :k] = dd.reshape(n, k), ii.reshape(n, k)
-            lo = self._n_indexed
+            cand = np.arange(self._n_indexed, self._n)
         else:
-            lo = 0
-        # brute force (BLAS) over the words not in the tree, in chunks
+            cand = self._active_ids()
+        # brute force (BLAS) over the candidate words, in chunks
         qn = (d * d).sum(1)
-        for c0 in range(lo, self._n, 16384):
-            c1 = min(c0 + 16384, self._n)
-            pd = qn[:, None] + self._norms[None, c0:c1] - 2.0 * (d @ self._words[c0:c1].T)  # squared
+        for c0 in range(0, len(cand), 16384):
+            sel = cand[c0:c0 + 16384]
+            contiguous = len(sel) and sel[-1] - sel[0] == len(sel) - 1
+            W = self._words[sel[0]:sel[-1] + 1] if contiguous else self._words[sel]
+            wn = self._norms[sel[0]:sel[-1] + 1] if contiguous else self._norms[sel]
+            pd = qn[:, None] + wn[None] - 2.0 * (d @ W.T)  # squared distances
             if pd.shape[1] >= 2:
                 part = np.argpartition(pd, 1, axis=1)[:, :2]
             else:
                 part = np.zeros((n, 1), dtype=np.int64)
             cd = np.sqrt(np.maximum(np.take_along_axis(pd, part, axis=1), 0.0)).astype(np.float64)
             alld = np.concatenate([dist, cd], axis=1)
-            alli = np.concatenate([ids, part + c0], axis=1)
+            alli = np.concatenate([ids, sel[part]], axis=1)
             order = np.argsort(alld, axis=1, kind="stable")[:, :2]
             dist = np.take_along_axis(alld, order, axis=1)
             ids = np.take_along_axis(alli, order, axis=1)
@@ -241,6 +247,47 @@ class Vocabulary:
                 made_id.append(wid)
         return out
 
+    def reference(self, words: np.ndarray, delta: int) -> None:
+        """Count references of locations in memory to words (RTAB-Map's dictionary upkeep).
+
+        Once called, only words referenced by at least one location are
+        searched by ``"brute"`` (call it right after quantising a location):
+        words referenced only by locations moved to Long-Term Memory drop out
+        of the search, as RTAB-Map removes them from its dictionary, and come
+        back when a location referencing them is retrieved. (``"kdtree"``
+        always searches every word.)
+
+        Parameters
+        ----------
+        words : ndarray (K,), int
+            Word ids of one signature (unique).
+        delta : int
+            +1 when the location enters memory or is retrieved, -1 when it
+            moves to Long-Term Memory.
+        """
+        w = np.asarray(words, dtype=np.int64)
+        if len(w) and (w.min() < 0 or w.max() >= self._n):
+            raise ValueError(f"words: expected ids in [0, {self._n})")
+        self._tracking = True
+        np.add.at(self._refs, w, int(delta))
+        if np.any(self._refs[w] < 0):
+            raise ValueError("reference: a word's reference count went negative")
+        self._active = None
+
+    def _active_ids(self) -> np.ndarray:
+        """Ids of the words the brute-force search visits."""
+        if self._active is None:
+            if self._tracking:
+                self._active = np.flatnonzero(self._refs[: self._n] > 0)
+            else:
+                self._active = np.arange(self._n)
+        return self._active
+
+    @property
+    def n_active(self) -> int:
+        """Number of searchable words (all words until :meth:`reference` is used)."""
+        return len(self._active_ids())
+
     def _passes(self, d1, d2):
         """The NNDR test on nearest / second-nearest distances."""
         if self.squared:
@@ -257,10 +304,14 @@ class Vocabulary:
             norms = np.zeros(cap, dtype=np.float32)
             norms[: self._n] = self._norms[: self._n]
             self._norms = norms
+            refs = np.zeros(cap, dtype=np.int64)
+            refs[: self._n] = self._refs[: self._n]
+            self._refs = refs
         self._words[self._n: self._n + n_new] = d
         self._norms[self._n: self._n + n_new] = (d * d).sum(1)
         ids = np.arange(self._n, self._n + n_new)
         self._n += n_new
+        self._active = None
         if self.index == "kdtree" and self._n - self._n_indexed >= self.rebuild_every:
             self._rebuild()
         return ids

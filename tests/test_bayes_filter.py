@@ -239,3 +239,12 @@ def test_runs_on_loader_frames(tmp_path):
     seq = ImageSequence(tmp_path, gray=True)
     res = RtabmapDetector(dim=64, stm_size=1).run(seq, extractor=GridSurf(rows=4, cols=4))
     assert len(res) == 10 and res.hypothesis[-1] == 4
+
+
+def test_ltm_words_leave_the_vocabulary_search():
+    rng = np.random.default_rng(7)
+    det = RtabmapDetector(dim=16, stm_size=2, memory_threshold=4)
+    det.run(route(rng, n_places=12))
+    in_memory = set(det.wm) | set(det.stm)
+    active = set(np.concatenate([det.signatures[j].words for j in in_memory]).tolist())
+    assert det.vocabulary.n_active == len(active) < len(det.vocabulary)

@@ -93,3 +93,22 @@ def test_similarities_by_hand():
     assert similarity(q, [], "tfidf").shape == (0,)
     with pytest.raises(ValueError, match="method"):
         similarity(q, sigs, "bm25")
+
+
+def test_reference_counts_decide_which_words_are_searched():
+    v = Vocabulary(2, compare_new_together=False)
+    w = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]], np.float32)
+    ids = v.quantize(w)
+    assert v.n_active == 4  # no tracking yet: everything is searched
+    v.reference(ids[:2], +1)  # only words 0 and 1 belong to a location in memory
+    assert v.n_active == 2
+    d, i = v.knn2(np.array([[0.0, 9.0]], np.float32))
+    assert set(i[0].tolist()) == {0, 1}  # word 2 (nearest) is out of the search
+    v.reference(ids[2:3], +1)
+    assert v.knn2(np.array([[0.0, 9.0]], np.float32))[1][0, 0] == 2
+    v.reference(ids[:2], -1)
+    assert v.n_active == 1
+    with pytest.raises(ValueError, match="negative"):
+        v.reference(ids[:1], -1)
+    with pytest.raises(ValueError, match="words"):
+        v.reference(np.array([99]), +1)
