@@ -37,7 +37,7 @@ reference the tests and the benchmark compare against.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import linalg
@@ -612,7 +612,6 @@ class RomsConfig:
     tau: float = 0.5
     tol: float = 1e-6
     max_iter: int = 200
-    extra: dict = field(default_factory=dict)
 
     def lambdas(self) -> tuple[float, float]:
         return variant_lambdas(self.variant, self.lam1, self.lam2)
