@@ -170,7 +170,7 @@ def main(argv=None):
     sup = DynamicSuppressor("default", bev=bev)
     world = np.c_[rng.uniform(-50, args.frames + 50, 20 * n), rng.uniform(-40, 40, 20 * n)]
     t0 = time.perf_counter()
-    per_step = []
+    per_step, cpu = [], []
     for t in range(args.frames):
         pose = np.eye(4)
         pose[0, 3] = float(t)
@@ -178,13 +178,16 @@ def main(argv=None):
         local = local[rng.choice(len(local), size=min(n, len(local)), replace=False)] - [t, 0]
         pix = bev.metric_to_pixel(local)
         valid = local[:, 0] > 0
-        ts = time.perf_counter()
+        ts, cs = time.perf_counter(), time.process_time()
         sup.step(pix, fb[: len(pix)], fi[: len(pix)], valid, pose)
         per_step.append(time.perf_counter() - ts)
+        cpu.append(time.process_time() - cs)
     total = time.perf_counter() - t0
     steps = np.array(per_step)
-    print(f"DynamicSuppressor, {args.frames} frames x {n} features: step median {np.median(steps) * 1e3:.1f} ms, "
-          f"{1 / steps.mean():.0f} frames/s (suppressor only), {args.frames / total:.0f} frames/s with scene generation")
+    print(f"DynamicSuppressor, {args.frames} frames x {n} features: step median {np.median(steps) * 1e3:.1f} ms wall "
+          f"({np.median(cpu) * 1e3:.1f} ms CPU), {1 / steps.mean():.0f} frames/s wall, {1 / np.mean(cpu):.0f} frames/s CPU "
+          f"(suppressor only); {args.frames / total:.0f} frames/s with scene generation")
+    print("(wall-clock numbers depend on machine load; on a shared machine the CPU figures are the steadier ones)")
 
 
 if __name__ == "__main__":

@@ -670,6 +670,7 @@ class _WorldGrid:
         self.last = None
         self.frames = 0  # frames so far
         self.total = 0.0  # decayed frame count (denominator of R_o)
+        self.ema = {}  # Eq. 7 state per world cell: name -> array of the grid's shape
 
     def _ensure(self, cells: np.ndarray):
         lo = cells.min(axis=0)
@@ -686,13 +687,29 @@ class _WorldGrid:
         grid = PersistenceGrid(shape, cfg.forgetting, cfg.init_hit, cfg.c, init_exposure=cfg.init_exposure)
         obs = np.zeros(shape)
         last = np.zeros(shape, dtype=np.int64)
+        ema = {k: np.full(shape, cfg.ema_init) for k in ("x", "o")}
+        self.stamp = np.full(int(np.prod(shape)), -1, dtype=np.int64)  # scratch for O(K) set operations
         if self.grid is not None:
             o = self.lo - new_lo
             sl = (slice(o[0], o[0] + self.grid.shape[0]), slice(o[1], o[1] + self.grid.shape[1]))
             grid.H[sl], grid.M[sl] = self.grid.H, self.grid.M
             obs[sl], last[sl] = self.obs, self.last
+            for k in ema:
+                ema[k][sl] = self.ema[k]
             log.debug("world grid grown to %s cells", shape)
-        self.lo, self.grid, self.obs, self.last = new_lo, grid, obs, last
+        self.lo, self.grid, self.obs, self.last, self.ema = new_lo, grid, obs, last, ema
+
+    def smooth(self, name: str, flat: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Eq. 7 per world cell (same result as :class:`Ema` keyed by cell, on dense arrays)."""
+        if len(flat) == 0:
+            return np.zeros(0)
+        g = self.cfg.gamma
+        uniq, inv = np.unique(flat, return_inverse=True)
+        mean = np.bincount(inv, weights=values) / np.bincount(inv)
+        state = self.ema[name].reshape(-1)
+        new = g * state[uniq] + (1 - g) * mean
+        state[uniq] = new
+        return new[inv]
 
     def flat(self, cells: np.ndarray) -> np.ndarray:
         rel = cells - self.lo
@@ -707,10 +724,17 @@ class _WorldGrid:
         lam_o = self.cfg.observed_forgetting
         obs_now = self.obs.reshape(-1)[qf] * lam_o ** (self.frames - self.last.reshape(-1)[qf])
         ro = obs_now / self.total if self.total > 0 else np.zeros(len(qf))
-        # Eq. 4 on the exposed cells
-        ef = np.unique(self.flat(exposed))
-        hf = np.unique(self.flat(hit)) if len(hit) else np.zeros(0, dtype=np.intp)
-        is_hit = np.isin(ef, hf, assume_unique=True)
+        # Eq. 4 on the exposed cells: distinct exposed cells and which are hit,
+        # with a scratch array instead of sorting (unique / isin)
+        ea = self.flat(exposed)
+        stamp = self.stamp
+        stamp[ea] = np.arange(len(ea))
+        ef = ea[stamp[ea] == np.arange(len(ea))]  # one entry per distinct cell
+        stamp[ea] = -1
+        hflat = self.flat(hit) if len(hit) else np.zeros(0, dtype=np.int64)
+        stamp[hflat] = 1
+        is_hit = stamp[ef] == 1
+        stamp[hflat] = -1
         self.grid.update_at(ef, is_hit)
         # observed history for R_o (lazy decay: value * lam^(frames since last touch))
         o, l = self.obs.reshape(-1), self.last.reshape(-1)
@@ -718,7 +742,7 @@ class _WorldGrid:
         l[ef] = self.frames + 1
         self.frames += 1
         self.total = lam_o * self.total + 1.0
-        return s2, ro
+        return s2, ro, qf
 
 
 class DynamicSuppressor:
@@ -876,7 +900,7 @@ class DynamicSuppressor:
         exp_cells = np.vstack([self._exposed_cells(T, exposed_map), hit_cells, cells])
 
         # Eq. 3-5 (and R_o) before this frame's update
-        s2, ro = self.world.step(exp_cells, hit_cells, cells)
+        s2, ro, qflat = self.world.step(exp_cells, hit_cells, cells)
 
         # Eq. 1-2 on the valid pairs
         s1 = np.full(n, np.nan)
@@ -889,15 +913,18 @@ class DynamicSuppressor:
             s1[valid] = cross_path_score(fb, fi, cfg.c)
 
         # Eq. 6-7: per-frame ranks, smoothed per world cell
+        px = np.full(n, cfg.ema_init)
         if cfg.ema_key == "world":
-            key = (cells[:, 0] << 32) + (cells[:, 1] & 0xFFFFFFFF)
+            # dense per-world-cell state (the same numbers as Ema keyed by cell, faster)
+            if nv:
+                px[valid] = self.world.smooth("x", qflat[valid], rank_ecdf(s1[valid]))
+            po = self.world.smooth("o", qflat, rank_ecdf(s2))
         else:
             pix = np.round(bev_xy).astype(np.int64)
             key = pix[:, 1] * shape[1] + pix[:, 0]
-        px = np.full(n, cfg.ema_init)
-        if nv:
-            px[valid] = self.ema_x.update(rank_ecdf(s1[valid]), key[valid])
-        po = self.ema_o.update(rank_ecdf(s2), key)
+            if nv:
+                px[valid] = self.ema_x.update(rank_ecdf(s1[valid]), key[valid])
+            po = self.ema_o.update(rank_ecdf(s2), key)
 
         # Eq. 8-10 with the information strengths
         rx = np.where(valid, cfg.strength_scale * nv / n, 0.0)

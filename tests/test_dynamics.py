@@ -336,7 +336,7 @@ def test_suppressor_deterministic_and_reset():
     for (oa, _), (ob, _) in zip(a, b):
         np.testing.assert_array_equal(oa.q, ob.q)
     sup.reset()
-    assert sup.frame == 0 and len(sup.ema_o) == 0
+    assert sup.frame == 0 and sup.world.grid is None and len(sup.ema_o) == 0
 
 
 def test_suppressor_hit_and_exposed_maps():
@@ -409,3 +409,35 @@ def test_persistence_at_reads_the_world_grid():
     np.testing.assert_allclose(s2, [0.0, 0.0], atol=1e-7)
     sup2 = DynamicSuppressor(SuppressorConfig.preset("neutral-prior"))
     np.testing.assert_allclose(sup2.persistence_at([[0, 0]]), [0.5], atol=1e-7)
+
+
+def test_suppressor_smoothing_equals_the_keyed_ema():
+    # the suppressor keeps Eq. 7 on dense world-cell arrays; it must match Ema keyed by cell
+    frames = _scene(frames=10)
+    _, res = _run(SuppressorConfig.preset("default"), frames)
+    ex, eo = Ema(0.9, 0.5), Ema(0.9, 0.5)
+    for out, _ in res:
+        key = out.cells[:, 0] * 100003 + out.cells[:, 1]
+        valid = np.isfinite(out.s1)
+        np.testing.assert_allclose(out.px[valid], ex.update(rank_ecdf(out.s1[valid]), key[valid]), atol=1e-12)
+        np.testing.assert_allclose(out.po, eo.update(rank_ecdf(out.s2), key), atol=1e-12)
+
+
+def test_world_grid_matches_the_dense_equation():
+    # identity pose and world cells of the BEV resolution: world cells are BEV cells shifted,
+    # so the suppressor's S2 must equal PersistenceGrid.update on the BEV arrays
+    bev = BevConfig(x_range=(-4, 4), y_range=(-4, 4), resolution=1.0)
+    sup = DynamicSuppressor(SuppressorConfig.preset("default", cell_size=1.0), bev=bev)
+    ref = PersistenceGrid(bev.shape)
+    rng = np.random.default_rng(5)
+    rows, cols = np.mgrid[0:8, 0:8]
+    pix = np.c_[cols.ravel(), rows.ravel()].astype(float)
+    for _ in range(6):
+        exposed = rng.random(bev.shape) < 0.7
+        hit = exposed & (rng.random(bev.shape) < 0.4)
+        want = ref.update(hit, exposed).reshape(-1)
+        seen = exposed.reshape(-1)  # features only where the sensor sees (their cells count as exposed)
+        n = int(seen.sum())
+        out = sup.step(pix[seen], np.ones((n, 2)), np.ones((n, 2)), np.ones(n, bool), np.eye(4),
+                       hit_map=hit, exposed_map=exposed)
+        np.testing.assert_allclose(out.s2, want[seen], atol=1e-12)
