@@ -68,3 +68,4 @@ roms_study_modalities: [intensity, ldb, gist, hog, orb-bow, alike]   # used by: 
 roms_synth_frames: 600   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
+fp_slam_mode: true   # used by: 41_partition_table1

@@ -69,3 +69,4 @@ roms_study_modalities: [intensity, hog, orb-bow, alike]   # used by: 32_roms_par
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
+fp_slam_mode: false   # used by: 41_partition_table1
