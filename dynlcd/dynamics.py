@@ -637,6 +637,8 @@ class SuppressorOutput:
         Information strengths after the pseudo-count scale.
     cells : int64, shape (N, 2)
         World-cell indices ``(ix, iy)`` of the features.
+    extra : dict
+        Room for callers' per-frame annotations (empty from :meth:`DynamicSuppressor.step`).
     """
 
     q: np.ndarray
@@ -849,7 +851,10 @@ class DynamicSuppressor:
         valid : array_like, shape (N,), bool
             The projection lies in front of the camera and inside the image.
         pose : array_like, shape (4, 4)
-            Sensor (BEV / LiDAR) frame → world, a rigid transform.
+            Sensor (BEV / LiDAR) frame → world, a rigid transform, with the
+            world's z axis up (the grid lies in the world x-y plane). For KITTI
+            camera-frame poses use ``Tr^-1 @ T_cam @ Tr``
+            (``KittiOdometry.poses_lidar``); ground truth or LiDAR odometry.
         hit_map : array_like, shape (H, W), bool or float, optional
             Eq. 3 over the BEV image: a float map is thresholded at
             ``config.hit_threshold`` (``Z = S > threshold``), a bool map used

@@ -441,3 +441,18 @@ def test_world_grid_matches_the_dense_equation():
         out = sup.step(pix[seen], np.ones((n, 2)), np.ones((n, 2)), np.ones(n, bool), np.eye(4),
                        hit_map=hit, exposed_map=exposed)
         np.testing.assert_allclose(out.s2, want[seen], atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 30), st.integers(0, 10_000), st.sampled_from(VARIANTS), st.booleans())
+def test_suppressor_outputs_bounded_for_any_frame(n, seed, variant, zeros):
+    rng = np.random.default_rng(seed)
+    sup = DynamicSuppressor(SuppressorConfig.preset("default", variant=variant))
+    for t in range(3):
+        pose = np.eye(4)
+        pose[:2, 3] = rng.uniform(-5, 5, 2)
+        f = np.zeros((n, 4)) if zeros else rng.normal(size=(n, 4))
+        out = sup.step(rng.uniform(0, 199, (n, 2)), f, rng.normal(size=(n, 4)), rng.random(n) < 0.5, pose)
+        for name in ("q", "w", "s2", "px", "po"):
+            v = getattr(out, name)
+            assert v.shape == (n,) and np.isfinite(v).all() and (v >= 0).all() and (v <= 1).all(), name
