@@ -43,7 +43,7 @@ lcd_baselines: true   # used by: 28_seed001_tables
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 300   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
-synth_share_frames: 60   # used by: 10_synthetic_world
+synth_share_frames: 40   # used by: 10_synthetic_world
 synth_share_presets: [town-loop, multi-traversal, corridor, kitti-trajectory]   # used by: 10_synthetic_world
 synth_mt_frames: 40   # used by: 10_synthetic_world
 synth_kitti_frames: 200   # used by: 10_synthetic_world
