@@ -7,7 +7,7 @@ only through files on disk in the KITTI odometry layout.
 >>> root = data_synth.generate(data_synth.presets.get("town-loop", seed=1, frames=300))
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 from data_synth import presets  # noqa: E402
 from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig  # noqa: E402
