@@ -69,6 +69,34 @@ def test_culled_casting_equals_naive_casting(frame):
     np.testing.assert_array_equal(t1, t2)
 
 
+def test_culled_lidar_equals_naive_casting(frame):
+    """The LiDAR's conservative windows (azimuth wrap, elevation bounds) lose no hit."""
+    cfg, sp, _, _, _, Tr, T = frame
+    r = Renderer(sp.world, None, cfg.camera, cfg.lidar, sp.appearance)
+    t = float(sp.track.t[60])
+    lf = r.lidar(T @ Tr, t)
+    Tv = T @ Tr
+    o, R = Tv[:3, 3], Tv[:3, :3]
+    d = (r.lid.rays @ R.T).astype(np.float32)
+    D = tuple(np.ascontiguousarray(d[..., k]) for k in range(3))
+    from data_synth.raycast import ground_hit
+
+    tb, _ = ground_hit(D[2], -o[2], cfg.lidar.max_range)
+    pid = np.full(tb.shape, -1, np.int32)
+    p = sp.world.prims
+    near = np.flatnonzero((np.linalg.norm(p.center[:, :2] - o[:2], axis=1) - p.bounding_radius() < 80)
+                          & (p.t_on <= t) & (t < p.t_off))
+    sub = p.subset(near)
+    cast_naive(D, sub.kind, (sub.center - o).astype(np.float32), sub.half.astype(np.float32), sub.yaw, tb, pid,
+               near.astype(np.int32))
+    valid = (tb >= cfg.lidar.min_range) & (tb <= cfg.lidar.max_range)
+    got = np.zeros_like(valid)
+    got[lf.row, lf.col] = True
+    np.testing.assert_array_equal(got, valid)
+    rng_naive = tb[lf.row, lf.col]
+    np.testing.assert_allclose(np.linalg.norm(lf.points[:, :3], axis=1), rng_naive, rtol=1e-5)
+
+
 def test_lidar_points_project_onto_the_surfaces_they_hit(frame):
     """Static LiDAR points, projected with P0 and Tr, agree with the camera's depth map."""
     cfg, sp, r, cam, lid, Tr, T = frame
