@@ -67,9 +67,16 @@ class Agents:
 
     def poses(self, t: float):
         """Positions (A, 2), yaw (A,), speed (A,) and activity (A,) bool at time t."""
+        xy, yaw, active = self.poses_at(np.array([float(t)]))
+        return xy[0], yaw[0], np.abs(self.speed), active[0]
+
+    def poses_at(self, times: np.ndarray):
+        """Positions (K, A, 2), yaw (K, A) and activity (K, A) at K times."""
+        t = np.asarray(times, float)[:, None]
         A = len(self.kind)
         if A == 0:
-            return np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, bool)
+            K = t.shape[0]
+            return np.zeros((K, 0, 2)), np.zeros((K, 0)), np.zeros((K, 0), bool)
         s_ego = np.interp(t, self.ego_t, self.ego_s)
         ramp = np.clip(np.minimum(t - self.t_on, self.t_off - t) / 4.0, 0, 1)
         gap = self.gap * ramp + np.sign(self.gap) * 90 * (1 - ramp)
@@ -77,17 +84,18 @@ class Agents:
         xy, heading, _ = self.route.at(s, self.offset)
         yaw = heading + np.where(self.speed < 0, np.pi, 0.0)
         active = (t >= self.t_on) & (t < self.t_off) & (s > 0) & (s < self.route.length)
-        cr = self.mode == 2
-        if cr.any():
+        cr = np.flatnonzero(self.mode == 2)
+        if len(cr):
             d = self.p1[cr] - self.p0[cr]
             L = np.linalg.norm(d, axis=1)
             f = np.clip((t - self.t_on[cr]) * np.abs(self.speed[cr]) / L, 0, 1)
-            xy[cr] = self.p0[cr] + f[:, None] * d
-            yaw[cr] = np.arctan2(d[:, 1], d[:, 0])
-            active[cr] = (t >= self.t_on[cr]) & (f < 1)
-        ego = np.array([np.interp(t, self.ego_t, self.ego_xy[:, 0]), np.interp(t, self.ego_t, self.ego_xy[:, 1])])
-        active &= np.linalg.norm(xy - ego, axis=1) > self.keep_out
-        return xy, yaw, np.abs(self.speed), active
+            xy[:, cr] = self.p0[cr] + f[..., None] * d
+            yaw[:, cr] = np.arctan2(d[:, 1], d[:, 0])
+            active[:, cr] = (t >= self.t_on[cr]) & (f < 1)
+        ex = np.interp(t, self.ego_t, self.ego_xy[:, 0])
+        ey = np.interp(t, self.ego_t, self.ego_xy[:, 1])
+        active &= np.hypot(xy[..., 0] - ex, xy[..., 1] - ey) > self.keep_out
+        return xy, yaw, active
 
     def prims(self, t: float, ground_z: float = 0.0) -> Prims:
         """Primitives of the active agents at time ``t`` (label: moving class)."""
@@ -124,21 +132,16 @@ class Agents:
 
     def prims_at_times(self, times, ground_z: float = 0.0):
         """Part geometry at several times: centres (K, Q, 3), yaw (K, Q), active (K, Q)."""
-        K, Q = len(times), len(self.part_agent)
-        cen = np.zeros((K, Q, 3))
-        yw = np.zeros((K, Q))
-        act = np.zeros((K, Q), bool)
-        for k, t in enumerate(times):
-            xy, yaw, _, active = self.poses(float(t))
-            a = self.part_agent
-            off = self.part_off
-            c, s_ = np.cos(yaw[a]), np.sin(yaw[a])
-            cen[k, :, 0] = xy[a, 0] + c * off[:, 0] - s_ * off[:, 1]
-            cen[k, :, 1] = xy[a, 1] + s_ * off[:, 0] + c * off[:, 1]
-            cen[k, :, 2] = off[:, 2] + ground_z
-            yw[k] = np.where(self.part_kind == BOX, yaw[a], 0.0)
-            act[k] = active[a]
-        return cen, yw, act
+        xy, yaw, active = self.poses_at(np.asarray(times, float))
+        a, off = self.part_agent, self.part_off
+        ya = yaw[:, a]
+        c, s_ = np.cos(ya), np.sin(ya)
+        cen = np.empty((len(xy), len(a), 3))
+        cen[..., 0] = xy[:, a, 0] + c * off[:, 0] - s_ * off[:, 1]
+        cen[..., 1] = xy[:, a, 1] + s_ * off[:, 0] + c * off[:, 1]
+        cen[..., 2] = off[:, 2] + ground_z
+        yw = np.where(self.part_kind == BOX, ya, 0.0)
+        return cen, yw, active[:, a]
 
 
 def car_parts(rng, mats: Materials, moving: bool):

@@ -183,11 +183,13 @@ class Renderer:
         drop = cfg.dropout + (0.03 if self.app.weather == "rain" else 0.0)
         valid &= rng.random(valid.shape) >= drop
         # Column-major order: the order in which a spinning sensor fires.
-        vT = valid.T
-        cols, rows = np.nonzero(vT)
-        r = tb[rows, cols].astype(np.float64)
-        ids = pid[rows, cols]
-        d3 = np.stack([D[0][rows, cols], D[1][rows, cols], D[2][rows, cols]], 1).astype(np.float64)
+        B, C = valid.shape
+        sel = np.flatnonzero(valid.T.ravel())
+        rows, cols = sel % B, sel // B
+        lin = rows * C + cols
+        r = tb.ravel()[lin].astype(np.float64)
+        ids = pid.ravel()[lin]
+        d3 = dirs.reshape(-1, 3)[lin]
         xyz = o[None] + r[:, None] * d3
         prims_all = self._combined(ap_frame)
         s = self._surfaces(xyz, ids, prims_all, ground_z)
@@ -196,7 +198,7 @@ class Renderer:
         refl = refl * (0.35 + 0.65 * cosi) * np.exp(-r / 150.0)
         refl = np.clip(refl + rng.normal(0, 0.015, len(r)), 0, 1).astype(np.float32)
         rn = r + rng.normal(0, cfg.range_noise, len(r))
-        local = self.lid.rays[rows, cols] * rn[:, None]
+        local = self.lid.rays.reshape(-1, 3)[lin] * rn[:, None]
         pts = np.c_[local, refl].astype(np.float32)
         lab = (s.instance.astype(np.uint32) << np.uint32(16)) | s.label.astype(np.uint32)
         moving = ids >= self.n_static
@@ -298,9 +300,9 @@ def develop(radiance: np.ndarray, cfg: CameraConfig, rng: np.random.Generator, n
     img = np.clip((np.clip(img, 0, 1) ** (1 / 2.2) - 0.45) * cfg.contrast + 0.42, 0, 1) * 255.0
     noise_scale = (2.5 if night else 1.0)
     sig = np.sqrt(cfg.noise_sigma ** 2 + (cfg.shot_noise ** 2) * img) * noise_scale
-    rgb = img + rng.normal(0, 1, img.shape).astype(np.float32) * sig
+    rgb = img + rng.standard_normal(img.shape, dtype=np.float32) * sig
     rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
     grey = img @ np.array([0.299, 0.587, 0.114], np.float32)
     gsig = np.sqrt(cfg.noise_sigma ** 2 + (cfg.shot_noise ** 2) * grey) * noise_scale
-    grey = np.clip(np.round(grey + rng.normal(0, 1, grey.shape).astype(np.float32) * gsig), 0, 255).astype(np.uint8)
+    grey = np.clip(np.round(grey + rng.standard_normal(grey.shape, dtype=np.float32) * gsig), 0, 255).astype(np.uint8)
     return rgb, grey

@@ -184,11 +184,14 @@ class GroundMap:
     def lookup(self, x, y) -> np.ndarray:
         """Ground code at world points (nearest cell; outside = terrain)."""
         h, w = self.code.shape
-        i = np.floor((np.asarray(y) - self.y0) / self.res).astype(np.int64)
-        j = np.floor((np.asarray(x) - self.x0) / self.res).astype(np.int64)
-        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-        out = np.full(i.shape, G_TERRAIN, np.uint8)
-        out[inside] = self.code[i[inside], j[inside]]
+        fi = (np.asarray(y, np.float64) - self.y0) * (1.0 / self.res)
+        fj = (np.asarray(x, np.float64) - self.x0) * (1.0 / self.res)
+        inside = (fi >= 0) & (fi < h) & (fj >= 0) & (fj < w)
+        i = np.clip(fi, 0, h - 1).astype(np.int32)
+        j = np.clip(fj, 0, w - 1).astype(np.int32)
+        out = self.code.ravel()[i.astype(np.int64) * w + j]
+        if not inside.all():
+            out = np.where(inside, out, np.uint8(G_TERRAIN))
         return out
 
 
