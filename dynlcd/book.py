@@ -41,6 +41,9 @@ class NotebookFailed(RuntimeError):
         where = f"cell {cell}" if cell is not None else "before any cell ran"
         super().__init__(f"{notebook}: failed at {where}: {reason}")
 
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.notebook, self.cell, self.reason))
+
 
 @dataclass
 class RunResult:
@@ -233,13 +236,14 @@ def execute_notebooks(
         notebooks = [n for n in notebooks if n.stem in wanted]
     index = {nb: i for i, nb in enumerate(notebooks, 1)}
 
-    def run(nb: Path) -> RunResult:
+    def started(nb: Path) -> None:
         if on_start:
             on_start(index[nb], len(notebooks), nb)
-        res = execute_notebook(root, nb, out_dir, params, timeout=timeout)
-        log.info("%s: %s in %.1f s", nb, "ok" if res.ok else "FAILED", res.seconds)
+
+    def finished(res: RunResult) -> RunResult:
+        log.info("%s: %s in %.1f s", res.notebook, "ok" if res.ok else "FAILED", res.seconds)
         if on_result:
-            on_result(index[nb], len(notebooks), res)
+            on_result(index[res.notebook], len(notebooks), res)
         return res
 
     # Notebooks that read the others' executed copies (the scorecard) run last.
@@ -247,13 +251,33 @@ def execute_notebooks(
     last = [nb for nb in notebooks if runs_after_all(root / nb)]
     done: dict[Path, RunResult] = {}
     if jobs > 1 and len(first) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+        # Worker processes, not threads: papermill changes the process's working
+        # directory while a notebook runs.
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            done.update(zip(first, pool.map(run, first)))
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = {}
+            for nb in first:
+                futures[pool.submit(execute_notebook, root, nb, out_dir, params, timeout=timeout)] = nb
+            pending = list(first)
+            for nb in pending[:jobs]:
+                started(nb)
+            announced = min(jobs, len(pending))
+            for fut in as_completed(futures):
+                res = finished(fut.result())
+                done[res.notebook] = res
+                if announced < len(pending):
+                    started(pending[announced])
+                    announced += 1
     else:
-        done.update((nb, run(nb)) for nb in first)
-    done.update((nb, run(nb)) for nb in last)
+        for nb in first:
+            started(nb)
+            done[nb] = finished(execute_notebook(root, nb, out_dir, params, timeout=timeout))
+    for nb in last:
+        started(nb)
+        done[nb] = finished(execute_notebook(root, nb, out_dir, params, timeout=timeout))
     return [done[nb] for nb in notebooks]
 
 

@@ -89,3 +89,11 @@ def test_parallel_jobs_keep_order_and_run_after_all_last(mini_project):
     assert [r.notebook.stem for r in results] == ["late", "good", "bad"]
     assert [r.ok for r in results] == [True, True, False]
     assert events.index(("start", "late")) > max(events.index(("end", "good")), events.index(("end", "bad")))
+
+
+def test_parallel_execution_leaves_the_working_directory_alone(mini_project, monkeypatch):
+    import os
+
+    here = os.getcwd()
+    book.execute_notebooks(mini_project, "smoke", jobs=2)
+    assert os.getcwd() == here

@@ -3,7 +3,11 @@
 import subprocess
 import sys
 
+from pathlib import Path
+
 from dynlcd.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_help_lists_the_commands(capsys):
@@ -13,7 +17,7 @@ def test_help_lists_the_commands(capsys):
 
 
 def test_errors_are_one_line_without_traceback(capsys):
-    assert main(["book", "run", "no_such_notebook"]) == 1
+    assert main(["book", "run", "no_such_notebook", "--root", str(ROOT)]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("dynlcd: error:") and "no_such_notebook" in err and "Traceback" not in err
     assert len(err.splitlines()) == 1
