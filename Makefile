@@ -24,7 +24,7 @@ browser:
 
 test: setup browser
 	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
-	$(BIN)/dynlcd book execute --profile smoke
+	$(BIN)/dynlcd book execute --profile smoke --jobs 2
 	$(BIN)/dynlcd book build
 	$(BIN)/python -m pytest tests/browser
 
