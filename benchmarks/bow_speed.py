@@ -75,11 +75,9 @@ def main(argv=None):
         t_bf = (time.perf_counter() - t0) / 20
         print(f"  WM {len(det.wm):5d}, {len(det.vocabulary):7d} words: update {1e3 * np.median(times):7.1f} ms "
               f"(of which the Bayes filter {1e3 * t_bf:6.2f} ms)")
-    v = Vocabulary(64, index="brute")
-    v.quantize(det.vocabulary.words)
     q = places[0] + 0.01
     for index in ("brute", "kdtree"):
-        voc = Vocabulary(64, index=index, rebuild_every=1)
+        voc = Vocabulary(64, index=index, compare_new_together=False)  # one batch, one tree build
         voc.quantize(det.vocabulary.words[:20000], add=True)
         t0 = time.perf_counter()
         voc.knn2(q)
