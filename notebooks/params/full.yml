@@ -65,7 +65,7 @@ roms_tol: 0.001   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synth
 roms_study_places: 536   # used by: 32_roms_parameters
 roms_seq_lengths: [5, 10, 20]   # used by: 32_roms_parameters
 roms_study_modalities: [intensity, ldb, gist, hog, orb-bow, alike]   # used by: 32_roms_parameters
-roms_synth_frames: 600   # used by: 33_roms_synthetic
+roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
 fp_slam_mode: true   # used by: 41_partition_table1
