@@ -379,8 +379,8 @@ def rank_candidates(similarity: np.ndarray, verified: np.ndarray, consistent: np
     Returns
     -------
     order : ndarray, shape (K,), int
-        Indices into the K candidates, best first.
-    tiers : via :func:`candidate_tiers`.
+        Indices into the K candidates, best first (tiers: 2 consistent,
+        1 verified only, 0 unverified; :data:`TIER_CONSISTENT` ...).
     """
     sim = np.asarray(similarity, float)
     ver = np.asarray(verified, bool)
