@@ -131,7 +131,8 @@ def plot_search_curve(curve, *, ax=None, baseline: dict | None = None, chosen: s
     if chosen is not None and chosen in labels:
         k = labels.index(chosen)
         ax.scatter([k], [prec[k]], s=150, facecolors="none", edgecolors="k", zorder=3, label="chosen")
-    ax.set_xticks(x, [f"{r.label}\n({r.n_descriptors})" for r in curve], fontsize="small")
+    ax.set_xticks(x, [f"{r.label}\n({r.n_descriptors})" for r in curve], fontsize="small",
+                  rotation=30 if len(curve) > 6 else 0, ha="right" if len(curve) > 6 else "center")
     ax.set_xlabel("partitions (descriptors per image)")
     ax.set_ylabel("%")
     ax.set_ylim(0, 100)
