@@ -5,11 +5,13 @@ Get an extractor by name::
     from dynlcd.features import get_extractor
     ex = get_extractor("alike-t", weights="path/to/weights/alike")  # or $DYNLCD_ALIKE_WEIGHTS
     ex = get_extractor("builtin")                                    # needs no weights
+    ex = get_extractor("surf")                                       # our SURF (seed 004); also "usurf", "surf128", "surf-rtabmap"
+    ex = get_extractor("grid", rows=20, cols=20)                     # fixed-partition SURF (seed 004)
     feats = ex.extract(image)              # Features
     desc = ex.describe_at(image, points)   # (P, ex.dim)
 
-``import dynlcd.features`` does not import torch: the ALIKE module is
-imported when an ALIKE extractor is asked for.
+``import dynlcd.features`` does not import torch: each extractor's module is
+imported when that extractor is asked for.
 """
 
 from __future__ import annotations
@@ -32,7 +34,10 @@ __all__ = [
 ALIKE_WEIGHTS_ENV = "DYNLCD_ALIKE_WEIGHTS"
 
 #: Names accepted by :func:`get_extractor`.
-EXTRACTORS = ("alike-t", "alike-s", "alike-n", "alike-l", "builtin")
+EXTRACTORS = ("alike-t", "alike-s", "alike-n", "alike-l", "builtin", "surf", "usurf", "surf128", "surf-rtabmap", "grid")
+
+#: Factory names of :class:`dynlcd.features.surf.Surf` -> its preset in :data:`dynlcd.features.surf.PRESETS`.
+_SURF_PRESETS = {"surf": "surf", "usurf": "usurf", "surf128": "surf128", "surf-rtabmap": "rtabmap"}
 
 
 def get_extractor(name: str, **kw) -> Extractor:
@@ -40,15 +45,23 @@ def get_extractor(name: str, **kw) -> Extractor:
 
     Parameters
     ----------
-    name : {"alike-t", "alike-s", "alike-n", "alike-l", "builtin"}
+    name : {"alike-t", "alike-s", "alike-n", "alike-l", "builtin", "surf", "usurf", "surf128", "surf-rtabmap", "grid"}
         ALIKE variants need weights; ``"builtin"`` (corners + gradient
         histograms, :class:`dynlcd.features.builtin.Builtin`) needs none.
+        Seed 004 (no weights): ``"surf"``, ``"usurf"`` (upright),
+        ``"surf128"`` (extended) and ``"surf-rtabmap"`` (RTAB-Map's threshold
+        500, at most 500 features) are :class:`dynlcd.features.surf.Surf`
+        presets; ``"grid"`` is :class:`dynlcd.features.grid.GridSurf`
+        (fixed partitions).
     **kw
         Passed to the extractor: for ALIKE (:class:`dynlcd.features.alike.Alike`)
         ``weights=`` (a ``.pth`` file or a folder with ``alike-X.pth``; default
         ``$DYNLCD_ALIKE_WEIGHTS``), ``top_k``, ``score_threshold``,
         ``n_limit``, ``radius``, ``subpixel``, ``keep_dense``; for builtin see
-        :class:`~dynlcd.features.builtin.BuiltinConfig` fields or ``config=``.
+        :class:`~dynlcd.features.builtin.BuiltinConfig` fields or ``config=``;
+        for the SURF names :class:`~dynlcd.features.surf.SurfConfig` fields
+        (overriding the preset); for ``"grid"``
+        :class:`~dynlcd.features.grid.GridConfig` fields or ``config=``.
 
     Returns
     -------
@@ -73,6 +86,14 @@ def get_extractor(name: str, **kw) -> Extractor:
         from dynlcd.features.builtin import Builtin
 
         return Builtin(**kw)
+    elif key in _SURF_PRESETS:
+        from dynlcd.features.surf import Surf
+
+        return Surf(_SURF_PRESETS[key], **kw)
+    elif key == "grid":
+        from dynlcd.features.grid import GridSurf
+
+        return GridSurf(**kw)
     raise ValueError(f"name: expected one of {EXTRACTORS}, got {name!r}")
 
 
