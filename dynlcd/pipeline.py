@@ -52,6 +52,7 @@ __all__ = [
     "candidates_metrics",
     "run_variants",
     "variant_descriptors",
+    "paired_bootstrap",
 ]
 
 log = logging.getLogger(__name__)
@@ -698,6 +699,54 @@ def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", 
     if feats is None:
         feats = pipe.extract(dataset)
     return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
+
+
+def paired_bootstrap(a: "RunResult", b: "RunResult", truth, *, metric: str = "average_precision",
+                     n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
+    """Paired bootstrap over queries of ``metric(b) - metric(a)`` for two runs on the same sequence.
+
+    Queries are resampled with replacement (the same sample for both runs),
+    so the interval says whether a difference is larger than what the
+    choice of queries alone produces.
+
+    Parameters
+    ----------
+    a, b : RunResult
+        Same queries (e.g. baseline and fused).
+    truth : dynlcd.groundtruth.LoopTruth
+    metric : {"average_precision", "f1_max", "recall_at_full_precision"}
+    n_boot : int
+    seed : int
+    level : float
+        Two-sided confidence level of the interval.
+
+    Returns
+    -------
+    dict
+        ``diff`` (on all queries), ``low``, ``high`` (percentile interval),
+        ``n_boot``, ``level``, ``metric``.
+    """
+    from dynlcd import metrics as M
+
+    fn = {"average_precision": M.average_precision, "f1_max": M.f1_max,
+          "recall_at_full_precision": M.recall_at_full_precision}
+    if metric not in fn:
+        raise ValueError(f"metric: expected one of {sorted(fn)}, got {metric!r}")
+    if not np.array_equal(a.candidates.queries, b.candidates.queries):
+        raise ValueError("a, b: the two runs must have the same queries")
+    q = a.candidates.queries
+    sa, ca, ha = M.per_query(a.best, a.score, truth, queries=q)
+    sb, cb, hb = M.per_query(b.best, b.score, truth, queries=q)
+    f = fn[metric]
+    diff = float(f(sb, cb, hb) - f(sa, ca, ha))
+    rng = np.random.default_rng(seed)
+    d = np.empty(n_boot)
+    for k in range(n_boot):
+        i = rng.integers(0, len(q), len(q))
+        d[k] = f(sb[i], cb[i], hb[i]) - f(sa[i], ca[i], ha[i])
+    d = d[np.isfinite(d)]
+    lo, hi = (np.quantile(d, [(1 - level) / 2, (1 + level) / 2]) if len(d) else (np.nan, np.nan))
+    return dict(diff=diff, low=float(lo), high=float(hi), n_boot=int(n_boot), level=float(level), metric=metric)
 
 
 def variant_descriptors(pipe: "LoopPipeline", feats: list[FrameFeatures], poses_lidar: np.ndarray,

@@ -254,3 +254,17 @@ def test_precomputed_descriptors_and_min_inliers_from_the_cache(run_result, worl
     np.testing.assert_array_equal(runs["none"].best, res.best)
     m = candidates_metrics(res.candidates, truth, k=10)
     assert m["recall_at_top_k"] == pytest.approx(res.metrics(truth, k=10)["recall_at_top_k"])
+
+
+def test_paired_bootstrap_of_a_run_against_itself_and_a_worse_one(run_result):
+    from dynlcd.pipeline import paired_bootstrap
+
+    pl, feats, res, truth = run_result
+    same = paired_bootstrap(res, res, truth, n_boot=200, seed=0)
+    assert same["diff"] == 0 and same["low"] == 0 and same["high"] == 0
+    # a run whose scores are shuffled is worse; the interval excludes 0 from above
+    worse = replace(res, score=np.random.default_rng(1).permutation(res.score))
+    b = paired_bootstrap(res, worse, truth, n_boot=300, seed=0)
+    assert b["diff"] < 0 and b["low"] <= b["diff"] <= b["high"] and b["high"] < 0
+    with pytest.raises(ValueError, match="metric"):
+        paired_bootstrap(res, res, truth, metric="auc")
