@@ -25,6 +25,9 @@ fp_counts: [2, 4, 6, 8, 10, 14, 20]   # used by: 41_partition_table1
 fp_cells: [20]   # used by: 41_partition_table1
 fp_per_cell: [4, 8]   # used by: 41_partition_table1
 fp_synth_frames: 300   # used by: 41_partition_table1
+fp_corridor_frames: 350   # used by: 41_partition_table1
+fp_corridor_step: 1.0   # used by: 41_partition_table1
+fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 20   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval

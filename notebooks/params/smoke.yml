@@ -26,6 +26,9 @@ fp_counts: [4, 6]   # used by: 41_partition_table1
 fp_cells: []   # used by: 41_partition_table1
 fp_per_cell: []   # used by: 41_partition_table1
 fp_synth_frames: 0   # used by: 41_partition_table1
+fp_corridor_frames: 130   # used by: 41_partition_table1
+fp_corridor_step: 2.0   # used by: 41_partition_table1
+fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 5   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval
