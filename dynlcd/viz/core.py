@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_trajectory", "plot_matrix"]
+__all__ = ["plot_trajectory", "plot_matrix", "plot_loop_detections"]
 
 
 def _axes(ax=None, figsize=(5, 4)):
@@ -65,4 +65,52 @@ def plot_matrix(m: np.ndarray, *, ax=None, title: str | None = None, cmap: str =
     cb = ax.figure.colorbar(im, ax=ax, shrink=0.85)
     if colorbar:
         cb.set_label(colorbar)
+    return ax
+
+
+def plot_loop_detections(xy: np.ndarray, query: np.ndarray, match: np.ndarray, correct: np.ndarray,
+                         has_loop: np.ndarray | None = None, *, ax=None, title: str | None = None):
+    """Trajectory with accepted loop closures drawn as segments query → match.
+
+    Green segments are true loops, red ones false positives; with
+    ``has_loop``, queries that had a true loop but were not accepted are
+    circled (missed loops).
+
+    Parameters
+    ----------
+    xy : ndarray, shape (N, 2), float
+        Positions in metres.
+    query, match : ndarray, shape (A,), int
+        Accepted closures.
+    correct : ndarray, shape (A,), bool
+        Whether each accepted closure is a true loop.
+    has_loop : ndarray, shape (N,), bool, optional
+    """
+    xy = np.asarray(xy, dtype=float)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"xy: expected shape (N, 2), got {xy.shape}")
+    query, match = np.asarray(query, dtype=int), np.asarray(match, dtype=int)
+    correct = np.asarray(correct, dtype=bool)
+    if not (query.shape == match.shape == correct.shape) or query.ndim != 1:
+        raise ValueError(f"query, match, correct: expected equal shapes (A,), got {query.shape}, {match.shape}, {correct.shape}")
+    ax = _axes(ax)
+    ax.plot(xy[:, 0], xy[:, 1], color="0.7", lw=1, zorder=1)
+    for ok, color, label in ((True, "tab:green", "true loop accepted"), (False, "tab:red", "false positive")):
+        sel = correct == ok
+        for k, (q, m) in enumerate(zip(query[sel], match[sel])):
+            ax.plot(*xy[[q, m]].T, color=color, lw=1.5, zorder=3, label=label if k == 0 else None)
+    if has_loop is not None:
+        has_loop = np.asarray(has_loop, dtype=bool)
+        if has_loop.shape != (len(xy),):
+            raise ValueError(f"has_loop: expected shape ({len(xy)},), got {has_loop.shape}")
+        missed = np.setdiff1d(np.flatnonzero(has_loop), query[correct])
+        if missed.size:
+            ax.scatter(*xy[missed].T, s=18, facecolors="none", edgecolors="tab:orange", zorder=2, label="missed loop")
+    ax.scatter(*xy[0], marker="o", color="k", zorder=4, label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        ax.set_title(title)
     return ax

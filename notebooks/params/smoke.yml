@@ -3,8 +3,8 @@
 # A notebook receives only the keys its `parameters` cell declares.
 # Each key says which notebooks use it (checked by tests/test_notebooks.py).
 
-n_frames: 200        # used by: 00_quickstart
-seed: 0              # used by: 00_quickstart
+quick_frames: 70   # used by: 00_quickstart
+
 features_kitti_frames: 2   # used by: 20_features
 features_synth_frames: 2   # used by: 20_features
 metrics_frames: 1000   # used by: 12_metrics
