@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynlcd.viz._base import axes
+
 __all__ = ["plot_trajectory", "plot_matrix", "plot_loop_detections"]
 
 
 def _axes(ax=None, figsize=(5, 4)):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
+    return axes(ax, figsize)
 
 
 def plot_trajectory(xy: np.ndarray, revisit: np.ndarray | None = None, *, ax=None, title: str | None = None):

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynlcd.viz._base import axes
+
 __all__ = ["plot_feature_keypoints", "plot_feature_matches", "plot_method_bars"]
 
 
 def _axes(ax=None, figsize=(10, 3.5)):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
+    return axes(ax, figsize)
 
 
 def _show(ax, image):

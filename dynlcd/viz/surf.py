@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynlcd.viz._base import axes
+
 __all__ = [
     "plot_keypoints",
     "plot_partitions",
@@ -15,11 +17,7 @@ __all__ = [
 
 
 def _axes(ax=None, figsize=(6, 4)):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
+    return axes(ax, figsize)
 
 
 def plot_keypoints(image: np.ndarray, features, *, ax=None, title: str | None = None, max_n: int = 300,

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynlcd.viz._base import axes
+
 __all__ = ["plot_town_map", "plot_image_grid", "plot_mask_overlay", "plot_scan_bev", "plot_lidar_on_image",
            "plot_dynamic_share", "semantic_colors"]
 
@@ -24,11 +26,7 @@ _GROUND_CODES = [(0.2, 0.2, 0.22), (0.9, 0.9, 0.9), (0.72, 0.7, 0.66), (0.55, 0.
 
 
 def _axes(ax=None, figsize=(6, 5)):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
+    return axes(ax, figsize)
 
 
 def semantic_colors(labels: np.ndarray) -> np.ndarray:
