@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Iterable
 
-__all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "STATUSES", "MIME"]
+__all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory", "unmeasured", "STATUSES", "MIME"]
 
 MIME = "application/vnd.dynlcd.claim+json"
 STATUSES = ("reproduced", "differs", "not reproducible here")
@@ -127,3 +127,39 @@ def counts(claims: Iterable[Claim]) -> dict[str, dict[str, int]]:
         per = out.setdefault(c.paper, {s: 0 for s in STATUSES})
         per[c.status] += 1
     return out
+
+
+def load_inventory(path: str | Path) -> list[dict]:
+    """Read the papers' claim inventory (``book/claims.yml``).
+
+    Each entry has ``paper``, ``item``, ``paper_value`` and ``match``, a
+    regular expression on the ``item`` of recorded claims.
+    """
+    import re
+
+    import yaml
+
+    path = Path(path)
+    entries = yaml.safe_load(path.read_text()) or []
+    if not isinstance(entries, list):
+        raise ValueError(f"{path}: expected a list of claims, got {type(entries).__name__}")
+    for k, e in enumerate(entries):
+        missing = {"paper", "item", "paper_value", "match"} - set(e)
+        if missing:
+            raise ValueError(f"{path}: entry {k} lacks {sorted(missing)}")
+        if e["paper"] not in ("001", "002", "004"):
+            raise ValueError(f"{path}: entry {k}: paper must be '001', '002' or '004', got {e['paper']!r}")
+        try:
+            re.compile(e["match"])
+        except re.error as exc:
+            raise ValueError(f"{path}: entry {k}: bad match pattern {e['match']!r}: {exc}") from exc
+    return entries
+
+
+def unmeasured(inventory: list[dict], claims: Iterable[Claim]) -> list[dict]:
+    """Inventory entries that no recorded claim of the same paper matches."""
+    import re
+
+    claims = list(claims)
+    return [e for e in inventory
+            if not any(c.paper == e["paper"] and re.search(e["match"], c.item) for c in claims)]
