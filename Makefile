@@ -29,7 +29,7 @@ test: setup browser
 	$(BIN)/python -m pytest tests/browser
 
 book: setup
-	$(BIN)/dynlcd book execute --profile full
+	$(BIN)/dynlcd book execute --profile full --jobs 2
 	$(BIN)/dynlcd book build
 	@echo "The book is at $(CURDIR)/_build/html/index.html"
 
