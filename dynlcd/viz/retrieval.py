@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynlcd.viz._base import axes
+
 __all__ = [
     "plot_bev_pair",
     "plot_gain_vs_dynamic",
@@ -14,11 +16,7 @@ __all__ = [
 
 
 def _axes(ax=None, figsize=(6, 4)):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=figsize, constrained_layout=True)
-    return ax
+    return axes(ax, figsize)
 
 
 def _rgb(img):
