@@ -13,6 +13,18 @@ def _axes(ax=None, figsize=(5, 4)):
     return axes(ax, figsize)
 
 
+def _finish_map(ax, xy: np.ndarray, title: str | None):
+    """Start marker, equal metric axes, legend and title of a trajectory map."""
+    ax.scatter(*xy[0], marker="o", color="k", zorder=4, label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
 def plot_trajectory(xy: np.ndarray, revisit: np.ndarray | None = None, *, ax=None, title: str | None = None):
     """Plot a 2-D trajectory, optionally marking frames that revisit a place.
 
@@ -33,14 +45,7 @@ def plot_trajectory(xy: np.ndarray, revisit: np.ndarray | None = None, *, ax=Non
         if revisit.shape != (len(xy),):
             raise ValueError(f"revisit: expected shape ({len(xy)},), got {revisit.shape}")
         ax.scatter(*xy[revisit].T, s=6, color="tab:red", zorder=2, label="revisit")
-    ax.scatter(*xy[0], marker="o", color="k", zorder=3, label="start")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(loc="best", fontsize="small")
-    if title:
-        ax.set_title(title)
-    return ax
+    return _finish_map(ax, xy, title)
 
 
 def plot_matrix(m: np.ndarray, *, ax=None, title: str | None = None, cmap: str = "viridis",
@@ -104,11 +109,4 @@ def plot_loop_detections(xy: np.ndarray, query: np.ndarray, match: np.ndarray, c
         missed = np.setdiff1d(np.flatnonzero(has_loop), query[correct])
         if missed.size:
             ax.scatter(*xy[missed].T, s=18, facecolors="none", edgecolors="tab:orange", zorder=2, label="missed loop")
-    ax.scatter(*xy[0], marker="o", color="k", zorder=4, label="start")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(loc="best", fontsize="small")
-    if title:
-        ax.set_title(title)
-    return ax
+    return _finish_map(ax, xy, title)
