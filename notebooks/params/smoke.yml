@@ -44,6 +44,15 @@ lcd_test_ratios: [0.3]   # used by: 28_seed001_tables
 lcd_config: town   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 lcd_baselines: false   # used by: 28_seed001_tables
+kt_sequence: "00"   # used by: 28b_kitti_trajectory
+kt_start: 0   # used by: 28b_kitti_trajectory
+kt_frames: 1700   # used by: 28b_kitti_trajectory
+kt_step: 10.0   # used by: 28b_kitti_trajectory
+kt_seed: 11   # used by: 28b_kitti_trajectory
+kt_dynamic_ratio: 0.3   # used by: 28b_kitti_trajectory
+kt_config: fast   # used by: 28b_kitti_trajectory
+kt_threads: 1   # used by: 28b_kitti_trajectory
+kt_n_boot: 300   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
