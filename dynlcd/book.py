@@ -187,6 +187,28 @@ def execute_notebook(
     return RunResult(notebook, dst, seconds, params)
 
 
+#: Environment variables that cap the threads of BLAS, OpenMP and torch.
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def threads_per_job(jobs: int, cpus: int | None = None) -> int:
+    """CPU threads each of ``jobs`` concurrent kernels may use (at least 1)."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, cpus // max(1, jobs))
+
+
+def limit_threads(n: int) -> None:
+    """Cap BLAS/OpenMP threads of this process's future children at ``n``.
+
+    Run in each worker before papermill starts a kernel: the kernel inherits
+    the environment, so numpy, OpenCV and torch in it start with ``n`` threads
+    instead of one per core each, which oversubscribes the cores when several
+    kernels run at once.
+    """
+    for name in THREAD_ENV:
+        os.environ[name] = str(n)
+
+
 def execute_notebooks(
     root: Path,
     profile: str | os.PathLike = "full",
@@ -214,7 +236,8 @@ def execute_notebooks(
     overrides : dict, optional
         Parameters that take precedence over the profile.
     jobs : int
-        Notebooks executed at once (each in its own kernel). Notebooks marked
+        Notebooks executed at once (each in its own kernel, with
+        :func:`threads_per_job` BLAS/OpenMP threads). Notebooks marked
         ``after_all`` in their metadata run afterwards, one at a time.
     on_start, on_result : callable, optional
         Progress callbacks ``(index, total, notebook_or_result)``.
@@ -257,7 +280,11 @@ def execute_notebooks(
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        threads = threads_per_job(jobs)
+        log.info("%d notebooks at a time, %d thread(s) each", jobs, threads)
+        with ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=limit_threads, initargs=(threads,)
+        ) as pool:
             futures = {}
             for nb in first:
                 futures[pool.submit(execute_notebook, root, nb, out_dir, params, timeout=timeout)] = nb

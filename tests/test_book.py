@@ -97,3 +97,23 @@ def test_parallel_execution_leaves_the_working_directory_alone(mini_project, mon
     here = os.getcwd()
     book.execute_notebooks(mini_project, "smoke", jobs=2)
     assert os.getcwd() == here
+
+
+def test_threads_per_job_splits_the_cores():
+    assert book.threads_per_job(2, cpus=2) == 1
+    assert book.threads_per_job(2, cpus=8) == 4
+    assert book.threads_per_job(3, cpus=2) == 1
+
+
+def test_parallel_kernels_get_capped_blas_threads(mini_project, monkeypatch):
+    for name in book.THREAD_ENV:
+        monkeypatch.delenv(name, raising=False)
+    _nb(mini_project / "notebooks" / "good.ipynb", [
+        ("import os", {}), ("n = 1", {"tags": ["parameters"]}),
+        ("print(os.environ.get('OMP_NUM_THREADS'), os.environ.get('OPENBLAS_NUM_THREADS'))", {}),
+    ])
+    results = book.execute_notebooks(mini_project, "smoke", jobs=2)
+    nb = json.loads(results[0].output.read_text())
+    text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
+    want = str(book.threads_per_job(2))
+    assert text.split() == [want, want]
