@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +23,7 @@ import numpy as np
 from dynlcd.datasets import KittiOdometry
 from dynlcd.groundtruth import loop_pairs
 
-
-def best_of(fn, repeat=7):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def naive_loop_pairs(x, radius, min_gap):

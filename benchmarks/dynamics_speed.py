@@ -26,14 +26,7 @@ from dynlcd.dynamics import (
     rank_ecdf,
 )
 
-
-def best_of(fn, repeat=7):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 # --- naive references: one feature (or cell) at a time, as the equations read

@@ -18,21 +18,11 @@ than two threads that wait on each other.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
-
-def _timeit(fn, repeat: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def _images(root: Path | None):
@@ -88,7 +78,7 @@ def main(argv=None) -> int:
     for label, img in _images(root).items():
         u8 = (np.clip(img, 0, 1) * 255).astype(np.uint8) if img.dtype != np.uint8 else img
         grey8 = u8 if u8.ndim == 2 else cv2.cvtColor(u8, cv2.COLOR_RGB2GRAY)
-        t_sift = _timeit(lambda: sift.detectAndCompute(grey8, None), args.repeat)
+        t_sift = median_time(lambda: sift.detectAndCompute(grey8, None), args.repeat)
         n_sift = len(sift.detect(grey8, None))
         print(f"\n{label}")
         print(f"  {'OpenCV SIFT':<12} {1 / t_sift:7.1f} fps  ({n_sift} keypoints)   reference")
@@ -97,7 +87,7 @@ def main(argv=None) -> int:
                 ex.clear_cache()  # time the full pipeline, not the dense-map cache
                 return ex.extract(img)
 
-            t = _timeit(run, args.repeat)
+            t = median_time(run, args.repeat)
             print(f"  {ex.name:<12} {1 / t:7.1f} fps  ({len(run())} keypoints)   {t_sift / t:5.2f} x SIFT speed")
     return 0
 

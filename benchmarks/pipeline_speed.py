@@ -19,19 +19,10 @@ built-in extractor and says so.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-
-def _timeit(fn, repeat):
-    fn()  # warm-up
-    t = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return float(np.median(t))
+from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def main(argv=None):
@@ -89,13 +80,13 @@ def main(argv=None):
 
     rows = []
     bev = point_cloud_to_bev(scan, pipe.bev_config)
-    rows.append(("BEV rasterisation", _timeit(lambda: point_cloud_to_bev(scan, pipe.bev_config), args.repeat)))
+    rows.append(("BEV rasterisation", median_time(lambda: point_cloud_to_bev(scan, pipe.bev_config), args.repeat)))
     def bev_once():
         if hasattr(ex, "_cache"):
             ex._cache = None  # force the network to run (ALIKE caches the last image)
         pipe._bev_features(bev.image)
 
-    rows.append(("ALIKE on BEV (1 rotation)", _timeit(bev_once, args.repeat)))
+    rows.append(("ALIKE on BEV (1 rotation)", median_time(bev_once, args.repeat)))
     xy, pix, desc = pipe._bev_features(bev.image)
     if calib is not None:
         al = align_to_camera(bev, calib["P0"], calib["Tr"], image.shape, bev_xy=pix)
@@ -106,7 +97,7 @@ def main(argv=None):
                 ex._cache = None  # force the network to run on the image
             ex.describe_at(image, uv)
 
-        rows.append(("ALIKE on image + describe_at", _timeit(img_branch, args.repeat)))
+        rows.append(("ALIKE on image + describe_at", median_time(img_branch, args.repeat)))
         valid = np.asarray(al.valid, bool)
         f_img = np.zeros_like(desc)
         f_img[valid] = ex.describe_at(image, uv)
@@ -120,24 +111,24 @@ def main(argv=None):
         T[0, 3] += 0.5
         sup.step(pix, desc, f_img, valid, T)
 
-    rows.append(("suppression step", _timeit(suppress, args.repeat)))
+    rows.append(("suppression step", median_time(suppress, args.repeat)))
     from dynlcd.pipeline import FrameFeatures, verify_pair
 
     pipe.fit_vocabulary([FrameFeatures(xy, pix, desc, f_img, valid)])
     w = np.ones(len(desc))
-    rows.append(("NetVLAD", _timeit(lambda: pipe.netvlad.describe(desc, w), args.repeat)))
+    rows.append(("NetVLAD", median_time(lambda: pipe.netvlad.describe(desc, w), args.repeat)))
     g = pipe.netvlad.describe(desc, w)
     db = rng.normal(size=(args.map_size, g.size)).astype(np.float32)
     db = np.vstack([db, g[None]])
-    rows.append((f"retrieval vs {args.map_size} frames", _timeit(
+    rows.append((f"retrieval vs {args.map_size} frames", median_time(
         lambda: search(db, k=cfg.k, exclusion=cfg.exclusion, queries=[len(db) - 1]), args.repeat)))
     # verification: the query at every rotation vs verify_top candidates (here: itself, shifted)
     rotated = [pipe._rotated_features(bev.image, a) for a in pipe.angles[1:]]
     rows.append((f"ALIKE on BEV ({cfg.rotations - 1} more rotations)",
-                 _timeit(lambda: [pipe._rotated_features(bev.image, a) for a in pipe.angles[1:]], max(1, args.repeat // 2))))
+                 median_time(lambda: [pipe._rotated_features(bev.image, a) for a in pipe.angles[1:]], max(1, args.repeat // 2))))
     qf = [FrameFeatures(xy, pix, desc, f_img, valid)] + rotated
     cand = FrameFeatures(xy + [3.0, 0.5], pix, desc, f_img, valid)
-    rows.append((f"verify {cfg.verify_top} candidates", _timeit(
+    rows.append((f"verify {cfg.verify_top} candidates", median_time(
         lambda: [verify_pair(qf, cand, cfg.ransac, angles=pipe.angles) for _ in range(cfg.verify_top)], args.repeat)))
 
     total = sum(t for _, t in rows)
@@ -154,9 +145,9 @@ def main(argv=None):
     out = rng.random(len(noisy)) < 0.4
     noisy[out] = rng.uniform(-40, 40, (out.sum(), 2))
     rc = RansacConfig(threshold=0.8, iterations=500, min_inliers=10)
-    t_ours = _timeit(lambda: ransac_rigid_2d(src, noisy, rc, seed=0), 20)
+    t_ours = median_time(lambda: ransac_rigid_2d(src, noisy, rc, seed=0), 20)
     s32, d32 = src.astype(np.float32), noisy.astype(np.float32)
-    t_cv = _timeit(lambda: cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8,
+    t_cv = median_time(lambda: cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8,
                                                        maxIters=500, confidence=0.999), 20)
     ours = ransac_rigid_2d(src, noisy, rc, seed=0)
     M, inl = cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500)

@@ -21,9 +21,10 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def problem(m: int, n: int, s: int, group: int, seed: int):
@@ -35,15 +36,6 @@ def problem(m: int, n: int, s: int, group: int, seed: int):
     B = D[:, j0:j0 + s] + 0.3 * rng.standard_normal((m, s)) / np.sqrt(m)
     B /= np.linalg.norm(B, axis=0)
     return D, B, (np.arange(n) // group).astype(np.int64)
-
-
-def best_of(fn, repeat: int):
-    out, best = None, np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return out, best
 
 
 def main(argv=None):
@@ -69,12 +61,12 @@ def main(argv=None):
     with threadpool_limits(1):
         for n in args.sizes:
             D, B, g = problem(args.m, n, args.s, args.s, args.seed + n)
-            res, t_irls = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=args.tol), 2)
+            t_irls, res = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=args.tol), 2)
             if n <= args.cvxpy_max:
-                (_, val), t_cvx = best_of(lambda: roms.solve_roms_cvxpy(D, B, g, args.lam1, args.lam2), 1)
+                t_cvx, (_, val) = best_of(lambda: roms.solve_roms_cvxpy(D, B, g, args.lam1, args.lam2), 1)
                 gap = (res.final_objective - val) / val
                 if abs(gap) > 1e-4:  # not equal objective: tighten IRLS until it is
-                    res, t_irls = best_of(
+                    t_irls, res = best_of(
                         lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=args.tol * 1e-2), 1)
                     gap = (res.final_objective - val) / val
                 ratio = t_cvx / t_irls
@@ -94,7 +86,7 @@ def main(argv=None):
     with threadpool_limits(1):
         D, B, g = problem(128, 1788, args.s, args.s, args.seed)
         G = D.T @ D
-        res, t_q = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=1e-4, gram=G), 3)
+        t_q, res = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=1e-4, gram=G), 3)
     print(f"Nordland-sized query (m=128, n=1788, s={args.s}, tol=1e-4): {t_q * 1e3:.0f} ms per query "
           f"({res.iterations} iterations) = {args.s / t_q:.1f} frames/s")
 

@@ -10,7 +10,6 @@ smooth synthetic texture). Prints times and ratios from the same process.
 from __future__ import annotations
 
 import argparse
-import time
 
 import cv2
 import numpy as np
@@ -19,14 +18,7 @@ from dynlcd.features.grid import GridSurf
 from dynlcd.features.surf import Surf
 from dynlcd.paths import data_root
 
-
-def best_of(f, repeat):
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t)
-    return min(ts), out
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def main(argv=None):
