@@ -134,6 +134,30 @@ def _hide_injected(path: Path) -> None:
     nbformat.write(nb, path)
 
 
+def _ipc_dir() -> str | None:
+    """A short private folder for the kernel's sockets (POSIX), else None (TCP)."""
+    if os.name != "posix":
+        return None
+    import tempfile
+
+    return tempfile.mkdtemp(prefix="dynlcd-kernel-")
+
+
+def _kernel_transport(sockets: str | None) -> dict[str, Any]:
+    """papermill options that talk to the kernel over local IPC sockets.
+
+    Local sockets in a private folder instead of TCP on localhost: nothing is
+    exposed on the network, and the kernel does not warn about unencrypted TCP
+    once per notebook. (Unix socket paths are limited to about 100 bytes, hence
+    a folder under the temp directory, not the Jupyter runtime folder.)
+    """
+    if sockets is None:
+        return {}
+    from traitlets.config import Config
+
+    return {"config": Config({"KernelManager": {"transport": "ipc", "ip": os.path.join(sockets, "k")}})}
+
+
 def execute_notebook(
     root: Path,
     notebook: Path,
@@ -162,6 +186,7 @@ def execute_notebook(
         stale.unlink(missing_ok=True)
     t0 = time.perf_counter()
     error = None
+    sockets = _ipc_dir()
     try:
         papermill.execute_notebook(
             str(src),
@@ -172,11 +197,15 @@ def execute_notebook(
             progress_bar=False,
             log_output=False,
             execution_timeout=timeout,
+            **_kernel_transport(sockets),
         )
     except PapermillExecutionError as exc:
         error = NotebookFailed(notebook, exc.exec_count, f"{exc.ename}: {exc.evalue}")
     except Exception as exc:  # kernel death, timeout, bad notebook
         error = NotebookFailed(notebook, None, f"{type(exc).__name__}: {exc}")
+    finally:
+        if sockets is not None:
+            shutil.rmtree(sockets, ignore_errors=True)
     seconds = time.perf_counter() - t0
     if error is not None:
         if tmp.exists():

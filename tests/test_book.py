@@ -117,3 +117,21 @@ def test_parallel_kernels_get_capped_blas_threads(mini_project, monkeypatch):
     text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
     want = str(book.threads_per_job(2))
     assert text.split() == [want, want]
+
+
+@pytest.mark.skipif(__import__("os").name != "posix", reason="IPC sockets are POSIX only")
+def test_kernel_talks_over_local_ipc_sockets_and_they_are_removed(mini_project, monkeypatch, tmp_path):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "t"))
+    (tmp_path / "t").mkdir()
+    _nb(mini_project / "notebooks" / "good.ipynb", [
+        ("import json", {}), ("n = 1", {"tags": ["parameters"]}),
+        ("from ipykernel.connect import get_connection_info\nprint(json.loads(get_connection_info())['transport'])", {}),
+    ])
+    res = book.execute_notebook(mini_project, book.toc_notebooks(mini_project)[0], mini_project / "_build" / "x", {})
+    assert res.ok, res.error
+    nb = json.loads(res.output.read_text())
+    text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
+    assert text.strip() == "ipc"
+    assert list((tmp_path / "t").iterdir()) == []
