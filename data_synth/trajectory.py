@@ -8,6 +8,7 @@ y left, z up), related by the rig's ``Tr`` (velodyne -> camera 0).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -113,6 +114,47 @@ def read_kitti_poses(path) -> np.ndarray:
     T = np.tile(np.eye(4), (len(a), 1, 1))
     T[:, :3, :] = a.reshape(-1, 3, 4)
     return T
+
+
+def write_kitti_poses(path, poses: np.ndarray) -> Path:
+    """Write (N, 4, 4) poses as a KITTI poses file (12 floats a line), atomically."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses: expected shape (N, 4, 4), got {poses.shape}")
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    np.savetxt(tmp, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
+    tmp.replace(path)
+    return path
+
+
+def every_metres(poses_cam: np.ndarray, step: float) -> np.ndarray:
+    """Indices of the poses one every ``step`` m of driven distance.
+
+    Distance is measured along the path in KITTI's ground plane (camera x
+    and z); index ``i`` is the first pose at or beyond ``k * step`` metres,
+    for every ``k * step`` shorter than the whole path.
+
+    Parameters
+    ----------
+    poses_cam : ndarray, shape (N, 4, 4)
+        KITTI camera poses (:func:`read_kitti_poses`).
+    step : float
+        Metres, > 0.
+
+    Returns
+    -------
+    ndarray, shape (M,), int64
+        Increasing indices, starting with 0.
+    """
+    poses_cam = np.asarray(poses_cam, dtype=np.float64)
+    if poses_cam.ndim != 3 or poses_cam.shape[1:] != (4, 4) or len(poses_cam) == 0:
+        raise ValueError(f"poses_cam: expected shape (N, 4, 4) with N >= 1, got {poses_cam.shape}")
+    if not step > 0:
+        raise ValueError(f"step: expected metres > 0, got {step}")
+    xz = poses_cam[:, [0, 2], 3]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xz, axis=0), axis=1))]
+    return np.unique(np.searchsorted(s, np.arange(0.0, max(s[-1], 1e-12), float(step)))).astype(np.int64)
 
 
 def track_from_kitti(poses_cam: np.ndarray, frame_rate: float, cam_height: float) -> EgoTrack:

@@ -53,6 +53,7 @@ __all__ = [
     "run_variants",
     "variant_descriptors",
     "paired_bootstrap",
+    "train_netvlad",
 ]
 
 log = logging.getLogger(__name__)
@@ -466,8 +467,12 @@ class LoopPipeline:
         return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
 
     # -- stage 1 ----------------------------------------------------------
-    def extract(self, dataset, frames: np.ndarray | None = None) -> list[FrameFeatures]:
-        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``); also caches rotated query features."""
+    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True) -> list[FrameFeatures]:
+        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``); also caches rotated query features.
+
+        ``rotated=False`` skips the rotated copies (training sequences are
+        never queried, so they need none).
+        """
         idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
         calib = getattr(dataset, "calib", None)
         feats = []
@@ -477,7 +482,7 @@ class LoopPipeline:
             ff, bev_img = self.frame_features(dataset[int(i)], calib)
             feats.append(ff)
             # rotated copies of frames that will be queries with candidates
-            if self.config.rotations > 1 and n > self.config.exclusion:
+            if rotated and self.config.rotations > 1 and n > self.config.exclusion:
                 self._rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in self.angles[1:]]
         return feats
 
@@ -699,6 +704,67 @@ def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", 
     if feats is None:
         feats = pipe.extract(dataset)
     return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
+
+
+def train_netvlad(pipe: "LoopPipeline", sequences, *, variant: str | None = None, triplet=None,
+                  seed: int | None = None):
+    """NetVLAD for one suppression variant, trained on other sequences than the test ones.
+
+    The paper trains on KITTI sequences and tests on others. Here: k-means
+    centres on up to ``pipe.config.vocab_frames`` frames pooled evenly from
+    all training sequences, then triplet fine-tuning
+    (:func:`dynlcd.netvlad.train_triplet`) on every training frame, with this
+    variant's soft weights applied as at test time. Sequences are kept apart:
+    a positive is always a revisit within the same sequence.
+
+    Parameters
+    ----------
+    pipe : LoopPipeline
+        Its config gives K, the weighting reading and the suppressor;
+        ``pipe.netvlad`` is not changed.
+    sequences : list of (list of FrameFeatures, ndarray (F, 4, 4))
+        Per training sequence: its features (:meth:`LoopPipeline.extract`)
+        and LiDAR → world poses.
+    variant : str, optional
+        Suppression variant (default ``pipe.config.variant``).
+    triplet : dynlcd.netvlad.TripletConfig, optional
+    seed : int, optional
+        k-means and training seed (default ``pipe.config.seed``).
+
+    Returns
+    -------
+    layer : dynlcd.netvlad.NetVLADLayer
+    history : list of float
+        Mean triplet loss per epoch.
+    """
+    from dynlcd.netvlad import NetVLADLayer, TripletConfig, train_triplet
+
+    if not sequences:
+        raise ValueError("sequences: need at least one training sequence")
+    cfg = pipe.config
+    seed = cfg.seed if seed is None else int(seed)
+    triplet = TripletConfig() if triplet is None else triplet
+    feats, weights, positions = [], [], []
+    offset = 0.0
+    for k, (f, poses) in enumerate(sequences):
+        poses = np.asarray(poses, float)
+        if poses.shape != (len(f), 4, 4):
+            raise ValueError(f"sequences[{k}]: poses expected shape ({len(f)}, 4, 4), got {poses.shape}")
+        feats += list(f)
+        weights += pipe.suppress(list(f), poses, variant)
+        xyz = poses[:, :3, 3].copy()
+        xyz[:, 0] += offset - xyz[:, 0].min()
+        offset = xyz[:, 0].max() + 10.0 * triplet.neg_radius + 1.0  # no cross-sequence positives
+        positions.append(xyz)
+    dim = next((x.desc.shape[1] for x in feats if len(x)), None)
+    if dim is None:
+        raise ValueError("sequences: every frame is empty; cannot train")
+    pick = np.unique(np.linspace(0, len(feats) - 1, min(cfg.vocab_frames, len(feats))).astype(int))
+    pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
+    layer = NetVLADLayer(dim=dim, n_clusters=cfg.n_clusters, weighting=cfg.weighting).init_from_descriptors(pool, seed=seed)
+    history = train_triplet(layer, [x.desc for x in feats], np.concatenate(positions), weights=weights,
+                            config=triplet, seed=seed)
+    return layer, history
 
 
 def paired_bootstrap(a: "RunResult", b: "RunResult", truth, *, metric: str = "average_precision",

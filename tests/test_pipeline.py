@@ -268,3 +268,49 @@ def test_paired_bootstrap_of_a_run_against_itself_and_a_worse_one(run_result):
     assert b["diff"] < 0 and b["low"] <= b["diff"] <= b["high"] and b["high"] < 0
     with pytest.raises(ValueError, match="metric"):
         paired_bootstrap(res, res, truth, metric="auc")
+
+
+def test_extract_without_rotated_copies(world, small_config):
+    pl = LoopPipeline(replace(small_config, rotations=4))
+    pl.extract(world, frames=np.arange(20), rotated=False)
+    assert pl._rotated == {}
+    pl.extract(world, frames=np.arange(20))
+    assert sorted(pl._rotated) == list(range(small_config.exclusion + 1, 20))
+
+
+def test_train_netvlad_keeps_sequences_apart_and_uses_the_variant_weights(run_result, world, monkeypatch):
+    import dynlcd.netvlad as nv
+    from dynlcd.pipeline import train_netvlad
+
+    pl, feats, _, _ = run_result
+    seen = {}
+    real = nv.train_triplet
+
+    def spy(layer, descriptors, positions, *, weights=None, config=None, seed=0):
+        seen.update(positions=positions, weights=weights, n=len(descriptors))
+        return real(layer, descriptors, positions, weights=weights, config=config, seed=seed)
+
+    monkeypatch.setattr(nv, "train_triplet", spy)
+    # the same drive twice: without the offset its frames would be positives of each other
+    seqs = [(feats, world.poses_lidar), (feats, world.poses_lidar)]
+    cfg = nv.TripletConfig(pos_radius=4.0, neg_radius=20.0, min_gap=15, epochs=2, batch=8)
+    layer, hist = train_netvlad(pl, seqs, variant="none", triplet=cfg, seed=0)
+    n = len(feats)
+    pos = seen["positions"]
+    assert seen["n"] == 2 * n and pos.shape == (2 * n, 3)
+    cross = np.linalg.norm(pos[:n, None] - pos[None, n:], axis=-1)
+    assert cross.min() > cfg.neg_radius
+    within = np.linalg.norm(pos[:n, None] - pos[None, :n], axis=-1)
+    np.testing.assert_allclose(within, np.linalg.norm(world.poses_lidar[:, None, :3, 3] - world.poses_lidar[None, :, :3, 3], axis=-1), atol=1e-9)
+    assert all(np.all(w == 1.0) for w in seen["weights"])  # "none": unit weights
+    assert len(hist) == 2 and np.all(np.isfinite(hist))
+    assert layer.config.n_clusters == pl.config.n_clusters and pl.netvlad is not layer
+
+    _, _ = train_netvlad(pl, seqs[:1], variant="fused", triplet=cfg, seed=0)
+    w = np.concatenate(seen["weights"])
+    assert np.all((w >= 0) & (w <= 1)) and w.std() > 0  # the fused cue, not ones
+
+    with pytest.raises(ValueError, match="sequences"):
+        train_netvlad(pl, [])
+    with pytest.raises(ValueError, match=r"sequences\[0\]: poses"):
+        train_netvlad(pl, [(feats, world.poses_lidar[:-1])])

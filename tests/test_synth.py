@@ -255,3 +255,22 @@ def test_kitti_trajectory_on_real_kitti_poses(shared_data, tmp_path):
     written = np.loadtxt(root / "poses" / "00.txt")
     np.testing.assert_allclose(written, np.loadtxt(poses)[:2], atol=1e-8)
     assert json.loads((root / "meta.json").read_text())["config"]["route"] == "kitti-trajectory"
+
+
+def test_every_metres_and_write_kitti_poses_roundtrip(tmp_path):
+    from data_synth.trajectory import every_metres, read_kitti_poses, write_kitti_poses
+
+    T = np.tile(np.eye(4), (11, 1, 1))
+    T[:, 2, 3] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]  # 1 m a frame, straight ahead (camera z)
+    np.testing.assert_array_equal(every_metres(T, 4.0), [0, 4, 8])
+    np.testing.assert_array_equal(every_metres(T, 2.5), [0, 3, 5, 8])  # first pose at or beyond 2.5, 5, 7.5
+    T[:, 1, 3] = 100.0 * np.arange(11)  # camera y (down) is not driven distance
+    np.testing.assert_array_equal(every_metres(T, 4.0), [0, 4, 8])
+    np.testing.assert_array_equal(every_metres(T[:1], 4.0), [0])
+    with pytest.raises(ValueError, match="step"):
+        every_metres(T, 0.0)
+    with pytest.raises(ValueError, match="poses_cam"):
+        every_metres(T[:, :3], 1.0)
+    path = write_kitti_poses(tmp_path / "p.txt", T[[0, 4, 8]])
+    np.testing.assert_allclose(read_kitti_poses(path), T[[0, 4, 8]], atol=1e-6)
+    assert [p.name for p in tmp_path.iterdir()] == ["p.txt"]

@@ -49,9 +49,12 @@ kt_frames: 1700   # used by: 28b_kitti_trajectory
 kt_step: 4.0   # used by: 28b_kitti_trajectory
 kt_seed: 11   # used by: 28b_kitti_trajectory
 kt_dynamic_ratio: 0.3   # used by: 28b_kitti_trajectory
-kt_config: fast   # used by: 28b_kitti_trajectory
+kt_config: fused   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
 kt_n_boot: 1000   # used by: 28b_kitti_trajectory
+kt_train_sequences: ["05", "06"]   # used by: 28b_kitti_trajectory
+kt_train_seed: 12   # used by: 28b_kitti_trajectory
+kt_train_epochs: 5   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 300   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
