@@ -43,6 +43,7 @@ lcd_test_ratios: [0.3, 0.05]   # used by: 28_seed001_tables
 lcd_config: town   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 lcd_baselines: true   # used by: 28_seed001_tables
+lcd_train_epochs: 5   # used by: 28_seed001_tables
 kt_sequence: "00"   # used by: 28b_kitti_trajectory
 kt_start: 0   # used by: 28b_kitti_trajectory
 kt_frames: 1700   # used by: 28b_kitti_trajectory
