@@ -232,10 +232,10 @@ def limit_threads(n: int) -> None:
     Run in each worker before papermill starts a kernel: the kernel inherits
     the environment, so numpy, OpenCV and torch in it start with ``n`` threads
     instead of one per core each, which oversubscribes the cores when several
-    kernels run at once.
+    kernels run at once. A variable the user has already set is left alone.
     """
     for name in THREAD_ENV:
-        os.environ[name] = str(n)
+        os.environ.setdefault(name, str(n))
 
 
 def execute_notebooks(

@@ -135,3 +135,13 @@ def test_kernel_talks_over_local_ipc_sockets_and_they_are_removed(mini_project, 
     text = "".join("".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", []))
     assert text.strip() == "ipc"
     assert list((tmp_path / "t").iterdir()) == []
+
+
+def test_limit_threads_respects_a_users_setting(monkeypatch):
+    for name in book.THREAD_ENV:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    book.limit_threads(1)
+    import os
+
+    assert os.environ["OMP_NUM_THREADS"] == "3" and os.environ["OPENBLAS_NUM_THREADS"] == "1"
