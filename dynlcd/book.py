@@ -299,8 +299,9 @@ def execute_notebooks(
         return res
 
     # Notebooks that read the others' executed copies (the scorecard) run last.
-    first = [nb for nb in notebooks if not runs_after_all(root / nb)]
-    last = [nb for nb in notebooks if runs_after_all(root / nb)]
+    late = {nb for nb in notebooks if runs_after_all(root / nb)}
+    first = [nb for nb in notebooks if nb not in late]
+    last = [nb for nb in notebooks if nb in late]
     done: dict[Path, RunResult] = {}
     if jobs > 1 and len(first) > 1:
         # Worker processes, not threads: papermill changes the process's working

@@ -149,6 +149,8 @@ class _Subset:
 
 
 def _run(args) -> int:
+    import numpy as np
+
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
 
@@ -161,10 +163,13 @@ def _run(args) -> int:
     if ds.poses is None:
         raise CliError(f"{args.dataset} sequence {args.sequence}: no ground-truth poses (needed for suppression and metrics)")
     start, stop = _frame_range(args.frames, len(ds))
-    have = set(ds.available("velodyne").tolist()) if hasattr(ds, "available") else None
-    if have is not None:
-        missing = [i for i in range(start, stop) if i not in have]
-        if missing:
+    # KITTI-360 indexes its posed frames, whose raw frame numbers have gaps: scans and the
+    # frame gap of the ground truth are in raw numbers
+    frame_ids = np.asarray(ds.frame_ids[start:stop]) if getattr(ds, "frame_ids", None) is not None else None
+    numbers = frame_ids if frame_ids is not None else np.arange(start, stop)
+    if hasattr(ds, "available"):
+        missing = numbers[~np.isin(numbers, ds.available("velodyne"))]
+        if len(missing):
             raise CliError(f"{len(missing)} frame(s) in {start}:{stop} have no LiDAR scan (first: {missing[0]:06d}); "
                            "choose a range with --frames")
     sub = _Subset(ds, start, stop)
@@ -177,12 +182,13 @@ def _run(args) -> int:
     poses_lidar = ds.poses_lidar[start:stop]
     result = pipe.run(sub, poses_lidar=poses_lidar)
     positions = ds.poses[start:stop, :3, 3]
-    truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal)
-    metrics = result.metrics(truth, k=min(100, config.k))
+    truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal, frame_ids=frame_ids)
+    top_k = min(100, config.k)
+    metrics = result.metrics(truth, k=top_k)
     meta = dict(dataset=args.dataset, root=str(args.root), sequence=str(args.sequence), frames=[start, stop],
                 vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
-                convention=truth.convention, top_k=int(min(100, config.k)))
-    out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta)
+                convention=truth.convention, top_k=top_k)
+    out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}", flush=True)
     return 0
@@ -191,27 +197,20 @@ def _run(args) -> int:
 def _eval(args) -> int:
     import json
 
-    import numpy as np
-
-    from dynlcd import metrics as M
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.pipeline import read_run
+    from dynlcd.metrics import evaluate
+    from dynlcd.pipeline import _jsonable, read_run
 
     record, arrays = read_run(args.run_dir, config=args.config)
     conv = record["meta"]["convention"]
     radius = conv["radius"] if args.radius is None else args.radius
     min_gap = conv["min_gap"] if args.min_gap is None else args.min_gap
-    truth = loop_pairs(arrays["positions"], radius=radius, min_gap=min_gap, causal=conv["causal"])
-    q = arrays["queries"]
-    s, c, h = M.per_query(arrays["best"], arrays["score"], truth, queries=q)
-    out = M.summary(s, c, h)
-    k = int(record["meta"].get("top_k", 100))
-    out["recall_at_top_k"] = M.recall_at_top_k(arrays["indices"], truth, k, queries=q)
-    out["top_k"] = k
-    out["convention"] = truth.convention
+    truth = loop_pairs(arrays["positions"], radius=radius, min_gap=min_gap, causal=conv["causal"],
+                       frame_ids=arrays.get("frame_ids"))
+    out = evaluate(arrays["best"], arrays["score"], arrays["indices"], truth,
+                   k=int(record["meta"].get("top_k", 100)), queries=arrays["queries"])
     out["config"] = record["config"]["name"]
-    print(json.dumps({key: (None if isinstance(v, float) and not np.isfinite(v) else v) for key, v in out.items()},
-                     indent=2))
+    print(json.dumps(_jsonable(out), indent=2))
     return 0
 
 

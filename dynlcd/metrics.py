@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "evaluate",
     "PRCurve",
     "Counts",
     "check_inputs",
@@ -389,3 +390,30 @@ def summary(scores, correct, has_loop) -> dict:
     return dict(average_precision=average_precision(s, c, h), f1_max=f1_max(s, c, h),
                 recall_at_full_precision=recall_at_full_precision(s, c, h),
                 n_queries=int(len(s)), n_loops=int(h.sum()), n_correct=int(c.sum()))
+
+
+def evaluate(best, scores, candidates, truth, *, k: int = 100, queries=None) -> dict:
+    """The book's loop-closure protocol in one dict.
+
+    :func:`summary` of the final decisions (``best``, ``scores``) plus
+    :func:`recall_at_top_k` over the first ``k`` retrieved ``candidates``,
+    with ``top_k`` and the ground truth's ``convention``.
+
+    Parameters
+    ----------
+    best : array_like, shape (Q,), int
+        Final candidate per query (-1: none).
+    scores : array_like, shape (Q,), float
+    candidates : array_like, shape (Q, K), int
+        Retrieved frames per query, best first.
+    truth : dynlcd.groundtruth.LoopTruth
+    k : int
+    queries : array_like, shape (Q,), int, optional
+        Frame of each row (default: row i is frame i).
+    """
+    s, c, h = per_query(best, scores, truth, queries=queries)
+    out = summary(s, c, h)
+    out["recall_at_top_k"] = recall_at_top_k(candidates, truth, k, queries=queries)
+    out["top_k"] = int(k)
+    out["convention"] = dict(getattr(truth, "convention", {}) or {})
+    return out

@@ -345,14 +345,9 @@ class RunResult:
         truth : dynlcd.groundtruth.LoopTruth
         k : int
         """
-        from dynlcd import metrics as M
+        from dynlcd.metrics import evaluate
 
-        s, c, h = M.per_query(self.best, self.score, truth, queries=self.candidates.queries)
-        out = M.summary(s, c, h)
-        out["recall_at_top_k"] = M.recall_at_top_k(self.candidates.indices, truth, k, queries=self.candidates.queries)
-        out["top_k"] = int(k)
-        out["convention"] = dict(getattr(truth, "convention", {}) or {})
-        return out
+        return evaluate(self.best, self.score, self.candidates.indices, truth, k=k, queries=self.candidates.queries)
 
 
 def _query_score(tier: int, translation: float, inliers: int, similarity: float, cfg: PipelineConfig) -> float:
@@ -481,8 +476,8 @@ class LoopPipeline:
         for n, i in enumerate(self._bar(idx, len(idx), "features")):
             ff, bev_img = self.frame_features(dataset[int(i)], calib)
             feats.append(ff)
-            # rotated copies of frames that will be queries with candidates
-            if rotated and self.config.rotations > 1 and n > self.config.exclusion:
+            # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
+            if rotated and self.config.rotations > 1 and (not self.config.causal or n > self.config.exclusion):
                 self._rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in self.angles[1:]]
         return feats
 
@@ -534,6 +529,11 @@ class LoopPipeline:
     # -- stage 3 ----------------------------------------------------------
     def fit_vocabulary(self, feats: list[FrameFeatures]):
         """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames."""
+        self.netvlad = self._kmeans_layer(feats, self.config.seed)
+        return self.netvlad
+
+    def _kmeans_layer(self, feats: list[FrameFeatures], seed: int):
+        """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``."""
         from dynlcd.netvlad import NetVLADLayer
 
         if not feats:
@@ -543,9 +543,8 @@ class LoopPipeline:
             raise ValueError("feats: every frame is empty; cannot fit the vocabulary")
         pick = np.unique(np.linspace(0, len(feats) - 1, min(self.config.vocab_frames, len(feats))).astype(int))
         pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
-        self.netvlad = NetVLADLayer(dim=dim, n_clusters=self.config.n_clusters,
-                                    weighting=self.config.weighting).init_from_descriptors(pool, seed=self.config.seed)
-        return self.netvlad
+        return NetVLADLayer(dim=dim, n_clusters=self.config.n_clusters,
+                            weighting=self.config.weighting).init_from_descriptors(pool, seed=seed)
 
     def describe(self, feats: list[FrameFeatures], weights: list[np.ndarray] | None = None) -> np.ndarray:
         """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames)."""
@@ -592,6 +591,8 @@ class LoopPipeline:
         closures = []
         history: list[tuple[int, np.ndarray]] = []
         angles = self.angles
+        # a check depends on every RANSAC setting but the acceptance rule, applied below
+        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed)
         for r in self._bar(range(Q), Q, "verify"):
             q = int(cands.queries[r])
             top = cands.indices[r, :V]
@@ -602,16 +603,13 @@ class LoopPipeline:
             sims = cands.scores[r, :V][ok]
             qf = self._query_feats(feats, q)
             checks = []
-            rk = (cfg.ransac.threshold, cfg.ransac.iterations, cfg.ransac.refine_steps, cfg.ransac.confidence,
-                  cfg.rotations, cfg.seed)
             for j in top:
                 key = (q, int(j), rk)
                 if key not in self._pairs:
                     self._pairs[key] = verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
                 checks.append(self._pairs[key])
             # the decision from the inlier counts, so a cached check serves any min_inliers
-            ver = np.array([c.n_inliers >= max(cfg.ransac.min_inliers, 2)
-                            and c.n_inliers >= cfg.ransac.min_inlier_ratio * c.n_matches for c in checks])
+            ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
             tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver)])
             hist = None
             if cfg.temporal_window > 0:
@@ -682,15 +680,10 @@ def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
     Same protocol as :meth:`RunResult.metrics`: AP, F1max, recall at 100 %
     precision from the first column, ``recall_at_top_k`` over the first k.
     """
-    from dynlcd import metrics as M
+    from dynlcd.metrics import evaluate
 
     best, score = cands.best
-    s, c, h = M.per_query(best, score, truth, queries=cands.queries)
-    out = M.summary(s, c, h)
-    out["recall_at_top_k"] = M.recall_at_top_k(cands.indices, truth, k, queries=cands.queries)
-    out["top_k"] = int(k)
-    out["convention"] = dict(getattr(truth, "convention", {}) or {})
-    return out
+    return evaluate(best, score, cands.indices, truth, k=k, queries=cands.queries)
 
 
 def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", "persistence", "fused"), *,
@@ -737,7 +730,7 @@ def train_netvlad(pipe: "LoopPipeline", sequences, *, variant: str | None = None
     history : list of float
         Mean triplet loss per epoch.
     """
-    from dynlcd.netvlad import NetVLADLayer, TripletConfig, train_triplet
+    from dynlcd.netvlad import TripletConfig, train_triplet
 
     if not sequences:
         raise ValueError("sequences: need at least one training sequence")
@@ -756,12 +749,7 @@ def train_netvlad(pipe: "LoopPipeline", sequences, *, variant: str | None = None
         xyz[:, 0] += offset - xyz[:, 0].min()
         offset = xyz[:, 0].max() + 10.0 * triplet.neg_radius + 1.0  # no cross-sequence positives
         positions.append(xyz)
-    dim = next((x.desc.shape[1] for x in feats if len(x)), None)
-    if dim is None:
-        raise ValueError("sequences: every frame is empty; cannot train")
-    pick = np.unique(np.linspace(0, len(feats) - 1, min(cfg.vocab_frames, len(feats))).astype(int))
-    pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
-    layer = NetVLADLayer(dim=dim, n_clusters=cfg.n_clusters, weighting=cfg.weighting).init_from_descriptors(pool, seed=seed)
+    layer = pipe._kmeans_layer(feats, seed)
     history = train_triplet(layer, [x.desc for x in feats], np.concatenate(positions), weights=weights,
                             config=triplet, seed=seed)
     return layer, history
@@ -850,7 +838,7 @@ def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
 
 
 def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, metrics: dict,
-              positions: np.ndarray, meta: dict[str, Any]) -> Path:
+              positions: np.ndarray, meta: dict[str, Any], frame_ids: np.ndarray | None = None) -> Path:
     """Write a run folder: candidates (NPZ + CSV), closures (CSV, g2o, TUM-style), metrics, ``run.json``.
 
     ``run.json`` is written last and lists every file with its SHA-256, so a
@@ -866,6 +854,9 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
         Ground-truth positions (m) used for the truth, kept so ``eval`` needs no dataset.
     meta : dict
         Dataset, root, sequence, convention ...
+    frame_ids : ndarray, shape (F,), int, optional
+        Raw frame numbers when they have gaps (KITTI-360); kept so ``eval``
+        counts the frame gap of the truth the same way.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -878,7 +869,8 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
         with open(tmp, "wb") as fh:
             np.savez(fh, queries=c.queries, indices=c.indices, similarity=c.scores, ranked=result.ranked,
                      tiers=result.tiers, translation=result.translation, inliers=result.inliers,
-                     best=result.best, score=result.score, positions=np.asarray(positions, float))
+                     best=result.best, score=result.score, positions=np.asarray(positions, float),
+                     **({} if frame_ids is None else {"frame_ids": np.asarray(frame_ids, np.int64)}))
 
     _atomic_write(out / "candidates.npz", npz)
 

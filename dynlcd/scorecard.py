@@ -19,6 +19,8 @@ __all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory
 
 MIME = "application/vnd.dynlcd.claim+json"
 STATUSES = ("reproduced", "differs", "not reproducible here")
+#: The papers, by their folder numbers under ``../shared/papers``.
+PAPERS = ("001", "002", "004")
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,7 @@ class Claim:
     notebook: str = ""
 
     def __post_init__(self):
-        if self.paper not in ("001", "002", "004"):
+        if self.paper not in PAPERS:
             raise ValueError(f"paper: expected '001', '002' or '004', got {self.paper!r}")
         if self.status not in STATUSES:
             raise ValueError(f"status: expected one of {STATUSES}, got {self.status!r}")
@@ -147,7 +149,7 @@ def load_inventory(path: str | Path) -> list[dict]:
         missing = {"paper", "item", "paper_value", "match"} - set(e)
         if missing:
             raise ValueError(f"{path}: entry {k} lacks {sorted(missing)}")
-        if e["paper"] not in ("001", "002", "004"):
+        if e["paper"] not in PAPERS:
             raise ValueError(f"{path}: entry {k}: paper must be '001', '002' or '004', got {e['paper']!r}")
         try:
             re.compile(e["match"])

@@ -73,6 +73,10 @@ class RansacConfig:
     confidence: float = 0.999
     chunk: int = 64
 
+    def accepts(self, n_inliers: int, n_matches: int) -> bool:
+        """The verification rule: enough inliers, absolutely and as a share of the matches."""
+        return n_inliers >= max(self.min_inliers, 2) and n_inliers >= self.min_inlier_ratio * n_matches
+
 
 @dataclass
 class RigidTransform2D:
@@ -270,7 +274,7 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
     k = int(inl.sum())
     rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
-    verified = k >= max(config.min_inliers, 2) and k >= config.min_inlier_ratio * n
+    verified = config.accepts(k, n)
     return RigidTransform2D(Rb, tb, inl, bool(verified), rmse)
 
 

@@ -314,3 +314,46 @@ def test_train_netvlad_keeps_sequences_apart_and_uses_the_variant_weights(run_re
         train_netvlad(pl, [])
     with pytest.raises(ValueError, match=r"sequences\[0\]: poses"):
         train_netvlad(pl, [(feats, world.poses_lidar[:-1])])
+
+
+def test_cli_run_on_gappy_frame_numbers_counts_the_gap_in_raw_frames(world, tmp_path, capsys, monkeypatch):
+    """KITTI-360 style: dataset index i is raw frame 2 i; scans are listed by raw number."""
+    from dynlcd import cli
+    from dynlcd import pipeline as P
+
+    class Gappy:
+        def __init__(self, w):
+            self.w, self.calib = w, None
+            self.poses = self.poses_lidar = w.poses_lidar
+            self.frame_ids = 2 * np.arange(len(w))
+
+        def __len__(self):
+            return len(self.w)
+
+        def __getitem__(self, i):
+            return self.w[i]
+
+        def available(self, modality):
+            return self.frame_ids.copy()
+
+    cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
+                  n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    monkeypatch.setattr(cli, "_open_dataset", lambda name, root, seq: Gappy(world))
+    out = tmp_path / "run"
+    assert cli.main(["run", "--dataset", "kitti360", "--root", str(tmp_path), "--sequence", "x", "--config", "fast",
+                     "--out", str(out), "--min-gap", "30", "--no-progress"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["convention"]["frame_ids"] is True and metrics["convention"]["min_gap"] == 30
+    capsys.readouterr()
+    assert cli.main(["eval", str(out), "--config", "fast"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["convention"]["frame_ids"] is True
+    assert again["average_precision"] == pytest.approx(metrics["average_precision"])
+    assert again["n_loops"] == metrics["n_loops"]
+
+
+def test_non_causal_runs_with_rotations(world, small_config):
+    pl = LoopPipeline(replace(small_config, causal=False, rotations=2))
+    res = pl.run(world, variant="none")
+    assert len(res.best) == len(world) and (res.best >= 0).any()
