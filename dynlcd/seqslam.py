@@ -291,7 +291,8 @@ def seqslam(map_feats, query_feats, config: SeqSlamConfig = SeqSlamConfig(), que
         lo, hi = max(0, match[k] - config.uniqueness_window), min(n, match[k] + config.uniqueness_window + 1)
         rest = np.concatenate([S[k, :lo], S[k, hi:]])
         second = rest.min() if rest.size else np.inf
-        ratio[k] = (best[k] - shift) / (second - shift) if np.isfinite(second) else 0.0
+        # nothing to compare with (the window covers the map): no confidence, not full confidence
+        ratio[k] = (best[k] - shift) / (second - shift) if np.isfinite(second) else 1.0
     return SeqSlamResult(qs, match.astype(np.intp), best, ratio, 1.0 - ratio)
 
 

@@ -77,3 +77,11 @@ def test_single_image_match():
     assert m2.tolist() == [1, 0]
     with pytest.raises(ValueError, match="metric"):
         seqslam.single_image_match(M, Q, metric="hamming")
+
+
+def test_no_confidence_when_the_uniqueness_window_covers_the_map():
+    rng = np.random.default_rng(3)
+    mapf, query = rng.standard_normal((20, 16)), rng.standard_normal((40, 16))
+    r = seqslam.seqslam(mapf, query, seqslam.SeqSlamConfig(ds=10, contrast_window=5, uniqueness_window=10))
+    assert np.all(r.confidence < 1.0)
+    assert np.all(r.confidence[r.ratio == 1.0] == 0.0)

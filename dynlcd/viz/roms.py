@@ -9,7 +9,6 @@ from dynlcd.viz._base import axes
 __all__ = [
     "plot_roms_convergence",
     "plot_roms_weights",
-    "plot_pr_curves",
     "plot_lambda_grid",
     "plot_speed",
     "plot_sequence_match",
@@ -81,26 +80,6 @@ def plot_roms_weights(A, groups=None, *, ax=None, title: str | None = None, true
     ax.figure.colorbar(im, ax=ax, shrink=0.8, label="|a_ij|")
     if title:
         ax.set_title(title, fontsize="small")
-    return ax
-
-
-def plot_pr_curves(curves: dict, *, ax=None, title: str | None = None):
-    """Precision–recall curves of several methods (Fig. 4b).
-
-    Parameters
-    ----------
-    curves : dict name -> dynlcd.metrics.PRCurve (with ``recall`` and ``precision``)
-    """
-    ax = _axes(ax, figsize=(4.6, 4))
-    for name, c in curves.items():
-        ax.plot(np.asarray(c.recall), np.asarray(c.precision), label=name, lw=1.4)
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1.02)
-    ax.set_xlabel("recall")
-    ax.set_ylabel("precision")
-    ax.legend(fontsize="small", loc="lower left")
-    if title:
-        ax.set_title(title)
     return ax
 
 
