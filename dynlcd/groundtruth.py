@@ -77,7 +77,10 @@ class LoopTruth:
         object.__setattr__(self, "convention", dict(self.convention))
         # Sorted keys row * R + col for vectorised membership tests.
         rows = np.repeat(np.arange(q, dtype=np.int64), np.diff(indptr))
-        object.__setattr__(self, "_keys", rows * max(r, 1) + indices)
+        keys = rows * max(r, 1) + indices
+        if np.any(np.diff(keys) <= 0):
+            raise ValueError("indices: expected strictly increasing columns within each row (sorted CSR, no repeats)")
+        object.__setattr__(self, "_keys", keys)
         for name in ("distance", "reverse"):
             v = getattr(self, name)
             if v is not None and np.shape(v) != indices.shape:

@@ -166,3 +166,33 @@ def test_real_corridor(shared_data, tmp_path):
 def test_real_unknown_sequence_folder(shared_data):
     ds = ImageSequence(shared_data / "kitti" / "image_0_unknown_sequence", gray=True)
     assert len(ds) == 20 and ds[0].image.shape == (376, 1241) and ds.names[0] == "000100.png"
+
+
+def test_loop_truth_prefers_the_file_and_seconds_use_the_timestamps(tmp_path):
+    import cv2
+    import scipy.sparse
+
+    from dynlcd.datasets.imagefolder import ImageSequence, load_truth
+    from dynlcd.groundtruth import LoopTruth
+
+    for i in range(6):
+        cv2.imwrite(str(tmp_path / f"{i:03d}.png"), np.full((8, 8), 10 * i, np.uint8))
+    pos = np.c_[np.zeros(6), np.zeros(6)]  # every frame at one spot: poses alone give many loops
+    file_truth = LoopTruth.from_pairs((6, 6), [(5, 0)])
+    seq = ImageSequence(tmp_path, poses=pos, times=np.arange(6) * 10.0, truth=file_truth)
+    assert seq.loop_truth(radius=1.0, min_gap=1) is file_truth
+    timed = ImageSequence(tmp_path, poses=pos, times=np.arange(6) * 10.0)
+    t = timed.loop_truth(radius=1.0, min_gap=35.0, gap_unit="seconds")  # only 40 s and more apart
+    assert sorted(map(tuple, t.pairs.tolist())) == [(4, 0), (5, 0), (5, 1)]
+    m = np.zeros((6, 6), bool)
+    m[5, 0] = m[4, 1] = True
+    scipy.sparse.save_npz(tmp_path / "gt.npz", scipy.sparse.csr_matrix(m))
+    loaded = load_truth(tmp_path / "gt.npz")
+    assert loaded.is_match(5, 0) and loaded.is_match(4, 1) and not loaded.is_match(5, 1)
+
+
+def test_loop_truth_rejects_unsorted_rows():
+    from dynlcd.groundtruth import LoopTruth
+
+    with pytest.raises(ValueError, match="increasing"):
+        LoopTruth((2, 5), [0, 2, 3], [4, 1, 0])

@@ -95,3 +95,8 @@ def test_partition_search_picks_best_precision_and_skips_misfits():
     assert best.rows == 40
     with pytest.raises(ValueError, match="no partition"):
         partition_search([GridConfig(rows=500, cols=500)], evaluate, image_shape=(120, 160))
+
+
+def test_partition_search_needs_the_image_shape_for_pixel_cells():
+    with pytest.raises(ValueError, match="image_shape"):
+        partition_search([GridConfig(cell=(10, 10))], lambda c: {"precision": 1.0})

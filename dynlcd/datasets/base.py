@@ -18,6 +18,7 @@ import numpy as np
 __all__ = [
     "Frame",
     "DatasetFormatError",
+    "poses_loop_truth",
     "read_scan",
     "read_labels",
     "read_image",
@@ -291,3 +292,12 @@ def read_key_values(path, expected: dict[str, int | tuple[int, ...]] | None = No
     if missing:
         raise DatasetFormatError(f"{path}: missing {', '.join(missing)}")
     return out
+
+
+def poses_loop_truth(poses, times, radius: float, min_gap: float, causal: bool, **kw):
+    """:func:`dynlcd.groundtruth.loop_pairs` on a dataset's poses; ``gap_unit="seconds"`` takes its ``times``."""
+    from dynlcd.groundtruth import loop_pairs
+
+    if kw.get("gap_unit") == "seconds" and kw.get("times") is None:
+        kw["times"] = times
+    return loop_pairs(poses, radius, min_gap, causal, **kw)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import DatasetFormatError, Frame, natural_key, read_image, read_pose_rows
+from dynlcd.datasets.base import DatasetFormatError, Frame, natural_key, poses_loop_truth, read_image, read_pose_rows
 
 __all__ = ["ImageSequence", "IMAGE_SUFFIXES", "load_truth", "read_positions", "positions_to_poses"]
 
@@ -44,11 +44,16 @@ def load_truth(path):
     try:
         if path.suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
-                if {"shape", "indptr", "indices"} <= set(z.files):
+                if {"shape", "indptr", "indices", "convention"} <= set(z.files):
                     return LoopTruth.load(path)
-                if len(z.files) != 1:
+                if "format" in z.files:  # scipy.sparse.save_npz
+                    import scipy.sparse
+
+                    m = scipy.sparse.load_npz(path).toarray()
+                elif len(z.files) != 1:
                     raise DatasetFormatError(f"{path}: expected a LoopTruth file or one matrix, got {z.files}")
-                m = z[z.files[0]]
+                else:
+                    m = z[z.files[0]]
         else:
             m = np.load(path, allow_pickle=False)
     except ValueError as e:
@@ -255,10 +260,8 @@ class ImageSequence:
 
     def loop_truth(self, radius: float = 4.0, min_gap: float = 50, causal: bool = True, **kw):
         """The file ground truth if one was given, else loops from :attr:`poses`."""
-        from dynlcd.groundtruth import loop_pairs
-
+        if self.truth is not None:
+            return self.truth
         if self.poses is None:
-            if self.truth is not None:
-                return self.truth
             raise ValueError(f"{self.folder}: no poses and no ground-truth file")
-        return loop_pairs(self.poses, radius, min_gap, causal, **kw)
+        return poses_loop_truth(self.poses, self.times, radius, min_gap, causal, **kw)

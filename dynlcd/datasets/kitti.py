@@ -32,6 +32,7 @@ import numpy as np
 from dynlcd.datasets.base import (
     DatasetFormatError,
     Frame,
+    poses_loop_truth,
     read_image,
     read_key_values,
     read_labels,
@@ -339,12 +340,8 @@ class KittiOdometry:
 
         ``gap_unit="seconds"`` uses :attr:`times` automatically.
         """
-        from dynlcd.groundtruth import loop_pairs
-
         if self.poses is None:
             raise FileNotFoundError(f"{self.root / 'poses' / (self.sequence + '.txt')}: no poses for this sequence")
-        if kw.get("gap_unit") == "seconds" and "times" not in kw:
-            kw["times"] = self.times
-        truth = loop_pairs(self.poses, radius, min_gap, causal, **kw)
+        truth = poses_loop_truth(self.poses, self.times, radius, min_gap, causal, **kw)
         truth.convention["dataset"] = f"kitti/{self.sequence}"
         return truth

@@ -33,6 +33,7 @@ import numpy as np
 from dynlcd.datasets.base import (
     DatasetFormatError,
     Frame,
+    poses_loop_truth,
     read_image,
     read_key_values,
     read_pose_rows,
@@ -301,14 +302,10 @@ class Kitti360:
         50 means 50 sensor frames even across the pose files' gaps;
         ``gap_unit="seconds"`` uses the Velodyne timestamps.
         """
-        from dynlcd.groundtruth import loop_pairs
-
         if self.poses is None:
             raise ValueError("loop_truth needs frames='posed'")
-        if kw.get("gap_unit") == "seconds" and "times" not in kw:
-            kw["times"] = self.times
         if kw.get("gap_unit", "frames") == "frames":
             kw.setdefault("frame_ids", self.frame_ids)
-        truth = loop_pairs(self.poses, radius, min_gap, causal, **kw)
+        truth = poses_loop_truth(self.poses, self.times, radius, min_gap, causal, **kw)
         truth.convention["dataset"] = f"kitti360/{self.drive}"
         return truth

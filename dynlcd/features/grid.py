@@ -244,6 +244,9 @@ def partition_search(
     curve : list of PartitionResult
         In the order tried.
     """
+    candidates = list(candidates)
+    if image_shape is None and any(c.cell is not None for c in candidates):
+        raise ValueError("image_shape: needed when a candidate has pixel-sized cells (cell=), to count its partitions")
     curve = []
     for cfg in candidates:
         if image_shape is not None:
