@@ -1040,9 +1040,9 @@ def moving_features(bev, labels, bev_xy, radius: int = 1) -> np.ndarray:
     """
     from scipy import ndimage
 
-    labels = np.asarray(labels)
-    cls = labels & 0xFFFF
-    cells = bev.labels_per_cell((cls >= 252) & (cls <= 259))
+    from dynlcd.datasets.kitti import is_moving
+
+    cells = bev.labels_per_cell(is_moving(labels))
     if radius > 0:
         cells = ndimage.binary_dilation(cells, np.ones((2 * radius + 1,) * 2, bool))
     h, w = cells.shape
@@ -1140,8 +1140,8 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
             log.info("frame %d: no BEV features, skipped", i)
             continue
         hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
-        out = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[i], hit_map=hit_map,
-                       exposed_map=None if exposed is None else exposed | (hit_map if hit_map is not None else False))
+        # step() counts the hit cells as exposed itself
+        out = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[i], hit_map=hit_map, exposed_map=exposed)
         moving = None if fr.labels is None else moving_features(smp.bev, fr.labels, smp.bev_xy, label_radius)
         if not keep_bev:
             smp.bev = None
@@ -1176,8 +1176,6 @@ def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "
             if smp.bev is None:
                 raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
             hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
-            if exposed is not None and hit_map is not None:
-                exposed = exposed | hit_map
         o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index], hit_map=hit_map, exposed_map=exposed)
         out.append(FrameResult(index=r.index, sample=smp, out=o, moving=r.moving))
     return out

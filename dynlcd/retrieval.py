@@ -17,31 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Candidates", "cosine_similarity", "allowed_mask", "search", "faiss_available", "RetrievalConfig"]
+__all__ = ["Candidates", "cosine_similarity", "allowed_mask", "search", "faiss_available"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class RetrievalConfig:
-    """Retrieval settings.
-
-    Attributes
-    ----------
-    k : int
-        Candidates kept per query.
-    exclusion : int
-        Frames with ``|i - j| <= exclusion`` are never candidates.
-    causal : bool
-        Search only earlier frames.
-    backend : str
-        ``"numpy"`` (exact) or ``"faiss"``.
-    """
-
-    k: int = 10
-    exclusion: int = 50
-    causal: bool = True
-    backend: str = "numpy"
 
 
 @dataclass

@@ -307,7 +307,6 @@ class _Systems:
         self.DtB = self.DT @ B
         self.colsq = np.einsum("mn,mn->n", D, D)
         self._G = gram
-        self.kept = []  # number of kept templates per frame, last step
 
     @property
     def G(self):
@@ -322,12 +321,10 @@ class _Systems:
         keep_all = cinv * self.colsq[:, None] > self.prune
         if self.method in ("auto", "woodbury") and m < n and keep_all.all():
             return self._woodbury_all(cinv)
-        self.kept = []
         for i in range(s):
             w = cinv[:, i]
             keep = np.flatnonzero(w * self.colsq > self.prune) if self.prune > 0 else np.arange(n)
             k = len(keep)
-            self.kept.append(k)
             use_gram = self.method == "cholesky" or (self.method == "auto" and k <= m)
             if k == 0:
                 A[:, i] = w * self.DtB[:, i]
@@ -354,9 +351,8 @@ class _Systems:
 
     def _woodbury_all(self, cinv):
         """Every template kept, m < n: ``M_i = I + (D C_i^-1/2)(D C_i^-1/2)^T`` by a symmetric rank-k update each."""
-        m, n = self.D.shape
+        m = self.D.shape[0]
         s = cinv.shape[1]
-        self.kept = [n] * s
         Y = np.empty((m, s))
         sq = np.sqrt(cinv)
         for i in range(s):

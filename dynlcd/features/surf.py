@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dynlcd.features.base import Features, check_image, check_points
+from dynlcd.features.matching import mutual_nn
 
 __all__ = [
     "SurfConfig",
@@ -641,15 +642,12 @@ def matching_score(f1: Features, f2: Features, H: np.ndarray, shape1, shape2, to
     n = min(s1.sum(), s2.sum())
     if n == 0:
         return float("nan")
-    d1, d2 = f1.descriptors[s1].astype(np.float32), f2.descriptors[s2].astype(np.float32)
-    if d1.dtype != d2.dtype or d1.shape[1] != d2.shape[1]:
+    d1, d2 = f1.descriptors[s1], f2.descriptors[s2]
+    if d1.shape[1] != d2.shape[1]:
         raise ValueError("f1, f2: descriptors of different sizes")
-    dist = (d1 * d1).sum(1)[:, None] + (d2 * d2).sum(1)[None] - 2 * d1 @ d2.T
-    a = np.argmin(dist, axis=1)
-    b = np.argmin(dist, axis=0)
-    mutual = b[a] == np.arange(len(a))
-    m = apply_homography(H, k1[s1][mutual])
-    ok = np.linalg.norm(m - k2[s2][a[mutual]], axis=1) <= tol
+    pairs = mutual_nn(d1, d2)
+    m = apply_homography(H, k1[s1][pairs[:, 0]])
+    ok = np.linalg.norm(m - k2[s2][pairs[:, 1]], axis=1) <= tol
     return float(ok.sum() / n)
 
 
