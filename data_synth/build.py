@@ -52,7 +52,7 @@ def config_hash(cfg: SynthConfig) -> str:
     """Hash of the config, the generator version and (kitti-trajectory) the poses file's content."""
     payload = {"config": cfg.to_dict(), "generator": __version__}
     if cfg.route == "kitti-trajectory" and cfg.poses_path:
-        p = Path(cfg.poses_path)
+        p = Path(cfg.poses_path).expanduser()
         payload["poses_sha256"] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
         payload["config"]["poses_path"] = p.name
     blob = json.dumps(payload, sort_keys=True, default=str).encode()
@@ -387,7 +387,11 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
             out.rename(old)
-            tmp.rename(out)
+            try:
+                tmp.rename(out)
+            except BaseException:
+                old.rename(out)  # put the previous dataset back
+                raise
             shutil.rmtree(old, ignore_errors=True)
         else:
             try:

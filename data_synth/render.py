@@ -67,7 +67,7 @@ class Renderer:
         p = world.prims
         self.bound = p.bounding_radius()
         self.n_static = len(p)
-        self.stats = {"rays_tested": 0, "windows": 0}
+        self._cache: dict = {}  # LiDAR static ray casts by cache key
 
     # -- helpers ---------------------------------------------------------------------------------------------
     def _static(self, origin, t, radius):
@@ -111,9 +111,8 @@ class Renderer:
         dmin = np.linalg.norm(rel[order], axis=1) - np.linalg.norm(prims.half[order], axis=1)
         order = order[np.argsort(dmin, kind="stable")]
         windows = np.c_[order, win[order]]
-        self.stats["rays_tested"] += cast_windows(D, prims.kind, rel.astype(np.float32), prims.half.astype(np.float32),
-                                                  prims.yaw, windows, tb, pid, ids, cull=self.cull)
-        self.stats["windows"] += len(windows)
+        cast_windows(D, prims.kind, rel.astype(np.float32), prims.half.astype(np.float32),
+                     prims.yaw, windows, tb, pid, ids, cull=self.cull)
         moving = pid >= self.n_static
         depth = np.where(np.isfinite(tb), tb * self.cam.z_of_ray, np.inf).astype(np.float32)
         H, W = pid.shape
@@ -156,7 +155,7 @@ class Renderer:
             max_range = min(max_range, 2.0 * self.lit.visibility)
         heading = float(np.arctan2(R[1, 0], R[0, 0]))
         tilt = float(np.arccos(np.clip(R[2, 2], -1, 1)))
-        cached = getattr(self, "_cache", {}).get(cache_key) if cache_key is not None else None
+        cached = self._cache.get(cache_key) if cache_key is not None else None
         if cached is not None:
             tb, pid = cached[0].copy(), cached[1].copy()
         else:
@@ -170,11 +169,10 @@ class Renderer:
                 w = np.asarray(wl, np.int64)
                 dmin = np.linalg.norm(rel[w[:, 0]], axis=1) - np.linalg.norm(sp.half[w[:, 0]], axis=1)
                 w = w[np.argsort(dmin, kind="stable")]
-                self.stats["rays_tested"] += cast_windows(D, sp.kind, rel.astype(np.float32),
-                                                          sp.half.astype(np.float32), sp.yaw, w, tb, pid,
-                                                          idx.astype(np.int32), cull=self.cull)
+                cast_windows(D, sp.kind, rel.astype(np.float32), sp.half.astype(np.float32), sp.yaw, w, tb, pid,
+                             idx.astype(np.int32), cull=self.cull)
             if cache_key is not None:
-                self.__dict__.setdefault("_cache", {})[cache_key] = (tb.copy(), pid.copy())
+                self._cache[cache_key] = (tb.copy(), pid.copy())
         ap_frame = Prims.empty()
         if self.agents is not None and len(self.agents.part_agent):
             ap_frame = self._cast_agents(D, o, heading, tilt, t, ground_z, tb, pid, max_range)
@@ -231,15 +229,13 @@ class Renderer:
         half32 = ag.part_half.astype(np.float32)
         rel_all = (cen - o[None, None]).astype(np.float32)
         dmin = np.linalg.norm(rel_all, axis=2) - np.linalg.norm(half32, axis=1)[None]
-        tested = 0
         for q_local, r0, r1, c0, c1 in wl:
             q = live[q_local]
             kind, h, id_ = ag.part_kind[q], half32[q], self.n_static + part_idx[q]
             for k in range(c0 // ch, (c1 - 1) // ch + 1):
                 if act[k, q]:
-                    tested += cast_one(D, kind, rel_all[k, q], h, yw[k, q], r0, r1, max(c0, k * ch),
-                                       min(c1, (k + 1) * ch), tb, pid, id_, dmin[k, q], self.cull)
-        self.stats["rays_tested"] += tested
+                    cast_one(D, kind, rel_all[k, q], h, yw[k, q], r0, r1, max(c0, k * ch),
+                             min(c1, (k + 1) * ch), tb, pid, id_, dmin[k, q], self.cull)
         cen_s[part_idx] = cen[k_mid]
         yw_s[part_idx] = yw[k_mid]
         return self._agent_surface_prims(cen_s, yw_s)

@@ -61,10 +61,6 @@ def add_facade_material(mats: Materials, rng: np.random.Generator, height: float
                     seed=int(rng.integers(1 << 30)))
 
 
-def _edges(nodes):
-    return [(tuple(a), tuple(b)) for a, b in zip(nodes[:-1], nodes[1:])]
-
-
 def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[World, Route, list[Slot]]:
     """Build a town and its ``town-loop`` road centre line.
 

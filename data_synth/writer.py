@@ -49,8 +49,9 @@ class KittiWriter:
         (self.dir / "times.txt").write_text("".join(f"{v:.6e}\n" for v in t))
 
     def write_poses(self, poses: np.ndarray) -> None:
-        (self.root / "poses" / f"{self.seq}.txt").write_text(
-            "".join(" ".join(f"{v:.9e}" for v in T[:3, :4].ravel()) + "\n" for T in poses))
+        from data_synth.trajectory import write_kitti_poses
+
+        write_kitti_poses(self.root / "poses" / f"{self.seq}.txt", poses)
 
     def write_frame(self, i: int, *, rgb=None, grey=None, mask=None, points=None, labels=None, times=None) -> None:
         import cv2

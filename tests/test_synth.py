@@ -274,3 +274,16 @@ def test_every_metres_and_write_kitti_poses_roundtrip(tmp_path):
     path = write_kitti_poses(tmp_path / "p.txt", T[[0, 4, 8]])
     np.testing.assert_allclose(read_kitti_poses(path), T[[0, 4, 8]], atol=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == ["p.txt"]
+
+
+def test_config_hash_reads_a_poses_file_given_with_a_tilde(tmp_path, monkeypatch):
+    from data_synth.build import config_hash
+    from data_synth.trajectory import write_kitti_poses
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    T = np.tile(np.eye(4), (3, 1, 1))
+    write_kitti_poses(tmp_path / "p.txt", T)
+    a = config_hash(presets.get("kitti-trajectory", poses_path="~/p.txt", frames=3))
+    T[1, 2, 3] = 5.0
+    write_kitti_poses(tmp_path / "p.txt", T)
+    assert config_hash(presets.get("kitti-trajectory", poses_path="~/p.txt", frames=3)) != a
