@@ -350,6 +350,25 @@ def _pad(frames, dim):
     return x, w, m
 
 
+def _revisit_pairs(pos: np.ndarray, radius: float, min_gap: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frames with a revisit (within ``radius``, more than ``min_gap`` frames apart) and their nearest one.
+
+    Ties in distance go to the lower frame index. A KD-tree keeps memory
+    linear in the number of frames.
+    """
+    from scipy.spatial import cKDTree
+
+    ij = cKDTree(pos).query_pairs(float(radius), output_type="ndarray").astype(np.int64).reshape(-1, 2)
+    ij = ij[np.abs(ij[:, 0] - ij[:, 1]) > min_gap]
+    a = np.r_[ij[:, 0], ij[:, 1]]
+    b = np.r_[ij[:, 1], ij[:, 0]]
+    d = np.linalg.norm(pos[a] - pos[b], axis=1)
+    order = np.lexsort((b, d, a))  # by anchor, then distance, then candidate index
+    a, b = a[order], b[order]
+    first = np.r_[True, a[1:] != a[:-1]] if len(a) else np.zeros(0, bool)
+    return a[first], b[first]
+
+
 def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions: np.ndarray, *,
                   weights: list[np.ndarray] | None = None, config: TripletConfig = TripletConfig(),
                   seed: int = 0) -> list[float]:
@@ -387,13 +406,9 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
         raise ValueError(f"weights: expected {f} arrays, got {len(weights)}")
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
-    dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    gap = np.abs(np.arange(f)[:, None] - np.arange(f)[None])
-    cand = np.where((dist <= config.pos_radius) & (gap > config.min_gap), dist, np.inf)
-    anchors = np.flatnonzero(np.isfinite(cand).any(1))
+    anchors, positives = _revisit_pairs(pos, config.pos_radius, config.min_gap)
     if len(anchors) == 0:
         raise ValueError("no anchor has a revisit within pos_radius; cannot train")
-    positives = cand[anchors].argmin(1)
     frames = [(descriptors[i], None if weights is None else weights[i]) for i in range(f)]
     opt = torch.optim.Adam(layer.parameters(), lr=config.lr)
     history = []
@@ -406,7 +421,7 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
             a_idx, p_idx = anchors[sel], positives[sel]
             n_idx = []
             for a in a_idx:
-                far = np.flatnonzero(dist[a] > config.neg_radius)
+                far = np.flatnonzero(np.linalg.norm(pos - pos[a], axis=1) > config.neg_radius)
                 n_idx.append(rng.choice(far, min(config.n_negatives, len(far)), replace=False) if len(far) else [])
             if any(len(n) == 0 for n in n_idx):
                 continue

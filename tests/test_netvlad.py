@@ -155,3 +155,21 @@ def test_triplet_training_reduces_loss():
     hist = train_triplet(layer, descs, np.array(pos), config=cfg, seed=0)
     assert len(hist) == 8
     assert hist[-1] < hist[0]
+
+
+def test_revisit_pairs_match_the_dense_rule():
+    """Triplet positives by KD-tree equal the dense all-pairs rule, ties included."""
+    from dynlcd.netvlad import _revisit_pairs
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        f = int(rng.integers(2, 200))
+        pos = np.round(rng.uniform(0, 40, (f, 2)) * 2) / 2  # half-metre grid: many equal distances
+        radius, gap = 4.0, int(rng.integers(0, 20))
+        dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        apart = np.abs(np.arange(f)[:, None] - np.arange(f)[None]) > gap
+        cand = np.where((dist <= radius) & apart, dist, np.inf)
+        want_a = np.flatnonzero(np.isfinite(cand).any(1))
+        a, b = _revisit_pairs(pos, radius, gap)
+        np.testing.assert_array_equal(a, want_a)
+        np.testing.assert_array_equal(b, cand[want_a].argmin(1))
