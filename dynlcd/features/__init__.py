@@ -16,6 +16,9 @@ imported when that extractor is asked for.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from dynlcd.features.base import Extractor, Features, check_image, check_points, to_gray
 
 __all__ = [
@@ -27,14 +30,19 @@ __all__ = [
     "get_extractor",
     "EXTRACTORS",
     "alike_available",
+    "resolve_weights",
+    "ALIKE_VARIANTS",
     "ALIKE_WEIGHTS_ENV",
 ]
 
 #: Environment variable naming an ALIKE weights file or a folder of ``alike-X.pth``.
 ALIKE_WEIGHTS_ENV = "DYNLCD_ALIKE_WEIGHTS"
 
+#: The four published ALIKE variants.
+ALIKE_VARIANTS = ("alike-t", "alike-s", "alike-n", "alike-l")
+
 #: Names accepted by :func:`get_extractor`.
-EXTRACTORS = ("alike-t", "alike-s", "alike-n", "alike-l", "builtin", "surf", "usurf", "surf128", "surf-rtabmap", "grid")
+EXTRACTORS = (*ALIKE_VARIANTS, "builtin", "surf", "usurf", "surf128", "surf-rtabmap", "grid")
 
 #: Factory names of :class:`dynlcd.features.surf.Surf` -> its preset in :data:`dynlcd.features.surf.PRESETS`.
 _SURF_PRESETS = {"surf": "surf", "usurf": "usurf", "surf128": "surf128", "surf-rtabmap": "rtabmap"}
@@ -97,13 +105,44 @@ def get_extractor(name: str, **kw) -> Extractor:
     raise ValueError(f"name: expected one of {EXTRACTORS}, got {name!r}")
 
 
+def resolve_weights(variant: str, weights: str | os.PathLike | None = None) -> Path:
+    """Find the weights file of an ALIKE ``variant`` (imports no torch).
+
+    Parameters
+    ----------
+    variant : {"alike-t", "alike-s", "alike-n", "alike-l"}
+    weights : path, optional
+        A ``.pth`` file, or a folder holding ``<variant>.pth``. Default:
+        ``$DYNLCD_ALIKE_WEIGHTS`` (same meaning).
+
+    Raises
+    ------
+    FileNotFoundError
+        When neither is given or the file does not exist.
+    """
+    if variant not in ALIKE_VARIANTS:
+        raise ValueError(f"variant: expected one of {list(ALIKE_VARIANTS)}, got {variant!r}")
+    source = "weights"
+    if weights is None:
+        env = os.environ.get(ALIKE_WEIGHTS_ENV)
+        if not env:
+            raise FileNotFoundError(
+                f"no ALIKE weights for {variant}: pass weights=<file or folder> or set ${ALIKE_WEIGHTS_ENV} "
+                f"(nothing is downloaded; use get_extractor('builtin') to run without weights)"
+            )
+        weights, source = env, f"${ALIKE_WEIGHTS_ENV}"
+    p = Path(weights).expanduser()
+    if p.is_dir():
+        p = p / f"{variant}.pth"
+    if not p.is_file():
+        raise FileNotFoundError(f"{source}: ALIKE weights file {str(p)!r} not found")
+    return p
+
+
 def alike_available(variant: str = "alike-t", weights=None) -> bool:
     """Whether the weights of ``variant`` can be found (``weights=`` or the env var); imports no torch."""
-    import os
-    from pathlib import Path
-
-    src = weights if weights is not None else os.environ.get(ALIKE_WEIGHTS_ENV)
-    if not src:
+    try:
+        resolve_weights(variant, weights)
+    except FileNotFoundError:
         return False
-    p = Path(src).expanduser()
-    return (p / f"{variant}.pth").is_file() if p.is_dir() else p.is_file()
+    return True

@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dynlcd.features import ALIKE_WEIGHTS_ENV
+from dynlcd.features import ALIKE_WEIGHTS_ENV, resolve_weights
 from dynlcd.features.base import Features, check_image, check_points
 
 __all__ = [
@@ -176,39 +176,6 @@ class ALNet(nn.Module):
 
 # ----------------------------------------------------------------- weights
 
-
-def resolve_weights(variant: str, weights: str | os.PathLike | None = None) -> Path:
-    """Find the weights file of ``variant``.
-
-    Parameters
-    ----------
-    variant : {"alike-t", "alike-s", "alike-n", "alike-l"}
-    weights : path, optional
-        A ``.pth`` file, or a folder holding ``<variant>.pth``. Default:
-        ``$DYNLCD_ALIKE_WEIGHTS`` (same meaning).
-
-    Raises
-    ------
-    FileNotFoundError
-        When neither is given or the file does not exist.
-    """
-    if variant not in ARCHS:
-        raise ValueError(f"variant: expected one of {sorted(ARCHS)}, got {variant!r}")
-    source = "weights"
-    if weights is None:
-        env = os.environ.get(WEIGHTS_ENV)
-        if not env:
-            raise FileNotFoundError(
-                f"no ALIKE weights for {variant}: pass weights=<file or folder> or set ${WEIGHTS_ENV} "
-                f"(nothing is downloaded; use get_extractor('builtin') to run without weights)"
-            )
-        weights, source = env, f"${WEIGHTS_ENV}"
-    p = Path(weights).expanduser()
-    if p.is_dir():
-        p = p / f"{variant}.pth"
-    if not p.is_file():
-        raise FileNotFoundError(f"{source}: ALIKE weights file {str(p)!r} not found")
-    return p
 
 
 def _signature(sd) -> dict[str, tuple]:
