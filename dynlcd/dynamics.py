@@ -45,6 +45,7 @@ __all__ = [
     "l2_normalize",
     "cross_path_score",
     "PersistenceGrid",
+    "s2_from_counts",
     "rank_ecdf",
     "Ema",
     "beta_fusion",
@@ -243,6 +244,11 @@ class CrossModalProjection:
 # Eq. 3-5: BEV persistence
 # --------------------------------------------------------------------------
 
+def s2_from_counts(H, M, c: float):
+    """Eq. 5: the persistence score ``1 - H / (M + c)`` of hit and exposure counts, clipped to [0, 1]."""
+    return np.clip(1.0 - np.asarray(H, float) / (np.asarray(M, float) + c), 0.0, 1.0)
+
+
 class PersistenceGrid:
     """Eq. 3-5 on a fixed grid: decayed hit and exposure counts per cell.
 
@@ -285,7 +291,7 @@ class PersistenceGrid:
 
     def s2(self) -> np.ndarray:
         """Eq. 5 on the current counts: ``1 - H / (M + c)``, clipped to [0, 1]."""
-        return np.clip(1.0 - self.H / (self.M + self.c), 0.0, 1.0)
+        return s2_from_counts(self.H, self.M, self.c)
 
     def update(self, hit, exposed) -> np.ndarray:
         """One time step: read S2, then apply Eq. 4 where ``exposed``.
@@ -339,7 +345,7 @@ class PersistenceGrid:
             raise TypeError(f"hit: expected a bool array, got {hit.dtype}")
         H, M = self.H.reshape(-1), self.M.reshape(-1)
         h, m = H[cells], M[cells]
-        out = np.clip(1.0 - h / (m + self.c), 0.0, 1.0)
+        out = s2_from_counts(h, m, self.c)
         H[cells] = self.forgetting * h + hit
         M[cells] = self.forgetting * m + 1.0
         return out
@@ -722,7 +728,7 @@ class _WorldGrid:
         self._ensure(np.vstack([exposed, query]))
         # S2 and R_o of the query cells read from the previous frame's values
         qf = self.flat(query)
-        s2 = np.clip(1.0 - self.grid.H.reshape(-1)[qf] / (self.grid.M.reshape(-1)[qf] + self.cfg.c), 0.0, 1.0)
+        s2 = s2_from_counts(self.grid.H.reshape(-1)[qf], self.grid.M.reshape(-1)[qf], self.cfg.c)
         lam_o = self.cfg.observed_forgetting
         obs_now = self.obs.reshape(-1)[qf] * lam_o ** (self.frames - self.last.reshape(-1)[qf])
         ro = obs_now / self.total if self.total > 0 else np.zeros(len(qf))
@@ -801,14 +807,14 @@ class DynamicSuppressor:
         """
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         cfg = self.config
-        out = np.full(len(cells), np.clip(1.0 - cfg.init_hit / (cfg.init_exposure + cfg.c), 0.0, 1.0))
+        out = np.full(len(cells), s2_from_counts(cfg.init_hit, cfg.init_exposure, cfg.c))
         w = self.world
         if w.grid is None:
             return out
         rel = cells - w.lo
         inside = ((rel >= 0) & (rel < np.array(w.grid.shape))).all(axis=1)
         f = w.flat(cells[inside])
-        out[inside] = np.clip(1.0 - w.grid.H.reshape(-1)[f] / (w.grid.M.reshape(-1)[f] + cfg.c), 0.0, 1.0)
+        out[inside] = s2_from_counts(w.grid.H.reshape(-1)[f], w.grid.M.reshape(-1)[f], cfg.c)
         return out
 
     def _world_cells(self, xy: np.ndarray, T: np.ndarray) -> np.ndarray:

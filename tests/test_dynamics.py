@@ -456,3 +456,10 @@ def test_suppressor_outputs_bounded_for_any_frame(n, seed, variant, zeros):
         for name in ("q", "w", "s2", "px", "po"):
             v = getattr(out, name)
             assert v.shape == (n,) and np.isfinite(v).all() and (v >= 0).all() and (v <= 1).all(), name
+
+
+def test_s2_from_counts_by_hand():
+    from dynlcd.dynamics import s2_from_counts
+
+    np.testing.assert_allclose(s2_from_counts([1.0, 0.0, 5.0], [3.0, 2.0, 4.0], 0.0), [2 / 3, 1.0, 0.0])
+    assert s2_from_counts(0.5, 0.5, 1e-8) == pytest.approx(1e-8 / 0.50000001, rel=1e-9)  # = 2e-8
