@@ -94,11 +94,13 @@ def cosine_similarity(queries: np.ndarray, database: np.ndarray) -> np.ndarray:
     d = _check_2d("database", database).astype(np.float64)
     if q.shape[1] != d.shape[1]:
         raise ValueError(f"database: expected {q.shape[1]} columns like queries, got {d.shape[1]}")
-    qn = np.linalg.norm(q, axis=1, keepdims=True)
-    dn = np.linalg.norm(d, axis=1, keepdims=True)
-    q = np.divide(q, qn, out=np.zeros_like(q), where=qn > 0)
-    d = np.divide(d, dn, out=np.zeros_like(d), where=dn > 0)
-    return q @ d.T
+    return _unit_rows(q) @ _unit_rows(d).T
+
+
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit norm; zero rows stay zero."""
+    norms = np.linalg.norm(x, axis=1, keepdims=True)
+    return np.divide(x, norms, out=np.zeros_like(x), where=norms > 0)
 
 
 def allowed_mask(query_ids: np.ndarray, db_ids: np.ndarray, exclusion: int, causal: bool) -> np.ndarray:
@@ -171,10 +173,11 @@ def search(descriptors: np.ndarray, *, k: int = 10, exclusion: int = 50, causal:
     if backend != "numpy":
         raise ValueError(f"backend: expected 'numpy' or 'faiss', got {backend!r}")
     all_ids = np.arange(n)
+    unit = _unit_rows(d.astype(np.float64))  # once, not per chunk
     idx_out, sc_out = [], []
     for s in range(0, len(qids), chunk):
         q = qids[s:s + chunk]
-        sim = cosine_similarity(d[q], d)
+        sim = unit[q] @ unit.T
         idx, sc = _topk(sim, allowed_mask(q, all_ids, exclusion, causal), k)
         idx_out.append(idx)
         sc_out.append(sc)
@@ -188,9 +191,7 @@ def _search_faiss(d: np.ndarray, qids: np.ndarray, k: int, exclusion: int, causa
         import faiss
     except ImportError as exc:
         raise RuntimeError("backend='faiss' needs the faiss package (pip install faiss-cpu)") from exc
-    x = d.astype(np.float32)
-    norms = np.linalg.norm(x, axis=1, keepdims=True)
-    x = np.divide(x, norms, out=np.zeros_like(x), where=norms > 0)
+    x = _unit_rows(d.astype(np.float32))
     index = faiss.IndexFlatIP(x.shape[1])
     index.add(x)
     n = len(x)
