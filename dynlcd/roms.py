@@ -534,7 +534,12 @@ def group_scores(A, groups) -> np.ndarray:
     """
     A = _as_matrix(A, "A")
     starts, _ = check_groups(groups, A.shape[0])
-    return np.add.reduceat(np.abs(A), starts, axis=0).sum(axis=1) / A.shape[1]
+    return _group_scores(np.abs(A), starts)
+
+
+def _group_scores(absA: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """:func:`group_scores` on ``|A|`` with checked group starts (no validation, for loops)."""
+    return np.add.reduceat(absA, starts, axis=0).sum(axis=1) / absA.shape[1]
 
 
 def detect_loop(A, groups, tau: float) -> tuple[int, float]:
@@ -661,7 +666,7 @@ def roms_match(D, groups, B, config: RomsConfig = PRESETS["full"], **overrides) 
     lam1, lam2 = config.lambdas()
     res = solve_roms(D, B, groups, lam1, lam2, tol=config.tol, max_iter=config.max_iter)
     starts, sizes = check_groups(groups, res.A.shape[0])
-    scores = np.add.reduceat(np.abs(res.A), starts, axis=0).sum(axis=1) / res.A.shape[1]
+    scores = _group_scores(np.abs(res.A), starts)
     j = int(np.argmax(scores))
     gid = int(np.asarray(groups)[starts[j]])
     rows = np.abs(res.A[starts[j]:starts[j] + sizes[j]]).sum(axis=1)
@@ -733,7 +738,7 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         res = solve_roms(D, Qf[t:t + seq_len].T, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G,
                          prune=prune)
         absA = np.abs(res.A)
-        sc = np.add.reduceat(absA, gstart, axis=0).sum(axis=1) / absA.shape[1]
+        sc = _group_scores(absA, gstart)
         j = int(np.argmax(sc))
         w = absA[gstart[j]:gstart[j] + gsize[j]].sum(axis=1)
         idx = np.arange(gstart[j], gstart[j] + gsize[j])
