@@ -19,11 +19,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.datasets import KittiOdometry
 from dynlcd.groundtruth import loop_pairs
-
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def naive_loop_pairs(x, radius, min_gap):

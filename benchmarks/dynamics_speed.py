@@ -15,6 +15,7 @@ import math
 import time
 
 import numpy as np
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.bev import BevConfig
 from dynlcd.dynamics import (
@@ -25,9 +26,6 @@ from dynlcd.dynamics import (
     cross_path_score,
     rank_ecdf,
 )
-
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
-
 
 # --- naive references: one feature (or cell) at a time, as the equations read
 

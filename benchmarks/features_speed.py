@@ -21,7 +21,6 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-
 from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
 
 

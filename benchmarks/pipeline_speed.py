@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-
 from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
 
 
@@ -45,7 +44,7 @@ def main(argv=None):
     from dynlcd.features import alike_available
     from dynlcd.features.matching import mutual_nn
     from dynlcd.paths import data_root
-    from dynlcd.pipeline import LoopPipeline, PIPELINE_PRESETS
+    from dynlcd.pipeline import PIPELINE_PRESETS, LoopPipeline
     from dynlcd.retrieval import search
     from dynlcd.verify import RansacConfig, ransac_rigid_2d
 

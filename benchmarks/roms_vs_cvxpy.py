@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-
 from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 

@@ -13,12 +13,11 @@ import argparse
 
 import cv2
 import numpy as np
+from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.features.grid import GridSurf
 from dynlcd.features.surf import Surf
 from dynlcd.paths import data_root
-
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def main(argv=None):

@@ -9,10 +9,9 @@ only through files on disk in the KITTI odometry layout.
 
 __version__ = "0.3.0"
 
-from data_synth import presets  # noqa: E402
-from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig  # noqa: E402
-from data_synth.build import config_hash, default_cache_dir, generate  # noqa: E402
-
+from data_synth import presets
+from data_synth.build import config_hash, default_cache_dir, generate
+from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig
 
 __all__ = ["generate", "config_hash", "default_cache_dir", "presets", "SynthConfig", "CameraConfig", "LidarConfig", "Appearance", "WorldConfig",
            "__version__"]

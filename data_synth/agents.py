@@ -15,7 +15,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_synth.route import Route
-from data_synth.scene import BOX, CYLINDER, LABELS, MAT_CAR, MAT_PERSON, MOVING, SPHERE, Materials, PrimBuilder, Prims
+from data_synth.scene import (
+    BOX,
+    CYLINDER,
+    LABELS,
+    MAT_CAR,
+    MAT_PERSON,
+    MOVING,
+    SPHERE,
+    Materials,
+    PrimBuilder,
+    Prims,
+)
 
 CAR, PERSON, CYCLIST = 0, 1, 2
 CAR_COLORS = np.array([[0.8, 0.8, 0.8], [0.03, 0.03, 0.03], [0.45, 0.46, 0.48], [0.25, 0.25, 0.26],
@@ -115,7 +126,7 @@ class Agents:
                      label=self.part_label[keep], instance=self.part_instance[keep],
                      material=self.part_material[keep], t_on=np.full(n, -np.inf), t_off=np.full(n, np.inf))
 
-    def select(self, keep: np.ndarray) -> tuple["Agents", np.ndarray]:
+    def select(self, keep: np.ndarray) -> tuple[Agents, np.ndarray]:
         """The agents where ``keep`` (A,) is True, and the indices of their parts in this set."""
         keep = np.asarray(keep, bool)
         new_index = np.cumsum(keep) - 1

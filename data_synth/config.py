@@ -188,7 +188,7 @@ class SynthConfig:
     appearance: Appearance = field(default_factory=Appearance)
     world: WorldConfig = field(default_factory=WorldConfig)
 
-    def validate(self) -> "SynthConfig":
+    def validate(self) -> SynthConfig:
         """Check every parameter; raise ValueError naming the first bad one."""
         if self.route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {self.route!r}")

@@ -13,7 +13,16 @@ import numpy as np
 
 from data_synth.config import SynthConfig
 from data_synth.route import Route
-from data_synth.scene import G_FLOOR, LABELS, MAT_METAL, MAT_WALL, GroundMap, Materials, PrimBuilder, World
+from data_synth.scene import (
+    G_FLOOR,
+    LABELS,
+    MAT_METAL,
+    MAT_WALL,
+    GroundMap,
+    Materials,
+    PrimBuilder,
+    World,
+)
 
 CEILING = 2.7
 WIDTH = 2.4

@@ -16,8 +16,19 @@ import numpy as np
 from data_synth.config import SynthConfig
 from data_synth.route import Route
 from data_synth.scene import (
-    G_MARKING, G_PARKING, G_ROAD, G_SIDEWALK, G_TERRAIN, LABELS, MAT_FOLIAGE, MAT_METAL, MAT_SIGN, GroundMap,
-    Materials, PrimBuilder, World,
+    G_MARKING,
+    G_PARKING,
+    G_ROAD,
+    G_SIDEWALK,
+    G_TERRAIN,
+    LABELS,
+    MAT_FOLIAGE,
+    MAT_METAL,
+    MAT_SIGN,
+    GroundMap,
+    Materials,
+    PrimBuilder,
+    World,
 )
 from data_synth.town import Slot, add_facade_material, add_tree
 from data_synth.trajectory import read_kitti_poses, track_from_kitti

@@ -19,7 +19,15 @@ from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hi
 from data_synth.scene import Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
 from data_synth.shading import (
-    albedo, lamp_light, lighting, reflectance, resolve_ground_materials, shade, shadow_raster, sky, surface,
+    albedo,
+    lamp_light,
+    lighting,
+    reflectance,
+    resolve_ground_materials,
+    shade,
+    shadow_raster,
+    sky,
+    surface,
 )
 
 CAMERA_FAR = 250.0

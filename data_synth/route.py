@@ -70,7 +70,7 @@ class Route:
         return np.stack([x, y], -1), h, z
 
     @staticmethod
-    def from_nodes(nodes_xy: np.ndarray, radius: float = 10.0, ds: float = 0.25) -> "Route":
+    def from_nodes(nodes_xy: np.ndarray, radius: float = 10.0, ds: float = 0.25) -> Route:
         """Centre line through ``nodes_xy`` with circular fillets of ``radius`` at the corners.
 
         Raises ValueError on a U-turn (a corner that turns by more than 150 degrees).

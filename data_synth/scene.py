@@ -50,7 +50,7 @@ class Materials:
         self.seed.append(int(seed) & 0x7FFFFFFF)
         return len(self.kind) - 1
 
-    def arrays(self) -> "MaterialArrays":
+    def arrays(self) -> MaterialArrays:
         return MaterialArrays(
             kind=np.asarray(self.kind, np.int16), color=np.asarray(self.color, np.float32).reshape(-1, 3),
             refl=np.asarray(self.refl, np.float32), params=np.asarray(self.params, np.float32).reshape(-1, N_MAT_PARAMS),
@@ -95,15 +95,15 @@ class Prims:
     def __len__(self) -> int:
         return len(self.kind)
 
-    def subset(self, idx) -> "Prims":
+    def subset(self, idx) -> Prims:
         return Prims(*(getattr(self, f)[idx] for f in _FIELDS))
 
     @staticmethod
-    def empty() -> "Prims":
+    def empty() -> Prims:
         return PrimBuilder().build()
 
     @staticmethod
-    def concat(parts) -> "Prims":
+    def concat(parts) -> Prims:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Prims.empty()

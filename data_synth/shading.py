@@ -19,9 +19,31 @@ from data_synth.config import Appearance
 from data_synth.noise import fbm, hash01, value_noise
 from data_synth.raycast import GROUND
 from data_synth.scene import (
-    BOX, CYLINDER, G_CURB, G_MARKING, G_ROAD, G_SIDEWALK, G_TERRAIN, G_FLOOR, G_PARKING, GROUND_COLOR, GROUND_LABEL,
-    GROUND_REFL, MAT_BARK, MAT_CAR, MAT_FACADE, MAT_FOLIAGE, MAT_GROUND, MAT_METAL, MAT_PERSON, MAT_SIGN, MAT_WALL,
-    SPHERE, GroundMap, MaterialArrays, Prims,
+    BOX,
+    CYLINDER,
+    G_CURB,
+    G_FLOOR,
+    G_MARKING,
+    G_PARKING,
+    G_ROAD,
+    G_SIDEWALK,
+    G_TERRAIN,
+    GROUND_COLOR,
+    GROUND_LABEL,
+    GROUND_REFL,
+    MAT_BARK,
+    MAT_CAR,
+    MAT_FACADE,
+    MAT_FOLIAGE,
+    MAT_GROUND,
+    MAT_METAL,
+    MAT_PERSON,
+    MAT_SIGN,
+    MAT_WALL,
+    SPHERE,
+    GroundMap,
+    MaterialArrays,
+    Prims,
 )
 
 F = np.float32

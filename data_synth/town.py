@@ -17,8 +17,22 @@ import numpy as np
 from data_synth.config import WorldConfig
 from data_synth.route import TOWN_LOOP_NODES, Route
 from data_synth.scene import (
-    G_MARKING, G_PARKING, G_ROAD, G_SIDEWALK, G_TERRAIN, LABELS, MAT_BARK, MAT_FACADE, MAT_FOLIAGE, MAT_GROUND,
-    MAT_METAL, MAT_SIGN, GroundMap, Materials, PrimBuilder, World,
+    G_MARKING,
+    G_PARKING,
+    G_ROAD,
+    G_SIDEWALK,
+    G_TERRAIN,
+    LABELS,
+    MAT_BARK,
+    MAT_FACADE,
+    MAT_FOLIAGE,
+    MAT_GROUND,
+    MAT_METAL,
+    MAT_SIGN,
+    GroundMap,
+    Materials,
+    PrimBuilder,
+    World,
 )
 
 PLINTH = 0.15  # kerb height, metres

@@ -102,7 +102,7 @@ class BevConfig:
         return np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]], dtype=float)
 
     @classmethod
-    def preset(cls, name: str, **overrides) -> "BevConfig":
+    def preset(cls, name: str, **overrides) -> BevConfig:
         """A named preset of :data:`BEV_PRESETS`, with field overrides."""
         if name not in BEV_PRESETS:
             raise KeyError(f"preset: expected one of {sorted(BEV_PRESETS)}, got {name!r}")

@@ -58,7 +58,7 @@ class Signature:
     counts: np.ndarray
 
     @classmethod
-    def from_ids(cls, ids: np.ndarray) -> "Signature":
+    def from_ids(cls, ids: np.ndarray) -> Signature:
         """Build from the (possibly repeated) word ids of an image's descriptors; ``-1`` is ignored."""
         ids = np.asarray(ids, dtype=np.int64)
         ids = ids[ids >= 0]

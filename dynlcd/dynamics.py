@@ -217,7 +217,7 @@ class CrossModalProjection:
         self.ridge = float(ridge)
         self.W: np.ndarray | None = None
 
-    def fit(self, f_bev, f_img) -> "CrossModalProjection":
+    def fit(self, f_bev, f_img) -> CrossModalProjection:
         """Fit ``W`` (D_bev, D_img) on aligned static pairs, rows L2-normalised first."""
         X = l2_normalize(_as_2d(f_bev, "f_bev")).astype(np.float64)
         Y = l2_normalize(_as_2d(f_img, "f_img")).astype(np.float64)
@@ -598,12 +598,12 @@ class SuppressorConfig:
     def use_persistence(self) -> bool:
         return self.variant in ("persistence", "fused")
 
-    def with_variant(self, variant: str) -> "SuppressorConfig":
+    def with_variant(self, variant: str) -> SuppressorConfig:
         """The same settings with another cue combination."""
         return replace(self, variant=variant)
 
     @classmethod
-    def preset(cls, name: str, **overrides) -> "SuppressorConfig":
+    def preset(cls, name: str, **overrides) -> SuppressorConfig:
         """A named preset (see :data:`SUPPRESSOR_PRESETS`), with field overrides."""
         if name not in SUPPRESSOR_PRESETS:
             raise KeyError(f"preset: expected one of {sorted(SUPPRESSOR_PRESETS)}, got {name!r}")

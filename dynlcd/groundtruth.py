@@ -19,8 +19,9 @@ KITTI 00 (4,541 frames) takes a few milliseconds.
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -89,7 +90,7 @@ class LoopTruth:
     # -- construction -----------------------------------------------------
     @classmethod
     def from_pairs(cls, shape, pairs, convention: Mapping[str, Any] | None = None, *,
-                   distance=None, reverse=None) -> "LoopTruth":
+                   distance=None, reverse=None) -> LoopTruth:
         """Build from an ``(M, 2)`` array of ``(query, reference)`` index pairs.
 
         Duplicates are removed; ``distance``/``reverse`` (per pair) follow the
@@ -115,7 +116,7 @@ class LoopTruth:
                    distance=pick(distance), reverse=pick(reverse))
 
     @classmethod
-    def from_matrix(cls, matrix, convention: Mapping[str, Any] | None = None) -> "LoopTruth":
+    def from_matrix(cls, matrix, convention: Mapping[str, Any] | None = None) -> LoopTruth:
         """Build from a dense boolean matrix ``(Q, R)``: ``matrix[i, j]`` is True for a match."""
         m = np.asarray(matrix)
         if m.ndim != 2:
@@ -222,7 +223,7 @@ class LoopTruth:
         os.replace(tmp, path)
 
     @classmethod
-    def load(cls, path) -> "LoopTruth":
+    def load(cls, path) -> LoopTruth:
         """Read a file written by :meth:`save` (``allow_pickle=False``)."""
         import json
 

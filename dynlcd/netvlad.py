@@ -182,7 +182,7 @@ class NetVLADLayer(nn.Module):
         return self.config.n_clusters * self.config.dim
 
     def init_from_descriptors(self, descriptors: np.ndarray, *, seed: int | np.random.Generator = 0,
-                              max_samples: int = 20000) -> "NetVLADLayer":
+                              max_samples: int = 20000) -> NetVLADLayer:
         """Set the centres by k-means and the assignment from them (NetVLAD's initialisation).
 
         Parameters

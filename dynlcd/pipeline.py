@@ -28,9 +28,10 @@ import hashlib
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -153,14 +154,14 @@ class PipelineConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PipelineConfig":
+    def from_dict(cls, d: dict) -> PipelineConfig:
         d = dict(d)
         d["ransac"] = RansacConfig(**d["ransac"])
         d["temporal"] = TemporalConfig(**d["temporal"])
         return cls(**d)
 
     @classmethod
-    def preset(cls, name: str, **overrides) -> "PipelineConfig":
+    def preset(cls, name: str, **overrides) -> PipelineConfig:
         """A named preset of :data:`PIPELINE_PRESETS`, with field overrides."""
         if name not in PIPELINE_PRESETS:
             raise KeyError(f"config: expected one of {sorted(PIPELINE_PRESETS)}, got {name!r}")
@@ -578,7 +579,7 @@ class LoopPipeline:
 
     def verify(self, feats: list[FrameFeatures], cands: Candidates) -> RunResult:
         """Geometric + temporal verification of the top ``verify_top`` candidates of every query."""
-        from dynlcd.verify import (TIER_CONSISTENT, rank_candidates, temporal_consistency)
+        from dynlcd.verify import TIER_CONSISTENT, rank_candidates, temporal_consistency
 
         cfg = self.config
         Q, V = len(cands), cfg.verify_top
@@ -686,7 +687,7 @@ def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
     return evaluate(best, score, cands.indices, truth, k=k, queries=cands.queries)
 
 
-def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", "persistence", "fused"), *,
+def run_variants(pipe: LoopPipeline, dataset, variants=("none", "cross-path", "persistence", "fused"), *,
                  poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None) -> dict:
     """Run several suppression variants on one sequence, sharing features and geometric checks.
 
@@ -699,7 +700,7 @@ def run_variants(pipe: "LoopPipeline", dataset, variants=("none", "cross-path", 
     return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
 
 
-def train_netvlad(pipe: "LoopPipeline", sequences, *, variant: str | None = None, triplet=None,
+def train_netvlad(pipe: LoopPipeline, sequences, *, variant: str | None = None, triplet=None,
                   seed: int | None = None):
     """NetVLAD for one suppression variant, trained on other sequences than the test ones.
 
@@ -755,7 +756,7 @@ def train_netvlad(pipe: "LoopPipeline", sequences, *, variant: str | None = None
     return layer, history
 
 
-def paired_bootstrap(a: "RunResult", b: "RunResult", truth, *, metric: str = "average_precision",
+def paired_bootstrap(a: RunResult, b: RunResult, truth, *, metric: str = "average_precision",
                      n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> dict:
     """Paired bootstrap over queries of ``metric(b) - metric(a)`` for two runs on the same sequence.
 
@@ -803,7 +804,7 @@ def paired_bootstrap(a: "RunResult", b: "RunResult", truth, *, metric: str = "av
     return dict(diff=diff, low=float(lo), high=float(hi), n_boot=int(n_boot), level=float(level), metric=metric)
 
 
-def variant_descriptors(pipe: "LoopPipeline", feats: list[FrameFeatures], poses_lidar: np.ndarray,
+def variant_descriptors(pipe: LoopPipeline, feats: list[FrameFeatures], poses_lidar: np.ndarray,
                         variants=("none", "cross-path", "persistence", "fused")) -> dict:
     """Global descriptors ``(F, K*D)`` of each suppression variant (stages 2–3 only).
 

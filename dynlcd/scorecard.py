@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Iterable
 
 __all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory", "unmeasured", "STATUSES", "MIME"]
 

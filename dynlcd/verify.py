@@ -126,7 +126,7 @@ class RigidTransform2D:
         return np.asarray(points, float) @ self.R.T + self.t
 
     @classmethod
-    def failed(cls, n: int) -> "RigidTransform2D":
+    def failed(cls, n: int) -> RigidTransform2D:
         return cls(np.eye(2), np.zeros(2), np.zeros(n, bool), False)
 
 

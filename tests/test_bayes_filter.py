@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 from dynlcd.bayes_filter import (
     RTABMAP_PREDICTION,
     BayesFilter,
+    LcdResult,
     RtabmapConfig,
     RtabmapDetector,
     TransitionModel,
-    LcdResult,
     likelihood,
     traversals_truth,
 )

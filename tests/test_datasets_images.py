@@ -6,8 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from dynlcd.datasets import (DatasetFormatError, ImageSequence, MultiTraversal, VprBench, convert_vpr_bench_truth,
-                             get_dataset, load_truth, read_vpr_bench_truth)
+from dynlcd.datasets import (
+    DatasetFormatError,
+    ImageSequence,
+    MultiTraversal,
+    VprBench,
+    convert_vpr_bench_truth,
+    get_dataset,
+    load_truth,
+    read_vpr_bench_truth,
+)
 from dynlcd.datasets.imagefolder import read_positions
 from dynlcd.groundtruth import LoopTruth
 

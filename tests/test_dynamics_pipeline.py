@@ -7,7 +7,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dynlcd.bev import BevConfig
 from dynlcd.dynamics import auc_table, moving_features, replay, run_sequence, sample_cross_path
 from dynlcd.features.base import Features
 

@@ -8,7 +8,14 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from dynlcd.features import get_extractor  # noqa: E402
-from dynlcd.features.alike import ARCHS, WEIGHTS_ENV, ALNet, Alike, detect_keypoints, load_state_dict  # noqa: E402
+from dynlcd.features.alike import (  # noqa: E402
+    ARCHS,
+    WEIGHTS_ENV,
+    Alike,
+    ALNet,
+    detect_keypoints,
+    load_state_dict,
+)
 
 VARIANTS = sorted(ARCHS)
 

@@ -7,7 +7,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dynlcd.groundtruth import LoopTruth, aligned_truth, cross_pairs, headings_of, loop_pairs, positions_of
+from dynlcd.groundtruth import (
+    LoopTruth,
+    aligned_truth,
+    cross_pairs,
+    headings_of,
+    loop_pairs,
+    positions_of,
+)
 
 
 def naive_pairs(x, radius, min_gap, causal=True, times=None):

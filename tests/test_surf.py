@@ -204,7 +204,12 @@ def test_bad_input_is_a_clear_error():
 
 
 def test_homographies_and_evaluation_helpers():
-    from dynlcd.features.surf import apply_homography, matching_score, repeatability, warp_homography
+    from dynlcd.features.surf import (
+        apply_homography,
+        matching_score,
+        repeatability,
+        warp_homography,
+    )
 
     shape = (120, 160)
     c = np.array([[79.5, 59.5]])

@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import DatasetFormatError, Frame, natural_key, poses_loop_truth, read_image, read_pose_rows
+from dynlcd.datasets.base import (
+    DatasetFormatError,
+    Frame,
+    natural_key,
+    poses_loop_truth,
+    read_image,
+    read_pose_rows,
+)
 
 __all__ = ["ImageSequence", "IMAGE_SUFFIXES", "load_truth", "read_positions", "positions_to_poses"]
 

@@ -15,9 +15,13 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-
 from dynlcd.datasets.base import DatasetFormatError, Frame, natural_key
-from dynlcd.datasets.imagefolder import IMAGE_SUFFIXES, ImageSequence, positions_to_poses, read_positions
+from dynlcd.datasets.imagefolder import (
+    IMAGE_SUFFIXES,
+    ImageSequence,
+    positions_to_poses,
+    read_positions,
+)
 
 __all__ = ["MultiTraversal"]
 

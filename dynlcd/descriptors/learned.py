@@ -56,7 +56,7 @@ class OrbBow:
             return np.zeros((0, 256), dtype=np.float32)
         return np.unpackbits(d, axis=1).astype(np.float32)
 
-    def fit(self, images, *, seed: int | np.random.Generator = 0, max_descriptors: int = 5000) -> "OrbBow":
+    def fit(self, images, *, seed: int | np.random.Generator = 0, max_descriptors: int = 5000) -> OrbBow:
         """Learn the vocabulary (k-means on unpacked ORB bits) and the idf weights.
 
         Parameters

@@ -44,7 +44,7 @@ class Multimodal:
         ims = as_images(images)
         return [m.describe(ims) for m in self.modalities]
 
-    def fit(self, images=None, *, raw=None, seed: int | np.random.Generator = 0) -> "Multimodal":
+    def fit(self, images=None, *, raw=None, seed: int | np.random.Generator = 0) -> Multimodal:
         """Learn the modality means (and the PCA) from training images (the map part only).
 
         Pass ``raw`` (the output of :meth:`raw`) to avoid describing twice.

@@ -6,11 +6,11 @@ notebook writes ``from dynlcd import viz; viz.plot_trajectory(...)``.
 matplotlib is imported inside each function, never at import time.
 """
 
-from dynlcd.viz.core import *  # noqa: F401,F403
-from dynlcd.viz.dynamics import *  # noqa: F401,F403
-from dynlcd.viz.evaluation import *  # noqa: F401,F403
-from dynlcd.viz.features import *  # noqa: F401,F403
-from dynlcd.viz.retrieval import *  # noqa: F401,F403
-from dynlcd.viz.roms import *  # noqa: F401,F403
-from dynlcd.viz.surf import *  # noqa: F401,F403
-from dynlcd.viz.world import *  # noqa: F401,F403
+from dynlcd.viz.core import *  # noqa: F403
+from dynlcd.viz.dynamics import *  # noqa: F403
+from dynlcd.viz.evaluation import *  # noqa: F403
+from dynlcd.viz.features import *  # noqa: F403
+from dynlcd.viz.retrieval import *  # noqa: F403
+from dynlcd.viz.roms import *  # noqa: F403
+from dynlcd.viz.surf import *  # noqa: F403
+from dynlcd.viz.world import *  # noqa: F403

@@ -15,7 +15,6 @@ from __future__ import annotations
 import functools
 import http.server
 import os
-import re
 import shutil
 import threading
 from html.parser import HTMLParser
@@ -64,7 +63,7 @@ class _Links(HTMLParser):
             self.srcs.append(a["src"])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _parse(path: Path) -> _Links:
     p = _Links()
     p.feed(path.read_text(errors="replace"))
