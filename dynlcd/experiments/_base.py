@@ -1,0 +1,204 @@
+"""What every experiment module shares: named confs, tidy tables, a result cache.
+
+A result is cached under ``<cache_root>/<experiment>/<key>.json`` where the
+key hashes the conf *and* :func:`code_fingerprint` (every ``.py`` file of the
+installed ``dynlcd``), so a change to the library never serves a stale
+result. Writes are atomic (a fresh temporary name in the target folder, then
+``os.replace``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import logging
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "resolve_conf"]
+
+log = logging.getLogger(__name__)
+
+#: Environment variable naming the experiments' result cache folder.
+CACHE_ENV = "DYNLCD_EXPERIMENT_CACHE"
+
+C = TypeVar("C")
+
+
+def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:
+    """A conf from a preset name or a conf object, with field overrides.
+
+    Parameters
+    ----------
+    conf : dataclass instance or str
+        A conf, or the name of one in ``confs``.
+    confs : mapping
+        The module's named presets.
+    **overrides
+        Fields to replace (``dataclasses.replace``).
+
+    Raises
+    ------
+    ValueError
+        ``conf`` names no preset, or an override names no field.
+    """
+    if isinstance(conf, str):
+        if conf not in confs:
+            raise ValueError(f"unknown conf {conf!r}; expected one of {sorted(confs)}")
+        conf = confs[conf]
+    if not dataclasses.is_dataclass(conf) or isinstance(conf, type):
+        raise ValueError(f"conf: expected a preset name or a dataclass instance, got {type(conf).__name__}")
+    if overrides:
+        names = {f.name for f in dataclasses.fields(conf)}
+        bad = sorted(set(overrides) - names)
+        if bad:
+            raise ValueError(f"unknown conf field(s) {bad}; expected some of {sorted(names)}")
+        conf = dataclasses.replace(conf, **overrides)
+    return conf
+
+
+def _plain(x: Any) -> Any:
+    """JSON-ready copy of dataclasses, paths, numpy scalars/arrays and containers."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return _plain(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return repr(x)  # "nan", "inf": JSON has no such numbers
+    return x
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """SHA-256 over the source of every module of the installed ``dynlcd``."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def conf_key(conf: Any, *extra: Any) -> str:
+    """Hex key of a conf (and any extra inputs) plus the library's code."""
+    blob = json.dumps([_plain(conf), _plain(list(extra)), code_fingerprint()], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
+    """``cache_dir``, else ``$DYNLCD_EXPERIMENT_CACHE``, else ``~/.cache/dynlcd/experiments``."""
+    if cache_dir is not None:
+        return Path(cache_dir).expanduser()
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env).expanduser()
+    return Path.home() / ".cache" / "dynlcd" / "experiments"
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, sort_keys=True)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cached(experiment: str, conf: Any, compute: Callable[[], Any], *,
+           cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
+           extra: Sequence[Any] = ()) -> Any:
+    """``compute()``'s JSON-ready result, read from or written to the cache.
+
+    Parameters
+    ----------
+    experiment : str
+        The experiment's name (the cache sub-folder).
+    conf : dataclass instance
+        What the result depends on (with ``extra``), hashed by :func:`conf_key`.
+    compute : callable
+        Returns the result; it must be made of dicts, lists, strings and
+        numbers (numpy scalars and arrays are converted).
+    cache_dir : path, optional
+        See :func:`cache_root`.
+    use_cache : bool
+        ``False`` always computes and writes nothing.
+    extra : sequence
+        Further inputs of the result (e.g. a data folder's path).
+    """
+    if not use_cache:
+        return _plain(compute())
+    path = cache_root(cache_dir) / experiment / f"{conf_key(conf, *extra)}.json"
+    if path.is_file():
+        try:
+            with open(path) as f:
+                out = json.load(f)
+            log.info("%s: cached result %s", experiment, path)
+            return out
+        except (OSError, json.JSONDecodeError) as e:  # a damaged entry is recomputed
+            log.warning("%s: ignoring unreadable cache entry %s (%s)", experiment, path, e)
+    out = _plain(compute())
+    _write_json_atomic(path, out)
+    return out
+
+
+class Table(list):
+    """A tidy table: a list of row dicts sharing column names.
+
+    ``Table(rows)`` keeps the rows in order; :meth:`column` reads one column,
+    :meth:`where` filters, and :meth:`to_markdown` renders a Markdown table
+    for a notebook (``IPython.display.Markdown``).
+    """
+
+    def __init__(self, rows: Iterable[Mapping[str, Any]] = ()):
+        super().__init__(dict(r) for r in rows)
+
+    @property
+    def columns(self) -> list[str]:
+        """Column names in first-seen order."""
+        seen: dict[str, None] = {}
+        for r in self:
+            for k in r:
+                seen.setdefault(k, None)
+        return list(seen)
+
+    def column(self, name: str) -> list[Any]:
+        """The values of one column (``KeyError`` names the column if absent)."""
+        if self and name not in self.columns:
+            raise KeyError(f"no column {name!r}; columns are {self.columns}")
+        return [r.get(name) for r in self]
+
+    def where(self, **equals) -> Table:
+        """Rows whose columns equal the given values."""
+        return Table(r for r in self if all(r.get(k) == v for k, v in equals.items()))
+
+    def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 3) -> str:
+        """A Markdown table (floats to ``digits`` decimals)."""
+        cols = list(columns) if columns is not None else self.columns
+
+        def cell(v: Any) -> str:
+            if isinstance(v, float):
+                return f"{v:.{digits}f}" if math.isfinite(v) else str(v)
+            return str(v).replace("|", "\\|").replace("\n", " ")
+
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        lines += ["| " + " | ".join(cell(r.get(c, "")) for c in cols) + " |" for r in self]
+        return "\n".join(lines)
