@@ -213,12 +213,16 @@ def test_match_and_evaluate_sequences():
     mapf /= np.linalg.norm(mapf, axis=1, keepdims=True)
     query = mapf + 0.05 * rng.standard_normal((n, m))
     starts = np.arange(0, n - s + 1, s)
-    res = roms.match_sequences(mapf, query, starts, s, s, 0.05, 0.2, tol=1e-4)
-    np.testing.assert_array_equal(res.group, starts // s)
-    ev = roms.evaluate_sequences(res.centre, res.score, starts, s)
-    assert ev["acc"] == 1.0 and ev["r100"] == 1.0
+    res = roms.match_sequences(mapf, query, starts, s, s, 0.05, 0.2, tol=1e-4, max_iter=300)
+    assert set(res.centre) == set(roms.score_names())
+    for name in roms.score_names():
+        np.testing.assert_array_less(np.abs(res.centre[name] - (starts + (s - 1) / 2)), s / 2)
+    assert res.converged.all() and (res.gap <= 1e-4).all()
+    ev = roms.evaluate_sequences(res.centre["paper"], res.score, starts, s)
+    assert ev["acc"] == 1.0 and ev["r100"] == 1.0 and ev["k100"] == ev["n"] == len(starts)
+    assert ev["r100_ci"][0] < 1.0 == ev["r100_ci"][1]
     # a prediction one sequence too far is wrong
-    ev2 = roms.evaluate_sequences(res.centre + s + 1, res.score, starts, s)
+    ev2 = roms.evaluate_sequences(res.centre["paper"] + s + 1, res.score, starts, s)
     assert ev2["acc"] == 0.0
     with pytest.raises(ValueError, match="starts"):
         roms.match_sequences(mapf, query, [n - 2], s, s, 0.1, 0.1)

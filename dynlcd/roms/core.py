@@ -1,4 +1,4 @@
-"""ROMS: sequence matching by structured sparsity (seed 002, Zhang et al. 2016).
+"""Eq. 8 of ROMS: the objective, Algorithm 1 (IRLS) and the cvxpy reference.
 
 A query sequence ``B`` (m, s) of s frames is explained by grouped templates
 ``D`` (m, n) through a weight matrix ``A`` (n, s) that minimises Eq. 8
@@ -37,15 +37,13 @@ reference the tests and the benchmark compare against.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg
 
 __all__ = [
     "RomsResult",
-    "RomsConfig",
-    "PRESETS",
     "VARIANTS",
     "variant_lambdas",
     "check_groups",
@@ -55,14 +53,6 @@ __all__ = [
     "roms_objective_smoothed",
     "solve_roms",
     "solve_roms_cvxpy",
-    "group_scores",
-    "detect_loop",
-    "update_templates",
-    "RomsMatch",
-    "roms_match",
-    "SequenceMatches",
-    "match_sequences",
-    "evaluate_sequences",
 ]
 
 log = logging.getLogger(__name__)
@@ -264,13 +254,20 @@ class RomsResult:
     iterations : int
         Number of reweighting iterations done.
     converged : bool
-        True when the relative decrease of the smoothed objective fell below
-        ``tol`` before ``max_iter``; False means the result is not converged.
+        True when the *certified* relative gap to the optimum (``gap``, a
+        duality gap, see :mod:`dynlcd.roms.certificate`) is at most the
+        solver's gap tolerance; False means not certified.
     zeta : float
         The smoothing constant used (absolute, in squared feature units).
     method : str
         ``"auto"``, ``"cholesky"``, ``"woodbury"`` (as requested), or
-        ``"lstsq"`` when λ1 = λ2 = 0 (the frames decouple into least-squares fits).
+        ``"lstsq"`` when λ1 = λ2 = 0 (the frames decouple into least-squares
+        fits), ``"active-set"`` for :func:`dynlcd.roms.solve_roms_active`.
+    gap : float
+        Certified relative gap ``(P(A) - dual) / P(A)`` at the returned A
+        (an upper bound on ``(P(A) - P*) / P(A)``).
+    active : ndarray of int, optional
+        Active group indices (active-set solver only), for warm starts.
     """
 
     A: np.ndarray
@@ -280,6 +277,8 @@ class RomsResult:
     converged: bool
     zeta: float
     method: str
+    gap: float = float("nan")
+    active: np.ndarray | None = None
 
     @property
     def final_objective(self) -> float:
@@ -372,6 +371,7 @@ def solve_roms(
     *,
     tol: float = 1e-8,
     max_iter: int = 1000,
+    gap_tol: float = 1e-4,
     zeta: float | None = None,
     A0=None,
     method: str = "auto",
@@ -391,11 +391,17 @@ def solve_roms(
     lam1, lam2 : float, >= 0
         Weights of ``||A||_{2,1}`` (rows) and ``||A||_{G1}`` (per-frame group blocks).
     tol : float
-        Stop when the smoothed objective decreases by less than ``tol`` times
-        its value in one iteration.
+        Algorithm 1's "while not converge": the smoothed objective decreases
+        by less than ``tol`` times its value in one iteration. From then on
+        the duality gap is checked every 10 iterations and the solver stops
+        as soon as it is certified below ``gap_tol`` (or at ``max_iter``).
     max_iter : int
-        Iteration budget; if reached first, ``converged`` is False and a
-        warning is logged.
+        Iteration budget.
+    gap_tol : float
+        ``converged`` is True iff, at exit, the certified relative duality
+        gap (``result.gap``) is at most ``gap_tol``; otherwise a warning is
+        logged. A small relative decrease alone is not convergence: at
+        ``tol = 1e-3`` IRLS can stop 0.5 % above the optimum.
     zeta : float, optional
         Smoothing constant (absolute). Default ``1e-14 * mean_i ||b_i||²``
         (or 1e-14 if B is zero), small enough that the smoothed and the
@@ -448,7 +454,7 @@ def solve_roms(
     if lam1 == 0 and lam2 == 0:
         A = np.linalg.lstsq(D, B, rcond=None)[0]
         exact, smooth, *_ = record(A)
-        return RomsResult(A, np.array([exact]), np.array([smooth]), 0, True, zeta, "lstsq")
+        return RomsResult(A, np.array([exact]), np.array([smooth]), 0, True, zeta, "lstsq", 0.0)
 
     if method not in ("auto", "cholesky", "woodbury"):
         raise ValueError(f"method: expected 'auto', 'cholesky' or 'woodbury', got {method!r}")
@@ -462,9 +468,13 @@ def solve_roms(
 
     exact, smooth, res2, row2, grp2 = record(A)
     objective, smoothed = [exact], [smooth]
-    converged = False
+    from dynlcd.roms.certificate import duality_gap
+
     it = 0
-    for it in range(1, max_iter + 1):
+    gap = np.inf
+    small_step = False
+    while it < max_iter:
+        it += 1
         # Eq. 9-11 weights: U from residual columns, V from rows of A, W^i from group blocks
         u = 0.5 / np.sqrt(res2 + zeta)  # (s,)
         c = np.zeros((n, s))
@@ -477,13 +487,18 @@ def solve_roms(
         exact, smooth, res2, row2, grp2 = record(A)
         objective.append(exact)
         smoothed.append(smooth)
-        if smoothed[-2] - smooth <= tol * abs(smoothed[-2]):
-            converged = True
-            break
+        small_step = small_step or smoothed[-2] - smooth <= tol * abs(smoothed[-2])
+        # after the paper's stopping rule, keep going (checking every 10 steps) until the gap is certified
+        if small_step and (it % 10 == 0 or smoothed[-2] - smooth <= tol * abs(smoothed[-2])):
+            gap = duality_gap(A, D, B, starts, sizes, lam1, lam2, zeta=zeta, primal=exact).rel_gap
+            if gap <= gap_tol:
+                break
+    if not np.isfinite(gap) or it >= max_iter:
+        gap = duality_gap(A, D, B, starts, sizes, lam1, lam2, zeta=zeta, primal=exact).rel_gap
+    converged = gap <= gap_tol
     if not converged:
-        log.warning("solve_roms: not converged after %d iterations (last relative decrease %.3g > tol %.3g)",
-                    max_iter, (smoothed[-2] - smoothed[-1]) / max(abs(smoothed[-2]), 1e-300), tol)
-    return RomsResult(A, np.asarray(objective), np.asarray(smoothed), it, converged, zeta, method)
+        log.warning("solve_roms: not converged: certified relative gap %.3g > gap_tol %.3g after %d iterations", gap, gap_tol, it)
+    return RomsResult(A, np.asarray(objective), np.asarray(smoothed), it, converged, zeta, method, float(gap))
 
 
 def solve_roms_cvxpy(D, B, groups, lam1: float, lam2: float, *, solver: str = "CLARABEL", **solver_kw):
@@ -507,7 +522,7 @@ def solve_roms_cvxpy(D, B, groups, lam1: float, lam2: float, *, solver: str = "C
     if lam1 > 0:
         terms.append(lam1 * cp.sum(cp.norm(A, 2, axis=1)))
     if lam2 > 0:
-        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist())]
+        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist(), strict=True)]
         terms.append(lam2 * cp.sum(cp.hstack(blocks)))
     prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms))))
     prob.solve(solver=solver, **solver_kw)
@@ -516,273 +531,3 @@ def solve_roms_cvxpy(D, B, groups, lam1: float, lam2: float, *, solver: str = "C
     return np.asarray(A.value, dtype=np.float64), float(prob.value)
 
 
-# ------------------------------------------------------- decision and update
-
-
-def group_scores(A, groups) -> np.ndarray:
-    """The decision statistic of Sec. III-B: ``sum_i ||a_i^j||_1 / s`` for every group j.
-
-    Parameters
-    ----------
-    A : array_like, shape (n, s), float
-    groups : array_like, shape (n,), int
-
-    Returns
-    -------
-    ndarray, shape (k,), float64
-        One score per group, groups in order of appearance.
-    """
-    A = _as_matrix(A, "A")
-    starts, _ = check_groups(groups, A.shape[0])
-    return _group_scores(np.abs(A), starts)
-
-
-def _group_scores(absA: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """:func:`group_scores` on ``|A|`` with checked group starts (no validation, for loops)."""
-    return np.add.reduceat(absA, starts, axis=0).sum(axis=1) / absA.shape[1]
-
-
-def detect_loop(A, groups, tau: float) -> tuple[int, float]:
-    """Apply the decision rule: the best group if its score reaches ``tau``.
-
-    Returns
-    -------
-    group : int
-        Id (value in ``groups``) of the best-scoring group, or -1 when its
-        score is below ``tau`` (no loop).
-    score : float
-        The best group's score.
-    """
-    scores = group_scores(A, groups)
-    starts, _ = check_groups(groups, np.asarray(A).shape[0])
-    j = int(np.argmax(scores))
-    gid = int(np.asarray(groups)[starts[j]])
-    return (gid if scores[j] >= tau else -1), float(scores[j])
-
-
-def update_templates(D, groups, B, group_id: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Template update ``D <- [D, B]``: the processed query becomes a new group.
-
-    Parameters
-    ----------
-    D : array_like, shape (m, n), float
-    groups : array_like, shape (n,), int
-    B : array_like, shape (m, s), float
-    group_id : int, optional
-        Id of the new group (default: max existing id + 1).
-
-    Returns
-    -------
-    D : ndarray, shape (m, n + s), float64
-    groups : ndarray, shape (n + s,), int64
-    """
-    D = _as_matrix(D, "D")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != D.shape[0]:
-        raise ValueError(f"B: expected {D.shape[0]} rows, got shape {B.shape}")
-    check_groups(groups, D.shape[1])
-    g = np.asarray(groups, dtype=np.int64)
-    new = int(g.max()) + 1 if group_id is None else int(group_id)
-    if new in set(g.tolist()):
-        raise ValueError(f"group_id: {new} is already used by an existing group")
-    return np.hstack([D, B]), np.concatenate([g, np.full(B.shape[1], new, dtype=np.int64)])
-
-
-# -------------------------------------------------------- matching a sequence
-
-
-@dataclass(frozen=True)
-class RomsConfig:
-    """Settings of ROMS sequence matching.
-
-    Attributes
-    ----------
-    variant : str
-        ``"l21"``, ``"g1"`` or ``"full"`` (see :data:`VARIANTS`).
-    lam1, lam2 : float
-        Regulariser weights (the variant zeroes one of them).
-    tau : float
-        Decision threshold on the group score (paper: close to 1).
-    tol, max_iter : float, int
-        Passed to :func:`solve_roms`.
-    """
-
-    variant: str = "full"
-    lam1: float = 0.1
-    lam2: float = 0.1
-    tau: float = 0.5
-    tol: float = 1e-6
-    max_iter: int = 200
-
-    def lambdas(self) -> tuple[float, float]:
-        return variant_lambdas(self.variant, self.lam1, self.lam2)
-
-
-PRESETS = {
-    "full": RomsConfig(variant="full"),
-    "l21": RomsConfig(variant="l21"),
-    "g1": RomsConfig(variant="g1"),
-}
-
-
-@dataclass(frozen=True)
-class RomsMatch:
-    """Outcome of matching one query sequence.
-
-    Attributes
-    ----------
-    group : int
-        Best group id, or -1 below ``tau``.
-    best_group : int
-        Best group id regardless of ``tau``.
-    score : float
-        Its decision score ``sum_i ||a_i^j||_1 / s``.
-    template : int
-        Index (column of D) of the template with the largest row ℓ1 weight in the best group.
-    result : RomsResult
-    """
-
-    group: int
-    best_group: int
-    score: float
-    template: int
-    result: RomsResult
-
-
-def roms_match(D, groups, B, config: RomsConfig = PRESETS["full"], **overrides) -> RomsMatch:
-    """Solve Eq. 8 for one query and apply the decision rule.
-
-    Parameters
-    ----------
-    D : array_like, shape (m, n), float
-    groups : array_like, shape (n,), int
-    B : array_like, shape (m, s), float
-    config : RomsConfig
-    **overrides
-        Fields of ``config`` to replace (e.g. ``lam1=1.0``).
-    """
-    if overrides:
-        config = replace(config, **overrides)
-    lam1, lam2 = config.lambdas()
-    res = solve_roms(D, B, groups, lam1, lam2, tol=config.tol, max_iter=config.max_iter)
-    starts, sizes = check_groups(groups, res.A.shape[0])
-    scores = _group_scores(np.abs(res.A), starts)
-    j = int(np.argmax(scores))
-    gid = int(np.asarray(groups)[starts[j]])
-    rows = np.abs(res.A[starts[j]:starts[j] + sizes[j]]).sum(axis=1)
-    tpl = int(starts[j] + np.argmax(rows))
-    return RomsMatch(gid if scores[j] >= config.tau else -1, gid, float(scores[j]), tpl, res)
-
-
-@dataclass(frozen=True)
-class SequenceMatches:
-    """ROMS run over many query sequences against one map.
-
-    Attributes
-    ----------
-    starts : ndarray, shape (K,), int
-        First query frame of each sequence.
-    group : ndarray, shape (K,), int
-        Best template group (index in order of appearance).
-    centre : ndarray, shape (K,), float
-        Predicted map position of the sequence centre: the |A|-weighted mean
-        template index inside the best group.
-    score : ndarray, shape (K,), float
-        Decision score of the best group (higher = more confident).
-    iterations : ndarray, shape (K,), int
-    converged : ndarray, shape (K,), bool
-    """
-
-    starts: np.ndarray
-    group: np.ndarray
-    centre: np.ndarray
-    score: np.ndarray
-    iterations: np.ndarray
-    converged: np.ndarray
-
-
-def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int, lam1: float, lam2: float,
-                    *, tol: float = 1e-3, max_iter: int = 100, prune: float = 1e-10) -> SequenceMatches:
-    """Match query sequences ``query_feats[t : t + seq_len]`` (t in ``starts``) against a grouped map.
-
-    Parameters
-    ----------
-    map_feats : array_like, shape (N, m)
-        One template per row, in traversal order; grouped into runs of ``group_len``.
-    query_feats : array_like, shape (Q, m)
-    starts : array_like of int, shape (K,)
-    seq_len, group_len : int
-    lam1, lam2 : float
-    tol, max_iter, prune
-        Passed to :func:`solve_roms` (a loose ``tol`` suffices for ranking).
-
-    Returns
-    -------
-    SequenceMatches
-    """
-    M = _as_matrix(map_feats, "map_feats")
-    Qf = _as_matrix(query_feats, "query_feats")
-    if M.shape[1] != Qf.shape[1]:
-        raise ValueError(f"query_feats: expected {M.shape[1]} columns (as map_feats), got {Qf.shape[1]}")
-    starts = np.asarray(starts, dtype=np.intp)
-    if np.any(starts < 0) or np.any(starts + seq_len > len(Qf)):
-        raise ValueError(f"starts: each sequence must lie inside the {len(Qf)} query frames")
-    D = np.ascontiguousarray(M.T)
-    groups = contiguous_groups(D.shape[1], group_len)
-    gstart, gsize = check_groups(groups, D.shape[1])
-    G = D.T @ D
-    K = len(starts)
-    out = {k: np.empty(K, dtype=t) for k, t in
-           [("group", np.intp), ("centre", float), ("score", float), ("iterations", np.intp), ("converged", bool)]}
-    for q, t in enumerate(starts):
-        res = solve_roms(D, Qf[t:t + seq_len].T, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G,
-                         prune=prune)
-        absA = np.abs(res.A)
-        sc = _group_scores(absA, gstart)
-        j = int(np.argmax(sc))
-        w = absA[gstart[j]:gstart[j] + gsize[j]].sum(axis=1)
-        idx = np.arange(gstart[j], gstart[j] + gsize[j])
-        out["group"][q] = j
-        out["centre"][q] = float((w * idx).sum() / w.sum()) if w.sum() > 0 else float(idx.mean())
-        out["score"][q] = sc[j]
-        out["iterations"][q] = res.iterations
-        out["converged"][q] = res.converged
-    return SequenceMatches(starts, **out)
-
-
-def evaluate_sequences(centre, score, starts, seq_len: int, tolerance: float | None = None) -> dict:
-    """Score sequence matches against aligned ground truth (query place t = map place t).
-
-    A query sequence starting at ``t`` is correct when the predicted map place
-    of its centre is within ``tolerance`` (default ``seq_len``) places of
-    ``t + (seq_len - 1) / 2``. Every query has a true match.
-
-    Parameters
-    ----------
-    centre : array_like, shape (K,), float
-        Predicted map place of each sequence centre.
-    score : array_like, shape (K,), float
-        Confidence (higher = more confident).
-    starts : array_like, shape (K,), int
-    seq_len : int
-    tolerance : float, optional
-
-    Returns
-    -------
-    dict
-        ``correct`` (K,) bool, ``r100`` (recall at 100 % precision), ``ap``,
-        ``acc`` (fraction correct), ``pr`` (:class:`dynlcd.metrics.PRCurve`).
-    """
-    from dynlcd import metrics
-
-    centre = np.asarray(centre, dtype=float)
-    starts = np.asarray(starts)
-    if centre.shape != starts.shape or np.shape(score) != starts.shape:
-        raise ValueError(f"centre, score, starts: expected equal shapes, got {centre.shape}, "
-                         f"{np.shape(score)}, {starts.shape}")
-    tol = float(seq_len if tolerance is None else tolerance)
-    correct = np.abs(centre - (starts + (seq_len - 1) / 2)) <= tol
-    has_loop = np.ones_like(correct)
-    return dict(correct=correct, r100=metrics.recall_at_full_precision(score, correct, has_loop),
-                ap=metrics.average_precision(score, correct, has_loop), acc=float(correct.mean()),
-                pr=metrics.pr_curve(score, correct, has_loop))
