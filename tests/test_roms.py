@@ -246,3 +246,107 @@ def test_viz_roms_plots_run():
     assert viz.plot_speed([100, 200], [0.1, 0.3], [1.0, np.nan]) is not None
     assert viz.plot_sequence_match([np.zeros((8, 16))] * 2, [np.ones((8, 16))] * 2) is not None
     plt.close("all")
+
+
+# ----------------------------------------------------- certificate, exact solver
+
+
+@pytest.mark.parametrize(
+    "m,n,s,group,lam1,lam2",
+    [
+        (30, 60, 4, 5, 0.2, 0.3),  # m < n, both regularisers
+        (40, 30, 5, 5, 0.3, 0.0),  # l2,1 only
+        (25, 50, 3, 5, 0.0, 0.4),  # G1 only
+        (20, 80, 6, 8, 0.05, 0.1),  # weak regularisation, many active groups
+    ],
+)
+def test_active_set_solver_matches_cvxpy_and_certifies(m, n, s, group, lam1, lam2):
+    D, B, g = _problem(m, n, s, group, seed=3 * m + n)
+    _, f_star = roms.solve_roms_cvxpy(D, B, g, lam1, lam2)
+    res = roms.solve_roms_active(D, B, g, lam1, lam2, tol=1e-5)
+    assert res.converged and res.method == "active-set"
+    f = roms.roms_objective(res.A, D, B, g, lam1, lam2)
+    # equal objective: within 1e-4 of the cvxpy optimum (explicit tolerance), and the certificate is an upper bound
+    assert (f - f_star) / f_star <= 1e-4
+    assert res.gap <= 1e-5
+    assert (f - f_star) / f <= res.gap + 1e-7  # cvxpy's own accuracy is ~1e-8
+
+
+def test_certificate_brackets_the_optimum_at_any_point():
+    D, B, g = _problem(20, 40, 4, 5, seed=21)
+    starts, sizes = roms.check_groups(g, 40)
+    _, f_star = roms.solve_roms_cvxpy(D, B, g, 0.2, 0.3)
+    rng = np.random.default_rng(0)
+    for scale in (0.0, 0.1, 1.0):
+        A = scale * rng.standard_normal((40, 4))
+        c = roms.duality_gap(A, D, B, starts, sizes, 0.2, 0.3)
+        assert c.dual <= f_star * (1 + 1e-7) and c.primal >= f_star * (1 - 1e-7)
+        assert c.primal == pytest.approx(roms.roms_objective(A, D, B, g, 0.2, 0.3))
+
+
+def test_converged_means_a_certified_gap():
+    D, B, g = _problem(20, 60, 5, 6, seed=2)
+    loose = roms.solve_roms(D, B, g, 0.2, 0.5, tol=1e-2, max_iter=3)
+    assert not loose.converged and loose.gap > 1e-4
+    tight = roms.solve_roms(D, B, g, 0.2, 0.5)
+    assert tight.converged and tight.gap <= 1e-4
+
+
+def test_active_set_above_lambda_max_returns_zero():
+    D, B, g = _problem(20, 30, 3, 5, seed=4)
+    l1max, l2max = roms.lambda_max(D, B, g)
+    res = roms.solve_roms_active(D, B, g, 1.01 * l1max, 1.01 * l2max)
+    assert res.converged and not np.any(res.A) and res.iterations == 0
+
+
+def test_active_set_bad_input():
+    D, B, g = _problem(10, 20, 3, 5, seed=1)
+    with pytest.raises(ValueError, match="lam1, lam2"):
+        roms.solve_roms_active(D, B, g, 0.0, 0.0)
+    with pytest.raises(ValueError, match="tol"):
+        roms.solve_roms_active(D, B, g, 0.1, 0.1, tol=0)
+
+
+# ----------------------------------------------------------------------- scores
+
+
+def test_paper_score_ignores_order_and_diagonal_does_not():
+    n, s = 40, 5
+    starts, sizes = roms.check_groups(roms.contiguous_groups(n, s), n)
+    A = np.zeros((n, s))
+    A[12 + np.arange(s), np.arange(s)] = 1.0  # an unaligned diagonal starting at template 12
+    val, cen, anc = roms.candidate_scores(A, starts, sizes, "diagonal")
+    assert int(np.argmax(val)) == 12 and val.max() == pytest.approx(1.0)
+    assert cen[12] == pytest.approx(12 + (s - 1) / 2)
+    shuffled = A[:, [4, 0, 3, 1, 2]]  # same templates, frames out of order
+    pv, _, _ = roms.candidate_scores(A, starts, sizes, "paper")
+    pv2, _, _ = roms.candidate_scores(shuffled, starts, sizes, "paper")
+    np.testing.assert_allclose(pv, pv2)
+    dv2, _, _ = roms.candidate_scores(shuffled, starts, sizes, "diagonal")
+    assert dv2.max() < 0.5
+    # a velocity band recovers a query at 1.5 templates per frame
+    B2 = np.zeros((n, s))
+    B2[(3 + np.rint(1.5 * np.arange(s))).astype(int), np.arange(s)] = 1.0
+    plain, _, _ = roms.candidate_scores(B2, starts, sizes, "diagonal")
+    band, _, _ = roms.candidate_scores(B2, starts, sizes, "diagonal", roms.velocity_band(0.5, 5))
+    assert band.max() == pytest.approx(1.0) and plain.max() < 1.0
+
+
+def test_calibrated_confidence_excludes_neighbours():
+    value = np.array([0.1, 0.9, 0.85, 0.2, 0.3])
+    centre = anchor = np.array([0.0, 10.0, 20.0, 30.0, 40.0])
+    raw = roms.decide(value, centre, anchor, "raw", window=15)
+    cal = roms.decide(value, centre, anchor, "calibrated", window=15)
+    assert raw.confidence == pytest.approx(0.9) and raw.centre == 10.0
+    assert cal.second == pytest.approx(0.3) and cal.confidence == pytest.approx(0.6)  # 0.85 is a neighbour
+    with pytest.raises(ValueError, match="confidence"):
+        roms.decide(value, centre, anchor, "ratio", window=1)
+    with pytest.raises(ValueError, match="score"):
+        roms.candidate_scores(np.zeros((4, 2)), np.array([0]), np.array([4]), "order")
+
+
+def test_wilson_interval():
+    lo, hi = roms.wilson(0, 24)
+    assert lo == 0.0 and 0.1 < hi < 0.2
+    lo, hi = roms.wilson(12, 24)
+    assert lo < 0.5 < hi and hi - 0.5 == pytest.approx(0.5 - lo)

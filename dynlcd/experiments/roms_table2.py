@@ -106,8 +106,8 @@ class Conf:
 
 confs = {
     "full": Conf(),
-    "smoke": Conf(places=240, modality_sets=(("hog",), ("intensity", "hog")), pca_grid=(16, 32), seq_lens=(5, 10),
-                  lambda_grid=(0.1, 0.3), n_val_queries=10, n_test_queries=24),
+    "smoke": Conf(places=150, modality_sets=(("hog",), ("intensity", "hog")), pca_grid=(16,), seq_lens=(5, 10),
+                  lambda_grid=(0.1, 0.3), n_val_queries=8, n_test_queries=16),
 }
 
 

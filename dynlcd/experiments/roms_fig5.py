@@ -1,0 +1,107 @@
+"""Fig. 5 of ROMS (parameter study) under the Table II protocol, on the validation part only.
+
+(a) λ1 × λ2 of the full version and (b) the sequence length come from the
+validation runs of :mod:`dynlcd.experiments.roms_table2` (same queries at
+random offsets, same features); (c) compares query sequences that do not
+overlap (stride s) with 50 % overlap (stride s/2); (d) runs the full
+version on each modality alone and on the chosen feature set. Every point
+is reported for the paper's score and for the order-aware one, with its
+count and Wilson interval. The test part is never touched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynlcd.experiments import roms_table2
+from dynlcd.experiments._base import Table, cached, resolve_conf
+
+__all__ = ["Conf", "confs", "main"]
+
+
+@dataclass(frozen=True)
+class Conf:
+    """Settings of the parameter study.
+
+    Attributes
+    ----------
+    table2 : roms_table2.Conf
+        The Table II conf whose validation runs give (a) and (b) and whose
+        choices (features, λ) the other studies use.
+    modalities : tuple of str
+        Single modalities of study (d).
+    scores : tuple of str
+        Score variants reported (see :func:`dynlcd.roms.score_names`).
+    """
+
+    table2: roms_table2.Conf = field(default_factory=lambda: roms_table2.confs["full"])
+    modalities: tuple = ("intensity", "ldb", "gist", "hog")
+    scores: tuple = ("paper", "diagonal")
+
+
+confs = {
+    "full": Conf(),
+    "smoke": Conf(table2=roms_table2.confs["smoke"], modalities=("hog",)),
+}
+
+
+def _run(conf: Conf, t2: dict, cache_dir) -> dict:
+    c2 = conf.table2
+    val = Table(t2["validation"])
+    full_rows = val.where(kind="roms")
+    # (a): the full version's lambda grid at s_ref, per score
+    fig_a = [dict(score=r["row"], lam1=r["lam1"], lam2=r["lam2"], r100=r["r100"], ap=r["ap"])
+             for r in full_rows if r["s"] == c2.s_ref and r["lam1"] and r["lam2"] and r["row"] in conf.scores]
+    lam_only = [dict(score=r["row"], lam1=r["lam1"], lam2=r["lam2"], r100=r["r100"], ap=r["ap"])
+                for r in full_rows if r["s"] == c2.s_ref and (not r["lam1"] or not r["lam2"])
+                and r["row"] in conf.scores]
+    # the lambda each score chose for the full version
+    chosen = {}
+    for sc in conf.scores:
+        rows = [r for r in fig_a if r["score"] == sc]
+        best = max(rows, key=lambda r: (r["r100"], r["ap"]))
+        chosen[sc] = (best["lam1"], best["lam2"])
+    # (b): sequence length at that lambda (validation rows of table2, or run here)
+    maps, queries = roms_table2.load_images(c2)
+    N = len(maps)
+    n_val = int(round(c2.val_fraction * N))
+    starts = np.asarray(t2["starts"]["validation"])
+    mods = t2["chosen_features"]["modalities"].split("+")
+    raw = {k: roms_table2.raw_features(c2, k, maps, queries, cache_dir=cache_dir)
+           for k in sorted(set(mods) | set(conf.modalities))}
+    Xm, Xq = roms_table2._features(raw, mods, t2["chosen_features"]["pca"], n_val)
+    Xm, Xq = Xm[:n_val], Xq[:n_val]
+    fig_b, fig_c, fig_d = [], [], []
+    for sc in conf.scores:
+        lam = chosen[sc]
+        for s in c2.seq_lens:
+            r = roms_table2._roms(Xm, Xq, starts, s, *lam, c2)[sc]
+            fig_b.append(dict(score=sc, s=s, lam1=lam[0], lam2=lam[1], r100=r["r100"], k100=r["k100"], n=r["n"],
+                              ap=r["ap"], ci=r["r100_ci"], curve=r["curve"]))
+        s = c2.s_ref
+        for label, stride in (("no overlap", s), ("50 % overlap", max(1, s // 2))):
+            st = np.arange(0, n_val - s + 1, stride)
+            r = roms_table2._roms(Xm, Xq, st, s, *lam, c2)[sc]
+            fig_c.append(dict(score=sc, overlap=label, r100=r["r100"], k100=r["k100"], n=r["n"], ap=r["ap"],
+                              curve=r["curve"]))
+        for name in dict.fromkeys(list(conf.modalities) + ["+".join(mods)]):
+            ms = name.split("+")
+            Ym, Yq = roms_table2._features(raw, ms, t2["chosen_features"]["pca"], n_val)
+            r = roms_table2._roms(Ym[:n_val], Yq[:n_val], starts, s, *lam, c2)[sc]
+            fig_d.append(dict(score=sc, modality=name, multimodal=len(ms) > 1, r100=r["r100"], k100=r["k100"],
+                              n=r["n"], ap=r["ap"], curve=r["curve"]))
+    return {"a": fig_a, "a_single": lam_only, "b": fig_b, "c": fig_c, "d": fig_d,
+            "chosen_lambda": {k: list(v) for k, v in chosen.items()}, "n_val": n_val,
+            "chosen_features": t2["chosen_features"]}
+
+
+def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, **overrides):
+    """Run (or read from the cache) the study; returns tables ``a``, ``a_single``, ``b``, ``c``, ``d``."""
+    conf = resolve_conf(conf, confs, **overrides)
+    t2 = roms_table2.main(conf.table2, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
+    out = cached("roms_fig5", conf, lambda: _run(conf, t2, cache_dir), cache_dir=cache_dir, use_cache=use_cache)
+    for k in ("a", "a_single", "b", "c", "d"):
+        out[k] = Table(out[k])
+    return out
