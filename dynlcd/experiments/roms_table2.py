@@ -36,7 +36,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cache_root, cached, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "load_images", "raw_features", "paper_values", "VARIANT_ROWS"]
+__all__ = ["Conf", "confs", "main", "load_images", "raw_features", "paper_values", "verdicts", "result_box",
+           "VARIANT_ROWS"]
 
 log = logging.getLogger(__name__)
 
@@ -245,7 +246,7 @@ def paper_values(inventory, column: str) -> dict:
     for e in inventory:
         if e["paper"] != "002" or not e["item"].startswith(f"Table II, {column},"):
             continue
-        key = e["item"].split(",")[-1].strip()
+        key = e["item"][len(f"Table II, {column},"):].strip()
         v = str(e["paper_value"]).replace("%", "").strip()
         try:
             out[{"ROMS": "ROMS (full)", "ROMS l2,1 only": "ROMS (l2,1 only)",
@@ -387,3 +388,97 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
     for k in ("features", "validation", "test"):
         out[k] = Table(out[k])
     return out
+
+
+# --------------------------------------------------------------- verdicts
+
+_MARGIN = 5.0  # percentage points within which a cell counts as reproduced
+
+
+def _row(test, label):
+    for r in test:
+        if r["row"] == label:
+            return r
+    raise KeyError(f"no test row {label!r}")
+
+
+def _clearly_above(a, b) -> bool:
+    """Row a's recall is above row b's beyond both Wilson intervals."""
+    return a["ci_lo"] > b["ci_hi"]
+
+
+def verdicts(result: dict, paper: dict) -> Table:
+    """One verdict per Table II cell: paper, ours as written, the alternatives, and what explains the difference.
+
+    Parameters
+    ----------
+    result : dict
+        :func:`main`'s output.
+    paper : dict
+        Paper values in percent, keyed ``"SeqSLAM"``, ``"ROMS (l2,1 only)"``, … (:func:`paper_values`).
+
+    Returns
+    -------
+    Table
+        Columns ``cell, paper, ours, order_aware, calibrated, status, explained_by, backing_row``.
+        ``explained_by`` is one of "reproduced", "the paper's rule (order-free score)",
+        "the paper's rule (uncalibrated confidence)", "the features", "the data".
+    """
+    test = result["test"]
+    nn = _row(test, "single image (NN)")
+    seq_same = _row(test, "SeqSLAM (same features)")
+    seq_own = _row(test, "SeqSLAM (own images)")
+    rows = []
+    for cell, p in paper.items():
+        if cell == "SeqSLAM":
+            ours, alt, cal = seq_own, None, None
+        else:
+            v = {name: k for k, name in VARIANT_ROWS.items()}.get(cell)
+            if v is None:
+                continue
+            ours = _row(test, f"{cell}, paper")
+            alt = _row(test, f"{cell}, diagonal")
+            cal = _row(test, f"{cell}, paper+calibrated")
+        o = 100 * ours["r100"]
+        if abs(o - p) <= _MARGIN:
+            why, back = "reproduced", ours["row"]
+        elif alt is not None and _clearly_above(alt, ours):
+            why, back = "the paper's rule (order-free score)", alt["row"]
+        elif cal is not None and _clearly_above(cal, ours):
+            why, back = "the paper's rule (uncalibrated confidence)", cal["row"]
+        elif cell == "SeqSLAM" and abs(100 * seq_same["r100"] - 100 * seq_own["r100"]) > _MARGIN and (
+                _clearly_above(seq_same, seq_own) or _clearly_above(seq_own, seq_same)):
+            why, back = "the features", seq_same["row"]
+        elif nn["acc"] < 0.5 and o < p:
+            why, back = "the features", nn["row"]
+        else:
+            why, back = "the data", seq_own["row"]
+        rows.append({"cell": cell, "paper": p, "ours": o, "ours_n": f"{ours['k100']}/{ours['n']}",
+                     "ours_ci": f"[{100 * ours['ci_lo']:.1f}, {100 * ours['ci_hi']:.1f}]",
+                     "order_aware": 100 * alt["r100"] if alt else None,
+                     "calibrated": 100 * cal["r100"] if cal else None, "seqslam_same": 100 * seq_same["r100"],
+                     "status": "reproduced" if why == "reproduced" else "differs", "explained_by": why,
+                     "backing_row": back})
+    return Table(rows)
+
+
+def result_box(result: dict, paper: dict) -> str:
+    """A short Markdown "Result" admonition for the top of a page."""
+    v = verdicts(result, paper)
+    cf = result["chosen_features"]
+    lines = [f"```{{admonition}} Result ({result['column']})", ":class: tip",
+             f"Recall at 100 % precision on the test part ({_row(result['test'], 'SeqSLAM (own images)')['n']} "
+             f"query sequences at random offsets; features chosen on validation: {cf['modalities']}, PCA {cf['pca']}).",
+             "", "| cell | paper % | ours as written % (count, 95 % CI) | order-aware % | calibrated % | verdict |",
+             "|---|---|---|---|---|---|"]
+
+    def pct(x):
+        return "–" if x is None else f"{x:.1f}"
+
+    for r in v:
+        lines.append(f"| {r['cell']} | {r['paper']:.2f} | {r['ours']:.1f} ({r['ours_n']}, {r['ours_ci']}) | "
+                     f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | {r['status']}: {r['explained_by']} "
+                     f"(row *{r['backing_row']}*) |")
+    lines.append(f"SeqSLAM on the same features as ROMS: {pct(v[0]['seqslam_same']) if v else '–'} %.")
+    lines.append("```")
+    return "\n".join(lines)

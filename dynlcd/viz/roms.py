@@ -12,6 +12,9 @@ __all__ = [
     "plot_lambda_grid",
     "plot_speed",
     "plot_sequence_match",
+    "plot_pr_dicts",
+    "plot_recall_rows",
+    "plot_lambda_table",
 ]
 
 
@@ -138,3 +141,72 @@ def plot_sequence_match(template_images, query_images, *, titles=("template", "q
     axes[0, 0].set_title(titles[0], fontsize="small")
     axes[0, 1].set_title(titles[1], fontsize="small")
     return fig
+
+
+def plot_pr_dicts(curves: dict, *, rows=None, ax=None, title: str | None = None):
+    """Step-wise precision–recall curves stored as ``{"precision": [...], "recall": [...]}`` (experiment results).
+
+    Parameters
+    ----------
+    curves : dict
+        Label → dict with lists ``precision`` and ``recall`` (highest threshold first).
+    rows : sequence of str, optional
+        Labels to draw (default all).
+    """
+    ax = _axes(ax, (6, 4))
+    for label in rows if rows is not None else curves:
+        c = curves[label]
+        r = np.r_[0.0, c["recall"]]
+        p = np.r_[c["precision"][0] if len(c["precision"]) else 1.0, c["precision"]]
+        ax.step(r, p, where="pre", label=label)
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("recall")
+    ax.set_ylabel("precision")
+    ax.legend(fontsize=7, loc="lower left")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_recall_rows(rows, *, paper: dict | None = None, ax=None, title: str | None = None):
+    """Recall at 100 % precision per row with its Wilson 95 % interval, and the paper's values as marks.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Test rows with ``row``, ``r100``, ``ci_lo``, ``ci_hi`` (fractions).
+    paper : dict, optional
+        Row label → paper value in percent.
+    """
+    rows = list(rows)
+    ax = _axes(ax, (6, 0.32 * len(rows) + 1.2))
+    y = np.arange(len(rows))[::-1]
+    r = np.array([100 * x["r100"] for x in rows])
+    lo = np.array([100 * x["ci_lo"] for x in rows])
+    hi = np.array([100 * x["ci_hi"] for x in rows])
+    ax.errorbar(r, y, xerr=[r - lo, hi - r], fmt="o", color="C0", capsize=2, label="ours (95 % Wilson)")
+    if paper:
+        for yy, x in zip(y, rows, strict=True):
+            if x["row"] in paper:
+                ax.plot(paper[x["row"]], yy, "x", color="C3", ms=7)
+        ax.plot([], [], "x", color="C3", label="paper")
+    ax.set_yticks(y)
+    ax.set_yticklabels([x["row"] for x in rows], fontsize=7)
+    ax.set_xlim(-2, 102)
+    ax.set_xlabel("recall at 100 % precision (%)")
+    ax.legend(fontsize=7, loc="lower right")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_lambda_table(rows, score: str, *, ax=None, title: str | None = None):
+    """Fig. 5a from tidy rows (``score, lam1, lam2, r100``): recall over the λ1 × λ2 grid of one score."""
+    sel = [r for r in rows if r["score"] == score]
+    l1 = sorted({r["lam1"] for r in sel})
+    l2 = sorted({r["lam2"] for r in sel})
+    V = np.full((len(l1), len(l2)), np.nan)
+    for r in sel:
+        V[l1.index(r["lam1"]), l2.index(r["lam2"])] = r["r100"]
+    return plot_lambda_grid(V, l1, l2, ax=ax, title=title or score)
