@@ -18,9 +18,12 @@ camera 0, as in KITTI odometry ``calib.txt``) and projects it with a 3x4
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
+
+from dynlcd._checks import as_2d
+from dynlcd._presets import Presets
 
 __all__ = [
     "BevConfig",
@@ -104,27 +107,20 @@ class BevConfig:
     @classmethod
     def preset(cls, name: str, **overrides) -> BevConfig:
         """A named preset of :data:`BEV_PRESETS`, with field overrides."""
-        if name not in BEV_PRESETS:
-            raise KeyError(f"preset: expected one of {sorted(BEV_PRESETS)}, got {name!r}")
-        return replace(BEV_PRESETS[name], **overrides)
+        return BEV_PRESETS.get_conf(name, **overrides)
 
 
 #: ``"default"``: +-40 m at 0.4 m (200 x 200). ``"fine"``: +-40 m at 0.2 m.
 #: ``"front"``: 0-50 m ahead, +-25 m sideways, 0.25 m (the camera's view).
-BEV_PRESETS = {
+BEV_PRESETS: Presets[BevConfig] = Presets("BEV", {
     "default": BevConfig(),
     "fine": BevConfig(resolution=0.2),
     "front": BevConfig(x_range=(0.0, 50.0), y_range=(-25.0, 25.0), resolution=0.25),
-}
+})
 
 
 def _points(p, name: str, dim: int) -> np.ndarray:
-    p = np.asarray(p, dtype=float)
-    if p.ndim != 2 or p.shape[1] != dim:
-        raise ValueError(f"{name}: expected shape (P, {dim}), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return p
+    return as_2d(p, name, cols=dim, dtype=float)
 
 
 @dataclass

@@ -19,6 +19,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from dynlcd._checks import as_array
+
 __all__ = ["Features", "Extractor", "check_image", "check_points", "to_gray"]
 
 
@@ -132,11 +134,4 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     """Validate pixel locations: ``(P, 2)`` finite floats ``(x, y)``; returns float32."""
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 2:
-        raise ValueError(f"{name}: expected shape (P, 2), got {points.shape}")
-    if points.dtype.kind not in "fiu":
-        raise TypeError(f"{name}: expected a numeric dtype, got {points.dtype}")
-    if not np.isfinite(points).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return points.astype(np.float32, copy=False)
+    return as_array(points, name, shape=(None, 2), kinds="fiu", dtype=np.float32)

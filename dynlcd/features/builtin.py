@@ -23,11 +23,12 @@ It is not rotation- or scale-invariant (one scale, upright), like ALIKE.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
+from dynlcd._presets import Presets
 from dynlcd.features.base import Features, check_image, check_points
 
 __all__ = ["BuiltinConfig", "PRESETS", "Builtin", "shi_tomasi", "orientation_maps"]
@@ -86,10 +87,10 @@ class BuiltinConfig:
 
 #: Named presets: ``default`` for camera images (20 px patch), ``bev`` for
 #: small bird's-eye-view rasters (12 px patch, finer NMS).
-PRESETS: dict[str, BuiltinConfig] = {
+PRESETS: Presets[BuiltinConfig] = Presets("built-in extractor", {
     "default": BuiltinConfig(),
     "bev": BuiltinConfig(sigma_d=0.7, sigma_i=1.5, nms_radius=2, cell=3, border=4),
-}
+})
 
 
 def shi_tomasi(gray: np.ndarray, sigma_d: float = 1.0, sigma_i: float = 2.0) -> np.ndarray:
@@ -161,11 +162,7 @@ class Builtin:
     def __init__(self, config: BuiltinConfig | str | None = None, **overrides):
         if config is None:
             config = "default"
-        if isinstance(config, str):
-            if config not in PRESETS:
-                raise ValueError(f"config: expected a BuiltinConfig or one of {sorted(PRESETS)}, got {config!r}")
-            config = PRESETS[config]
-        self.config = replace(config, **overrides) if overrides else config
+        self.config = PRESETS.resolve(config, **overrides)
         self.dim = self.config.dim
         self._cache = None
 

@@ -1,0 +1,83 @@
+"""dynlcd._checks and dynlcd._presets: messages name the argument, expected and got."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from dynlcd._checks import (
+    as_1d,
+    as_2d,
+    as_array,
+    check_choice,
+    check_fraction,
+    check_int,
+    check_positive,
+)
+from dynlcd._presets import Presets, UnknownPresetError
+
+
+def test_array_shapes_dtypes_and_values():
+    assert as_2d(np.zeros((3, 2)), "D", cols=2).shape == (3, 2)
+    assert as_1d([1, 2], "x", n=2, dtype=np.float32).dtype == np.float32
+    with pytest.raises(ValueError, match=r"D: expected shape \(N, D\), got \(3,\)"):
+        as_2d(np.zeros(3), "D")
+    with pytest.raises(ValueError, match=r"D: expected shape \(N, 4\), got \(3, 2\)"):
+        as_2d(np.zeros((3, 2)), "D", cols=4)
+    with pytest.raises(ValueError, match=r"x: expected shape \(5,\), got \(2,\)"):
+        as_1d([1, 2], "x", n=5)
+    with pytest.raises(ValueError, match="x: contains NaN or infinite values"):
+        as_1d([1.0, np.nan], "x")
+    assert np.isnan(as_1d([np.nan], "x", finite=False)).all()
+    with pytest.raises(TypeError, match="s: expected a numeric dtype, got <U1"):
+        as_array(["a"], "s")
+    with pytest.raises(ValueError, match="r: expected an array"):
+        as_array([[1, 2], [3]], "r")
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0])
+def test_positive_refuses(value):
+    with pytest.raises(ValueError, match="radius: expected a finite number"):
+        check_positive(value, "radius")
+
+
+def test_scalars():
+    assert check_positive(0, "a", allow_zero=True) == 0.0
+    with pytest.raises(ValueError, match="> 0, got 0.0"):
+        check_positive(0, "a")
+    with pytest.raises(TypeError, match="a: expected a real number, got str"):
+        check_positive("3", "a")
+    with pytest.raises(TypeError, match="a: expected a real number, got bool"):
+        check_positive(True, "a")
+    assert check_fraction(1.0, "p") == 1.0
+    with pytest.raises(ValueError, match=r"p: expected a number in \[0, 1\), got 1.0"):
+        check_fraction(1.0, "p", open_high=True)
+    assert check_int(np.int64(3), "k", minimum=1) == 3
+    with pytest.raises(ValueError, match=r"k: expected an integer in \[1, inf\], got 0"):
+        check_int(0, "k", minimum=1)
+    with pytest.raises(TypeError, match="k: expected an integer, got float"):
+        check_int(2.0, "k")
+    with pytest.raises(ValueError, match=r"mode: expected one of \['a', 'b'\], got 'c'"):
+        check_choice("c", "mode", ["a", "b"])
+
+
+@dataclass(frozen=True)
+class Conf:
+    k: int = 1
+
+
+def test_presets_lookup_overrides_and_one_error_type():
+    P = Presets("demo", {"small": Conf(1), "big": Conf(8)})
+    assert P["big"] == Conf(8) and "small" in P and "nope" not in P and len(P) == 2
+    assert P.get_conf("big", k=9) == Conf(9)
+    assert P.resolve(Conf(3), k=4) == Conf(4) and P.resolve("small") == Conf(1)
+    assert P.get("nope") is None  # still a Mapping
+    with pytest.raises(UnknownPresetError, match=r"unknown demo preset 'nope'; expected one of \['big', 'small'\]"):
+        P["nope"]
+    for err in (ValueError, KeyError):
+        with pytest.raises(err):
+            P.get_conf("nope")
+    with pytest.raises(ValueError, match=r"unknown demo setting\(s\) \['j'\]"):
+        P.get_conf("small", j=1)
