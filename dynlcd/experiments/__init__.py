@@ -9,6 +9,9 @@ Each module follows one protocol (hloc's pattern):
   dataclass of tables), cached on disk by :func:`cached` under a key made
   from the conf and the library's code.
 
+:func:`grid` and :func:`sweep` run a ``main`` over many confs, serially or as
+Dask tasks (:mod:`dynlcd.parallel`), into one table.
+
 Notebooks call ``main`` and read as prose; users call it from their own code
 with their own data paths in the conf.
 """
@@ -20,7 +23,9 @@ from dynlcd.experiments._base import (
     cached,
     code_fingerprint,
     conf_key,
+    grid,
     resolve_conf,
+    sweep,
 )
 
-__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "resolve_conf"]
+__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "grid", "resolve_conf", "sweep"]

@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "resolve_conf"]
+__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "grid", "resolve_conf", "sweep"]
 
 log = logging.getLogger(__name__)
 
@@ -202,3 +202,72 @@ class Table(list):
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         lines += ["| " + " | ".join(cell(r.get(c, "")) for c in cols) + " |" for r in self]
         return "\n".join(lines)
+
+
+def grid(base: C, **axes: Iterable[Any]) -> list[C]:
+    """Every combination of the given field values on top of ``base``.
+
+    ``grid(conf, lam1=[0.1, 1], s=[5, 10])`` gives four confs, the last axis
+    varying fastest.
+    """
+    import itertools
+
+    names = list(axes)
+    values = [list(v) for v in axes.values()]
+    for n, v in zip(names, values, strict=True):
+        if not v:
+            raise ValueError(f"grid: axis {n!r} has no values")
+    return [resolve_conf(base, {}, **dict(zip(names, combo, strict=True)))
+            for combo in itertools.product(*values)]
+
+
+def _rows_of(result: Any) -> list[dict]:
+    if isinstance(result, Mapping):
+        return [dict(result)]
+    if isinstance(result, (list, tuple)) and all(isinstance(r, Mapping) for r in result):
+        return [dict(r) for r in result]
+    raise TypeError("sweep: main must return a row dict or a list of row dicts, "
+                    f"got {type(result).__name__}")
+
+
+def _varying(confs: Sequence[Any]) -> list[str]:
+    if not confs or not dataclasses.is_dataclass(confs[0]):
+        return []
+    names = [f.name for f in dataclasses.fields(confs[0])]
+    return [n for n in names if len({json.dumps(_plain(getattr(c, n)), sort_keys=True) for c in confs}) > 1]
+
+
+def sweep(main: Callable[..., Any], confs: Sequence[Any], *, client=None, progress: bool = False,
+          **kwargs: Any) -> Table:
+    """Run ``main(conf, **kwargs)`` for every conf and gather one tidy table.
+
+    Each result's rows are prefixed with the conf fields that vary across
+    ``confs``. Every experiment's ``main`` caches its result by conf, so an
+    interrupted sweep resumes where it stopped when run again.
+
+    Parameters
+    ----------
+    main : callable
+        An experiment module's ``main`` (module-level, so Dask can ship it).
+    confs : sequence of confs
+        E.g. from :func:`grid`.
+    client : distributed.Client, optional
+        Run the confs as Dask tasks (see :func:`dynlcd.parallel.client`);
+        ``None`` runs them here, one after another.
+    progress : bool
+        A bar over finished confs.
+    **kwargs
+        Passed to every ``main`` call (``cache_dir``, data paths).
+    """
+    import functools as _ft
+
+    from dynlcd.parallel import map_ordered
+
+    confs = list(confs)
+    results = map_ordered(_ft.partial(main, **kwargs), confs, client=client, progress=progress, desc="sweep")
+    varying = _varying(confs)
+    rows: list[dict] = []
+    for conf, result in zip(confs, results, strict=True):
+        tag = {n: _plain(getattr(conf, n)) for n in varying}
+        rows.extend({**tag, **r} for r in _rows_of(result))
+    return Table(rows)

@@ -1,0 +1,160 @@
+"""Dask for long sequences and parameter sweeps, on one machine or a cluster.
+
+:func:`client` returns a ``distributed.Client``: on a ``LocalCluster`` sized
+to this machine by default, or connected to a scheduler address you give (or
+``$DYNLCD_SCHEDULER``), so the same call runs on a laptop, a workstation or a
+cluster started with dask-jobqueue or on Kubernetes. :func:`map_ordered` runs
+a function over items in order, serially without a client, and is what
+``dynlcd run --workers`` and the experiments' sweeps use.
+
+``distributed`` is imported inside the functions that need it, never at
+import time; install it with ``pip install "dynlcd[scale]"``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, TypeVar
+
+from dynlcd._checks import check_int
+
+__all__ = ["SCHEDULER_ENV", "client", "map_ordered", "default_workers"]
+
+log = logging.getLogger(__name__)
+
+#: Environment variable holding a scheduler address (``tcp://host:8786``).
+SCHEDULER_ENV = "DYNLCD_SCHEDULER"
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def default_workers() -> int:
+    """The cores this process may use (``os.sched_getaffinity``), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise ImportError('dynlcd.parallel needs Dask: pip install "dynlcd[scale]" '
+                          "(dask and distributed)") from None
+    return distributed
+
+
+def client(scheduler: str | None = None, workers: int | None = None, *, processes: bool = True,
+           threads_per_worker: int = 1, **cluster_kwargs: Any):
+    """A Dask client: a remote scheduler if one is named, else a ``LocalCluster``.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Scheduler address (``tcp://host:8786``); default ``$DYNLCD_SCHEDULER``.
+        When neither is set, a ``LocalCluster`` is started.
+    workers : int, optional
+        Local worker count; default :func:`default_workers`. Ignored with a
+        scheduler (the cluster's size is the cluster's).
+    processes : bool
+        Local workers as processes (default; sidesteps the GIL) or threads.
+    threads_per_worker : int
+        Threads per local worker. One, so workers do not oversubscribe the
+        cores with BLAS and torch threads.
+    **cluster_kwargs
+        Passed to ``distributed.LocalCluster``.
+
+    Returns
+    -------
+    distributed.Client
+        Close it (or use it as a context manager) to stop a local cluster.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` or ``threads_per_worker`` is not a positive integer, or
+        the scheduler address has no ``scheme://``.
+    """
+    address = scheduler if scheduler is not None else os.environ.get(SCHEDULER_ENV) or None
+    if address is not None and "://" not in str(address):
+        raise ValueError(f"scheduler: expected an address like tcp://host:8786, got {address!r}")
+    if workers is not None:
+        check_int(workers, "workers", minimum=1)
+    check_int(threads_per_worker, "threads_per_worker", minimum=1)
+    distributed = _import_distributed()
+    if address is not None:
+        c = distributed.Client(address)
+        log.info("connected to Dask scheduler %s", address)
+    else:
+        n = workers or default_workers()
+        # loopback only, and a free port for the dashboard (8787 may be taken)
+        if processes:  # thread workers talk in-process
+            cluster_kwargs.setdefault("host", "127.0.0.1")
+        cluster_kwargs.setdefault("dashboard_address", "127.0.0.1:0")
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
+                                           processes=processes, **cluster_kwargs)
+        c = distributed.Client(cluster)
+        log.info("started a LocalCluster: %d %s worker(s)", n, "process" if processes else "thread")
+    link = getattr(c, "dashboard_link", None)
+    if link:
+        log.info("Dask dashboard: %s", link)
+    return c
+
+
+def map_ordered(fn: Callable[[T], R], items: Iterable[T], *, client=None, progress: bool = False,
+                desc: str | None = None, batch: int | None = None) -> list[R]:
+    """``[fn(x) for x in items]``, on a Dask client when one is given.
+
+    Results come back in the order of ``items`` whatever order the tasks
+    finish in, so a causal consumer (retrieval over frames) sees them as a
+    serial loop would.
+
+    Parameters
+    ----------
+    fn : callable
+        Must be picklable (a module-level function or a ``functools.partial``
+        of one) when the client has process workers.
+    items : iterable
+    client : distributed.Client, optional
+        ``None`` runs serially in this process.
+    progress : bool
+        A tqdm bar over finished items.
+    desc : str, optional
+        The bar's label.
+    batch : int, optional
+        Submit at most this many tasks at a time (bounded memory on long
+        sequences); default all at once.
+    """
+    seq: Sequence[T] = list(items)
+    if batch is not None:
+        check_int(batch, "batch", minimum=1)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(seq), desc=desc, unit="item")
+    try:
+        if client is None:
+            out: list[R] = []
+            for x in seq:
+                out.append(fn(x))
+                if bar is not None:
+                    bar.update()
+            return out
+        distributed = _import_distributed()
+        step = batch or max(1, len(seq))
+        results: list[R] = []
+        for start in range(0, len(seq), step):
+            futures = client.map(fn, seq[start:start + step], pure=False)
+            if bar is not None:
+                for _ in distributed.as_completed(futures):
+                    bar.update()
+            results.extend(client.gather(futures))
+        return results
+    finally:
+        if bar is not None:
+            bar.close()

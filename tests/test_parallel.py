@@ -1,0 +1,93 @@
+"""dynlcd.parallel and experiments.sweep: Dask results equal serial ones, exactly."""
+
+from __future__ import annotations
+
+import functools
+import math
+import operator
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import pytest
+
+from dynlcd.experiments import cached, grid, sweep
+from dynlcd.parallel import client, map_ordered
+
+distributed = pytest.importorskip("distributed")
+
+
+def test_no_distributed_at_import_time():
+    code = ("import sys, dynlcd, dynlcd.parallel, dynlcd.experiments; "
+            "assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"scheduler": "localhost:8786"}, "scheduler: expected an address like tcp://host:8786"),
+    ({"workers": 0}, r"workers: expected an integer in \[1, inf\], got 0"),
+    ({"threads_per_worker": 0}, r"threads_per_worker: expected an integer in \[1, inf\]"),
+])
+def test_client_refuses_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        client(**kwargs)
+
+
+def test_scheduler_from_environment_is_checked(monkeypatch):
+    monkeypatch.setenv("DYNLCD_SCHEDULER", "no-scheme")
+    with pytest.raises(ValueError, match="'no-scheme'"):
+        client()
+
+
+@pytest.fixture(scope="module")
+def thread_client():
+    with client(workers=2, processes=False) as c:
+        yield c
+
+
+def test_map_ordered_keeps_order(thread_client):
+    items = list(range(40))
+    fn = functools.partial(operator.mul, 3)
+    assert map_ordered(fn, items) == [3 * x for x in items]
+    assert map_ordered(fn, items, client=thread_client) == [3 * x for x in items]
+    assert map_ordered(fn, items, client=thread_client, batch=7, progress=True) == [3 * x for x in items]
+
+
+def test_map_ordered_on_process_workers():
+    with client(workers=2) as c:
+        assert map_ordered(math.sqrt, [4.0, 9.0, 2.0], client=c) == [2.0, 3.0, math.sqrt(2.0)]
+
+
+@dataclass(frozen=True)
+class Conf:
+    lam: float = 0.1
+    s: int = 5
+    name: str = "x"
+
+
+CALLS: list[Conf] = []
+
+
+def toy_main(conf: Conf, *, cache_dir=None):
+    def compute():
+        CALLS.append(conf)
+        return [{"metric": "a", "value": conf.lam * conf.s}, {"metric": "b", "value": conf.s - conf.lam}]
+
+    return cached("toy", conf, compute, cache_dir=cache_dir)
+
+
+def test_grid_and_sweep_serial_equals_dask_and_resumes(tmp_path, thread_client):
+    confs = grid(Conf(), lam=[0.1, 1.0], s=[5, 10])
+    assert [(c.lam, c.s) for c in confs] == [(0.1, 5), (0.1, 10), (1.0, 5), (1.0, 10)]
+    CALLS.clear()
+    serial = sweep(toy_main, confs, cache_dir=tmp_path / "a")
+    assert len(CALLS) == 4
+    assert serial.columns == ["lam", "s", "metric", "value"] and len(serial) == 8
+    assert serial.where(lam=1.0, s=10, metric="a")[0]["value"] == 10.0
+    dask = sweep(toy_main, confs, client=thread_client, cache_dir=tmp_path / "b")
+    assert dask == serial
+    CALLS.clear()
+    again = sweep(toy_main, confs, cache_dir=tmp_path / "a")  # every conf cached: nothing recomputed
+    assert again == serial and CALLS == []
+    with pytest.raises(ValueError, match="axis 's' has no values"):
+        grid(Conf(), s=[])
