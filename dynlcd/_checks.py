@@ -25,15 +25,15 @@ __all__ = [
 ]
 
 
-def _shape_text(shape: Sequence[int | None] | None, ndim: int | None) -> str:
+def _shape_text(shape: Sequence[int | None] | None, ndim: int | None, letters: str = "NDKLM") -> str:
     if shape is not None:
-        names = iter("NDKLM")
+        names = iter(letters)
         return "(" + ", ".join(str(s) if s is not None else next(names, "?") for s in shape) + ("," if len(shape) == 1 else "") + ")"
     return f"{ndim}-D"
 
 
 def as_array(x: Any, name: str, *, ndim: int | None = None, shape: Sequence[int | None] | None = None,
-             dtype: Any = None, kinds: str = "fiub", finite: bool = True) -> np.ndarray:
+             dtype: Any = None, kinds: str = "fiub", finite: bool = True, letters: str = "NDKLM") -> np.ndarray:
     """``x`` as an array after checking its shape, dtype kind and values.
 
     Parameters
@@ -51,6 +51,9 @@ def as_array(x: Any, name: str, *, ndim: int | None = None, shape: Sequence[int 
         Allowed ``dtype.kind`` letters of the input (default numeric or bool).
     finite : bool
         Refuse NaN and infinite values.
+    letters : str
+        Names of the free axes in the message, in order (``"P"`` gives
+        ``expected shape (P, 2)``).
 
     Returns
     -------
@@ -65,11 +68,11 @@ def as_array(x: Any, name: str, *, ndim: int | None = None, shape: Sequence[int 
     if shape is not None:
         ndim = len(shape)
     if ndim is not None and arr.ndim != ndim:
-        raise ValueError(f"{name}: expected shape {_shape_text(shape, ndim)}, got {arr.shape}")
+        raise ValueError(f"{name}: expected shape {_shape_text(shape, ndim, letters)}, got {arr.shape}")
     if shape is not None:
         for want, got in zip(shape, arr.shape, strict=True):
             if want is not None and want != got:
-                raise ValueError(f"{name}: expected shape {_shape_text(shape, ndim)}, got {arr.shape}")
+                raise ValueError(f"{name}: expected shape {_shape_text(shape, ndim, letters)}, got {arr.shape}")
     if finite and arr.dtype.kind in "fc" and not np.isfinite(arr).all():
         raise ValueError(f"{name}: contains NaN or infinite values")
     if dtype is not None:

@@ -185,3 +185,28 @@ def test_bad_images_are_rejected_with_the_expected_shape(weights_dir):
         ex.extract(np.zeros((32, 32), np.int32))
     with pytest.raises(ValueError, match=r"points: expected shape \(P, 2\)"):
         ex.describe_at(np.zeros((32, 32), np.uint8), np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("variant", ["alike-t", "alike-l"])
+def test_sparse_head_equals_the_dense_map_at_pixels(variant, weights_dir, crop):
+    dense = Alike(variant, weights_dir)
+    sparse = Alike(variant, weights_dir, head="sparse")
+    _, desc = dense.dense(crop)
+    rng = np.random.default_rng(0)
+    h, w = crop.shape
+    ij = np.c_[rng.integers(0, w, 300), rng.integers(0, h, 300)].astype(np.float32)
+    ij = np.r_[ij, [[0, 0], [w - 1, h - 1]]]  # the corners, next to the zero padding
+    got = sparse.describe_at(crop, ij)
+    want = desc[:, ij[:, 1].astype(int), ij[:, 0].astype(int)].T
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    # between pixels: features are interpolated instead of descriptors
+    sub = ij[:-2] + rng.uniform(0, 1, (300, 2)).astype(np.float32)
+    sub = np.minimum(sub, [w - 1, h - 1]).astype(np.float32)
+    cos = np.sum(sparse.describe_at(crop, sub) * dense.describe_at(crop, sub), axis=1)
+    assert np.quantile(cos, 0.01) > 0.99 and np.median(cos) > 0.999
+    # outside the image both paths take the border value
+    out = np.array([[-5.0, 3.0], [w + 10.0, h + 10.0]], np.float32)
+    np.testing.assert_allclose(sparse.describe_at(crop, out), dense.describe_at(crop, out), atol=2e-5)
+    assert sparse.describe_at(crop, np.zeros((0, 2))).shape == (0, sparse.dim)
+    with pytest.raises(ValueError, match="head: expected 'dense' or 'sparse', got 'half'"):
+        Alike(variant, weights_dir, head="half")

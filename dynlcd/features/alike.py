@@ -147,31 +147,60 @@ class ALNet(nn.Module):
             self.convhead1 = _conv1x1(a.dim, a.dim)
         self.convhead2 = _conv1x1(a.dim, a.dim + 1)
 
-    def forward(self, image):
-        h, w = image.shape[-2:]
-        # encoder at scales 1, 1/2, 1/8, 1/32
+    def encode(self, image):
+        """Per-scale aggregation maps ``[relu(conv_k(x_k))]``, each ``(B, dim/4, H_k, W_k)``.
+
+        The inputs of the head before upsampling: full, 1/2, 1/8, 1/32 scale.
+        """
         x1 = self.block1(image)
         x2 = self.block2(F.max_pool2d(x1, 2))
         x3 = self.block3(F.max_pool2d(x2, 4))
         x4 = self.block4(F.max_pool2d(x3, 4))
-        # aggregation to dim channels at full resolution
-        up = dict(size=(h, w), mode="bilinear", align_corners=True)
-        feats = torch.cat(
-            [
-                F.relu(self.conv1(x1)),
-                F.interpolate(F.relu(self.conv2(x2)), **up),
-                F.interpolate(F.relu(self.conv3(x3)), **up),
-                F.interpolate(F.relu(self.conv4(x4)), **up),
-            ],
-            dim=1,
-        )
-        # head: descriptors and score
+        return [F.relu(self.conv1(x1)), F.relu(self.conv2(x2)), F.relu(self.conv3(x3)), F.relu(self.conv4(x4))]
+
+    def head(self, feats):
+        """The 1x1 head on aggregated features ``(B, dim, ...)``: ``(scores, descriptors)``."""
         if not self.arch.single_head:
             feats = F.relu(self.convhead1(feats))
         x = self.convhead2(feats)
-        desc = F.normalize(x[:, :-1], p=2, dim=1)
-        scores = torch.sigmoid(x[:, -1:])
-        return scores, desc
+        return torch.sigmoid(x[:, -1:]), F.normalize(x[:, :-1], p=2, dim=1)
+
+    def forward(self, image):
+        h, w = image.shape[-2:]
+        maps = self.encode(image)
+        # aggregation to dim channels at full resolution, then the head at every pixel
+        up = dict(size=(h, w), mode="bilinear", align_corners=True)
+        feats = torch.cat([maps[0]] + [F.interpolate(m, **up) for m in maps[1:]], dim=1)
+        return self.head(feats)
+
+    def head_at(self, maps, xy, size):
+        """The head evaluated at pixels only: ``(scores (N,), descriptors (N, dim))``.
+
+        Parameters
+        ----------
+        maps : list of Tensor
+            :meth:`encode` of one image (batch 1) of padded ``size``.
+        xy : Tensor, shape (N, 2), float32
+            Pixel x, y in the padded image (clamped to it, as the dense path's
+            border padding does).
+        size : (int, int)
+            Padded ``(H, W)`` the maps were computed on.
+
+        Notes
+        -----
+        Each scale is sampled bilinearly (``align_corners=True``) at the
+        point, which at integer pixels is exactly the upsampled map of
+        :meth:`forward`; the head is linear per pixel, so at integer pixels
+        the result equals the dense map's. Between pixels it interpolates the
+        features instead of the normalised descriptors (cosine > 0.999).
+        """
+        hp, wp = size
+        grid = torch.empty((1, 1, len(xy), 2), dtype=torch.float32)
+        grid[0, 0, :, 0] = xy[:, 0].clamp(0, wp - 1) / max(wp - 1, 1) * 2 - 1
+        grid[0, 0, :, 1] = xy[:, 1].clamp(0, hp - 1) / max(hp - 1, 1) * 2 - 1
+        feats = torch.cat([F.grid_sample(m, grid, mode="bilinear", align_corners=True) for m in maps], dim=1)
+        scores, desc = self.head(feats)  # (1, C, 1, N)
+        return scores[0, 0, 0], desc[0, :, 0, :].T
 
 
 # ----------------------------------------------------------------- weights
@@ -361,6 +390,15 @@ class Alike:
     keep_dense : bool
         Put the dense maps into ``Features.dense`` (``"scores"`` (H, W),
         ``"descriptors"`` (D, H, W)); large (D*H*W*4 bytes), off by default.
+    head : {"dense", "sparse"}
+        How :meth:`describe_at` evaluates the descriptor head: ``"dense"``
+        runs it at every pixel and samples the descriptor map (ALIKE's own
+        way); ``"sparse"`` runs the encoder only and evaluates the 1x1 head
+        at the given points (:meth:`ALNet.head_at`): equal at integer
+        pixels, cosine > 0.999 between them, and several times faster on a
+        KITTI-size image because the full-resolution head is most of
+        ALIKE-T's cost. :meth:`extract` always runs the dense head (it needs
+        the score map everywhere).
 
     Notes
     -----
@@ -382,11 +420,15 @@ class Alike:
         radius: int = 2,
         subpixel: bool = True,
         keep_dense: bool = False,
+        head: str = "dense",
     ):
         if variant not in ARCHS:
             raise ValueError(f"variant: expected one of {sorted(ARCHS)}, got {variant!r}")
         if radius < 1:
             raise ValueError(f"radius: expected >= 1, got {radius}")
+        if head not in ("dense", "sparse"):
+            raise ValueError(f"head: expected 'dense' or 'sparse', got {head!r}")
+        self.head = head
         self.name = variant
         self.arch = ARCHS[variant]
         self.dim = self.arch.dim
@@ -398,6 +440,7 @@ class Alike:
         # channels-last is faster for these narrow convolutions on CPU; the parameters are unchanged
         self.net.eval().to(memory_format=torch.channels_last)
         self._cache: tuple[bytes, torch.Tensor, torch.Tensor] | None = None
+        self._enc_cache: tuple[bytes, list[torch.Tensor], tuple[int, int]] | None = None
         log.info("loaded %s from %s", variant, self.weights_path)
 
     def __repr__(self) -> str:
@@ -406,23 +449,45 @@ class Alike:
     def clear_cache(self) -> None:
         """Forget the dense maps of the last image."""
         self._cache = None
+        self._enc_cache = None
 
     # dense maps ---------------------------------------------------------
-    def _dense(self, image: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        img = check_image(image, "image", channels=3)
-        key = hashlib.blake2b(img.tobytes(), digest_size=16).digest() + bytes(str(img.shape), "ascii")
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1], self._cache[2]
+    @staticmethod
+    def _key(img: np.ndarray) -> bytes:
+        return hashlib.blake2b(img.tobytes(), digest_size=16).digest() + bytes(str(img.shape), "ascii")
+
+    @staticmethod
+    def _padded(img: np.ndarray) -> tuple[torch.Tensor, int, int]:
         h, w = img.shape[:2]
         hp, wp = -(-h // 32) * 32, -(-w // 32) * 32
         x = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))[None]
         x = F.pad(x, (0, wp - w, 0, hp - h))  # zeros bottom/right
+        return x.contiguous(memory_format=torch.channels_last), hp, wp
+
+    def _dense(self, image: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cropped dense maps; the descriptor map stays in the network's layout (no copy)."""
+        img = check_image(image, "image", channels=3)
+        key = self._key(img)
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1], self._cache[2]
+        h, w = img.shape[:2]
+        x, _, _ = self._padded(img)
         with torch.inference_mode():
-            scores, desc = self.net(x.contiguous(memory_format=torch.channels_last))
+            scores, desc = self.net(x)
             scores = scores[0, 0, :h, :w].contiguous()
-            desc = desc[0, :, :h, :w].contiguous()
+            desc = desc[0, :, :h, :w]
         self._cache = (key, scores, desc)
         return scores, desc
+
+    def _encoded(self, img: np.ndarray) -> tuple[list[torch.Tensor], tuple[int, int]]:
+        key = self._key(img)
+        if self._enc_cache is not None and self._enc_cache[0] == key:
+            return self._enc_cache[1], self._enc_cache[2]
+        x, hp, wp = self._padded(img)
+        with torch.inference_mode():
+            maps = self.net.encode(x)
+        self._enc_cache = (key, maps, (hp, wp))
+        return maps, (hp, wp)
 
     def dense(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dense maps: ``scores (H, W)`` in (0, 1), ``descriptors (D, H, W)`` unit per pixel.
@@ -430,7 +495,7 @@ class Alike:
         Read-only views of the cached maps (copy them to modify).
         """
         scores, desc = self._dense(image)
-        return _readonly(scores), _readonly(desc)
+        return _readonly(scores), _readonly(desc.contiguous())
 
     # protocol ------------------------------------------------------------
     def extract(self, image: np.ndarray) -> Features:
@@ -457,7 +522,7 @@ class Alike:
                 subpixel=self.subpixel,
             )
             d = F.normalize(_sample(desc, kp).T, p=2, dim=1) if len(kp) else torch.zeros((0, self.dim))
-        dense = {"scores": _readonly(scores), "descriptors": _readonly(desc)} if self.keep_dense else {}
+        dense = {"scores": _readonly(scores), "descriptors": _readonly(desc.contiguous())} if self.keep_dense else {}
         return Features(
             keypoints=kp.numpy().astype(np.float32),
             descriptors=d.numpy().astype(np.float32),
@@ -478,6 +543,17 @@ class Alike:
         ndarray, shape (P, dim), float32, unit rows
         """
         pts = check_points(points)
+        if self.head == "sparse":
+            img = check_image(image, "image", channels=3)
+            if len(pts) == 0:
+                return np.zeros((0, self.dim), np.float32)
+            maps, size = self._encoded(img)
+            h, w = img.shape[:2]
+            xy = torch.from_numpy(np.ascontiguousarray(pts))
+            xy = torch.stack([xy[:, 0].clamp(0, w - 1), xy[:, 1].clamp(0, h - 1)], dim=1)  # the image, not the padding
+            with torch.inference_mode():
+                _, d = self.net.head_at(maps, xy, size)
+            return d.numpy().astype(np.float32)
         _, desc = self._dense(image)
         if len(pts) == 0:
             return np.zeros((0, self.dim), np.float32)

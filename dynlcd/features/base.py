@@ -134,4 +134,4 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     """Validate pixel locations: ``(P, 2)`` finite floats ``(x, y)``; returns float32."""
-    return as_array(points, name, shape=(None, 2), kinds="fiu", dtype=np.float32)
+    return as_array(points, name, shape=(None, 2), kinds="fiu", dtype=np.float32, letters="P")
