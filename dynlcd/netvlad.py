@@ -32,6 +32,7 @@ torch is imported by this module; do not import it from ``dynlcd/__init__``.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 from dataclasses import asdict, dataclass
@@ -180,6 +181,19 @@ class NetVLADLayer(nn.Module):
     def output_dim(self) -> int:
         """K * D."""
         return self.config.n_clusters * self.config.dim
+
+    def with_weighting(self, weighting: str) -> NetVLADLayer:
+        """This layer read with another soft-weight reading, without changing this one.
+
+        Returns ``self`` when the reading is already ``weighting``; otherwise a
+        shallow copy that shares the parameters (training one trains both)
+        and differs only in ``config.weighting``.
+        """
+        if weighting == self.config.weighting:
+            return self
+        view = copy.copy(self)
+        view.config = NetVLADConfig(**{**asdict(self.config), "weighting": weighting})
+        return view
 
     def init_from_descriptors(self, descriptors: np.ndarray, *, seed: int | np.random.Generator = 0,
                               max_samples: int = 20000) -> NetVLADLayer:

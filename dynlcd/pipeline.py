@@ -19,6 +19,16 @@ Stages (each a method, so experiments can share the expensive ones):
 
 :meth:`LoopPipeline.run` chains them; :func:`write_run` / :func:`read_run`
 store a run folder (what ``dynlcd run`` writes and ``dynlcd eval`` reads).
+
+The pipeline keeps no per-sequence state: :meth:`LoopPipeline.extract`
+returns a :class:`SequenceFeatures` value that carries the rotated query
+features and the caches of that sequence (geometric checks, self-fitted
+vocabulary), and every stage takes per-call ``config=`` overrides::
+
+    pipe = LoopPipeline("town")
+    feats = pipe.extract(dataset)
+    base = pipe.run(feats, variant="none")
+    strict = pipe.run(feats, config={"ransac": RansacConfig(min_inliers=40)})
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ import hashlib
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -42,6 +52,7 @@ __all__ = [
     "PipelineConfig",
     "PIPELINE_PRESETS",
     "FrameFeatures",
+    "SequenceFeatures",
     "PairCheck",
     "RunResult",
     "LoopPipeline",
@@ -248,6 +259,85 @@ class PairCheck:
         return float(np.linalg.norm(self.t))
 
 
+@dataclass(eq=False)
+class SequenceFeatures(Sequence):
+    """Stage-1 output for one sequence: what :meth:`LoopPipeline.run` needs besides the config.
+
+    A read-only sequence of :class:`FrameFeatures` (``sf[i]``, ``len(sf)``,
+    iteration), so code written for the former list keeps working. It owns
+    every cache that depends on the sequence: the geometric checks of
+    (query, candidate) pairs and the NetVLAD vocabulary fitted on it, so two
+    sequences never share a cached result.
+
+    Attributes
+    ----------
+    frames : list of FrameFeatures
+        One per frame, in dataset order (``frames=`` of :meth:`LoopPipeline.extract`
+        re-indexed from 0).
+    rotated : dict of int to list of FrameFeatures
+        Per query frame: its features at every rotation of ``angles`` (the
+        first the unrotated ones), positions mapped back to the unrotated frame.
+    angles : ndarray, shape (R,), float64
+        Rotation angles (degrees) of ``rotated``.
+    extraction : dict or None
+        The :class:`PipelineConfig` fields that shaped the features
+        (extractor, top_k, bev, min_range, camera, rotations); a run with other
+        values is refused. ``None`` for features built from a plain list.
+    poses_lidar : ndarray, shape (F, 4, 4), float64, or None
+        LiDAR → world poses of the frames when the dataset had them.
+    pairs : dict
+        Cache of :class:`PairCheck` per (query, candidate, RANSAC key).
+    vocabularies : dict
+        NetVLAD layers k-means-fitted on these features, per (K, vocab_frames, seed).
+    """
+
+    frames: list[FrameFeatures]
+    rotated: dict[int, list[FrameFeatures]] = field(default_factory=dict)
+    angles: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    extraction: dict | None = None
+    poses_lidar: np.ndarray | None = None
+    pairs: dict[tuple, PairCheck] = field(default_factory=dict, repr=False)
+    vocabularies: dict[tuple, Any] = field(default_factory=dict, repr=False)
+
+    #: PipelineConfig fields that the features depend on.
+    EXTRACTION_FIELDS = ("extractor", "top_k", "bev", "min_range", "camera", "rotations")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, i):
+        return self.frames[i]
+
+    def __iter__(self):
+        return iter(self.frames)
+
+    @classmethod
+    def from_frames(cls, frames, *, poses_lidar: np.ndarray | None = None) -> SequenceFeatures:
+        """Wrap a plain list of :class:`FrameFeatures` (no rotated copies, fresh caches)."""
+        if isinstance(frames, SequenceFeatures):
+            return frames
+        return cls(list(frames), poses_lidar=poses_lidar)
+
+    def check(self, config: PipelineConfig) -> None:
+        """Refuse a run config whose extraction settings differ from the ones these features were made with."""
+        if self.extraction is None:
+            return
+        for name in self.EXTRACTION_FIELDS:
+            have, want = self.extraction[name], getattr(config, name)
+            if have != want:
+                raise ValueError(f"config.{name}: the features were extracted with {have!r}, the run asks for "
+                                 f"{want!r}; extract() again with that setting")
+
+    def query(self, q: int, config: PipelineConfig) -> list[FrameFeatures]:
+        """Query features of frame ``q`` at every rotation of ``config``."""
+        if config.rotations == 1:
+            return [self.frames[q]]
+        if q not in self.rotated:
+            raise RuntimeError(f"frame {q}: rotated features missing (extract() with rotated=False, or the "
+                               "frame is inside the exclusion window it was extracted for)")
+        return self.rotated[q]
+
+
 def _rotate_image(img: np.ndarray, degrees: float):
     """Rotate an image about its centre; return it and the pixel map back to the original."""
     import cv2
@@ -283,7 +373,7 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
     from dynlcd.verify import ransac_rigid_2d
 
     best = None
-    for qf, ang in zip(query_feats, angles):
+    for qf, ang in zip(query_feats, angles, strict=False):
         if len(qf) < 2 or len(cand) < 2:
             continue
         m = mutual_nn(qf.desc, cand.desc)
@@ -367,19 +457,26 @@ def _query_score(tier: int, translation: float, inliers: int, similarity: float,
 
 
 class LoopPipeline:
-    """Seed 001's loop-closure detector on one sequence.
+    """Seed 001's loop-closure detector.
+
+    The pipeline holds settings only (config, extractor, an optional NetVLAD
+    layer): everything that depends on a sequence lives in the
+    :class:`SequenceFeatures` that :meth:`extract` returns, so one pipeline
+    runs any number of sequences, in any order, with the same results.
 
     Parameters
     ----------
     config : PipelineConfig or str
-        Settings or a preset name.
+        Default settings or a preset name (each stage and :meth:`run` take
+        per-call overrides, ``config=``).
     extractor : Extractor, optional
         Built from ``config.extractor`` (and ``weights``) when not given.
     weights : path, optional
         ALIKE weights (file or folder); default ``$DYNLCD_ALIKE_WEIGHTS``.
     netvlad : dynlcd.netvlad.NetVLADLayer, optional
-        A fitted/trained layer; otherwise centres are fitted on
-        ``vocab_frames`` frames of the sequence itself (unsupervised).
+        A fitted/trained layer (never modified); otherwise centres are fitted
+        on ``vocab_frames`` frames of each sequence itself (unsupervised) and
+        kept with that sequence's features.
     progress : bool
         Show tqdm progress bars.
     """
@@ -401,10 +498,6 @@ class LoopPipeline:
         self.bev_config = BevConfig.preset(self.config.bev)
         self.netvlad = netvlad
         self.progress = progress
-        self._rotated: dict[int, list[FrameFeatures]] = {}
-        # geometric checks depend on the features only, not on the suppression variant:
-        # cached per (query, candidate, RANSAC settings) so ablation variants share them
-        self._pairs: dict[tuple, PairCheck] = {}
 
     # -- helpers ----------------------------------------------------------
     def _bar(self, it, total, desc):
@@ -414,9 +507,37 @@ class LoopPipeline:
 
         return tqdm(it, total=total, desc=desc, unit="frame", leave=False)
 
+    def resolve(self, config: PipelineConfig | Mapping | str | None = None) -> PipelineConfig:
+        """The settings of one call: the pipeline's config with ``config`` applied.
+
+        Parameters
+        ----------
+        config : PipelineConfig, mapping, str or None
+            ``None``: :attr:`config`; a :class:`PipelineConfig`: used as is; a
+            preset name; a mapping of field overrides, e.g.
+            ``{"score": "inliers", "temporal_window": 10}``.
+        """
+        if config is None:
+            return self.config
+        if isinstance(config, PipelineConfig):
+            return config
+        if isinstance(config, str):
+            return PipelineConfig.preset(config)
+        if isinstance(config, Mapping):
+            unknown = sorted(set(config) - set(PipelineConfig.__dataclass_fields__))
+            if unknown:
+                raise ValueError(f"config: unknown PipelineConfig field(s) {unknown}")
+            return replace(self.config, **config)
+        raise TypeError(f"config: expected PipelineConfig, preset name or mapping of overrides, got {type(config).__name__}")
+
+    @staticmethod
+    def _angles(cfg: PipelineConfig) -> np.ndarray:
+        return np.arange(cfg.rotations) * (360.0 / cfg.rotations)
+
     @property
     def angles(self) -> np.ndarray:
-        return np.arange(self.config.rotations) * (360.0 / self.config.rotations)
+        """Query BEV rotations (degrees) of :attr:`config`."""
+        return self._angles(self.config)
 
     def _bev_features(self, bev_image: np.ndarray, degrees: float = 0.0):
         img = bev_image
@@ -463,24 +584,39 @@ class LoopPipeline:
         return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
 
     # -- stage 1 ----------------------------------------------------------
-    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True) -> list[FrameFeatures]:
-        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``); also caches rotated query features.
+    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True) -> SequenceFeatures:
+        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``, optional ``.poses_lidar``).
 
-        ``rotated=False`` skips the rotated copies (training sequences are
-        never queried, so they need none).
+        Parameters
+        ----------
+        dataset
+        frames : ndarray (F,) of int, optional
+            Dataset indices to use (re-indexed from 0 in the result).
+        rotated : bool
+            Also extract the rotated query copies; ``False`` skips them
+            (training sequences are never queried, so they need none).
+
+        Returns
+        -------
+        SequenceFeatures
+            Frame features, rotated query features and this sequence's caches.
         """
+        cfg = self.config
         idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
         calib = getattr(dataset, "calib", None)
-        feats = []
-        self._rotated = {}
-        self._pairs = {}
+        poses = getattr(dataset, "poses_lidar", None)
+        if poses is not None:
+            poses = np.asarray(poses, float)[idx]
+        angles = self._angles(cfg)
+        out = SequenceFeatures([], angles=angles, poses_lidar=poses,
+                               extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
         for n, i in enumerate(self._bar(idx, len(idx), "features")):
             ff, bev_img = self.frame_features(dataset[int(i)], calib)
-            feats.append(ff)
+            out.frames.append(ff)
             # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
-            if rotated and self.config.rotations > 1 and (not self.config.causal or n > self.config.exclusion):
-                self._rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in self.angles[1:]]
-        return feats
+            if rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion):
+                out.rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in angles[1:]]
+        return out
 
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
         """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
@@ -498,28 +634,39 @@ class LoopPipeline:
         return FrameFeatures(xy, pix, desc, z, np.zeros(len(xy), bool))
 
     # -- stage 2 ----------------------------------------------------------
-    def suppress(self, feats: list[FrameFeatures], poses_lidar: np.ndarray, variant: str | None = None) -> list[np.ndarray]:
+    def suppress(self, feats: Sequence[FrameFeatures], poses_lidar: np.ndarray | None = None,
+                 variant: str | None = None, *, config: PipelineConfig | Mapping | str | None = None) -> list[np.ndarray]:
         """Soft weights per frame (``(N_i,)`` float64), in frame order.
 
         Parameters
         ----------
-        feats : list of FrameFeatures
-        poses_lidar : ndarray, shape (F, 4, 4)
-            LiDAR → world poses (ground truth or odometry).
+        feats : SequenceFeatures or list of FrameFeatures
+        poses_lidar : ndarray, shape (F, 4, 4), optional
+            LiDAR → world poses (ground truth or odometry); default the poses
+            kept in ``feats``.
         variant : str, optional
             Override ``config.variant``.
+        config : optional
+            Per-call settings (:meth:`resolve`).
         """
+        from dynlcd.bev import BevConfig
         from dynlcd.dynamics import DynamicSuppressor, SuppressorConfig
 
-        variant = self.config.variant if variant is None else variant
+        cfg = self.resolve(config)
+        variant = cfg.variant if variant is None else variant
+        if poses_lidar is None:
+            poses_lidar = getattr(feats, "poses_lidar", None)
+            if poses_lidar is None:
+                raise ValueError("poses_lidar: the features have no poses; pass poses_lidar= (odometry)")
         poses = np.asarray(poses_lidar, float)
         if poses.shape != (len(feats), 4, 4):
             raise ValueError(f"poses_lidar: expected shape ({len(feats)}, 4, 4), got {poses.shape}")
         if variant == "none":
             return [np.ones(len(f)) for f in feats]
-        sup = DynamicSuppressor(SuppressorConfig.preset(self.config.suppressor, variant=variant), bev=self.bev_config)
+        bev = self.bev_config if cfg.bev == self.config.bev else BevConfig.preset(cfg.bev)
+        sup = DynamicSuppressor(SuppressorConfig.preset(cfg.suppressor, variant=variant), bev=bev)
         out = []
-        for f, T in zip(feats, poses):
+        for f, T in zip(feats, poses, strict=True):
             if len(f) == 0:
                 out.append(np.ones(0))
                 continue
@@ -528,34 +675,47 @@ class LoopPipeline:
         return out
 
     # -- stage 3 ----------------------------------------------------------
-    def fit_vocabulary(self, feats: list[FrameFeatures]):
-        """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames."""
-        self.netvlad = self._kmeans_layer(feats, self.config.seed)
+    def fit_vocabulary(self, feats: Sequence[FrameFeatures], *, config: PipelineConfig | Mapping | str | None = None):
+        """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames.
+
+        The layer becomes this pipeline's :attr:`netvlad` (an explicit choice
+        of the caller, used for every later sequence) and is returned.
+        """
+        self.netvlad = self._fitted_layer(feats, self.resolve(config))
         return self.netvlad
 
-    def _kmeans_layer(self, feats: list[FrameFeatures], seed: int):
+    def _fitted_layer(self, feats: Sequence[FrameFeatures], cfg: PipelineConfig):
+        """The k-means layer of ``feats`` for ``cfg``, cached with the features when they are a SequenceFeatures."""
+        key = (cfg.n_clusters, cfg.vocab_frames, cfg.seed)  # the reading does not change the centres
+        cache = feats.vocabularies if isinstance(feats, SequenceFeatures) else {}
+        if key not in cache:
+            cache[key] = _kmeans_layer(feats, cfg, cfg.seed)
+        return cache[key]
+
+    def _kmeans_layer(self, feats: Sequence[FrameFeatures], seed: int):
         """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``."""
-        from dynlcd.netvlad import NetVLADLayer
+        return _kmeans_layer(feats, self.config, seed)
 
-        if not feats:
-            raise ValueError("feats: no frames to fit the vocabulary on")
-        dim = next((f.desc.shape[1] for f in feats if len(f)), None)
-        if dim is None:
-            raise ValueError("feats: every frame is empty; cannot fit the vocabulary")
-        pick = np.unique(np.linspace(0, len(feats) - 1, min(self.config.vocab_frames, len(feats))).astype(int))
-        pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
-        return NetVLADLayer(dim=dim, n_clusters=self.config.n_clusters,
-                            weighting=self.config.weighting).init_from_descriptors(pool, seed=seed)
+    def describe(self, feats: Sequence[FrameFeatures], weights: list[np.ndarray] | None = None, *,
+                 config: PipelineConfig | Mapping | str | None = None, netvlad=None) -> np.ndarray:
+        """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames).
 
-    def describe(self, feats: list[FrameFeatures], weights: list[np.ndarray] | None = None) -> np.ndarray:
-        """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames)."""
-        from dynlcd.netvlad import NetVLADConfig
-
-        if self.netvlad is None:
-            self.fit_vocabulary(feats)
-        layer = self.netvlad
-        if layer.config.weighting != self.config.weighting:
-            layer.config = NetVLADConfig(**{**asdict(layer.config), "weighting": self.config.weighting})
+        Parameters
+        ----------
+        feats : SequenceFeatures or list of FrameFeatures
+        weights : list of ndarray (N_i,), optional
+        config : optional
+            Per-call settings (:meth:`resolve`); its ``weighting`` is the reading used.
+        netvlad : NetVLADLayer, optional
+            Layer to use (default :attr:`netvlad`; when neither is set, the
+            k-means vocabulary of ``feats``). Never modified: a layer with
+            another reading is used through a view that shares its weights.
+        """
+        cfg = self.resolve(config)
+        layer = netvlad if netvlad is not None else self.netvlad
+        if layer is None:
+            layer = self._fitted_layer(feats, cfg)
+        layer = layer.with_weighting(cfg.weighting)
         out = np.zeros((len(feats), layer.output_dim), np.float32)
         for i, f in enumerate(feats):
             if len(f):
@@ -563,25 +723,36 @@ class LoopPipeline:
         return out
 
     # -- stage 4 ----------------------------------------------------------
-    def retrieve(self, descriptors: np.ndarray) -> Candidates:
+    def retrieve(self, descriptors: np.ndarray, *, config: PipelineConfig | Mapping | str | None = None) -> Candidates:
         """Causal top-k cosine retrieval with the exclusion window."""
         from dynlcd.retrieval import search
 
-        return search(descriptors, k=self.config.k, exclusion=self.config.exclusion, causal=self.config.causal)
+        cfg = self.resolve(config)
+        return search(descriptors, k=cfg.k, exclusion=cfg.exclusion, causal=cfg.causal)
 
     # -- stage 5 ----------------------------------------------------------
-    def _query_feats(self, feats, q) -> list[FrameFeatures]:
-        if self.config.rotations == 1:
-            return [feats[q]]
-        if q not in self._rotated:
-            raise RuntimeError(f"frame {q}: rotated features missing; run extract() first")
-        return self._rotated[q]
+    def _query_feats(self, feats: SequenceFeatures, q: int, cfg: PipelineConfig | None = None) -> list[FrameFeatures]:
+        """Frame ``q``'s query features (every rotation) from the features given."""
+        return feats.query(q, self.config if cfg is None else cfg)
 
-    def verify(self, feats: list[FrameFeatures], cands: Candidates) -> RunResult:
-        """Geometric + temporal verification of the top ``verify_top`` candidates of every query."""
+    def verify(self, feats: Sequence[FrameFeatures], cands: Candidates, *,
+               config: PipelineConfig | Mapping | str | None = None) -> RunResult:
+        """Geometric + temporal verification of the top ``verify_top`` candidates of every query.
+
+        Parameters
+        ----------
+        feats : SequenceFeatures
+            From :meth:`extract` (its rotated query features and pair cache are
+            used); a plain list works for ``rotations == 1`` (no cache kept).
+        cands : Candidates
+        config : optional
+            Per-call settings (:meth:`resolve`).
+        """
         from dynlcd.verify import TIER_CONSISTENT, rank_candidates, temporal_consistency
 
-        cfg = self.config
+        cfg = self.resolve(config)
+        sf = SequenceFeatures.from_frames(feats)
+        sf.check(cfg)
         Q, V = len(cands), cfg.verify_top
         ranked = np.full((Q, V), -1, np.int64)
         tiers = np.full((Q, V), -1, np.int8)
@@ -591,7 +762,7 @@ class LoopPipeline:
         score = np.full(Q, -np.inf)
         closures = []
         history: list[tuple[int, np.ndarray]] = []
-        angles = self.angles
+        angles = self._angles(cfg)
         # a check depends on every RANSAC setting but the acceptance rule, applied below
         rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed)
         for r in self._bar(range(Q), Q, "verify"):
@@ -602,16 +773,16 @@ class LoopPipeline:
                 continue
             top = top[ok]
             sims = cands.scores[r, :V][ok]
-            qf = self._query_feats(feats, q)
+            qf = self._query_feats(sf, q, cfg)
             checks = []
             for j in top:
                 key = (q, int(j), rk)
-                if key not in self._pairs:
-                    self._pairs[key] = verify_pair(qf, feats[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
-                checks.append(self._pairs[key])
+                if key not in sf.pairs:
+                    sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
+                checks.append(sf.pairs[key])
             # the decision from the inlier counts, so a cached check serves any min_inliers
             ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
-            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver)])
+            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
             hist = None
             if cfg.temporal_window > 0:
                 recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
@@ -636,43 +807,86 @@ class LoopPipeline:
         return RunResult(cands, ranked, tiers, trans, inl, best, score, closures)
 
     # -- all stages -------------------------------------------------------
-    def run(self, dataset, *, poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None,
-            variant: str | None = None, descriptors: np.ndarray | None = None) -> RunResult:
-        """Run every stage on a dataset.
+    def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
+            poses_lidar: np.ndarray | None = None, feats: Sequence[FrameFeatures] | None = None,
+            variant: str | None = None, descriptors: np.ndarray | None = None, netvlad=None) -> RunResult:
+        """Run every stage on one sequence.
 
-        ``feats`` skips stage 1 (shared between variants); ``descriptors``
-        (global descriptors of this variant) also skips stages 2–3, e.g. to
-        compare verification settings.
+        Parameters
+        ----------
+        data : SequenceFeatures or dataset
+            Features from :meth:`extract` (stage 1 is skipped; the poses kept
+            in them are used), or a dataset (extracted here).
+        config : PipelineConfig, mapping of overrides, str or None
+            This run's settings (:meth:`resolve`); the pipeline is not changed.
+            Extraction settings must match the features'.
+        poses_lidar : ndarray, shape (F, 4, 4), optional
+            Default: the dataset's / features' poses.
+        feats : SequenceFeatures, optional
+            The former way to pass features with a dataset (still accepted).
+        variant : str, optional
+            Suppression variant (default ``config.variant``).
+        descriptors : ndarray, shape (F, K*D), optional
+            Global descriptors of this variant: skips stages 2–3, e.g. to
+            compare verification settings.
+        netvlad : NetVLADLayer, optional
+            Layer for this run (default :attr:`netvlad`).
+
+        Returns
+        -------
+        RunResult
         """
+        cfg = self.resolve(config)
         t = {}
         t0 = time.perf_counter()
+        if feats is None and isinstance(data, SequenceFeatures):
+            feats = data
         if feats is None:
-            feats = self.extract(dataset)
+            feats = self.extract(data)
+        elif not isinstance(feats, SequenceFeatures):
+            feats = SequenceFeatures.from_frames(feats)
+        feats.check(cfg)
         t["extract"] = time.perf_counter() - t0
         if descriptors is None:
+            if poses_lidar is None and not isinstance(data, SequenceFeatures):
+                poses_lidar = getattr(data, "poses_lidar", None)
             if poses_lidar is None:
-                poses_lidar = dataset.poses_lidar
+                poses_lidar = feats.poses_lidar
             if poses_lidar is None:
                 raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
             t0 = time.perf_counter()
-            w = self.suppress(feats, poses_lidar, variant)
+            w = self.suppress(feats, poses_lidar, variant, config=cfg)
             t["suppress"] = time.perf_counter() - t0
             t0 = time.perf_counter()
-            g = self.describe(feats, w)
+            g = self.describe(feats, w, config=cfg, netvlad=netvlad)
             t["netvlad"] = time.perf_counter() - t0
         else:
             g = np.asarray(descriptors)
             if len(g) != len(feats):
                 raise ValueError(f"descriptors: expected {len(feats)} rows, got {len(g)}")
         t0 = time.perf_counter()
-        cands = self.retrieve(g)
+        cands = self.retrieve(g, config=cfg)
         t["retrieve"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = self.verify(feats, cands)
+        res = self.verify(feats, cands, config=cfg)
         t["verify"] = time.perf_counter() - t0
         res.stage_seconds = t
         res.descriptors = g
         return res
+
+
+def _kmeans_layer(feats: Sequence[FrameFeatures], cfg: PipelineConfig, seed: int):
+    """A NetVLAD layer (``cfg``'s K and reading) with k-means centres on ``cfg.vocab_frames`` of ``feats``."""
+    from dynlcd.netvlad import NetVLADLayer
+
+    if not len(feats):
+        raise ValueError("feats: no frames to fit the vocabulary on")
+    dim = next((f.desc.shape[1] for f in feats if len(f)), None)
+    if dim is None:
+        raise ValueError("feats: every frame is empty; cannot fit the vocabulary")
+    pick = np.unique(np.linspace(0, len(feats) - 1, min(cfg.vocab_frames, len(feats))).astype(int))
+    pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
+    return NetVLADLayer(dim=dim, n_clusters=cfg.n_clusters, weighting=cfg.weighting).init_from_descriptors(pool, seed=seed)
 
 
 def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
@@ -688,16 +902,19 @@ def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
 
 
 def run_variants(pipe: LoopPipeline, dataset, variants=("none", "cross-path", "persistence", "fused"), *,
-                 poses_lidar: np.ndarray | None = None, feats: list[FrameFeatures] | None = None) -> dict:
+                 poses_lidar: np.ndarray | None = None, feats: SequenceFeatures | None = None,
+                 config: PipelineConfig | Mapping | str | None = None) -> dict:
     """Run several suppression variants on one sequence, sharing features and geometric checks.
+
+    ``dataset`` may be a :class:`SequenceFeatures` (then ``feats`` is not needed).
 
     Returns
     -------
     dict of str to RunResult
     """
     if feats is None:
-        feats = pipe.extract(dataset)
-    return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v) for v in variants}
+        feats = dataset if isinstance(dataset, SequenceFeatures) else pipe.extract(dataset)
+    return {v: pipe.run(dataset, poses_lidar=poses_lidar, feats=feats, variant=v, config=config) for v in variants}
 
 
 def train_netvlad(pipe: LoopPipeline, sequences, *, variant: str | None = None, triplet=None,
@@ -716,7 +933,7 @@ def train_netvlad(pipe: LoopPipeline, sequences, *, variant: str | None = None, 
     pipe : LoopPipeline
         Its config gives K, the weighting reading and the suppressor;
         ``pipe.netvlad`` is not changed.
-    sequences : list of (list of FrameFeatures, ndarray (F, 4, 4))
+    sequences : list of (SequenceFeatures, ndarray (F, 4, 4))
         Per training sequence: its features (:meth:`LoopPipeline.extract`)
         and LiDAR → world poses.
     variant : str, optional

@@ -272,10 +272,17 @@ def test_paired_bootstrap_of_a_run_against_itself_and_a_worse_one(run_result):
 
 def test_extract_without_rotated_copies(world, small_config):
     pl = LoopPipeline(replace(small_config, rotations=4))
-    pl.extract(world, frames=np.arange(20), rotated=False)
-    assert pl._rotated == {}
-    pl.extract(world, frames=np.arange(20))
-    assert sorted(pl._rotated) == list(range(small_config.exclusion + 1, 20))
+    sf = pl.extract(world, frames=np.arange(20), rotated=False)
+    assert sf.rotated == {} and len(sf) == 20
+    sf = pl.extract(world, frames=np.arange(20))
+    assert sorted(sf.rotated) == list(range(small_config.exclusion + 1, 20))
+    assert all(len(r) == 4 and r[0] is sf[q] for q, r in sf.rotated.items())
+    np.testing.assert_array_equal(sf.poses_lidar, world.poses_lidar[:20])
+    # a run asking for other rotations than the features have is refused, naming the field
+    with pytest.raises(ValueError, match="config.rotations"):
+        pl.run(sf, config={"rotations": 2}, variant="none")
+    with pytest.raises(ValueError, match="unknown"):
+        pl.run(sf, config={"rotation": 2})
 
 
 def test_train_netvlad_keeps_sequences_apart_and_uses_the_variant_weights(run_result, world, monkeypatch):
@@ -357,3 +364,68 @@ def test_non_causal_runs_with_rotations(world, small_config):
     pl = LoopPipeline(replace(small_config, causal=False, rotations=2))
     res = pl.run(world, variant="none")
     assert len(res.best) == len(world) and (res.best >= 0).any()
+
+
+def _same_result(a, b):
+    np.testing.assert_array_equal(a.best, b.best)
+    np.testing.assert_array_equal(a.score, b.score)
+    np.testing.assert_array_equal(a.tiers, b.tiers)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
+    np.testing.assert_array_equal(a.candidates.indices, b.candidates.indices)
+    assert a.closures == b.closures
+
+
+def test_two_sequences_through_one_pipeline_in_either_order_give_the_same_results(small_config):
+    """No state leaks between sequences: A then B equals B then A equals each on a fresh pipeline."""
+    cfg = replace(small_config, rotations=2, exclusion=10)
+    data = {"A": PoleWorld(n_per_lap=22), "B": PoleWorld(n_per_lap=20, radius=20.0, seed=3)}
+    ref: dict = {}
+    for order in (("A", "B"), ("B", "A")):
+        pl = LoopPipeline(cfg)
+        feats = {k: pl.extract(data[k]) for k in order}  # both extracted before either runs
+        for k in order:
+            res = pl.run(feats[k], variant="fused")
+            # the same features with their dataset (the former way) give the same run
+            _same_result(pl.run(data[k], feats=feats[k], variant="fused"), res)
+            if k in ref:
+                _same_result(res, ref[k])
+            ref.setdefault(k, res)
+        assert pl.netvlad is None  # a self-fitted vocabulary stays with its sequence's features
+        assert feats["A"].pairs.keys() != feats["B"].pairs.keys()
+    assert len(ref["A"].closures) >= 5 and len(ref["B"].closures) >= 5
+    assert not np.array_equal(ref["A"].best[:len(data["B"])], ref["B"].best)  # two different sequences
+
+
+def test_per_run_config_overrides_leave_the_pipeline_alone(run_result, world, small_config):
+    pl, feats, res, truth = run_result
+    strict = pl.run(feats, config={"ransac": RansacConfig(threshold=0.8, min_inliers=1000)}, variant="none")
+    assert (strict.tiers >= 1).sum() == 0 and not strict.closures
+    assert pl.config == small_config
+    again = pl.run(feats, variant="none")
+    _same_result(again, res)
+    # a full config, or the same settings as a mapping, give the same run
+    inl = pl.run(feats, config=replace(small_config, score="inliers"), variant="none")
+    _same_result(pl.run(feats, config={"score": "inliers"}, variant="none"), inl)
+
+
+def test_describe_never_changes_a_layer_passed_in(run_result, world, small_config):
+    from dynlcd.netvlad import NetVLADConfig
+
+    pl, feats, _, _ = run_result
+    layer = pl._kmeans_layer(feats, 0)
+    before = layer.config
+    assert before.weighting == "scale"
+    params = {k: v.clone() for k, v in layer.state_dict().items()}
+    w = pl.suppress(feats, world.poses_lidar, "fused")
+    contrib = pl.describe(feats, w, config={"weighting": "contribution"}, netvlad=layer)
+    assert layer.config == before and isinstance(layer.config, NetVLADConfig)
+    assert all(np.array_equal(v.numpy(), layer.state_dict()[k].numpy()) for k, v in params.items())
+    # the contribution reading was used: it differs from the scale one on soft weights
+    scale = pl.describe(feats, w, netvlad=layer)
+    assert not np.allclose(contrib, scale)
+    # a layer given to the pipeline is not changed either, and describe() gives the same either way
+    pc = LoopPipeline(replace(small_config, weighting="contribution"), extractor=pl.extractor, netvlad=layer)
+    np.testing.assert_array_equal(pc.describe(feats, w), contrib)
+    assert layer.config == before and pc.netvlad is layer
+    pc.run(feats, variant="fused")
+    assert layer.config == before
