@@ -32,12 +32,12 @@ from dynlcd.dynamics import (
 
 def naive_cross_path(fb, fi, c=1e-8):
     out = []
-    for a, b in zip(fb.tolist(), fi.tolist()):
+    for a, b in zip(fb.tolist(), fi.tolist(), strict=True):
         na = math.sqrt(sum(x * x for x in a)) + c
         nb = math.sqrt(sum(x * x for x in b)) + c
         a = [x / na for x in a]
         b = [x / nb for x in b]
-        num = sum(x * y for x, y in zip(a, b))
+        num = sum(x * y for x, y in zip(a, b, strict=True))
         den = math.sqrt(sum(x * x for x in a)) * math.sqrt(sum(x * x for x in b))
         u = num / den if den > 0 else 0.0
         out.append((1 - max(-1.0, min(1.0, u))) / 2)
@@ -47,7 +47,7 @@ def naive_cross_path(fb, fi, c=1e-8):
 def naive_persistence(H, M, cells, hit, lam=0.9, c=1e-8):
     H, M = H.copy(), M.copy()
     s2 = []
-    for k, h in zip(cells.tolist(), hit.tolist()):
+    for k, h in zip(cells.tolist(), hit.tolist(), strict=True):
         s2.append(min(1.0, max(0.0, 1 - H[k] / (M[k] + c))))
         H[k] = lam * H[k] + h
         M[k] = lam * M[k] + 1
@@ -72,7 +72,7 @@ def naive_rank(s):
 
 def naive_ema(state, keys, values, gamma=0.9, init=0.5):
     sums, counts = {}, {}
-    for k, v in zip(keys.tolist(), values.tolist()):
+    for k, v in zip(keys.tolist(), values.tolist(), strict=True):
         sums[k] = sums.get(k, 0.0) + v
         counts[k] = counts.get(k, 0) + 1
     new = {k: gamma * state.get(k, init) + (1 - gamma) * sums[k] / counts[k] for k in sums}
@@ -81,7 +81,7 @@ def naive_ema(state, keys, values, gamma=0.9, init=0.5):
 
 def naive_fusion(px, po, rx, ro, a0=1.0, b0=1.0, c=1e-8):
     out = []
-    for a, b, r1, r2 in zip(px.tolist(), po.tolist(), rx.tolist(), ro.tolist()):
+    for a, b, r1, r2 in zip(px.tolist(), po.tolist(), rx.tolist(), ro.tolist(), strict=True):
         al = a0 + a * r1 + b * r2
         be = b0 + (1 - a) * r1 + (1 - b) * r2
         out.append(al / (al + be + c))
@@ -138,7 +138,7 @@ def main(argv=None):
 
     e = Ema()
     e.update(vals, keys)  # keys already known: a steady-state step
-    state = {int(k): float(v) for k, v in zip(np.unique(keys), e.get(np.unique(keys)))}
+    state = {int(k): float(v) for k, v in zip(np.unique(keys), e.get(np.unique(keys)), strict=True)}
     t_ref, m_ref = best_of(lambda: naive_ema(state, keys, vals), repeat=2)
     e2 = Ema()
     e2.update(vals, keys)

@@ -18,6 +18,7 @@ than two threads that wait on each other.
 from __future__ import annotations
 
 import argparse
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -77,12 +78,12 @@ def main(argv=None) -> int:
     for label, img in _images(root).items():
         u8 = (np.clip(img, 0, 1) * 255).astype(np.uint8) if img.dtype != np.uint8 else img
         grey8 = u8 if u8.ndim == 2 else cv2.cvtColor(u8, cv2.COLOR_RGB2GRAY)
-        t_sift = median_time(lambda: sift.detectAndCompute(grey8, None), args.repeat)
+        t_sift = median_time(partial(sift.detectAndCompute, grey8, None), args.repeat)
         n_sift = len(sift.detect(grey8, None))
         print(f"\n{label}")
         print(f"  {'OpenCV SIFT':<12} {1 / t_sift:7.1f} fps  ({n_sift} keypoints)   reference")
         for ex in extractors:
-            def run(ex=ex):
+            def run(ex=ex, img=img):
                 ex.clear_cache()  # time the full pipeline, not the dense-map cache
                 return ex.extract(img)
 

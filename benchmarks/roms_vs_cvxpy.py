@@ -21,6 +21,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+from functools import partial
 
 import numpy as np
 from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
@@ -60,13 +61,13 @@ def main(argv=None):
     with threadpool_limits(1):
         for n in args.sizes:
             D, B, g = problem(args.m, n, args.s, args.s, args.seed + n)
-            t_irls, res = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=args.tol), 2)
+            t_irls, res = best_of(partial(roms.solve_roms, D, B, g, args.lam1, args.lam2, tol=args.tol), 2)
             if n <= args.cvxpy_max:
-                t_cvx, (_, val) = best_of(lambda: roms.solve_roms_cvxpy(D, B, g, args.lam1, args.lam2), 1)
+                t_cvx, (_, val) = best_of(partial(roms.solve_roms_cvxpy, D, B, g, args.lam1, args.lam2), 1)
                 gap = (res.final_objective - val) / val
                 if abs(gap) > 1e-4:  # not equal objective: tighten IRLS until it is
                     t_irls, res = best_of(
-                        lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=args.tol * 1e-2), 1)
+                        partial(roms.solve_roms, D, B, g, args.lam1, args.lam2, tol=args.tol * 1e-2), 1)
                     gap = (res.final_objective - val) / val
                 ratio = t_cvx / t_irls
                 print(f"{n:>6} {t_irls:>9.3f} {res.iterations:>6} {t_cvx:>10.2f} {gap:>10.2e} {ratio:>8.1f}", flush=True)
@@ -85,7 +86,7 @@ def main(argv=None):
     with threadpool_limits(1):
         D, B, g = problem(128, 1788, args.s, args.s, args.seed)
         G = D.T @ D
-        t_q, res = best_of(lambda: roms.solve_roms(D, B, g, args.lam1, args.lam2, tol=1e-4, gram=G), 3)
+        t_q, res = best_of(partial(roms.solve_roms, D, B, g, args.lam1, args.lam2, tol=1e-4, gram=G), 3)
     print(f"Nordland-sized query (m=128, n=1788, s={args.s}, tol=1e-4): {t_q * 1e3:.0f} ms per query "
           f"({res.iterations} iterations) = {args.s / t_q:.1f} frames/s")
 

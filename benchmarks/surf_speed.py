@@ -10,6 +10,7 @@ smooth synthetic texture). Prints times and ratios from the same process.
 from __future__ import annotations
 
 import argparse
+from functools import partial
 
 import cv2
 import numpy as np
@@ -42,12 +43,12 @@ def main(argv=None):
     print(f"  OpenCV ORB           {1e3 * t_orb:8.1f} ms  {len(kpo):5d} keypoints  ratio {t_orb / t_sift:5.2f}")
     for name, ex in (("ours SURF", Surf()), ("ours U-SURF", Surf("usurf")), ("ours SURF-128", Surf("surf128")),
                      ("ours SURF (RTAB-Map)", Surf("rtabmap"))):
-        t, f = best_of(lambda: ex.extract(img), args.repeat)
+        t, f = best_of(partial(ex.extract, img), args.repeat)
         print(f"  {name:20s} {1e3 * t:8.1f} ms  {len(f):5d} keypoints  ratio {t / t_sift:5.2f}  "
               f"({1e3 * t / max(len(f), 1):.3f} ms / keypoint)")
     for rows in (4, 10, 20, 40):
         g = GridSurf(rows=rows, cols=rows)
-        t, f = best_of(lambda: g.extract(img), args.repeat)
+        t, f = best_of(partial(g.extract, img), args.repeat)
         print(f"  grid {rows:2d}x{rows:<2d} SURF       {1e3 * t:8.1f} ms  {len(f):5d} descriptors ratio {t / t_sift:5.2f}")
 
 

@@ -141,7 +141,6 @@ class Lidar:
         ch, sh = np.cos(heading), np.sin(heading)
         cx = ch * corners[..., 0] + sh * corners[..., 1]
         cy = -sh * corners[..., 0] + ch * corners[..., 1]
-        cz = corners[..., 2]
         rel = prims.center - np.asarray(origin)[None]
         ccx = ch * rel[:, 0] + sh * rel[:, 1]
         ccy = -sh * rel[:, 0] + ch * rel[:, 1]

@@ -231,7 +231,7 @@ class BayesFilter:
         z = un_new + un.sum()
         self.p_new = float(un_new / z)
         post = un / z
-        self._post = {int(i): float(p) for i, p in zip(ids, post)}
+        self._post = {int(i): float(p) for i, p in zip(ids, post, strict=True)}
         return self.p_new, post
 
 

@@ -446,7 +446,7 @@ class Ema:
         if new.any():
             start = len(self._slot)
             slots[new] = np.arange(start, start + new.sum())
-            self._slot.update(zip(uniq[new].tolist(), slots[new].tolist()))
+            self._slot.update(zip(uniq[new].tolist(), slots[new].tolist(), strict=True))
             if len(self._slot) > len(self._values):
                 grown = np.full(max(2 * len(self._values), len(self._slot), 1024), self.init)
                 grown[: len(self._values)] = self._values
@@ -745,9 +745,9 @@ class _WorldGrid:
         stamp[hflat] = -1
         self.grid.update_at(ef, is_hit)
         # observed history for R_o (lazy decay: value * lam^(frames since last touch))
-        o, l = self.obs.reshape(-1), self.last.reshape(-1)
-        o[ef] = o[ef] * lam_o ** (self.frames - l[ef]) * lam_o + 1.0
-        l[ef] = self.frames + 1
+        o, last = self.obs.reshape(-1), self.last.reshape(-1)
+        o[ef] = o[ef] * lam_o ** (self.frames - last[ef]) * lam_o + 1.0
+        last[ef] = self.frames + 1
         self.frames += 1
         self.total = lam_o * self.total + 1.0
         return s2, ro, qf

@@ -283,7 +283,7 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
     from dynlcd.verify import ransac_rigid_2d
 
     best = None
-    for qf, ang in zip(query_feats, angles):
+    for qf, ang in zip(query_feats, angles, strict=True):
         if len(qf) < 2 or len(cand) < 2:
             continue
         m = mutual_nn(qf.desc, cand.desc)
@@ -519,7 +519,7 @@ class LoopPipeline:
             return [np.ones(len(f)) for f in feats]
         sup = DynamicSuppressor(SuppressorConfig.preset(self.config.suppressor, variant=variant), bev=self.bev_config)
         out = []
-        for f, T in zip(feats, poses):
+        for f, T in zip(feats, poses, strict=True):
             if len(f) == 0:
                 out.append(np.ones(0))
                 continue
@@ -611,7 +611,7 @@ class LoopPipeline:
                 checks.append(self._pairs[key])
             # the decision from the inlier counts, so a cached check serves any min_inliers
             ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
-            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver)])
+            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
             hist = None
             if cfg.temporal_window > 0:
                 recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]

@@ -464,7 +464,8 @@ def solve_roms(
     objective, smoothed = [exact], [smooth]
     converged = False
     it = 0
-    for it in range(1, max_iter + 1):
+    for _ in range(max_iter):
+        it += 1
         # Eq. 9-11 weights: U from residual columns, V from rows of A, W^i from group blocks
         u = 0.5 / np.sqrt(res2 + zeta)  # (s,)
         c = np.zeros((n, s))
@@ -507,7 +508,7 @@ def solve_roms_cvxpy(D, B, groups, lam1: float, lam2: float, *, solver: str = "C
     if lam1 > 0:
         terms.append(lam1 * cp.sum(cp.norm(A, 2, axis=1)))
     if lam2 > 0:
-        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist())]
+        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist(), strict=True)]
         terms.append(lam2 * cp.sum(cp.hstack(blocks)))
     prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms))))
     prob.solve(solver=solver, **solver_kw)

@@ -22,7 +22,7 @@ def _world(seed=0, n_per_lap=40, laps=2, radius=25.0):
     size = rng.uniform(0.5, 3.0, (220, 2))
     height = rng.uniform(0.5, 4.0, 220)
     pts = []
-    for c, s, h in zip(centres, size, height):
+    for c, s, h in zip(centres, size, height, strict=True):
         u = rng.uniform(-0.5, 0.5, (120, 2)) * s
         z = rng.uniform(-1.7, h, 120)
         pts.append(np.c_[c + u, z])

@@ -163,7 +163,7 @@ def test_missing_calib_only_blocks_lidar_poses(tmp_path):
     ds = KittiOdometry(tmp_path, 3)
     assert ds.calib is None and ds.poses is not None
     with pytest.raises(FileNotFoundError, match="calib.txt"):
-        ds.poses_lidar
+        _ = ds.poses_lidar
 
 
 def test_malformed_poses_wrong_columns(tmp_path):

@@ -42,10 +42,10 @@ def make_tree(root, n_raw=10, posed=POSED, cam0=True):
     poses.mkdir(parents=True)
     imu = np.tile(np.eye(4), (len(posed), 1, 1))
     imu[:, 0, 3] = np.asarray(posed, float) * 2.0  # 2 m per raw frame along x
-    (poses / "poses.txt").write_text("".join(f"{f} {fmt(p[:3])}\n" for f, p in zip(posed, imu)))
+    (poses / "poses.txt").write_text("".join(f"{f} {fmt(p[:3])}\n" for f, p in zip(posed, imu, strict=True)))
     if cam0:
         c0 = imu @ CAM_TO_POSE
-        (poses / "cam0_to_world.txt").write_text("".join(f"{f} {fmt(p)} \n" for f, p in zip(posed, c0)))
+        (poses / "cam0_to_world.txt").write_text("".join(f"{f} {fmt(p)} \n" for f, p in zip(posed, c0, strict=True)))
     return imu
 
 

@@ -62,7 +62,7 @@ def test_hog_vertical_edge_votes_horizontal_gradient_bin():
     assert h[..., [0, 8]].sum() == pytest.approx(h.sum())
     assert h.sum() > 0
     with pytest.raises(ValueError, match="multiple of cell"):
-        dd.Hog(size=(20, 16)).dim
+        _ = dd.Hog(size=(20, 16)).dim
 
 
 def test_gist_responds_to_orientation():

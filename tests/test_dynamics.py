@@ -323,7 +323,7 @@ def test_information_strengths():
 
 def test_suppressor_single_feature_and_zero_vectors():
     sup = DynamicSuppressor()
-    for t in range(3):
+    for _ in range(3):
         out = sup.step([[100.0, 100.0]], np.zeros((1, 4)), np.zeros((1, 4)), [True], np.eye(4))
         assert np.isfinite(out.q).all() and np.isfinite(out.s2).all()
         assert out.s1[0] == 0.5
@@ -333,7 +333,7 @@ def test_suppressor_deterministic_and_reset():
     frames = _scene(frames=5)
     sup, a = _run("default", frames)
     _, b = _run("default", frames)
-    for (oa, _), (ob, _) in zip(a, b):
+    for (oa, _), (ob, _) in zip(a, b, strict=True):
         np.testing.assert_array_equal(oa.q, ob.q)
     sup.reset()
     assert sup.frame == 0 and sup.world.grid is None and len(sup.ema_o) == 0
@@ -448,7 +448,7 @@ def test_world_grid_matches_the_dense_equation():
 def test_suppressor_outputs_bounded_for_any_frame(n, seed, variant, zeros):
     rng = np.random.default_rng(seed)
     sup = DynamicSuppressor(SuppressorConfig.preset("default", variant=variant))
-    for t in range(3):
+    for _ in range(3):
         pose = np.eye(4)
         pose[:2, 3] = rng.uniform(-5, 5, 2)
         f = np.zeros((n, 4)) if zeros else rng.normal(size=(n, 4))

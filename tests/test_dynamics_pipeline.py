@@ -89,7 +89,7 @@ def test_run_sequence_persistence_finds_the_mover_and_replay_matches():
     assert auc["n_moving"] == len(ds) - 2
     assert auc["s2"] > 0.95  # the mover always lands on a cell seen empty before
     again = replay(res, ds.poses_lidar, "default")
-    for a, b in zip(res, again):
+    for a, b in zip(res, again, strict=True):
         np.testing.assert_array_equal(a.out.q, b.out.q)
     with pytest.raises(ValueError, match="no frame has labels"):
         auc_table([type(r)(r.index, r.sample, r.out, None) for r in res])

@@ -41,8 +41,8 @@ def test_pr_curve_matches_sklearn_points():
     curve = M.pr_curve(s, c, h)
     p, r, t = precision_recall_curve(c, s, drop_intermediate=False)
     # sklearn: ascending thresholds plus a final (P=1, R=0) point; ours: descending, no extra point
-    ours = {float(a): (pp, rr) for a, pp, rr in zip(curve.thresholds, curve.precision, curve.recall)}
-    for a, pp, rr in zip(t, p[:-1], r[:-1]):
+    ours = {float(a): (pp, rr) for a, pp, rr in zip(curve.thresholds, curve.precision, curve.recall, strict=True)}
+    for a, pp, rr in zip(t, p[:-1], r[:-1], strict=True):
         assert ours[float(a)] == pytest.approx((pp, rr))
     assert np.all(np.diff(curve.thresholds) < 0) and np.all(np.diff(curve.recall) >= 0)
 
@@ -156,7 +156,7 @@ def test_top_k_is_monotone_in_k_and_top1_bounds_full_precision():
     gt = loop_pairs(x, 4.0, 50)
     cand = np.stack([rng.permutation(n)[:20] for _ in range(n)])
     r = [M.recall_at_top_k(cand, gt, k) for k in (1, 5, 10, 20)]
-    assert all(a <= b for a, b in zip(r, r[1:]))
+    assert all(a <= b for a, b in zip(r, r[1:], strict=False))
     scores = rng.random(n)
     s, c, h = M.per_query(cand[:, 0], scores, gt)
     assert M.recall_at_full_precision(s, c, h) <= r[0] + 1e-12

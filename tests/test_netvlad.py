@@ -70,7 +70,7 @@ def test_gradcheck_double():
         layer = NetVLADLayer(dim=4, n_clusters=3, alpha=2.0, weighting=weighting).double()
         x = torch.randn(2, 5, 4, dtype=torch.double, requires_grad=True)
         w = torch.rand(2, 5, dtype=torch.double, requires_grad=True)
-        assert torch.autograd.gradcheck(lambda a, b: layer(a, b), (x, w), eps=1e-6, atol=1e-5)
+        assert torch.autograd.gradcheck(layer, (x, w), eps=1e-6, atol=1e-5)
         # and with respect to the parameters
         layer.zero_grad()
         layer(x.detach(), w.detach()).sum().backward()
@@ -145,7 +145,7 @@ def test_triplet_training_reduces_loss():
     n_places, dim = 30, 8
     protos = [_unit(rng, 12, dim) for _ in range(n_places)]
     descs, pos = [], []
-    for lap in range(2):
+    for _lap in range(2):
         for p in range(n_places):
             noise = 0.5 * rng.normal(size=protos[p].shape).astype(np.float32)
             descs.append(protos[p] + noise)

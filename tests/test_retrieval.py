@@ -39,7 +39,7 @@ def test_search_finds_the_revisit_and_respects_exclusion():
     np.testing.assert_array_equal(best[60:], np.arange(60))
     assert np.all(score[60:] > 0.9)
     # causal: no candidate at or after i - exclusion; early frames have none at all
-    for qi, row in zip(c.queries, c.indices):
+    for qi, row in zip(c.queries, c.indices, strict=True):
         valid = row[row >= 0]
         assert np.all(valid < qi - 10)
     assert np.all(c.indices[:11] == -1) and np.all(np.isneginf(c.scores[:11]))

@@ -71,7 +71,7 @@ class Multimodal:
         if len(raw) != len(self.modalities):
             raise ValueError(f"raw: expected {len(self.modalities)} modality arrays, got {len(raw)}")
         r = len(raw)
-        return np.hstack([l2_rows(x - mu) / np.sqrt(r) for x, mu in zip(raw, self.means)])
+        return np.hstack([l2_rows(x - mu) / np.sqrt(r) for x, mu in zip(raw, self.means, strict=True)])
 
     def transform(self, raw) -> np.ndarray:
         """(N, dim) unit rows from per-modality raw arrays (see :meth:`raw`)."""

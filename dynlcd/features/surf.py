@@ -234,7 +234,7 @@ def hessian_responses(gray255: np.ndarray, config: SurfConfig = SurfConfig()):
         if sizes[-1] > min(h, w):
             break
         rows, cols = slice(0, h, step), slice(0, w, step)
-        dets, signs = zip(*(_hessian_grid(pii, s, rows, cols) for s in sizes))
+        dets, signs = zip(*(_hessian_grid(pii, s, rows, cols) for s in sizes), strict=True)
         out.append({"det": np.stack(dets), "sign": np.stack(signs), "sizes": np.array(sizes), "step": step})
     return out
 
@@ -268,7 +268,7 @@ def _local_maxima(det: np.ndarray, threshold: float, border: np.ndarray) -> tupl
         found.append((np.full(len(r), k), r + m, c + m))
     if not found:
         return (np.zeros(0, int),) * 3
-    return tuple(np.concatenate(x) for x in zip(*found))
+    return tuple(np.concatenate(x) for x in zip(*found, strict=True))
 
 
 def _interpolate(det: np.ndarray, k, r, c):

@@ -100,7 +100,7 @@ def plot_loop_detections(xy: np.ndarray, query: np.ndarray, match: np.ndarray, c
     ax.plot(xy[:, 0], xy[:, 1], color="0.7", lw=1, zorder=1)
     for ok, color, label in ((True, "tab:green", "true loop accepted"), (False, "tab:red", "false positive")):
         sel = correct == ok
-        for k, (q, m) in enumerate(zip(query[sel], match[sel])):
+        for k, (q, m) in enumerate(zip(query[sel], match[sel], strict=True)):
             ax.plot(*xy[[q, m]].T, color=color, lw=1.5, zorder=3, label=label if k == 0 else None)
     if has_loop is not None:
         has_loop = np.asarray(has_loop, dtype=bool)

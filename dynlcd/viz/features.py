@@ -122,7 +122,7 @@ def plot_method_bars(labels, values, *, ax=None, title: str | None = None, ylabe
         raise ValueError(f"values: expected shape ({len(labels)},), got {values.shape}")
     ax = _axes(ax, figsize=(6, 3))
     bars = ax.bar(labels, values, color=colors if colors is not None else "tab:blue")
-    for b, v in zip(bars, values):
+    for b, v in zip(bars, values, strict=True):
         ax.text(b.get_x() + b.get_width() / 2, b.get_height(), fmt.format(v), ha="center", va="bottom",
                 fontsize="small")
     ax.set_ylabel(ylabel)

@@ -97,7 +97,7 @@ def plot_grouped_bars(table: dict, *, ax=None, title: str | None = None, ylabel:
     for k, s in enumerate(series):
         vals = np.array([table[g].get(s, np.nan) for g in groups], float)
         bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, np.nan_to_num(vals), width, label=s)
-        for bar, v in zip(bars, vals):
+        for bar, v in zip(bars, vals, strict=True):
             if np.isfinite(v):
                 ax.annotate(fmt.format(v), (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                             ha="center", va="bottom", fontsize=7)
@@ -131,7 +131,7 @@ def plot_loop_gallery(items: list, *, ncols: int = 4, title: str | None = None):
     fig, axs = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 1.9 * nrows), constrained_layout=True, squeeze=False)
     for ax in axs.ravel():
         ax.set_axis_off()
-    for ax, it in zip(axs.ravel(), items):
+    for ax, it in zip(axs.ravel(), items, strict=False):
         ax.imshow(np.concatenate([_rgb(it["query"]), _rgb(it["candidate"])], axis=1), interpolation="nearest")
         ax.set_title(it.get("caption", ""), fontsize=7)
     if title:

@@ -40,7 +40,7 @@ def plot_keypoints(image: np.ndarray, features, *, ax=None, title: str | None = 
     kp = np.asarray(features.keypoints)
     order = np.argsort(-np.asarray(features.scores))[:max_n]
     s = np.asarray(features.scales)[order] if features.scales is not None else np.full(len(order), 2.0)
-    for (x, y), r in zip(kp[order], s):
+    for (x, y), r in zip(kp[order], s, strict=True):
         ax.add_patch(Circle((x, y), 2.5 * r, fill=False, lw=0.7, color=color))
     ang = features.dense.get("angle") if hasattr(features, "dense") else None
     if ang is not None:
@@ -65,7 +65,7 @@ def plot_partitions(image: np.ndarray, features, rows: int, cols: int, *, ax=Non
         ax.axvline(x, color="tab:cyan", lw=0.6)
     kp, s = np.asarray(features.keypoints), np.asarray(features.scales)
     ax.scatter(kp[:, 0], kp[:, 1], s=4, color="tab:red")
-    for (x, y), r in zip(kp[:: max(1, len(kp) // 50)], s[:: max(1, len(kp) // 50)]):
+    for (x, y), r in zip(kp[:: max(1, len(kp) // 50)], s[:: max(1, len(kp) // 50)], strict=True):
         ax.add_patch(Rectangle((x - 10 * r, y - 10 * r), 20 * r, 20 * r, fill=False, lw=0.5, color="tab:red", ls="--"))
     ax.set_axis_off()
     ax.set_title(title or f"{rows} x {cols} partitions, {len(kp)} descriptors")
