@@ -23,6 +23,8 @@ browser:
 	else echo "note: install Debian's chromium and chromium-driver for the browser check"; fi
 
 test: setup browser
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
 	$(BIN)/dynlcd book execute --profile smoke --jobs 2
 	$(BIN)/dynlcd book build

@@ -238,7 +238,7 @@ def point_cloud_to_bev(points, config: BevConfig | None = None) -> BevImage:
     idx = flat[keep]
     count = np.bincount(idx, minlength=h * w)
     zsum = np.bincount(idx, weights=z[keep], minlength=h * w)
-    zmax = np.full(h * w, -np.inf)
+    zmax: np.ndarray = np.full(h * w, -np.inf)
     np.maximum.at(zmax, idx, z[keep])
     refl = p[keep, 3] if p.shape[1] == 4 else np.zeros(int(keep.sum()))
     rsum = np.bincount(idx, weights=refl, minlength=h * w)

@@ -128,7 +128,7 @@ class Vocabulary:
         self._norms = np.zeros(0, dtype=np.float32)
         self._refs = np.zeros(0, dtype=np.int64)
         self._tracking = False
-        self._active = None  # cached ids of searchable words
+        self._active: np.ndarray | None = None  # cached ids of searchable words
         self._n = 0
         self._tree = None
         self._n_indexed = 0
@@ -162,8 +162,8 @@ class Vocabulary:
         """
         d = self._check(descriptors)
         n = len(d)
-        dist = np.full((n, 2), np.inf)
-        ids = np.full((n, 2), -1, dtype=np.int64)
+        dist: np.ndarray = np.full((n, 2), np.inf)
+        ids: np.ndarray = np.full((n, 2), -1, dtype=np.int64)
         if n == 0 or self._n == 0:
             return dist, ids
         if self.index == "kdtree":

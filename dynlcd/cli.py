@@ -89,6 +89,7 @@ def _book_run(args) -> int:
     print(f"{res.notebook}  {res.seconds:.1f} s  {'ok' if res.ok else 'FAILED'}", flush=True)
     if not res.ok:
         raise CliError(str(res.error))
+    assert res.output is not None  # set on success
     html = book.render_page(root, res.output, out)
     print(f"executed notebook: {res.output}\nrendered page: {html}", flush=True)
     return 0

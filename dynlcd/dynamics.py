@@ -672,18 +672,19 @@ class _WorldGrid:
     def __init__(self, cfg: SuppressorConfig, margin: int = 256):
         self.cfg = cfg
         self.margin = margin
-        self.lo = None  # (ix0, iy0) of cell [0, 0]
+        self.lo: np.ndarray | None = None  # (ix0, iy0) of cell [0, 0]
         self.grid: PersistenceGrid | None = None
-        self.obs = None  # decayed observed count, lazily decayed via last-seen frame
-        self.last = None
+        self.obs: np.ndarray | None = None  # decayed observed count, lazily decayed via last-seen frame
+        self.last: np.ndarray | None = None
         self.frames = 0  # frames so far
         self.total = 0.0  # decayed frame count (denominator of R_o)
-        self.ema = {}  # Eq. 7 state per world cell: name -> array of the grid's shape
+        self.ema: dict[str, np.ndarray] = {}  # Eq. 7 state per world cell: name -> array of the grid's shape
 
     def _ensure(self, cells: np.ndarray):
         lo = cells.min(axis=0)
         hi = cells.max(axis=0)
         if self.grid is not None:
+            assert self.lo is not None
             g_hi = self.lo + np.array(self.grid.shape) - 1
             if (lo >= self.lo).all() and (hi <= g_hi).all():
                 return
@@ -698,6 +699,7 @@ class _WorldGrid:
         ema = {k: np.full(shape, cfg.ema_init) for k in ("x", "o")}
         self.stamp = np.full(int(np.prod(shape)), -1, dtype=np.int64)  # scratch for O(K) set operations
         if self.grid is not None:
+            assert self.lo is not None and self.obs is not None and self.last is not None
             o = self.lo - new_lo
             sl = (slice(o[0], o[0] + self.grid.shape[0]), slice(o[1], o[1] + self.grid.shape[1]))
             grid.H[sl], grid.M[sl] = self.grid.H, self.grid.M
@@ -720,12 +722,14 @@ class _WorldGrid:
         return new[inv]
 
     def flat(self, cells: np.ndarray) -> np.ndarray:
+        assert self.grid is not None and self.lo is not None, "flat() before _ensure()"
         rel = cells - self.lo
         return rel[:, 0] * self.grid.shape[1] + rel[:, 1]
 
     def step(self, exposed: np.ndarray, hit: np.ndarray, query: np.ndarray):
         """Exposed and hit world cells (K, 2) → S2 and R_o (before update) of ``query`` cells."""
         self._ensure(np.vstack([exposed, query]))
+        assert self.grid is not None and self.obs is not None and self.last is not None
         # S2 and R_o of the query cells read from the previous frame's values
         qf = self.flat(query)
         s2 = s2_from_counts(self.grid.H.reshape(-1)[qf], self.grid.M.reshape(-1)[qf], self.cfg.c)
@@ -1200,7 +1204,7 @@ def auc_table(results: list[FrameResult], names=("s1", "s2", "q"), skip: int = 0
     if not res:
         raise ValueError("results: no frame has labels")
     mov = np.concatenate([r.moving for r in res])
-    out = {"n_moving": int(mov.sum()), "n_static": int((~mov).sum())}
+    out: dict[str, float] = {"n_moving": int(mov.sum()), "n_static": int((~mov).sum())}
     for name in names:
         s = np.concatenate([getattr(r.out, name) for r in res])
         ok = np.isfinite(s)

@@ -194,7 +194,9 @@ class LoopTruth:
         if self.reverse is not None:
             rows = self.pairs[:, 0]
             out["n_reverse_queries"] = int(len(np.unique(rows[self.reverse])))
-            out["n_reverse_only_queries"] = int(self.reverse_only.sum())
+            reverse_only = self.reverse_only
+            assert reverse_only is not None  # set whenever reverse is
+            out["n_reverse_only_queries"] = int(reverse_only.sum())
         return out
 
     def describe(self) -> str:
@@ -213,7 +215,7 @@ class LoopTruth:
 
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp.npz")
-        arrays = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
+        arrays: dict[str, Any] = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
                       convention=np.asarray(json.dumps(self.convention, default=str)))
         if self.distance is not None:
             arrays["distance"] = self.distance
@@ -228,7 +230,8 @@ class LoopTruth:
         import json
 
         with np.load(path, allow_pickle=False) as z:
-            return cls(tuple(int(v) for v in z["shape"]), z["indptr"], z["indices"],
+            n_rows, n_cols = (int(v) for v in z["shape"])
+            return cls((n_rows, n_cols), z["indptr"], z["indices"],
                        json.loads(str(z["convention"])),
                        distance=z["distance"] if "distance" in z.files else None,
                        reverse=z["reverse"] if "reverse" in z.files else None)

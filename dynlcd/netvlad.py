@@ -174,6 +174,7 @@ class NetVLADLayer(nn.Module):
         self.centroids = nn.Parameter(centroids)
         self.assign_weight = nn.Parameter(2.0 * alpha * centroids.clone())
         self.assign_bias = nn.Parameter(-alpha * (centroids**2).sum(1))
+        self.alpha: torch.Tensor
         self.register_buffer("alpha", torch.tensor(float(alpha)))
 
     @property
@@ -419,10 +420,10 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
         for s in range(0, len(order), config.batch):
             sel = order[s:s + config.batch]
             a_idx, p_idx = anchors[sel], positives[sel]
-            n_idx = []
+            n_idx: list[np.ndarray] = []
             for a in a_idx:
                 far = np.flatnonzero(np.linalg.norm(pos - pos[a], axis=1) > config.neg_radius)
-                n_idx.append(rng.choice(far, min(config.n_negatives, len(far)), replace=False) if len(far) else [])
+                n_idx.append(rng.choice(far, min(config.n_negatives, len(far)), replace=False) if len(far) else far)
             if any(len(n) == 0 for n in n_idx):
                 continue
             flat_neg = np.concatenate(n_idx)

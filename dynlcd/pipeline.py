@@ -449,7 +449,7 @@ class LoopPipeline:
         xy, pix, desc = self._bev_features(bev.image)
         n = len(xy)
         img_desc = np.zeros_like(desc)
-        valid = np.zeros(n, bool)
+        valid: np.ndarray = np.zeros(n, bool)
         cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
         for cam in cams:
             image = getattr(frame, f"image_{cam}", None)
@@ -518,7 +518,7 @@ class LoopPipeline:
         if variant == "none":
             return [np.ones(len(f)) for f in feats]
         sup = DynamicSuppressor(SuppressorConfig.preset(self.config.suppressor, variant=variant), bev=self.bev_config)
-        out = []
+        out: list[np.ndarray] = []
         for f, T in zip(feats, poses, strict=True):
             if len(f) == 0:
                 out.append(np.ones(0))
@@ -824,7 +824,7 @@ class RunFolderError(ValueError):
     """A run folder is incomplete, corrupted or from another configuration."""
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     write(tmp)
     tmp.replace(path)

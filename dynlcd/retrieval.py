@@ -199,7 +199,7 @@ def _search_faiss(d: np.ndarray, qids: np.ndarray, k: int, exclusion: int, causa
     fetch = min(n, k + 2 * exclusion + 1)
     idx_out = np.full((len(qids), k), -1, np.int64)
     sc_out = np.full((len(qids), k), -np.inf)
-    pending = np.arange(len(qids))
+    pending: np.ndarray = np.arange(len(qids))
     while len(pending):
         sims, ids = index.search(x[qids[pending]], fetch)
         still = []

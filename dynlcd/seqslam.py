@@ -126,7 +126,7 @@ def preprocess(images, size=(32, 16), patch: int = 8) -> np.ndarray:
     w, h = int(size[0]), int(size[1])
     out = np.empty((len(images), w * h))
     for k, im in enumerate(images):
-        g = np.asarray(to_gray(np.asarray(im)), dtype=np.float32)
+        g: np.ndarray = np.asarray(to_gray(np.asarray(im)), dtype=np.float32)
         if g.shape != (h, w):
             g = cv2.resize(g, (w, h), interpolation=cv2.INTER_AREA)
         out[k] = patch_normalize(g, patch).ravel()

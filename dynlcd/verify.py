@@ -258,7 +258,7 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
             elif w > 0:
                 needed = min(config.iterations,
                              int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
-    if best_R is None:
+    if best_R is None or best_t is None:
         return RigidTransform2D.failed(n)
     inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
     Rb, tb = best_R, best_t

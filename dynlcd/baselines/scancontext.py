@@ -141,7 +141,7 @@ class ScanContext:
         scores = np.full((n, cfg.k), -np.inf)
         ids = np.arange(n)
         for i in range(n):
-            allowed = allowed_mask([i], ids, cfg.exclusion, cfg.causal)[0]
+            allowed = allowed_mask(np.array([i]), ids, cfg.exclusion, cfg.causal)[0]
             pool = np.flatnonzero(allowed)
             if not len(pool):
                 continue

@@ -255,7 +255,7 @@ class ImageSequence:
 
         idx = range(len(self)) if indices is None else [self._index(i) for i in indices]
         g = self.gray if gray is None else gray
-        out = []
+        out: list[np.ndarray] = []
         for i in idx:
             img = read_image(self.paths[i], gray=g)
             if size is not None:

@@ -110,7 +110,7 @@ def read_kitti_calib(path) -> dict[str, np.ndarray]:
         Missing file, missing P0/Tr, or a key with a count other than 12.
     """
     kv = read_key_values(path, {k: 12 for k in ("P0", "P1", "P2", "P3", "Tr")}, required=("P0", "Tr"))
-    out = {k: kv[k].reshape(3, 4) for k in ("P0", "P1", "P2", "P3") if k in kv}
+    out: dict[str, np.ndarray] = {k: kv[k].reshape(3, 4) for k in ("P0", "P1", "P2", "P3") if k in kv}
     out["Tr"] = to_homogeneous(kv["Tr"])
     return out
 
@@ -306,8 +306,9 @@ class KittiOdometry:
             f.scan = read_scan(files["velodyne"], check_nan=self.check_nan)
         if files.get("labels") is not None:
             f.labels = read_labels(files["labels"], None if f.scan is None else len(f.scan))
-        if files.get("velodyne_time") is not None:
-            f.extra["point_time"] = self._point_time(files["velodyne_time"], None if f.scan is None else len(f.scan))
+        point_time = files.get("velodyne_time")
+        if point_time is not None:
+            f.extra["point_time"] = self._point_time(point_time, None if f.scan is None else len(f.scan))
         for cam in (0, 2):
             if files.get(f"image_{cam}") is not None:
                 setattr(f, f"image_{cam}", read_image(files[f"image_{cam}"], gray=cam == 0))

@@ -214,14 +214,14 @@ class Kitti360:
             self.frame_ids = posed.copy()
             self.poses_imu, self.poses_cam0 = imu, cam0
             self.poses = cam0 if cam0 is not None else imu
-            self.pose_frame = "cam0_rect_to_world" if cam0 is not None else "imu_to_world"
+            self.pose_frame: str | None = "cam0_rect_to_world" if cam0 is not None else "imu_to_world"
         else:
             self.frame_ids = np.arange(self.n_raw, dtype=np.int64)
             self.poses = self.poses_imu = self.poses_cam0 = None
             self.pose_frame = None
         self._posed_imu, self._posed_cam0 = imu, cam0
         self.times = None if raw_times is None else raw_times[self.frame_ids[self.frame_ids < len(raw_times)]]
-        if self.times is not None and len(self.times) != len(self.frame_ids):
+        if raw_times is not None and self.times is not None and len(self.times) != len(self.frame_ids):
             raise DatasetFormatError(f"{tfile}: {len(raw_times)} timestamps do not cover the {self.n_raw} raw frames")
         self._row = np.full(self.n_raw, -1, dtype=np.int64)
         if posed is not None:
@@ -283,6 +283,7 @@ class Kitti360:
         row = self._row[fid]
         if row >= 0:
             src = self._posed_cam0 if self._posed_cam0 is not None else self._posed_imu
+            assert src is not None  # a posed row implies a pose file
             f.pose = src[row].copy()
         p = self._files.get("velodyne", {}).get(fid)
         if p is not None:

@@ -51,19 +51,20 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
     arr = np.load(path, allow_pickle=True)  # explicit user path: see the module docstring
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise DatasetFormatError(f"{path}: expected an (N, 2) array [query, [refs]], got shape {arr.shape}")
-    q_idx, pairs = [], []
+    q_list: list[int] = []
+    pair_list: list[tuple[int, int]] = []
     for row, (q, refs) in enumerate(arr):
         try:
             q = int(q)
             refs = np.atleast_1d(np.asarray(refs, dtype=np.int64)).ravel()
         except (TypeError, ValueError):
             raise DatasetFormatError(f"{path}, row {row}: expected an integer and a list of integers") from None
-        q_idx.append(q)
-        pairs.extend((q, int(r)) for r in refs)
-    q_idx = np.asarray(q_idx)
+        q_list.append(q)
+        pair_list.extend((q, int(r)) for r in refs)
+    q_idx = np.asarray(q_list)
     if len(np.unique(q_idx)) != len(q_idx):
         raise DatasetFormatError(f"{path}: a query index appears twice")
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    pairs = np.asarray(pair_list, dtype=np.int64).reshape(-1, 2)
     nq = int(q_idx.max()) + 1 if n_queries is None else int(n_queries)
     nr = (int(pairs[:, 1].max()) + 1 if len(pairs) else 0) if n_references is None else int(n_references)
     if len(pairs) and (pairs.min() < 0 or pairs[:, 0].max() >= nq or pairs[:, 1].max() >= nr):

@@ -95,7 +95,7 @@ class OrbBow:
 
     def describe(self, images) -> np.ndarray:
         """(N, words) float64 tf-idf histograms (zero rows for images without keypoints)."""
-        if self.centres is None:
+        if self.centres is None or self.idf is None:
             raise RuntimeError("OrbBow: call fit(images) before describe")
         ims = as_images(images)
         out = np.zeros((len(ims), self.words))

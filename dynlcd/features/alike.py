@@ -396,7 +396,7 @@ class Alike:
         self.net = ALNet(self.arch)
         self.net.load_state_dict(load_state_dict(self.weights_path, variant), strict=True)
         # channels-last is faster for these narrow convolutions on CPU; the parameters are unchanged
-        self.net.eval().to(memory_format=torch.channels_last)
+        self.net.eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch's stubs omit Module.to(memory_format=)
         self._cache: tuple[bytes, torch.Tensor, torch.Tensor] | None = None
         log.info("loaded %s from %s", variant, self.weights_path)
 

@@ -167,7 +167,7 @@ class Builtin:
             config = PRESETS[config]
         self.config = replace(config, **overrides) if overrides else config
         self.dim = self.config.dim
-        self._cache = None
+        self._cache: tuple | None = None
 
     def __repr__(self) -> str:
         return f"Builtin({self.config})"

@@ -172,7 +172,7 @@ class GridSurf:
             ``dense["cell"]`` (P,) partition index.
         """
         gray = check_image(image, "image", channels=1).astype(np.float64) * 255.0
-        xy, scale, cell = grid_points(gray.shape, self.config)
+        xy, scale, cell = grid_points((gray.shape[0], gray.shape[1]), self.config)
         ii = integral_image(gray)
         ang = np.zeros(len(xy)) if self.config.upright else orientations(ii, xy, scale)
         desc = describe(ii, xy, scale, ang, self.config.extended)

@@ -88,7 +88,7 @@ def plot_feature_matches(image1: np.ndarray, image2: np.ndarray, kp1: np.ndarray
         off = np.array([im1.shape[1], 0.0])
     ax = _axes(ax, figsize=(10, 6) if vertical else (10, 4))
     _show(ax, canvas)
-    sel = np.arange(len(matches))
+    sel: np.ndarray = np.arange(len(matches))
     if len(sel) > max_lines:
         sel = np.sort(np.random.default_rng(seed).choice(len(sel), max_lines, replace=False))
     from matplotlib.collections import LineCollection
@@ -96,7 +96,7 @@ def plot_feature_matches(image1: np.ndarray, image2: np.ndarray, kp1: np.ndarray
     p = kp1[matches[sel, 0]]
     q = kp2[matches[sel, 1]] + off
     colours = ["lime" if inliers is None or inliers[i] else "red" for i in sel]
-    ax.add_collection(LineCollection(np.stack([p, q], axis=1), colors=colours, linewidths=0.5, alpha=0.7))
+    ax.add_collection(LineCollection(list(np.stack([p, q], axis=1)), colors=colours, linewidths=0.5, alpha=0.7))
     ax.scatter(*p.T, s=2, c=colours, linewidths=0)
     ax.scatter(*q.T, s=2, c=colours, linewidths=0)
     if title is None:

@@ -46,7 +46,7 @@ def plot_keypoints(image: np.ndarray, features, *, ax=None, title: str | None = 
     if ang is not None:
         a = np.asarray(ang)[order]
         seg = np.stack([kp[order], kp[order] + 2.5 * s[:, None] * np.c_[np.cos(a), np.sin(a)]], axis=1)
-        ax.add_collection(LineCollection(seg, colors=color, linewidths=0.7))
+        ax.add_collection(LineCollection(list(seg), colors=color, linewidths=0.7))
     ax.set_axis_off()
     ax.set_title(title or f"{len(kp)} keypoints (strongest {len(order)} drawn)")
     return ax
