@@ -30,6 +30,9 @@ latex:
 sphinx:
   extra_extensions:
     - sphinx-mathjax-offline
+    - sphinx.ext.autodoc
+    - sphinx.ext.autosummary
+    - sphinx.ext.napoleon
   local_extensions:
     dynlcd_sphinx: book/_ext
   config:
@@ -37,3 +40,20 @@ sphinx:
     nb_merge_streams: true
     nb_render_markdown_format: myst
     suppress_warnings: ["mystnb.unknown_mime_type"]
+    # API page (book/api.md): numpydoc docstrings through napoleon. Signatures
+    # carry no annotations (the docstrings give shapes and dtypes). A type in a
+    # Parameters/Attributes entry ("ndarray, shape (N, 2), float64") is not a
+    # class name, so only py:class targets under dynlcd are nitpicked; every
+    # :func:, :meth:, :attr:, :mod: reference must resolve.
+    autodoc_typehints: none
+    autodoc_member_order: bysource
+    autodoc_preserve_defaults: true
+    autosummary_generate: false
+    napoleon_google_docstring: false
+    napoleon_numpy_docstring: true
+    napoleon_use_param: false
+    napoleon_use_rtype: false
+    napoleon_use_ivar: true
+    nitpick_ignore_regex:
+      - ["py:class", "(?!dynlcd\\.).*"]
+      - ["py:.*", "(np|numpy|scipy|torch|nn|cv2|sklearn|matplotlib|plt|cvxpy|pathlib|os|collections|typing|tqdm|papermill|yaml)\\..*"]

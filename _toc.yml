@@ -49,6 +49,10 @@ parts:
       - file: book/run_on_your_data
         sections:
           - file: notebooks/91_parameters
+  - caption: Reference
+    chapters:
+      - file: book/conventions
+      - file: book/api
   - caption: Back matter
     chapters:
       - file: book/bibliography

@@ -10,7 +10,7 @@ matches (same process, same data).
 
 Usage::
 
-    python benchmarks/pipeline_speed.py --data-root ../shared/data [--repeat 5] [--threads 1]
+    python benchmarks/pipeline_speed.py --data-root DATA_DIR [--repeat 5] [--threads 1]
 
 Without the real data (or the ALIKE weights) it uses a synthetic scan and the
 built-in extractor and says so.

@@ -1,5 +1,5 @@
 # Inventory of the claims the three papers make, for the scorecard page.
-# Each entry: the paper (file prefix in shared/papers), where the claim is,
+# Each entry: the paper (its number: 001, 002 or 004), where the claim is,
 # what the paper says or reports, and a regular expression that the `item` of
 # a claim recorded by a notebook (dynlcd.scorecard.claim) must match for the
 # claim to count as measured. The numbers here are the papers'; ours come only

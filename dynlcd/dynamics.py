@@ -17,7 +17,8 @@ probability; ``w = 1 - q`` is the soft weight on the descriptor.
 :class:`DynamicSuppressor` is the stateful per-sequence pipeline; the
 functions and small classes above it are the equations, usable on their own.
 
-Interpretation choices (see ``DESIGN.md`` and the book):
+Interpretation choices (see the book's page "Conventions and choices",
+``book/conventions.md``):
 
 - the persistence grid is world-fixed (features are placed with the frame's
   pose), and a cell's exposure count only grows in frames where the cell is

@@ -3,13 +3,14 @@
 A *true loop* of query frame ``i`` is an earlier (or, symmetric, any) frame
 ``j`` whose position lies within ``radius`` metres of frame ``i`` and that is
 far enough away in time (``min_gap`` frames or seconds). The project's
-default convention (``DESIGN.md``) is 4 m, more than 50 frames, causal:
+default convention (the book's "Conventions and choices", ``book/conventions.md``)
+is 4 m, more than 50 frames, causal:
 
 .. math:: j \\text{ matches } i \\iff \\lVert p_i - p_j \\rVert \\le 4\\,\\mathrm{m}
           \\;\\wedge\\; j < i - 50 .
 
 Every :class:`LoopTruth` carries the convention that produced it
-(:attr:`LoopTruth.convention`), so a number computed from it can always say
+(its ``convention`` attribute), so a number computed from it can always say
 which ground truth it was scored against.
 
 The search is vectorised with a KD-tree (:class:`scipy.spatial.cKDTree`):
@@ -332,7 +333,7 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
     reverse_angle : float, optional
         When given (degrees), tag each pair whose headings differ by more
         than this angle as a reverse-direction revisit
-        (:attr:`LoopTruth.reverse`).
+        (``LoopTruth.reverse``).
     forward_axis : int
         Rotation column used as heading for reverse tagging (2 = camera z;
         0 = LiDAR x). Positions use the direction of motion instead.

@@ -42,7 +42,8 @@ correct candidates, we by the number of loop queries). So
 correct.sum() / has_loop.sum()``; they coincide when every loop query's best
 candidate is correct.
 
-Two "Recall@100" readings (``DESIGN.md``): :func:`recall_at_full_precision`
+Two "Recall@100" readings (the book's "Conventions and choices",
+``book/conventions.md``): :func:`recall_at_full_precision`
 (the highest recall at 100 % precision, ROMS and the FUSIONLCD evaluation
 code) and :func:`recall_at_top_k` with ``k = 100`` (a true match among the
 top 100 retrieved candidates, the text of the dynamic-suppression paper).

@@ -27,8 +27,8 @@ def data_root(path: str | os.PathLike | None = None, *, required: bool = False) 
     -------
     pathlib.Path or None
         ``path`` if given; else ``$DYNLCD_DATA_ROOT`` if set; else the first
-        ``shared/data`` folder found beside the current directory or one of
-        its parents (the project's ``../shared/data`` layout); else None.
+        ``shared/data`` folder found in the current directory or one of its
+        parents; else None.
     """
     if path is not None:
         p = Path(path).expanduser()
@@ -49,6 +49,6 @@ def data_root(path: str | os.PathLike | None = None, *, required: bool = False) 
     if required:
         raise FileNotFoundError(
             f"no real data found: pass a path, set ${DATA_ROOT_ENV}, "
-            "or place the data in ../shared/data"
+            "or place it in a shared/data folder here or in a parent folder"
         )
     return None

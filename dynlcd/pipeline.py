@@ -483,7 +483,7 @@ class LoopPipeline:
         return feats
 
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
-        """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
+        """A frame's features, its BEV image, and its features at every rotation of ``angles``.
 
         The list's first element is the unrotated features; the others come
         from the BEV image rotated about its centre, positions mapped back to

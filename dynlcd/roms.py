@@ -405,7 +405,7 @@ def solve_roms(
         set to 1 (``c = lam1 + lam2``), or the least-squares fit when λ1 = λ2 = 0.
     method : {"auto", "cholesky", "woodbury"}
         Linear-system form. ``"auto"`` (default) factorises, per frame, the
-        smaller of the |K|×|K| Gram system and the m×m Woodbury system, K
+        smaller of the ``|K|×|K|`` Gram system and the m×m Woodbury system, K
         being the templates that are not negligible (see ``prune``).
     prune : float
         A template whose term ``||d_j||² / c_ij`` in the frame's system is
@@ -619,6 +619,7 @@ class RomsConfig:
         return variant_lambdas(self.variant, self.lam1, self.lam2)
 
 
+#: Named configurations: the paper's three versions (see :data:`VARIANTS`).
 PRESETS = {
     "full": RomsConfig(variant="full"),
     "l21": RomsConfig(variant="l21"),
@@ -686,7 +687,7 @@ class SequenceMatches:
     group : ndarray, shape (K,), int
         Best template group (index in order of appearance).
     centre : ndarray, shape (K,), float
-        Predicted map position of the sequence centre: the |A|-weighted mean
+        Predicted map position of the sequence centre: the ``|A|``-weighted mean
         template index inside the best group.
     score : ndarray, shape (K,), float
         Decision score of the best group (higher = more confident).

@@ -17,9 +17,11 @@ from pathlib import Path
 
 __all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory", "unmeasured", "STATUSES", "MIME"]
 
+#: MIME type of the machine-readable copy of a claim in a cell's output.
 MIME = "application/vnd.dynlcd.claim+json"
+#: The verdicts a claim can have.
 STATUSES = ("reproduced", "differs", "not reproducible here")
-#: The papers, by their folder numbers under ``../shared/papers``.
+#: The papers, by their numbers (seed 001, 002 and 004).
 PAPERS = ("001", "002", "004")
 
 
@@ -30,7 +32,7 @@ class Claim:
     Attributes
     ----------
     paper : str
-        ``"001"``, ``"002"`` or ``"004"`` (file prefix in ``shared/papers``).
+        ``"001"``, ``"002"`` or ``"004"`` (the paper's number).
     item : str
         Where the claim is, e.g. ``"Table 3, fused, AP"`` or ``"Eq. 2"``.
     paper_value : str

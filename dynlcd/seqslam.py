@@ -73,6 +73,7 @@ class SeqSlamConfig:
     uniqueness_window: int = 10
 
 
+#: Named configurations: ``"nordland"`` (the defaults) and ``"openseqslam"`` (64 x 32 images).
 PRESETS = {
     "nordland": SeqSlamConfig(),
     "openseqslam": SeqSlamConfig(size=(64, 32), patch=8, contrast_window=5, ds=10, vmin=0.8, vmax=1.25),

@@ -37,8 +37,11 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: Candidate tiers of :func:`rank_candidates`: geometry and temporal consistency agree,
 TIER_CONSISTENT = 2
+#: geometry only,
 TIER_VERIFIED = 1
+#: neither.
 TIER_UNVERIFIED = 0
 
 

@@ -16,7 +16,7 @@ def project_root() -> Path:
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """The real data folder (``$DYNLCD_DATA_ROOT`` or ``../shared/data``); skip if absent."""
+    """The real data folder (``$DYNLCD_DATA_ROOT`` or a ``shared/data`` folder above, see ``dynlcd.data_root``); skip if absent."""
     import os
 
     from dynlcd.paths import DATA_ROOT_ENV

@@ -1,4 +1,4 @@
-"""Rules every committed notebook follows (see README and DESIGN.md)."""
+"""Rules every committed notebook follows (see README and book/conventions.md)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,26 @@
 - pydata-sphinx-theme reads the colour mode from localStorage and logs
   "Got invalid theme mode" for a first-time visitor, whose storage is empty:
   default the mode to "auto" before the theme's deferred script runs.
+- ``dynlcd-api``: the API reference of a package, generated from the code.
+  Every public module (no ``_`` in its dotted name) gets a section with its
+  docstring, an autosummary table and the autodoc entry of each public name
+  it defines (or re-exports from a private module), so the page follows the
+  code without a hand-kept list and no object is described twice.
 """
+
+import ast
+import importlib
+import inspect
+import logging
+import pkgutil
+from pathlib import Path
+
+from docutils import nodes
+from docutils.statemachine import StringList
+from sphinx.errors import PycodeError
+from sphinx.pycode import ModuleAnalyzer
+from sphinx.util.docutils import SphinxDirective
+from sphinx.util.nodes import nested_parse_with_titles
 
 _DEFAULT_MODE = "if (!document.documentElement.dataset.mode) { document.documentElement.dataset.mode = 'auto'; }"
 
@@ -30,7 +49,94 @@ def _dedup_scripts(app, pagename, templatename, context, doctree):
     context["script_files"] = unique
 
 
+def _public_modules(package: str) -> list[str]:
+    pkg = importlib.import_module(package)
+    names = [package]
+    for info in pkgutil.walk_packages(pkg.__path__, package + "."):
+        if not any(part.startswith("_") for part in info.name.split(".")):
+            names.append(info.name)
+    return sorted(names)
+
+
+def _defined_names(module) -> set[str]:
+    """Top-level names bound in the module's own source (defs, classes, assignments)."""
+    path = getattr(module, "__file__", None)
+    if not path or not Path(path).is_file():
+        return set()
+    out = set()
+    for node in ast.parse(Path(path).read_text(encoding="utf-8")).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Assign):
+            out.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            out.add(node.target.id)
+    return out
+
+
+def _members(module) -> list[tuple[str, str]]:
+    """(name, autodoc directive) of the public names a module documents, in ``__all__`` order."""
+    names = getattr(module, "__all__", None)
+    if names is None:
+        names = [n for n in vars(module) if not n.startswith("_")]
+    own = _defined_names(module)
+    try:
+        documented = {name for scope, name in ModuleAnalyzer.for_module(module.__name__).find_attr_docs() if scope == ""}
+    except PycodeError:
+        documented = set()
+    out = []
+    for name in names:
+        if name.startswith("_") or not hasattr(module, name):
+            continue
+        obj = getattr(module, name)
+        if isinstance(obj, logging.Logger) or inspect.ismodule(obj):
+            continue
+        home = getattr(obj, "__module__", None) if (inspect.isclass(obj) or callable(obj)) else None
+        if home is not None:
+            here = home == module.__name__ or (
+                any(p.startswith("_") for p in home.split(".")) and home.rsplit(".", 1)[0] == module.__name__)
+        else:
+            here = name in own
+        if not here:
+            continue  # documented in the module that defines it
+        if inspect.isclass(obj):
+            kind = "autoexception" if issubclass(obj, BaseException) else "autoclass"
+        elif callable(obj):
+            kind = "autofunction"
+        elif name in documented:
+            kind = "autodata"  # constants with a ``#:`` comment; others would show their type's docstring
+        else:
+            continue
+        out.append((name, kind))
+    return out
+
+
+class ApiDirective(SphinxDirective):
+    """``dynlcd-api PACKAGE``: the reference of every public module of PACKAGE."""
+
+    required_arguments = 1
+
+    def run(self):
+        lines = []
+        for modname in _public_modules(self.arguments[0]):
+            module = importlib.import_module(modname)
+            members = _members(module)
+            lines += [f"``{modname}``", "-" * (len(modname) + 4), "",
+                      f".. automodule:: {modname}", "   :no-members:", ""]
+            if members:
+                lines += [".. autosummary::", ""] + [f"   {n}" for n, _ in members] + [""]
+            for name, kind in members:
+                lines += [f".. {kind}:: {modname}.{name}"]
+                if kind == "autoclass":
+                    lines += ["   :members:"]
+                lines += [""]
+        container = nodes.section()
+        nested_parse_with_titles(self.state, StringList(lines, source=self.get_source_info()[0]), container)
+        return container.children
+
+
 def setup(app):
+    app.add_directive("dynlcd-api", ApiDirective)
     app.add_js_file(None, body=_DEFAULT_MODE, priority=1)
     app.connect("html-page-context", _dedup_scripts, priority=900)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -36,7 +36,7 @@ def load_truth(path):
     Parameters
     ----------
     path : path-like
-        ``.npz`` from :meth:`LoopTruth.save`, or a ``.npy``/``.npz`` holding
+        ``.npz`` from :meth:`~dynlcd.groundtruth.LoopTruth.save`, or a ``.npy``/``.npz`` holding
         one boolean/0-1 matrix ``(Q, R)``.
 
     Returns
@@ -266,7 +266,7 @@ class ImageSequence:
         return np.stack(out) if out else np.zeros((0, 0, 0), np.uint8)
 
     def loop_truth(self, radius: float = 4.0, min_gap: float = 50, causal: bool = True, **kw):
-        """The file ground truth if one was given, else loops from :attr:`poses`."""
+        """The file ground truth if one was given, else loops from ``poses``."""
         if self.truth is not None:
             return self.truth
         if self.poses is None:

@@ -337,9 +337,9 @@ class KittiOdometry:
         return np.linalg.inv(tr) @ self.poses @ tr
 
     def loop_truth(self, radius: float = 4.0, min_gap: float = 50, causal: bool = True, **kw):
-        """Ground-truth loops of this sequence (:func:`dynlcd.groundtruth.loop_pairs` on :attr:`poses`).
+        """Ground-truth loops of this sequence (:func:`dynlcd.groundtruth.loop_pairs` on ``poses``).
 
-        ``gap_unit="seconds"`` uses :attr:`times` automatically.
+        ``gap_unit="seconds"`` uses ``times`` automatically.
         """
         if self.poses is None:
             raise FileNotFoundError(f"{self.root / 'poses' / (self.sequence + '.txt')}: no poses for this sequence")

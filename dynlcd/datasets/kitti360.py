@@ -133,7 +133,7 @@ class Kitti360:
     poses : ndarray (N, 4, 4) float64 or None
         With ``frames="posed"``: rectified camera-0 → world from
         ``cam0_to_world.txt`` if present, else IMU → world from ``poses.txt``;
-        :attr:`pose_frame` says which. None with ``frames="all"``.
+        ``pose_frame`` says which. None with ``frames="all"``.
     poses_imu, poses_cam0 : ndarray (N, 4, 4) or None
         Each pose file on its own (posed frames).
     times : ndarray (N,) float64 or None

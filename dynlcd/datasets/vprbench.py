@@ -6,7 +6,7 @@ VPR-Bench stores ground truth as an ``(N, 2)`` **object** array of
 file you trust, from a path you give explicitly.** This module never looks
 for the ``.npy`` on its own; it reads it only from ``ground_truth=`` /
 :func:`read_vpr_bench_truth`, and :func:`convert_vpr_bench_truth` writes it
-once as a plain ``.npz`` of index arrays (:meth:`LoopTruth.save`) that the
+once as a plain ``.npz`` of index arrays (:meth:`~dynlcd.groundtruth.LoopTruth.save`) that the
 rest of the project reads with ``allow_pickle=False``.
 """
 
@@ -73,7 +73,7 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
 
 
 def convert_vpr_bench_truth(path, out, n_queries: int | None = None, n_references: int | None = None) -> Path:
-    """Convert a trusted VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`LoopTruth.save`)."""
+    """Convert a trusted VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`~dynlcd.groundtruth.LoopTruth.save`)."""
     truth = read_vpr_bench_truth(path, n_queries, n_references)
     out = Path(out)
     truth.save(out)

@@ -167,7 +167,7 @@ class GridSurf:
         -------
         Features
             ``keypoints`` (P, 2) descriptor centres, ``descriptors`` (P, dim),
-            ``scores`` = the sum of |Haar| responses of the descriptor (its
+            ``scores`` = the sum of ``|Haar|`` responses of the descriptor (its
             contrast before normalisation; 0 for a flat cell), ``scales``,
             ``dense["cell"]`` (P,) partition index.
         """

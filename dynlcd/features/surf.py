@@ -429,8 +429,8 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
     -------
     ndarray, shape (N, 64) or (N, 128), float32, L2-normalised rows
         Order per sub-region (row-major over the 4x4 grid in the keypoint
-        frame): (sum dx, sum dy, sum |dx|, sum |dy|); extended:
-        (sum dx, sum |dx|) for dy < 0 and dy >= 0, then (sum dy, sum |dy|) for
+        frame): ``(sum dx, sum dy, sum |dx|, sum |dy|)``; extended:
+        ``(sum dx, sum |dx|)`` for dy < 0 and dy >= 0, then ``(sum dy, sum |dy|)`` for
         dx < 0 and dx >= 0.
     """
     n = len(xy)

@@ -148,7 +148,7 @@ def plot_lcd_timeline(result, correct: np.ndarray, has_loop: np.ndarray, *, ax=N
     ----------
     result : LcdResult
     correct, has_loop : ndarray (T,), bool
-        Per frame (from :meth:`LcdResult.outcome` over all frames).
+        Per frame (from :meth:`dynlcd.bayes_filter.LcdResult.outcome` over all frames).
     """
     ax = _axes(ax, figsize=(9, 3))
     t = np.arange(len(result.score))
