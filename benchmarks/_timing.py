@@ -27,3 +27,21 @@ def median_time(fn: Callable[[], Any], repeat: int = 5) -> float:
         fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def parse_args(ap, argv=None, *, quick: dict[str, Any]):
+    """Parse with an added ``--quick`` flag that swaps in the tiny settings ``quick``.
+
+    ``--quick`` only checks that a script runs end to end (the tests use it);
+    its numbers are not a measurement. Without it nothing changes.
+    """
+    shown = ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in quick.items())
+    ap.add_argument("--quick", action="store_true", help=f"smoke run, not a measurement: {shown}")
+    args = ap.parse_args(argv)
+    if args.quick:
+        for name, value in quick.items():
+            if not hasattr(args, name):
+                raise AttributeError(f"quick: the parser has no argument {name!r}")
+            setattr(args, name, value)
+        print(f"--quick (a smoke run, not a measurement): {shown}", flush=True)
+    return args

@@ -12,6 +12,7 @@ import argparse
 import time
 
 import numpy as np
+from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.bayes_filter import BayesFilter, RtabmapDetector, TransitionModel
 from dynlcd.bow import Vocabulary
@@ -38,7 +39,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 500, 1000, 2000])
     ap.add_argument("--desc", type=int, default=64, help="descriptors per frame (an 8x8 grid)")
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, quick=dict(sizes=[50, 100], desc=16))
     rng = np.random.default_rng(args.seed)
     tm = TransitionModel()
     print("transition model (prediction step), vectorised vs dense matrix:")

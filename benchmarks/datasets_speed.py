@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import best_of, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.datasets import KittiOdometry
 from dynlcd.groundtruth import loop_pairs
@@ -51,7 +51,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=5000)
     ap.add_argument("--points", type=int, default=120_000)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, quick=dict(frames=600, points=5000))
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

@@ -15,7 +15,7 @@ import math
 import time
 
 import numpy as np
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import best_of, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.bev import BevConfig
 from dynlcd.dynamics import (
@@ -94,7 +94,7 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--dim", type=int, default=64)
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, quick=dict(features=300, frames=20))
     rng = np.random.default_rng(args.seed)
     n, d = args.features, args.dim
 

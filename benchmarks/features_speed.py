@@ -22,7 +22,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import median_time, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def _images(root: Path | None):
@@ -57,7 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default="alike-t", help="comma-separated, e.g. alike-t,alike-n")
     ap.add_argument("--threads", type=int, default=None,
                     help="torch and OpenCV threads (default: their own); on a loaded machine 1 can be faster")
-    args = ap.parse_args(argv)
+    ap.add_argument("--images", choices=("both", "camera", "bev"), default="both", help="which images to time")
+    args = parse_args(ap, argv, quick=dict(repeat=1, images="bev"))
 
     import cv2
     import torch
@@ -76,6 +77,8 @@ def main(argv=None) -> int:
     sift = cv2.SIFT_create()
 
     for label, img in _images(root).items():
+        if args.images != "both" and not label.lower().startswith(args.images):
+            continue
         u8 = (np.clip(img, 0, 1) * 255).astype(np.uint8) if img.dtype != np.uint8 else img
         grey8 = u8 if u8.ndim == 2 else cv2.cvtColor(u8, cv2.COLOR_RGB2GRAY)
         t_sift = median_time(partial(sift.detectAndCompute, grey8, None), args.repeat)

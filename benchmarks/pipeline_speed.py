@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from _timing import median_time  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import median_time, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def main(argv=None):
@@ -30,7 +30,9 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--map-size", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--synthetic", action="store_true",
+                    help="ignore the real data and the ALIKE weights (synthetic scan, built-in extractor)")
+    args = parse_args(ap, argv, quick=dict(repeat=1, map_size=100, synthetic=True))
     if args.threads:
         import torch
 
@@ -49,7 +51,7 @@ def main(argv=None):
     from dynlcd.verify import RansacConfig, ransac_rigid_2d
 
     try:
-        root = data_root(args.data_root)
+        root = None if args.synthetic else data_root(args.data_root)
     except FileNotFoundError:
         root = None
     rng = np.random.default_rng(0)
@@ -65,7 +67,8 @@ def main(argv=None):
         if alike_available("alike-t", root / "weights" / "alike"):
             weights = root / "weights" / "alike"
     if scan is None:
-        print("real KITTI scan not found: using a synthetic 120k-point scan and a blank 1241x376 image")
+        why = "--synthetic" if args.synthetic else "real KITTI scan not found"
+        print(f"{why}: using a synthetic 120k-point scan and a blank 1241x376 image")
         scan = np.c_[rng.uniform(-60, 60, (120000, 2)), rng.uniform(-1.7, 2, 120000), rng.random(120000)].astype(np.float32)
         image = np.zeros((376, 1241), np.uint8)
         calib = None

@@ -24,7 +24,7 @@ import argparse
 from functools import partial
 
 import numpy as np
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import best_of, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def problem(m: int, n: int, s: int, group: int, seed: int):
@@ -52,7 +52,9 @@ def main(argv=None):
     ap.add_argument("--cvxpy-max", type=int, default=1000, help="largest n given to cvxpy")
     ap.add_argument("--tol", type=float, default=1e-6, help="IRLS stopping tolerance")
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    ap.add_argument("--map-n", type=int, default=1788, help="templates of the Nordland-sized map (second part)")
+    ap.add_argument("--map-m", type=int, default=128, help="features of the Nordland-sized map (PCA dimension)")
+    args = parse_args(ap, argv, quick=dict(sizes=[20, 40], m=32, cvxpy_max=40, map_n=200, map_m=32))
 
     print(f"m = {args.m}, s = {args.s}, groups of {args.s}, lam1 = {args.lam1}, lam2 = {args.lam2}, "
           f"IRLS tol = {args.tol}, 1 BLAS thread")
@@ -84,10 +86,10 @@ def main(argv=None):
 
     # one query on a Nordland-sized map: m = 128 (PCA), n = 1788, s = 10, Gram precomputed
     with threadpool_limits(1):
-        D, B, g = problem(128, 1788, args.s, args.s, args.seed)
+        D, B, g = problem(args.map_m, args.map_n, args.s, args.s, args.seed)
         G = D.T @ D
         t_q, res = best_of(partial(roms.solve_roms, D, B, g, args.lam1, args.lam2, tol=1e-4, gram=G), 3)
-    print(f"Nordland-sized query (m=128, n=1788, s={args.s}, tol=1e-4): {t_q * 1e3:.0f} ms per query "
+    print(f"Nordland-sized query (m={args.map_m}, n={args.map_n}, s={args.s}, tol=1e-4): {t_q * 1e3:.0f} ms per query "
           f"({res.iterations} iterations) = {args.s / t_q:.1f} frames/s")
 
 

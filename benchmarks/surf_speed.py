@@ -14,7 +14,7 @@ from functools import partial
 
 import cv2
 import numpy as np
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import best_of, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.features.grid import GridSurf
 from dynlcd.features.surf import Surf
@@ -25,7 +25,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-root", default=None)
     ap.add_argument("--repeat", type=int, default=3)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv, quick=dict(repeat=1))
     root = data_root(args.data_root)
     path = root / "kitti/odometry/dataset/sequences/00/image_0/000000.png" if root is not None else None
     if path is not None and path.is_file():

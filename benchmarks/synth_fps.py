@@ -17,6 +17,7 @@ import tempfile
 import time
 
 import numpy as np
+from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from data_synth import presets
 from data_synth.build import plan, render_sequence
@@ -55,9 +56,18 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--write", action="store_true", help="also write the KITTI files (PNG, .bin) to a temp dir")
     ap.add_argument("--workers", type=int, default=1, help="also time rendering with this many processes")
-    args = ap.parse_args(argv)
+    ap.add_argument("--sensor-scale", type=int, default=1,
+                    help="divide the camera and LiDAR resolution by this (1: the preset's sensors)")
+    args = parse_args(ap, argv, quick=dict(frames=2, naive_frames=1, sensor_scale=4))
 
     cfg = presets.get("town-loop", seed=args.seed, frames=args.frames)
+    k = args.sensor_scale
+    if k != 1:
+        cam, lid = cfg.camera, cfg.lidar
+        cfg = presets.get("town-loop", seed=args.seed, frames=args.frames, **{
+            "camera.width": cam.width // k, "camera.height": cam.height // k, "camera.fx": cam.fx / k,
+            "camera.fy": cam.fy / k, "camera.cx": cam.cx / k, "camera.cy": cam.cy / k,
+            "lidar.beams": max(1, lid.beams // k), "lidar.azimuth_resolution": lid.azimuth_resolution * k})
     t0 = time.perf_counter()
     sp = plan(cfg)[0]
     t_plan = time.perf_counter() - t0
@@ -81,7 +91,7 @@ def main(argv=None):
     t_naive = (time.perf_counter() - t0) / args.naive_frames
     c_naive = (time.process_time() - c0) / args.naive_frames
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"town-loop default settings: camera {cfg.camera.width}x{cfg.camera.height}, LiDAR {cfg.lidar.beams} x "
+    print(f"town-loop {'default settings' if k == 1 else f'sensors at 1/{k} resolution'}: camera {cfg.camera.width}x{cfg.camera.height}, LiDAR {cfg.lidar.beams} x "
           f"{r.lid.C}, {len(sp.world.prims)} static primitives, {0 if sp.agents is None else len(sp.agents)} agents")
     print(f"plan (world, route, traffic calibration): {t_plan:.2f} s")
     what = "camera + LiDAR" + (" + writing" if args.write else "")

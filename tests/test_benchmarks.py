@@ -1,9 +1,13 @@
-"""The benchmark scripts parse, and their shared timing helpers measure what they say."""
+"""The benchmark scripts run (``--quick``, tiny sizes) and print their ratios; the timing helpers measure what they say."""
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import py_compile
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,3 +50,65 @@ def test_scripts_import_the_helpers_from_their_own_folder():
     for p in BENCH.glob("*.py"):
         text = p.read_text()
         assert "def best_of(" not in text or p.name == "_timing.py", f"{p.name}: use benchmarks/_timing.py"
+
+
+#: What each script's ``--quick`` run must print: a regular expression with one
+#: group (a positive ratio) and how many lines must match it.
+RATIO_LINES = {
+    "bow_speed.py": (r"ratio\s+([\d.]+), max \|diff\|", 2),
+    "datasets_speed.py": (r"ratio ([\d.]+)", 2),
+    "dynamics_speed.py": (r"^Eq\. .* ms\s+([\d.]+)x$", 5),
+    "features_speed.py": (r"([\d.]+) x SIFT speed", 1),
+    "pipeline_speed.py": (r"ratio ours/OpenCV ([\d.]+)", 1),
+    "roms_vs_cvxpy.py": (r"^\s*\d+\s+[\d.]+\s+\d+\s+[\d.]+\s+\S+\s+([\d.]+)$", 2),
+    "surf_speed.py": (r"ratio\s+([\d.]+)", 4),
+    "synth_fps.py": (r"speed-up over naive: ([\d.]+)x wall", 1),
+}
+
+
+def test_every_script_has_a_quick_run():
+    scripts = {p.name for p in BENCH.glob("*.py") if not p.name.startswith("_")}
+    assert scripts == set(RATIO_LINES)
+
+
+@pytest.fixture(scope="module")
+def bench_env():
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONHASHSEED="0")
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[name] = "1"
+    return env
+
+
+@pytest.mark.parametrize("script", sorted(RATIO_LINES))
+def test_quick_run_prints_its_ratios(script, bench_env):
+    proc = subprocess.run([sys.executable, script, "--quick"], cwd=BENCH, env=bench_env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, f"{script} --quick failed:\n{proc.stderr[-2000:]}"
+    out = proc.stdout
+    assert out.startswith("--quick (a smoke run, not a measurement)")
+    pattern, n = RATIO_LINES[script]
+    ratios = [float(m.group(1)) for m in re.finditer(pattern, out, re.MULTILINE)]
+    assert len(ratios) >= n, f"{script}: expected {n} ratio lines matching {pattern!r}, got:\n{out}"
+    assert all(r > 0 for r in ratios), out
+    if script == "roms_vs_cvxpy.py":  # timed at equal objective: IRLS within 1e-4 of Clarabel
+        gaps = [float(m.group(1)) for m in re.finditer(r"^\s*\d+\s+[\d.]+\s+\d+\s+[\d.]+\s+(\S+)\s+[\d.]+$", out, re.MULTILINE)]
+        assert gaps and all(abs(g) <= 1e-4 for g in gaps), out
+
+
+def test_quick_replaces_only_the_given_settings(timing, capsys):
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
+    ap.add_argument("--seed", type=int, default=3)
+    full = timing.parse_args(ap, [], quick=dict(sizes=[5]))
+    assert (full.sizes, full.seed, full.quick) == ([100, 1000], 3, False)
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
+    ap.add_argument("--seed", type=int, default=3)
+    quick = timing.parse_args(ap, ["--quick"], quick=dict(sizes=[5]))
+    assert (quick.sizes, quick.seed) == ([5], 3)
+    assert "not a measurement" in capsys.readouterr().out
+    ap = argparse.ArgumentParser()
+    with pytest.raises(AttributeError, match="nope"):
+        timing.parse_args(ap, ["--quick"], quick=dict(nope=1))
