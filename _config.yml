@@ -36,6 +36,9 @@ sphinx:
   local_extensions:
     dynlcd_sphinx: book/_ext
   config:
+    # book/_static is staged with book/ (dynlcd.book.stage_sources)
+    html_static_path: [book/_static]
+    html_css_files: [dynlcd.css]
     bibtex_reference_style: author_year
     nb_merge_streams: true
     nb_render_markdown_format: myst

@@ -136,3 +136,18 @@ def test_api_page_describes_each_public_name_once():
     assert "get_extractor" in where and where["get_extractor"] == ["dynlcd.features"]
     # constants only with a doc comment (a bare dict would show dict's docstring)
     assert "PRESETS" in {m for m, _ in ext._members(importlib.import_module("dynlcd.roms"))}
+
+
+def test_scorecard_page_hides_its_code_and_its_claims_table_fits():
+    import json
+
+    cells = json.loads((ROOT / "notebooks" / "90_scorecard.ipynb").read_text())["cells"]
+    code = [c for c in cells if c["cell_type"] == "code"]
+    assert code and all("hide-input" in c["metadata"].get("tags", []) for c in code)
+    tables = [c for c in code if "scorecard.to_markdown" in "".join(c["source"])]
+    assert tables and all("scorecard-claims" in c["metadata"]["tags"] for c in tables)
+    config = yaml.safe_load((ROOT / "_config.yml").read_text())["sphinx"]["config"]
+    assert "dynlcd.css" in config["html_css_files"]
+    css = (ROOT / config["html_static_path"][0] / "dynlcd.css").read_text()
+    assert "div.cell.tag_scorecard-claims table" in css and "table-layout: fixed" in css
+    assert "overflow-wrap: anywhere" in css
