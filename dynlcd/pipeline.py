@@ -570,7 +570,7 @@ class LoopPipeline:
         xy, pix, desc = self._bev_features(bev.image)
         n = len(xy)
         img_desc = np.zeros_like(desc)
-        valid = np.zeros(n, bool)
+        valid: np.ndarray = np.zeros(n, bool)
         cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
         for cam in cams:
             image = getattr(frame, f"image_{cam}", None)
@@ -619,7 +619,7 @@ class LoopPipeline:
         return out
 
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
-        """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
+        """A frame's features, its BEV image, and its features at every rotation of ``angles``.
 
         The list's first element is the unrotated features; the others come
         from the BEV image rotated about its centre, positions mapped back to
@@ -1041,7 +1041,7 @@ class RunFolderError(ValueError):
     """A run folder is incomplete, corrupted or from another configuration."""
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     write(tmp)
     tmp.replace(path)
