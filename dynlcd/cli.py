@@ -110,14 +110,13 @@ def _book_params(args) -> int:
 
 
 def _open_dataset(name: str, root: str, sequence: str):
+    """A LiDAR dataset through :func:`dynlcd.datasets.get_dataset` (only the ones with scans and poses)."""
+    from dynlcd.datasets import get_dataset
+
     if name == "kitti":
-        from dynlcd.datasets.kitti import KittiOdometry
-
-        return KittiOdometry(root, sequence, strict=False)
+        return get_dataset("kitti", root, sequence=sequence, strict=False)
     if name == "kitti360":
-        from dynlcd.datasets.kitti360 import Kitti360
-
-        return Kitti360(root, sequence)
+        return get_dataset("kitti360", root, drive=sequence)
     raise CliError(f"--dataset: expected 'kitti' or 'kitti360', got {name!r}")
 
 
@@ -152,7 +151,8 @@ def _run(args) -> int:
     import numpy as np
 
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
+    from dynlcd.pipeline import LoopPipeline, PipelineConfig
+    from dynlcd.runs import write_run
 
     config = PipelineConfig.preset(args.config)
     if args.threads:
@@ -199,7 +199,7 @@ def _eval(args) -> int:
 
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.metrics import evaluate
-    from dynlcd.pipeline import _jsonable, read_run
+    from dynlcd.runs import read_run, to_jsonable
 
     record, arrays = read_run(args.run_dir, config=args.config)
     conv = record["meta"]["convention"]
@@ -210,7 +210,7 @@ def _eval(args) -> int:
     out = evaluate(arrays["best"], arrays["score"], arrays["indices"], truth,
                    k=int(record["meta"].get("top_k", 100)), queries=arrays["queries"])
     out["config"] = record["config"]["name"]
-    print(json.dumps(_jsonable(out), indent=2))
+    print(json.dumps(to_jsonable(out), indent=2))
     return 0
 
 

@@ -69,6 +69,7 @@ __all__ = [
     "recall_at_top_k",
     "per_query",
     "summary",
+    "paired_bootstrap",
 ]
 
 
@@ -417,3 +418,50 @@ def evaluate(best, scores, candidates, truth, *, k: int = 100, queries=None) -> 
     out["top_k"] = int(k)
     out["convention"] = dict(getattr(truth, "convention", {}) or {})
     return out
+
+
+def paired_bootstrap(a, b, truth, *, metric: str = "average_precision", n_boot: int = 1000, seed: int = 0,
+                     level: float = 0.95) -> dict:
+    """Paired bootstrap over queries of ``metric(b) - metric(a)`` for two runs on the same sequence.
+
+    Queries are resampled with replacement (the same sample for both runs),
+    so the interval says whether a difference is larger than what the
+    choice of queries alone produces.
+
+    Parameters
+    ----------
+    a, b : dynlcd.pipeline.RunResult
+        Two runs with the same queries (anything with ``best`` ``(Q,)`` int,
+        ``score`` ``(Q,)`` float and ``candidates.queries`` ``(Q,)`` int).
+    truth : dynlcd.groundtruth.LoopTruth
+    metric : {"average_precision", "f1_max", "recall_at_full_precision"}
+    n_boot : int
+    seed : int
+    level : float
+        Two-sided confidence level of the interval.
+
+    Returns
+    -------
+    dict
+        ``diff`` (on all queries), ``low``, ``high`` (percentile interval),
+        ``n_boot``, ``level``, ``metric``.
+    """
+    fn = {"average_precision": average_precision, "f1_max": f1_max,
+          "recall_at_full_precision": recall_at_full_precision}
+    if metric not in fn:
+        raise ValueError(f"metric: expected one of {sorted(fn)}, got {metric!r}")
+    if not np.array_equal(a.candidates.queries, b.candidates.queries):
+        raise ValueError("a, b: the two runs must have the same queries")
+    q = a.candidates.queries
+    sa, ca, ha = per_query(a.best, a.score, truth, queries=q)
+    sb, cb, hb = per_query(b.best, b.score, truth, queries=q)
+    f = fn[metric]
+    diff = float(f(sb, cb, hb) - f(sa, ca, ha))
+    rng = np.random.default_rng(seed)
+    d = np.empty(n_boot)
+    for k in range(n_boot):
+        i = rng.integers(0, len(q), len(q))
+        d[k] = f(sb[i], cb[i], hb[i]) - f(sa[i], ca[i], ha[i])
+    d = d[np.isfinite(d)]
+    lo, hi = (np.quantile(d, [(1 - level) / 2, (1 + level) / 2]) if len(d) else (np.nan, np.nan))
+    return dict(diff=diff, low=float(lo), high=float(hi), n_boot=int(n_boot), level=float(level), metric=metric)

@@ -42,6 +42,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from dynlcd.clustering import kmeans_centroids
+
 __all__ = [
     "NetVLADConfig",
     "NetVLADLayer",
@@ -89,59 +91,6 @@ class NetVLADConfig:
             raise ValueError(f"weighting: expected one of {WEIGHTINGS}, got {self.weighting!r}")
         if self.dim < 1 or self.n_clusters < 1:
             raise ValueError(f"dim and n_clusters must be >= 1, got {self.dim}, {self.n_clusters}")
-
-
-def kmeans_centroids(descriptors: np.ndarray, n_clusters: int, *, seed: int | np.random.Generator = 0,
-                     max_samples: int = 20000, iterations: int = 50) -> np.ndarray:
-    """k-means (k-means++ initialisation, Lloyd iterations) on sampled local descriptors.
-
-    Parameters
-    ----------
-    descriptors : ndarray, shape (M, D), float
-        Local descriptors pooled over training frames.
-    n_clusters : int
-        K; at most M.
-    seed : int or numpy.random.Generator
-        Controls the sample and the k-means++ draws: same seed, same centres.
-    max_samples : int
-        At most this many descriptors (drawn without replacement) are used.
-    iterations : int
-        Lloyd iterations (stops early when assignments no longer change).
-
-    Returns
-    -------
-    ndarray, shape (K, D), float32
-    """
-    x = np.asarray(descriptors, dtype=np.float64)
-    if x.ndim != 2:
-        raise ValueError(f"descriptors: expected shape (M, D), got {x.shape}")
-    if len(x) < n_clusters:
-        raise ValueError(f"descriptors: need at least n_clusters={n_clusters} rows, got {len(x)}")
-    rng = np.random.default_rng(seed)
-    if len(x) > max_samples:
-        x = x[np.sort(rng.choice(len(x), max_samples, replace=False))]
-    # k-means++ seeding
-    centres = np.empty((n_clusters, x.shape[1]))
-    centres[0] = x[rng.integers(len(x))]
-    d2 = ((x - centres[0]) ** 2).sum(1)
-    for k in range(1, n_clusters):
-        total = d2.sum()
-        idx = rng.integers(len(x)) if total <= 0 else rng.choice(len(x), p=d2 / total)
-        centres[k] = x[idx]
-        d2 = np.minimum(d2, ((x - centres[k]) ** 2).sum(1))
-    # Lloyd iterations
-    labels = None
-    for _ in range(iterations):
-        dist = (x**2).sum(1)[:, None] - 2 * x @ centres.T + (centres**2).sum(1)[None]
-        new = dist.argmin(1)
-        if labels is not None and np.array_equal(new, labels):
-            break
-        labels = new
-        for k in range(n_clusters):
-            members = x[labels == k]
-            if len(members):
-                centres[k] = members.mean(0)
-    return centres.astype(np.float32)
 
 
 class NetVLADLayer(nn.Module):
@@ -385,7 +334,7 @@ def _revisit_pairs(pos: np.ndarray, radius: float, min_gap: int) -> tuple[np.nda
 
 def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions: np.ndarray, *,
                   weights: list[np.ndarray] | None = None, config: TripletConfig = TripletConfig(),
-                  seed: int = 0) -> list[float]:
+                  seed: int = 0, progress: bool = False) -> list[float]:
     """Fine-tune a NetVLAD layer with a triplet loss on frames with known positions.
 
     Anchors are the frames that have a revisit (a frame within ``pos_radius``
@@ -406,6 +355,8 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
     config : TripletConfig
     seed : int
         Controls the negative draws and the batch order.
+    progress : bool
+        Show a tqdm bar over the epochs.
 
     Returns
     -------
@@ -427,7 +378,12 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
     opt = torch.optim.Adam(layer.parameters(), lr=config.lr)
     history = []
     layer.train()
-    for epoch in range(config.epochs):
+    epochs = range(config.epochs)
+    if progress:
+        from tqdm.auto import tqdm
+
+        epochs = tqdm(epochs, desc="triplet epochs", unit="epoch", leave=False)
+    for epoch in epochs:
         order = rng.permutation(len(anchors))
         losses = []
         for s in range(0, len(order), config.batch):

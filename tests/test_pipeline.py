@@ -87,6 +87,20 @@ def run_result(world, small_config):
     return pl, feats, res, truth
 
 
+def test_the_package_re_exports_the_layers():
+    import dynlcd.metrics
+    import dynlcd.pipeline as P
+    import dynlcd.runs
+    from dynlcd.pipeline.config import PIPELINE_PRESETS as presets
+
+    assert P.paired_bootstrap is dynlcd.metrics.paired_bootstrap
+    assert P.write_run is dynlcd.runs.write_run and P.RunFolderError is dynlcd.runs.RunFolderError
+    assert presets is P.PIPELINE_PRESETS
+    assert set(P.__all__) <= set(dir(P))
+    assert dynlcd.runs.to_jsonable({"a": np.float32(1.5), "b": np.array([1, 2]), "c": float("nan")}) == \
+        {"a": 1.5, "b": [1, 2], "c": None}
+
+
 def test_presets_are_valid_and_named():
     for name, cfg in PIPELINE_PRESETS.items():
         assert cfg.name == name
@@ -293,8 +307,8 @@ def test_train_netvlad_keeps_sequences_apart_and_uses_the_variant_weights(run_re
     seen = {}
     real = nv.train_triplet
 
-    def spy(layer, descriptors, positions, *, weights=None, config=None, seed=0):
-        seen.update(positions=positions, weights=weights, n=len(descriptors))
+    def spy(layer, descriptors, positions, *, weights=None, config=None, seed=0, progress=False):
+        seen.update(positions=positions, weights=weights, n=len(descriptors), progress=progress)
         return real(layer, descriptors, positions, weights=weights, config=config, seed=seed)
 
     monkeypatch.setattr(nv, "train_triplet", spy)

@@ -66,7 +66,7 @@ class OrbBow:
         max_descriptors : int
             Random subset of descriptors used for k-means.
         """
-        from sklearn.cluster import KMeans
+        from dynlcd.clustering import kmeans_centroids
 
         rng = np.random.default_rng(seed)
         per = [self._orb(im) for im in as_images(images)]
@@ -75,12 +75,7 @@ class OrbBow:
             raise ValueError(f"images: {len(allx)} ORB descriptors found, fewer than words={self.words}")
         if len(allx) > max_descriptors:
             allx = allx[rng.choice(len(allx), max_descriptors, replace=False)]
-        from threadpoolctl import threadpool_limits
-
-        km = KMeans(self.words, n_init=1, max_iter=50, random_state=int(rng.integers(2**31 - 1)))
-        with threadpool_limits(1):  # small problem: thread start-up costs more than it saves
-            km.fit(allx)
-        self.centres = km.cluster_centers_.astype(np.float32)
+        self.centres = kmeans_centroids(allx, self.words, seed=rng, max_samples=max_descriptors, iterations=50)
         df = np.zeros(self.words)
         for x in per:
             if len(x):

@@ -1,0 +1,514 @@
+"""The seed 001 detector: :class:`LoopPipeline` (stages 1–5) and its :class:`RunResult`."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dynlcd.pipeline.config import PipelineConfig
+from dynlcd.pipeline.features import FrameFeatures, SequenceFeatures, _rotate_image, verify_pair
+from dynlcd.retrieval import Candidates
+
+__all__ = ["RunResult", "LoopPipeline"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced.
+
+    Attributes
+    ----------
+    candidates : Candidates
+        Retrieval output (similarity order), ``(Q, k)``.
+    ranked : ndarray, shape (Q, verify_top), int64
+        Verified candidates re-ranked (time first, geometry second).
+    tiers : ndarray, shape (Q, verify_top), int8
+        2 consistent, 1 verified only, 0 unverified, -1 padding.
+    translation : ndarray, shape (Q, verify_top), float64
+        ``||t||`` (m) per ranked candidate (NaN if unverified).
+    inliers : ndarray, shape (Q, verify_top), int64
+    best : ndarray, shape (Q,), int64
+        Final loop candidate per query (``-1``: none).
+    score : ndarray, shape (Q,), float64
+        Its score: tier + a within-tier value in (0, 1) (larger = more confident).
+    closures : list of dict
+        Best candidates in tier 2: query, match, dx, dy, dyaw, inliers.
+    stage_seconds : dict
+    """
+
+    candidates: Candidates
+    ranked: np.ndarray
+    tiers: np.ndarray
+    translation: np.ndarray
+    inliers: np.ndarray
+    best: np.ndarray
+    score: np.ndarray
+    closures: list[dict]
+    stage_seconds: dict = field(default_factory=dict)
+    descriptors: np.ndarray | None = None
+
+    def metrics(self, truth, *, k: int = 100) -> dict:
+        """AP, F1max, recall at 100 % precision and recall within the top k retrieved.
+
+        Parameters
+        ----------
+        truth : dynlcd.groundtruth.LoopTruth
+        k : int
+        """
+        from dynlcd.metrics import evaluate
+
+        return evaluate(self.best, self.score, self.candidates.indices, truth, k=k, queries=self.candidates.queries)
+
+
+def _query_score(tier: int, translation: float, inliers: int, similarity: float, cfg: PipelineConfig) -> float:
+    if tier <= 0:
+        return float(tier) + 0.5 * (1.0 + float(similarity)) * 0.999
+    if cfg.score == "geometry":
+        inner = 1.0 / (1.0 + translation / cfg.geometry_scale)
+    elif cfg.score == "inliers":
+        inner = inliers / (inliers + cfg.ransac.min_inliers)
+    else:
+        inner = 0.5 * (1.0 + similarity) * 0.999
+    return float(tier) + float(inner)
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+
+class LoopPipeline:
+    """Seed 001's loop-closure detector.
+
+    The pipeline holds settings only (config, extractor, an optional NetVLAD
+    layer): everything that depends on a sequence lives in the
+    :class:`SequenceFeatures` that :meth:`extract` returns, so one pipeline
+    runs any number of sequences, in any order, with the same results.
+
+    Parameters
+    ----------
+    config : PipelineConfig or str
+        Default settings or a preset name (each stage and :meth:`run` take
+        per-call overrides, ``config=``).
+    extractor : Extractor, optional
+        Built from ``config.extractor`` (and ``weights``) when not given.
+    weights : path, optional
+        ALIKE weights (file or folder); default ``$DYNLCD_ALIKE_WEIGHTS``.
+    netvlad : dynlcd.netvlad.NetVLADLayer, optional
+        A fitted/trained layer (never modified); otherwise centres are fitted
+        on ``vocab_frames`` frames of each sequence itself (unsupervised) and
+        kept with that sequence's features.
+    progress : bool
+        Show tqdm progress bars.
+    """
+
+    def __init__(self, config: PipelineConfig | str = "fused", *, extractor=None, weights=None,
+                 netvlad=None, progress: bool = False):
+        from dynlcd.bev import BevConfig
+
+        self.config = PipelineConfig.preset(config) if isinstance(config, str) else config
+        if extractor is None:
+            from dynlcd.features import get_extractor
+
+            if self.config.extractor.startswith("alike"):
+                kw = {"top_k": self.config.top_k, "weights": weights}
+            else:
+                kw = {"max_keypoints": self.config.top_k}
+            extractor = get_extractor(self.config.extractor, **kw)
+        self.extractor = extractor
+        self.bev_config = BevConfig.preset(self.config.bev)
+        self.netvlad = netvlad
+        self.progress = progress
+
+    # -- helpers ----------------------------------------------------------
+    def _bar(self, it, total, desc):
+        if not self.progress:
+            return it
+        from tqdm.auto import tqdm
+
+        return tqdm(it, total=total, desc=desc, unit="frame", leave=False)
+
+    def resolve(self, config: PipelineConfig | Mapping | str | None = None) -> PipelineConfig:
+        """The settings of one call: the pipeline's config with ``config`` applied.
+
+        Parameters
+        ----------
+        config : PipelineConfig, mapping, str or None
+            ``None``: :attr:`config`; a :class:`PipelineConfig`: used as is; a
+            preset name; a mapping of field overrides, e.g.
+            ``{"score": "inliers", "temporal_window": 10}``.
+        """
+        if config is None:
+            return self.config
+        if isinstance(config, PipelineConfig):
+            return config
+        if isinstance(config, str):
+            return PipelineConfig.preset(config)
+        if isinstance(config, Mapping):
+            unknown = sorted(set(config) - set(PipelineConfig.__dataclass_fields__))
+            if unknown:
+                raise ValueError(f"config: unknown PipelineConfig field(s) {unknown}")
+            return replace(self.config, **config)
+        raise TypeError(f"config: expected PipelineConfig, preset name or mapping of overrides, got {type(config).__name__}")
+
+    @staticmethod
+    def _angles(cfg: PipelineConfig) -> np.ndarray:
+        return np.arange(cfg.rotations) * (360.0 / cfg.rotations)
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Query BEV rotations (degrees) of :attr:`config`."""
+        return self._angles(self.config)
+
+    def _bev_features(self, bev_image: np.ndarray, degrees: float = 0.0):
+        img = bev_image
+        back = None
+        if degrees:
+            img, back = _rotate_image(bev_image, degrees)
+        f = self.extractor.extract(img)
+        pix = f.keypoints.astype(np.float64)
+        if back is not None:
+            pix = pix @ back[:, :2].T + back[:, 2]
+        xy = self.bev_config.pixel_to_metric(pix) if len(pix) else np.zeros((0, 2))
+        keep = np.linalg.norm(xy, axis=1) > self.config.min_range
+        return xy[keep], pix[keep].astype(np.float32), f.descriptors[keep]
+
+    def frame_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray]:
+        """Features of one dataset frame (and its BEV image ``(H, W, 3)`` float32).
+
+        Parameters
+        ----------
+        frame : dynlcd.datasets.base.Frame
+            Needs ``.scan``; ``.image_2`` / ``.image_0`` are used when present.
+        calib : dict, optional
+            ``P0``/``P2`` and ``Tr`` for the image branch.
+        """
+        from dynlcd.bev import align_to_camera, point_cloud_to_bev
+
+        if frame.scan is None:
+            raise ValueError(f"frame {getattr(frame, 'index', '?')}: has no LiDAR scan")
+        bev = point_cloud_to_bev(frame.scan, self.bev_config)
+        xy, pix, desc = self._bev_features(bev.image)
+        n = len(xy)
+        img_desc = np.zeros_like(desc)
+        valid = np.zeros(n, bool)
+        cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
+        for cam in cams:
+            image = getattr(frame, f"image_{cam}", None)
+            if image is None or calib is None or f"P{cam}" not in calib or n == 0:
+                continue
+            al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], image.shape[:2], bev_xy=pix)
+            valid = np.asarray(al.valid, bool)
+            if valid.any():
+                img_desc[valid] = self.extractor.describe_at(image, al.uv[valid].astype(np.float32))
+            break
+        return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
+
+    # -- stage 1 ----------------------------------------------------------
+    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True) -> SequenceFeatures:
+        """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``, optional ``.poses_lidar``).
+
+        Parameters
+        ----------
+        dataset
+        frames : ndarray (F,) of int, optional
+            Dataset indices to use (re-indexed from 0 in the result).
+        rotated : bool
+            Also extract the rotated query copies; ``False`` skips them
+            (training sequences are never queried, so they need none).
+
+        Returns
+        -------
+        SequenceFeatures
+            Frame features, rotated query features and this sequence's caches.
+        """
+        cfg = self.config
+        idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
+        calib = getattr(dataset, "calib", None)
+        poses = getattr(dataset, "poses_lidar", None)
+        if poses is not None:
+            poses = np.asarray(poses, float)[idx]
+        angles = self._angles(cfg)
+        out = SequenceFeatures([], angles=angles, poses_lidar=poses,
+                               extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
+        for n, i in enumerate(self._bar(idx, len(idx), "features")):
+            ff, bev_img = self.frame_features(dataset[int(i)], calib)
+            out.frames.append(ff)
+            # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
+            if rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion):
+                out.rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in angles[1:]]
+        return out
+
+    def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
+        """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
+
+        The list's first element is the unrotated features; the others come
+        from the BEV image rotated about its centre, positions mapped back to
+        the unrotated frame. This is what :func:`verify_pair` takes as the query.
+        """
+        f, bev = self.frame_features(frame, calib)
+        return f, bev, [f] + [self._rotated_features(bev, a) for a in self.angles[1:]]
+
+    def _rotated_features(self, bev_img, degrees) -> FrameFeatures:
+        xy, pix, desc = self._bev_features(bev_img, degrees)
+        z = np.zeros_like(desc)
+        return FrameFeatures(xy, pix, desc, z, np.zeros(len(xy), bool))
+
+    # -- stage 2 ----------------------------------------------------------
+    def suppress(self, feats: Sequence[FrameFeatures], poses_lidar: np.ndarray | None = None,
+                 variant: str | None = None, *, config: PipelineConfig | Mapping | str | None = None) -> list[np.ndarray]:
+        """Soft weights per frame (``(N_i,)`` float64), in frame order.
+
+        Parameters
+        ----------
+        feats : SequenceFeatures or list of FrameFeatures
+        poses_lidar : ndarray, shape (F, 4, 4), optional
+            LiDAR → world poses (ground truth or odometry); default the poses
+            kept in ``feats``.
+        variant : str, optional
+            Override ``config.variant``.
+        config : optional
+            Per-call settings (:meth:`resolve`).
+        """
+        from dynlcd.bev import BevConfig
+        from dynlcd.dynamics import DynamicSuppressor, SuppressorConfig
+
+        cfg = self.resolve(config)
+        variant = cfg.variant if variant is None else variant
+        if poses_lidar is None:
+            poses_lidar = getattr(feats, "poses_lidar", None)
+            if poses_lidar is None:
+                raise ValueError("poses_lidar: the features have no poses; pass poses_lidar= (odometry)")
+        poses = np.asarray(poses_lidar, float)
+        if poses.shape != (len(feats), 4, 4):
+            raise ValueError(f"poses_lidar: expected shape ({len(feats)}, 4, 4), got {poses.shape}")
+        if variant == "none":
+            return [np.ones(len(f)) for f in feats]
+        bev = self.bev_config if cfg.bev == self.config.bev else BevConfig.preset(cfg.bev)
+        sup = DynamicSuppressor(SuppressorConfig.preset(cfg.suppressor, variant=variant), bev=bev)
+        out = []
+        for f, T in zip(feats, poses, strict=True):
+            if len(f) == 0:
+                out.append(np.ones(0))
+                continue
+            res = sup.step(f.pix, f.desc, f.img_desc, f.valid, T)
+            out.append(np.asarray(res.w, float))
+        return out
+
+    # -- stage 3 ----------------------------------------------------------
+    def fit_vocabulary(self, feats: Sequence[FrameFeatures], *, config: PipelineConfig | Mapping | str | None = None):
+        """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames.
+
+        The layer becomes this pipeline's :attr:`netvlad` (an explicit choice
+        of the caller, used for every later sequence) and is returned.
+        """
+        self.netvlad = self._fitted_layer(feats, self.resolve(config))
+        return self.netvlad
+
+    def _fitted_layer(self, feats: Sequence[FrameFeatures], cfg: PipelineConfig):
+        """The k-means layer of ``feats`` for ``cfg``, cached with the features when they are a SequenceFeatures."""
+        key = (cfg.n_clusters, cfg.vocab_frames, cfg.seed)  # the reading does not change the centres
+        cache = feats.vocabularies if isinstance(feats, SequenceFeatures) else {}
+        if key not in cache:
+            cache[key] = _kmeans_layer(feats, cfg, cfg.seed)
+        return cache[key]
+
+    def _kmeans_layer(self, feats: Sequence[FrameFeatures], seed: int):
+        """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``."""
+        return _kmeans_layer(feats, self.config, seed)
+
+    def describe(self, feats: Sequence[FrameFeatures], weights: list[np.ndarray] | None = None, *,
+                 config: PipelineConfig | Mapping | str | None = None, netvlad=None) -> np.ndarray:
+        """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames).
+
+        Parameters
+        ----------
+        feats : SequenceFeatures or list of FrameFeatures
+        weights : list of ndarray (N_i,), optional
+        config : optional
+            Per-call settings (:meth:`resolve`); its ``weighting`` is the reading used.
+        netvlad : NetVLADLayer, optional
+            Layer to use (default :attr:`netvlad`; when neither is set, the
+            k-means vocabulary of ``feats``). Never modified: a layer with
+            another reading is used through a view that shares its weights.
+        """
+        cfg = self.resolve(config)
+        layer = netvlad if netvlad is not None else self.netvlad
+        if layer is None:
+            layer = self._fitted_layer(feats, cfg)
+        layer = layer.with_weighting(cfg.weighting)
+        out = np.zeros((len(feats), layer.output_dim), np.float32)
+        for i, f in enumerate(feats):
+            if len(f):
+                out[i] = layer.describe(f.desc, None if weights is None else weights[i])
+        return out
+
+    # -- stage 4 ----------------------------------------------------------
+    def retrieve(self, descriptors: np.ndarray, *, config: PipelineConfig | Mapping | str | None = None) -> Candidates:
+        """Causal top-k cosine retrieval with the exclusion window."""
+        from dynlcd.retrieval import search
+
+        cfg = self.resolve(config)
+        return search(descriptors, k=cfg.k, exclusion=cfg.exclusion, causal=cfg.causal)
+
+    # -- stage 5 ----------------------------------------------------------
+    def _query_feats(self, feats: SequenceFeatures, q: int, cfg: PipelineConfig | None = None) -> list[FrameFeatures]:
+        """Frame ``q``'s query features (every rotation) from the features given."""
+        return feats.query(q, self.config if cfg is None else cfg)
+
+    def verify(self, feats: Sequence[FrameFeatures], cands: Candidates, *,
+               config: PipelineConfig | Mapping | str | None = None) -> RunResult:
+        """Geometric + temporal verification of the top ``verify_top`` candidates of every query.
+
+        Parameters
+        ----------
+        feats : SequenceFeatures
+            From :meth:`extract` (its rotated query features and pair cache are
+            used); a plain list works for ``rotations == 1`` (no cache kept).
+        cands : Candidates
+        config : optional
+            Per-call settings (:meth:`resolve`).
+        """
+        from dynlcd.verify import TIER_CONSISTENT, rank_candidates, temporal_consistency
+
+        cfg = self.resolve(config)
+        sf = SequenceFeatures.from_frames(feats)
+        sf.check(cfg)
+        Q, V = len(cands), cfg.verify_top
+        ranked = np.full((Q, V), -1, np.int64)
+        tiers = np.full((Q, V), -1, np.int8)
+        trans = np.full((Q, V), np.nan)
+        inl = np.zeros((Q, V), np.int64)
+        best = np.full(Q, -1, np.int64)
+        score = np.full(Q, -np.inf)
+        closures = []
+        history: list[tuple[int, np.ndarray]] = []
+        angles = self._angles(cfg)
+        # a check depends on every RANSAC setting but the acceptance rule, applied below
+        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed)
+        for r in self._bar(range(Q), Q, "verify"):
+            q = int(cands.queries[r])
+            top = cands.indices[r, :V]
+            ok = top >= 0
+            if not ok.any():
+                continue
+            top = top[ok]
+            sims = cands.scores[r, :V][ok]
+            qf = self._query_feats(sf, q, cfg)
+            checks = []
+            for j in top:
+                key = (q, int(j), rk)
+                if key not in sf.pairs:
+                    sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
+                checks.append(sf.pairs[key])
+            # the decision from the inlier counts, so a cached check serves any min_inliers
+            ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
+            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
+            hist = None
+            if cfg.temporal_window > 0:
+                recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
+                hist = np.concatenate(recent) if recent else np.zeros(0)
+            tc = temporal_consistency(q, top, ver, cfg.temporal, history=hist)
+            if cfg.temporal_window > 0 and ver.any():
+                history.append((q, (top[ver] - q).astype(float)))
+            order = rank_candidates(sims, ver, tc.consistent, tn)
+            t = np.where(tc.consistent & ver, 2, np.where(ver, 1, 0))
+            n = len(order)
+            ranked[r, :n] = top[order]
+            tiers[r, :n] = t[order]
+            trans[r, :n] = tn[order]
+            inl[r, :n] = [checks[o].n_inliers for o in order]
+            b = int(order[0])
+            best[r] = top[b]
+            score[r] = _query_score(int(t[b]), float(tn[b]) if ver[b] else np.inf, checks[b].n_inliers, float(sims[b]), cfg)
+            if t[b] == TIER_CONSISTENT:
+                c = checks[b]
+                closures.append(dict(query=q, match=int(top[b]), dx=float(c.t[0]), dy=float(c.t[1]),
+                                     dyaw=float(c.angle), inliers=int(c.n_inliers), score=float(score[r])))
+        return RunResult(cands, ranked, tiers, trans, inl, best, score, closures)
+
+    # -- all stages -------------------------------------------------------
+    def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
+            poses_lidar: np.ndarray | None = None, feats: Sequence[FrameFeatures] | None = None,
+            variant: str | None = None, descriptors: np.ndarray | None = None, netvlad=None) -> RunResult:
+        """Run every stage on one sequence.
+
+        Parameters
+        ----------
+        data : SequenceFeatures or dataset
+            Features from :meth:`extract` (stage 1 is skipped; the poses kept
+            in them are used), or a dataset (extracted here).
+        config : PipelineConfig, mapping of overrides, str or None
+            This run's settings (:meth:`resolve`); the pipeline is not changed.
+            Extraction settings must match the features'.
+        poses_lidar : ndarray, shape (F, 4, 4), optional
+            Default: the dataset's / features' poses.
+        feats : SequenceFeatures, optional
+            The former way to pass features with a dataset (still accepted).
+        variant : str, optional
+            Suppression variant (default ``config.variant``).
+        descriptors : ndarray, shape (F, K*D), optional
+            Global descriptors of this variant: skips stages 2–3, e.g. to
+            compare verification settings.
+        netvlad : NetVLADLayer, optional
+            Layer for this run (default :attr:`netvlad`).
+
+        Returns
+        -------
+        RunResult
+        """
+        cfg = self.resolve(config)
+        t = {}
+        t0 = time.perf_counter()
+        if feats is None and isinstance(data, SequenceFeatures):
+            feats = data
+        if feats is None:
+            feats = self.extract(data)
+        elif not isinstance(feats, SequenceFeatures):
+            feats = SequenceFeatures.from_frames(feats)
+        feats.check(cfg)
+        t["extract"] = time.perf_counter() - t0
+        if descriptors is None:
+            if poses_lidar is None and not isinstance(data, SequenceFeatures):
+                poses_lidar = getattr(data, "poses_lidar", None)
+            if poses_lidar is None:
+                poses_lidar = feats.poses_lidar
+            if poses_lidar is None:
+                raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
+            t0 = time.perf_counter()
+            w = self.suppress(feats, poses_lidar, variant, config=cfg)
+            t["suppress"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            g = self.describe(feats, w, config=cfg, netvlad=netvlad)
+            t["netvlad"] = time.perf_counter() - t0
+        else:
+            g = np.asarray(descriptors)
+            if len(g) != len(feats):
+                raise ValueError(f"descriptors: expected {len(feats)} rows, got {len(g)}")
+        t0 = time.perf_counter()
+        cands = self.retrieve(g, config=cfg)
+        t["retrieve"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = self.verify(feats, cands, config=cfg)
+        t["verify"] = time.perf_counter() - t0
+        res.stage_seconds = t
+        res.descriptors = g
+        return res
+
+
+def _kmeans_layer(feats: Sequence[FrameFeatures], cfg: PipelineConfig, seed: int):
+    """A NetVLAD layer (``cfg``'s K and reading) with k-means centres on ``cfg.vocab_frames`` of ``feats``."""
+    from dynlcd.netvlad import NetVLADLayer
+
+    if not len(feats):
+        raise ValueError("feats: no frames to fit the vocabulary on")
+    dim = next((f.desc.shape[1] for f in feats if len(f)), None)
+    if dim is None:
+        raise ValueError("feats: every frame is empty; cannot fit the vocabulary")
+    pick = np.unique(np.linspace(0, len(feats) - 1, min(cfg.vocab_frames, len(feats))).astype(int))
+    pool = np.concatenate([feats[i].desc for i in pick if len(feats[i])])
+    return NetVLADLayer(dim=dim, n_clusters=cfg.n_clusters, weighting=cfg.weighting).init_from_descriptors(pool, seed=seed)

@@ -1,0 +1,216 @@
+"""Run folders: what ``dynlcd run`` writes and ``dynlcd eval`` reads.
+
+A run folder holds the candidates (NPZ + CSV), the verified closures (CSV,
+g2o, TUM-style), the metrics and ``run.json``, written last, which lists
+every file with its SHA-256: a folder without it, or with a changed file, is
+refused by :func:`read_run`.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from dynlcd.pipeline import PipelineConfig, RunResult
+
+__all__ = ["RUN_FILES", "RunFolderError", "write_run", "read_run", "to_jsonable"]
+
+
+#: Files of a complete run folder (``run.json`` lists them with their hashes).
+RUN_FILES = ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt", "metrics.json")
+
+
+class RunFolderError(ValueError):
+    """A run folder is incomplete, corrupted or from another configuration."""
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` to a fresh temporary name in ``path``'s folder, then rename it to ``path``."""
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return 0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))
+
+
+def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, metrics: dict,
+              positions: np.ndarray, meta: dict[str, Any], frame_ids: np.ndarray | None = None) -> Path:
+    """Write a run folder: candidates (NPZ + CSV), closures (CSV, g2o, TUM-style), metrics, ``run.json``.
+
+    ``run.json`` is written last and lists every file with its SHA-256, so a
+    folder without it (or with a file that changed) is incomplete.
+
+    Parameters
+    ----------
+    out : path
+    result : RunResult
+    config : PipelineConfig
+    metrics : dict
+    positions : ndarray, shape (F, 2|3)
+        Ground-truth positions (m) used for the truth, kept so ``eval`` needs no dataset.
+    meta : dict
+        Dataset, root, sequence, convention ...
+    frame_ids : ndarray, shape (F,), int, optional
+        Raw frame numbers when they have gaps (KITTI-360); kept so ``eval``
+        counts the frame gap of the truth the same way.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stale = out / "run.json"
+    if stale.exists():
+        stale.unlink()  # an interrupted rewrite must not look complete
+    c = result.candidates
+
+    def npz(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, queries=c.queries, indices=c.indices, similarity=c.scores, ranked=result.ranked,
+                     tiers=result.tiers, translation=result.translation, inliers=result.inliers,
+                     best=result.best, score=result.score, positions=np.asarray(positions, float),
+                     **({} if frame_ids is None else {"frame_ids": np.asarray(frame_ids, np.int64)}))
+
+    _atomic_write(out / "candidates.npz", npz)
+
+    def cand_csv(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["query", "rank", "candidate", "tier", "translation_m", "inliers", "best", "score"])
+            for r, q in enumerate(c.queries):
+                for k in range(result.ranked.shape[1]):
+                    if result.ranked[r, k] < 0:
+                        continue
+                    w.writerow([int(q), k, int(result.ranked[r, k]), int(result.tiers[r, k]),
+                                f"{result.translation[r, k]:.4f}", int(result.inliers[r, k]),
+                                int(result.best[r]), f"{result.score[r]:.6f}"])
+
+    _atomic_write(out / "candidates.csv", cand_csv)
+
+    def clo_csv(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["query", "match", "dx_m", "dy_m", "dyaw_rad", "inliers", "score"])
+            for e in result.closures:
+                w.writerow([e["query"], e["match"], f"{e['dx']:.4f}", f"{e['dy']:.4f}", f"{e['dyaw']:.6f}",
+                            e["inliers"], f"{e['score']:.6f}"])
+
+    _atomic_write(out / "closures.csv", clo_csv)
+
+    def g2o(tmp):
+        # EDGE_SE2 from the match to the query frame; information from the inlier count
+        with open(tmp, "w") as fh:
+            fh.write("# loop edges: EDGE_SE2 match query dx dy dyaw I11 I12 I13 I22 I23 I33 (query LiDAR frame -> match)\n")
+            for e in result.closures:
+                info = float(e["inliers"])
+                fh.write(f"EDGE_SE2 {e['match']} {e['query']} {e['dx']:.6f} {e['dy']:.6f} {e['dyaw']:.6f} "
+                         f"{info:.1f} 0 0 {info:.1f} 0 {info * 10:.1f}\n")
+
+    _atomic_write(out / "closures.g2o", g2o)
+
+    def tum(tmp):
+        with open(tmp, "w") as fh:
+            fh.write("# query match tx ty tz qx qy qz qw  (TUM pose fields; relative pose query -> match)\n")
+            for e in result.closures:
+                qx, qy, qz, qw = _yaw_quat(e["dyaw"])
+                fh.write(f"{e['query']} {e['match']} {e['dx']:.6f} {e['dy']:.6f} 0.0 {qx:.6f} {qy:.6f} {qz:.6f} {qw:.6f}\n")
+
+    _atomic_write(out / "closures_tum.txt", tum)
+    _atomic_write(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(to_jsonable(metrics), indent=2)))
+    from dynlcd._version import __version__
+
+    record = dict(status="complete", config=config.to_dict(), meta=to_jsonable(meta), version=__version__,
+                  n_queries=int(len(c)), stage_seconds=result.stage_seconds,
+                  files={name: _sha256(out / name) for name in RUN_FILES})
+    _atomic_write(out / "run.json", lambda tmp: tmp.write_text(json.dumps(to_jsonable(record), indent=2)))
+    return out
+
+
+def to_jsonable(x):
+    """A JSON-ready copy: numpy scalars and arrays to Python numbers and lists, non-finite floats to ``None``, paths to str."""
+    if isinstance(x, dict):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return to_jsonable(x.tolist())
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, dict]:
+    """Check a run folder and load it.
+
+    Parameters
+    ----------
+    run_dir : path
+    config : str, optional
+        Expected preset name; a run from another config is refused. The
+        stored settings must also equal the current preset of that name.
+
+    Returns
+    -------
+    record : dict
+        ``run.json``.
+    arrays : dict of ndarray
+        ``candidates.npz``.
+
+    Raises
+    ------
+    RunFolderError
+        With the reason: missing ``run.json`` (incomplete run), a missing or
+        changed file, or a config mismatch.
+    """
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RunFolderError(f"{d}: not a folder")
+    rj = d / "run.json"
+    if not rj.is_file():
+        raise RunFolderError(f"{d}: incomplete run (no run.json; the run did not finish)")
+    try:
+        record = json.loads(rj.read_text())
+    except json.JSONDecodeError as exc:
+        raise RunFolderError(f"{rj}: not valid JSON ({exc})") from exc
+    if record.get("status") != "complete":
+        raise RunFolderError(f"{rj}: status is {record.get('status')!r}, not 'complete'")
+    for name in RUN_FILES:
+        p = d / name
+        if not p.is_file():
+            raise RunFolderError(f"{d}: incomplete run ({name} is missing)")
+        want = record.get("files", {}).get(name)
+        if want is None or _sha256(p) != want:
+            raise RunFolderError(f"{p}: changed since the run wrote it (SHA-256 differs from run.json)")
+    name = record.get("config", {}).get("name")
+    if config is not None:
+        from dynlcd.pipeline.config import PIPELINE_PRESETS
+
+        if name != config:
+            raise RunFolderError(f"{d}: run used config {name!r}, not {config!r}")
+        if config in PIPELINE_PRESETS and PIPELINE_PRESETS[config].to_dict() != record["config"]:
+            raise RunFolderError(f"{d}: run's {config!r} settings differ from the current preset {config!r}")
+    with np.load(d / "candidates.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    return record, arrays
