@@ -105,8 +105,10 @@ def test_presets_are_valid_and_named():
     for name, cfg in PIPELINE_PRESETS.items():
         assert cfg.name == name
         assert PipelineConfig.from_dict(cfg.to_dict()) == cfg
-    with pytest.raises(KeyError, match="config"):
+    with pytest.raises(ValueError, match="unknown pipeline preset 'nope'; expected one of"):
         PipelineConfig.preset("nope")
+    with pytest.raises(ValueError, match="unknown pipeline setting"):
+        PipelineConfig.preset("fast", rotation=2)
     with pytest.raises(ValueError, match="variant"):
         PipelineConfig(variant="both")
 
@@ -192,7 +194,7 @@ def test_cli_run_then_eval(world, tmp_path, capsys, monkeypatch):
 
     cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
                   n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
-    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
     root = tmp_path / "kitti"
     _write_kitti_layout(world, root)
     out = tmp_path / "run"
@@ -359,7 +361,7 @@ def test_cli_run_on_gappy_frame_numbers_counts_the_gap_in_raw_frames(world, tmp_
 
     cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
                   n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
-    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
     monkeypatch.setattr(cli, "_open_dataset", lambda name, root, seq: Gappy(world))
     out = tmp_path / "run"
     assert cli.main(["run", "--dataset", "kitti360", "--root", str(tmp_path), "--sequence", "x", "--config", "fast",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
+from dynlcd._presets import Presets
 from dynlcd.verify import RansacConfig, TemporalConfig
 
 __all__ = ["PipelineConfig", "PIPELINE_PRESETS"]
@@ -111,10 +112,11 @@ class PipelineConfig:
 
     @classmethod
     def preset(cls, name: str, **overrides) -> PipelineConfig:
-        """A named preset of :data:`PIPELINE_PRESETS`, with field overrides."""
-        if name not in PIPELINE_PRESETS:
-            raise KeyError(f"config: expected one of {sorted(PIPELINE_PRESETS)}, got {name!r}")
-        return replace(PIPELINE_PRESETS[name], **overrides)
+        """A named preset of :data:`PIPELINE_PRESETS`, with field overrides.
+
+        Raises :class:`dynlcd._presets.UnknownPresetError` (a ``ValueError``) for an unknown name.
+        """
+        return PIPELINE_PRESETS.get_conf(name, **overrides)
 
 
 def _presets() -> dict[str, PipelineConfig]:
@@ -137,4 +139,4 @@ def _presets() -> dict[str, PipelineConfig]:
 
 
 #: Named configurations for ``dynlcd run --config NAME``.
-PIPELINE_PRESETS: dict[str, PipelineConfig] = _presets()
+PIPELINE_PRESETS: Presets[PipelineConfig] = Presets("pipeline", _presets())
