@@ -15,7 +15,8 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-__all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory", "unmeasured", "STATUSES", "MIME"]
+__all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory", "unmeasured", "STATUSES", "MIME",
+           "paper_value", "result_box"]
 
 MIME = "application/vnd.dynlcd.claim+json"
 STATUSES = ("reproduced", "differs", "not reproducible here")
@@ -165,3 +166,55 @@ def unmeasured(inventory: list[dict], claims: Iterable[Claim]) -> list[dict]:
     claims = list(claims)
     return [e for e in inventory
             if not any(c.paper == e["paper"] and re.search(e["match"], c.item) for c in claims)]
+
+
+def paper_value(paper: str, item: str, *, path: str | Path | None = None) -> str:
+    """The paper's value of one entry of the claim inventory (``book/claims.yml``).
+
+    Parameters
+    ----------
+    paper : str
+        ``"001"``, ``"002"`` or ``"004"``.
+    item : str
+        The entry's ``item`` text, or a prefix that picks exactly one entry.
+    path : path, optional
+        The inventory; default ``<project>/book/claims.yml``.
+
+    Raises
+    ------
+    ValueError
+        No entry, or more than one, of ``paper`` starts with ``item``.
+    """
+    if path is None:
+        from dynlcd.book import project_root
+
+        path = project_root() / "book" / "claims.yml"
+    entries = [e for e in load_inventory(path) if e["paper"] == paper]
+    exact = [e for e in entries if e["item"] == item]
+    hits = exact or [e for e in entries if e["item"].startswith(item)]
+    if len(hits) != 1:
+        raise ValueError(f"item: expected one claim of paper {paper} in {path} starting with {item!r}, "
+                         f"found {len(hits)}")
+    return str(hits[0]["paper_value"])
+
+
+def result_box(claims: Iterable[Claim], *, title: str = "Result", note: str = "") -> str:
+    """A page's opening "Result" box: per claim the paper's value, ours, the verdict and why.
+
+    Displays a MyST admonition (rendered by the book) and returns its text.
+    """
+    lines = [f":::{{admonition}} {title}", ":class: tip", ""]
+    for c in claims:
+        why = f" — {c.why}" if c.why else ""
+        lines.append(f"- **{c.item}** — paper: {c.paper_value}; ours: {c.ours}; **{c.status}**{why}")
+    if note:
+        lines += ["", note]
+    lines.append(":::")
+    text = "\n".join(lines)
+    try:
+        from IPython.display import Markdown, display
+
+        display(Markdown(text))
+    except ImportError:
+        pass
+    return text

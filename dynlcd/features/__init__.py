@@ -28,6 +28,7 @@ __all__ = [
     "check_points",
     "to_gray",
     "get_extractor",
+    "default_extractor",
     "EXTRACTORS",
     "alike_available",
     "resolve_weights",
@@ -146,3 +147,36 @@ def alike_available(variant: str = "alike-t", weights=None) -> bool:
     except FileNotFoundError:
         return False
     return True
+
+
+def default_extractor(name: str = "auto", data_root=None, *, weights=None, **kw) -> Extractor:
+    """The book's extractor: ALIKE-T when its weights are found, else the built-in one.
+
+    Parameters
+    ----------
+    name : str
+        ``"auto"`` (ALIKE-T if available, else ``"builtin"``) or any
+        :func:`get_extractor` name.
+    data_root : path, optional
+        Real-data folder (:func:`dynlcd.paths.data_root`); the weights are
+        looked for in ``<data_root>/weights/alike``.
+    weights : path, optional
+        ALIKE weights file or folder (overrides ``data_root``).
+    **kw
+        Passed to :func:`get_extractor` (e.g. ``keep_dense=True``).
+
+    Returns
+    -------
+    Extractor
+        Its ``name`` says which one it is.
+    """
+    if weights is None:
+        from dynlcd.paths import data_root as find_root
+
+        root = find_root(data_root)
+        weights = None if root is None else root / "weights" / "alike"
+    if name == "auto":
+        name = "alike-t" if alike_available("alike-t", weights) else "builtin"
+    if name.startswith("alike"):
+        return get_extractor(name, weights=weights, **kw)
+    return get_extractor(name, **kw)
