@@ -19,7 +19,7 @@ times one query against the whole 1,788-frame map. Without the Nordland data
 Usage::
 
     python benchmarks/roms_vs_cvxpy.py                     # n = 250, 500, 1000
-    python benchmarks/roms_vs_cvxpy.py --quick             # tiny sizes, seconds (CI)
+    python benchmarks/roms_vs_cvxpy.py --quick             # tiny random sizes, a smoke run (the tests)
     python benchmarks/roms_vs_cvxpy.py --sizes 1000 --lam1 0.1 --lam2 0.2
 """
 
@@ -29,6 +29,7 @@ import argparse
 import time
 
 import numpy as np
+from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
 def random_features(n_map: int, m: int, seed: int):
@@ -72,15 +73,13 @@ def main(argv=None):
     ap.add_argument("--pca", type=int, default=128)
     ap.add_argument("--query", type=int, default=1200, help="first winter frame of the query")
     ap.add_argument("--random", action="store_true", help="random features instead of Nordland")
-    ap.add_argument("--quick", action="store_true", help="tiny random problems (a smoke run, seconds)")
+    ap.add_argument("--map-n", type=int, default=1788, help="templates of the whole-map query (second part)")
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    if args.quick:
-        args.sizes, args.random, args.pca = [60], True, 20
+    args = parse_args(ap, argv, quick=dict(sizes=[20, 40], random=True, pca=16, map_n=60))
 
-    n_map = 1788
+    n_map = args.map_n
     if args.random:
-        Xs, Xw = random_features(max(max(args.sizes), n_map if not args.quick else 120), args.pca, args.seed)
+        Xs, Xw = random_features(max(max(args.sizes), n_map), args.pca, args.seed)
         what = f"random unit-norm features, m = {args.pca}"
     else:
         try:
@@ -118,7 +117,7 @@ def main(argv=None):
                   f"{t_irls / t_act:>11.2f}", flush=True)
 
         # one query against the whole map
-        n = min(n_map, len(Xs)) if not args.quick else 120
+        n = min(n_map, len(Xs))
         D = np.ascontiguousarray(Xs[:n].T)
         g = roms.contiguous_groups(n, s)
         G = D.T @ D

@@ -167,12 +167,12 @@ class GridSurf:
         -------
         Features
             ``keypoints`` (P, 2) descriptor centres, ``descriptors`` (P, dim),
-            ``scores`` = the sum of |Haar| responses of the descriptor (its
+            ``scores`` = the sum of ``|Haar|`` responses of the descriptor (its
             contrast before normalisation; 0 for a flat cell), ``scales``,
             ``dense["cell"]`` (P,) partition index.
         """
         gray = check_image(image, "image", channels=1).astype(np.float64) * 255.0
-        xy, scale, cell = grid_points(gray.shape, self.config)
+        xy, scale, cell = grid_points((gray.shape[0], gray.shape[1]), self.config)
         ii = integral_image(gray)
         ang = np.zeros(len(xy)) if self.config.upright else orientations(ii, xy, scale)
         desc = describe(ii, xy, scale, ang, self.config.extended)

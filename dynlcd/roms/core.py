@@ -411,7 +411,7 @@ def solve_roms(
         set to 1 (``c = lam1 + lam2``), or the least-squares fit when λ1 = λ2 = 0.
     method : {"auto", "cholesky", "woodbury"}
         Linear-system form. ``"auto"`` (default) factorises, per frame, the
-        smaller of the |K|×|K| Gram system and the m×m Woodbury system, K
+        smaller of the ``|K|×|K|`` Gram system and the m×m Woodbury system, K
         being the templates that are not negligible (see ``prune``).
     prune : float
         A template whose term ``||d_j||² / c_ij`` in the frame's system is
