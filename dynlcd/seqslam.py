@@ -26,6 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._checks import as_2d
+from dynlcd._presets import Presets
+
 __all__ = [
     "SeqSlamConfig",
     "PRESETS",
@@ -74,10 +77,17 @@ class SeqSlamConfig:
 
 
 #: Named configurations: ``"nordland"`` (the defaults) and ``"openseqslam"`` (64 x 32 images).
-PRESETS = {
+PRESETS = Presets("SeqSLAM", {
     "nordland": SeqSlamConfig(),
     "openseqslam": SeqSlamConfig(size=(64, 32), patch=8, contrast_window=5, ds=10, vmin=0.8, vmax=1.25),
-}
+})
+
+
+def _feature_pair(map_feats, query_feats):
+    """(N, d) map and (Q, d) query rows, finite float64, same d."""
+    M = as_2d(map_feats, "map_feats", dtype=np.float64)
+    Qf = as_2d(query_feats, "query_feats", cols=M.shape[1], dtype=np.float64)
+    return M, Qf
 
 
 def patch_normalize(img: np.ndarray, patch: int) -> np.ndarray:
@@ -146,10 +156,7 @@ def difference_matrix(map_feats, query_feats) -> np.ndarray:
     -------
     ndarray, shape (N, Q), float64
     """
-    M = np.asarray(map_feats, dtype=np.float64)
-    Qf = np.asarray(query_feats, dtype=np.float64)
-    if M.ndim != 2 or Qf.ndim != 2 or M.shape[1] != Qf.shape[1]:
-        raise ValueError(f"map_feats, query_feats: expected (N, d) and (Q, d), got {M.shape} and {Qf.shape}")
+    M, Qf = _feature_pair(map_feats, query_feats)
     out = np.empty((len(M), len(Qf)))
     step = max(1, int(2e7 // max(1, M.shape[0] * M.shape[1])))
     for a in range(0, len(Qf), step):
@@ -313,10 +320,7 @@ def single_image_match(map_feats, query_feats, metric: str = "cosine") -> tuple[
     score : ndarray, shape (Q,), float
         Similarity of the best match (higher is better).
     """
-    M = np.asarray(map_feats, dtype=np.float64)
-    Qf = np.asarray(query_feats, dtype=np.float64)
-    if M.ndim != 2 or Qf.ndim != 2 or M.shape[1] != Qf.shape[1]:
-        raise ValueError(f"map_feats, query_feats: expected (N, d) and (Q, d), got {M.shape} and {Qf.shape}")
+    M, Qf = _feature_pair(map_feats, query_feats)
     if metric == "cosine":
         Mn = M / np.maximum(np.linalg.norm(M, axis=1, keepdims=True), 1e-12)
         Qn = Qf / np.maximum(np.linalg.norm(Qf, axis=1, keepdims=True), 1e-12)

@@ -159,13 +159,13 @@ def test_bad_input():
         roms.solve_roms(D, B, g.astype(float), 1, 1)
     with pytest.raises(ValueError, match="B: expected 5 rows"):
         roms.solve_roms(D, np.ones((4, 2)), g, 1, 1)
-    with pytest.raises(ValueError, match="D: expected a 2-D"):
+    with pytest.raises(ValueError, match=r"D: expected shape \(N, D\)"):
         roms.solve_roms(np.ones(5), B, g, 1, 1)
     bad = D.copy()
     bad[0, 0] = np.nan
-    with pytest.raises(ValueError, match="D: contains non-finite"):
+    with pytest.raises(ValueError, match="D: contains NaN"):
         roms.solve_roms(bad, B, g, 1, 1)
-    with pytest.raises(ValueError, match="B: contains non-finite"):
+    with pytest.raises(ValueError, match="B: contains NaN"):
         roms.solve_roms(D, np.full((5, 2), np.inf), g, 1, 1)
     with pytest.raises(ValueError, match="lam1"):
         roms.solve_roms(D, B, g, -0.1, 1)

@@ -36,7 +36,7 @@ def test_difference_matrix_and_contrast():
     E = seqslam.enhance_contrast(d, window=1)
     # row 1: window rows 0..2 -> mean 2/3, std sqrt(2/9)
     assert E[1, 0] == pytest.approx((0 - 2 / 3) / np.sqrt(2 / 9))
-    with pytest.raises(ValueError, match="map_feats"):
+    with pytest.raises(ValueError, match="query_feats: expected shape"):
         seqslam.difference_matrix(M, np.ones((1, 3)))
 
 

@@ -240,19 +240,15 @@ def _better(a, b):
     return (a["r100"], a["ap"]) > (b["r100"], b["ap"])
 
 
-def paper_values(inventory, column: str) -> dict:
-    """Paper numbers of one Table II column from ``book/claims.yml`` entries (``scorecard.load_inventory``)."""
+def paper_values(column: str, *, path=None) -> dict:
+    """Paper numbers (percent) of one Table II column, read from ``book/claims.yml`` (``scorecard.paper_value``)."""
+    from dynlcd import scorecard
+
     out = {}
-    for e in inventory:
-        if e["paper"] != "002" or not e["item"].startswith(f"Table II, {column},"):
-            continue
-        key = e["item"][len(f"Table II, {column},"):].strip()
-        v = str(e["paper_value"]).replace("%", "").strip()
-        try:
-            out[{"ROMS": "ROMS (full)", "ROMS l2,1 only": "ROMS (l2,1 only)",
-                 "ROMS G1 only": "ROMS (G1 only)"}.get(key, key)] = float(v)
-        except ValueError:
-            continue
+    for key, item in (("SeqSLAM", "SeqSLAM"), ("ROMS (l2,1 only)", "ROMS l2,1 only"),
+                      ("ROMS (G1 only)", "ROMS G1 only"), ("ROMS (full)", "ROMS")):
+        v = scorecard.paper_value("002", f"Table II, {column}, {item}", path=path)
+        out[key] = float(v.replace("%", "").strip())
     return out
 
 

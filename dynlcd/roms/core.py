@@ -42,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
+from dynlcd._checks import as_array, check_positive
+
 __all__ = [
     "RomsResult",
     "VARIANTS",
@@ -130,21 +132,12 @@ def contiguous_groups(n: int, size: int) -> np.ndarray:
 
 
 def _as_matrix(x, name: str, shape=None) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim != 2:
-        raise ValueError(f"{name}: expected a 2-D array, got shape {x.shape}")
-    if shape is not None and x.shape != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{name}: contains non-finite values (nan or inf)")
-    return x
+    """A finite float64 matrix (``dynlcd._checks.as_array``), of ``shape`` when given."""
+    return as_array(x, name, shape=shape if shape is not None else (None, None), dtype=np.float64)
 
 
 def _check_lambda(lam, name: str) -> float:
-    lam = float(lam)
-    if not np.isfinite(lam) or lam < 0:
-        raise ValueError(f"{name}: expected a finite value >= 0, got {lam}")
-    return lam
+    return check_positive(lam, name, allow_zero=True)
 
 
 def _check_problem(D, B, groups, lam1, lam2):

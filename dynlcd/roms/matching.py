@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.roms.core import (
     RomsResult,
     _as_matrix,
@@ -54,11 +55,11 @@ class RomsConfig:
         return variant_lambdas(self.variant, self.lam1, self.lam2)
 
 
-PRESETS = {
+PRESETS = Presets("ROMS", {
     "full": RomsConfig(variant="full"),
     "l21": RomsConfig(variant="l21"),
     "g1": RomsConfig(variant="g1"),
-}
+})
 
 
 @dataclass(frozen=True)
