@@ -11,7 +11,7 @@ count and Wilson interval. The test part is never touched.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -97,9 +97,15 @@ def _run(conf: Conf, t2: dict, cache_dir) -> dict:
             "chosen_features": t2["chosen_features"]}
 
 
-def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, **overrides):
-    """Run (or read from the cache) the study; returns tables ``a``, ``a_single``, ``b``, ``c``, ``d``."""
+def main(conf: Conf | str = "full", *, data_root=None, cache_dir=None, progress: bool = False,
+         use_cache: bool = True, **overrides):
+    """Run (or read from the cache) the study; returns tables ``a``, ``a_single``, ``b``, ``c``, ``d``.
+
+    ``data_root`` (optional) replaces the Table II conf's data folder.
+    """
     conf = resolve_conf(conf, confs, **overrides)
+    if data_root is not None:
+        conf = replace(conf, table2=replace(conf.table2, data_root=str(data_root)))
     t2 = roms_table2.main(conf.table2, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     out = cached("roms_fig5", conf, lambda: _run(conf, t2, cache_dir), cache_dir=cache_dir, use_cache=use_cache)
     for k in ("a", "a_single", "b", "c", "d"):

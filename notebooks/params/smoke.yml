@@ -67,21 +67,12 @@ synth_kitti_frames: 4   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
-roms_seed: 0   # used by: 30_roms_solver, 31_roms_nordland, 32_roms_parameters
+roms_seed: 0   # used by: 30_roms_solver
+roms_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_solver_m: 60   # used by: 30_roms_solver
 roms_solver_n: 120   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
 roms_solver_trials: 1   # used by: 30_roms_solver
-roms_places: 500   # used by: 31_roms_nordland
-roms_val_fraction: 0.3   # used by: 31_roms_nordland
-roms_modalities: [intensity, ldb, gist, hog]   # used by: 31_roms_nordland
-roms_seq_len: 10   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_pca: 64   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_lambda_grid: [0.05, 0.2]   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_tol: 0.001   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_study_places: 200   # used by: 32_roms_parameters
-roms_seq_lengths: [5, 10]   # used by: 32_roms_parameters
-roms_study_modalities: [intensity, hog, orb-bow, alike]   # used by: 32_roms_parameters
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
