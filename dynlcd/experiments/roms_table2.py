@@ -91,17 +91,17 @@ class Conf:
     places: int = 1788
     val_fraction: float = 0.3
     modality_sets: tuple = (("intensity", "ldb", "gist", "hog"), ("hog",), ("intensity", "hog"))
-    pca_grid: tuple = (32, 64)
+    pca_grid: tuple = (16, 32)
     seq_lens: tuple = (5, 10, 20)
     s_ref: int = 10
     lambda_grid: tuple = (0.1, 0.3)
     band: float = 0.2
-    n_val_queries: int = 30
-    n_test_queries: int = 100
+    n_val_queries: int = 24
+    n_test_queries: int = 80
     solver: str = "active"
     tol: float = 1e-2
     gap_tol: float = 1e-2
-    max_iter: int = 200
+    max_iter: int = 100
     seed: int = 0
 
 
@@ -473,8 +473,9 @@ def result_box(result: dict, paper: dict) -> str:
 
     for r in v:
         lines.append(f"| {r['cell']} | {r['paper']:.2f} | {r['ours']:.1f} ({r['ours_n']}, {r['ours_ci']}) | "
-                     f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | {r['status']}: {r['explained_by']} "
-                     f"(row *{r['backing_row']}*) |")
+                     f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | "
+                     + ("reproduced |" if r["status"] == "reproduced"
+                        else f"differs: {r['explained_by']} (row *{r['backing_row']}*) |"))
     lines.append(f"SeqSLAM on the same features as ROMS: {pct(v[0]['seqslam_same']) if v else '–'} %.")
     lines.append("```")
     return "\n".join(lines)

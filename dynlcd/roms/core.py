@@ -370,6 +370,7 @@ def solve_roms(
     method: str = "auto",
     prune: float = 1e-10,
     gram=None,
+    warn: bool = True,
 ) -> RomsResult:
     """Algorithm 1: IRLS for Eq. 8 with the footnote's ζ smoothing.
 
@@ -415,6 +416,9 @@ def solve_roms(
         relative gap the tests check against cvxpy.
     gram : array_like, shape (n, n), optional
         ``D.T @ D`` if already known (a fixed map queried many times).
+    warn : bool
+        Log a warning when the gap is not certified (callers that report
+        the gap of many solves turn it off).
 
     Returns
     -------
@@ -489,7 +493,7 @@ def solve_roms(
     if not np.isfinite(gap) or it >= max_iter:
         gap = duality_gap(A, D, B, starts, sizes, lam1, lam2, zeta=zeta, primal=exact).rel_gap
     converged = gap <= gap_tol
-    if not converged:
+    if not converged and warn:
         log.warning("solve_roms: not converged: certified relative gap %.3g > gap_tol %.3g after %d iterations", gap, gap_tol, it)
     return RomsResult(A, np.asarray(objective), np.asarray(smoothed), it, converged, zeta, method, float(gap))
 

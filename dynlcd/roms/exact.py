@@ -72,7 +72,7 @@ def _restricted_objective(DS, B, A, starts_l, lam1, lam2, zeta):
 
 def solve_roms_active(D, B, groups, lam1: float, lam2: float, *, tol: float = 1e-5, max_iter: int = 2000,
                       zeta: float | None = None, gram=None, active=None, init_groups: int = 8,
-                      check_every: int = 5, drop: float = 1e-9) -> RomsResult:
+                      check_every: int = 5, drop: float = 1e-9, warn: bool = True) -> RomsResult:
     """Eq. 8 to a certified relative gap ``tol``, by IRLS on an active set of groups.
 
     Parameters
@@ -100,6 +100,8 @@ def solve_roms_active(D, B, groups, lam1: float, lam2: float, *, tol: float = 1e
     drop : float
         A group whose weights fall below ``drop`` times the largest group
         norm leaves the active set.
+    warn : bool
+        Log a warning when the gap is not certified.
 
     Returns
     -------
@@ -201,7 +203,7 @@ def solve_roms_active(D, B, groups, lam1: float, lam2: float, *, tol: float = 1e
                 break
         if converged:
             break
-    if not converged:
+    if not converged and warn:
         log.warning("solve_roms_active: not converged: certified relative gap %.3g > tol %.3g after %d iterations", gap, tol, it)
     obj = np.asarray(objective)
     return RomsResult(A, obj, obj.copy(), it, converged, zeta, "active-set", float(gap),

@@ -210,9 +210,10 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         Bq = Qf[t:t + seq_len].T
         if solver == "irls":
             res = solve_roms(D, Bq, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G, prune=prune,
-                             gap_tol=gap_tol)
+                             gap_tol=gap_tol, warn=False)
         else:
-            res = solve_roms_active(D, Bq, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G, active=active)
+            res = solve_roms_active(D, Bq, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G, active=active,
+                                    warn=False)
             active = res.active
         absA = np.abs(res.A)
         for sc in SCORES:
@@ -222,7 +223,11 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
                 d = decide(value, cen, anchor, cf, window=windows[sc])
                 centre[name][q], conf[name][q] = d.centre, d.confidence
         its[q], gaps[q] = res.iterations, res.gap
-    return SequenceMatches(starts, centre, conf, its, gaps, gaps <= gap_tol)
+    conv = gaps <= gap_tol
+    if not conv.all():
+        log.info("match_sequences: %d of %d solves above gap_tol %.3g (worst %.3g)", int((~conv).sum()), K,
+                 gap_tol, float(gaps.max()))
+    return SequenceMatches(starts, centre, conf, its, gaps, conv)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -69,8 +69,8 @@ cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
 roms_seed: 0   # used by: 30_roms_solver
 roms_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_solver_m: 60   # used by: 30_roms_solver
-roms_solver_n: 120   # used by: 30_roms_solver
+roms_solver_m: 40   # used by: 30_roms_solver
+roms_solver_n: 80   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
 roms_solver_trials: 1   # used by: 30_roms_solver
 roms_synth_frames: 100   # used by: 33_roms_synthetic
