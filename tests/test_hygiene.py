@@ -135,7 +135,7 @@ def test_api_page_describes_each_public_name_once():
     assert where["loop_pairs"] == ["dynlcd.groundtruth"]
     assert "get_extractor" in where and where["get_extractor"] == ["dynlcd.features"]
     # constants only with a doc comment (a bare dict would show dict's docstring)
-    assert "PRESETS" in {m for m, _ in ext._members(importlib.import_module("dynlcd.roms"))}
+    assert "PRESETS" in {m for m, _ in ext._members(importlib.import_module("dynlcd.roms.matching"))}
 
 
 def test_scorecard_page_hides_its_code_and_its_claims_table_fits():

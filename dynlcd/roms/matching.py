@@ -55,6 +55,7 @@ class RomsConfig:
         return variant_lambdas(self.variant, self.lam1, self.lam2)
 
 
+#: Named configurations: the paper's three versions (see :data:`dynlcd.roms.VARIANTS`).
 PRESETS = Presets("ROMS", {
     "full": RomsConfig(variant="full"),
     "l21": RomsConfig(variant="l21"),

@@ -71,7 +71,8 @@ roms_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synth
 roms_solver_m: 128   # used by: 30_roms_solver
 roms_solver_n: 300   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
-roms_solver_trials: 2   # used by: 30_roms_solver
+roms_solver_trials: 1   # used by: 30_roms_solver
+roms_solver_gap_tol: 1.0e-05   # used by: 30_roms_solver
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic

@@ -73,6 +73,7 @@ roms_solver_m: 40   # used by: 30_roms_solver
 roms_solver_n: 80   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
 roms_solver_trials: 1   # used by: 30_roms_solver
+roms_solver_gap_tol: 0.0001   # used by: 30_roms_solver
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
