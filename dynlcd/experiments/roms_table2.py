@@ -281,6 +281,7 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
             feat_rows.append(row)
             if best is None or row["nn_acc"] > best[0]["nn_acc"]:
                 best = (row, ms, pca)
+    assert best is not None  # modality_sets and pca_grid are non-empty
     _, mods_c, pca_c = best
     Xm, Xq = _features(raw, mods_c, pca_c, n_val)
     P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
@@ -316,14 +317,15 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
                                  "lam2": lam[1] if lam else None, **{k: r[k] for k in ("r100", "ap", "acc")}})
         return memo[key]
 
-    todo = [("roms", v) for v in cand] + [("seqslam-same", None), ("seqslam-own", None), ("nn", None)]
+    todo: list[tuple[str, str]] = [("roms", v) for v in cand] + [("seqslam-same", ""), ("seqslam-own", ""),
+                                                                  ("nn", "")]
     loop = todo
     if progress:
         from tqdm.auto import tqdm
 
         loop = tqdm(todo, desc="validation")
     for kind, v in loop:
-        lams = cand[v] if kind == "roms" else [None]
+        lams: list = cand[v] if kind == "roms" else [None]
         per_row: dict = {}
         for lam in lams:
             for name, r in val(kind, conf.s_ref, lam).items():

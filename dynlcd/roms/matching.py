@@ -140,9 +140,9 @@ class SequenceMatches:
     starts: np.ndarray
     centre: dict = field(default_factory=dict)
     confidence: dict = field(default_factory=dict)
-    iterations: np.ndarray = None
-    gap: np.ndarray = None
-    converged: np.ndarray = None
+    iterations: np.ndarray | None = None
+    gap: np.ndarray | None = None
+    converged: np.ndarray | None = None
 
     @property
     def score(self) -> np.ndarray:
