@@ -28,6 +28,7 @@
 
 - {paper: "002", item: "Eq. 8 and Algorithm 1 reach the global optimum", paper_value: "global optimum", match: "Algorithm 1"}
 - {paper: "002", item: "Theorem 1, monotone decrease", paper_value: "objective decreases every iteration", match: "^Theorem 1"}
+- {paper: "002", item: "Sec. III-C, an efficient algorithm", paper_value: "efficient (no number given)", match: "^Sec\\. III-C, an efficient algorithm"}
 - {paper: "002", item: "Table II, St Lucia, SeqSLAM", paper_value: "32.25 %", match: "^Table II, St Lucia.*SeqSLAM"}
 - {paper: "002", item: "Table II, St Lucia, ROMS l2,1 only", paper_value: "31.81 %", match: "^Table II, St Lucia.*l2,1 only"}
 - {paper: "002", item: "Table II, St Lucia, ROMS G1 only", paper_value: "52.55 %", match: "^Table II, St Lucia.*G1 only"}
