@@ -380,9 +380,9 @@ def test_table2_protocol_on_tiny_image_folders(tmp_path):
     assert len(set(np.asarray(starts) % 5)) > 1  # random offsets, not aligned with the groups
     v = roms_table2.verdicts(out, {"SeqSLAM": 32.25, "ROMS (l2,1 only)": 31.81, "ROMS (G1 only)": 52.55,
                                    "ROMS (full)": 65.31})
-    assert len(v) == 4 and set(v.column("explained_by")) <= {
-        "reproduced", "the paper's rule (order-free score)", "the paper's rule (uncalibrated confidence)",
-        "the features", "the data"}
+    assert len(v) == 4
+    for why in v.column("explained_by"):
+        assert why in ("reproduced", "the features", "the data") or why.startswith(("the paper's rule (", "the method ("))
     assert "Result (St Lucia)" in roms_table2.result_box(out, {"SeqSLAM": 32.25})
     # cached by conf: the second call reads the same result
     assert roms_table2.main(conf, cache_dir=tmp_path / "cache")["test"] == out["test"]

@@ -419,35 +419,42 @@ def verdicts(result: dict, paper: dict) -> Table:
     -------
     Table
         Columns ``cell, paper, ours, order_aware, calibrated, status, explained_by, backing_row``.
-        ``explained_by`` is one of "reproduced", "the paper's rule (order-free score)",
-        "the paper's rule (uncalibrated confidence)", "the features", "the data".
+        ``explained_by`` is "reproduced"; "the paper's rule (…)" when the best
+        of the order-aware / calibrated scores on the same solves is clearly
+        above the paper's score; for SeqSLAM "the features" when its own-image
+        and same-feature rows are clearly apart, else "the data"; for ROMS
+        "the method (…)" when SeqSLAM on the same features is clearly above
+        it, "the features" when single-image matching is weak, else "the data".
     """
     test = result["test"]
     nn = _row(test, "single image (NN)")
     seq_same = _row(test, "SeqSLAM (same features)")
     seq_own = _row(test, "SeqSLAM (own images)")
+    what = {"diagonal": "order-free score", "paper+calibrated": "uncalibrated confidence",
+            "diagonal+calibrated": "order-free score and uncalibrated confidence"}
     rows = []
     for cell, p in paper.items():
+        alt = cal = best_alt = None
         if cell == "SeqSLAM":
-            ours, alt, cal = seq_own, None, None
+            ours = seq_own
         else:
-            v = {name: k for k, name in VARIANT_ROWS.items()}.get(cell)
-            if v is None:
+            if cell not in VARIANT_ROWS.values():
                 continue
             ours = _row(test, f"{cell}, paper")
             alt = _row(test, f"{cell}, diagonal")
             cal = _row(test, f"{cell}, paper+calibrated")
+            best_alt = max((_row(test, f"{cell}, {k}") for k in what), key=lambda r: (r["r100"], r["ap"]))
         o = 100 * ours["r100"]
         if abs(o - p) <= _MARGIN:
             why, back = "reproduced", ours["row"]
-        elif alt is not None and _clearly_above(alt, ours):
-            why, back = "the paper's rule (order-free score)", alt["row"]
-        elif cal is not None and _clearly_above(cal, ours):
-            why, back = "the paper's rule (uncalibrated confidence)", cal["row"]
-        elif cell == "SeqSLAM" and abs(100 * seq_same["r100"] - 100 * seq_own["r100"]) > _MARGIN and (
-                _clearly_above(seq_same, seq_own) or _clearly_above(seq_own, seq_same)):
-            why, back = "the features", seq_same["row"]
-        elif nn["acc"] < 0.5 and o < p:
+        elif best_alt is not None and _clearly_above(best_alt, ours):
+            why, back = f"the paper's rule ({what[best_alt['row'].split(', ')[-1]]})", best_alt["row"]
+        elif cell == "SeqSLAM":
+            apart = _clearly_above(seq_same, seq_own) or _clearly_above(seq_own, seq_same)
+            why, back = ("the features", seq_same["row"]) if apart else ("the data", seq_own["row"])
+        elif _clearly_above(seq_same, ours):
+            why, back = "the method (Eq. 8's weights; SeqSLAM on the same features is clearly above)", seq_same["row"]
+        elif nn["acc"] < 0.5:
             why, back = "the features", nn["row"]
         else:
             why, back = "the data", seq_own["row"]
