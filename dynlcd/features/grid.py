@@ -23,7 +23,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dynlcd.features.base import Features, check_image, check_points
-from dynlcd.features.surf import _D_W, _DU, _DV, Surf, _haar, describe, integral_image, orientations
+from dynlcd.features.surf import (
+    Surf,
+    describe,
+    gray255,
+    integral_image,
+    orientations,
+    window_contrast,
+)
 
 __all__ = ["GridConfig", "GridSurf", "grid_points", "partition_search", "PartitionResult"]
 
@@ -171,12 +178,12 @@ class GridSurf:
             contrast before normalisation; 0 for a flat cell), ``scales``,
             ``dense["cell"]`` (P,) partition index.
         """
-        gray = check_image(image, "image", channels=1).astype(np.float64) * 255.0
+        gray = gray255(image)
         xy, scale, cell = grid_points(gray.shape, self.config)
         ii = integral_image(gray)
         ang = np.zeros(len(xy)) if self.config.upright else orientations(ii, xy, scale)
         desc = describe(ii, xy, scale, ang, self.config.extended)
-        contrast = _contrast(ii, xy, scale)
+        contrast = window_contrast(ii, xy, scale)
         return Features(keypoints=xy.astype(np.float32), descriptors=desc, scores=contrast.astype(np.float32),
                         scales=scale.astype(np.float32), dense={"cell": cell})
 
@@ -187,19 +194,6 @@ class GridSurf:
         _, scale, _ = grid_points(gray.shape, self.config)
         surf = Surf(upright=self.config.upright, extended=self.config.extended)
         return surf.describe_at(gray, pts, scales=float(scale[0]))
-
-
-def _contrast(ii, xy, scale):
-    """Mean |Haar| response over the upright descriptor window (0 for a flat cell)."""
-    total = np.zeros(len(xy))
-    for s0 in range(0, len(xy), 512):
-        p, s = xy[s0:s0 + 512], scale[s0:s0 + 512]
-        px = p[:, :1] + _DU[None] * s[:, None]
-        py = p[:, 1:] + _DV[None] * s[:, None]
-        side = np.maximum(2 * np.rint(s), 2).astype(np.int64)[:, None]
-        hx, hy = _haar(ii, px, py, side)
-        total[s0:s0 + 512] = ((np.abs(hx) + np.abs(hy)) * _D_W).sum(1) / (side[:, 0] ** 2)
-    return total
 
 
 @dataclass

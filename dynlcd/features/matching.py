@@ -19,6 +19,7 @@ __all__ = [
     "fundamental_from_motion",
     "epipolar_distances",
     "transfer_errors",
+    "apply_homography",
 ]
 
 # Rows of d1 handled at a time, so a 20k x 20k problem never builds the full matrix.
@@ -281,5 +282,24 @@ def transfer_errors(pts1: np.ndarray, pts2: np.ndarray, A: np.ndarray) -> np.nda
     A = np.asarray(A, float)
     if pts1.ndim != 2 or pts1.shape[1] != 2 or pts1.shape != pts2.shape or A.shape != (3, 3):
         raise ValueError(f"pts1, pts2, A: expected (K, 2), (K, 2), (3, 3), got {pts1.shape}, {pts2.shape}, {A.shape}")
-    y = np.c_[pts1, np.ones(len(pts1))] @ A.T
-    return np.linalg.norm(y[:, :2] / y[:, 2:] - pts2, axis=1)
+    return np.linalg.norm(apply_homography(A, pts1) - pts2, axis=1)
+
+
+def apply_homography(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Map points by a 3x3 homogeneous 2-D transform.
+
+    Parameters
+    ----------
+    H : ndarray, shape (3, 3)
+    xy : ndarray, shape (N, 2)
+
+    Returns
+    -------
+    ndarray, shape (N, 2), float64
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    H = np.asarray(H, dtype=np.float64)
+    if H.shape != (3, 3):
+        raise ValueError(f"H: expected shape (3, 3), got {H.shape}")
+    p = np.c_[xy, np.ones(len(xy))] @ H.T
+    return p[:, :2] / p[:, 2:3]
