@@ -3,15 +3,28 @@
 The vocabulary starts empty and grows online: each descriptor of a new image
 is compared with the existing words; if its nearest word passes the nearest-
 neighbour distance-ratio (NNDR) test ``d1 < nndr * d2`` it is quantised to that
-word, otherwise it becomes a new word. Words are indexed for exact nearest-
-neighbour search: exact brute force with BLAS (default; in 64-D a KD-tree
-visits most leaves anyway) or a :class:`scipy.spatial.cKDTree` rebuilt when the
-words added since the last build exceed ``rebuild_every``, the newest words
-searched by brute force meanwhile. (RTAB-Map uses FLANN's randomised
-KD-trees, approximate and seeded at random; we keep the search exact so runs
-are repeatable.) As with RTAB-Map's
-``Kp/NewWordsComparedTogether``, the new words of one image are also compared
-with each other.
+word, otherwise it becomes a new word. Word lookup (``Vocabulary(index=...)``):
+
+- ``"auto"`` (default): exact brute force with BLAS while the vocabulary is
+  small (``<= brute_max`` words), then ``"flann"``;
+- ``"brute"``: exact, linear in the number of words;
+- ``"flann"``: OpenCV's FLANN randomised KD-trees (4 trees, ``checks``
+  leaves), approximate, as RTAB-Map's ``Kp/NNStrategy`` kdTree. Words are
+  added in blocks (a logarithmic method: a brute-force buffer of the newest
+  words, merged into trees of doubling size), so a lookup costs
+  ``O(log n)`` trees, not ``O(n)`` words; the random trees are seeded
+  (``seed``), so runs repeat;
+- ``"kdtree"``: :class:`scipy.spatial.cKDTree`, exact, rebuilt every
+  ``rebuild_every`` new words (in 64-D it visits most leaves).
+
+As with RTAB-Map's ``Kp/NewWordsComparedTogether``, the new words of one image
+are also compared with each other.
+
+:class:`InvertedIndex` keeps, incrementally, word -> locations with term
+counts and each word's document frequency over the locations it holds (RTAB-Map:
+Working Memory), updated as locations enter or leave; its scores equal
+:func:`similarity` over the same locations, at a cost that follows the
+query's posting lists instead of the number of locations.
 
 A location's signature is its bag of words (word ids and counts).
 :func:`similarity` scores a query signature against many signatures:
@@ -35,11 +48,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Vocabulary", "Signature", "similarity", "SIMILARITIES"]
+__all__ = ["Vocabulary", "Signature", "InvertedIndex", "similarity", "SIMILARITIES", "INDEXES"]
 
 log = logging.getLogger(__name__)
 
 SIMILARITIES = ("tfidf", "pairs", "cosine")
+INDEXES = ("auto", "brute", "flann", "kdtree")
 
 
 @dataclass(frozen=True)
@@ -90,12 +104,19 @@ class Vocabulary:
         distances its FLANN index returns, which for L2 are squared, so
         ``nndr = 0.8`` there is ``sqrt(0.8) = 0.89`` on plain distances (our
         reading of its ``VWDictionary``); False tests plain distances (Lowe).
-    index : {"brute", "kdtree"}
-        Exact 2-NN search: BLAS brute force over all words (fast for 64-D,
-        where KD-trees degrade), or a :class:`scipy.spatial.cKDTree` over the
-        words present at the last rebuild plus brute force over newer ones.
+    index : {"auto", "brute", "flann", "kdtree"}
+        Word lookup (see the module docstring). "brute" and "kdtree" are
+        exact; "flann" is approximate (sublinear); "auto" is "brute" up to
+        ``brute_max`` words, then "flann".
     rebuild_every : int
-        ("kdtree") rebuild the tree when this many words were added since.
+        ("kdtree") rebuild the tree when this many words were added since;
+        ("flann", "auto") size of the brute-force buffer of newest words.
+    brute_max : int
+        ("auto") largest vocabulary searched by brute force.
+    checks : int
+        ("flann") leaves visited per query (more: closer to exact, slower).
+    seed : int
+        ("flann") seed of the randomised trees.
     compare_new_together : bool
         Compare the new words of one image with each other (RTAB-Map
         ``Kp/NewWordsComparedTogether`` = true).
@@ -110,14 +131,23 @@ class Vocabulary:
     2
     """
 
-    def __init__(self, dim: int, nndr: float = 0.8, *, squared: bool = True, index: str = "brute",
-                 rebuild_every: int = 1024, compare_new_together: bool = True):
+    def __init__(self, dim: int, nndr: float = 0.8, *, squared: bool = True, index: str = "auto",
+                 rebuild_every: int = 1024, compare_new_together: bool = True, brute_max: int = 16384,
+                 checks: int = 64, seed: int = 0):
         if dim < 1:
             raise ValueError(f"dim: expected >= 1, got {dim}")
         if not 0 < nndr <= 1:
             raise ValueError(f"nndr: expected in (0, 1], got {nndr}")
-        if index not in ("brute", "kdtree"):
-            raise ValueError(f"index: expected 'brute' or 'kdtree', got {index!r}")
+        if index not in INDEXES:
+            raise ValueError(f"index: expected one of {INDEXES}, got {index!r}")
+        if rebuild_every < 1 or brute_max < 0 or checks < 1:
+            raise ValueError(f"rebuild_every, brute_max, checks: expected >= 1, >= 0, >= 1, got "
+                             f"{rebuild_every}, {brute_max}, {checks}")
+        self.brute_max = int(brute_max)
+        self.checks = int(checks)
+        self.seed = int(seed)
+        self._levels: list[tuple[int, int, object]] = []  # (first word, n words, FLANN index), oldest first
+        self._n_levelled = 0
         self.dim = int(dim)
         self.nndr = float(nndr)
         self.squared = bool(squared)
@@ -172,6 +202,14 @@ class Vocabulary:
                 dd, ii = self._tree.query(d, k=k)
                 dist[:, :k], ids[:, :k] = dd.reshape(n, k), ii.reshape(n, k)
             cand = np.arange(self._n_indexed, self._n)
+        elif self._uses_flann():
+            self._merge_levels()
+            for first, size, fl in self._levels:
+                k = min(2, size)
+                ii, dd = fl.knnSearch(d, k, params={"checks": self.checks})
+                dd = np.sqrt(np.maximum(dd.astype(np.float64), 0.0)).reshape(n, k)
+                dist, ids = _best_two(dist, ids, dd, ii.reshape(n, k).astype(np.int64) + first)
+            cand = np.arange(self._n_levelled, self._n)
         else:
             cand = self._active_ids()
         # brute force (BLAS) over the candidate words, in chunks
@@ -187,12 +225,27 @@ class Vocabulary:
             else:
                 part = np.zeros((n, 1), dtype=np.int64)
             cd = np.sqrt(np.maximum(np.take_along_axis(pd, part, axis=1), 0.0)).astype(np.float64)
-            alld = np.concatenate([dist, cd], axis=1)
-            alli = np.concatenate([ids, sel[part]], axis=1)
-            order = np.argsort(alld, axis=1, kind="stable")[:, :2]
-            dist = np.take_along_axis(alld, order, axis=1)
-            ids = np.take_along_axis(alli, order, axis=1)
+            dist, ids = _best_two(dist, ids, cd, sel[part])
         return dist, ids
+
+    def _uses_flann(self) -> bool:
+        return self.index == "flann" or (self.index == "auto" and self._n > self.brute_max)
+
+    def _merge_levels(self) -> None:
+        """Move full buffers of new words into FLANN trees; equal-sized trees merge (sizes double)."""
+        import cv2
+
+        while self._n - self._n_levelled >= self.rebuild_every:
+            first, size = self._n_levelled, self.rebuild_every
+            while self._levels and self._levels[-1][1] <= size:
+                first, prev, _ = self._levels.pop()
+                size += prev
+            cv2.setRNGSeed(self.seed + first)  # FLANN's random trees: same words, same trees
+            fl = cv2.flann_Index(np.ascontiguousarray(self._words[first:first + size]),
+                                 {"algorithm": 1, "trees": 4})
+            self._levels.append((first, size, fl))
+            self._n_levelled = first + size
+            log.debug("vocabulary: FLANN level of %d words from %d", size, first)
 
     def quantize(self, descriptors: np.ndarray, *, add: bool = True) -> np.ndarray:
         """Word id of each descriptor, adding new words when the NNDR test fails.
@@ -254,8 +307,9 @@ class Vocabulary:
         searched by ``"brute"`` (call it right after quantising a location):
         words referenced only by locations moved to Long-Term Memory drop out
         of the search, as RTAB-Map removes them from its dictionary, and come
-        back when a location referencing them is retrieved. (``"kdtree"``
-        always searches every word.)
+        back when a location referencing them is retrieved. (``"kdtree"`` and
+        ``"flann"`` search every word: a departure from RTAB-Map, which
+        removes them from its trees.)
 
         Parameters
         ----------
@@ -322,6 +376,133 @@ class Vocabulary:
         self._tree = cKDTree(self._words[: self._n])
         self._n_indexed = self._n
         log.debug("vocabulary: KD-tree rebuilt over %d words", self._n)
+
+
+def _best_two(dist, ids, cd, ci):
+    """Merge candidate distances/ids (N, k) into the running two nearest (N, 2)."""
+    alld = np.concatenate([dist, cd], axis=1)
+    alli = np.concatenate([ids, ci], axis=1)
+    order = np.argsort(alld, axis=1, kind="stable")[:, :2]
+    return np.take_along_axis(alld, order, axis=1), np.take_along_axis(alli, order, axis=1)
+
+
+class InvertedIndex:
+    """Word -> locations with term counts, and document frequencies, kept up to date.
+
+    Holds the searched locations (RTAB-Map: Working Memory). :meth:`add` and
+    :meth:`remove` cost the size of one signature; :meth:`scores` costs the
+    query's posting lists, not the number of locations held.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> idx = InvertedIndex()
+    >>> idx.add(0, Signature.from_ids([1, 2, 2])); idx.add(1, Signature.from_ids([2, 3]))
+    >>> idx.scores(Signature.from_ids([3]), np.array([0, 1]), "tfidf").round(3).tolist()
+    [0.0, 0.347]
+    """
+
+    def __init__(self):
+        self._post: dict[int, dict[int, int]] = {}
+        self._df = np.zeros(0, dtype=np.int64)
+        self._size: dict[int, int] = {}
+        self._sig: dict[int, Signature] = {}
+
+    def __len__(self) -> int:
+        return len(self._size)
+
+    def __contains__(self, loc) -> bool:
+        return int(loc) in self._size
+
+    def add(self, loc: int, signature: Signature) -> None:
+        """Start searching location ``loc`` (enters WM or comes back from LTM)."""
+        loc = int(loc)
+        if loc in self._size:
+            raise ValueError(f"loc: location {loc} is already in the index")
+        w = signature.words
+        if len(w) and w.max() >= len(self._df):
+            grown = np.zeros(max(2 * len(self._df), int(w.max()) + 1, 1024), dtype=np.int64)
+            grown[: len(self._df)] = self._df
+            self._df = grown
+        for word, cnt in zip(w.tolist(), signature.counts.tolist(), strict=True):
+            self._post.setdefault(word, {})[loc] = cnt
+        self._df[w] += 1
+        self._size[loc] = signature.size
+        self._sig[loc] = signature
+
+    def remove(self, loc: int) -> None:
+        """Stop searching location ``loc`` (moves to LTM)."""
+        loc = int(loc)
+        if loc not in self._size:
+            raise ValueError(f"loc: location {loc} is not in the index")
+        sig = self._sig.pop(loc)
+        for word in sig.words.tolist():
+            p = self._post[word]
+            del p[loc]
+            if not p:
+                del self._post[word]
+        self._df[sig.words] -= 1
+        del self._size[loc]
+
+    def document_frequency(self, words: np.ndarray) -> np.ndarray:
+        """``N_w``: how many held locations contain each word, shape (K,), int64."""
+        w = np.asarray(words, dtype=np.int64)
+        out = np.zeros(len(w), dtype=np.int64)
+        ok = w < len(self._df)
+        out[ok] = self._df[w[ok]]
+        return out
+
+    def scores(self, query: Signature, ids: np.ndarray, method: str = "tfidf") -> np.ndarray:
+        """Similarity of ``query`` to each held location in ``ids`` (as :func:`similarity`).
+
+        Parameters
+        ----------
+        query : Signature
+        ids : ndarray, shape (K,), int
+            Sorted ids of the locations held (all of them, for tf-idf's ``N``).
+        method : {"tfidf", "pairs"}
+
+        Returns
+        -------
+        ndarray, shape (K,), float64
+        """
+        if method not in ("tfidf", "pairs"):
+            raise ValueError(f"method: expected 'tfidf' or 'pairs' (cosine needs every norm; use similarity()), "
+                             f"got {method!r}")
+        ids = np.asarray(ids, dtype=np.int64)
+        n = len(self._size)
+        if len(ids) != n:
+            raise ValueError(f"ids: expected the {n} held locations, got {len(ids)}")
+        out = np.zeros(len(ids))
+        if n == 0 or len(query) == 0:
+            return out
+        locs, vals = [], []
+        for word, qc in zip(query.words.tolist(), query.counts.tolist(), strict=True):
+            p = self._post.get(word)
+            if not p:
+                continue
+            keys = np.fromiter(p.keys(), np.int64, len(p))
+            cnts = np.fromiter(p.values(), np.float64, len(p))
+            locs.append(keys)
+            if method == "tfidf":
+                vals.append(cnts * np.log(n / len(p)))
+            else:
+                vals.append(np.minimum(cnts, qc))
+        if not locs:
+            return out
+        keys = np.concatenate(locs)
+        pos = np.searchsorted(ids, keys)
+        if np.any(pos >= len(ids)) or np.any(ids[np.minimum(pos, len(ids) - 1)] != keys):
+            raise ValueError("ids: do not match the held locations")
+        np.add.at(out, pos, np.concatenate(vals))
+        sizes = np.fromiter((self._size[int(i)] for i in ids[np.unique(pos)]), np.float64)
+        hit = np.unique(pos)
+        if method == "tfidf":
+            out[hit] /= np.where(sizes > 0, sizes, 1.0)
+        else:
+            denom = np.maximum(sizes, query.size)
+            out[hit] = np.where(denom > 0, out[hit] / np.where(denom > 0, denom, 1.0), 0.0)
+        return out
 
 
 def _pairwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:

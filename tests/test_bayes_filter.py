@@ -19,41 +19,77 @@ from dynlcd.bayes_filter import (
 )
 
 
-def test_likelihood_by_hand():
-    s = np.array([0.0, 0.0, 0.0, 3.0])
-    mu, sigma = 0.75, np.sqrt(((s - 0.75) ** 2).mean())
+def test_likelihood_rtabmap_by_hand():
+    # RTAB-Map's adjustLikelihood: zeros ignored, (n - 1) std, (s - (sigma - eps)) / mu above mu + sigma
+    s = np.array([0.0, 0.0, 1.0, 2.0, 6.0])
+    mu, sigma = 3.0, np.sqrt(7.0)
     l_new, lik = likelihood(s)
+    np.testing.assert_allclose(lik, [1, 1, 1, 1, (6 - sigma + 1e-4) / mu])
     np.testing.assert_allclose(l_new, mu / sigma + 1)
-    np.testing.assert_allclose(lik, [1, 1, 1, (3 - mu) / sigma + 1])
-    # all equal: nothing stands out
+    # nothing stands out (all equal, or all zero): the new place gets 2
     l_new, lik = likelihood(np.full(5, 0.3))
-    assert l_new == 1.0 and np.all(lik == 1.0)
-    assert likelihood(np.zeros(0))[0] == 1.0
+    assert l_new == 2.0 and np.all(lik == 1.0)
+    assert likelihood(np.zeros(4)) == (2.0, pytest.approx(np.ones(4)))
+    assert likelihood(np.zeros(0))[0] == 2.0
     with pytest.raises(ValueError, match="scores"):
         likelihood(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="method"):
+        likelihood(s, "nope")
 
 
-def test_transition_from_new_and_from_a_loop_by_hand():
+def test_likelihood_zscore_departure_by_hand():
+    s = np.array([0.0, 0.0, 0.0, 3.0])
+    mu, sigma = 0.75, np.sqrt(((s - 0.75) ** 2).mean())
+    l_new, lik = likelihood(s, "zscore")
+    np.testing.assert_allclose(l_new, mu / sigma + 1)
+    np.testing.assert_allclose(lik, [1, 1, 1, (3 - mu) / sigma + 1])
+    l_new, lik = likelihood(np.full(5, 0.3), "zscore")
+    assert l_new == 1.0 and np.all(lik == 1.0)
+
+
+def test_transition_rtabmap_by_hand():
     tm = TransitionModel()
-    ids = np.arange(100, 121)
-    pn, prior = tm.predict(1.0, ids, np.zeros(21))
+    w = np.asarray(RTABMAP_PREDICTION[1:])
+    ids = np.arange(100, 141)
+    pn, prior = tm.predict(1.0, ids, np.zeros(41))
     assert pn == pytest.approx(0.9)
-    np.testing.assert_allclose(prior, 0.1 / 21)
-    post = np.zeros(21)
-    post[10] = 1.0  # a loop on id 110
+    np.testing.assert_allclose(prior, 0.1 / 41)
+    post = np.zeros(41)
+    post[20] = 1.0  # a loop on id 120, all 16 neighbours on both sides in WM
     pn, prior = tm.predict(0.0, ids, post)
     assert pn == pytest.approx(0.1)
-    w = np.asarray(RTABMAP_PREDICTION[1:])
-    norm = w[0] + 2 * w[1:11].sum()  # neighbours 1..10 on both sides are present
-    np.testing.assert_allclose(prior[10], 0.9 * w[0] / norm)
-    np.testing.assert_allclose(prior[9], 0.9 * w[1] / norm)
-    np.testing.assert_allclose(prior[12], 0.9 * w[2] / norm)
+    raw = w[0] + 2 * w[1:].sum()  # more than 0.9: the column is scaled to 0.9
+    np.testing.assert_allclose(prior[20], 0.9 * w[0] / raw)
+    np.testing.assert_allclose(prior[[19, 21]], 0.9 * w[1] / raw)
     assert pn + prior.sum() == pytest.approx(1.0)
-    # missing neighbours (in LTM) do not receive mass; the rest is renormalised
+    # a missing neighbour (109 in LTM) stops the walk; the missing mass goes to 110 itself
     ids2 = np.array([108, 110, 111])
     pn, prior = tm.predict(0.0, ids2, np.array([0.0, 1.0, 0.0]))
-    norm2 = w[0] + w[1] + w[2]
-    np.testing.assert_allclose(prior, 0.9 * np.array([w[2], w[0], w[1]]) / norm2)
+    target = sum(RTABMAP_PREDICTION) - 0.1
+    np.testing.assert_allclose(prior, [0.0, target - w[1], w[1]])
+    # a neighbour in STM is walked through but gets nothing
+    pn, prior = tm.predict(0.0, np.array([110]), np.array([1.0]), memory=np.array([110, 111, 112]))
+    np.testing.assert_allclose(prior, [0.9], atol=1e-6)
+    # a loop link makes 130 a neighbour of 110
+    ids3 = np.array([110, 111, 130])
+    pn, prior = tm.predict(0.0, ids3, np.array([1.0, 0.0, 0.0]), links={110: {130}, 130: {110}})
+    np.testing.assert_allclose(prior, 0.9 * np.array([w[0], w[1], w[1]]) / (w[0] + 2 * w[1]))  # > 0.9: scaled
+    with pytest.raises(ValueError, match="method"):
+        TransitionModel(method="nope")
+
+
+def test_transition_proportional_departure_by_hand():
+    tm = TransitionModel(method="proportional")
+    ids = np.arange(100, 121)
+    post = np.zeros(21)
+    post[10] = 1.0
+    pn, prior = tm.predict(0.0, ids, post)
+    w = np.asarray(RTABMAP_PREDICTION[1:])
+    norm = w[0] + 2 * w[1:11].sum()
+    np.testing.assert_allclose(prior[10], 0.9 * w[0] / norm)
+    ids2 = np.array([108, 110, 111])
+    pn, prior = tm.predict(0.0, ids2, np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(prior, 0.9 * np.array([w[2], w[0], w[1]]) / (w[0] + w[1] + w[2]))
 
 
 @settings(max_examples=25, deadline=None)
@@ -70,15 +106,16 @@ def test_filter_posterior_is_a_distribution(scores, p_prev):
 def test_filter_accumulates_evidence_and_drops_departed_hypotheses():
     bf = BayesFilter()
     ids = np.arange(20)
-    s = np.zeros(20)
+    s = np.full(20, 0.1)  # RTAB-Map's likelihood ignores zeros: a lone non-zero score stands out from nothing
     s[7] = 1.0
     history = []
     for _ in range(12):
         p_new, post = bf.update(ids, s)
         history.append(post[7])
-    # the virtual place starts with all the mass; evidence for 7 builds up step by
-    # step, towards a plateau where the transition keeps spreading it to 6 and 8
-    assert np.all(np.diff(history) > 0) and history[-1] > 0.3 and history[0] < 0.05
+    # the first posterior is uniform (RTAB-Map); evidence for 7 builds up over the
+    # first steps, towards a plateau where the transition keeps spreading it to 6 and 8
+    assert np.all(np.diff(history[:6]) > 0) and history[-1] > 0.25 and history[0] < 0.2
+    assert abs(history[-1] - history[-2]) < 1e-3
     assert post[6] == pytest.approx(post[8], rel=0.01) and post[6] < post[7]
     assert np.argmax(post) == 7
     # id 7 leaves WM: its mass is dropped, the rest renormalised
@@ -102,8 +139,10 @@ def test_detector_finds_the_revisit_and_respects_stm():
     det = RtabmapDetector(dim=16, stm_size=3)
     res = det.run(first + second)
     n = len(places)
-    # first lap: no loop accepted (nothing seen twice)
-    assert not res.accepted[:n].any()
+    # first lap: no loop accepted (nothing seen twice) once the filter has warmed up: RTAB-Map's
+    # first posterior is uniform, so 1 - p(new) needs a few frames to fall below LoopThr
+    assert not res.accepted[6:n].any()
+    assert np.all(res.score[8:n] < 0.11)
     # second lap: most frames close a loop with the right place (+-1)
     hits = [abs(res.hypothesis[n + i] - i) <= 1 and res.accepted[n + i] for i in range(n)]
     assert np.mean(hits) > 0.7
@@ -139,7 +178,8 @@ def test_time_budget_moves_locations_to_ltm():
     det = RtabmapDetector(dim=16, stm_size=1, time_budget_ms=1e-6)
     res = det.run(route(rng, n_places=8))
     assert res.ltm_size[-1] > 0
-    det2 = RtabmapDetector(dim=16, stm_size=1)
+    det2 = RtabmapDetector(dim=16, stm_size=1)  # the default budget (700 ms) is never reached here
+    assert det2.config.time_budget_ms == 700.0
     assert det2.run(route(np.random.default_rng(2), n_places=8)).ltm_size[-1] == 0
 
 
@@ -155,7 +195,8 @@ def test_detector_runs_on_images_through_an_extractor():
     # a small WM gives weak evidence (the likelihood is relative to mean and std),
     # so the posterior of the right place grows over the second lap until accepted
     assert res.score[-1] > res.score[6]
-    assert res.accepted[-1] and not res.accepted[:6].any()
+    # (the first lap is the filter's warm-up: RTAB-Map's uniform first posterior)
+    assert res.accepted[6:].all() and res.score[5] < 0.11 < res.score[-1]
 
 
 def test_bad_configuration_and_input():
@@ -207,23 +248,36 @@ def test_traversals_truth_and_evaluate():
     assert res.evaluate(truth, frames=[0])["precision"] != res.evaluate(truth, frames=[0])["precision"]  # NaN
 
 
-def test_vectorised_prediction_equals_the_dense_transition_matrix():
-    tm = TransitionModel()
+def test_vectorised_prediction_equals_the_transition_matrix():
     rng = np.random.default_rng(5)
     ids = np.sort(rng.choice(300, size=80, replace=False))
+    memory = np.union1d(ids, rng.choice(300, size=40, replace=False))  # some STM-like walkable ids
     post = rng.random(80)
     post *= 0.6 / post.sum()
-    k = len(ids)
-    w = np.asarray(tm.prediction[1:])
-    T = np.zeros((k + 1, k + 1))
-    T[0, 0], T[1:, 0] = 0.9, 0.1 / k
-    d = np.abs(ids[:, None] - ids[None, :])
-    W = np.where(d < len(w), w[np.minimum(d, len(w) - 1)], 0.0)
-    T[1:, 1:] = 0.9 * W / W.sum(0, keepdims=True)
-    T[0, 1:] = 0.1
-    ref = T @ np.r_[0.4, post]
-    pn, prior = tm.predict(0.4, ids, post)
-    np.testing.assert_allclose(np.r_[pn, prior], ref, atol=1e-14)
+    links = {int(ids[3]): {int(ids[60])}, int(ids[60]): {int(ids[3]), int(ids[70])}, int(ids[70]): {int(ids[60])}}
+    for method in ("rtabmap", "proportional"):
+        tm = TransitionModel(method=method)
+        for kw in ({}, {"memory": memory}, {"memory": memory, "links": links}):
+            if method == "proportional" and kw:
+                continue
+            T = tm.matrix(ids, **kw)
+            np.testing.assert_allclose(T.sum(0), 1.0, atol=1e-6)
+            ref = T @ np.r_[0.4, post]
+            pn, prior = tm.predict(0.4, ids, post, **kw)
+            np.testing.assert_allclose(np.r_[pn, prior], ref, atol=1e-12)
+
+
+def test_acceptance_rtabmap_sums_the_loop_hypotheses():
+    rng = np.random.default_rng(8)
+    places = route(rng, n_places=10)
+    second = [p + 0.02 * rng.normal(size=p.shape).astype(np.float32) for p in places]
+    a = RtabmapDetector(dim=16, stm_size=2).run(places + second)
+    b = RtabmapDetector(dim=16, stm_size=2, acceptance="max").run(places + second)
+    np.testing.assert_allclose(a.score, np.where(a.wm_size > 0, 1 - a.p_new, 0.0))
+    assert np.all(a.p_best <= a.score + 1e-12)
+    np.testing.assert_allclose(b.score, b.p_best)
+    assert RtabmapConfig().departures() == []
+    assert RtabmapConfig(acceptance="max", likelihood="zscore").departures() == ["likelihood='zscore'", "acceptance='max'"]
 
 
 def test_runs_on_loader_frames(tmp_path):

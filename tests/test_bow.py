@@ -112,3 +112,60 @@ def test_reference_counts_decide_which_words_are_searched():
         v.reference(ids[:1], -1)
     with pytest.raises(ValueError, match="words"):
         v.reference(np.array([99]), +1)
+
+
+def test_inverted_index_scores_equal_the_rebuild_as_locations_come_and_go():
+    from dynlcd.bow import InvertedIndex
+
+    rng = np.random.default_rng(9)
+    sigs = {j: Signature.from_ids(rng.zipf(1.5, size=rng.integers(0, 40)) % 300) for j in range(60)}
+    idx = InvertedIndex()
+    held: set[int] = set()
+    for step in range(120):
+        j = int(rng.integers(60))
+        if j in held:
+            idx.remove(j)
+            held.discard(j)
+        else:
+            idx.add(j, sigs[j])
+            held.add(j)
+        ids = np.array(sorted(held), dtype=np.int64)
+        q = sigs[int(rng.integers(60))]
+        for method in ("tfidf", "pairs"):
+            got = idx.scores(q, ids, method)
+            ref = similarity(q, [sigs[i] for i in ids], method) if len(ids) else np.zeros(0)
+            np.testing.assert_allclose(got, ref, atol=1e-12, err_msg=f"step {step} {method}")
+    assert len(idx) == len(held)
+    w = np.array([1, 2, 299, 5000])
+    ref_df = [sum(int(x in sigs[i].words) for i in held) for x in w]
+    assert idx.document_frequency(w).tolist() == ref_df
+    with pytest.raises(ValueError, match="already"):
+        idx.add(next(iter(held)), sigs[0])
+    with pytest.raises(ValueError, match="not in the index"):
+        idx.remove(10_000)
+    with pytest.raises(ValueError, match="cosine"):
+        idx.scores(sigs[0], np.array(sorted(held)), "cosine")
+
+
+def test_flann_lookup_is_nearly_exact_and_repeatable():
+    rng = np.random.default_rng(10)
+    words = unit(rng, 3000, 32)
+    q = words[:200] + 0.01 * unit(rng, 200, 32)
+    a = Vocabulary(32, index="brute", compare_new_together=False)
+    b = Vocabulary(32, index="flann", rebuild_every=256, compare_new_together=False)
+    c = Vocabulary(32, index="flann", rebuild_every=256, compare_new_together=False)
+    for v in (a, b, c):
+        v.quantize(words)
+    ia, ib, ic = a.knn2(q)[1], b.knn2(q)[1], c.knn2(q)[1]
+    assert (ia[:, 0] == ib[:, 0]).mean() > 0.95
+    assert ib.tobytes() == ic.tobytes()  # seeded trees: same words, same answers
+    # the trees double in size (a logarithmic method): few levels, all words covered
+    sizes = [lv[1] for lv in b._levels]
+    assert sum(sizes) + (len(b) - b._n_levelled) == len(b) and len(sizes) <= 5
+    auto = Vocabulary(32, brute_max=1000, compare_new_together=False)
+    auto.quantize(words[:900])
+    assert not auto._uses_flann()
+    auto.quantize(words[900:])
+    assert auto._uses_flann()
+    with pytest.raises(ValueError, match="index"):
+        Vocabulary(8, index="annoy")
