@@ -77,26 +77,38 @@ def test_grid_larger_than_the_image_is_a_clear_error():
         GridSurf().extract(np.zeros(5))
 
 
-def test_partition_search_picks_best_precision_and_skips_misfits():
-    table = {4: (0.5, 0.1), 10: (0.8, 0.2), 20: (0.8, 0.3), 40: (0.6, 0.0)}
+def test_partition_search_chooses_on_signal_only():
+    # (tp, accepted, AP, recall @ 100 % P) on validation
+    table = {4: (5, 9, 0.30, 0.1), 10: (4, 4, 0.45, 0.2), 20: (6, 8, 0.45, 0.3), 40: (1, 1, 0.90, 0.0)}
     cands = [GridConfig(rows=r, cols=r) for r in (4, 10, 20, 40, 500)]
 
     def evaluate(cfg):
-        p, r = table[cfg.rows]
-        return {"precision": p, "recall_at_full_precision": r}
+        tp, n, ap, r = table[cfg.rows]
+        return {"tp": tp, "n_accepted": n, "precision": tp / n, "average_precision": ap,
+                "recall_at_full_precision": r}
 
-    best, curve = partition_search(cands, evaluate, image_shape=(120, 160))
+    best, curve = partition_search(cands, evaluate, image_shape=(120, 160), min_true_loops=3)
     assert [c.config.rows for c in curve] == [4, 10, 20, 40]  # 500 rows do not fit
-    assert best.rows == 20  # tie on precision broken by recall at full precision
-    assert curve[1].n_descriptors == 100
-    # NaN precision (nothing detected) never wins
-    table[4] = (float("nan"), 1.0)
-    best, _ = partition_search(cands[:1] + cands[3:4], evaluate, image_shape=(120, 160))
-    assert best.rows == 40
+    # 40x40 has the best AP and precision but one true loop: not eligible
+    assert [c.eligible for c in curve] == [True, True, True, False]
+    assert best.rows == 20  # AP tie (10 vs 20) broken by recall at full precision
+    assert curve[1].n_descriptors == 100 and curve[1].tp == 4
+    best, _ = partition_search(cands, evaluate, image_shape=(120, 160), key="recall_at_full_precision")
+    assert best.rows == 20
+    # nothing eligible: no choice, rather than ranking noise
+    best, curve = partition_search(cands[3:4], evaluate, image_shape=(120, 160))
+    assert best is None and len(curve) == 1
+    # the window is part of the setting
+    wide = GridConfig(rows=10, cols=10, coverage=2.0)
+    assert partition_search([wide], evaluate)[1][0].label == "10x10, window 2x"
     with pytest.raises(ValueError, match="no partition"):
         partition_search([GridConfig(rows=500, cols=500)], evaluate, image_shape=(120, 160))
+    with pytest.raises(ValueError, match="key"):
+        partition_search(cands, evaluate, key="f1")
+    with pytest.raises(KeyError, match="tp"):
+        partition_search(cands[:1], lambda c: {"average_precision": 1.0})
 
 
 def test_partition_search_needs_the_image_shape_for_pixel_cells():
     with pytest.raises(ValueError, match="image_shape"):
-        partition_search([GridConfig(cell=(10, 10))], lambda c: {"precision": 1.0})
+        partition_search([GridConfig(cell=(10, 10))], lambda c: {"average_precision": 1.0, "tp": 3, "n_accepted": 3})

@@ -32,7 +32,8 @@ from dynlcd.features.surf import (
     window_contrast,
 )
 
-__all__ = ["GridConfig", "GridSurf", "grid_points", "partition_search", "PartitionResult"]
+__all__ = ["GridConfig", "GridSurf", "grid_points", "partition_search", "PartitionResult", "PARTITION_KEYS",
+           "setting_label"]
 
 log = logging.getLogger(__name__)
 
@@ -182,8 +183,10 @@ class GridSurf:
         xy, scale, cell = grid_points(gray.shape, self.config)
         ii = integral_image(gray)
         ang = np.zeros(len(xy)) if self.config.upright else orientations(ii, xy, scale)
-        desc = describe(ii, xy, scale, ang, self.config.extended)
-        contrast = window_contrast(ii, xy, scale)
+        if self.config.upright:
+            desc, contrast = describe(ii, xy, scale, ang, self.config.extended, return_contrast=True)
+        else:
+            desc, contrast = describe(ii, xy, scale, ang, self.config.extended), window_contrast(ii, xy, scale)
         return Features(keypoints=xy.astype(np.float32), descriptors=desc, scores=contrast.astype(np.float32),
                         scales=scale.astype(np.float32), dense={"cell": cell})
 
@@ -198,46 +201,94 @@ class GridSurf:
 
 @dataclass
 class PartitionResult:
-    """One point of the heuristic's search curve."""
+    """One point of the heuristic's search (one grid and window setting on validation).
+
+    Attributes
+    ----------
+    config : GridConfig
+    label : str
+        ``config.label()`` plus the window (coverage) when it is not 1.
+    n_descriptors : int
+        Descriptors per image.
+    tp, n_accepted : int
+        True loops among the accepted ones, and accepted loops.
+    eligible : bool
+        ``tp >= min_true_loops``: enough signal to rank on.
+    extra : dict
+        Everything ``evaluate`` returned.
+    """
 
     config: GridConfig
     label: str
     n_descriptors: int
-    precision: float
-    recall_at_full_precision: float
+    tp: int
+    n_accepted: int
+    eligible: bool
     extra: dict
+
+    @property
+    def precision(self) -> float:
+        return float(self.extra.get("precision", np.nan))
+
+    @property
+    def recall_at_full_precision(self) -> float:
+        return float(self.extra.get("recall_at_full_precision", np.nan))
+
+
+#: What :func:`partition_search` can rank on.
+PARTITION_KEYS = ("average_precision", "recall_at_full_precision", "precision")
+
+
+def setting_label(config: GridConfig) -> str:
+    """The grid's label with its window when it is not the cell (e.g. ``"8x8, window 2x"``)."""
+    lab = config.label()
+    return lab if config.coverage == 1.0 else f"{lab}, window {config.coverage:g}x"
 
 
 def partition_search(
     candidates: Iterable[GridConfig],
     evaluate: Callable[[GridConfig], dict],
     *,
-    key: str = "precision",
+    key: str = "average_precision",
     tie_break: Sequence[str] = ("recall_at_full_precision",),
+    min_true_loops: int = 3,
     image_shape: tuple[int, int] | None = None,
-) -> tuple[GridConfig, list[PartitionResult]]:
-    """The paper's heuristic: try partition settings, keep the one with the best precision.
+) -> tuple[GridConfig | None, list[PartitionResult]]:
+    """The paper's heuristic made to choose on signal: try partition settings on validation, keep the best.
+
+    A setting is *eligible* when it accepted at least ``min_true_loops`` true
+    loops on the validation part; only eligible settings are ranked, by
+    ``key`` (validation AP or recall at 100 % precision; the paper's
+    precision is allowed but not advised: it rewards accepting few loops),
+    then ``tie_break``, then fewer descriptors. When no setting is eligible
+    the search returns ``None`` instead of ranking noise.
 
     Parameters
     ----------
     candidates : iterable of GridConfig
-        Settings to try (e.g. 4x4, 10x10, 20x20, ...).
+        Settings to try: grid sizes and descriptor windows (``coverage``).
     evaluate : callable
-        ``evaluate(config) -> dict`` with at least ``"precision"`` and
-        ``"recall_at_full_precision"``, run on a *validation* sequence.
-    key : str
-        What to maximise (the paper: the detector's precision).
+        ``evaluate(config) -> dict`` on the *validation* part, with ``"tp"``,
+        ``"n_accepted"`` and ``key``.
+    key : {"average_precision", "recall_at_full_precision", "precision"}
     tie_break : sequence of str
         Keys compared, in order, when ``key`` ties (NaN counts as -inf).
+    min_true_loops : int
+        Accepted true loops a setting needs on validation to be ranked.
     image_shape : (H, W), optional
         Skip (with a log message) settings that do not fit this image.
 
     Returns
     -------
-    best : GridConfig
+    best : GridConfig or None
+        None when no candidate is eligible.
     curve : list of PartitionResult
         In the order tried.
     """
+    if key not in PARTITION_KEYS:
+        raise ValueError(f"key: expected one of {PARTITION_KEYS}, got {key!r}")
+    if int(min_true_loops) < 1:
+        raise ValueError(f"min_true_loops: expected >= 1, got {min_true_loops}")
     candidates = list(candidates)
     if image_shape is None and any(c.cell is not None for c in candidates):
         raise ValueError("image_shape: needed when a candidate has pixel-sized cells (cell=), to count its partitions")
@@ -250,20 +301,24 @@ def partition_search(
                 log.info("partition_search: skipping %s: %s", cfg.label(), err)
                 continue
         res = evaluate(cfg)
-        if key not in res:
-            raise KeyError(f"evaluate: result lacks {key!r}; got keys {sorted(res)}")
+        missing = {key, "tp", "n_accepted"} - set(res)
+        if missing:
+            raise KeyError(f"evaluate: result lacks {sorted(missing)}; got keys {sorted(res)}")
         rows, cols = cfg.counts(image_shape) if image_shape is not None else (cfg.rows, cfg.cols)
+        tp = int(res["tp"])
         curve.append(PartitionResult(
-            config=cfg, label=cfg.label(), n_descriptors=rows * cols * cfg.per_cell ** 2,
-            precision=float(res.get("precision", np.nan)),
-            recall_at_full_precision=float(res.get("recall_at_full_precision", np.nan)),
-            extra=dict(res)))
+            config=cfg, label=setting_label(cfg), n_descriptors=rows * cols * cfg.per_cell ** 2,
+            tp=tp, n_accepted=int(res["n_accepted"]), eligible=tp >= int(min_true_loops), extra=dict(res)))
     if not curve:
         raise ValueError("candidates: no partition setting could be evaluated")
 
     def rank(r: PartitionResult):
         vals = [r.extra.get(k, np.nan) for k in (key, *tie_break)]
-        return tuple(-np.inf if v is None or not np.isfinite(v) else float(v) for v in vals)
+        return (*(-np.inf if v is None or not np.isfinite(v) else float(v) for v in vals), -r.n_descriptors)
 
-    best = max(curve, key=rank)
+    eligible = [r for r in curve if r.eligible]
+    if not eligible:
+        log.warning("partition_search: no setting accepted %d true loops on validation; no choice", min_true_loops)
+        return None, curve
+    best = max(eligible, key=rank)
     return best.config, curve

@@ -570,7 +570,7 @@ def _region_sums(parts) -> np.ndarray:
 
 
 def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarray,
-             extended: bool = False, batch: int = 512, *, fast: bool = True) -> np.ndarray:
+             extended: bool = False, batch: int = 512, *, fast: bool = True, return_contrast: bool = False):
     """SURF descriptors at given keypoints.
 
     Parameters
@@ -588,6 +588,9 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
         Keypoints per vectorised batch.
     fast : bool
         Haar path (see :func:`haar_responses`).
+    return_contrast : bool
+        Also return :func:`window_contrast` of each window (for upright
+        descriptors; the same numbers, without a second pass).
 
     Returns
     -------
@@ -600,6 +603,7 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
     n = len(xy)
     dim = 128 if extended else 64
     out = np.zeros((n, dim), dtype=np.float32)
+    contrast = np.zeros(n)
     for s0 in range(0, n, batch):
         p, s, a = xy[s0:s0 + batch], scale[s0:s0 + batch], angle[s0:s0 + batch]
         co, si = np.cos(a)[:, None], np.sin(a)[:, None]
@@ -621,7 +625,9 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
         d = _region_sums(parts)
         norm = np.linalg.norm(d, axis=1, keepdims=True)
         out[s0:s0 + batch] = d / np.where(norm > 0, norm, 1.0)
-    return out
+        if return_contrast:
+            contrast[s0:s0 + batch] = ((np.abs(hx) + np.abs(hy)) * _D_W).sum(1) / (side[:, 0] ** 2)
+    return (out, contrast) if return_contrast else out
 
 
 def window_contrast(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, batch: int = 512) -> np.ndarray:
