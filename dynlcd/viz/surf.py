@@ -13,6 +13,7 @@ __all__ = [
     "plot_search_curve",
     "plot_lcd_timeline",
     "plot_memory",
+    "plot_partition_surface",
 ]
 
 
@@ -40,7 +41,7 @@ def plot_keypoints(image: np.ndarray, features, *, ax=None, title: str | None = 
     kp = np.asarray(features.keypoints)
     order = np.argsort(-np.asarray(features.scores))[:max_n]
     s = np.asarray(features.scales)[order] if features.scales is not None else np.full(len(order), 2.0)
-    for (x, y), r in zip(kp[order], s):
+    for (x, y), r in zip(kp[order], s, strict=True):
         ax.add_patch(Circle((x, y), 2.5 * r, fill=False, lw=0.7, color=color))
     ang = features.dense.get("angle") if hasattr(features, "dense") else None
     if ang is not None:
@@ -65,7 +66,7 @@ def plot_partitions(image: np.ndarray, features, rows: int, cols: int, *, ax=Non
         ax.axvline(x, color="tab:cyan", lw=0.6)
     kp, s = np.asarray(features.keypoints), np.asarray(features.scales)
     ax.scatter(kp[:, 0], kp[:, 1], s=4, color="tab:red")
-    for (x, y), r in zip(kp[:: max(1, len(kp) // 50)], s[:: max(1, len(kp) // 50)]):
+    for (x, y), r in zip(kp[:: max(1, len(kp) // 50)], s[:: max(1, len(kp) // 50)], strict=True):
         ax.add_patch(Rectangle((x - 10 * r, y - 10 * r), 20 * r, 20 * r, fill=False, lw=0.5, color="tab:red", ls="--"))
     ax.set_axis_off()
     ax.set_title(title or f"{rows} x {cols} partitions, {len(kp)} descriptors")
@@ -154,7 +155,7 @@ def plot_lcd_timeline(result, correct: np.ndarray, has_loop: np.ndarray, *, ax=N
     t = np.arange(len(result.score))
     correct, has_loop = np.asarray(correct, bool), np.asarray(has_loop, bool)
     ax.fill_between(t, 0, 1, where=has_loop, color="0.9", step="mid", label="frame has a true loop")
-    ax.plot(t, result.score, color="k", lw=0.8, label="posterior of best hypothesis")
+    ax.plot(t, result.score, color="k", lw=0.8, label="acceptance score (1 - p(new) under RTAB-Map's rule)")
     ax.plot(t, result.p_new, color="tab:purple", lw=0.6, alpha=0.6, label="p(new location)")
     acc = result.accepted
     ax.scatter(t[acc & correct], result.score[acc & correct], color="tab:green", s=12, zorder=3, label="accepted, right")
@@ -195,3 +196,55 @@ def plot_memory(results: dict, *, axs=None, title: str | None = None):
     if title:
         axs[0].figure.suptitle(title)
     return axs
+
+
+def plot_partition_surface(rows, dataset: str, *, split: str = "val", metric: str = "average_precision", ax=None,
+                           chosen: str | None = None, title: str | None = None):
+    """The heuristic's surface: grid (rows) x descriptor window (columns), coloured by ``metric``.
+
+    Each cell is annotated with its ``TP / accepted`` count; cells with too
+    few accepted true loops to be ranked are hatched by the caller's reading
+    (the count is shown either way).
+
+    Parameters
+    ----------
+    rows : Table
+        :func:`dynlcd.experiments.partition_surface.main` rows.
+    dataset, split : str
+        Which rows to draw (``"val"`` or ``"test"``).
+    metric : str
+        Column to colour by (e.g. ``"average_precision"``).
+    chosen : str, optional
+        ``setting`` label of the chosen setting (outlined).
+    """
+    from matplotlib.patches import Rectangle
+
+    sel = [r for r in rows if r["dataset"] == dataset and r["split"] == split and r["method"] == "fixed"]
+    ax = _axes(ax, figsize=(5.5, 4))
+    if not sel:
+        ax.set_axis_off()
+        ax.set_title(f"{dataset}: no rows")
+        return ax
+    grids = list(dict.fromkeys(r["setting"].split(", window")[0] for r in sel))
+    windows = sorted({float(r["coverage"]) for r in sel})
+    val = np.full((len(grids), len(windows)), np.nan)
+    txt = {}
+    for r in sel:
+        i, j = grids.index(r["setting"].split(", window")[0]), windows.index(float(r["coverage"]))
+        val[i, j] = r[metric]
+        txt[i, j] = (f"{r['tp']}/{r['n_accepted']}", r["setting"] == chosen)
+    im = ax.imshow(val, cmap="viridis", vmin=0, vmax=max(np.nanmax(val), 1e-9) if np.isfinite(val).any() else 1,
+                   aspect="auto")
+    for (i, j), (t, ch) in txt.items():
+        ax.text(j, i, t, ha="center", va="center", fontsize="small",
+                color="w" if not np.isfinite(val[i, j]) or val[i, j] < 0.6 * np.nanmax(val) else "k")
+        if ch:
+            ax.add_patch(Rectangle(
+                (j - 0.5, i - 0.5), 1, 1, fill=False, lw=2, ec="tab:red"))
+    ax.set_xticks(range(len(windows)), [f"{w:g}x" for w in windows])
+    ax.set_yticks(range(len(grids)), grids)
+    ax.set_xlabel("descriptor window (20 s) / cell side")
+    ax.set_ylabel("partitions")
+    ax.figure.colorbar(im, ax=ax, label=metric.replace("_", " "))
+    ax.set_title(title or f"{dataset}, {split}: {metric.replace('_', ' ')} (TP / accepted)")
+    return ax
