@@ -75,6 +75,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dynlcd._checks import as_1d, check_choice, check_fraction, check_int
 from dynlcd.bow import InvertedIndex, Signature, Vocabulary, similarity
 
 __all__ = [
@@ -122,13 +123,8 @@ def likelihood(scores: np.ndarray, method: str = "rtabmap") -> tuple[float, np.n
     l_new : float
     l : ndarray, shape (K,), float64
     """
-    if method not in LIKELIHOODS:
-        raise ValueError(f"method: expected one of {LIKELIHOODS}, got {method!r}")
-    s = np.asarray(scores, dtype=np.float64)
-    if s.ndim != 1:
-        raise ValueError(f"scores: expected shape (K,), got {s.shape}")
-    if not np.isfinite(s).all():
-        raise ValueError("scores: contains NaN or infinite values")
+    check_choice(method, "method", LIKELIHOODS)
+    s = as_1d(scores, "scores", dtype=np.float64)
     if method == "zscore":
         if len(s) == 0:
             return 1.0, s.copy()
@@ -171,13 +167,11 @@ class TransitionModel:
     method: str = "rtabmap"
 
     def __post_init__(self):
-        if not 0 <= self.virtual_prior <= 1:
-            raise ValueError(f"virtual_prior: expected in [0, 1], got {self.virtual_prior}")
+        check_fraction(self.virtual_prior, "virtual_prior")
         p = np.asarray(self.prediction, float)
         if p.ndim != 1 or len(p) < 2 or (p < 0).any() or not 0 <= p[0] <= 1 or p[1:].sum() <= 0:
             raise ValueError(f"prediction: expected (p_new in [0, 1], w_0 >= 0, ...) with some w > 0, got {self.prediction}")
-        if self.method not in TRANSITIONS:
-            raise ValueError(f"method: expected one of {TRANSITIONS}, got {self.method!r}")
+        check_choice(self.method, "method", TRANSITIONS)
 
     @property
     def depth(self) -> int:
@@ -363,8 +357,7 @@ class BayesFilter:
     """
 
     def __init__(self, transition: TransitionModel | None = None, likelihood: str = "rtabmap"):
-        if likelihood not in LIKELIHOODS:
-            raise ValueError(f"likelihood: expected one of {LIKELIHOODS}, got {likelihood!r}")
+        check_choice(likelihood, "likelihood", LIKELIHOODS)
         self.transition = transition or TransitionModel()
         self.likelihood = likelihood
         self.p_new = 1.0
@@ -484,20 +477,16 @@ class RtabmapConfig:
     index: str = "auto"
 
     def __post_init__(self):
-        if self.stm_size < 0:
-            raise ValueError(f"stm_size: expected >= 0, got {self.stm_size}")
-        if not 0 <= self.loop_threshold <= 1:
-            raise ValueError(f"loop_threshold: expected in [0, 1], got {self.loop_threshold}")
-        if self.memory_threshold < 0:
-            raise ValueError(f"memory_threshold: expected >= 0, got {self.memory_threshold}")
+        check_int(self.stm_size, "stm_size", minimum=0)
+        check_fraction(self.loop_threshold, "loop_threshold")
+        check_int(self.memory_threshold, "memory_threshold", minimum=0)
+        check_int(self.max_retrieved, "max_retrieved", minimum=0)
         if self.time_budget_ms is not None and not self.time_budget_ms >= 0:
             raise ValueError(f"time_budget_ms: expected >= 0 or None, got {self.time_budget_ms}")
-        if self.similarity not in ("tfidf", "pairs", "cosine"):
-            raise ValueError(f"similarity: expected 'tfidf', 'pairs' or 'cosine', got {self.similarity!r}")
+        check_choice(self.similarity, "similarity", ("tfidf", "pairs", "cosine"))
         for name, allowed in (("likelihood", LIKELIHOODS), ("acceptance", ACCEPTANCES),
                               ("transition", TRANSITIONS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+            check_choice(getattr(self, name), name, allowed)
 
     def departures(self) -> list[str]:
         """The settings that depart from RTAB-Map's rules (empty for the defaults)."""

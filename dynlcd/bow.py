@@ -48,6 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._checks import check_choice, check_int
+
 __all__ = ["Vocabulary", "Signature", "InvertedIndex", "similarity", "SIMILARITIES", "INDEXES"]
 
 log = logging.getLogger(__name__)
@@ -138,11 +140,10 @@ class Vocabulary:
             raise ValueError(f"dim: expected >= 1, got {dim}")
         if not 0 < nndr <= 1:
             raise ValueError(f"nndr: expected in (0, 1], got {nndr}")
-        if index not in INDEXES:
-            raise ValueError(f"index: expected one of {INDEXES}, got {index!r}")
-        if rebuild_every < 1 or brute_max < 0 or checks < 1:
-            raise ValueError(f"rebuild_every, brute_max, checks: expected >= 1, >= 0, >= 1, got "
-                             f"{rebuild_every}, {brute_max}, {checks}")
+        check_choice(index, "index", INDEXES)
+        check_int(rebuild_every, "rebuild_every", minimum=1)
+        check_int(brute_max, "brute_max", minimum=0)
+        check_int(checks, "checks", minimum=1)
         self.brute_max = int(brute_max)
         self.checks = int(checks)
         self.seed = int(seed)
@@ -538,8 +539,7 @@ def similarity(query: Signature, signatures: list[Signature], method: str = "tfi
     -------
     ndarray, shape (len(signatures),), float64
     """
-    if method not in SIMILARITIES:
-        raise ValueError(f"method: expected one of {SIMILARITIES}, got {method!r}")
+    check_choice(method, "method", SIMILARITIES)
     n = len(signatures)
     if n == 0:
         return np.zeros(0)

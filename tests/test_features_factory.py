@@ -73,7 +73,7 @@ def test_seed004_presets_and_overrides():
     assert get_extractor("surf", hessian_threshold=50.0).config.hessian_threshold == 50.0
     g = get_extractor("grid", rows=3, cols=5)
     assert len(g.extract(np.zeros((60, 100), np.float32))) == 15
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match="unknown SURF setting"):  # the one preset mechanism's error
         get_extractor("surf", no_such_field=1)
 
 

@@ -226,7 +226,7 @@ def test_bad_input_is_a_clear_error():
         surf.extract(np.zeros((32, 32), np.int32))
     with pytest.raises(ValueError, match="points"):
         surf.describe_at(np.zeros((32, 32)), np.zeros((3, 3)))
-    with pytest.raises(ValueError, match="config"):
+    with pytest.raises(ValueError, match="SURF preset 'nope'"):
         Surf("nope")
     with pytest.raises(ValueError, match="n_intervals"):
         SurfConfig(n_intervals=2)

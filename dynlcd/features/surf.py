@@ -58,10 +58,12 @@ Features (SURF)", CVIU 110(3), 2008.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._checks import check_int, check_positive
+from dynlcd._presets import Presets
 from dynlcd.features.base import Features, check_image, check_points
 
 # the homography evaluation protocol lives in dynlcd.features.evaluation; re-exported here
@@ -134,31 +136,24 @@ class SurfConfig:
     fast: bool = True
 
     def __post_init__(self):
-        if not np.isfinite(self.hessian_threshold) or self.hessian_threshold < 0:
-            raise ValueError(f"hessian_threshold: expected a finite value >= 0, got {self.hessian_threshold}")
-        if self.n_octaves < 1:
-            raise ValueError(f"n_octaves: expected >= 1, got {self.n_octaves}")
-        if self.n_intervals < 3:
-            raise ValueError(f"n_intervals: expected >= 3, got {self.n_intervals}")
-        if self.init_sample < 1:
-            raise ValueError(f"init_sample: expected >= 1, got {self.init_sample}")
-        if self.describe_scale <= 0:
-            raise ValueError(f"describe_scale: expected > 0, got {self.describe_scale}")
-        if self.max_features < 0:
-            raise ValueError(f"max_features: expected >= 0, got {self.max_features}")
-        if self.batch < 1:
-            raise ValueError(f"batch: expected >= 1, got {self.batch}")
+        check_positive(self.hessian_threshold, "hessian_threshold", allow_zero=True)
+        check_int(self.n_octaves, "n_octaves", minimum=1)
+        check_int(self.n_intervals, "n_intervals", minimum=3)
+        check_int(self.init_sample, "init_sample", minimum=1)
+        check_positive(self.describe_scale, "describe_scale")
+        check_int(self.max_features, "max_features", minimum=0)
+        check_int(self.batch, "batch", minimum=1)
 
 
 #: Named settings: ``"surf"`` (OpenCV's defaults: threshold 100, 4 octaves,
 #: 2 layers), ``"usurf"`` (upright), ``"surf128"`` (extended), ``"rtabmap"``
 #: (RTAB-Map's defaults: ``SURF/HessianThreshold`` 500, ``Kp/MaxFeatures`` 500).
-PRESETS = {
+PRESETS: Presets[SurfConfig] = Presets("SURF", {
     "surf": SurfConfig(),
     "usurf": SurfConfig(upright=True),
     "surf128": SurfConfig(extended=True),
     "rtabmap": SurfConfig(hessian_threshold=500.0, max_features=500),
-}
+})
 
 
 # ----------------------------------------------------------------------------
@@ -681,11 +676,7 @@ class Surf:
     """
 
     def __init__(self, config: SurfConfig | str = "surf", **overrides):
-        if isinstance(config, str):
-            if config not in PRESETS:
-                raise ValueError(f"config: expected one of {sorted(PRESETS)}, got {config!r}")
-            config = PRESETS[config]
-        self.config = replace(config, **overrides) if overrides else config
+        self.config = PRESETS.resolve(config, **overrides)
         self.name = ("usurf" if self.config.upright else "surf") + ("128" if self.config.extended else "")
         self.dim = 128 if self.config.extended else 64
 
