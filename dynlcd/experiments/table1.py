@@ -10,7 +10,8 @@ the test part:
   count (TP / accepted) and a Wilson 95 % interval;
 - average precision and recall at 100 % precision over the acceptance score;
 - precision at matched recall: both methods read off their PR curves at the
-  lower of their two recalls, so neither wins by accepting less.
+  lower of their two recalls, so neither wins by accepting less (NaN when
+  one of them found no true loop at its threshold).
 
 ``rules`` runs the whole protocol under RTAB-Map's rules (default) and, for
 the sensitivity rows (real corridor only), under the module's former rules
@@ -172,6 +173,7 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
                     precision=r["precision"], tp=r["tp"], accepted=r["n_accepted"], wilson_lo=lo, wilson_hi=hi,
                     recall=r["recall"], average_precision=r["average_precision"],
                     recall_at_full_precision=r["recall_at_full_precision"], matched_recall=matched,
-                    precision_at_matched_recall=precision_at_recall(r["scores"], r["correct"], r["has_loop"], matched),
+                    precision_at_matched_recall=(precision_at_recall(r["scores"], r["correct"], r["has_loop"], matched)
+                                                 if matched > 0 else float("nan")),
                     n_frames=r["n_frames"], n_loops=r["n_loops"]))
     return Result(Table(table), surfaces, Table(choices))

@@ -21,10 +21,12 @@ det_train_frames: 60   # used by: 25_dyn_detection
 det_test_frames: 40   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
-fp_counts: [2, 4, 6, 8, 10, 14, 20]   # used by: 41_partition_table1
+fp_conf: full   # used by: 41_partition_table1
+fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
+fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
+fp_rules: [rtabmap, former]   # used by: 41_partition_table1
+fp_counts: [4, 8, 12, 20]   # used by: 41_partition_table1
 fp_cells: [20]   # used by: 41_partition_table1
-fp_per_cell: [4, 8]   # used by: 41_partition_table1
-fp_synth_frames: 300   # used by: 41_partition_table1
 fp_corridor_frames: 350   # used by: 41_partition_table1
 fp_corridor_step: 1.0   # used by: 41_partition_table1
 fp_corridor_seed: 0   # used by: 41_partition_table1
@@ -84,4 +86,3 @@ roms_study_modalities: [intensity, ldb, gist, hog, orb-bow, alike]   # used by: 
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-fp_slam_mode: true   # used by: 41_partition_table1

@@ -9,11 +9,11 @@ features_kitti_frames: 2   # used by: 20_features
 features_synth_frames: 2   # used by: 20_features
 metrics_frames: 1000   # used by: 12_metrics
 surf_kitti_frames: [0]   # used by: 40_surf
-surf_rotations: [0, 30, 45, 90]   # used by: 40_surf
-surf_scales: [0.7, 1.5]   # used by: 40_surf
-surf_viewpoints: [0.2, 0.4]   # used by: 40_surf
+surf_rotations: [0, 45]   # used by: 40_surf
+surf_scales: [1.5]   # used by: 40_surf
+surf_viewpoints: [0.3]   # used by: 40_surf
 surf_blurs: [2.0]   # used by: 40_surf
-surf_gains: [0.5, 1.5]   # used by: 40_surf
+surf_gains: [0.5]   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -22,10 +22,10 @@ det_train_frames: 15   # used by: 25_dyn_detection
 det_test_frames: 12   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [builtin]   # used by: 25_dyn_detection
-fp_counts: [4, 6]   # used by: 41_partition_table1
+fp_conf: smoke   # used by: 41_partition_table1
+fp_coverages: [1.0, 2.0]   # used by: 41_partition_table1
+fp_counts: [4, 8]   # used by: 41_partition_table1
 fp_cells: []   # used by: 41_partition_table1
-fp_per_cell: []   # used by: 41_partition_table1
-fp_synth_frames: 0   # used by: 41_partition_table1
 fp_corridor_frames: 130   # used by: 41_partition_table1
 fp_corridor_step: 2.0   # used by: 41_partition_table1
 fp_corridor_seed: 0   # used by: 41_partition_table1
@@ -85,4 +85,3 @@ roms_study_modalities: [intensity, hog, orb-bow, alike]   # used by: 32_roms_par
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-fp_slam_mode: false   # used by: 41_partition_table1
