@@ -1,9 +1,19 @@
-"""RTAB-Map-style detector speed: Bayes-filter update per frame against Working-Memory size,
-the vectorised transition model against a dense K x K transition matrix, and the vocabulary search.
+"""RTAB-Map-style detector speed: scoring Working Memory, word lookup, and the whole update, against WM size.
 
-    .venv/bin/python benchmarks/bow_speed.py [--sizes 100 500 1000 2000] [--desc 64]
+    .venv/bin/python benchmarks/bow_speed.py [--sizes 1000 5000 20000] [--desc 64] [--quick]
 
-Synthetic descriptors (a route of distinct places); all numbers from the same process.
+1. Scoring WM: the incremental inverted index (``dynlcd.bow.InvertedIndex``:
+   add the location entering WM, score the query) against the rebuild over
+   all of WM that ``dynlcd.bow.similarity`` does, per frame, at each WM size;
+   same scores (checked).
+2. Word lookup: 2-NN of one image's descriptors, exact brute force against
+   the FLANN trees, at growing vocabularies.
+3. The whole update of ``RtabmapDetector`` (quantise + score + filter +
+   memory) per frame at each WM size, on a route whose descriptors come from
+   a fixed set of 20k "true" words plus noise (so the vocabulary saturates
+   as on real data).
+
+Synthetic data; all numbers from the same process.
 """
 
 from __future__ import annotations
@@ -13,75 +23,92 @@ import time
 
 import numpy as np
 
-from dynlcd.bayes_filter import BayesFilter, RtabmapDetector, TransitionModel
-from dynlcd.bow import Vocabulary
+from dynlcd.bayes_filter import RtabmapDetector
+from dynlcd.bow import InvertedIndex, Signature, Vocabulary, similarity
 
 
-def dense_predict(tm: TransitionModel, p_new, ids, post):
-    """Naive reference: build the full (K+1) x (K+1) transition matrix and multiply."""
-    k = len(ids)
-    p0 = tm.prediction[0]
-    w = np.asarray(tm.prediction[1:])
-    T = np.zeros((k + 1, k + 1))
-    T[0, 0] = tm.virtual_prior
-    T[1:, 0] = (1 - tm.virtual_prior) / k
-    d = np.abs(ids[:, None] - ids[None, :])
-    W = np.where(d < len(w), w[np.minimum(d, len(w) - 1)], 0.0)
-    T[1:, 1:] = (1 - p0) * W / W.sum(0, keepdims=True)
-    T[0, 1:] = p0
-    out = T @ np.r_[p_new, post]
-    return out[0], out[1:]
+def signatures(rng, n, words=50_000, per=64):
+    """Bags of words with a Zipf-like word frequency, as real vocabularies have."""
+    return [Signature.from_ids((rng.zipf(1.3, size=per) - 1) % words) for _ in range(n)]
+
+
+def bench_scoring(rng, sizes, frames):
+    print("1. scoring WM per frame: incremental inverted index vs rebuild over WM")
+    sigs = signatures(rng, max(sizes) + frames)
+    idx = InvertedIndex()
+    held = 0
+    for n in sorted(sizes):
+        while held < n:
+            idx.add(held, sigs[held])
+            held += 1
+        t_inc, t_reb = [], []
+        for f in range(frames):
+            q = sigs[held + f]
+            t0 = time.perf_counter()
+            idx.add(held, q)  # the location entering WM ...
+            ids1 = np.arange(held + 1)
+            a = idx.scores(q, ids1)  # ... and the query scored against WM
+            t_inc.append(time.perf_counter() - t0)
+            idx.remove(held)
+            t0 = time.perf_counter()
+            b = similarity(q, sigs[:held] + [q], "tfidf")
+            t_reb.append(time.perf_counter() - t0)
+            assert np.allclose(a, b, atol=1e-9), "incremental and rebuilt scores differ"
+        inc, reb = 1e3 * np.median(t_inc), 1e3 * np.median(t_reb)
+        print(f"  WM {n:6d}: incremental {inc:7.3f} ms, rebuild {reb:8.2f} ms, ratio {reb / inc:7.1f}")
+
+
+def bench_lookup(rng, sizes, desc):
+    print(f"2. word lookup: 2-NN of {desc} descriptors, brute force vs FLANN trees")
+    for n in sizes:
+        words = rng.normal(size=(n, 64)).astype(np.float32)
+        q = words[:desc] + 0.05 * rng.normal(size=(desc, 64)).astype(np.float32)
+        out = {}
+        for index in ("brute", "flann"):
+            v = Vocabulary(64, index=index, compare_new_together=False)
+            v.quantize(words)
+            v.knn2(q[:2])  # builds the trees outside the timing
+            t0 = time.perf_counter()
+            for _ in range(5):
+                _, ids = v.knn2(q)
+            out[index] = ((time.perf_counter() - t0) / 5, ids)
+        agree = float(np.mean(out["brute"][1][:, 0] == out["flann"][1][:, 0]))
+        print(f"  {n:7d} words: brute {1e3 * out['brute'][0]:7.2f} ms, flann {1e3 * out['flann'][0]:6.2f} ms, "
+              f"ratio {out['brute'][0] / out['flann'][0]:5.1f}, same nearest word {100 * agree:.0f} %")
+
+
+def bench_detector(rng, sizes, desc, n_words=20_000):
+    print(f"3. whole update per frame ({desc} descriptors, vocabulary from {n_words} true words), against WM size")
+    protos = rng.normal(size=(n_words, 64)).astype(np.float32)
+    det = RtabmapDetector(64, time_budget_ms=None)
+    t = 0
+    for n in sorted(sizes):
+        while len(det.wm) < n:
+            d = protos[rng.integers(n_words, size=desc)] + 0.02 * rng.normal(size=(desc, 64)).astype(np.float32)
+            det.process(d)
+            t += 1
+        times = []
+        for _ in range(20):
+            d = protos[rng.integers(n_words, size=desc)] + 0.02 * rng.normal(size=(desc, 64)).astype(np.float32)
+            times.append(det.process(d)["seconds"])
+        print(f"  WM {len(det.wm):6d}, {len(det.vocabulary):6d} words: update {1e3 * np.median(times):7.2f} ms per frame")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 500, 1000, 2000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 5000, 20000], help="WM sizes")
+    ap.add_argument("--words", type=int, nargs="+", default=[10_000, 50_000, 200_000], help="vocabulary sizes")
     ap.add_argument("--desc", type=int, default=64, help="descriptors per frame (an 8x8 grid)")
+    ap.add_argument("--frames", type=int, default=20, help="frames timed per WM size")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="tiny sizes, to check the script runs")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.sizes, args.words, args.frames = [100, 300], [2000, 5000], 3
     rng = np.random.default_rng(args.seed)
-    tm = TransitionModel()
-    print("transition model (prediction step), vectorised vs dense matrix:")
-    for k in args.sizes:
-        ids = np.arange(k)
-        post = rng.random(k)
-        post /= 2 * post.sum()
-        t0 = time.perf_counter()
-        for _ in range(20):
-            a = tm.predict(0.5, ids, post)
-        t_vec = (time.perf_counter() - t0) / 20
-        t0 = time.perf_counter()
-        b = dense_predict(tm, 0.5, ids, post)
-        t_dense = time.perf_counter() - t0
-        err = max(abs(a[0] - b[0]), np.abs(a[1] - b[1]).max())
-        print(f"  WM {k:5d}: vectorised {1e3 * t_vec:7.3f} ms, dense {1e3 * t_dense:8.2f} ms, "
-              f"ratio {t_dense / t_vec:6.1f}, max |diff| {err:.1e}")
-    print(f"full update per frame ({args.desc} descriptors of 64-D) against WM size:")
-    places = rng.normal(size=(max(args.sizes) + 20, args.desc, 64)).astype(np.float32)
-    det = RtabmapDetector(64, stm_size=10)
-    done = 0
-    for k in sorted(args.sizes):
-        while len(det.wm) < k:
-            det.process(places[done])
-            done += 1
-        times = [det.process(places[done + i] + 0.01)["seconds"] for i in range(5)]
-        done += 5
-        bf = BayesFilter()
-        ids = np.asarray(det.wm)
-        s = rng.random(len(ids))
-        t0 = time.perf_counter()
-        for _ in range(20):
-            bf.update(ids, s)
-        t_bf = (time.perf_counter() - t0) / 20
-        print(f"  WM {len(det.wm):5d}, {len(det.vocabulary):7d} words: update {1e3 * np.median(times):7.1f} ms "
-              f"(of which the Bayes filter {1e3 * t_bf:6.2f} ms)")
-    q = places[0] + 0.01
-    for index in ("brute", "kdtree"):
-        voc = Vocabulary(64, index=index, compare_new_together=False)  # one batch, one tree build
-        voc.quantize(det.vocabulary.words[:20000], add=True)
-        t0 = time.perf_counter()
-        voc.knn2(q)
-        print(f"  2-NN of {len(q)} descriptors among {len(voc)} words, {index:6s}: {1e3 * (time.perf_counter() - t0):7.1f} ms")
+    bench_scoring(rng, args.sizes, args.frames)
+    bench_lookup(rng, args.words, args.desc)
+    bench_detector(rng, args.sizes, args.desc)
 
 
 if __name__ == "__main__":

@@ -56,3 +56,7 @@
 - {paper: "004", item: "Table I, City Centre, salient points", paper_value: "95.75 %", match: "^Table I, CiC, salient"}
 - {paper: "004", item: "Table I, City Centre, fixed partitioning", paper_value: "91.85 %", match: "^Table I, CiC, fixed"}
 - {paper: "004", item: "Sec. 4, the heuristic finds 20 x 20 partitions best", paper_value: "20 x 20", match: "20 x 20"}
+- {paper: "004", item: "Table I, Lip6 Indoor, fixed partitioning ahead of salient points", paper_value: "24.25 > 23.47", match: "^Table I, L6I: fixed partitioning beats"}
+- {paper: "004", item: "Sec. 3.3, RTAB-Map's likelihood", paper_value: "RTAB-Map's adjustLikelihood (ref. [13])", match: "RTAB-Map likelihood"}
+- {paper: "004", item: "Sec. 3.1, STM / WM / LTM memory management", paper_value: "STM FIFO, WM searched, LTM holds the rest", match: "^Sec\\. 3\\.1"}
+- {paper: "004", item: "Sec. 3.2, SURF is fast", paper_value: "faster than SIFT (Bay et al.)", match: "fast way"}

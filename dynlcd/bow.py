@@ -135,7 +135,7 @@ class Vocabulary:
 
     def __init__(self, dim: int, nndr: float = 0.8, *, squared: bool = True, index: str = "auto",
                  rebuild_every: int = 1024, compare_new_together: bool = True, brute_max: int = 4096,
-                 checks: int = 64, seed: int = 0):
+                 checks: int = 32, seed: int = 0):
         if dim < 1:
             raise ValueError(f"dim: expected >= 1, got {dim}")
         if not 0 < nndr <= 1:
