@@ -27,14 +27,22 @@ from dynlcd.bayes_filter import RtabmapDetector
 from dynlcd.bow import InvertedIndex, Signature, Vocabulary, similarity
 
 
-def signatures(rng, n, words=50_000, per=64):
-    """Bags of words with a Zipf-like word frequency, as real vocabularies have."""
-    return [Signature.from_ids((rng.zipf(1.3, size=per) - 1) % words) for _ in range(n)]
+def signatures(rng, n, kind, words=100_000, per=64):
+    """Bags of ``per`` words: "uniform" over ``words`` (short posting lists, as an NNDR vocabulary
+    that keeps growing), or "zipf" (a few stop words in almost every location)."""
+    if kind == "zipf":
+        return [Signature.from_ids((rng.zipf(1.3, size=per) - 1) % words) for _ in range(n)]
+    return [Signature.from_ids(rng.integers(words, size=per)) for _ in range(n)]
 
 
 def bench_scoring(rng, sizes, frames):
-    print("1. scoring WM per frame: incremental inverted index vs rebuild over WM")
-    sigs = signatures(rng, max(sizes) + frames)
+    for kind in ("uniform", "zipf"):
+        _bench_scoring(rng, sizes, frames, kind)
+
+
+def _bench_scoring(rng, sizes, frames, kind):
+    print(f"1. scoring WM per frame ({kind} words): incremental inverted index vs rebuild over WM")
+    sigs = signatures(rng, max(sizes) + frames, kind)
     idx = InvertedIndex()
     held = 0
     for n in sorted(sizes):
@@ -96,7 +104,8 @@ def bench_detector(rng, sizes, desc, n_words=20_000):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 5000, 20000], help="WM sizes")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 5000, 20000], help="WM sizes (scoring)")
+    ap.add_argument("--wm", type=int, nargs="+", default=[1000, 5000], help="WM sizes (whole update; slow to build)")
     ap.add_argument("--words", type=int, nargs="+", default=[10_000, 50_000, 200_000], help="vocabulary sizes")
     ap.add_argument("--desc", type=int, default=64, help="descriptors per frame (an 8x8 grid)")
     ap.add_argument("--frames", type=int, default=20, help="frames timed per WM size")
@@ -104,11 +113,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny sizes, to check the script runs")
     args = ap.parse_args(argv)
     if args.quick:
-        args.sizes, args.words, args.frames = [100, 300], [2000, 5000], 3
+        args.sizes, args.wm, args.words, args.frames = [100, 300], [100, 300], [2000, 5000], 3
     rng = np.random.default_rng(args.seed)
     bench_scoring(rng, args.sizes, args.frames)
     bench_lookup(rng, args.words, args.desc)
-    bench_detector(rng, args.sizes, args.desc)
+    bench_detector(rng, args.wm, args.desc)
 
 
 if __name__ == "__main__":

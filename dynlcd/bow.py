@@ -392,7 +392,8 @@ class InvertedIndex:
 
     Holds the searched locations (RTAB-Map: Working Memory). :meth:`add` and
     :meth:`remove` cost the size of one signature; :meth:`scores` costs the
-    query's posting lists, not the number of locations held.
+    query's posting lists (numpy arrays), not the number of locations held.
+    Words every held location contains have an idf of 0 and are skipped.
 
     Examples
     --------
@@ -404,54 +405,63 @@ class InvertedIndex:
     """
 
     def __init__(self):
-        self._post: dict[int, dict[int, int]] = {}
-        self._df = np.zeros(0, dtype=np.int64)
-        self._size: dict[int, int] = {}
-        self._sig: dict[int, Signature] = {}
+        self._post: dict[int, list] = {}  # word -> [locations (int64), counts (float64), length]
+        self._where: dict[int, dict[int, int]] = {}  # location -> {word: slot in the word's posting}
+        self._size = np.zeros(0, dtype=np.float64)  # n_j by location id
 
     def __len__(self) -> int:
-        return len(self._size)
+        return len(self._where)
 
     def __contains__(self, loc) -> bool:
-        return int(loc) in self._size
+        return int(loc) in self._where
 
     def add(self, loc: int, signature: Signature) -> None:
         """Start searching location ``loc`` (enters WM or comes back from LTM)."""
         loc = int(loc)
-        if loc in self._size:
+        if loc < 0:
+            raise ValueError(f"loc: expected a location id >= 0, got {loc}")
+        if loc in self._where:
             raise ValueError(f"loc: location {loc} is already in the index")
-        w = signature.words
-        if len(w) and w.max() >= len(self._df):
-            grown = np.zeros(max(2 * len(self._df), int(w.max()) + 1, 1024), dtype=np.int64)
-            grown[: len(self._df)] = self._df
-            self._df = grown
-        for word, cnt in zip(w.tolist(), signature.counts.tolist(), strict=True):
-            self._post.setdefault(word, {})[loc] = cnt
-        self._df[w] += 1
+        if loc >= len(self._size):
+            grown = np.zeros(max(2 * len(self._size), loc + 1, 1024))
+            grown[: len(self._size)] = self._size
+            self._size = grown
+        slots = {}
+        for word, cnt in zip(signature.words.tolist(), signature.counts.tolist(), strict=True):
+            p = self._post.get(word)
+            if p is None:
+                p = self._post[word] = [np.empty(4, np.int64), np.empty(4, np.float64), 0]
+            n = p[2]
+            if n == len(p[0]):
+                p[0] = np.resize(p[0], 2 * n)
+                p[1] = np.resize(p[1], 2 * n)
+            p[0][n], p[1][n] = loc, cnt
+            p[2] = n + 1
+            slots[word] = n
+        self._where[loc] = slots
         self._size[loc] = signature.size
-        self._sig[loc] = signature
 
     def remove(self, loc: int) -> None:
         """Stop searching location ``loc`` (moves to LTM)."""
         loc = int(loc)
-        if loc not in self._size:
+        slots = self._where.pop(loc, None)
+        if slots is None:
             raise ValueError(f"loc: location {loc} is not in the index")
-        sig = self._sig.pop(loc)
-        for word in sig.words.tolist():
+        for word, i in slots.items():
             p = self._post[word]
-            del p[loc]
-            if not p:
+            last = p[2] - 1
+            if i != last:  # move the last entry into the hole
+                moved = int(p[0][last])
+                p[0][i], p[1][i] = moved, p[1][last]
+                self._where[moved][word] = i
+            p[2] = last
+            if last == 0:
                 del self._post[word]
-        self._df[sig.words] -= 1
-        del self._size[loc]
 
     def document_frequency(self, words: np.ndarray) -> np.ndarray:
         """``N_w``: how many held locations contain each word, shape (K,), int64."""
-        w = np.asarray(words, dtype=np.int64)
-        out = np.zeros(len(w), dtype=np.int64)
-        ok = w < len(self._df)
-        out[ok] = self._df[w[ok]]
-        return out
+        return np.array([self._post[w][2] if w in self._post else 0 for w in np.asarray(words).tolist()],
+                        dtype=np.int64)
 
     def scores(self, query: Signature, ids: np.ndarray, method: str = "tfidf") -> np.ndarray:
         """Similarity of ``query`` to each held location in ``ids`` (as :func:`similarity`).
@@ -471,39 +481,31 @@ class InvertedIndex:
             raise ValueError(f"method: expected 'tfidf' or 'pairs' (cosine needs every norm; use similarity()), "
                              f"got {method!r}")
         ids = np.asarray(ids, dtype=np.int64)
-        n = len(self._size)
+        n = len(self._where)
         if len(ids) != n:
             raise ValueError(f"ids: expected the {n} held locations, got {len(ids)}")
-        out = np.zeros(len(ids))
         if n == 0 or len(query) == 0:
-            return out
+            return np.zeros(len(ids))
         locs, vals = [], []
         for word, qc in zip(query.words.tolist(), query.counts.tolist(), strict=True):
             p = self._post.get(word)
-            if not p:
+            if p is None or (method == "tfidf" and p[2] == n):  # absent, or idf = log(1) = 0
                 continue
-            keys = np.fromiter(p.keys(), np.int64, len(p))
-            cnts = np.fromiter(p.values(), np.float64, len(p))
-            locs.append(keys)
-            if method == "tfidf":
-                vals.append(cnts * np.log(n / len(p)))
-            else:
-                vals.append(np.minimum(cnts, qc))
+            k = p[2]
+            locs.append(p[0][:k])
+            vals.append(p[1][:k] * np.log(n / k) if method == "tfidf" else np.minimum(p[1][:k], qc))
         if not locs:
-            return out
+            return np.zeros(len(ids))
         keys = np.concatenate(locs)
         pos = np.searchsorted(ids, keys)
         if np.any(pos >= len(ids)) or np.any(ids[np.minimum(pos, len(ids) - 1)] != keys):
             raise ValueError("ids: do not match the held locations")
-        np.add.at(out, pos, np.concatenate(vals))
-        sizes = np.fromiter((self._size[int(i)] for i in ids[np.unique(pos)]), np.float64)
-        hit = np.unique(pos)
+        out = np.bincount(pos, weights=np.concatenate(vals), minlength=len(ids))
+        sizes = self._size[ids]
         if method == "tfidf":
-            out[hit] /= np.where(sizes > 0, sizes, 1.0)
-        else:
-            denom = np.maximum(sizes, query.size)
-            out[hit] = np.where(denom > 0, out[hit] / np.where(denom > 0, denom, 1.0), 0.0)
-        return out
+            return np.where(sizes > 0, out / np.where(sizes > 0, sizes, 1.0), 0.0)
+        denom = np.maximum(sizes, query.size)
+        return np.where(denom > 0, out / np.where(denom > 0, denom, 1.0), 0.0)
 
 
 def _pairwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
