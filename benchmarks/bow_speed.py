@@ -1,6 +1,6 @@
 """RTAB-Map-style detector speed: scoring Working Memory, word lookup, and the whole update, against WM size.
 
-    .venv/bin/python benchmarks/bow_speed.py [--sizes 1000 5000 20000] [--desc 64] [--quick]
+    .venv/bin/python benchmarks/bow_speed.py [--sizes 1000 5000 20000] [--wm 1000 5000] [--desc 64] [--quick]
 
 1. Scoring WM: the incremental inverted index (``dynlcd.bow.InvertedIndex``:
    add the location entering WM, score the query) against the rebuild over
@@ -22,6 +22,7 @@ import argparse
 import time
 
 import numpy as np
+from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.bayes_filter import RtabmapDetector
 from dynlcd.bow import InvertedIndex, Signature, Vocabulary, similarity
@@ -49,7 +50,7 @@ def _bench_scoring(rng, sizes, frames, kind):
         while held < n:
             idx.add(held, sigs[held])
             held += 1
-        t_inc, t_reb = [], []
+        t_inc, t_reb, diff = [], [], 0.0
         for f in range(frames):
             q = sigs[held + f]
             t0 = time.perf_counter()
@@ -61,9 +62,10 @@ def _bench_scoring(rng, sizes, frames, kind):
             t0 = time.perf_counter()
             b = similarity(q, sigs[:held] + [q], "tfidf")
             t_reb.append(time.perf_counter() - t0)
-            assert np.allclose(a, b, atol=1e-9), "incremental and rebuilt scores differ"
+            diff = max(diff, float(np.abs(a - b).max()))
+            assert diff < 1e-9, "incremental and rebuilt scores differ"
         inc, reb = 1e3 * np.median(t_inc), 1e3 * np.median(t_reb)
-        print(f"  WM {n:6d}: incremental {inc:7.3f} ms, rebuild {reb:8.2f} ms, ratio {reb / inc:7.1f}")
+        print(f"  WM {n:6d}: incremental {inc:7.3f} ms, rebuild {reb:8.2f} ms, ratio {reb / inc:7.1f}, max |diff| {diff:.1e}")
 
 
 def bench_lookup(rng, sizes, desc):
@@ -110,10 +112,7 @@ def main(argv=None):
     ap.add_argument("--desc", type=int, default=64, help="descriptors per frame (an 8x8 grid)")
     ap.add_argument("--frames", type=int, default=20, help="frames timed per WM size")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="tiny sizes, to check the script runs")
-    args = ap.parse_args(argv)
-    if args.quick:
-        args.sizes, args.wm, args.words, args.frames = [100, 300], [100, 300], [2000, 5000], 3
+    args = parse_args(ap, argv, quick=dict(sizes=[100, 300], wm=[100, 300], words=[2000, 5000], frames=3))
     rng = np.random.default_rng(args.seed)
     bench_scoring(rng, args.sizes, args.frames)
     bench_lookup(rng, args.words, args.desc)

@@ -14,7 +14,7 @@ import argparse
 
 import cv2
 import numpy as np
-from _timing import best_of  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import best_of, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 from dynlcd.features.grid import GridSurf
 from dynlcd.features.surf import Surf
@@ -25,10 +25,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-root", default=None)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--quick", action="store_true", help="a 160x120 image, one repeat: checks the script runs")
-    args = ap.parse_args(argv)
-    size = (160, 120) if args.quick else (640, 480)
-    repeat = 1 if args.quick else args.repeat
+    ap.add_argument("--size", type=int, nargs=2, default=[640, 480], metavar=("W", "H"))
+    args = parse_args(ap, argv, quick=dict(repeat=1, size=[160, 120]))
+    size, repeat = tuple(args.size), args.repeat
     root = data_root(args.data_root)
     path = root / "kitti/odometry/dataset/sequences/00/image_0/000000.png" if root is not None else None
     if path is not None and path.is_file():
@@ -52,7 +51,7 @@ def main(argv=None):
         print(f"  {name:23s} {1e3 * t:8.1f} ms  {len(f):5d} keypoints  ratio {t / t_sift:5.2f}  "
               f"({1e3 * t / max(len(f), 1):.3f} ms / keypoint; reference path {1e3 * t_ref:.0f} ms, "
               f"{'same bytes' if same else 'OUTPUTS DIFFER'})")
-    for rows in (4, 10, 20) if not args.quick else (4,):
+    for rows in (4, 10, 20):
         g = GridSurf(rows=rows, cols=rows)
         t, f = best_of(lambda g=g: g.extract(img), repeat)
         print(f"  grid {rows:2d}x{rows:<2d} SURF          {1e3 * t:8.1f} ms  {len(f):5d} descriptors ratio {t / t_sift:5.2f}")

@@ -3,13 +3,14 @@
 A *true loop* of query frame ``i`` is an earlier (or, symmetric, any) frame
 ``j`` whose position lies within ``radius`` metres of frame ``i`` and that is
 far enough away in time (``min_gap`` frames or seconds). The project's
-default convention (``DESIGN.md``) is 4 m, more than 50 frames, causal:
+default convention (the book's "Conventions and choices", ``book/conventions.md``)
+is 4 m, more than 50 frames, causal:
 
 .. math:: j \\text{ matches } i \\iff \\lVert p_i - p_j \\rVert \\le 4\\,\\mathrm{m}
           \\;\\wedge\\; j < i - 50 .
 
 Every :class:`LoopTruth` carries the convention that produced it
-(:attr:`LoopTruth.convention`), so a number computed from it can always say
+(its ``convention`` attribute), so a number computed from it can always say
 which ground truth it was scored against.
 
 The search is vectorised with a KD-tree (:class:`scipy.spatial.cKDTree`):
@@ -194,7 +195,9 @@ class LoopTruth:
         if self.reverse is not None:
             rows = self.pairs[:, 0]
             out["n_reverse_queries"] = int(len(np.unique(rows[self.reverse])))
-            out["n_reverse_only_queries"] = int(self.reverse_only.sum())
+            reverse_only = self.reverse_only
+            assert reverse_only is not None  # set whenever reverse is
+            out["n_reverse_only_queries"] = int(reverse_only.sum())
         return out
 
     def describe(self) -> str:
@@ -213,7 +216,7 @@ class LoopTruth:
 
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp.npz")
-        arrays = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
+        arrays: dict[str, Any] = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
                       convention=np.asarray(json.dumps(self.convention, default=str)))
         if self.distance is not None:
             arrays["distance"] = self.distance
@@ -228,7 +231,8 @@ class LoopTruth:
         import json
 
         with np.load(path, allow_pickle=False) as z:
-            return cls(tuple(int(v) for v in z["shape"]), z["indptr"], z["indices"],
+            n_rows, n_cols = (int(v) for v in z["shape"])
+            return cls((n_rows, n_cols), z["indptr"], z["indices"],
                        json.loads(str(z["convention"])),
                        distance=z["distance"] if "distance" in z.files else None,
                        reverse=z["reverse"] if "reverse" in z.files else None)
@@ -329,7 +333,7 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
     reverse_angle : float, optional
         When given (degrees), tag each pair whose headings differ by more
         than this angle as a reverse-direction revisit
-        (:attr:`LoopTruth.reverse`).
+        (``LoopTruth.reverse``).
     forward_axis : int
         Rotation column used as heading for reverse tagging (2 = camera z;
         0 = LiDAR x). Positions use the direction of motion instead.
