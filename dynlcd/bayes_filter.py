@@ -361,8 +361,8 @@ class BayesFilter:
         self.transition = transition or TransitionModel()
         self.likelihood = likelihood
         self.p_new = 1.0
-        self._ids = np.zeros(0, dtype=np.int64)
-        self._vals = np.zeros(0)
+        self._ids: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._vals: np.ndarray = np.zeros(0)
 
     @property
     def posterior(self) -> dict[int, float]:

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -147,7 +148,7 @@ class Vocabulary:
         self.brute_max = int(brute_max)
         self.checks = int(checks)
         self.seed = int(seed)
-        self._levels: list[tuple[int, int, object]] = []  # (first word, n words, FLANN index), oldest first
+        self._levels: list[tuple[int, int, Any]] = []  # (first word, n words, FLANN index), oldest first
         self._n_levelled = 0
         self.dim = int(dim)
         self.nndr = float(nndr)
@@ -242,7 +243,8 @@ class Vocabulary:
                 first, prev, _ = self._levels.pop()
                 size += prev
             cv2.setRNGSeed(self.seed + first)  # FLANN's random trees: same words, same trees
-            fl = cv2.flann_Index(np.ascontiguousarray(self._words[first:first + size]),
+            fl = cv2.flann_Index(  # type: ignore[attr-defined]  # the stubs lack the FLANN binding
+               np.ascontiguousarray(self._words[first:first + size]),
                                  {"algorithm": 1, "trees": 4})
             self._levels.append((first, size, fl))
             self._n_levelled = first + size

@@ -25,6 +25,7 @@ import logging
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -109,7 +110,7 @@ def _extractors(conf: Conf, shape):
     from dynlcd.features.grid import GridSurf, setting_label
     from dynlcd.features.surf import Surf
 
-    out = []
+    out: list[tuple[str, str, Any]] = []
     for t in conf.surf_thresholds:
         ex = Surf("rtabmap") if t == 500.0 else Surf(hessian_threshold=float(t))
         out.append(("salient", f"SURF {t:g}" + (" (RTAB-Map, <= 500)" if t == 500.0 else ""), ex))
@@ -150,7 +151,7 @@ def load_synthetic(conf: Conf):
     if not root.is_dir():
         raise ValueError(f"synthetic: expected a KITTI-layout folder, got {str(root)!r} (not a folder)")
     seq = KittiOdometry(root, "00")
-    imgs = [cv2.resize(seq[i].image_0, None, fx=conf.synth_scale, fy=conf.synth_scale, interpolation=cv2.INTER_AREA)
+    imgs = [cv2.resize(np.asarray(seq[i].image_0), None, fx=conf.synth_scale, fy=conf.synth_scale, interpolation=cv2.INTER_AREA)
             for i in range(len(seq))]
     truth = loop_pairs(seq.poses, radius=conf.synth_radius, min_gap=conf.synth_min_gap, causal=True)
     return imgs, truth

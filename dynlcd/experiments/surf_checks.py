@@ -149,7 +149,7 @@ def _extractor(name: str, threshold: float):
         return Surf(hessian_threshold=threshold).extract
     if name == "ours U-SURF":
         return Surf("usurf", hessian_threshold=threshold).extract
-    det = cv2.SIFT_create() if name == "OpenCV SIFT" else cv2.ORB_create(1000)
+    det = cv2.SIFT_create() if name == "OpenCV SIFT" else cv2.ORB_create(1000)  # type: ignore[attr-defined]  # not in the stubs
 
     def run(im):
         kp, d = det.detectAndCompute(im, None)
@@ -205,7 +205,7 @@ def _counts(frames):
         rows.append(dict(frame=i, ours_100=len(Surf(hessian_threshold=100).extract(im)),
                          ours_500=len(Surf(hessian_threshold=500).extract(im)),
                          ours_2900=len(Surf(hessian_threshold=2900).extract(im)),
-                         sift=len(cv2.SIFT_create().detect(im, None))))
+                         sift=len(cv2.SIFT_create().detect(im, None))))  # type: ignore[attr-defined]
     return Table(rows)
 
 
@@ -244,7 +244,7 @@ def _timing(conf: Conf, im):
         return min(t)
 
     surf = Surf(hessian_threshold=conf.threshold)
-    return dict(ours=best(lambda: surf.extract(im)), sift=best(lambda: cv2.SIFT_create().detectAndCompute(im, None)),
+    return dict(ours=best(lambda: surf.extract(im)), sift=best(lambda: cv2.SIFT_create().detectAndCompute(im, None)),  # type: ignore[attr-defined]
                 shape=list(im.shape))
 
 

@@ -51,9 +51,9 @@ def warp_homography(kind: str, value: float, shape: tuple[int, int]) -> np.ndarr
         # shrink the top edge by `value` of the width: a camera turning about a horizontal axis
         import cv2
 
-        src = np.float32([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+        src = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float32)
         d = value * w / 2
-        dst = np.float32([[d, 0], [w - 1 - d, 0], [w - 1, h - 1], [0, h - 1]])
+        dst = np.array([[d, 0], [w - 1 - d, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float32)
         return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
     else:
         raise ValueError(f"kind: expected 'rotation', 'scale', 'viewpoint' or 'identity', got {kind!r}")

@@ -322,7 +322,7 @@ def hessian_responses(gray255: np.ndarray, config: SurfConfig = SurfConfig()):
         if sizes[-1] > min(h, w):
             break
         rows, cols = slice(0, h, step), slice(0, w, step)
-        boxes = pii
+        boxes: _PaddedIntegral | _RunningBoxes = pii
         if config.fast and step == 1:
             run = run or _RunningBoxes(gray255, sizes[-1] // 2 + 2)
             boxes = run
@@ -428,7 +428,7 @@ def detect(gray255: np.ndarray, config: SurfConfig = SurfConfig()):
         vs.append(value)
         if ii is None:
             ii = integral_image(gray255)
-        lap = np.zeros(len(k), np.int8)
+        lap: np.ndarray = np.zeros(len(k), np.int8)
         for kk in np.unique(k):
             sel = k == kk
             lap[sel] = _trace_sign(ii, int(sizes[kk]), r[sel] * step, c[sel] * step)
@@ -611,6 +611,7 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
         dx = (co * hx + si * hy) * _D_W
         dy = (-si * hx + co * hy) * _D_W
         adx, ady = np.abs(dx), np.abs(dy)
+        parts: tuple[np.ndarray, ...]
         if not extended:
             parts = (dx, dy, adx, ady)
         else:
