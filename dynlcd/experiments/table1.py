@@ -49,10 +49,15 @@ class Conf:
         Data, candidates and the choice rule.
     rules : tuple of str
         Keys of :data:`RULES`; the first is the headline.
+    sensitivity_counts, sensitivity_coverages : tuple
+        The (smaller) grid x window candidates of the sensitivity rules, run
+        on the real corridor only.
     """
 
     surface: partition_surface.Conf = field(default_factory=partition_surface.Conf)
     rules: tuple = ("rtabmap",)
+    sensitivity_counts: tuple = (8, 20)
+    sensitivity_coverages: tuple = (1.0, 2.0)
 
 
 confs = {
@@ -145,7 +150,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
     for rules in conf.rules:
         sc = replace(conf.surface, detector=RULES[rules])
         if rules in _REAL_ONLY:
-            sc = replace(sc, synthetic=None)
+            sc = replace(sc, synthetic=None, counts=conf.sensitivity_counts, cells=(),
+                         coverages=conf.sensitivity_coverages)
         rows = partition_surface.main(sc, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
         surfaces[rules] = rows
         for dataset in dict.fromkeys(r["dataset"] for r in rows):

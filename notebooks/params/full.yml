@@ -27,8 +27,8 @@ fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
 fp_rules: [rtabmap, former]   # used by: 41_partition_table1
 fp_counts: [4, 8, 12, 20]   # used by: 41_partition_table1
 fp_cells: [20]   # used by: 41_partition_table1
-fp_corridor_frames: 350   # used by: 41_partition_table1
-fp_corridor_step: 1.0   # used by: 41_partition_table1
+fp_corridor_frames: 260   # used by: 41_partition_table1
+fp_corridor_step: 1.4   # used by: 41_partition_table1
 fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 20   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
