@@ -156,6 +156,15 @@ def _run(args) -> int:
     from dynlcd.runs import write_run
 
     config = PipelineConfig.preset(args.config)
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.scheduler is not None and "://" not in args.scheduler:
+        raise CliError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
+    if args.workers or args.scheduler:
+        import importlib.util
+
+        if importlib.util.find_spec("distributed") is None:
+            raise CliError("--workers/--scheduler need Dask: pip install 'dynlcd[scale]'")
     if args.threads:
         import torch
 
@@ -181,7 +190,15 @@ def _run(args) -> int:
         netvlad = load_layer(args.vocabulary)
     pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
     poses_lidar = ds.poses_lidar[start:stop]
-    result = pipe.run(sub, poses_lidar=poses_lidar)
+    if args.workers or args.scheduler:
+        from dynlcd.parallel import client as dask_client
+
+        with dask_client(args.scheduler, args.workers) as c:
+            if getattr(c, "dashboard_link", None):
+                print(f"Dask dashboard: {c.dashboard_link}", flush=True)
+            result = pipe.run(sub, poses_lidar=poses_lidar, client=c)
+    else:
+        result = pipe.run(sub, poses_lidar=poses_lidar)
     positions = ds.poses[start:stop, :3, 3]
     truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal, frame_ids=frame_ids)
     top_k = min(100, config.k)
@@ -303,6 +320,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--radius", type=float, default=4.0, help="loop radius in metres (default 4)")
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
     p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p_lcd_run.add_argument("--workers", type=int, default=None,
+                           help="extract frames on a local Dask cluster of N worker processes (pip install 'dynlcd[scale]')")
+    p_lcd_run.add_argument("--scheduler", default=None,
+                           help="extract frames on the Dask cluster at this address (tcp://host:8786; "
+                           "default $DYNLCD_SCHEDULER when --workers is not given)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.set_defaults(func=_run)
     p_lcd_eval = sub.add_parser(

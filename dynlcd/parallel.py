@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, TypeVar
 
 from dynlcd._checks import check_int
@@ -94,6 +94,10 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
         # loopback only, and a free port for the dashboard (8787 may be taken)
         if processes:  # thread workers talk in-process
             cluster_kwargs.setdefault("host", "127.0.0.1")
+            # one BLAS/OpenMP/torch thread budget per worker, so workers do not oversubscribe the cores
+            n_threads = str(threads_per_worker)
+            cluster_kwargs.setdefault("env", {k: n_threads for k in (
+                "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")})
         cluster_kwargs.setdefault("dashboard_address", "127.0.0.1:0")
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
                                            processes=processes, **cluster_kwargs)
@@ -105,9 +109,10 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
     return c
 
 
-def map_ordered(fn: Callable[[T], R], items: Iterable[T], *, client=None, progress: bool = False,
-                desc: str | None = None, batch: int | None = None) -> list[R]:
-    """``[fn(x) for x in items]``, on a Dask client when one is given.
+def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progress: bool = False,
+                desc: str | None = None, batch: int | None = None,
+                shared: Mapping[str, Any] | None = None, unit: str = "item") -> list[R]:
+    """``[fn(x, **shared) for x in items]``, on a Dask client when one is given.
 
     Results come back in the order of ``items`` whatever order the tasks
     finish in, so a causal consumer (retrieval over frames) sees them as a
@@ -128,28 +133,35 @@ def map_ordered(fn: Callable[[T], R], items: Iterable[T], *, client=None, progre
     batch : int, optional
         Submit at most this many tasks at a time (bounded memory on long
         sequences); default all at once.
+    unit : str
+        The bar's unit (its rate reads "frame/s" with ``unit="frame"``).
+    shared : mapping, optional
+        Keyword arguments of every call (a dataset, a model), sent to the
+        workers once (``client.scatter(..., broadcast=True)``), not per task.
     """
     seq: Sequence[T] = list(items)
+    kwargs = dict(shared or {})
     if batch is not None:
         check_int(batch, "batch", minimum=1)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(seq), desc=desc, unit="item")
+        bar = tqdm(total=len(seq), desc=desc, unit=unit)
     try:
         if client is None:
             out: list[R] = []
             for x in seq:
-                out.append(fn(x))
+                out.append(fn(x, **kwargs))
                 if bar is not None:
                     bar.update()
             return out
         distributed = _import_distributed()
         step = batch or max(1, len(seq))
+        remote = {k: client.scatter(v, broadcast=True) for k, v in kwargs.items()}
         results: list[R] = []
         for start in range(0, len(seq), step):
-            futures = client.map(fn, seq[start:start + step], pure=False)
+            futures = client.map(fn, seq[start:start + step], pure=False, **remote)
             if bar is not None:
                 for _ in distributed.as_completed(futures):
                     bar.update()

@@ -209,7 +209,8 @@ class LoopPipeline:
         return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
 
     # -- stage 1 ----------------------------------------------------------
-    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True) -> SequenceFeatures:
+    def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True, client=None,
+                batch: int = 64) -> SequenceFeatures:
         """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``, optional ``.poses_lidar``).
 
         Parameters
@@ -220,12 +221,21 @@ class LoopPipeline:
         rotated : bool
             Also extract the rotated query copies; ``False`` skips them
             (training sequences are never queried, so they need none).
+        client : distributed.Client, optional
+            Extract frames as Dask tasks (:func:`dynlcd.parallel.client`);
+            the pipeline and the dataset are sent to the workers once, and the
+            frames come back in order. The features equal the serial ones when
+            every process uses the same number of torch threads.
+        batch : int
+            Frames submitted at a time with a client (bounds memory).
 
         Returns
         -------
         SequenceFeatures
             Frame features, rotated query features and this sequence's caches.
         """
+        from dynlcd.parallel import map_ordered
+
         cfg = self.config
         idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
         calib = getattr(dataset, "calib", None)
@@ -235,12 +245,16 @@ class LoopPipeline:
         angles = self._angles(cfg)
         out = SequenceFeatures([], angles=angles, poses_lidar=poses,
                                extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
-        for n, i in enumerate(self._bar(idx, len(idx), "features")):
-            ff, bev_img = self.frame_features(dataset[int(i)], calib)
+        # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
+        jobs = [(int(i), rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion))
+                for n, i in enumerate(idx)]
+        done = map_ordered(_extract_job, jobs, client=client, progress=self.progress, desc="features", unit="frame",
+                           batch=batch if client is not None else None,
+                           shared={"pipe": self, "dataset": dataset, "calib": calib})
+        for n, (ff, rot) in enumerate(done):
             out.frames.append(ff)
-            # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
-            if rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion):
-                out.rotated[n] = [ff] + [self._rotated_features(bev_img, a) for a in angles[1:]]
+            if rot is not None:
+                out.rotated[n] = rot
         return out
 
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
@@ -434,7 +448,8 @@ class LoopPipeline:
     # -- all stages -------------------------------------------------------
     def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
             poses_lidar: np.ndarray | None = None, feats: Sequence[FrameFeatures] | None = None,
-            variant: str | None = None, descriptors: np.ndarray | None = None, netvlad=None) -> RunResult:
+            variant: str | None = None, descriptors: np.ndarray | None = None, netvlad=None,
+            client=None) -> RunResult:
         """Run every stage on one sequence.
 
         Parameters
@@ -456,6 +471,8 @@ class LoopPipeline:
             compare verification settings.
         netvlad : NetVLADLayer, optional
             Layer for this run (default :attr:`netvlad`).
+        client : distributed.Client, optional
+            Extract a dataset's frames as Dask tasks (see :meth:`extract`).
 
         Returns
         -------
@@ -467,7 +484,7 @@ class LoopPipeline:
         if feats is None and isinstance(data, SequenceFeatures):
             feats = data
         if feats is None:
-            feats = self.extract(data)
+            feats = self.extract(data, client=client)
         elif not isinstance(feats, SequenceFeatures):
             feats = SequenceFeatures.from_frames(feats)
         feats.check(cfg)
@@ -498,6 +515,14 @@ class LoopPipeline:
         res.stage_seconds = t
         res.descriptors = g
         return res
+
+
+def _extract_job(job: tuple[int, bool], *, pipe: LoopPipeline, dataset, calib):
+    """Stage 1 of one frame: its features and, if asked, its rotated copies (a Dask task)."""
+    i, rotate = job
+    ff, bev_img = pipe.frame_features(dataset[i], calib)
+    rot = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe.angles[1:]] if rotate else None
+    return ff, rot
 
 
 def _kmeans_layer(feats: Sequence[FrameFeatures], cfg: PipelineConfig, seed: int):
