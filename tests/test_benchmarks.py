@@ -56,6 +56,7 @@ def test_scripts_import_the_helpers_from_their_own_folder():
 #: group (a positive ratio) and how many lines must match it.
 RATIO_LINES = {
     "bow_speed.py": (r"ratio\s+([\d.]+), max \|diff\|", 2),
+    "dask_run.py": (r"ratio serial/dask ([\d.]+); identical results: yes", 1),
     "datasets_speed.py": (r"ratio ([\d.]+)", 2),
     "dynamics_speed.py": (r"^Eq\. .* ms\s+([\d.]+)x$", 5),
     "features_speed.py": (r"([\d.]+) x SIFT speed", 1),
