@@ -13,6 +13,7 @@ name                      what
 ``"hog"``                 histograms of oriented gradients (OpenCV's HOGDescriptor)
 ``"orb-bow"``             ORB descriptors quantised to a k-means vocabulary, tf-idf histogram
 ``"alike"``               pooled dense ALIKE descriptor map (needs the ALIKE weights)
+``"brief-gist"``          BRIEF-GIST: BRIEF bit strings of the downsampled whole image (or a few tiles), Hamming distance
 ========================  =================================================
 
 :class:`Multimodal` concatenates modalities as the paper does, each centred
@@ -23,6 +24,7 @@ optional PCA to a smaller dimension for the solver.
 from __future__ import annotations
 
 from dynlcd.descriptors.base import Descriptor, as_images, l2_rows
+from dynlcd.descriptors.briefgist import BriefGist
 from dynlcd.descriptors.handcrafted import Gist, Hog, Intensity, Ldb
 from dynlcd.descriptors.learned import AlikePooled, OrbBow
 from dynlcd.descriptors.multimodal import Multimodal
@@ -35,6 +37,7 @@ __all__ = [
     "Hog",
     "OrbBow",
     "AlikePooled",
+    "BriefGist",
     "Multimodal",
     "DESCRIPTORS",
     "get_descriptor",
@@ -50,6 +53,7 @@ DESCRIPTORS = {
     "hog": Hog,
     "orb-bow": OrbBow,
     "alike": AlikePooled,
+    "brief-gist": BriefGist,
 }
 
 

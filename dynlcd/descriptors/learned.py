@@ -93,6 +93,16 @@ class OrbBow:
         d2 = (x * x).sum(1)[:, None] - 2 * x @ c.T + (c * c).sum(1)[None, :]
         return np.argmin(d2, axis=1)
 
+    def word_ids(self, images) -> list[np.ndarray]:
+        """The vocabulary word of every ORB keypoint, per image: a list of ``(K_i,)`` int64 arrays."""
+        if self.centres is None:
+            raise RuntimeError("OrbBow: call fit(images) before word_ids")
+        out = []
+        for im in as_images(images):
+            x = self._orb(im)
+            out.append(self._assign(x).astype(np.int64) if len(x) else np.zeros(0, np.int64))
+        return out
+
     def describe(self, images) -> np.ndarray:
         """(N, words) float64 tf-idf histograms (zero rows for images without keypoints)."""
         if self.centres is None:
