@@ -93,15 +93,22 @@ class OrbBow:
         d2 = (x * x).sum(1)[:, None] - 2 * x @ c.T + (c * c).sum(1)[None, :]
         return np.argmin(d2, axis=1)
 
-    def word_ids(self, images) -> list[np.ndarray]:
-        """The vocabulary word of every ORB keypoint, per image: a list of ``(K_i,)`` int64 arrays."""
+    def keypoint_descriptors(self, images) -> list[np.ndarray]:
+        """ORB descriptors of every image, unpacked to 0/1: a list of ``(K_i, 256)`` float32 arrays."""
+        return [self._orb(im) for im in as_images(images)]
+
+    def word_ids(self, images=None, *, descriptors=None) -> list[np.ndarray]:
+        """The vocabulary word of every ORB keypoint, per image: a list of ``(K_i,)`` int64 arrays.
+
+        Give ``images``, or ``descriptors`` from :meth:`keypoint_descriptors`
+        (to quantise the same keypoints with several vocabularies).
+        """
         if self.centres is None:
             raise RuntimeError("OrbBow: call fit(images) before word_ids")
-        out = []
-        for im in as_images(images):
-            x = self._orb(im)
-            out.append(self._assign(x).astype(np.int64) if len(x) else np.zeros(0, np.int64))
-        return out
+        if (images is None) == (descriptors is None):
+            raise ValueError("word_ids: give images or descriptors, not both")
+        per = self.keypoint_descriptors(images) if descriptors is None else descriptors
+        return [self._assign(x).astype(np.int64) if len(x) else np.zeros(0, np.int64) for x in per]
 
     def describe(self, images) -> np.ndarray:
         """(N, words) float64 tf-idf histograms (zero rows for images without keypoints)."""

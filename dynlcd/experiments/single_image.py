@@ -1,0 +1,376 @@
+"""Single-image matchers BRIEF-GIST and FAB-MAP on Nordland and the corridor (seed 002's Table II caption).
+
+The ROMS paper says single-image matching "gets about 0 % recall at 100 %
+precision". This experiment measures it with the two single-image methods of
+its PR figures:
+
+* **BRIEF-GIST** (:class:`dynlcd.descriptors.BriefGist`): nearest map image by
+  Hamming distance, score ``1 - d / bits``;
+* **FAB-MAP 1.0** (:mod:`dynlcd.fabmap`): ORB words of a k-means vocabulary
+  (:class:`dynlcd.descriptors.OrbBow`), Chow–Liu tree and new-place sample
+  learnt on the validation part only; the most probable map place, scored
+  by its posterior log-odds.
+
+Data and protocol (the same as the Nordland chapter's Table II):
+
+* **Nordland**: the map is the summer traversal, the queries are winter
+  frames. Places ``[0, val_fraction)`` validate (settings and FAB-MAP's
+  training), the rest is the test part, run once. Queries are the centre
+  frames of non-overlapping ``seq_len``-frame sequences; a query is correct
+  when its match is within ``seq_len`` places of the truth.
+* **Corridor** (VPR-Bench, Milford 2013): the map is the 111 reference
+  frames, queries ``0 … corridor_val - 1`` validate, the rest test (as in the
+  fixed-partition chapter); correct = a VPR-Bench true match (query ``i``
+  ↔ references ``i ± 2``). FAB-MAP trains on the validation queries and
+  their reference frames.
+
+Every query has a true match, so recall at 100 % precision is
+``TP / n_queries`` at the lowest threshold without a false positive: its
+Wilson interval is reported with the counts. The top-1 accuracy (the share
+of queries whose match is correct) is the upper bound a perfect score
+ordering would reach.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from dynlcd.experiments._base import Table, cached, resolve_conf
+
+__all__ = ["SingleImageConf", "confs", "main", "pr_curves", "wilson_interval", "METHODS"]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("BRIEF-GIST", "FAB-MAP")
+
+
+@dataclass(frozen=True)
+class SingleImageConf:
+    """Settings of the single-image experiment.
+
+    Attributes
+    ----------
+    name : str
+    data_root : str or None
+        Folder holding ``nordland/`` and ``corridor/`` (default
+        :func:`dynlcd.paths.data_root`).
+    datasets : tuple of str
+        ``"nordland"``, ``"corridor"``.
+    places : int
+        Nordland: the first N aligned places.
+    val_fraction : float
+        Nordland: the validation share of the places.
+    seq_len : int
+        Nordland: queries are the centre frames of sequences this long; the tolerance.
+    corridor_truth : str
+        VPR-Bench ground truth relative to ``data_root`` (or absolute). It is
+        unpickled: only a file you trust.
+    corridor_val : int
+        Corridor queries ``0 … corridor_val - 1`` validate.
+    brief_tiles : tuple of (int, int)
+        BRIEF-GIST tilings tried on validation.
+    brief_bits : int
+    brief_blur : float
+    words : tuple of int
+        FAB-MAP vocabulary sizes tried on validation.
+    p_detect : tuple of float
+        FAB-MAP ``p(z | e)`` values tried on validation (the paper's 0.39 first).
+    p_false : tuple of float
+        FAB-MAP false-positive rates ``p(z | not e)`` tried on validation (the paper's 0.005).
+    p_new : float
+    new_place_samples : int
+    fit_images : int
+        Validation images (evenly spaced) the k-means vocabulary is fitted on.
+    kmeans_descriptors : int
+        ORB descriptors (a random subset of theirs) k-means clusters.
+    orb_features : int
+    level : float
+        Confidence level of the Wilson intervals.
+    seed : int
+    """
+
+    name: str = "full"
+    data_root: str | None = None
+    datasets: tuple[str, ...] = ("nordland", "corridor")
+    places: int = 1788
+    val_fraction: float = 0.3
+    seq_len: int = 10
+    corridor_truth: str = "corridor/ground_truth_new.npy"
+    corridor_val: int = 55
+    brief_tiles: tuple[tuple[int, int], ...] = ((1, 1), (2, 2), (4, 2))
+    brief_bits: int = 256
+    brief_blur: float = 1.0
+    words: tuple[int, ...] = (256, 512, 1024)
+    p_detect: tuple[float, ...] = (0.39, 0.8)
+    p_false: tuple[float, ...] = (0.005,)
+    p_new: float = 0.5
+    new_place_samples: int = 100
+    fit_images: int = 200
+    kmeans_descriptors: int = 10000
+    orb_features: int = 300
+    level: float = 0.95
+    seed: int = 0
+
+
+confs = {
+    "full": SingleImageConf(),
+    "smoke": SingleImageConf(name="smoke", places=400, words=(256,), p_detect=(0.39,), brief_tiles=((1, 1), (2, 2)),
+                             fit_images=80, kmeans_descriptors=5000, new_place_samples=50),
+}
+
+
+def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion ``k / n`` (NaN, NaN when ``n == 0``)."""
+    from scipy.stats import norm
+
+    if n <= 0:
+        return float("nan"), float("nan")
+    z = float(norm.ppf(0.5 + level / 2))
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+# --------------------------------------------------------------------------- data
+
+
+@dataclass
+class _Split:
+    """One part (validation or test) of a dataset: map images, query images, truth, training images."""
+
+    map_images: list
+    query_images: list
+    correct: callable  # (query row, map index array) -> bool array
+    train_images: list
+    describe: str
+
+
+def _nordland(conf, root: Path) -> dict[str, _Split]:
+    from dynlcd.datasets import get_dataset
+
+    ds = get_dataset("nordland", root / "nordland")
+    N = min(int(conf.places), len(ds))
+    n_val = int(round(conf.val_fraction * N))
+    s = int(conf.seq_len)
+    out = {}
+    for part, (lo, hi) in (("validation", (0, n_val)), ("test", (n_val, N))):
+        starts = np.arange(0, (hi - lo) - s + 1, s)
+        q = starts + s // 2
+        mp = [ds["summer"].image(lo + i) for i in range(hi - lo)]
+        qi = [ds["winter"].image(lo + int(i)) for i in q]
+        out[part] = _Split(mp, qi, (lambda r, m, q=q: np.abs(np.asarray(m) - q[r]) <= s), [], "")
+        out[part].describe = (f"Nordland summer (map, places {lo}-{hi - 1}) vs winter (queries: centre frames of "
+                              f"{len(q)} sequences of {s}), 64x32; correct = within {s} places")
+    val = out["validation"]
+    val.train_images = val.map_images + [ds["winter"].image(i) for i in range(n_val)]
+    out["test"].train_images = val.train_images
+    return out
+
+
+def _corridor(conf, root: Path) -> dict[str, _Split]:
+    from dynlcd.datasets.vprbench import VprBench
+
+    tp = Path(conf.corridor_truth)
+    tp = tp if tp.is_absolute() else root / tp
+    c = VprBench(root / "corridor", ground_truth=tp, gray=True)
+    ref = [c.ref.image(i) for i in range(len(c.ref))]
+    qry = [c.query.image(i) for i in range(len(c.query))]
+    nv = int(conf.corridor_val)
+    out = {}
+    for part, idx in (("validation", np.arange(nv)), ("test", np.arange(nv, len(qry)))):
+        out[part] = _Split(ref, [qry[i] for i in idx],
+                           (lambda r, m, idx=idx: c.truth.is_match(np.full(np.shape(m), idx[r]), np.asarray(m))),
+                           [], f"VPR-Bench corridor, map = 111 reference frames 160x120, queries {idx[0]}-{idx[-1]}")
+    # FAB-MAP's training: the validation queries and the reference frames of the validation stretch
+    train = [qry[i] for i in range(nv)] + ref[:nv]
+    out["validation"].train_images = out["test"].train_images = train
+    return out
+
+
+# --------------------------------------------------------------------------- methods
+
+
+def _evaluate(split: _Split, match, score, level) -> dict:
+    from dynlcd import metrics
+
+    match = np.asarray(match, np.int64)
+    correct = np.array([bool(split.correct(r, match[r])) for r in range(len(match))])
+    has = np.ones_like(correct)
+    score = np.asarray(score, float)
+    r100, thr = metrics.recall_at_full_precision(score, correct, has, return_threshold=True)
+    n = int(len(correct))
+    k = int(round(r100 * n))
+    lo, hi = wilson_interval(k, n, level)
+    n_ok = int(correct.sum())
+    alo, ahi = wilson_interval(n_ok, n, level)
+    pr = metrics.pr_curve(score, correct, has)
+    return dict(r100=float(r100), r100_k=k, n=n, r100_low=lo, r100_high=hi,
+                ap=float(metrics.average_precision(score, correct, has)),
+                acc=n_ok / n if n else float("nan"), acc_k=n_ok, acc_low=alo, acc_high=ahi,
+                pr_precision=pr.precision.tolist(), pr_recall=pr.recall.tolist(),
+                match=match.tolist(), score=score.tolist(), correct=correct.tolist())
+
+
+def _brief(conf, split, tiles, size):
+    from dynlcd.descriptors import BriefGist
+    from dynlcd.descriptors.briefgist import nearest
+
+    g = BriefGist(size=size, tiles=tuple(tiles), bits=conf.brief_bits, blur=conf.brief_blur, seed=conf.seed)
+    match, _, score = nearest(g.codes(split.map_images), g.codes(split.query_images))
+    return match, score
+
+
+class _Fabmap:
+    """FAB-MAP on one dataset: ORB keypoints extracted once, each vocabulary size fitted on the training images."""
+
+    def __init__(self, conf, splits, orb_size):
+        from dynlcd.descriptors import OrbBow
+
+        self.conf, self.orb_size = conf, orb_size
+        self.base = OrbBow(size=orb_size, n_features=conf.orb_features)
+        train = splits["validation"].train_images
+        pick = np.unique(np.linspace(0, len(train) - 1, min(conf.fit_images, len(train))).astype(int))
+        self.fit_images = [train[i] for i in pick]
+        self._desc = {}
+        self._vocab = {}
+
+    def descriptors(self, key, images):
+        if key not in self._desc:
+            self._desc[key] = self.base.keypoint_descriptors(images)
+        return self._desc[key]
+
+    def vocab(self, words):
+        from dynlcd.descriptors import OrbBow
+
+        if words not in self._vocab:
+            self._vocab[words] = OrbBow(words=words, size=self.orb_size, n_features=self.conf.orb_features).fit(
+                self.fit_images, seed=self.conf.seed, max_descriptors=self.conf.kmeans_descriptors)
+        return self._vocab[words]
+
+    def run(self, splits, part, words, p_detect, p_false):
+        from dynlcd.fabmap import FabMap, FabMapConfig, observations_from_words
+
+        v = self.vocab(words)
+        obs = {}
+        for key, ims in (("train", splits[part].train_images), (f"{part}/map", splits[part].map_images),
+                         (f"{part}/query", splits[part].query_images)):
+            obs[key] = observations_from_words(v.word_ids(descriptors=self.descriptors(key, ims)), words)
+        c = self.conf
+        fm = FabMap(FabMapConfig(p_detect=p_detect, p_false=p_false, p_new=c.p_new,
+                                 new_place_samples=c.new_place_samples, seed=c.seed)).fit(obs["train"])
+        loc = fm.localize(obs[f"{part}/map"], obs[f"{part}/query"])
+        return loc.match, loc.score
+
+
+def _select(rows):
+    """The validation row with the highest recall at 100 % precision, then AP."""
+    return max(rows, key=lambda r: (r["r100"], r["ap"]))
+
+
+def _run_dataset(conf, name, splits, progress) -> list[dict]:
+    size = (64, 32) if name == "nordland" else (64, 48)
+    orb_size = (256, 128) if name == "nordland" else (320, 240)
+    rows = []
+    # BRIEF-GIST: the tiling chosen on validation
+    val = []
+    for tiles in conf.brief_tiles:
+        r = _evaluate(splits["validation"], *_brief(conf, splits["validation"], tiles, size), conf.level)
+        r.update(settings=f"tiles {tiles[0]}x{tiles[1]}, {size[0]}x{size[1]} px, {conf.brief_bits} bits, "
+                          f"blur {conf.brief_blur}, seed {conf.seed}", choice=dict(tiles=list(tiles)))
+        val.append(r)
+    best = _select(val)
+    test = _evaluate(splits["test"], *_brief(conf, splits["test"], best["choice"]["tiles"], size), conf.level)
+    rows += [dict(dataset=name, method="BRIEF-GIST", part="validation", chosen=r is best, **r) for r in val]
+    rows.append(dict(dataset=name, method="BRIEF-GIST", part="test", chosen=True, settings=best["settings"],
+                     choice=best["choice"], **test))
+    # FAB-MAP: vocabulary size and detector model chosen on validation
+    fab = _Fabmap(conf, splits, orb_size)
+    val = []
+    for words in conf.words:
+        for pd in conf.p_detect:
+            for pf in conf.p_false:
+                r = _evaluate(splits["validation"], *fab.run(splits, "validation", words, pd, pf), conf.level)
+                r.update(settings=f"ORB {orb_size[0]}x{orb_size[1]} px ({conf.orb_features} keypoints), {words} k-means "
+                                  f"words, p(z|e) {pd}, p(z|not e) {pf}, p_new {conf.p_new}, "
+                                  f"{conf.new_place_samples} new-place samples",
+                         choice=dict(words=words, p_detect=pd, p_false=pf))
+                val.append(r)
+                log.info("%s FAB-MAP validation words=%d p_detect=%g p_false=%g: R@100P %.3f AP %.3f", name, words,
+                         pd, pf, r["r100"], r["ap"])
+    best = _select(val)
+    ch = best["choice"]
+    test = _evaluate(splits["test"], *fab.run(splits, "test", ch["words"], ch["p_detect"], ch["p_false"]), conf.level)
+    rows += [dict(dataset=name, method="FAB-MAP", part="validation", chosen=r is best, **r) for r in val]
+    rows.append(dict(dataset=name, method="FAB-MAP", part="test", chosen=True, settings=best["settings"],
+                     choice=best["choice"], **test))
+    for r in rows:
+        r["data"] = splits[r["part"]].describe
+    return rows
+
+
+def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool = False,
+         use_cache: bool = True, **overrides) -> Table:
+    """Run BRIEF-GIST and FAB-MAP on each dataset; validation rows and one test row per method.
+
+    Parameters
+    ----------
+    conf : SingleImageConf or str
+        A conf or a name in :data:`confs`; ``overrides`` replace fields.
+    cache_dir : path, optional
+        Result cache (see :func:`dynlcd.experiments.cached`).
+    progress : bool
+        Unused (the steps are short); kept for the protocol.
+    use_cache : bool
+
+    Returns
+    -------
+    Table
+        One row per (dataset, method, part, setting): ``r100`` with
+        ``r100_k`` / ``n`` and the Wilson ``r100_low`` / ``r100_high``,
+        ``ap``, ``acc`` (top-1, the upper bound of ``r100``) with its counts
+        and interval, ``settings``, ``chosen``, ``data``, the PR curve
+        (``pr_precision``, ``pr_recall``) and per-query ``match``, ``score``,
+        ``correct``. A dataset whose folder is missing has no rows.
+    """
+    from dynlcd.paths import data_root
+
+    conf = resolve_conf(conf, confs, **overrides)
+    bad = sorted(set(conf.datasets) - {"nordland", "corridor"})
+    if bad:
+        raise ValueError(f"datasets: expected some of ['corridor', 'nordland'], got {bad}")
+    root = data_root(conf.data_root)
+
+    def compute():
+        rows = []
+        for name in conf.datasets:
+            if root is None or not (root / name).is_dir():
+                log.warning("%s: not found under %s; skipped", name, root)
+                continue
+            t0 = time.perf_counter()
+            splits = _nordland(conf, root) if name == "nordland" else _corridor(conf, root)
+            rows += _run_dataset(conf, name, splits, progress)
+            log.info("%s: %.1f s", name, time.perf_counter() - t0)
+        return rows
+
+    conf_for_key = replace(conf, data_root=str(root) if root is not None else None)
+    return Table(cached("single_image", conf_for_key, compute, cache_dir=cache_dir, use_cache=use_cache))
+
+
+def pr_curves(rows, dataset: str, part: str = "test") -> dict:
+    """``{method: PRCurve}`` of the chosen rows of one dataset and part (for :func:`dynlcd.viz.plot_pr_curves`)."""
+    from dynlcd import metrics
+
+    out = {}
+    for r in rows:
+        if r["dataset"] == dataset and r["part"] == part and r["chosen"]:
+            c = np.asarray(r["correct"], bool)
+            out[r["method"]] = metrics.pr_curve(np.asarray(r["score"], float), c, np.ones_like(c))
+    return out
