@@ -214,6 +214,28 @@ def _eval(args) -> int:
     return 0
 
 
+def _gallery(args) -> int:
+    # the failure gallery of a run folder (dynlcd.viz.gallery); matplotlib is imported there
+    from dynlcd.viz.gallery import write_gallery
+
+    page = write_gallery(args.run_dir, n_false=args.false, n_miss=args.misses, dpi=args.dpi)
+    print(f"gallery written: {page}", flush=True)
+    return 0
+
+
+def _add_gallery_parser(sub) -> None:
+    p = sub.add_parser(
+        "gallery", help="write the failure gallery (HTML + PNGs) of a run folder",
+        description="The top false positives and the worst misses of a run folder written by 'dynlcd run', "
+        "each as query | retrieved | true match (camera and BEV) with distances, scores, ranks, inliers and "
+        "moving / parked point shares; written to RUN_DIR/gallery/index.html.")
+    p.add_argument("run_dir", help="folder written by dynlcd run")
+    p.add_argument("--false", type=int, default=8, help="false positives shown (default 8)")
+    p.add_argument("--misses", type=int, default=8, help="misses shown (default 8)")
+    p.add_argument("--dpi", type=int, default=80, help="PNG resolution (default 80)")
+    p.set_defaults(func=_gallery)
+
+
 def _synth(args) -> int:
     # data_synth is a separate package that dynlcd never imports: run it as a program.
     import subprocess
@@ -313,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_eval.add_argument("--radius", type=float, default=None, help="loop radius (default: the run's)")
     p_lcd_eval.add_argument("--min-gap", type=int, default=None, help="minimum frame gap (default: the run's)")
     p_lcd_eval.set_defaults(func=_eval)
+    _add_gallery_parser(sub)
     return parser
 
 
