@@ -62,6 +62,8 @@ class GalleryCase:
         ``"false positive"`` or ``"miss"``.
     query, retrieved, true_match : int
         Frame indices within the run (``-1``: none).
+    retrieved_correct : bool
+        The retrieved frame is a true match (a miss then only lacks the score to be accepted).
     distance_m : float
         Ground-truth distance between query and retrieved place (m; NaN if none).
     true_distance_m : float
@@ -72,9 +74,9 @@ class GalleryCase:
     true_rank : int or None
         1-based rank of the nearest true match in the retrieval list (None: not retrieved).
     inliers : int or None
-        RANSAC inliers of the retrieved candidate (None: not verified).
+        RANSAC inliers of the retrieved candidate (None: not checked).
     true_inliers : int or None
-        Of the true match, when it was among the verified candidates.
+        Of the nearest true match, when it was among the geometrically checked candidates.
     tier : int
         Verification tier of the retrieved candidate (2 consistent, 1 verified, 0 unverified).
     shares : dict
@@ -87,6 +89,7 @@ class GalleryCase:
     query: int
     retrieved: int
     true_match: int
+    retrieved_correct: bool
     distance_m: float
     true_distance_m: float
     score: float
@@ -150,10 +153,10 @@ def gallery_cases(run_dir, *, n_false: int = 8, n_miss: int = 8) -> tuple[list[G
         hits = np.flatnonzero(truth.is_match(np.full(A["indices"].shape[1], qi), A["indices"][r])) if len(tm) else []
         true_rank = int(hits[0]) + 1 if len(hits) else None
         ranked = A["ranked"][r]
-        inl = int(A["inliers"][r, 0]) if b >= 0 and ranked[0] == b and A["tiers"][r, 0] >= 1 else None
+        inl = int(A["inliers"][r, 0]) if b >= 0 and ranked[0] == b else None
         k_true = np.flatnonzero(truth.is_match(np.full(len(ranked), qi), ranked))
         t_inl = int(A["inliers"][r, k_true[0]]) if len(k_true) else None
-        return GalleryCase(kind, qi, b, t, float(np.linalg.norm(pos[b] - pos[qi])) if b >= 0 else float("nan"),
+        return GalleryCase(kind, qi, b, t, bool(correct[r]), float(np.linalg.norm(pos[b] - pos[qi])) if b >= 0 else float("nan"),
                            float(np.linalg.norm(pos[t] - pos[qi])) if t >= 0 else float("nan"),
                            float(s[r]), int(score_rank[r]), true_rank, inl, t_inl,
                            int(A["tiers"][r, 0]) if b >= 0 else -1)
@@ -272,8 +275,9 @@ def _figure(case: GalleryCase, frames: dict[int, dict], dpi: int) -> bytes:
                 ax.set_title(f"{label}: frame {i}{extra}", fontsize=9)
             if c == 0 and kind in ("camera", "bev"):
                 ax.set_ylabel("camera" if kind == "camera" else "BEV", fontsize=9)
+    ok = "a true match, scored too low" if case.retrieved_correct else "wrong"
     fig.suptitle(f"{case.kind}: query {case.query}, score {case.score:.3f} (rank {case.score_rank}), "
-                 f"retrieved {_fmt(case.distance_m, ' m')} away", fontsize=10)
+                 f"retrieved {_fmt(case.distance_m, ' m')} away ({ok})", fontsize=10)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
@@ -291,7 +295,8 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 
 def _facts(c: GalleryCase) -> list[tuple[str, str]]:
-    out = [("ground-truth distance query ↔ retrieved", _fmt(c.distance_m, " m")),
+    out = [("retrieved frame is a true match", "yes (score below the threshold)" if c.retrieved_correct else "no"),
+           ("ground-truth distance query ↔ retrieved", _fmt(c.distance_m, " m")),
            ("query ↔ nearest true match", _fmt(c.true_distance_m, " m")),
            ("score (rank among queries)", f"{_fmt(c.score)} ({c.score_rank})"),
            ("rank of the true match in retrieval", _fmt(c.true_rank) if c.true_match >= 0 else "no true match"),
