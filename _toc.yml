@@ -36,6 +36,7 @@ parts:
           - file: notebooks/31_roms_nordland
           - file: notebooks/32_roms_parameters
           - file: notebooks/33_roms_synthetic
+          - file: notebooks/35_single_image_baselines
   - caption: "Paper 3: fixed-partition SURF"
     chapters:
       - file: book/seed004

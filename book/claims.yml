@@ -41,6 +41,7 @@
 - {paper: "002", item: "Table II, Nordland, ROMS G1 only", paper_value: "36.92 %", match: "^Table II, Nordland.*G1 only"}
 - {paper: "002", item: "Table II, Nordland, ROMS", paper_value: "57.36 %", match: "^Table II, Nordland.*ROMS \\(full\\)"}
 - {paper: "002", item: "Table II caption, single-image matching has ~0 recall", paper_value: "about 0 %", match: "single-image"}
+- {paper: "002", item: "Table II caption, single-image ~0 recall, measured with BRIEF-GIST and FAB-MAP", paper_value: "about 0 %", match: "^Table II caption, single-image.*(BRIEF-GIST|FAB-MAP)"}
 - {paper: "002", item: "Fig. 5a, both regularisers needed", paper_value: "best with lam1, lam2 > 0", match: "^Fig\\. 5a"}
 - {paper: "002", item: "Fig. 5b, longer sequences perform better", paper_value: "better with longer s", match: "^Fig\\. 5b"}
 - {paper: "002", item: "Fig. 5c, overlap barely matters", paper_value: "almost identical", match: "^Fig\\. 5c"}

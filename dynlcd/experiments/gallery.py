@@ -2,7 +2,9 @@
 
 ``main(conf, root=...)`` runs ``dynlcd run`` (the command, in-process) on the
 sequence unless a complete run folder for the same conf and data is already
-cached, then writes its gallery (:func:`dynlcd.viz.gallery.write_gallery`).
+cached, then (``write=True``) writes its gallery
+(:func:`dynlcd.viz.gallery.write_gallery`); a notebook passes the run folder
+to :func:`dynlcd.viz.gallery.show` instead, which writes and displays it.
 The notebooks give ``root`` from ``data_synth`` (a short synthetic town
 loop); a user gives any KITTI-odometry folder.
 """
@@ -57,7 +59,8 @@ class GalleryConf:
 confs = {"full": GalleryConf(), "smoke": GalleryConf(name="smoke", n_false=4, n_miss=4, dpi=50)}
 
 
-def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bool = False, **overrides) -> dict:
+def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bool = False, write: bool = True,
+         **overrides) -> dict:
     """Run (or reuse) ``dynlcd run`` on ``root`` and write the run's gallery.
 
     Parameters
@@ -69,11 +72,14 @@ def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bo
         The run folder goes to ``<cache>/gallery/<key>/run`` (see :func:`dynlcd.experiments.cache_root`).
     progress : bool
         Progress bars of the run.
+    write : bool
+        Write the gallery (else only make sure the run folder exists).
 
     Returns
     -------
     dict
-        ``run_dir``, ``page`` (the gallery's ``index.html``) and ``metrics`` (``metrics.json``).
+        ``run_dir``, ``page`` (the gallery's ``index.html``, None without ``write``) and ``metrics``
+        (``metrics.json``).
     """
     import json
 
@@ -87,8 +93,11 @@ def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bo
     run_dir = cache_root(cache_dir) / "gallery" / conf_key(conf, str(root.resolve())) / "run"
     try:
         read_run(run_dir, config=conf.config)
+        fresh = False
         log.info("gallery: reusing %s", run_dir)
     except RunFolderError:
+        fresh = True
+    if fresh:
         run_dir.parent.mkdir(parents=True, exist_ok=True)
         argv = ["run", "--dataset", "kitti", "--root", str(root), "--sequence", conf.sequence, "--config", conf.config,
                 "--out", str(run_dir), "--radius", str(conf.radius), "--min-gap", str(conf.min_gap),
@@ -101,5 +110,5 @@ def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bo
             raise RuntimeError(f"dynlcd {' '.join(argv)} failed (see the message above)")
     from dynlcd.viz.gallery import write_gallery
 
-    page = write_gallery(run_dir, n_false=conf.n_false, n_miss=conf.n_miss, dpi=conf.dpi)
+    page = write_gallery(run_dir, n_false=conf.n_false, n_miss=conf.n_miss, dpi=conf.dpi) if write else None
     return dict(run_dir=run_dir, page=page, metrics=json.loads((run_dir / "metrics.json").read_text()))

@@ -120,8 +120,8 @@ class SingleImageConf:
 
 confs = {
     "full": SingleImageConf(),
-    "smoke": SingleImageConf(name="smoke", places=400, words=(256,), p_detect=(0.39,), brief_tiles=((1, 1), (2, 2)),
-                             fit_images=80, kmeans_descriptors=5000, new_place_samples=50),
+    "smoke": SingleImageConf(name="smoke", places=300, words=(256,), p_detect=(0.39,), brief_tiles=((1, 1), (2, 2)),
+                             fit_images=60, kmeans_descriptors=3000, new_place_samples=50),
 }
 
 

@@ -85,3 +85,7 @@ roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
 fp_slam_mode: true   # used by: 41_partition_table1
+si_conf: full   # used by: 35_single_image_baselines
+gal_frames: 70   # used by: 35_single_image_baselines
+gal_seed: 101   # used by: 35_single_image_baselines
+gal_config: fast   # used by: 35_single_image_baselines
