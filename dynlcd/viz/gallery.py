@@ -410,6 +410,15 @@ def write_gallery(run_dir, *, n_false: int = 8, n_miss: int = 8, dataset=None, d
     return out / "index.html"
 
 
+def _jpeg(png: bytes, quality: int = 80) -> bytes:
+    """A PNG re-encoded as JPEG (a fifth of the size for camera images), to embed in a notebook."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.open(io.BytesIO(png)).convert("RGB").save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()
+
+
 def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dpi: int = 60, open: bool = False):
     """Write the gallery of a run folder and display it in a notebook, collapsed, images embedded.
 
@@ -420,8 +429,8 @@ def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dp
     text = page.read_text()
     man = json.loads((page.parent / _MANIFEST).read_text())
     for c in man["cases"]:
-        data = base64.b64encode((page.parent / c["image"]).read_bytes()).decode()
-        text = text.replace(f"src='{c['image']}'", f"src='data:image/png;base64,{data}'")
+        data = base64.b64encode(_jpeg((page.parent / c["image"]).read_bytes())).decode()
+        text = text.replace(f"src='{c['image']}'", f"src='data:image/jpeg;base64,{data}'")
     body = text.split("<body>", 1)[-1].rsplit("</body>", 1)[0].replace("<h1>Failure gallery</h1>", "")
     block = (f"<details{' open' if open else ''}><summary><b>Failure gallery</b> (top false positives and worst "
              f"misses; static page: {html.escape(str(page))})</summary>{body}</details>")
