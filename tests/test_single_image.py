@@ -1,0 +1,58 @@
+"""The single-image experiment: Wilson intervals, and the protocol on a tiny easy Nordland-like folder."""
+
+import numpy as np
+import pytest
+
+from dynlcd.experiments import single_image as si
+
+
+def test_wilson_interval_known_values():
+    lo, hi = si.wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(3.8415 / 13.8415, abs=1e-4)   # z^2 / (n + z^2)
+    lo, hi = si.wilson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert np.isnan(si.wilson_interval(0, 0)[0])
+
+
+def _nordland_like(root, n=80, seed=0):
+    """Two 'seasons' of smooth random scenes: winter = summer darker, with noise (an easy revisit)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    for season in ("summer", "winter"):
+        (root / "nordland" / season).mkdir(parents=True)
+    for i in range(n):
+        base = cv2.resize(rng.random((8, 16)).astype(np.float32), (64, 32), interpolation=cv2.INTER_CUBIC)
+        s = np.clip(base * 255, 0, 255).astype(np.uint8)
+        w = np.clip(base * 200 + 20 + rng.normal(0, 4, base.shape), 0, 255).astype(np.uint8)
+        for season, im in (("summer", s), ("winter", w)):
+            cv2.imwrite(str(root / "nordland" / season / f"images-{(i + 1) * 10:05d}.png"), np.dstack([im] * 3))
+
+
+def test_easy_data_gives_recall_and_the_protocol_holds(tmp_path):
+    _nordland_like(tmp_path)
+    t = si.main("smoke", data_root=str(tmp_path), datasets=("nordland",), places=80, seq_len=5, words=(16,),
+                fit_images=20, kmeans_descriptors=500, new_place_samples=10, use_cache=False)
+    test = t.where(part="test")
+    assert [r["method"] for r in test] == ["BRIEF-GIST", "FAB-MAP"]
+    brief = test.where(method="BRIEF-GIST")[0]
+    # 56 test places in sequences of 5: 11 centre-frame queries, every one with a true match
+    assert brief["n"] == 11 and len(brief["match"]) == 11
+    assert brief["acc"] > 0.8 and brief["r100"] > 0.5           # an easy revisit is found
+    assert brief["r100_low"] <= brief["r100"] <= brief["r100_high"]
+    assert brief["r100_k"] == round(brief["r100"] * brief["n"])
+    # exactly one chosen setting per method on validation, and the test row reuses it
+    for m in si.METHODS:
+        val = t.where(part="validation", method=m)
+        assert sum(r["chosen"] for r in val) == 1
+        assert [r for r in val if r["chosen"]][0]["settings"] == test.where(method=m)[0]["settings"]
+    curves = si.pr_curves(t, "nordland")
+    assert set(curves) == set(si.METHODS) and curves["BRIEF-GIST"].n_loops == 11
+
+
+def test_missing_data_and_bad_names(tmp_path):
+    assert len(si.main("smoke", data_root=str(tmp_path), use_cache=False)) == 0
+    with pytest.raises(ValueError, match="datasets"):
+        si.main("smoke", datasets=("kitti",), use_cache=False)
+    with pytest.raises(ValueError, match="unknown conf"):
+        si.main("nope")
