@@ -39,6 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._checks import as_2d, check_fraction, check_int, check_positive
+
 __all__ = ["FabMapConfig", "ChowLiuTree", "FabMap", "Localization", "mutual_information", "chow_liu_tree",
            "as_observations", "observations_from_words"]
 
@@ -47,15 +49,11 @@ log = logging.getLogger(__name__)
 
 def as_observations(Z, name: str = "Z", n_words: int | None = None) -> np.ndarray:
     """Validate binary observations: ``(n, V)`` 0/1 or bool → bool."""
-    z = np.asarray(Z)
-    if z.ndim != 2:
-        raise ValueError(f"{name}: expected an (n, V) array of word presences, got shape {z.shape}")
+    z = as_2d(Z, name, cols=n_words)
     if z.dtype != bool:
         if not np.all((z == 0) | (z == 1)):
             raise ValueError(f"{name}: expected 0/1 word presences")
         z = z.astype(bool)
-    if n_words is not None and z.shape[1] != n_words:
-        raise ValueError(f"{name}: expected {n_words} words per row, got {z.shape[1]}")
     return z
 
 
@@ -100,8 +98,7 @@ def mutual_information(Z, *, smoothing: float = 1.0) -> np.ndarray:
         Symmetric, zero diagonal.
     """
     Z = as_observations(Z)
-    if smoothing < 0:
-        raise ValueError(f"smoothing: expected >= 0, got {smoothing}")
+    smoothing = check_positive(smoothing, "smoothing", allow_zero=True)
     P = _pair_tables(Z, smoothing)
     pi = P.sum(axis=1)  # p(z_i = a): (2, V, V), same for every j
     pj = P.sum(axis=0)  # p(z_j = b)
@@ -242,13 +239,11 @@ class FabMapConfig:
 
     def __post_init__(self):
         for name in ("p_detect", "p_false", "p_new"):
-            v = getattr(self, name)
-            if not 0.0 < v < 1.0:
-                raise ValueError(f"{name}: expected in (0, 1), got {v}")
+            check_fraction(getattr(self, name), name, open_low=True, open_high=True)
         if self.p_false >= self.p_detect:
             raise ValueError(f"p_false: expected below p_detect ({self.p_detect}), got {self.p_false}")
-        if self.new_place_samples < 1:
-            raise ValueError(f"new_place_samples: expected >= 1, got {self.new_place_samples}")
+        check_int(self.new_place_samples, "new_place_samples", minimum=1)
+        check_positive(self.smoothing, "smoothing", allow_zero=True)
 
 
 @dataclass

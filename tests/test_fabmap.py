@@ -166,7 +166,7 @@ def test_bad_input():
     with pytest.raises(RuntimeError, match="fit"):
         FabMap().log_likelihood(np.zeros((1, 3), bool), np.zeros((1, 3), bool))
     fm = FabMap().fit(np.eye(3, dtype=bool))
-    with pytest.raises(ValueError, match="3 words"):
+    with pytest.raises(ValueError, match=r"map_obs: expected shape \(N, 3\)"):
         fm.log_likelihood(np.zeros((1, 4), bool), np.zeros((1, 3), bool))
     with pytest.raises(ValueError, match="0/1"):
         fm.log_likelihood(np.full((1, 3), 2), np.zeros((1, 3), bool))

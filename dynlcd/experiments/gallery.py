@@ -15,6 +15,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import cache_root, conf_key, resolve_conf
 
 __all__ = ["GalleryConf", "confs", "main"]
@@ -56,7 +57,10 @@ class GalleryConf:
     threads: int = 1
 
 
-confs = {"full": GalleryConf(), "smoke": GalleryConf(name="smoke", n_false=4, n_miss=4, dpi=50)}
+confs: Presets[GalleryConf] = Presets("gallery experiment", {
+    "full": GalleryConf(),
+    "smoke": GalleryConf(name="smoke", n_false=4, n_miss=4, dpi=50),
+})
 
 
 def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bool = False, write: bool = True,

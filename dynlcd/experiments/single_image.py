@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
 __all__ = ["SingleImageConf", "confs", "main", "pr_curves", "wilson_interval", "METHODS"]
@@ -118,11 +119,11 @@ class SingleImageConf:
     seed: int = 0
 
 
-confs = {
+confs: Presets[SingleImageConf] = Presets("single-image experiment", {
     "full": SingleImageConf(),
     "smoke": SingleImageConf(name="smoke", places=300, words=(256,), p_detect=(0.39,), brief_tiles=((1, 1), (2, 2)),
                              fit_images=60, kmeans_descriptors=3000, new_place_samples=50),
-}
+})
 
 
 def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
