@@ -140,7 +140,7 @@ class ChowLiuTree:
     @property
     def edges(self) -> set[tuple[int, int]]:
         """Undirected edges as sorted ``(i, j)`` pairs."""
-        return {tuple(sorted((int(q), int(p)))) for q, p in enumerate(self.parent) if p >= 0}
+        return {(min(int(q), int(p)), max(int(q), int(p))) for q, p in enumerate(self.parent) if p >= 0}
 
     def log_prob(self, Z) -> np.ndarray:
         """``log p(Z)`` of each row under the tree: ``(n,)`` float64."""

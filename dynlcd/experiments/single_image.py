@@ -36,8 +36,9 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -145,13 +146,24 @@ def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
 
 @dataclass
 class _Split:
-    """One part (validation or test) of a dataset: map images, query images, truth, training images."""
+    """One part (validation or test) of a dataset: map images, query images, truth, training images.
+
+    A match ``m`` of query row ``r`` is correct when ``|m - query_ids[r]| <= tolerance`` (aligned
+    traversals), or, with ``truth``, when ``truth.is_match(query_ids[r], m)``.
+    """
 
     map_images: list
     query_images: list
-    correct: callable  # (query row, map index array) -> bool array
-    train_images: list
-    describe: str
+    query_ids: np.ndarray
+    tolerance: int = 0
+    truth: Any = None
+    train_images: list = field(default_factory=list)
+    describe: str = ""
+
+    def correct(self, r: int, m: int) -> bool:
+        if self.truth is not None:
+            return bool(self.truth.is_match(int(self.query_ids[r]), int(m)))
+        return bool(abs(int(m) - int(self.query_ids[r])) <= self.tolerance)
 
 
 def _nordland(conf, root: Path) -> dict[str, _Split]:
@@ -167,7 +179,7 @@ def _nordland(conf, root: Path) -> dict[str, _Split]:
         q = starts + s // 2
         mp = [ds["summer"].image(lo + i) for i in range(hi - lo)]
         qi = [ds["winter"].image(lo + int(i)) for i in q]
-        out[part] = _Split(mp, qi, (lambda r, m, q=q: np.abs(np.asarray(m) - q[r]) <= s), [], "")
+        out[part] = _Split(mp, qi, q, tolerance=s)
         out[part].describe = (f"Nordland summer (map, places {lo}-{hi - 1}) vs winter (queries: centre frames of "
                               f"{len(q)} sequences of {s}), 64x32; correct = within {s} places")
     val = out["validation"]
@@ -187,9 +199,8 @@ def _corridor(conf, root: Path) -> dict[str, _Split]:
     nv = int(conf.corridor_val)
     out = {}
     for part, idx in (("validation", np.arange(nv)), ("test", np.arange(nv, len(qry)))):
-        out[part] = _Split(ref, [qry[i] for i in idx],
-                           (lambda r, m, idx=idx: c.truth.is_match(np.full(np.shape(m), idx[r]), np.asarray(m))),
-                           [], f"VPR-Bench corridor, map = 111 reference frames 160x120, queries {idx[0]}-{idx[-1]}")
+        out[part] = _Split(ref, [qry[i] for i in idx], idx, truth=c.truth,
+                           describe=f"VPR-Bench corridor, map = 111 reference frames 160x120, queries {idx[0]}-{idx[-1]}")
     # FAB-MAP's training: the validation queries and the reference frames of the validation stretch
     train = [qry[i] for i in range(nv)] + ref[:nv]
     out["validation"].train_images = out["test"].train_images = train
@@ -203,7 +214,7 @@ def _evaluate(split: _Split, match, score, level) -> dict:
     from dynlcd import metrics
 
     match = np.asarray(match, np.int64)
-    correct = np.array([bool(split.correct(r, match[r])) for r in range(len(match))])
+    correct = np.array([split.correct(r, match[r]) for r in range(len(match))], bool)
     has = np.ones_like(correct)
     score = np.asarray(score, float)
     r100, thr = metrics.recall_at_full_precision(score, correct, has, return_threshold=True)
@@ -283,12 +294,14 @@ def _run_dataset(conf, name, splits, progress) -> list[dict]:
     # BRIEF-GIST: the tiling chosen on validation
     val = []
     for tiles in conf.brief_tiles:
-        r = _evaluate(splits["validation"], *_brief(conf, splits["validation"], tiles, size), conf.level)
+        m, sc = _brief(conf, splits["validation"], tiles, size)
+        r = _evaluate(splits["validation"], m, sc, conf.level)
         r.update(settings=f"tiles {tiles[0]}x{tiles[1]}, {size[0]}x{size[1]} px, {conf.brief_bits} bits, "
                           f"blur {conf.brief_blur}, seed {conf.seed}", choice=dict(tiles=list(tiles)))
         val.append(r)
     best = _select(val)
-    test = _evaluate(splits["test"], *_brief(conf, splits["test"], best["choice"]["tiles"], size), conf.level)
+    m, sc = _brief(conf, splits["test"], best["choice"]["tiles"], size)
+    test = _evaluate(splits["test"], m, sc, conf.level)
     rows += [dict(dataset=name, method="BRIEF-GIST", part="validation", chosen=r is best, **r) for r in val]
     rows.append(dict(dataset=name, method="BRIEF-GIST", part="test", chosen=True, settings=best["settings"],
                      choice=best["choice"], **test))
@@ -298,7 +311,8 @@ def _run_dataset(conf, name, splits, progress) -> list[dict]:
     for words in conf.words:
         for pd in conf.p_detect:
             for pf in conf.p_false:
-                r = _evaluate(splits["validation"], *fab.run(splits, "validation", words, pd, pf), conf.level)
+                m, sc = fab.run(splits, "validation", words, pd, pf)
+                r = _evaluate(splits["validation"], m, sc, conf.level)
                 r.update(settings=f"ORB {orb_size[0]}x{orb_size[1]} px ({conf.orb_features} keypoints), {words} k-means "
                                   f"words, p(z|e) {pd}, p(z|not e) {pf}, p_new {conf.p_new}, "
                                   f"{conf.new_place_samples} new-place samples",
@@ -308,7 +322,8 @@ def _run_dataset(conf, name, splits, progress) -> list[dict]:
                          pd, pf, r["r100"], r["ap"])
     best = _select(val)
     ch = best["choice"]
-    test = _evaluate(splits["test"], *fab.run(splits, "test", ch["words"], ch["p_detect"], ch["p_false"]), conf.level)
+    m, sc = fab.run(splits, "test", ch["words"], ch["p_detect"], ch["p_false"])
+    test = _evaluate(splits["test"], m, sc, conf.level)
     rows += [dict(dataset=name, method="FAB-MAP", part="validation", chosen=r is best, **r) for r in val]
     rows.append(dict(dataset=name, method="FAB-MAP", part="test", chosen=True, settings=best["settings"],
                      choice=best["choice"], **test))

@@ -38,6 +38,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -211,7 +212,7 @@ class _Frames:
         return None
 
     def get(self, i: int) -> dict:
-        out = {"camera": None, "bev": None, "shares": None}
+        out: dict[str, Any] = {"camera": None, "bev": None, "shares": None}
         if self.ds is None or i < 0:
             return out
         try:
