@@ -34,7 +34,7 @@ def test_easy_data_gives_recall_and_the_protocol_holds(tmp_path):
     t = si.main("smoke", data_root=str(tmp_path), datasets=("nordland",), places=80, seq_len=5, words=(16,),
                 fit_images=20, kmeans_descriptors=500, new_place_samples=10, use_cache=False)
     test = t.where(part="test")
-    assert [r["method"] for r in test] == ["BRIEF-GIST", "FAB-MAP"]
+    assert [r["method"] for r in test] == ["BRIEF-GIST", "FAB-MAP", si.SANITY]
     brief = test.where(method="BRIEF-GIST")[0]
     # 56 test places in sequences of 5: 11 centre-frame queries, every one with a true match
     assert brief["n"] == 11 and len(brief["match"]) == 11
@@ -47,7 +47,7 @@ def test_easy_data_gives_recall_and_the_protocol_holds(tmp_path):
         assert sum(r["chosen"] for r in val) == 1
         assert [r for r in val if r["chosen"]][0]["settings"] == test.where(method=m)[0]["settings"]
     curves = si.pr_curves(t, "nordland")
-    assert set(curves) == set(si.METHODS) and curves["BRIEF-GIST"].n_loops == 11
+    assert set(curves) == {*si.METHODS, si.SANITY} and curves["BRIEF-GIST"].n_loops == 11
 
 
 def test_missing_data_and_bad_names(tmp_path):

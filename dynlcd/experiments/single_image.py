@@ -9,7 +9,10 @@ its PR figures:
 * **FAB-MAP 1.0** (:mod:`dynlcd.fabmap`): ORB words of a k-means vocabulary
   (:class:`dynlcd.descriptors.OrbBow`), Chow–Liu tree and new-place sample
   learnt on the validation part only; the most probable map place, scored
-  by its posterior log-odds.
+  by its posterior log-odds;
+* a **sanity row** (not part of the claim): the same ORB words as tf-idf
+  histograms, cosine nearest neighbour — whether FAB-MAP's probabilistic
+  model, rather than the words themselves, is what fails.
 
 Data and protocol (the same as the Nordland chapter's Table II):
 
@@ -45,11 +48,14 @@ import numpy as np
 from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["SingleImageConf", "confs", "main", "pr_curves", "wilson_interval", "METHODS"]
+__all__ = ["SingleImageConf", "confs", "main", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
 
 log = logging.getLogger(__name__)
 
+#: The single-image matchers the Table II caption claim is measured with.
 METHODS = ("BRIEF-GIST", "FAB-MAP")
+#: A sanity row, not part of the claim: FAB-MAP's words compared by tf-idf cosine.
+SANITY = "BoW cosine (same words)"
 
 
 @dataclass(frozen=True)
@@ -281,6 +287,23 @@ class _Fabmap:
         loc = fm.localize(obs[f"{part}/map"], obs[f"{part}/query"])
         return loc.match, loc.score
 
+    def bow_cosine(self, splits, part, words):
+        """The sanity row: tf-idf word histograms of the same keypoints and vocabulary, cosine nearest neighbour."""
+        from dynlcd.seqslam import single_image_match
+
+        v = self.vocab(words)
+
+        def hist(key, ims):
+            ids = v.word_ids(descriptors=self.descriptors(key, ims))
+            return np.array([np.bincount(i, minlength=words) for i in ids], float)
+
+        train = hist("train", splits[part].train_images)
+        idf = np.log((1.0 + len(train)) / (1.0 + (train > 0).sum(0)))
+        M = hist(f"{part}/map", splits[part].map_images) * idf
+        Q = hist(f"{part}/query", splits[part].query_images) * idf
+        match, score = single_image_match(M, Q, "cosine")
+        return match, score
+
 
 def _select(rows):
     """The validation row with the highest recall at 100 % precision, then AP."""
@@ -327,6 +350,12 @@ def _run_dataset(conf, name, splits, progress) -> list[dict]:
     rows += [dict(dataset=name, method="FAB-MAP", part="validation", chosen=r is best, **r) for r in val]
     rows.append(dict(dataset=name, method="FAB-MAP", part="test", chosen=True, settings=best["settings"],
                      choice=best["choice"], **test))
+    # sanity row: the same words without FAB-MAP's model (vocabulary size of FAB-MAP's choice, nothing tuned)
+    m, sc = fab.bow_cosine(splits, "test", ch["words"])
+    test = _evaluate(splits["test"], m, sc, conf.level)
+    rows.append(dict(dataset=name, method=SANITY, part="test", chosen=True,
+                     settings=f"tf-idf cosine nearest neighbour of FAB-MAP's {ch['words']} words (not tuned)",
+                     choice=dict(words=ch["words"]), **test))
     for r in rows:
         r["data"] = splits[r["part"]].describe
     return rows
