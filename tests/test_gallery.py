@@ -39,10 +39,7 @@ def _write_kitti(root, n_frames):
     np.savetxt(root / "poses" / "00.txt", poses)
 
 
-@pytest.fixture
-def run_dir(tmp_path):
-    root = tmp_path / "kitti"
-    _write_kitti(root, F + 2)  # the run covers frames 2 .. 2 + F of the dataset
+def _result():
     queries = np.arange(5, F)
     # retrieval lists: k = 3 candidates
     idx = {5: [0, 1, 2], 6: [1, 2, 3], 7: [0, 2, 1], 8: [3, 1, 0], 9: [4, 0, 1],
@@ -56,11 +53,18 @@ def run_dir(tmp_path):
     ranked = np.c_[best, np.full(len(queries), -1)]
     tiers = np.c_[np.full(len(queries), 2), np.full(len(queries), -1)].astype(np.int8)
     inliers = np.c_[np.arange(len(queries)) + 10, np.zeros(len(queries), int)]
-    res = RunResult(Candidates(indices, sims, queries), ranked, tiers, np.zeros_like(sims[:, :2]), inliers,
-                    best, score, [])
+    return RunResult(Candidates(indices, sims, queries), ranked, tiers, np.zeros_like(sims[:, :2]), inliers,
+                     best, score, [])
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    root = tmp_path / "kitti"
+    _write_kitti(root, F + 2)  # the run covers frames 2 .. 2 + F of the dataset
     meta = dict(dataset="kitti", root=str(root), sequence="00", frames=[2, 2 + F], top_k=3,
                 convention=dict(radius=4.0, min_gap=3, causal=True))
-    return write_run(tmp_path / "run", res, PIPELINE_PRESETS["fast"], metrics={}, positions=_positions(), meta=meta)
+    return write_run(tmp_path / "run", _result(), PIPELINE_PRESETS["fast"], metrics={}, positions=_positions(),
+                     meta=meta)
 
 
 def test_cases_are_the_confident_errors_and_the_unrecovered_loops(run_dir):
@@ -136,3 +140,23 @@ def test_cli_gallery(run_dir, capsys):
     assert "index.html" in capsys.readouterr().out
     assert main(["gallery", str(run_dir / "nope")]) == 1
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_show_result_of_an_in_memory_run_with_a_dataset(tmp_path):
+    from dataclasses import dataclass
+
+    @dataclass
+    class _F:
+        image_0: np.ndarray
+        labels: np.ndarray
+        scan: None = None
+
+    frames = [_F(np.full((10, 30), 10 * i, np.uint8), np.array([252] * (i % 5) + [10] * 2 + [50] * (8 - i % 5),
+                                                               np.uint32)) for i in range(F)]
+    page = G.show_result(_result(), PIPELINE_PRESETS["fast"], _positions(), dataset=frames, min_gap=3,
+                         out=tmp_path / "mem", n_false=1, n_miss=1, dpi=30)
+    man = json.loads((page.parent / "gallery.json").read_text())
+    q = man["cases"][0]["query"]
+    assert man["cases"][0]["shares"][str(q)] == pytest.approx({"moving": (q % 5) / 10, "parked": 0.2})
+    with pytest.raises(FileExistsError, match="not empty"):
+        G.show_result(_result(), PIPELINE_PRESETS["fast"], _positions(), out=tmp_path / "mem")

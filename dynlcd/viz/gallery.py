@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["GalleryCase", "gallery_cases", "write_gallery", "show_gallery", "PARKED_CLASSES", "GALLERY_DIR"]
+__all__ = ["GalleryCase", "gallery_cases", "write_gallery", "show_gallery", "show_result", "PARKED_CLASSES", "GALLERY_DIR"]
 
 log = logging.getLogger(__name__)
 
@@ -193,6 +193,8 @@ class _Frames:
     @staticmethod
     def _open(meta):
         name, root, seq = meta.get("dataset"), meta.get("root"), meta.get("sequence")
+        if name == "in-memory":
+            return None
         if not root or not Path(root).exists():
             log.warning("gallery: dataset root %r not found; drawing without images", root)
             return None
@@ -442,6 +444,41 @@ def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dp
     except ImportError:  # outside IPython: the page on disk is the result
         pass
     return page
+
+
+def show_result(result, config, positions, *, dataset=None, radius: float = 4.0, min_gap: int = 50,
+                causal: bool = True, out=None, **kw):
+    """The gallery of an in-memory :class:`dynlcd.pipeline.RunResult` (a page that ran the pipeline itself).
+
+    Writes the result as a run folder (:func:`dynlcd.pipeline.write_run`) to ``out`` (default: a new
+    temporary folder), then :func:`show_gallery` on it.
+
+    Parameters
+    ----------
+    result : RunResult
+    config : PipelineConfig
+    positions : ndarray, shape (F, 2|3)
+        Ground-truth positions of the run's frames (m).
+    dataset : optional
+        The frames (``ds[i]`` for run frame ``i``), to draw images.
+    radius, min_gap, causal
+        The ground-truth convention (as ``dynlcd run``'s ``--radius`` / ``--min-gap``).
+    out : path, optional
+        A new or empty folder.
+    **kw
+        Passed to :func:`show_gallery`.
+    """
+    from dynlcd.groundtruth import loop_pairs
+    from dynlcd.pipeline import write_run
+
+    positions = np.asarray(positions, float)
+    truth = loop_pairs(positions, radius=radius, min_gap=min_gap, causal=causal)
+    out = Path(tempfile.mkdtemp(prefix="dynlcd-gallery-")) / "run" if out is None else Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"out: {out} is not empty; give a new folder")
+    meta = dict(dataset="in-memory", root="", sequence="", frames=[0, len(positions)], convention=truth.convention)
+    write_run(out, result, config, metrics=result.metrics(truth), positions=positions, meta=meta)
+    return show_gallery(out, dataset=dataset, **kw)
 
 
 #: The notebook one-liner: ``dynlcd.viz.gallery.show(run_dir)``.
