@@ -301,7 +301,7 @@ def _facts(c: GalleryCase) -> list[tuple[str, str]]:
     out = [("retrieved frame is a true match", "yes (score below the threshold)" if c.retrieved_correct else "no"),
            ("ground-truth distance query ↔ retrieved", _fmt(c.distance_m, " m")),
            ("query ↔ nearest true match", _fmt(c.true_distance_m, " m")),
-           ("score (rank among queries)", f"{_fmt(c.score)} ({c.score_rank})"),
+           ("score (rank among queries)", f"{c.score:.4f} ({c.score_rank})"),
            ("rank of the true match in retrieval", _fmt(c.true_rank) if c.true_match >= 0 else "no true match"),
            ("inliers: retrieved / true match", f"{_fmt(c.inliers)} / {_fmt(c.true_inliers)}"),
            ("verification tier of the retrieved", {2: "consistent", 1: "verified", 0: "unverified"}.get(c.tier, "–"))]
@@ -422,11 +422,11 @@ def _jpeg(png: bytes, quality: int = 80) -> bytes:
     return buf.getvalue()
 
 
-def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dpi: int = 60, open: bool = False):
+def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dpi: int = 60, expanded: bool = False):
     """Write the gallery of a run folder and display it in a notebook, collapsed, images embedded.
 
-    The one-line call for an experiment page: ``dynlcd.viz.gallery.show(run_dir)``.
-    Returns the path of ``index.html``.
+    The one-line call for an experiment page: ``dynlcd.viz.gallery.show(run_dir)``
+    (``expanded=True`` opens the block). Returns the path of ``index.html``.
     """
     page = write_gallery(run_dir, n_false=n_false, n_miss=n_miss, dataset=dataset, dpi=dpi)
     text = page.read_text()
@@ -435,7 +435,7 @@ def show_gallery(run_dir, *, n_false: int = 6, n_miss: int = 6, dataset=None, dp
         data = base64.b64encode(_jpeg((page.parent / c["image"]).read_bytes())).decode()
         text = text.replace(f"src='{c['image']}'", f"src='data:image/jpeg;base64,{data}'")
     body = text.split("<body>", 1)[-1].rsplit("</body>", 1)[0].replace("<h1>Failure gallery</h1>", "")
-    block = (f"<details{' open' if open else ''}><summary><b>Failure gallery</b> (top false positives and worst "
+    block = (f"<details{' open' if expanded else ''}><summary><b>Failure gallery</b> (top false positives and worst "
              f"misses; static page: {html.escape(str(page))})</summary>{body}</details>")
     try:
         from IPython.display import HTML, display
