@@ -46,8 +46,10 @@ sphinx:
     # API page (book/api.md): numpydoc docstrings through napoleon. Signatures
     # carry no annotations (the docstrings give shapes and dtypes). A type in a
     # Parameters/Attributes entry ("ndarray, shape (N, 2), float64") is not a
-    # class name, so only py:class targets under dynlcd are nitpicked; every
-    # :func:, :meth:, :attr:, :mod: reference must resolve.
+    # class name, so only py:class targets under dynlcd are nitpicked. A bare
+    # :attr:`name` is an instance attribute set in __init__ (autodoc has no
+    # entry for it) and is not nitpicked either; every :func:, :meth:, :mod:
+    # and qualified :attr: reference must resolve.
     autodoc_typehints: none
     autodoc_member_order: bysource
     autodoc_preserve_defaults: true
@@ -59,4 +61,5 @@ sphinx:
     napoleon_use_ivar: true
     nitpick_ignore_regex:
       - ["py:class", "(?!dynlcd\\.).*"]
+      - ["py:attr", "[A-Za-z_][A-Za-z0-9_]*"]
       - ["py:.*", "(np|numpy|scipy|torch|nn|cv2|sklearn|matplotlib|plt|cvxpy|pathlib|os|collections|typing|tqdm|papermill|yaml)\\..*"]
