@@ -283,7 +283,7 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
     from dynlcd.verify import ransac_rigid_2d
 
     best = None
-    for qf, ang in zip(query_feats, angles, strict=False):
+    for qf, ang in zip(query_feats, angles, strict=True):
         if len(qf) < 2 or len(cand) < 2:
             continue
         m = mutual_nn(qf.desc, cand.desc)
