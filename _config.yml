@@ -49,7 +49,8 @@ sphinx:
     # class name, so only py:class targets under dynlcd are nitpicked. A bare
     # :attr:`name` is an instance attribute set in __init__ (autodoc has no
     # entry for it) and is not nitpicked either; every :func:, :meth:, :mod:
-    # and qualified :attr: reference must resolve.
+    # and qualified :attr: reference must resolve, except into private modules
+    # (dynlcd._presets, ...), which the API page does not list.
     autodoc_typehints: none
     autodoc_member_order: bysource
     autodoc_preserve_defaults: true
@@ -62,4 +63,5 @@ sphinx:
     nitpick_ignore_regex:
       - ["py:class", "(?!dynlcd\\.).*"]
       - ["py:attr", "[A-Za-z_][A-Za-z0-9_]*"]
+      - ["py:.*", "dynlcd(\\.[A-Za-z0-9]\\w*)*\\._\\w+(\\..*)?"]
       - ["py:.*", "(np|numpy|scipy|torch|nn|cv2|sklearn|matplotlib|plt|cvxpy|pathlib|os|collections|typing|tqdm|papermill|yaml)\\..*"]

@@ -33,7 +33,7 @@ class RunFolderError(ValueError):
     """A run folder is incomplete, corrupted or from another configuration."""
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     """``write(tmp)`` to a fresh temporary name in ``path``'s folder, then rename it to ``path``."""
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)

@@ -12,6 +12,12 @@
   docstring, an autosummary table and the autodoc entry of each public name
   it defines (or re-exports from a private module), so the page follows the
   code without a hand-kept list and no object is described twice.
+- Short cross-references across a split module: a docstring of
+  ``dynlcd.pipeline`` that says :meth:`LoopPipeline.run` means the one
+  object documented as ``dynlcd.pipeline.detector.LoopPipeline.run``. A
+  ``py`` reference that Sphinx cannot resolve is matched, as a dotted suffix,
+  against the ``dynlcd`` objects documented on the API page; exactly one
+  match resolves it, none or several leave Sphinx's warning in place.
 """
 
 import ast
@@ -26,7 +32,7 @@ from docutils.statemachine import StringList
 from sphinx.errors import PycodeError
 from sphinx.pycode import ModuleAnalyzer
 from sphinx.util.docutils import SphinxDirective
-from sphinx.util.nodes import nested_parse_with_titles
+from sphinx.util.nodes import make_refnode, nested_parse_with_titles
 
 _DEFAULT_MODE = "if (!document.documentElement.dataset.mode) { document.documentElement.dataset.mode = 'auto'; }"
 
@@ -135,8 +141,23 @@ class ApiDirective(SphinxDirective):
         return container.children
 
 
+def _resolve_suffix(app, env, node, contnode):
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "").lstrip(".~")
+    if not target or target.startswith("dynlcd."):
+        return None  # a full path is either right or a real error
+    objects = env.get_domain("py").objects
+    matches = [name for name in objects if name.startswith("dynlcd.") and name.endswith("." + target)]
+    if len(matches) != 1:
+        return None
+    entry = objects[matches[0]]
+    return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, matches[0])
+
+
 def setup(app):
     app.add_directive("dynlcd-api", ApiDirective)
+    app.connect("missing-reference", _resolve_suffix)
     app.add_js_file(None, body=_DEFAULT_MODE, priority=1)
     app.connect("html-page-context", _dedup_scripts, priority=900)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -63,9 +63,9 @@ def opencv_features(kind: str, image: np.ndarray):
     """OpenCV ORB (2000 keypoints) or SIFT (defaults): keypoints ``(N, 2)``, descriptors, responses."""
     import cv2
 
-    det = cv2.ORB_create(2000) if kind == "orb" else cv2.SIFT_create()
+    det = cv2.ORB.create(2000) if kind == "orb" else cv2.SIFT.create()
     kps, desc = det.detectAndCompute(image, None)
-    return np.float32([k.pt for k in kps]).reshape(-1, 2), desc, np.float32([k.response for k in kps])
+    return np.array([k.pt for k in kps], np.float32).reshape(-1, 2), desc, np.array([k.response for k in kps], np.float32)
 
 
 def opencv_mutual(kind: str, d1, d2) -> np.ndarray:
@@ -202,8 +202,10 @@ def _compute(conf: Conf, keep: bool):
         ds = KittiOdometry(kitti_dir, "00", strict=False)
         n = max(2, min(conf.kitti_frames, 5))
         frames = [ds[i] for i in range(n)]
-        images = [f.image_0 for f in frames]
-        poses = np.stack([f.pose for f in frames])
+        if ds.calib is None:
+            raise FileNotFoundError(f"{kitti_dir}: calib.txt of sequence 00 not found")
+        images = [np.asarray(f.image_0) for f in frames]
+        poses = np.stack([np.asarray(f.pose, float) for f in frames])
         rows, shown = camera_pairs(images, poses, ds.calib["P0"][:, :3], methods, conf.seed)
         out["kitti"] = dict(n_frames=n, shape=list(images[0].shape), rows=rows)
         figs["kitti"] = dict(images=images[:2], shown=shown)
@@ -215,9 +217,11 @@ def _compute(conf: Conf, keep: bool):
         return out, (figs if keep else {})
     sds = KittiOdometry(conf.synth_root, "00", strict=False)
     sframes = [sds[i] for i in range(min(conf.synth_frames, len(sds)))]
-    simages = [f.image_0 for f in sframes]
-    srows, sshown = camera_pairs(simages, np.stack([f.pose for f in sframes]), sds.calib["P0"][:, :3], methods,
-                                 conf.seed)
+    if sds.calib is None:
+        raise FileNotFoundError(f"{conf.synth_root}: calib.txt of sequence 00 not found")
+    simages = [np.asarray(f.image_0) for f in sframes]
+    srows, sshown = camera_pairs(simages, np.stack([np.asarray(f.pose, float) for f in sframes]), sds.calib["P0"][:, :3],
+                                 methods, conf.seed)
     out["synth"] = dict(n_frames=len(simages), shape=list(simages[0].shape), rows=srows)
     figs["synth"] = dict(images=simages[:2], shown=sshown)
     return out, (figs if keep else {})

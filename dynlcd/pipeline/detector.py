@@ -195,7 +195,7 @@ class LoopPipeline:
         xy, pix, desc = self._bev_features(bev.image)
         n = len(xy)
         img_desc = np.zeros_like(desc)
-        valid = np.zeros(n, bool)
+        valid: np.ndarray = np.zeros(n, bool)
         cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
         for cam in cams:
             image = getattr(frame, f"image_{cam}", None)
@@ -290,7 +290,7 @@ class LoopPipeline:
             return [np.ones(len(f)) for f in feats]
         bev = self.bev_config if cfg.bev == self.config.bev else BevConfig.preset(cfg.bev)
         sup = DynamicSuppressor(SuppressorConfig.preset(cfg.suppressor, variant=variant), bev=bev)
-        out = []
+        out: list[np.ndarray] = []
         for f, T in zip(feats, poses, strict=True):
             if len(f) == 0:
                 out.append(np.ones(0))
