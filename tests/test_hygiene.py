@@ -151,3 +151,20 @@ def test_scorecard_page_hides_its_code_and_its_claims_table_fits():
     css = (ROOT / config["html_static_path"][0] / "dynlcd.css").read_text()
     assert "div.cell.tag_scorecard-claims table" in css and "table-layout: fixed" in css
     assert "overflow-wrap: anywhere" in css
+
+
+def test_conventions_page_states_the_defaults_the_code_has():
+    from dynlcd.dynamics import SUPPRESSOR_PRESETS, run_sequence
+    from dynlcd.netvlad import WEIGHTINGS, NetVLADConfig
+    from dynlcd.pipeline import PIPELINE_PRESETS
+
+    text = (ROOT / "book" / "conventions.md").read_text()
+    # pseudo-count scale: the literal reading is one preset, the default scales by 10
+    assert SUPPRESSOR_PRESETS["literal"].strength_scale == 1.0 and "`strength_scale = 1`" in text
+    assert SUPPRESSOR_PRESETS["default"].strength_scale == 10.0 and "the default preset uses 10" in text
+    assert SUPPRESSOR_PRESETS["neutral-prior"].init_exposure == 1.0
+    # soft weights: both readings, the paper's by default
+    assert set(WEIGHTINGS) == {"scale", "contribution"} and NetVLADConfig().weighting == "scale"
+    assert PIPELINE_PRESETS["fused-contribution"].weighting == "contribution"
+    # exposure counts only frames in the field of view, by default
+    assert inspect.signature(run_sequence).parameters["exposure"].default == "fov"
