@@ -50,6 +50,7 @@ parts:
       - file: book/run_on_your_data
         sections:
           - file: notebooks/91_parameters
+          - file: book/running_at_scale
   - caption: Reference
     chapters:
       - file: book/conventions
