@@ -206,32 +206,77 @@ class LoopTruth:
 
     # -- storage ----------------------------------------------------------
     def save(self, path) -> None:
-        """Write a plain ``.npz`` (index arrays + the convention as JSON); no pickle."""
+        """Write a plain ``.npz`` (index arrays + the convention as JSON); no pickle.
+
+        Written atomically (:func:`dynlcd._io.atomic_write`: a fresh temporary
+        name in the target folder, then a rename), so a planted symlink is
+        never followed and a crash never leaves half a file.
+        """
         import json
-        import os
         from pathlib import Path
 
+        from dynlcd._io import atomic_write
+
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp.npz")
         arrays = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
                       convention=np.asarray(json.dumps(self.convention, default=str)))
         if self.distance is not None:
-            arrays["distance"] = self.distance
+            arrays["distance"] = np.asarray(self.distance, np.float64)
         if self.reverse is not None:
-            arrays["reverse"] = self.reverse
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+            arrays["reverse"] = np.asarray(self.reverse, bool)
+        atomic_write(path, writer=lambda fh: np.savez(fh, **arrays))
 
     @classmethod
     def load(cls, path) -> LoopTruth:
-        """Read a file written by :meth:`save` (``allow_pickle=False``)."""
-        import json
+        """Read a file written by :meth:`save` (``allow_pickle=False``), checking every array.
 
-        with np.load(path, allow_pickle=False) as z:
-            return cls(tuple(int(v) for v in z["shape"]), z["indptr"], z["indices"],
-                       json.loads(str(z["convention"])),
-                       distance=z["distance"] if "distance" in z.files else None,
-                       reverse=z["reverse"] if "reverse" in z.files else None)
+        Raises
+        ------
+        ValueError
+            (``dynlcd.datasets.DatasetFormatError``) naming the file: missing
+            or extra arrays, wrong dtypes/shapes, out-of-range indices, or a
+            convention that is not a JSON object.
+        """
+        import json
+        from pathlib import Path
+
+        from dynlcd.datasets.formats import DatasetFormatError
+
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = set(z.files)
+                need = {"shape", "indptr", "indices", "convention"}
+                if not need <= files or not files <= need | {"distance", "reverse"}:
+                    raise DatasetFormatError(
+                        f"{path}: expected arrays {sorted(need)} (+ distance, reverse), got {sorted(files)}")
+                a = {k: z[k] for k in files}
+        except DatasetFormatError:
+            raise
+        except (ValueError, OSError, EOFError) as exc:
+            raise DatasetFormatError(f"{path}: not a readable LoopTruth .npz ({exc})") from None
+        for k in ("shape", "indptr", "indices"):
+            if a[k].dtype.kind not in "iu":
+                raise DatasetFormatError(f"{path}: {k} has dtype {a[k].dtype}; expected integers")
+        if a["shape"].shape != (2,) or (a["shape"] < 0).any():
+            raise DatasetFormatError(f"{path}: shape is {a['shape'].tolist()}; expected two sizes >= 0")
+        if a["convention"].dtype.kind != "U" or a["convention"].ndim != 0:
+            raise DatasetFormatError(f"{path}: convention is not a JSON string")
+        try:
+            conv = json.loads(str(a["convention"]))
+        except ValueError:
+            raise DatasetFormatError(f"{path}: convention is not valid JSON") from None
+        if not isinstance(conv, dict):
+            raise DatasetFormatError(f"{path}: convention is not a JSON object")
+        if "distance" in a and (a["distance"].dtype.kind != "f" or not np.isfinite(a["distance"]).all()):
+            raise DatasetFormatError(f"{path}: distance must be finite floats")
+        if "reverse" in a and a["reverse"].dtype.kind != "b":
+            raise DatasetFormatError(f"{path}: reverse must be booleans")
+        try:
+            return cls(tuple(int(v) for v in a["shape"]), a["indptr"], a["indices"], conv,
+                       distance=a.get("distance"), reverse=a.get("reverse"))
+        except ValueError as exc:
+            raise DatasetFormatError(f"{path}: {exc}") from None
 
 
 def positions_of(poses, axes=None) -> np.ndarray:
@@ -286,6 +331,14 @@ def headings_of(poses, forward_axis: int = 2) -> np.ndarray:
         h = np.gradient(x, axis=0) if len(x) > 1 else np.zeros_like(x)
     n = np.linalg.norm(h, axis=1, keepdims=True)
     return np.divide(h, n, out=np.zeros_like(h), where=n > 1e-12)
+
+
+def _check_number(name: str, v) -> None:
+    """Refuse a non-number, bool, NaN, inf or negative value for ``name``."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
 
 
 def _gap_ok(i, j, min_gap, times, causal):
@@ -349,10 +402,8 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
     """
     if gap_unit not in ("frames", "seconds"):
         raise ValueError(f"gap_unit: expected 'frames' or 'seconds', got {gap_unit!r}")
-    if not np.isfinite(radius) or radius < 0:
-        raise ValueError(f"radius: expected a finite value >= 0, got {radius}")
-    if min_gap < 0:
-        raise ValueError(f"min_gap: expected >= 0, got {min_gap}")
+    _check_number("radius", radius)
+    _check_number("min_gap", min_gap)
     x = positions_of(poses, axes)
     n = len(x)
     t = None
@@ -362,6 +413,8 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
         t = np.asarray(times, dtype=np.float64)
         if t.shape != (n,):
             raise ValueError(f"times: expected shape ({n},), got {t.shape}")
+        if not np.isfinite(t).all():
+            raise ValueError("times: contain NaN or inf")
     else:
         if times is not None:
             log.debug("times given but gap_unit='frames'; times ignored")
@@ -421,6 +474,7 @@ def cross_pairs(query_poses, reference_poses, radius: float = 4.0, *, axes=None)
     """
     from scipy.spatial import cKDTree
 
+    _check_number("radius", radius)
     xq, xr = positions_of(query_poses, axes), positions_of(reference_poses, axes)
     if xq.shape[1] != xr.shape[1]:
         raise ValueError(f"query and reference dimensions differ: {xq.shape[1]} vs {xr.shape[1]}")
@@ -447,6 +501,9 @@ def aligned_truth(n_queries: int, n_references: int | None = None, tolerance: in
         Frames of slack either side (0: only the same index).
     """
     n_references = n_queries if n_references is None else n_references
+    for name, v in (("n_queries", n_queries), ("n_references", n_references), ("tolerance", tolerance)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"{name}: expected an int, got {v!r}")
     if tolerance < 0:
         raise ValueError(f"tolerance: expected >= 0, got {tolerance}")
     i = np.repeat(np.arange(n_queries), 2 * tolerance + 1)

@@ -121,9 +121,8 @@ def make_vpr(root, nq=4, nr=5):
 
 def test_vpr_bench_convert_once_then_plain(tmp_path):
     make_vpr(tmp_path)
-    with pytest.raises(FileNotFoundError, match="ground_truth=<path"):
-        VprBench(tmp_path)  # never unpickles a file on its own
-    ds = VprBench(tmp_path, ground_truth=tmp_path / "ground_truth_new.npy")
+    ds = VprBench(tmp_path, ground_truth=tmp_path / "ground_truth_new.npy")  # parsed, never unpickled
+    np.testing.assert_array_equal(VprBench(tmp_path).truth.to_matrix(), ds.truth.to_matrix())  # found on its own
     assert ds.truth.shape == (4, 5) and ds.truth.matches(3).tolist() == [3, 4]
     assert ds[2].extra["matches"].tolist() == [2, 3] and ds[2].image.shape[:2] == (4, 5)
     out = convert_vpr_bench_truth(tmp_path / "ground_truth_new.npy", tmp_path / "ground_truth.npz", 4, 5)
@@ -138,8 +137,10 @@ def test_vpr_bench_bad_truth(tmp_path):
     gt = np.empty((1, 2), dtype=object)
     gt[0, 0], gt[0, 1] = 0, [9]
     np.save(tmp_path / "bad.npy", gt, allow_pickle=True)
-    with pytest.raises(DatasetFormatError, match="indices outside"):
+    with pytest.raises(DatasetFormatError, match="1 rows for 4 queries"):
         read_vpr_bench_truth(tmp_path / "bad.npy", 4, 5)
+    with pytest.raises(DatasetFormatError, match="row 0: reference 9 outside the 5 references"):
+        read_vpr_bench_truth(tmp_path / "bad.npy", 1, 5)
     np.save(tmp_path / "shape.npy", np.empty((2, 3), dtype=object), allow_pickle=True)
     with pytest.raises(DatasetFormatError, match=r"expected an \(N, 2\) array"):
         read_vpr_bench_truth(tmp_path / "shape.npy")

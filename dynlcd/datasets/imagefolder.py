@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import (
+from dynlcd.datasets.base import Frame, natural_key, poses_loop_truth
+from dynlcd.datasets.formats import (
     DatasetFormatError,
-    Frame,
-    natural_key,
-    poses_loop_truth,
+    _text_lines,
+    check_match_matrix,
+    check_rigid,
+    check_times,
     read_image,
     read_pose_rows,
 )
@@ -31,17 +33,24 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".bmp", ".tif", ".tif
 
 
 def load_truth(path):
-    """Read ground truth from a plain file (never unpickles).
+    """Read ground truth from a plain file (never unpickles), checking every cell.
 
     Parameters
     ----------
     path : path-like
-        ``.npz`` from :meth:`LoopTruth.save`, or a ``.npy``/``.npz`` holding
-        one boolean/0-1 matrix ``(Q, R)``.
+        ``.npz`` from :meth:`LoopTruth.save`, a ``scipy.sparse.save_npz``
+        file, or a ``.npy``/``.npz`` holding one boolean/0-1 matrix ``(Q, R)``.
 
     Returns
     -------
     LoopTruth
+
+    Raises
+    ------
+    DatasetFormatError
+        Not one of those files; a pickled (object) array (the message says
+        how to convert it); a matrix with NaN, strings or values other than
+        0/1.
     """
     from dynlcd.groundtruth import LoopTruth
 
@@ -51,27 +60,33 @@ def load_truth(path):
     try:
         if path.suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
-                if {"shape", "indptr", "indices", "convention"} <= set(z.files):
+                files = set(z.files)
+                if {"shape", "indptr", "indices", "convention"} <= files:
                     return LoopTruth.load(path)
-                if "format" in z.files:  # scipy.sparse.save_npz
+                if "format" in files:  # scipy.sparse.save_npz
                     import scipy.sparse
 
                     m = scipy.sparse.load_npz(path).toarray()
                 elif len(z.files) != 1:
-                    raise DatasetFormatError(f"{path}: expected a LoopTruth file or one matrix, got {z.files}")
+                    raise DatasetFormatError(f"{path}: expected a LoopTruth file or one matrix, got arrays {z.files}")
                 else:
                     m = z[z.files[0]]
-        else:
+        elif path.suffix == ".npy":
             m = np.load(path, allow_pickle=False)
+        else:
+            raise DatasetFormatError(f"{path}: expected a .npz or .npy ground-truth file")
+    except DatasetFormatError:
+        raise
     except ValueError as e:
         if "pickle" in str(e).lower():
             raise DatasetFormatError(
-                f"{path}: holds pickled objects; if you trust it, convert it once with "
-                "dynlcd.datasets.vprbench.convert_vpr_bench_truth") from None
-        raise
-    if m.ndim != 2:
-        raise DatasetFormatError(f"{path}: expected a 2-D match matrix, got shape {m.shape}")
-    return LoopTruth.from_matrix(m != 0, {"source": f"matrix file {path.name}"})
+                f"{path}: holds pickled objects, which this project never unpickles; a VPR-Bench "
+                "[query, [refs]] file converts with `python -m dynlcd.datasets.vprbench IN.npy OUT.npz`") from None
+        raise DatasetFormatError(f"{path}: not a readable ground-truth file ({e})") from None
+    except (OSError, EOFError, KeyError, TypeError) as e:
+        raise DatasetFormatError(f"{path}: not a readable .npy/.npz ground-truth file ({type(e).__name__}: {e})") from None
+    m = check_match_matrix(m, str(path))
+    return LoopTruth.from_matrix(m, {"source": f"matrix file {path.name}"})
 
 
 def read_positions(path, *, latlon: bool = False):
@@ -93,7 +108,7 @@ def read_positions(path, *, latlon: bool = False):
     if not path.is_file():
         raise FileNotFoundError(f"{path}: positions file not found")
     names, rows = [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
+    for ln, line in _text_lines(path):
         line = line.split("#", 1)[0].replace(",", " ").strip()
         if not line:
             continue
@@ -109,10 +124,17 @@ def read_positions(path, *, latlon: bool = False):
             rows.append([float(v) for v in parts])
         except ValueError:
             raise DatasetFormatError(f"{path}, line {ln}: not a number in {line[:60]!r}") from None
+        if not np.isfinite(rows[-1]).all():
+            raise DatasetFormatError(f"{path}, line {ln}: NaN or inf coordinate")
+    if not rows:
+        raise DatasetFormatError(f"{path}: no positions (empty file)")
     if names and len(names) != len(rows):
         raise DatasetFormatError(f"{path}: some lines have a name and some do not")
     if len({len(r) for r in rows}) > 1:
         raise DatasetFormatError(f"{path}: lines have different numbers of coordinates")
+    if names and len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise DatasetFormatError(f"{path}: name {dup!r} appears twice; expected one position per frame")
     xyz = np.asarray(rows, dtype=np.float64).reshape(len(rows), -1)
     if latlon:
         lat0 = np.deg2rad(xyz[:, 0].mean())
@@ -133,24 +155,42 @@ def positions_to_poses(xyz) -> np.ndarray:
     return poses
 
 
+def _first_columns(path: Path) -> int:
+    for _, line in _text_lines(path):
+        line = line.split("#", 1)[0].replace(",", " ").strip()
+        if line:
+            return len(line.split())
+    return 0
+
+
 def _as_poses(poses, n, what):
     if poses is None:
         return None
     if isinstance(poses, (str, Path)):
         p = Path(poses)
-        try:
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: pose/positions file not found")
+        if _first_columns(p) == 12:
             arr = read_pose_rows(p, 12)
-        except DatasetFormatError:
+        else:
             _, xyz = read_positions(p)
             arr = positions_to_poses(xyz)
+        what = str(p)
     else:
-        arr = np.asarray(poses, dtype=np.float64)
+        try:
+            arr = np.asarray(poses, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("poses: expected a numeric array or a file path") from None
         if arr.ndim == 2:
             arr = positions_to_poses(arr)
         elif arr.ndim == 3 and arr.shape[1:] == (3, 4):
             arr = np.concatenate([arr, np.tile([[[0, 0, 0, 1.0]]], (len(arr), 1, 1))], axis=1)
         elif not (arr.ndim == 3 and arr.shape[1:] == (4, 4)):
             raise ValueError(f"poses: expected (N, 4, 4), (N, 3, 4) or positions (N, 2|3), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError("poses: contain NaN or inf")
+        for k, T in enumerate(arr):
+            check_rigid(T, f"poses[{k}]")
     if len(arr) != n:
         raise DatasetFormatError(f"{what}: {len(arr)} poses for {n} images")
     return arr
@@ -192,13 +232,26 @@ class ImageSequence:
                            key=natural_key)
             if not names:
                 raise DatasetFormatError(f"{self.folder}: no image files ({', '.join(IMAGE_SUFFIXES)})")
-        self.names = list(names)
+        self.names = [str(n) for n in names]
+        if len(set(self.names)) != len(self.names):
+            dup = next(n for n in self.names if self.names.count(n) > 1)
+            raise ValueError(f"names: {dup!r} appears twice; expected each image once")
         self.paths = [self.folder / n for n in self.names]
+        for n, p in zip(self.names, self.paths, strict=True):
+            if Path(n).name != n or not p.is_file():
+                raise FileNotFoundError(f"{p}: image not found (names must be file names in {self.folder})")
         self.gray = gray
         self.poses = _as_poses(poses, len(self.names), str(self.folder))
-        self.times = None if times is None else np.asarray(times, dtype=np.float64)
-        if self.times is not None and self.times.shape != (len(self.names),):
-            raise DatasetFormatError(f"{self.folder}: times has shape {self.times.shape}, expected ({len(self.names)},)")
+        if times is None:
+            self.times = None
+        else:
+            try:
+                self.times = np.asarray(times, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError("times: expected numbers (seconds)") from None
+            if self.times.shape != (len(self.names),):
+                raise DatasetFormatError(f"{self.folder}: times has shape {self.times.shape}, expected ({len(self.names)},)")
+            check_times(self.times, "times")
         if truth is not None and not hasattr(truth, "has_loop"):
             truth = load_truth(truth)
         if truth is not None and truth.shape[0] != len(self.names):

@@ -29,21 +29,24 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import (
+from dynlcd.datasets.base import Frame, poses_loop_truth
+from dynlcd.datasets.formats import (
     DatasetFormatError,
-    Frame,
-    poses_loop_truth,
+    check_projection,
+    check_rigid,
     read_image,
     read_key_values,
     read_labels,
     read_mask,
+    read_point_times,
     read_pose_rows,
     read_scan,
+    read_times,
     to_homogeneous,
 )
 
 __all__ = ["KittiOdometry", "MODALITIES", "MOVING_CLASSES", "split_labels", "is_moving", "read_times",
-           "read_kitti_calib", "find_kitti_root"]
+           "read_kitti_calib", "find_kitti_root", "sequence_name"]
 
 log = logging.getLogger(__name__)
 
@@ -74,29 +77,8 @@ def is_moving(labels) -> np.ndarray:
     return (sem >= MOVING_CLASSES[0]) & (sem <= MOVING_CLASSES[-1])
 
 
-def read_times(path) -> np.ndarray:
-    """Read ``times.txt``: one float per line → ``(N,) float64``."""
-    path = Path(path)
-    vals = []
-    with open(path) as f:
-        for ln, line in enumerate(f, 1):
-            parts = line.split()
-            if not parts:
-                continue
-            if len(parts) != 1:
-                raise DatasetFormatError(f"{path}, line {ln}: expected 1 timestamp, got {len(parts)} values")
-            try:
-                vals.append(float(parts[0]))
-            except ValueError:
-                raise DatasetFormatError(f"{path}, line {ln}: {parts[0]!r} is not a number") from None
-    t = np.asarray(vals, dtype=np.float64)
-    if not np.isfinite(t).all():
-        raise DatasetFormatError(f"{path}: timestamps contain NaN or inf")
-    return t
-
-
 def read_kitti_calib(path) -> dict[str, np.ndarray]:
-    """Read a KITTI odometry ``calib.txt``.
+    """Read and check a KITTI odometry ``calib.txt``.
 
     Returns
     -------
@@ -107,12 +89,31 @@ def read_kitti_calib(path) -> dict[str, np.ndarray]:
     Raises
     ------
     FileNotFoundError, DatasetFormatError
-        Missing file, missing P0/Tr, or a key with a count other than 12.
+        Missing or empty file, missing P0/Tr, a key given twice, a count other
+        than 12, NaN/inf, a projection with a singular left 3×3, or a ``Tr``
+        that is not a rigid transform (each names the file and line).
     """
+    path = Path(path)
     kv = read_key_values(path, {k: 12 for k in ("P0", "P1", "P2", "P3", "Tr")}, required=("P0", "Tr"))
-    out = {k: kv[k].reshape(3, 4) for k in ("P0", "P1", "P2", "P3") if k in kv}
-    out["Tr"] = to_homogeneous(kv["Tr"])
+    out = {k: check_projection(kv[k], f"{path} ({k})") for k in ("P0", "P1", "P2", "P3") if k in kv}
+    out["Tr"] = check_rigid(to_homogeneous(kv["Tr"]), f"{path} (Tr, velodyne -> camera 0)")
     return out
+
+
+def sequence_name(sequence) -> str:
+    """``8`` / ``"8"`` / ``"08"`` → ``"08"``; another plain folder name passes through.
+
+    Raises ValueError for a negative number, a bool, or a name with a path
+    separator or ``..`` (a sequence is a folder under ``sequences/``).
+    """
+    if isinstance(sequence, bool) or not isinstance(sequence, (int, np.integer, str)):
+        raise ValueError(f"sequence: expected a number like 8 or '08', got {sequence!r}")
+    s = str(sequence).strip()
+    if s.isascii() and s.isdigit():
+        return f"{int(s):02d}"
+    if not s or s in (".", "..") or "/" in s or "\\" in s or "\0" in s or s.startswith("-"):
+        raise ValueError(f"sequence: expected a number like 8 or '08' or a folder name, got {sequence!r}")
+    return s
 
 
 def find_kitti_root(root) -> Path:
@@ -170,7 +171,7 @@ class KittiOdometry:
 
     def __init__(self, root, sequence, *, modalities=None, strict: bool = True, check_nan: bool = True):
         self.root = find_kitti_root(root)
-        self.sequence = f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
+        self.sequence = sequence_name(sequence)
         self.path = self.root / "sequences" / self.sequence
         if not self.path.is_dir():
             raise FileNotFoundError(f"{self.path}: sequence folder not found")
@@ -226,8 +227,10 @@ class KittiOdometry:
         for p in d.iterdir():
             if p.suffix not in suffixes:
                 continue
-            if not p.stem.isdigit():
+            if not (p.stem.isascii() and p.stem.isdigit()):
                 raise DatasetFormatError(f"{p}: expected a frame-number file name like 000000{p.suffix}")
+            if not p.is_file():
+                raise DatasetFormatError(f"{p}: expected a file, got a folder or special file")
             k = int(p.stem)
             if k in files:
                 raise DatasetFormatError(f"{d}: frame {k} appears twice ({files[k].name}, {p.name})")
@@ -273,12 +276,7 @@ class KittiOdometry:
 
     @staticmethod
     def _point_time(path: Path, n_points: int | None) -> np.ndarray:
-        t = np.fromfile(path, dtype=np.float32)
-        if path.stat().st_size % 4:
-            raise DatasetFormatError(f"{path}: size is not a multiple of 4 (one float32 per point)")
-        if n_points is not None and len(t) != n_points:
-            raise DatasetFormatError(f"{path}: {len(t)} point times but the scan has {n_points} points")
-        return t
+        return read_point_times(path, n_points)
 
     def point_time(self, i: int) -> np.ndarray:
         """Per-point firing time minus the frame time, ``(N,) float32`` (synthetic world's ``velodyne_time``)."""

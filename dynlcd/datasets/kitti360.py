@@ -30,10 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import (
+from dynlcd.datasets.base import Frame, poses_loop_truth
+from dynlcd.datasets.formats import (
     DatasetFormatError,
-    Frame,
-    poses_loop_truth,
+    _text_lines,
+    check_projection,
+    check_rigid,
+    nonempty_text_file,
     read_image,
     read_key_values,
     read_pose_rows,
@@ -45,32 +48,48 @@ __all__ = ["Kitti360", "drive_name", "read_kitti360_timestamps", "read_kitti360_
 
 log = logging.getLogger(__name__)
 
+#: Largest raw frame number accepted (KITTI-360 drives have under 20,000 frames).
+MAX_FRAMES = 10_000_000
+
 
 def drive_name(drive) -> str:
     """``0`` or ``"0000"`` → ``"2013_05_28_drive_0000_sync"``; full names pass through."""
-    s = str(drive)
-    if s.isdigit():
+    if isinstance(drive, bool) or not isinstance(drive, (int, np.integer, str)):
+        raise ValueError(f"drive: expected a number like 0 or a drive name, got {drive!r}")
+    s = str(drive).strip()
+    if s.isascii() and s.isdigit():
         return f"2013_05_28_drive_{int(s):04d}_sync"
+    if not s or s in (".", "..") or "/" in s or "\\" in s or "\0" in s or s.startswith("-"):
+        raise ValueError(f"drive: expected a number like 0 or a folder name like 2013_05_28_drive_0000_sync, got {drive!r}")
     return s
 
 
 def read_kitti360_timestamps(path) -> np.ndarray:
     """``timestamps.txt`` (``YYYY-MM-DD HH:MM:SS.fffffffff`` per line) → seconds since the first, float64."""
-    path = Path(path)
-    stamps = []
-    with open(path) as f:
-        for ln, line in enumerate(f, 1):
-            s = line.strip()
-            if not s:
-                continue
-            try:
-                stamps.append(np.datetime64(s.replace(" ", "T"), "ns"))
-            except ValueError:
-                raise DatasetFormatError(f"{path}, line {ln}: {s[:40]!r} is not a date-time") from None
+    path = nonempty_text_file(path, "timestamps file")
+    stamps, lines = [], []
+    for ln, line in _text_lines(path):
+        s = line.strip()
+        if not s:
+            continue
+        try:
+            stamps.append(np.datetime64(s.replace(" ", "T"), "ns"))
+        except ValueError:
+            raise DatasetFormatError(f"{path}, line {ln}: {s[:40]!r} is not a date-time") from None
+        if np.isnat(stamps[-1]):
+            raise DatasetFormatError(f"{path}, line {ln}: {s[:40]!r} is not a date-time")
+        lines.append(ln)
     if not stamps:
-        return np.zeros(0)
+        raise DatasetFormatError(f"{path}: no timestamps; expected one date-time per raw frame")
     t = np.array(stamps, dtype="datetime64[ns]")
-    return (t - t[0]).astype(np.int64) / 1e9
+    sec = (t - t[0]).astype(np.int64) / 1e9
+    worse = np.flatnonzero(np.diff(t) <= np.timedelta64(0, "ns"))
+    if len(worse):
+        i = int(worse[0]) + 1
+        what = "repeats" if t[i] == t[i - 1] else "is earlier than"
+        raise DatasetFormatError(f"{path}, line {lines[i]}: timestamp {what} the one on line {lines[i - 1]}; "
+                                 "expected sorted, unique times")
+    return sec
 
 
 def read_kitti360_calib(calib_dir) -> dict[str, np.ndarray]:
@@ -88,25 +107,29 @@ def read_kitti360_calib(calib_dir) -> dict[str, np.ndarray]:
     f = calib_dir / "calib_cam_to_pose.txt"
     if f.is_file():
         kv = read_key_values(f, {f"image_0{k}": 12 for k in range(4)}, required=("image_00",))
-        out["cam_to_pose"] = {k: to_homogeneous(v) for k, v in kv.items() if k.startswith("image_")}
+        out["cam_to_pose"] = {k: check_rigid(to_homogeneous(v), f"{f} ({k})")
+                              for k, v in kv.items() if k.startswith("image_")}
     f = calib_dir / "calib_cam_to_velo.txt"
     if f.is_file():
-        vals = f.read_text().split()
+        vals = [v for _, line in _text_lines(nonempty_text_file(f, "calibration file")) for v in line.split()]
         if len(vals) != 12:
             raise DatasetFormatError(f"{f}: expected 12 values (3x4 camera 0 -> velodyne), got {len(vals)}")
         try:
-            out["cam0_to_velo"] = to_homogeneous(np.array(vals, dtype=np.float64))
+            T = to_homogeneous(np.array(vals, dtype=np.float64))
         except ValueError:
             raise DatasetFormatError(f"{f}: not all values are numbers") from None
+        out["cam0_to_velo"] = check_rigid(T, f"{f} (camera 0 -> velodyne)")
     f = calib_dir / "perspective.txt"
     if f.is_file():
         kv = read_key_values(f, {"P_rect_00": 12, "P_rect_01": 12, "R_rect_00": 9, "R_rect_01": 9})
         for k in ("P_rect_00", "P_rect_01"):
             if k in kv:
-                out[k] = kv[k].reshape(3, 4)
+                out[k] = check_projection(kv[k], f"{f} ({k})")
         for k in ("R_rect_00", "R_rect_01"):
             if k in kv:
-                out[k] = kv[k].reshape(3, 3)
+                T = np.eye(4)
+                T[:3, :3] = kv[k].reshape(3, 3)
+                out[k] = check_rigid(T, f"{f} ({k})")[:3, :3]
     return out
 
 
@@ -200,6 +223,9 @@ class Kitti360:
         if posed is not None and len(posed):
             if posed.min() < 0:
                 raise DatasetFormatError(f"{pdir}: negative frame number in the pose files")
+            if posed.max() >= MAX_FRAMES:
+                raise DatasetFormatError(
+                    f"{pdir}: posed frame number {posed.max()} is implausible (>= {MAX_FRAMES}); expected raw frame numbers")
             if n_raw and posed.max() >= n_raw:
                 raise DatasetFormatError(
                     f"{pdir}: posed frame {posed.max()} is beyond the {n_raw} raw frames of {self.drive}")
@@ -231,13 +257,19 @@ class Kitti360:
 
     @staticmethod
     def _list(d: Path, suffix: str) -> dict[int, Path]:
-        files = {}
+        files: dict[int, Path] = {}
         for p in d.iterdir():
             if p.suffix != suffix:
                 continue
-            if not p.stem.isdigit():
+            if not (p.stem.isascii() and p.stem.isdigit()):
                 raise DatasetFormatError(f"{p}: expected a 10-digit frame-number file name")
-            files[int(p.stem)] = p
+            if not p.is_file():
+                raise DatasetFormatError(f"{p}: expected a file, got a folder or special file")
+            k = int(p.stem)
+            if k in files:
+                raise DatasetFormatError(f"{d}: frame {k} appears twice ({files[k].name}, {p.name}); "
+                                         "expected one file per frame number")
+            files[k] = p
         return dict(sorted(files.items()))
 
     def __len__(self) -> int:

@@ -1,83 +1,158 @@
 """VPR-Bench-style datasets: ``ref/`` and ``query/`` image folders and ``ground_truth_new.npy``.
 
 VPR-Bench stores ground truth as an ``(N, 2)`` **object** array of
-``[query index, list of matching reference indices]``. Reading it needs
-``allow_pickle=True``, and unpickling runs code from the file: **only load a
-file you trust, from a path you give explicitly.** This module never looks
-for the ``.npy`` on its own; it reads it only from ``ground_truth=`` /
-:func:`read_vpr_bench_truth`, and :func:`convert_vpr_bench_truth` writes it
-once as a plain ``.npz`` of index arrays (:meth:`LoopTruth.save`) that the
-rest of the project reads with ``allow_pickle=False``.
+``[query index, list of matching reference indices]``, i.e. a pickle inside
+the ``.npy``. This module **never unpickles**: :func:`read_vpr_bench_truth`
+parses that pickle as data (:mod:`dynlcd.datasets.safe_npy`: only numbers
+and lists are accepted; any other object, e.g. a crafted file that asks for
+``os.system``, is refused with an error naming the file). Every row is
+checked: one row per query ``0 … N-1``, integer indices in range, no
+repeats. :func:`convert_vpr_bench_truth` (also ``python -m
+dynlcd.datasets.vprbench IN.npy OUT.npz``) writes it once as a plain ``.npz``
+of index arrays (:meth:`LoopTruth.save`).
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from dynlcd.datasets.base import DatasetFormatError, natural_key
+from dynlcd.datasets.base import natural_key
+from dynlcd.datasets.formats import DatasetFormatError
 from dynlcd.datasets.imagefolder import IMAGE_SUFFIXES, ImageSequence, load_truth
+from dynlcd.datasets.safe_npy import UnsafeNpyError, read_npy_header, read_object_npy
 
-__all__ = ["VprBench", "read_vpr_bench_truth", "convert_vpr_bench_truth", "CONVERTED_NAME"]
+__all__ = ["VprBench", "read_vpr_bench_truth", "convert_vpr_bench_truth", "CONVERTED_NAME", "main"]
 
 log = logging.getLogger(__name__)
 
 #: File name of the converted, pickle-free ground truth looked for in the dataset root.
 CONVERTED_NAME = "ground_truth.npz"
 
+CONVERT_HINT = "convert it to a plain .npz with `python -m dynlcd.datasets.vprbench IN.npy OUT.npz`"
+
+
+def _as_index(v, where: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise DatasetFormatError(f"{where}: {v!r} is not an integer index")
+    if isinstance(v, (float, np.floating)) and not (np.isfinite(v) and float(v).is_integer()):
+        raise DatasetFormatError(f"{where}: {v!r} is not an integer index")
+    return int(v)
+
+
+def _as_refs(v, where: str) -> list[int]:
+    if isinstance(v, np.ndarray):
+        if v.dtype.kind not in "iuf" or v.ndim > 1:
+            raise DatasetFormatError(f"{where}: reference list has dtype {v.dtype}, shape {v.shape}; expected integers")
+        v = v.ravel().tolist()
+    elif not isinstance(v, (list, tuple)):
+        v = [v]
+    return [_as_index(r, where) for r in v]
+
 
 def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int | None = None):
-    """Read a VPR-Bench ``ground_truth_new.npy`` (UNTRUSTED: unpickles; pass only files you trust).
+    """Read a VPR-Bench ``ground_truth_new.npy`` without unpickling it.
 
     Parameters
     ----------
     path : path-like
-        The ``.npy`` file, given explicitly by the user.
+        The ``.npy`` file: an ``(N, 2)`` object array ``[query, [refs]]``
+        (parsed as data), or an ``(N, 2)`` numeric array of one reference per
+        query.
     n_queries, n_references : int, optional
-        Sizes of the query / reference sets (default: from the indices).
+        Sizes of the query / reference sets (default: from the indices). With
+        ``n_queries``, the file must have exactly one row for each query.
 
     Returns
     -------
     LoopTruth
         ``shape == (n_queries, n_references)``.
+
+    Raises
+    ------
+    DatasetFormatError
+        A file that is not this layout, holds other pickled objects, or has a
+        missing, repeated, non-integer or out-of-range index (names the row).
     """
     from dynlcd.groundtruth import LoopTruth
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: ground-truth file not found")
-    arr = np.load(path, allow_pickle=True)  # explicit user path: see the module docstring
+    try:
+        header, _ = read_npy_header(path)
+        if header["descr"] == np.dtype(object):
+            arr = read_object_npy(path)
+        else:
+            arr = np.load(path, allow_pickle=False)
+    except UnsafeNpyError as exc:
+        raise DatasetFormatError(f"{exc}; {CONVERT_HINT} only if it is this layout, else export it yourself "
+                                 "as a 0/1 match matrix .npy") from None
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise DatasetFormatError(f"{path}: expected an (N, 2) array [query, [refs]], got shape {arr.shape}")
+    if arr.dtype != object and arr.dtype.kind not in "iuf":
+        raise DatasetFormatError(f"{path}: dtype {arr.dtype}; expected [query, [refs]] integers")
     q_idx, pairs = [], []
+    first_row: dict[int, int] = {}
     for row, (q, refs) in enumerate(arr):
-        try:
-            q = int(q)
-            refs = np.atleast_1d(np.asarray(refs, dtype=np.int64)).ravel()
-        except (TypeError, ValueError):
-            raise DatasetFormatError(f"{path}, row {row}: expected an integer and a list of integers") from None
+        where = f"{path}, row {row}"
+        q = _as_index(q, where + " (query)")
+        if q in first_row:
+            raise DatasetFormatError(f"{where}: query {q} appears twice (first in row {first_row[q]})")
+        first_row[q] = row
         q_idx.append(q)
-        pairs.extend((q, int(r)) for r in refs)
+        pairs.extend((q, r) for r in _as_refs(refs, where + " (references)"))
+    if not q_idx:
+        raise DatasetFormatError(f"{path}: no rows; expected one row per query")
     q_idx = np.asarray(q_idx)
-    if len(np.unique(q_idx)) != len(q_idx):
-        raise DatasetFormatError(f"{path}: a query index appears twice")
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     nq = int(q_idx.max()) + 1 if n_queries is None else int(n_queries)
     nr = (int(pairs[:, 1].max()) + 1 if len(pairs) else 0) if n_references is None else int(n_references)
-    if len(pairs) and (pairs.min() < 0 or pairs[:, 0].max() >= nq or pairs[:, 1].max() >= nr):
-        raise DatasetFormatError(f"{path}: indices outside {nq} queries × {nr} references")
+    if q_idx.min() < 0 or q_idx.max() >= nq:
+        bad = int(np.flatnonzero((q_idx < 0) | (q_idx >= nq))[0])
+        raise DatasetFormatError(f"{path}, row {bad}: query {q_idx[bad]} outside the {nq} queries")
+    if len(q_idx) != nq:
+        missing = sorted(set(range(nq)) - set(q_idx.tolist()))
+        raise DatasetFormatError(f"{path}: {len(q_idx)} rows for {nq} queries; no row for queries "
+                                 f"{missing[:5]}{' ...' if len(missing) > 5 else ''} (expected one row per query)")
+    if len(pairs) and (pairs[:, 1].min() < 0 or pairs[:, 1].max() >= nr):
+        k = int(np.flatnonzero((pairs[:, 1] < 0) | (pairs[:, 1] >= nr))[0])
+        raise DatasetFormatError(f"{path}, row {first_row[int(pairs[k, 0])]}: reference {pairs[k, 1]} outside "
+                                 f"the {nr} references")
     return LoopTruth.from_pairs((nq, nr), pairs, {"source": f"VPR-Bench {path.name}"})
 
 
 def convert_vpr_bench_truth(path, out, n_queries: int | None = None, n_references: int | None = None) -> Path:
-    """Convert a trusted VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`LoopTruth.save`)."""
+    """Convert a VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`LoopTruth.save`), without unpickling."""
     truth = read_vpr_bench_truth(path, n_queries, n_references)
     out = Path(out)
+    if out.suffix != ".npz":
+        raise ValueError(f"out: {out} must end in .npz")
     truth.save(out)
     log.info("wrote %s (%d queries, %d pairs)", out, truth.shape[0], len(truth.indices))
     return out
+
+
+def main(argv=None) -> int:
+    """``python -m dynlcd.datasets.vprbench IN.npy OUT.npz [--queries N --references M]``."""
+    ap = argparse.ArgumentParser(prog="python -m dynlcd.datasets.vprbench",
+                                 description="Convert VPR-Bench ground_truth_new.npy to a plain .npz (no unpickling).")
+    ap.add_argument("npy")
+    ap.add_argument("out")
+    ap.add_argument("--queries", type=int, default=None)
+    ap.add_argument("--references", type=int, default=None)
+    args = ap.parse_args(argv)
+    try:
+        out = convert_vpr_bench_truth(args.npy, args.out, args.queries, args.references)
+    except (ValueError, OSError) as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 1
+    sys.stdout.write(f"{out}\n")
+    return 0
 
 
 class VprBench:
@@ -88,10 +163,9 @@ class VprBench:
     root : path-like
         Folder with ``query/`` and ``ref/``.
     ground_truth : path-like or LoopTruth, optional
-        A plain ``.npz`` (converted, read without pickle), or the original
-        ``ground_truth_new.npy`` (unpickled: pass only a file you trust).
-        Default: ``root/ground_truth.npz`` if it exists; otherwise an error
-        that says how to convert.
+        A plain ``.npz`` (converted), a 0/1 matrix ``.npy``, or the original
+        ``ground_truth_new.npy`` (parsed without unpickling). Default:
+        ``root/ground_truth.npz`` if it exists, else ``root/ground_truth_new.npy``.
     gray : bool or None
         Passed to both :class:`ImageSequence`.
 
@@ -111,20 +185,16 @@ class VprBench:
         nq, nr = len(self.query), len(self.ref)
         if ground_truth is None:
             conv = self.root / CONVERTED_NAME
-            if not conv.is_file():
-                raise FileNotFoundError(
-                    f"{conv}: no converted ground truth. Pass ground_truth=<path to ground_truth_new.npy> "
-                    "(unpickled: only a file you trust) or convert it once with convert_vpr_bench_truth")
-            ground_truth = conv
+            orig = self.root / "ground_truth_new.npy"
+            if not conv.is_file() and not orig.is_file():
+                raise FileNotFoundError(f"{conv}: no ground truth (neither {CONVERTED_NAME} nor {orig.name} in {self.root})")
+            ground_truth = conv if conv.is_file() else orig
         if hasattr(ground_truth, "has_loop"):
             truth = ground_truth
-        elif Path(ground_truth).suffix == ".npy":
-            try:
-                truth = load_truth(ground_truth)  # a plain matrix needs no pickle
-            except DatasetFormatError:
-                truth = read_vpr_bench_truth(ground_truth, nq, nr)
+        elif Path(ground_truth).suffix == ".npy" and _is_pairs_npy(Path(ground_truth)):
+            truth = read_vpr_bench_truth(ground_truth, nq, nr)  # [query, [refs]] rows, never unpickled
         else:
-            truth = load_truth(ground_truth)
+            truth = load_truth(ground_truth)  # plain .npz or 0/1 matrix
         if truth.shape != (nq, nr):
             raise DatasetFormatError(
                 f"{self.root}: ground truth is {truth.shape[0]}×{truth.shape[1]} but there are {nq} queries and {nr} references")
@@ -135,7 +205,10 @@ class VprBench:
     def _names(d: Path):
         if not d.is_dir():
             raise FileNotFoundError(f"{d}: folder not found")
-        return sorted((p.name for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=natural_key)
+        names = sorted((p.name for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=natural_key)
+        if not names:
+            raise DatasetFormatError(f"{d}: no image files ({', '.join(IMAGE_SUFFIXES)})")
+        return names
 
     def __len__(self) -> int:
         return len(self.query)
@@ -148,3 +221,18 @@ class VprBench:
 
     def __repr__(self) -> str:
         return f"VprBench({str(self.root)!r}, queries={len(self.query)}, references={len(self.ref)})"
+
+
+def _is_pairs_npy(path: Path) -> bool:
+    """An ``.npy`` holding VPR-Bench rows (object array, or numeric ``(N, 2)``), not a match matrix."""
+    if not path.is_file():
+        return False
+    try:
+        header, _ = read_npy_header(path)
+    except UnsafeNpyError:
+        return True  # let the reader name what is wrong
+    return header["descr"] == np.dtype(object)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
