@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -452,25 +452,87 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
 def save_layer(layer: NetVLADLayer, path: str | Path) -> Path:
     """Save config and weights (a plain dict; reload with ``weights_only=True``).
 
-    Written to a temporary name and renamed, so a crash never leaves half a file.
+    Written atomically (:func:`dynlcd._io.atomic_write`), so a crash never
+    leaves half a file and a planted symlink is never followed.
     """
+    from dynlcd._io import atomic_write
+
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     payload = {"config": asdict(layer.config), "state_dict": {k: v.detach().cpu() for k, v in layer.state_dict().items()}}
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    atomic_write(path, writer=lambda fh: torch.save(payload, fh))
     return path
 
 
+#: Bytes per stored weight; a layer of K clusters and D dims stores 2 K D + K + 1 floats.
+_FLOAT_BYTES = 4
+
+
+def _check_layer_payload(payload, path: Path) -> NetVLADConfig:
+    """Validate a loaded NetVLAD payload (keys, sane dims vs the file size, shapes, finite weights)."""
+    if not isinstance(payload, dict) or set(payload) != {"config", "state_dict"}:
+        raise ValueError(f"{path}: not a NetVLAD file written by save_layer (expected keys config, state_dict)")
+    conf, state = payload["config"], payload["state_dict"]
+    known = {f.name for f in fields(NetVLADConfig)}
+    if not isinstance(conf, dict) or not set(conf) <= known:
+        raise ValueError(f"{path}: config must be a dict with keys among {sorted(known)}")
+    for k in ("dim", "n_clusters"):
+        v = conf.get(k, getattr(NetVLADConfig, k))
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{path}: config {k}={v!r}; expected an int >= 1")
+    d, k_ = conf.get("dim", NetVLADConfig.dim), conf.get("n_clusters", NetVLADConfig.n_clusters)
+    need = (2 * k_ * d + k_) * _FLOAT_BYTES
+    size = path.stat().st_size
+    if need > size:
+        raise ValueError(f"{path}: declares dim={d}, n_clusters={k_} ({need} bytes of weights) but the file has "
+                         f"{size} bytes; the header does not match the weights")
+    alpha = conf.get("alpha", NetVLADConfig.alpha)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha):
+        raise ValueError(f"{path}: config alpha={alpha!r}; expected a finite number")
+    for key in ("weighting",):
+        if key in conf and not isinstance(conf[key], str):
+            raise ValueError(f"{path}: config {key}={conf[key]!r}; expected a string")
+    if "normalize_input" in conf and not isinstance(conf["normalize_input"], bool):
+        raise ValueError(f"{path}: config normalize_input={conf['normalize_input']!r}; expected true or false")
+    want = {"centroids": (k_, d), "assign_weight": (k_, d), "assign_bias": (k_,), "alpha": ()}
+    if not isinstance(state, dict) or set(state) != set(want):
+        got = sorted(state) if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"{path}: state_dict must hold {sorted(want)}, got {got}")
+    for name, shape in want.items():
+        t = state[name]
+        if not isinstance(t, torch.Tensor) or not t.is_floating_point():
+            raise ValueError(f"{path}: {name} is not a float tensor")
+        if tuple(t.shape) != shape:
+            raise ValueError(f"{path}: {name} has shape {tuple(t.shape)}; expected {shape} for dim={d}, n_clusters={k_}")
+        if not torch.isfinite(t).all():
+            raise ValueError(f"{path}: {name} contains NaN or inf")
+    try:
+        return NetVLADConfig(**conf)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad config ({exc})") from None
+
+
 def load_layer(path: str | Path) -> NetVLADLayer:
-    """Load a layer written by :func:`save_layer` (``torch.load(weights_only=True)``)."""
+    """Load a layer written by :func:`save_layer` (``torch.load(weights_only=True)``).
+
+    The payload is checked before the layer is built: known config keys,
+    ``dim``/``n_clusters`` consistent with the file size (a small file cannot
+    declare a 16 GB layer), tensor shapes matching the config, finite weights.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        Naming the file and what is wrong.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"NetVLAD weights not found: {path}")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or "config" not in payload or "state_dict" not in payload:
-        raise ValueError(f"{path}: not a NetVLAD file written by save_layer (keys config, state_dict)")
-    layer = NetVLADLayer(NetVLADConfig(**payload["config"]))
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types on a damaged or foreign file
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: not a NetVLAD file written by save_layer ({first[:200]})") from None
+    config = _check_layer_payload(payload, path)
+    layer = NetVLADLayer(config)
     layer.load_state_dict(payload["state_dict"])
     layer.eval()
     return layer

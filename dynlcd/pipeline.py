@@ -825,9 +825,9 @@ class RunFolderError(ValueError):
 
 
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    tmp.replace(path)
+    from dynlcd._io import atomic_write_path
+
+    atomic_write_path(path, write)  # fresh O_EXCL temp name in the folder, then os.replace
 
 
 def _sha256(path: Path) -> str:
