@@ -5,7 +5,13 @@ is renamed into place only when complete (``meta.json`` is written last), so
 an interrupted run never leaves a folder that looks finished. Without an
 explicit ``out`` the dataset lands in the cache (``$DATA_SYNTH_CACHE`` or
 ``~/.cache/dynlcd/data_synth``) under a name holding the hash of the config
-and the generator version, and an existing complete folder is reused.
+and the generator version, and an existing complete folder is reused after
+:func:`verify_dataset` (manifest hash, per-file sizes and checksums).
+
+Every folder written carries data_synth's ownership marker
+(:mod:`dynlcd._io`): ``overwrite`` replaces only such a folder, and the
+hidden ``.NAME.partial-PID`` folders of killed runs are removed by the next
+run once their process is gone.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -31,6 +38,15 @@ from data_synth.scene import LABELS, Prims, World
 from data_synth.sensors import Camera, velo_to_cam
 from data_synth.trajectory import EgoTrack, drive_route
 from data_synth.writer import KittiWriter
+from dynlcd._io import (
+    MARKER_NAME,
+    check_output_dir,
+    listdir_names,
+    mark_owned,
+    owner_of,
+    pid_alive,
+    remove_owned,
+)
 
 log = logging.getLogger(__name__)
 
@@ -307,7 +323,10 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
         Output folder. If omitted, the cache folder for the config hash is
         used and reused when already complete.
     overwrite : bool
-        Replace an existing ``out`` (otherwise FileExistsError).
+        Replace an existing ``out`` (otherwise FileExistsError) -- only a
+        folder data_synth wrote (its marker, or an older dataset's
+        ``meta.json``) or an empty one; anything else is refused
+        (:class:`dynlcd._io.OutputFolderError`, a FileExistsError).
     progress : bool
         Show a tqdm progress bar on stderr.
     cache_dir : path, optional
@@ -328,6 +347,8 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     if out is None:
         root = Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
         out = root / f"{config.preset}-{h}"
+        if root.is_dir():
+            clean_stale_partials(root)
         if _complete(out, h):
             log.info("data_synth: reusing %s", out)
             return out
@@ -335,12 +356,17 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     else:
         reuse = False
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"out: {out} exists; pass overwrite=True (CLI: --overwrite) to replace it")
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise FileExistsError(f"out: {out} exists; pass overwrite=True (CLI: --overwrite) to replace it")
+        # only a folder this tool wrote (or an empty one) is ever replaced
+        check_output_dir(out, OWNER, what="out", legacy=_is_legacy_dataset)
     out.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale_partials(out.parent)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
+    remove_owned(tmp, OWNER)  # a leftover of this very process id (refused if not ours)
+    tmp.mkdir()
+    mark_owned(tmp, OWNER)
     t0 = time.perf_counter()
     try:
         plans = plan(config)
@@ -362,10 +388,13 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             seqs[f"{sp.number:02d}"] = _sequence_meta(sp, stats, config)
         if bar is not None:
             bar.close()
+        manifest = _manifest(tmp)
+        (tmp / MANIFEST).write_bytes(manifest)
         meta = {
             "generator": "data_synth", "version": __version__, "config_hash": h, "seed": config.seed,
             "preset": config.preset, "config": config.to_dict(), "sequences": seqs,
             "labels": {k: v for k, v in LABELS.items()},
+            "manifest_sha256": hashlib.sha256(manifest).hexdigest(),
             "conventions": {
                 "label": "uint32: semantic class in the low 16 bits (SemanticKITTI ids; 252-254 = moving car, "
                          "bicyclist, person), instance id in the high 16 bits",
@@ -377,6 +406,7 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
                                 "moving objects are placed at each point's firing time",
                 "dynamic_masks": "uint8 PNG, 255 where the pixel sees a moving object at the camera time",
                 "camera_time": "frame time + camera_time_offset",
+                "manifest": f"{MANIFEST}: size and SHA-256 of every data file; checked before a cached copy is reused",
             },
         }
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True, default=_json_default) + "\n")
@@ -385,7 +415,9 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             shutil.rmtree(tmp, ignore_errors=True)
             return out
         if out.exists():
+            check_output_dir(out, OWNER, what="out", legacy=_is_legacy_dataset)  # still ours?
             old = out.parent / f".{out.name}.old-{os.getpid()}"
+            remove_owned(old, OWNER, legacy=_is_legacy_dataset)
             out.rename(old)
             try:
                 tmp.rename(out)
@@ -407,12 +439,111 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     return out
 
 
-def _complete(out: Path, h: str) -> bool:
-    """True when ``out`` holds a finished dataset with config hash ``h``."""
+#: Owner name in the marker of every folder data_synth writes (see :mod:`dynlcd._io`).
+OWNER = "data_synth"
+#: Per-file sizes and SHA-256 of a dataset, hashed into ``meta.json``.
+MANIFEST = "manifest.json"
+#: Datasets up to this size are verified file by file (SHA-256) before reuse; larger ones by size.
+HASH_VERIFY_BYTES = 512 * 1024 * 1024
+_TOP_LEVEL = {"sequences", "poses", "meta.json", MANIFEST, MARKER_NAME}
+_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>partial|old)-(?P<pid>\d+)$")
+
+
+def _data_files(root: Path) -> list[Path]:
+    skip = {root / "meta.json", root / MANIFEST, root / MARKER_NAME}
+    return sorted((p for p in root.rglob("*") if p.is_file() and p not in skip),
+                  key=lambda p: p.relative_to(root).as_posix())
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _manifest(root: Path) -> bytes:
+    """JSON bytes listing ``{relative path: [size, sha256]}`` of every data file (deterministic)."""
+    files = {p.relative_to(root).as_posix(): [p.stat().st_size, _sha256_file(p)] for p in _data_files(root)}
+    return (json.dumps(files, indent=0, sort_keys=True) + "\n").encode()
+
+
+def verify_dataset(out: Path, h: str | None = None) -> str | None:
+    """Why ``out`` is not a complete, intact dataset (None when it is).
+
+    Checks ``meta.json`` (and its config hash ``h``), that ``manifest.json``
+    hashes to the value in ``meta.json``, that every listed file exists with
+    its size and no data file is unlisted, and, for datasets up to
+    :data:`HASH_VERIFY_BYTES`, every file's SHA-256.
+    """
+    out = Path(out)
     try:
-        return json.loads((out / "meta.json").read_text()).get("config_hash") == h
-    except (OSError, json.JSONDecodeError):
+        meta = json.loads((out / "meta.json").read_text())
+        raw = (out / MANIFEST).read_bytes()
+    except (OSError, ValueError) as exc:
+        return f"no readable meta.json / {MANIFEST} ({exc.__class__.__name__})"
+    if not isinstance(meta, dict) or (h is not None and meta.get("config_hash") != h):
+        return "meta.json is for another config"
+    if hashlib.sha256(raw).hexdigest() != meta.get("manifest_sha256"):
+        return f"{MANIFEST} does not match the hash in meta.json"
+    try:
+        files = json.loads(raw)
+    except ValueError:
+        return f"{MANIFEST} is not valid JSON"
+    on_disk = {p.relative_to(out).as_posix(): p for p in _data_files(out)}
+    if set(on_disk) != set(files):
+        extra = sorted(set(on_disk) ^ set(files))[:3]
+        return f"files differ from {MANIFEST} (e.g. {extra})"
+    total = sum(int(v[0]) for v in files.values())
+    for rel, (size, digest) in files.items():
+        p = on_disk[rel]
+        if p.stat().st_size != size:
+            return f"{rel}: {p.stat().st_size} bytes, {MANIFEST} says {size}"
+        if total <= HASH_VERIFY_BYTES and _sha256_file(p) != digest:
+            return f"{rel}: content changed (SHA-256 differs from {MANIFEST})"
+    return None
+
+
+def _complete(out: Path, h: str) -> bool:
+    """True when ``out`` holds a finished, intact dataset with config hash ``h`` (:func:`verify_dataset`)."""
+    if not (out / "meta.json").is_file():
         return False
+    why = verify_dataset(out, h)
+    if why is not None:
+        log.warning("data_synth: %s is not reused: %s", out, why)
+    return why is None
+
+
+def _is_legacy_dataset(folder: Path) -> bool:
+    """A dataset written by an older data_synth (``meta.json`` of ours, only dataset entries)."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+        names = {e.name for e in os.scandir(folder)}
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and meta.get("generator") == "data_synth" and names <= _TOP_LEVEL
+
+
+def clean_stale_partials(folder: Path) -> list[Path]:
+    """Delete ``.NAME.partial-PID`` / ``.NAME.old-PID`` folders of data_synth whose process is dead.
+
+    Only folders carrying data_synth's marker are touched (a killed run's
+    leftovers); returns what was removed.
+    """
+    removed = []
+    for name in listdir_names(Path(folder), "."):
+        m = _STALE.match(name)
+        if m is None or pid_alive(int(m["pid"])):
+            continue
+        p = Path(folder) / name
+        if p.is_symlink() or not p.is_dir():
+            continue
+        if owner_of(p) == OWNER or (m["kind"] == "old" and _is_legacy_dataset(p)):
+            log.info("data_synth: removing %s, left by a killed run (process %s)", p, m["pid"])
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
 
 
 def _json_default(o):

@@ -9,6 +9,7 @@ once, naming the parameter, when a value is impossible.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 #: Trajectory kinds understood by the generator.
@@ -201,7 +202,7 @@ class SynthConfig:
         if self.step > 20:
             raise ValueError(f"step must be <= 20 m per frame, got {self.step}")
         _positive("frame_rate", self.frame_rate)
-        if not isinstance(self.sequence, int) or not 0 <= self.sequence <= 99:
+        if not isinstance(self.sequence, int) or isinstance(self.sequence, bool) or not 0 <= self.sequence <= 99:
             raise ValueError(f"sequence must be an int in 0..99, got {self.sequence!r}")
         if not (0.0 <= self.dynamic_ratio <= 0.5):
             raise ValueError(f"dynamic_ratio must be in [0, 0.5] (about 0.3 is the useful maximum), "
@@ -210,9 +211,10 @@ class SynthConfig:
             v = getattr(self, k)
             if not 0 <= v <= 1:
                 raise ValueError(f"{k} must be in [0, 1], got {v}")
+        _number("camera_time_offset", self.camera_time_offset)
         if abs(self.camera_time_offset) > 0.5:
             raise ValueError(f"camera_time_offset must be within +-0.5 s, got {self.camera_time_offset}")
-        if not isinstance(self.traversals, int) or self.traversals < 1 or self.sequence + self.traversals > 100:
+        if not isinstance(self.traversals, int) or isinstance(self.traversals, bool) or self.traversals < 1 or self.sequence + self.traversals > 100:
             raise ValueError(f"traversals must be an int >= 1 with sequence + traversals <= 100, got {self.traversals!r}")
         if self.conditions and len(self.conditions) != self.traversals:
             raise ValueError(f"conditions: expected one Appearance per traversal ({self.traversals}), "
@@ -256,13 +258,20 @@ def from_dict(d: dict) -> SynthConfig:
     return SynthConfig(**d)
 
 
+def _number(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+
+
 def _positive(name, v, integer=False):
     if integer and (not isinstance(v, int) or isinstance(v, bool)):
         raise ValueError(f"{name} must be a positive int, got {v!r}")
+    _number(name, v)
     if not v > 0:
         raise ValueError(f"{name} must be > 0, got {v!r}")
 
 
 def _nonneg(name, v):
+    _number(name, v)
     if not v >= 0:
         raise ValueError(f"{name} must be >= 0, got {v!r}")

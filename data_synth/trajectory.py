@@ -121,10 +121,10 @@ def write_kitti_poses(path, poses: np.ndarray) -> Path:
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
         raise ValueError(f"poses: expected shape (N, 4, 4), got {poses.shape}")
+    from dynlcd._io import atomic_write
+
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    np.savetxt(tmp, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e")
-    tmp.replace(path)
+    atomic_write(path, writer=lambda fh: np.savetxt(fh, poses[:, :3, :4].reshape(len(poses), 12), fmt="%.9e"))
     return path
 
 

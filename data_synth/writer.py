@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._io import write_image_file
+
 SUBDIRS = ("image_0", "image_2", "dynamic_0", "dynamic_2", "velodyne", "labels", "velodyne_time")
 
 
@@ -54,15 +56,15 @@ class KittiWriter:
         write_kitti_poses(self.root / "poses" / f"{self.seq}.txt", poses)
 
     def write_frame(self, i: int, *, rgb=None, grey=None, mask=None, points=None, labels=None, times=None) -> None:
-        import cv2
-
+        # PNGs are encoded by OpenCV and written by Python (the same bytes as cv2.imwrite, and
+        # safe on any file name); the files go into generate()'s fresh private folder
         name = f"{i:06d}"
         if self.images:
-            cv2.imwrite(str(self.dir / "image_0" / f"{name}.png"), grey)
-            cv2.imwrite(str(self.dir / "image_2" / f"{name}.png"), np.ascontiguousarray(rgb[..., ::-1]))
+            write_image_file(self.dir / "image_0" / f"{name}.png", grey, atomic=False)
+            write_image_file(self.dir / "image_2" / f"{name}.png", np.ascontiguousarray(rgb[..., ::-1]), atomic=False)
             m = np.where(mask, 255, 0).astype(np.uint8)
-            cv2.imwrite(str(self.dir / "dynamic_0" / f"{name}.png"), m)
-            cv2.imwrite(str(self.dir / "dynamic_2" / f"{name}.png"), m)
+            write_image_file(self.dir / "dynamic_0" / f"{name}.png", m, atomic=False)
+            write_image_file(self.dir / "dynamic_2" / f"{name}.png", m, atomic=False)
         if self.lidar:
             np.ascontiguousarray(points, np.float32).tofile(self.dir / "velodyne" / f"{name}.bin")
             np.ascontiguousarray(labels, np.uint32).tofile(self.dir / "labels" / f"{name}.label")
