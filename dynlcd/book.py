@@ -396,17 +396,50 @@ def build_book(root: Path, *, strict: bool = True, executed_dir: Path | None = N
     return index
 
 
+#: Owner name in the marker of the folders ``dynlcd book run`` writes.
+RUN_OWNER = "dynlcd book run"
+
+
+def _inside_build(root: Path, path: Path) -> bool:
+    """``path`` lies inside the project's own ``_build`` folder."""
+    try:
+        Path(path).resolve().relative_to((Path(root) / "_build").resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def prepare_run_dir(root: Path, out: str | os.PathLike | None, stem: str) -> Path:
+    """The output folder of ``dynlcd book run``, checked and marked before anything runs.
+
+    Default ``root/_build/run/STEM``. An explicit ``out`` must be absent,
+    empty, or a folder this command wrote earlier (its marker); a file or
+    another non-empty folder is refused (:class:`dynlcd._io.OutputFolderError`)
+    so nothing of the user's is ever replaced.
+    """
+    from dynlcd._io import check_output_dir, mark_owned
+
+    out = Path(out) if out else Path(root) / "_build" / "run" / stem
+    check_output_dir(out, RUN_OWNER, what="--out", replace=False, legacy=lambda p: _inside_build(root, p))
+    out.mkdir(parents=True, exist_ok=True)
+    mark_owned(out, RUN_OWNER)
+    return out
+
+
 def render_page(root: Path, executed: Path, out_dir: Path) -> Path:
     """Render one executed notebook as a standalone HTML page (no re-execution).
 
     The page uses the book's ``_config.yml`` (offline MathJax, citations).
     Returns the path of the page's HTML file.
     """
+    from dynlcd._io import mark_owned, owner_of, remove_owned
+
     exe = _jupyter_book()
     stage = out_dir / "src"
-    if stage.exists():
-        shutil.rmtree(stage)
+    # replaced only when this command wrote it (its marker, or an unmarked copy inside a run folder of ours)
+    remove_owned(stage, RUN_OWNER, legacy=lambda p: owner_of(p.parent) == RUN_OWNER or _inside_build(root, p))
     (stage / "book").mkdir(parents=True)
+    mark_owned(stage, RUN_OWNER)
     shutil.copy2(root / "book" / "references.bib", stage / "book" / "references.bib")
     page = stage / executed.name
     shutil.copy2(executed, page)

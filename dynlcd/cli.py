@@ -82,7 +82,9 @@ def _book_run(args) -> int:
     if not args.notebook:
         raise CliError("name a NOTEBOOK (see `dynlcd book params`) or pass --all")
     stem = Path(args.notebook).stem
-    out = Path(args.out) if args.out else root / "_build" / "run" / stem
+    if stem not in {nb.stem for nb in book.toc_notebooks(root)}:
+        raise CliError(f"NOTEBOOK: {args.notebook!r} is not in _toc.yml (see `dynlcd book params`)")
+    out = book.prepare_run_dir(root, args.out, stem)  # refuses a file or a folder it did not write
     results = book.execute_notebooks(root, args.profile, out_dir=out / "executed", only=[stem],
                                      overrides=_params(args.param))
     (res,) = results
@@ -151,9 +153,11 @@ class _Subset:
 def _run(args) -> int:
     import numpy as np
 
+    from dynlcd._preflight import RUN_OWNER, check_run_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
 
+    check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
     if args.threads:
         import torch
@@ -178,8 +182,8 @@ def _run(args) -> int:
         from dynlcd.netvlad import load_layer
 
         netvlad = load_layer(args.vocabulary)
+    poses_lidar = ds.poses_lidar[start:stop]  # needs a valid calibration: checked before extraction
     pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
-    poses_lidar = ds.poses_lidar[start:stop]
     result = pipe.run(sub, poses_lidar=poses_lidar)
     positions = ds.poses[start:stop, :3, 3]
     truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal, frame_ids=frame_ids)
@@ -189,6 +193,9 @@ def _run(args) -> int:
                 vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
                 convention=truth.convention, top_k=top_k)
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
+    from dynlcd._io import mark_owned
+
+    mark_owned(out, RUN_OWNER)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}", flush=True)
     return 0
@@ -197,10 +204,12 @@ def _run(args) -> int:
 def _eval(args) -> int:
     import json
 
+    from dynlcd._preflight import check_eval_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.metrics import evaluate
     from dynlcd.pipeline import _jsonable, read_run
 
+    check_eval_args(args)
     record, arrays = read_run(args.run_dir, config=args.config)
     conv = record["meta"]["convention"]
     radius = conv["radius"] if args.radius is None else args.radius
