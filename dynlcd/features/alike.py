@@ -199,7 +199,8 @@ def load_state_dict(path: str | os.PathLike, variant: str) -> dict[str, torch.Te
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # corrupted, truncated, pickled code ...
-        raise ValueError(f"{path}: cannot be read as an ALIKE state dict ({type(exc).__name__}: {exc})") from exc
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+        raise ValueError(f"{path}: cannot be read as an ALIKE state dict ({type(exc).__name__}: {first})") from exc
     if isinstance(sd, dict) and "state_dict" in sd and isinstance(sd["state_dict"], dict):
         sd = sd["state_dict"]
     if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
@@ -221,6 +222,9 @@ def load_state_dict(path: str | os.PathLike, variant: str) -> dict[str, torch.Te
         other = [v for v in ARCHS if v != variant and _signature(ALNet(ARCHS[v]).state_dict()) == got]
         hint = f"; these are the weights of {other[0]}" if other else ""
         raise ValueError(f"{path}: not the {variant} weights: " + "; ".join(problems) + hint)
+    bad = [k for k, v in sd.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise ValueError(f"{path}: {len(bad)} tensors contain NaN or inf, e.g. {bad[0]}")
     return sd
 
 
