@@ -40,6 +40,7 @@ from data_synth.trajectory import EgoTrack, drive_route
 from data_synth.writer import KittiWriter
 from dynlcd._io import (
     MARKER_NAME,
+    OutputFolderError,
     check_output_dir,
     listdir_names,
     mark_owned,
@@ -361,6 +362,7 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             raise FileExistsError(f"out: {out} exists; pass overwrite=True (CLI: --overwrite) to replace it")
         # only a folder this tool wrote (or an empty one) is ever replaced
         check_output_dir(out, OWNER, what="out", legacy=_is_legacy_dataset)
+        _refuse_foreign_files(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     clean_stale_partials(out.parent)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
@@ -523,6 +525,22 @@ def _is_legacy_dataset(folder: Path) -> bool:
     except (OSError, ValueError):
         return False
     return isinstance(meta, dict) and meta.get("generator") == "data_synth" and names <= _TOP_LEVEL
+
+
+def _refuse_foreign_files(out: Path) -> None:
+    """Refuse to replace a dataset folder holding files data_synth did not write (e.g. a user's notes)."""
+    if not out.is_dir():
+        return
+    try:
+        listed = set(json.loads((out / MANIFEST).read_bytes()))
+    except (OSError, ValueError, TypeError):
+        listed = None
+    extra = sorted({e.name for e in os.scandir(out)} - _TOP_LEVEL)
+    if listed is not None:
+        extra += sorted(set(p.relative_to(out).as_posix() for p in _data_files(out)) - listed - set(extra))
+    if extra:
+        raise OutputFolderError(f"out: {out} holds files data_synth did not write (e.g. {extra[:3]}); "
+                                "refusing to replace it; move them out or choose another folder")
 
 
 def clean_stale_partials(folder: Path) -> list[Path]:

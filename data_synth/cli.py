@@ -20,6 +20,7 @@ from pathlib import Path
 
 from data_synth import presets
 from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig
+from dynlcd._io import printable
 
 _NESTED = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
 
@@ -78,7 +79,7 @@ def _check_type(value, hint, what: str):
 
 def check_override(key: str, text: str):
     """Parse and type-check one ``--set KEY=TEXT``; returns ``(key, value)`` for :func:`presets.get`."""
-    what = f"--set {key}={text}"
+    what = f"--set {key}={text}" if (key + text).isprintable() else f"--set {key + '=' + text!r}"
     head, _, sub = key.partition(".")
     top = typing.get_type_hints(SynthConfig)
     if head not in top:
@@ -178,7 +179,7 @@ def main(argv=None) -> int:
         return 130
     except (ValueError, TypeError, OSError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        sys.stderr.write(f"error: {first}\n")
+        sys.stderr.write(printable(f"error: {first}") + "\n")
         return 1
-    sys.stdout.write(f"{root}\n")
+    sys.stdout.write(printable(str(root)) + "\n")
     return 0

@@ -47,6 +47,7 @@ __all__ = [
     "write_image_file",
     "encode_image",
     "pid_alive",
+    "printable",
 ]
 
 log = logging.getLogger(__name__)
@@ -211,6 +212,11 @@ def remove_owned(folder: str | os.PathLike, tool: str, *, legacy: Callable[[Path
         return
     check_output_dir(folder, tool, legacy=legacy)
     shutil.rmtree(folder)  # does not follow symlinks inside the folder
+
+
+def printable(text: str) -> str:
+    """``text`` safe to print on any terminal: undecodable path bytes shown as ``\\xff``."""
+    return str(text).encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def pid_alive(pid: int) -> bool:

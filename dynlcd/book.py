@@ -111,7 +111,11 @@ def load_profile(root: Path, profile: str | os.PathLike) -> dict[str, Any]:
     if not p.is_file():
         known = sorted(q.stem for q in (root / "notebooks" / "params").glob("*.yml"))
         raise FileNotFoundError(f"no parameters profile {str(profile)!r} (known: {', '.join(known)})")
-    data = yaml.safe_load(p.read_text()) or {}
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{p}: not a valid YAML parameters profile ({first})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{p}: expected a mapping of parameter names to values, got {type(data).__name__}")
     return data

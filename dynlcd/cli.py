@@ -22,7 +22,14 @@ def _params(pairs) -> dict:
     """``-p NAME VALUE`` pairs (papermill's syntax) to a dict; values parsed as YAML."""
     import yaml
 
-    return {name: yaml.safe_load(value) for name, value in (pairs or [])}
+    out = {}
+    for name, value in pairs or []:
+        try:
+            out[name] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CliError(f"-p {name}: {value!r} is not valid YAML ({first})") from None
+    return out
 
 
 def _book_execute(args) -> int:
@@ -84,9 +91,11 @@ def _book_run(args) -> int:
     stem = Path(args.notebook).stem
     if stem not in {nb.stem for nb in book.toc_notebooks(root)}:
         raise CliError(f"NOTEBOOK: {args.notebook!r} is not in _toc.yml (see `dynlcd book params`)")
+    overrides = _params(args.param)
+    book.load_profile(root, args.profile)  # a bad profile is refused before anything is written
     out = book.prepare_run_dir(root, args.out, stem)  # refuses a file or a folder it did not write
     results = book.execute_notebooks(root, args.profile, out_dir=out / "executed", only=[stem],
-                                     overrides=_params(args.param))
+                                     overrides=overrides)
     (res,) = results
     print(f"{res.notebook}  {res.seconds:.1f} s  {'ok' if res.ok else 'FAILED'}", flush=True)
     if not res.ok:
@@ -349,7 +358,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         kind = "" if isinstance(exc, (CliError, FileNotFoundError, ValueError)) else f"{type(exc).__name__}: "
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"dynlcd: error: {kind}{first} (--debug for the traceback)", file=sys.stderr)
+        from dynlcd._io import printable
+
+        print(printable(f"dynlcd: error: {kind}{first} (--debug for the traceback)"), file=sys.stderr)
         return 1
 
 

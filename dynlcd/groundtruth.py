@@ -238,6 +238,7 @@ class LoopTruth:
             convention that is not a JSON object.
         """
         import json
+        import zipfile
         from pathlib import Path
 
         from dynlcd.datasets.formats import DatasetFormatError
@@ -253,7 +254,7 @@ class LoopTruth:
                 a = {k: z[k] for k in files}
         except DatasetFormatError:
             raise
-        except (ValueError, OSError, EOFError) as exc:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise DatasetFormatError(f"{path}: not a readable LoopTruth .npz ({exc})") from None
         for k in ("shape", "indptr", "indices"):
             if a[k].dtype.kind not in "iu":

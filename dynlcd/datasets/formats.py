@@ -385,14 +385,14 @@ def check_times(t, where: str, *, strictly_increasing: bool = True) -> np.ndarra
         raise DatasetFormatError(f"{where}: expected a 1-D list of timestamps, got shape {t.shape}")
     bad = np.flatnonzero(~np.isfinite(t))
     if len(bad):
-        raise DatasetFormatError(f"{where}: timestamp {bad[0]} is {t[bad[0]]}; expected finite seconds")
+        raise DatasetFormatError(f"{where}: timestamp {bad[0]} is {float(t[bad[0]])}; expected finite seconds")
     if len(t) > 1:
         d = np.diff(t)
         worse = np.flatnonzero(d <= 0 if strictly_increasing else d < 0)
         if len(worse):
             i = int(worse[0]) + 1
             what = "repeats" if d[i - 1] == 0 else "is earlier than"
-            raise DatasetFormatError(f"{where}: timestamp {i} ({t[i]!r}) {what} timestamp {i - 1} ({t[i - 1]!r}); "
+            raise DatasetFormatError(f"{where}: timestamp {i} ({float(t[i])}) {what} timestamp {i - 1} ({float(t[i - 1])}); "
                                      "expected sorted, unique times")
     return t
 
@@ -417,8 +417,8 @@ def read_times(path) -> np.ndarray:
     if len(worse):
         i = int(worse[0]) + 1
         what = "repeats" if d[i - 1] == 0 else "is earlier than"
-        raise DatasetFormatError(f"{path}, line {lines[i]}: timestamp {t[i]!r} {what} the previous one "
-                                 f"({t[i - 1]!r}, line {lines[i - 1]}); expected sorted, unique times")
+        raise DatasetFormatError(f"{path}, line {lines[i]}: timestamp {float(t[i])} {what} the previous one "
+                                 f"({float(t[i - 1])}, line {lines[i - 1]}); expected sorted, unique times")
     return t
 
 

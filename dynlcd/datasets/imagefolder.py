@@ -10,6 +10,7 @@ arrays are refused here; see :mod:`dynlcd.datasets.vprbench` for those.
 from __future__ import annotations
 
 import logging
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,7 @@ def load_truth(path):
                 f"{path}: holds pickled objects, which this project never unpickles; a VPR-Bench "
                 "[query, [refs]] file converts with `python -m dynlcd.datasets.vprbench IN.npy OUT.npz`") from None
         raise DatasetFormatError(f"{path}: not a readable ground-truth file ({e})") from None
-    except (OSError, EOFError, KeyError, TypeError) as e:
+    except (OSError, EOFError, KeyError, TypeError, zipfile.BadZipFile) as e:
         raise DatasetFormatError(f"{path}: not a readable .npy/.npz ground-truth file ({type(e).__name__}: {e})") from None
     m = check_match_matrix(m, str(path))
     return LoopTruth.from_matrix(m, {"source": f"matrix file {path.name}"})
@@ -252,10 +253,13 @@ class ImageSequence:
             if self.times.shape != (len(self.names),):
                 raise DatasetFormatError(f"{self.folder}: times has shape {self.times.shape}, expected ({len(self.names)},)")
             check_times(self.times, "times")
+        src = self.folder
         if truth is not None and not hasattr(truth, "has_loop"):
+            src = truth
             truth = load_truth(truth)
         if truth is not None and truth.shape[0] != len(self.names):
-            raise DatasetFormatError(f"{self.folder}: ground truth has {truth.shape[0]} rows for {len(self.names)} images")
+            raise DatasetFormatError(f"{src}: ground truth has {truth.shape[0]} rows for {len(self.names)} images "
+                                     f"in {self.folder}")
         self.truth = truth
 
     def __len__(self) -> int:

@@ -1,0 +1,1395 @@
+"""Bad-input campaign: every entry point refuses bad input up front, in one line naming the file.
+
+Table-driven: each entry point has a list of (name, build) cases; ``build(tmp)``
+plants one kind of bad input in a tiny dataset under ``tmp`` and returns the
+call to make and a fragment the error must name (the file or argument). Every
+case asserts
+
+* a clear error: the expected exception type, one line, naming the file;
+* nothing outside the output folder changed (a snapshot of ``tmp`` before
+  and after; command-line cases also check the output folder was not made);
+* the expensive step was never reached (command-line cases).
+
+The numbered examples of issue 16 are regression tests (``test_issue16_*``).
+Segfault-prone paths (non-UTF-8 bytes) run in a subprocess so a crash fails
+the test instead of killing pytest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dynlcd._io import MARKER_NAME, OutputFolderError, atomic_write, check_output_dir, mark_owned
+from dynlcd.datasets import (
+    DatasetFormatError,
+    ImageSequence,
+    Kitti360,
+    KittiOdometry,
+    MultiTraversal,
+    VprBench,
+)
+from dynlcd.datasets.formats import read_key_values, read_pose_rows, read_scan
+from dynlcd.datasets.imagefolder import load_truth
+from dynlcd.datasets.safe_npy import UnsafeNpyError, read_object_npy
+from dynlcd.datasets.vprbench import read_vpr_bench_truth
+from dynlcd.groundtruth import LoopTruth, loop_pairs
+
+ROOT = Path(__file__).resolve().parents[1]
+COUNTS: dict[str, int] = {}  # kinds of bad input per entry point (reported by test_campaign_size)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def snapshot(root: Path, exclude: Path | None = None) -> dict:
+    """Every entry under ``root`` (but ``exclude``): kind, size, content hash, symlink target."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        d = Path(dirpath)
+        if exclude is not None and (d == exclude or exclude in d.parents):
+            dirnames[:] = []
+            continue
+        for n in dirnames + filenames:
+            p = d / n
+            if exclude is not None and p == exclude:
+                continue
+            if p.is_symlink():
+                out[p] = ("link", os.readlink(p))
+            elif p.is_file():
+                out[p] = ("file", hashlib.sha256(p.read_bytes()).hexdigest())
+            else:
+                out[p] = ("dir",)
+    return out
+
+
+def assert_clear(message: str, *names: str) -> None:
+    """One line, names one of ``names``, no traceback."""
+    text = message.strip()
+    assert text, "empty error message"
+    assert "\n" not in text, f"not one line: {text!r}"
+    assert "Traceback" not in text
+    assert any(n in text for n in names), f"{text!r} names none of {names}"
+
+
+def check_case(tmp_path, build, exc=(ValueError, OSError)):
+    """Run one table case: build, snapshot, call, assert a clear error and an untouched tree."""
+    call, name = build(tmp_path)
+    before = snapshot(tmp_path)
+    with pytest.raises(exc) as info:
+        call()
+    assert_clear(str(info.value), name)
+    assert snapshot(tmp_path) == before, "the refused call changed files"
+    return info.value
+
+
+def fmt(v) -> str:
+    return " ".join(f"{x:.9e}" for x in np.ravel(v))
+
+
+# --------------------------------------------------------------------------- a tiny KITTI tree
+
+TR = np.array([[0, -1, 0, 0.1], [0, 0, -1, -0.05], [1, 0, 0, -0.3], [0, 0, 0, 1.0]])
+P0 = np.array([[700.0, 0, 600, 0], [0, 700, 180, 0], [0, 0, 1, 0]])
+
+
+def kitti_tree(root: Path, n: int = 4, seq: str = "00") -> Path:
+    s = root / "sequences" / seq
+    for d in ("velodyne", "image_0", "labels"):
+        (s / d).mkdir(parents=True)
+    (s / "calib.txt").write_text("".join(f"P{k}: {fmt(P0)}\n" for k in range(4)) + f"Tr: {fmt(TR[:3])}\n")
+    (s / "times.txt").write_text("".join(f"{0.1 * i:.6e}\n" for i in range(n)))
+    (root / "poses").mkdir(parents=True)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 2, 3] = np.arange(n) * 1.5
+    (root / "poses" / f"{seq}.txt").write_text("".join(fmt(p[:3]) + "\n" for p in poses))
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        rng.normal(size=(10, 4)).astype(np.float32).tofile(s / "velodyne" / f"{i:06d}.bin")
+        (np.arange(10, dtype=np.uint32) % 3).tofile(s / "labels" / f"{i:06d}.label")
+        cv2.imwrite(str(s / "image_0" / f"{i:06d}.png"), np.full((6, 8), i * 10, np.uint8))
+    return s
+
+
+def _kitti(edit, access=lambda ds: ds[1], name=None):
+    """A case: build the tree, apply ``edit(seq_folder, root)`` (returns the named file), then open and read."""
+
+    def build(tmp):
+        root = tmp / "kitti"
+        s = kitti_tree(root)
+        named = edit(s, root)
+        return (lambda: access(KittiOdometry(root, 0))), name or str(named)
+
+    return build
+
+
+def _write(rel, data):
+    def edit(s, root):
+        p = (s / rel) if not rel.startswith("/") else root / rel[1:]
+        if isinstance(data, bytes):
+            p.write_bytes(data)
+        else:
+            p.write_text(data)
+        return p
+
+    return edit
+
+
+def _calib(extra="", tr=None, drop=None):
+    def edit(s, root):
+        tr_ = TR[:3] if tr is None else tr
+        lines = [f"P{k}: {fmt(P0)}" for k in range(4) if f"P{k}" != drop]
+        if drop != "Tr":
+            lines.append(f"Tr: {fmt(tr_) if not isinstance(tr_, str) else tr_}")
+        (s / "calib.txt").write_text("\n".join(lines) + "\n" + extra)
+        return s / "calib.txt"
+
+    return edit
+
+
+def _poses_lines(lines):
+    return _write("/poses/00.txt", "".join(line + "\n" for line in lines))
+
+
+def _good_pose(z=0.0):
+    T = np.eye(4)
+    T[2, 3] = z
+    return fmt(T[:3])
+
+
+def _scan(data):
+    return _write("velodyne/000001.bin", data)
+
+
+def _scaled():
+    T = np.eye(4)
+    T[:3, :3] *= 2.0
+    return fmt(T[:3])
+
+
+def _dup_frame(s, root):
+    (s / "velodyne" / "000001.bin").rename(s / "velodyne" / "1.bin")
+    np.zeros((3, 4), np.float32).tofile(s / "velodyne" / "000001.bin")
+    return s / "velodyne"
+
+
+def _folder_frame(s, root):
+    (s / "velodyne" / "000002.bin").unlink()
+    (s / "velodyne" / "000002.bin").mkdir()
+    return s / "velodyne" / "000002.bin"
+
+
+KITTI_CASES = {
+    "empty scan": _kitti(_scan(b"")),
+    "truncated scan": _kitti(_scan(b"\0" * 1000)),
+    "float64 scan": _kitti(_scan(np.random.default_rng(1).normal(size=(10, 4)).astype(np.float64).tobytes())),
+    "float64 scan, round values": _kitti(_scan(np.arange(40, dtype=np.float64).tobytes())),
+    "NaN point": _kitti(_scan(np.array([[1, 2, 3, 0], [np.nan, 0, 0, 0]], np.float32).tobytes())),
+    "inf point": _kitti(_scan(np.array([[1, 2, np.inf, 0]], np.float32).tobytes())),
+    "implausible coordinates": _kitti(_scan(np.array([[1e9, 0, 0, 0]], np.float32).tobytes())),
+    "calib NaN Tr": _kitti(_calib(tr=np.full((3, 4), np.nan))),
+    "calib singular Tr": _kitti(_calib(tr=np.zeros((3, 4)))),
+    "calib non-rigid Tr": _kitti(_calib(tr=np.hstack([np.eye(3) * 3, np.zeros((3, 1))]))),
+    "calib reflection Tr": _kitti(_calib(tr=np.hstack([np.diag([1.0, 1, -1]), np.zeros((3, 1))]))),
+    "calib second Tr": _kitti(_calib(extra=f"Tr: {fmt(np.eye(4)[:3])}\n")),
+    "calib missing Tr": _kitti(_calib(drop="Tr")),
+    "calib missing P0": _kitti(_calib(drop="P0")),
+    "calib 11 values": _kitti(_calib(tr=" ".join(["1"] * 11))),
+    "calib non-numeric": _kitti(_calib(tr="1 0 0 0 0 1 0 0 0 0 one 0")),
+    "calib empty file": _kitti(_write("calib.txt", "")),
+    "calib binary": _kitti(_write("calib.txt", b"\xff\xfe\x00garbage")),
+    "poses 11 values": _kitti(_poses_lines([_good_pose()] * 3 + [" ".join(["0"] * 11)])),
+    "poses NaN": _kitti(_poses_lines([_good_pose()] * 3 + [_good_pose().replace("0.000000000e+00", "nan", 1)])),
+    "poses non-rigid": _kitti(_poses_lines([_good_pose()] * 3 + [_scaled()])),
+    "poses text": _kitti(_poses_lines([_good_pose()] * 3 + ["a b c d e f g h i j k l"])),
+    "poses empty file": _kitti(_write("/poses/00.txt", "")),
+    "poses fewer than times": _kitti(_poses_lines([_good_pose()] * 3), name="poses"),
+    "times unsorted": _kitti(_write("times.txt", "0\n0.2\n0.1\n0.3\n")),
+    "times duplicate": _kitti(_write("times.txt", "0\n0.1\n0.1\n0.3\n")),
+    "times NaN": _kitti(_write("times.txt", "0\nnan\n0.2\n0.3\n")),
+    "times two columns": _kitti(_write("times.txt", "0\n0.1 5\n0.2\n0.3\n")),
+    "times empty": _kitti(_write("times.txt", "")),
+    "labels wrong count": _kitti(_write("labels/000001.label", np.zeros(7, np.uint32).tobytes())),
+    "labels odd size": _kitti(_write("labels/000001.label", b"\0" * 41)),
+    "image garbage": _kitti(_write("image_0/000001.png", b"not a png at all")),
+    "image empty": _kitti(_write("image_0/000001.png", b"")),
+    "frame name not a number": _kitti(_write("velodyne/abc.bin", b"\0" * 16), name="abc.bin"),
+    "frame name unicode digits": _kitti(_write("velodyne/\u0663.bin", b"\0" * 16), name="\u0663.bin"),
+    "duplicate frame number": _kitti(_dup_frame),
+    "folder as frame": _kitti(_folder_frame, access=lambda ds: ds[2]),
+    "sequence path traversal": _kitti(lambda s, r: "sequence", access=lambda ds: ds,
+                                      name="sequence"),
+}
+
+
+def _traversal_build(tmp):
+    root = tmp / "kitti"
+    kitti_tree(root)
+    return (lambda: KittiOdometry(root, "../00")), "sequence"
+
+
+KITTI_CASES["sequence path traversal"] = _traversal_build
+COUNTS["KittiOdometry"] = len(KITTI_CASES)
+
+
+@pytest.mark.parametrize("case", list(KITTI_CASES))
+def test_kitti_loader_refuses(tmp_path, case):
+    check_case(tmp_path, KITTI_CASES[case])
+
+
+def test_kitti_tree_itself_is_fine(tmp_path):
+    kitti_tree(tmp_path)
+    ds = KittiOdometry(tmp_path, 0)
+    assert len(ds) == 4 and ds[3].scan.shape == (10, 4) and ds.calib["Tr"].shape == (4, 4)
+
+
+# --------------------------------------------------------------------------- KITTI-360
+
+DRIVE = "2013_05_28_drive_0003_sync"
+POSED = [1, 2, 4]
+
+
+def k360_tree(root: Path, n_raw: int = 5) -> dict:
+    velo = root / "data_3d_raw" / DRIVE / "velodyne_points"
+    (velo / "data").mkdir(parents=True)
+    for k in range(n_raw):
+        np.ones((4, 4), np.float32).tofile(velo / "data" / f"{k:010d}.bin")
+    (velo / "timestamps.txt").write_text("".join(f"2013-05-28 08:46:{2 + 0.1 * k:012.9f}\n" for k in range(n_raw)))
+    cal = root / "calibration"
+    cal.mkdir()
+    (cal / "calib_cam_to_pose.txt").write_text("".join(f"image_0{c}: {fmt(np.eye(4)[:3])}\n" for c in range(4)))
+    (cal / "calib_cam_to_velo.txt").write_text(fmt(np.eye(4)[:3]) + "\n")
+    (cal / "perspective.txt").write_text(f"P_rect_00: {fmt(P0)}\nR_rect_00: {fmt(np.eye(3))}\n")
+    pdir = root / "data_poses" / DRIVE
+    pdir.mkdir(parents=True)
+    (pdir / "poses.txt").write_text("".join(f"{f} {fmt(np.eye(4)[:3])}\n" for f in POSED))
+    (pdir / "cam0_to_world.txt").write_text("".join(f"{f} {fmt(np.eye(4))}\n" for f in POSED))
+    return {"velo": velo, "cal": cal, "pdir": pdir}
+
+
+def _k360(edit, access=lambda ds: ds[0], drive=3):
+    def build(tmp):
+        root = tmp / "k360"
+        d = k360_tree(root)
+        named = edit(d)
+        return (lambda: access(Kitti360(root, drive))), str(named)
+
+    return build
+
+
+def _k360_write(key, rel, data):
+    def edit(d):
+        p = d[key] / rel
+        p.write_bytes(data) if isinstance(data, bytes) else p.write_text(data)
+        return p
+
+    return edit
+
+
+def _k360_dup(d):
+    np.ones((4, 4), np.float32).tofile(d["velo"] / "data" / "1.bin")
+    return d["velo"] / "data"
+
+
+def _rot_bad():
+    return fmt(np.eye(3) * 2)
+
+
+K360_CASES = {
+    "duplicate frame names": _k360(_k360_dup),
+    "empty poses.txt": _k360(_k360_write("pdir", "poses.txt", "")),
+    "empty cam0_to_world.txt": _k360(_k360_write("pdir", "cam0_to_world.txt", "\n\n")),
+    "unsorted frame numbers": _k360(_k360_write("pdir", "poses.txt", "".join(
+        f"{f} {fmt(np.eye(4)[:3])}\n" for f in (2, 1, 4)))),
+    "repeated frame number": _k360(_k360_write("pdir", "poses.txt", "".join(
+        f"{f} {fmt(np.eye(4)[:3])}\n" for f in (1, 1, 4)))),
+    "non-integer frame number": _k360(_k360_write("pdir", "poses.txt", f"1.5 {fmt(np.eye(4)[:3])}\n")),
+    "non-rigid pose": _k360(_k360_write("pdir", "poses.txt", "".join(
+        f"{f} {fmt(np.eye(4)[:3] * 2)}\n" for f in POSED))),
+    "pose files disagree": _k360(_k360_write("pdir", "cam0_to_world.txt", f"1 {fmt(np.eye(4))}\n")),
+    "cam_to_velo NaN": _k360(_k360_write("cal", "calib_cam_to_velo.txt", "nan " * 12)),
+    "cam_to_velo 11 values": _k360(_k360_write("cal", "calib_cam_to_velo.txt", "0 " * 11)),
+    "cam_to_pose twice": _k360(_k360_write("cal", "calib_cam_to_pose.txt",
+                                           f"image_00: {fmt(np.eye(4)[:3])}\nimage_00: {fmt(np.eye(4)[:3])}\n")),
+    "R_rect not a rotation": _k360(_k360_write("cal", "perspective.txt", f"R_rect_00: {_rot_bad()}\n")),
+    "timestamps unsorted": _k360(_k360_write("velo", "timestamps.txt", "".join(
+        f"2013-05-28 08:46:0{k}.000000000\n" for k in (0, 2, 1, 3, 4)))),
+    "timestamps garbage": _k360(_k360_write("velo", "timestamps.txt", "yesterday\n")),
+    "timestamps empty": _k360(_k360_write("velo", "timestamps.txt", "")),
+    "truncated scan": _k360(_k360_write("velo", "data/0000000001.bin", b"\0" * 20)),
+    "posed frame beyond raw": _k360(_k360_write("pdir", "poses.txt", f"9 {fmt(np.eye(4)[:3])}\n")),
+    "drive path traversal": lambda tmp: ((lambda: Kitti360(tmp, "../../etc")), "drive"),
+}
+COUNTS["Kitti360"] = len(K360_CASES)
+
+
+@pytest.mark.parametrize("case", list(K360_CASES))
+def test_kitti360_loader_refuses(tmp_path, case):
+    tmp_path.joinpath("k360").mkdir(exist_ok=True)
+    check_case(tmp_path, K360_CASES[case])
+
+
+# --------------------------------------------------------------------------- image folders
+
+
+def images(folder: Path, names) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, n in enumerate(names):
+        cv2.imwrite(str(folder / n), np.full((4, 5), k, np.uint8))
+    return folder
+
+
+def _imgs(call, plant=None):
+    def build(tmp):
+        f = images(tmp / "imgs", [f"{k}.png" for k in range(4)])
+        named = plant(tmp, f) if plant else f
+        return (lambda: call(tmp, f)), str(named)
+
+    return build
+
+
+def _file(rel, data):
+    def plant(tmp, f):
+        p = tmp / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data) if isinstance(data, bytes) else p.write_text(data)
+        return p
+
+    return plant
+
+
+def _npy(rel, arr, allow_pickle=False):
+    def plant(tmp, f):
+        np.save(tmp / rel, arr, allow_pickle=allow_pickle)
+        return tmp / rel
+
+    return plant
+
+
+def _mt(tmp):
+    images(tmp / "mt" / "a", ["0.png", "1.png"])
+    images(tmp / "mt" / "b", ["0.png", "1.png"])
+
+
+def _multi(tmp, _f, **kw):
+    return MultiTraversal(tmp / "mt", **kw)
+
+
+def _and_mt(plant):
+    def both(tmp, f):
+        _mt(tmp)
+        return plant(tmp, f)
+
+    return both
+
+
+IMAGE_CASES = {
+    "empty folder": lambda tmp: ((tmp / "e").mkdir(), (lambda: ImageSequence(tmp / "e")), "e")[1:],
+    "undecodable image": _imgs(lambda t, f: ImageSequence(f)[2], _file("imgs/2.png", b"garbage")),
+    "empty image file": _imgs(lambda t, f: ImageSequence(f)[2], _file("imgs/2.png", b"")),
+    "name not in folder": _imgs(lambda t, f: ImageSequence(f, names=["0.png", "9.png"]), lambda t, f: "9.png"),
+    "name with a path": _imgs(lambda t, f: ImageSequence(f, names=["../imgs/0.png"]), lambda t, f: "imgs"),
+    "duplicate names": _imgs(lambda t, f: ImageSequence(f, names=["0.png", "0.png"]), lambda t, f: "names"),
+    "times unsorted": _imgs(lambda t, f: ImageSequence(f, times=[0, 2, 1, 3]), lambda t, f: "times"),
+    "times NaN": _imgs(lambda t, f: ImageSequence(f, times=[0, np.nan, 1, 3]), lambda t, f: "times"),
+    "times wrong length": _imgs(lambda t, f: ImageSequence(f, times=[0, 1]), lambda t, f: "times"),
+    "poses file 11 columns": _imgs(lambda t, f: ImageSequence(f, poses=t / "p.txt"),
+                                   _file("p.txt", ("0 " * 11 + "\n") * 4)),
+    "poses file non-rigid": _imgs(lambda t, f: ImageSequence(f, poses=t / "p.txt"),
+                                  _file("p.txt", (fmt(np.eye(4)[:3] * 2) + "\n") * 4)),
+    "positions NaN": _imgs(lambda t, f: ImageSequence(f, poses=t / "p.txt"), _file("p.txt", "0 0\nnan 1\n2 2\n3 3\n")),
+    "positions count": _imgs(lambda t, f: ImageSequence(f, poses=t / "p.txt"), _file("p.txt", "0 0\n1 1\n")),
+    "poses array NaN": _imgs(lambda t, f: ImageSequence(f, poses=np.full((4, 2), np.nan)), lambda t, f: "poses"),
+    "truth NaN matrix": _imgs(lambda t, f: ImageSequence(f, truth=t / "gt.npy"), _npy("gt.npy", np.full((4, 4), np.nan))),
+    "truth wrong rows": _imgs(lambda t, f: ImageSequence(f, truth=t / "gt.npy"), _npy("gt.npy", np.eye(3))),
+    "multi: names differ": _imgs(_multi, _and_mt(lambda t, f: (images(t / "mt" / "b", ["2.png"]), "mt")[1])),
+    "multi: positions duplicate names": _imgs(lambda t, f: _multi(t, f, positions=t / "pos.txt"),
+                                              _and_mt(_file("pos.txt", "0.png 0 0\n0.png 1 1\n1.png 2 2\n"))),
+    "multi: positions binary": _imgs(lambda t, f: _multi(t, f, positions=t / "pos.txt"),
+                                     _and_mt(_file("pos.txt", b"\x89PNG\xff\xfe"))),
+}
+COUNTS["ImageSequence / MultiTraversal"] = len(IMAGE_CASES)
+
+
+@pytest.mark.parametrize("case", list(IMAGE_CASES))
+def test_image_folders_refuse(tmp_path, case):
+    check_case(tmp_path, IMAGE_CASES[case])
+
+
+# --------------------------------------------------------------------------- ground-truth files
+
+
+class _Evil:
+    """Unpickling this would create the file ``target`` (stands in for any code)."""
+
+    def __init__(self, target):
+        self.target = str(target)
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.target),))
+
+
+def _evil_npy(path: Path, marker: Path, rows=True) -> Path:
+    arr = np.empty((2, 2), dtype=object)
+    arr[0] = [0, [0]]
+    arr[1] = [1, _Evil(marker)] if rows else [1, [1]]
+    np.save(path, arr, allow_pickle=True)
+    assert not marker.exists()
+    return path
+
+
+def _truth_npz(path: Path, **over) -> Path:
+    good = dict(shape=np.array([2, 2]), indptr=np.array([0, 1, 2]), indices=np.array([0, 1]),
+                convention=np.asarray(json.dumps({"source": "t"})))
+    good.update(over)
+    np.savez(path, **{k: v for k, v in good.items() if v is not None})
+    return path
+
+
+def _gt(make, reader=load_truth):
+    def build(tmp):
+        p = make(tmp)
+        return (lambda: reader(p)), str(p)
+
+    return build
+
+
+def _obj_rows(rows):
+    arr = np.empty((len(rows), 2), dtype=object)
+    for i, r in enumerate(rows):
+        arr[i, 0], arr[i, 1] = r
+    return arr
+
+
+def _save(name, arr, allow_pickle=True):
+    def make(tmp):
+        np.save(tmp / name, arr, allow_pickle=allow_pickle)
+        return tmp / name
+
+    return make
+
+
+def _bytes(name, data):
+    def make(tmp):
+        (tmp / name).write_bytes(data)
+        return tmp / name
+
+    return make
+
+
+GT_CASES = {
+    "NaN cells": _gt(_save("a.npy", np.array([[0, np.nan], [1, 0]]))),
+    "string cells": _gt(_save("a.npy", np.array([["1", "0"], ["0", "x"]]))),
+    "value 2": _gt(_save("a.npy", np.array([[0, 2], [1, 0]]))),
+    "complex cells": _gt(_save("a.npy", np.ones((2, 2), complex))),
+    "1-D array": _gt(_save("a.npy", np.ones(4))),
+    "pickled object array": _gt(_save("a.npy", _obj_rows([(0, [0]), (1, [1])]))),
+    "npz with two arrays": _gt(lambda t: (np.savez(t / "a.npz", a=np.eye(2), b=np.eye(2)), t / "a.npz")[1]),
+    "LoopTruth missing indptr": _gt(lambda t: _truth_npz(t / "a.npz", indptr=None)),
+    "LoopTruth index out of range": _gt(lambda t: _truth_npz(t / "a.npz", indices=np.array([0, 7]))),
+    "LoopTruth float indices": _gt(lambda t: _truth_npz(t / "a.npz", indices=np.array([0.0, 1.0]))),
+    "LoopTruth convention not JSON": _gt(lambda t: _truth_npz(t / "a.npz", convention=np.asarray("{oops"))),
+    "LoopTruth negative shape": _gt(lambda t: _truth_npz(t / "a.npz", shape=np.array([-2, 2]))),
+    "LoopTruth.load on a matrix": _gt(lambda t: (np.savez(t / "a.npz", m=np.eye(2)), t / "a.npz")[1], LoopTruth.load),
+    "truncated npz": _gt(_bytes("a.npz", b"PK\x03\x04" + b"\0" * 30)),
+    "garbage npy": _gt(_bytes("a.npy", b"\x93NUMPY garbage")),
+    "wrong suffix": _gt(_bytes("a.txt", b"1 0\n0 1\n")),
+}
+COUNTS["ground-truth files (load_truth, LoopTruth.load)"] = len(GT_CASES)
+
+
+@pytest.mark.parametrize("case", list(GT_CASES))
+def test_ground_truth_files_refused(tmp_path, case):
+    check_case(tmp_path, GT_CASES[case])
+
+
+def _evil_case(tmp):
+    p = _evil_npy(tmp / "gt.npy", tmp / "PWNED")
+    return (lambda: read_vpr_bench_truth(p, 2, 2)), str(p)
+
+
+def _raw_pickle_npy(name, obj):
+    """A .npy with an object header and an arbitrary pickle after it."""
+
+    def make(tmp):
+        p = tmp / name
+        np.save(p, _obj_rows([(0, [0]), (1, [1])]), allow_pickle=True)
+        head = p.read_bytes()[:128]
+        p.write_bytes(head + (pickle.dumps(obj, protocol=2) if not isinstance(obj, bytes) else obj))
+        return p
+
+    return make
+
+
+VPR_CASES = {
+    "crafted pickle runs code": _evil_case,
+    "half the rows missing": _gt(_save("a.npy", _obj_rows([(0, [0]), (1, [1])])),
+                                 lambda p: read_vpr_bench_truth(p, 4, 4)),
+    "query twice": _gt(_save("a.npy", _obj_rows([(0, [0]), (0, [1])])), read_vpr_bench_truth),
+    "query a string": _gt(_save("a.npy", _obj_rows([("zero", [0]), (1, [1])])), read_vpr_bench_truth),
+    "query NaN": _gt(_save("a.npy", _obj_rows([(float("nan"), [0]), (1, [1])])), read_vpr_bench_truth),
+    "query negative": _gt(_save("a.npy", _obj_rows([(-1, [0]), (1, [1])])), read_vpr_bench_truth),
+    "reference a string": _gt(_save("a.npy", _obj_rows([(0, ["x"]), (1, [1])])), read_vpr_bench_truth),
+    "reference a float": _gt(_save("a.npy", _obj_rows([(0, [0.5]), (1, [1])])), read_vpr_bench_truth),
+    "reference out of range": _gt(_save("a.npy", _obj_rows([(0, [0]), (1, [9])])),
+                                  lambda p: read_vpr_bench_truth(p, 2, 2)),
+    "shape (N, 3)": _gt(_save("a.npy", np.empty((2, 3), object)), read_vpr_bench_truth),
+    "a dict inside": _gt(_raw_pickle_npy("a.npy", {"a": 1}), read_vpr_bench_truth),
+    "a set inside": _gt(_raw_pickle_npy("a.npy", {1, 2}), read_vpr_bench_truth),
+    "truncated pickle": _gt(_raw_pickle_npy("a.npy", b"\x80\x02cnumpy.core.multiarray\n_reconstruct\nq\x01"),
+                            read_vpr_bench_truth),
+    "not an npy": _gt(_bytes("a.npy", b"just text"), read_vpr_bench_truth),
+    "empty file": _gt(_bytes("a.npy", b""), read_vpr_bench_truth),
+}
+COUNTS["VPR-Bench ground truth (read_vpr_bench_truth)"] = len(VPR_CASES)
+
+
+@pytest.mark.parametrize("case", list(VPR_CASES))
+def test_vpr_bench_truth_refused(tmp_path, case):
+    check_case(tmp_path, VPR_CASES[case])
+    assert not (tmp_path / "PWNED").exists()
+
+
+# --------------------------------------------------------------------------- ALIKE weights
+
+
+@pytest.fixture(scope="module")
+def alike_sd():
+    from dynlcd.features.alike import ARCHS, ALNet
+
+    return ALNet(ARCHS["alike-t"]).state_dict()
+
+
+def _weights(make):
+    def build(tmp, sd):
+        import torch
+
+        p = tmp / "w.pth"
+        obj = make(dict(sd), tmp)
+        if isinstance(obj, bytes):
+            p.write_bytes(obj)
+        elif isinstance(obj, Path):
+            p = obj
+        else:
+            torch.save(obj, p)
+        return p
+
+    return build
+
+
+def _half_file(sd, tmp):
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(sd, buf)
+    return buf.getvalue()[: len(buf.getvalue()) // 2]
+
+
+def _nan_weight(sd, tmp):
+    k = next(iter(sd))
+    sd[k] = sd[k].clone().fill_(float("nan"))
+    return sd
+
+
+def _wrong_shape(sd, tmp):
+    import torch
+
+    k = next(iter(sd))
+    sd[k] = torch.zeros(3)
+    return sd
+
+
+def _other_variant(sd, tmp):
+    from dynlcd.features.alike import ARCHS, ALNet
+
+    return ALNet(ARCHS["alike-s"]).state_dict()
+
+
+def _folder(sd, tmp):
+    (tmp / "w_dir.pth").mkdir()
+    return tmp / "w_dir.pth"
+
+
+WEIGHT_CASES = {
+    "empty file": _weights(lambda sd, t: b""),
+    "garbage bytes": _weights(lambda sd, t: b"\x00garbage" * 10),
+    "pickled code": _weights(lambda sd, t: pickle.dumps(_Evil(t / "PWNED"))),
+    "torch-saved code": _weights(lambda sd, t: {"x": _Evil(t / "PWNED")}),
+    "not a dict": _weights(lambda sd, t: [1, 2, 3]),
+    "dict of non-tensors": _weights(lambda sd, t: {"a": 1}),
+    "missing keys": _weights(lambda sd, t: dict(list(sd.items())[:3])),
+    "extra key": _weights(lambda sd, t: {**sd, "extra.weight": sd[next(iter(sd))]}),
+    "wrong shape": _weights(_wrong_shape),
+    "NaN weights": _weights(_nan_weight),
+    "another variant": _weights(_other_variant),
+    "truncated file": _weights(_half_file),
+}
+COUNTS["ALIKE weights (load_state_dict)"] = len(WEIGHT_CASES)
+
+
+@pytest.mark.parametrize("case", list(WEIGHT_CASES))
+def test_alike_weights_refused(tmp_path, alike_sd, case):
+    from dynlcd.features.alike import load_state_dict
+
+    p = WEIGHT_CASES[case](tmp_path, alike_sd)
+    before = snapshot(tmp_path)
+    with pytest.raises(ValueError) as info:
+        load_state_dict(p, "alike-t")
+    assert_clear(str(info.value), str(p))
+    assert snapshot(tmp_path) == before and not (tmp_path / "PWNED").exists()
+
+
+# --------------------------------------------------------------------------- NetVLAD layers
+
+
+def _layer_payload(dim=4, k=2):
+    import torch
+
+    from dynlcd.netvlad import NetVLADLayer
+
+    layer = NetVLADLayer(dim=dim, n_clusters=k)
+    return {"config": {"dim": dim, "n_clusters": k, "alpha": 1.0, "weighting": "scale", "normalize_input": True},
+            "state_dict": {n: v.detach().clone() for n, v in layer.state_dict().items()}}, torch
+
+
+def _nv(edit):
+    def build(tmp):
+        payload, torch = _layer_payload()
+        obj = edit(payload, tmp)
+        p = tmp / "layer.pt"
+        if isinstance(obj, bytes):
+            p.write_bytes(obj)
+        else:
+            torch.save(obj, p)
+        from dynlcd.netvlad import load_layer
+
+        return (lambda: load_layer(p)), str(p)
+
+    return build
+
+
+def _set_conf(**kw):
+    def edit(payload, tmp):
+        payload["config"].update(kw)
+        return payload
+
+    return edit
+
+
+def _set_state(name, fn):
+    def edit(payload, tmp):
+        payload["state_dict"][name] = fn(payload["state_dict"][name])
+        return payload
+
+    return edit
+
+
+NETVLAD_CASES = {
+    "16 GB declared in a small file": _nv(_set_conf(dim=200000, n_clusters=20000)),
+    "NaN weights": _nv(_set_state("centroids", lambda t: t.fill_(float("nan")))),
+    "inf bias": _nv(_set_state("assign_bias", lambda t: t.fill_(float("inf")))),
+    "shape mismatch": _nv(_set_state("assign_weight", lambda t: t[:1])),
+    "integer tensor": _nv(_set_state("centroids", lambda t: t.long())),
+    "missing tensor": _nv(lambda p, t: (p["state_dict"].pop("alpha"), p)[1]),
+    "unknown config key": _nv(_set_conf(depth=3)),
+    "negative dim": _nv(_set_conf(dim=-1)),
+    "bool dim": _nv(_set_conf(dim=True)),
+    "string n_clusters": _nv(_set_conf(n_clusters="16")),
+    "NaN alpha": _nv(_set_conf(alpha=float("nan"))),
+    "unknown weighting": _nv(_set_conf(weighting="magic")),
+    "extra top-level key": _nv(lambda p, t: {**p, "code": "x"}),
+    "pickled code": _nv(lambda p, t: pickle.dumps(_Evil(t / "PWNED"))),
+    "garbage": _nv(lambda p, t: b"\x00" * 100),
+    "empty file": _nv(lambda p, t: b""),
+}
+COUNTS["NetVLAD layers (load_layer)"] = len(NETVLAD_CASES)
+
+
+@pytest.mark.parametrize("case", list(NETVLAD_CASES))
+def test_netvlad_layers_refused(tmp_path, case):
+    check_case(tmp_path, NETVLAD_CASES[case], exc=ValueError)
+    assert not (tmp_path / "PWNED").exists()
+
+
+# --------------------------------------------------------------------------- dynlcd run / eval
+
+
+@pytest.fixture
+def no_pipeline(monkeypatch):
+    """Fail the test if a command reaches feature extraction."""
+    from dynlcd import pipeline
+
+    def boom(*a, **k):
+        raise AssertionError("the expensive step was reached before the bad input was refused")
+
+    monkeypatch.setattr(pipeline.LoopPipeline, "run", boom)
+    monkeypatch.setattr(pipeline.LoopPipeline, "extract", boom)
+    monkeypatch.setattr(pipeline.LoopPipeline, "__init__", boom)
+
+
+def cli_case(tmp_path, capsys, argv, name, out=None):
+    from dynlcd.cli import main
+
+    before = snapshot(tmp_path, exclude=out)
+    out_existed = out is not None and (out.exists() or out.is_symlink())
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc != 0, f"accepted: {argv}"
+    assert_clear(err, name)
+    assert snapshot(tmp_path, exclude=out) == before, "files outside the output folder changed"
+    if out is not None and not out_existed:
+        assert not out.exists(), "a refused run created its output folder"
+
+
+def _run_args(tmp, **over):
+    root = tmp / "kitti"
+    if not root.exists():
+        kitti_tree(root, n=4)
+    args = {"--dataset": "kitti", "--root": str(root), "--sequence": "00", "--config": "fast",
+            "--out": str(tmp / "run"), "--no-progress": None}
+    args.update(over)
+    argv = ["run"]
+    for k, v in args.items():
+        if v is False:
+            continue
+        argv += [k] if v is None else [k, v]
+    return argv
+
+
+def _user_folder(tmp):
+    d = tmp / "thesis"
+    d.mkdir(exist_ok=True)
+    (d / "thesis.tex").write_text("\\documentclass{article}\n")
+    return d
+
+
+def _nan_calib(tmp):
+    root = tmp / "kitti"
+    kitti_tree(root, n=4)
+    (root / "sequences" / "00" / "calib.txt").write_text(
+        "".join(f"P{k}: {fmt(P0)}\n" for k in range(4)) + "Tr: " + " ".join(["nan"] * 12) + "\n")
+    return root / "sequences" / "00" / "calib.txt"
+
+
+RUN_CASES = {
+    "--out an existing file": lambda t: (_run_args(t, **{"--out": str((t / "f.txt").write_text("x") and t / "f.txt")}),
+                                         "f.txt", t / "f.txt"),
+    "--out a user's folder": lambda t: (_run_args(t, **{"--out": str(_user_folder(t))}), "thesis", t / "thesis"),
+    "--radius nan": lambda t: (_run_args(t, **{"--radius": "nan"}), "--radius", None),
+    "--radius inf": lambda t: (_run_args(t, **{"--radius": "inf"}), "--radius", None),
+    "--radius negative": lambda t: (_run_args(t, **{"--radius": "-1"}), "--radius", None),
+    "--min-gap negative": lambda t: (_run_args(t, **{"--min-gap": "-5"}), "--min-gap", None),
+    "--threads 0": lambda t: (_run_args(t, **{"--threads": "0"}), "--threads", None),
+    "--root missing": lambda t: (_run_args(t, **{"--root": str(t / "nope")}), "nope", None),
+    "--root with a \\xff byte": lambda t: (_run_args(t, **{"--root": os.fsdecode(bytes(t / "x") + b"\xff")}),
+                                           "--root", None),
+    "--weights missing": lambda t: (_run_args(t, **{"--weights": str(t / "w.pth")}), "w.pth", None),
+    "--vocabulary garbage": lambda t: (_run_args(t, **{"--vocabulary": str((t / "v.pt").write_bytes(b"x") and t / "v.pt")}),
+                                       "v.pt", None),
+    "--vocabulary missing": lambda t: (_run_args(t, **{"--vocabulary": str(t / "v.pt")}), "v.pt", None),
+    "NaN calibration": lambda t: (_nan_calib(t) and _run_args(t), "calib.txt", None),
+    "--frames reversed": lambda t: (_run_args(t, **{"--frames": "3:1"}), "--frames", None),
+    "--sequence traversal": lambda t: (_run_args(t, **{"--sequence": "../00"}), "sequence", None),
+    "--config unknown": lambda t: (_run_args(t, **{"--config": "nope"}), "nope", None),
+    "--dataset unknown": lambda t: (_run_args(t, **{"--dataset": "nope"}), "--dataset", None),
+}
+COUNTS["dynlcd run"] = len(RUN_CASES)
+
+
+@pytest.mark.parametrize("case", list(RUN_CASES))
+def test_dynlcd_run_refuses_before_extraction(tmp_path, capsys, no_pipeline, case):
+    argv, name, out = RUN_CASES[case](tmp_path)
+    cli_case(tmp_path, capsys, argv, name, out=out or tmp_path / "run")
+    if case == "--out a user's folder":
+        assert (tmp_path / "thesis" / "thesis.tex").read_text().startswith("\\documentclass")
+
+
+def fake_run_folder(d: Path, *, config="fast") -> Path:
+    from dynlcd.pipeline import PIPELINE_PRESETS, RUN_FILES
+
+    d.mkdir()
+    files = {}
+    for n in RUN_FILES:
+        (d / n).write_text(f"{n}\n")
+        files[n] = hashlib.sha256((d / n).read_bytes()).hexdigest()
+    rec = dict(status="complete", config=PIPELINE_PRESETS[config].to_dict(), meta={"convention": {}}, files=files)
+    (d / "run.json").write_text(json.dumps(rec))
+    return d
+
+
+def _eval(t, edit=None, extra=()):
+    d = fake_run_folder(t / "run")
+    named = edit(d) if edit else str(d)
+    return ["eval", str(d), *extra], named
+
+
+EVAL_CASES = {
+    "run_dir missing": lambda t: (["eval", str(t / "nope")], "nope"),
+    "run_dir a file": lambda t: (["eval", str((t / "f").write_text("x") and t / "f")], "f"),
+    "empty folder": lambda t: (["eval", str((t / "e").mkdir() or t / "e")], "e"),
+    "--radius nan": lambda t: _eval(t, extra=("--radius", "nan"), edit=lambda d: "--radius"),
+    "--radius zero": lambda t: _eval(t, extra=("--radius", "0"), edit=lambda d: "--radius"),
+    "--min-gap negative": lambda t: _eval(t, extra=("--min-gap", "-1"), edit=lambda d: "--min-gap"),
+    "no run.json": lambda t: _eval(t, lambda d: ((d / "run.json").unlink(), str(d))[1]),
+    "run.json not JSON": lambda t: _eval(t, lambda d: ((d / "run.json").write_text("{"), "run.json")[1]),
+    "status not complete": lambda t: _eval(t, lambda d: ((d / "run.json").write_text('{"status": "running"}'),
+                                                         "run.json")[1]),
+    "a changed file": lambda t: _eval(t, lambda d: ((d / "closures.csv").write_text("tampered"), "closures.csv")[1]),
+    "a missing file": lambda t: _eval(t, lambda d: ((d / "metrics.json").unlink(), "metrics.json")[1]),
+    "another config": lambda t: _eval(t, extra=("--config", "fused"), edit=lambda d: "fused"),
+}
+COUNTS["dynlcd eval"] = len(EVAL_CASES)
+
+
+@pytest.mark.parametrize("case", list(EVAL_CASES))
+def test_dynlcd_eval_refuses(tmp_path, capsys, case):
+    argv, name = EVAL_CASES[case](tmp_path)
+    cli_case(tmp_path, capsys, argv, name)
+
+
+# --------------------------------------------------------------------------- dynlcd book run
+
+
+def mini_book(root: Path) -> Path:
+    (root / "notebooks" / "params").mkdir(parents=True)
+    (root / "_config.yml").write_text("title: t\n")
+    (root / "intro.md").write_text("# intro\n")
+    (root / "_toc.yml").write_text("format: jb-book\nroot: intro\nchapters:\n  - file: notebooks/nb\n")
+    (root / "notebooks" / "params" / "smoke.yml").write_text("n: 3\n")
+    (root / "notebooks" / "nb.ipynb").write_text(json.dumps({"cells": [], "metadata": {}, "nbformat": 4,
+                                                              "nbformat_minor": 5}))
+    return root
+
+
+@pytest.fixture
+def no_execute(monkeypatch):
+    from dynlcd import book
+
+    def boom(*a, **k):
+        raise AssertionError("a notebook was executed before the bad input was refused")
+
+    monkeypatch.setattr(book, "execute_notebooks", boom)
+    monkeypatch.setattr(book, "execute_notebook", boom)
+
+
+def _book(t, *extra, out=None):
+    root = mini_book(t / "proj")
+    argv = ["book", "run", "--root", str(root), "--profile", "smoke", *extra]
+    if out is not None:
+        argv += ["--out", str(out)]
+    return argv
+
+
+def _symlink_out(t):
+    target = _user_folder(t)
+    (t / "link").symlink_to(target)
+    return t / "link"
+
+
+BOOK_CASES = {
+    "--out an existing file": lambda t: (_book(t, "nb", out=(t / "f.txt").write_text("x") and t / "f.txt"),
+                                         "f.txt", t / "f.txt"),
+    "--out a user's folder": lambda t: (_book(t, "nb", out=_user_folder(t)), "thesis", t / "thesis"),
+    "--out a user's folder with src/": lambda t: (_book(t, "nb", out=(_user_folder(t) / "src").mkdir()
+                                                        or t / "thesis"), "thesis", t / "thesis"),
+    "--out a symlink": lambda t: (_book(t, "nb", out=_symlink_out(t)), "link", t / "link"),
+    "unknown notebook": lambda t: (_book(t, "nope"), "nope", None),
+    "no notebook": lambda t: (_book(t), "NOTEBOOK", None),
+    "--all with a notebook": lambda t: (_book(t, "nb", "--all"), "--all", None),
+    "unknown profile": lambda t: (_book(t, "nb", "--profile", "nope"), "nope", None),
+    "profile not a mapping": lambda t: (_book(t, "nb", "--profile", str((t / "p.yml").write_text("- 1\n")
+                                                                       and t / "p.yml")), "p.yml", None),
+    "profile with a python tag": lambda t: (_book(t, "nb", "--profile", str(
+        (t / "q.yml").write_text("n: !!python/object/apply:os.system ['touch PWNED']\n") and t / "q.yml")),
+        "q.yml", None),
+    "profile not YAML": lambda t: (_book(t, "nb", "--profile", str((t / "r.yml").write_text("a: [1\n") and t / "r.yml")),
+                                   "r.yml", None),
+    "bad -p YAML": lambda t: (_book(t, "nb", "-p", "n", "[1, 2"), "-p", None),
+    "--root not a project": lambda t: (["book", "run", "nb", "--root", str((t / "np").mkdir() or t / "np")], "np", None),
+}
+COUNTS["dynlcd book run"] = len(BOOK_CASES)
+
+
+@pytest.mark.parametrize("case", list(BOOK_CASES))
+def test_book_run_refuses(tmp_path, capsys, no_execute, case):
+    argv, name, out = BOOK_CASES[case](tmp_path)
+    cli_case(tmp_path, capsys, argv, name, out=out)
+    assert not (tmp_path / "PWNED").exists() and not Path("PWNED").exists()
+    if (tmp_path / "thesis").exists():
+        assert (tmp_path / "thesis" / "thesis.tex").is_file()
+
+
+# --------------------------------------------------------------------------- data_synth generate
+
+SMALL = ["--preset", "town-loop", "--frames", "1", "--dynamic-ratio", "0", "--no-progress",
+         "--set", "camera.width=48", "--set", "camera.height=16", "--set", "lidar.azimuth_resolution=4.0",
+         "--set", "lidar.beams=8"]
+
+
+@pytest.fixture
+def no_render(monkeypatch):
+    import data_synth.build as build
+
+    def boom(*a, **k):
+        raise AssertionError("rendering started before the bad input was refused")
+
+    monkeypatch.setattr(build, "plan", boom)
+
+
+def synth_case(tmp_path, capsys, argv, name, out):
+    from data_synth.cli import main
+
+    before = snapshot(tmp_path, exclude=out)
+    existed = out.exists() or out.is_symlink()
+    inner = snapshot(out) if existed and out.is_dir() and not out.is_symlink() else None
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc != 0, f"accepted: {argv}"
+    assert_clear(err, name)
+    assert snapshot(tmp_path, exclude=out) == before
+    if not existed:
+        assert not out.exists()
+    elif inner is not None:
+        assert snapshot(out) == inner, "a refused run changed its --out folder"
+
+
+def _gen(t, *extra, out=None):
+    out = out or t / "ds"
+    return ["generate", *SMALL, "--out", str(out), *extra], out
+
+
+SYNTH_CASES = {
+    "--overwrite a user's folder": lambda t: (*_gen(t, "--overwrite", out=_user_folder(t)), "thesis"),
+    "--overwrite a symlink to a user's folder": lambda t: (*_gen(t, "--overwrite", out=_symlink_out(t)), "link"),
+    "--out an existing file": lambda t: (*_gen(t, "--overwrite", out=(t / "f").write_text("x") and t / "f"), "f"),
+    "--out under a file": lambda t: (*_gen(t, out=((t / "g").write_text("x") and t / "g") / "ds"), "g"),
+    "--set frame_rate=Infinity": lambda t: (*_gen(t, "--set", "frame_rate=Infinity"), "frame_rate"),
+    "--set step=NaN": lambda t: (*_gen(t, "--set", "step=NaN"), "step"),
+    "--set sequence=true": lambda t: (*_gen(t, "--set", "sequence=true"), "sequence"),
+    "--set camera.width=abc": lambda t: (*_gen(t, "--set", "camera.width=abc"), "camera.width"),
+    "--set camera.width=3.5": lambda t: (*_gen(t, "--set", "camera.width=3.5"), "camera.width"),
+    "--set write_lidar=1": lambda t: (*_gen(t, "--set", "write_lidar=1"), "write_lidar"),
+    "--set unknown field": lambda t: (*_gen(t, "--set", "nope=1"), "nope"),
+    "--set unknown sub-field": lambda t: (*_gen(t, "--set", "camera.nope=1"), "camera.nope"),
+    "--set without =": lambda t: (*_gen(t, "--set", "step"), "--set"),
+    "--set a bad condition": lambda t: (*_gen(t, "--set", 'conditions=[{"hour": "noon"}]'), "hour"),
+    "--dynamic-ratio nan": lambda t: (*_gen(t, "--dynamic-ratio", "nan"), "dynamic"),
+    "--frames 0": lambda t: (*_gen(t, "--frames", "0"), "--frames"),
+    "--workers 0": lambda t: (*_gen(t, "--workers", "0"), "--workers"),
+    "--poses missing": lambda t: (["generate", "--preset", "kitti-trajectory", "--poses", str(t / "p.txt"),
+                                   "--out", str(t / "ds")], t / "ds", "p.txt"),
+    "unknown preset": lambda t: (["generate", "--preset", "nope", "--out", str(t / "ds")], t / "ds", "nope"),
+}
+COUNTS["data_synth generate"] = len(SYNTH_CASES)
+
+
+@pytest.mark.parametrize("case", list(SYNTH_CASES))
+def test_data_synth_generate_refuses(tmp_path, capsys, no_render, case):
+    argv, out, name = SYNTH_CASES[case](tmp_path)
+    synth_case(tmp_path, capsys, argv, name, out)
+
+
+# --------------------------------------------------------------------------- issue 16, one by one
+
+
+def test_issue16_1_overwrite_keeps_a_thesis_and_replaces_own_output(tmp_path, capsys):
+    from data_synth.cli import main
+
+    thesis = _user_folder(tmp_path)
+    assert main(["generate", *SMALL, "--out", str(thesis), "--overwrite"]) == 1
+    assert "did not write" in capsys.readouterr().err and (thesis / "thesis.tex").is_file()
+    ds = tmp_path / "ds"
+    assert main(["generate", *SMALL, "--out", str(ds)]) == 0
+    assert (ds / MARKER_NAME).is_file()
+    first = snapshot(ds)
+    assert main(["generate", *SMALL, "--out", str(ds), "--overwrite"]) == 0  # its own output: replaced
+    assert {p.relative_to(ds): v for p, v in snapshot(ds).items()} == {p.relative_to(ds): v for p, v in first.items()}
+    assert not list(tmp_path.glob(".ds.*")), "no hidden partial/old folders left"
+    for extra in (ds / "notes.txt", ds / "sequences" / "00" / "my_labels.txt"):  # a user's file inside ours
+        extra.write_text("mine")
+        assert main(["generate", *SMALL, "--out", str(ds), "--overwrite"]) == 1
+        assert "did not write" in capsys.readouterr().err and extra.read_text() == "mine"
+        extra.unlink()
+
+
+def test_issue16_2_book_run_never_removes_a_users_src(tmp_path):
+    from dynlcd import book
+
+    root = mini_book(tmp_path / "proj")
+    user = _user_folder(tmp_path)
+    (user / "src").mkdir()
+    (user / "src" / "chapter1.tex").write_text("x")
+    with pytest.raises(OutputFolderError, match="thesis"):
+        book.prepare_run_dir(root, user, "nb")
+    with pytest.raises(OutputFolderError, match="src"):
+        book.render_page(root, tmp_path / "x.ipynb", user)  # even called directly
+    assert (user / "src" / "chapter1.tex").read_text() == "x"
+    out = book.prepare_run_dir(root, tmp_path / "fresh", "nb")  # a new folder becomes ours
+    assert book.prepare_run_dir(root, out, "nb") == out  # and may be reused
+
+
+@pytest.mark.parametrize("writer", ["atomic_write", "LoopTruth.save", "save_layer", "write_run"])
+def test_issue16_3_atomic_writes_ignore_planted_symlinks(tmp_path, writer):
+    victim = tmp_path / "outside" / "victim.txt"
+    victim.parent.mkdir()
+    victim.write_text("precious")
+    out = tmp_path / "out"
+    out.mkdir()
+    names = {"atomic_write": "f.txt", "LoopTruth.save": "gt.npz", "save_layer": "layer.pt", "write_run": "run"}
+    target = out / names[writer]
+    if writer == "write_run":
+        target.mkdir()
+        plant = [target / f"{n}.tmp" for n in ("candidates.npz", "candidates.csv", "closures.csv", "metrics.json",
+                                                "run.json", "closures.g2o", "closures_tum.txt")]
+    else:
+        plant = [target.with_name(target.name + s) for s in (".tmp", ".tmp.npz")]
+    for p in plant:
+        p.symlink_to(victim)
+    if writer == "atomic_write":
+        atomic_write(target, "new")
+    elif writer == "LoopTruth.save":
+        LoopTruth.from_pairs((3, 3), [[1, 0]]).save(target)
+        assert LoopTruth.load(target).pairs.tolist() == [[1, 0]]
+    elif writer == "save_layer":
+        from dynlcd.netvlad import NetVLADLayer, load_layer, save_layer
+
+        save_layer(NetVLADLayer(dim=4, n_clusters=2), target)
+        assert load_layer(target).config.dim == 4
+    else:
+        _write_tiny_run(target)
+    assert victim.read_text() == "precious"
+    assert all(p.is_symlink() for p in plant)  # untouched, not followed
+    assert not [p for p in out.rglob("*.tmp") if not p.is_symlink()]
+
+
+def _write_tiny_run(out):
+    from dynlcd.pipeline import PIPELINE_PRESETS, RunResult, write_run
+    from dynlcd.retrieval import Candidates
+
+    q = np.array([2, 3])
+    c = Candidates(queries=q, indices=np.array([[0], [1]]), scores=np.array([[0.9], [0.8]]))
+    z = np.zeros((2, 1))
+    res = RunResult(candidates=c, ranked=np.array([[0], [1]]), tiers=np.zeros((2, 1), int), translation=z,
+                    inliers=np.zeros((2, 1), int), best=np.array([0, 1]), score=np.array([0.9, 0.8]), closures=[],
+                    stage_seconds={})
+    write_run(out, res, PIPELINE_PRESETS["fast"], metrics={"ap": 1.0}, positions=np.zeros((4, 2)), meta={})
+
+
+def test_issue16_4_crafted_vpr_bench_file_never_runs_code(tmp_path):
+    root = tmp_path / "vpr"
+    images(root / "query", ["0.png", "1.png"])
+    images(root / "ref", ["0.png", "1.png"])
+    p = _evil_npy(root / "ground_truth_new.npy", tmp_path / "PWNED")
+    for call in (lambda: VprBench(root), lambda: VprBench(root, ground_truth=p), lambda: read_object_npy(p),
+                 lambda: load_truth(p)):
+        with pytest.raises(ValueError) as info:
+            call()
+        assert_clear(str(info.value), str(p))
+        assert not (tmp_path / "PWNED").exists()
+    with pytest.raises(ValueError, match="dynlcd.datasets.vprbench"):  # says how to convert
+        load_truth(p)
+
+
+def test_issue16_4_real_corridor_reads_without_pickle(shared_data, monkeypatch):
+    import pickle as pickle_module
+
+    def no_unpickling(*a, **k):
+        raise AssertionError("unpickled")
+
+    monkeypatch.setattr(pickle_module, "loads", no_unpickling)
+    monkeypatch.setattr(pickle_module, "load", no_unpickling)
+    ds = VprBench(shared_data / "corridor", ground_truth=shared_data / "corridor" / "ground_truth_new.npy", gray=True)
+    assert ds.truth.shape == (111, 111) and ds.truth.n_loop_queries == 111
+    assert ds.truth.matches(0).tolist() == [0, 1, 2] and ds.truth.matches(1).tolist() == [0, 1, 2, 3]
+
+
+def test_issue16_4_converter_cli(tmp_path, shared_data):
+    out = tmp_path / "gt.npz"
+    r = subprocess.run([sys.executable, "-m", "dynlcd.datasets.vprbench",
+                        str(shared_data / "corridor" / "ground_truth_new.npy"), str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    with np.load(out, allow_pickle=False) as z:
+        assert z["indices"].dtype.kind == "i"
+    assert load_truth(out).shape == (111, 111)
+
+
+XFF_SCRIPT = r"""
+import os, sys, numpy as np, cv2
+from pathlib import Path
+base = Path(os.fsdecode(sys.argv[1].encode() + b"/\xff-data"))
+base.mkdir()
+cv2.imencode(".png", np.zeros((4, 5), np.uint8))[1].tofile(os.fsencode(base / "\udcff.png"))
+from dynlcd.datasets import ImageSequence
+seq = ImageSequence(base)
+assert seq.names == ["\udcff.png"] and seq[0].image.shape == (4, 5)
+(base / "bad.png").write_bytes(b"junk")
+try:
+    ImageSequence(base, names=["bad.png"])[0]
+except ValueError as e:
+    print("refused:", e)
+from data_synth.cli import main
+rc = main(["generate", "--preset", "town-loop", "--frames", "1", "--dynamic-ratio", "0", "--no-progress",
+           "--set", "camera.width=48", "--set", "camera.height=16", "--set", "lidar.azimuth_resolution=4.0",
+           "--set", "lidar.beams=8", "--out", str(base / "ds")])
+assert rc == 0
+from dynlcd.datasets import KittiOdometry
+ds = KittiOdometry(base / "ds", 0)
+assert ds[0].image_0.shape == (16, 48) and ds[0].scan.shape[1] == 4
+assert not [p for p in base.iterdir() if ".partial" in p.name]
+print("ok")
+"""
+
+
+def test_issue16_5_non_utf8_paths_do_not_crash(tmp_path):
+    r = subprocess.run([sys.executable, "-c", XFF_SCRIPT, str(tmp_path)], capture_output=True, timeout=120,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"})
+    out, err = (b.decode("utf-8", "backslashreplace") for b in (r.stdout, r.stderr))
+    assert r.returncode == 0, f"exit {r.returncode} (negative = killed by a signal): {err[-2000:]}"
+    assert "refused:" in out and out.strip().endswith("ok")
+
+
+@pytest.mark.parametrize("data,match", [
+    (b"", "empty scan"),
+    (b"\0" * 100, "not a multiple of 16"),
+    (np.ones((8, 4), np.float64).tobytes(), "float64"),
+])
+def test_issue16_6_scans_count_bytes(tmp_path, data, match):
+    p = tmp_path / "000000.bin"
+    p.write_bytes(data)
+    with pytest.raises(DatasetFormatError, match=match):
+        read_scan(p)
+
+
+def test_issue16_7_calibration_checked_at_open(tmp_path):
+    for tr, match in ((" ".join(["nan"] * 12), "NaN"), (fmt(np.zeros((3, 4))), "singular")):
+        s = kitti_tree(tmp_path / match)
+        (s / "calib.txt").write_text(f"P0: {fmt(P0)}\nTr: {tr}\n")
+        with pytest.raises(DatasetFormatError, match=f"calib.txt.*{match}"):
+            KittiOdometry(tmp_path / match, 0)
+    s = kitti_tree(tmp_path / "twice")
+    (s / "calib.txt").write_text(f"P0: {fmt(P0)}\nTr: {fmt(TR[:3])}\nTr: {fmt(np.eye(4)[:3])}\n")
+    with pytest.raises(DatasetFormatError, match="line 3: Tr appears twice"):
+        KittiOdometry(tmp_path / "twice", 0)
+
+
+def test_issue16_8_matrices_with_nan_or_strings_and_half_rows(tmp_path):
+    np.save(tmp_path / "nan.npy", np.array([[np.nan, 0], [0, 1]]))
+    np.save(tmp_path / "str.npy", np.array([["a", "0"], ["0", "1"]]))
+    for n in ("nan", "str"):
+        with pytest.raises(DatasetFormatError, match=f"{n}.npy"):
+            load_truth(tmp_path / f"{n}.npy")
+    np.save(tmp_path / "half.npy", _obj_rows([(q, [q]) for q in range(5)]), allow_pickle=True)
+    with pytest.raises(DatasetFormatError, match="5 rows for 10 queries"):
+        read_vpr_bench_truth(tmp_path / "half.npy", 10, 10)
+
+
+def test_issue16_9_set_values_type_checked(tmp_path):
+    from data_synth.cli import ArgumentError, check_override
+
+    assert check_override("camera.width", "64") == ("camera.width", 64)
+    assert check_override("step", "1") == ("step", 1.0)
+    assert check_override("preset", "123") == ("preset", "123")
+    assert check_override("frames", "null") == ("frames", None)
+    for key, text in (("frame_rate", "Infinity"), ("sequence", "true"), ("camera.width", "abc"),
+                      ("write_images", "0"), ("frames", "2.5")):
+        with pytest.raises(ArgumentError, match=key):
+            check_override(key, text)
+
+
+def test_issue16_9_config_rejects_non_finite_and_bool(tmp_path):
+    from data_synth import presets
+
+    for over in ({"frame_rate": float("inf")}, {"sequence": True}, {"camera_time_offset": float("nan")},
+                 {"lateral_jitter": float("inf")}):
+        with pytest.raises(ValueError, match=next(iter(over))):
+            presets.get("town-loop", **over)
+
+
+def test_issue16_10_cache_verifies_files_and_cleans_dead_partials(tmp_path, monkeypatch):
+    import data_synth.build as build
+    from data_synth import presets
+
+    monkeypatch.setenv("DATA_SYNTH_CACHE", str(tmp_path))
+    over = {"frames": 1, "dynamic_ratio": 0.0, "camera.width": 48, "camera.height": 16,
+            "lidar.azimuth_resolution": 4.0, "lidar.beams": 8}
+    p = build.generate(presets.get("town-loop", seed=11, **over))
+    scan = p / "sequences" / "00" / "velodyne" / "000000.bin"
+    good = scan.read_bytes()
+    assert build.verify_dataset(p) is None
+    bad = bytearray(good)
+    bad[0] ^= 0xFF  # same size, other content
+    scan.write_bytes(bytes(bad))
+    assert "SHA-256" in build.verify_dataset(p)
+    assert build.generate(presets.get("town-loop", seed=11, **over)) == p
+    assert scan.read_bytes() == good  # re-rendered, not reused
+    scan.write_bytes(good[:-16])
+    assert "bytes" in build.verify_dataset(p)
+    # a killed run's partial folder (dead pid, our marker) is cleaned; others are left alone
+    dead = 2 ** 22 + 12345
+    while build.pid_alive(dead):
+        dead += 1
+    stale = tmp_path / f".x.partial-{dead}"
+    stale.mkdir()
+    mark_owned(stale, build.OWNER)
+    (stale / "big.bin").write_bytes(b"\0" * 1000)
+    alive = tmp_path / f".y.partial-{os.getpid()}"
+    alive.mkdir()
+    mark_owned(alive, build.OWNER)
+    foreign = tmp_path / f".z.partial-{dead}"
+    foreign.mkdir()
+    (foreign / "mine.txt").write_text("not data_synth's")
+    build.generate(presets.get("town-loop", seed=11, **over))
+    assert not stale.exists() and alive.exists() and (foreign / "mine.txt").exists()
+
+
+def test_issue16_11_netvlad_header_checked_before_allocating(tmp_path):
+    import torch
+
+    from dynlcd.netvlad import load_layer
+
+    payload, _ = _layer_payload()
+    payload["config"].update(dim=200000, n_clusters=20000)
+    torch.save(payload, tmp_path / "big.pt")
+    assert (tmp_path / "big.pt").stat().st_size < 10_000
+    import tracemalloc
+
+    tracemalloc.start()
+    with pytest.raises(ValueError, match="declares dim=200000, n_clusters=20000"):
+        load_layer(tmp_path / "big.pt")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 50_000_000
+
+
+def test_issue16_12_times_gaps_names_and_empty_pose_files(tmp_path):
+    s = kitti_tree(tmp_path / "k")
+    (s / "times.txt").write_text("0\n0.1\n0.1\n0.2\n")
+    with pytest.raises(DatasetFormatError, match=r"times.txt, line 3: timestamp 0.1 repeats the previous one"):
+        KittiOdometry(tmp_path / "k", 0)
+    with pytest.raises(ValueError, match="min_gap"):
+        loop_pairs(np.zeros((5, 3)), 4.0, float("nan"))
+    with pytest.raises(ValueError, match="radius"):
+        loop_pairs(np.zeros((5, 3)), float("nan"), 5)
+    d = k360_tree(tmp_path / "k360")
+    np.ones((4, 4), np.float32).tofile(d["velo"] / "data" / "00002.bin")
+    with pytest.raises(DatasetFormatError, match="frame 2 appears twice"):
+        Kitti360(tmp_path / "k360", 3)
+    (d["velo"] / "data" / "00002.bin").unlink()
+    (d["pdir"] / "poses.txt").write_text("")
+    with pytest.raises(DatasetFormatError, match="poses.txt: no poses"):
+        Kitti360(tmp_path / "k360", 3)
+
+
+def test_issue16_13_out_file_radius_nan_nan_calib_refused_before_pipeline(tmp_path, capsys, no_pipeline):
+    for key in ("--out an existing file", "--radius nan", "NaN calibration"):
+        sub = tmp_path / key.replace(" ", "_")
+        sub.mkdir()
+        argv, name, out = RUN_CASES[key](sub)
+        cli_case(sub, capsys, argv, name, out=out or sub / "run")
+
+
+def test_run_folder_is_marked_and_reusable(tmp_path):
+    from dynlcd._preflight import RUN_OWNER, check_run_args
+
+    class A:
+        radius, min_gap, threads, weights, vocabulary = 4.0, 50, None, None, None
+        root = str(tmp_path)
+        out = str(tmp_path / "run")
+
+    assert check_run_args(A) == tmp_path / "run"
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "x").write_text("user")
+    with pytest.raises(OutputFolderError, match="run"):
+        check_run_args(A)
+    mark_owned(tmp_path / "run", RUN_OWNER)
+    assert check_run_args(A) == tmp_path / "run"
+
+
+def test_output_folder_rules(tmp_path):
+    assert check_output_dir(tmp_path / "new", "t") == tmp_path / "new"
+    (tmp_path / "empty").mkdir()
+    check_output_dir(tmp_path / "empty", "t")
+    (tmp_path / "other").mkdir()
+    mark_owned(tmp_path / "other", "someone-else")
+    with pytest.raises(OutputFolderError, match="belongs to 'someone-else'"):
+        check_output_dir(tmp_path / "other", "t")
+
+
+# --------------------------------------------------------------------------- properties
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.binary(max_size=300))
+def test_property_any_bytes_scan(tmp_path, data):
+    p = tmp_path / "s.bin"
+    p.write_bytes(data)
+    try:
+        pts = read_scan(p)
+    except DatasetFormatError as e:
+        assert_clear(str(e), str(p))
+    else:
+        assert pts.dtype == np.float32 and pts.shape[1] == 4 and len(pts) >= 1 and np.isfinite(pts).all()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(alphabet="0123456789.-e naNif\n:PTr", max_size=200))
+def test_property_any_text_pose_and_calib_files(tmp_path, text):
+    p = tmp_path / "f.txt"
+    p.write_text(text)
+    for call in (lambda: read_pose_rows(p, 12), lambda: read_key_values(p, {"Tr": 12}, required=("Tr",))):
+        try:
+            out = call()
+        except (DatasetFormatError, FileNotFoundError) as e:
+            assert_clear(str(e), str(p))
+        else:
+            vals = out if isinstance(out, np.ndarray) else np.concatenate([np.ravel(v) for v in out.values()])
+            assert np.isfinite(vals).all()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(payload=st.binary(max_size=200))
+def test_property_object_npy_never_unpickles(tmp_path, payload):
+    p = tmp_path / "o.npy"
+    np.save(p, _obj_rows([(0, [0])]), allow_pickle=True)
+    p.write_bytes(p.read_bytes()[:128] + payload)
+    try:
+        read_object_npy(p)
+    except UnsafeNpyError as e:
+        assert_clear(str(e), str(p))
+
+
+@settings(max_examples=80, deadline=None)
+@given(key=st.sampled_from(["step", "frames", "sequence", "camera.width", "write_images", "preset", "conditions",
+                            "appearance.hour", "lidar.beams"]),
+       text=st.text(max_size=20))
+def test_property_set_values(key, text):
+    from data_synth.cli import ArgumentError, check_override
+
+    try:
+        _, v = check_override(key, text)
+    except ArgumentError as e:
+        assert_clear(str(e), key)
+    else:
+        if isinstance(v, float):
+            assert np.isfinite(v)
+
+
+def test_campaign_size():
+    """At least 10 kinds of bad input per entry point (the counts are printed for the report)."""
+    for name, n in COUNTS.items():
+        print(f"{name}: {n} kinds")
+        assert n >= 10, name
