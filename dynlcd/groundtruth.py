@@ -242,9 +242,11 @@ class LoopTruth:
         from pathlib import Path
 
         from dynlcd.datasets.formats import DatasetFormatError
+        from dynlcd.datasets.safe_npy import UnsafeNpyError, check_array_file
 
         path = Path(path)
         try:
+            check_array_file(path)
             with np.load(path, allow_pickle=False) as z:
                 files = set(z.files)
                 need = {"shape", "indptr", "indices", "convention"}
@@ -254,6 +256,8 @@ class LoopTruth:
                 a = {k: z[k] for k in files}
         except DatasetFormatError:
             raise
+        except UnsafeNpyError as exc:
+            raise DatasetFormatError(str(exc)) from None
         except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise DatasetFormatError(f"{path}: not a readable LoopTruth .npz ({exc})") from None
         for k in ("shape", "indptr", "indices"):

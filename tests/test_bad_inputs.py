@@ -488,6 +488,25 @@ def _bytes(name, data):
     return make
 
 
+def _forged(name):
+    """A small file whose .npy header declares a (10^6, 10^6) float64 array."""
+
+    def make(tmp):
+        np.save(tmp / "small.npy", np.zeros((2, 2)))
+        raw = (tmp / "small.npy").read_bytes().replace(b"(2, 2)", b"(1000000, 1000000)")
+        (tmp / "small.npy").unlink()
+        if name.endswith(".npz"):
+            import zipfile
+
+            with zipfile.ZipFile(tmp / name, "w") as z:
+                z.writestr("m.npy", raw)
+        else:
+            (tmp / name).write_bytes(raw)
+        return tmp / name
+
+    return make
+
+
 GT_CASES = {
     "NaN cells": _gt(_save("a.npy", np.array([[0, np.nan], [1, 0]]))),
     "string cells": _gt(_save("a.npy", np.array([["1", "0"], ["0", "x"]]))),
@@ -503,6 +522,8 @@ GT_CASES = {
     "LoopTruth negative shape": _gt(lambda t: _truth_npz(t / "a.npz", shape=np.array([-2, 2]))),
     "LoopTruth.load on a matrix": _gt(lambda t: (np.savez(t / "a.npz", m=np.eye(2)), t / "a.npz")[1], LoopTruth.load),
     "truncated npz": _gt(_bytes("a.npz", b"PK\x03\x04" + b"\0" * 30)),
+    "npy header declares 10^12 cells": _gt(_forged("a.npy")),
+    "npz member declares 10^12 cells": _gt(_forged("a.npz")),
     "garbage npy": _gt(_bytes("a.npy", b"\x93NUMPY garbage")),
     "wrong suffix": _gt(_bytes("a.txt", b"1 0\n0 1\n")),
 }

@@ -223,8 +223,13 @@ def read_mask(path) -> np.ndarray:
     """Read a per-pixel mask (``.png``: nonzero = True; ``.npy``: bool/0-1 array, no pickle)."""
     path = _need_file(Path(path), "mask")
     if path.suffix == ".npy":
+        from dynlcd.datasets.safe_npy import UnsafeNpyError, check_array_file
+
         try:
+            check_array_file(path)
             m = np.load(path, allow_pickle=False)
+        except UnsafeNpyError as exc:
+            raise DatasetFormatError(str(exc)) from None
         except ValueError as exc:
             raise DatasetFormatError(f"{path}: not a plain numeric .npy mask ({exc})") from None
         except (OSError, EOFError) as exc:

@@ -25,6 +25,7 @@ from dynlcd.datasets.formats import (
     read_image,
     read_pose_rows,
 )
+from dynlcd.datasets.safe_npy import UnsafeNpyError, check_array_file
 
 __all__ = ["ImageSequence", "IMAGE_SUFFIXES", "load_truth", "read_positions", "positions_to_poses"]
 
@@ -59,6 +60,8 @@ def load_truth(path):
     if not path.is_file():
         raise FileNotFoundError(f"{path}: ground-truth file not found")
     try:
+        if path.suffix in (".npz", ".npy"):
+            check_array_file(path)  # headers vs file size, before numpy allocates anything
         if path.suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
                 files = set(z.files)
@@ -78,6 +81,8 @@ def load_truth(path):
             raise DatasetFormatError(f"{path}: expected a .npz or .npy ground-truth file")
     except DatasetFormatError:
         raise
+    except UnsafeNpyError as e:
+        raise DatasetFormatError(str(e)) from None
     except ValueError as e:
         if "pickle" in str(e).lower():
             raise DatasetFormatError(

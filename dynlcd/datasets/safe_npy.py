@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["UnsafeNpyError", "read_npy_header", "read_object_npy", "MAX_NPY_BYTES"]
+__all__ = ["UnsafeNpyError", "read_npy_header", "read_object_npy", "check_array_file", "MAX_NPY_BYTES"]
 
 #: Largest object ``.npy`` parsed (the interpreter is pure Python).
 MAX_NPY_BYTES = 64 * 1024 * 1024
@@ -84,21 +84,62 @@ def read_npy_header(path) -> tuple[dict, int]:
     UnsafeNpyError
         Not a ``.npy`` file, or a malformed header.
     """
-    from numpy.lib import format as npformat
-
     path = Path(path)
     with open(path, "rb") as fh:
+        return _header_of(fh, str(path))
+
+
+def _header_of(fh, where: str) -> tuple[dict, int]:
+    from numpy.lib import format as npformat
+
+    try:
+        major, _minor = npformat.read_magic(fh)
+        if major == 1:
+            shape, fortran, dtype = npformat.read_array_header_1_0(fh)
+        elif major in (2, 3):
+            shape, fortran, dtype = npformat.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy version {major}")
+    except ValueError as exc:
+        raise UnsafeNpyError(f"{where}: not a valid .npy file ({exc})") from None
+    return {"descr": dtype, "shape": shape, "fortran_order": fortran}, fh.tell()
+
+
+def _check_declared(header: dict, offset: int, size: int, where: str) -> None:
+    if header["descr"].hasobject:
+        return
+    n = 1
+    for s in header["shape"]:
+        n *= int(s)
+    need = n * header["descr"].itemsize
+    if need > size - offset:
+        raise UnsafeNpyError(f"{where}: header declares shape {header['shape']} ({need} bytes) but only "
+                             f"{max(size - offset, 0)} bytes follow; the file is truncated or forged")
+
+
+def check_array_file(path) -> None:
+    """Refuse a ``.npy`` / ``.npz`` whose headers declare more data than the file holds.
+
+    ``np.load`` allocates the declared array before reading it, so a small
+    forged file could ask for terabytes; this reads only the headers.
+    """
+    import zipfile
+
+    path = Path(path)
+    if path.suffix == ".npz":
         try:
-            major, _minor = npformat.read_magic(fh)
-            if major == 1:
-                shape, fortran, dtype = npformat.read_array_header_1_0(fh)
-            elif major in (2, 3):
-                shape, fortran, dtype = npformat.read_array_header_2_0(fh)
-            else:
-                raise ValueError(f"unsupported .npy version {major}")
-        except ValueError as exc:
-            raise UnsafeNpyError(f"{path}: not a valid .npy file ({exc})") from None
-        return {"descr": dtype, "shape": shape, "fortran_order": fortran}, fh.tell()
+            with zipfile.ZipFile(path) as z:
+                for info in z.infolist():
+                    with z.open(info) as fh:
+                        head = io.BytesIO(fh.read(65536 + 16))
+                    header, offset = _header_of(head, f"{path} ({info.filename})")
+                    _check_declared(header, offset, info.file_size, f"{path} ({info.filename})")
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            raise UnsafeNpyError(f"{path}: not a readable .npz ({exc})") from None
+        return
+    with open(path, "rb") as fh:
+        header, offset = _header_of(fh, str(path))
+    _check_declared(header, offset, path.stat().st_size, str(path))
 
 
 def read_object_npy(path) -> np.ndarray:

@@ -24,7 +24,12 @@ import numpy as np
 from dynlcd.datasets.base import natural_key
 from dynlcd.datasets.formats import DatasetFormatError
 from dynlcd.datasets.imagefolder import IMAGE_SUFFIXES, ImageSequence, load_truth
-from dynlcd.datasets.safe_npy import UnsafeNpyError, read_npy_header, read_object_npy
+from dynlcd.datasets.safe_npy import (
+    UnsafeNpyError,
+    check_array_file,
+    read_npy_header,
+    read_object_npy,
+)
 
 __all__ = ["VprBench", "read_vpr_bench_truth", "convert_vpr_bench_truth", "CONVERTED_NAME", "main"]
 
@@ -88,6 +93,7 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
         if header["descr"] == np.dtype(object):
             arr = read_object_npy(path)
         else:
+            check_array_file(path)
             arr = np.load(path, allow_pickle=False)
     except UnsafeNpyError as exc:
         raise DatasetFormatError(f"{exc}; {CONVERT_HINT} only if it is this layout, else export it yourself "
