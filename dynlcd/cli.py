@@ -185,6 +185,8 @@ def _run(args) -> int:
         if len(missing):
             raise CliError(f"{len(missing)} frame(s) in {start}:{stop} have no LiDAR scan (first: {missing[0]:06d}); "
                            "choose a range with --frames")
+    if hasattr(ds, "check_files"):
+        ds.check_files(numbers)  # empty or truncated frame files refused before extraction
     sub = _Subset(ds, start, stop)
     netvlad = None
     if args.vocabulary:

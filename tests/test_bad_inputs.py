@@ -243,6 +243,16 @@ KITTI_CASES["sequence path traversal"] = _traversal_build
 COUNTS["KittiOdometry"] = len(KITTI_CASES)
 
 
+@pytest.mark.parametrize("data", [b"", b"\0" * 20])
+def test_kitti_check_files_refuses_up_front(tmp_path, data):
+    s = kitti_tree(tmp_path)
+    (s / "velodyne" / "000003.bin").write_bytes(data)
+    ds = KittiOdometry(tmp_path, 0)
+    ds.check_files([0, 1, 2])  # other frames are fine
+    with pytest.raises(DatasetFormatError, match="000003.bin"):
+        ds.check_files()
+
+
 @pytest.mark.parametrize("case", list(KITTI_CASES))
 def test_kitti_loader_refuses(tmp_path, case):
     check_case(tmp_path, KITTI_CASES[case])
@@ -822,6 +832,10 @@ RUN_CASES = {
                                        "v.pt", None),
     "--vocabulary missing": lambda t: (_run_args(t, **{"--vocabulary": str(t / "v.pt")}), "v.pt", None),
     "NaN calibration": lambda t: (_nan_calib(t) and _run_args(t), "calib.txt", None),
+    "a truncated scan": lambda t: (kitti_tree(t / "kitti").joinpath("velodyne", "000002.bin").write_bytes(b"\0" * 20)
+                                   and _run_args(t), "000002.bin", None),
+    "an empty label file": lambda t: (kitti_tree(t / "kitti").joinpath("labels", "000001.label").write_bytes(b"")
+                                      or _run_args(t), "000001.label", None),
     "--frames reversed": lambda t: (_run_args(t, **{"--frames": "3:1"}), "--frames", None),
     "--sequence traversal": lambda t: (_run_args(t, **{"--sequence": "../00"}), "sequence", None),
     "--config unknown": lambda t: (_run_args(t, **{"--config": "nope"}), "nope", None),

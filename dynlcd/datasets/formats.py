@@ -41,6 +41,7 @@ __all__ = [
     "check_match_matrix",
     "to_homogeneous",
     "nonempty_text_file",
+    "check_frame_sizes",
 ]
 
 log = logging.getLogger(__name__)
@@ -178,6 +179,33 @@ def read_point_times(path, n_points: int | None = None) -> np.ndarray:
     if not np.isfinite(t).all():
         raise DatasetFormatError(f"{path}: point times contain NaN or inf")
     return t
+
+
+#: Byte size a per-frame file must be a multiple of, by modality (0: only non-empty).
+FRAME_UNITS = {"velodyne": 16, "labels": 4, "velodyne_time": 4}
+
+
+def check_frame_sizes(files: dict[str, dict[int, Path]]) -> None:
+    """Stat every per-frame file up front (cheap): empty files, sizes that are not whole
+    points, and label / point-time counts that differ from their scan are refused before
+    any frame is read."""
+    sizes = {mod: {k: p.stat().st_size for k, p in fs.items()} for mod, fs in files.items()}
+    for mod, fs in sizes.items():
+        unit = FRAME_UNITS.get(mod, 1)
+        for k, size in fs.items():
+            p = files[mod][k]
+            if size == 0:
+                raise DatasetFormatError(f"{p}: empty file (0 bytes)")
+            if size % unit:
+                what = "4 float32 per point" if mod == "velodyne" else "one 4-byte value per point"
+                raise DatasetFormatError(f"{p}: {size} bytes is not a multiple of {unit} ({what})")
+    scans = sizes.get("velodyne", {})
+    for mod in ("labels", "velodyne_time"):
+        for k, size in sizes.get(mod, {}).items():
+            if k in scans and size // 4 != scans[k] // 16:
+                what = "labels" if mod == "labels" else "point times"
+                raise DatasetFormatError(f"{files[mod][k]}: {size // 4} {what} but the scan has {scans[k] // 16} "
+                                         f"points ({files['velodyne'][k]})")
 
 
 # --------------------------------------------------------------------------- images

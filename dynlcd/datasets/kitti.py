@@ -32,6 +32,7 @@ import numpy as np
 from dynlcd.datasets.base import Frame, poses_loop_truth
 from dynlcd.datasets.formats import (
     DatasetFormatError,
+    check_frame_sizes,
     check_projection,
     check_rigid,
     read_image,
@@ -251,6 +252,16 @@ class KittiOdometry:
         if not 0 <= i < self._n:
             raise IndexError(f"frame {i} out of range [0, {self._n})")
         return i
+
+    def check_files(self, frames=None) -> None:
+        """Stat the per-frame files of ``frames`` (default all) and refuse empty or truncated ones.
+
+        Frames are read lazily (a bad file fails when its frame is read); call
+        this before a long job to refuse bad files up front (``dynlcd run`` does).
+        """
+        keep = None if frames is None else {int(f) for f in np.ravel(frames)}
+        check_frame_sizes({m: {k: p for k, p in fs.items() if keep is None or k in keep}
+                           for m, fs in self._files.items()})
 
     def available(self, modality: str) -> np.ndarray:
         """Frame numbers that have a file in ``modality``: ``(k,) int64`` (empty if the folder is absent)."""

@@ -34,6 +34,7 @@ from dynlcd.datasets.base import Frame, poses_loop_truth
 from dynlcd.datasets.formats import (
     DatasetFormatError,
     _text_lines,
+    check_frame_sizes,
     check_projection,
     check_rigid,
     nonempty_text_file,
@@ -286,6 +287,12 @@ class Kitti360:
         ok = (f >= 0) & (f < self.n_raw)
         out[ok] = self._index_of[f[ok]]
         return int(out) if out.ndim == 0 else out
+
+    def check_files(self, frames=None) -> None:
+        """Stat the files of raw frames ``frames`` (default all); refuse empty or truncated ones up front."""
+        keep = None if frames is None else {int(f) for f in np.ravel(frames)}
+        check_frame_sizes({m: {k: p for k, p in fs.items() if keep is None or k in keep}
+                           for m, fs in self._files.items()})
 
     def available(self, modality: str) -> np.ndarray:
         """Raw frame numbers with a file in ``modality``."""
