@@ -8,9 +8,9 @@ negative ``--min-gap``, a missing ``--weights`` / ``--vocabulary``.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
+from dynlcd._checks import check_int, check_positive
 from dynlcd._io import check_output_dir
 
 __all__ = ["RUN_OWNER", "check_run_args", "check_eval_args", "check_radius", "is_run_folder"]
@@ -25,23 +25,22 @@ def is_run_folder(folder: Path) -> bool:
 
 
 def check_radius(value, what: str = "--radius") -> None:
-    if value is None:
-        return
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{what}: expected a finite number of metres > 0, got {value}")
+    """A finite radius in metres > 0 (None: the default is used)."""
+    if value is not None:
+        check_positive(value, what)
 
 
 def _check_min_gap(value) -> None:
-    if value is not None and value < 0:
-        raise ValueError(f"--min-gap: expected a number of frames >= 0, got {value}")
+    if value is not None:
+        check_positive(value, "--min-gap", allow_zero=True)
 
 
 def check_run_args(args) -> Path:
     """Check ``dynlcd run`` arguments; returns the output folder (not created)."""
     check_radius(args.radius)
     _check_min_gap(args.min_gap)
-    if args.threads is not None and args.threads < 1:
-        raise ValueError(f"--threads: expected >= 1, got {args.threads}")
+    if args.threads is not None:
+        check_int(args.threads, "--threads", minimum=1)
     root = Path(args.root)
     if not root.is_dir():
         raise FileNotFoundError(f"--root: {root} is not a folder")

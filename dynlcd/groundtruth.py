@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._checks import check_int, check_positive
+
 __all__ = ["LoopTruth", "loop_pairs", "cross_pairs", "aligned_truth", "positions_of", "headings_of"]
 
 log = logging.getLogger(__name__)
@@ -339,11 +341,8 @@ def headings_of(poses, forward_axis: int = 2) -> np.ndarray:
 
 
 def _check_number(name: str, v) -> None:
-    """Refuse a non-number, bool, NaN, inf or negative value for ``name``."""
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
-    if not np.isfinite(v) or v < 0:
-        raise ValueError(f"{name}: expected a finite number >= 0, got {v!r}")
+    """Refuse a non-number, bool, NaN, inf or negative value for ``name`` (:func:`dynlcd._checks.check_positive`)."""
+    check_positive(v, name, allow_zero=True)
 
 
 def _gap_ok(i, j, min_gap, times, causal):
@@ -507,8 +506,7 @@ def aligned_truth(n_queries: int, n_references: int | None = None, tolerance: in
     """
     n_references = n_queries if n_references is None else n_references
     for name, v in (("n_queries", n_queries), ("n_references", n_references), ("tolerance", tolerance)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-            raise ValueError(f"{name}: expected an int, got {v!r}")
+        check_int(v, name, minimum=0)
     if tolerance < 0:
         raise ValueError(f"tolerance: expected >= 0, got {tolerance}")
     i = np.repeat(np.arange(n_queries), 2 * tolerance + 1)

@@ -483,6 +483,7 @@ _FLOAT_BYTES = 4
 
 def _check_layer_payload(payload, path: Path) -> NetVLADConfig:
     """Validate a loaded NetVLAD payload (keys, sane dims vs the file size, shapes, finite weights)."""
+    from dynlcd._checks import check_int
     if not isinstance(payload, dict) or set(payload) != {"config", "state_dict"}:
         raise ValueError(f"{path}: not a NetVLAD file written by save_layer (expected keys config, state_dict)")
     conf, state = payload["config"], payload["state_dict"]
@@ -490,9 +491,10 @@ def _check_layer_payload(payload, path: Path) -> NetVLADConfig:
     if not isinstance(conf, dict) or not set(conf) <= known:
         raise ValueError(f"{path}: config must be a dict with keys among {sorted(known)}")
     for k in ("dim", "n_clusters"):
-        v = conf.get(k, getattr(NetVLADConfig, k))
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{path}: config {k}={v!r}; expected an int >= 1")
+        try:
+            check_int(conf.get(k, getattr(NetVLADConfig, k)), f"config {k}", minimum=1)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
     d, k_ = conf.get("dim", NetVLADConfig.dim), conf.get("n_clusters", NetVLADConfig.n_clusters)
     need = (2 * k_ * d + k_) * _FLOAT_BYTES
     size = path.stat().st_size

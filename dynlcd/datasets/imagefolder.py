@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._checks import as_1d
 from dynlcd.datasets.base import Frame, natural_key, poses_loop_truth
 from dynlcd.datasets.formats import (
     DatasetFormatError,
@@ -251,12 +252,7 @@ class ImageSequence:
         if times is None:
             self.times = None
         else:
-            try:
-                self.times = np.asarray(times, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError("times: expected numbers (seconds)") from None
-            if self.times.shape != (len(self.names),):
-                raise DatasetFormatError(f"{self.folder}: times has shape {self.times.shape}, expected ({len(self.names)},)")
+            self.times = as_1d(times, "times", n=len(self.names), dtype=np.float64)
             check_times(self.times, "times")
         src = self.folder
         if truth is not None and not hasattr(truth, "has_loop"):
