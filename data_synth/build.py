@@ -23,6 +23,7 @@ import logging
 import os
 import re
 import shutil
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -369,6 +370,7 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     remove_owned(tmp, OWNER)  # a leftover of this very process id (refused if not ours)
     tmp.mkdir()
     mark_owned(tmp, OWNER)
+    (tmp / PARTIAL_INFO).write_text(json.dumps({"host": socket.gethostname(), "pid": os.getpid()}))
     t0 = time.perf_counter()
     try:
         plans = plan(config)
@@ -390,6 +392,7 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
             seqs[f"{sp.number:02d}"] = _sequence_meta(sp, stats, config)
         if bar is not None:
             bar.close()
+        (tmp / PARTIAL_INFO).unlink()
         manifest = _manifest(tmp)
         (tmp / MANIFEST).write_bytes(manifest)
         meta = {
@@ -448,6 +451,8 @@ MANIFEST = "manifest.json"
 #: Datasets up to this size are verified file by file (SHA-256) before reuse; larger ones by size.
 HASH_VERIFY_BYTES = 512 * 1024 * 1024
 _TOP_LEVEL = {"sequences", "poses", "meta.json", MANIFEST, MARKER_NAME}
+#: Inside a partial folder while it renders: the host and process writing it.
+PARTIAL_INFO = ".data_synth-partial.json"
 _STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>partial|old)-(?P<pid>\d+)$")
 
 
@@ -543,6 +548,14 @@ def _refuse_foreign_files(out: Path) -> None:
                                 "refusing to replace it; move them out or choose another folder")
 
 
+def _same_host(partial: Path) -> bool:
+    try:
+        info = json.loads((partial / PARTIAL_INFO).read_text())
+    except (OSError, ValueError):
+        return True  # no record (killed before writing it): the marker alone decides
+    return isinstance(info, dict) and info.get("host") == socket.gethostname()
+
+
 def clean_stale_partials(folder: Path) -> list[Path]:
     """Delete ``.NAME.partial-PID`` / ``.NAME.old-PID`` folders of data_synth whose process is dead.
 
@@ -557,6 +570,8 @@ def clean_stale_partials(folder: Path) -> list[Path]:
         p = Path(folder) / name
         if p.is_symlink() or not p.is_dir():
             continue
+        if m["kind"] == "partial" and not _same_host(p):
+            continue  # written by another machine sharing the folder: its pid means nothing here
         if owner_of(p) == OWNER or (m["kind"] == "old" and _is_legacy_dataset(p)):
             log.info("data_synth: removing %s, left by a killed run (process %s)", p, m["pid"])
             shutil.rmtree(p, ignore_errors=True)

@@ -1287,8 +1287,12 @@ def test_issue16_10_cache_verifies_files_and_cleans_dead_partials(tmp_path, monk
     foreign = tmp_path / f".z.partial-{dead}"
     foreign.mkdir()
     (foreign / "mine.txt").write_text("not data_synth's")
+    remote = tmp_path / f".w.partial-{dead}"  # another machine's run on a shared disk
+    remote.mkdir()
+    mark_owned(remote, build.OWNER)
+    (remote / build.PARTIAL_INFO).write_text(json.dumps({"host": "elsewhere.example", "pid": dead}))
     build.generate(presets.get("town-loop", seed=11, **over))
-    assert not stale.exists() and alive.exists() and (foreign / "mine.txt").exists()
+    assert not stale.exists() and alive.exists() and (foreign / "mine.txt").exists() and remote.exists()
 
 
 def test_issue16_11_netvlad_header_checked_before_allocating(tmp_path):
