@@ -423,6 +423,8 @@ IMAGE_CASES = {
     "poses array NaN": _imgs(lambda t, f: ImageSequence(f, poses=np.full((4, 2), np.nan)), lambda t, f: "poses"),
     "truth NaN matrix": _imgs(lambda t, f: ImageSequence(f, truth=t / "gt.npy"), _npy("gt.npy", np.full((4, 4), np.nan))),
     "truth wrong rows": _imgs(lambda t, f: ImageSequence(f, truth=t / "gt.npy"), _npy("gt.npy", np.eye(3))),
+    "stack size zero": _imgs(lambda t, f: ImageSequence(f).stack(size=(0, 4)), lambda t, f: "size"),
+    "stack size negative": _imgs(lambda t, f: ImageSequence(f).stack(size=(5, -1)), lambda t, f: "size"),
     "multi: names differ": _imgs(_multi, _and_mt(lambda t, f: (images(t / "mt" / "b", ["2.png"]), "mt")[1])),
     "multi: positions duplicate names": _imgs(lambda t, f: _multi(t, f, positions=t / "pos.txt"),
                                               _and_mt(_file("pos.txt", "0.png 0 0\n0.png 1 1\n1.png 2 2\n"))),

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd._checks import as_1d
+from dynlcd._checks import as_1d, check_int
 from dynlcd.datasets.base import Frame, natural_key, poses_loop_truth
 from dynlcd.datasets.formats import (
     DatasetFormatError,
@@ -311,6 +311,10 @@ class ImageSequence:
         """
         import cv2
 
+        if size is not None:
+            if len(tuple(size)) != 2:
+                raise ValueError(f"size: expected (width, height), got {size!r}")
+            size = tuple(check_int(v, f"size[{k}]", minimum=1, maximum=1 << 15) for k, v in enumerate(size))
         idx = range(len(self)) if indices is None else [self._index(i) for i in indices]
         g = self.gray if gray is None else gray
         out = []
