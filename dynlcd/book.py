@@ -418,7 +418,7 @@ def prepare_run_dir(root: Path, out: str | os.PathLike | None, stem: str) -> Pat
 
     Default ``root/_build/run/STEM``. An explicit ``out`` must be absent,
     empty, or a folder this command wrote earlier (its marker); a file or
-    another non-empty folder is refused (:class:`dynlcd._io.OutputFolderError`)
+    another non-empty folder is refused (``dynlcd._io.OutputFolderError``)
     so nothing of the user's is ever replaced.
     """
     from dynlcd._io import check_output_dir, mark_owned

@@ -100,6 +100,7 @@ def _book_run(args) -> int:
     print(f"{res.notebook}  {res.seconds:.1f} s  {'ok' if res.ok else 'FAILED'}", flush=True)
     if not res.ok:
         raise CliError(str(res.error))
+    assert res.output is not None  # set on success
     html = book.render_page(root, res.output, out)
     print(f"executed notebook: {res.output}\nrendered page: {html}", flush=True)
     return 0
@@ -121,14 +122,13 @@ def _book_params(args) -> int:
 
 
 def _open_dataset(name: str, root: str, sequence: str):
+    """A LiDAR dataset through :func:`dynlcd.datasets.get_dataset` (only the ones with scans and poses)."""
+    from dynlcd.datasets import get_dataset
+
     if name == "kitti":
-        from dynlcd.datasets.kitti import KittiOdometry
-
-        return KittiOdometry(root, sequence, strict=False)
+        return get_dataset("kitti", root, sequence=sequence, strict=False)
     if name == "kitti360":
-        from dynlcd.datasets.kitti360 import Kitti360
-
-        return Kitti360(root, sequence)
+        return get_dataset("kitti360", root, drive=sequence)
     raise CliError(f"--dataset: expected 'kitti' or 'kitti360', got {name!r}")
 
 
@@ -164,7 +164,8 @@ def _run(args) -> int:
 
     from dynlcd._preflight import RUN_OWNER, check_run_args
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.pipeline import LoopPipeline, PipelineConfig, write_run
+    from dynlcd.pipeline import LoopPipeline, PipelineConfig
+    from dynlcd.runs import write_run
 
     check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
@@ -218,7 +219,7 @@ def _eval(args) -> int:
     from dynlcd._preflight import check_eval_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.metrics import evaluate
-    from dynlcd.pipeline import _jsonable, read_run
+    from dynlcd.runs import read_run, to_jsonable
 
     check_eval_args(args)
     record, arrays = read_run(args.run_dir, config=args.config)
@@ -230,7 +231,7 @@ def _eval(args) -> int:
     out = evaluate(arrays["best"], arrays["score"], arrays["indices"], truth,
                    k=int(record["meta"].get("top_k", 100)), queries=arrays["queries"])
     out["config"] = record["config"]["name"]
-    print(json.dumps(_jsonable(out), indent=2))
+    print(json.dumps(to_jsonable(out), indent=2))
     return 0
 
 

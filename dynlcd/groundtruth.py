@@ -3,13 +3,14 @@
 A *true loop* of query frame ``i`` is an earlier (or, symmetric, any) frame
 ``j`` whose position lies within ``radius`` metres of frame ``i`` and that is
 far enough away in time (``min_gap`` frames or seconds). The project's
-default convention (``DESIGN.md``) is 4 m, more than 50 frames, causal:
+default convention (the book's "Conventions and choices", ``book/conventions.md``)
+is 4 m, more than 50 frames, causal:
 
 .. math:: j \\text{ matches } i \\iff \\lVert p_i - p_j \\rVert \\le 4\\,\\mathrm{m}
           \\;\\wedge\\; j < i - 50 .
 
 Every :class:`LoopTruth` carries the convention that produced it
-(:attr:`LoopTruth.convention`), so a number computed from it can always say
+(its ``convention`` attribute), so a number computed from it can always say
 which ground truth it was scored against.
 
 The search is vectorised with a KD-tree (:class:`scipy.spatial.cKDTree`):
@@ -196,7 +197,9 @@ class LoopTruth:
         if self.reverse is not None:
             rows = self.pairs[:, 0]
             out["n_reverse_queries"] = int(len(np.unique(rows[self.reverse])))
-            out["n_reverse_only_queries"] = int(self.reverse_only.sum())
+            reverse_only = self.reverse_only
+            assert reverse_only is not None  # set whenever reverse is
+            out["n_reverse_only_queries"] = int(reverse_only.sum())
         return out
 
     def describe(self) -> str:
@@ -210,7 +213,7 @@ class LoopTruth:
     def save(self, path) -> None:
         """Write a plain ``.npz`` (index arrays + the convention as JSON); no pickle.
 
-        Written atomically (:func:`dynlcd._io.atomic_write`: a fresh temporary
+        Written atomically (``dynlcd._io.atomic_write``: a fresh temporary
         name in the target folder, then a rename), so a planted symlink is
         never followed and a crash never leaves half a file.
         """
@@ -220,8 +223,9 @@ class LoopTruth:
         from dynlcd._io import atomic_write
 
         path = Path(path)
-        arrays = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr, indices=self.indices,
-                      convention=np.asarray(json.dumps(self.convention, default=str)))
+        arrays: dict[str, Any] = dict(shape=np.asarray(self.shape, np.int64), indptr=self.indptr,
+                                      indices=self.indices,
+                                      convention=np.asarray(json.dumps(self.convention, default=str)))
         if self.distance is not None:
             arrays["distance"] = np.asarray(self.distance, np.float64)
         if self.reverse is not None:
@@ -386,7 +390,7 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
     reverse_angle : float, optional
         When given (degrees), tag each pair whose headings differ by more
         than this angle as a reverse-direction revisit
-        (:attr:`LoopTruth.reverse`).
+        (``LoopTruth.reverse``).
     forward_axis : int
         Rotation column used as heading for reverse tagging (2 = camera z;
         0 = LiDAR x). Positions use the direction of motion instead.

@@ -42,6 +42,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from dynlcd.clustering import kmeans_centroids
+
 __all__ = [
     "NetVLADConfig",
     "NetVLADLayer",
@@ -91,59 +93,6 @@ class NetVLADConfig:
             raise ValueError(f"dim and n_clusters must be >= 1, got {self.dim}, {self.n_clusters}")
 
 
-def kmeans_centroids(descriptors: np.ndarray, n_clusters: int, *, seed: int | np.random.Generator = 0,
-                     max_samples: int = 20000, iterations: int = 50) -> np.ndarray:
-    """k-means (k-means++ initialisation, Lloyd iterations) on sampled local descriptors.
-
-    Parameters
-    ----------
-    descriptors : ndarray, shape (M, D), float
-        Local descriptors pooled over training frames.
-    n_clusters : int
-        K; at most M.
-    seed : int or numpy.random.Generator
-        Controls the sample and the k-means++ draws: same seed, same centres.
-    max_samples : int
-        At most this many descriptors (drawn without replacement) are used.
-    iterations : int
-        Lloyd iterations (stops early when assignments no longer change).
-
-    Returns
-    -------
-    ndarray, shape (K, D), float32
-    """
-    x = np.asarray(descriptors, dtype=np.float64)
-    if x.ndim != 2:
-        raise ValueError(f"descriptors: expected shape (M, D), got {x.shape}")
-    if len(x) < n_clusters:
-        raise ValueError(f"descriptors: need at least n_clusters={n_clusters} rows, got {len(x)}")
-    rng = np.random.default_rng(seed)
-    if len(x) > max_samples:
-        x = x[np.sort(rng.choice(len(x), max_samples, replace=False))]
-    # k-means++ seeding
-    centres = np.empty((n_clusters, x.shape[1]))
-    centres[0] = x[rng.integers(len(x))]
-    d2 = ((x - centres[0]) ** 2).sum(1)
-    for k in range(1, n_clusters):
-        total = d2.sum()
-        idx = rng.integers(len(x)) if total <= 0 else rng.choice(len(x), p=d2 / total)
-        centres[k] = x[idx]
-        d2 = np.minimum(d2, ((x - centres[k]) ** 2).sum(1))
-    # Lloyd iterations
-    labels = None
-    for _ in range(iterations):
-        dist = (x**2).sum(1)[:, None] - 2 * x @ centres.T + (centres**2).sum(1)[None]
-        new = dist.argmin(1)
-        if labels is not None and np.array_equal(new, labels):
-            break
-        labels = new
-        for k in range(n_clusters):
-            members = x[labels == k]
-            if len(members):
-                centres[k] = members.mean(0)
-    return centres.astype(np.float32)
-
-
 class NetVLADLayer(nn.Module):
     """NetVLAD pooling with optional per-descriptor soft weights.
 
@@ -175,6 +124,7 @@ class NetVLADLayer(nn.Module):
         self.centroids = nn.Parameter(centroids)
         self.assign_weight = nn.Parameter(2.0 * alpha * centroids.clone())
         self.assign_bias = nn.Parameter(-alpha * (centroids**2).sum(1))
+        self.alpha: torch.Tensor
         self.register_buffer("alpha", torch.tensor(float(alpha)))
 
     @property
@@ -385,7 +335,7 @@ def _revisit_pairs(pos: np.ndarray, radius: float, min_gap: int) -> tuple[np.nda
 
 def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions: np.ndarray, *,
                   weights: list[np.ndarray] | None = None, config: TripletConfig = TripletConfig(),
-                  seed: int = 0) -> list[float]:
+                  seed: int = 0, progress: bool = False) -> list[float]:
     """Fine-tune a NetVLAD layer with a triplet loss on frames with known positions.
 
     Anchors are the frames that have a revisit (a frame within ``pos_radius``
@@ -406,6 +356,8 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
     config : TripletConfig
     seed : int
         Controls the negative draws and the batch order.
+    progress : bool
+        Show a tqdm bar over the epochs.
 
     Returns
     -------
@@ -427,16 +379,21 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
     opt = torch.optim.Adam(layer.parameters(), lr=config.lr)
     history = []
     layer.train()
-    for epoch in range(config.epochs):
+    epochs = range(config.epochs)
+    if progress:
+        from tqdm.auto import tqdm
+
+        epochs = tqdm(epochs, desc="triplet epochs", unit="epoch", leave=False)
+    for epoch in epochs:
         order = rng.permutation(len(anchors))
         losses = []
         for s in range(0, len(order), config.batch):
             sel = order[s:s + config.batch]
             a_idx, p_idx = anchors[sel], positives[sel]
-            n_idx = []
+            n_idx: list[np.ndarray] = []
             for a in a_idx:
                 far = np.flatnonzero(np.linalg.norm(pos - pos[a], axis=1) > config.neg_radius)
-                n_idx.append(rng.choice(far, min(config.n_negatives, len(far)), replace=False) if len(far) else [])
+                n_idx.append(rng.choice(far, min(config.n_negatives, len(far)), replace=False) if len(far) else far)
             if any(len(n) == 0 for n in n_idx):
                 continue
             flat_neg = np.concatenate(n_idx)
@@ -466,7 +423,7 @@ def train_triplet(layer: NetVLADLayer, descriptors: list[np.ndarray], positions:
 def save_layer(layer: NetVLADLayer, path: str | Path) -> Path:
     """Save config and weights (a plain dict; reload with ``weights_only=True``).
 
-    Written atomically (:func:`dynlcd._io.atomic_write`), so a crash never
+    Written atomically (``dynlcd._io.atomic_write``), so a crash never
     leaves half a file and a planted symlink is never followed.
     """
     from dynlcd._io import atomic_write

@@ -37,8 +37,11 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: Candidate tiers of :func:`rank_candidates`: geometry and temporal consistency agree,
 TIER_CONSISTENT = 2
+#: geometry only,
 TIER_VERIFIED = 1
+#: neither.
 TIER_UNVERIFIED = 0
 
 
@@ -258,7 +261,7 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
             elif w > 0:
                 needed = min(config.iterations,
                              int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
-    if best_R is None:
+    if best_R is None or best_t is None:
         return RigidTransform2D.failed(n)
     inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
     Rb, tb = best_R, best_t

@@ -87,12 +87,28 @@ def run_result(world, small_config):
     return pl, feats, res, truth
 
 
+def test_the_package_re_exports_the_layers():
+    import dynlcd.metrics
+    import dynlcd.pipeline as P
+    import dynlcd.runs
+    from dynlcd.pipeline.config import PIPELINE_PRESETS as presets
+
+    assert P.paired_bootstrap is dynlcd.metrics.paired_bootstrap
+    assert P.write_run is dynlcd.runs.write_run and P.RunFolderError is dynlcd.runs.RunFolderError
+    assert presets is P.PIPELINE_PRESETS
+    assert set(P.__all__) <= set(dir(P))
+    assert dynlcd.runs.to_jsonable({"a": np.float32(1.5), "b": np.array([1, 2]), "c": float("nan")}) == \
+        {"a": 1.5, "b": [1, 2], "c": None}
+
+
 def test_presets_are_valid_and_named():
     for name, cfg in PIPELINE_PRESETS.items():
         assert cfg.name == name
         assert PipelineConfig.from_dict(cfg.to_dict()) == cfg
-    with pytest.raises(KeyError, match="config"):
+    with pytest.raises(ValueError, match="unknown pipeline preset 'nope'; expected one of"):
         PipelineConfig.preset("nope")
+    with pytest.raises(ValueError, match="unknown pipeline setting"):
+        PipelineConfig.preset("fast", rotation=2)
     with pytest.raises(ValueError, match="variant"):
         PipelineConfig(variant="both")
 
@@ -178,7 +194,7 @@ def test_cli_run_then_eval(world, tmp_path, capsys, monkeypatch):
 
     cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
                   n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
-    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
     root = tmp_path / "kitti"
     _write_kitti_layout(world, root)
     out = tmp_path / "run"
@@ -293,8 +309,8 @@ def test_train_netvlad_keeps_sequences_apart_and_uses_the_variant_weights(run_re
     seen = {}
     real = nv.train_triplet
 
-    def spy(layer, descriptors, positions, *, weights=None, config=None, seed=0):
-        seen.update(positions=positions, weights=weights, n=len(descriptors))
+    def spy(layer, descriptors, positions, *, weights=None, config=None, seed=0, progress=False):
+        seen.update(positions=positions, weights=weights, n=len(descriptors), progress=progress)
         return real(layer, descriptors, positions, weights=weights, config=config, seed=seed)
 
     monkeypatch.setattr(nv, "train_triplet", spy)
@@ -345,7 +361,7 @@ def test_cli_run_on_gappy_frame_numbers_counts_the_gap_in_raw_frames(world, tmp_
 
     cfg = replace(PIPELINE_PRESETS["fast"], exclusion=15, k=10, verify_top=3, rotations=1, vocab_frames=40,
                   n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
-    monkeypatch.setitem(P.PIPELINE_PRESETS, "fast", cfg)
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
     monkeypatch.setattr(cli, "_open_dataset", lambda name, root, seq: Gappy(world))
     out = tmp_path / "run"
     assert cli.main(["run", "--dataset", "kitti360", "--root", str(tmp_path), "--sequence", "x", "--config", "fast",

@@ -92,7 +92,7 @@ def read_scan(path, *, check_nan: bool = True) -> np.ndarray:
     path : path-like
     check_nan : bool
         Refuse scans with NaN or inf values (and coordinates beyond
-        :data:`MAX_ABS_COORD`, the sign of a misread file).
+        ``MAX_ABS_COORD``, the sign of a misread file).
 
     Returns
     -------

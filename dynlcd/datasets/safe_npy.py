@@ -3,7 +3,7 @@
 A numeric ``.npy`` is read with ``np.load(allow_pickle=False)``. An object
 array (``descr '|O'``) stores a *pickle* after the header, and unpickling
 runs whatever code the file asks for. :func:`read_object_npy` instead
-*parses* that pickle as data: :mod:`pickletools` disassembles the opcode
+*parses* that pickle as data: ``pickletools`` disassembles the opcode
 stream (it executes nothing) and a small interpreter builds only plain
 values — ints, floats, strings, bytes, lists, tuples and numeric numpy
 arrays/scalars. Global names are only recognised, never imported, and only

@@ -9,7 +9,7 @@ and lists are accepted; any other object, e.g. a crafted file that asks for
 checked: one row per query ``0 … N-1``, integer indices in range, no
 repeats. :func:`convert_vpr_bench_truth` (also ``python -m
 dynlcd.datasets.vprbench IN.npy OUT.npz``) writes it once as a plain ``.npz``
-of index arrays (:meth:`LoopTruth.save`).
+of index arrays (:meth:`~dynlcd.groundtruth.LoopTruth.save`).
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
 
 
 def convert_vpr_bench_truth(path, out, n_queries: int | None = None, n_references: int | None = None) -> Path:
-    """Convert a VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`LoopTruth.save`), without unpickling."""
+    """Convert a VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`~dynlcd.groundtruth.LoopTruth.save`), without unpickling."""
     truth = read_vpr_bench_truth(path, n_queries, n_references)
     out = Path(out)
     if out.suffix != ".npz":

@@ -164,7 +164,7 @@ class Builtin:
             config = "default"
         self.config = PRESETS.resolve(config, **overrides)
         self.dim = self.config.dim
-        self._cache = None
+        self._cache: tuple | None = None
 
     def __repr__(self) -> str:
         return f"Builtin({self.config})"

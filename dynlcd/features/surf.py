@@ -234,7 +234,7 @@ def hessian_responses(gray255: np.ndarray, config: SurfConfig = SurfConfig()):
         if sizes[-1] > min(h, w):
             break
         rows, cols = slice(0, h, step), slice(0, w, step)
-        dets, signs = zip(*(_hessian_grid(pii, s, rows, cols) for s in sizes))
+        dets, signs = zip(*(_hessian_grid(pii, s, rows, cols) for s in sizes), strict=True)
         out.append({"det": np.stack(dets), "sign": np.stack(signs), "sizes": np.array(sizes), "step": step})
     return out
 
@@ -268,7 +268,7 @@ def _local_maxima(det: np.ndarray, threshold: float, border: np.ndarray) -> tupl
         found.append((np.full(len(r), k), r + m, c + m))
     if not found:
         return (np.zeros(0, int),) * 3
-    return tuple(np.concatenate(x) for x in zip(*found))
+    return tuple(np.concatenate(x) for x in zip(*found, strict=True))
 
 
 def _interpolate(det: np.ndarray, k, r, c):
@@ -429,8 +429,8 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
     -------
     ndarray, shape (N, 64) or (N, 128), float32, L2-normalised rows
         Order per sub-region (row-major over the 4x4 grid in the keypoint
-        frame): (sum dx, sum dy, sum |dx|, sum |dy|); extended:
-        (sum dx, sum |dx|) for dy < 0 and dy >= 0, then (sum dy, sum |dy|) for
+        frame): ``(sum dx, sum dy, sum |dx|, sum |dy|)``; extended:
+        ``(sum dx, sum |dx|)`` for dy < 0 and dy >= 0, then ``(sum dy, sum |dy|)`` for
         dx < 0 and dx >= 0.
     """
     n = len(xy)
@@ -593,9 +593,9 @@ def warp_homography(kind: str, value: float, shape: tuple[int, int]) -> np.ndarr
         # shrink the top edge by `value` of the width: a camera turning about a horizontal axis
         import cv2
 
-        src = np.float32([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+        src = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
         d = value * w / 2
-        dst = np.float32([[d, 0], [w - 1 - d, 0], [w - 1, h - 1], [0, h - 1]])
+        dst = np.array([[d, 0], [w - 1 - d, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
         return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
     else:
         raise ValueError(f"kind: expected 'rotation', 'scale', 'viewpoint' or 'identity', got {kind!r}")
