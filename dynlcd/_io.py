@@ -101,6 +101,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | None = None, *,
             if writer is not None:
                 writer(fh)
             else:
+                assert data is not None
                 fh.write(data.encode() if isinstance(data, str) else bytes(data))
         os.chmod(tmp, mode & ~_umask())
         os.replace(tmp, path)

@@ -284,7 +284,8 @@ class LoopTruth:
         if "reverse" in a and a["reverse"].dtype.kind != "b":
             raise DatasetFormatError(f"{path}: reverse must be booleans")
         try:
-            return cls(tuple(int(v) for v in a["shape"]), a["indptr"], a["indices"], conv,
+            n_rows, n_cols = (int(v) for v in a["shape"])
+            return cls((n_rows, n_cols), a["indptr"], a["indices"], conv,
                        distance=a.get("distance"), reverse=a.get("reverse"))
         except ValueError as exc:
             raise DatasetFormatError(f"{path}: {exc}") from None

@@ -31,7 +31,7 @@ class RunFolderError(ValueError):
     """A run folder is incomplete, corrupted or from another configuration."""
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     """``write(tmp)`` to a fresh temporary name in ``path``'s folder, then rename it to ``path``."""
     from dynlcd._io import atomic_write_path
 

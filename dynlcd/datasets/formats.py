@@ -373,7 +373,8 @@ def read_pose_rows(path, n_values: int | tuple[int, ...], *, first_is_index: boo
     """
     path = _need_file(Path(path), "pose file")
     accepted = (n_values,) if isinstance(n_values, int) else tuple(n_values)
-    rows, idx = [], []
+    rows: list[np.ndarray] = []
+    idx: list[int] = []
     prev_line = None
     for ln, line in _text_lines(path):
         parts = line.split()

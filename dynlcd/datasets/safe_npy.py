@@ -57,7 +57,7 @@ class _DType:
         if self.name.startswith("O"):
             return np.dtype(object)
         try:
-            dt = np.dtype(self.name).newbyteorder(self.order if self.order in "<>" else "=")
+            dt = np.dtype(self.name).newbyteorder("<" if self.order == "<" else ">" if self.order == ">" else "=")
         except TypeError:
             raise UnsafeNpyError(f"{where}: unsupported dtype {self.name!r} in the pickle") from None
         if dt.kind not in "biuf":
@@ -190,7 +190,8 @@ def _interpret(payload: bytes, where: str):
         ops = list(pickletools.genops(io.BytesIO(payload)))
     except Exception as exc:  # pickletools raises ValueError and others on a damaged stream
         raise UnsafeNpyError(f"{where}: malformed pickle data ({type(exc).__name__}: {exc})") from None
-    for op, arg, pos in ops:
+    for op, arg, pos_ in ops:
+        pos = int(pos_ or 0)
         name = op.name
         try:
             if name in ("PROTO", "FRAME"):
@@ -318,7 +319,7 @@ def _build(obj, state, where: str, pos: int):
         if not isinstance(raw, list) or len(raw) != n:
             raise UnsafeNpyError(f"{where}: object array of shape {shape} with {len(raw) if isinstance(raw, list) else '?'} "
                                  f"elements (byte {pos})")
-        arr = np.empty(n, dtype=object)
+        arr: np.ndarray = np.empty(n, dtype=object)
         for i, v in enumerate(raw):
             arr[i] = _plain(v, where)
     else:

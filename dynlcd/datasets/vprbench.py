@@ -102,7 +102,8 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
         raise DatasetFormatError(f"{path}: expected an (N, 2) array [query, [refs]], got shape {arr.shape}")
     if arr.dtype != object and arr.dtype.kind not in "iuf":
         raise DatasetFormatError(f"{path}: dtype {arr.dtype}; expected [query, [refs]] integers")
-    q_idx, pairs = [], []
+    q_list: list[int] = []
+    pair_list: list[tuple[int, int]] = []
     first_row: dict[int, int] = {}
     for row, (q, refs) in enumerate(arr):
         where = f"{path}, row {row}"
@@ -110,12 +111,12 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
         if q in first_row:
             raise DatasetFormatError(f"{where}: query {q} appears twice (first in row {first_row[q]})")
         first_row[q] = row
-        q_idx.append(q)
-        pairs.extend((q, r) for r in _as_refs(refs, where + " (references)"))
-    if not q_idx:
+        q_list.append(q)
+        pair_list.extend((q, r) for r in _as_refs(refs, where + " (references)"))
+    if not q_list:
         raise DatasetFormatError(f"{path}: no rows; expected one row per query")
-    q_idx = np.asarray(q_idx)
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    q_idx = np.asarray(q_list)
+    pairs = np.asarray(pair_list, dtype=np.int64).reshape(-1, 2)
     nq = int(q_idx.max()) + 1 if n_queries is None else int(n_queries)
     nr = (int(pairs[:, 1].max()) + 1 if len(pairs) else 0) if n_references is None else int(n_references)
     if q_idx.min() < 0 or q_idx.max() >= nq:
