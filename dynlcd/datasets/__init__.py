@@ -8,7 +8,9 @@ Every loader follows one small, duck-typed protocol:
 * calibration where the dataset has it (``ds.calib``).
 
 :func:`get_dataset` builds one by name. Nothing here downloads; paths are
-the user's.
+the user's. Every file goes through one checking reader per format
+(:mod:`dynlcd.datasets.formats`), which refuses a bad file with one line
+naming it; nothing is ever unpickled (:mod:`dynlcd.datasets.safe_npy`).
 """
 
 from __future__ import annotations
