@@ -673,6 +673,7 @@ WEIGHT_CASES = {
 COUNTS["ALIKE weights (load_state_dict)"] = len(WEIGHT_CASES)
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 @pytest.mark.parametrize("case", list(WEIGHT_CASES))
 def test_alike_weights_refused(tmp_path, alike_sd, case):
     from dynlcd.features.alike import load_state_dict
@@ -751,6 +752,7 @@ NETVLAD_CASES = {
 COUNTS["NetVLAD layers (load_layer)"] = len(NETVLAD_CASES)
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 @pytest.mark.parametrize("case", list(NETVLAD_CASES))
 def test_netvlad_layers_refused(tmp_path, case):
     check_case(tmp_path, NETVLAD_CASES[case], exc=ValueError)
