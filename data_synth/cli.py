@@ -110,6 +110,9 @@ def _check_args(args) -> None:
         p = Path(args.poses).expanduser()
         if not p.is_file():
             raise ArgumentError(f"--poses: {p} is not a file")
+        from data_synth.trajectory import read_kitti_poses
+
+        read_kitti_poses(p)  # every line checked before anything is built
     if args.out:
         out = Path(args.out)
         if out.exists() and not out.is_dir():

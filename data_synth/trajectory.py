@@ -107,13 +107,15 @@ def drive_route(route: Route, *, frames: int | None, step: float, frame_rate: fl
 
 
 def read_kitti_poses(path) -> np.ndarray:
-    """Read a KITTI poses file (12 floats a line) into (N, 4, 4)."""
-    a = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    if a.shape[1] != 12:
-        raise ValueError(f"{path}: expected 12 values per line (a KITTI poses file), got {a.shape[1]}")
-    T = np.tile(np.eye(4), (len(a), 1, 1))
-    T[:, :3, :] = a.reshape(-1, 3, 4)
-    return T
+    """Read a KITTI poses file (12 finite floats a line, rigid poses) into (N, 4, 4).
+
+    Checked line by line by the project's one pose reader
+    (``dynlcd.datasets.formats.read_pose_rows``): a bad line is refused with
+    the file and line named.
+    """
+    from dynlcd.datasets.formats import read_pose_rows
+
+    return read_pose_rows(path, 12)
 
 
 def write_kitti_poses(path, poses: np.ndarray) -> Path:

@@ -1030,6 +1030,12 @@ SYNTH_CASES = {
     "--workers 0": lambda t: (*_gen(t, "--workers", "0"), "--workers"),
     "--poses missing": lambda t: (["generate", "--preset", "kitti-trajectory", "--poses", str(t / "p.txt"),
                                    "--out", str(t / "ds")], t / "ds", "p.txt"),
+    "--poses with NaN": lambda t: (["generate", "--preset", "kitti-trajectory", "--frames", "1", "--poses",
+                                    str((t / "p.txt").write_text("nan " + "0 " * 11 + "\n") and t / "p.txt"),
+                                    "--out", str(t / "ds")], t / "ds", "p.txt"),
+    "--poses 11 columns": lambda t: (["generate", "--preset", "kitti-trajectory", "--frames", "1", "--poses",
+                                      str((t / "p.txt").write_text("0 " * 11 + "\n") and t / "p.txt"),
+                                      "--out", str(t / "ds")], t / "ds", "p.txt"),
     "unknown preset": lambda t: (["generate", "--preset", "nope", "--out", str(t / "ds")], t / "ds", "nope"),
 }
 COUNTS["data_synth generate"] = len(SYNTH_CASES)
