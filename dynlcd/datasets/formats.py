@@ -119,18 +119,20 @@ def read_scan(path, *, check_nan: bool = True) -> np.ndarray:
     pts = raw.reshape(-1, 4)
     if not check_nan:
         return pts
-    # fast screen: the dot product is finite when every value is finite and small
-    if not np.isfinite(np.dot(raw, raw)):
+    # fast screen: min and max over all values (NaN propagates); exact tests only when it fails
+    lo, hi = float(raw.min()), float(raw.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         bad = ~np.isfinite(pts).all(axis=1)
-        if bad.any():
-            raise DatasetFormatError(
-                f"{path}: {int(bad.sum())} of {len(pts)} points contain NaN or inf{_float64_hint(path, size)}")
-    far = np.abs(pts[:, :3]).max(initial=0.0)
+        raise DatasetFormatError(
+            f"{path}: {int(bad.sum())} of {len(pts)} points contain NaN or inf{_float64_hint(path, size)}")
+    far = max(-lo, hi)
+    if far > MAX_ABS_COORD:
+        far = float(np.abs(pts[:, :3]).max())  # reflectance may be large; only x, y, z are bounded
     if far > MAX_ABS_COORD:
         raise DatasetFormatError(
             f"{path}: a coordinate of {far:.3g} m is beyond {MAX_ABS_COORD:g} m; expected float32 x y z "
             f"reflectance in metres{_float64_hint(path, size)}")
-    if len(pts) >= 2 and not pts[:, 0].any() and not pts[:, 2].any() and pts[:, 1].any():
+    if len(pts) >= 2 and not pts[:2, 0].any() and not pts[:, 0].any() and not pts[:, 2].any() and pts[:, 1].any():
         raise DatasetFormatError(
             f"{path}: every x and z is exactly 0, the pattern of float64 values read as float32{_float64_hint(path, size, force=True)}")
     return pts
@@ -303,6 +305,15 @@ def check_rigid(T, where: str, *, tol: float = RIGID_TOL) -> np.ndarray:
     return T
 
 
+def _non_rigid(T: np.ndarray, tol: float = RIGID_TOL) -> np.ndarray:
+    """Indices of the ``(N, 4, 4)`` transforms :func:`check_rigid` would refuse (vectorised screen)."""
+    R = T[:, :3, :3]
+    err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+    last = np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
+    det = np.linalg.det(R)
+    return np.flatnonzero((err > tol) | (last > tol) | (det < 0))
+
+
 def check_projection(P, where: str) -> np.ndarray:
     """Refuse a projection matrix that is not 12 finite values; returns it as ``(3, 4)``."""
     P = np.asarray(P, dtype=np.float64)
@@ -373,7 +384,8 @@ def read_pose_rows(path, n_values: int | tuple[int, ...], *, first_is_index: boo
     """
     path = _need_file(Path(path), "pose file")
     accepted = (n_values,) if isinstance(n_values, int) else tuple(n_values)
-    rows: list[np.ndarray] = []
+    rows: list[list[str]] = []
+    lines: list[int] = []
     idx: list[int] = []
     prev_line = None
     for ln, line in _text_lines(path):
@@ -400,13 +412,29 @@ def read_pose_rows(path, n_values: int | tuple[int, ...], *, first_is_index: boo
             raise DatasetFormatError(
                 f"{where}: expected {want} pose values{' after the frame number' if first_is_index else ''}, "
                 f"got {len(parts)}")
-        T = to_homogeneous(_floats(parts, where))
-        if rigid:
-            check_rigid(T, where)
-        rows.append(T)
+        rows.append(parts)
+        lines.append(ln)
     if not rows and not allow_empty:
         raise DatasetFormatError(f"{path}: no poses (empty file); expected one pose per line")
-    poses = np.stack(rows) if rows else np.zeros((0, 4, 4))
+    poses = np.zeros((len(rows), 4, 4))
+    for n in set(len(r) for r in rows):  # parse all lines of one width at once; a bad one is found after
+        sel = [i for i, r in enumerate(rows) if len(r) == n]
+        try:
+            vals = np.array([rows[i] for i in sel], dtype=np.float64)
+        except ValueError:
+            vals = np.stack([_floats(rows[i], f"{path}, line {lines[i]}") for i in sel])
+        if not np.isfinite(vals).all():
+            i = sel[int(np.flatnonzero(~np.isfinite(vals).all(axis=1))[0])]
+            raise DatasetFormatError(f"{path}, line {lines[i]}: NaN or inf value")
+        if n == 12:
+            poses[sel, :3, :] = vals.reshape(-1, 3, 4)
+            poses[sel, 3, 3] = 1.0
+        else:
+            poses[sel] = vals.reshape(-1, 4, 4)
+    if rigid and len(poses):
+        bad = _non_rigid(poses)
+        if len(bad):
+            check_rigid(poses[bad[0]], f"{path}, line {lines[bad[0]]}")  # raises with the reason
     if first_is_index:
         return poses, np.asarray(idx, dtype=np.int64)
     return poses
@@ -441,11 +469,17 @@ def read_times(path) -> np.ndarray:
             continue
         if len(parts) != 1:
             raise DatasetFormatError(f"{path}, line {ln}: expected 1 timestamp, got {len(parts)} values")
-        vals.append(_floats(parts, f"{path}, line {ln}")[0])
+        vals.append(parts[0])
         lines.append(ln)
     if not vals:
         raise DatasetFormatError(f"{path}: no timestamps (empty file); expected one number per line")
-    t = np.asarray(vals, dtype=np.float64)
+    try:
+        t = np.array(vals, dtype=np.float64)
+    except ValueError:  # name the first bad line
+        t = np.array([_floats([v], f"{path}, line {ln}")[0] for v, ln in zip(vals, lines, strict=True)])
+    if not np.isfinite(t).all():
+        k = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise DatasetFormatError(f"{path}, line {lines[k]}: NaN or inf value")
     d = np.diff(t)
     worse = np.flatnonzero(d <= 0)
     if len(worse):
