@@ -17,6 +17,10 @@ ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
 SEASONS = ("spring", "summer", "autumn", "winter")
 WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 
+#: Sanity caps, so a typo cannot ask for a terabyte of pixels or rays.
+MAX_PIXELS_SIDE = 16384
+MAX_BEAMS = 1024
+
 # KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
 KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
 
@@ -43,6 +47,9 @@ class CameraConfig:
     def validate(self, name: str = "camera") -> None:
         _positive(f"{name}.width", self.width, integer=True)
         _positive(f"{name}.height", self.height, integer=True)
+        if self.width > MAX_PIXELS_SIDE or self.height > MAX_PIXELS_SIDE:
+            raise ValueError(f"{name}.width and {name}.height must be <= {MAX_PIXELS_SIDE}, "
+                             f"got {self.width} x {self.height}")
         for k in ("fx", "fy", "height_m"):
             _positive(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.contrast", self.contrast)
@@ -68,6 +75,8 @@ class LidarConfig:
 
     def validate(self, name: str = "lidar") -> None:
         _positive(f"{name}.beams", self.beams, integer=True)
+        if self.beams > MAX_BEAMS:
+            raise ValueError(f"{name}.beams must be <= {MAX_BEAMS}, got {self.beams}")
         if not self.fov_down < self.fov_up:
             raise ValueError(f"{name}.fov_down must be < {name}.fov_up, got {self.fov_down} and {self.fov_up}")
         if not 0 < self.azimuth_resolution <= 10:

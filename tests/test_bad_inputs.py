@@ -338,6 +338,7 @@ K360_CASES = {
     "timestamps garbage": _k360(_k360_write("velo", "timestamps.txt", "yesterday\n")),
     "timestamps empty": _k360(_k360_write("velo", "timestamps.txt", "")),
     "truncated scan": _k360(_k360_write("velo", "data/0000000001.bin", b"\0" * 20)),
+    "frame number 10^11": _k360(_k360_write("velo", "data/99999999999.bin", b"\0" * 16), access=lambda ds: ds),
     "posed frame beyond raw": _k360(_k360_write("pdir", "poses.txt", f"9 {fmt(np.eye(4)[:3])}\n")),
     "drive path traversal": lambda tmp: ((lambda: Kitti360(tmp, "../../etc")), "drive"),
 }
@@ -1026,6 +1027,8 @@ SYNTH_CASES = {
     "--set without =": lambda t: (*_gen(t, "--set", "step"), "--set"),
     "--set a bad condition": lambda t: (*_gen(t, "--set", 'conditions=[{"hour": "noon"}]'), "hour"),
     "--dynamic-ratio nan": lambda t: (*_gen(t, "--dynamic-ratio", "nan"), "dynamic"),
+    "--set camera.width=10^6": lambda t: (*_gen(t, "--set", "camera.width=1000000"), "camera.width"),
+    "--set lidar.beams=10^5": lambda t: (*_gen(t, "--set", "lidar.beams=100000"), "lidar.beams"),
     "--frames 0": lambda t: (*_gen(t, "--frames", "0"), "--frames"),
     "--workers 0": lambda t: (*_gen(t, "--workers", "0"), "--workers"),
     "--poses missing": lambda t: (["generate", "--preset", "kitti-trajectory", "--poses", str(t / "p.txt"),

@@ -267,6 +267,8 @@ class Kitti360:
             if not p.is_file():
                 raise DatasetFormatError(f"{p}: expected a file, got a folder or special file")
             k = int(p.stem)
+            if k >= MAX_FRAMES:
+                raise DatasetFormatError(f"{p}: frame number {k} is implausible (>= {MAX_FRAMES})")
             if k in files:
                 raise DatasetFormatError(f"{d}: frame {k} appears twice ({files[k].name}, {p.name}); "
                                          "expected one file per frame number")
