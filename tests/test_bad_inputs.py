@@ -843,6 +843,8 @@ RUN_CASES = {
                                       or _run_args(t), "000001.label", None),
     "--frames reversed": lambda t: (_run_args(t, **{"--frames": "3:1"}), "--frames", None),
     "--sequence traversal": lambda t: (_run_args(t, **{"--sequence": "../00"}), "sequence", None),
+    "--workers 0": lambda t: (_run_args(t, **{"--workers": "0"}), "--workers", None),
+    "--scheduler not an address": lambda t: (_run_args(t, **{"--scheduler": "localhost"}), "--scheduler", None),
     "--config unknown": lambda t: (_run_args(t, **{"--config": "nope"}), "nope", None),
     "--dataset unknown": lambda t: (_run_args(t, **{"--dataset": "nope"}), "--dataset", None),
 }
