@@ -1,0 +1,129 @@
+"""Page 21: Eq. 1–2 (cross-path consistency) — the BEV-to-camera alignment, the static-agreement premise, S1 on the town.
+
+``main`` measures (a) the edge-alignment ratio of KITTI 00/000000 under the
+calibration and under 2° rotations of it, (b) the mean cosine of aligned vs
+shuffled BEV/camera descriptor pairs on the static frames 0–1 of KITTI 00,
+(c) the ROC AUC of literal S1 for moving vs static features on a synthetic town.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
+from dynlcd.experiments._pages import run_page
+
+__all__ = ["Conf", "confs", "main", "static_agreement", "NAME"]
+
+NAME = "cross_path"
+Conf = DynConf
+confs = dyn_confs
+
+
+def static_agreement(ds, extractor, frames=(0, 1), seed: int = 0):
+    """Cosine U of aligned BEV/camera descriptor pairs and of the same pairs shuffled.
+
+    Parameters
+    ----------
+    ds : KittiOdometry
+        With scans, ``image_0`` and ``P0``/``Tr``.
+    extractor : Extractor
+    frames : tuple of int
+    seed : int
+        The shuffle.
+
+    Returns
+    -------
+    u_aligned, u_shuffled : ndarray (P,), float64
+    """
+    from dynlcd import bev, dynamics
+
+    rng = np.random.default_rng(seed)
+    u_al, u_sh = [], []
+    for i in frames:
+        fr = ds[i]
+        b = bev.point_cloud_to_bev(fr.scan)
+        al = bev.align_to_camera(b, ds.calib["P0"], ds.calib["Tr"], fr.image_0.shape)
+        fb = extractor.describe_at(b.image, al.bev_xy[al.valid])
+        fi = extractor.describe_at(fr.image_0, al.uv[al.valid])
+        u_al.append(1 - 2 * dynamics.cross_path_score(fb, fi))
+        u_sh.append(1 - 2 * dynamics.cross_path_score(fb, fi[rng.permutation(len(fi))]))
+    return np.concatenate(u_al), np.concatenate(u_sh)
+
+
+def _alignment(k00):
+    from scipy.spatial.transform import Rotation
+
+    from dynlcd import bev
+
+    fr = k00[0]
+    scan, image = fr.scan, fr.image_0
+    P0, Tr = k00.calib["P0"], k00.calib["Tr"]
+    b = bev.point_cloud_to_bev(scan)
+    uv, depth, valid = bev.project_points(scan[:, :3], P0, Tr, image.shape)
+    al = bev.align_to_camera(b, P0, Tr, image.shape)
+    ratios = {}
+    for axis in "xyz":
+        for deg in (-2, 2):
+            T = Tr.copy()
+            T[:3, :3] = Rotation.from_euler(axis, deg, degrees=True).as_matrix() @ T[:3, :3]
+            ratios[f"{axis} {deg:+d}°"] = bev.edge_alignment_ratio(scan, image, P0, T)
+    nums = dict(n_points=len(scan), n_valid=int(valid.sum()), valid_share=float(valid.mean()),
+                occupied=int(b.occupied.sum()), in_view=int(al.valid.sum()), ratios=ratios,
+                true_ratio=float(bev.edge_alignment_ratio(scan, image, P0, Tr)), best_wrong=float(max(ratios.values())))
+    return nums, dict(bev=b.image, image=image, uv=uv[valid], depth=depth[valid], al_uv=al.uv[al.valid],
+                      al_depth=al.depth[al.valid])
+
+
+def _compute(conf: DynConf, keep: bool):
+    from dynlcd import dynamics
+    from dynlcd.datasets import KittiOdometry
+    from dynlcd.features import default_extractor, get_extractor
+    from dynlcd.paths import data_root
+
+    root = data_root(conf.data_root)
+    extractor = default_extractor(conf.extractor, conf.data_root)
+    out: dict = dict(extractor=extractor.name, dim=int(extractor.dim), alignment=None, agreement=None, synth=None)
+    figs: dict = {}
+    kitti = None if root is None else root / "kitti" / "odometry" / "dataset"
+    if kitti is not None and (kitti / "sequences" / "00" / "velodyne" / "000000.bin").is_file():
+        k00 = KittiOdometry(kitti, "00", strict=False)
+        out["alignment"], figs["alignment"] = _alignment(k00)
+        extractors = {"builtin": get_extractor("builtin")}
+        if extractor.name.startswith("alike"):
+            extractors[extractor.name] = extractor
+        out["agreement"] = []
+        for name, ex in extractors.items():
+            u_al, u_sh = static_agreement(k00, ex)
+            out["agreement"].append(dict(extractor=name, n=len(u_al), u_aligned=float(u_al.mean()),
+                                         u_shuffled=float(u_sh.mean())))
+    if conf.synth_root is not None:
+        syn, results = synthetic_run(conf, extractor)
+        n_mov = [int(r.moving[r.sample.valid].sum()) for r in results]
+        r = results[int(np.argmax(n_mov))]
+        auc = dynamics.auc_table(results, names=("s1",))
+        out["synth"] = dict(n_frames=len(syn), frame=int(r.index), n_features=len(r.sample),
+                            n_in_view=int(r.sample.valid.sum()), n_moving=int(r.moving.sum()), auc_s1=float(auc["s1"]),
+                            n_moving_all=int(auc["n_moving"]), n_static_all=int(auc["n_static"]))
+        fr = syn[r.index]
+        figs["synth"] = dict(result=r, image=fr.image_0, dynamic=fr.dynamic_0)
+    return out, (figs if keep else {})
+
+
+def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         figures: bool = False) -> dict:
+    """Run page 21's measurements.
+
+    Returns
+    -------
+    dict
+        ``extractor``; ``alignment`` (KITTI edge-alignment ratios), ``agreement``
+        (rows: extractor, n, u_aligned, u_shuffled), ``synth`` (AUC of S1 and
+        counts); each None without its data. ``figures`` with ``figures=True``.
+    """
+    from dynlcd.paths import data_root
+
+    conf = resolve_conf(conf, confs)
+    return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
+                    figures=figures, extra=(str(data_root(conf.data_root)),))

@@ -1,0 +1,126 @@
+"""Page 24: Eq. 8–10 (Beta–Bernoulli fusion) — the four cue combinations, the pseudo-count scale, real labelled scans.
+
+``main`` measures (a) on a synthetic town, per suppression variant, the ROC
+AUC of q and the mean and spread of the soft weights, and both over the
+pseudo-count scale; (b) on the SemanticKITTI-labelled reverse-loop pair
+08/000720 → 08/001500, persistence only (no images), the AUC of q and S2 for
+the above-ground cells holding moving-object points. Hits are the cells whose
+highest point is more than :data:`dynlcd.dynamics.STRUCTURE_HEIGHT` above the
+road (:data:`dynlcd.dynamics.GROUND_Z`), moving points the SemanticKITTI
+moving classes (:func:`dynlcd.datasets.kitti.is_moving`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
+from dynlcd.experiments._pages import run_page
+
+__all__ = ["Conf", "confs", "main", "labelled_pair", "SCALES", "NAME"]
+
+NAME = "fusion"
+Conf = DynConf
+confs = dyn_confs
+#: Pseudo-count scales of the sweep.
+SCALES = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
+
+
+def labelled_pair(ds, frames=(720, 1500), variant: str = "persistence"):
+    """Persistence over labelled scans: per frame the BEV, the scored cells, the suppressor's output, moving cells.
+
+    Parameters
+    ----------
+    ds : KittiOdometry
+        With scans, SemanticKITTI labels and poses.
+    frames : tuple of int
+        Run in this order (the history of the last one is the others).
+    variant : str
+        Suppression variant (no images: ``"persistence"``).
+
+    Returns
+    -------
+    dict of int to (BevImage, ndarray (N, 2) pixel positions, SuppressorOutput, ndarray (N,) bool moving, int n_moving_points)
+    """
+    from dynlcd import bev, dynamics
+    from dynlcd.datasets.kitti import is_moving
+
+    sup = dynamics.DynamicSuppressor(dynamics.SuppressorConfig.preset("default", variant=variant))
+    shown = {}
+    for i in frames:
+        fr = ds[i]
+        b = bev.point_cloud_to_bev(fr.scan)
+        hit = np.nan_to_num(b.max_height, nan=-np.inf) > dynamics.GROUND_Z + dynamics.STRUCTURE_HEIGHT
+        rows, cols = np.nonzero(hit)
+        xy = np.c_[cols, rows].astype(float)
+        moving = dynamics.moving_features(b, fr.labels, xy, radius=0)
+        n = len(xy)
+        out = sup.step(xy, np.ones((n, 1)), np.ones((n, 1)), np.zeros(n, bool), ds.poses_lidar[i],
+                       hit_map=hit, exposed_map=b.occupied | hit)
+        shown[i] = (b, xy, out, moving, int(is_moving(fr.labels).sum()))
+    return shown
+
+
+def _compute(conf: DynConf, keep: bool):
+    from sklearn.metrics import roc_auc_score
+
+    from dynlcd import dynamics
+    from dynlcd.datasets import KittiOdometry
+    from dynlcd.datasets.kitti import is_moving
+    from dynlcd.features import default_extractor
+    from dynlcd.paths import data_root
+
+    root = data_root(conf.data_root)
+    extractor = default_extractor(conf.extractor, conf.data_root)
+    out: dict = dict(extractor=extractor.name, dim=int(extractor.dim), synth=None, kitti08=None)
+    figs: dict = {}
+    if conf.synth_root is not None:
+        syn, results = synthetic_run(conf, extractor)
+        poses = syn.poses_lidar
+        variants = []
+        for variant in dynamics.VARIANTS:
+            rr = dynamics.replay(results, poses, dynamics.SuppressorConfig.preset("default", variant=variant))
+            w = np.concatenate([x.out.w for x in rr[5:]])
+            variants.append(dict(variant=variant, auc_q=float(dynamics.auc_table(rr, names=("q",), skip=5)["q"]),
+                                 mean_w=float(w.mean()), std_w=float(w.std())))
+        auc_s, std_s = [], []
+        for s in SCALES:
+            rr = dynamics.replay(results, poses, dynamics.SuppressorConfig.preset("default", strength_scale=s))
+            auc_s.append(float(dynamics.auc_table(rr, names=("q",), skip=5)["q"]))
+            std_s.append(float(np.concatenate([x.out.w for x in rr[5:]]).std()))
+        k = int(np.argmax([r.moving[r.sample.valid].sum() for r in results]))
+        r = results[k]
+        out["synth"] = dict(n_frames=len(syn), frame=int(r.index), n_features=len(r.sample.valid),
+                            n_in_view=int(r.sample.valid.sum()), n_moving=int(r.moving.sum()), variants=variants,
+                            scales=list(SCALES), auc_by_scale=auc_s, std_w_by_scale=std_s)
+        fr = syn[r.index]
+        figs["synth"] = dict(result=r, image=fr.image_0, dynamic=fr.dynamic_0)
+    kitti = None if root is None else root / "kitti" / "odometry" / "dataset"
+    if kitti is not None and (kitti / "sequences" / "08" / "labels" / "001500.label").is_file():
+        k08 = KittiOdometry(kitti, "08", strict=False)
+        shown = labelled_pair(k08)
+        b, xy, o, moving, n_mov_pts = shown[1500]
+        out["kitti08"] = dict(n_cells=len(xy), n_moving_cells=int(moving.sum()), n_moving_points=n_mov_pts,
+                              s2_moving=float(o.s2[moving].mean()), s2_static=float(o.s2[~moving].mean()),
+                              auc_s2=float(roc_auc_score(moving, o.s2)), auc_q=float(roc_auc_score(moving, o.q)))
+        figs["kitti08"] = dict(bev=b, xy=xy, out=o, moving=moving,
+                               moving_cells=b.labels_per_cell(is_moving(k08[1500].labels)))
+    return out, (figs if keep else {})
+
+
+def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         figures: bool = False) -> dict:
+    """Run page 24's measurements.
+
+    Returns
+    -------
+    dict
+        ``extractor``, ``synth`` (per-variant rows, the scale sweep), ``kitti08``
+        (AUCs on the labelled pair; None without the data); ``figures`` with ``figures=True``.
+    """
+    from dynlcd.paths import data_root
+
+    conf = resolve_conf(conf, confs)
+    return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
+                    figures=figures, extra=(str(data_root(conf.data_root)),))
