@@ -1,0 +1,106 @@
+"""The experiment modules of the book's pages: cached numbers, figures on request, the Result box, the default extractor."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from dynlcd.experiments import _pages
+
+
+@dataclass(frozen=True)
+class Conf:
+    a: int = 1
+
+
+def test_run_page_caches_numbers_and_returns_figures_only_on_request(tmp_path):
+    calls = []
+
+    def compute(keep):
+        calls.append(keep)
+        return {"v": 0.5, "nan": float("nan"), "rows": [{"x": np.float64(2.0)}]}, ({"arr": np.arange(3)} if keep else {})
+
+    first = _pages.run_page("exp", Conf(), compute, cache_dir=tmp_path, figures=True)
+    assert calls == [True] and np.array_equal(first["figures"]["arr"], np.arange(3))
+    again = _pages.run_page("exp", Conf(), compute, cache_dir=tmp_path)
+    assert calls == [True]  # served from the cache written by the figures run
+    assert "figures" not in again and again["v"] == 0.5 and math.isnan(again["nan"]) and again["rows"] == [{"x": 2.0}]
+    _pages.run_page("exp", Conf(a=2), compute, cache_dir=tmp_path)
+    assert calls == [True, False]
+
+
+def test_paper_value_and_result_box(tmp_path):
+    from dynlcd import scorecard
+
+    inv = tmp_path / "claims.yml"
+    inv.write_text('- {paper: "001", item: "Table 3, baseline AP (KITTI-360-00)", paper_value: "0.895", match: "x"}\n'
+                   '- {paper: "001", item: "Table 3, fused AP (KITTI-360-00)", paper_value: "0.945", match: "y"}\n')
+    assert scorecard.paper_value("001", "Table 3, fused", path=inv) == "0.945"
+    with pytest.raises(ValueError, match="found 2"):
+        scorecard.paper_value("001", "Table 3", path=inv)
+    with pytest.raises(ValueError, match="found 0"):
+        scorecard.paper_value("002", "Table 3, fused", path=inv)
+    assert scorecard.paper_value("001", "Table 3, baseline AP") == "0.895"  # the project's own inventory
+    c = scorecard.Claim("001", "Table 3, fused, AP", "0.945", "0.91", "d", "s", "differs", "synthetic data")
+    box = scorecard.result_box([c], note="more")
+    assert box.startswith(":::{admonition} Result") and box.rstrip().endswith(":::")
+    assert "0.945" in box and "0.91" in box and "differs" in box and "synthetic data" in box and "more" in box
+
+
+def test_default_extractor_falls_back_to_builtin_without_weights(tmp_path, monkeypatch):
+    from dynlcd.features import default_extractor
+
+    monkeypatch.delenv("DYNLCD_ALIKE_WEIGHTS", raising=False)
+    assert default_extractor("auto", tmp_path).name == "builtin"
+    assert default_extractor("builtin", tmp_path, max_keypoints=10).config.max_keypoints == 10
+
+
+def test_metric_readings_main_matches_the_metrics_module(tmp_path):
+    from dynlcd import metrics
+    from dynlcd.experiments import metric_readings as exp
+
+    conf = exp.Conf(frames=300, k_max=20)
+    res = exp.main(conf, cache_dir=tmp_path)
+    truth, queries, ranked, s, c, h = exp.retrieval_example(300, 0.25, 20, 0)
+    rows = {r["metric"]: r["value"] for r in res["rows"]}
+    assert rows["average precision (step-wise)"] == pytest.approx(metrics.average_precision(s, c, h))
+    assert res["recall_at_k"][-1] == pytest.approx(metrics.recall_at_top_k(ranked, truth, 20, queries=queries))
+    assert res["subsets"][1]["queries_scored"] == "only queries with a loop"
+    assert exp.main(conf, cache_dir=tmp_path) == res
+    with pytest.raises(ValueError, match="unknown conf"):
+        exp.main("nope")
+
+
+def test_ground_truth_falls_back_to_a_synthetic_trajectory(tmp_path):
+    from dynlcd.experiments import ground_truth as exp
+
+    res = exp.main(exp.Conf(data_root=str(tmp_path), synth_frames=400), cache_dir=tmp_path / "cache", figures=True)
+    assert res["synthetic"] and len(res["rows"]) == 1
+    row = res["rows"][0]
+    assert row["frames"] == 400 and row["loop queries, 4 m"] > 0 and row["pairs, 5 m"] >= row["pairs, 4 m"]
+    assert res["convention"]["radius"] == 4.0
+    assert ("synthetic figure-eight", 4.0) in res["figures"]["truths"]
+
+
+def test_our_ransac_and_opencv_recover_the_motion():
+    from dynlcd.experiments import verification as exp
+
+    rows = exp.ransac_vs_opencv(trials=2, seed=0)
+    assert len(rows) == 2 * len(exp.OUTLIERS)
+    assert all(r["max_yaw_deg"] < 0.5 and r["median_t"] < 0.3 for r in rows)
+
+
+def test_netvlad_with_weighting_is_a_view():
+    from dynlcd.netvlad import NetVLADLayer
+
+    rng = np.random.default_rng(0)
+    layer = NetVLADLayer(dim=8, n_clusters=4).init_from_descriptors(rng.normal(size=(200, 8)), seed=0)
+    view = layer.with_weighting("contribution")
+    assert layer.config.weighting == "scale" and view.config.weighting == "contribution"
+    assert layer.with_weighting("scale") is layer and view.centroids is layer.centroids
+    d, w = rng.normal(size=(30, 8)).astype(np.float32), rng.uniform(0, 1, 30)
+    assert not np.allclose(view.describe(d, w), layer.describe(d, w))
+    np.testing.assert_allclose(view.describe(d), layer.describe(d), rtol=1e-6)  # equal without weights
