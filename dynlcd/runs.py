@@ -3,7 +3,7 @@
 A run folder holds the candidates (NPZ + CSV), the verified closures (CSV,
 g2o, TUM-style), the metrics and ``run.json``, written last, which lists
 every file with its SHA-256: a folder without it, or with a changed file, is
-refused by :func:`read_run`.
+refused by :func:`~dynlcd.runs.read_run`.
 """
 
 from __future__ import annotations

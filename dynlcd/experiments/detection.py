@@ -118,7 +118,7 @@ def _compute(conf: Conf, keep: bool):
     for name, ex in extractors.items():
         t0 = time.perf_counter()
         runs = dynamics.run_sequence(train, ex, "default", keep_bev=False)
-        keep_ = [r.sample.valid & ~r.moving for r in runs]
+        keep_ = [r.sample.valid & ~np.asarray(r.moving, bool) for r in runs]
         fb = np.concatenate([r.sample.f_bev[k] for r, k in zip(runs, keep_, strict=True)])
         fi = np.concatenate([r.sample.f_img[k] for r, k in zip(runs, keep_, strict=True)])
         projections[name] = dynamics.CrossModalProjection(conf.ridge).fit(fb, fi)

@@ -5,8 +5,8 @@ AUC of q and the mean and spread of the soft weights, and both over the
 pseudo-count scale; (b) on the SemanticKITTI-labelled reverse-loop pair
 08/000720 → 08/001500, persistence only (no images), the AUC of q and S2 for
 the above-ground cells holding moving-object points. Hits are the cells whose
-highest point is more than :data:`dynlcd.dynamics.STRUCTURE_HEIGHT` above the
-road (:data:`dynlcd.dynamics.GROUND_Z`), moving points the SemanticKITTI
+highest point is more than ``dynlcd.dynamics.STRUCTURE_HEIGHT`` above the
+road (``dynlcd.dynamics.GROUND_Z``), moving points the SemanticKITTI
 moving classes (:func:`dynlcd.datasets.kitti.is_moving`).
 """
 

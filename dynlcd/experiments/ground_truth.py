@@ -71,13 +71,17 @@ def _compute(conf: Conf, keep: bool):
 
     root = data_root(conf.data_root)
     kitti = None if root is None else root / "kitti" / "odometry" / "dataset"
-    trajectories, missing = {}, []
+    trajectories: dict[str, np.ndarray] = {}
+    missing: list[str] = []
     if kitti is not None and (kitti / "poses").is_dir():
         for seq in conf.sequences:
-            if not (kitti / "poses" / f"{seq}.txt").is_file():
+            poses = None
+            if (kitti / "poses" / f"{seq}.txt").is_file():
+                poses = KittiOdometry(kitti, seq, modalities=(), strict=False).poses
+            if poses is None:
                 missing.append(seq)
                 continue
-            trajectories[f"KITTI {seq}"] = KittiOdometry(kitti, seq, modalities=(), strict=False).poses
+            trajectories[f"KITTI {seq}"] = np.asarray(poses)
     synthetic = not trajectories
     if synthetic:
         trajectories["synthetic figure-eight"] = figure_eight(conf.synth_frames)

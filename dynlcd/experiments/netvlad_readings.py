@@ -121,12 +121,12 @@ def _real(conf: Conf, root):
     for weighting in ("scale", "contribution"):
         layer = base.with_weighting(weighting)
         for wname in ("none", "oracle", "uniform 0.5"):
-            g = []
+            parts = []
             for n in names:
                 d, w = frames[n]
                 wt = None if wname == "none" else (w if wname == "oracle" else np.full(len(d), 0.5))
-                g.append(layer.describe(d, wt))
-            g = np.array(g)
+                parts.append(layer.describe(d, wt))
+            g = np.array(parts)
             if wname == "none":
                 ref[weighting] = g
             s = cosine_similarity(g, g)

@@ -68,7 +68,7 @@ def _compute(conf: DynConf, keep: bool):
             track.append(sup.persistence_at(np.vstack([mov_cell, stat_cell])))
             present.append(bool(((x.out.cells == mov_cell).all(axis=1) & x.moving).any()))
         auc = dynamics.auc_table(results, names=("s2",), skip=5)
-        sweep = {name: [] for name in PRIORS}
+        sweep: dict[str, list[float]] = {name: [] for name in PRIORS}
         for lam in LAMBDAS:
             for name, m0 in PRIORS.items():
                 cfg = dynamics.SuppressorConfig.preset("default", forgetting=lam, init_exposure=m0)

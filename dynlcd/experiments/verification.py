@@ -76,8 +76,8 @@ def ransac_vs_opencv(trials: int = 20, seed: int = 0) -> list[dict]:
             errs["ours"].append((abs(np.angle(np.exp(1j * (ours.angle - angle)))), np.linalg.norm(ours.t - t)))
             a_cv = np.arctan2(M[1, 0], M[0, 0])
             errs["opencv"].append((abs(np.angle(np.exp(1j * (a_cv - angle)))), np.linalg.norm(M[:, 2] - t)))
-        for name, e in errs.items():
-            e = np.array(e)
+        for name, err in errs.items():
+            e = np.array(err)
             rows.append(dict(outliers=outliers, method=name, median_yaw_deg=float(np.degrees(np.median(e[:, 0]))),
                              median_t=float(np.median(e[:, 1])), max_yaw_deg=float(np.degrees(e[:, 0].max()))))
     return rows
@@ -99,7 +99,8 @@ def _kitti(conf: Conf, root):
     f720, bev720, _ = pipe.query_features(ds8[720])
     f1500, bev1500, rot1500 = pipe.query_features(ds8[1500])
     chk = verify_pair(rot1500, f720, cfg.ransac, angles=pipe.angles, seed=conf.seed)
-    T = np.linalg.inv(ds8.poses_lidar[720]) @ ds8.poses_lidar[1500]
+    poses = np.asarray(ds8.poses_lidar)
+    T = np.linalg.inv(poses[720]) @ poses[1500]
     yaw_gt = float(np.arctan2(T[1, 0], T[0, 0]))
     loop = dict(verified=bool(chk.verified), n_inliers=int(chk.n_inliers), n_matches=int(chk.n_matches),
                 rotation_tried=float(chk.rotation_tried), t=chk.t.tolist(), yaw_deg=float(np.degrees(chk.angle)),

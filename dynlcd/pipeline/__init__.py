@@ -2,26 +2,26 @@
 
 Stages (each a method, so experiments can share the expensive ones):
 
-1. :meth:`LoopPipeline.extract` — per frame: LiDAR scan → BEV image
+1. :meth:`~dynlcd.pipeline.detector.LoopPipeline.extract` — per frame: LiDAR scan → BEV image
    (:mod:`dynlcd.bev`), local features on the BEV image, the same features'
    descriptors in the camera image at their projections (when the frame has
    an image and calibration). Shared by every suppression variant.
-2. :meth:`LoopPipeline.suppress` — soft weights ``w = 1 - q`` per feature from
+2. :meth:`~dynlcd.pipeline.detector.LoopPipeline.suppress` — soft weights ``w = 1 - q`` per feature from
    :class:`dynlcd.dynamics.DynamicSuppressor` (variant ``none`` gives w = 1).
-3. :meth:`LoopPipeline.describe` — NetVLAD global descriptors of the weighted
+3. :meth:`~dynlcd.pipeline.detector.LoopPipeline.describe` — NetVLAD global descriptors of the weighted
    local descriptors (:mod:`dynlcd.netvlad`).
-4. :meth:`LoopPipeline.retrieve` — cosine top-k, causal, with the temporal
+4. :meth:`~dynlcd.pipeline.detector.LoopPipeline.retrieve` — cosine top-k, causal, with the temporal
    exclusion window (:mod:`dynlcd.retrieval`).
-5. :meth:`LoopPipeline.verify` — 2-D rigid RANSAC on matched BEV keypoints
+5. :meth:`~dynlcd.pipeline.detector.LoopPipeline.verify` — 2-D rigid RANSAC on matched BEV keypoints
    (metric sensor coordinates, so the translation is in metres), temporal
    consistency and the "time-consistency-first, geometry-dominated" ranking
    (:mod:`dynlcd.verify`).
 
-:meth:`LoopPipeline.run` chains them; :func:`write_run` / :func:`read_run`
+:meth:`~dynlcd.pipeline.detector.LoopPipeline.run` chains them; :func:`~dynlcd.runs.write_run` / :func:`~dynlcd.runs.read_run`
 store a run folder (what ``dynlcd run`` writes and ``dynlcd eval`` reads).
 
-The pipeline keeps no per-sequence state: :meth:`LoopPipeline.extract`
-returns a :class:`SequenceFeatures` value that carries the rotated query
+The pipeline keeps no per-sequence state: :meth:`~dynlcd.pipeline.detector.LoopPipeline.extract`
+returns a :class:`~dynlcd.pipeline.features.SequenceFeatures` value that carries the rotated query
 features and the caches of that sequence (geometric checks, self-fitted
 vocabulary), and every stage takes per-call ``config=`` overrides::
 

@@ -17,7 +17,7 @@ __all__ = ["candidates_metrics", "run_variants", "variant_descriptors"]
 def candidates_metrics(cands: Candidates, truth, *, k: int = 100) -> dict:
     """Metrics of a plain retrieval output (a baseline): best candidate and its score per query.
 
-    Same protocol as :meth:`RunResult.metrics`: AP, F1max, recall at 100 %
+    Same protocol as :meth:`~dynlcd.pipeline.detector.RunResult.metrics`: AP, F1max, recall at 100 %
     precision from the first column, ``recall_at_top_k`` over the first k.
     """
     from dynlcd.metrics import evaluate
@@ -31,7 +31,7 @@ def run_variants(pipe: LoopPipeline, dataset, variants=("none", "cross-path", "p
                  config: PipelineConfig | Mapping | str | None = None) -> dict:
     """Run several suppression variants on one sequence, sharing features and geometric checks.
 
-    ``dataset`` may be a :class:`SequenceFeatures` (then ``feats`` is not needed).
+    ``dataset`` may be a :class:`~dynlcd.pipeline.features.SequenceFeatures` (then ``feats`` is not needed).
 
     Returns
     -------
@@ -46,7 +46,7 @@ def variant_descriptors(pipe: LoopPipeline, feats: list[FrameFeatures], poses_li
                         variants=("none", "cross-path", "persistence", "fused")) -> dict:
     """Global descriptors ``(F, K*D)`` of each suppression variant (stages 2–3 only).
 
-    Pass one to :meth:`LoopPipeline.run` as ``descriptors=`` to compare
+    Pass one to :meth:`~dynlcd.pipeline.detector.LoopPipeline.run` as ``descriptors=`` to compare
     verification settings without recomputing the suppression.
     """
     return {v: pipe.describe(feats, pipe.suppress(feats, poses_lidar, v)) for v in variants}

@@ -1,4 +1,4 @@
-"""Settings of the seed 001 pipeline: :class:`PipelineConfig` and its named presets."""
+"""Settings of the seed 001 pipeline: :class:`~dynlcd.pipeline.config.PipelineConfig` and its named presets."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ class PipelineConfig:
     def preset(cls, name: str, **overrides) -> PipelineConfig:
         """A named preset of :data:`PIPELINE_PRESETS`, with field overrides.
 
-        Raises :class:`dynlcd._presets.UnknownPresetError` (a ``ValueError``) for an unknown name.
+        Raises ``dynlcd._presets.UnknownPresetError`` (a ``ValueError``) for an unknown name.
         """
         return PIPELINE_PRESETS.get_conf(name, **overrides)
 

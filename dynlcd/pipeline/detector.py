@@ -1,4 +1,4 @@
-"""The seed 001 detector: :class:`LoopPipeline` (stages 1–5) and its :class:`RunResult`."""
+"""The seed 001 detector: :class:`~dynlcd.pipeline.detector.LoopPipeline` (stages 1–5) and its :class:`~dynlcd.pipeline.detector.RunResult`."""
 
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ class LoopPipeline:
 
     The pipeline holds settings only (config, extractor, an optional NetVLAD
     layer): everything that depends on a sequence lives in the
-    :class:`SequenceFeatures` that :meth:`extract` returns, so one pipeline
+    :class:`~dynlcd.pipeline.features.SequenceFeatures` that :meth:`extract` returns, so one pipeline
     runs any number of sequences, in any order, with the same results.
 
     Parameters
@@ -138,7 +138,7 @@ class LoopPipeline:
         Parameters
         ----------
         config : PipelineConfig, mapping, str or None
-            ``None``: :attr:`config`; a :class:`PipelineConfig`: used as is; a
+            ``None``: ``config``; a :class:`~dynlcd.pipeline.config.PipelineConfig`: used as is; a
             preset name; a mapping of field overrides, e.g.
             ``{"score": "inliers", "temporal_window": 10}``.
         """
@@ -161,7 +161,7 @@ class LoopPipeline:
 
     @property
     def angles(self) -> np.ndarray:
-        """Query BEV rotations (degrees) of :attr:`config`."""
+        """Query BEV rotations (degrees) of ``config``."""
         return self._angles(self.config)
 
     def _bev_features(self, bev_image: np.ndarray, degrees: float = 0.0):
@@ -248,7 +248,7 @@ class LoopPipeline:
 
         The list's first element is the unrotated features; the others come
         from the BEV image rotated about its centre, positions mapped back to
-        the unrotated frame. This is what :func:`verify_pair` takes as the query.
+        the unrotated frame. This is what :func:`~dynlcd.pipeline.features.verify_pair` takes as the query.
         """
         f, bev = self.frame_features(frame, calib)
         return f, bev, [f] + [self._rotated_features(bev, a) for a in self.angles[1:]]
@@ -303,7 +303,7 @@ class LoopPipeline:
     def fit_vocabulary(self, feats: Sequence[FrameFeatures], *, config: PipelineConfig | Mapping | str | None = None):
         """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames.
 
-        The layer becomes this pipeline's :attr:`netvlad` (an explicit choice
+        The layer becomes this pipeline's ``netvlad`` (an explicit choice
         of the caller, used for every later sequence) and is returned.
         """
         self.netvlad = self._fitted_layer(feats, self.resolve(config))
@@ -332,7 +332,7 @@ class LoopPipeline:
         config : optional
             Per-call settings (:meth:`resolve`); its ``weighting`` is the reading used.
         netvlad : NetVLADLayer, optional
-            Layer to use (default :attr:`netvlad`; when neither is set, the
+            Layer to use (default ``netvlad``; when neither is set, the
             k-means vocabulary of ``feats``). Never modified: a layer with
             another reading is used through a view that shares its weights.
         """
@@ -455,7 +455,7 @@ class LoopPipeline:
             Global descriptors of this variant: skips stages 2–3, e.g. to
             compare verification settings.
         netvlad : NetVLADLayer, optional
-            Layer for this run (default :attr:`netvlad`).
+            Layer for this run (default ``netvlad``).
 
         Returns
         -------

@@ -70,9 +70,9 @@ class PairCheck:
 
 @dataclass(eq=False)
 class SequenceFeatures(Sequence):
-    """Stage-1 output for one sequence: what :meth:`LoopPipeline.run` needs besides the config.
+    """Stage-1 output for one sequence: what :meth:`~dynlcd.pipeline.detector.LoopPipeline.run` needs besides the config.
 
-    A read-only sequence of :class:`FrameFeatures` (``sf[i]``, ``len(sf)``,
+    A read-only sequence of :class:`~dynlcd.pipeline.features.FrameFeatures` (``sf[i]``, ``len(sf)``,
     iteration), so code written for the former list keeps working. It owns
     every cache that depends on the sequence: the geometric checks of
     (query, candidate) pairs and the NetVLAD vocabulary fitted on it, so two
@@ -81,7 +81,7 @@ class SequenceFeatures(Sequence):
     Attributes
     ----------
     frames : list of FrameFeatures
-        One per frame, in dataset order (``frames=`` of :meth:`LoopPipeline.extract`
+        One per frame, in dataset order (``frames=`` of :meth:`~dynlcd.pipeline.detector.LoopPipeline.extract`
         re-indexed from 0).
     rotated : dict of int to list of FrameFeatures
         Per query frame: its features at every rotation of ``angles`` (the
@@ -89,13 +89,13 @@ class SequenceFeatures(Sequence):
     angles : ndarray, shape (R,), float64
         Rotation angles (degrees) of ``rotated``.
     extraction : dict or None
-        The :class:`PipelineConfig` fields that shaped the features
+        The :class:`~dynlcd.pipeline.config.PipelineConfig` fields that shaped the features
         (extractor, top_k, bev, min_range, camera, rotations); a run with other
         values is refused. ``None`` for features built from a plain list.
     poses_lidar : ndarray, shape (F, 4, 4), float64, or None
         LiDAR → world poses of the frames when the dataset had them.
     pairs : dict
-        Cache of :class:`PairCheck` per (query, candidate, RANSAC key).
+        Cache of :class:`~dynlcd.pipeline.features.PairCheck` per (query, candidate, RANSAC key).
     vocabularies : dict
         NetVLAD layers k-means-fitted on these features, per (K, vocab_frames, seed).
     """
@@ -122,7 +122,7 @@ class SequenceFeatures(Sequence):
 
     @classmethod
     def from_frames(cls, frames, *, poses_lidar: np.ndarray | None = None) -> SequenceFeatures:
-        """Wrap a plain list of :class:`FrameFeatures` (no rotated copies, fresh caches)."""
+        """Wrap a plain list of :class:`~dynlcd.pipeline.features.FrameFeatures` (no rotated copies, fresh caches)."""
         if isinstance(frames, SequenceFeatures):
             return frames
         return cls(list(frames), poses_lidar=poses_lidar)

@@ -26,7 +26,7 @@ def train_netvlad(pipe: LoopPipeline, sequences, *, variant: str | None = None, 
         Its config gives K, the weighting reading and the suppressor;
         ``pipe.netvlad`` is not changed.
     sequences : list of (SequenceFeatures, ndarray (F, 4, 4))
-        Per training sequence: its features (:meth:`LoopPipeline.extract`)
+        Per training sequence: its features (:meth:`~dynlcd.pipeline.detector.LoopPipeline.extract`)
         and LiDAR → world poses.
     variant : str, optional
         Suppression variant (default ``pipe.config.variant``).
