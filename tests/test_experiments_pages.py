@@ -32,6 +32,19 @@ def test_run_page_caches_numbers_and_returns_figures_only_on_request(tmp_path):
     assert calls == [True, False]
 
 
+def test_folder_stamp_changes_when_the_data_is_rewritten(tmp_path):
+    import os
+
+    (tmp_path / "seq").mkdir()
+    f = tmp_path / "seq" / "a.bin"
+    f.write_bytes(b"12")
+    before = _pages.folder_stamp(tmp_path)
+    assert _pages.folder_stamp(tmp_path) == before and _pages.folder_stamp(None) is None
+    st = f.stat()
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert _pages.folder_stamp(tmp_path) != before
+
+
 def test_paper_value_and_result_box(tmp_path):
     from dynlcd import scorecard
 

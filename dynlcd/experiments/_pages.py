@@ -14,7 +14,7 @@ from typing import Any
 
 from dynlcd.experiments._base import _plain, cached
 
-__all__ = ["run_page", "unplain", "data_root_or_none"]
+__all__ = ["run_page", "unplain", "data_root_or_none", "folder_stamp"]
 
 _SPECIAL = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
@@ -35,6 +35,26 @@ def data_root_or_none(path: str | os.PathLike | None):
     from dynlcd.paths import data_root
 
     return data_root(path)
+
+
+def folder_stamp(path: str | os.PathLike | None) -> str | None:
+    """A digest of a data folder's files (relative path, size, modification time), for cache keys.
+
+    A regenerated synthetic sequence gets new modification times, so results
+    computed on its previous contents are not served again.
+    """
+    import hashlib
+    from pathlib import Path
+
+    if path is None:
+        return None
+    root = Path(path)
+    h = hashlib.sha256(str(root.resolve()).encode())
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            st = p.stat()
+            h.update(f"{p.relative_to(root).as_posix()}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()[:16]
 
 
 def run_page(name: str, conf: Any, compute: Callable[[bool], tuple[dict, dict]], *,

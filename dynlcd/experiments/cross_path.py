@@ -12,7 +12,7 @@ import numpy as np
 
 from dynlcd.experiments._base import resolve_conf
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
-from dynlcd.experiments._pages import run_page
+from dynlcd.experiments._pages import folder_stamp, run_page
 
 __all__ = ["Conf", "confs", "main", "static_agreement", "NAME"]
 
@@ -126,4 +126,4 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)),))
+                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.synth_root)))

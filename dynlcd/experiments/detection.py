@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynlcd.experiments._base import resolve_conf
-from dynlcd.experiments._pages import run_page
+from dynlcd.experiments._pages import folder_stamp, run_page
 
 __all__ = ["Conf", "confs", "main", "static_agreement", "summary", "NAME"]
 
@@ -164,4 +164,5 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)),))
+                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.train_root),
+                                            *(folder_stamp(r) for _, r in conf.test_roots)))

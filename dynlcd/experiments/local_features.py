@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynlcd.experiments._base import resolve_conf
-from dynlcd.experiments._pages import run_page
+from dynlcd.experiments._pages import folder_stamp, run_page
 
 __all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "NAME"]
 
@@ -258,4 +258,4 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     conf = resolve_conf(conf, confs)
     root = data_root(conf.data_root)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(root),))
+                    figures=figures, extra=(str(root), folder_stamp(conf.synth_root)))
