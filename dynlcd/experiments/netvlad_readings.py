@@ -139,14 +139,14 @@ def _real(conf: Conf, root):
                 scans=scans, rows=rows)
 
 
-def _compute(conf: Conf, keep: bool):
+def _compute(conf: Conf, keep: bool, progress: bool = False):
     from dynlcd.paths import data_root
 
     root = data_root(conf.data_root)
     real = None
     if root is not None and (root / "kitti" / "odometry" / "dataset" / "sequences" / "08" / "labels").is_dir():
         real = _real(conf, root)
-    return dict(real=real, triplet=triplet_demo(conf.seed, conf.epochs)), {}
+    return dict(real=real, triplet=triplet_demo(conf.seed, conf.epochs, progress=progress)), {}
 
 
 def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
@@ -163,5 +163,5 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
-    return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
+    return run_page(NAME, conf, lambda keep: _compute(conf, keep, progress), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, extra=(str(data_root(conf.data_root)),))
