@@ -35,7 +35,7 @@ class Conf:
     data_root : str, optional
         Real-data folder; without the corridor the toy route stands in.
     corridor_truth : str
-        VPR-Bench ground truth relative to ``data_root`` (unpickled: a file you trust).
+        VPR-Bench ground truth relative to ``data_root`` (parsed, never unpickled).
     grid : int
         Partitions per side of the descriptors.
     memory_threshold : int

@@ -46,7 +46,7 @@ class Conf:
         Real-data folder (default :func:`dynlcd.paths.data_root`); without the
         corridor the real rows are skipped.
     corridor_truth : str
-        VPR-Bench ground truth, relative to ``data_root`` (unpickled: a file you trust).
+        VPR-Bench ground truth, relative to ``data_root`` (parsed, never unpickled).
     counts : tuple of int
         Square grids tried (partitions per side).
     cells : tuple of int

@@ -85,3 +85,7 @@ roms_study_modalities: [intensity, hog, orb-bow, alike]   # used by: 32_roms_par
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
+si_conf: smoke   # used by: 35_single_image_baselines
+gal_frames: 70   # used by: 35_single_image_baselines
+gal_seed: 101   # used by: 35_single_image_baselines
+gal_config: fast   # used by: 35_single_image_baselines
