@@ -61,7 +61,7 @@ RATIO_LINES = {
     "dynamics_speed.py": (r"^Eq\. .* ms\s+([\d.]+)x$", 5),
     "features_speed.py": (r"([\d.]+) x SIFT speed", 1),
     "pipeline_speed.py": (r"ratio ours/OpenCV ([\d.]+)", 1),
-    "roms_vs_cvxpy.py": (r"^\s*\d+\s+[\d.]+\s+\d+\s+[\d.]+\s+\S+\s+([\d.]+)$", 2),
+    "roms_vs_cvxpy.py": (r"^\s*\d+(?:\s+\S+){8}\s+([\d.]+)\s+[\d.]+$", 2),
     "surf_speed.py": (r"ratio\s+([\d.]+)", 4),
     "synth_fps.py": (r"speed-up over naive: ([\d.]+)x wall", 1),
 }
@@ -91,8 +91,9 @@ def test_quick_run_prints_its_ratios(script, bench_env):
     ratios = [float(m.group(1)) for m in re.finditer(pattern, out, re.MULTILINE)]
     assert len(ratios) >= n, f"{script}: expected {n} ratio lines matching {pattern!r}, got:\n{out}"
     assert all(r > 0 for r in ratios), out
-    if script == "roms_vs_cvxpy.py":  # timed at equal objective: IRLS within 1e-4 of Clarabel
-        gaps = [float(m.group(1)) for m in re.finditer(r"^\s*\d+\s+[\d.]+\s+\d+\s+[\d.]+\s+(\S+)\s+[\d.]+$", out, re.MULTILINE)]
+    if script == "roms_vs_cvxpy.py":  # timed at equal objective: IRLS and the active set within 1e-4 of Clarabel
+        rows = re.finditer(r"^\s*\d+\s+\S+\s+\S+\s+\S+\s+(\S+)\s+\S+\s+(\S+)\s+(\S+)(?:\s+\S+){3}$", out, re.MULTILINE)
+        gaps = [float(x) for m in rows for x in m.groups()]
         assert gaps and all(abs(g) <= 1e-4 for g in gaps), out
 
 
