@@ -7,7 +7,7 @@ only through files on disk in the KITTI odometry layout.
 >>> root = data_synth.generate(data_synth.presets.get("town-loop", seed=1, frames=300))
 """
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 from data_synth import presets
 from data_synth.build import config_hash, default_cache_dir, generate

@@ -271,8 +271,8 @@ def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep
             parts, lab = cyclist_parts(rng, mats)
         for kind, off, half, m in parts:
             pb_rows.append((i, kind, off, half, MOVING[lab], m, first_instance + i))
-    cols = list(zip(*rows)) if A else [[]] * 10
-    pcols = list(zip(*pb_rows)) if pb_rows else [[]] * 7
+    cols = list(zip(*rows, strict=False)) if A else [[]] * 10
+    pcols = list(zip(*pb_rows, strict=False)) if pb_rows else [[]] * 7
     Q = len(pb_rows)
     return Agents(
         kind=np.asarray(cols[0], np.int8).reshape(A), mode=np.asarray(cols[1], np.int8).reshape(A),
@@ -334,7 +334,7 @@ def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change
                                "event": "arrive" if arrive else "leave", "instance": inst})
         c, s = np.cos(sl.yaw), np.sin(sl.yaw)
         gz = 0.0 if ground_z is None else ground_z(sl.x, sl.y)
-        for kind, off, half, m in parts:
+        for _kind, off, half, m in parts:
             cx = sl.x + c * off[0] - s * off[1]
             cy = sl.y + s * off[0] + c * off[1]
             pb.box((cx, cy, off[2] + gz), half, sl.yaw, label=lab, material=m, instance=inst, t_on=t_on, t_off=t_off)

@@ -48,9 +48,32 @@ def default_cache_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "dynlcd" / "data_synth"
 
 
+_NOT_RENDERING = ("cli.py", "__main__.py", "maps.py")
+
+
+def code_version() -> str:
+    """SHA-256 (16 hex) of the source of every ``data_synth`` module that shapes a dataset.
+
+    Part of :func:`config_hash`, so a change to the renderer, the town or the
+    agents never reuses a dataset cached by older code.
+    """
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        h = hashlib.sha256()
+        for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+            if f.name not in _NOT_RENDERING:
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+        _CODE_VERSION = h.hexdigest()[:16]
+    return _CODE_VERSION
+
+
+_CODE_VERSION: str | None = None
+
+
 def config_hash(cfg: SynthConfig) -> str:
-    """Hash of the config, the generator version and (kitti-trajectory) the poses file's content."""
-    payload = {"config": cfg.to_dict(), "generator": __version__}
+    """Hash of the config, the generator version and code (:func:`code_version`) and (kitti-trajectory) the poses."""
+    payload = {"config": cfg.to_dict(), "generator": __version__, "code": code_version()}
     if cfg.route == "kitti-trajectory" and cfg.poses_path:
         p = Path(cfg.poses_path).expanduser()
         payload["poses_sha256"] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
@@ -363,7 +386,8 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
         if bar is not None:
             bar.close()
         meta = {
-            "generator": "data_synth", "version": __version__, "config_hash": h, "seed": config.seed,
+            "generator": "data_synth", "version": __version__, "code_version": code_version(), "config_hash": h,
+            "seed": config.seed,
             "preset": config.preset, "config": config.to_dict(), "sequences": seqs,
             "labels": {k: v for k, v in LABELS.items()},
             "conventions": {

@@ -16,6 +16,8 @@ ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
 SEASONS = ("spring", "summer", "autumn", "winter")
 WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 
+BEAM_LAYOUTS = ("uniform", "hdl64e")
+
 # KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
 KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
 
@@ -64,9 +66,12 @@ class LidarConfig:
     range_noise: float = 0.02       # metres, 1 sigma
     dropout: float = 0.02           # share of returns lost at random
     height_m: float = 1.73          # LiDAR height above the road (KITTI rig)
+    beam_layout: str = "uniform"    # "uniform" elevations, or "hdl64e": two blocks of beams/2, denser above -8.5 deg
 
     def validate(self, name: str = "lidar") -> None:
         _positive(f"{name}.beams", self.beams, integer=True)
+        if self.beam_layout not in BEAM_LAYOUTS:
+            raise ValueError(f"{name}.beam_layout must be one of {BEAM_LAYOUTS}, got {self.beam_layout!r}")
         if not self.fov_down < self.fov_up:
             raise ValueError(f"{name}.fov_down must be < {name}.fov_up, got {self.fov_down} and {self.fov_up}")
         if not 0 < self.azimuth_resolution <= 10:
@@ -121,6 +126,18 @@ class WorldConfig:
     lamp_spacing: float = 28.0
     park_share: float = 0.12        # share of blocks that are parks (trees, no buildings)
     margin_blocks: int = 1          # ring of blocks around the route
+    # Street detail (defaults reproduce the 0.3 town; the ``kitti-like`` preset raises them).
+    setback_share: float = 0.45     # share of buildings set back from the sidewalk
+    setback_max: float = 2.5        # largest setback, metres (front garden depth)
+    height_spread: float = 0.4      # building height = street style height * U(1 - spread, 1 + spread)
+    gap_share: float = 0.2          # chance of a gap (driveway, alley) before each building
+    street_tree_share: float = 0.5  # share of block sides with a row of street trees
+    facade_relief: float = 0.0      # share of buildings with balconies / bay windows on the street face
+    garden_shrubs: float = 0.0      # shrubs per 10 m of front garden deeper than 1.5 m
+    fence_share: float = 0.0        # share of set-back buildings with a fence or low wall at the lot front
+    pole_spacing: float = 0.0       # mean spacing of extra kerb-side poles (bollards, posts); 0 = none
+    tree_trunk_scale: float = 1.0   # trunk height factor (< 1: crowns low enough for the LiDAR's +2 deg beam)
+    porous_foliage: bool = False    # street-tree crowns as loose clusters of small spheres (rays pass between)
 
     def validate(self, name: str = "world") -> None:
         _positive(f"{name}.block_min", self.block_min)
@@ -138,6 +155,15 @@ class WorldConfig:
                              f"{self.building_height_min}, {self.building_height_max}")
         if not 0 <= self.park_share <= 1:
             raise ValueError(f"{name}.park_share must be in [0, 1], got {self.park_share}")
+        for k in ("setback_share", "gap_share", "street_tree_share", "facade_relief", "fence_share"):
+            v = getattr(self, k)
+            if not 0 <= v <= 1:
+                raise ValueError(f"{name}.{k} must be in [0, 1], got {v}")
+        for k in ("setback_max", "garden_shrubs", "pole_spacing"):
+            _nonneg(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
+        if not 0 <= self.height_spread < 1:
+            raise ValueError(f"{name}.height_spread must be in [0, 1), got {self.height_spread}")
         if self.margin_blocks < 0:
             raise ValueError(f"{name}.margin_blocks must be >= 0, got {self.margin_blocks}")
 

@@ -182,7 +182,7 @@ def build_around_track(cfg: SynthConfig, rng: np.random.Generator):
                 for j in js:
                     if j > i:
                         keep[j] = False
-        slots = [sl for sl, k in zip(slots, keep) if k]
+        slots = [sl for sl, k in zip(slots, keep, strict=False) if k]
     world = World(prims=pb.build(), materials=mats.arrays(), ground=ground, lamps=np.asarray(lamps).reshape(-1, 3),
                   info={"road_half_width": hw, "materials": mats, "lane_offset": lane, "track": track,
                         "ground_fn": ground_fn, "poses_file": path.name})

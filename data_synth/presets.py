@@ -46,7 +46,16 @@ def _corridor() -> SynthConfig:
                        appearance=Appearance(hour=12.0, name="indoor"))
 
 
-PRESETS = {"town-loop": _town_loop, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
+def _kitti_like() -> SynthConfig:
+    """A town-loop whose streets match real KITTI scans (see ``dynlcd.experiments.calibration``)."""
+    world = WorldConfig(sidewalk_width=3.5, setback_share=0.85, setback_max=9.0, height_spread=0.6, gap_share=0.5,
+                        street_tree_share=0.85, tree_spacing=9.0, tree_trunk_scale=0.6, facade_relief=0.5,
+                        garden_shrubs=9.0, fence_share=0.7, pole_spacing=12.0)
+    return SynthConfig(preset="kitti-like", route="town-loop", dynamic_ratio=0.01, parked_share=0.8,
+                       lidar=LidarConfig(azimuth_resolution=0.18, beam_layout="hdl64e"), world=world)
+
+
+PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
            "corridor": _corridor}
 
 

@@ -134,7 +134,7 @@ class PrimBuilder:
 
     def build(self) -> Prims:
         n = len(self.rows)
-        cols = list(zip(*self.rows)) if n else [[]] * 9
+        cols = list(zip(*self.rows, strict=False)) if n else [[]] * 9
         return Prims(
             kind=np.asarray(cols[0], np.int8).reshape(n),
             center=np.asarray(cols[1], np.float64).reshape(n, 3),

@@ -104,6 +104,24 @@ class Camera:
         return P
 
 
+#: HDL-64E: the upper block's lowest beam and the lower block's highest beam, degrees.
+HDL64E_SPLIT = (-8.33, -8.83)
+
+
+def beam_elevations(cfg: LidarConfig) -> np.ndarray:
+    """Beam elevations in degrees, top first, shape (beams,).
+
+    ``uniform`` spaces them evenly from ``fov_up`` to ``fov_down``;
+    ``hdl64e`` uses the Velodyne HDL-64E's two blocks (KITTI's sensor): the
+    upper half of the beams from ``fov_up`` to -8.33 deg (about 1/3 deg apart),
+    the lower half from -8.83 deg to ``fov_down`` (about 1/2 deg apart).
+    """
+    if cfg.beam_layout == "uniform" or not cfg.fov_down < HDL64E_SPLIT[1] < HDL64E_SPLIT[0] < cfg.fov_up:
+        return np.linspace(cfg.fov_up, cfg.fov_down, cfg.beams)
+    up = cfg.beams // 2
+    return np.r_[np.linspace(cfg.fov_up, HDL64E_SPLIT[0], up), np.linspace(HDL64E_SPLIT[1], cfg.fov_down, cfg.beams - up)]
+
+
 class Lidar:
     """Spinning LiDAR: rows = beams (top first), columns = azimuth (sweep order).
 
@@ -116,7 +134,7 @@ class Lidar:
         self.cfg = cfg
         self.B = cfg.beams
         self.C = int(round(360.0 / cfg.azimuth_resolution))
-        self.elev = np.radians(np.linspace(cfg.fov_up, cfg.fov_down, self.B))
+        self.elev = np.radians(beam_elevations(cfg))
         c = np.arange(self.C)
         self.az = np.pi - 2 * np.pi * (c + 0.5) / self.C
         self.col_time = ((c + 0.5) / self.C - 0.5) / cfg.rate_hz
@@ -141,7 +159,6 @@ class Lidar:
         ch, sh = np.cos(heading), np.sin(heading)
         cx = ch * corners[..., 0] + sh * corners[..., 1]
         cy = -sh * corners[..., 0] + ch * corners[..., 1]
-        cz = corners[..., 2]
         rel = prims.center - np.asarray(origin)[None]
         ccx = ch * rel[:, 0] + sh * rel[:, 1]
         ccy = -sh * rel[:, 0] + ch * rel[:, 1]

@@ -202,7 +202,6 @@ def albedo(s: Surface, mats: MaterialArrays, ground: GroundMap, app: Appearance,
     rgb = np.zeros((n, 3), F)
     emit = np.zeros((n, 3), F)
     refl = np.zeros(n, F)
-    night = app.is_night
     gm = s.gcode != 255
     if gm.any():
         rgb[gm] = _ground_albedo(s.gcode[gm], s.xyz[gm, 0], s.xyz[gm, 1], ground.seed)
@@ -317,7 +316,6 @@ def _hue(h):
 
 
 def _foliage(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     u, v = s.u[sel], s.v[sel]
     n1 = value_noise(u * 3.0, v * 3.0, seed=11)
     n2 = hash01(np.floor(u * 14), np.floor(v * 14), seed=12)
@@ -348,7 +346,6 @@ SEASON_FOLIAGE = {
 
 
 def _bark(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     u, v = s.u[sel], s.v[sel]
     k = 0.6 + 0.6 * value_noise(u * 20, v * 2, seed=13)
     rgb = col * k[:, None]
@@ -367,11 +364,10 @@ def _metal(s, sel, col, p, seed, refl, app):
 
 
 def _sign(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     # Plate faces: coloured disc with a white rim and symbol; edges and back grey.
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     front = face < 4
-    du, dv = u - np.round(u / 0.6) * 0.6 - 0.0, v - 0.3
+    _du, dv = u - np.round(u / 0.6) * 0.6 - 0.0, v - 0.3
     cu = (u % 0.64) - 0.32
     r = np.sqrt(cu ** 2 + dv ** 2)
     rgb = np.where((r < 0.3)[:, None], col, np.array([0.5, 0.5, 0.5], F))
@@ -386,7 +382,7 @@ def _sign(s, sel, col, p, seed, refl, app):
 def _car(s, sel, col, p, seed, refl, app):
     night = app.is_night
     glass = p[:, 0] > 0.5
-    lx, lz, face = s.lx[sel], s.lz[sel], s.face[sel]
+    _lx, lz, face = s.lx[sel], s.lz[sel], s.face[sel]
     u = s.u[sel]
     rgb = col * (0.85 + 0.3 * value_noise(u * 2, lz * 4, seed=15))[:, None]
     rgb[glass] = np.array([0.03, 0.04, 0.05], F) + 0.15 * hash01(np.floor(u * 2), seed=16)[glass, None]
@@ -411,7 +407,6 @@ def _car(s, sel, col, p, seed, refl, app):
 
 
 def _person(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     lz = s.lz[sel]
     height = p[:, 3]
     rgb = np.where((lz > 0.5 * height)[:, None], col, p[:, :3])
@@ -422,7 +417,6 @@ def _person(s, sel, col, p, seed, refl, app):
 
 
 def _wall(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     # Indoor walls: paint, skirting board, doors every p0 metres, posters.
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     pitch, door_w, door_h = p[:, 0], p[:, 1], p[:, 2]
@@ -456,7 +450,6 @@ def _wall(s, sel, col, p, seed, refl, app):
 
 
 def _plain(s, sel, col, p, seed, refl, app):
-    night = app.is_night
     k = 0.85 + 0.3 * value_noise(s.u[sel] * 3, s.v[sel] * 3, seed=21)
     return col * k[:, None], np.zeros((sel.sum(), 3), F), refl * k
 

@@ -28,6 +28,7 @@ from data_synth.scene import (
     MAT_FOLIAGE,
     MAT_GROUND,
     MAT_METAL,
+    MAT_PLAIN,
     MAT_SIGN,
     GroundMap,
     Materials,
@@ -179,7 +180,7 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[W
                 code[iy(ly0):iy(ly1), ix(lx0):ix(lx1)] = G_TERRAIN
             park = rng.random() < cfg.park_share and all(road)
             if park:
-                _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge)
+                _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge, cfg.tree_trunk_scale)
             else:
                 _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge)
             # Street furniture along the road-facing sides.
@@ -234,15 +235,17 @@ def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
             a0, a1 = ly0 + depth_sn[0] + 0.5, ly1 - depth_sn[1] - 0.5
         a = a0
         while a < a1 - 5:
-            if rng.random() < 0.2:  # gap (driveway, alley)
+            if rng.random() < cfg.gap_share:  # gap (driveway, alley)
                 a += rng.uniform(2, 7)
                 continue
             w = min(rng.uniform(8, 24), a1 - a)
             if w < 5:
                 break
             depth = depth_sn[side] if side < 2 else rng.uniform(7.0, dmax)
-            setback = rng.uniform(0, 2.5) if rng.random() < 0.45 else 0.0
-            h = float(np.clip(style_h * rng.uniform(0.6, 1.4), cfg.building_height_min, cfg.building_height_max))
+            setback = rng.uniform(0, cfg.setback_max) if rng.random() < cfg.setback_share else 0.0
+            spread = cfg.height_spread
+            h = float(np.clip(style_h * rng.uniform(1 - spread, 1 + spread), cfg.building_height_min,
+                              cfg.building_height_max))
             mat = add_facade_material(mats, rng, h)
             # Footprint rectangle (world axis-aligned).
             if side == 0:
@@ -266,6 +269,13 @@ def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
                 cy += shift[1] * ((y1 - y0) / 2 - hy)
                 pb.box((cx, cy, hh / 2), (hx, hy, hh / 2), label=LABELS["building"],
                        material=add_facade_material(mats, rng, hh))
+            front = _street_face(side, rect, lx0, lx1, ly0, ly1)
+            if cfg.facade_relief > 0 and rng.random() < cfg.facade_relief:
+                _relief(pb, mats, rng, front, h, mat)
+            if cfg.garden_shrubs > 0 and setback > 1.5:
+                _shrubs(pb, mats, rng, front, setback, cfg.garden_shrubs)
+            if cfg.fence_share > 0 and setback > 0.8 and rng.random() < cfg.fence_share:
+                _fence(pb, mats, rng, front)
             if setback > 1.4 and rng.random() < 0.5:  # hedge in the front garden
                 hh = rng.uniform(0.8, 1.4)
                 if side == 0:
@@ -279,15 +289,89 @@ def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
             a += w
 
 
-def add_tree(pb, mats, rng, x, y, z0=PLINTH, scale=1.0):
-    """A trunk cylinder with an irregular crown of three overlapping spheres."""
-    h = rng.uniform(2.2, 3.6) * scale
+def _street_face(side, rect, lx0, lx1, ly0, ly1):
+    """The street face of a footprint: (start xy, end xy, outward normal, lot-front coordinate)."""
+    x0, x1, y0, y1 = rect
+    if side == 0:
+        return (x0, y0), (x1, y0), (0.0, -1.0), ly0
+    if side == 1:
+        return (x0, y1), (x1, y1), (0.0, 1.0), ly1
+    if side == 2:
+        return (x0, y0), (x0, y1), (-1.0, 0.0), lx0
+    return (x1, y0), (x1, y1), (1.0, 0.0), lx1
+
+
+def _relief(pb, mats, rng, front, h, mat):
+    """Balconies or bay windows on a street face: boxes standing out 0.5-1.3 m, floor after floor."""
+    (ax, ay), (bx, by), (nx, ny), _ = front
+    length = np.hypot(bx - ax, by - ay)
+    if length < 4 or h < 6:
+        return
+    ux, uy = (bx - ax) / length, (by - ay) / length
+    depth = rng.uniform(0.5, 1.3)
+    width = rng.uniform(1.8, 4.0)
+    pitch = width + rng.uniform(1.0, 4.0)
+    floor = rng.uniform(2.8, 3.4)
+    bay = rng.random() < 0.4          # bay windows run the full height, balconies are slabs
+    m = mat if bay else mats.add(MAT_METAL, np.clip(rng.uniform(0.15, 0.6, 3), 0, 1), refl=0.35)
+    for s in np.arange(rng.uniform(0.5, pitch), length - width / 2, pitch):
+        cx, cy = ax + ux * s + nx * depth / 2, ay + uy * s + ny * depth / 2
+        hx, hy = (abs(ux) * width / 2 + abs(nx) * depth / 2, abs(uy) * width / 2 + abs(ny) * depth / 2)
+        if bay:
+            pb.box((cx, cy, (3.0 + h - 1.0) / 2), (hx, hy, (h - 4.0) / 2), label=LABELS["building"], material=m)
+        else:
+            for z in np.arange(3.2, h - 1.5, floor):
+                pb.box((cx, cy, z + 0.5), (hx, hy, 0.55), label=LABELS["building"], material=m)
+
+
+def _shrubs(pb, mats, rng, front, setback, per10):
+    """Irregular shrubs in a front garden (small foliage spheres on the plinth)."""
+    (ax, ay), (bx, by), (nx, ny), _ = front
+    length = np.hypot(bx - ax, by - ay)
+    ux, uy = (bx - ax) / length, (by - ay) / length
+    crown = mats.add(MAT_FOLIAGE, np.array([0.08, 0.22, 0.05]) * rng.uniform(0.7, 1.3, 3), refl=0.45,
+                     params=[0.0, 1.0], seed=int(rng.integers(1 << 30)))
+    for _ in range(int(rng.poisson(per10 * length / 10))):
+        r = rng.uniform(0.4, min(1.8, setback / 2))
+        s, d = rng.uniform(0, length), rng.uniform(r, setback - 0.2)
+        x, y = ax + ux * s + nx * d, ay + uy * s + ny * d
+        # a loose cluster of small spheres: rays pass between them, as through real foliage
+        for _ in range(4):
+            rr = r * rng.uniform(0.3, 0.55)
+            ox, oy, oz = rng.uniform(-r, r, 3) * (1.0, 1.0, 0.5)
+            pb.sphere((x + ox, y + oy, PLINTH + r * 0.8 + oz), rr, label=LABELS["vegetation"], material=crown)
+
+
+def _fence(pb, mats, rng, front):
+    """A fence (thin, 1-1.8 m) or a low wall (thick, 0.5-1 m) along the lot front."""
+    (ax, ay), (bx, by), (nx, ny), lot = front
+    wall = rng.random() < 0.4
+    hh = rng.uniform(0.5, 1.0) if wall else rng.uniform(1.0, 1.8)
+    th = rng.uniform(0.2, 0.4) if wall else 0.04
+    m = mats.add(MAT_METAL if not wall else MAT_PLAIN, np.clip(rng.uniform(0.15, 0.6, 3), 0, 1), refl=0.4)
+    if nx == 0:   # face along x, the lot front at y = lot
+        pb.box(((ax + bx) / 2, lot - ny * 0.3, PLINTH + hh / 2), (abs(bx - ax) / 2, th / 2, hh / 2),
+               label=LABELS["fence"], material=m)
+    else:
+        pb.box((lot - nx * 0.3, (ay + by) / 2, PLINTH + hh / 2), (th / 2, abs(by - ay) / 2, hh / 2),
+               label=LABELS["fence"], material=m)
+
+
+def add_tree(pb, mats, rng, x, y, z0=PLINTH, scale=1.0, trunk_scale=1.0, porous=False):
+    """A trunk cylinder with an irregular crown of three overlapping spheres (``trunk_scale`` lowers the crown)."""
+    h = rng.uniform(2.2, 3.6) * scale * trunk_scale
     r = rng.uniform(1.6, 3.0) * scale
     bark = mats.add(MAT_BARK, (0.18, 0.13, 0.09), refl=0.4, seed=int(rng.integers(1 << 30)))
     crown = mats.add(MAT_FOLIAGE, np.array([0.10, 0.26, 0.06]) * rng.uniform(0.7, 1.3, 3), refl=0.45,
                      params=[0.0, r], seed=int(rng.integers(1 << 30)))
     pb.cylinder(x, y, z0, z0 + h + 0.6 * r, rng.uniform(0.12, 0.25) * scale, label=LABELS["trunk"], material=bark)
     cz = z0 + h + 0.8 * r
+    if porous:   # a loose crown of small spheres that rays can pass between
+        for _ in range(9):
+            o = rng.uniform(-0.8 * r, 0.8 * r, 3) * (1.0, 1.0, 0.7)
+            pb.sphere((x + o[0], y + o[1], cz + o[2]), r * rng.uniform(0.25, 0.45), label=LABELS["vegetation"],
+                      material=crown)
+        return
     pb.sphere((x, y, cz), r, label=LABELS["vegetation"], material=crown)
     for _ in range(2):
         a = rng.uniform(0, 2 * np.pi)
@@ -297,10 +381,11 @@ def add_tree(pb, mats, rng, x, y, z0=PLINTH, scale=1.0):
                   label=LABELS["vegetation"], material=crown)
 
 
-def _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge):
+def _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge, trunk_scale=1.0):
     n = int((lx1 - lx0) * (ly1 - ly0) / 120)
     for _ in range(n):
-        add_tree(pb, mats, rng, rng.uniform(lx0 + 2, lx1 - 2), rng.uniform(ly0 + 2, ly1 - 2), scale=rng.uniform(0.9, 1.5))
+        add_tree(pb, mats, rng, rng.uniform(lx0 + 2, lx1 - 2), rng.uniform(ly0 + 2, ly1 - 2), scale=rng.uniform(0.9, 1.5),
+                 trunk_scale=trunk_scale)
     for _ in range(int(rng.integers(1, 4))):
         x, y = rng.uniform(lx0 + 5, lx1 - 5), rng.uniform(ly0 + 5, ly1 - 5)
         ln = rng.uniform(4, 12)
@@ -335,13 +420,22 @@ def _furniture(pb, mats, rng, cfg, plinth, road, m_pole, m_lamp, lamps):
             pb.box((hx, hy, h - 0.1), (0.5 if nx else 0.22, 0.5 if ny else 0.22, 0.1), label=LABELS["pole"],
                    material=m_lamp)
             lamps.append((hx, hy, h - 0.25))
+        # Extra kerb-side poles (bollards, sign and utility posts).
+        if cfg.pole_spacing > 0:
+            for s in np.cumsum(rng.exponential(cfg.pole_spacing, int(length / cfg.pole_spacing) + 3)):
+                if s > length - 2:
+                    break
+                x, y = sx + ux * s + nx * 0.35, sy + uy * s + ny * 0.35
+                tall = rng.random() < 0.35
+                h = rng.uniform(3.0, 9.0) if tall else rng.uniform(0.8, 1.2)
+                pb.cylinder(x, y, PLINTH, PLINTH + h, 0.12 if tall else 0.07, label=LABELS["pole"], material=m_pole)
         # Street trees on some streets.
-        if rng.random() < 0.5:
+        if rng.random() < cfg.street_tree_share:
             sp = cfg.tree_spacing
             for s in np.arange(rng.uniform(3, sp), length - 3, sp):
                 s2 = s + rng.uniform(-1.5, 1.5)
                 x, y = sx + ux * s2 + nx * 1.6, sy + uy * s2 + ny * 1.6
-                add_tree(pb, mats, rng, x, y)
+                add_tree(pb, mats, rng, x, y, trunk_scale=cfg.tree_trunk_scale, porous=cfg.porous_foliage)
         # A few traffic signs along the street.
         if rng.random() < 0.3:
             s = rng.uniform(10, max(11, length - 10))

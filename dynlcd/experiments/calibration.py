@@ -1,0 +1,352 @@
+"""Calibration of the synthetic streets against real KITTI, side by side.
+
+Every statistic is computed the same way on real KITTI scans and frames
+(read from the real-data folder) and on frames of a ``data_synth`` preset
+rendered in memory, and judged against a band on the ratio synthetic / real
+median. Nothing real is typed in: without the real-data folder the real
+column is empty and no band is judged.
+
+Statistics (per LiDAR scan unless noted)
+
+- ``structure_cells``: 0.4 m BEV cells within +-40 m holding a return more
+  than 0.3 m above the road (the road height is the mode of the heights of
+  returns 3-15 m away);
+- ``range_median``, ``range_p90``: horizontal range of all returns (m);
+- ``points``: returns per scan;
+- ``moving_share``: share of returns on moving objects (labels 252-259);
+- ``sift_keypoints``: OpenCV SIFT keypoints of a grey frame at 620 x 188;
+- ``false_verification``: share of unrelated scan pairs (> ``fv_min_distance``
+  apart; real: KITTI 00 against 08) that pass the pipeline's BEV RANSAC, on a
+  traffic-free synthetic town.
+
+``data_synth`` is imported only inside the functions that render (``dynlcd``
+itself never imports it).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dynlcd.experiments._base import Table, cached, resolve_conf
+
+__all__ = ["BANDS", "CalibrationConf", "confs", "image_keypoints", "main", "real_samples", "road_height",
+           "scan_stats", "synthetic_samples"]
+
+log = logging.getLogger(__name__)
+
+#: statistic -> (low, high) band on synthetic / real (ratio of medians); "abs" bands are absolute values.
+BANDS: dict[str, tuple[str, float, float]] = {
+    "structure_cells": ("ratio", 0.7, 1.5),
+    "range_median": ("ratio", 0.75, 1.3),
+    "range_p90": ("ratio", 0.7, 1.4),
+    "points": ("ratio", 0.8, 1.2),
+    "sift_keypoints": ("ratio", 0.7, 1.3),
+    "moving_share": ("abs", 0.0, 0.02),
+    "false_verification": ("abs", 0.0, 0.1),
+}
+
+#: the real scans and frames used (relative to ``<data_root>/kitti``), and the unrelated real pairs.
+REAL_SCANS = ("00/velodyne/000000", "00/velodyne/000001", "00/velodyne/000005", "00/velodyne/000015",
+              "08/velodyne/000720", "08/velodyne/001500")
+REAL_PAIRS = tuple((a, b) for a in REAL_SCANS[:4] for b in REAL_SCANS[4:])
+
+
+@dataclass(frozen=True)
+class CalibrationConf:
+    """Settings of the calibration run.
+
+    Attributes
+    ----------
+    preset : str
+        ``data_synth`` preset compared with KITTI.
+    seeds : tuple of int
+        Town seeds (one town each).
+    frames_per_town : int
+        Frames sampled evenly along each town's route (scans, images, pairs).
+    fv_min_distance : float
+        Two frames further apart than this (m) form an unrelated pair.
+    pipeline : str
+        ``LoopPipeline`` preset for the verification ("fused": ALIKE-T, falling
+        back to "fast", the built-in extractor, without ALIKE weights).
+    data_root : str or None
+        Real-data folder (None: :func:`dynlcd.data_root`).
+    overrides : tuple of (str, value)
+        Extra ``data_synth.presets.get`` overrides (e.g. ``(("frames", 200),)``).
+    """
+
+    preset: str = "kitti-like"
+    seeds: tuple[int, ...] = (0,)
+    frames_per_town: int = 8
+    fv_min_distance: float = 60.0
+    pipeline: str = "fused"
+    data_root: str | None = None
+    overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+
+
+confs: dict[str, CalibrationConf] = {
+    "test": CalibrationConf(frames_per_town=3, pipeline="fast"),
+    "smoke": CalibrationConf(frames_per_town=4, pipeline="fast"),
+    "full": CalibrationConf(seeds=(0, 1), frames_per_town=8),
+}
+
+
+# --------------------------------------------------------------------------- statistics
+
+def road_height(points: np.ndarray) -> float:
+    """Height of the road under the sensor: the mode (5 cm bins) of the z of returns 3-15 m away.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, >=3), float
+        Velodyne-frame points.
+    """
+    p = np.asarray(points)
+    r = np.hypot(p[:, 0], p[:, 1])
+    z = p[(r > 3) & (r < 15), 2]
+    if len(z) == 0:
+        return float(np.median(p[:, 2])) if len(p) else 0.0
+    h, e = np.histogram(z, bins=np.arange(z.min(), z.max() + 0.1, 0.05))
+    return float(e[int(h.argmax())] + 0.025)
+
+
+def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: float = 0.4, extent: float = 40.0,
+               min_height: float = 0.3) -> dict:
+    """Statistics of one scan.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, >=3), float32
+        Velodyne-frame points.
+    labels : ndarray, shape (N,), uint32, optional
+        SemanticKITTI labels (moving classes 252-259); None: ``moving_share`` is NaN.
+
+    Returns
+    -------
+    dict
+        ``points``, ``structure_cells``, ``range_median``, ``range_p90``, ``moving_share``.
+    """
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] < 3:
+        raise ValueError(f"points: expected an (N, >=3) array, got shape {p.shape}")
+    g = road_height(p)
+    r = np.hypot(p[:, 0], p[:, 1])
+    m = (np.abs(p[:, 0]) < extent) & (np.abs(p[:, 1]) < extent) & (p[:, 2] > g + min_height)
+    cells = np.unique(np.floor(p[m, :2] / cell).astype(np.int64), axis=0) if m.any() else np.zeros((0, 2))
+    moving = float("nan")
+    if labels is not None:
+        cls = np.asarray(labels).astype(np.uint32) & 0xFFFF
+        moving = float(((cls >= 252) & (cls <= 259)).mean()) if len(cls) else 0.0
+    return {"points": int(len(p)), "structure_cells": int(len(cells)),
+            "range_median": float(np.median(r)) if len(r) else float("nan"),
+            "range_p90": float(np.percentile(r, 90)) if len(r) else float("nan"), "moving_share": moving}
+
+
+def image_keypoints(grey: np.ndarray, size: tuple[int, int] = (620, 188)) -> int:
+    """OpenCV SIFT keypoints (default settings) of a grey image resized to ``size`` (W, H)."""
+    import cv2
+
+    im = np.asarray(grey)
+    if im.ndim == 3:
+        im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
+    if (im.shape[1], im.shape[0]) != tuple(size):
+        im = cv2.resize(im, tuple(size), interpolation=cv2.INTER_AREA)
+    return len(cv2.SIFT_create().detect(im, None))
+
+
+def _pipeline(name: str, root: Path | None):
+    from dynlcd.features import alike_available
+    from dynlcd.pipeline import LoopPipeline
+
+    weights = None if root is None else root / "weights" / "alike"
+    if name == "fused" and not alike_available("alike-t", weights):
+        log.info("ALIKE weights not found: the verification uses the built-in extractor (preset 'fast')")
+        name = "fast"
+    return LoopPipeline(name, weights=weights if name == "fused" else None), name
+
+
+def _false_verifications(frames: list, calib: dict | None, pairs: list[tuple[int, int]], pipe) -> list[dict]:
+    from dynlcd.pipeline import verify_pair
+
+    feats = {}
+    for k in sorted({i for p in pairs for i in p}):
+        f, _, rot = pipe.query_features(frames[k], calib)
+        feats[k] = (f, rot)
+    out = []
+    for a, b in pairs:
+        chk = verify_pair(feats[a][1], feats[b][0], pipe.config.ransac, angles=pipe.angles, seed=0)
+        out.append({"a": a, "b": b, "inliers": int(chk.n_inliers), "verified": bool(chk.verified)})
+    return out
+
+
+# --------------------------------------------------------------------------- samples
+
+def real_samples(root: Path, pipe=None) -> dict:
+    """Per-scan and per-image statistics of the real KITTI data under ``root`` (the real-data folder)."""
+    from dynlcd.datasets.base import Frame
+
+    kroot = Path(root) / "kitti"
+    seqs = kroot / "odometry" / "dataset" / "sequences"
+    scans, frames = [], []
+    for rel in REAL_SCANS:
+        f = seqs / f"{rel}.bin"
+        if not f.is_file():
+            raise FileNotFoundError(f"{f}: a real KITTI scan the calibration needs is missing")
+        pts = np.fromfile(f, np.float32).reshape(-1, 4)
+        lab_f = seqs / rel.replace("velodyne", "labels")
+        lab = np.fromfile(lab_f.with_suffix(".label"), np.uint32) if lab_f.with_suffix(".label").is_file() else None
+        scans.append({"name": rel, **scan_stats(pts, lab)})
+        frames.append(Frame(index=len(frames), name=Path(rel).name, scan=pts))
+    import cv2
+
+    ims = sorted((seqs / "00" / "image_0").glob("*.png")) + sorted((kroot / "image_0_unknown_sequence").glob("*.png"))
+    images = [{"name": str(p.relative_to(kroot)), "sift_keypoints": image_keypoints(cv2.imread(str(p), 0))}
+              for p in ims]
+    fv = []
+    if pipe is not None:
+        idx = {rel: i for i, rel in enumerate(REAL_SCANS)}
+        fv = _false_verifications(frames, None, [(idx[a], idx[b]) for a, b in REAL_PAIRS], pipe)
+    return {"scans": scans, "images": images, "false_verification": fv}
+
+
+def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_distance: float = 60.0,
+                      overrides: dict | None = None) -> dict:
+    """Statistics of ``n_frames`` frames rendered in memory along a preset's route.
+
+    Scans and images come from the preset as configured (its traffic); the
+    false-verification pairs from the same town and poses with no moving
+    agents and no parked-car churn.
+    """
+    import data_synth
+    from data_synth.build import STREAM, plan, rng_for
+    from data_synth.render import Renderer, develop
+    from data_synth.sensors import Camera, velo_to_cam
+    from dynlcd.datasets.base import Frame
+
+    kw = dict(overrides or {})
+    kw.setdefault("seed", seed)
+
+    def render(cfg, with_images):
+        sp = plan(cfg)[0]
+        r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+        Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
+        n = len(sp.track)
+        idx = np.unique(np.linspace(min(5, n - 1), n - 1, n_frames).astype(int))
+        out = []
+        for i in idx:
+            T, t, gz = sp.track.T_w_cam[i], float(sp.track.t[i]), float(sp.track.ground_z[i])
+            lf = r.lidar(T @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, int(i)))
+            grey = rgb = None
+            if with_images:
+                cf = r.camera(T, t + cfg.camera_time_offset, gz)
+                rgb, grey = develop(cf.radiance, cfg.camera, rng_for(cfg.seed, STREAM["camera"], sp.number, int(i)))
+            out.append((int(i), sp.track.xy[i].copy(), lf, rgb, grey))
+        return out, Camera(cfg.camera).projection(0.0), Tr
+
+    cfg = data_synth.presets.get(preset, **kw)
+    rendered, _, _ = render(cfg, True)
+    scans = [{"frame": i, **scan_stats(lf.points, lf.label)} for i, _, lf, _, _ in rendered]
+    images = [{"frame": i, "sift_keypoints": image_keypoints(grey)} for i, _, _, _, grey in rendered]
+    fv = []
+    if pipe is not None:
+        quiet = data_synth.presets.get(preset, **{**kw, "dynamic_ratio": 0.0, "parked_change": 0.0})
+        still, P, Tr = render(quiet, True)
+        frames = [Frame(index=k, scan=lf.points, image_2=rgb, image_0=grey) for k, (_, _, lf, rgb, grey) in
+                  enumerate(still)]
+        xy = np.array([s[1] for s in still])
+        pairs = [(a, b) for a in range(len(still)) for b in range(len(still))
+                 if a != b and np.linalg.norm(xy[a] - xy[b]) > min_distance]
+        fv = _false_verifications(frames, {"P0": P, "P2": P, "Tr": Tr}, pairs, pipe)
+    return {"scans": scans, "images": images, "false_verification": fv}
+
+
+# --------------------------------------------------------------------------- the table
+
+def _values(rows: list[dict], key: str) -> np.ndarray:
+    v = np.array([float(r[key]) for r in rows], float)   # cached NaN come back as "nan"
+    return v[np.isfinite(v)]
+
+
+def _median(rows: list[dict], key: str) -> float:
+    v = _values(rows, key)
+    return float(np.median(v)) if len(v) else float("nan")
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return float(max(0.0, c - h)), float(min(1.0, c + h))
+
+
+def compare(synth: dict, real: dict | None) -> Table:
+    """The calibration table: one row per statistic (synthetic and real medians, ratio, band, inside)."""
+    rows = []
+    for stat, (kind, lo, hi) in BANDS.items():
+        if stat == "false_verification":
+            s_rows, r_rows = synth["false_verification"], (real or {}).get("false_verification", [])
+            ks, ns = sum(r["verified"] for r in s_rows), len(s_rows)
+            kr, nr = sum(r["verified"] for r in r_rows), len(r_rows)
+            s_val = ks / ns if ns else float("nan")
+            r_val = kr / nr if nr else float("nan")
+            s_txt = f"{ks}/{ns}" + (" [{:.2f}, {:.2f}]".format(*_wilson(ks, ns)) if ns else "")
+            r_txt = f"{kr}/{nr}" if nr else "—"
+        else:
+            src = "images" if stat == "sift_keypoints" else "scans"
+            s_val = _median(synth[src], stat)
+            r_val = _median(real[src], stat) if real else float("nan")
+            s_rng = _values(synth[src], stat)
+            r_rng = _values(real[src], stat) if real else np.zeros(0)
+            s_txt = f"{s_val:.4g} ({s_rng.min():.4g}–{s_rng.max():.4g}, n={len(s_rng)})" if len(s_rng) else "—"
+            r_txt = f"{r_val:.4g} ({r_rng.min():.4g}–{r_rng.max():.4g}, n={len(r_rng)})" if len(r_rng) else "—"
+        if kind == "ratio":
+            ratio = s_val / r_val if np.isfinite(r_val) and r_val > 0 else float("nan")
+            inside = bool(lo <= ratio <= hi) if np.isfinite(ratio) else None
+            band = f"{lo:g}–{hi:g} × real"
+        else:
+            ratio = float("nan")
+            inside = bool(lo <= s_val <= hi) if np.isfinite(s_val) else None
+            band = f"≤ {hi:g}" if lo == 0 else f"{lo:g}–{hi:g}"
+        rows.append({"statistic": stat, "synthetic": s_txt, "real KITTI": r_txt, "synthetic_value": s_val,
+                     "real_value": r_val, "ratio": ratio, "band": band,
+                     "inside": {True: "in", False: "OUT", None: "not judged"}[inside]})
+    return Table(rows)
+
+
+def main(conf: CalibrationConf | str = "smoke", *, cache_dir=None, progress: bool = False,
+         use_cache: bool = True, **overrides) -> dict:
+    """Run the calibration; returns ``{"table": Table, "synthetic": ..., "real": ..., "pipeline": name}``.
+
+    The result is cached by the conf, the library code and the ``data_synth`` version.
+    """
+    conf = resolve_conf(conf, confs, **overrides)
+    import data_synth
+    from dynlcd.paths import data_root
+
+    root = data_root(conf.data_root)
+
+    def compute():
+        pipe, pname = _pipeline(conf.pipeline, root)
+        synth = {"scans": [], "images": [], "false_verification": []}
+        seeds = conf.seeds
+        if progress:
+            from tqdm import tqdm
+
+            seeds = tqdm(seeds, desc="calibration towns")
+        for s in seeds:
+            part = synthetic_samples(conf.preset, int(s), conf.frames_per_town, pipe=pipe,
+                                     min_distance=conf.fv_min_distance, overrides=dict(conf.overrides))
+            for k in synth:
+                synth[k] += [{"seed": int(s), **r} for r in part[k]]
+        real = real_samples(root, pipe) if root is not None else None
+        return {"synthetic": synth, "real": real, "pipeline": pname}
+
+    out = cached("calibration", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
+                 extra=(str(root), data_synth.__version__, data_synth.build.code_version()))
+    return {**out, "table": compare(out["synthetic"], out["real"])}
