@@ -67,6 +67,7 @@ class LidarConfig:
     dropout: float = 0.02           # share of returns lost at random
     height_m: float = 1.73          # LiDAR height above the road (KITTI rig)
     beam_layout: str = "uniform"    # "uniform" elevations, or "hdl64e": two blocks of beams/2, denser above -8.5 deg
+    foliage_porosity: float = 0.0   # share of LiDAR rays passing through vegetation (leaves are not opaque)
 
     def validate(self, name: str = "lidar") -> None:
         _positive(f"{name}.beams", self.beams, integer=True)
@@ -85,6 +86,8 @@ class LidarConfig:
         if not 0 <= self.dropout < 1:
             raise ValueError(f"{name}.dropout must be in [0, 1), got {self.dropout}")
         _positive(f"{name}.height_m", self.height_m)
+        if not 0 <= self.foliage_porosity < 1:
+            raise ValueError(f"{name}.foliage_porosity must be in [0, 1), got {self.foliage_porosity}")
 
 
 @dataclass
@@ -131,6 +134,10 @@ class WorldConfig:
     setback_max: float = 2.5        # largest setback, metres (front garden depth)
     height_spread: float = 0.4      # building height = street style height * U(1 - spread, 1 + spread)
     gap_share: float = 0.2          # chance of a gap (driveway, alley) before each building
+    gap_max: float = 7.0            # widest gap, metres (gaps are 2 .. gap_max)
+    building_width_min: float = 8.0  # building frontage range, metres
+    building_width_max: float = 24.0
+    lot_trees: float = 0.0          # trees per 1000 m2 inside a lot (back gardens)
     street_tree_share: float = 0.5  # share of block sides with a row of street trees
     facade_relief: float = 0.0      # share of buildings with balconies / bay windows on the street face
     garden_shrubs: float = 0.0      # shrubs per 10 m of front garden deeper than 1.5 m
@@ -159,7 +166,12 @@ class WorldConfig:
             v = getattr(self, k)
             if not 0 <= v <= 1:
                 raise ValueError(f"{name}.{k} must be in [0, 1], got {v}")
-        for k in ("setback_max", "garden_shrubs", "pole_spacing"):
+        if not 5.0 <= self.building_width_min <= self.building_width_max:
+            raise ValueError(f"{name}.building_width_min/max must satisfy 5 <= min <= max, got "
+                             f"{self.building_width_min}, {self.building_width_max}")
+        if self.gap_max < 2:
+            raise ValueError(f"{name}.gap_max must be >= 2 m, got {self.gap_max}")
+        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
         if not 0 <= self.height_spread < 1:

@@ -52,7 +52,7 @@ def _kitti_like() -> SynthConfig:
                         street_tree_share=0.85, tree_spacing=9.0, tree_trunk_scale=0.6, facade_relief=0.5,
                         garden_shrubs=9.0, fence_share=0.7, pole_spacing=12.0)
     return SynthConfig(preset="kitti-like", route="town-loop", dynamic_ratio=0.01, parked_share=0.8,
-                       lidar=LidarConfig(azimuth_resolution=0.18, beam_layout="hdl64e"), world=world)
+                       lidar=LidarConfig(azimuth_resolution=0.18, beam_layout="hdl64e", foliage_porosity=0.5), world=world)
 
 
 PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,

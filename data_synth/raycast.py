@@ -122,7 +122,13 @@ def cast_one(D, kind, c, h, yaw, r0, r1, c0, c1, t, pid, id_, dmin=0.0, cull=Tru
     return tb.size
 
 
-def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True):
+def ray_noise(rows: np.ndarray, cols: np.ndarray, prim: int) -> np.ndarray:
+    """A fixed uniform [0, 1) value per (ray row, ray column, primitive): no random state, same bytes every run."""
+    x = np.sin(rows.astype(np.float64) * 12.9898 + cols.astype(np.float64) * 78.233 + (prim % 100003) * 37.719)
+    return (x * 43758.5453) % 1.0
+
+
+def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True, porosity=None):
     """Cast primitive windows into the depth buffer ``t`` and id buffer ``pid`` in place.
 
     Parameters
@@ -134,6 +140,8 @@ def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True)
     t : (R, C) float32, pid : (R, C) int32        buffers, updated in place
     ids : (P,) int32                               id written for each primitive
     cull : bool                                    skip windows already covered by nearer hits
+    porosity : (P,) float32, optional              share of rays passing through each primitive
+                                                   (foliage to a LiDAR), fixed per ray by :func:`ray_noise`
     """
     dmin = np.maximum(np.linalg.norm(center, axis=1) - np.linalg.norm(half, axis=1), 0).astype(np.float32)
     dx, dy, dz = D
@@ -147,6 +155,8 @@ def cast_windows(D, kind, center, half, yaw, windows, t, pid, ids, *, cull=True)
         tested += tb.size
         th = hit(kind[p], dx[r0:r1, c0:c1], dy[r0:r1, c0:c1], dz[r0:r1, c0:c1], center[p], half[p], yaw[p])
         m = th < tb
+        if porosity is not None and porosity[p] > 0 and m.any():
+            m &= ray_noise(np.arange(r0, r1)[:, None], np.arange(c0, c1)[None, :], int(ids[p])) >= porosity[p]
         if m.any():
             tb[m] = th[m]
             pid[r0:r1, c0:c1][m] = ids[p]

@@ -16,7 +16,7 @@ import numpy as np
 from data_synth.agents import Agents
 from data_synth.config import Appearance, CameraConfig, LidarConfig
 from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit
-from data_synth.scene import Prims, World
+from data_synth.scene import LABELS, Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
 from data_synth.shading import (
     albedo,
@@ -177,8 +177,11 @@ class Renderer:
                 w = np.asarray(wl, np.int64)
                 dmin = np.linalg.norm(rel[w[:, 0]], axis=1) - np.linalg.norm(sp.half[w[:, 0]], axis=1)
                 w = w[np.argsort(dmin, kind="stable")]
+                por = None
+                if cfg.foliage_porosity > 0:
+                    por = np.where(sp.label == LABELS["vegetation"], cfg.foliage_porosity, 0.0).astype(np.float32)
                 cast_windows(D, sp.kind, rel.astype(np.float32), sp.half.astype(np.float32), sp.yaw, w, tb, pid,
-                             idx.astype(np.int32), cull=self.cull)
+                             idx.astype(np.int32), cull=self.cull, porosity=por)
             if cache_key is not None:
                 self._cache[cache_key] = (tb.copy(), pid.copy())
         ap_frame = Prims.empty()

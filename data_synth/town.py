@@ -183,6 +183,11 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[W
                 _park(pb, mats, rng, lx0, lx1, ly0, ly1, m_hedge, cfg.tree_trunk_scale)
             else:
                 _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge)
+                if cfg.lot_trees > 0:   # back gardens: trees and shrubs inside the lot, seen through the gaps
+                    n = int(rng.poisson(cfg.lot_trees * (lx1 - lx0) * (ly1 - ly0) / 1000))
+                    for _ in range(n):
+                        add_tree(pb, mats, rng, rng.uniform(lx0 + 6, lx1 - 6), rng.uniform(ly0 + 6, ly1 - 6),
+                                 scale=rng.uniform(0.6, 1.3), trunk_scale=cfg.tree_trunk_scale)
             # Street furniture along the road-facing sides.
             _furniture(pb, mats, rng, cfg, (px0, px1, py0, py1), road, m_pole, m_lamp, lamps)
 
@@ -236,9 +241,9 @@ def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):
         a = a0
         while a < a1 - 5:
             if rng.random() < cfg.gap_share:  # gap (driveway, alley)
-                a += rng.uniform(2, 7)
+                a += rng.uniform(2, cfg.gap_max)
                 continue
-            w = min(rng.uniform(8, 24), a1 - a)
+            w = min(rng.uniform(cfg.building_width_min, cfg.building_width_max), a1 - a)
             if w < 5:
                 break
             depth = depth_sn[side] if side < 2 else rng.uniform(7.0, dmax)
