@@ -1,4 +1,4 @@
-"""Moving agents (cars, pedestrians, cyclists) and parked cars.
+"""Moving agents (cars, buses, trucks, pedestrians and crowds, cyclists) and parked cars and vans.
 
 Agents move along the route's road centre line at a lateral offset: cars in
 both lanes (oncoming traffic, cars that lead or follow the ego vehicle),
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from data_synth.config import TrafficConfig
 from data_synth.route import Route
 from data_synth.scene import (
     BOX,
@@ -28,7 +29,7 @@ from data_synth.scene import (
     Prims,
 )
 
-CAR, PERSON, CYCLIST = 0, 1, 2
+CAR, PERSON, CYCLIST, BUS, TRUCK = 0, 1, 2, 3, 4
 CAR_COLORS = np.array([[0.8, 0.8, 0.8], [0.03, 0.03, 0.03], [0.45, 0.46, 0.48], [0.25, 0.25, 0.26],
                        [0.5, 0.04, 0.03], [0.05, 0.1, 0.35], [0.06, 0.2, 0.1], [0.6, 0.5, 0.3]], np.float32)
 CLOTHES = np.array([[0.05, 0.05, 0.06], [0.1, 0.12, 0.3], [0.5, 0.1, 0.1], [0.6, 0.6, 0.55], [0.2, 0.3, 0.15],
@@ -172,6 +173,30 @@ def car_parts(rng, mats: Materials, moving: bool):
     return parts, LABELS["car"]
 
 
+def heavy_parts(rng, mats: Materials, kind: int):
+    """A bus (one long box) or a truck (cab and cargo box), and their class."""
+    col = CAR_COLORS[rng.integers(len(CAR_COLORS))] * rng.uniform(0.85, 1.1)
+    if kind == BUS:
+        L, W, H = rng.uniform(10.5, 12.5), rng.uniform(2.45, 2.55), rng.uniform(2.9, 3.2)
+        m = mats.add(MAT_CAR, np.clip(col, 0, 1), refl=0.3, params=[1.0, W / 2])
+        return [(BOX, (0.0, 0.0, 0.3 + H / 2), (L / 2, W / 2, H / 2), m)], LABELS["bus"]
+    L, W = rng.uniform(6.5, 9.0), rng.uniform(2.3, 2.5)
+    H = rng.uniform(2.8, 3.6)
+    m_cab = mats.add(MAT_CAR, np.clip(col, 0, 1), refl=0.25, params=[1.0, W / 2])
+    m_box = mats.add(MAT_CAR, np.clip(rng.uniform(0.4, 0.85, 3), 0, 1), refl=0.35, params=[0.0, W / 2])
+    cab = 1.9
+    return [(BOX, (L / 2 - cab / 2, 0.0, 0.3 + 1.25), (cab / 2, W / 2, 1.25), m_cab),
+            (BOX, (-cab / 2, 0.0, 0.4 + H / 2), ((L - cab) / 2, W / 2, H / 2), m_box)], LABELS["truck"]
+
+
+def van_parts(rng, mats: Materials):
+    """A parked van (taller than a car: it hides the facade behind it)."""
+    L, W, H = rng.uniform(4.9, 5.9), rng.uniform(1.95, 2.1), rng.uniform(1.9, 2.5)
+    col = CAR_COLORS[rng.integers(len(CAR_COLORS))] * rng.uniform(0.85, 1.1)
+    m = mats.add(MAT_CAR, np.clip(col, 0, 1), refl=0.25, params=[1.0, W / 2])
+    return [(BOX, (0.0, 0.0, 0.2 + H / 2), (L / 2, W / 2, H / 2), m)], LABELS["truck"]
+
+
 def person_parts(rng, mats: Materials):
     h = rng.uniform(1.55, 1.9)
     up, low = CLOTHES[rng.integers(len(CLOTHES))], CLOTHES[rng.integers(len(CLOTHES))]
@@ -193,14 +218,19 @@ def cyclist_parts(rng, mats: Materials):
 
 def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.random.Generator, mats: Materials,
                 *, lane_width: float, road_half_width: float, sidewalk_width: float, first_instance: int = 1,
-                indoor: bool = False) -> Agents:
+                indoor: bool = False, traffic: TrafficConfig | None = None) -> Agents:
     """Spawn agents along ``route`` with densities ``DENSITY * intensity`` per 100 m.
+
+    ``traffic`` scales the kinds (cars, pedestrians, cyclists), adds buses and
+    trucks and crowds, and sets the clearance around the ego and the gaps of
+    following cars; the default reproduces the 0.3 traffic draw for draw.
 
     ``indoor``: only pedestrians, walking both ways within the corridor width.
     """
     T = float(ego_t[-1]) + 1.0
     L = route.length
     rows = []   # (kind, mode, s0, speed, offset, gap, t_on, t_off, p0, p1)
+    tc = traffic if traffic is not None else TrafficConfig()
 
     def count(per100, span):
         return int(rng.poisson(max(per100 * intensity, 0) * span / 100.0))
@@ -215,32 +245,32 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
     lane = lane_width / 2
     sidewalk = road_half_width + sidewalk_width * 0.5
     # Oncoming cars (left lane, against the route direction).
-    for _ in range(count(DENSITY["oncoming"], L + 12 * T)):
+    for _ in range(count(DENSITY["oncoming"] * tc.cars, L + 12 * T)):
         v = rng.uniform(7, 13)
         rows.append((CAR, 0, rng.uniform(0, L + v * T), -v, -lane, 0, -np.inf, np.inf, (0, 0), (0, 0)))
     # Same-direction traffic (slower or faster than the ego).
-    for _ in range(count(DENSITY["same"], L + 6 * T)):
+    for _ in range(count(DENSITY["same"] * tc.cars, L + 6 * T)):
         v = rng.uniform(6, 14)
         rows.append((CAR, 0, rng.uniform(-v * T, L), v, lane, 0, -np.inf, np.inf, (0, 0), (0, 0)))
     # Cars leading / following the ego for a while.
-    n_follow = count(DENSITY["follow"], L)
+    n_follow = count(DENSITY["follow"] * tc.cars, L)
     for _ in range(n_follow):
         t0 = rng.uniform(-10, T)
         dur = rng.uniform(10, 40)
-        gap = rng.uniform(9, 30) * (1 if rng.random() < 0.6 else -1)
+        gap = rng.uniform(tc.follow_gap_min, tc.follow_gap_max) * (1 if rng.random() < 0.6 else -1)
         rows.append((CAR, 1, 0, 1.0, lane, gap, t0, t0 + dur, (0, 0), (0, 0)))
     # Cyclists near the right edge of the lane, both directions.
-    for _ in range(count(DENSITY["cyclist"], L + 5 * T)):
+    for _ in range(count(DENSITY["cyclist"] * tc.cyclists, L + 5 * T)):
         v = rng.uniform(3.5, 6.5) * (1 if rng.random() < 0.5 else -1)
         off = (lane + 1.1) * np.sign(v)
         rows.append((CYCLIST, 0, rng.uniform(-5 * T, L + 5 * T), v, off, 0, -np.inf, np.inf, (0, 0), (0, 0)))
     # Pedestrians on both sidewalks.
-    for _ in range(count(DENSITY["pedestrian"], L + 3 * T)):
+    for _ in range(count(DENSITY["pedestrian"] * tc.pedestrians, L + 3 * T)):
         v = rng.uniform(0.9, 1.7) * (1 if rng.random() < 0.5 else -1)
         off = (sidewalk + rng.uniform(-0.8, 0.8)) * (1 if rng.random() < 0.5 else -1)
         rows.append((PERSON, 0, rng.uniform(-2 * T, L + 2 * T), v, off, 0, -np.inf, np.inf, (0, 0), (0, 0)))
     # Pedestrians crossing the road ahead of the ego (finished 1.5 s before it arrives) or behind it.
-    for _ in range(count(DENSITY["crossing"], L) if L > 50 else 0):
+    for _ in range(count(DENSITY["crossing"] * tc.pedestrians, L) if L > 50 else 0):
         s = rng.uniform(20, L - 20)
         xy, h, _ = route.at(s)
         nrm = np.array([np.sin(h), -np.cos(h)])
@@ -256,7 +286,26 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
         t_arrive = ego_t[k]
         t0 = t_arrive - dur - rng.uniform(1.5, 5) if rng.random() < 0.6 else t_arrive + rng.uniform(1.0, 4)
         rows.append((PERSON, 2, s, v, 0, 0, t0, t0 + dur, tuple(a), tuple(b)))
-    return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance)
+    # Buses and trucks in both lanes.
+    if tc.heavy > 0:
+        for _ in range(count(tc.heavy, L + 10 * T)):
+            v = rng.uniform(6, 11)
+            kind = BUS if rng.random() < 0.5 else TRUCK
+            if rng.random() < 0.5:
+                rows.append((kind, 0, rng.uniform(0, L + v * T), -v, -lane, 0, -np.inf, np.inf, (0, 0), (0, 0)))
+            else:
+                rows.append((kind, 0, rng.uniform(-v * T, L), v, lane, 0, -np.inf, np.inf, (0, 0), (0, 0)))
+    # Crowds: groups walking together on a sidewalk.
+    if tc.crowds > 0:
+        for _ in range(count(tc.crowds, L + 2 * T)):
+            v = rng.uniform(0.3, 1.3) * (1 if rng.random() < 0.5 else -1)
+            side = 1 if rng.random() < 0.5 else -1
+            s0 = rng.uniform(-T, L + T)
+            for _ in range(1 + int(rng.poisson(max(tc.crowd_size - 1, 0)))):
+                off = (sidewalk + rng.uniform(-1.0, 1.0)) * side
+                rows.append((PERSON, 0, s0 + rng.uniform(-3, 3), v * rng.uniform(0.92, 1.08), off, 0, -np.inf, np.inf,
+                             (0, 0), (0, 0)))
+    return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=tc.clearance)
 
 
 def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=3.0) -> Agents:
@@ -265,6 +314,8 @@ def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep
     for i, r in enumerate(rows):
         if r[0] == CAR:
             parts, lab = car_parts(rng, mats, True)
+        elif r[0] in (BUS, TRUCK):
+            parts, lab = heavy_parts(rng, mats, r[0])
         elif r[0] == PERSON:
             parts, lab = person_parts(rng, mats)
         else:
@@ -289,8 +340,14 @@ def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep
 
 
 def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change: float, first_instance: int,
-                ground_z=None):
+                ground_z=None, heavy_share: float = 0.0, churn: bool = True):
     """Static car primitives in parking slots; a share ``change`` arrive or leave when the ego is far away.
+
+    ``share`` is the share of bays holding a vehicle at some time; a share
+    ``heavy_share`` of the vehicles are vans (class truck).  ``churn=False`` draws exactly the same
+    cars and changes but freezes every bay in its state at the first visit
+    (a car that would arrive never comes, one that would leave stays), and
+    records no events: the same street without semi-static change.
 
     A changing car whose slot is passed twice changes between the first and
     the second visit, so it is present on one visit and gone on the next.
@@ -307,7 +364,10 @@ def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change
     for sl in slots:
         if rng.random() >= share:
             continue
-        parts, lab = car_parts(rng, mats, False)
+        if heavy_share > 0 and rng.random() < heavy_share:
+            parts, lab = van_parts(rng, mats)
+        else:
+            parts, lab = car_parts(rng, mats, False)
         t_on, t_off = -np.inf, np.inf
         if rng.random() < change and T > 0:
             # Change between two visits when the slot is seen twice (gap of the ego's distance > 70 m),
@@ -329,9 +389,13 @@ def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change
                 tc = float(ego_t[far[rng.integers(len(far))]])
             if tc is not None:
                 arrive = rng.random() < 0.5
-                t_on, t_off = (tc, np.inf) if arrive else (-np.inf, tc)
-                events.append({"x": round(sl.x, 3), "y": round(sl.y, 3), "t": round(tc, 3),
-                               "event": "arrive" if arrive else "leave", "instance": inst})
+                if churn:
+                    t_on, t_off = (tc, np.inf) if arrive else (-np.inf, tc)
+                    events.append({"x": round(sl.x, 3), "y": round(sl.y, 3), "t": round(tc, 3),
+                                   "event": "arrive" if arrive else "leave", "instance": inst})
+                elif arrive:   # frozen before it arrives: never there
+                    inst += 1
+                    continue
         c, s = np.cos(sl.yaw), np.sin(sl.yaw)
         gz = 0.0 if ground_z is None else ground_z(sl.x, sl.y)
         for _kind, off, half, m in parts:

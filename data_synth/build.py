@@ -27,7 +27,7 @@ from data_synth.agents import Agents, make_agents, parked_cars
 from data_synth.config import Appearance, SynthConfig
 from data_synth.render import Renderer, develop
 from data_synth.route import MULTI_TRAVERSAL_NODES, Route
-from data_synth.scene import LABELS, Prims, World
+from data_synth.scene import LABELS, PAPER_DYNAMIC, Prims, World
 from data_synth.sensors import Camera, velo_to_cam
 from data_synth.trajectory import EgoTrack, drive_route
 from data_synth.writer import KittiWriter
@@ -133,7 +133,7 @@ def plan(cfg: SynthConfig) -> list[SequencePlan]:
         else:
             lane = world.info.get("lane_offset", cfg.world.lane_width / 2)
             s_prof = None if base_track is None else base_track.s
-            track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.frame_rate, lane_offset=lane,
+            track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.rate, lane_offset=lane,
                                 cam_height=cfg.camera.height_m, rng=rng_t, lateral_jitter=cfg.lateral_jitter,
                                 s_profile=s_prof)
             if base_track is None:
@@ -142,10 +142,11 @@ def plan(cfg: SynthConfig) -> list[SequencePlan]:
         mats = copy.deepcopy(world.info["materials"])
         ground_fn = world.info.get("ground_fn")
         parked, events = parked_cars(slots, track.t, track.xy, rng_for(cfg.seed, STREAM["parked"], k), mats,
-                                     cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn)
+                                     cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn,
+                                     heavy_share=cfg.traffic.parked_heavy, churn=cfg.parked_churn)
         w = World(prims=Prims.concat([w.prims, parked]), materials=mats.arrays(), ground=w.ground, lamps=w.lamps,
                   indoor=w.indoor, ceiling=w.ceiling, info=w.info)
-        first = 1 + len(np.unique(parked.instance))
+        first = 1 + (int(parked.instance.max()) if len(parked) else 0)
         agents, intensity, mats = _traffic(cfg, w, route, track, mats, first, k)
         w.materials = mats.arrays()
         plans.append(SequencePlan(seq, w, track, agents, app, route, events, intensity))
@@ -171,7 +172,8 @@ def _traffic(cfg: SynthConfig, world: World, route: Route, track: EgoTrack, mats
     target = cfg.dynamic_ratio
     pool = make_agents(route, track.t, track.s, track.xy, POOL_INTENSITY, rng_for(cfg.seed, STREAM["agents"], k), mats,
                        lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
-                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor)
+                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor,
+                       traffic=cfg.traffic)
     coarse = copy.deepcopy(cfg.lidar)
     coarse.azimuth_resolution = 1.0
     coarse.dropout = 0.0
@@ -237,7 +239,8 @@ def _seasonal(world: World, app: Appearance) -> World:
 
 def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWriter | None, progress=None,
                    renderer: Renderer | None = None):
-    """Render (and write) the given frames; returns a list of (frame, points, moving points, moving pixel share)."""
+    """Render (and write) the given frames; returns (frame, points, moving points, moving pixel share,
+    paper-dynamic pixel share) per frame."""
     r = renderer or Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
     Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
     rows = []
@@ -247,7 +250,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
         gz = float(sp.track.ground_z[i])
         out = {}
         n_pts = n_mov = 0
-        pix = float("nan")
+        pix = paper = float("nan")
         if cfg.write_images:
             cf = r.camera(T_cam, t + cfg.camera_time_offset, gz)
             rng = rng_for(cfg.seed, STREAM["camera"], sp.number, i)
@@ -256,6 +259,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
                                 snowfall=1.0 if sp.appearance.weather == "snow" else 0.0)
             out.update(rgb=rgb, grey=grey, mask=cf.moving)
             pix = float(cf.moving.mean())
+            paper = float(np.isin(cf.label, PAPER_DYNAMIC).mean())
         if cfg.write_lidar:
             lf = r.lidar(T_cam @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, i))
             out.update(points=lf.points, labels=lf.label, times=lf.time)
@@ -264,7 +268,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
             writer.write_frame(int(i), **out)
         if progress is not None:
             progress.update(1)
-        rows.append((int(i), n_pts, n_mov, pix))
+        rows.append((int(i), n_pts, n_mov, pix, paper))
     return rows
 
 
@@ -307,7 +311,8 @@ def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | No
     rows.sort()
     return {"points": [r[1] for r in rows] if cfg.write_lidar else [],
             "moving_points": [r[2] for r in rows] if cfg.write_lidar else [],
-            "moving_pixel_share": [r[3] for r in rows] if cfg.write_images else []}
+            "moving_pixel_share": [r[3] for r in rows] if cfg.write_images else [],
+            "paper_dynamic_pixel_share": [r[4] for r in rows] if cfg.write_images else []}
 
 
 def default_workers() -> int:
@@ -465,6 +470,10 @@ def _sequence_meta(sp: SequencePlan, stats: dict, cfg: SynthConfig) -> dict:
         "dynamic_share_per_frame_quartiles": [round(float(q), 6) for q in
                                               (np.percentile(per_frame, [25, 50, 75]) if len(per_frame) else [0, 0, 0])],
         "moving_pixel_share": round(float(np.mean(stats["moving_pixel_share"])) if stats["moving_pixel_share"] else 0.0, 6),
+        # the paper's dynamic share: pixels of pedestrians, riders and cars, parked cars included
+        "paper_dynamic_pixel_share": round(float(np.mean(stats["paper_dynamic_pixel_share"]))
+                                           if stats.get("paper_dynamic_pixel_share") else 0.0, 6),
+        "frame_rate": round(cfg.rate, 6),
         "traffic_intensity": round(sp.intensity, 6),
         "agents": {"moving": 0 if sp.agents is None else len(sp.agents)},
         "semi_static_events": sp.events,

@@ -185,6 +185,39 @@ class WorldConfig:
 
 
 @dataclass
+class TrafficConfig:
+    """Which moving agents a street has and where they drive.
+
+    Densities are agents per 100 m of route at ``dynamic_ratio = 0.1``
+    (``agents.DENSITY`` times these multipliers); the generator then scales
+    all of them together until the share of moving LiDAR points matches
+    ``dynamic_ratio``. Defaults reproduce the 0.3 traffic (cars, cyclists and
+    pedestrians, no heavy vehicles or crowds).
+    """
+
+    cars: float = 1.0               # multiplier on oncoming, same-direction and following cars
+    pedestrians: float = 1.0        # multiplier on sidewalk and crossing pedestrians
+    cyclists: float = 1.0           # multiplier on cyclists
+    heavy: float = 0.0              # moving buses and trucks per 100 m
+    crowds: float = 0.0             # groups of pedestrians per 100 m
+    crowd_size: float = 8.0         # mean people per group
+    clearance: float = 3.0          # moving agents nearer than this to the ego (m) are not drawn
+    follow_gap_min: float = 9.0     # gap range of cars leading or following the ego (m)
+    follow_gap_max: float = 30.0
+    parked_heavy: float = 0.0       # share of parked vehicles that are vans (tall: they hide facades)
+
+    def validate(self, name: str = "traffic") -> None:
+        for k in ("cars", "pedestrians", "cyclists", "heavy", "crowds", "clearance"):
+            _nonneg(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.crowd_size", self.crowd_size)
+        if not 0 < self.follow_gap_min <= self.follow_gap_max:
+            raise ValueError(f"{name}.follow_gap_min/max must satisfy 0 < min <= max, got "
+                             f"{self.follow_gap_min}, {self.follow_gap_max}")
+        if not 0 <= self.parked_heavy <= 1:
+            raise ValueError(f"{name}.parked_heavy must be in [0, 1], got {self.parked_heavy}")
+
+
+@dataclass
 class SynthConfig:
     """Everything that defines one generated dataset.
 
@@ -199,6 +232,10 @@ class SynthConfig:
         Frames per sequence; None drives the whole route.
     step : float
         Mean distance between frames in metres (speed = step * frame_rate).
+    ego_speed : float
+        Ego speed in m/s; when > 0 the frame rate is derived from it,
+        ``ego_speed / step`` (so other agents move realistically between
+        frames whatever the step), and ``frame_rate`` is ignored.
     dynamic_ratio : float
         Expected share of LiDAR points on moving objects (0 .. ~0.3).
     """
@@ -209,10 +246,12 @@ class SynthConfig:
     frames: int | None = None
     step: float = 1.0
     frame_rate: float = 10.0
+    ego_speed: float = 0.0          # m/s; > 0: frame rate = ego_speed / step
     sequence: int = 0               # number of the first sequence written
     dynamic_ratio: float = 0.1
     parked_share: float = 0.5       # share of parking slots along the route holding a car
-    parked_change: float = 0.35     # share of parked cars that arrive or leave during the sequence
+    parked_change: float = 0.35     # share of parked cars that arrive or leave between two visits of their bay
+    parked_churn: bool = True       # False: same cars, every bay frozen in its first-visit state (no change)
     camera_time_offset: float = 0.0  # seconds; camera exposure minus LiDAR forward-facing time
     traversals: int = 1             # multi-traversal: number of sequences
     conditions: list[Appearance] = field(default_factory=list)  # one per traversal (multi-traversal)
@@ -225,6 +264,12 @@ class SynthConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     appearance: Appearance = field(default_factory=Appearance)
     world: WorldConfig = field(default_factory=WorldConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+
+    @property
+    def rate(self) -> float:
+        """Frames per second actually used: ``ego_speed / step`` when ``ego_speed > 0``, else ``frame_rate``."""
+        return self.ego_speed / self.step if self.ego_speed > 0 else self.frame_rate
 
     def validate(self) -> SynthConfig:
         """Check every parameter; raise ValueError naming the first bad one."""
@@ -239,6 +284,9 @@ class SynthConfig:
         if self.step > 20:
             raise ValueError(f"step must be <= 20 m per frame, got {self.step}")
         _positive("frame_rate", self.frame_rate)
+        _nonneg("ego_speed", self.ego_speed)
+        if self.ego_speed > 40:
+            raise ValueError(f"ego_speed must be <= 40 m/s, got {self.ego_speed}")
         if not isinstance(self.sequence, int) or not 0 <= self.sequence <= 99:
             raise ValueError(f"sequence must be an int in 0..99, got {self.sequence!r}")
         if not (0.0 <= self.dynamic_ratio <= 0.5):
@@ -270,6 +318,7 @@ class SynthConfig:
         for i, a in enumerate(self.conditions):
             a.validate(f"conditions[{i}]")
         self.world.validate()
+        self.traffic.validate()
         return self
 
     def to_dict(self) -> dict:
@@ -285,7 +334,8 @@ class SynthConfig:
 def from_dict(d: dict) -> SynthConfig:
     """Rebuild a :class:`SynthConfig` from :meth:`SynthConfig.to_dict` output."""
     d = dict(d)
-    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
+    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig,
+           "traffic": TrafficConfig}
     for k, cls in sub.items():
         if k in d and isinstance(d[k], dict):
             d[k] = cls(**d[k])

@@ -53,7 +53,7 @@ def build_around_track(cfg: SynthConfig, rng: np.random.Generator):
                          f"{path.name} has {len(poses)}")
     poses = poses[cfg.poses_start:end]
     poses = np.linalg.inv(poses[0])[None] @ poses      # relative to the first frame used
-    track = track_from_kitti(poses, cfg.frame_rate, cfg.camera.height_m)
+    track = track_from_kitti(poses, cfg.rate, cfg.camera.height_m)
     W = cfg.world
     lane, hw, sw = W.lane_width / 2, W.road_half_width, W.sidewalk_width
     fwd = track.T_w_cam[:, :3, 2]

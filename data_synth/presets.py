@@ -13,7 +13,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 
-from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig
+from data_synth.config import (
+    Appearance,
+    CameraConfig,
+    LidarConfig,
+    SynthConfig,
+    TrafficConfig,
+    WorldConfig,
+)
 
 #: Appearance conditions cycled through by ``multi-traversal``.
 TRAVERSAL_CONDITIONS = (
@@ -46,16 +53,39 @@ def _corridor() -> SynthConfig:
                        appearance=Appearance(hour=12.0, name="indoor"))
 
 
+def _kitti_world() -> WorldConfig:
+    """Streets calibrated on real KITTI scans (see ``dynlcd.experiments.calibration``)."""
+    return WorldConfig(sidewalk_width=3.5, setback_share=0.85, setback_max=9.0, height_spread=0.6, gap_share=0.5,
+                       street_tree_share=0.85, tree_spacing=9.0, tree_trunk_scale=0.6, facade_relief=0.5,
+                       garden_shrubs=9.0, fence_share=0.7, pole_spacing=12.0)
+
+
+def _kitti_lidar() -> LidarConfig:
+    return LidarConfig(azimuth_resolution=0.18, beam_layout="hdl64e", foliage_porosity=0.5)
+
+
 def _kitti_like() -> SynthConfig:
-    """A town-loop whose streets match real KITTI scans (see ``dynlcd.experiments.calibration``)."""
-    world = WorldConfig(sidewalk_width=3.5, setback_share=0.85, setback_max=9.0, height_spread=0.6, gap_share=0.5,
-                        street_tree_share=0.85, tree_spacing=9.0, tree_trunk_scale=0.6, facade_relief=0.5,
-                        garden_shrubs=9.0, fence_share=0.7, pole_spacing=12.0)
+    """KITTI-like streets and traffic: few moving points (about 1 %), mostly 6 m or more away; parked cars churn."""
+    traffic = TrafficConfig(heavy=0.05, clearance=6.0, follow_gap_min=15.0, follow_gap_max=40.0, parked_heavy=0.05)
     return SynthConfig(preset="kitti-like", route="town-loop", dynamic_ratio=0.01, parked_share=0.8,
-                       lidar=LidarConfig(azimuth_resolution=0.18, beam_layout="hdl64e", foliage_porosity=0.5), world=world)
+                       parked_change=0.35, ego_speed=8.0, lidar=_kitti_lidar(), world=_kitti_world(),
+                       traffic=traffic)
 
 
-PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
+def _high_dynamic() -> SynthConfig:
+    """The kitti-like streets with heavy traffic, crowds, buses and trucks, full parking lanes and strong churn.
+
+    "High" in the paper's sense: the share of pedestrian / rider / car pixels
+    (parked cars included) is what ``meta.json`` reports as
+    ``paper_dynamic_pixel_share``.
+    """
+    traffic = TrafficConfig(cars=2.0, pedestrians=2.0, heavy=0.4, crowds=1.0, crowd_size=8.0, clearance=3.0,
+                            parked_heavy=0.1)
+    return SynthConfig(preset="high-dynamic", route="town-loop", dynamic_ratio=0.12, parked_share=0.95,
+                       parked_change=0.5, ego_speed=8.0, lidar=_kitti_lidar(), world=_kitti_world(), traffic=traffic)
+
+
+PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "high-dynamic": _high_dynamic, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
            "corridor": _corridor}
 
 
@@ -75,7 +105,8 @@ def get(name: str, **overrides) -> SynthConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; expected one of {names()}")
     cfg = PRESETS[name]()
-    nested = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
+    nested = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig,
+              "traffic": TrafficConfig}
     top = {f.name for f in dataclasses.fields(SynthConfig)}
     for key, value in overrides.items():
         if "." in key:

@@ -16,14 +16,16 @@ BOX, CYLINDER, SPHERE = 0, 1, 2
 
 # SemanticKITTI classes used here (class id in the low 16 bits of a .label).
 LABELS = {
-    "unlabeled": 0, "car": 10, "bicycle": 11, "person": 30, "bicyclist": 31,
+    "unlabeled": 0, "car": 10, "bicycle": 11, "bus": 13, "truck": 18, "person": 30, "bicyclist": 31,
     "road": 40, "parking": 44, "sidewalk": 48, "other-ground": 49, "building": 50,
     "fence": 51, "lane-marking": 60, "vegetation": 70, "trunk": 71, "terrain": 72,
     "pole": 80, "traffic-sign": 81,
-    "moving-car": 252, "moving-bicyclist": 253, "moving-person": 254,
+    "moving-car": 252, "moving-bicyclist": 253, "moving-person": 254, "moving-bus": 257, "moving-truck": 258,
 }
 #: static class -> moving class, for objects that move.
-MOVING = {10: 252, 31: 253, 30: 254}
+MOVING = {10: 252, 31: 253, 30: 254, 13: 257, 18: 258}
+#: the paper's "dynamic" pixel classes (pedestrian, rider, car), parked and moving.
+PAPER_DYNAMIC = (10, 30, 31, 252, 253, 254)
 
 # Material kinds (see shading.py).
 MAT_PLAIN, MAT_FACADE, MAT_FOLIAGE, MAT_BARK, MAT_GROUND, MAT_SIGN, MAT_CAR, MAT_PERSON, MAT_WALL, MAT_METAL = range(10)

@@ -13,7 +13,8 @@ Statistics (per LiDAR scan unless noted)
   returns 3-15 m away);
 - ``range_median``, ``range_p90``: horizontal range of all returns (m);
 - ``points``: returns per scan;
-- ``moving_share``: share of returns on moving objects (labels 252-259);
+- ``moving_share``: share of returns on moving objects (labels 252-259),
+  pooled over the scans (real: the SemanticKITTI-labelled 08 scans);
 - ``sift_keypoints``: OpenCV SIFT keypoints of a grey frame at 620 x 188;
 - ``false_verification``: share of unrelated scan pairs (> ``fv_min_distance``
   apart; real: KITTI 00 against 08) that pass the pipeline's BEV RANSAC, on a
@@ -275,6 +276,13 @@ def _median(rows: list[dict], key: str) -> float:
     return float(np.median(v)) if len(v) else float("nan")
 
 
+def _pooled(rows: list[dict]) -> float:
+    """Moving points over all points, over the scans that have labels."""
+    rows = [r for r in rows if np.isfinite(float(r["moving_share"]))]
+    n = sum(r["points"] for r in rows)
+    return float(sum(float(r["moving_share"]) * r["points"] for r in rows) / n) if n else float("nan")
+
+
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     if n == 0:
         return float("nan"), float("nan")
@@ -301,6 +309,8 @@ def compare(synth: dict, real: dict | None) -> Table:
             src = "images" if stat == "sift_keypoints" else "scans"
             s_val = _median(synth[src], stat)
             r_val = _median(real[src], stat) if real else float("nan")
+            if stat == "moving_share":   # pooled over the scans, as data_synth's dynamic_ratio is defined
+                s_val, r_val = _pooled(synth[src]), _pooled(real[src]) if real else float("nan")
             s_rng = _values(synth[src], stat)
             r_rng = _values(real[src], stat) if real else np.zeros(0)
             s_txt = f"{s_val:.4g} ({s_rng.min():.4g}–{s_rng.max():.4g}, n={len(s_rng)})" if len(s_rng) else "—"
