@@ -193,36 +193,33 @@ def _town(conf: Table3Conf, seed: int, progress: bool) -> dict:
     """Per-query results of every row on one test town (JSON-ready)."""
     from dynlcd import metrics as M
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.verify import RansacConfig
 
     pipe = _pipeline(conf)
     pipe.progress = progress
     ds, meta = _dataset(conf, seed)
     truth = loop_pairs(ds.poses, radius=conf.radius, min_gap=conf.min_gap, causal=True)
     base_cfg = pipe.config
-    feats = pipe.extract(ds)
+    feats = pipe.extract(ds)                    # SequenceFeatures: owns the pair-check cache of this town
     layer = pipe.fit_vocabulary(feats)          # k-means on this town's features, shared by every row
     churned = {int(e["instance"]) for e in meta.get("semi_static_events", [])}
     kp = [keypoint_labels(ds[i], pipe.bev_config, f.pix, churned) for i, f in enumerate(feats)]
     weights = {"baseline": [np.ones(len(f)) for f in feats]}
     for v in SUPPRESSION:
-        weights[v] = pipe.suppress(feats, ds.poses_lidar, v)
+        weights[v] = pipe.suppress(feats, variant=v)
     weights["oracle-moving"] = [(~k["moving"]).astype(float) for k in kp]
     weights[ORACLE] = [(~(k["moving"] | k["churn"])).astype(float) for k in kp]
     k1 = max(1, math.ceil(0.01 * len(ds)))
 
     def evaluate(feats_, w):
-        g = pipe.describe(feats_, w)
+        g = pipe.describe(feats_, w, netvlad=layer)
         cands = pipe.retrieve(g)
         out = _per_query_retrieval(cands, truth, k1)
-        for thr in conf.thresholds:
-            pipe.config = dataclasses.replace(base_cfg, ransac=RansacConfig(**{**dataclasses.asdict(base_cfg.ransac),
-                                                                               "min_inliers": int(thr)}))
-            res = pipe.verify(feats_, cands)
+        for thr in conf.thresholds:   # the pair checks are cached in feats_: only the acceptance rule changes
+            ransac = dataclasses.replace(base_cfg.ransac, min_inliers=int(thr))
+            res = pipe.verify(feats_, cands, config={"ransac": ransac})
             s, c, _ = M.per_query(res.best, res.score, truth, queries=cands.queries)
             out[f"ver{thr}_s"], out[f"ver{thr}_c"] = s, c
             out[f"ver{thr}_tier"] = res.tiers[:, 0].astype(int)
-        pipe.config = base_cfg
         return out
 
     rows = {}
@@ -230,8 +227,7 @@ def _town(conf: Table3Conf, seed: int, progress: bool) -> dict:
         rows[name] = evaluate(feats, weights[name])
     # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
     ds0, meta0 = _dataset(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
-    feats0 = pipe.extract(ds0)                  # also clears the pair cache of the traffic sequence
-    pipe.netvlad = layer
+    feats0 = pipe.extract(ds0)                  # its own pair-check cache
     rows["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
     n_kp = sum(len(f) for f in feats)
     return {
