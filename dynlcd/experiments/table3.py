@@ -89,13 +89,15 @@ class Table3Conf:
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
 
 
+#: a small camera and a coarse LiDAR for quick runs (tests, the smoke profile): KITTI's intrinsics at quarter size
+QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("camera.fy", 179.7),
+         ("camera.cx", 151.8), ("camera.cy", 46.3), ("lidar.azimuth_resolution", 0.5))
+
 confs: dict[str, Table3Conf] = {
-    "test": Table3Conf(test_seeds=(201,), frames=70, step=4.0, pipeline="fast", n_boot=100,
-                       overrides=(("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7),
-                                  ("camera.fy", 179.7), ("camera.cx", 151.8), ("camera.cy", 46.3),
-                                  ("lidar.azimuth_resolution", 0.5))),
-    "smoke": Table3Conf(test_seeds=(201,), frames=80, step=4.0, pipeline="fast", n_boot=200),
-    "full": Table3Conf(test_seeds=(201, 202), step=4.0, n_boot=1000),
+    "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=100, overrides=QUICK),
+    "smoke": Table3Conf(test_seeds=(201,), frames=100, pipeline="fast", n_boot=200, overrides=QUICK),
+    # three towns x 200 frames (4 m apart): about 70 loop queries each, more than 200 in all
+    "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000),
 }
 
 
