@@ -12,7 +12,7 @@ import numpy as np
 from dynlcd.viz._base import axes
 
 __all__ = ["plot_town_map", "plot_image_grid", "plot_mask_overlay", "plot_scan_bev", "plot_lidar_on_image",
-           "plot_dynamic_share", "semantic_colors"]
+           "plot_dynamic_share", "plot_calibration", "semantic_colors"]
 
 # Colours of SemanticKITTI classes (a few groups), RGB in [0, 1].
 _CLASS_COLORS = {
@@ -198,6 +198,33 @@ def plot_dynamic_share(requested, measured, *, names=None, ax=None, title: str |
     ax.set_xlabel("requested dynamic_ratio")
     ax.set_ylabel("measured share of moving LiDAR points")
     ax.legend(fontsize="small")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_calibration(rows, *, ax=None, title: str | None = None):
+    """Synthetic / real ratio of each calibration statistic against its band.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of ``dynlcd.experiments.calibration.compare`` (``statistic``,
+        ``ratio``, ``band``); rows without a ratio (absolute bands) are skipped.
+    """
+    import re
+
+    ax = _axes(ax, (6.5, 3.2))
+    rows = [r for r in rows if np.isfinite(float(r["ratio"]))]
+    for k, r in enumerate(rows):
+        lo, hi = (float(v) for v in re.findall(r"[\d.]+", r["band"])[:2])
+        ax.plot([lo, hi], [k, k], color="0.75", lw=8, solid_capstyle="butt")
+        ok = lo <= float(r["ratio"]) <= hi
+        ax.plot(float(r["ratio"]), k, "o", color="tab:green" if ok else "tab:red", ms=8)
+    ax.axvline(1.0, color="k", lw=0.8, ls=":")
+    ax.set_yticks(range(len(rows)), [r["statistic"] for r in rows])
+    ax.set_xlabel("synthetic / real KITTI (median); grey: band")
+    ax.set_ylim(-0.6, len(rows) - 0.4)
     if title:
         ax.set_title(title)
     return ax

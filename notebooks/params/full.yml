@@ -57,12 +57,13 @@ kt_train_sequences: ["05", "06"]   # used by: 28b_kitti_trajectory
 kt_train_seed: 12   # used by: 28b_kitti_trajectory
 kt_train_epochs: 5   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
-synth_frames: 300   # used by: 10_synthetic_world
-synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
-synth_share_frames: 40   # used by: 10_synthetic_world
-synth_share_presets: [town-loop, multi-traversal, corridor, kitti-trajectory]   # used by: 10_synthetic_world
+synth_frames: 80   # used by: 10_synthetic_world
+synth_share_ratios: [0.0, 0.02, 0.1, 0.2]   # used by: 10_synthetic_world
+synth_share_frames: 20   # used by: 10_synthetic_world
+synth_share_presets: [kitti-like, town-loop, corridor, kitti-trajectory]   # used by: 10_synthetic_world
 synth_mt_frames: 40   # used by: 10_synthetic_world
-synth_kitti_frames: 200   # used by: 10_synthetic_world
+synth_kitti_frames: 40   # used by: 10_synthetic_world
+synth_calibration: full   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval

@@ -61,9 +61,10 @@ synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
 synth_share_frames: 6   # used by: 10_synthetic_world
-synth_share_presets: [town-loop, corridor]   # used by: 10_synthetic_world
+synth_share_presets: [kitti-like, corridor]   # used by: 10_synthetic_world
 synth_mt_frames: 6   # used by: 10_synthetic_world
 synth_kitti_frames: 4   # used by: 10_synthetic_world
+synth_calibration: smoke   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
