@@ -38,7 +38,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["ROWS", "Table3Conf", "confs", "differences", "keypoint_labels", "main", "summary", "verdicts"]
+__all__ = ["ROWS", "Table3Conf", "confs", "differences", "keypoint_labels", "main", "mid_high_precision", "per_town",
+           "pr_curves", "summary", "verdicts"]
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +75,9 @@ class Table3Conf:
         Real-data folder (ALIKE weights); None: :func:`dynlcd.data_root`.
     overrides : tuple of (str, value)
         Extra ``data_synth.presets.get`` overrides for every town.
+    no_traffic : bool
+        Also run the ``no-traffic`` row (one more LiDAR-only rendering per town);
+        without it the row is absent from the tables.
     """
 
     preset: str = "high-dynamic"
@@ -87,15 +91,16 @@ class Table3Conf:
     n_boot: int = 1000
     data_root: str | None = None
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    no_traffic: bool = True
 
 
 #: a small camera and a coarse LiDAR for quick runs (tests, the smoke profile): KITTI's intrinsics at quarter size
 QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("camera.fy", 179.7),
-         ("camera.cx", 151.8), ("camera.cy", 46.3), ("lidar.azimuth_resolution", 0.5))
+         ("camera.cx", 151.8), ("camera.cy", 46.3), ("lidar.azimuth_resolution", 0.8))
 
 confs: dict[str, Table3Conf] = {
     "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=100, overrides=QUICK),
-    "smoke": Table3Conf(test_seeds=(201,), frames=100, pipeline="fast", n_boot=200, overrides=QUICK),
+    "smoke": Table3Conf(test_seeds=(201,), frames=84, pipeline="fast", n_boot=200, overrides=QUICK),
     # three towns x 200 frames (4 m apart): about 70 loop queries each, more than 200 in all
     "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000),
 }
@@ -227,12 +232,18 @@ def _town(conf: Table3Conf, seed: int, progress: bool) -> dict:
     rows = {}
     for name in ROWS[:-1]:
         rows[name] = evaluate(feats, weights[name])
-    # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
-    ds0, meta0 = _dataset(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
-    feats0 = pipe.extract(ds0)                  # its own pair-check cache
-    rows["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
+    if conf.no_traffic:  # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
+        ds0, _ = _dataset(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
+        feats0 = pipe.extract(ds0)              # its own pair-check cache
+        rows["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
     n_kp = sum(len(f) for f in feats)
+    mov = np.concatenate([k["moving"] for k in kp]) if kp else np.zeros(0, bool)
+    semi = np.concatenate([k["moving"] | k["churn"] for k in kp]) if kp else np.zeros(0, bool)
+    auc = {v: {"moving": _auc(mov, 1 - np.concatenate(weights[v])),
+               "moving+churn": _auc(semi, 1 - np.concatenate(weights[v]))} for v in SUPPRESSION}
+    w_spread = {v: float(np.median([w.std() for w in weights[v] if len(w)])) for v in SUPPRESSION}
     return {
+        "auc": auc, "weight_spread": w_spread,
         "seed": seed, "frames": len(ds), "loop_queries": int(truth.n_loop_queries),
         "queries": int(len(rows["baseline"]["has"])), "k1": k1,
         "moving_share_points": meta["dynamic_share_measured"], "paper_pixel_share": meta.get("paper_dynamic_pixel_share"),
@@ -246,6 +257,48 @@ def _town(conf: Table3Conf, seed: int, progress: bool) -> dict:
 
 # --------------------------------------------------------------------------- statistics
 
+def _auc(labels: np.ndarray, score: np.ndarray) -> float:
+    """ROC AUC of ``score`` for ``labels`` (NaN when one class is absent)."""
+    labels = np.asarray(labels, bool)
+    if labels.all() or not labels.any():
+        return float("nan")
+    from scipy.stats import rankdata
+
+    r = rankdata(score)
+    n1 = labels.sum()
+    return float((r[labels].sum() - n1 * (n1 + 1) / 2) / (n1 * (~labels).sum()))
+
+
+def pr_curves(result: dict, metric: str = "ver25", rows=ROWS) -> dict:
+    """Pooled precision-recall curves (``dynlcd.metrics.PRCurve``) of the rows; ``metric`` "sim" or "ver<thr>"."""
+    from dynlcd import metrics as M
+
+    out = {}
+    for name in rows:
+        if name in _rows(result):
+            d = _pooled(result["towns"], name)
+            out[name] = M.pr_curve(d[f"{metric}_s"], d[f"{metric}_c"], d["has"])
+    return out
+
+
+def per_town(result: dict, rows=("baseline", "fused", ORACLE), metric: str = "ver25") -> Table:
+    """AP and F1max per town and row (the verified metric at the first threshold by default)."""
+    from dynlcd import metrics as M
+
+    out = []
+    for t in result["towns"]:
+        one = {**result, "towns": [t]}
+        r = {"seed": t["seed"], "loop queries": t["loop_queries"], "moving points": t["moving_share_points"],
+             "paper pixel share": t["paper_pixel_share"]}
+        for name in rows:
+            d = _pooled(one["towns"], name)
+            s, c, h = d[f"{metric}_s"], d[f"{metric}_c"], d["has"]
+            r[f"AP {name}"] = M.average_precision(s, c, h)
+            r[f"F1max {name}"] = M.f1_max(s, c, h)
+        out.append(r)
+    return Table(out)
+
+
 def _metric_fns(thresholds):
     from dynlcd import metrics as M
 
@@ -258,6 +311,18 @@ def _metric_fns(thresholds):
     for thr in thresholds:
         fns[f"AP (verified, {thr} inliers)"] = ap(f"ver{thr}")
     return fns
+
+
+def _rows(result: dict) -> list[str]:
+    """The rows present in every town, in :data:`ROWS` order."""
+    return [r for r in ROWS if all(r in t["rows"] for t in result["towns"])]
+
+
+def mid_high_precision(curve, r_max: float) -> float:
+    """Interpolated precision (best precision at recall >= r) averaged over r in [r_max / 2, r_max] (Fig. 8)."""
+    grid = np.linspace(0.5 * r_max, r_max, 21)
+    rec, prec = np.nan_to_num(np.asarray(curve.recall, float)), np.asarray(curve.precision, float)
+    return float(np.mean([prec[rec >= r].max() if (rec >= r).any() else 0.0 for r in grid]))
 
 
 def _pooled(towns: list[dict], row: str) -> dict:
@@ -279,7 +344,7 @@ def summary(result: dict) -> Table:
     towns, thr = result["towns"], result["conf"]["thresholds"]
     fns = _metric_fns(thr)
     rows = []
-    for name in ROWS:
+    for name in _rows(result):
         d = _pooled(towns, name)
         ix = np.arange(len(d["has"]))
         r = {"row": name}
@@ -301,7 +366,7 @@ def differences(result: dict) -> Table:
     samples = [rng.integers(0, n, n) for _ in range(int(conf["n_boot"]))]
     full = np.arange(n)
     rows = []
-    for name in ROWS[1:]:
+    for name in _rows(result)[1:]:
         d = _pooled(towns, name)
         for m, f in fns.items():
             diff = f(d, full) - f(base, full)

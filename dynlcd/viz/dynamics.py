@@ -13,6 +13,7 @@ __all__ = [
     "plot_projection",
     "plot_series",
     "plot_roc_curves",
+    "plot_gain_sweep",
 ]
 
 
@@ -186,6 +187,36 @@ def plot_roc_curves(scores: dict, moving, *, ax=None, title: str | None = None):
     ax.set_xlabel("false-positive rate (static called moving)")
     ax.set_ylabel("true-positive rate")
     ax.legend(loc="lower right", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_gain_sweep(levels, metric: str, *, ax=None, title: str | None = None):
+    """Fig. 7 as a sweep: the fused and the oracle gain over the baseline per dynamic level, with intervals.
+
+    Parameters
+    ----------
+    levels : list of dict
+        Rows of ``dynlcd.experiments.fig7.main(...)["levels"]`` (``level``,
+        ``paper pixel share``, ``moving points`` and the ``fused``/``oracle``
+        ``gain``/``low``/``high`` columns of ``metric``).
+    metric : str
+        A Table 3 metric name, e.g. ``"AP (similarity)"``.
+    """
+    ax = _axes(ax, (6.5, 3.8))
+    x = np.arange(len(levels))
+    for k, (who, color) in enumerate((("oracle", "tab:green"), ("fused", "tab:blue"))):
+        g = np.array([float(r[f"{who} gain, {metric}"]) for r in levels])
+        lo = np.array([float(r[f"{who} low, {metric}"]) for r in levels])
+        hi = np.array([float(r[f"{who} high, {metric}"]) for r in levels])
+        ax.errorbar(x + (k - 0.5) * 0.12, g, yerr=[g - lo, hi - g], fmt="o-", color=color, capsize=4,
+                    label="oracle (moving + churned parked: w = 0)" if who == "oracle" else "fused suppression")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xticks(x, [f"{r['level']}\n{100 * float(r['moving points']):.1f} % moving pts, "
+                      f"{100 * float(r['paper pixel share']):.0f} % dyn. pixels" for r in levels])
+    ax.set_ylabel(f"{metric} − baseline")
+    ax.legend(fontsize=8)
     if title:
         ax.set_title(title)
     return ax

@@ -34,16 +34,10 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
 fb_grid: 8   # used by: 42_bayes_filter
-lcd_frames: 180   # used by: 28_seed001_tables
-lcd_step: 4.0   # used by: 28_seed001_tables
-lcd_train_seed: 101   # used by: 28_seed001_tables
-lcd_train_ratio: 0.15   # used by: 28_seed001_tables
-lcd_test_seeds: [201, 202]   # used by: 28_seed001_tables
-lcd_test_ratios: [0.3, 0.05]   # used by: 28_seed001_tables
-lcd_config: town   # used by: 28_seed001_tables
+lcd_table3: full   # used by: 28_seed001_tables
+lcd_fig7: full   # used by: 28_seed001_tables
+lcd_table2: full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
-lcd_baselines: true   # used by: 28_seed001_tables
-lcd_train_epochs: 5   # used by: 28_seed001_tables
 kt_sequence: "00"   # used by: 28b_kitti_trajectory
 kt_start: 0   # used by: 28b_kitti_trajectory
 kt_frames: 1700   # used by: 28b_kitti_trajectory
