@@ -38,18 +38,8 @@ lcd_table3: full   # used by: 28_seed001_tables
 lcd_fig7: full   # used by: 28_seed001_tables
 lcd_table2: full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
-kt_sequence: "00"   # used by: 28b_kitti_trajectory
-kt_start: 0   # used by: 28b_kitti_trajectory
-kt_frames: 1700   # used by: 28b_kitti_trajectory
-kt_step: 4.0   # used by: 28b_kitti_trajectory
-kt_seed: 11   # used by: 28b_kitti_trajectory
-kt_dynamic_ratio: 0.3   # used by: 28b_kitti_trajectory
-kt_config: fused   # used by: 28b_kitti_trajectory
+kt_conf: full   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
-kt_n_boot: 1000   # used by: 28b_kitti_trajectory
-kt_train_sequences: ["05", "06"]   # used by: 28b_kitti_trajectory
-kt_train_seed: 12   # used by: 28b_kitti_trajectory
-kt_train_epochs: 5   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 80   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.02, 0.1, 0.2]   # used by: 10_synthetic_world
