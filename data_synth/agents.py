@@ -322,8 +322,8 @@ def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep
             parts, lab = cyclist_parts(rng, mats)
         for kind, off, half, m in parts:
             pb_rows.append((i, kind, off, half, MOVING[lab], m, first_instance + i))
-    cols = list(zip(*rows, strict=False)) if A else [[]] * 10
-    pcols = list(zip(*pb_rows, strict=False)) if pb_rows else [[]] * 7
+    cols = list(zip(*rows, strict=True)) if A else [[]] * 10
+    pcols = list(zip(*pb_rows, strict=True)) if pb_rows else [[]] * 7
     Q = len(pb_rows)
     return Agents(
         kind=np.asarray(cols[0], np.int8).reshape(A), mode=np.asarray(cols[1], np.int8).reshape(A),

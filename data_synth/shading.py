@@ -367,7 +367,7 @@ def _sign(s, sel, col, p, seed, refl, app):
     # Plate faces: coloured disc with a white rim and symbol; edges and back grey.
     u, v, face = s.u[sel], s.v[sel], s.face[sel]
     front = face < 4
-    _du, dv = u - np.round(u / 0.6) * 0.6 - 0.0, v - 0.3
+    dv = v - 0.3
     cu = (u % 0.64) - 0.32
     r = np.sqrt(cu ** 2 + dv ** 2)
     rgb = np.where((r < 0.3)[:, None], col, np.array([0.5, 0.5, 0.5], F))
@@ -382,7 +382,7 @@ def _sign(s, sel, col, p, seed, refl, app):
 def _car(s, sel, col, p, seed, refl, app):
     night = app.is_night
     glass = p[:, 0] > 0.5
-    _lx, lz, face = s.lx[sel], s.lz[sel], s.face[sel]
+    lz, face = s.lz[sel], s.face[sel]
     u = s.u[sel]
     rgb = col * (0.85 + 0.3 * value_noise(u * 2, lz * 4, seed=15))[:, None]
     rgb[glass] = np.array([0.03, 0.04, 0.05], F) + 0.15 * hash01(np.floor(u * 2), seed=16)[glass, None]

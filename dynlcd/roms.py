@@ -405,7 +405,7 @@ def solve_roms(
         set to 1 (``c = lam1 + lam2``), or the least-squares fit when λ1 = λ2 = 0.
     method : {"auto", "cholesky", "woodbury"}
         Linear-system form. ``"auto"`` (default) factorises, per frame, the
-        smaller of the |K|×|K| Gram system and the m×m Woodbury system, K
+        smaller of the ``|K|×|K|`` Gram system and the m×m Woodbury system, K
         being the templates that are not negligible (see ``prune``).
     prune : float
         A template whose term ``||d_j||² / c_ij`` in the frame's system is
@@ -464,7 +464,8 @@ def solve_roms(
     objective, smoothed = [exact], [smooth]
     converged = False
     it = 0
-    for it in range(1, max_iter + 1):
+    for _ in range(max_iter):
+        it += 1
         # Eq. 9-11 weights: U from residual columns, V from rows of A, W^i from group blocks
         u = 0.5 / np.sqrt(res2 + zeta)  # (s,)
         c = np.zeros((n, s))
@@ -507,7 +508,7 @@ def solve_roms_cvxpy(D, B, groups, lam1: float, lam2: float, *, solver: str = "C
     if lam1 > 0:
         terms.append(lam1 * cp.sum(cp.norm(A, 2, axis=1)))
     if lam2 > 0:
-        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist())]
+        blocks = [cp.sum(cp.norm(A[a:a + z, :], 2, axis=0)) for a, z in zip(starts.tolist(), sizes.tolist(), strict=True)]
         terms.append(lam2 * cp.sum(cp.hstack(blocks)))
     prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms))))
     prob.solve(solver=solver, **solver_kw)
@@ -618,6 +619,7 @@ class RomsConfig:
         return variant_lambdas(self.variant, self.lam1, self.lam2)
 
 
+#: Named configurations: the paper's three versions (see :data:`VARIANTS`).
 PRESETS = {
     "full": RomsConfig(variant="full"),
     "l21": RomsConfig(variant="l21"),
@@ -685,7 +687,7 @@ class SequenceMatches:
     group : ndarray, shape (K,), int
         Best template group (index in order of appearance).
     centre : ndarray, shape (K,), float
-        Predicted map position of the sequence centre: the |A|-weighted mean
+        Predicted map position of the sequence centre: the ``|A|``-weighted mean
         template index inside the best group.
     score : ndarray, shape (K,), float
         Decision score of the best group (higher = more confident).
