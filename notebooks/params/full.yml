@@ -40,6 +40,7 @@ lcd_table2: full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 kt_conf: full   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
+kt_cues: full   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 80   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.02, 0.1, 0.2]   # used by: 10_synthetic_world

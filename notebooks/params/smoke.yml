@@ -41,6 +41,7 @@ lcd_table2: smoke   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 kt_conf: smoke   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
+kt_cues: smoke   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
