@@ -20,6 +20,7 @@ WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 #: Sanity caps, so a typo cannot ask for a terabyte of pixels or rays.
 MAX_PIXELS_SIDE = 16384
 MAX_BEAMS = 1024
+BEAM_LAYOUTS = ("uniform", "hdl64e")
 
 # KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
 KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
@@ -72,11 +73,15 @@ class LidarConfig:
     range_noise: float = 0.02       # metres, 1 sigma
     dropout: float = 0.02           # share of returns lost at random
     height_m: float = 1.73          # LiDAR height above the road (KITTI rig)
+    beam_layout: str = "uniform"    # "uniform" elevations, or "hdl64e": two blocks of beams/2, denser above -8.5 deg
+    foliage_porosity: float = 0.0   # share of LiDAR rays passing through vegetation (leaves are not opaque)
 
     def validate(self, name: str = "lidar") -> None:
         _positive(f"{name}.beams", self.beams, integer=True)
         if self.beams > MAX_BEAMS:
             raise ValueError(f"{name}.beams must be <= {MAX_BEAMS}, got {self.beams}")
+        if self.beam_layout not in BEAM_LAYOUTS:
+            raise ValueError(f"{name}.beam_layout must be one of {BEAM_LAYOUTS}, got {self.beam_layout!r}")
         if not self.fov_down < self.fov_up:
             raise ValueError(f"{name}.fov_down must be < {name}.fov_up, got {self.fov_down} and {self.fov_up}")
         if not 0 < self.azimuth_resolution <= 10:
@@ -90,6 +95,8 @@ class LidarConfig:
         if not 0 <= self.dropout < 1:
             raise ValueError(f"{name}.dropout must be in [0, 1), got {self.dropout}")
         _positive(f"{name}.height_m", self.height_m)
+        if not 0 <= self.foliage_porosity < 1:
+            raise ValueError(f"{name}.foliage_porosity must be in [0, 1), got {self.foliage_porosity}")
 
 
 @dataclass
@@ -131,6 +138,22 @@ class WorldConfig:
     lamp_spacing: float = 28.0
     park_share: float = 0.12        # share of blocks that are parks (trees, no buildings)
     margin_blocks: int = 1          # ring of blocks around the route
+    # Street detail (defaults reproduce the 0.3 town; the ``kitti-like`` preset raises them).
+    setback_share: float = 0.45     # share of buildings set back from the sidewalk
+    setback_max: float = 2.5        # largest setback, metres (front garden depth)
+    height_spread: float = 0.4      # building height = street style height * U(1 - spread, 1 + spread)
+    gap_share: float = 0.2          # chance of a gap (driveway, alley) before each building
+    gap_max: float = 7.0            # widest gap, metres (gaps are 2 .. gap_max)
+    building_width_min: float = 8.0  # building frontage range, metres
+    building_width_max: float = 24.0
+    lot_trees: float = 0.0          # trees per 1000 m2 inside a lot (back gardens)
+    street_tree_share: float = 0.5  # share of block sides with a row of street trees
+    facade_relief: float = 0.0      # share of buildings with balconies / bay windows on the street face
+    garden_shrubs: float = 0.0      # shrubs per 10 m of front garden deeper than 1.5 m
+    fence_share: float = 0.0        # share of set-back buildings with a fence or low wall at the lot front
+    pole_spacing: float = 0.0       # mean spacing of extra kerb-side poles (bollards, posts); 0 = none
+    tree_trunk_scale: float = 1.0   # trunk height factor (< 1: crowns low enough for the LiDAR's +2 deg beam)
+    porous_foliage: bool = False    # street-tree crowns as loose clusters of small spheres (rays pass between)
 
     def validate(self, name: str = "world") -> None:
         _positive(f"{name}.block_min", self.block_min)
@@ -148,12 +171,59 @@ class WorldConfig:
                              f"{self.building_height_min}, {self.building_height_max}")
         if not 0 <= self.park_share <= 1:
             raise ValueError(f"{name}.park_share must be in [0, 1], got {self.park_share}")
+        for k in ("setback_share", "gap_share", "street_tree_share", "facade_relief", "fence_share"):
+            v = getattr(self, k)
+            if not 0 <= v <= 1:
+                raise ValueError(f"{name}.{k} must be in [0, 1], got {v}")
+        if not 5.0 <= self.building_width_min <= self.building_width_max:
+            raise ValueError(f"{name}.building_width_min/max must satisfy 5 <= min <= max, got "
+                             f"{self.building_width_min}, {self.building_width_max}")
+        if self.gap_max < 2:
+            raise ValueError(f"{name}.gap_max must be >= 2 m, got {self.gap_max}")
+        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees"):
+            _nonneg(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
+        if not 0 <= self.height_spread < 1:
+            raise ValueError(f"{name}.height_spread must be in [0, 1), got {self.height_spread}")
         if self.margin_blocks < 0:
             raise ValueError(f"{name}.margin_blocks must be >= 0, got {self.margin_blocks}")
 
     @property
     def road_half_width(self) -> float:
         return self.lane_width + self.parking_width
+
+
+@dataclass
+class TrafficConfig:
+    """Which moving agents a street has and where they drive.
+
+    Densities are agents per 100 m of route at ``dynamic_ratio = 0.1``
+    (``agents.DENSITY`` times these multipliers); the generator then scales
+    all of them together until the share of moving LiDAR points matches
+    ``dynamic_ratio``. Defaults reproduce the 0.3 traffic (cars, cyclists and
+    pedestrians, no heavy vehicles or crowds).
+    """
+
+    cars: float = 1.0               # multiplier on oncoming, same-direction and following cars
+    pedestrians: float = 1.0        # multiplier on sidewalk and crossing pedestrians
+    cyclists: float = 1.0           # multiplier on cyclists
+    heavy: float = 0.0              # moving buses and trucks per 100 m
+    crowds: float = 0.0             # groups of pedestrians per 100 m
+    crowd_size: float = 8.0         # mean people per group
+    clearance: float = 3.0          # moving agents nearer than this to the ego (m) are not drawn
+    follow_gap_min: float = 9.0     # gap range of cars leading or following the ego (m)
+    follow_gap_max: float = 30.0
+    parked_heavy: float = 0.0       # share of parked vehicles that are vans (tall: they hide facades)
+
+    def validate(self, name: str = "traffic") -> None:
+        for k in ("cars", "pedestrians", "cyclists", "heavy", "crowds", "clearance"):
+            _nonneg(f"{name}.{k}", getattr(self, k))
+        _positive(f"{name}.crowd_size", self.crowd_size)
+        if not 0 < self.follow_gap_min <= self.follow_gap_max:
+            raise ValueError(f"{name}.follow_gap_min/max must satisfy 0 < min <= max, got "
+                             f"{self.follow_gap_min}, {self.follow_gap_max}")
+        if not 0 <= self.parked_heavy <= 1:
+            raise ValueError(f"{name}.parked_heavy must be in [0, 1], got {self.parked_heavy}")
 
 
 @dataclass
@@ -171,6 +241,10 @@ class SynthConfig:
         Frames per sequence; None drives the whole route.
     step : float
         Mean distance between frames in metres (speed = step * frame_rate).
+    ego_speed : float
+        Ego speed in m/s; when > 0 the frame rate is derived from it,
+        ``ego_speed / step`` (so other agents move realistically between
+        frames whatever the step), and ``frame_rate`` is ignored.
     dynamic_ratio : float
         Expected share of LiDAR points on moving objects (0 .. ~0.3).
     """
@@ -181,10 +255,12 @@ class SynthConfig:
     frames: int | None = None
     step: float = 1.0
     frame_rate: float = 10.0
+    ego_speed: float = 0.0          # m/s; > 0: frame rate = ego_speed / step
     sequence: int = 0               # number of the first sequence written
     dynamic_ratio: float = 0.1
     parked_share: float = 0.5       # share of parking slots along the route holding a car
-    parked_change: float = 0.35     # share of parked cars that arrive or leave during the sequence
+    parked_change: float = 0.35     # share of parked cars that arrive or leave between two visits of their bay
+    parked_churn: bool = True       # False: same cars, every bay frozen in its first-visit state (no change)
     camera_time_offset: float = 0.0  # seconds; camera exposure minus LiDAR forward-facing time
     traversals: int = 1             # multi-traversal: number of sequences
     conditions: list[Appearance] = field(default_factory=list)  # one per traversal (multi-traversal)
@@ -197,6 +273,12 @@ class SynthConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     appearance: Appearance = field(default_factory=Appearance)
     world: WorldConfig = field(default_factory=WorldConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+
+    @property
+    def rate(self) -> float:
+        """Frames per second actually used: ``ego_speed / step`` when ``ego_speed > 0``, else ``frame_rate``."""
+        return self.ego_speed / self.step if self.ego_speed > 0 else self.frame_rate
 
     def validate(self) -> SynthConfig:
         """Check every parameter; raise ValueError naming the first bad one."""
@@ -211,6 +293,9 @@ class SynthConfig:
         if self.step > 20:
             raise ValueError(f"step must be <= 20 m per frame, got {self.step}")
         _positive("frame_rate", self.frame_rate)
+        _nonneg("ego_speed", self.ego_speed)
+        if self.ego_speed > 40:
+            raise ValueError(f"ego_speed must be <= 40 m/s, got {self.ego_speed}")
         if not isinstance(self.sequence, int) or isinstance(self.sequence, bool) or not 0 <= self.sequence <= 99:
             raise ValueError(f"sequence must be an int in 0..99, got {self.sequence!r}")
         if not (0.0 <= self.dynamic_ratio <= 0.5):
@@ -243,6 +328,7 @@ class SynthConfig:
         for i, a in enumerate(self.conditions):
             a.validate(f"conditions[{i}]")
         self.world.validate()
+        self.traffic.validate()
         return self
 
     def to_dict(self) -> dict:
@@ -258,7 +344,8 @@ class SynthConfig:
 def from_dict(d: dict) -> SynthConfig:
     """Rebuild a :class:`SynthConfig` from :meth:`SynthConfig.to_dict` output."""
     d = dict(d)
-    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
+    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig,
+           "traffic": TrafficConfig}
     for k, cls in sub.items():
         if k in d and isinstance(d[k], dict):
             d[k] = cls(**d[k])

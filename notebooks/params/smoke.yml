@@ -35,35 +35,21 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
 fb_grid: 6   # used by: 42_bayes_filter
-lcd_frames: 70   # used by: 28_seed001_tables
-lcd_step: 4.0   # used by: 28_seed001_tables
-lcd_train_seed: 101   # used by: 28_seed001_tables
-lcd_train_ratio: 0.15   # used by: 28_seed001_tables
-lcd_test_seeds: [201]   # used by: 28_seed001_tables
-lcd_test_ratios: [0.3]   # used by: 28_seed001_tables
-lcd_config: town   # used by: 28_seed001_tables
+lcd_table3: smoke   # used by: 28_seed001_tables
+lcd_fig7: smoke   # used by: 28_seed001_tables
+lcd_table2: smoke   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
-lcd_baselines: false   # used by: 28_seed001_tables
-lcd_train_epochs: 1   # used by: 28_seed001_tables
-kt_sequence: "00"   # used by: 28b_kitti_trajectory
-kt_start: 0   # used by: 28b_kitti_trajectory
-kt_frames: 1700   # used by: 28b_kitti_trajectory
-kt_step: 10.0   # used by: 28b_kitti_trajectory
-kt_seed: 11   # used by: 28b_kitti_trajectory
-kt_dynamic_ratio: 0.3   # used by: 28b_kitti_trajectory
-kt_config: fast   # used by: 28b_kitti_trajectory
+kt_conf: smoke   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
-kt_n_boot: 300   # used by: 28b_kitti_trajectory
-kt_train_sequences: ["06"]   # used by: 28b_kitti_trajectory
-kt_train_seed: 12   # used by: 28b_kitti_trajectory
-kt_train_epochs: 2   # used by: 28b_kitti_trajectory
+kt_cues: smoke   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
 synth_share_frames: 6   # used by: 10_synthetic_world
-synth_share_presets: [town-loop, corridor]   # used by: 10_synthetic_world
+synth_share_presets: [kitti-like, corridor]   # used by: 10_synthetic_world
 synth_mt_frames: 6   # used by: 10_synthetic_world
 synth_kitti_frames: 4   # used by: 10_synthetic_world
+synth_calibration: smoke   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
