@@ -36,6 +36,7 @@ parts:
           - file: notebooks/31_roms_nordland
           - file: notebooks/32_roms_parameters
           - file: notebooks/33_roms_synthetic
+          - file: notebooks/35_single_image_baselines
   - caption: "Paper 3: fixed-partition SURF"
     chapters:
       - file: book/seed004
@@ -49,6 +50,7 @@ parts:
       - file: book/run_on_your_data
         sections:
           - file: notebooks/91_parameters
+          - file: book/running_at_scale
   - caption: Reference
     chapters:
       - file: book/conventions

@@ -11,8 +11,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,15 +33,9 @@ class RunFolderError(ValueError):
 
 def _atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     """``write(tmp)`` to a fresh temporary name in ``path``'s folder, then rename it to ``path``."""
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    from dynlcd._io import atomic_write_path
+
+    atomic_write_path(path, write)
 
 
 def _sha256(path: Path) -> str:
