@@ -65,5 +65,6 @@ def test_table_columns_filter_and_markdown():
     assert t.where(m="b")[0]["n"] == 3
     md = t.to_markdown(digits=2).splitlines()
     assert md[0] == "| m | ap | n |" and md[2] == "| a | 0.51 |  |" and md[3] == "| b | nan | 3 |"
+    assert t.to_markdown(["ap", "m"], labels={"ap": "AP"}).splitlines()[:3] == ["| AP | m |", "|---|---|", "| 0.512 | a |"]
     with pytest.raises(KeyError, match="no column 'zz'"):
         t.column("zz")

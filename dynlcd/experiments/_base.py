@@ -190,16 +190,18 @@ class Table(list):
         """Rows whose columns equal the given values."""
         return Table(r for r in self if all(r.get(k) == v for k, v in equals.items()))
 
-    def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 3) -> str:
-        """A Markdown table (floats to ``digits`` decimals)."""
+    def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 3,
+                    labels: Mapping[str, str] | None = None) -> str:
+        """A Markdown table (floats to ``digits`` decimals; ``labels`` renames column headers)."""
         cols = list(columns) if columns is not None else self.columns
+        names = [(labels or {}).get(c, c) for c in cols]
 
         def cell(v: Any) -> str:
             if isinstance(v, float):
                 return f"{v:.{digits}f}" if math.isfinite(v) else str(v)
             return str(v).replace("|", "\\|").replace("\n", " ")
 
-        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(cols)]
         lines += ["| " + " | ".join(cell(r.get(c, "")) for c in cols) + " |" for r in self]
         return "\n".join(lines)
 

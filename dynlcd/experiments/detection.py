@@ -20,6 +20,9 @@ from dynlcd.experiments._pages import folder_stamp, run_page
 __all__ = ["Conf", "confs", "main", "static_agreement", "summary", "NAME"]
 
 NAME = "detection"
+#: Column headers of the table.
+LABELS = {"reading": "Eq. 2", "s1": "AUC S1", "s2": "AUC S2", "q": "AUC q", "u_static": "U static",
+          "u_shuffled": "U shuffled", "n_moving": "moving", "n_static": "static"}
 
 
 @dataclass(frozen=True)

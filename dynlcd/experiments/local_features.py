@@ -21,6 +21,11 @@ from dynlcd.experiments._pages import folder_stamp, run_page
 __all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "NAME"]
 
 NAME = "local_features"
+#: Column headers of the tables.
+LABELS = {"method": "method", "keypoints": "keypoints", "matches": "mutual-NN matches",
+          "ransac_inlier_ratio": "RANSAC-F inlier ratio", "gt_epipolar_2px": "within 2 px of GT epipolar line",
+          "s_per_frame": "s / frame", "within_1_5px": "within 1.5 px of GT motion",
+          "median_error_px": "median error [px]", "wrong_but_zero_motion": "wrong, but fit zero motion"}
 
 
 @dataclass(frozen=True)

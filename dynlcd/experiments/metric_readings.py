@@ -20,6 +20,9 @@ from dynlcd.experiments._pages import run_page
 __all__ = ["Conf", "confs", "main", "retrieval_example", "NAME"]
 
 NAME = "metric_readings"
+#: Column headers of the tables.
+LABELS = {"queries_scored": "queries scored", "average_precision": "AP", "f1_max": "F1max",
+          "recall_at_full_precision": "recall at 100 % precision"}
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,9 @@ from dynlcd.experiments._pages import run_page
 __all__ = ["Conf", "confs", "main", "triplet_demo", "SCANS", "NAME"]
 
 NAME = "netvlad_readings"
+#: Column headers of the table.
+LABELS = {"cos_true_loop": "cos(1500, 720)", "max_cos_other": "max cos(1500, 00/*)", "change_vs_none": "change vs none",
+          "mean_cos_all": "mean cos, all pairs"}
 #: The real scans described: sequence -> frames.
 SCANS = (("00", (0, 1, 5, 15)), ("08", (720, 1500)))
 

@@ -19,6 +19,8 @@ from dynlcd.experiments._pages import run_page
 __all__ = ["Conf", "confs", "main", "ransac_vs_opencv", "OUTLIERS", "NAME"]
 
 NAME = "verification"
+#: Column headers of the tables.
+LABELS = {"median_yaw_deg": "median yaw err [deg]", "median_t": "median |t| err", "max_yaw_deg": "max yaw err [deg]"}
 #: Outlier ratios of the OpenCV comparison.
 OUTLIERS = (0.0, 0.3, 0.5, 0.7)
 
