@@ -22,7 +22,14 @@ def _params(pairs) -> dict:
     """``-p NAME VALUE`` pairs (papermill's syntax) to a dict; values parsed as YAML."""
     import yaml
 
-    return {name: yaml.safe_load(value) for name, value in (pairs or [])}
+    out = {}
+    for name, value in pairs or []:
+        try:
+            out[name] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CliError(f"-p {name}: {value!r} is not valid YAML ({first})") from None
+    return out
 
 
 def _book_execute(args) -> int:
@@ -82,9 +89,13 @@ def _book_run(args) -> int:
     if not args.notebook:
         raise CliError("name a NOTEBOOK (see `dynlcd book params`) or pass --all")
     stem = Path(args.notebook).stem
-    out = Path(args.out) if args.out else root / "_build" / "run" / stem
+    if stem not in {nb.stem for nb in book.toc_notebooks(root)}:
+        raise CliError(f"NOTEBOOK: {args.notebook!r} is not in _toc.yml (see `dynlcd book params`)")
+    overrides = _params(args.param)
+    book.load_profile(root, args.profile)  # a bad profile is refused before anything is written
+    out = book.prepare_run_dir(root, args.out, stem)  # refuses a file or a folder it did not write
     results = book.execute_notebooks(root, args.profile, out_dir=out / "executed", only=[stem],
-                                     overrides=_params(args.param))
+                                     overrides=overrides)
     (res,) = results
     print(f"{res.notebook}  {res.seconds:.1f} s  {'ok' if res.ok else 'FAILED'}", flush=True)
     if not res.ok:
@@ -151,11 +162,22 @@ class _Subset:
 def _run(args) -> int:
     import numpy as np
 
+    from dynlcd._preflight import RUN_OWNER, check_run_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig
     from dynlcd.runs import write_run
 
+    check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.scheduler is not None and "://" not in args.scheduler:
+        raise CliError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
+    if args.workers or args.scheduler:
+        import importlib.util
+
+        if importlib.util.find_spec("distributed") is None:
+            raise CliError("--workers/--scheduler need Dask: pip install 'dynlcd[scale]'")
     if args.threads:
         import torch
 
@@ -173,15 +195,25 @@ def _run(args) -> int:
         if len(missing):
             raise CliError(f"{len(missing)} frame(s) in {start}:{stop} have no LiDAR scan (first: {missing[0]:06d}); "
                            "choose a range with --frames")
+    if hasattr(ds, "check_files"):
+        ds.check_files(numbers)  # empty or truncated frame files refused before extraction
     sub = _Subset(ds, start, stop)
     netvlad = None
     if args.vocabulary:
         from dynlcd.netvlad import load_layer
 
         netvlad = load_layer(args.vocabulary)
+    poses_lidar = ds.poses_lidar[start:stop]  # needs a valid calibration: checked before extraction
     pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
-    poses_lidar = ds.poses_lidar[start:stop]
-    result = pipe.run(sub, poses_lidar=poses_lidar)
+    if args.workers or args.scheduler:
+        from dynlcd.parallel import client as dask_client
+
+        with dask_client(args.scheduler, args.workers) as c:
+            if getattr(c, "dashboard_link", None):
+                print(f"Dask dashboard: {c.dashboard_link}", flush=True)
+            result = pipe.run(sub, poses_lidar=poses_lidar, client=c)
+    else:
+        result = pipe.run(sub, poses_lidar=poses_lidar)
     positions = ds.poses[start:stop, :3, 3]
     truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal, frame_ids=frame_ids)
     top_k = min(100, config.k)
@@ -190,6 +222,9 @@ def _run(args) -> int:
                 vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
                 convention=truth.convention, top_k=top_k)
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
+    from dynlcd._io import mark_owned
+
+    mark_owned(out, RUN_OWNER)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}", flush=True)
     return 0
@@ -198,10 +233,12 @@ def _run(args) -> int:
 def _eval(args) -> int:
     import json
 
+    from dynlcd._preflight import check_eval_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.metrics import evaluate
     from dynlcd.runs import read_run, to_jsonable
 
+    check_eval_args(args)
     record, arrays = read_run(args.run_dir, config=args.config)
     conv = record["meta"]["convention"]
     radius = conv["radius"] if args.radius is None else args.radius
@@ -213,6 +250,28 @@ def _eval(args) -> int:
     out["config"] = record["config"]["name"]
     print(json.dumps(to_jsonable(out), indent=2))
     return 0
+
+
+def _gallery(args) -> int:
+    # the failure gallery of a run folder (dynlcd.viz.gallery); matplotlib is imported there
+    from dynlcd.viz.gallery import write_gallery
+
+    page = write_gallery(args.run_dir, n_false=args.false, n_miss=args.misses, dpi=args.dpi)
+    print(f"gallery written: {page}", flush=True)
+    return 0
+
+
+def _add_gallery_parser(sub) -> None:
+    p = sub.add_parser(
+        "gallery", help="write the failure gallery (HTML + PNGs) of a run folder",
+        description="The top false positives and the worst misses of a run folder written by 'dynlcd run', "
+        "each as query | retrieved | true match (camera and BEV) with distances, scores, ranks, inliers and "
+        "moving / parked point shares; written to RUN_DIR/gallery/index.html.")
+    p.add_argument("run_dir", help="folder written by dynlcd run")
+    p.add_argument("--false", type=int, default=8, help="false positives shown (default 8)")
+    p.add_argument("--misses", type=int, default=8, help="misses shown (default 8)")
+    p.add_argument("--dpi", type=int, default=80, help="PNG resolution (default 80)")
+    p.set_defaults(func=_gallery)
 
 
 def _synth(args) -> int:
@@ -303,6 +362,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--radius", type=float, default=4.0, help="loop radius in metres (default 4)")
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
     p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p_lcd_run.add_argument("--workers", type=int, default=None,
+                           help="extract frames on a local Dask cluster of N worker processes (pip install 'dynlcd[scale]')")
+    p_lcd_run.add_argument("--scheduler", default=None,
+                           help="extract frames on the Dask cluster at this address (tcp://host:8786; "
+                           "default $DYNLCD_SCHEDULER when --workers is not given)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.set_defaults(func=_run)
     p_lcd_eval = sub.add_parser(
@@ -314,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_eval.add_argument("--radius", type=float, default=None, help="loop radius (default: the run's)")
     p_lcd_eval.add_argument("--min-gap", type=int, default=None, help="minimum frame gap (default: the run's)")
     p_lcd_eval.set_defaults(func=_eval)
+    _add_gallery_parser(sub)
     return parser
 
 
@@ -341,7 +406,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         kind = "" if isinstance(exc, (CliError, FileNotFoundError, ValueError)) else f"{type(exc).__name__}: "
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"dynlcd: error: {kind}{first} (--debug for the traceback)", file=sys.stderr)
+        from dynlcd._io import printable
+
+        print(printable(f"dynlcd: error: {kind}{first} (--debug for the traceback)"), file=sys.stderr)
         return 1
 
 
