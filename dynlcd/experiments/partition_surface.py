@@ -93,7 +93,7 @@ class Conf:
 
 confs = {
     "smoke": Conf(counts=(4, 8), cells=(), coverages=(1.0, 2.0), surf_thresholds=(100.0,)),
-    "full": Conf(counts=(4, 8, 12, 20), cells=(20,), coverages=(1.0, 2.0, 3.0)),
+    "full": Conf(counts=(4, 8, 20), cells=(20,), coverages=(1.0, 2.0, 3.0)),
 }
 
 

@@ -49,7 +49,7 @@ class Conf:
         Data, candidates and the choice rule.
     rules : tuple of str
         Keys of :data:`RULES`; the first is the headline.
-    sensitivity_counts, sensitivity_coverages : tuple
+    sensitivity_counts, sensitivity_cells, sensitivity_coverages : tuple
         The (smaller) grid x window candidates of the sensitivity rules, run
         on the real corridor only.
     """
@@ -57,11 +57,12 @@ class Conf:
     surface: partition_surface.Conf = field(default_factory=partition_surface.Conf)
     rules: tuple = ("rtabmap",)
     sensitivity_counts: tuple = (8, 20)
-    sensitivity_coverages: tuple = (1.0, 2.0)
+    sensitivity_cells: tuple = (20,)
+    sensitivity_coverages: tuple = (1.0, 3.0)
 
 
 confs = {
-    "smoke": Conf(surface=partition_surface.confs["smoke"]),
+    "smoke": Conf(surface=partition_surface.confs["smoke"], sensitivity_cells=()),
     "full": Conf(surface=partition_surface.confs["full"], rules=("rtabmap", "former")),
 }
 
@@ -150,7 +151,7 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
     for rules in conf.rules:
         sc = replace(conf.surface, detector=RULES[rules])
         if rules in _REAL_ONLY:
-            sc = replace(sc, synthetic=None, counts=conf.sensitivity_counts, cells=(),
+            sc = replace(sc, synthetic=None, counts=conf.sensitivity_counts, cells=conf.sensitivity_cells,
                          coverages=conf.sensitivity_coverages)
         rows = partition_surface.main(sc, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
         surfaces[rules] = rows

@@ -25,7 +25,7 @@ fp_conf: full   # used by: 41_partition_table1
 fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
 fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
 fp_rules: [rtabmap, former]   # used by: 41_partition_table1
-fp_counts: [4, 8, 12, 20]   # used by: 41_partition_table1
+fp_counts: [4, 8, 20]   # used by: 41_partition_table1
 fp_cells: [20]   # used by: 41_partition_table1
 fp_corridor_frames: 260   # used by: 41_partition_table1
 fp_corridor_step: 1.4   # used by: 41_partition_table1
