@@ -35,7 +35,7 @@ from data_synth.agents import Agents, make_agents, parked_cars
 from data_synth.config import Appearance, SynthConfig
 from data_synth.render import Renderer, develop
 from data_synth.route import MULTI_TRAVERSAL_NODES, Route
-from data_synth.scene import LABELS, Prims, World
+from data_synth.scene import LABELS, PAPER_DYNAMIC, Prims, World
 from data_synth.sensors import Camera, velo_to_cam
 from data_synth.trajectory import EgoTrack, drive_route
 from data_synth.writer import KittiWriter
@@ -66,9 +66,32 @@ def default_cache_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "dynlcd" / "data_synth"
 
 
+_NOT_RENDERING = ("cli.py", "__main__.py", "maps.py")
+
+
+def code_version() -> str:
+    """SHA-256 (16 hex) of the source of every ``data_synth`` module that shapes a dataset.
+
+    Part of :func:`config_hash`, so a change to the renderer, the town or the
+    agents never reuses a dataset cached by older code.
+    """
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        h = hashlib.sha256()
+        for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+            if f.name not in _NOT_RENDERING:
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+        _CODE_VERSION = h.hexdigest()[:16]
+    return _CODE_VERSION
+
+
+_CODE_VERSION: str | None = None
+
+
 def config_hash(cfg: SynthConfig) -> str:
-    """Hash of the config, the generator version and (kitti-trajectory) the poses file's content."""
-    payload = {"config": cfg.to_dict(), "generator": __version__}
+    """Hash of the config, the generator version and code (:func:`code_version`) and (kitti-trajectory) the poses."""
+    payload = {"config": cfg.to_dict(), "generator": __version__, "code": code_version()}
     if cfg.route == "kitti-trajectory" and cfg.poses_path:
         p = Path(cfg.poses_path).expanduser()
         payload["poses_sha256"] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
@@ -128,7 +151,7 @@ def plan(cfg: SynthConfig) -> list[SequencePlan]:
         else:
             lane = world.info.get("lane_offset", cfg.world.lane_width / 2)
             s_prof = None if base_track is None else base_track.s
-            track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.frame_rate, lane_offset=lane,
+            track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.rate, lane_offset=lane,
                                 cam_height=cfg.camera.height_m, rng=rng_t, lateral_jitter=cfg.lateral_jitter,
                                 s_profile=s_prof)
             if base_track is None:
@@ -137,10 +160,11 @@ def plan(cfg: SynthConfig) -> list[SequencePlan]:
         mats = copy.deepcopy(world.info["materials"])
         ground_fn = world.info.get("ground_fn")
         parked, events = parked_cars(slots, track.t, track.xy, rng_for(cfg.seed, STREAM["parked"], k), mats,
-                                     cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn)
+                                     cfg.parked_share, cfg.parked_change, first_instance=1, ground_z=ground_fn,
+                                     heavy_share=cfg.traffic.parked_heavy, churn=cfg.parked_churn)
         w = World(prims=Prims.concat([w.prims, parked]), materials=mats.arrays(), ground=w.ground, lamps=w.lamps,
                   indoor=w.indoor, ceiling=w.ceiling, info=w.info)
-        first = 1 + len(np.unique(parked.instance))
+        first = 1 + (int(parked.instance.max()) if len(parked) else 0)
         agents, intensity, mats = _traffic(cfg, w, route, track, mats, first, k)
         w.materials = mats.arrays()
         plans.append(SequencePlan(seq, w, track, agents, app, route, events, intensity))
@@ -166,7 +190,8 @@ def _traffic(cfg: SynthConfig, world: World, route: Route, track: EgoTrack, mats
     target = cfg.dynamic_ratio
     pool = make_agents(route, track.t, track.s, track.xy, POOL_INTENSITY, rng_for(cfg.seed, STREAM["agents"], k), mats,
                        lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
-                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor)
+                       sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor,
+                       traffic=cfg.traffic)
     coarse = copy.deepcopy(cfg.lidar)
     coarse.azimuth_resolution = 1.0
     coarse.dropout = 0.0
@@ -232,7 +257,8 @@ def _seasonal(world: World, app: Appearance) -> World:
 
 def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWriter | None, progress=None,
                    renderer: Renderer | None = None):
-    """Render (and write) the given frames; returns a list of (frame, points, moving points, moving pixel share)."""
+    """Render (and write) the given frames; returns (frame, points, moving points, moving pixel share,
+    paper-dynamic pixel share) per frame."""
     r = renderer or Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
     Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
     rows = []
@@ -242,7 +268,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
         gz = float(sp.track.ground_z[i])
         out = {}
         n_pts = n_mov = 0
-        pix = float("nan")
+        pix = paper = float("nan")
         if cfg.write_images:
             cf = r.camera(T_cam, t + cfg.camera_time_offset, gz)
             rng = rng_for(cfg.seed, STREAM["camera"], sp.number, i)
@@ -251,6 +277,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
                                 snowfall=1.0 if sp.appearance.weather == "snow" else 0.0)
             out.update(rgb=rgb, grey=grey, mask=cf.moving)
             pix = float(cf.moving.mean())
+            paper = float(np.isin(cf.label, PAPER_DYNAMIC).mean())
         if cfg.write_lidar:
             lf = r.lidar(T_cam @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, i))
             out.update(points=lf.points, labels=lf.label, times=lf.time)
@@ -259,7 +286,7 @@ def _render_frames(sp: SequencePlan, cfg: SynthConfig, frames, writer: KittiWrit
             writer.write_frame(int(i), **out)
         if progress is not None:
             progress.update(1)
-        rows.append((int(i), n_pts, n_mov, pix))
+        rows.append((int(i), n_pts, n_mov, pix, paper))
     return rows
 
 
@@ -302,7 +329,8 @@ def render_sequence(sp: SequencePlan, cfg: SynthConfig, writer: KittiWriter | No
     rows.sort()
     return {"points": [r[1] for r in rows] if cfg.write_lidar else [],
             "moving_points": [r[2] for r in rows] if cfg.write_lidar else [],
-            "moving_pixel_share": [r[3] for r in rows] if cfg.write_images else []}
+            "moving_pixel_share": [r[3] for r in rows] if cfg.write_images else [],
+            "paper_dynamic_pixel_share": [r[4] for r in rows] if cfg.write_images else []}
 
 
 def default_workers() -> int:
@@ -396,7 +424,8 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
         manifest = _manifest(tmp)
         (tmp / MANIFEST).write_bytes(manifest)
         meta = {
-            "generator": "data_synth", "version": __version__, "config_hash": h, "seed": config.seed,
+            "generator": "data_synth", "version": __version__, "code_version": code_version(), "config_hash": h,
+            "seed": config.seed,
             "preset": config.preset, "config": config.to_dict(), "sequences": seqs,
             "labels": {k: v for k, v in LABELS.items()},
             "manifest_sha256": hashlib.sha256(manifest).hexdigest(),
@@ -605,6 +634,10 @@ def _sequence_meta(sp: SequencePlan, stats: dict, cfg: SynthConfig) -> dict:
         "dynamic_share_per_frame_quartiles": [round(float(q), 6) for q in
                                               (np.percentile(per_frame, [25, 50, 75]) if len(per_frame) else [0, 0, 0])],
         "moving_pixel_share": round(float(np.mean(stats["moving_pixel_share"])) if stats["moving_pixel_share"] else 0.0, 6),
+        # the paper's dynamic share: pixels of pedestrians, riders and cars, parked cars included
+        "paper_dynamic_pixel_share": round(float(np.mean(stats["paper_dynamic_pixel_share"]))
+                                           if stats.get("paper_dynamic_pixel_share") else 0.0, 6),
+        "frame_rate": round(cfg.rate, 6),
         "traffic_intensity": round(sp.intensity, 6),
         "agents": {"moving": 0 if sp.agents is None else len(sp.agents)},
         "semi_static_events": sp.events,
