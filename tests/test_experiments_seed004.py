@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -69,6 +71,13 @@ def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path):
     assert all(r["n_loops"] > 0 for r in rows)  # both splits hold loops
     again = partition_surface.main(conf, cache_dir=tmp_path / "cache")  # from the cache: same numbers
     assert [r["tp"] for r in again] == [r["tp"] for r in rows]
+    # the surface's points as Dask tasks (no cache): the serial rows, in the serial order
+    pytest.importorskip("distributed")
+    from dynlcd.parallel import client
+
+    with client(workers=2, processes=False) as c:
+        dask = partition_surface.main(conf, client=c, use_cache=False)
+    assert json.dumps(dask, default=str) == json.dumps(rows, default=str)
     res = table1.main(table1.Conf(surface=conf), cache_dir=tmp_path / "cache")
     assert {r["method"] for r in res.table} <= {"salient", "fixed"}
     for r in res.table:

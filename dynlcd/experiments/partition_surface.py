@@ -21,6 +21,7 @@ the best ``key``). Each row keeps the test part's per-frame outcome, so
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 from dataclasses import dataclass, field, replace
@@ -166,44 +167,69 @@ def _row(res, truth, frames, **info):
                 n_loops=e["n_loops"], scores=s, correct=c, has_loop=h)
 
 
-def _compute(conf: Conf, progress: bool):
+@functools.lru_cache(maxsize=2)
+def _data(conf: Conf):
+    """Both datasets of ``conf``, loaded once per process (every setting of a sweep reads them)."""
+    return load_corridor(conf), load_synthetic(conf)
+
+
+def _jobs(conf: Conf) -> list[tuple[str, int]]:
+    """One job per (dataset, setting): the points of the surface."""
+    corridor, synth = _data(conf)
+    jobs: list[tuple[str, int]] = []
+    if corridor is not None:
+        jobs += [("real corridor", k) for k in range(len(_extractors(conf, corridor[0][0].shape)))]
+    if synth is not None:
+        jobs += [("synthetic corridor", k) for k in range(len(_extractors(conf, synth[0][0].shape)))]
+    return jobs
+
+
+def _setting(job: tuple[str, int], *, conf: Conf, progress: bool = False) -> list[dict]:
+    """The validation and test rows of one setting on one dataset."""
     from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector
 
+    dataset, k = job
     det_cfg = RtabmapConfig(**dict(conf.detector))
+    corridor, synth = _data(conf)
     rows = []
-    corridor = load_corridor(conf)
-    if corridor is not None:
+    if dataset == "real corridor":
         ref, qry, truth = corridor
-        val, test = np.arange(conf.val_frames), np.arange(conf.val_frames, len(qry))
-        for method, label, ex in _extractors(conf, ref[0].shape):
-            det = RtabmapDetector(ex.dim, det_cfg)
-            det.run(ref, extractor=ex)
-            loc = det.run(qry, extractor=ex, localize=True)
-            n_desc = float(np.mean([len(ex.extract(im)) for im in ref[::10]]))
-            for split, frames in (("val", val), ("test", test)):
-                rows.append(_row(loc, truth, frames, dataset="real corridor", method=method, setting=label,
-                                 coverage=getattr(getattr(ex, "config", None), "coverage", float("nan")),
-                                 split=split, descriptors=n_desc))
-            log.info("surface: real corridor %s done", label)
-    synth = load_synthetic(conf)
-    if synth is not None:
+        method, label, ex = _extractors(conf, ref[0].shape)[k]
+        det = RtabmapDetector(ex.dim, det_cfg)
+        det.run(ref, extractor=ex)
+        res = det.run(qry, extractor=ex, localize=True)
+        n_desc = float(np.mean([len(ex.extract(im)) for im in ref[::10]]))
+        splits = (("val", np.arange(conf.val_frames)), ("test", np.arange(conf.val_frames, len(qry))))
+    else:
         imgs, truth = synth
+        method, label, ex = _extractors(conf, imgs[0].shape)[k]
+        res = RtabmapDetector(ex.dim, det_cfg).run(imgs, extractor=ex, progress=progress)
+        n_desc = float(np.mean([len(ex.extract(im)) for im in imgs[::20]]))
         idx = np.arange(len(imgs))
         block = (idx // conf.block_frames) % 2
-        for method, label, ex in _extractors(conf, imgs[0].shape):
-            res = RtabmapDetector(ex.dim, det_cfg).run(imgs, extractor=ex, progress=progress)
-            n_desc = float(np.mean([len(ex.extract(im)) for im in imgs[::20]]))
-            for split, frames in (("val", idx[block == 0]), ("test", idx[block == 1])):
-                rows.append(_row(res, truth, frames, dataset="synthetic corridor", method=method, setting=label,
-                                 coverage=getattr(getattr(ex, "config", None), "coverage", float("nan")),
-                                 split=split, descriptors=n_desc))
-            log.info("surface: synthetic corridor %s done", label)
+        splits = (("val", idx[block == 0]), ("test", idx[block == 1]))
+    for split, frames in splits:
+        rows.append(_row(res, truth, frames, dataset=dataset, method=method, setting=label,
+                         coverage=getattr(getattr(ex, "config", None), "coverage", float("nan")),
+                         split=split, descriptors=n_desc))
+    log.info("surface: %s %s done", dataset, label)
     return rows
 
 
+def _cached_setting(job: tuple[str, int], *, conf: Conf, extra: list, cache_dir, use_cache: bool,
+                    progress: bool = False) -> list[dict]:
+    """:func:`_setting` cached per point, so an interrupted surface resumes where it stopped."""
+    return cached("seed004_partition_surface_points", conf, lambda: _setting(job, conf=conf, progress=progress),
+                  cache_dir=cache_dir, use_cache=use_cache, extra=[*extra, list(job)])
+
+
 def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = None, progress: bool = False,
-         use_cache: bool = True, **overrides) -> Table:
+         use_cache: bool = True, client=None, **overrides) -> Table:
     """Run every setting on every dataset; one row per (dataset, setting, split).
+
+    Each (dataset, setting) is one job, cached on its own; with a Dask
+    ``client`` (:func:`dynlcd.parallel.client`) the jobs run as tasks, with
+    the same rows in the same order as the serial run.
 
     Returns
     -------
@@ -226,9 +252,12 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
 
     root = paths.data_root(conf.data_root)
     extra = [str(root) if root is not None else None]
-    out = cached("seed004_partition_surface", conf, lambda: _compute(conf, progress), cache_dir=cache_dir,
-                 use_cache=use_cache, extra=extra)
-    return Table(_revive(r) for r in out)
+    from dynlcd.parallel import map_ordered
+
+    parts = map_ordered(_cached_setting, _jobs(conf), client=client, progress=progress and client is not None,
+                        desc="surface", shared=dict(conf=conf, extra=extra, cache_dir=cache_dir,
+                                                    use_cache=use_cache, progress=progress and client is None))
+    return Table(_revive(r) for part in parts for r in part)
 
 
 _FLOATS = ("precision", "recall", "average_precision", "recall_at_full_precision", "coverage", "descriptors")
