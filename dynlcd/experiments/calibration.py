@@ -17,8 +17,8 @@ Statistics (per LiDAR scan unless noted)
   pooled over the scans (real: the SemanticKITTI-labelled 08 scans);
 - ``sift_keypoints``: OpenCV SIFT keypoints of a grey frame at 620 x 188;
 - ``false_verification``: share of unrelated scan pairs (> ``fv_min_distance``
-  apart; real: KITTI 00 against 08) that pass the pipeline's BEV RANSAC, on a
-  traffic-free synthetic town.
+  apart, each unordered pair once; real: KITTI 00 against 08) that pass the
+  pipeline's BEV RANSAC, on a traffic-free synthetic town.
 
 ``data_synth`` is imported only inside the functions that render (``dynlcd``
 itself never imports it).
@@ -69,7 +69,9 @@ class CalibrationConf:
     frames_per_town : int
         Frames sampled evenly along each town's route (scans, images, pairs).
     fv_min_distance : float
-        Two frames further apart than this (m) form an unrelated pair.
+        Two frames further apart than this (m) form an unrelated pair (more
+        than the 80 m across the two +-40 m BEV images: no shared cell, so a
+        verified pair is aliasing, not a true geometric match).
     pipeline : str
         ``LoopPipeline`` preset for the verification ("fused": ALIKE-T, falling
         back to "fast", the built-in extractor, without ALIKE weights).
@@ -82,7 +84,7 @@ class CalibrationConf:
     preset: str = "kitti-like"
     seeds: tuple[int, ...] = (0,)
     frames_per_town: int = 8
-    fv_min_distance: float = 60.0
+    fv_min_distance: float = 100.0
     pipeline: str = "fused"
     data_root: str | None = None
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
@@ -258,8 +260,8 @@ def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_d
         frames = [Frame(index=k, scan=lf.points, image_2=rgb, image_0=grey) for k, (_, _, lf, rgb, grey) in
                   enumerate(still)]
         xy = np.array([s[1] for s in still])
-        pairs = [(a, b) for a in range(len(still)) for b in range(len(still))
-                 if a != b and np.linalg.norm(xy[a] - xy[b]) > min_distance]
+        pairs = [(a, b) for a in range(len(still)) for b in range(a + 1, len(still))
+                 if np.linalg.norm(xy[a] - xy[b]) > min_distance]
         fv = _false_verifications(frames, {"P0": P, "P2": P, "Tr": Tr}, pairs, pipe)
     return {"scans": scans, "images": images, "false_verification": fv}
 
