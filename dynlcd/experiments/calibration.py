@@ -157,7 +157,7 @@ def image_keypoints(grey: np.ndarray, size: tuple[int, int] = (620, 188)) -> int
         im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
     if (im.shape[1], im.shape[0]) != tuple(size):
         im = cv2.resize(im, tuple(size), interpolation=cv2.INTER_AREA)
-    return len(cv2.SIFT_create().detect(im, None))
+    return len(cv2.SIFT_create().detect(im, None))  # type: ignore[attr-defined]  # cv2's stubs lack SIFT_create
 
 
 def _pipeline(name: str, root: Path | None):
@@ -193,7 +193,8 @@ def real_samples(root: Path, pipe=None) -> dict:
 
     kroot = Path(root) / "kitti"
     seqs = kroot / "odometry" / "dataset" / "sequences"
-    scans, frames = [], []
+    scans: list[dict] = []
+    frames: list = []
     for rel in REAL_SCANS:
         f = seqs / f"{rel}.bin"
         if not f.is_file():
@@ -206,7 +207,7 @@ def real_samples(root: Path, pipe=None) -> dict:
     import cv2
 
     ims = sorted((seqs / "00" / "image_0").glob("*.png")) + sorted((kroot / "image_0_unknown_sequence").glob("*.png"))
-    images = [{"name": str(p.relative_to(kroot)), "sift_keypoints": image_keypoints(cv2.imread(str(p), 0))}
+    images = [{"name": str(p.relative_to(kroot)), "sift_keypoints": image_keypoints(np.asarray(cv2.imread(str(p), 0)))}
               for p in ims]
     fv = []
     if pipe is not None:
@@ -252,7 +253,7 @@ def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_d
     cfg = data_synth.presets.get(preset, **kw)
     rendered, _, _ = render(cfg, True)
     scans = [{"frame": i, **scan_stats(lf.points, lf.label)} for i, _, lf, _, _ in rendered]
-    images = [{"frame": i, "sift_keypoints": image_keypoints(grey)} for i, _, _, _, grey in rendered]
+    images = [{"frame": i, "sift_keypoints": image_keypoints(np.asarray(grey))} for i, _, _, _, grey in rendered]
     fv = []
     if pipe is not None:
         quiet = data_synth.presets.get(preset, **{**kw, "dynamic_ratio": 0.0, "parked_change": 0.0})

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ def _readings(results, poses, fit_frames: int) -> dict:
     fi = np.concatenate([s.f_img[s.valid] for s in fit])
     proj = CrossModalProjection().fit(fb, fi)
     practitioner = replay(results, poses, projection=proj, hit="structure", exposure="returns")
-    out = {}
+    out: dict[str, Any] = {}
     for name, res in (("literal", results), ("practitioner", practitioner)):
         a = auc_table(res, skip=fit_frames)
         out[name] = {k: a[k] for k in ("s1", "s2", "q")}
@@ -100,7 +101,7 @@ def _real_pair(root, extractor) -> dict:
 
     ds = KittiOdometry(root / "kitti" / "odometry" / "dataset", "08", strict=False)
     bev_cfg = BevConfig()
-    out = {}
+    out: dict[str, Any] = {}
     for reading, (hit, exposure) in (("literal", ("features", "fov")), ("practitioner", ("structure", "returns"))):
         sup = DynamicSuppressor(SuppressorConfig.preset("default", variant="persistence"), bev=bev_cfg)
         for i in (720, 1500):
@@ -109,8 +110,13 @@ def _real_pair(root, extractor) -> dict:
             f = extractor.extract(bev.image)
             hit_map, exposed = _frame_maps(bev, hit, exposure)
             z = np.zeros((len(f), extractor.dim), np.float32)
-            o = sup.step(f.keypoints.astype(np.float32), f.descriptors, z, np.zeros(len(f), bool), ds.poses_lidar[i],
+            poses = ds.poses_lidar
+            if poses is None:
+                raise FileNotFoundError("08: the poses are missing")
+            o = sup.step(f.keypoints.astype(np.float32), f.descriptors, z, np.zeros(len(f), bool), poses[i],
                          hit_map=hit_map, exposed_map=exposed)
+        if fr.labels is None:
+            raise FileNotFoundError("08/001500: its SemanticKITTI labels are missing")
         mov = moving_features(bev, fr.labels, f.keypoints, radius=1)
         out[reading] = {"s1": float("nan"), "s2": table3._auc(mov, o.s2), "q": float("nan")}
         out["n_moving"], out["n_static"] = int(mov.sum()), int((~mov).sum())

@@ -100,14 +100,22 @@ def _poses_file(conf: KittiTrajectoryConf, root: Path, cache_dir) -> tuple[Path,
     return out, len(pick), round(rate, 4), conf.start + pick
 
 
+def _root(conf: KittiTrajectoryConf) -> Path:
+    from dynlcd.paths import data_root
+
+    root = data_root(conf.data_root, required=True)
+    if root is None:  # required=True raises first; kept for the type checker
+        raise FileNotFoundError("data_root: the real-data folder was not found")
+    return root
+
+
 def real_revisits(conf: KittiTrajectoryConf | str = "full") -> dict:
     """The real sequence's revisits (4 m, 50 frames, causal): ``{"xy", "truth", "segments"}``."""
     from data_synth.trajectory import read_kitti_poses
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
-    root = data_root(conf.data_root, required=True)
+    root = _root(conf)
     real = read_kitti_poses(root / "kitti" / "odometry" / "dataset" / "poses" / f"{conf.sequence}.txt")
     truth = loop_pairs(real, radius=4.0, min_gap=50, causal=True)
     idx = np.flatnonzero(truth.has_loop)
@@ -123,10 +131,9 @@ def real_revisits(conf: KittiTrajectoryConf | str = "full") -> dict:
 def main(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
          **overrides) -> dict:
     """Run Table 3's rows on the trajectory; the :func:`table3.main` result plus ``"real_frames"``."""
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs, **overrides)
-    root = data_root(conf.data_root, required=True)
+    root = _root(conf)
     path, n, rate, real_idx = _poses_file(conf, root, cache_dir)
     t3 = table3.Table3Conf(preset="kitti-trajectory", test_seeds=(conf.seed,), frames=n, step=conf.step,
                            pipeline=conf.pipeline, n_boot=conf.n_boot, data_root=conf.data_root,

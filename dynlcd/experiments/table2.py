@@ -14,7 +14,9 @@ paired-bootstrap intervals of AP against ours.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -82,13 +84,13 @@ def main(conf: Table2Conf | str = "smoke", *, cache_dir=None, progress: bool = F
     per_method: dict[str, list[dict]] = {}
     for town in t3["towns"]:
         seed = int(town["seed"])
-        base = cached("table2-town", dataclasses.replace(conf, n_boot=0), lambda seed=seed: _baseline_town(conf, t3c, seed),
+        base = cached("table2-town", dataclasses.replace(conf, n_boot=0), functools.partial(_baseline_town, conf, t3c, seed),
                       cache_dir=cache_dir, use_cache=use_cache,
                       extra=(seed, dataclasses.asdict(t3c), data_synth.__version__, code_version()))
         for name, d in base.items():
             per_method.setdefault(name, []).append(d)
-        for row, label in (("baseline", "NetVLAD, no suppression"), ("fused", "NetVLAD, fused suppression")):
-            r = town["rows"][row]
+        for key, label in (("baseline", "NetVLAD, no suppression"), ("fused", "NetVLAD, fused suppression")):
+            r = town["rows"][key]
             per_method.setdefault(label, []).append({"s": r[f"ver{thr}_s"], "c": r[f"ver{thr}_c"], "has": r["has"]})
 
     def arrays(parts):
@@ -100,10 +102,10 @@ def main(conf: Table2Conf | str = "smoke", *, cache_dir=None, progress: bool = F
     n = len(ours[0])
     rng = np.random.default_rng(0)
     samples = [rng.integers(0, n, n) for _ in range(conf.n_boot)]
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name, parts in per_method.items():
         s, c, h = arrays(parts)
-        row = {"method": name, "AP": M.average_precision(s, c, h), "F1max": M.f1_max(s, c, h),
+        row: dict[str, Any] = {"method": name, "AP": M.average_precision(s, c, h), "F1max": M.f1_max(s, c, h),
                "R@100%P": M.recall_at_full_precision(s, c, h)}
         if name != "NetVLAD, fused suppression" and len(s) == n:
             boot = np.array([M.average_precision(*ours_ix) - M.average_precision(s[ix], c[ix], h[ix])

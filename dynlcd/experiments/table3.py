@@ -30,9 +30,11 @@ Where the oracle gain is not significant the benchmark cannot test the claim.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -347,7 +349,7 @@ def summary(result: dict) -> Table:
     for name in _rows(result):
         d = _pooled(towns, name)
         ix = np.arange(len(d["has"]))
-        r = {"row": name}
+        r: dict[str, Any] = {"row": name}
         for m, f in fns.items():
             r[m] = f(d, ix)
         for t in thr:   # wrong places accepted: non-loop queries whose best candidate passed RANSAC
@@ -411,9 +413,9 @@ def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = F
     towns = []
     for s in conf.test_seeds:
         sub = dataclasses.replace(conf, test_seeds=(), n_boot=0)
-        towns.append(cached("table3-town", sub, lambda s=s: _town(conf, int(s), progress), cache_dir=cache_dir,
+        towns.append(cached("table3-town", sub, functools.partial(_town, conf, int(s), progress), cache_dir=cache_dir,
                             use_cache=use_cache, extra=(int(s), data_synth.__version__, code_version())))
-    result = {"conf": dataclasses.asdict(conf), "towns": towns}
+    result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": towns}
     result["summary"] = summary(result)
     result["differences"] = differences(result)
     result["verdicts"] = verdicts(result["differences"])
