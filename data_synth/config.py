@@ -9,6 +9,7 @@ once, naming the parameter, when a value is impossible.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 #: Trajectory kinds understood by the generator.
@@ -16,6 +17,9 @@ ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
 SEASONS = ("spring", "summer", "autumn", "winter")
 WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 
+#: Sanity caps, so a typo cannot ask for a terabyte of pixels or rays.
+MAX_PIXELS_SIDE = 16384
+MAX_BEAMS = 1024
 BEAM_LAYOUTS = ("uniform", "hdl64e")
 
 # KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
@@ -44,6 +48,9 @@ class CameraConfig:
     def validate(self, name: str = "camera") -> None:
         _positive(f"{name}.width", self.width, integer=True)
         _positive(f"{name}.height", self.height, integer=True)
+        if self.width > MAX_PIXELS_SIDE or self.height > MAX_PIXELS_SIDE:
+            raise ValueError(f"{name}.width and {name}.height must be <= {MAX_PIXELS_SIDE}, "
+                             f"got {self.width} x {self.height}")
         for k in ("fx", "fy", "height_m"):
             _positive(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.contrast", self.contrast)
@@ -71,6 +78,8 @@ class LidarConfig:
 
     def validate(self, name: str = "lidar") -> None:
         _positive(f"{name}.beams", self.beams, integer=True)
+        if self.beams > MAX_BEAMS:
+            raise ValueError(f"{name}.beams must be <= {MAX_BEAMS}, got {self.beams}")
         if self.beam_layout not in BEAM_LAYOUTS:
             raise ValueError(f"{name}.beam_layout must be one of {BEAM_LAYOUTS}, got {self.beam_layout!r}")
         if not self.fov_down < self.fov_up:
@@ -287,7 +296,7 @@ class SynthConfig:
         _nonneg("ego_speed", self.ego_speed)
         if self.ego_speed > 40:
             raise ValueError(f"ego_speed must be <= 40 m/s, got {self.ego_speed}")
-        if not isinstance(self.sequence, int) or not 0 <= self.sequence <= 99:
+        if not isinstance(self.sequence, int) or isinstance(self.sequence, bool) or not 0 <= self.sequence <= 99:
             raise ValueError(f"sequence must be an int in 0..99, got {self.sequence!r}")
         if not (0.0 <= self.dynamic_ratio <= 0.5):
             raise ValueError(f"dynamic_ratio must be in [0, 0.5] (about 0.3 is the useful maximum), "
@@ -296,9 +305,10 @@ class SynthConfig:
             v = getattr(self, k)
             if not 0 <= v <= 1:
                 raise ValueError(f"{k} must be in [0, 1], got {v}")
+        _number("camera_time_offset", self.camera_time_offset)
         if abs(self.camera_time_offset) > 0.5:
             raise ValueError(f"camera_time_offset must be within +-0.5 s, got {self.camera_time_offset}")
-        if not isinstance(self.traversals, int) or self.traversals < 1 or self.sequence + self.traversals > 100:
+        if not isinstance(self.traversals, int) or isinstance(self.traversals, bool) or self.traversals < 1 or self.sequence + self.traversals > 100:
             raise ValueError(f"traversals must be an int >= 1 with sequence + traversals <= 100, got {self.traversals!r}")
         if self.conditions and len(self.conditions) != self.traversals:
             raise ValueError(f"conditions: expected one Appearance per traversal ({self.traversals}), "
@@ -344,13 +354,20 @@ def from_dict(d: dict) -> SynthConfig:
     return SynthConfig(**d)
 
 
+def _number(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+
+
 def _positive(name, v, integer=False):
     if integer and (not isinstance(v, int) or isinstance(v, bool)):
         raise ValueError(f"{name} must be a positive int, got {v!r}")
+    _number(name, v)
     if not v > 0:
         raise ValueError(f"{name} must be > 0, got {v!r}")
 
 
 def _nonneg(name, v):
+    _number(name, v)
     if not v >= 0:
         raise ValueError(f"{name} must be >= 0, got {v!r}")
