@@ -17,8 +17,8 @@ Statistics (per LiDAR scan unless noted)
   pooled over the scans (real: the SemanticKITTI-labelled 08 scans);
 - ``sift_keypoints``: OpenCV SIFT keypoints of a grey frame at 620 x 188;
 - ``false_verification``: share of unrelated scan pairs (> ``fv_min_distance``
-  apart; real: KITTI 00 against 08) that pass the pipeline's BEV RANSAC, on a
-  traffic-free synthetic town.
+  apart, each unordered pair once; real: KITTI 00 against 08) that pass the
+  pipeline's BEV RANSAC, on a traffic-free synthetic town.
 
 ``data_synth`` is imported only inside the functions that render (``dynlcd``
 itself never imports it).
@@ -69,7 +69,9 @@ class CalibrationConf:
     frames_per_town : int
         Frames sampled evenly along each town's route (scans, images, pairs).
     fv_min_distance : float
-        Two frames further apart than this (m) form an unrelated pair.
+        Two frames further apart than this (m) form an unrelated pair (more
+        than the 80 m across the two +-40 m BEV images: no shared cell, so a
+        verified pair is aliasing, not a true geometric match).
     pipeline : str
         ``LoopPipeline`` preset for the verification ("fused": ALIKE-T, falling
         back to "fast", the built-in extractor, without ALIKE weights).
@@ -82,7 +84,7 @@ class CalibrationConf:
     preset: str = "kitti-like"
     seeds: tuple[int, ...] = (0,)
     frames_per_town: int = 8
-    fv_min_distance: float = 60.0
+    fv_min_distance: float = 100.0
     pipeline: str = "fused"
     data_root: str | None = None
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
@@ -155,7 +157,7 @@ def image_keypoints(grey: np.ndarray, size: tuple[int, int] = (620, 188)) -> int
         im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
     if (im.shape[1], im.shape[0]) != tuple(size):
         im = cv2.resize(im, tuple(size), interpolation=cv2.INTER_AREA)
-    return len(cv2.SIFT_create().detect(im, None))
+    return len(cv2.SIFT_create().detect(im, None))  # type: ignore[attr-defined]  # cv2's stubs lack SIFT_create
 
 
 def _pipeline(name: str, root: Path | None):
@@ -191,7 +193,8 @@ def real_samples(root: Path, pipe=None) -> dict:
 
     kroot = Path(root) / "kitti"
     seqs = kroot / "odometry" / "dataset" / "sequences"
-    scans, frames = [], []
+    scans: list[dict] = []
+    frames: list = []
     for rel in REAL_SCANS:
         f = seqs / f"{rel}.bin"
         if not f.is_file():
@@ -204,7 +207,7 @@ def real_samples(root: Path, pipe=None) -> dict:
     import cv2
 
     ims = sorted((seqs / "00" / "image_0").glob("*.png")) + sorted((kroot / "image_0_unknown_sequence").glob("*.png"))
-    images = [{"name": str(p.relative_to(kroot)), "sift_keypoints": image_keypoints(cv2.imread(str(p), 0))}
+    images = [{"name": str(p.relative_to(kroot)), "sift_keypoints": image_keypoints(np.asarray(cv2.imread(str(p), 0)))}
               for p in ims]
     fv = []
     if pipe is not None:
@@ -250,7 +253,7 @@ def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_d
     cfg = data_synth.presets.get(preset, **kw)
     rendered, _, _ = render(cfg, True)
     scans = [{"frame": i, **scan_stats(lf.points, lf.label)} for i, _, lf, _, _ in rendered]
-    images = [{"frame": i, "sift_keypoints": image_keypoints(grey)} for i, _, _, _, grey in rendered]
+    images = [{"frame": i, "sift_keypoints": image_keypoints(np.asarray(grey))} for i, _, _, _, grey in rendered]
     fv = []
     if pipe is not None:
         quiet = data_synth.presets.get(preset, **{**kw, "dynamic_ratio": 0.0, "parked_change": 0.0})
@@ -258,8 +261,8 @@ def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_d
         frames = [Frame(index=k, scan=lf.points, image_2=rgb, image_0=grey) for k, (_, _, lf, rgb, grey) in
                   enumerate(still)]
         xy = np.array([s[1] for s in still])
-        pairs = [(a, b) for a in range(len(still)) for b in range(len(still))
-                 if a != b and np.linalg.norm(xy[a] - xy[b]) > min_distance]
+        pairs = [(a, b) for a in range(len(still)) for b in range(a + 1, len(still))
+                 if np.linalg.norm(xy[a] - xy[b]) > min_distance]
         fv = _false_verifications(frames, {"P0": P, "P2": P, "Tr": Tr}, pairs, pipe)
     return {"scans": scans, "images": images, "false_verification": fv}
 
