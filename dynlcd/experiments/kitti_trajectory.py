@@ -22,7 +22,7 @@ import numpy as np
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import cache_root, resolve_conf
 
-__all__ = ["KittiTrajectoryConf", "confs", "main", "real_revisits"]
+__all__ = ["KittiTrajectoryConf", "confs", "main", "real_revisits", "town_dataset"]
 
 #: traffic of the high-dynamic level (see ``data_synth.presets``), applied to the town around the real poses
 HIGH_DYNAMIC = (("dynamic_ratio", 0.12), ("parked_share", 0.95), ("parked_change", 0.5),
@@ -128,18 +128,30 @@ def real_revisits(conf: KittiTrajectoryConf | str = "full") -> dict:
     return {"xy": real[:, [0, 2], 3], "truth": truth, "segments": segments}
 
 
-def main(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
-         **overrides) -> dict:
-    """Run Table 3's rows on the trajectory; the :func:`table3.main` result plus ``"real_frames"``."""
-
-    conf = resolve_conf(conf, confs, **overrides)
-    root = _root(conf)
-    path, n, rate, real_idx = _poses_file(conf, root, cache_dir)
+def _table3_conf(conf: KittiTrajectoryConf, cache_dir) -> tuple[table3.Table3Conf, float, np.ndarray]:
+    """Table 3's conf for the town driven along the real poses, its frame rate and the real frame numbers."""
+    path, n, rate, real_idx = _poses_file(conf, _root(conf), cache_dir)
     t3 = table3.Table3Conf(preset="kitti-trajectory", test_seeds=(conf.seed,), frames=n, step=conf.step,
                            pipeline=conf.pipeline, n_boot=conf.n_boot, data_root=conf.data_root,
                            no_traffic=conf.no_traffic,
                            overrides=(("poses_path", str(path)), ("poses_start", 0), ("frame_rate", rate),
                                       *conf.traffic))
+    return t3, rate, real_idx
+
+
+def town_dataset(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None):
+    """The KITTI-layout dataset of the town driven along the real poses (what :func:`main` evaluates)."""
+    conf = resolve_conf(conf, confs)
+    t3, _, _ = _table3_conf(conf, cache_dir)
+    return table3.town_dataset(t3, conf.seed)
+
+
+def main(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         **overrides) -> dict:
+    """Run Table 3's rows on the trajectory; the :func:`table3.main` result plus ``"real_frames"``."""
+
+    conf = resolve_conf(conf, confs, **overrides)
+    t3, rate, real_idx = _table3_conf(conf, cache_dir)
     out = table3.main(t3, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     return {**out, "real_frames": [int(real_idx[0]), int(real_idx[-1])], "frame_rate": rate,
             "conf_trajectory": dataclasses.asdict(conf)}

@@ -41,7 +41,7 @@ import numpy as np
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
 __all__ = ["ROWS", "Table3Conf", "confs", "differences", "keypoint_labels", "main", "mid_high_precision", "per_town",
-           "pr_curves", "summary", "verdicts"]
+           "pr_curves", "summary", "town_dataset", "verdicts"]
 
 log = logging.getLogger(__name__)
 
@@ -181,6 +181,11 @@ def _dataset(conf: Table3Conf, seed: int, **extra):
     meta = json.loads((root / "meta.json").read_text())["sequences"]["00"]
     mods = ("velodyne", "image_2", "labels") if kw.get("write_images", True) else ("velodyne", "labels")
     return KittiOdometry(root, "00", modalities=mods), meta
+
+
+def town_dataset(conf: Table3Conf | str, seed: int):
+    """The KITTI-layout dataset of one town of ``conf`` (rendered, or read from the data_synth cache)."""
+    return _dataset(resolve_conf(conf, confs), seed)[0]
 
 
 def _per_query_retrieval(cands, truth, k1: int) -> dict:

@@ -36,10 +36,14 @@ netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
 fb_grid: 6   # used by: 42_bayes_filter
 lcd_table3: smoke   # used by: 28_seed001_tables
+lcd_gallery: smoke   # used by: 28_seed001_tables
+lcd_gallery_config: fast   # used by: 28_seed001_tables
 lcd_fig7: smoke   # used by: 28_seed001_tables
 lcd_table2: smoke   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 kt_conf: smoke   # used by: 28b_kitti_trajectory
+kt_gallery: smoke   # used by: 28b_kitti_trajectory
+kt_gallery_config: fast   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
 kt_cues: smoke   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
