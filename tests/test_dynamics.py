@@ -463,3 +463,14 @@ def test_s2_from_counts_by_hand():
 
     np.testing.assert_allclose(s2_from_counts([1.0, 0.0, 5.0], [3.0, 2.0, 4.0], 0.0), [2 / 3, 1.0, 0.0])
     assert s2_from_counts(0.5, 0.5, 1e-8) == pytest.approx(1e-8 / 0.50000001, rel=1e-9)  # = 2e-8
+
+
+def test_the_package_re_exports_its_layers():
+    import dynlcd.dynamics as D
+    from dynlcd.dynamics import equations, evaluation, suppressor
+
+    assert set(D.__all__) <= set(dir(D))
+    assert D.beta_fusion is equations.beta_fusion and D.DynamicSuppressor is suppressor.DynamicSuppressor
+    assert D.run_sequence is evaluation.run_sequence
+    for m in (equations, suppressor, evaluation):
+        assert set(m.__all__) <= set(D.__all__), m.__name__
