@@ -141,18 +141,60 @@ class ApiDirective(SphinxDirective):
         return container.children
 
 
+def _canonical(target: str) -> str | None:
+    """``dynlcd.pkg.name`` of a re-exported object -> where it is defined (``dynlcd.pkg.mod.name``)."""
+    parts = target.split(".")
+    for cut in range(len(parts) - 1, 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[cut:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return None
+        home, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+        if isinstance(home, str) and isinstance(qual, str) and (inspect.isclass(obj) or callable(obj)):
+            return f"{home}.{qual}"
+        return None
+    return None
+
+
 def _resolve_suffix(app, env, node, contnode):
+    """Resolve a reference the plain lookup missed: a re-exported full path, or a short name.
+
+    A full path (``dynlcd.pipeline.write_run``) resolves to where the object
+    is defined, or to the one documented name under that package with the
+    same last part; a short name (``LoopPipeline.run``, ``table3.confs``)
+    resolves when exactly one documented dynlcd name ends with it, looked for
+    first next to the referring module.
+    """
     if node.get("refdomain") != "py":
         return None
     target = node.get("reftarget", "").lstrip(".~")
-    if not target or target.startswith("dynlcd."):
-        return None  # a full path is either right or a real error
-    objects = env.get_domain("py").objects
-    matches = [name for name in objects if name.startswith("dynlcd.") and name.endswith("." + target)]
-    if len(matches) != 1:
+    if not target:
         return None
-    entry = objects[matches[0]]
-    return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, matches[0])
+    objects = env.get_domain("py").objects
+
+    def ref(name):
+        entry = objects[name]
+        return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, name)
+
+    if target.startswith("dynlcd."):
+        canon = _canonical(target)
+        if canon in objects:
+            return ref(canon)
+        package, last = target.rsplit(".", 1)
+        matches = [n for n in objects if n.startswith(package + ".") and n.endswith("." + last)]
+        return ref(matches[0]) if len(matches) == 1 else None
+    here = node.get("py:module") or ""
+    while here:
+        if f"{here}.{target}" in objects:
+            return ref(f"{here}.{target}")
+        here = here.rpartition(".")[0]
+    matches = [name for name in objects if name.startswith("dynlcd.") and name.endswith("." + target)]
+    return ref(matches[0]) if len(matches) == 1 else None
 
 
 def setup(app):
