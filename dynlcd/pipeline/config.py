@@ -7,7 +7,10 @@ from dataclasses import asdict, dataclass, field, replace
 from dynlcd._presets import Presets
 from dynlcd.verify import RansacConfig, TemporalConfig
 
-__all__ = ["PipelineConfig", "PIPELINE_PRESETS"]
+__all__ = ["PipelineConfig", "PIPELINE_PRESETS", "CAMERA_SCALES"]
+
+#: ``camera_scale`` names and the factor applied to the camera image.
+CAMERA_SCALES = {"full": 1.0, "half": 0.5}
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,20 @@ class PipelineConfig:
         Metres in the geometry score.
     seed : int
         RANSAC and vocabulary sampling.
+    camera_scale : str
+        ``"full"`` (the camera image as recorded) or ``"half"`` (resized to half
+        width and height before the image branch: 4x fewer encoder pixels).
+    alike_head : str
+        ALIKE's descriptor head on the camera image: ``"dense"`` (every pixel,
+        then sampled: ALIKE's own way) or ``"sparse"`` (only at the projected
+        BEV keypoints, :class:`dynlcd.features.alike.Alike` ``head="sparse"``).
+    rotation_search : str
+        How the query's rotated BEV copies are made: ``"all"`` (every rotation
+        of every query frame at extraction), ``"lazy"`` (every rotation, but only
+        for frames that reach verification, when they do: the same checks as
+        ``"all"``), or ``"odometry"`` (only the rotation nearest to the
+        odometry's relative yaw of each verified pair; ``"lazy"`` when the
+        features have no poses).
     """
 
     name: str = "fused"
@@ -89,8 +106,17 @@ class PipelineConfig:
     score: str = "geometry"
     geometry_scale: float = 4.0
     seed: int = 0
+    camera_scale: str = "full"
+    alike_head: str = "dense"
+    rotation_search: str = "all"
 
     def __post_init__(self):
+        if self.camera_scale not in CAMERA_SCALES:
+            raise ValueError(f"camera_scale: expected one of {sorted(CAMERA_SCALES)}, got {self.camera_scale!r}")
+        if self.alike_head not in ("dense", "sparse"):
+            raise ValueError(f"alike_head: expected 'dense' or 'sparse', got {self.alike_head!r}")
+        if self.rotation_search not in ("all", "lazy", "odometry"):
+            raise ValueError(f"rotation_search: expected 'all', 'lazy' or 'odometry', got {self.rotation_search!r}")
         if self.variant not in ("none", "cross-path", "persistence", "fused"):
             raise ValueError(f"variant: expected none, cross-path, persistence or fused, got {self.variant!r}")
         if self.score not in ("geometry", "inliers", "similarity"):
@@ -134,6 +160,12 @@ def _presets() -> dict[str, PipelineConfig]:
         "town-baseline": replace(base, name="town-baseline", rotations=2, variant="none"),
         # no weights needed (the built-in extractor), fewer rotations: quick runs
         "fast": replace(base, name="fast", extractor="builtin", rotations=4, top_k=300),
+        # real time (issue 17): the same detector, cheaper where it costs least accuracy. The sparse head
+        # alone gives the dense features at integer pixels (cosine > 0.999 between them)
+        "fused-sparse": replace(base, name="fused-sparse", alike_head="sparse", rotation_search="lazy"),
+        # + half-resolution camera, one rotation per pair from the odometry yaw
+        "fused-realtime": replace(base, name="fused-realtime", alike_head="sparse", camera_scale="half",
+                                  rotation_search="odometry"),
     }
     return out
 

@@ -115,7 +115,7 @@ class LoopPipeline:
             from dynlcd.features import get_extractor
 
             if self.config.extractor.startswith("alike"):
-                kw = {"top_k": self.config.top_k, "weights": weights}
+                kw = {"top_k": self.config.top_k, "weights": weights, "head": self.config.alike_head}
             else:
                 kw = {"max_keypoints": self.config.top_k}
             extractor = get_extractor(self.config.extractor, **kw)
@@ -196,17 +196,39 @@ class LoopPipeline:
         n = len(xy)
         img_desc = np.zeros_like(desc)
         valid: np.ndarray = np.zeros(n, bool)
-        cams = (self.config.camera, 2 if self.config.camera == 0 else 0)
-        for cam in cams:
-            image = getattr(frame, f"image_{cam}", None)
-            if image is None or calib is None or f"P{cam}" not in calib or n == 0:
-                continue
-            al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], image.shape[:2], bev_xy=pix)
+        cam_in = self._camera_input(frame, calib) if n else None
+        if cam_in is not None:
+            cam, image, shape = cam_in
+            al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], shape, bev_xy=pix)
             valid = np.asarray(al.valid, bool)
             if valid.any():
-                img_desc[valid] = self.extractor.describe_at(image, al.uv[valid].astype(np.float32))
-            break
+                uv = al.uv[valid].astype(np.float32)
+                if image.shape[:2] != shape:  # pixel centres of the resized image
+                    s = np.array([image.shape[1] / shape[1], image.shape[0] / shape[0]], np.float32)
+                    uv = (uv + 0.5) * s - 0.5
+                img_desc[valid] = self.extractor.describe_at(image, uv)
         return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
+
+    def _camera_input(self, frame, calib: dict | None):
+        """``(camera, image at config.camera_scale, recorded (H, W))`` of the image branch, or None.
+
+        The first of ``config.camera`` and the other camera that has an image and a projection.
+        """
+        from dynlcd.pipeline.config import CAMERA_SCALES
+
+        for cam in (self.config.camera, 2 if self.config.camera == 0 else 0):
+            image = getattr(frame, f"image_{cam}", None)
+            if image is None or calib is None or f"P{cam}" not in calib:
+                continue
+            shape = tuple(image.shape[:2])
+            scale = CAMERA_SCALES[self.config.camera_scale]
+            if scale != 1.0:
+                import cv2
+
+                size = (max(1, int(round(shape[1] * scale))), max(1, int(round(shape[0] * scale))))
+                image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            return cam, image, shape
+        return None
 
     # -- stage 1 ----------------------------------------------------------
     def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True, client=None,
@@ -245,16 +267,20 @@ class LoopPipeline:
         angles = self._angles(cfg)
         out = SequenceFeatures([], angles=angles, poses_lidar=poses,
                                extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
-        # rotated copies of frames that will be queries with candidates (causal: only after the exclusion)
-        jobs = [(int(i), rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion))
-                for n, i in enumerate(idx)]
+        # rotated copies of frames that will be queries with candidates (causal: only after the exclusion);
+        # with an on-demand rotation search their BEV images are kept instead
+        query = [rotated and cfg.rotations > 1 and (not cfg.causal or n > cfg.exclusion) for n in range(len(idx))]
+        eager = cfg.rotation_search == "all"
+        jobs = [(int(i), q and eager, q and not eager) for i, q in zip(idx, query, strict=True)]
         done = map_ordered(_extract_job, jobs, client=client, progress=self.progress, desc="features", unit="frame",
                            batch=batch if client is not None else None,
                            shared={"pipe": self, "dataset": dataset, "calib": calib})
-        for n, (ff, rot) in enumerate(done):
+        for n, (ff, rot, bev_img) in enumerate(done):
             out.frames.append(ff)
             if rot is not None:
                 out.rotated[n] = rot
+            if bev_img is not None:
+                out.bev_images[n] = bev_img
         return out
 
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
@@ -371,8 +397,42 @@ class LoopPipeline:
 
     # -- stage 5 ----------------------------------------------------------
     def _query_feats(self, feats: SequenceFeatures, q: int, cfg: PipelineConfig | None = None) -> list[FrameFeatures]:
-        """Frame ``q``'s query features (every rotation) from the features given."""
-        return feats.query(q, self.config if cfg is None else cfg)
+        """Frame ``q``'s query features (every rotation) from the features given.
+
+        Made now from the kept BEV image when the features have none yet
+        (``rotation_search`` ``"lazy"``), and kept with the features.
+        """
+        cfg = self.config if cfg is None else cfg
+        if cfg.rotations > 1 and q not in feats.rotated and q in feats.bev_images:
+            img = feats.bev_images[q]
+            feats.rotated[q] = [feats[q]] + [self._rotated_features(img, a) for a in self._angles(cfg)[1:]]
+        return feats.query(q, cfg)
+
+    def _query_feats_at(self, feats: SequenceFeatures, q: int, degrees: float, cfg: PipelineConfig) -> FrameFeatures:
+        """Frame ``q``'s features from its BEV image rotated by ``degrees`` (made once, kept with the features)."""
+        if degrees == 0.0 or cfg.rotations == 1:
+            return feats[q]
+        if q in feats.rotated:
+            return feats.rotated[q][int(np.argmin(np.abs(self._angles(cfg) - degrees)))]
+        key = (q, float(degrees))
+        if key not in feats.rotated_at:
+            if q not in feats.bev_images:
+                raise RuntimeError(f"frame {q}: neither rotated features nor its BEV image were kept")
+            feats.rotated_at[key] = self._rotated_features(feats.bev_images[q], degrees)
+        return feats.rotated_at[key]
+
+    def _odometry_angle(self, poses: np.ndarray, q: int, j: int, cfg: PipelineConfig) -> float:
+        """The rotation of the grid nearest to the odometry's yaw of frame ``q`` relative to ``j`` (degrees).
+
+        Rotating the query's BEV image by the relative yaw ``R_j^T R_q`` makes
+        it look like the candidate's (pixel ``(col, row)`` = sensor ``(-y, -x)``,
+        so the image's counter-clockwise rotation is the sensor's).
+        """
+        R = poses[j, :3, :3].T @ poses[q, :3, :3]
+        yaw = np.degrees(np.arctan2(R[1, 0], R[0, 0])) % 360.0
+        grid = self._angles(cfg)
+        d = np.abs((grid - yaw + 180.0) % 360.0 - 180.0)
+        return float(grid[int(np.argmin(d))])
 
     def verify(self, feats: Sequence[FrameFeatures], cands: Candidates, *,
                config: PipelineConfig | Mapping | str | None = None) -> RunResult:
@@ -387,8 +447,6 @@ class LoopPipeline:
         config : optional
             Per-call settings (:meth:`resolve`).
         """
-        from dynlcd.verify import TIER_CONSISTENT, rank_candidates, temporal_consistency
-
         cfg = self.resolve(config)
         sf = SequenceFeatures.from_frames(feats)
         sf.check(cfg)
@@ -399,51 +457,72 @@ class LoopPipeline:
         inl = np.zeros((Q, V), np.int64)
         best = np.full(Q, -1, np.int64)
         score = np.full(Q, -np.inf)
-        closures = []
+        closures: list[dict] = []
         history: list[tuple[int, np.ndarray]] = []
-        angles = self._angles(cfg)
-        # a check depends on every RANSAC setting but the acceptance rule, applied below
-        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed)
         for r in self._bar(range(Q), Q, "verify"):
-            q = int(cands.queries[r])
-            top = cands.indices[r, :V]
-            ok = top >= 0
-            if not ok.any():
+            row = self._verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
+            if row is None:
                 continue
-            top = top[ok]
-            sims = cands.scores[r, :V][ok]
-            qf = self._query_feats(sf, q, cfg)
-            checks = []
-            for j in top:
-                key = (q, int(j), rk)
-                if key not in sf.pairs:
-                    sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
-                checks.append(sf.pairs[key])
-            # the decision from the inlier counts, so a cached check serves any min_inliers
-            ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
-            tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
-            hist = None
-            if cfg.temporal_window > 0:
-                recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
-                hist = np.concatenate(recent) if recent else np.zeros(0)
-            tc = temporal_consistency(q, top, ver, cfg.temporal, history=hist)
-            if cfg.temporal_window > 0 and ver.any():
-                history.append((q, (top[ver] - q).astype(float)))
-            order = rank_candidates(sims, ver, tc.consistent, tn)
-            t = np.where(tc.consistent & ver, 2, np.where(ver, 1, 0))
-            n = len(order)
-            ranked[r, :n] = top[order]
-            tiers[r, :n] = t[order]
-            trans[r, :n] = tn[order]
-            inl[r, :n] = [checks[o].n_inliers for o in order]
-            b = int(order[0])
-            best[r] = top[b]
-            score[r] = _query_score(int(t[b]), float(tn[b]) if ver[b] else np.inf, checks[b].n_inliers, float(sims[b]), cfg)
-            if t[b] == TIER_CONSISTENT:
-                c = checks[b]
-                closures.append(dict(query=q, match=int(top[b]), dx=float(c.t[0]), dy=float(c.t[1]),
-                                     dyaw=float(c.angle), inliers=int(c.n_inliers), score=float(score[r])))
+            n = len(row["ranked"])
+            ranked[r, :n], tiers[r, :n], trans[r, :n], inl[r, :n] = row["ranked"], row["tiers"], row["trans"], row["inliers"]
+            best[r], score[r] = row["best"], row["score"]
+            if row["closure"] is not None:
+                closures.append(row["closure"])
         return RunResult(cands, ranked, tiers, trans, inl, best, score, closures)
+
+    def _verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
+                      history: list[tuple[int, np.ndarray]]) -> dict | None:
+        """Verification of one query's top candidates (``-1`` = none); ``history`` is updated in place.
+
+        Returns None without candidates, else the row of :class:`RunResult`:
+        ``ranked``, ``tiers``, ``trans``, ``inliers`` (each ``(n,)``), ``best``,
+        ``score`` and ``closure`` (a dict, or None).
+        """
+        from dynlcd.verify import TIER_CONSISTENT, rank_candidates, temporal_consistency
+
+        ok = top >= 0
+        if not ok.any():
+            return None
+        top = top[ok]
+        sims = sims[ok]
+        # a check depends on every RANSAC setting but the acceptance rule, applied below
+        odometry = cfg.rotation_search == "odometry" and cfg.rotations > 1 and sf.poses_lidar is not None
+        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed) + (("odometry",) if odometry else ())
+        angles = self._angles(cfg)
+        qf = None if odometry else self._query_feats(sf, q, cfg)
+        checks = []
+        for j in top:
+            key = (q, int(j), rk)
+            if key not in sf.pairs:
+                if odometry:
+                    a = self._odometry_angle(sf.poses_lidar, q, int(j), cfg)
+                    sf.pairs[key] = verify_pair([self._query_feats_at(sf, q, a, cfg)], sf[int(j)], cfg.ransac,
+                                                angles=np.array([a]), seed=cfg.seed)
+                else:
+                    sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
+            checks.append(sf.pairs[key])
+        # the decision from the inlier counts, so a cached check serves any min_inliers
+        ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
+        tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
+        hist = None
+        if cfg.temporal_window > 0:
+            recent = [h for (qq, h) in history if q - qq <= cfg.temporal_window]
+            hist = np.concatenate(recent) if recent else np.zeros(0)
+        tc = temporal_consistency(q, top, ver, cfg.temporal, history=hist)
+        if cfg.temporal_window > 0 and ver.any():
+            history.append((q, (top[ver] - q).astype(float)))
+        order = rank_candidates(sims, ver, tc.consistent, tn)
+        t = np.where(tc.consistent & ver, 2, np.where(ver, 1, 0))
+        b = int(order[0])
+        sc = _query_score(int(t[b]), float(tn[b]) if ver[b] else np.inf, checks[b].n_inliers, float(sims[b]), cfg)
+        closure = None
+        if t[b] == TIER_CONSISTENT:
+            c = checks[b]
+            closure = dict(query=q, match=int(top[b]), dx=float(c.t[0]), dy=float(c.t[1]),
+                           dyaw=float(c.angle), inliers=int(c.n_inliers), score=float(sc))
+        return dict(ranked=top[order], tiers=t[order], trans=tn[order],
+                    inliers=np.array([checks[o].n_inliers for o in order], np.int64),
+                    best=int(top[b]), score=sc, closure=closure)
 
     # -- all stages -------------------------------------------------------
     def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
@@ -517,12 +596,12 @@ class LoopPipeline:
         return res
 
 
-def _extract_job(job: tuple[int, bool], *, pipe: LoopPipeline, dataset, calib):
-    """Stage 1 of one frame: its features and, if asked, its rotated copies (a Dask task)."""
-    i, rotate = job
+def _extract_job(job: tuple[int, bool, bool], *, pipe: LoopPipeline, dataset, calib):
+    """Stage 1 of one frame (a Dask task): its features, if asked its rotated copies, and if asked its BEV image."""
+    i, rotate, keep_bev = job
     ff, bev_img = pipe.frame_features(dataset[i], calib)
     rot = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe.angles[1:]] if rotate else None
-    return ff, rot
+    return ff, rot, (bev_img if keep_bev else None)
 
 
 def _kmeans_layer(feats: Sequence[FrameFeatures], cfg: PipelineConfig, seed: int):

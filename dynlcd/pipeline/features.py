@@ -98,6 +98,11 @@ class SequenceFeatures(Sequence):
         Cache of :class:`PairCheck` per (query, candidate, RANSAC key).
     vocabularies : dict
         NetVLAD layers k-means-fitted on these features, per (K, vocab_frames, seed).
+    bev_images : dict of int to ndarray (H, W, 3) float32
+        BEV images of query frames kept for rotations made on demand
+        (``rotation_search`` ``"lazy"``/``"odometry"``); empty otherwise.
+    rotated_at : dict of (int, float) to FrameFeatures
+        Single rotations made on demand (``"odometry"``), per (frame, degrees).
     """
 
     frames: list[FrameFeatures]
@@ -107,9 +112,11 @@ class SequenceFeatures(Sequence):
     poses_lidar: np.ndarray | None = None
     pairs: dict[tuple, PairCheck] = field(default_factory=dict, repr=False)
     vocabularies: dict[tuple, Any] = field(default_factory=dict, repr=False)
+    bev_images: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    rotated_at: dict[tuple[int, float], FrameFeatures] = field(default_factory=dict, repr=False)
 
     #: PipelineConfig fields that the features depend on.
-    EXTRACTION_FIELDS = ("extractor", "top_k", "bev", "min_range", "camera", "rotations")
+    EXTRACTION_FIELDS = ("extractor", "top_k", "bev", "min_range", "camera", "rotations", "camera_scale", "alike_head")
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -132,7 +139,9 @@ class SequenceFeatures(Sequence):
         if self.extraction is None:
             return
         for name in self.EXTRACTION_FIELDS:
-            have, want = self.extraction[name], getattr(config, name)
+            # features made before a field existed were made with its default
+            have = self.extraction.get(name, PipelineConfig.__dataclass_fields__[name].default)
+            want = getattr(config, name)
             if have != want:
                 raise ValueError(f"config.{name}: the features were extracted with {have!r}, the run asks for "
                                  f"{want!r}; extract() again with that setting")
