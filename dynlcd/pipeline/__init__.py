@@ -19,6 +19,8 @@ Stages (each a method, so experiments can share the expensive ones):
 
 :meth:`LoopPipeline.run` chains them; :func:`write_run` / :func:`read_run`
 store a run folder (what ``dynlcd run`` writes and ``dynlcd eval`` reads).
+:meth:`LoopPipeline.stream` / :class:`OnlineDetector` run the same stages
+frame by frame (fixed NetVLAD centres), for real time.
 
 The pipeline keeps no per-sequence state: :meth:`LoopPipeline.extract`
 returns a :class:`SequenceFeatures` value that carries the rotated query
@@ -38,6 +40,7 @@ from dynlcd.pipeline.ablation import candidates_metrics, run_variants, variant_d
 from dynlcd.pipeline.config import PIPELINE_PRESETS, PipelineConfig
 from dynlcd.pipeline.detector import LoopPipeline, RunResult
 from dynlcd.pipeline.features import FrameFeatures, PairCheck, SequenceFeatures, verify_pair
+from dynlcd.pipeline.online import OnlineDetector, StreamStep
 from dynlcd.pipeline.training import train_netvlad
 from dynlcd.runs import RUN_FILES, RunFolderError, read_run, write_run
 
@@ -49,6 +52,8 @@ __all__ = [
     "PairCheck",
     "RunResult",
     "LoopPipeline",
+    "OnlineDetector",
+    "StreamStep",
     "verify_pair",
     "write_run",
     "read_run",

@@ -524,6 +524,68 @@ class LoopPipeline:
                     inliers=np.array([checks[o].n_inliers for o in order], np.int64),
                     best=int(top[b]), score=sc, closure=closure)
 
+    # -- frame by frame ---------------------------------------------------
+    def online(self, netvlad=None, *, calib: dict | None = None, config: PipelineConfig | Mapping | str | None = None,
+               parallel: bool = False):
+        """An :class:`dynlcd.pipeline.online.OnlineDetector` (fixed centres: ``netvlad`` or :attr:`netvlad`)."""
+        from dynlcd.pipeline.online import OnlineDetector
+
+        return OnlineDetector(self, netvlad if netvlad is not None else self.netvlad, calib=calib, config=config,
+                              parallel=parallel)
+
+    def stream(self, dataset, frames: np.ndarray | None = None, *, netvlad=None,
+               config: PipelineConfig | Mapping | str | None = None, poses_lidar: np.ndarray | None = None,
+               parallel: bool = False, detector=None):
+        """Process a dataset's frames one at a time, yielding each frame's :class:`StreamStep` as it is done.
+
+        Frame ``t`` is extracted, retrieved against frames ``< t - exclusion``
+        and verified before frame ``t + 1`` is read. With the same NetVLAD
+        centres the steps are the rows of :meth:`run`'s result.
+
+        Parameters
+        ----------
+        dataset
+            ``len``, ``ds[i]``, ``.calib``, ``.poses_lidar`` (or ``poses_lidar=``).
+        frames : ndarray (F,) of int, optional
+        netvlad : NetVLADLayer, optional
+            Fixed centres (default :attr:`netvlad`; one is required).
+        config : optional
+            Per-call settings (:meth:`resolve`).
+        poses_lidar : ndarray, shape (F, 4, 4), optional
+            Odometry of the frames (default the dataset's).
+        parallel : bool
+            Camera and BEV paths on two threads (see :class:`OnlineDetector`).
+        detector : OnlineDetector, optional
+            Continue this detector (e.g. to read :meth:`OnlineDetector.result` afterwards).
+        """
+        idx = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
+        poses = getattr(dataset, "poses_lidar", None) if poses_lidar is None else poses_lidar
+        if poses is None:
+            raise ValueError("poses_lidar: the dataset has no poses; pass poses_lidar= (odometry)")
+        poses = np.asarray(poses, float)
+        if poses_lidar is None:
+            poses = poses[idx]
+        if poses.shape != (len(idx), 4, 4):
+            raise ValueError(f"poses_lidar: expected shape ({len(idx)}, 4, 4), got {poses.shape}")
+        det = detector if detector is not None else self.online(netvlad, calib=getattr(dataset, "calib", None),
+                                                                config=config, parallel=parallel)
+        bar = self._bar(zip(idx, poses, strict=True), len(idx), "stream")
+        for i, T in bar:
+            step = det.step(dataset[int(i)], T)
+            if self.progress and step.closure is not None and hasattr(bar, "set_postfix"):
+                bar.set_postfix(closures=sum(r is not None and r["closure"] is not None for r in det._rows))
+            yield step
+
+    def run_stream(self, dataset, frames: np.ndarray | None = None, **kw) -> RunResult:
+        """:meth:`stream` to the end; the :class:`RunResult` (``stage_seconds``: per stage, summed over frames)."""
+        parallel = kw.pop("parallel", False)
+        det = self.online(kw.pop("netvlad", None), calib=getattr(dataset, "calib", None), config=kw.pop("config", None),
+                          parallel=parallel)
+        with det:
+            for _ in self.stream(dataset, frames, detector=det, **kw):
+                pass
+            return det.result()
+
     # -- all stages -------------------------------------------------------
     def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
             poses_lidar: np.ndarray | None = None, feats: Sequence[FrameFeatures] | None = None,

@@ -1,0 +1,207 @@
+"""Issue 17: the real-time settings (camera scale, sparse head, rotation search) and the online detector."""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from test_pipeline import PoleWorld  # tests/ is on sys.path (no package)
+
+from dynlcd.pipeline import PIPELINE_PRESETS, LoopPipeline, PipelineConfig
+from dynlcd.verify import RansacConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    # the second lap driven the other way round: reverse revisits need the 180 degree rotation
+    w = PoleWorld(n_per_lap=24, laps=2)
+    T = w.poses_lidar.copy()
+    back = T[24:][::-1].copy()
+    flip = np.diag([-1.0, -1.0, 1.0])
+    back[:, :3, :3] = back[:, :3, :3] @ flip
+    w.poses_lidar = np.concatenate([T[:24], back])
+    return w
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return replace(PIPELINE_PRESETS["fast"], exclusion=8, k=8, verify_top=3, rotations=4, vocab_frames=24,
+                   n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+
+
+def _same(a, b):
+    np.testing.assert_array_equal(a.best, b.best)
+    np.testing.assert_array_equal(a.tiers, b.tiers)
+    np.testing.assert_array_equal(a.ranked, b.ranked)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
+    np.testing.assert_allclose(a.score, b.score, rtol=0, atol=1e-12)
+    assert [(c["query"], c["match"], c["inliers"]) for c in a.closures] == \
+        [(c["query"], c["match"], c["inliers"]) for c in b.closures]
+
+
+def test_defaults_are_the_books_and_realtime_presets_differ_only_in_the_speed_fields():
+    fused = PIPELINE_PRESETS["fused"]
+    assert (fused.camera_scale, fused.alike_head, fused.rotation_search) == ("full", "dense", "all")
+    for name in ("baseline", "cross-path", "persistence", "town", "fast"):
+        c = PIPELINE_PRESETS[name]
+        assert (c.camera_scale, c.alike_head, c.rotation_search) == ("full", "dense", "all"), name
+    rt = PIPELINE_PRESETS["fused-realtime"]
+    assert replace(rt, name="fused", camera_scale="full", alike_head="dense", rotation_search="all") == fused
+    assert PipelineConfig.from_dict({k: v for k, v in fused.to_dict().items() if k != "rotation_search"}) == fused
+    with pytest.raises(ValueError, match="rotation_search"):
+        replace(fused, rotation_search="some")
+    with pytest.raises(ValueError, match="camera_scale"):
+        replace(fused, camera_scale="quarter")
+
+
+def test_odometry_angle_is_the_image_rotation_that_maps_the_query_onto_the_candidate():
+    from dynlcd.bev import point_cloud_to_bev
+    from dynlcd.pipeline.features import _rotate_image
+
+    pipe = LoopPipeline(replace(PIPELINE_PRESETS["fast"], rotations=4))
+    rng = np.random.default_rng(0)
+    world = np.c_[rng.uniform(-30, 30, (4000, 2)), rng.uniform(-1.5, 1.5, 4000)]
+    yaw = np.pi / 2
+    Rq = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    poses[0, :3, :3] = Rq  # query 0 turned by 90 degrees, candidate 1 not, same position
+    a = pipe._odometry_angle(poses, 0, 1, pipe.config)
+    assert a == 90.0
+    assert pipe._odometry_angle(poses, 1, 0, pipe.config) == 270.0
+    scan_q = np.c_[world @ Rq, np.ones(len(world))].astype(np.float32)  # R_q^T p
+    scan_j = np.c_[world, np.ones(len(world))].astype(np.float32)
+    bq = point_cloud_to_bev(scan_q, pipe.bev_config).image[..., 0]
+    bj = point_cloud_to_bev(scan_j, pipe.bev_config).image[..., 0]
+
+    def corr(x, y):
+        return float(np.corrcoef(x.ravel(), y.ravel())[0, 1])
+
+    right = corr(_rotate_image(bq, a)[0], bj)
+    wrong = corr(_rotate_image(bq, -a)[0], bj)
+    assert right > 0.5 > wrong
+
+
+@pytest.fixture(scope="module")
+def eager(world, cfg):
+    pipe = LoopPipeline(replace(cfg, rotation_search="all"))
+    feats = pipe.extract(world)
+    assert feats.rotated and not feats.bev_images
+    layer = pipe.fit_vocabulary(feats)
+    return layer, pipe.run(feats)
+
+
+@pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
+def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, search):
+    layer, ref = eager
+    pipe = LoopPipeline(replace(cfg, rotation_search=search))
+    online = pipe.run_stream(world, netvlad=layer)
+    assert set(online.stage_seconds) >= {"bev", "camera", "rotations", "verify"}
+    if search == "all":
+        _same(ref, online)
+        return
+    feats = pipe.extract(world)
+    assert not feats.rotated and feats.bev_images  # nothing rotated at extraction
+    batch = pipe.run(feats, netvlad=layer)
+    _same(batch, online)
+    if search == "lazy":  # the rotations "all" makes, made later
+        _same(ref, batch)
+    else:  # one rotation per pair from the odometry yaw still finds every reverse closure
+        rev = {(c["query"], c["match"]) for c in ref.closures if abs(abs(c["dyaw"]) - np.pi) < 0.2}
+        assert len(rev) >= 5
+        assert rev <= {(c["query"], c["match"]) for c in batch.closures}
+
+
+def test_stream_refuses_without_centres_or_when_not_causal(world, cfg):
+    pipe = LoopPipeline(cfg)
+    with pytest.raises(ValueError, match="netvlad"):
+        pipe.online()
+    pipe.fit_vocabulary(pipe.extract(world, frames=np.arange(12), rotated=False))
+    with pytest.raises(ValueError, match="causal"):
+        pipe.online(config={"causal": False})
+    with pytest.raises(ValueError, match="camera_scale"):
+        pipe.online(config={"camera_scale": "half"})
+
+
+# ----------------------------------------------------------------- the camera branch (ALIKE weights, a real frame)
+
+
+@dataclass
+class _Frame:
+    index: int
+    scan: np.ndarray
+    image_0: np.ndarray | None = None
+    image_2: None = None
+
+
+@pytest.fixture(scope="module")
+def kitti(shared_data):
+    import cv2
+
+    from dynlcd.datasets.kitti import read_kitti_calib
+
+    seq = shared_data / "kitti" / "odometry" / "dataset" / "sequences" / "00"
+    w = shared_data / "weights" / "alike"
+    if not (w / "alike-t.pth").is_file() or not (seq / "velodyne" / "000000.bin").is_file():
+        pytest.skip("real KITTI frame or ALIKE weights not found")
+    frames = [_Frame(n, np.fromfile(seq / "velodyne" / f"{i:06d}.bin", np.float32).reshape(-1, 4),
+                     cv2.imread(str(seq / "image_0" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE)) for n, i in enumerate((0, 1))]
+    return frames, read_kitti_calib(seq / "calib.txt"), w
+
+
+def test_sparse_head_and_half_scale_on_a_real_frame(kitti):
+    frames, calib, w = kitti
+    base = replace(PIPELINE_PRESETS["fused"], camera=0)
+    dense = LoopPipeline(base, weights=w)
+    f0, _ = dense.frame_features(frames[0], calib)
+    # the default path is the extractor's extract + describe_at at the projections, unchanged
+    from dynlcd.bev import align_to_camera, point_cloud_to_bev
+
+    bev = point_cloud_to_bev(frames[0].scan, dense.bev_config)
+    al = align_to_camera(bev, calib["P0"], calib["Tr"], frames[0].image_0.shape, bev_xy=f0.pix)
+    np.testing.assert_array_equal(f0.valid, al.valid)
+    np.testing.assert_array_equal(f0.img_desc[f0.valid],
+                                  dense.extractor.describe_at(frames[0].image_0, al.uv[al.valid].astype(np.float32)))
+    sparse = LoopPipeline(replace(base, alike_head="sparse"), weights=w)
+    f1, _ = sparse.frame_features(frames[0], calib)
+    np.testing.assert_array_equal(f1.desc, f0.desc)  # the BEV path is the same
+    cos = np.sum(f1.img_desc[f1.valid] * f0.img_desc[f0.valid], axis=1)
+    assert f0.valid.sum() > 50 and np.median(cos) > 0.9999 and cos.min() > 0.99  # off-pixel points interpolate features
+    half = LoopPipeline(replace(base, alike_head="sparse", camera_scale="half"), weights=w)
+    f2, _ = half.frame_features(frames[0], calib)
+    np.testing.assert_array_equal(f2.valid, f0.valid)
+    cos = np.sum(f2.img_desc[f2.valid] * f0.img_desc[f0.valid], axis=1)
+    assert np.median(cos) > 0.8  # the same places, seen at half resolution
+
+
+def test_parallel_paths_give_the_serial_features(kitti):
+    frames, calib, w = kitti
+    cfg = replace(PIPELINE_PRESETS["fused-realtime"], camera=0, exclusion=0, vocab_frames=2)
+    pipe = LoopPipeline(cfg, weights=w)
+    ref = [pipe.frame_features(f, calib)[0] for f in frames]
+    layer = pipe.fit_vocabulary(ref)
+    poses = np.tile(np.eye(4), (len(frames), 1, 1))
+    for parallel in (False, True):
+        with pipe.online(layer, calib=calib, parallel=parallel) as det:
+            for f, T in zip(frames, poses, strict=True):
+                det.step(f, T)
+            for a, b in zip(det.feats, ref, strict=True):
+                np.testing.assert_array_equal(a.desc, b.desc)
+                np.testing.assert_array_equal(a.img_desc, b.img_desc)
+
+
+def test_the_inference_path_matches_the_torch_module(kitti):
+    import torch
+
+    from dynlcd.features.alike import Alike, ALNet, load_state_dict
+
+    _, _, w = kitti
+    img = np.random.default_rng(0).random((64, 96, 3)).astype(np.float32)
+    ex = Alike("alike-t", w, head="sparse")
+    net = ALNet(ex.arch)
+    net.load_state_dict(load_state_dict(w / "alike-t.pth", "alike-t"))
+    net.eval()  # the plain module: contiguous layout, autograd on
+    with torch.no_grad():
+        _, desc = net(torch.from_numpy(img.transpose(2, 0, 1).copy())[None])
+    pts = np.array([[0, 0], [10, 5], [95, 63], [40, 30]], np.float32)
+    ref = desc[0, :, pts[:, 1].astype(int), pts[:, 0].astype(int)].T.numpy()
+    np.testing.assert_allclose(ex.describe_at(img, pts), ref, atol=1e-5)
+    np.testing.assert_allclose(Alike("alike-t", w).describe_at(img, pts), ref, atol=1e-5)
