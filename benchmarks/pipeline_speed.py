@@ -1,148 +1,180 @@
-"""Per-stage speed of the seed 001 pipeline on one KITTI-size frame, and our RANSAC vs OpenCV.
+"""Per-stage speed of the seed 001 pipeline on KITTI-size frames: today's path vs the real-time one.
 
-Stages: BEV rasterisation, ALIKE on the BEV image, ALIKE on the camera image
-(describe_at the projected BEV keypoints), dynamic suppression (one step),
-NetVLAD aggregation, retrieval against a 1,000-frame map, and geometric
-verification of the top candidates. Prints seconds per frame and frames per
-second per stage, the end-to-end rate against the 10 Hz LiDAR goal, and the
-ratio of our 2-point RANSAC to ``cv2.estimateAffinePartial2D`` on the same
-matches (same process, same data).
+Both run frame by frame (:meth:`dynlcd.pipeline.LoopPipeline.stream`, which
+gives the batch run's result with fixed NetVLAD centres) on the same frames in
+this process:
+
+- today: the ``fused`` preset (the book's tables): ALIKE's dense head on the
+  full-resolution camera image, every BEV rotation of every frame; torch with
+  1 or 2 intra-op threads;
+- real time: ``fused-realtime``: the sparse head on the half-resolution
+  camera image, one rotation per verified pair from the odometry yaw; at 2
+  threads the camera encoder runs on a second thread beside the BEV path
+  (one torch thread each).
+
+Frames: a synthetic KITTI-size frame (1241x376 textured camera image, a
+120k-point scan) and the real KITTI 00 frames when ``--data-root`` has them.
+Every timed frame retrieves among the earlier ones and verifies
+``verify_top`` candidates; the odometry yaw alternates 0 / 180 degrees every
+two frames, so about half of the pairs need the reverse rotation. Prints the
+median seconds per stage and per frame, the ratios today / real time, and
+our 2-point RANSAC vs ``cv2.estimateAffinePartial2D`` on the same matches.
 
 Usage::
 
-    python benchmarks/pipeline_speed.py --data-root DATA_DIR [--repeat 5] [--threads 1]
+    python benchmarks/pipeline_speed.py [--data-root DATA_DIR] [--frames 10] [--threads 1 2]
 
-Without the real data (or the ALIKE weights) it uses a synthetic scan and the
-built-in extractor and says so.
+Without the ALIKE weights it times the built-in extractor (``fast``, the
+real-time side only changes the rotation search) and says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
+from dataclasses import dataclass, replace
 
 import numpy as np
 from _timing import median_time, parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
+@dataclass
+class _Frame:
+    index: int
+    scan: np.ndarray
+    image_0: np.ndarray | None = None
+    image_2: np.ndarray | None = None
+
+
+def _synthetic(rng) -> tuple[_Frame, dict]:
+    import cv2
+
+    scan = np.c_[rng.uniform(-60, 60, (120000, 2)), rng.uniform(-1.7, 2, 120000), rng.random(120000)].astype(np.float32)
+    img = cv2.GaussianBlur((rng.random((376, 1241, 3)) * 255).astype(np.uint8), (0, 0), 2.0)
+    P = np.array([[718.856, 0, 607.19, 0], [0, 718.856, 185.22, 0], [0, 0, 1, 0]])
+    # LiDAR x forward, y left, z up -> camera x right, y down, z forward
+    Tr = np.array([[0, -1, 0, 0], [0, 0, -1, -0.08], [1, 0, 0, -0.27], [0, 0, 0, 1.0]])
+    return _Frame(0, scan, image_2=img), {"P2": P, "P0": P, "Tr": Tr}
+
+
+def _kitti(root) -> tuple[list[_Frame], dict] | None:
+    import cv2
+
+    from dynlcd.datasets.kitti import read_kitti_calib
+
+    seq = root / "kitti" / "odometry" / "dataset" / "sequences" / "00"
+    frames = []
+    for i in range(5):
+        p, q = seq / "velodyne" / f"{i:06d}.bin", seq / "image_0" / f"{i:06d}.png"
+        if p.is_file() and q.is_file():
+            frames.append(_Frame(i, np.fromfile(p, np.float32).reshape(-1, 4), image_0=cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)))
+    return (frames, read_kitti_calib(seq / "calib.txt")) if frames else None
+
+
+def _poses(n: int) -> np.ndarray:
+    T = np.tile(np.eye(4), (n, 1, 1))
+    flip = (np.arange(n) // 2) % 2 == 1
+    T[flip, 0, 0] = T[flip, 1, 1] = -1.0  # 180 degrees of yaw
+    T[:, 0, 3] = 0.3 * np.arange(n)
+    return T
+
+
+def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, parallel: bool) -> list[dict]:
+    """Per-frame stage seconds of ``n`` frames (cycling ``frames``), the first ``verify_top`` not kept."""
+    import torch
+
+    torch.set_num_threads(threads)
+    poses = _poses(n)
+    out = []
+    with pipe.online(layer, calib=calib, config=cfg, parallel=parallel) as det:
+        for i in range(n):
+            f = frames[i % len(frames)]
+            step = det.step(f, poses[i])
+            if i > cfg.verify_top:  # every candidate slot filled
+                out.append(step.seconds)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", default=None, help="shared data folder (default: dynlcd.paths.data_root())")
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--map-size", type=int, default=1000)
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    ap.add_argument("--frames", type=int, default=10, help="frames streamed per setting (the first few not timed)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to time")
     ap.add_argument("--synthetic", action="store_true",
-                    help="ignore the real data and the ALIKE weights (synthetic scan, built-in extractor)")
-    args = parse_args(ap, argv, quick=dict(repeat=1, map_size=100, synthetic=True))
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
+                    help="ignore the real data and the ALIKE weights (synthetic frame, built-in extractor)")
+    args = parse_args(ap, argv, quick=dict(frames=8, synthetic=True, threads=[1, 2]))
 
     import cv2
+    import torch
 
-    from dynlcd.bev import align_to_camera, point_cloud_to_bev
-    from dynlcd.datasets.kitti import read_kitti_calib
-    from dynlcd.dynamics import DynamicSuppressor
     from dynlcd.features import alike_available
     from dynlcd.features.matching import mutual_nn
     from dynlcd.paths import data_root
     from dynlcd.pipeline import PIPELINE_PRESETS, LoopPipeline
-    from dynlcd.retrieval import search
+    from dynlcd.pipeline.online import STAGES
     from dynlcd.verify import RansacConfig, ransac_rigid_2d
 
     try:
         root = None if args.synthetic else data_root(args.data_root)
     except FileNotFoundError:
         root = None
+    weights = root / "weights" / "alike" if root is not None and alike_available("alike-t", root / "weights" / "alike") else None
     rng = np.random.default_rng(0)
-    scan = image = calib = None
-    weights = None
-    if root is not None:
-        seq = root / "kitti" / "odometry" / "dataset" / "sequences" / "00"
-        p = seq / "velodyne" / "000000.bin"
-        if p.is_file():
-            scan = np.fromfile(p, np.float32).reshape(-1, 4)
-            image = cv2.imread(str(seq / "image_0" / "000000.png"), cv2.IMREAD_GRAYSCALE)
-            calib = read_kitti_calib(seq / "calib.txt")
-        if alike_available("alike-t", root / "weights" / "alike"):
-            weights = root / "weights" / "alike"
-    if scan is None:
-        why = "--synthetic" if args.synthetic else "real KITTI scan not found"
-        print(f"{why}: using a synthetic 120k-point scan and a blank 1241x376 image")
-        scan = np.c_[rng.uniform(-60, 60, (120000, 2)), rng.uniform(-1.7, 2, 120000), rng.random(120000)].astype(np.float32)
-        image = np.zeros((376, 1241), np.uint8)
-        calib = None
-    cfg = PIPELINE_PRESETS["fused"] if weights is not None else PIPELINE_PRESETS["fast"]
-    if weights is None:
-        print("ALIKE weights not found: timing the built-in extractor instead")
-    pipe = LoopPipeline(cfg, weights=weights)
-    ex = pipe.extractor
-    print(f"scan {scan.shape[0]} points, image {image.shape}, extractor {ex.name}, top_k {cfg.top_k}, "
-          f"rotations {cfg.rotations}, map {args.map_size} frames")
-
-    rows = []
-    bev = point_cloud_to_bev(scan, pipe.bev_config)
-    rows.append(("BEV rasterisation", median_time(lambda: point_cloud_to_bev(scan, pipe.bev_config), args.repeat)))
-    def bev_once():
-        if hasattr(ex, "_cache"):
-            ex._cache = None  # force the network to run (ALIKE caches the last image)
-        pipe._bev_features(bev.image)
-
-    rows.append(("ALIKE on BEV (1 rotation)", median_time(bev_once, args.repeat)))
-    xy, pix, desc = pipe._bev_features(bev.image)
-    if calib is not None:
-        al = align_to_camera(bev, calib["P0"], calib["Tr"], image.shape, bev_xy=pix)
-        uv = al.uv[al.valid].astype(np.float32)
-
-        def img_branch():
-            if hasattr(ex, "_cache"):
-                ex._cache = None  # force the network to run on the image
-            ex.describe_at(image, uv)
-
-        rows.append(("ALIKE on image + describe_at", median_time(img_branch, args.repeat)))
-        valid = np.asarray(al.valid, bool)
-        f_img = np.zeros_like(desc)
-        f_img[valid] = ex.describe_at(image, uv)
+    if weights is not None:
+        today, fast = PIPELINE_PRESETS["fused"], PIPELINE_PRESETS["fused-realtime"]
     else:
-        valid = np.zeros(len(desc), bool)
-        f_img = np.zeros_like(desc)
-    sup = DynamicSuppressor("default", bev=pipe.bev_config)
-    T = np.eye(4)
-
-    def suppress():
-        T[0, 3] += 0.5
-        sup.step(pix, desc, f_img, valid, T)
-
-    rows.append(("suppression step", median_time(suppress, args.repeat)))
-    from dynlcd.pipeline import FrameFeatures, verify_pair
-
-    pipe.fit_vocabulary([FrameFeatures(xy, pix, desc, f_img, valid)])
-    w = np.ones(len(desc))
-    rows.append(("NetVLAD", median_time(lambda: pipe.netvlad.describe(desc, w), args.repeat)))
-    g = pipe.netvlad.describe(desc, w)
-    db = rng.normal(size=(args.map_size, g.size)).astype(np.float32)
-    db = np.vstack([db, g[None]])
-    rows.append((f"retrieval vs {args.map_size} frames", median_time(
-        lambda: search(db, k=cfg.k, exclusion=cfg.exclusion, queries=[len(db) - 1]), args.repeat)))
-    # verification: the query at every rotation vs verify_top candidates (here: itself, shifted)
-    rotated = [pipe._rotated_features(bev.image, a) for a in pipe.angles[1:]]
-    rows.append((f"ALIKE on BEV ({cfg.rotations - 1} more rotations)",
-                 median_time(lambda: [pipe._rotated_features(bev.image, a) for a in pipe.angles[1:]], max(1, args.repeat // 2))))
-    qf = [FrameFeatures(xy, pix, desc, f_img, valid)] + rotated
-    cand = FrameFeatures(xy + [3.0, 0.5], pix, desc, f_img, valid)
-    rows.append((f"verify {cfg.verify_top} candidates", median_time(
-        lambda: [verify_pair(qf, cand, cfg.ransac, angles=pipe.angles) for _ in range(cfg.verify_top)], args.repeat)))
-
-    total = sum(t for _, t in rows)
-    print(f"\n{'stage':40s} {'s/frame':>9s} {'fps':>8s} {'share':>6s}")
-    for name, t in rows:
-        print(f"{name:40s} {t:9.4f} {1 / t:8.1f} {100 * t / total:5.1f}%")
-    print(f"{'end to end':40s} {total:9.4f} {1 / total:8.1f}   (goal: 10 Hz LiDAR -> 0.1 s/frame: "
-          f"{'met' if total <= 0.1 else f'{total / 0.1:.1f}x too slow'})")
+        print("ALIKE weights not found: timing the built-in extractor (fast) instead")
+        today = PIPELINE_PRESETS["fast"]
+        fast = replace(today, name="fast-realtime", rotation_search="odometry")
+    # every frame after the first verify_top has verify_top earlier candidates
+    today, fast = (replace(c, exclusion=0, vocab_frames=1) for c in (today, fast))
+    load = os.getloadavg()
+    print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs; presets "
+          f"{today.name} vs {fast.name}; {args.frames} frames per setting")
+    sets = [("synthetic KITTI-size", *(lambda fc: ([fc[0]], fc[1]))(_synthetic(rng)))]
+    real = _kitti(root) if root is not None and not args.synthetic else None
+    if real is not None:
+        sets.append((f"real KITTI 00 ({len(real[0])} frames)", *real))
+    pipes = {c.name: LoopPipeline(c, weights=weights) for c in (today, fast)}
+    keep = None
+    for label, frames, calib in sets:
+        f0 = frames[0]
+        scan = f0.scan
+        img = f0.image_0 if f0.image_0 is not None else f0.image_2
+        print(f"\n== {label}: scan {scan.shape[0]} points, camera {img.shape[1]}x{img.shape[0]}, "
+              f"extractor {pipes[today.name].extractor.name}, top_k {today.top_k}, rotations {today.rotations}")
+        feats = pipes[today.name].frame_features(f0, calib)[0]
+        layer = pipes[today.name].fit_vocabulary([feats])
+        keep = keep or feats
+        res: dict[tuple[str, int], list[dict]] = {}
+        for threads in args.threads:
+            for c in (today, fast):
+                parallel = c is fast and threads >= 2
+                res[c.name, threads] = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads, parallel)
+        cols = [(c.name, t) for t in args.threads for c in (today, fast)]
+        head = " ".join(f"{n[:14]}@{t}".rjust(17) for n, t in cols)
+        print(f"{'stage (median s/frame)':24s} {head} " + " ".join(f"{'ratio@' + str(t):>9s}" for t in args.threads))
+        for stage in (*STAGES, "frame"):
+            med = {}
+            for key in cols:
+                vals = [sum(s.values()) if stage == "frame" else s[stage] for s in res[key]]
+                med[key] = statistics.median(vals)
+            ratios = " ".join(f"{med[today.name, t] / med[fast.name, t]:9.2f}" if med[fast.name, t] > 1e-6 else f"{'-':>9s}"
+                              for t in args.threads)
+            print(f"{stage:24s} " + " ".join(f"{med[k]:17.4f}" for k in cols) + " " + ratios)
+        for t in args.threads:
+            a = statistics.median(sum(s.values()) for s in res[today.name, t])
+            b = statistics.median(sum(s.values()) for s in res[fast.name, t])
+            print(f"{label}, {t} thread(s): median per frame {today.name} {1e3 * a:.1f} ms, {fast.name} {1e3 * b:.1f} ms, "
+                  f"ratio today/real-time {a / b:.2f}; {fast.name} {'meets' if b <= 0.1 else 'misses'} 100 ms "
+                  f"(load average {os.getloadavg()[0]:.1f})")
+    torch.set_num_threads(1)
 
     # our RANSAC vs OpenCV on the same matches
-    m = mutual_nn(qf[0].desc, cand.desc)
-    src, dst = qf[0].xy[m[:, 0]], cand.xy[m[:, 1]]
+    cand_xy = keep.xy + [3.0, 0.5]
+    m = mutual_nn(keep.desc, keep.desc)
+    src, dst = keep.xy[m[:, 0]], cand_xy[m[:, 1]]
     noisy = dst + 0.05 * rng.normal(size=dst.shape)
     out = rng.random(len(noisy)) < 0.4
     noisy[out] = rng.uniform(-40, 40, (out.sum(), 2))

@@ -165,6 +165,10 @@ def _run(args) -> int:
 
         if importlib.util.find_spec("distributed") is None:
             raise CliError("--workers/--scheduler need Dask: pip install 'dynlcd[scale]'")
+    if args.stream and not args.vocabulary:
+        raise CliError("--stream: needs --vocabulary (a frame-by-frame run cannot fit NetVLAD centres on later frames)")
+    if args.stream and (args.workers or args.scheduler):
+        raise CliError("--stream: runs in this process; drop --workers/--scheduler")
     if args.threads:
         import torch
 
@@ -190,7 +194,12 @@ def _run(args) -> int:
         netvlad = load_layer(args.vocabulary)
     pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
     poses_lidar = ds.poses_lidar[start:stop]
-    if args.workers or args.scheduler:
+    import time
+
+    t_run = time.perf_counter()
+    if args.stream:
+        result = pipe.run_stream(sub, poses_lidar=poses_lidar, parallel=True)
+    elif args.workers or args.scheduler:
         from dynlcd.parallel import client as dask_client
 
         with dask_client(args.scheduler, args.workers) as c:
@@ -199,16 +208,21 @@ def _run(args) -> int:
             result = pipe.run(sub, poses_lidar=poses_lidar, client=c)
     else:
         result = pipe.run(sub, poses_lidar=poses_lidar)
+    wall = time.perf_counter() - t_run
+    n_frames = max(1, stop - start)
     positions = ds.poses[start:stop, :3, 3]
     truth = loop_pairs(positions, radius=args.radius, min_gap=args.min_gap, causal=config.causal, frame_ids=frame_ids)
     top_k = min(100, config.k)
     metrics = result.metrics(truth, k=top_k)
     meta = dict(dataset=args.dataset, root=str(args.root), sequence=str(args.sequence), frames=[start, stop],
                 vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
-                convention=truth.convention, top_k=top_k)
+                convention=truth.convention, top_k=top_k, frames_per_second=n_frames / wall,
+                stage_seconds_per_frame={k: v / n_frames for k, v in result.stage_seconds.items()},
+                mode="stream" if args.stream else "batch")
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
-          f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}", flush=True)
+          f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}; "
+          f"{n_frames / wall:.2f} frames/s", flush=True)
     return 0
 
 
@@ -348,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="extract frames on the Dask cluster at this address (tcp://host:8786; "
                            "default $DYNLCD_SCHEDULER when --workers is not given)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p_lcd_run.add_argument("--stream", action="store_true",
+                           help="process frame by frame (each frame retrieved and verified on arrival, camera and "
+                           "BEV paths on two threads); needs --vocabulary (fixed NetVLAD centres)")
     p_lcd_run.set_defaults(func=_run)
     p_lcd_eval = sub.add_parser(
         "eval", help="recompute the metrics of a run folder",

@@ -205,3 +205,36 @@ def test_the_inference_path_matches_the_torch_module(kitti):
     ref = desc[0, :, pts[:, 1].astype(int), pts[:, 0].astype(int)].T.numpy()
     np.testing.assert_allclose(ex.describe_at(img, pts), ref, atol=1e-5)
     np.testing.assert_allclose(Alike("alike-t", w).describe_at(img, pts), ref, atol=1e-5)
+
+
+def test_cli_stream_writes_the_batch_runs_result_and_its_timings(tmp_path, monkeypatch):
+    import json
+
+    from test_pipeline import _write_kitti_layout
+
+    from dynlcd import pipeline as P
+    from dynlcd.cli import main
+    from dynlcd.netvlad import save_layer
+
+    w = PoleWorld(n_per_lap=16, laps=2)
+    cfg = replace(PIPELINE_PRESETS["fast"], exclusion=6, k=6, verify_top=2, rotations=1, vocab_frames=16,
+                  n_clusters=4, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
+    root = tmp_path / "kitti"
+    _write_kitti_layout(w, root)
+    pipe = LoopPipeline(cfg)
+    vocab = save_layer(pipe.fit_vocabulary(pipe.extract(w, rotated=False)), tmp_path / "v.pt")
+    runs = {}
+    for mode in ("batch", "stream"):
+        out = tmp_path / mode
+        extra = ["--stream"] if mode == "stream" else []
+        assert main(["run", "--root", str(root), "--sequence", "00", "--config", "fast", "--out", str(out),
+                     "--min-gap", "6", "--no-progress", "--vocabulary", str(vocab), *extra]) == 0
+        runs[mode] = (json.loads((out / "run.json").read_text()), np.load(out / "candidates.npz"))
+    rec, arr = runs["stream"]
+    assert rec["meta"]["mode"] == "stream" and rec["meta"]["frames_per_second"] > 0
+    assert set(rec["meta"]["stage_seconds_per_frame"]) >= {"bev", "verify"}
+    assert set(runs["batch"][0]["meta"]["stage_seconds_per_frame"]) >= {"extract", "verify"}
+    for name in arr.files:
+        np.testing.assert_allclose(arr[name], runs["batch"][1][name], atol=1e-9, err_msg=name)
+    assert main(["run", "--root", str(root), "--sequence", "00", "--out", str(tmp_path / "x"), "--stream"]) != 0
