@@ -19,6 +19,9 @@ Every timed frame retrieves among the earlier ones and verifies
 two frames, so about half of the pairs need the reverse rotation. Prints the
 median seconds per stage and per frame, the ratios today / real time, and
 our 2-point RANSAC vs ``cv2.estimateAffinePartial2D`` on the same matches.
+On a loaded machine the wall times are inflated; the CPU seconds per frame
+(this process, all threads) are what a quiet machine's one-thread run would
+take, roughly.
 
 Usage::
 
@@ -33,6 +36,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -90,10 +94,18 @@ def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, parallel: boo
     with pipe.online(layer, calib=calib, config=cfg, parallel=parallel) as det:
         for i in range(n):
             f = frames[i % len(frames)]
+            if hasattr(pipe.extractor, "clear_cache"):
+                pipe.extractor.clear_cache()  # a stream never sees the same image twice: no cached maps
+            c0 = time.process_time()
             step = det.step(f, poses[i])
+            cpu = time.process_time() - c0  # CPU seconds of this process (both threads)
             if i > cfg.verify_top:  # every candidate slot filled
-                out.append(step.seconds)
+                out.append(dict(step.seconds, cpu=cpu))
     return out
+
+
+def _wall(s: dict) -> float:
+    return sum(v for k, v in s.items() if k != "cpu")
 
 
 def main(argv=None):
@@ -158,17 +170,19 @@ def main(argv=None):
         for stage in (*STAGES, "frame"):
             med = {}
             for key in cols:
-                vals = [sum(s.values()) if stage == "frame" else s[stage] for s in res[key]]
+                vals = [_wall(s) if stage == "frame" else s[stage] for s in res[key]]
                 med[key] = statistics.median(vals)
             ratios = " ".join(f"{med[today.name, t] / med[fast.name, t]:9.2f}" if med[fast.name, t] > 1e-6 else f"{'-':>9s}"
                               for t in args.threads)
             print(f"{stage:24s} " + " ".join(f"{med[k]:17.4f}" for k in cols) + " " + ratios)
         for t in args.threads:
-            a = statistics.median(sum(s.values()) for s in res[today.name, t])
-            b = statistics.median(sum(s.values()) for s in res[fast.name, t])
+            a = statistics.median(_wall(s) for s in res[today.name, t])
+            b = statistics.median(_wall(s) for s in res[fast.name, t])
+            ca = statistics.median(s["cpu"] for s in res[today.name, t])
+            cb = statistics.median(s["cpu"] for s in res[fast.name, t])
             print(f"{label}, {t} thread(s): median per frame {today.name} {1e3 * a:.1f} ms, {fast.name} {1e3 * b:.1f} ms, "
                   f"ratio today/real-time {a / b:.2f}; {fast.name} {'meets' if b <= 0.1 else 'misses'} 100 ms "
-                  f"(load average {os.getloadavg()[0]:.1f})")
+                  f"(load average {os.getloadavg()[0]:.1f}); CPU per frame {1e3 * ca:.1f} ms, {1e3 * cb:.1f} ms")
     torch.set_num_threads(1)
 
     # our RANSAC vs OpenCV on the same matches

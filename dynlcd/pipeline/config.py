@@ -166,6 +166,9 @@ def _presets() -> dict[str, PipelineConfig]:
         # + half-resolution camera, one rotation per pair from the odometry yaw
         "fused-realtime": replace(base, name="fused-realtime", alike_head="sparse", camera_scale="half",
                                   rotation_search="odometry"),
+        # the same on the synthetic town's "town" preset (the seed-001 tables' settings)
+        "town-realtime": replace(base, name="town-realtime", rotations=2, alike_head="sparse", camera_scale="half",
+                                 rotation_search="odometry"),
     }
     return out
 
