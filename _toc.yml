@@ -28,6 +28,7 @@ parts:
           - file: notebooks/28_seed001_tables
           - file: notebooks/28b_kitti_trajectory
           - file: notebooks/29_run_and_eval
+          - file: book/realtime
   - caption: "Paper 2: ROMS sequence matching"
     chapters:
       - file: book/seed002

@@ -129,17 +129,7 @@ class OnlineDetector:
                 img = check_image(cam_in[1], "image", channels=3)
                 warm = ex._encoded if getattr(ex, "head", "dense") == "sparse" else ex._dense
                 fut = self._pool.submit(_one_thread, warm, img)
-        if fut is not None:
-            import torch
-
-            n = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
-                ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, fut)
-            finally:
-                torch.set_num_threads(n)
-        else:
-            ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, None)
+        ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, fut)
         sec["total_features"] = time.perf_counter() - t0
         return ff, bev_img, sec
 
@@ -157,6 +147,18 @@ class OnlineDetector:
         -------
         StreamStep
         """
+        if not self.parallel:
+            return self._step(frame, pose_lidar)
+        import torch
+
+        n = torch.get_num_threads()
+        torch.set_num_threads(1)  # one intra-op thread per path (the camera thread sets its own)
+        try:
+            return self._step(frame, pose_lidar)
+        finally:
+            torch.set_num_threads(n)
+
+    def _step(self, frame, pose_lidar) -> StreamStep:
         cfg, pipe = self.cfg, self.pipe
         T = np.asarray(pose_lidar, float)
         if T.shape != (4, 4):
