@@ -216,9 +216,10 @@ def _run(args) -> int:
     metrics = result.metrics(truth, k=top_k)
     meta = dict(dataset=args.dataset, root=str(args.root), sequence=str(args.sequence), frames=[start, stop],
                 vocabulary=str(args.vocabulary) if args.vocabulary else "fitted on this sequence (k-means)",
-                convention=truth.convention, top_k=top_k, frames_per_second=n_frames / wall,
-                stage_seconds_per_frame={k: v / n_frames for k, v in result.stage_seconds.items()},
-                mode="stream" if args.stream else "batch")
+                convention=truth.convention, top_k=top_k, mode="stream" if args.stream else "batch")
+    # timings stay in stage_seconds (the one part of run.json that differs between identical runs)
+    result.stage_seconds = dict(result.stage_seconds, frames_per_second=n_frames / wall,
+                                per_frame={k: v / n_frames for k, v in result.stage_seconds.items()})
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}; "

@@ -232,9 +232,9 @@ def test_cli_stream_writes_the_batch_runs_result_and_its_timings(tmp_path, monke
                      "--min-gap", "6", "--no-progress", "--vocabulary", str(vocab), *extra]) == 0
         runs[mode] = (json.loads((out / "run.json").read_text()), np.load(out / "candidates.npz"))
     rec, arr = runs["stream"]
-    assert rec["meta"]["mode"] == "stream" and rec["meta"]["frames_per_second"] > 0
-    assert set(rec["meta"]["stage_seconds_per_frame"]) >= {"bev", "verify"}
-    assert set(runs["batch"][0]["meta"]["stage_seconds_per_frame"]) >= {"extract", "verify"}
+    assert rec["meta"]["mode"] == "stream" and rec["stage_seconds"]["frames_per_second"] > 0
+    assert set(rec["stage_seconds"]["per_frame"]) >= {"bev", "verify"}
+    assert set(runs["batch"][0]["stage_seconds"]["per_frame"]) >= {"extract", "verify"}
     for name in arr.files:
         np.testing.assert_allclose(arr[name], runs["batch"][1][name], atol=1e-9, err_msg=name)
     assert main(["run", "--root", str(root), "--sequence", "00", "--out", str(tmp_path / "x"), "--stream"]) != 0
