@@ -22,7 +22,14 @@ def _params(pairs) -> dict:
     """``-p NAME VALUE`` pairs (papermill's syntax) to a dict; values parsed as YAML."""
     import yaml
 
-    return {name: yaml.safe_load(value) for name, value in (pairs or [])}
+    out = {}
+    for name, value in pairs or []:
+        try:
+            out[name] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CliError(f"-p {name}: {value!r} is not valid YAML ({first})") from None
+    return out
 
 
 def _book_execute(args) -> int:
@@ -82,9 +89,13 @@ def _book_run(args) -> int:
     if not args.notebook:
         raise CliError("name a NOTEBOOK (see `dynlcd book params`) or pass --all")
     stem = Path(args.notebook).stem
-    out = Path(args.out) if args.out else root / "_build" / "run" / stem
+    if stem not in {nb.stem for nb in book.toc_notebooks(root)}:
+        raise CliError(f"NOTEBOOK: {args.notebook!r} is not in _toc.yml (see `dynlcd book params`)")
+    overrides = _params(args.param)
+    book.load_profile(root, args.profile)  # a bad profile is refused before anything is written
+    out = book.prepare_run_dir(root, args.out, stem)  # refuses a file or a folder it did not write
     results = book.execute_notebooks(root, args.profile, out_dir=out / "executed", only=[stem],
-                                     overrides=_params(args.param))
+                                     overrides=overrides)
     (res,) = results
     print(f"{res.notebook}  {res.seconds:.1f} s  {'ok' if res.ok else 'FAILED'}", flush=True)
     if not res.ok:
@@ -151,10 +162,12 @@ class _Subset:
 def _run(args) -> int:
     import numpy as np
 
+    from dynlcd._preflight import RUN_OWNER, check_run_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig
     from dynlcd.runs import write_run
 
+    check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers: expected an integer >= 1, got {args.workers}")
@@ -186,14 +199,16 @@ def _run(args) -> int:
         if len(missing):
             raise CliError(f"{len(missing)} frame(s) in {start}:{stop} have no LiDAR scan (first: {missing[0]:06d}); "
                            "choose a range with --frames")
+    if hasattr(ds, "check_files"):
+        ds.check_files(numbers)  # empty or truncated frame files refused before extraction
     sub = _Subset(ds, start, stop)
     netvlad = None
     if args.vocabulary:
         from dynlcd.netvlad import load_layer
 
         netvlad = load_layer(args.vocabulary)
+    poses_lidar = ds.poses_lidar[start:stop]  # needs a valid calibration: checked before extraction
     pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
-    poses_lidar = ds.poses_lidar[start:stop]
     import time
 
     t_run = time.perf_counter()
@@ -221,6 +236,9 @@ def _run(args) -> int:
     result.stage_seconds = dict(result.stage_seconds, frames_per_second=n_frames / wall,
                                 per_frame={k: v / n_frames for k, v in result.stage_seconds.items()})
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
+    from dynlcd._io import mark_owned
+
+    mark_owned(out, RUN_OWNER)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}; "
           f"{n_frames / wall:.2f} frames/s", flush=True)
@@ -230,10 +248,12 @@ def _run(args) -> int:
 def _eval(args) -> int:
     import json
 
+    from dynlcd._preflight import check_eval_args
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.metrics import evaluate
     from dynlcd.runs import read_run, to_jsonable
 
+    check_eval_args(args)
     record, arrays = read_run(args.run_dir, config=args.config)
     conv = record["meta"]["convention"]
     radius = conv["radius"] if args.radius is None else args.radius
@@ -404,7 +424,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         kind = "" if isinstance(exc, (CliError, FileNotFoundError, ValueError)) else f"{type(exc).__name__}: "
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"dynlcd: error: {kind}{first} (--debug for the traceback)", file=sys.stderr)
+        from dynlcd._io import printable
+
+        print(printable(f"dynlcd: error: {kind}{first} (--debug for the traceback)"), file=sys.stderr)
         return 1
 
 

@@ -16,11 +16,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynlcd.experiments._base import resolve_conf
-from dynlcd.experiments._pages import run_page
+from dynlcd.experiments._pages import folder_stamp, run_page
 
 __all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "NAME"]
 
 NAME = "local_features"
+#: Column headers of the tables.
+LABELS = {"method": "method", "keypoints": "keypoints", "matches": "mutual-NN matches",
+          "ransac_inlier_ratio": "RANSAC-F inlier ratio", "gt_epipolar_2px": "within 2 px of GT epipolar line",
+          "s_per_frame": "s / frame", "within_1_5px": "within 1.5 px of GT motion",
+          "median_error_px": "median error [px]", "wrong_but_zero_motion": "wrong, but fit zero motion"}
 
 
 @dataclass(frozen=True)
@@ -258,4 +263,4 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     conf = resolve_conf(conf, confs)
     root = data_root(conf.data_root)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(root),))
+                    figures=figures, extra=(str(root), folder_stamp(conf.synth_root)))

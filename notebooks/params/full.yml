@@ -21,12 +21,14 @@ det_train_frames: 60   # used by: 25_dyn_detection
 det_test_frames: 40   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
-fp_counts: [2, 4, 6, 8, 10, 14, 20]   # used by: 41_partition_table1
+fp_conf: full   # used by: 41_partition_table1
+fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
+fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
+fp_rules: [rtabmap, former]   # used by: 41_partition_table1
+fp_counts: [4, 8, 20]   # used by: 41_partition_table1
 fp_cells: [20]   # used by: 41_partition_table1
-fp_per_cell: [4, 8]   # used by: 41_partition_table1
-fp_synth_frames: 300   # used by: 41_partition_table1
-fp_corridor_frames: 350   # used by: 41_partition_table1
-fp_corridor_step: 1.0   # used by: 41_partition_table1
+fp_corridor_frames: 260   # used by: 41_partition_table1
+fp_corridor_step: 1.4   # used by: 41_partition_table1
 fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 20   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
@@ -34,57 +36,34 @@ netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
 fb_grid: 8   # used by: 42_bayes_filter
-lcd_frames: 180   # used by: 28_seed001_tables
-lcd_step: 4.0   # used by: 28_seed001_tables
-lcd_train_seed: 101   # used by: 28_seed001_tables
-lcd_train_ratio: 0.15   # used by: 28_seed001_tables
-lcd_test_seeds: [201, 202]   # used by: 28_seed001_tables
-lcd_test_ratios: [0.3, 0.05]   # used by: 28_seed001_tables
-lcd_config: town   # used by: 28_seed001_tables
+lcd_table3: full   # used by: 28_seed001_tables
+lcd_fig7: full   # used by: 28_seed001_tables
+lcd_table2: full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
-lcd_baselines: true   # used by: 28_seed001_tables
-lcd_train_epochs: 5   # used by: 28_seed001_tables
-kt_sequence: "00"   # used by: 28b_kitti_trajectory
-kt_start: 0   # used by: 28b_kitti_trajectory
-kt_frames: 1700   # used by: 28b_kitti_trajectory
-kt_step: 4.0   # used by: 28b_kitti_trajectory
-kt_seed: 11   # used by: 28b_kitti_trajectory
-kt_dynamic_ratio: 0.3   # used by: 28b_kitti_trajectory
-kt_config: fused   # used by: 28b_kitti_trajectory
+kt_conf: full   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
-kt_n_boot: 1000   # used by: 28b_kitti_trajectory
-kt_train_sequences: ["05", "06"]   # used by: 28b_kitti_trajectory
-kt_train_seed: 12   # used by: 28b_kitti_trajectory
-kt_train_epochs: 5   # used by: 28b_kitti_trajectory
+kt_cues: full   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
-synth_frames: 300   # used by: 10_synthetic_world
-synth_share_ratios: [0.0, 0.05, 0.1, 0.2, 0.3]   # used by: 10_synthetic_world
-synth_share_frames: 40   # used by: 10_synthetic_world
-synth_share_presets: [town-loop, multi-traversal, corridor, kitti-trajectory]   # used by: 10_synthetic_world
+synth_frames: 80   # used by: 10_synthetic_world
+synth_share_ratios: [0.0, 0.02, 0.1, 0.2]   # used by: 10_synthetic_world
+synth_share_frames: 20   # used by: 10_synthetic_world
+synth_share_presets: [kitti-like, town-loop, corridor, kitti-trajectory]   # used by: 10_synthetic_world
 synth_mt_frames: 40   # used by: 10_synthetic_world
-synth_kitti_frames: 200   # used by: 10_synthetic_world
+synth_kitti_frames: 40   # used by: 10_synthetic_world
+synth_calibration: full   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
-roms_seed: 0   # used by: 30_roms_solver, 31_roms_nordland, 32_roms_parameters
+roms_seed: 0   # used by: 30_roms_solver
+roms_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_solver_m: 128   # used by: 30_roms_solver
 roms_solver_n: 300   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
-roms_solver_trials: 2   # used by: 30_roms_solver
-roms_places: 1788   # used by: 31_roms_nordland
-roms_val_fraction: 0.3   # used by: 31_roms_nordland
-roms_modalities: [intensity, ldb, gist, hog]   # used by: 31_roms_nordland
-roms_seq_len: 10   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_pca: 128   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_lambda_grid: [0.05, 0.1, 0.2]   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_tol: 0.001   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
-roms_study_places: 536   # used by: 32_roms_parameters
-roms_seq_lengths: [5, 10, 20]   # used by: 32_roms_parameters
-roms_study_modalities: [intensity, ldb, gist, hog, orb-bow, alike]   # used by: 32_roms_parameters
+roms_solver_trials: 1   # used by: 30_roms_solver
+roms_solver_gap_tol: 1.0e-05   # used by: 30_roms_solver
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-fp_slam_mode: true   # used by: 41_partition_table1
 si_conf: full   # used by: 35_single_image_baselines
 gal_frames: 70   # used by: 35_single_image_baselines
 gal_seed: 101   # used by: 35_single_image_baselines
