@@ -99,6 +99,8 @@ def main(conf: Conf | str = "smoke", *, train_root, test_roots, progress: bool =
     rows = []
     for root in test_roots:
         ds = KittiOdometry(root, 0, modalities=("velodyne", "image_2"))
+        if ds.poses is None:
+            raise ValueError(f"{root}: no poses (needed for the ground truth)")
         truth = loop_pairs(ds.poses, radius=conf.radius, min_gap=conf.min_gap, causal=True)
         runs, secs = [], []
         for pipe in pipes:

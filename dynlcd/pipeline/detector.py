@@ -197,7 +197,7 @@ class LoopPipeline:
         img_desc = np.zeros_like(desc)
         valid: np.ndarray = np.zeros(n, bool)
         cam_in = self._camera_input(frame, calib) if n else None
-        if cam_in is not None:
+        if cam_in is not None and calib is not None:
             cam, image, shape = cam_in
             al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], shape, bev_xy=pix)
             valid = np.asarray(al.valid, bool)
@@ -495,10 +495,12 @@ class LoopPipeline:
             key = (q, int(j), rk)
             if key not in sf.pairs:
                 if odometry:
+                    assert sf.poses_lidar is not None  # checked above
                     a = self._odometry_angle(sf.poses_lidar, q, int(j), cfg)
                     sf.pairs[key] = verify_pair([self._query_feats_at(sf, q, a, cfg)], sf[int(j)], cfg.ransac,
                                                 angles=np.array([a]), seed=cfg.seed)
                 else:
+                    assert qf is not None
                     sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
             checks.append(sf.pairs[key])
         # the decision from the inlier counts, so a cached check serves any min_inliers

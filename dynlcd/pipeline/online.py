@@ -117,7 +117,8 @@ class OnlineDetector:
     # ------------------------------------------------------------------
     def _features(self, frame) -> tuple[FrameFeatures, np.ndarray, dict]:
         """Frame features and BEV image, with the camera encoder overlapped when parallel."""
-        pipe, sec = self.pipe, {}
+        pipe = self.pipe
+        sec: dict[str, float] = {}
         t0 = time.perf_counter()
         fut = None
         if self._pool is not None:
@@ -170,9 +171,8 @@ class OnlineDetector:
         self._poses.append(T)
         self.feats.poses_lidar = np.stack(self._poses)
         t0 = time.perf_counter()
-        if self.sup is None or len(ff) == 0:
-            w = np.ones(len(ff))
-        else:
+        w: np.ndarray = np.ones(len(ff))
+        if self.sup is not None and len(ff):
             w = np.asarray(self.sup.step(ff.pix, ff.desc, ff.img_desc, ff.valid, T).w, float)
         s["suppress"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -184,7 +184,7 @@ class OnlineDetector:
         t0 = time.perf_counter()
         from dynlcd.retrieval import search
 
-        c = search(self._desc, k=cfg.k, exclusion=cfg.exclusion, causal=True, queries=[t])
+        c = search(self._desc, k=cfg.k, exclusion=cfg.exclusion, causal=True, queries=np.array([t]))
         self._sims.append((c.indices[0], c.scores[0]))
         s["retrieve"] = time.perf_counter() - t0
         # the query's BEV image, for rotations made only if it reaches verification
@@ -209,8 +209,8 @@ class OnlineDetector:
         self.feats.bev_images.pop(t, None)
         self.feats.rotated.pop(t, None)
         self.feats.pairs.clear()  # every cached check is this frame's
-        for k in [k for k in self.feats.rotated_at if k[0] == t]:
-            del self.feats.rotated_at[k]
+        for key in [key for key in self.feats.rotated_at if key[0] == t]:
+            del self.feats.rotated_at[key]
         self._rows.append(row)
         s = {k: s.get(k, 0.0) for k in STAGES}
         for k, v in s.items():
