@@ -37,9 +37,9 @@ class StreamStep:
         Final loop candidate (``-1``: none).
     score : float
     closure : dict or None
-        The verified, temporally consistent closure (as :attr:`RunResult.closures`).
+        The verified, temporally consistent closure (as in ``RunResult.closures``).
     seconds : dict
-        Wall-clock seconds of this frame per stage of :data:`STAGES`.
+        Wall-clock seconds of this frame per stage of ``STAGES``.
     """
 
     frame: int
