@@ -33,7 +33,7 @@ class Conf:
     Attributes
     ----------
     base, fast : str
-        :data:`dynlcd.pipeline.PIPELINE_PRESETS` names (the book's, the real-time one).
+        ``dynlcd.pipeline.PIPELINE_PRESETS`` names (the book's, the real-time one).
     radius, min_gap : float, int
         Ground truth: poses within ``radius`` m, more than ``min_gap`` frames apart (causal).
     n_boot : int
