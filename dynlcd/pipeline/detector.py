@@ -53,6 +53,27 @@ class RunResult:
     stage_seconds: dict = field(default_factory=dict)
     descriptors: np.ndarray | None = None
 
+    @classmethod
+    def from_rows(cls, cands, rows: list[dict | None], verify_top: int, **kw) -> RunResult:
+        """A result from per-query verification rows (``None``: a query with no candidate checked)."""
+        Q, V = len(rows), verify_top
+        ranked = np.full((Q, V), -1, np.int64)
+        tiers = np.full((Q, V), -1, np.int8)
+        trans = np.full((Q, V), np.nan)
+        inl = np.zeros((Q, V), np.int64)
+        best = np.full(Q, -1, np.int64)
+        score = np.full(Q, -np.inf)
+        closures: list[dict] = []
+        for r, row in enumerate(rows):
+            if row is None:
+                continue
+            n = len(row["ranked"])
+            ranked[r, :n], tiers[r, :n], trans[r, :n], inl[r, :n] = row["ranked"], row["tiers"], row["trans"], row["inliers"]
+            best[r], score[r] = row["best"], row["score"]
+            if row["closure"] is not None:
+                closures.append(row["closure"])
+        return cls(cands, ranked, tiers, trans, inl, best, score, closures, **kw)
+
     def metrics(self, truth, *, k: int = 100) -> dict:
         """AP, F1max, recall at 100 % precision and recall within the top k retrieved.
 
@@ -451,24 +472,10 @@ class LoopPipeline:
         sf = SequenceFeatures.from_frames(feats)
         sf.check(cfg)
         Q, V = len(cands), cfg.verify_top
-        ranked = np.full((Q, V), -1, np.int64)
-        tiers = np.full((Q, V), -1, np.int8)
-        trans = np.full((Q, V), np.nan)
-        inl = np.zeros((Q, V), np.int64)
-        best = np.full(Q, -1, np.int64)
-        score = np.full(Q, -np.inf)
-        closures: list[dict] = []
         history: list[tuple[int, np.ndarray]] = []
-        for r in self._bar(range(Q), Q, "verify"):
-            row = self._verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
-            if row is None:
-                continue
-            n = len(row["ranked"])
-            ranked[r, :n], tiers[r, :n], trans[r, :n], inl[r, :n] = row["ranked"], row["tiers"], row["trans"], row["inliers"]
-            best[r], score[r] = row["best"], row["score"]
-            if row["closure"] is not None:
-                closures.append(row["closure"])
-        return RunResult(cands, ranked, tiers, trans, inl, best, score, closures)
+        rows = [self._verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
+                for r in self._bar(range(Q), Q, "verify")]
+        return RunResult.from_rows(cands, rows, V)
 
     def _verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
                       history: list[tuple[int, np.ndarray]]) -> dict | None:

@@ -229,22 +229,7 @@ class OnlineDetector:
         idx = np.stack([i for i, _ in self._sims]) if Q else np.zeros((0, cfg.k), np.int64)
         sc = np.stack([s for _, s in self._sims]) if Q else np.zeros((0, cfg.k))
         cands = Candidates(idx, sc, np.arange(Q))
-        ranked = np.full((Q, V), -1, np.int64)
-        tiers = np.full((Q, V), -1, np.int8)
-        trans = np.full((Q, V), np.nan)
-        inl = np.zeros((Q, V), np.int64)
-        best = np.full(Q, -1, np.int64)
-        score = np.full(Q, -np.inf)
-        closures = []
-        for r, row in enumerate(self._rows):
-            if row is None:
-                continue
-            n = len(row["ranked"])
-            ranked[r, :n], tiers[r, :n], trans[r, :n], inl[r, :n] = row["ranked"], row["tiers"], row["trans"], row["inliers"]
-            best[r], score[r] = row["best"], row["score"]
-            if row["closure"] is not None:
-                closures.append(row["closure"])
-        res = RunResult(cands, ranked, tiers, trans, inl, best, score, closures, descriptors=self._desc.copy())
+        res = RunResult.from_rows(cands, self._rows, V, descriptors=self._desc.copy())
         res.stage_seconds = dict(self.seconds)
         return res
 
