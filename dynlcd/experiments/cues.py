@@ -40,7 +40,7 @@ class CuesConf:
     Attributes
     ----------
     table3 : str
-        The :data:`table3.confs` entry whose first town is used at each level.
+        The ``table3.confs`` entry whose first town is used at each level.
     levels : tuple of str
         ``data_synth`` presets (dynamic levels).
     frames : int

@@ -36,7 +36,7 @@ class Fig7Conf:
     levels : tuple of (str, str, tuple)
         (name, ``data_synth`` preset, extra overrides) per level, lowest first.
     base : str
-        The :data:`table3.confs` entry every level inherits (seeds, frames, pipeline, thresholds).
+        The ``table3.confs`` entry every level inherits (seeds, frames, pipeline, thresholds).
     metrics : tuple of str
         Table 3 metrics whose gains are shown.
     """

@@ -368,7 +368,7 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
     Parameters
     ----------
     conf : Conf or str
-        A conf or a name in :data:`confs`.
+        A conf or a name in ``confs``.
     cache_dir : path, optional
         Result and feature cache (see :func:`dynlcd.experiments.cache_root`).
     progress : bool

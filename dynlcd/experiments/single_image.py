@@ -368,7 +368,7 @@ def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool
     Parameters
     ----------
     conf : SingleImageConf or str
-        A conf or a name in :data:`confs`; ``overrides`` replace fields.
+        A conf or a name in ``confs``; ``overrides`` replace fields.
     cache_dir : path, optional
         Result cache (see :func:`dynlcd.experiments.cached`).
     progress : bool

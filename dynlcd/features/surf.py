@@ -4,10 +4,11 @@ OpenCV's pip wheels ship no SURF, so this is our own implementation of
 {Bay et al. 2008}, vectorised in numpy (loops only over octaves, scale layers
 and keypoint batches, never over pixels).
 
-Units (the same as OpenCV's ``cv2.xfeatures2d.SURF_create(hessianThreshold)``
-and RTAB-Map's ``SURF/HessianThreshold``)
-    The image is 8-bit: intensities are integers 0..255 (a float image in
-    [0, 1] is scaled and rounded). Each box of a filter is divided by its own
+Units
+    The same as OpenCV's ``cv2.xfeatures2d.SURF_create(hessianThreshold)``
+    and RTAB-Map's ``SURF/HessianThreshold``. The image is 8-bit:
+    intensities are integers 0..255 (a float image in [0, 1] is scaled and
+    rounded). Each box of a filter is divided by its own
     area, so ``D`` is a difference of mean intensities: the 9x9 ``Dyy`` is
     (top - 2 middle + bottom) of three 5-wide, 3-tall boxes over 15 pixels
     each, ``Dxy`` is four 3x3 boxes over 9 pixels each. The response is
@@ -627,7 +628,7 @@ def describe(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarra
 
 
 def window_contrast(ii: np.ndarray, xy: np.ndarray, scale: np.ndarray, batch: int = 512) -> np.ndarray:
-    """Mean |Haar| response over the upright descriptor window (0 for a flat window).
+    """Mean ``|Haar|`` response over the upright descriptor window (0 for a flat window).
 
     Parameters
     ----------

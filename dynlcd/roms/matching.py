@@ -35,7 +35,7 @@ class RomsConfig:
     Attributes
     ----------
     variant : str
-        ``"l21"``, ``"g1"`` or ``"full"`` (see :data:`VARIANTS`).
+        ``"l21"``, ``"g1"`` or ``"full"`` (see ``dynlcd.roms.VARIANTS``).
     lam1, lam2 : float
         Regulariser weights (the variant zeroes one of them).
     tau : float

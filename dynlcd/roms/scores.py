@@ -7,7 +7,7 @@ alternatives are reported beside it, never instead of it:
 
 ``"paper"``
     As written: one candidate per group, value ``sum_i ||a_i^j||_1 / s``,
-    predicted centre the |A|-weighted mean template index inside the group.
+    predicted centre the ``|A|``-weighted mean template index inside the group.
 ``"diagonal"``
     Order-aware: one candidate per starting template ``o``; query frame i is
     credited only for template ``o + round(v i)`` (a straight trajectory of
