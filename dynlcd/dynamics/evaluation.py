@@ -159,7 +159,7 @@ def _frame_maps(bev, hit: str, exposure: str):
 def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default", *, bev_config=None,
                  cam: int = 0, frames=None, projection: CrossModalProjection | None = None,
                  image_extractor=None, label_radius: int = 1, keep_bev: bool = True,
-                 hit: str = "features", exposure: str = "fov") -> list[FrameResult]:
+                 hit: str = "features", exposure: str = "fov", progress: bool = False) -> list[FrameResult]:
     """Run :class:`DynamicSuppressor` over a KITTI-layout sequence.
 
     Parameters
@@ -183,6 +183,8 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
         :func:`replay` then only supports ``hit="features"``, ``exposure="fov"``).
     hit, exposure : str
         See :data:`HITS` and :data:`EXPOSURES`.
+    progress : bool
+        A tqdm bar over the frames.
 
     Returns
     -------
@@ -199,7 +201,12 @@ def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default",
     if poses is None:
         raise ValueError("dataset: has no poses; the world-fixed persistence grid needs them")
     results = []
-    for i in range(len(dataset)) if frames is None else frames:
+    order = list(range(len(dataset))) if frames is None else list(frames)
+    if progress:
+        from tqdm.auto import tqdm
+
+        order = tqdm(order, desc="suppressor", unit="frame")
+    for i in order:
         fr = dataset[i]
         image = getattr(fr, f"image_{cam}")
         if fr.scan is None or image is None:
