@@ -60,10 +60,14 @@ def main(argv=None):
     pipe = LoopPipeline(cfg)
 
     def run(c=None):
-        return pipe.run(pipe.extract(ds, frames=frames, client=c))
+        t0 = time.perf_counter()
+        feats = pipe.extract(ds, frames=frames, client=c)
+        t_extract = time.perf_counter() - t0
+        res = pipe.run(feats)
+        return res, t_extract
 
     t = time.perf_counter()
-    serial = run()
+    serial, x_serial = run()
     t_serial = time.perf_counter() - t
     t = time.perf_counter()
     with client(workers=args.workers) as c:
@@ -73,13 +77,16 @@ def main(argv=None):
             c.run(importlib.import_module, module)
         t_start = time.perf_counter() - t
         t = time.perf_counter()
-        dask = run(c)
+        dask, x_dask = run(c)
         t_dask = time.perf_counter() - t
     same = (np.array_equal(serial.candidates.indices, dask.candidates.indices)
             and np.array_equal(serial.best, dask.best) and np.array_equal(serial.score, dask.score, equal_nan=True))
     print(f"{n} frames, preset {args.config}, torch threads 1 per process")
     print(f"serial           {t_serial:8.1f} s  ({n / t_serial:.2f} frames/s)")
     print(f"dask {args.workers} workers   {t_dask:8.1f} s  ({n / t_dask:.2f} frames/s; cluster start-up {t_start:.1f} s not counted)")
+    print(f"stage 1 (extraction) serial {x_serial:.1f} s, dask {x_dask:.1f} s: ratio {x_serial / x_dask:.2f}; "
+          f"the rest (suppression, NetVLAD, retrieval, verification) is serial in both: "
+          f"{t_serial - x_serial:.1f} s and {t_dask - x_dask:.1f} s")
     print(f"ratio serial/dask {t_serial / t_dask:.2f}; identical results: {'yes' if same else 'NO'}")
 
 

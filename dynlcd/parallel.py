@@ -99,8 +99,14 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
             cluster_kwargs.setdefault("env", {k: n_threads for k in (
                 "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")})
         cluster_kwargs.setdefault("dashboard_address", "127.0.0.1:0")
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
-                                           processes=processes, **cluster_kwargs)
+        import dask
+
+        # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in workers, which turns off glibc's dynamic
+        # mmap threshold: per-frame extraction (large short-lived arrays) then ran 1.7x slower in a
+        # worker than in the main process. Workers keep glibc's default.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
+                                               processes=processes, **cluster_kwargs)
         c = distributed.Client(cluster)
         log.info("started a LocalCluster: %d %s worker(s)", n, "process" if processes else "thread")
     link = getattr(c, "dashboard_link", None)

@@ -54,8 +54,14 @@ def test_map_ordered_keeps_order(thread_client):
 
 
 def test_map_ordered_on_process_workers():
+    import os
+
     with client(workers=2) as c:
         assert map_ordered(math.sqrt, [4.0, 9.0, 2.0], client=c) == [2.0, 3.0, math.sqrt(2.0)]
+        env = c.run(lambda: {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")})
+    assert len(env) == 2
+    # glibc's default allocator behaviour (Dask's 64 KiB trim threshold slowed extraction 1.7x), one thread each
+    assert all(e == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"} for e in env.values())
 
 
 @dataclass(frozen=True)
