@@ -16,7 +16,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -112,15 +111,10 @@ def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
 
 
 def _write_json_atomic(path: Path, obj: Any) -> None:
+    from dynlcd._io import atomic_write
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, sort_keys=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, json.dumps(obj, sort_keys=True))
 
 
 def cached(experiment: str, conf: Any, compute: Callable[[], Any], *,

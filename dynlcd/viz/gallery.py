@@ -34,7 +34,6 @@ import html
 import io
 import json
 import logging
-import os
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -287,14 +286,9 @@ def _figure(case: GalleryCase, frames: dict[int, dict], dpi: int) -> bytes:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from dynlcd._io import atomic_write
+
+    atomic_write(path, data)
 
 
 def _facts(c: GalleryCase) -> list[tuple[str, str]]:
