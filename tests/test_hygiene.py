@@ -14,8 +14,10 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Strings that cite files outside the repository (the design notes, the shared folder's papers).
-FORBIDDEN = ("DESIGN.md", "../shared", "shared/papers")
+#: Strings that would cite files outside the repository: the design notes kept beside it and the
+#: papers' folder. Built from pieces so that this file, which is checked too, cites nothing; the
+#: decisions they held are on the book's conventions page (book/conventions.md).
+FORBIDDEN = tuple("".join(parts) for parts in (("DESIGN", ".md"), ("..", "/", "shared"), ("shared", "/", "papers")))
 
 
 def _tracked_files() -> list[Path]:
@@ -35,10 +37,9 @@ def test_license_is_bsd3_as_the_metadata_says():
 
 
 def test_no_tracked_file_cites_files_outside_the_repository():
-    this = Path(__file__).resolve()
     offenders = []
     for path in _tracked_files():
-        if path.resolve() == this or not path.is_file():
+        if not path.is_file():
             continue
         try:
             text = path.read_text(encoding="utf-8")
