@@ -33,8 +33,10 @@ Interpretation choices (see the book's page "Conventions and choices",
 
 The package is split by layer: :mod:`dynlcd.dynamics.equations` (Eq. 1-10),
 :mod:`dynlcd.dynamics.suppressor` (:class:`DynamicSuppressor`) and
-:mod:`dynlcd.dynamics.evaluation` (the cues on a sequence); every name is
-re-exported here.
+:mod:`dynlcd.dynamics.evaluation` (the cues on a sequence), and
+:mod:`dynlcd.dynamics.tracks` (persistence smoothed per feature track, the
+practitioner's alternative to the per-cell Eq. 7); every name is re-exported
+here.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ from dynlcd.dynamics.evaluation import (
     auc_table,
     moving_features,
     replay,
+    replay_tracks,
     run_sequence,
     sample_cross_path,
 )
@@ -72,6 +75,7 @@ from dynlcd.dynamics.suppressor import (
     SuppressorConfig,
     SuppressorOutput,
 )
+from dynlcd.dynamics.tracks import TRACK_PRESETS, TrackConfig, TrackPersistence, associate
 
 __all__ = [
     "l2_normalize",
@@ -94,6 +98,11 @@ __all__ = [
     "FrameResult",
     "run_sequence",
     "replay",
+    "replay_tracks",
+    "associate",
+    "TrackConfig",
+    "TrackPersistence",
+    "TRACK_PRESETS",
     "auc_table",
     "SUPPRESSOR_PRESETS",
     "HITS",

@@ -8,10 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from dynlcd.dynamics.equations import CrossModalProjection
+from dynlcd.dynamics.equations import CrossModalProjection, beta_fusion, rank_ecdf
 from dynlcd.dynamics.suppressor import DynamicSuppressor, SuppressorConfig, SuppressorOutput
+from dynlcd.dynamics.tracks import TrackConfig, TrackPersistence
 
-__all__ = ["EXPOSURES", "GROUND_Z", "HITS", "STRUCTURE_HEIGHT", "CrossPathSample", "FrameResult", "auc_table", "moving_features", "replay", "run_sequence",
+__all__ = ["EXPOSURES", "GROUND_Z", "HITS", "STRUCTURE_HEIGHT", "CrossPathSample", "FrameResult", "auc_table", "moving_features", "replay", "replay_tracks", "run_sequence",
            "sample_cross_path"]
 
 log = logging.getLogger(__name__)
@@ -254,6 +255,68 @@ def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "
             hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
         o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index], hit_map=hit_map, exposed_map=exposed)
         out.append(FrameResult(index=r.index, sample=smp, out=o, moving=r.moving))
+    return out
+
+
+def replay_tracks(results: list[FrameResult], poses, config: SuppressorConfig | str = "default", *,
+                  bev_config=None, projection: CrossModalProjection | None = None, hit: str = "structure",
+                  exposure: str = "returns", track: TrackConfig | str = "default",
+                  evidence_radius: int = 1) -> list[FrameResult]:
+    """Persistence smoothed per feature track (:mod:`dynlcd.dynamics.tracks`) on the samples of a run.
+
+    Per frame, before the suppressor's update: each keypoint's evidence is
+    the persistence of the most persistent of the ``(2 evidence_radius + 1)^2``
+    world cells around it (:meth:`DynamicSuppressor.evidence_at`, from the ``hit`` /
+    ``exposure`` maps, by default ray-cast occupied evidence); the keypoints
+    are linked to the previous frame's with the poses and the evidence is
+    smoothed along each track (:class:`TrackPersistence`). Then ``S2`` is the
+    track score, ``p_o`` its per-frame rank (Eq. 6, without the per-cell
+    Eq. 7: the track already smooths), ``R_o`` the track's filled memory
+    times ``strength_scale``, and ``q`` Eq. 8-10 with the suppressor's own
+    ``p_x``, ``R_x`` (cross-path, with ``projection`` if given).
+
+    Parameters
+    ----------
+    results : list of FrameResult
+        Samples of :func:`run_sequence` (BEV images kept unless
+        ``hit="features"`` and ``exposure="fov"``).
+    poses : ndarray, shape (N, 4, 4)
+        LiDAR-frame poses indexed by ``FrameResult.index``.
+    config : SuppressorConfig or preset name
+    track : TrackConfig or preset name
+    evidence_radius : int
+        Chebyshev radius in world cells of the evidence read around a keypoint.
+
+    Returns
+    -------
+    list of FrameResult
+        ``out.extra`` holds ``"track_id"`` and ``"track_length"`` (frames), shape (N,).
+    """
+    from dynlcd.bev import BevConfig
+
+    sup = DynamicSuppressor(config, bev=BevConfig() if bev_config is None else bev_config, projection=projection)
+    cfg = sup.config
+    tp = TrackPersistence(track)
+    out = []
+    for r in results:
+        smp = r.sample
+        hit_map = exposed = None
+        if (hit, exposure) != ("features", "fov"):
+            if smp.bev is None:
+                raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
+            hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
+        T = np.asarray(poses[r.index], dtype=np.float64)
+        ev = sup.evidence_at(sup.world_cells(smp.bev_xy, T), evidence_radius)
+        xy = sup.bev.pixel_to_metric(smp.bev_xy) @ T[:2, :2].T + T[:2, 3]
+        s2, ro_t, ids = tp.step(xy, ev)
+        o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, T, hit_map=hit_map, exposed_map=exposed)
+        po = rank_ecdf(s2)
+        ro = cfg.strength_scale * ro_t if cfg.use_persistence else np.zeros(len(s2))
+        rx = o.rx
+        q = np.zeros(len(s2)) if cfg.variant == "none" else beta_fusion(o.px, po, rx, ro, cfg.alpha0, cfg.beta0, cfg.c)
+        res = SuppressorOutput(q=q, w=1.0 - q, s1=o.s1, s2=s2, px=o.px, po=po, rx=rx, ro=ro, cells=o.cells,
+                               extra={"track_id": ids, "track_length": tp.lengths.copy()})
+        out.append(FrameResult(index=r.index, sample=smp, out=res, moving=r.moving))
     return out
 
 

@@ -325,6 +325,52 @@ class DynamicSuppressor:
         out[inside] = s2_from_counts(w.grid.H.reshape(-1)[f], w.grid.M.reshape(-1)[f], cfg.c)
         return out
 
+    def evidence_at(self, cells, radius: int = 1) -> np.ndarray:
+        """Persistence of the most persistent cell around world cells, as they read now (before the next step).
+
+        The least ``S2 = 1 - H / (M + c)`` over the ``(2 radius + 1)^2``
+        world cells around each cell that some frame has exposed (a keypoint
+        next to a cell that was occupied whenever seen is static); NaN where
+        none was exposed (no evidence, rather than the prior).
+
+        Parameters
+        ----------
+        cells : array_like, shape (K, 2), int
+            World-cell indices (``SuppressorOutput.cells`` rows).
+        radius : int, >= 0
+            Chebyshev radius in cells.
+
+        Returns
+        -------
+        ndarray, shape (K,), float64, in [0, 1] or NaN
+        """
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        if int(radius) != radius or radius < 0:
+            raise ValueError(f"radius: expected an integer >= 0, got {radius}")
+        out = np.full(len(cells), np.nan)
+        w = self.world
+        if w.grid is None or len(cells) == 0:
+            return out
+        assert w.lo is not None and w.obs is not None
+        r = int(radius)
+        s2 = s2_from_counts(w.grid.H, w.grid.M, self.config.c).reshape(-1)
+        seen = w.obs.reshape(-1) > 0
+        size = np.array(w.grid.shape)
+        for dx in range(-r, r + 1):
+            for dy in range(-r, r + 1):
+                c = cells + (dx, dy)
+                rel = c - w.lo
+                idx = np.flatnonzero(((rel >= 0) & (rel < size)).all(axis=1))
+                f = w.flat(c[idx])
+                idx, f = idx[seen[f]], f[seen[f]]
+                out[idx] = np.fmin(out[idx], s2[f])
+        return out
+
+    def world_cells(self, bev_xy, pose) -> np.ndarray:
+        """World-cell indices ``(K, 2)`` of BEV keypoints ``(K, 2)`` (col, row) seen from ``pose`` (4, 4)."""
+        T = check_rigid(pose)
+        return self._world_cells(self.bev.pixel_to_metric(_as_2d(bev_xy, "bev_xy")), T)
+
     def _world_cells(self, xy: np.ndarray, T: np.ndarray) -> np.ndarray:
         # sensor-frame (x, y) on the ground plane → world-fixed (ix, iy) cell indices
         p = xy @ T[:2, :2].T + T[:2, 3]

@@ -10,13 +10,20 @@ Readings (same keypoints, same image samples, same suppressor settings):
   ``fit_frames`` frames, which are then left out of every AUC), S2 from
   occupied evidence — a LiDAR return above the road in the cell
   (``hit="structure"``), exposure counted only where the scan has returns
-  (``exposure="returns"``).
+  (``exposure="returns"``);
+- ``track``: the practitioner reading with S2 smoothed per feature track
+  instead of per 0.4 m world cell (:func:`dynlcd.dynamics.replay_tracks`):
+  keypoints are linked frame to frame with the known poses (nearest within
+  0.6 m), each frame's evidence is the occupied-evidence persistence of the
+  most persistent seen cell in the keypoint's 3 x 3 world cells, and the
+  track averages it with forgetting 0.9; S1 as ``practitioner``.
 
 Labels: a keypoint is moving when a moving point lies in its 3 x 3 BEV cell
 neighbourhood (:func:`dynlcd.dynamics.moving_features`). Sequences: the
 first frames of the Table 3 towns at the ``kitti-like`` and ``high-dynamic``
-levels, and the real SemanticKITTI pair 08/720 -> 08/1500 (persistence only:
-the real data has no images for 08, so S1 and q are not defined there).
+levels, and the real SemanticKITTI pair 08/720 -> 08/1500 (BEV persistence
+only: the cross-path cue needs camera images, and the real data has none for
+08, so S1 and q are not defined there).
 """
 
 from __future__ import annotations
@@ -30,7 +37,10 @@ import numpy as np
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["CuesConf", "confs", "main"]
+__all__ = ["READINGS", "CuesConf", "confs", "main", "track_sensitivity"]
+
+#: The readings of the cues, in table order (see the module docstring).
+READINGS = ("literal", "practitioner", "track")
 
 
 @dataclass(frozen=True)
@@ -50,6 +60,9 @@ class CuesConf:
     extractor : str
         :func:`dynlcd.features.default_extractor` name ("auto": ALIKE-T when found).
     data_root : str or None
+    track_radii : tuple of float
+        Association radii (m) of the ``track`` reading's sensitivity table
+        (the reading itself uses ``TrackConfig().radius``, 0.6 m).
     """
 
     table3: str = "full"
@@ -58,6 +71,7 @@ class CuesConf:
     fit_frames: int = 20
     extractor: str = "auto"
     data_root: str | None = None
+    track_radii: tuple[float, ...] = (0.6, 1.0, 1.5)
 
 
 confs: dict[str, CuesConf] = {
@@ -66,20 +80,40 @@ confs: dict[str, CuesConf] = {
 }
 
 
-def _readings(results, poses, fit_frames: int) -> dict:
-    from dynlcd.dynamics import CrossModalProjection, auc_table, replay
+def _readings(results, poses, fit_frames: int, radii=()) -> dict:
+    from dynlcd.dynamics import CrossModalProjection, TrackConfig, auc_table, replay, replay_tracks
 
     fit = [r.sample for r in results[:fit_frames]]
     fb = np.concatenate([s.f_bev[s.valid] for s in fit])
     fi = np.concatenate([s.f_img[s.valid] for s in fit])
     proj = CrossModalProjection().fit(fb, fi)
     practitioner = replay(results, poses, projection=proj, hit="structure", exposure="returns")
+    track = replay_tracks(results, poses, projection=proj, hit="structure", exposure="returns")
     out: dict[str, Any] = {}
-    for name, res in (("literal", results), ("practitioner", practitioner)):
+    for name, res in (("literal", results), ("practitioner", practitioner), ("track", track)):
         a = auc_table(res, skip=fit_frames)
         out[name] = {k: a[k] for k in ("s1", "s2", "q")}
         out["n_moving"], out["n_static"] = a["n_moving"], a["n_static"]
+    out["track_length"] = _track_lengths(track[fit_frames:])
+    sens = []
+    for rad in radii:
+        for er in (0, 1):
+            tr = replay_tracks(results, poses, projection=proj, hit="structure", exposure="returns",
+                               track=TrackConfig(radius=float(rad)), evidence_radius=er)
+            a = auc_table(tr, skip=fit_frames)
+            ln = np.concatenate([r.out.extra["track_length"] for r in tr[fit_frames:]])
+            sens.append({"radius": float(rad), "evidence_radius": er, "s2": a["s2"], "q": a["q"],
+                         "linked": float((ln > 1).mean())})
+    out["sensitivity"] = sens
     return out
+
+
+def _track_lengths(track) -> dict:
+    """Median track length (frames) of the moving and the static keypoints."""
+    res = [r for r in track if r.moving is not None]
+    mov = np.concatenate([r.moving for r in res])
+    ln = np.concatenate([r.out.extra["track_length"] for r in res])
+    return {k: float(np.median(ln[m])) if m.any() else float("nan") for k, m in (("moving", mov), ("static", ~mov))}
 
 
 def _synthetic(conf: CuesConf, preset: str, extractor) -> dict:
@@ -89,45 +123,52 @@ def _synthetic(conf: CuesConf, preset: str, extractor) -> dict:
     ds, meta = table3._dataset(t3, int(t3.test_seeds[0]))
     n = min(conf.frames, len(ds))
     res = run_sequence(ds, extractor, cam=2, frames=range(n), keep_bev=True)
-    out = _readings(res, ds.poses_lidar, conf.fit_frames)
+    out = _readings(res, ds.poses_lidar, conf.fit_frames, conf.track_radii)
     return {"level": preset, "frames": n, "moving points": meta["dynamic_share_measured"], **out}
 
 
 def _real_pair(root, extractor) -> dict:
-    """Persistence on 08/1500 with 08/720 as its only history (a reverse revisit 3.6 m away)."""
+    """Persistence on 08/1500 with 08/720 as its only history (a reverse revisit 3.6 m away).
+
+    BEV only: the cross-path cue needs camera images, which the real data
+    does not have for 08 (S1 and q are NaN).
+    """
     from dynlcd.bev import BevConfig, point_cloud_to_bev
     from dynlcd.datasets.kitti import KittiOdometry
-    from dynlcd.dynamics import DynamicSuppressor, SuppressorConfig, _frame_maps, moving_features
+    from dynlcd.dynamics import CrossPathSample, FrameResult, moving_features, replay, replay_tracks
 
     ds = KittiOdometry(root / "kitti" / "odometry" / "dataset", "08", strict=False)
+    poses = ds.poses_lidar
+    if poses is None:
+        raise FileNotFoundError("08: the poses are missing")
     bev_cfg = BevConfig()
-    out: dict[str, Any] = {}
-    for reading, (hit, exposure) in (("literal", ("features", "fov")), ("practitioner", ("structure", "returns"))):
-        sup = DynamicSuppressor(SuppressorConfig.preset("default", variant="persistence"), bev=bev_cfg)
-        for i in (720, 1500):
-            fr = ds[i]
-            bev = point_cloud_to_bev(fr.scan, bev_cfg)
-            f = extractor.extract(bev.image)
-            hit_map, exposed = _frame_maps(bev, hit, exposure)
-            z = np.zeros((len(f), extractor.dim), np.float32)
-            poses = ds.poses_lidar
-            if poses is None:
-                raise FileNotFoundError("08: the poses are missing")
-            o = sup.step(f.keypoints.astype(np.float32), f.descriptors, z, np.zeros(len(f), bool), poses[i],
-                         hit_map=hit_map, exposed_map=exposed)
+    frames = []
+    for i in (720, 1500):
+        fr = ds[i]
         if fr.labels is None:
-            raise FileNotFoundError("08/001500: its SemanticKITTI labels are missing")
-        mov = moving_features(bev, fr.labels, f.keypoints, radius=1)
-        out[reading] = {"s1": float("nan"), "s2": table3._auc(mov, o.s2), "q": float("nan")}
-        out["n_moving"], out["n_static"] = int(mov.sum()), int((~mov).sum())
-    return {"level": "real KITTI 08/1500 (history: 08/720)", "frames": 2,
+            raise FileNotFoundError(f"08/{i:06d}: its SemanticKITTI labels are missing")
+        bev = point_cloud_to_bev(fr.scan, bev_cfg)
+        f = extractor.extract(bev.image)
+        n = len(f)
+        smp = CrossPathSample(bev=bev, bev_xy=f.keypoints.astype(np.float32), f_bev=f.descriptors,
+                              f_img=np.zeros((n, extractor.dim), np.float32), valid=np.zeros(n, bool),
+                              uv=np.full((n, 2), np.nan), scores=f.scores)
+        frames.append(FrameResult(index=i, sample=smp, out=None,  # type: ignore[arg-type]  # filled by replay
+                                  moving=moving_features(bev, fr.labels, f.keypoints, radius=1)))
+    readings = {"literal": replay(frames, poses, "default", hit="features", exposure="fov"),
+                "practitioner": replay(frames, poses, "default", hit="structure", exposure="returns"),
+                "track": replay_tracks(frames, poses, "default", hit="structure", exposure="returns")}
+    out: dict[str, Any] = {}
+    mov = frames[-1].moving
+    for name, res in readings.items():
+        out[name] = {"s1": float("nan"), "s2": table3._auc(mov, res[-1].out.s2), "q": float("nan")}
+    out["n_moving"], out["n_static"] = int(mov.sum()), int((~mov).sum())
+    out["track_length"] = _track_lengths(readings["track"][-1:])
+    return {"level": "real KITTI 08/1500 (history: 08/720; BEV only)", "frames": 2,
             "moving points": float("nan"), **out}
 
 
-def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
-         **overrides) -> Table:
-    """AUC of S1, S2 and q per level and reading (one row each)."""
-    conf = resolve_conf(conf, confs, **overrides)
+def _run(conf: CuesConf, cache_dir, use_cache: bool) -> dict:
     import data_synth
     from data_synth.build import code_version
     from dynlcd.features import default_extractor
@@ -142,13 +183,38 @@ def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = Fal
             rows.append(_real_pair(root, ex))
         return {"extractor": ex.name, "rows": rows}
 
-    out = cached("cues", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                 extra=(str(root), data_synth.__version__, code_version()))
+    return cached("cues", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
+                  extra=(str(root), data_synth.__version__, code_version()))
+
+
+def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         **overrides) -> Table:
+    """AUC of S1, S2 and q per sequence and reading (one row each; see :data:`READINGS`)."""
+    conf = resolve_conf(conf, confs, **overrides)
+    out = _run(conf, cache_dir, use_cache)
     table = []
     for r in out["rows"]:
-        for reading in ("literal", "practitioner"):
+        for reading in READINGS:
+            tl = r["track_length"] if reading == "track" else {}
             table.append({"sequence": r["level"], "reading": reading, "AUC S1": r[reading]["s1"],
                           "AUC S2": r[reading]["s2"], "AUC q": r[reading]["q"],
                           "moving / static keypoints": f"{r['n_moving']} / {r['n_static']}",
+                          "median track length, moving / static": (
+                              f"{float(tl['moving']):g} / {float(tl['static']):g}" if tl else "—"),
                           "extractor": out["extractor"]})
     return Table(table)
+
+
+def track_sensitivity(conf: CuesConf | str = "smoke", *, cache_dir=None, use_cache: bool = True,
+                      **overrides) -> Table:
+    """The ``track`` reading's AUCs at other association radii and evidence neighbourhoods (synthetic levels).
+
+    Same run and cache as :func:`main`. ``evidence radius`` 0 reads only the
+    keypoint's own world cell, 1 its 3 x 3 cells; ``linked`` is the share of
+    keypoints continuing a track.
+    """
+    conf = resolve_conf(conf, confs, **overrides)
+    out = _run(conf, cache_dir, use_cache)
+    return Table({"sequence": r["level"], "association radius (m)": s["radius"],
+                  "evidence radius (cells)": s["evidence_radius"], "AUC S2": s["s2"], "AUC q": s["q"],
+                  "linked": s["linked"]} for r in out["rows"] for s in r.get("sensitivity", []))
