@@ -73,6 +73,15 @@ class Agents:
     ego_xy: np.ndarray    # (N, 2) ego positions
     keep_out: float = 3.0
     key: np.ndarray | None = None  # (A,) uniform keys: thinning the pool keeps agents with key < fraction
+    keep_out_body: bool = False    # keep_out from the agent's body (centre distance minus its reach)
+
+    def reach(self) -> np.ndarray:
+        """(A,) horizontal distance from each agent's centre to the farthest corner of its parts (m)."""
+        r = np.zeros(len(self.kind))
+        if len(self.part_agent):
+            off, half = np.abs(self.part_off[:, :2]), np.abs(self.part_half[:, :2])
+            np.maximum.at(r, self.part_agent, np.hypot(off[:, 0] + half[:, 0], off[:, 1] + half[:, 1]))
+        return r
 
     def __len__(self):
         return len(self.kind)
@@ -106,7 +115,12 @@ class Agents:
             active[:, cr] = (t >= self.t_on[cr]) & (f < 1)
         ex = np.interp(t, self.ego_t, self.ego_xy[:, 0])
         ey = np.interp(t, self.ego_t, self.ego_xy[:, 1])
-        active &= np.hypot(xy[..., 0] - ex, xy[..., 1] - ey) > self.keep_out
+        d = np.hypot(xy[..., 0] - ex, xy[..., 1] - ey)
+        if self.keep_out_body:
+            if getattr(self, "_reach", None) is None:
+                self._reach = self.reach()
+            d = d - self._reach
+        active &= d > self.keep_out
         return xy, yaw, active
 
     def prims(self, t: float, ground_z: float = 0.0) -> Prims:
@@ -139,7 +153,7 @@ class Agents:
             part_kind=self.part_kind[pk], part_off=self.part_off[pk], part_half=self.part_half[pk],
             part_label=self.part_label[pk], part_material=self.part_material[pk],
             part_instance=self.part_instance[pk], route=self.route, ego_t=self.ego_t, ego_s=self.ego_s,
-            ego_xy=self.ego_xy, keep_out=self.keep_out, key=self.key[keep])
+            ego_xy=self.ego_xy, keep_out=self.keep_out, key=self.key[keep], keep_out_body=self.keep_out_body)
         return sub, np.flatnonzero(pk)
 
     def prims_at_times(self, times, ground_z: float = 0.0):
@@ -305,10 +319,12 @@ def make_agents(route: Route, ego_t, ego_s, ego_xy, intensity: float, rng: np.ra
                 off = (sidewalk + rng.uniform(-1.0, 1.0)) * side
                 rows.append((PERSON, 0, s0 + rng.uniform(-3, 3), v * rng.uniform(0.92, 1.08), off, 0, -np.inf, np.inf,
                              (0, 0), (0, 0)))
-    return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=tc.clearance)
+    return _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=tc.clearance,
+                     keep_out_body=tc.clearance_body)
 
 
-def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=3.0) -> Agents:
+def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep_out=3.0,
+              keep_out_body: bool = False) -> Agents:
     A = len(rows)
     pb_rows = []
     for i, r in enumerate(rows):
@@ -336,7 +352,7 @@ def _assemble(rows, rng, mats, route, ego_t, ego_s, ego_xy, first_instance, keep
         part_label=np.asarray(pcols[4], np.uint16).reshape(Q), part_material=np.asarray(pcols[5], np.int32).reshape(Q),
         part_instance=np.asarray(pcols[6], np.uint16).reshape(Q),
         route=route, ego_t=np.asarray(ego_t, float), ego_s=np.asarray(ego_s, float), ego_xy=np.asarray(ego_xy, float),
-        keep_out=keep_out, key=rng.random(A))
+        keep_out=keep_out, key=rng.random(A), keep_out_body=keep_out_body)
 
 
 def parked_cars(slots, ego_t, ego_xy, rng, mats: Materials, share: float, change: float, first_instance: int,

@@ -211,6 +211,7 @@ class TrafficConfig:
     crowds: float = 0.0             # groups of pedestrians per 100 m
     crowd_size: float = 8.0         # mean people per group
     clearance: float = 3.0          # moving agents nearer than this to the ego (m) are not drawn
+    clearance_body: bool = False    # measure the clearance to the agent's body (its farthest part), not its centre
     follow_gap_min: float = 9.0     # gap range of cars leading or following the ego (m)
     follow_gap_max: float = 30.0
     parked_heavy: float = 0.0       # share of parked vehicles that are vans (tall: they hide facades)

@@ -65,8 +65,15 @@ def _kitti_lidar() -> LidarConfig:
 
 
 def _kitti_like() -> SynthConfig:
-    """KITTI-like streets and traffic: few moving points (about 1 %), mostly 6 m or more away; parked cars churn."""
-    traffic = TrafficConfig(heavy=0.05, clearance=6.0, follow_gap_min=15.0, follow_gap_max=40.0, parked_heavy=0.05)
+    """KITTI-like streets and traffic: few moving points (about 1 %), 6 m or more away; parked cars churn.
+
+    The 6 m clearance is kept to the agents' bodies, not their centres
+    (``clearance_body``): measured from the centre, a 12 m bus overtaking in
+    the ego's lane was drawn 2 m from the sensor (20 % of a scan's points;
+    real KITTI's labelled moving returns are 15-41 m away).
+    """
+    traffic = TrafficConfig(heavy=0.05, clearance=6.0, clearance_body=True, follow_gap_min=15.0, follow_gap_max=40.0,
+                            parked_heavy=0.05)
     return SynthConfig(preset="kitti-like", route="town-loop", dynamic_ratio=0.01, parked_share=0.8,
                        parked_change=0.35, ego_speed=8.0, lidar=_kitti_lidar(), world=_kitti_world(),
                        traffic=traffic)

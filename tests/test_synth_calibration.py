@@ -35,3 +35,33 @@ def test_kitti_like_inside_bands_small_town():
     assert not out, f"outside their bands: {out}"
     # the real column is computed from the files, not typed in
     assert len(real["scans"]) == 6 and all(s["points"] > 100_000 for s in real["scans"])
+
+
+def test_diagnostics_hand_made_rates_and_moving_share():
+    scans = [{"seed": 0, "frame": k, "points": 100, "moving_share": v, "moving_range_median": d,
+              "moving_range_p5": d - 1} for k, (v, d) in enumerate([(0.0, float("nan")), (0.02, 20.0), (0.2, 3.0)])]
+    fv = [{"seed": 0, "inliers": n, "verified": n >= 25} for n in (30, 10, 12, 14)]
+    real_fv = [{"inliers": n, "verified": False} for n in (6, 8)]
+    d = {r["quantity"]: r for r in C.diagnostics({"scans": scans, "false_verification": fv},
+                                                 {"scans": scans[:2], "false_verification": real_fv})}
+    # pooled (0 + 2 + 20) / 300; without the largest scan (frame 2): 2 / 200
+    assert d["moving share, pooled [bootstrap over scans]"]["synthetic"].startswith("7.33 %")
+    assert "frame 2); 1.00 %" in d["moving share: the largest scan; pooled without it"]["synthetic"]
+    assert d["median range of the moving returns (m), median over scans"]["synthetic"].startswith("11.5 (3.0–20.0, n=2)")
+    # 1/4 with Wilson [0.0456, 0.6994]; 0/2 with [0, 0.6576]; Fisher's exact p = 1
+    lo, hi = C._wilson(1, 4)
+    assert abs(lo - 0.0456) < 1e-3 and abs(hi - 0.6994) < 1e-3
+    assert d["false verification [Wilson 95 %]"]["synthetic"] == "1/4 = 25.00 % [4.56 %, 69.94 %]"
+    assert d["false verification [Wilson 95 %]"]["real KITTI"] == "0/2 = 0.00 % [0.00 %, 65.76 %]"
+    assert d["synthetic vs real false verification: Fisher's exact test"]["synthetic"] == "p = 1.00"
+    assert d["RANSAC inliers of the unrelated pairs, median (range)"]["synthetic"] == "13 (10–30)"
+    assert d["false verification, town 0"]["synthetic"].startswith("1/4")
+    lo, hi = C._bootstrap_pooled(scans)
+    assert 0 <= lo <= 22 / 300 <= hi <= 0.2
+
+
+def test_scan_stats_moving_range():
+    pts = np.array([[3.0, 4.0, -1.73, 0.0], [6.0, 8.0, -1.0, 0.0], [1.0, 0.0, -1.73, 0.0]], np.float32)
+    s = C.scan_stats(pts, np.array([254, 252, 40], np.uint32))
+    assert s["moving_range_median"] == pytest.approx(7.5) and s["moving_range_p5"] == pytest.approx(5.25)
+    assert np.isnan(C.scan_stats(pts)["moving_range_median"])

@@ -72,3 +72,25 @@ def test_frozen_churn_keeps_the_cars_and_drops_the_changes():
     arrived = {e["instance"] for e in ev if e["event"] == "arrive"}
     assert set(np.unique(b.instance)) == set(np.unique(a.instance)) - arrived
     assert np.isinf(b.t_on).all() and np.isinf(b.t_off).all()
+
+
+def test_clearance_from_the_body_keeps_a_long_bus_away_from_the_sensor():
+    # one standing bus (10.5-12.5 m long) in the ego's lane, its centre 8 m ahead of the ego along the route
+    cfg = presets.get("kitti-like", frames=40, step=4.0, dynamic_ratio=0.0)
+    sp = plan(cfg)[0]
+    kw = dict(lane_width=3.5, road_half_width=5.7, sidewalk_width=3.5)
+    heavy = dict(cars=0.0, pedestrians=0.0, cyclists=0.0, heavy=50.0, clearance=6.0)
+    for body in (False, True):
+        a = make_agents(sp.route, sp.track.t, sp.track.s, sp.track.xy, 1.0, np.random.default_rng(0), Materials(),
+                        **kw, traffic=TrafficConfig(**heavy, clearance_body=body))
+        one, _ = a.select(np.arange(len(a)) == int(np.flatnonzero(a.kind == BUS)[0]))
+        one.mode[:], one.offset[:], one.speed[:], one.s0[:] = 0, 1.75, 0.0, 60.0
+        one.t_on[:], one.t_off[:] = -np.inf, np.inf
+        ego, _, _ = sp.route.at(np.array([52.0]), 1.75)
+        one.ego_t, one.ego_s, one.ego_xy = np.array([0.0, 1.0]), np.full(2, 52.0), np.repeat(ego.reshape(1, 2), 2, axis=0)
+        xy, _, active = one.poses_at(np.array([0.0]))
+        assert 7.5 < np.hypot(*(xy[0, 0] - ego.ravel())) <= 8.0 + 1e-9
+        reach = one.reach()[0]
+        assert 5.25 < reach < 6.4   # half its length, with its half width
+        assert bool(active[0, 0]) is (not body)   # ~8 m > 6 m from the centre; 8 m - reach < 6 m from the body
+    assert presets.get("kitti-like").traffic.clearance_body and not presets.get("high-dynamic").traffic.clearance_body

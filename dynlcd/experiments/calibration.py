@@ -20,6 +20,13 @@ Statistics (per LiDAR scan unless noted)
   apart, each unordered pair once; real: KITTI 00 against 08) that pass the
   pipeline's BEV RANSAC, on a traffic-free synthetic town.
 
+Beside the banded rows, :func:`diagnostics` reports what explains the
+misses: the pooled moving share with a bootstrap interval over scans and
+without its largest scan, where the moving returns are (range), the
+false-verification rates with Wilson intervals and Fisher's exact test of
+synthetic against real, the RANSAC inlier counts of the unrelated pairs, and
+the rate per town.
+
 ``data_synth`` is imported only inside the functions that render (``dynlcd``
 itself never imports it).
 """
@@ -34,8 +41,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["BANDS", "CalibrationConf", "confs", "image_keypoints", "main", "real_samples", "road_height",
-           "scan_stats", "synthetic_samples"]
+__all__ = ["BANDS", "CalibrationConf", "confs", "diagnostics", "image_keypoints", "main", "real_samples",
+           "road_height", "scan_stats", "synthetic_samples"]
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +137,10 @@ def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: fl
     Returns
     -------
     dict
-        ``points``, ``structure_cells``, ``range_median``, ``range_p90``, ``moving_share``.
+        ``points``, ``structure_cells``, ``range_median``, ``range_p90``,
+        ``moving_share``, and the median and 5th percentile of the horizontal
+        range of the moving returns, ``moving_range_median``,
+        ``moving_range_p5`` (NaN without labels or moving returns).
     """
     p = np.asarray(points, np.float64)
     if p.ndim != 2 or p.shape[1] < 3:
@@ -139,13 +149,17 @@ def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: fl
     r = np.hypot(p[:, 0], p[:, 1])
     m = (np.abs(p[:, 0]) < extent) & (np.abs(p[:, 1]) < extent) & (p[:, 2] > g + min_height)
     cells = np.unique(np.floor(p[m, :2] / cell).astype(np.int64), axis=0) if m.any() else np.zeros((0, 2))
-    moving = float("nan")
+    moving = moving_range = moving_near = float("nan")
     if labels is not None:
         cls = np.asarray(labels).astype(np.uint32) & 0xFFFF
-        moving = float(((cls >= 252) & (cls <= 259)).mean()) if len(cls) else 0.0
+        mov = (cls >= 252) & (cls <= 259)
+        moving = float(mov.mean()) if len(cls) else 0.0
+        if mov.any():
+            moving_range, moving_near = float(np.median(r[mov])), float(np.percentile(r[mov], 5))
     return {"points": int(len(p)), "structure_cells": int(len(cells)),
             "range_median": float(np.median(r)) if len(r) else float("nan"),
-            "range_p90": float(np.percentile(r, 90)) if len(r) else float("nan"), "moving_share": moving}
+            "range_p90": float(np.percentile(r, 90)) if len(r) else float("nan"), "moving_share": moving,
+            "moving_range_median": moving_range, "moving_range_p5": moving_near}
 
 
 def image_keypoints(grey: np.ndarray, size: tuple[int, int] = (620, 188)) -> int:
@@ -270,7 +284,7 @@ def synthetic_samples(preset: str, seed: int, n_frames: int, *, pipe=None, min_d
 # --------------------------------------------------------------------------- the table
 
 def _values(rows: list[dict], key: str) -> np.ndarray:
-    v = np.array([float(r[key]) for r in rows], float)   # cached NaN come back as "nan"
+    v = np.array([float(r.get(key, "nan")) for r in rows], float)   # cached NaN come back as "nan"
     return v[np.isfinite(v)]
 
 
@@ -332,9 +346,92 @@ def compare(synth: dict, real: dict | None) -> Table:
     return Table(rows)
 
 
+def _bootstrap_pooled(rows: list[dict], n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile interval of the pooled moving share, resampling whole scans."""
+    rows = [r for r in rows if np.isfinite(float(r["moving_share"]))]
+    if not rows:
+        return float("nan"), float("nan")
+    pts = np.array([r["points"] for r in rows], float)
+    mov = np.array([float(r["moving_share"]) for r in rows]) * pts
+    idx = np.random.default_rng(seed).integers(0, len(rows), size=(n_boot, len(rows)))
+    v = mov[idx].sum(axis=1) / pts[idx].sum(axis=1)
+    return float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))
+
+
+def _fisher(k1: int, n1: int, k2: int, n2: int) -> float:
+    """Two-sided p-value of Fisher's exact test of k1/n1 against k2/n2 (NaN if a sample is empty)."""
+    if n1 == 0 or n2 == 0:
+        return float("nan")
+    from scipy.stats import fisher_exact
+
+    return float(fisher_exact([[k1, n1 - k1], [k2, n2 - k2]])[1])
+
+
+def _pct(v) -> str:
+    return "—" if not np.isfinite(v) else f"{100 * v:.2f} %"
+
+
+def diagnostics(synth: dict, real: dict | None) -> Table:
+    """What lies behind the moving-share and false-verification rows (one row per quantity).
+
+    Columns ``quantity``, ``synthetic``, ``real KITTI`` (text); intervals are
+    95 % (bootstrap over scans for the moving share, Wilson for rates).
+    """
+    rows = []
+    s_sc, r_sc = synth["scans"], (real or {}).get("scans", [])
+    lo, hi = _bootstrap_pooled(s_sc)
+    rows.append({"quantity": "moving share, pooled [bootstrap over scans]",
+                 "synthetic": f"{_pct(_pooled(s_sc))} [{_pct(lo)}, {_pct(hi)}] (n={len(s_sc)} scans)",
+                 "real KITTI": f"{_pct(_pooled(r_sc))} (n={len(_values(r_sc, 'moving_share'))} labelled scans)"
+                 if r_sc else "—"})
+    if s_sc:
+        shares = np.array([float(r["moving_share"]) for r in s_sc])
+        k = int(np.nanargmax(shares))
+        rest = [r for i, r in enumerate(s_sc) if i != k]
+        rows.append({"quantity": "moving share: the largest scan; pooled without it",
+                     "synthetic": f"{_pct(shares[k])} (town {s_sc[k].get('seed', '?')}, frame "
+                                  f"{s_sc[k].get('frame', '?')}); {_pct(_pooled(rest))}",
+                     "real KITTI": "—"})
+    for key, label in (("moving_range_median", "median range of the moving returns (m), median over scans"),
+                       ("moving_range_p5", "5th-percentile range of the moving returns (m), min over scans")):
+        sv, rv = _values(s_sc, key) if s_sc else np.zeros(0), _values(r_sc, key) if r_sc else np.zeros(0)
+        agg = np.median if key == "moving_range_median" else np.min
+        rows.append({"quantity": label,
+                     "synthetic": f"{agg(sv):.1f} ({sv.min():.1f}–{sv.max():.1f}, n={len(sv)})" if len(sv) else "—",
+                     "real KITTI": f"{agg(rv):.1f} ({rv.min():.1f}–{rv.max():.1f}, n={len(rv)})" if len(rv) else "—"})
+    s_fv, r_fv = synth["false_verification"], (real or {}).get("false_verification", [])
+    ks, ns = sum(r["verified"] for r in s_fv), len(s_fv)
+    kr, nr = sum(r["verified"] for r in r_fv), len(r_fv)
+
+    def rate(k, n):
+        return f"{k}/{n} = {_pct(k / n)} [{_pct(_wilson(k, n)[0])}, {_pct(_wilson(k, n)[1])}]" if n else "—"
+
+    p = _fisher(ks, ns, kr, nr)
+    rows.append({"quantity": "false verification [Wilson 95 %]", "synthetic": rate(ks, ns), "real KITTI": rate(kr, nr)})
+    rows.append({"quantity": "synthetic vs real false verification: Fisher's exact test",
+                 "synthetic": "—" if not np.isfinite(p) else f"p = {p:.2f}", "real KITTI": ""})
+    si = np.array([r["inliers"] for r in s_fv], float)
+    ri = np.array([r["inliers"] for r in r_fv], float)
+    rows.append({"quantity": "RANSAC inliers of the unrelated pairs, median (range)",
+                 "synthetic": f"{np.median(si):g} ({si.min():g}–{si.max():g})" if len(si) else "—",
+                 "real KITTI": f"{np.median(ri):g} ({ri.min():g}–{ri.max():g})" if len(ri) else "—"})
+    if len(si) and len(ri):
+        from scipy.stats import mannwhitneyu
+
+        pu = float(mannwhitneyu(si, ri, alternative="two-sided").pvalue)
+        rows.append({"quantity": "inliers synthetic vs real: Mann-Whitney U (pairs share frames: optimistic)",
+                     "synthetic": f"p = {pu:.2g}", "real KITTI": ""})
+    seeds = sorted({r.get("seed", 0) for r in s_fv})
+    for sd in seeds:
+        part = [r for r in s_fv if r.get("seed", 0) == sd]
+        rows.append({"quantity": f"false verification, town {sd}", "synthetic": rate(sum(r["verified"] for r in part),
+                                                                                     len(part)), "real KITTI": ""})
+    return Table(rows)
+
+
 def main(conf: CalibrationConf | str = "smoke", *, cache_dir=None, progress: bool = False,
          use_cache: bool = True, **overrides) -> dict:
-    """Run the calibration; returns ``{"table": Table, "synthetic": ..., "real": ..., "pipeline": name}``.
+    """Run the calibration; returns ``{"table": Table, "diagnostics": Table, "synthetic": ..., "real": ..., "pipeline": name}``.
 
     The result is cached by the conf, the library code and the ``data_synth`` version.
     """
@@ -362,4 +459,5 @@ def main(conf: CalibrationConf | str = "smoke", *, cache_dir=None, progress: boo
 
     out = cached("calibration", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
                  extra=(str(root), data_synth.__version__, data_synth.build.code_version()))
-    return {**out, "table": compare(out["synthetic"], out["real"])}
+    return {**out, "table": compare(out["synthetic"], out["real"]),
+            "diagnostics": diagnostics(out["synthetic"], out["real"])}
