@@ -117,3 +117,19 @@ def test_replay_tracks_a_wall_stays_static_a_box_moving_onto_free_road_reads_dyn
     assert last.s2[0] < 0.2 < 0.6 < last.s2[1]
     assert last.q[1] > last.q[0]
     assert np.isnan(last.s1).all()
+
+
+def test_auc_interval_hand_value():
+    from dynlcd.experiments.cues import auc_interval
+
+    # Hanley-McNeil: A = 0.8, 10 positives, 20 negatives
+    a, n1, n0 = 0.8, 10, 20
+    q1, q2 = a / (2 - a), 2 * a * a / (1 + a)
+    se = np.sqrt((a * (1 - a) + (n1 - 1) * (q1 - a * a) + (n0 - 1) * (q2 - a * a)) / (n1 * n0))
+    lo, hi = auc_interval(a, n1, n0)
+    assert lo == pytest.approx(a - 1.959964 * se) and hi == pytest.approx(min(1.0, a + 1.959964 * se))
+    assert 0.6 < lo < 0.7   # se = 0.0936 by hand
+    # one moving keypoint: nearly uninformative
+    lo, hi = auc_interval(0.8, 1, 424)
+    assert hi - lo > 0.4
+    assert np.isnan(auc_interval(float("nan"), 3, 3)[0]) and np.isnan(auc_interval(0.7, 0, 3)[0])

@@ -37,7 +37,7 @@ import numpy as np
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["READINGS", "CuesConf", "confs", "main", "track_sensitivity"]
+__all__ = ["READINGS", "CuesConf", "auc_interval", "confs", "main", "track_sensitivity"]
 
 #: The readings of the cues, in table order (see the module docstring).
 READINGS = ("literal", "practitioner", "track")
@@ -95,6 +95,10 @@ def _readings(results, poses, fit_frames: int, radii=()) -> dict:
         out[name] = {k: a[k] for k in ("s1", "s2", "q")}
         out["n_moving"], out["n_static"] = a["n_moving"], a["n_static"]
     out["track_length"] = _track_lengths(track[fit_frames:])
+    res = [r for r in results[fit_frames:] if r.moving is not None]
+    ok = np.concatenate([r.sample.valid for r in res])
+    mov = np.concatenate([r.moving for r in res])
+    out["n_moving_s1"], out["n_static_s1"] = int((mov & ok).sum()), int((~mov & ok).sum())
     sens = []
     for rad in radii:
         for er in (0, 1):
@@ -109,11 +113,26 @@ def _readings(results, poses, fit_frames: int, radii=()) -> dict:
 
 
 def _track_lengths(track) -> dict:
-    """Median track length (frames) of the moving and the static keypoints."""
+    """Share of the moving and of the static keypoints that continue a track (linked to the previous frame)."""
     res = [r for r in track if r.moving is not None]
     mov = np.concatenate([r.moving for r in res])
     ln = np.concatenate([r.out.extra["track_length"] for r in res])
-    return {k: float(np.median(ln[m])) if m.any() else float("nan") for k, m in (("moving", mov), ("static", ~mov))}
+    return {k: float((ln[m] > 1).mean()) if m.any() else float("nan") for k, m in (("moving", mov), ("static", ~mov))}
+
+
+def auc_interval(auc: float, n_pos: int, n_neg: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % interval of a ROC AUC by the Hanley-McNeil standard error, clipped to [0, 1].
+
+    Treats the keypoints as independent (they are pooled over frames, so the
+    interval is optimistic); NaN when the AUC is NaN or a class is empty.
+    """
+    a = float(auc)
+    if not np.isfinite(a) or n_pos < 1 or n_neg < 1:
+        return float("nan"), float("nan")
+    q1, q2 = a / (2 - a), 2 * a * a / (1 + a)
+    var = (a * (1 - a) + (n_pos - 1) * (q1 - a * a) + (n_neg - 1) * (q2 - a * a)) / (n_pos * n_neg)
+    h = z * float(np.sqrt(max(var, 0.0)))
+    return max(0.0, a - h), min(1.0, a + h)
 
 
 def _synthetic(conf: CuesConf, preset: str, extractor) -> dict:
@@ -189,19 +208,31 @@ def _run(conf: CuesConf, cache_dir, use_cache: bool) -> dict:
 
 def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
          **overrides) -> Table:
-    """AUC of S1, S2 and q per sequence and reading (one row each; see :data:`READINGS`)."""
+    """AUC of S1, S2 and q per sequence and reading (one row each; see :data:`READINGS`).
+
+    Each AUC comes with a 95 % interval (:func:`auc_interval`; for S1 over
+    the keypoints with a valid image sample) and the counts of moving and
+    static keypoints.
+    """
     conf = resolve_conf(conf, confs, **overrides)
     out = _run(conf, cache_dir, use_cache)
     table = []
     for r in out["rows"]:
+        n1, n0 = int(r["n_moving"]), int(r["n_static"])
         for reading in READINGS:
             tl = r["track_length"] if reading == "track" else {}
-            table.append({"sequence": r["level"], "reading": reading, "AUC S1": r[reading]["s1"],
-                          "AUC S2": r[reading]["s2"], "AUC q": r[reading]["q"],
-                          "moving / static keypoints": f"{r['n_moving']} / {r['n_static']}",
-                          "median track length, moving / static": (
-                              f"{float(tl['moving']):g} / {float(tl['static']):g}" if tl else "—"),
-                          "extractor": out["extractor"]})
+            row = {"sequence": r["level"], "reading": reading}
+            for k in ("s1", "s2", "q"):
+                a = float(r[reading][k])
+                lo, hi = (auc_interval(a, int(r.get("n_moving_s1", 0)), int(r.get("n_static_s1", 0))) if k == "s1"
+                          else auc_interval(a, n1, n0))
+                row[f"AUC {k.upper() if k != 'q' else 'q'}"] = a
+                row[f"{k.upper() if k != 'q' else 'q'} 95 %"] = "—" if not np.isfinite(lo) else f"[{lo:.2f}, {hi:.2f}]"
+            row["moving / static keypoints"] = f"{n1} / {n0}"
+            row["linked to a track, moving / static"] = (
+                f"{100 * float(tl['moving']):.0f} % / {100 * float(tl['static']):.0f} %" if tl else "—")
+            row["extractor"] = out["extractor"]
+            table.append(row)
     return Table(table)
 
 
