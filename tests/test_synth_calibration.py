@@ -33,6 +33,9 @@ def test_kitti_like_inside_bands_small_town():
     assert {"structure_cells", "range_median", "range_p90", "points", "sift_keypoints", "moving_share"} <= set(judged)
     out = {k: (r["synthetic_value"], r["real_value"], r["band"]) for k, r in judged.items() if r["inside"] != "in"}
     assert not out, f"outside their bands: {out}"
+    # the 6 m clearance holds to the agents' bodies: the near end of the moving returns stays beyond it
+    near = [s["moving_range_p5"] for s in synth["scans"] if np.isfinite(s["moving_range_p5"])]
+    assert near and min(near) > 6.0, near
     # the real column is computed from the files, not typed in
     assert len(real["scans"]) == 6 and all(s["points"] > 100_000 for s in real["scans"])
 
