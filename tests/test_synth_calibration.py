@@ -59,6 +59,9 @@ def test_diagnostics_hand_made_rates_and_moving_share():
     assert d["synthetic vs real false verification: Fisher's exact test"]["synthetic"] == "p = 1.00"
     assert d["RANSAC inliers of the unrelated pairs, median (range)"]["synthetic"] == "13 (10–30)"
     assert d["false verification, town 0"]["synthetic"].startswith("1/4")
+    # 0/n's Wilson upper bound 1.96^2 / (n + 1.96^2) falls below 0.0456 from n = 81
+    need = d["real unrelated pairs needed for 0/n to fall below the synthetic rate's lower bound"]["synthetic"]
+    assert need.startswith("81 ")
     lo, hi = C._bootstrap_pooled(scans)
     assert 0 <= lo <= 22 / 300 <= hi <= 0.2
 

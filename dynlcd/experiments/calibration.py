@@ -100,7 +100,7 @@ class CalibrationConf:
 confs: dict[str, CalibrationConf] = {
     "test": CalibrationConf(frames_per_town=3, pipeline="fast"),
     "smoke": CalibrationConf(frames_per_town=4, pipeline="fast"),
-    "full": CalibrationConf(seeds=(0, 1), frames_per_town=8),
+    "full": CalibrationConf(seeds=(0, 1, 2, 3, 4, 5), frames_per_town=8),
 }
 
 
@@ -410,6 +410,11 @@ def diagnostics(synth: dict, real: dict | None) -> Table:
     rows.append({"quantity": "false verification [Wilson 95 %]", "synthetic": rate(ks, ns), "real KITTI": rate(kr, nr)})
     rows.append({"quantity": "synthetic vs real false verification: Fisher's exact test",
                  "synthetic": "—" if not np.isfinite(p) else f"p = {p:.2f}", "real KITTI": ""})
+    if ns and ks:
+        low = _wilson(ks, ns)[0]   # 0/n has the Wilson upper bound z^2 / (n + z^2)
+        need = int(np.floor(1.96 ** 2 * (1 - low) / low)) + 1
+        rows.append({"quantity": "real unrelated pairs needed for 0/n to fall below the synthetic rate's lower bound",
+                     "synthetic": f"{need} (lower bound {_pct(low)})", "real KITTI": f"{nr} used"})
     si = np.array([r["inliers"] for r in s_fv], float)
     ri = np.array([r["inliers"] for r in r_fv], float)
     rows.append({"quantity": "RANSAC inliers of the unrelated pairs, median (range)",
