@@ -230,7 +230,8 @@ def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = Fal
                 row[f"{k.upper() if k != 'q' else 'q'} 95 %"] = "—" if not np.isfinite(lo) else f"[{lo:.2f}, {hi:.2f}]"
             row["moving / static keypoints"] = f"{n1} / {n0}"
             row["linked to a track, moving / static"] = (
-                f"{100 * float(tl['moving']):.0f} % / {100 * float(tl['static']):.0f} %" if tl else "—")
+                " / ".join("—" if not np.isfinite(float(tl[k])) else f"{100 * float(tl[k]):.0f} %"
+                           for k in ("moving", "static")) if tl else "—")
             row["extractor"] = out["extractor"]
             table.append(row)
     return Table(table)
