@@ -146,7 +146,7 @@ class TrackPersistence:
 
     def reset(self) -> None:
         """Forget every track."""
-        self._xy = np.zeros((0, 2))
+        self._xy: np.ndarray = np.zeros((0, 2))
         self._sum = np.zeros(0)   # forgetting-weighted sum of the evidence, per previous keypoint
         self._w = np.zeros(0)     # forgetting-weighted count of frames with evidence
         self._id = np.zeros(0, dtype=np.int64)

@@ -179,6 +179,7 @@ def _real_pair(root, extractor) -> dict:
                 "track": replay_tracks(frames, poses, "default", hit="structure", exposure="returns")}
     out: dict[str, Any] = {}
     mov = frames[-1].moving
+    assert mov is not None
     for name, res in readings.items():
         out[name] = {"s1": float("nan"), "s2": table3._auc(mov, res[-1].out.s2), "q": float("nan")}
     out["n_moving"], out["n_static"] = int(mov.sum()), int((~mov).sum())
