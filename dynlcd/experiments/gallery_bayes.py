@@ -1,0 +1,314 @@
+"""Failure gallery of the RTAB-Map-style Bayes filter: accepted wrong loops and missed true ones, with the evidence.
+
+:func:`replay` runs :class:`dynlcd.bayes_filter.RtabmapDetector` frame by
+frame (its own ``process``, so the decisions are the detector's) and keeps,
+for every frame, the state the decision came from: the hypothesis and the
+acceptance score ``1 - p(new)``, the posterior and the likelihood of the
+hypothesis, of the best true match and of "new place", the number of visual
+words the frame shares with each, and the rank of the true match by
+posterior among the searched locations.
+
+:func:`select_cases` picks, among the evaluated frames,
+
+* **false positives**: accepted loops whose hypothesis is not a true match,
+  most confident first;
+* **misses**: frames with a true loop that were not accepted with a right
+  hypothesis (and are not shown as false positives), worst first: the true
+  match ranked lowest (or not searched at all), then the lowest score.
+
+Two entry points: :func:`memory_page` (the detector page: the corridor or
+the toy route as one sequence, mapping mode, no memory limit) and
+:func:`table1_page` (Table I: the chosen setting of one method on the real
+corridor, the reference traversal mapped, the query traversal localised,
+the test queries shown). The page is written by
+:func:`dynlcd.viz.gallery_bayes.write_bayes_gallery` into an owned folder.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dynlcd.experiments._base import cache_root, conf_key
+
+__all__ = ["Replay", "replay", "select_cases", "memory_page", "table1_page"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Replay:
+    """Per-frame state of a detector run (arrays of shape (T,); ``-1`` / NaN where not defined).
+
+    Attributes
+    ----------
+    hypothesis, score, accepted, p_new
+        As :class:`dynlcd.bayes_filter.LcdResult`.
+    posterior, likelihood, shared
+        Of the hypothesis: its posterior, its likelihood, the visual words it shares with the frame.
+    true_match, true_posterior, true_likelihood, true_shared, true_rank
+        Of the true match with the highest posterior among the searched locations (``true_rank``:
+        its 1-based rank by posterior; 0 when no true match was searched).
+    l_new : float
+        Likelihood of "new place".
+    n_words, n_searched : int
+        Words of the frame; locations searched.
+    """
+
+    hypothesis: np.ndarray
+    score: np.ndarray
+    accepted: np.ndarray
+    p_new: np.ndarray
+    posterior: np.ndarray
+    likelihood: np.ndarray
+    shared: np.ndarray
+    true_match: np.ndarray
+    true_posterior: np.ndarray
+    true_likelihood: np.ndarray
+    true_shared: np.ndarray
+    true_rank: np.ndarray
+    l_new: np.ndarray
+    n_words: np.ndarray
+    n_searched: np.ndarray
+
+
+def _shared(a, b) -> int:
+    return int(np.intersect1d(a.words, b.words, assume_unique=True).size)
+
+
+def replay(detector, frames, truth, *, rows=None, extractor=None, localize: bool = False) -> Replay:
+    """Process ``frames`` with ``detector`` and keep the evidence of every decision.
+
+    Parameters
+    ----------
+    detector : RtabmapDetector
+        Fresh, or holding a map (``localize=True``). Use no time budget: a
+        budget moves locations by wall-clock time, and the replay would differ from run to run.
+    frames : sequence of ndarray
+        Descriptor arrays, or images with ``extractor``.
+    truth : LoopTruth
+        True matches; row ``rows[k]`` for frame k (default k, or ``detector``'s next id).
+    rows : array_like of int, optional
+    extractor : optional
+        ``extractor.extract(img).descriptors``.
+    localize : bool
+
+    Returns
+    -------
+    Replay
+    """
+    from dynlcd.bayes_filter import likelihood
+    from dynlcd.bow import Signature
+
+    if detector.config.time_budget_ms:
+        raise ValueError("detector: expected time_budget_ms=None (a time budget makes the replay irreproducible)")
+    T = len(frames)
+    rows = np.arange(T) if rows is None else np.asarray(rows, np.int64)
+    out = {k: np.full(T, -1, np.int64) for k in ("hypothesis", "shared", "true_match", "true_shared", "true_rank",
+                                                   "n_words", "n_searched")}
+    out.update({k: np.full(T, np.nan) for k in ("score", "p_new", "posterior", "likelihood", "true_posterior",
+                                                 "true_likelihood", "l_new")})
+    out["accepted"] = np.zeros(T, bool)
+    for k, f in enumerate(frames):
+        d = extractor.extract(f).descriptors if extractor is not None else f
+        if localize:
+            ids = np.asarray(sorted(detector.wm + detector.stm), np.int64)
+        row = detector.process(d, localize=localize)
+        if localize:
+            sig = Signature.from_ids(detector.vocabulary.quantize(d, add=False))
+        else:
+            sig = detector.signatures[row["id"]]
+            ids = np.asarray(detector.wm, np.int64)
+        out["hypothesis"][k], out["score"][k], out["accepted"][k] = row["hypothesis"], row["score"], row["accepted"]
+        out["p_new"][k], out["n_words"][k], out["n_searched"][k] = row["p_new"], len(sig), len(ids)
+        if not len(ids):
+            continue
+        s = detector._scores(sig, ids)
+        l_new, lik = likelihood(s, detector.config.likelihood)
+        post = detector.filter.posterior
+        p = np.array([post.get(int(j), 0.0) for j in ids])
+        out["l_new"][k] = l_new
+        h = row["hypothesis"]
+        if h >= 0:
+            b = int(np.searchsorted(ids, h))
+            out["posterior"][k], out["likelihood"][k] = p[b], lik[b]
+            out["shared"][k] = _shared(sig, detector.signatures[h])
+        tm = np.flatnonzero(truth.is_match(np.full(len(ids), rows[k]), ids))
+        if len(tm):
+            order = np.argsort(-p, kind="mergesort")
+            rank = np.empty(len(ids), np.int64)
+            rank[order] = np.arange(1, len(ids) + 1)
+            t = int(tm[np.argmax(p[tm])])
+            out["true_match"][k], out["true_posterior"][k], out["true_likelihood"][k] = ids[t], p[t], lik[t]
+            out["true_shared"][k], out["true_rank"][k] = _shared(sig, detector.signatures[ids[t]]), rank[t]
+        elif len(truth.matches(int(rows[k]))):
+            out["true_rank"][k] = 0  # a true match exists but was not searched (STM, LTM or not yet mapped)
+    return Replay(**out)
+
+
+def select_cases(rep: Replay, correct, has_loop, frames, *, n_false: int, n_miss: int) -> tuple[list, list]:
+    """Frame indices (into ``frames``' positions of the replay) of the top false positives and worst misses.
+
+    Parameters
+    ----------
+    rep : Replay
+    correct, has_loop : array_like, shape (F,), bool
+        Of the evaluated frames (:func:`dynlcd.metrics.per_query`).
+    frames : array_like, shape (F,), int
+        Replay positions of the evaluated frames.
+    n_false, n_miss : int
+
+    Returns
+    -------
+    fp, miss : list of int
+        Replay positions.
+    """
+    if int(n_false) < 0 or int(n_miss) < 0:
+        raise ValueError(f"n_false, n_miss: expected >= 0, got {n_false}, {n_miss}")
+    f = np.asarray(frames, np.int64)
+    c, h = np.asarray(correct, bool), np.asarray(has_loop, bool)
+    acc, sc = rep.accepted[f], rep.score[f]
+    fp = np.flatnonzero(acc & ~c)
+    fp = fp[np.argsort(-sc[fp], kind="mergesort")][: int(n_false)]
+    miss = np.flatnonzero(h & ~(acc & c) & ~np.isin(np.arange(len(f)), fp))
+    rank = np.where(rep.true_rank[f] > 0, rep.true_rank[f], np.iinfo(np.int64).max)[miss]
+    miss = miss[np.lexsort((np.nan_to_num(sc[miss], nan=-np.inf), -rank))][: int(n_miss)]
+    return f[fp].tolist(), f[miss].tolist()
+
+
+def _cases(rep, fp, miss, correct_at: dict, score_rank, n_frames):
+    out = []
+    for kind, sel in (("false positive", fp), ("miss", miss)):
+        for k in sel:
+            g = {n: getattr(rep, n)[k] for n in Replay.__dataclass_fields__}
+            out.append(dict({n: (v.item() if hasattr(v, "item") else v) for n, v in g.items()}, kind=kind, pos=int(k),
+                            frame=int(k), correct=bool(correct_at[int(k)]), score_rank=int(score_rank[k]), n_frames=n_frames))
+    return out
+
+
+def _score_rank(score, frames):
+    s = np.where(np.isfinite(score[frames]), score[frames], -np.inf)
+    order = np.argsort(-s, kind="mergesort")
+    r = np.zeros(len(score), np.int64)
+    r[np.asarray(frames)[order]] = np.arange(1, len(frames) + 1)
+    return r
+
+
+def memory_page(conf="smoke", *, n_false: int = 6, n_miss: int = 6, out_dir=None, cache_dir=None, dpi: int = 60,
+                write: bool = True, **overrides) -> dict:
+    """The detector page's gallery: the page's sequence, mapping mode, no memory limit.
+
+    Parameters
+    ----------
+    conf : bayes_memory.Conf or str
+        With ``overrides``, as :func:`dynlcd.experiments.bayes_memory.main`.
+    n_false, n_miss : int
+    out_dir : path, optional
+        Default ``<cache>/gallery_bayes/<key>``.
+    cache_dir : path, optional
+    dpi : int
+    write : bool
+
+    Returns
+    -------
+    dict
+        ``cases``, ``summary`` and ``page``.
+    """
+    from dynlcd import metrics, paths
+    from dynlcd.bayes_filter import RtabmapDetector
+    from dynlcd.experiments import bayes_memory
+    from dynlcd.experiments._base import resolve_conf
+
+    c = resolve_conf(conf, bayes_memory.confs, **overrides)
+    descs, truth, data = bayes_memory.load_sequence(c)
+    rep = replay(RtabmapDetector(64, time_budget_ms=None), descs, truth)
+    f = np.arange(len(descs))
+    s, cor, has = metrics.per_query(rep.hypothesis, rep.score, truth, queries=f)
+    fp, miss = select_cases(rep, cor, has, f, n_false=n_false, n_miss=n_miss)
+    cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
+    images = None
+    root = paths.data_root(c.data_root)
+    if root is not None and (root / "corridor").is_dir():
+        from dynlcd.experiments import partition_surface
+
+        ref, qry, _ = partition_surface.load_corridor(partition_surface.Conf(data_root=c.data_root,
+                                                                              corridor_truth=c.corridor_truth))
+        images = list(ref) + list(qry)
+    acc = rep.accepted
+    summary = dict(data=data, mode="mapping (one sequence), no memory limit, no time budget", frames=len(f),
+                   n_loops=int(has.sum()), accepted=int(acc.sum()), tp=int((acc & cor).sum()),
+                   n_false_total=int((acc & ~cor).sum()), n_miss_total=int((has & ~(acc & cor)).sum()),
+                   threshold=float(RtabmapDetector(64).config.loop_threshold),
+                   r100=float(metrics.recall_at_full_precision(s, cor, has)))
+    return _write(cases, summary, images, out_dir, cache_dir, ("memory", c), dpi, write)
+
+
+def table1_page(conf="smoke", *, rules: str = "rtabmap", method: str = "fixed", n_false: int = 6, n_miss: int = 6,
+                out_dir=None, cache_dir=None, dpi: int = 60, write: bool = True, **overrides) -> dict | None:
+    """Table I's gallery: the chosen setting of ``method`` on the real corridor, test queries (None without the data).
+
+    Parameters
+    ----------
+    conf : table1.Conf or str
+        With ``overrides``, as :func:`dynlcd.experiments.table1.main` (its result is read for the choice).
+    rules : str
+        Key of :data:`dynlcd.experiments.table1.RULES`.
+    method : {"fixed", "salient"}
+    n_false, n_miss, out_dir, cache_dir, dpi, write
+        As :func:`memory_page`.
+    """
+    from dataclasses import replace
+
+    from dynlcd import metrics
+    from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector, traversals_truth
+    from dynlcd.experiments import partition_surface, table1
+    from dynlcd.experiments._base import resolve_conf
+
+    c = resolve_conf(conf, table1.confs, **overrides)
+    if rules not in c.rules:
+        raise ValueError(f"rules: expected one of the conf's rules {list(c.rules)}, got {rules!r}")
+    res = table1.main(c, cache_dir=cache_dir)
+    row = next((r for r in res.table if r["rules"] == rules and r["dataset"] == "real corridor"
+                and r["method"] == method), None)
+    sc = replace(c.surface, detector=table1.RULES[rules])
+    data = partition_surface.load_corridor(sc)
+    if row is None or data is None:
+        log.info("table1 gallery: no real-corridor row for %s / %s", rules, method)
+        return None
+    ref, qry, truth = data
+    ex = next(e for m, label, e in partition_surface._extractors(sc, ref[0].shape)
+              if m == method and label == row["setting"])
+    det = RtabmapDetector(ex.dim, replace(RtabmapConfig(**dict(sc.detector)), time_budget_ms=None))
+    det.run(ref, extractor=ex)
+    full = traversals_truth(truth)
+    rep = replay(det, qry, full, rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)
+    f = np.arange(sc.val_frames, len(qry))
+    s, cor, has = metrics.per_query(rep.hypothesis[f], rep.score[f], truth, queries=f)
+    fp, miss = select_cases(rep, cor, has, f, n_false=n_false, n_miss=n_miss)
+    cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
+    for cs in cases:  # the query frame is a query-traversal index, the others reference frames
+        cs["query_traversal"] = True
+    acc = rep.accepted[f]
+    summary = dict(data=f"VPR-Bench corridor: reference mapped ({len(ref)} frames), query traversal localised; "
+                        f"test queries {f[0]}-{f[-1]}; {method} '{row['setting']}' ({'chosen on validation' if row['chosen'] else 'not chosen'}), "
+                        f"{rules} rules", mode="localisation, no time budget", frames=len(f), n_loops=int(has.sum()),
+                   accepted=int(acc.sum()), tp=int((acc & cor).sum()), n_false_total=int((acc & ~cor).sum()),
+                   n_miss_total=int((has & ~(acc & cor)).sum()), threshold=float(det.config.loop_threshold),
+                   r100=float(metrics.recall_at_full_precision(s, cor, has)),
+                   table_tp=int(row["tp"]), table_accepted=int(row["accepted"]))
+    summary["agrees_with_table"] = bool(summary["tp"] == row["tp"] and summary["accepted"] == row["accepted"])
+    images = {"query": list(qry), "map": list(ref)}
+    return _write(cases, summary, images, out_dir, cache_dir, ("table1", c, rules, method), dpi, write)
+
+
+def _write(cases, summary, images, out_dir, cache_dir, key, dpi, write):
+    page = None
+    if write:
+        from dynlcd.viz.gallery_bayes import write_bayes_gallery
+
+        folder = Path(out_dir) if out_dir is not None else cache_root(cache_dir) / "gallery_bayes" / conf_key(*key)
+        page = write_bayes_gallery(folder, cases, summary, images, dpi=dpi)
+    return dict(cases=cases, summary=summary, page=page)
