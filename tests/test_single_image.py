@@ -56,3 +56,37 @@ def test_missing_data_and_bad_names(tmp_path):
         si.main("smoke", datasets=("kitti",), use_cache=False)
     with pytest.raises(ValueError, match="unknown conf"):
         si.main("nope")
+
+
+def test_on_table2_split_uses_the_sequence_matchers_test_queries(tmp_path, monkeypatch):
+    """BRIEF-GIST / FAB-MAP on Table II's split: its test offsets' centre frames, scored within s places."""
+    from dynlcd.datasets import get_dataset
+    from dynlcd.experiments import roms_table2
+
+    _nordland_like(tmp_path, n=60)
+    ds = get_dataset("nordland", tmp_path / "nordland")
+    maps = [ds["summer"].image(i) for i in range(60)]
+    queries = [ds["winter"].image(i) for i in range(60)]
+    starts = [0, 7, 13, 22, 30]  # test-part offsets (random in Table II)
+    t2 = {"column": "Nordland", "places": 60, "n_val": 18, "starts": {"validation": [0, 5], "test": starts},
+          "test": [{"row": "single image (NN)", "s": 4}]}
+    seen = {}
+
+    def fake_main(conf, **kw):
+        seen["conf"] = conf
+        return t2
+
+    monkeypatch.setattr(roms_table2, "main", fake_main)
+    monkeypatch.setattr(roms_table2, "load_images", lambda conf: (maps, queries))
+    rows = si.on_table2_split("smoke", "smoke", data_root=str(tmp_path), use_cache=False)
+    assert seen["conf"].data_root == str(tmp_path)
+    brief = rows.where(part="test", method="BRIEF-GIST")[0]
+    assert brief["n"] == len(starts) and brief["dataset"] == "Nordland"
+    # correct means: the match (a test-part map index) within s = 4 places of start + s // 2
+    truth = np.array(starts) + 2
+    np.testing.assert_array_equal(brief["correct"], np.abs(np.array(brief["match"]) - truth) <= 4)
+    assert brief["acc"] >= 0.8  # an easy revisit: the split is aligned (query i ~ map i of the test part)
+    # validation: centre frames of the non-overlapping sequences of s in the first 18 places
+    val = rows.where(part="validation", method="BRIEF-GIST")
+    assert all(r["n"] == len(range(0, 18 - 4 + 1, 4)) for r in val)
+    assert set(si.stored_curves(rows)) == set(si.METHODS)

@@ -48,7 +48,7 @@ import numpy as np
 from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["SingleImageConf", "confs", "main", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
+__all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
 
 log = logging.getLogger(__name__)
 
@@ -407,6 +407,76 @@ def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool
 
     conf_for_key = replace(conf, data_root=str(root) if root is not None else None)
     return Table(cached("single_image", conf_for_key, compute, cache_dir=cache_dir, use_cache=use_cache))
+
+
+def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
+    from dynlcd.experiments import roms_table2
+
+    maps, queries = roms_table2.load_images(t2conf)
+    n_val = int(t2["n_val"])
+    vq = np.arange(0, n_val - s + 1, s) + s // 2
+    tq = np.asarray(t2["starts"]["test"], np.int64) + s // 2
+    val = _Split(maps[:n_val], [queries[int(i)] for i in vq], vq, tolerance=s)
+    test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=s)
+    val.train_images = test.train_images = list(maps[:n_val]) + list(queries[:n_val])
+    val.describe = (f"{t2['column']} validation part (places 0-{n_val - 1}): centre frames of {len(vq)} "
+                    f"non-overlapping sequences of {s}; correct = within {s} places")
+    test.describe = (f"{t2['column']} test part of Table II (places {n_val}-{len(maps) - 1}): the centre frames of "
+                     f"its {len(tq)} query sequences (s = {s}, random offsets); correct = within {s} places")
+    return {"validation": val, "test": test}
+
+
+def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cache_dir=None, use_cache: bool = True,
+                    **table2_overrides) -> Table:
+    """BRIEF-GIST and FAB-MAP on Table II's split: the very test queries the sequence matchers get.
+
+    The test queries are the centre frames of :mod:`dynlcd.experiments.roms_table2`'s test
+    sequences (its single-image row's ``s``, random offsets), scored as that row is (correct
+    within ``s`` places); each method's settings are chosen on the validation part of the same
+    split (centre frames of non-overlapping sequences, as :func:`main` does), and FAB-MAP
+    learns on the validation part only.
+
+    Parameters
+    ----------
+    table2 : roms_table2.Conf or str
+        The Table II conf (with ``table2_overrides``, e.g. ``data_root``); its result is read
+        (run first if not cached).
+    conf : SingleImageConf or str
+        The candidate settings (``datasets``, ``places``, ``seq_len`` are taken from Table II).
+    cache_dir, use_cache
+        As :func:`main`.
+
+    Returns
+    -------
+    Table
+        Rows as :func:`main`'s, ``dataset`` = Table II's column.
+    """
+    from dynlcd.experiments import roms_table2
+
+    t2conf = resolve_conf(table2, roms_table2.confs, **table2_overrides)
+    t2 = roms_table2.main(t2conf, cache_dir=cache_dir)
+    nn = next((r for r in t2["test"] if r["row"] == "single image (NN)"), None)
+    if nn is None:
+        raise ValueError("t2: expected a Table II result with a 'single image (NN)' test row")
+    s = int(nn["s"])
+    conf = resolve_conf(conf, confs)
+    conf = replace(conf, datasets=("nordland",), places=int(t2["places"]), val_fraction=float(t2conf.val_fraction),
+                   seq_len=s)
+
+    def compute():
+        rows = _run_dataset(conf, "nordland", _table2_splits(t2, t2conf, s), False)
+        for r in rows:
+            r["dataset"] = t2["column"]
+        return rows
+
+    return Table(cached("single_image_table2_split", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
+                        extra=[t2conf, t2["starts"]["test"], s]))
+
+
+def stored_curves(rows, part: str = "test") -> dict:
+    """``{method: {"precision": [...], "recall": [...]}}`` of the chosen rows of METHODS (as Table II's ``curves``)."""
+    return {r["method"]: {"precision": list(r["pr_precision"]), "recall": list(r["pr_recall"])}
+            for r in rows if r["part"] == part and r["chosen"] and r["method"] in METHODS}
 
 
 def pr_curves(rows, dataset: str, part: str = "test") -> dict:

@@ -70,7 +70,7 @@ roms_solver_gap_tol: 1.0e-05   # used by: 30_roms_solver
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-si_conf: full   # used by: 35_single_image_baselines
+si_conf: full   # used by: 31_roms_nordland, 35_single_image_baselines
 gal_frames: 70   # used by: 35_single_image_baselines
 gal_seed: 101   # used by: 35_single_image_baselines
 gal_config: fast   # used by: 35_single_image_baselines
