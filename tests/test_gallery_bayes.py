@@ -104,3 +104,23 @@ def test_refuses_a_folder_it_did_not_create(tiny, tmp_path):
     with pytest.raises(OutputFolderError, match="did not write"):
         write_bayes_gallery(tmp_path / "x", cases, summary, imgs, dpi=30)
     assert (tmp_path / "x" / "keep.png").read_bytes() == b"mine"
+
+
+def test_main_on_the_toy_route_matches_the_detectors_own_counts(tmp_path):
+    from dynlcd.experiments import bayes_memory, gallery_bayes
+
+    out = gallery_bayes.main("smoke", page="memory", experiment="smoke", data_root=str(tmp_path),
+                             cache_dir=tmp_path / "cache", out_dir=tmp_path / "g")
+    descs, truth, data = bayes_memory.load_sequence(bayes_memory.Conf(data_root=str(tmp_path)))
+    assert data.startswith("toy route")
+    e = RtabmapDetector(64, time_budget_ms=None).run(descs).evaluate(truth)
+    sm = out["summary"]
+    assert (sm["tp"], sm["accepted"], sm["n_loops"]) == (e["tp"], e["n_accepted"], e["n_loops"])
+    assert len([c for c in out["cases"] if c["kind"] == "false positive"]) == min(4, sm["n_false_total"])
+    assert out["page"].is_file()
+    # the cached cases come back the same (NaN stored as None on both paths)
+    again = gallery_bayes.main("smoke", page="memory", experiment="smoke", data_root=str(tmp_path),
+                               cache_dir=tmp_path / "cache", write=False)
+    assert again["cases"] == out["cases"] and again["page"] is None
+    with pytest.raises(ValueError, match="page"):
+        gallery_bayes.main("smoke", page="nope")

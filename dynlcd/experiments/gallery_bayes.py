@@ -16,11 +16,12 @@ posterior among the searched locations.
   hypothesis (and are not shown as false positives), worst first: the true
   match ranked lowest (or not searched at all), then the lowest score.
 
-Two entry points: :func:`memory_page` (the detector page: the corridor or
-the toy route as one sequence, mapping mode, no memory limit) and
-:func:`table1_page` (Table I: the chosen setting of one method on the real
-corridor, the reference traversal mapped, the query traversal localised,
-the test queries shown). The page is written by
+:func:`main` serves two pages: ``page="memory"`` (the detector page: the
+corridor or the toy route as one sequence, mapping mode, no memory limit)
+and ``page="table1"`` (Table I: the chosen setting of one method on the
+real corridor, the reference traversal mapped, the query traversal
+localised, the test queries shown; the replay's counts are checked against
+the table's). The cases are cached; the page is written by
 :func:`dynlcd.viz.gallery_bayes.write_bayes_gallery` into an owned folder.
 """
 
@@ -32,11 +33,36 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.experiments._base import cache_root, conf_key
+from dynlcd._presets import Presets
+from dynlcd.experiments._base import cache_root, cached, conf_key, resolve_conf
 
-__all__ = ["Replay", "replay", "select_cases", "memory_page", "table1_page"]
+__all__ = ["BayesGalleryConf", "confs", "main", "Replay", "replay", "select_cases"]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BayesGalleryConf:
+    """Settings of the Bayes-filter gallery.
+
+    Attributes
+    ----------
+    name : str
+    n_false, n_miss : int
+        Cases shown.
+    dpi : int
+    """
+
+    name: str = "full"
+    n_false: int = 6
+    n_miss: int = 6
+    dpi: int = 60
+
+
+confs: Presets[BayesGalleryConf] = Presets("Bayes-filter gallery", {
+    "full": BayesGalleryConf(),
+    "smoke": BayesGalleryConf(name="smoke", n_false=4, n_miss=4, dpi=45),
+})
 
 
 @dataclass
@@ -179,12 +205,18 @@ def select_cases(rep: Replay, correct, has_loop, frames, *, n_false: int, n_miss
     return f[fp].tolist(), f[miss].tolist()
 
 
+def _plain(v):
+    """A JSON-ready scalar: numpy scalars as Python ones, NaN / inf as None (what the cache gives back too)."""
+    v = v.item() if hasattr(v, "item") else v
+    return None if isinstance(v, float) and not np.isfinite(v) else v
+
+
 def _cases(rep, fp, miss, correct_at: dict, score_rank, n_frames):
     out = []
     for kind, sel in (("false positive", fp), ("miss", miss)):
         for k in sel:
             g = {n: getattr(rep, n)[k] for n in Replay.__dataclass_fields__}
-            out.append(dict({n: (v.item() if hasattr(v, "item") else v) for n, v in g.items()}, kind=kind, pos=int(k),
+            out.append(dict({n: _plain(v) for n, v in g.items()}, kind=kind, pos=int(k),
                             frame=int(k), correct=bool(correct_at[int(k)]), score_rank=int(score_rank[k]), n_frames=n_frames))
     return out
 
@@ -197,118 +229,143 @@ def _score_rank(score, frames):
     return r
 
 
-def memory_page(conf="smoke", *, n_false: int = 6, n_miss: int = 6, out_dir=None, cache_dir=None, dpi: int = 60,
-                write: bool = True, **overrides) -> dict:
-    """The detector page's gallery: the page's sequence, mapping mode, no memory limit.
-
-    Parameters
-    ----------
-    conf : bayes_memory.Conf or str
-        With ``overrides``, as :func:`dynlcd.experiments.bayes_memory.main`.
-    n_false, n_miss : int
-    out_dir : path, optional
-        Default ``<cache>/gallery_bayes/<key>``.
-    cache_dir : path, optional
-    dpi : int
-    write : bool
-
-    Returns
-    -------
-    dict
-        ``cases``, ``summary`` and ``page``.
-    """
-    from dynlcd import metrics, paths
+def _memory(conf, c) -> dict:
+    from dynlcd import metrics
     from dynlcd.bayes_filter import RtabmapDetector
     from dynlcd.experiments import bayes_memory
-    from dynlcd.experiments._base import resolve_conf
 
-    c = resolve_conf(conf, bayes_memory.confs, **overrides)
     descs, truth, data = bayes_memory.load_sequence(c)
     rep = replay(RtabmapDetector(64, time_budget_ms=None), descs, truth)
     f = np.arange(len(descs))
     s, cor, has = metrics.per_query(rep.hypothesis, rep.score, truth, queries=f)
-    fp, miss = select_cases(rep, cor, has, f, n_false=n_false, n_miss=n_miss)
+    fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
     cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
-    images = None
-    root = paths.data_root(c.data_root)
-    if root is not None and (root / "corridor").is_dir():
-        from dynlcd.experiments import partition_surface
-
-        ref, qry, _ = partition_surface.load_corridor(partition_surface.Conf(data_root=c.data_root,
-                                                                              corridor_truth=c.corridor_truth))
-        images = list(ref) + list(qry)
     acc = rep.accepted
     summary = dict(data=data, mode="mapping (one sequence), no memory limit, no time budget", frames=len(f),
                    n_loops=int(has.sum()), accepted=int(acc.sum()), tp=int((acc & cor).sum()),
                    n_false_total=int((acc & ~cor).sum()), n_miss_total=int((has & ~(acc & cor)).sum()),
                    threshold=float(RtabmapDetector(64).config.loop_threshold),
                    r100=float(metrics.recall_at_full_precision(s, cor, has)))
-    return _write(cases, summary, images, out_dir, cache_dir, ("memory", c), dpi, write)
+    return dict(cases=cases, summary=summary)
 
 
-def table1_page(conf="smoke", *, rules: str = "rtabmap", method: str = "fixed", n_false: int = 6, n_miss: int = 6,
-                out_dir=None, cache_dir=None, dpi: int = 60, write: bool = True, **overrides) -> dict | None:
-    """Table I's gallery: the chosen setting of ``method`` on the real corridor, test queries (None without the data).
+def _memory_images(c):
+    from dynlcd import paths
+    from dynlcd.experiments import partition_surface
 
-    Parameters
-    ----------
-    conf : table1.Conf or str
-        With ``overrides``, as :func:`dynlcd.experiments.table1.main` (its result is read for the choice).
-    rules : str
-        Key of :data:`dynlcd.experiments.table1.RULES`.
-    method : {"fixed", "salient"}
-    n_false, n_miss, out_dir, cache_dir, dpi, write
-        As :func:`memory_page`.
-    """
+    root = paths.data_root(c.data_root)
+    if root is None or not (root / "corridor").is_dir():
+        return None  # the toy route: random descriptors, no images
+    ref, qry, _ = partition_surface.load_corridor(partition_surface.Conf(data_root=c.data_root,
+                                                                          corridor_truth=c.corridor_truth))
+    return list(ref) + list(qry)
+
+
+def _table1_setting(c, rules, method, cache_dir):
+    from dataclasses import replace
+
+    from dynlcd.experiments import partition_surface, table1
+
+    res = table1.main(c, cache_dir=cache_dir)
+    row = next((r for r in res.table if r["rules"] == rules and r["dataset"] == "real corridor"
+                and r["method"] == method), None)
+    return row, replace(c.surface, detector=table1.RULES[rules]), partition_surface
+
+
+def _table1(conf, c, rules, method, cache_dir) -> dict | None:
     from dataclasses import replace
 
     from dynlcd import metrics
     from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector, traversals_truth
-    from dynlcd.experiments import partition_surface, table1
-    from dynlcd.experiments._base import resolve_conf
 
-    c = resolve_conf(conf, table1.confs, **overrides)
-    if rules not in c.rules:
-        raise ValueError(f"rules: expected one of the conf's rules {list(c.rules)}, got {rules!r}")
-    res = table1.main(c, cache_dir=cache_dir)
-    row = next((r for r in res.table if r["rules"] == rules and r["dataset"] == "real corridor"
-                and r["method"] == method), None)
-    sc = replace(c.surface, detector=table1.RULES[rules])
-    data = partition_surface.load_corridor(sc)
+    row, sc, ps = _table1_setting(c, rules, method, cache_dir)
+    data = ps.load_corridor(sc)
     if row is None or data is None:
         log.info("table1 gallery: no real-corridor row for %s / %s", rules, method)
         return None
     ref, qry, truth = data
-    ex = next(e for m, label, e in partition_surface._extractors(sc, ref[0].shape)
-              if m == method and label == row["setting"])
+    ex = next(e for m, label, e in ps._extractors(sc, ref[0].shape) if m == method and label == row["setting"])
     det = RtabmapDetector(ex.dim, replace(RtabmapConfig(**dict(sc.detector)), time_budget_ms=None))
     det.run(ref, extractor=ex)
-    full = traversals_truth(truth)
-    rep = replay(det, qry, full, rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)
+    rep = replay(det, qry, traversals_truth(truth), rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)
     f = np.arange(sc.val_frames, len(qry))
     s, cor, has = metrics.per_query(rep.hypothesis[f], rep.score[f], truth, queries=f)
-    fp, miss = select_cases(rep, cor, has, f, n_false=n_false, n_miss=n_miss)
+    fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
     cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
     for cs in cases:  # the query frame is a query-traversal index, the others reference frames
         cs["query_traversal"] = True
     acc = rep.accepted[f]
+    chosen = "chosen on validation" if row["chosen"] else "not chosen: no signal on validation"
     summary = dict(data=f"VPR-Bench corridor: reference mapped ({len(ref)} frames), query traversal localised; "
-                        f"test queries {f[0]}-{f[-1]}; {method} '{row['setting']}' ({'chosen on validation' if row['chosen'] else 'not chosen'}), "
-                        f"{rules} rules", mode="localisation, no time budget", frames=len(f), n_loops=int(has.sum()),
+                        f"test queries {f[0]}-{f[-1]}; {method} '{row['setting']}' ({chosen}), {rules} rules",
+                   mode="localisation, no time budget", frames=len(f), n_loops=int(has.sum()),
                    accepted=int(acc.sum()), tp=int((acc & cor).sum()), n_false_total=int((acc & ~cor).sum()),
                    n_miss_total=int((has & ~(acc & cor)).sum()), threshold=float(det.config.loop_threshold),
                    r100=float(metrics.recall_at_full_precision(s, cor, has)),
                    table_tp=int(row["tp"]), table_accepted=int(row["accepted"]))
     summary["agrees_with_table"] = bool(summary["tp"] == row["tp"] and summary["accepted"] == row["accepted"])
-    images = {"query": list(qry), "map": list(ref)}
-    return _write(cases, summary, images, out_dir, cache_dir, ("table1", c, rules, method), dpi, write)
+    return dict(cases=cases, summary=summary)
 
 
-def _write(cases, summary, images, out_dir, cache_dir, key, dpi, write):
-    page = None
+def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experiment="smoke", rules: str = "rtabmap",
+         method: str = "fixed", cache_dir=None, out_dir=None, progress: bool = False, write: bool = True,
+         use_cache: bool = True, **experiment_overrides) -> dict | None:
+    """The failure cases of one page's detector run, and (``write``) their gallery.
+
+    Parameters
+    ----------
+    conf : BayesGalleryConf or str
+    page : {"memory", "table1"}
+        ``"memory"``: the detector page (:mod:`dynlcd.experiments.bayes_memory`'s sequence, mapping
+        mode, no memory limit); ``"table1"``: Table I's chosen setting of ``method`` on the real
+        corridor (reference mapped, query traversal localised, test queries shown).
+    experiment : conf or str
+        The page's conf (``bayes_memory`` or ``table1``), with ``experiment_overrides``.
+    rules : str
+        Table I: key of :data:`dynlcd.experiments.table1.RULES`.
+    method : {"fixed", "salient"}
+        Table I's method.
+    cache_dir, out_dir : path, optional
+        Result cache; the gallery folder (default ``<cache>/gallery_bayes/<key>``).
+    progress : bool
+        Unused (the replay is one pass); kept for the protocol.
+    write, use_cache : bool
+
+    Returns
+    -------
+    dict or None
+        ``cases``, ``summary`` (counts, threshold, ``agrees_with_table`` for Table I) and ``page``;
+        None for Table I without the real corridor.
+    """
+    from dynlcd.experiments import bayes_memory, table1
+
+    conf = resolve_conf(conf, confs)
+    if page == "memory":
+        c = resolve_conf(experiment, bayes_memory.confs, **experiment_overrides)
+        compute = lambda: _memory(conf, c)  # noqa: E731
+    elif page == "table1":
+        c = resolve_conf(experiment, table1.confs, **experiment_overrides)
+        if rules not in c.rules:
+            raise ValueError(f"rules: expected one of the conf's rules {list(c.rules)}, got {rules!r}")
+        if method not in ("fixed", "salient"):
+            raise ValueError(f"method: expected 'fixed' or 'salient', got {method!r}")
+        compute = lambda: _table1(conf, c, rules, method, cache_dir)  # noqa: E731
+    else:
+        raise ValueError(f"page: expected 'memory' or 'table1', got {page!r}")
+    key = [page, c, rules, method]
+    out = cached("gallery_bayes", conf, compute, cache_dir=cache_dir, use_cache=use_cache, extra=key)
+    if out is None:
+        return None
+    out["page"] = None
     if write:
         from dynlcd.viz.gallery_bayes import write_bayes_gallery
 
-        folder = Path(out_dir) if out_dir is not None else cache_root(cache_dir) / "gallery_bayes" / conf_key(*key)
-        page = write_bayes_gallery(folder, cases, summary, images, dpi=dpi)
-    return dict(cases=cases, summary=summary, page=page)
+        if page == "memory":
+            images = _memory_images(c)
+        else:
+            _, sc, ps = _table1_setting(c, rules, method, cache_dir)
+            ref, qry, _ = ps.load_corridor(sc)
+            images = {"query": list(qry), "map": list(ref)}
+        folder = Path(out_dir) if out_dir is not None else cache_root(cache_dir) / "gallery_bayes" / conf_key(conf, *key)
+        out["page"] = write_bayes_gallery(folder, out["cases"], out["summary"], images, dpi=conf.dpi)
+    return out

@@ -95,7 +95,7 @@ def write_bayes_gallery(out_dir, cases: list, summary: dict, images=None, *, dpi
     ----------
     out_dir : path
     cases : list of dict
-        From :mod:`dynlcd.experiments.gallery_bayes` (``kind``, ``frame``, the :class:`Replay` fields).
+        From :mod:`dynlcd.experiments.gallery_bayes` (``kind``, ``frame``, the :class:`dynlcd.experiments.gallery_bayes.Replay` fields).
     summary : dict
         ``data``, ``mode``, ``frames``, ``n_loops``, ``accepted``, ``tp``, ``threshold``, ``r100``,
         ``n_false_total``, ``n_miss_total`` (``agrees_with_table`` optional).
@@ -118,7 +118,7 @@ def write_bayes_gallery(out_dir, cases: list, summary: dict, images=None, *, dpi
                  f" NOTE: the table has {sm['table_tp']}/{sm['table_accepted']}.")
     head = (f"{html.escape(sm['data'])}; {html.escape(sm['mode'])}. {sm['frames']} frames evaluated, "
             f"{sm['n_loops']} with a true loop; accepted {sm['accepted']} (threshold {sm['threshold']:g}), "
-            f"{sm['tp']} right; recall at 100 % precision {sm['r100']:.3f}; {sm['n_false_total']} false positives, "
+            f"{sm['tp']} right; recall at 100 % precision {_num(sm['r100'])}; {sm['n_false_total']} false positives, "
             f"{sm['n_miss_total']} misses in all.{html.escape(agree)}")
     return write_page(out_dir, "Failure gallery: Bayes filter", head, page_cases,
                       empty={"Top false positives": "none: every accepted loop is right",

@@ -23,6 +23,7 @@ det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
 fp_conf: full   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed", "salient"]   # used by: 41_partition_table1
+gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter
 fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
 fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
 fp_rules: [rtabmap, former]   # used by: 41_partition_table1

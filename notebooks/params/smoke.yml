@@ -24,6 +24,7 @@ det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [builtin]   # used by: 25_dyn_detection
 fp_conf: smoke   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed"]   # used by: 41_partition_table1
+gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
 fp_coverages: [1.0, 2.0]   # used by: 41_partition_table1
 fp_counts: [4, 8]   # used by: 41_partition_table1
 fp_cells: []   # used by: 41_partition_table1
