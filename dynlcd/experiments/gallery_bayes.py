@@ -28,6 +28,7 @@ the table's). The cases are cached; the page is written by
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -340,6 +341,7 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
     from dynlcd.experiments import bayes_memory, table1
 
     conf = resolve_conf(conf, confs)
+    compute: Callable[[], dict | None]
     if page == "memory":
         c = resolve_conf(experiment, bayes_memory.confs, **experiment_overrides)
         compute = lambda: _memory(conf, c)  # noqa: E731
