@@ -98,3 +98,45 @@ def test_show_page_embeds_the_images(tiny, tmp_path):
     page = write_sequence_gallery(tmp_path / "g", cases, summary, maps, queries, strip=2, dpi=30)
     block = embedded_block(page, "Failure gallery")
     assert block.startswith("<details>") and block.count("data:image/jpeg;base64,") == 2
+
+
+def test_main_re_solves_the_row_and_says_whether_it_agrees_with_the_table(tmp_path, monkeypatch):
+    """End to end on a tiny aligned route with one perceptual alias: offsets, frames, windows, the agreement check."""
+    from dynlcd.experiments import gallery_sequences, roms_table2
+
+    rng = np.random.default_rng(1)
+    N, n_val, s = 60, 20, 4
+    raw_map = rng.normal(size=(N, 12))
+    raw_query = raw_map + 0.3 * rng.normal(size=raw_map.shape)
+    # the query sequence at test offset 19 looks exactly like map places 35..38 of the test part
+    raw_query[n_val + 19:n_val + 23] = raw_map[n_val + 35:n_val + 39]
+    images = [(rng.random((6, 10)) * 255).astype(np.uint8) for _ in range(N)]
+    starts = [0, 6, 11, 19, 27, 33]
+    row = {"row": "ROMS (full), paper", "score": "paper", "s": s, "lam1": 0.05, "lam2": 0.05, "r100": 0.9,
+           "acc": 0.9, "k100": 5, "n_correct": 5}
+    t2 = {"column": "Nordland", "places": N, "n_val": n_val, "chosen_features": {"modalities": "hog", "pca": 8},
+          "starts": {"validation": [0, 4], "test": starts}, "test": [row], "validation": []}
+    monkeypatch.setattr(roms_table2, "main", lambda conf, **kw: t2)
+    monkeypatch.setattr(roms_table2, "load_images", lambda conf: (images, images))
+    monkeypatch.setattr(roms_table2, "raw_features", lambda conf, k, m, q, cache_dir=None: (raw_map, raw_query))
+    out = gallery_sequences.main("smoke", table2="smoke", cache_dir=tmp_path / "cache", out_dir=tmp_path / "g",
+                                 gallery={"n_false": 6, "n_miss": 6, "window": 8})
+    sm = out["summary"]
+    assert sm["n"] == len(starts) and sm["s"] == s
+    # only the aliased query is placed wrong: the one false positive, about 16 places ahead of its truth
+    assert sm["n_correct"] == len(starts) - 1 and sm["agrees_with_table"] is False
+    assert "NOTE: the re-solved decisions give" in out["page"].read_text()
+    fp = [c for c in out["cases"] if c["kind"] == "false positive"]
+    assert [c["start"] for c in fp] == [19] and not fp[0]["correct"]
+    assert 14 <= fp[0]["offset"] <= 18 and fp[0]["true_rank"] != 1
+    assert fp[0]["query_frames"] == [n_val + 19 + i for i in range(s)] == fp[0]["true_frames"]
+    assert fp[0]["matched_frames"][0] - n_val in (34, 35, 36)
+    # match and truth 16 places apart, window 8: two difference-matrix windows, s columns each
+    assert len(fp[0]["windows"]) == 2 and all(np.asarray(w["diff"]).shape[1] == s for w in fp[0]["windows"])
+    # misses: queries not recovered at 100 % precision, every one of them right (only the alias is wrong)
+    miss = [c for c in out["cases"] if c["kind"] == "miss"]
+    assert len(miss) == sm["n_miss_total"] - 1 and all(c["correct"] for c in miss)
+    with pytest.raises(ValueError, match="row: expected a ROMS row"):
+        gallery_sequences.main("smoke", table2="smoke", cache_dir=tmp_path / "cache", gallery={"row": "nope"})
+    with pytest.raises(ValueError, match="part"):
+        gallery_sequences.main("smoke", table2="smoke", gallery={"part": "train"})
