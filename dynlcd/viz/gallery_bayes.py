@@ -43,10 +43,11 @@ def bayes_case_figure(case: dict, images=None, *, dpi: int = 60) -> bytes:
     fig = Figure(figsize=(9.0, 3.0), dpi=dpi, constrained_layout=True)
     FigureCanvasAgg(fig)
     axs = fig.subplots(1, 3)
-    titles = {"query": f"query: frame {case['frame']}\n{case['n_words']} words, p(new) {_num(case['p_new'])}",
-              "hypothesis": f"accepted hypothesis: {case['hypothesis']}\nposterior {_num(case['posterior'])}, "
+    ref = "reference frame " if case.get("query_traversal") else ""
+    titles = {"query": f"query: {'query-traversal ' if ref else ''}frame {case['frame']}\n{case['n_words']} words, p(new) {_num(case['p_new'])}",
+              "hypothesis": f"accepted hypothesis: {ref}{case['hypothesis']}\nposterior {_num(case['posterior'])}, "
                             f"likelihood {_num(case['likelihood'], '{:.2f}')}, {case['shared']} shared words",
-              "true match": (f"true match: {case['true_match']}\nposterior {_num(case['true_posterior'])}, "
+              "true match": (f"true match: {ref}{case['true_match']}\nposterior {_num(case['true_posterior'])}, "
                              f"likelihood {_num(case['true_likelihood'], '{:.2f}')}, {case['true_shared']} shared words"
                              if case["true_match"] >= 0 else "true match: none searched")}
     if case["kind"] == "miss":
