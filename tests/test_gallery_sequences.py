@@ -75,6 +75,11 @@ def test_page_pngs_marker_and_rewrite(tiny, tmp_path):
     # a second gallery in the same folder replaces our own PNGs and nothing else
     write_sequence_gallery(out, cases[1:], summary, maps, queries, strip=2, dpi=30)
     assert not (out / "fp_00_q20.png").exists() and (out / "miss_00_q3.png").is_file()
+    # a file someone else put into our folder under a name the page would write is not overwritten
+    (out / "fp_00_q20.png").write_bytes(b"theirs")
+    with pytest.raises(OutputFolderError, match="not written by the gallery"):
+        write_sequence_gallery(out, cases, summary, maps, queries, strip=2, dpi=30)
+    assert (out / "fp_00_q20.png").read_bytes() == b"theirs"
 
 
 def test_refuses_a_folder_it_did_not_create(tiny, tmp_path):

@@ -96,11 +96,18 @@ def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
     Raises
     ------
     dynlcd._io.OutputFolderError
-        ``out_dir`` is a file, a symlink, or a non-empty folder the gallery did not write.
+        ``out_dir`` is a file, a symlink, or a non-empty folder the gallery did not write; or a
+        file the page would write exists and is not in the folder's list of the gallery's files.
     ValueError
         A case name that is not a plain PNG file name, a duplicate, or an unknown section.
     """
-    from dynlcd._io import MARKER_NAME, atomic_write, check_output_dir, mark_owned
+    from dynlcd._io import (
+        MARKER_NAME,
+        OutputFolderError,
+        atomic_write,
+        check_output_dir,
+        mark_owned,
+    )
 
     out = Path(out_dir)
     names = [c.name for c in cases]
@@ -117,6 +124,10 @@ def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
             before = set(json.loads((out / MARKER_NAME).read_text()).get("files", []))
         except (ValueError, AttributeError):
             before = set()
+    clash = sorted(n for n in set(names) | {"index.html", "gallery.json"} if (out / n).exists() and n not in before)
+    if clash:
+        raise OutputFolderError(f"gallery folder: {out / clash[0]} exists and was not written by the gallery; "
+                                "not overwritten")
     out.mkdir(parents=True, exist_ok=True)
     for c in cases:
         atomic_write(out / c.name, c.png)
