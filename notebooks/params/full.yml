@@ -22,6 +22,8 @@ det_test_frames: 40   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
 fp_conf: full   # used by: 41_partition_table1
+gal_bayes_methods: ["fixed", "salient"]   # used by: 41_partition_table1
+gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter
 fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
 fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
 fp_rules: [rtabmap, former]   # used by: 41_partition_table1
@@ -60,6 +62,7 @@ cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
 roms_seed: 0   # used by: 30_roms_solver
 roms_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
+gal_seq_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_solver_m: 128   # used by: 30_roms_solver
 roms_solver_n: 300   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
@@ -68,7 +71,7 @@ roms_solver_gap_tol: 1.0e-05   # used by: 30_roms_solver
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-si_conf: full   # used by: 35_single_image_baselines
+si_conf: full   # used by: 31_roms_nordland, 35_single_image_baselines
 gal_frames: 70   # used by: 35_single_image_baselines
 gal_seed: 101   # used by: 35_single_image_baselines
 gal_config: fast   # used by: 35_single_image_baselines

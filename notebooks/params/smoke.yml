@@ -23,6 +23,8 @@ det_test_frames: 12   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
 det_extractors: [builtin]   # used by: 25_dyn_detection
 fp_conf: smoke   # used by: 41_partition_table1
+gal_bayes_methods: ["fixed"]   # used by: 41_partition_table1
+gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
 fp_coverages: [1.0, 2.0]   # used by: 41_partition_table1
 fp_counts: [4, 8]   # used by: 41_partition_table1
 fp_cells: []   # used by: 41_partition_table1
@@ -59,6 +61,7 @@ cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
 roms_seed: 0   # used by: 30_roms_solver
 roms_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
+gal_seq_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_solver_m: 40   # used by: 30_roms_solver
 roms_solver_n: 80   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
@@ -67,7 +70,7 @@ roms_solver_gap_tol: 0.0001   # used by: 30_roms_solver
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
-si_conf: smoke   # used by: 35_single_image_baselines
+si_conf: smoke   # used by: 31_roms_nordland, 35_single_image_baselines
 gal_frames: 70   # used by: 35_single_image_baselines
 gal_seed: 101   # used by: 35_single_image_baselines
 gal_config: fast   # used by: 35_single_image_baselines
