@@ -1,43 +1,55 @@
-"""Per-stage speed of the seed 001 pipeline on KITTI-size frames: today's path vs the real-time one.
+"""Per-stage speed of the seed 001 pipeline on KITTI-size frames: the book's path vs the real-time one.
 
-Both run frame by frame (:meth:`dynlcd.pipeline.LoopPipeline.stream`, which
+Both run frame by frame (:meth:`dynlcd.pipeline.LoopPipeline.online`, which
 gives the batch run's result with fixed NetVLAD centres) on the same frames in
-this process:
+this process, at 1 and 2 threads:
 
-- today: the ``fused`` preset (the book's tables): ALIKE's dense head on the
+- old: the ``fused`` preset (the book's tables): ALIKE's dense head on the
   full-resolution camera image, every BEV rotation of every frame; torch with
-  1 or 2 intra-op threads;
-- real time: ``fused-realtime``: the sparse head on the half-resolution
-  camera image, one rotation per verified pair from the odometry yaw; at 2
-  threads the camera encoder runs on a second thread beside the BEV path
-  (one torch thread each).
+  1 or 2 intra-op threads (its only way to use a second core);
+- new: ``fused-realtime``: the sparse head on the half-resolution camera
+  image, one rotation per verified pair from the odometry yaw. At 1 thread
+  every stage runs in turn; at 2 threads the detector is pipelined
+  (``pipelined=True``): frame t + 1's BEV and camera paths run on a worker
+  thread while frame t is suppressed, retrieved and verified, one torch
+  thread each. The benchmark checks that the 2-thread steps equal the
+  1-thread ones (same candidates, scores and closures).
 
-Frames: a synthetic KITTI-size frame (1241x376 textured camera image, a
-120k-point scan) and the real KITTI 00 frames when ``--data-root`` has them.
-Every timed frame retrieves among the earlier ones and verifies
-``verify_top`` candidates; the odometry yaw alternates 0 / 180 degrees every
-two frames, so about half of the pairs need the reverse rotation. Prints the
-median seconds per stage and per frame, the ratios today / real time, and
-our 2-point RANSAC vs ``cv2.estimateAffinePartial2D`` on the same matches.
-On a loaded machine the wall times are inflated; the CPU seconds per frame
-(this process, all threads) are what a quiet machine's one-thread run would
-take, roughly.
+Frames: distinct synthetic KITTI-size frames (1241x376 textured camera image,
+a 120k-point scan; one seed each) and the first real KITTI 00 frames when
+``--data-root`` has them. Every timed frame retrieves among the earlier ones
+and verifies ``verify_top`` candidates; the odometry yaw alternates 0 / 180
+degrees every two frames, so about half of the pairs need the reverse
+rotation. The first ``verify_top + 1`` frames are not timed.
+
+Per frame it records: the period (wall seconds between two consecutive
+results: what a sensor rate has to beat), the latency (wall seconds of the
+``step`` call), the CPU seconds of the process, and per stage the wall and
+CPU seconds (``time.thread_time`` of the thread that ran the stage; torch's
+own intra-op threads of ``fused`` at 2 threads are only in the process CPU). It
+prints the medians, the ratios old / new, our 2-point RANSAC vs
+``cv2.estimateAffinePartial2D`` on the same matches, and with ``--out FILE``
+writes them as JSON (plus ``FILE`` with ``.md``: the table for the book page).
+On a loaded machine wall times are inflated; the CPU seconds are not.
 
 Usage::
 
-    python benchmarks/pipeline_speed.py [--data-root DATA_DIR] [--frames 10] [--threads 1 2]
+    python benchmarks/pipeline_speed.py [--data-root DATA_DIR] [--frames 16] [--threads 1 2] [--out results.json]
 
-Without the ALIKE weights it times the built-in extractor (``fast``, the
-real-time side only changes the rotation search) and says so.
+Without the ALIKE weights it times the built-in extractor (``fast``; the
+new side only changes the rotation search and the pipelining) and says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import platform
 import statistics
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from _timing import median_time, parse_args  # benchmarks/_timing.py (scripts run from this folder)
@@ -51,28 +63,41 @@ class _Frame:
     image_2: np.ndarray | None = None
 
 
-def _synthetic(rng) -> tuple[_Frame, dict]:
+_P = np.array([[718.856, 0, 607.19, 0], [0, 718.856, 185.22, 0], [0, 0, 1, 0]])
+# LiDAR x forward, y left, z up -> camera x right, y down, z forward
+_TR = np.array([[0, -1, 0, 0], [0, 0, -1, -0.08], [1, 0, 0, -0.27], [0, 0, 0, 1.0]])
+
+
+def _synthetic(n: int, seed: int = 0) -> tuple[list[_Frame], dict]:
+    """``n`` distinct KITTI-size frames and their calibration.
+
+    Like consecutive frames of a drive: one random scene, each frame's scan
+    jittered by 2 cm and its camera image shifted by 3 pixels per frame.
+    """
     import cv2
 
-    scan = np.c_[rng.uniform(-60, 60, (120000, 2)), rng.uniform(-1.7, 2, 120000), rng.random(120000)].astype(np.float32)
-    img = cv2.GaussianBlur((rng.random((376, 1241, 3)) * 255).astype(np.uint8), (0, 0), 2.0)
-    P = np.array([[718.856, 0, 607.19, 0], [0, 718.856, 185.22, 0], [0, 0, 1, 0]])
-    # LiDAR x forward, y left, z up -> camera x right, y down, z forward
-    Tr = np.array([[0, -1, 0, 0], [0, 0, -1, -0.08], [1, 0, 0, -0.27], [0, 0, 0, 1.0]])
-    return _Frame(0, scan, image_2=img), {"P2": P, "P0": P, "Tr": Tr}
+    rng = np.random.default_rng(seed)
+    scan = np.c_[rng.uniform(-60, 60, (120000, 2)), rng.uniform(-1.7, 2, 120000), rng.random(120000)]
+    img = cv2.GaussianBlur((rng.random((376, 1241 + 3 * n, 3)) * 255).astype(np.uint8), (0, 0), 2.0)
+    frames = []
+    for i in range(n):
+        jitter = np.c_[0.02 * rng.normal(size=(len(scan), 3)), np.zeros(len(scan))]
+        frames.append(_Frame(i, (scan + jitter).astype(np.float32), image_2=np.ascontiguousarray(img[:, 3 * i:3 * i + 1241])))
+    return frames, {"P2": _P, "P0": _P, "Tr": _TR}
 
 
-def _kitti(root) -> tuple[list[_Frame], dict] | None:
+def _kitti(root, n: int) -> tuple[list[_Frame], dict] | None:
     import cv2
 
     from dynlcd.datasets.kitti import read_kitti_calib
 
     seq = root / "kitti" / "odometry" / "dataset" / "sequences" / "00"
     frames = []
-    for i in range(5):
+    for i in range(n):
         p, q = seq / "velodyne" / f"{i:06d}.bin", seq / "image_0" / f"{i:06d}.png"
-        if p.is_file() and q.is_file():
-            frames.append(_Frame(i, np.fromfile(p, np.float32).reshape(-1, 4), image_0=cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)))
+        if not (p.is_file() and q.is_file()):
+            break
+        frames.append(_Frame(i, np.fromfile(p, np.float32).reshape(-1, 4), image_0=cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)))
     return (frames, read_kitti_calib(seq / "calib.txt")) if frames else None
 
 
@@ -84,42 +109,91 @@ def _poses(n: int) -> np.ndarray:
     return T
 
 
-def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, parallel: bool) -> list[dict]:
-    """Per-frame stage seconds of ``n`` frames (cycling ``frames``), the first ``verify_top`` not kept."""
+def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bool) -> tuple[list[dict], list[tuple]]:
+    """Per-frame timings of ``n`` frames (cycling ``frames``; the first ``verify_top + 1`` not kept) and every step's result."""
     import torch
 
     torch.set_num_threads(threads)
     poses = _poses(n)
-    out = []
-    with pipe.online(layer, calib=calib, config=cfg, parallel=parallel) as det:
+    seq = [frames[i % len(frames)] for i in range(n)]
+    out, steps = [], []
+    with pipe.online(layer, calib=calib, config=cfg, pipelined=pipelined) as det:
+        last = time.perf_counter()
         for i in range(n):
-            f = frames[i % len(frames)]
-            if hasattr(pipe.extractor, "clear_cache"):
-                pipe.extractor.clear_cache()  # a stream never sees the same image twice: no cached maps
-            c0 = time.process_time()
-            step = det.step(f, poses[i])
-            cpu = time.process_time() - c0  # CPU seconds of this process (both threads)
+            c0, t0 = time.process_time(), time.perf_counter()
+            step = det.step(seq[i], poses[i], next_frame=seq[i + 1] if pipelined and i + 1 < n else None)
+            t1 = time.perf_counter()
+            cpu = time.process_time() - c0  # CPU seconds of this process (every thread)
             if i > cfg.verify_top:  # every candidate slot filled
-                out.append(dict(step.seconds, cpu=cpu))
-    return out
+                out.append(dict(period=t1 - last, latency=t1 - t0, cpu=cpu,
+                                wall={k: v for k, v in step.seconds.items()}, stage_cpu=dict(step.cpu)))
+            last = t1
+            steps.append((step.best, round(float(step.score), 12), None if step.closure is None else
+                          (step.closure["match"], step.closure["inliers"])))
+    return out, steps
 
 
-def _wall(s: dict) -> float:
-    return sum(v for k, v in s.items() if k != "cpu")
+def _med(rows: list[dict], key: str, stage: str | None = None) -> float:
+    return float(statistics.median(r[key][stage] if stage else r[key] for r in rows))
+
+
+def _summary(rows: list[dict], stages) -> dict:
+    return {"period": _med(rows, "period"), "latency": _med(rows, "latency"), "cpu": _med(rows, "cpu"),
+            "stage_wall": {s: _med(rows, "wall", s) for s in stages}, "stage_cpu": {s: _med(rows, "stage_cpu", s) for s in stages},
+            "frames": len(rows)}
+
+
+def _row(name: str, cols: list[dict], threads, get) -> None:
+    """Print one row: ``get(column)`` in ms per column, then old / new per thread count."""
+    vals = {(c["side"], c["threads"]): get(c) for c in cols}
+    rat = " ".join(f"{vals['old', t] / vals['new', t]:9.2f}" if vals["new", t] > 1e-6 else f"{'-':>9s}" for t in threads)
+    print(f"{name:22s} " + " ".join(f"{1e3 * get(c):17.1f}" for c in cols) + " " + rat)
+
+
+def _markdown(results: dict) -> str:
+    """The book's table: median ms per frame per stage (CPU) and per frame (period, latency, CPU), ratios old / new."""
+    lines = []
+    for label, r in results["sets"].items():
+        cols = r["columns"]
+        lines += [f"**{label}** ({results['machine']}; load average {r['load'][0]:.1f} at the start, "
+                  f"{r['load'][1]:.1f} at the end; {r['frames_timed']} timed frames per column)", ""]
+        head = " | ".join(f"`{c['preset']}` {c['threads']} thr" for c in cols)
+        ratios = " | ".join(f"ratio {t} thr" for t in r["threads"])
+        lines += [f"| median ms per frame | {head} | {ratios} |", "|---" * (1 + len(cols) + len(r["threads"])) + "|"]
+        rows = [(f"{s} (CPU)", ("stage_cpu", s)) for s in r["stages"]]
+        rows += [("frame CPU (process)", ("cpu", None)), ("frame latency (wall)", ("latency", None)),
+                 ("**frame period (wall)**", ("period", None))]
+        for name, (key, stage) in rows:
+            vals = [c[key][stage] if stage else c[key] for c in cols]
+            rat = []
+            for t in r["threads"]:
+                old, new = (next(c for c in cols if c["threads"] == t and c["side"] == side) for side in ("old", "new"))
+                a, b = (old[key][stage], new[key][stage]) if stage else (old[key], new[key])
+                rat.append(f"{a / b:.1f}" if b > 1e-6 else "-")
+            lines.append(f"| {name} | " + " | ".join(f"{1e3 * v:.1f}" for v in vals) + " | " + " | ".join(rat) + " |")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", default=None, help="shared data folder (default: dynlcd.paths.data_root())")
-    ap.add_argument("--frames", type=int, default=10, help="frames streamed per setting (the first few not timed)")
-    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to time")
+    ap.add_argument("--frames", type=int, default=16, help="frames streamed per setting (the first verify_top + 1 not timed)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts to time (1 and/or 2)")
     ap.add_argument("--synthetic", action="store_true",
-                    help="ignore the real data and the ALIKE weights (synthetic frame, built-in extractor)")
+                    help="ignore the real data and the ALIKE weights (synthetic frames, built-in extractor)")
+    ap.add_argument("--out", default=None, help="also write the medians to this JSON file (and the table to .md beside it)")
     args = parse_args(ap, argv, quick=dict(frames=8, synthetic=True, threads=[1, 2]))
+    bad = sorted(set(args.threads) - {1, 2})
+    if bad:
+        ap.error(f"--threads: expected 1 and/or 2, got {bad}")
+    if args.out is not None and not Path(args.out).parent.is_dir():
+        ap.error(f"--out: folder {Path(args.out).parent} does not exist")
 
     import cv2
     import torch
 
+    from dynlcd._io import atomic_write
     from dynlcd.features import alike_available
     from dynlcd.features.matching import mutual_nn
     from dynlcd.paths import data_root
@@ -132,60 +206,61 @@ def main(argv=None):
     except FileNotFoundError:
         root = None
     weights = root / "weights" / "alike" if root is not None and alike_available("alike-t", root / "weights" / "alike") else None
-    rng = np.random.default_rng(0)
     if weights is not None:
-        today, fast = PIPELINE_PRESETS["fused"], PIPELINE_PRESETS["fused-realtime"]
+        old, new = PIPELINE_PRESETS["fused"], PIPELINE_PRESETS["fused-realtime"]
     else:
         print("ALIKE weights not found: timing the built-in extractor (fast) instead")
-        today = PIPELINE_PRESETS["fast"]
-        fast = replace(today, name="fast-realtime", rotation_search="odometry")
+        old = PIPELINE_PRESETS["fast"]
+        new = replace(old, name="fast-realtime", rotation_search="odometry")
     # every frame after the first verify_top has verify_top earlier candidates
-    today, fast = (replace(c, exclusion=0, vocab_frames=1) for c in (today, fast))
-    load = os.getloadavg()
-    print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs; presets "
-          f"{today.name} vs {fast.name}; {args.frames} frames per setting")
-    sets = [("synthetic KITTI-size", *(lambda fc: ([fc[0]], fc[1]))(_synthetic(rng)))]
-    real = _kitti(root) if root is not None and not args.synthetic else None
+    old, new = (replace(c, exclusion=0, vocab_frames=1) for c in (old, new))
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
+    print(f"{machine}; presets {old.name} (old) vs {new.name} (new); {args.frames} frames per setting")
+    sets = [("synthetic KITTI-size", *_synthetic(min(args.frames, 8)))]
+    real = _kitti(root, min(args.frames, 8)) if root is not None and not args.synthetic else None
     if real is not None:
-        sets.append((f"real KITTI 00 ({len(real[0])} frames)", *real))
-    pipes = {c.name: LoopPipeline(c, weights=weights) for c in (today, fast)}
+        sets.append((f"real KITTI 00 (frames 0-{len(real[0]) - 1})", *real))
+    pipes = {c.name: LoopPipeline(c, weights=weights) for c in (old, new)}
+    results: dict = {"machine": machine, "command": "python benchmarks/pipeline_speed.py " + " ".join(argv or []),
+                     "presets": {"old": old.name, "new": new.name}, "sets": {}}
     keep = None
     for label, frames, calib in sets:
         f0 = frames[0]
-        scan = f0.scan
         img = f0.image_0 if f0.image_0 is not None else f0.image_2
-        print(f"\n== {label}: scan {scan.shape[0]} points, camera {img.shape[1]}x{img.shape[0]}, "
-              f"extractor {pipes[today.name].extractor.name}, top_k {today.top_k}, rotations {today.rotations}")
-        feats = pipes[today.name].frame_features(f0, calib)[0]
-        layer = pipes[today.name].fit_vocabulary([feats])
+        print(f"\n== {label}: scan {f0.scan.shape[0]} points, camera {img.shape[1]}x{img.shape[0]}, "
+              f"extractor {pipes[old.name].extractor.name}, top_k {old.top_k}, rotations {old.rotations}")
+        feats = pipes[old.name].frame_features(f0, calib)[0]
+        layer = pipes[old.name].fit_vocabulary([feats])
         keep = keep or feats
-        res: dict[tuple[str, int], list[dict]] = {}
+        load0 = os.getloadavg()[0]
+        cols, steps = [], {}
         for threads in args.threads:
-            for c in (today, fast):
-                parallel = c is fast and threads >= 2
-                res[c.name, threads] = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads, parallel)
-        cols = [(c.name, t) for t in args.threads for c in (today, fast)]
-        head = " ".join(f"{n[:14]}@{t}".rjust(17) for n, t in cols)
-        print(f"{'stage (median s/frame)':24s} {head} " + " ".join(f"{'ratio@' + str(t):>9s}" for t in args.threads))
-        for stage in (*STAGES, "frame"):
-            med = {}
-            for key in cols:
-                vals = [_wall(s) if stage == "frame" else s[stage] for s in res[key]]
-                med[key] = statistics.median(vals)
-            ratios = " ".join(f"{med[today.name, t] / med[fast.name, t]:9.2f}" if med[fast.name, t] > 1e-6 else f"{'-':>9s}"
-                              for t in args.threads)
-            print(f"{stage:24s} " + " ".join(f"{med[k]:17.4f}" for k in cols) + " " + ratios)
+            for side, c in (("old", old), ("new", new)):
+                pipelined = side == "new" and threads == 2
+                rows, steps[side, threads] = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads, pipelined)
+                cols.append(dict(_summary(rows, STAGES), side=side, preset=c.name, threads=threads, pipelined=pipelined))
+        torch.set_num_threads(1)
+        same = all(steps["new", t] == steps["new", args.threads[0]] for t in args.threads)
+        results["sets"][label] = dict(columns=cols, threads=list(args.threads), stages=list(STAGES),
+                                          load=[load0, os.getloadavg()[0]], frames_timed=cols[0]["frames"],
+                                          identical_steps_across_threads=same)
+        print(f"{'median ms per frame':22s} " + " ".join(f"{c['preset'][:14]}@{c['threads']}".rjust(17) for c in cols)
+              + " " + " ".join(f"{'ratio@' + str(t):>9s}" for t in args.threads))
+
+        for s in STAGES:
+            _row(f"{s} (CPU)", cols, args.threads, lambda c, s=s: c["stage_cpu"][s])
+        for key in ("cpu", "latency", "period"):
+            _row(f"frame {key}", cols, args.threads, lambda c, key=key: c[key])
         for t in args.threads:
-            a = statistics.median(_wall(s) for s in res[today.name, t])
-            b = statistics.median(_wall(s) for s in res[fast.name, t])
-            ca = statistics.median(s["cpu"] for s in res[today.name, t])
-            cb = statistics.median(s["cpu"] for s in res[fast.name, t])
-            print(f"{label}, {t} thread(s): median per frame {today.name} {1e3 * a:.1f} ms, {fast.name} {1e3 * b:.1f} ms, "
-                  f"ratio today/real-time {a / b:.2f}; {fast.name} {'meets' if b <= 0.1 else 'misses'} 100 ms "
-                  f"(load average {os.getloadavg()[0]:.1f}); CPU per frame {1e3 * ca:.1f} ms, {1e3 * cb:.1f} ms")
-    torch.set_num_threads(1)
+            a, b = (next(c for c in cols if c["threads"] == t and c["side"] == side) for side in ("old", "new"))
+            print(f"{label}, {t} thread(s): median period per frame {old.name} {1e3 * a['period']:.1f} ms, {new.name} "
+                  f"{1e3 * b['period']:.1f} ms{' (pipelined)' if b['pipelined'] else ''}, ratio today/real-time "
+                  f"{a['period'] / b['period']:.2f}; {new.name} {'meets' if b['period'] <= 0.1 else 'misses'} 100 ms; "
+                  f"CPU per frame {1e3 * a['cpu']:.1f} ms, {1e3 * b['cpu']:.1f} ms (load average {os.getloadavg()[0]:.1f})")
+        print(f"{new.name} steps identical at {' and '.join(map(str, args.threads))} thread(s): {'yes' if same else 'NO'}")
 
     # our RANSAC vs OpenCV on the same matches
+    rng = np.random.default_rng(0)
     cand_xy = keep.xy + [3.0, 0.5]
     m = mutual_nn(keep.desc, keep.desc)
     src, dst = keep.xy[m[:, 0]], cand_xy[m[:, 1]]
@@ -203,6 +278,11 @@ def main(argv=None):
           f"OpenCV estimateAffinePartial2D {1e3 * t_cv:.2f} ms, ratio ours/OpenCV {t_ours / t_cv:.2f}; "
           f"inliers ours {ours.n_inliers}, OpenCV {int(inl.sum()) if inl is not None else 0}, "
           f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None}")
+    if args.out is not None:
+        path = Path(args.out)
+        atomic_write(path, json.dumps(results, indent=1) + "\n")
+        atomic_write(path.with_suffix(".md"), _markdown(results) + "\n")
+        print(f"wrote {path} and {path.with_suffix('.md')}")
 
 
 if __name__ == "__main__":

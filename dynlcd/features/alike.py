@@ -472,8 +472,9 @@ class Alike:
         """Cropped dense maps; the descriptor map stays in the network's layout (no copy)."""
         img = check_image(image, "image", channels=3)
         key = self._key(img)
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1], self._cache[2]
+        hit = self._cache  # read once: another thread may replace the cache (one assignment, never mutated)
+        if hit is not None and hit[0] == key:
+            return hit[1], hit[2]
         h, w = img.shape[:2]
         x, _, _ = self._padded(img)
         with torch.inference_mode():
@@ -485,8 +486,9 @@ class Alike:
 
     def _encoded(self, img: np.ndarray) -> tuple[list[torch.Tensor], tuple[int, int]]:
         key = self._key(img)
-        if self._enc_cache is not None and self._enc_cache[0] == key:
-            return self._enc_cache[1], self._enc_cache[2]
+        hit = self._enc_cache  # read once (see _dense)
+        if hit is not None and hit[0] == key:
+            return hit[1], hit[2]
         x, hp, wp = self._padded(img)
         with torch.inference_mode():
             maps = self.net.encode(x)

@@ -176,10 +176,12 @@ class Builtin:
     def _maps(self, image: np.ndarray):
         gray = check_image(image, "image", channels=1)
         key = hashlib.blake2b(gray.tobytes(), digest_size=16).digest() + bytes(str(gray.shape), "ascii")
-        if self._cache is None or self._cache[0] != key:
+        hit = self._cache  # read once: another thread may replace the cache (one assignment, never mutated)
+        if hit is None or hit[0] != key:
             c = self.config
-            self._cache = (key, gray, shi_tomasi(gray, c.sigma_d, c.sigma_i), orientation_maps(gray, c.n_bins, c.sigma_d, c.cell))
-        return self._cache[1:]
+            hit = (key, gray, shi_tomasi(gray, c.sigma_d, c.sigma_i), orientation_maps(gray, c.n_bins, c.sigma_d, c.cell))
+            self._cache = hit
+        return hit[1:]
 
     def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Corners: ``keypoints (N, 2)`` float32 x, y and ``scores (N,)`` float32, strongest first."""

@@ -535,16 +535,16 @@ class LoopPipeline:
 
     # -- frame by frame ---------------------------------------------------
     def online(self, netvlad=None, *, calib: dict | None = None, config: PipelineConfig | Mapping | str | None = None,
-               parallel: bool = False):
+               parallel: bool = False, pipelined: bool = False):
         """An :class:`dynlcd.pipeline.online.OnlineDetector` (fixed centres: ``netvlad`` or :attr:`netvlad`)."""
         from dynlcd.pipeline.online import OnlineDetector
 
         return OnlineDetector(self, netvlad if netvlad is not None else self.netvlad, calib=calib, config=config,
-                              parallel=parallel)
+                              parallel=parallel, pipelined=pipelined)
 
     def stream(self, dataset, frames: np.ndarray | None = None, *, netvlad=None,
                config: PipelineConfig | Mapping | str | None = None, poses_lidar: np.ndarray | None = None,
-               parallel: bool = False, detector=None):
+               parallel: bool = False, pipelined: bool = False, detector=None):
         """Process a dataset's frames one at a time, yielding each frame's :class:`StreamStep` as it is done.
 
         Frame ``t`` is extracted, retrieved against frames ``< t - exclusion``
@@ -564,6 +564,9 @@ class LoopPipeline:
             Odometry of the frames (default the dataset's).
         parallel : bool
             Camera and BEV paths on two threads (see :class:`OnlineDetector`).
+        pipelined : bool
+            Frame ``t + 1``'s features made on a worker thread while frame
+            ``t`` is verified (see :class:`OnlineDetector`; the same steps).
         detector : OnlineDetector, optional
             Continue this detector (e.g. to read :meth:`OnlineDetector.result` afterwards).
         """
@@ -577,19 +580,22 @@ class LoopPipeline:
         if poses.shape != (len(idx), 4, 4):
             raise ValueError(f"poses_lidar: expected shape ({len(idx)}, 4, 4), got {poses.shape}")
         det = detector if detector is not None else self.online(netvlad, calib=getattr(dataset, "calib", None),
-                                                                config=config, parallel=parallel)
-        bar = self._bar(zip(idx, poses, strict=True), len(idx), "stream")
-        for i, T in bar:
-            step = det.step(dataset[int(i)], T)
+                                                                config=config, parallel=parallel, pipelined=pipelined)
+        ahead = det.pipelined
+        bar = self._bar(range(len(idx)), len(idx), "stream")
+        frame = dataset[int(idx[0])] if ahead and len(idx) else None
+        for n in bar:
+            nxt = dataset[int(idx[n + 1])] if ahead and n + 1 < len(idx) else None
+            step = det.step(frame if ahead else dataset[int(idx[n])], poses[n], next_frame=nxt)
+            frame = nxt
             if self.progress and step.closure is not None and hasattr(bar, "set_postfix"):
                 bar.set_postfix(closures=sum(r is not None and r["closure"] is not None for r in det._rows))
             yield step
 
     def run_stream(self, dataset, frames: np.ndarray | None = None, **kw) -> RunResult:
         """:meth:`stream` to the end; the :class:`RunResult` (``stage_seconds``: per stage, summed over frames)."""
-        parallel = kw.pop("parallel", False)
         det = self.online(kw.pop("netvlad", None), calib=getattr(dataset, "calib", None), config=kw.pop("config", None),
-                          parallel=parallel)
+                          parallel=kw.pop("parallel", False), pipelined=kw.pop("pipelined", False))
         with det:
             for _ in self.stream(dataset, frames, detector=det, **kw):
                 pass

@@ -5,13 +5,16 @@ weighted (the suppressor's step), described with fixed NetVLAD centres,
 retrieved against frames ``< t - exclusion`` and verified as it arrives. With
 the same centres this is the batch :meth:`LoopPipeline.run`, one row at a
 time (tested). The camera and BEV paths of a frame can run on two threads,
-each with one torch intra-op thread (``parallel=True``).
+each with one torch intra-op thread (``parallel=True``), and the next frame's
+features can be made on a worker thread while this frame is verified
+(``pipelined=True``: a bounded queue of one frame; every result is the serial
+one, only earlier).
 """
 
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +42,14 @@ class StreamStep:
     closure : dict or None
         The verified, temporally consistent closure (as in ``RunResult.closures``).
     seconds : dict
-        Wall-clock seconds of this frame per stage of ``STAGES``.
+        Wall-clock seconds of this frame per stage of ``STAGES`` (measured in
+        the thread that did the stage).
+    cpu : dict
+        CPU seconds per stage of ``STAGES`` (``time.thread_time`` of the
+        thread(s) that did it; the camera includes its encoder thread).
+    wait : float
+        Wall seconds :meth:`OnlineDetector.step` waited for this frame's
+        features made ahead (``pipelined=True``; 0 otherwise).
     """
 
     frame: int
@@ -47,6 +57,8 @@ class StreamStep:
     score: float
     closure: dict | None
     seconds: dict = field(default_factory=dict)
+    cpu: dict = field(default_factory=dict)
+    wait: float = 0.0
 
 
 class OnlineDetector:
@@ -67,9 +79,16 @@ class OnlineDetector:
         Run a frame's camera encoder on a second thread while the BEV path
         runs, each path with one torch intra-op thread (two cores); the
         features are the serial ones.
+    pipelined : bool
+        Make the next frame's features (BEV and camera paths) on a worker
+        thread with one torch intra-op thread while this frame is suppressed,
+        retrieved and verified on the calling thread (also one torch thread):
+        ``step(frame, pose, next_frame=...)``. At most one frame is made
+        ahead; the features, and so every result, are the serial ones.
     """
 
-    def __init__(self, pipeline, netvlad, *, calib: dict | None = None, config=None, parallel: bool = False):
+    def __init__(self, pipeline, netvlad, *, calib: dict | None = None, config=None, parallel: bool = False,
+                 pipelined: bool = False):
         from dynlcd.bev import BevConfig
         from dynlcd.dynamics import DynamicSuppressor, SuppressorConfig
 
@@ -98,12 +117,19 @@ class OnlineDetector:
         self._history: list[tuple[int, np.ndarray]] = []
         self.seconds = dict.fromkeys(STAGES, 0.0)
         self._pool = ThreadPoolExecutor(max_workers=1) if self.parallel else None
+        self.pipelined = bool(pipelined)
+        self._ahead = ThreadPoolExecutor(max_workers=1) if self.pipelined else None
+        self._pending: tuple[object, Future] | None = None
 
     def __len__(self) -> int:
         return len(self.feats)
 
     def close(self) -> None:
-        """Stop the camera thread (if any)."""
+        """Stop the camera and feature threads (if any); a frame made ahead and never stepped is dropped."""
+        if self._ahead is not None:
+            self._ahead.shutdown()
+            self._ahead = None
+            self._pending = None
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
@@ -115,11 +141,11 @@ class OnlineDetector:
         self.close()
 
     # ------------------------------------------------------------------
-    def _features(self, frame) -> tuple[FrameFeatures, np.ndarray, dict]:
-        """Frame features and BEV image, with the camera encoder overlapped when parallel."""
+    def _features(self, frame) -> tuple[FrameFeatures, np.ndarray, dict, dict]:
+        """Frame features, BEV image, wall and CPU seconds of ``bev``/``camera`` (camera overlapped when parallel)."""
         pipe = self.pipe
         sec: dict[str, float] = {}
-        t0 = time.perf_counter()
+        cpu: dict[str, float] = {}
         fut = None
         if self._pool is not None:
             cam_in = pipe._camera_input(frame, self.calib)
@@ -130,11 +156,14 @@ class OnlineDetector:
                 img = check_image(cam_in[1], "image", channels=3)
                 warm = ex._encoded if getattr(ex, "head", "dense") == "sparse" else ex._dense
                 fut = self._pool.submit(_one_thread, warm, img)
-        ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, fut)
-        sec["total_features"] = time.perf_counter() - t0
-        return ff, bev_img, sec
+        ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, cpu, fut)
+        return ff, bev_img, sec, cpu
 
-    def step(self, frame, pose_lidar: np.ndarray) -> StreamStep:
+    def _features_ahead(self, frame):
+        """:meth:`_features` on the worker thread, with one torch intra-op thread there."""
+        return _one_thread(self._features, frame)[0]
+
+    def step(self, frame, pose_lidar: np.ndarray, next_frame=None) -> StreamStep:
         """Process the next frame.
 
         Parameters
@@ -143,55 +172,72 @@ class OnlineDetector:
             Needs ``.scan``; ``.image_2`` / ``.image_0`` are used when present.
         pose_lidar : ndarray, shape (4, 4)
             Its LiDAR → world pose (odometry).
+        next_frame : Frame, optional
+            With ``pipelined=True``: the frame the next call will get; its
+            features are started on the worker thread as soon as this frame's
+            are ready. The next call must pass this same object as ``frame``.
 
         Returns
         -------
         StreamStep
         """
-        if not self.parallel:
-            return self._step(frame, pose_lidar)
+        if next_frame is not None and self._ahead is None:
+            raise ValueError("next_frame: features are made ahead only by a detector made with pipelined=True")
+        if self._pending is not None and self._pending[0] is not frame:
+            raise ValueError("frame: not the next_frame given to the previous step (frames are made ahead in order)")
+        if not (self.parallel or self.pipelined):
+            return self._step(frame, pose_lidar, next_frame)
         import torch
 
         n = torch.get_num_threads()
-        torch.set_num_threads(1)  # one intra-op thread per path (the camera thread sets its own)
+        torch.set_num_threads(1)  # one intra-op thread per path (the worker threads set their own)
         try:
-            return self._step(frame, pose_lidar)
+            return self._step(frame, pose_lidar, next_frame)
         finally:
             torch.set_num_threads(n)
 
-    def _step(self, frame, pose_lidar) -> StreamStep:
+    def _step(self, frame, pose_lidar, next_frame=None) -> StreamStep:
         cfg, pipe = self.cfg, self.pipe
         T = np.asarray(pose_lidar, float)
         if T.shape != (4, 4):
             raise ValueError(f"pose_lidar: expected shape (4, 4), got {T.shape}")
         t = len(self.feats)
-        ff, bev_img, sec = self._features(frame)
+        wait = 0.0
+        if self._pending is not None:  # made ahead (step checked that it is this frame)
+            t0 = time.perf_counter()
+            fut = self._pending[1]
+            self._pending = None
+            ff, bev_img, sec, cpu = fut.result()
+            wait = time.perf_counter() - t0
+        else:
+            ff, bev_img, sec, cpu = self._features(frame)
+        if next_frame is not None:
+            assert self._ahead is not None  # checked in step
+            self._pending = (next_frame, self._ahead.submit(self._features_ahead, next_frame))
         s = {"bev": sec["bev"], "camera": sec["camera"]}
+        c = {"bev": cpu["bev"], "camera": cpu["camera"]}
         self.feats.frames.append(ff)
         self._poses.append(T)
         self.feats.poses_lidar = np.stack(self._poses)
-        t0 = time.perf_counter()
+        clock = _Clock(s, c)
         w: np.ndarray = np.ones(len(ff))
         if self.sup is not None and len(ff):
             w = np.asarray(self.sup.step(ff.pix, ff.desc, ff.img_desc, ff.valid, T).w, float)
-        s["suppress"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        clock.lap("suppress")
         g = np.zeros((1, self.layer.output_dim), np.float32)
         if len(ff):
             g[0] = self.layer.describe(ff.desc, w)
         self._desc = np.vstack([self._desc, g])
-        s["netvlad"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        clock.lap("netvlad")
         from dynlcd.retrieval import search
 
-        c = search(self._desc, k=cfg.k, exclusion=cfg.exclusion, causal=True, queries=np.array([t]))
-        self._sims.append((c.indices[0], c.scores[0]))
-        s["retrieve"] = time.perf_counter() - t0
+        cands = search(self._desc, k=cfg.k, exclusion=cfg.exclusion, causal=True, queries=np.array([t]))
+        self._sims.append((cands.indices[0], cands.scores[0]))
+        clock.lap("retrieve")
         # the query's BEV image, for rotations made only if it reaches verification
-        top = c.indices[0, :cfg.verify_top]
+        top = cands.indices[0, :cfg.verify_top]
         if cfg.rotations > 1 and (top >= 0).any():
             # the rotated copies this frame's verification uses (made here so that they are timed apart)
-            t0 = time.perf_counter()
             if cfg.rotation_search == "all":
                 self.feats.rotated[t] = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe._angles(cfg)[1:]]
             elif cfg.rotation_search == "lazy":
@@ -201,10 +247,9 @@ class OnlineDetector:
                 self.feats.bev_images[t] = bev_img
                 for a in sorted({pipe._odometry_angle(self.feats.poses_lidar, t, int(j), cfg) for j in top[top >= 0]}):
                     pipe._query_feats_at(self.feats, t, a, cfg)
-            s["rotations"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        row = pipe._verify_query(self.feats, t, top, c.scores[0, :cfg.verify_top], cfg, self._history)
-        s["verify"] = time.perf_counter() - t0
+            clock.lap("rotations")
+        row = pipe._verify_query(self.feats, t, top, cands.scores[0, :cfg.verify_top], cfg, self._history)
+        clock.lap("verify")
         # the BEV image is not needed once the frame is verified (later frames never query it)
         self.feats.bev_images.pop(t, None)
         self.feats.rotated.pop(t, None)
@@ -213,11 +258,12 @@ class OnlineDetector:
             del self.feats.rotated_at[key]
         self._rows.append(row)
         s = {k: s.get(k, 0.0) for k in STAGES}
+        c = {k: c.get(k, 0.0) for k in STAGES}
         for k, v in s.items():
             self.seconds[k] += v
         if row is None:
-            return StreamStep(t, -1, -np.inf, None, s)
-        return StreamStep(t, row["best"], row["score"], row["closure"], s)
+            return StreamStep(t, -1, -np.inf, None, s, c, wait)
+        return StreamStep(t, row["best"], row["score"], row["closure"], s, c, wait)
 
     def result(self):
         """Everything so far as a :class:`RunResult` (the batch run's layout)."""
@@ -234,41 +280,62 @@ class OnlineDetector:
         return res
 
 
+class _Clock:
+    """Wall (``perf_counter``) and this thread's CPU (``thread_time``) seconds between laps, into two dicts."""
+
+    def __init__(self, wall: dict, cpu: dict):
+        self.wall, self.cpu = wall, cpu
+        self.t, self.c = time.perf_counter(), time.thread_time()
+
+    def lap(self, name: str) -> None:
+        t, c = time.perf_counter(), time.thread_time()
+        self.wall[name] = self.wall.get(name, 0.0) + t - self.t
+        self.cpu[name] = self.cpu.get(name, 0.0) + c - self.c
+        self.t, self.c = t, c
+
+
 def _one_thread(fn, *args):
-    """``fn(*args)`` with one torch intra-op thread in this (worker) thread."""
+    """``(fn(*args), CPU seconds of this thread)`` with one torch intra-op thread in this (worker) thread."""
     import torch
 
     torch.set_num_threads(1)
-    return fn(*args)
+    c0 = time.thread_time()
+    out = fn(*args)
+    return out, time.thread_time() - c0
 
 
-def _timed_frame_features(pipe, frame, calib, sec: dict, camera_future):
-    """:meth:`LoopPipeline.frame_features` with the BEV and camera parts timed into ``sec``.
+def _timed_frame_features(pipe, frame, calib, sec: dict, cpu: dict, camera_future):
+    """:meth:`LoopPipeline.frame_features` with the BEV and camera parts timed into ``sec`` (wall) and ``cpu``.
 
     With ``camera_future`` (the camera encoder running on another thread) the
-    camera time is the wait for it plus the head at the points.
+    camera's wall time is the wait for it plus the head at the points, and
+    its CPU time that thread's plus the head's. The extractor's
+    ``describe_at`` is wrapped on the instance for the call, so two threads
+    must not run this with one extractor at once (one feature thread does).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     ex = pipe.extractor
-    calls = {"camera": 0.0}
+    calls = {"camera": 0.0, "camera_cpu": 0.0}
     real = ex.describe_at
 
     def describe_at(image, points):
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         if camera_future is not None:
             camera_future.result()
         out = real(image, points)
         calls["camera"] += time.perf_counter() - t1
+        calls["camera_cpu"] += time.thread_time() - c1
         return out
 
     ex.describe_at = describe_at
     try:
         out = pipe.frame_features(frame, calib)
-        if camera_future is not None:
-            camera_future.result()  # no point projected: still wait for the thread
+        cam_thread = camera_future.result()[1] if camera_future is not None else 0.0  # none projected: still wait
     finally:
         del ex.describe_at
-    total = time.perf_counter() - t0
+    total, total_cpu = time.perf_counter() - t0, time.thread_time() - c0
     sec["camera"] = calls["camera"]
     sec["bev"] = total - calls["camera"]
+    cpu["camera"] = calls["camera_cpu"] + cam_thread
+    cpu["bev"] = total_cpu - calls["camera_cpu"]
     return out
