@@ -9,16 +9,56 @@ from test_pipeline import PoleWorld  # tests/ is on sys.path (no package)
 from dynlcd.pipeline import PIPELINE_PRESETS, LoopPipeline, PipelineConfig
 from dynlcd.verify import RansacConfig
 
+#: Frames per lap of the pole world (two laps, the second driven the other way round).
+N_LAP = 16
+
+
+class _Frames(PoleWorld):
+    """The world with each frame made once (every run in this module reads the same frames)."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._made = {}
+
+    def __getitem__(self, i):
+        if i not in self._made:
+            self._made[i] = super().__getitem__(i)
+        return self._made[i]
+
+
+class _Memo:
+    """The built-in extractor with ``extract`` memoised by image content (read-only results).
+
+    The extractor is deterministic, so a memoised result is the one it would
+    compute again; the runs below compare how the pipelines use the features
+    (which frames, rotations and pairs), made once for the whole module.
+    """
+
+    def __init__(self, ex):
+        self.ex, self.name, self.dim, self._memo = ex, ex.name, ex.dim, {}
+
+    def extract(self, image):
+        key = (image.shape, image.dtype.str, hash(np.ascontiguousarray(image).tobytes()))
+        if key not in self._memo:
+            f = self.ex.extract(image)
+            for a in (f.keypoints, f.descriptors, f.scores):
+                a.flags.writeable = False
+            self._memo[key] = f
+        return self._memo[key]
+
+    def describe_at(self, image, points):
+        return self.ex.describe_at(image, points)
+
 
 @pytest.fixture(scope="module")
 def world():
     # the second lap driven the other way round: reverse revisits need the 180 degree rotation
-    w = PoleWorld(n_per_lap=24, laps=2)
+    w = _Frames(n_per_lap=N_LAP, laps=2)
     T = w.poses_lidar.copy()
-    back = T[24:][::-1].copy()
+    back = T[N_LAP:][::-1].copy()
     flip = np.diag([-1.0, -1.0, 1.0])
     back[:, :3, :3] = back[:, :3, :3] @ flip
-    w.poses_lidar = np.concatenate([T[:24], back])
+    w.poses_lidar = np.concatenate([T[:N_LAP], back])
     return w
 
 
@@ -26,6 +66,13 @@ def world():
 def cfg():
     return replace(PIPELINE_PRESETS["fast"], exclusion=8, k=8, verify_top=3, rotations=4, vocab_frames=24,
                    n_clusters=8, ransac=RansacConfig(threshold=0.8, min_inliers=8))
+
+
+@pytest.fixture(scope="module")
+def memo(cfg):
+    from dynlcd.features import get_extractor
+
+    return _Memo(get_extractor(cfg.extractor, max_keypoints=cfg.top_k))
 
 
 def _same(a, b):
@@ -81,8 +128,8 @@ def test_odometry_angle_is_the_image_rotation_that_maps_the_query_onto_the_candi
 
 
 @pytest.fixture(scope="module")
-def eager(world, cfg):
-    pipe = LoopPipeline(replace(cfg, rotation_search="all"))
+def eager(world, cfg, memo):
+    pipe = LoopPipeline(replace(cfg, rotation_search="all"), extractor=memo)
     feats = pipe.extract(world)
     assert feats.rotated and not feats.bev_images
     layer = pipe.fit_vocabulary(feats)
@@ -90,11 +137,18 @@ def eager(world, cfg):
 
 
 @pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
-def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, search):
+def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, memo, search):
     layer, ref = eager
-    pipe = LoopPipeline(replace(cfg, rotation_search=search))
+    pipe = LoopPipeline(replace(cfg, rotation_search=search), extractor=memo)
     online = pipe.run_stream(world, netvlad=layer)
     assert set(online.stage_seconds) >= {"bev", "camera", "rotations", "verify"}
+    if search == "odometry":  # the real-time preset's: frame t + 1's features made while frame t is verified
+        steps = list(pipe.stream(world, netvlad=layer, pipelined=True))
+        assert [s.frame for s in steps] == list(range(len(world)))
+        np.testing.assert_array_equal([s.best for s in steps], online.best)
+        np.testing.assert_array_equal([s.score for s in steps], online.score)
+        assert [s.closure for s in steps if s.closure is not None] == online.closures
+        assert all(s.cpu.keys() == s.seconds.keys() for s in steps) and sum(s.cpu["verify"] for s in steps) > 0
     if search == "all":
         _same(ref, online)
         return
@@ -110,8 +164,8 @@ def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, search
         assert rev <= {(c["query"], c["match"]) for c in batch.closures}
 
 
-def test_stream_refuses_without_centres_or_when_not_causal(world, cfg):
-    pipe = LoopPipeline(cfg)
+def test_stream_refuses_without_centres_or_when_not_causal(world, cfg, memo):
+    pipe = LoopPipeline(cfg, extractor=memo)
     with pytest.raises(ValueError, match="netvlad"):
         pipe.online()
     pipe.fit_vocabulary(pipe.extract(world, frames=np.arange(12), rotated=False))
@@ -119,6 +173,13 @@ def test_stream_refuses_without_centres_or_when_not_causal(world, cfg):
         pipe.online(config={"causal": False})
     with pytest.raises(ValueError, match="camera_scale"):
         pipe.online(config={"camera_scale": "half"})
+    with pipe.online() as det, pytest.raises(ValueError, match="next_frame"):
+        det.step(world[0], world.poses_lidar[0], next_frame=world[1])
+    with pipe.online(pipelined=True) as det:
+        det.step(world[0], world.poses_lidar[0], next_frame=world[1])
+        with pytest.raises(ValueError, match="frame: not the next_frame"):
+            det.step(world[2], world.poses_lidar[2])
+        assert det.step(world[1], world.poses_lidar[1]).frame == 1
 
 
 # ----------------------------------------------------------------- the camera branch (ALIKE weights, a real frame)
@@ -220,9 +281,14 @@ def test_cli_stream_writes_the_batch_runs_result_and_its_timings(tmp_path, monke
     cfg = replace(PIPELINE_PRESETS["fast"], exclusion=6, k=6, verify_top=2, rotations=1, vocab_frames=16,
                   n_clusters=4, ransac=RansacConfig(threshold=0.8, min_inliers=8))
     monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", cfg)
+    import dynlcd.features
+
+    memo = _Memo(dynlcd.features.get_extractor(cfg.extractor, max_keypoints=cfg.top_k))
+    monkeypatch.setattr(dynlcd.features, "get_extractor", lambda name, **kw: memo)  # one extraction for the three runs
     root = tmp_path / "kitti"
     _write_kitti_layout(w, root)
     pipe = LoopPipeline(cfg)
+    assert pipe.extractor is memo
     vocab = save_layer(pipe.fit_vocabulary(pipe.extract(w, rotated=False)), tmp_path / "v.pt")
     runs = {}
     for mode in ("batch", "stream"):
