@@ -213,7 +213,7 @@ def _run(args) -> int:
 
     t_run = time.perf_counter()
     if args.stream:
-        result = pipe.run_stream(sub, poses_lidar=poses_lidar, parallel=True)
+        result = pipe.run_stream(sub, poses_lidar=poses_lidar, pipelined=True)
     elif args.workers or args.scheduler:
         from dynlcd.parallel import client as dask_client
 
@@ -384,8 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "default $DYNLCD_SCHEDULER when --workers is not given)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.add_argument("--stream", action="store_true",
-                           help="process frame by frame (each frame retrieved and verified on arrival, camera and "
-                           "BEV paths on two threads); needs --vocabulary (fixed NetVLAD centres)")
+                           help="process frame by frame (each frame retrieved and verified on arrival, the next "
+                           "frame's features made meanwhile on a second thread); needs --vocabulary (fixed NetVLAD centres)")
     p_lcd_run.set_defaults(func=_run)
     p_lcd_eval = sub.add_parser(
         "eval", help="recompute the metrics of a run folder",

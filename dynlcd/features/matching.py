@@ -46,8 +46,11 @@ def pairwise_distances(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(sq, 0.0, out=sq), out=sq)
 
 
-def _two_nearest(d1, d2):
-    """For each row of d1: index and distance of its nearest and second-nearest row of d2."""
+def _two_nearest(d1, d2, second_needed: bool = True):
+    """For each row of d1: index and distance of its nearest and second-nearest row of d2.
+
+    With ``second_needed=False`` the second distances are left at inf (no partition: mutual NN alone).
+    """
     n = len(d1)
     idx = np.empty(n, np.int64)
     best = np.empty(n, np.float32)
@@ -60,7 +63,7 @@ def _two_nearest(d1, d2):
         j = np.argmin(dist, axis=1)
         idx[s : s + _CHUNK] = j
         best[s : s + _CHUNK] = dist[rows, j]
-        if dist.shape[1] > 1:
+        if second_needed and dist.shape[1] > 1:
             part = np.partition(dist, 1, axis=1)
             second[s : s + _CHUNK] = part[:, 1]
         # nearest row of d1 for every column, over all chunks (first index wins ties)
@@ -107,7 +110,7 @@ def mutual_nn(
     if len(d1) == 0 or len(d2) == 0:
         out = np.zeros((0, 2), np.int64)
         return (out, np.zeros(0, np.float32)) if return_distances else out
-    j, best, second, back = _two_nearest(d1, d2)
+    j, best, second, back = _two_nearest(d1, d2, ratio is not None)
     keep = back[j] == np.arange(len(d1))
     if max_distance is not None:
         keep &= best <= max_distance
