@@ -30,7 +30,10 @@ own intra-op threads of ``fused`` at 2 threads are only in the process CPU). It
 prints the medians, the ratios old / new, our 2-point RANSAC vs
 ``cv2.estimateAffinePartial2D`` on the same matches, and with ``--out FILE``
 writes them as JSON (plus ``FILE`` with ``.md``: the table for the book page).
-On a loaded machine wall times are inflated; the CPU seconds are not.
+On a loaded machine wall times are inflated; the CPU seconds are not. "Busiest
+thread" is the CPU seconds of the stages on a frame's busier thread (features
+vs the rest when pipelined, every stage otherwise): about what the period
+would be on free cores, an estimate, not a measurement.
 
 Usage::
 
@@ -137,8 +140,16 @@ def _med(rows: list[dict], key: str, stage: str | None = None) -> float:
     return float(statistics.median(r[key][stage] if stage else r[key] for r in rows))
 
 
-def _summary(rows: list[dict], stages) -> dict:
-    return {"period": _med(rows, "period"), "latency": _med(rows, "latency"), "cpu": _med(rows, "cpu"),
+def _busiest(r: dict, pipelined: bool) -> float:
+    """CPU seconds of a frame's busiest thread: the features' thread or the rest (pipelined), else every stage."""
+    feats = r["stage_cpu"]["bev"] + r["stage_cpu"]["camera"]
+    rest = sum(r["stage_cpu"].values()) - feats
+    return max(feats, rest) if pipelined else feats + rest
+
+
+def _summary(rows: list[dict], stages, pipelined: bool) -> dict:
+    busy = float(statistics.median(_busiest(r, pipelined) for r in rows))
+    return {"period": _med(rows, "period"), "latency": _med(rows, "latency"), "cpu": _med(rows, "cpu"), "busiest": busy,
             "stage_wall": {s: _med(rows, "wall", s) for s in stages}, "stage_cpu": {s: _med(rows, "stage_cpu", s) for s in stages},
             "frames": len(rows)}
 
@@ -161,7 +172,8 @@ def _markdown(results: dict) -> str:
         ratios = " | ".join(f"ratio {t} thr" for t in r["threads"])
         lines += [f"| median ms per frame | {head} | {ratios} |", "|---" * (1 + len(cols) + len(r["threads"])) + "|"]
         rows = [(f"{s} (CPU)", ("stage_cpu", s)) for s in r["stages"]]
-        rows += [("frame CPU (process)", ("cpu", None)), ("frame latency (wall)", ("latency", None)),
+        rows += [("frame CPU, busiest thread", ("busiest", None)), ("frame CPU (process)", ("cpu", None)),
+                 ("frame latency (wall)", ("latency", None)),
                  ("**frame period (wall)**", ("period", None))]
         for name, (key, stage) in rows:
             vals = [c[key][stage] if stage else c[key] for c in cols]
@@ -238,7 +250,7 @@ def main(argv=None):
             for side, c in (("old", old), ("new", new)):
                 pipelined = side == "new" and threads == 2
                 rows, steps[side, threads] = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads, pipelined)
-                cols.append(dict(_summary(rows, STAGES), side=side, preset=c.name, threads=threads, pipelined=pipelined))
+                cols.append(dict(_summary(rows, STAGES, pipelined), side=side, preset=c.name, threads=threads, pipelined=pipelined))
         torch.set_num_threads(1)
         same = all(steps["new", t] == steps["new", args.threads[0]] for t in args.threads)
         results["sets"][label] = dict(columns=cols, threads=list(args.threads), stages=list(STAGES),
@@ -249,7 +261,7 @@ def main(argv=None):
 
         for s in STAGES:
             _row(f"{s} (CPU)", cols, args.threads, lambda c, s=s: c["stage_cpu"][s])
-        for key in ("cpu", "latency", "period"):
+        for key in ("busiest", "cpu", "latency", "period"):
             _row(f"frame {key}", cols, args.threads, lambda c, key=key: c[key])
         for t in args.threads:
             a, b = (next(c for c in cols if c["threads"] == t and c["side"] == side) for side in ("old", "new"))
