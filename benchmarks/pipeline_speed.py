@@ -123,6 +123,8 @@ def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bo
     with pipe.online(layer, calib=calib, config=cfg, pipelined=pipelined) as det:
         last = time.perf_counter()
         for i in range(n):
+            if hasattr(pipe.extractor, "clear_cache"):
+                pipe.extractor.clear_cache()  # a stream never sees an image twice: no cached maps (harmless if pipelined)
             c0, t0 = time.process_time(), time.perf_counter()
             step = det.step(seq[i], poses[i], next_frame=seq[i + 1] if pipelined and i + 1 < n else None)
             t1 = time.perf_counter()
