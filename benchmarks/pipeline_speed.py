@@ -23,8 +23,8 @@ degrees every two frames, so about half of the pairs need the reverse
 rotation. The first ``verify_top + 1`` frames are not timed.
 
 Per frame it records: the period (wall seconds between two consecutive
-results: what a sensor rate has to beat), the latency (wall seconds of the
-``step`` call), the CPU seconds of the process, and per stage the wall and
+results: what a sensor rate has to beat), the wall seconds of the ``step``
+call (pipelined: without the next frame's features, made meanwhile), the CPU seconds of the process, and per stage the wall and
 CPU seconds (``time.thread_time`` of the thread that ran the stage; torch's
 own intra-op threads of ``fused`` at 2 threads are only in the process CPU). It
 prints the medians, the ratios old / new, our 2-point RANSAC vs
@@ -95,12 +95,14 @@ def _kitti(root, n: int) -> tuple[list[_Frame], dict] | None:
     from dynlcd.datasets.kitti import read_kitti_calib
 
     seq = root / "kitti" / "odometry" / "dataset" / "sequences" / "00"
+    if not (seq / "calib.txt").is_file() or not (seq / "velodyne").is_dir():
+        return None
     frames = []
-    for i in range(n):
-        p, q = seq / "velodyne" / f"{i:06d}.bin", seq / "image_0" / f"{i:06d}.png"
-        if not (p.is_file() and q.is_file()):
-            break
-        frames.append(_Frame(i, np.fromfile(p, np.float32).reshape(-1, 4), image_0=cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)))
+    for p in sorted((seq / "velodyne").glob("*.bin"))[:n]:  # the first n frames the folder has (with an image)
+        q = seq / "image_0" / f"{p.stem}.png"
+        if q.is_file():
+            frames.append(_Frame(int(p.stem), np.fromfile(p, np.float32).reshape(-1, 4),
+                                 image_0=cv2.imread(str(q), cv2.IMREAD_GRAYSCALE)))
     return (frames, read_kitti_calib(seq / "calib.txt")) if frames else None
 
 
@@ -175,7 +177,7 @@ def _markdown(results: dict) -> str:
         lines += [f"| median ms per frame | {head} | {ratios} |", "|---" * (1 + len(cols) + len(r["threads"])) + "|"]
         rows = [(f"{s} (CPU)", ("stage_cpu", s)) for s in r["stages"]]
         rows += [("frame CPU, busiest thread", ("busiest", None)), ("frame CPU (process)", ("cpu", None)),
-                 ("frame latency (wall)", ("latency", None)),
+                 ("step call (wall)", ("latency", None)),
                  ("**frame period (wall)**", ("period", None))]
         for name, (key, stage) in rows:
             vals = [c[key][stage] if stage else c[key] for c in cols]
@@ -233,7 +235,7 @@ def main(argv=None):
     sets = [("synthetic KITTI-size", *_synthetic(min(args.frames, 8)))]
     real = _kitti(root, min(args.frames, 8)) if root is not None and not args.synthetic else None
     if real is not None:
-        sets.append((f"real KITTI 00 (frames 0-{len(real[0]) - 1})", *real))
+        sets.append((f"real KITTI 00 (frames {', '.join(str(f.index) for f in real[0])})", *real))
     pipes = {c.name: LoopPipeline(c, weights=weights) for c in (old, new)}
     results: dict = {"machine": machine, "command": "python benchmarks/pipeline_speed.py " + " ".join(argv or []),
                      "presets": {"old": old.name, "new": new.name}, "sets": {}}
