@@ -106,6 +106,17 @@ def _kitti(root, n: int) -> tuple[list[_Frame], dict] | None:
     return (frames, read_kitti_calib(seq / "calib.txt")) if frames else None
 
 
+def _cpu_name() -> str:
+    """The CPU model (``/proc/cpuinfo`` where there is one)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def _poses(n: int) -> np.ndarray:
     T = np.tile(np.eye(4), (n, 1, 1))
     flip = (np.arange(n) // 2) % 2 == 1
@@ -230,7 +241,7 @@ def main(argv=None):
         new = replace(old, name="fast-realtime", rotation_search="odometry")
     # every frame after the first verify_top has verify_top earlier candidates
     old, new = (replace(c, exclusion=0, vocab_frames=1) for c in (old, new))
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
+    machine = f"{_cpu_name()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
     print(f"{machine}; presets {old.name} (old) vs {new.name} (new); {args.frames} frames per setting")
     sets = [("synthetic KITTI-size", *_synthetic(min(args.frames, 8)))]
     real = _kitti(root, min(args.frames, 8)) if root is not None and not args.synthetic else None
