@@ -48,7 +48,7 @@ class StreamStep:
         CPU seconds per stage of ``STAGES`` (``time.thread_time`` of the
         thread(s) that did it; the camera includes its encoder thread).
     wait : float
-        Wall seconds :meth:`OnlineDetector.step` waited for this frame's
+        Wall seconds ``OnlineDetector.step`` waited for this frame's
         features made ahead (``pipelined=True``; 0 otherwise).
     """
 
@@ -160,7 +160,7 @@ class OnlineDetector:
         return ff, bev_img, sec, cpu
 
     def _features_ahead(self, frame):
-        """:meth:`_features` on the worker thread, with one torch intra-op thread there."""
+        """``_features`` on the worker thread, with one torch intra-op thread there."""
         return _one_thread(self._features, frame)[0]
 
     def step(self, frame, pose_lidar: np.ndarray, next_frame=None) -> StreamStep:
