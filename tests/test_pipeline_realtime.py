@@ -240,10 +240,10 @@ def test_parallel_paths_give_the_serial_features(kitti):
     ref = [pipe.frame_features(f, calib)[0] for f in frames]
     layer = pipe.fit_vocabulary(ref)
     poses = np.tile(np.eye(4), (len(frames), 1, 1))
-    for parallel in (False, True):
-        with pipe.online(layer, calib=calib, parallel=parallel) as det:
-            for f, T in zip(frames, poses, strict=True):
-                det.step(f, T)
+    for parallel, pipelined in ((False, False), (True, False), (False, True)):
+        with pipe.online(layer, calib=calib, parallel=parallel, pipelined=pipelined) as det:
+            for i, (f, T) in enumerate(zip(frames, poses, strict=True)):
+                det.step(f, T, next_frame=frames[i + 1] if pipelined and i + 1 < len(frames) else None)
             for a, b in zip(det.feats, ref, strict=True):
                 np.testing.assert_array_equal(a.desc, b.desc)
                 np.testing.assert_array_equal(a.img_desc, b.img_desc)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -585,7 +586,8 @@ class LoopPipeline:
         bar = self._bar(range(len(idx)), len(idx), "stream")
         frame = dataset[int(idx[0])] if ahead and len(idx) else None
         for n in bar:
-            nxt = dataset[int(idx[n + 1])] if ahead and n + 1 < len(idx) else None
+            # pipelined: frame n + 1 is read and extracted on the worker thread while frame n is verified
+            nxt = functools.partial(dataset.__getitem__, int(idx[n + 1])) if ahead and n + 1 < len(idx) else None
             step = det.step(frame if ahead else dataset[int(idx[n])], poses[n], next_frame=nxt)
             frame = nxt
             if self.progress and step.closure is not None and hasattr(bar, "set_postfix"):

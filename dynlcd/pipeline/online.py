@@ -160,8 +160,8 @@ class OnlineDetector:
         return ff, bev_img, sec, cpu
 
     def _features_ahead(self, frame):
-        """``_features`` on the worker thread, with one torch intra-op thread there."""
-        return _one_thread(self._features, frame)[0]
+        """``_features`` on the worker thread, with one torch intra-op thread there (a callable is read there first)."""
+        return _one_thread(lambda: self._features(frame() if callable(frame) else frame))[0]
 
     def step(self, frame, pose_lidar: np.ndarray, next_frame=None) -> StreamStep:
         """Process the next frame.
@@ -172,10 +172,12 @@ class OnlineDetector:
             Needs ``.scan``; ``.image_2`` / ``.image_0`` are used when present.
         pose_lidar : ndarray, shape (4, 4)
             Its LiDAR → world pose (odometry).
-        next_frame : Frame, optional
+        next_frame : Frame or callable, optional
             With ``pipelined=True``: the frame the next call will get; its
             features are started on the worker thread as soon as this frame's
             are ready. The next call must pass this same object as ``frame``.
+            A callable (no arguments) returning the frame is called on the
+            worker thread, so reading it from disk is made ahead too.
 
         Returns
         -------
