@@ -1,4 +1,4 @@
-"""Stage 1 as Dask tasks: the same features and the same run folder as the serial path."""
+"""Stage 1 and the geometric checks as Dask tasks: the same features, results and run folder as the serial path."""
 
 from __future__ import annotations
 
@@ -28,6 +28,14 @@ def kitti_root(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="module")
+def process_client():
+    from dynlcd.parallel import client
+
+    with client(workers=2) as c:
+        yield c
+
+
 def _same_features(a, b):
     assert len(a) == len(b) and sorted(a.rotated) == sorted(b.rotated)
     for fa, fb in zip(a.frames, b.frames, strict=True):
@@ -38,17 +46,53 @@ def _same_features(a, b):
             np.testing.assert_array_equal(ra.desc, rb.desc)
 
 
-def test_extract_on_process_workers_equals_serial(kitti_root):
+def test_extract_on_process_workers_equals_serial(kitti_root, process_client):
     from dynlcd.datasets import KittiOdometry
-    from dynlcd.parallel import client
 
     ds = KittiOdometry(kitti_root, "00")
     pipe = LoopPipeline(_config())
     serial = pipe.extract(ds)
     assert serial.rotated  # the rotated query copies are part of what is compared
-    with client(workers=2) as c:
-        dask = pipe.extract(ds, client=c, batch=7)
+    dask = pipe.extract(ds, client=process_client, batch=7)
     _same_features(serial, dask)
+
+
+def _same_result(a, b):
+    for name in ("ranked", "tiers", "translation", "inliers", "best", "score"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.closures == b.closures
+
+
+def _ran(c, prefix):
+    """Whether tasks named ``prefix`` ran on the cluster."""
+    return prefix in c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
+
+
+@pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
+def test_verify_on_process_workers_equals_serial(kitti_root, process_client, search):
+    from dynlcd.datasets import KittiOdometry
+
+    ds = KittiOdometry(kitti_root, "00")
+    pipe = LoopPipeline(replace(_config(), rotation_search=search, rotations=4))
+    serial_feats = pipe.extract(ds)
+    serial = pipe.run(serial_feats)
+    assert serial.closures and ((serial.tiers == 1).any() or (serial.tiers == 0).any())  # decisions of every kind
+    feats = pipe.extract(ds)
+    c = process_client
+    dask = pipe.run(feats, client=c)
+    assert _ran(c, "check_job")  # Dask drops the leading underscore
+    _same_result(serial, dask)
+    # the checks and the rotations made on demand came back into the features, as in the serial run
+    assert feats.pairs.keys() == serial_feats.pairs.keys()
+    assert sorted(feats.rotated) == sorted(serial_feats.rotated)
+    assert feats.rotated_at.keys() == serial_feats.rotated_at.keys()
+    for key, check in serial_feats.pairs.items():
+        np.testing.assert_array_equal(feats.pairs[key].inliers, check.inliers)
+    # another acceptance rule reuses the cached checks (nothing new is made) and still equals the serial run
+    stricter = {"ransac": replace(_config().ransac, min_inliers=12)}
+    n_pairs = len(feats.pairs)
+    _same_result(pipe.run(feats, client=c, config=stricter), pipe.run(serial_feats, config=stricter))
+    assert len(feats.pairs) == n_pairs
 
 
 def _folder(path):
@@ -73,6 +117,7 @@ def test_cli_run_with_workers_writes_the_serial_run_folder(kitti_root, tmp_path,
             "--min-gap", "15", "--no-progress", "--threads", "1"]
     assert main([*args, "--out", str(tmp_path / "serial")]) == 0
     assert main([*args, "--out", str(tmp_path / "dask"), "--workers", "2"]) == 0
+    # extraction and the geometric checks ran as tasks; the folders are equal byte for byte
     assert _folder(tmp_path / "serial") == _folder(tmp_path / "dask")
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--workers", "0"]) == 1

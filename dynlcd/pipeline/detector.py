@@ -10,7 +10,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from dynlcd.pipeline.config import PipelineConfig
-from dynlcd.pipeline.features import FrameFeatures, SequenceFeatures, _rotate_image, verify_pair
+from dynlcd.pipeline.features import (
+    FrameFeatures,
+    PairCheck,
+    SequenceFeatures,
+    _rotate_image,
+    verify_pair,
+)
 from dynlcd.retrieval import Candidates
 
 __all__ = ["RunResult", "LoopPipeline"]
@@ -456,8 +462,15 @@ class LoopPipeline:
         return float(grid[int(np.argmin(d))])
 
     def verify(self, feats: Sequence[FrameFeatures], cands: Candidates, *,
-               config: PipelineConfig | Mapping | str | None = None) -> RunResult:
+               config: PipelineConfig | Mapping | str | None = None, client=None, batch: int = 128) -> RunResult:
         """Geometric + temporal verification of the top ``verify_top`` candidates of every query.
+
+        Two steps: the geometric checks (RANSAC over the query's rotations
+        against each candidate), which depend on the features only and run
+        per query, as Dask tasks with a client; then the decisions (temporal
+        consistency, ranking, score) in query order in this process, each
+        reading the checks made. Both paths run the same code on the same
+        inputs, so their results are equal.
 
         Parameters
         ----------
@@ -467,19 +480,91 @@ class LoopPipeline:
         cands : Candidates
         config : optional
             Per-call settings (:meth:`resolve`).
+        client : distributed.Client, optional
+            Run the geometric checks as Dask tasks (:func:`dynlcd.parallel.client`);
+            each task gets only the query's and its candidates' features.
+        batch : int
+            Queries submitted at a time with a client (bounds memory).
         """
         cfg = self.resolve(config)
         sf = SequenceFeatures.from_frames(feats)
         sf.check(cfg)
         Q, V = len(cands), cfg.verify_top
+        self._check_queries(sf, cands, cfg, client=client, batch=batch)
         history: list[tuple[int, np.ndarray]] = []
         rows = [self._verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
-                for r in self._bar(range(Q), Q, "verify")]
+                for r in range(Q)]
         return RunResult.from_rows(cands, rows, V)
+
+    @staticmethod
+    def _uses_odometry(sf: SequenceFeatures, cfg: PipelineConfig) -> bool:
+        return cfg.rotation_search == "odometry" and cfg.rotations > 1 and sf.poses_lidar is not None
+
+    def _pair_keys(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[tuple]:
+        """Cache keys of ``sf.pairs`` for query ``q`` against each of ``top`` (valid indices only)."""
+        # a check depends on every RANSAC setting but the acceptance rule, applied in _verify_query
+        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed) + (
+            ("odometry",) if self._uses_odometry(sf, cfg) else ())
+        return [(q, int(j), rk) for j in top]
+
+    def _check_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[PairCheck]:
+        """The geometric checks of query ``q`` against each of ``top`` (valid indices), made once, kept in ``sf.pairs``."""
+        odometry = self._uses_odometry(sf, cfg)
+        keys = self._pair_keys(sf, q, top, cfg)
+        if any(key not in sf.pairs for key in keys):
+            angles = self._angles(cfg)
+            qf = None if odometry else self._query_feats(sf, q, cfg)
+            for key in keys:
+                if key in sf.pairs:
+                    continue
+                j = key[1]
+                if odometry:
+                    assert sf.poses_lidar is not None  # checked by _uses_odometry
+                    a = self._odometry_angle(sf.poses_lidar, q, j, cfg)
+                    sf.pairs[key] = verify_pair([self._query_feats_at(sf, q, a, cfg)], sf[j], cfg.ransac,
+                                                angles=np.array([a]), seed=cfg.seed)
+                else:
+                    assert qf is not None
+                    sf.pairs[key] = verify_pair(qf, sf[j], cfg.ransac, angles=angles, seed=cfg.seed)
+        return [sf.pairs[key] for key in keys]
+
+    def _check_queries(self, sf: SequenceFeatures, cands: Candidates, cfg: PipelineConfig, *, client=None,
+                       batch: int = 128) -> None:
+        """Make every query's missing geometric checks (:meth:`_check_query`) and keep them in ``sf``.
+
+        Each query with a missing check is one job on a small view of ``sf``
+        (the query's features, rotations, BEV image and its candidates'
+        features; :func:`_check_view`), run by :func:`dynlcd.parallel.map_ordered`:
+        here without a client, as Dask tasks with one. What a job made (the
+        checks, rotations made on demand) is merged back into ``sf``.
+        """
+        from dynlcd.parallel import map_ordered
+
+        V = cfg.verify_top
+        at: dict[int, dict] = {}  # single rotations made on demand, per frame
+        for key, f in sf.rotated_at.items():
+            at.setdefault(key[0], {})[key] = f
+        jobs = []
+        for r in range(len(cands)):
+            q, top = int(cands.queries[r]), cands.indices[r, :V]
+            top = top[top >= 0]
+            keys = self._pair_keys(sf, q, top, cfg)
+            if any(key not in sf.pairs for key in keys):
+                jobs.append((q, top, _check_view(sf, q, top, cfg, keys, at.get(q, {}))))
+        done = map_ordered(_check_job, jobs, client=client, progress=self.progress, desc="verify", unit="query",
+                           batch=batch if client is not None else None, shared={"pipe": self, "cfg": cfg})
+        for pairs, rotated, rotated_at in done:
+            sf.pairs.update(pairs)
+            sf.rotated.update(rotated)
+            sf.rotated_at.update(rotated_at)
 
     def _verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
                       history: list[tuple[int, np.ndarray]]) -> dict | None:
         """Verification of one query's top candidates (``-1`` = none); ``history`` is updated in place.
+
+        The geometric checks come from :meth:`_check_query` (made here if
+        not made yet); the decision (temporal consistency, ranking, score)
+        reads them and the earlier queries' ``history``.
 
         Returns None without candidates, else the row of :class:`RunResult`:
         ``ranked``, ``tiers``, ``trans``, ``inliers`` (each ``(n,)``), ``best``,
@@ -492,24 +577,7 @@ class LoopPipeline:
             return None
         top = top[ok]
         sims = sims[ok]
-        # a check depends on every RANSAC setting but the acceptance rule, applied below
-        odometry = cfg.rotation_search == "odometry" and cfg.rotations > 1 and sf.poses_lidar is not None
-        rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed) + (("odometry",) if odometry else ())
-        angles = self._angles(cfg)
-        qf = None if odometry else self._query_feats(sf, q, cfg)
-        checks = []
-        for j in top:
-            key = (q, int(j), rk)
-            if key not in sf.pairs:
-                if odometry:
-                    assert sf.poses_lidar is not None  # checked above
-                    a = self._odometry_angle(sf.poses_lidar, q, int(j), cfg)
-                    sf.pairs[key] = verify_pair([self._query_feats_at(sf, q, a, cfg)], sf[int(j)], cfg.ransac,
-                                                angles=np.array([a]), seed=cfg.seed)
-                else:
-                    assert qf is not None
-                    sf.pairs[key] = verify_pair(qf, sf[int(j)], cfg.ransac, angles=angles, seed=cfg.seed)
-            checks.append(sf.pairs[key])
+        checks = self._check_query(sf, q, top, cfg)
         # the decision from the inlier counts, so a cached check serves any min_inliers
         ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
         tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
@@ -622,7 +690,8 @@ class LoopPipeline:
         netvlad : NetVLADLayer, optional
             Layer for this run (default ``netvlad``).
         client : distributed.Client, optional
-            Extract a dataset's frames as Dask tasks (see :meth:`extract`).
+            Extract a dataset's frames (see :meth:`extract`) and make the
+            geometric checks (see :meth:`verify`) as Dask tasks.
 
         Returns
         -------
@@ -660,7 +729,7 @@ class LoopPipeline:
         cands = self.retrieve(g, config=cfg)
         t["retrieve"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = self.verify(feats, cands, config=cfg)
+        res = self.verify(feats, cands, config=cfg, client=client)
         t["verify"] = time.perf_counter() - t0
         res.stage_seconds = t
         res.descriptors = g
@@ -673,6 +742,35 @@ def _extract_job(job: tuple[int, bool, bool], *, pipe: LoopPipeline, dataset, ca
     ff, bev_img = pipe.frame_features(dataset[i], calib)
     rot = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe.angles[1:]] if rotate else None
     return ff, rot, (bev_img if keep_bev else None)
+
+
+def _check_view(sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig, keys: list[tuple],
+                rotated_at: dict) -> SequenceFeatures:
+    """What :meth:`LoopPipeline._check_query` reads for query ``q``: a :class:`SequenceFeatures` holding only it.
+
+    ``frames`` is a dict of the query's and the candidates' features
+    (indexed by frame number like the full list, and small to send to a
+    worker); the query's rotations, BEV image and single rotations, the
+    poses when the rotation comes from odometry, and the checks already made.
+    """
+    frames = {q: sf[q], **{int(j): sf[int(j)] for j in top}}
+    odometry = cfg.rotation_search == "odometry" and cfg.rotations > 1
+    return SequenceFeatures(
+        frames,  # type: ignore[arg-type]  # indexed like the list; nothing else is read
+        rotated={q: sf.rotated[q]} if q in sf.rotated else {}, angles=sf.angles,
+        poses_lidar=sf.poses_lidar if odometry else None,
+        pairs={k: sf.pairs[k] for k in keys if k in sf.pairs},
+        bev_images={q: sf.bev_images[q]} if q in sf.bev_images else {}, rotated_at=dict(rotated_at))
+
+
+def _check_job(job: tuple[int, np.ndarray, SequenceFeatures], *, pipe: LoopPipeline, cfg: PipelineConfig):
+    """One query's geometric checks on its view (a Dask task): the new checks, rotations and single rotations."""
+    q, top, view = job
+    pairs, rotated, rotated_at = set(view.pairs), set(view.rotated), set(view.rotated_at)
+    pipe._check_query(view, q, top, cfg)
+    return ({k: v for k, v in view.pairs.items() if k not in pairs},
+            {k: v for k, v in view.rotated.items() if k not in rotated},
+            {k: v for k, v in view.rotated_at.items() if k not in rotated_at})
 
 
 def _kmeans_layer(feats: Sequence[FrameFeatures], cfg: PipelineConfig, seed: int):
