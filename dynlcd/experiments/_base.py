@@ -234,12 +234,13 @@ def _varying(confs: Sequence[Any]) -> list[str]:
 
 
 def sweep(main: Callable[..., Any], confs: Sequence[Any], *, client=None, progress: bool = False,
-          **kwargs: Any) -> Table:
+          columns: Sequence[str] | None = None, **kwargs: Any) -> Table:
     """Run ``main(conf, **kwargs)`` for every conf and gather one tidy table.
 
     Each result's rows are prefixed with the conf fields that vary across
-    ``confs``. Every experiment's ``main`` caches its result by conf, so an
-    interrupted sweep resumes where it stopped when run again.
+    ``confs`` (or the fields named in ``columns``). Every experiment's
+    ``main`` caches its result by conf, so an interrupted sweep resumes where
+    it stopped when run again.
 
     Parameters
     ----------
@@ -252,6 +253,8 @@ def sweep(main: Callable[..., Any], confs: Sequence[Any], *, client=None, progre
         ``None`` runs them here, one after another.
     progress : bool
         A bar over finished confs.
+    columns : sequence of str, optional
+        Conf fields to prefix every row with; default the fields that vary.
     **kwargs
         Passed to every ``main`` call (``cache_dir``, data paths).
     """
@@ -260,8 +263,11 @@ def sweep(main: Callable[..., Any], confs: Sequence[Any], *, client=None, progre
     from dynlcd.parallel import map_ordered
 
     confs = list(confs)
+    varying = _varying(confs) if columns is None else list(columns)
+    bad = sorted({n for n in varying for c in confs if not hasattr(c, n)})
+    if bad:
+        raise ValueError(f"columns: {bad} are not fields of the confs")
     results = map_ordered(_ft.partial(main, **kwargs), confs, client=client, progress=progress, desc="sweep")
-    varying = _varying(confs)
     rows: list[dict] = []
     for conf, result in zip(confs, results, strict=True):
         tag = {n: _plain(getattr(conf, n)) for n in varying}

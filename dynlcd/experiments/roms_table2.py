@@ -36,8 +36,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cache_root, cached, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "load_images", "raw_features", "paper_values", "verdicts", "result_box",
-           "VARIANT_ROWS"]
+__all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "validation_point", "paper_values",
+           "verdicts", "result_box", "VARIANT_ROWS"]
 
 log = logging.getLogger(__name__)
 
@@ -240,6 +240,98 @@ def _better(a, b):
     return (a["r100"], a["ap"]) > (b["r100"], b["ap"])
 
 
+def _part_starts(conf: Conf, N: int) -> tuple[int, dict, dict]:
+    """``n_val``, the parts' ``(lo, hi)`` and their random query offsets (the first draws of ``conf.seed``)."""
+    rng = np.random.default_rng(conf.seed)
+    n_val = int(round(conf.val_fraction * N))
+    parts = {"validation": (0, n_val), "test": (n_val, N)}
+    s_max = max(conf.seq_lens)
+    starts = {p: _starts(hi - lo, s_max, k, rng) for (p, (lo, hi)), k in
+              zip(parts.items(), (conf.n_val_queries, conf.n_test_queries), strict=True)}
+    return n_val, parts, starts
+
+
+# ------------------------------------------------------ validation points
+
+
+@dataclass(frozen=True)
+class PointConf:
+    """One ROMS run on the validation part: a point of the λ and sequence-length studies.
+
+    Attributes
+    ----------
+    table2 : Conf
+        The Table II conf (data, validation part, query offsets, solver).
+    modalities : str
+        Feature set, ``"+"``-joined (the one chosen on validation).
+    pca : int
+        PCA size (at most the validation part's size).
+    lam1, lam2 : float
+        Regularisers (ℓ2,1 and G1; zero turns one off).
+    s : int
+        Sequence length.
+    """
+
+    table2: Conf
+    modalities: str
+    pca: int
+    lam1: float
+    lam2: float
+    s: int
+
+
+#: Validation features per (conf, modalities, pca), made once per process.
+_VALIDATION: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _validation_data(conf: Conf, modalities: str, pca: int, cache_dir) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Map and query features ``(n_val, d)`` of the validation part and its query offsets ``(n,)``."""
+    key = (conf, modalities, int(pca))
+    if key not in _VALIDATION:
+        maps, queries = load_images(conf)
+        n_val, _, starts = _part_starts(conf, len(maps))
+        mods = modalities.split("+")
+        raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
+        Xm, Xq = _features(raw, mods, pca, n_val)
+        _VALIDATION[key] = (Xm[:n_val], Xq[:n_val], starts["validation"])
+    return _VALIDATION[key]
+
+
+def validation_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> list[dict]:
+    """ROMS on the validation part at one (λ1, λ2, s): one row per score, cached by ``conf``.
+
+    A module-level ``main`` of one point, so :func:`dynlcd.experiments.sweep`
+    can run a grid of them as Dask tasks, and an interrupted grid resumes.
+    Rows: ``score`` and the fields of the Table II runs (``r100``, ``k100``,
+    ``n``, ``r100_ci``, ``ap``, ``acc``, ..., ``curve``). A worker computes
+    the validation features itself (from the feature cache); they equal this
+    process's when both use the same number of BLAS threads.
+    """
+    def compute():
+        Xm, Xq, starts = _validation_data(conf.table2, conf.modalities, conf.pca, cache_dir)
+        res = _roms(Xm, Xq, starts, conf.s, conf.lam1, conf.lam2, conf.table2)
+        return [{"score": name, **r} for name, r in res.items()]
+
+    return cached("roms_validation_point", conf, compute, cache_dir=cache_dir, use_cache=use_cache)
+
+
+def validation_points(conf: Conf, modalities: str, pca: int, settings, *, client=None, cache_dir=None,
+                      use_cache: bool = True, progress: bool = False) -> dict[tuple, dict]:
+    """:func:`validation_point` at each ``(λ1, λ2, s)`` of ``settings``, as Dask tasks with a client.
+
+    Returns ``{(lam1, lam2, s): {score: row}}``.
+    """
+    import functools
+
+    from dynlcd.parallel import map_ordered
+
+    settings = list(dict.fromkeys((float(a), float(b), int(s)) for a, b, s in settings))
+    points = [PointConf(conf, modalities, int(pca), a, b, s) for a, b, s in settings]
+    done = map_ordered(functools.partial(validation_point, cache_dir=cache_dir, use_cache=use_cache), points,
+                       client=client, progress=progress, desc="ROMS validation")
+    return {setting: {r["score"]: r for r in rows} for setting, rows in zip(settings, done, strict=True)}
+
+
 def paper_values(column: str, *, path=None) -> dict:
     """Paper numbers (percent) of one Table II column, read from ``book/claims.yml`` (``scorecard.paper_value``)."""
     from dynlcd import scorecard
@@ -255,17 +347,12 @@ def paper_values(column: str, *, path=None) -> dict:
 # ------------------------------------------------------------------ main
 
 
-def _run(conf: Conf, progress: bool, cache_dir) -> dict:
+def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = True) -> dict:
     from dynlcd import seqslam
 
-    rng = np.random.default_rng(conf.seed)
     maps, queries = load_images(conf)
     N = len(maps)
-    n_val = int(round(conf.val_fraction * N))
-    parts = {"validation": (0, n_val), "test": (n_val, N)}
-    s_max = max(conf.seq_lens)
-    starts = {p: _starts(hi - lo, s_max, k, rng) for (p, (lo, hi)), k in
-              zip(parts.items(), (conf.n_val_queries, conf.n_test_queries), strict=True)}
+    n_val, parts, starts = _part_starts(conf, N)
     mods = sorted({k for ms in conf.modality_sets for k in ms})
     raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
 
@@ -284,6 +371,9 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
     assert best is not None  # modality_sets and pca_grid are non-empty
     _, mods_c, pca_c = best
     Xm, Xq = _features(raw, mods_c, pca_c, n_val)
+    chosen_feats = ("+".join(mods_c), int(min(pca_c, n_val)))
+    # the validation points (validation_point) read these instead of loading the data again
+    _VALIDATION.setdefault((conf, *chosen_feats), (Xm[:n_val], Xq[:n_val], starts["validation"]))
     P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
 
     def part(p, X):
@@ -307,11 +397,21 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
             "full": [(a, b) for a in grid for b in grid]}
     val_rows, chosen = [], {}
     memo: dict = {}
+    points: dict = {}  # ROMS validation runs per (lam1, lam2, s), from validation_points
+
+    def sweep_roms(settings):
+        todo = [x for x in dict.fromkeys(settings) if x not in points]
+        points.update(validation_points(conf, *chosen_feats, todo, client=client, cache_dir=cache_dir,
+                                        use_cache=use_cache))
 
     def val(kind, s, lam=None):
         key = (kind, s, lam)
         if key not in memo:
-            memo[key] = run_row("validation", kind, s, lam)
+            if kind == "roms":
+                sweep_roms([(*lam, s)])
+                memo[key] = points[(*lam, s)]
+            else:
+                memo[key] = run_row("validation", kind, s, lam)
             for name, r in memo[key].items():
                 val_rows.append({"kind": kind, "row": name, "s": s, "lam1": lam[0] if lam else None,
                                  "lam2": lam[1] if lam else None, **{k: r[k] for k in ("r100", "ap", "acc")}})
@@ -324,6 +424,9 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
         from tqdm.auto import tqdm
 
         loop = tqdm(todo, desc="validation")
+    # (a) λ at s_ref per row; every ROMS run of the grids is one validation point (Dask tasks with a client)
+    sweep_roms([(*lam, conf.s_ref) for v in cand for lam in cand[v]])
+    per_rows: dict = {}
     for kind, v in loop:
         lams: list = cand[v] if kind == "roms" else [None]
         per_row: dict = {}
@@ -331,6 +434,11 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
             for name, r in val(kind, conf.s_ref, lam).items():
                 if name not in per_row or _better(r, per_row[name][1]):
                     per_row[name] = (lam, r)
+        per_rows[kind, v] = per_row
+    # (b) then s at the row's λ
+    sweep_roms([(*lam, s) for (kind, _), per_row in per_rows.items() if kind == "roms"
+                for lam, _ in per_row.values() for s in conf.seq_lens])
+    for (kind, v), per_row in per_rows.items():
         for name, (lam, r0) in per_row.items():
             best_s, best_r = conf.s_ref, r0
             for s in conf.seq_lens:
@@ -362,7 +470,8 @@ def _run(conf: Conf, progress: bool, cache_dir) -> dict:
             "starts": {k: v.tolist() for k, v in starts.items()}}
 
 
-def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, **overrides):
+def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, client=None,
+         **overrides):
     """Run the protocol; returns a dict of tidy tables (``features``, ``validation``, ``test``) and PR ``curves``.
 
     Parameters
@@ -373,6 +482,10 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
         Result and feature cache (see :func:`dynlcd.experiments.cache_root`).
     progress : bool
     use_cache : bool
+    client : distributed.Client, optional
+        Run the ROMS validation grids (λ at ``s_ref``, then s at the chosen
+        λ) as Dask tasks, one :func:`validation_point` each, cached per point
+        so an interrupted run resumes; the choices are made here, in order.
     **overrides
         Conf fields to replace.
     """
@@ -381,7 +494,7 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
         raise ValueError(f"val_fraction: expected a value in (0, 1), got {conf.val_fraction}")
     if conf.s_ref not in conf.seq_lens:
         raise ValueError(f"s_ref: expected one of seq_lens {conf.seq_lens}, got {conf.s_ref}")
-    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir), cache_dir=cache_dir,
+    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), cache_dir=cache_dir,
                  use_cache=use_cache)
     for k in ("features", "validation", "test"):
         out[k] = Table(out[k])
