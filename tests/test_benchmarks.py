@@ -114,3 +114,23 @@ def test_quick_replaces_only_the_given_settings(timing, capsys):
     ap = argparse.ArgumentParser()
     with pytest.raises(AttributeError, match="nope"):
         timing.parse_args(ap, ["--quick"], quick=dict(nope=1))
+
+
+def test_dask_run_writes_the_book_table_it_measured(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    spec = importlib.util.spec_from_file_location("dask_run", BENCH / "dask_run.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    serial = {**{k: 4.0 for k in mod.STAGES}, "total": 20.0}
+    dask = {**{k: 2.0 for k in mod.STAGES}, "verify": 1.6, "total": 11.6, "startup": 3.0}
+    rec = dict(command="python benchmarks/dask_run.py --frames 2000 --workers 2", date="2026-12-15", frames=2000,
+               config="fused", workers=2, machine="2 cores of an X CPU, load average 0.1 before the runs",
+               serial=serial, dask=dask, identical=True)
+    text = mod.fragment(rec)
+    assert text.count("| 4.0 s | 2.0 s | 2.00 |") == 4 and "| 4.0 s | 1.6 s | 2.50 |" in text
+    assert "| **the whole run** | **20.0 s** | **11.6 s** | **1.72** |" in text
+    assert "2 cores of an X CPU" in text and "2026-12-15" in text and "are identical" in text
+    assert "NOT identical" in mod.fragment({**rec, "identical": False})
+    # the page shows the table the benchmark writes
+    page = (BENCH.parent / "book" / "running_at_scale.md").read_text()
+    assert "```{include} _generated/dask_run.md" in page and mod.BOOK_FRAGMENT.is_file()

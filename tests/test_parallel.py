@@ -18,8 +18,14 @@ distributed = pytest.importorskip("distributed")
 
 
 def test_no_distributed_at_import_time():
-    code = ("import sys, dynlcd, dynlcd.parallel, dynlcd.experiments; "
-            "assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    # every module of the library, the ones that use Dask (pipeline, experiments, cli) included
+    code = ("import importlib, pkgutil, sys, dynlcd\n"
+            "names = [m.name for m in pkgutil.walk_packages(dynlcd.__path__, 'dynlcd.')]\n"
+            "for name in names: importlib.import_module(name)\n"
+            "assert {'dynlcd.parallel', 'dynlcd.pipeline.detector', 'dynlcd.experiments.roms_fig5', 'dynlcd.cli'}"
+            " <= set(sys.modules), names\n"
+            "loaded = sorted(k for k in sys.modules if k.split('.')[0] in ('dask', 'distributed'))\n"
+            "assert not loaded, loaded[:5]")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
