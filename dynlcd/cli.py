@@ -378,9 +378,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
     p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p_lcd_run.add_argument("--workers", type=int, default=None,
-                           help="extract frames on a local Dask cluster of N worker processes (pip install 'dynlcd[scale]')")
+                           help="extract frames and verify candidates on a local Dask cluster of N worker processes "
+                           "(pip install 'dynlcd[scale]')")
     p_lcd_run.add_argument("--scheduler", default=None,
-                           help="extract frames on the Dask cluster at this address (tcp://host:8786; "
+                           help="extract frames and verify candidates on the Dask cluster at this address (tcp://host:8786; "
                            "default $DYNLCD_SCHEDULER when --workers is not given)")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.add_argument("--stream", action="store_true",
