@@ -13,6 +13,7 @@ ratio, and whether the two runs' results are identical. Cluster start-up
 Usage::
 
     python benchmarks/dask_run.py [--root KITTI_DIR --sequence 00] [--frames 2000] [--workers 2] [--book]
+                                  [--weights ALIKE_DIR]
 
 Without ``--root`` it renders (or reuses from the data_synth cache) a
 ``town-loop`` sequence of ``--frames`` frames. ``--book`` writes the result,
@@ -87,6 +88,8 @@ def main(argv=None):
     ap.add_argument("--config", default="fused", help="pipeline preset")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--weights", default=None,
+                    help="ALIKE weights, file or folder (default $DYNLCD_ALIKE_WEIGHTS; presets using ALIKE need them)")
     ap.add_argument("--book", action="store_true", help=f"write the result to {BOOK_FRAGMENT}")
     ap.add_argument("--json", default=None, help="write the raw numbers to this file")
     args = parse_args(ap, argv, quick=dict(frames=12, config="fast"))
@@ -119,7 +122,7 @@ def main(argv=None):
         from dataclasses import replace
 
         cfg = replace(cfg, exclusion=4, vocab_frames=n, n_clusters=4)
-    pipe = LoopPipeline(cfg)
+    pipe = LoopPipeline(cfg, weights=args.weights)
 
     def run(c=None):
         t0 = time.perf_counter()
