@@ -117,7 +117,7 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
 
 def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progress: bool = False,
                 desc: str | None = None, batch: int | None = None,
-                shared: Mapping[str, Any] | None = None, unit: str = "item") -> list[R]:
+                shared: Mapping[str, Any] | None = None, unit: str = "item", scatter: bool = False) -> list[R]:
     """``[fn(x, **shared) for x in items]``, on a Dask client when one is given.
 
     Results come back in the order of ``items`` whatever order the tasks
@@ -144,6 +144,11 @@ def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progre
     shared : mapping, optional
         Keyword arguments of every call (a dataset, a model), sent to the
         workers once (``client.scatter(..., broadcast=True)``), not per task.
+    scatter : bool
+        Send each batch's items straight to the workers (``client.scatter``)
+        instead of inside the task graph, which goes through the scheduler:
+        for large items (a query's features). The tasks run where their
+        item is.
     """
     seq: Sequence[T] = list(items)
     kwargs = dict(shared or {})
@@ -167,7 +172,9 @@ def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progre
         remote = {k: client.scatter(v, broadcast=True) for k, v in kwargs.items()}
         results: list[R] = []
         for start in range(0, len(seq), step):
-            futures = client.map(fn, seq[start:start + step], pure=False, **remote)
+            chunk = seq[start:start + step]
+            args = client.scatter(chunk, hash=False) if scatter else chunk  # no tokenizing of large items
+            futures = client.map(fn, args, pure=False, **remote)
             if bar is not None:
                 for _ in distributed.as_completed(futures):
                     bar.update()

@@ -57,6 +57,9 @@ def test_map_ordered_keeps_order(thread_client):
     assert map_ordered(fn, items) == [3 * x for x in items]
     assert map_ordered(fn, items, client=thread_client) == [3 * x for x in items]
     assert map_ordered(fn, items, client=thread_client, batch=7, progress=True) == [3 * x for x in items]
+    # items sent to the workers first: the same results in the same order, equal items included
+    same = [5] * 3 + items
+    assert map_ordered(fn, same, client=thread_client, batch=6, scatter=True) == [3 * x for x in same]
 
 
 def test_map_ordered_on_process_workers():

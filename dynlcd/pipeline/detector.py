@@ -551,8 +551,10 @@ class LoopPipeline:
             keys = self._pair_keys(sf, q, top, cfg)
             if any(key not in sf.pairs for key in keys):
                 jobs.append((q, top, _check_view(sf, q, top, cfg, keys, at.get(q, {}))))
+        # the views (a few MB each with every rotation) go to the workers directly, not through the scheduler
         done = map_ordered(_check_job, jobs, client=client, progress=self.progress, desc="verify", unit="query",
-                           batch=batch if client is not None else None, shared={"pipe": self, "cfg": cfg})
+                           batch=batch if client is not None else None, shared={"pipe": self, "cfg": cfg},
+                           scatter=True)
         for pairs, rotated, rotated_at in done:
             sf.pairs.update(pairs)
             sf.rotated.update(rotated)
