@@ -36,11 +36,16 @@ def process_client():
         yield c
 
 
-def _same_features(a, b):
-    assert len(a) == len(b) and sorted(a.rotated) == sorted(b.rotated)
-    for fa, fb in zip(a.frames, b.frames, strict=True):
+def _same_frames(a, b):
+    assert len(a) == len(b)
+    for fa, fb in zip(a, b, strict=True):
         for name in ("xy", "pix", "desc", "img_desc", "valid"):
             np.testing.assert_array_equal(getattr(fa, name), getattr(fb, name))
+
+
+def _same_features(a, b):
+    assert len(a) == len(b) and sorted(a.rotated) == sorted(b.rotated)
+    _same_frames(a.frames, b.frames)
     for n in a.rotated:
         for ra, rb in zip(a.rotated[n], b.rotated[n], strict=True):
             np.testing.assert_array_equal(ra.desc, rb.desc)
@@ -85,7 +90,10 @@ def test_verify_on_process_workers_equals_serial(kitti_root, process_client, sea
     # the checks and the rotations made on demand came back into the features, as in the serial run
     assert feats.pairs.keys() == serial_feats.pairs.keys()
     assert sorted(feats.rotated) == sorted(serial_feats.rotated)
+    for q in serial_feats.rotated:  # made on demand by a worker ("lazy") or by extraction: the serial ones
+        _same_frames(feats.rotated[q], serial_feats.rotated[q])
     assert feats.rotated_at.keys() == serial_feats.rotated_at.keys()
+    _same_frames(list(feats.rotated_at.values()), [serial_feats.rotated_at[k] for k in feats.rotated_at])
     for key, check in serial_feats.pairs.items():
         np.testing.assert_array_equal(feats.pairs[key].inliers, check.inliers)
     # another acceptance rule reuses the cached checks (nothing new is made) and still equals the serial run

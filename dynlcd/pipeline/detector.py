@@ -534,7 +534,8 @@ class LoopPipeline:
 
         Each query with a missing check is one job on a small view of ``sf``
         (the query's features, rotations, BEV image and its candidates'
-        features; :func:`_check_view`), run by :func:`dynlcd.parallel.map_ordered`:
+        features, without the image-branch descriptors the checks do not
+        read; :func:`_check_view`), run by :func:`dynlcd.parallel.map_ordered`:
         here without a client, as Dask tasks with one. What a job made (the
         checks, rotations made on demand) is merged back into ``sf``.
         """
@@ -557,7 +558,8 @@ class LoopPipeline:
                            scatter=True)
         for pairs, rotated, rotated_at in done:
             sf.pairs.update(pairs)
-            sf.rotated.update(rotated)
+            # a frame's rotations start with the frame itself: the full one, not the view's copy
+            sf.rotated.update({q: [sf[q], *rot[1:]] for q, rot in rotated.items()})
             sf.rotated_at.update(rotated_at)
 
     def _verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
@@ -752,17 +754,23 @@ def _check_view(sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConf
 
     ``frames`` is a dict of the query's and the candidates' features
     (indexed by frame number like the full list, and small to send to a
-    worker); the query's rotations, BEV image and single rotations, the
-    poses when the rotation comes from odometry, and the checks already made.
+    worker; :func:`_geometry_only`); the query's rotations, BEV image and
+    single rotations, the poses when the rotation comes from odometry, and
+    the checks already made.
     """
-    frames = {q: sf[q], **{int(j): sf[int(j)] for j in top}}
+    frames = {q: _geometry_only(sf[q]), **{int(j): _geometry_only(sf[int(j)]) for j in top}}
     odometry = cfg.rotation_search == "odometry" and cfg.rotations > 1
     return SequenceFeatures(
         frames,  # type: ignore[arg-type]  # indexed like the list; nothing else is read
-        rotated={q: sf.rotated[q]} if q in sf.rotated else {}, angles=sf.angles,
+        rotated={q: [_geometry_only(f) for f in sf.rotated[q]]} if q in sf.rotated else {}, angles=sf.angles,
         poses_lidar=sf.poses_lidar if odometry else None,
         pairs={k: sf.pairs[k] for k in keys if k in sf.pairs},
         bev_images={q: sf.bev_images[q]} if q in sf.bev_images else {}, rotated_at=dict(rotated_at))
+
+
+def _geometry_only(f: FrameFeatures) -> FrameFeatures:
+    """``f`` without its image-branch descriptors (a geometric check reads positions and BEV descriptors only)."""
+    return FrameFeatures(f.xy, f.pix, f.desc, np.zeros((len(f), 0), np.float32), np.zeros(0, bool))
 
 
 def _check_job(job: tuple[int, np.ndarray, SequenceFeatures], *, pipe: LoopPipeline, cfg: PipelineConfig):
