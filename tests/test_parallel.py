@@ -18,8 +18,14 @@ distributed = pytest.importorskip("distributed")
 
 
 def test_no_distributed_at_import_time():
-    code = ("import sys, dynlcd, dynlcd.parallel, dynlcd.experiments; "
-            "assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    # every module of the library, the ones that use Dask (pipeline, experiments, cli) included
+    code = ("import importlib, pkgutil, sys, dynlcd\n"
+            "names = [m.name for m in pkgutil.walk_packages(dynlcd.__path__, 'dynlcd.')]\n"
+            "for name in names: importlib.import_module(name)\n"
+            "assert {'dynlcd.parallel', 'dynlcd.pipeline.detector', 'dynlcd.experiments.roms_fig5', 'dynlcd.cli'}"
+            " <= set(sys.modules), names\n"
+            "loaded = sorted(k for k in sys.modules if k.split('.')[0] in ('dask', 'distributed'))\n"
+            "assert not loaded, loaded[:5]")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -51,6 +57,9 @@ def test_map_ordered_keeps_order(thread_client):
     assert map_ordered(fn, items) == [3 * x for x in items]
     assert map_ordered(fn, items, client=thread_client) == [3 * x for x in items]
     assert map_ordered(fn, items, client=thread_client, batch=7, progress=True) == [3 * x for x in items]
+    # items sent to the workers first: the same results in the same order, equal items included
+    same = [5] * 3 + items
+    assert map_ordered(fn, same, client=thread_client, batch=6, scatter=True) == [3 * x for x in same]
 
 
 def test_map_ordered_on_process_workers():
