@@ -88,6 +88,8 @@ def main(argv=None):
     ap.add_argument("--config", default="fused", help="pipeline preset")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--step", type=float, default=0.5,
+                    help="metres between rendered frames (one town loop is about 1.3-1.4 km: 2,000 frames need <= 0.65 m)")
     ap.add_argument("--weights", default=None,
                     help="ALIKE weights, file or folder (default $DYNLCD_ALIKE_WEIGHTS; presets using ALIKE need them)")
     ap.add_argument("--book", action="store_true", help=f"write the result to {BOOK_FRAGMENT}")
@@ -95,8 +97,8 @@ def main(argv=None):
     args = parse_args(ap, argv, quick=dict(frames=12, config="fast"))
     if args.quick and args.book:
         ap.error("--book: a --quick run is not a measurement")
-    if args.frames < 2 or args.workers < 1:
-        ap.error("--frames >= 2 and --workers >= 1 are required")
+    if args.frames < 2 or args.workers < 1 or not args.step > 0:
+        ap.error("--frames >= 2, --workers >= 1 and --step > 0 are required")
     host = machine()
 
     import torch
@@ -111,8 +113,9 @@ def main(argv=None):
         import data_synth
 
         t = time.perf_counter()
-        root = data_synth.generate(data_synth.presets.get("town-loop", seed=args.seed, frames=args.frames))
-        print(f"data: town-loop, {args.frames} frames at {root} ({time.perf_counter() - t:.1f} s to render or load)",
+        root = data_synth.generate(data_synth.presets.get("town-loop", seed=args.seed, frames=args.frames,
+                                                             step=args.step))
+        print(f"data: town-loop, {args.frames} frames {args.step} m apart at {root} ({time.perf_counter() - t:.1f} s to render or load)",
               flush=True)
     ds = KittiOdometry(root, args.sequence)
     frames = np.arange(min(args.frames, len(ds)))
@@ -152,7 +155,7 @@ def main(argv=None):
     print(f"{'the whole run':58s} {s['total']:8.1f}s {d['total']:8.1f}s  {s['total'] / d['total']:.2f}"
           f"  ({n / s['total']:.2f} vs {n / d['total']:.2f} frames/s; cluster start-up {startup:.1f} s not counted)")
     print(f"ratio serial/dask {s['total'] / d['total']:.2f}; identical results: {'yes' if same else 'NO'}")
-    command = f"python benchmarks/dask_run.py --frames {args.frames} --workers {args.workers}"
+    command = f"python benchmarks/dask_run.py --frames {args.frames} --workers {args.workers} --step {args.step}"
     if args.config != "fused":
         command += f" --config {args.config}"
     rec = {"command": command, "date": date.today().isoformat(), "frames": n, "config": args.config,
