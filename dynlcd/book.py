@@ -55,6 +55,8 @@ class RunResult:
     seconds: float
     parameters: dict[str, Any] = field(default_factory=dict)
     error: NotebookFailed | None = None
+    #: CPU seconds (user + system) of the kernel and of papermill, None where not measurable
+    cpu_seconds: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -190,6 +192,7 @@ def execute_notebook(
     for stale in (dst, failed):
         stale.unlink(missing_ok=True)
     t0 = time.perf_counter()
+    cpu0 = _cpu_seconds()
     error = None
     sockets = _ipc_dir()
     try:
@@ -212,13 +215,115 @@ def execute_notebook(
         if sockets is not None:
             shutil.rmtree(sockets, ignore_errors=True)
     seconds = time.perf_counter() - t0
+    cpu1 = _cpu_seconds()
+    cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
     if error is not None:
         if tmp.exists():
             tmp.replace(failed)
-        return RunResult(notebook, None, seconds, params, error)
+        return RunResult(notebook, None, seconds, params, error, cpu)
     _hide_injected(tmp)
     tmp.replace(dst)
-    return RunResult(notebook, dst, seconds, params)
+    return RunResult(notebook, dst, seconds, params, cpu_seconds=cpu)
+
+
+def _cpu_seconds() -> float | None:
+    """User + system CPU seconds of this process and of its waited-for children (POSIX), else None.
+
+    The kernel is a child process that papermill shuts down (and waits for)
+    before returning, so the difference around one notebook is that
+    notebook's CPU time, provided nothing else in this process runs
+    children meanwhile (true in the book's workers and in the serial loop).
+    """
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+#: File of :func:`execute_notebooks`' measured times, inside its output folder.
+TIMINGS_FILE = "timings.json"
+
+
+def read_timings(out_dir: Path, profile: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """The last measured times per notebook for ``profile``: ``{"notebooks/x.ipynb": {"wall", "cpu", "ok"}}``.
+
+    Empty when the file is missing or unreadable (a timing file is a hint,
+    never a reason to fail).
+    """
+    try:
+        data = json.loads((Path(out_dir) / TIMINGS_FILE).read_text())
+        got = data["profiles"][_profile_key(profile)]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return got if isinstance(got, dict) else {}
+
+
+def _profile_key(profile: str | os.PathLike) -> str:
+    p = Path(profile)
+    return p.stem if p.suffix in (".yml", ".yaml") else str(profile)
+
+
+def write_timings(out_dir: Path, profile: str | os.PathLike, results: Iterable[RunResult]) -> Path:
+    """Merge ``results``' times into ``out_dir/timings.json`` (atomically), keyed by profile and notebook.
+
+    Notebooks not in ``results`` keep their earlier entry, so running one
+    notebook does not forget the others' times.
+    """
+    from dynlcd._io import atomic_write
+
+    path = Path(out_dir) / TIMINGS_FILE
+    try:
+        data = json.loads(path.read_text())
+        if not isinstance(data, dict) or not isinstance(data.get("profiles"), dict):
+            data = {}
+    except (OSError, ValueError):
+        data = {}
+    data.setdefault("profiles", {})
+    prof = data["profiles"].setdefault(_profile_key(profile), {})
+    for r in results:
+        prof[r.notebook.as_posix()] = {"wall": round(r.seconds, 3),
+                                       "cpu": None if r.cpu_seconds is None else round(r.cpu_seconds, 3),
+                                       "ok": r.ok}
+    data["note"] = "seconds per notebook of the last `dynlcd book execute` of each profile (wall; cpu = kernel + papermill)"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def expected_seconds(root: Path, notebook: Path, timings: dict[str, dict[str, Any]], profile: str | os.PathLike) -> float | None:
+    """A notebook's expected cost: the previous run's CPU (else wall) seconds, else its metadata hint.
+
+    The hint is ``metadata.dynlcd.expected_seconds``, a number or a mapping
+    from profile name to number. None when neither is known.
+    """
+    t = timings.get(notebook.as_posix())
+    if isinstance(t, dict) and t.get("ok", True):
+        for k in ("cpu", "wall"):
+            v = t.get(k)
+            if isinstance(v, (int, float)) and v >= 0:
+                return float(v)
+    try:
+        hint = json.loads((root / notebook).read_text()).get("metadata", {}).get("dynlcd", {}).get("expected_seconds")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if isinstance(hint, dict):
+        hint = hint.get(_profile_key(profile))
+    return float(hint) if isinstance(hint, (int, float)) and not isinstance(hint, bool) and hint >= 0 else None
+
+
+def longest_first(notebooks: list[Path], expected: dict[Path, float | None]) -> list[Path]:
+    """Longest-processing-time order: notebooks by expected cost, longest first.
+
+    A notebook without an estimate counts as the median of the known ones
+    (a new notebook is neither assumed free nor the longest); ties and the
+    no-estimate case keep the TOC order.
+    """
+    known = sorted(v for v in expected.values() if v is not None)
+    fill = known[len(known) // 2] if known else 0.0
+    cost = {nb: (expected.get(nb) if expected.get(nb) is not None else fill) for nb in notebooks}
+    return sorted(notebooks, key=lambda nb: -cost[nb])   # sorted is stable: TOC order among ties
 
 
 #: Environment variables that cap the threads of BLAS, OpenMP and torch.
@@ -273,13 +378,20 @@ def execute_notebooks(
         Notebooks executed at once (each in its own kernel, with
         :func:`threads_per_job` BLAS/OpenMP threads). Notebooks marked
         ``after_all`` in their metadata run afterwards, one at a time.
+        With several jobs the notebooks start longest first
+        (:func:`longest_first` on :func:`expected_seconds`: the previous
+        run's times in ``out_dir/timings.json``, else the notebook's
+        ``metadata.dynlcd.expected_seconds``, else TOC order), so a long
+        notebook does not start last and leave one core idle.
     on_start, on_result : callable, optional
         Progress callbacks ``(index, total, notebook_or_result)``.
 
     Returns
     -------
     list of RunResult
-        One per notebook; all notebooks are attempted even after a failure.
+        One per notebook (TOC order); all notebooks are attempted even after a
+        failure. Their wall and CPU seconds are merged into
+        ``out_dir/timings.json`` (:func:`write_timings`).
     """
     params = load_profile(root, profile)
     params.update(overrides or {})
@@ -309,6 +421,9 @@ def execute_notebooks(
     last = [nb for nb in notebooks if nb in late]
     done: dict[Path, RunResult] = {}
     if jobs > 1 and len(first) > 1:
+        previous = read_timings(out_dir, profile)
+        first = longest_first(first, {nb: expected_seconds(root, nb, previous, profile) for nb in first})
+        log.info("order (longest first): %s", ", ".join(nb.stem for nb in first))
         # Worker processes, not threads: papermill changes the process's working
         # directory while a notebook runs.
         import multiprocessing
@@ -340,7 +455,9 @@ def execute_notebooks(
     for nb in last:
         started(nb)
         done[nb] = finished(execute_notebook(root, nb, out_dir, params, timeout=timeout))
-    return [done[nb] for nb in notebooks]
+    results = [done[nb] for nb in notebooks]
+    write_timings(out_dir, profile, results)
+    return results
 
 
 def runs_after_all(notebook: Path) -> bool:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import time
 from pathlib import Path
 
 from dynlcd._version import __version__
@@ -32,6 +33,10 @@ def _params(pairs) -> dict:
     return out
 
 
+def _cpu(seconds: float | None) -> str:
+    return "  cpu    n/a" if seconds is None else f"cpu {seconds:7.1f} s"
+
+
 def _book_execute(args) -> int:
     from dynlcd import book
 
@@ -44,11 +49,12 @@ def _book_execute(args) -> int:
 
     def on_result(i, n, res):
         status = "ok" if res.ok else "FAILED"
-        print(f"[{i}/{n}] {res.notebook}  {res.seconds:7.1f} s  {status}", flush=True)
+        print(f"[{i}/{n}] {res.notebook}  {res.seconds:7.1f} s  {_cpu(res.cpu_seconds)}  {status}", flush=True)
         if not res.ok:
             failures.append(res)
             print(f"        {res.error}", flush=True)
 
+    t0 = time.perf_counter()
     results = book.execute_notebooks(
         root,
         args.profile,
@@ -59,8 +65,16 @@ def _book_execute(args) -> int:
         on_start=on_start,
         on_result=on_result,
     )
+    elapsed = time.perf_counter() - t0
     total = sum(r.seconds for r in results)
-    print(f"executed {len(results)} notebook(s) in {total:.1f} s, {len(failures)} failed", flush=True)
+    cpu = [r.cpu_seconds for r in results if r.cpu_seconds is not None]
+    if len(results) > 1:
+        print("times (longest first; wall, CPU = kernel + papermill):", flush=True)
+        for r in sorted(results, key=lambda r: -(r.cpu_seconds if r.cpu_seconds is not None else r.seconds)):
+            print(f"  {r.notebook.stem:36s} {r.seconds:8.1f} s  {_cpu(r.cpu_seconds)}", flush=True)
+    print(f"executed {len(results)} notebook(s) in {elapsed:.1f} s wall ({total:.1f} s summed over notebooks"
+          + (f", {sum(cpu):.1f} CPU s" if cpu else "") + f"), {len(failures)} failed; times in "
+          f"{book.TIMINGS_FILE} of the executed folder", flush=True)
     if failures:
         names = "; ".join(str(f.error) for f in failures)
         raise CliError(f"notebook execution failed: {names}")

@@ -145,3 +145,77 @@ def test_limit_threads_respects_a_users_setting(monkeypatch):
     import os
 
     assert os.environ["OMP_NUM_THREADS"] == "3" and os.environ["OPENBLAS_NUM_THREADS"] == "1"
+
+
+# --------------------------------------------------------------------------- timings and longest-first order
+
+def test_execute_records_wall_and_cpu_seconds_in_timings_json(mini_project):
+    _nb(mini_project / "notebooks" / "good.ipynb", [
+        ("import time", {}), ("n = 1", {"tags": ["parameters"]}),
+        ("t = time.process_time()\nwhile time.process_time() - t < 0.5: pass", {}),
+    ])
+    results = book.execute_notebooks(mini_project, "smoke", only=["good"])
+    res = results[0]
+    assert res.ok and res.cpu_seconds is not None
+    assert res.cpu_seconds >= 0.5          # the kernel's busy loop is counted (a child process)
+    data = json.loads((mini_project / "_build" / "executed" / book.TIMINGS_FILE).read_text())
+    entry = data["profiles"]["smoke"]["notebooks/good.ipynb"]
+    assert entry["ok"] and entry["cpu"] == pytest.approx(res.cpu_seconds, abs=1e-3)
+    assert entry["wall"] == pytest.approx(res.seconds, abs=1e-3)
+    # a later run of another notebook keeps this entry
+    book.execute_notebooks(mini_project, "smoke", only=["bad"])
+    prof = book.read_timings(mini_project / "_build" / "executed", "smoke")
+    assert set(prof) == {"notebooks/good.ipynb", "notebooks/bad.ipynb"} and prof["notebooks/bad.ipynb"]["ok"] is False
+
+
+def test_longest_first_orders_by_expected_cost_unknown_as_median():
+    a, b, c, d = (book.Path(f"notebooks/{x}.ipynb") for x in "abcd")
+    assert book.longest_first([a, b, c], {a: 1.0, b: 30.0, c: 5.0}) == [b, c, a]
+    # d unknown: counts as the median of the known (5), after c by TOC order on the tie
+    assert book.longest_first([a, d, b, c], {a: 1.0, b: 30.0, c: 5.0, d: None}) == [b, d, c, a]
+    assert book.longest_first([a, b], {a: None, b: None}) == [a, b]
+
+
+def test_expected_seconds_prefers_previous_run_then_metadata_hint(mini_project):
+    nb = book.Path("notebooks/good.ipynb")
+    path = mini_project / nb
+    assert book.expected_seconds(mini_project, nb, {}, "smoke") is None
+    data = json.loads(path.read_text())
+    data["metadata"]["dynlcd"] = {"expected_seconds": {"smoke": 12, "full": 600}}
+    path.write_text(json.dumps(data))
+    assert book.expected_seconds(mini_project, nb, {}, "full") == 600
+    assert book.expected_seconds(mini_project, nb, {}, "smoke") == 12
+    prev = {nb.as_posix(): {"wall": 40.0, "cpu": 33.0, "ok": True}}
+    assert book.expected_seconds(mini_project, nb, prev, "smoke") == 33.0
+    prev[nb.as_posix()]["ok"] = False      # a failed run's time is not its cost
+    assert book.expected_seconds(mini_project, nb, prev, "smoke") == 12
+
+
+def test_parallel_jobs_start_the_longest_notebook_first(mini_project):
+    toc = mini_project / "_toc.yml"
+    for x in ("n1", "n2", "n3"):
+        _nb(mini_project / "notebooks" / f"{x}.ipynb", [("import math", {}), ("n = 1", {"tags": ["parameters"]})])
+    toc.write_text("format: jb-book\nroot: intro\nchapters:\n" + "".join(f"  - file: notebooks/{x}\n" for x in ("n1", "n2", "n3")))
+    out = mini_project / "_build" / "executed"
+    out.mkdir(parents=True)
+    (out / book.TIMINGS_FILE).write_text(json.dumps({"profiles": {"smoke": {
+        "notebooks/n1.ipynb": {"wall": 1, "cpu": 1, "ok": True},
+        "notebooks/n3.ipynb": {"wall": 50, "cpu": 40, "ok": True}}}}))
+    nb2 = json.loads((mini_project / "notebooks" / "n2.ipynb").read_text())
+    nb2["metadata"]["dynlcd"] = {"expected_seconds": 20}
+    (mini_project / "notebooks" / "n2.ipynb").write_text(json.dumps(nb2))
+    starts = []
+    results = book.execute_notebooks(mini_project, "smoke", jobs=2, on_start=lambda i, n, p: starts.append(p.stem))
+    assert starts == ["n3", "n2", "n1"]
+    assert [r.notebook.stem for r in results] == ["n1", "n2", "n3"]     # results stay in TOC order
+    prof = book.read_timings(out, "smoke")
+    assert all(prof[f"notebooks/{x}.ipynb"]["cpu"] is not None for x in ("n1", "n2", "n3"))
+
+
+def test_unreadable_timings_file_is_only_a_missing_hint(mini_project):
+    out = mini_project / "_build" / "executed"
+    out.mkdir(parents=True)
+    (out / book.TIMINGS_FILE).write_text("{not json")
+    assert book.read_timings(out, "smoke") == {}
+    book.execute_notebooks(mini_project, "smoke", only=["good"])
+    assert "notebooks/good.ipynb" in book.read_timings(out, "smoke")
