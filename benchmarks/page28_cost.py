@@ -48,6 +48,8 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[201])
     ap.add_argument("--preset", default=None, help="data_synth preset (default: the conf's)")
     ap.add_argument("--pipeline", default=None, help="LoopPipeline preset (default: the conf's)")
+    ap.add_argument("--page", action="store_true",
+                    help="the whole page's calls (Table 3, Fig. 7, Table 2, gallery) on the named confs, --seeds ignored")
     args = parse_args(ap, argv, quick={"conf": "test"})
     import torch
 
@@ -65,16 +67,48 @@ def main(argv=None) -> None:
         over["preset"] = args.preset
     if args.pipeline:
         over["pipeline"] = args.pipeline
-    if args.quick:
+    if args.quick or args.page:
         over = {}
+    calls: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="page28-cost-") as tmp:
         t0 = time.process_time()
         table3.main(args.conf, cache_dir=tmp, **over)
+        calls["table3.main"] = time.process_time() - t0
+        if args.page:
+            _page(args.conf, tmp, acc, calls)
         total = time.process_time() - t0
     print(f"table3 conf {args.conf!r} {over}: {total:.1f} CPU s in all (1 thread)")
+    for k, v in calls.items():
+        print(f"  call {k:17s} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
     for k, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {k:22s} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
     print(f"  {'other':22s} {total - sum(acc.values()):8.1f} s")
+
+
+def _page(conf: str, tmp: str, acc: dict, calls: dict) -> None:
+    """The page's other calls after Table 3, each timed (children's CPU counted for the gallery's run)."""
+    import resource
+
+    from dynlcd.baselines import m2dp, mapclosures, scancontext
+    from dynlcd.experiments import fig7, gallery, table2, table3
+
+    _timed(scancontext.ScanContext, "retrieve", acc, "table2 Scan Context")
+    _timed(m2dp.M2DPBaseline, "retrieve", acc, "table2 M2DP")
+    _timed(mapclosures.MapClosuresBaseline, "retrieve", acc, "table2 MapClosures")
+    for name, fn in (("fig7.main", lambda: fig7.main(conf, cache_dir=tmp)),
+                     ("table2.main", lambda: table2.main(conf, cache_dir=tmp))):
+        t = time.process_time()
+        fn()
+        calls[name] = time.process_time() - t
+    from dynlcd.viz import gallery as gview
+
+    t = time.process_time()
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    ds = table3.town_dataset(conf, table3.confs[conf].test_seeds[0])
+    g = gallery.main(conf, root=ds.root, config="fast", cache_dir=tmp)
+    gview.show(g["run_dir"], dataset=ds)
+    k2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    calls["gallery"] = time.process_time() - t + (k2.ru_utime + k2.ru_stime - kids.ru_utime - kids.ru_stime)
 
 
 if __name__ == "__main__":

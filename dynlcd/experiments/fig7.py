@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynlcd.experiments import table3
-from dynlcd.experiments._base import Table, resolve_conf
+from dynlcd.experiments._base import Table, resolve_conf, sweep
 
-__all__ = ["Fig7Conf", "confs", "main", "verdict"]
+__all__ = ["Fig7Conf", "confs", "level_confs", "main", "verdict"]
 
 
 @dataclass(frozen=True)
@@ -48,39 +48,72 @@ class Fig7Conf:
 
 
 confs: dict[str, Fig7Conf] = {
+    "test": Fig7Conf(base="test"),
     "smoke": Fig7Conf(base="smoke"),
     "full": Fig7Conf(base="full"),
 }
 
 
-def main(conf: Fig7Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
-         **overrides) -> dict:
-    """Run every level; returns ``{"levels": Table, "results": {name: table3 result}}``."""
-    conf = resolve_conf(conf, confs, **overrides)
+def level_confs(conf: Fig7Conf | str) -> list[tuple[str, table3.Table3Conf]]:
+    """``(level name, Table 3 conf)`` per level, lowest first.
+
+    The top level is Table 3's own conf (same cache); lower levels skip the
+    ``no-traffic`` row (the world without traffic is the same at every level).
+    """
+    conf = resolve_conf(conf, confs)
     base = table3.confs[conf.base]
-    rows, results = [], {}
+    out = []
     for k, (name, preset, extra) in enumerate(conf.levels):
-        # the top level is Table 3 itself (same conf, same cache); lower levels skip the no-traffic row
         top = k == len(conf.levels) - 1 and preset == base.preset and not extra
-        c = dataclasses.replace(base, preset=preset, overrides=tuple(base.overrides) + tuple(extra),
-                                no_traffic=base.no_traffic and top)
-        r = table3.main(c, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
+        out.append((name, dataclasses.replace(base, preset=preset, overrides=tuple(base.overrides) + tuple(extra),
+                                              no_traffic=base.no_traffic and top)))
+    return out
+
+
+def main(conf: Fig7Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         client=None, **overrides) -> dict:
+    """Run every level; returns ``{"levels": Table, "results": {name: table3 result}}``.
+
+    The sweep's tasks are the (level, town) pairs (:func:`dynlcd.experiments.sweep`
+    over one-town confs of :func:`dynlcd.experiments.table3.town`), each cached
+    on its own, so with ``client`` (a ``distributed.Client``, see
+    :func:`dynlcd.parallel.client`) they run as Dask tasks and an interrupted
+    sweep resumes; the pooled tables are computed here from the gathered towns.
+    ``client=None`` runs them one after another; the result is the same.
+    """
+    conf = resolve_conf(conf, confs, **overrides)
+    levels = level_confs(conf)
+    tasks = [dataclasses.replace(c, test_seeds=(int(s),)) for _, c in levels for s in c.test_seeds]
+    towns = iter(sweep(_town_task, tasks, client=client, progress=progress, cache_dir=cache_dir,
+                       use_cache=use_cache).column("town"))
+    rows, results = [], {}
+    for name, c in levels:
+        r = table3.assemble(c, [next(towns) for _ in c.test_seeds])
         results[name] = r
-        towns = r["towns"]
-        row = {"level": name, "preset": preset,
-               "moving points": float(np.mean([t["moving_share_points"] for t in towns])),
-               "paper pixel share": float(np.mean([t["paper_pixel_share"] for t in towns])),
-               "moving keypoints": float(np.mean([t["moving_keypoint_share"] for t in towns])),
-               "loop queries": int(sum(t["loop_queries"] for t in towns))}
-        for m in conf.metrics:
-            for who in ("fused", table3.ORACLE):
-                d = r["differences"].where(row=who, metric=m)[0]
-                key = "oracle" if who == table3.ORACLE else "fused"
-                row[f"{key} gain, {m}"] = d["diff"]
-                row[f"{key} low, {m}"] = d["low"]
-                row[f"{key} high, {m}"] = d["high"]
-        rows.append(row)
+        rows.append(_level_row(conf, name, c.preset, r))
     return {"levels": Table(rows), "results": results}
+
+
+def _town_task(conf: table3.Table3Conf, **kwargs) -> dict:
+    """One sweep task: the town of a one-town conf, as a row ``{"town": result}``."""
+    return {"town": table3.town(conf, **kwargs)}
+
+
+def _level_row(conf: Fig7Conf, name: str, preset: str, r: dict) -> dict:
+    towns = r["towns"]
+    row = {"level": name, "preset": preset,
+           "moving points": float(np.mean([t["moving_share_points"] for t in towns])),
+           "paper pixel share": float(np.mean([t["paper_pixel_share"] for t in towns])),
+           "moving keypoints": float(np.mean([t["moving_keypoint_share"] for t in towns])),
+           "loop queries": int(sum(t["loop_queries"] for t in towns))}
+    for m in conf.metrics:
+        for who in ("fused", table3.ORACLE):
+            d = r["differences"].where(row=who, metric=m)[0]
+            key = "oracle" if who == table3.ORACLE else "fused"
+            row[f"{key} gain, {m}"] = d["diff"]
+            row[f"{key} low, {m}"] = d["low"]
+            row[f"{key} high, {m}"] = d["high"]
+    return row
 
 
 def verdict(levels: Table, metric: str) -> dict:

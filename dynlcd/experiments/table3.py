@@ -40,8 +40,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["ROWS", "Table3Conf", "confs", "differences", "keypoint_labels", "main", "mid_high_precision", "per_town",
-           "pr_curves", "summary", "town_dataset", "verdicts"]
+__all__ = ["ROWS", "Table3Conf", "assemble", "confs", "differences", "keypoint_labels", "main", "mid_high_precision",
+           "per_town", "pr_curves", "summary", "town", "town_dataset", "verdicts"]
 
 log = logging.getLogger(__name__)
 
@@ -404,24 +404,48 @@ def verdicts(diffs: Table) -> Table:
     return Table(out)
 
 
-def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
-         **overrides) -> dict:
-    """Run Table 3; returns ``{"conf", "towns", "summary", "differences", "verdicts"}``.
+def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, progress: bool = False,
+         use_cache: bool = True) -> dict:
+    """Per-query results of every row on one town of ``conf`` (cached; JSON-ready).
 
-    Each town is cached separately (by the conf, the seed, the library code
-    and ``data_synth``'s code), so a longer run reuses the towns it shares.
+    The cache key is the conf without its seed list and bootstrap count, plus
+    the seed, the library code and ``data_synth``'s code: a town is computed
+    once whichever conf (one town or several) asks for it. ``seed`` defaults
+    to the conf's only seed. Module-level, so a sweep can ship it to Dask workers.
     """
-    conf = resolve_conf(conf, confs, **overrides)
+    conf = resolve_conf(conf, confs)
+    if seed is None:
+        if len(conf.test_seeds) != 1:
+            raise ValueError(f"seed: the conf has {len(conf.test_seeds)} test seeds {conf.test_seeds}; name one")
+        seed = conf.test_seeds[0]
     import data_synth
     from data_synth.build import code_version
 
-    towns = []
-    for s in conf.test_seeds:
-        sub = dataclasses.replace(conf, test_seeds=(), n_boot=0)
-        towns.append(cached("table3-town", sub, functools.partial(_town, conf, int(s), progress), cache_dir=cache_dir,
-                            use_cache=use_cache, extra=(int(s), data_synth.__version__, code_version())))
-    result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": towns}
+    sub = dataclasses.replace(conf, test_seeds=(), n_boot=0)
+    return cached("table3-town", sub, functools.partial(_town, conf, int(seed), progress), cache_dir=cache_dir,
+                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
+
+
+def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
+    """The pooled tables of ``conf`` from its towns' results (:func:`town`, in ``conf.test_seeds`` order)."""
+    conf = resolve_conf(conf, confs)
+    got = [int(t["seed"]) for t in towns]
+    if got != [int(s) for s in conf.test_seeds]:
+        raise ValueError(f"towns: expected the seeds {list(conf.test_seeds)} in order, got {got}")
+    result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": list(towns)}
     result["summary"] = summary(result)
     result["differences"] = differences(result)
     result["verdicts"] = verdicts(result["differences"])
     return result
+
+
+def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
+         **overrides) -> dict:
+    """Run Table 3; returns ``{"conf", "towns", "summary", "differences", "verdicts"}``.
+
+    Each town is cached separately (:func:`town`), so a longer run reuses
+    the towns it shares.
+    """
+    conf = resolve_conf(conf, confs, **overrides)
+    towns = [town(conf, int(s), cache_dir=cache_dir, progress=progress, use_cache=use_cache) for s in conf.test_seeds]
+    return assemble(conf, towns)

@@ -11,6 +11,7 @@ from dynlcd.viz.dynamics import *  # noqa: F403
 from dynlcd.viz.evaluation import *  # noqa: F403
 from dynlcd.viz.features import *  # noqa: F403
 from dynlcd.viz.gallery import *  # noqa: F403
+from dynlcd.viz.paired import *  # noqa: F403
 from dynlcd.viz.retrieval import *  # noqa: F403
 from dynlcd.viz.roms import *  # noqa: F403
 from dynlcd.viz.surf import *  # noqa: F403
