@@ -57,3 +57,26 @@ def test_the_reference_run_is_table3s_own_conf():
     assert table3_realtime._conf(table3_realtime.confs["full"], "town") == table3.confs["full"]
     one = table3_realtime.RealtimeTablesConf(test_seeds=(202,))
     assert table3_realtime._conf(one, "town-realtime").test_seeds == (202,)
+
+
+def test_a_pipeline_other_than_table3s_skips_the_no_traffic_world():
+    c = table3_realtime._conf(table3_realtime.confs["full"], "town-realtime")
+    assert c.pipeline == "town-realtime" and c.no_traffic is False
+    assert dataclasses_replace_equal(c, table3.confs["full"])
+
+
+def dataclasses_replace_equal(a, b):
+    import dataclasses
+
+    return dataclasses.replace(a, pipeline=b.pipeline, no_traffic=b.no_traffic) == b
+
+
+def test_report_names_what_is_outside_the_noise():
+    rng = np.random.default_rng(4)
+    ref = _result([_town(201, rng)])
+    cand = copy.deepcopy(ref)
+    cand["towns"][0]["rows"]["fused"]["r1"] = [False] * ref["towns"][0]["queries"]
+    res = {"conf": {"reference": "town", "candidate": "town-realtime"}, "candidate": {"conf": {"test_seeds": [201]}},
+           "differences": table3_realtime.paired_differences(ref, cand)}
+    text = table3_realtime.report(res)
+    assert "11 of 12" in text and "fused / R@1" in text and "120 queries" in text

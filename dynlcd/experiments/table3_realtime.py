@@ -10,7 +10,9 @@ for both). The tables "change by no more than their bootstrap interval" where
 that interval contains 0.
 
 The reference run is Table 3's own conf (the same cache), so on the full
-profile only the real-time run costs anything.
+profile only the real-time run costs anything; a run under another pipeline
+than the base conf's leaves out the ``no-traffic`` row (the rows compared are
+those both runs have).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, resolve_conf
 
-__all__ = ["RealtimeTablesConf", "confs", "main", "paired_differences"]
+__all__ = ["RealtimeTablesConf", "confs", "main", "paired_differences", "report"]
 
 
 @dataclass(frozen=True)
@@ -55,9 +57,12 @@ confs: dict[str, RealtimeTablesConf] = {
 
 
 def _conf(conf: RealtimeTablesConf, pipeline: str) -> table3.Table3Conf:
+    """The Table 3 conf of one side: the base conf itself for its own pipeline (Table 3's cache), else without
+    the ``no-traffic`` world (a second rendering and extraction per town that the comparison does not need)."""
     base = table3.confs[conf.base]
     seeds = base.test_seeds if conf.test_seeds is None else tuple(int(s) for s in conf.test_seeds)
-    return dataclasses.replace(base, pipeline=pipeline, test_seeds=seeds)
+    own = pipeline == base.pipeline
+    return dataclasses.replace(base, pipeline=pipeline, test_seeds=seeds, no_traffic=base.no_traffic and own)
 
 
 def paired_differences(reference: dict, candidate: dict) -> Table:
@@ -118,3 +123,16 @@ def main(conf: RealtimeTablesConf | str = "smoke", *, cache_dir=None, progress: 
     cand = table3.main(_conf(conf, conf.candidate), cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     return {"conf": dataclasses.asdict(conf), "reference": ref, "candidate": cand,
             "differences": paired_differences(ref, cand)}
+
+
+def report(result: dict) -> str:
+    """One Markdown sentence: towns, query counts and how many differences are within the noise (the others named)."""
+    d = result["differences"]
+    if not len(d):
+        return "No row is common to both runs."
+    outside = [f"{r['row']} / {r['metric']} {r['diff']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}]" for r in d
+               if not r["within noise"]]
+    head = (f"Towns {tuple(result['candidate']['conf']['test_seeds'])}, {d[0]['queries']} queries "
+            f"({d[0]['loop queries']} loop queries), {result['conf']['candidate']} − {result['conf']['reference']}: "
+            f"{len(d) - len(outside)} of {len(d)} row/metric differences within the bootstrap noise")
+    return head + (f"; outside it: {'; '.join(outside)}." if outside else ".")

@@ -42,6 +42,7 @@ lcd_gallery_config: fast   # used by: 28_seed001_tables
 lcd_fig7: full   # used by: 28_seed001_tables
 lcd_table2: full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
+lcd_realtime: full   # used by: 28_seed001_tables
 kt_conf: full   # used by: 28b_kitti_trajectory
 kt_gallery: full   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory

@@ -41,6 +41,7 @@ lcd_gallery_config: fast   # used by: 28_seed001_tables
 lcd_fig7: smoke   # used by: 28_seed001_tables
 lcd_table2: smoke   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
+lcd_realtime: smoke   # used by: 28_seed001_tables
 kt_conf: smoke   # used by: 28b_kitti_trajectory
 kt_gallery: smoke   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory
