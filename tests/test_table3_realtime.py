@@ -54,21 +54,24 @@ def test_other_towns_are_refused():
 
 
 def test_the_reference_run_is_table3s_own_conf():
-    assert table3_realtime._conf(table3_realtime.confs["full"], "town") == table3.confs["full"]
+    assert table3_realtime._conf(table3_realtime.confs["full-all-towns"], "town") == table3.confs["full"]
+    one = table3_realtime._conf(table3_realtime.confs["full"], "town")     # one town of Table 3: its cached town
+    assert one.test_seeds == (201,) and dataclasses_replace_equal(one, table3.confs["full"], test_seeds=True)
     one = table3_realtime.RealtimeTablesConf(test_seeds=(202,))
     assert table3_realtime._conf(one, "town-realtime").test_seeds == (202,)
 
 
 def test_a_pipeline_other_than_table3s_skips_the_no_traffic_world():
-    c = table3_realtime._conf(table3_realtime.confs["full"], "town-realtime")
+    c = table3_realtime._conf(table3_realtime.confs["full-all-towns"], "town-realtime")
     assert c.pipeline == "town-realtime" and c.no_traffic is False
     assert dataclasses_replace_equal(c, table3.confs["full"])
 
 
-def dataclasses_replace_equal(a, b):
+def dataclasses_replace_equal(a, b, test_seeds=False):
     import dataclasses
 
-    return dataclasses.replace(a, pipeline=b.pipeline, no_traffic=b.no_traffic) == b
+    extra = {"test_seeds": b.test_seeds} if test_seeds else {}
+    return dataclasses.replace(a, pipeline=b.pipeline, no_traffic=b.no_traffic, **extra) == b
 
 
 def test_report_names_what_is_outside_the_noise():

@@ -52,7 +52,9 @@ class RealtimeTablesConf:
 confs: dict[str, RealtimeTablesConf] = {
     "test": RealtimeTablesConf(base="test"),
     "smoke": RealtimeTablesConf(base="smoke"),
-    "full": RealtimeTablesConf(base="full"),
+    # one town: all three would add about 2 CPU min to page 28 (its budget is 12); see book/conventions.md
+    "full": RealtimeTablesConf(base="full", test_seeds=(201,)),
+    "full-all-towns": RealtimeTablesConf(base="full"),
 }
 
 
