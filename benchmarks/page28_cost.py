@@ -83,6 +83,7 @@ def main(argv=None) -> None:
     for k, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {k:22s} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
     print(f"  {'other':22s} {total - sum(acc.values()):8.1f} s")
+    print(f"ratio extraction/all {acc['extract'] / max(total, 1e-9):.3f}")
 
 
 def _page(conf: str, tmp: str, acc: dict, calls: dict) -> None:
