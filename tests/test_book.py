@@ -219,3 +219,16 @@ def test_unreadable_timings_file_is_only_a_missing_hint(mini_project):
     assert book.read_timings(out, "smoke") == {}
     book.execute_notebooks(mini_project, "smoke", only=["good"])
     assert "notebooks/good.ipynb" in book.read_timings(out, "smoke")
+
+
+def test_cli_summary_shows_wall_and_cpu_longest_first(mini_project, capsys):
+    from dynlcd import cli
+
+    _nb(mini_project / "notebooks" / "bad.ipynb", [("import math", {}), ("n = 1", {"tags": ["parameters"]})])
+    assert cli.main(["book", "execute", "--profile", "smoke", "--root", str(mini_project)]) == 0
+    out = capsys.readouterr().out
+    assert "times (longest first; wall, CPU = kernel + papermill):" in out
+    lines = [ln for ln in out.splitlines() if ln.startswith("  ") and "cpu" in ln]
+    assert {ln.split()[0] for ln in lines} == {"good", "bad"}
+    cpus = [float(ln.split("cpu")[1].split()[0]) for ln in lines]
+    assert cpus == sorted(cpus, reverse=True) and "CPU s)" in out
