@@ -83,3 +83,22 @@ def test_report_names_what_is_outside_the_noise():
            "differences": table3_realtime.paired_differences(ref, cand)}
     text = table3_realtime.report(res)
     assert "11 of 12" in text and "fused / R@1" in text and "120 queries" in text
+
+
+def test_assemble_bootstraps_once_per_conf_and_towns(monkeypatch):
+    rng = np.random.default_rng(5)
+    towns = [_town(201, rng, thresholds=(25, 40, 60))]
+    for name in table3.ROWS:
+        towns[0]["rows"].setdefault(name, towns[0]["rows"]["baseline"])
+    conf = table3.Table3Conf(test_seeds=(201,), n_boot=30)
+    calls = []
+    real = table3.differences
+    monkeypatch.setattr(table3, "differences", lambda r: calls.append(1) or real(r))
+    a = table3.assemble(conf, towns)
+    a["differences"][0]["diff"] = 99.0                       # a caller's edit does not reach the memo
+    b = table3.assemble(conf, copy.deepcopy(towns))
+    assert len(calls) == 1 and b["differences"][0]["diff"] != 99.0
+    other = copy.deepcopy(towns)
+    other[0]["rows"]["fused"]["r1"] = [False] * len(other[0]["rows"]["fused"]["r1"])
+    table3.assemble(conf, other)
+    assert len(calls) == 2

@@ -433,10 +433,23 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     if got != [int(s) for s in conf.test_seeds]:
         raise ValueError(f"towns: expected the seeds {list(conf.test_seeds)} in order, got {got}")
     result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": list(towns)}
-    result["summary"] = summary(result)
-    result["differences"] = differences(result)
+    # page 28 asks for the same tables up to four times (Table 3, Fig. 7's top level, Table 2, the
+    # real-time check): the bootstrap runs once per (conf, towns) in a process
+    import hashlib
+    import json
+
+    key = hashlib.sha256(json.dumps(result, sort_keys=True, default=str).encode()).hexdigest()
+    if key not in _TABLES:
+        while len(_TABLES) >= 8:  # a few recent entries, not a growing store
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[key] = (summary(result), differences(result))
+    result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in _TABLES[key])
     result["verdicts"] = verdicts(result["differences"])
     return result
+
+
+#: The pooled tables of recent :func:`assemble` calls, by a hash of the conf and towns.
+_TABLES: dict[str, tuple[Table, Table]] = {}
 
 
 def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
