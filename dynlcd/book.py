@@ -322,7 +322,10 @@ def longest_first(notebooks: list[Path], expected: dict[Path, float | None]) -> 
     """
     known = sorted(v for v in expected.values() if v is not None)
     fill = known[len(known) // 2] if known else 0.0
-    cost = {nb: (expected.get(nb) if expected.get(nb) is not None else fill) for nb in notebooks}
+    cost: dict[Path, float] = {}
+    for nb in notebooks:
+        v = expected.get(nb)
+        cost[nb] = fill if v is None else v
     return sorted(notebooks, key=lambda nb: -cost[nb])   # sorted is stable: TOC order among ties
 
 

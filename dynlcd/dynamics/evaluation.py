@@ -157,6 +157,15 @@ def _frame_maps(bev, hit: str, exposure: str):
     return hit_map, exposed
 
 
+def _sample_maps(smp, hit: str, exposure: str):
+    """``_frame_maps`` of a kept sample; the defaults need no BEV image."""
+    if (hit, exposure) == ("features", "fov"):
+        return None, None
+    if smp.bev is None:
+        raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
+    return _frame_maps(smp.bev, hit, exposure)
+
+
 def run_sequence(dataset, extractor, config: SuppressorConfig | str = "default", *, bev_config=None,
                  cam: int = 0, frames=None, projection: CrossModalProjection | None = None,
                  image_extractor=None, label_radius: int = 1, keep_bev: bool = True,
@@ -248,11 +257,7 @@ def replay(results: list[FrameResult], poses, config: SuppressorConfig | str = "
     out = []
     for r in results:
         smp = r.sample
-        hit_map = exposed = None
-        if (hit, exposure) != ("features", "fov"):
-            if smp.bev is None:
-                raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
-            hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
+        hit_map, exposed = _sample_maps(smp, hit, exposure)
         o = sup.step(smp.bev_xy, smp.f_bev, smp.f_img, smp.valid, poses[r.index], hit_map=hit_map, exposed_map=exposed)
         out.append(FrameResult(index=r.index, sample=smp, out=o, moving=r.moving))
     return out
@@ -300,11 +305,7 @@ def replay_tracks(results: list[FrameResult], poses, config: SuppressorConfig | 
     out = []
     for r in results:
         smp = r.sample
-        hit_map = exposed = None
-        if (hit, exposure) != ("features", "fov"):
-            if smp.bev is None:
-                raise ValueError("results: BEV images were not kept (keep_bev=False); needed for this hit/exposure")
-            hit_map, exposed = _frame_maps(smp.bev, hit, exposure)
+        hit_map, exposed = _sample_maps(smp, hit, exposure)
         T = np.asarray(poses[r.index], dtype=np.float64)
         ev = sup.evidence_at(sup.world_cells(smp.bev_xy, T), evidence_radius)
         xy = sup.bev.pixel_to_metric(smp.bev_xy) @ T[:2, :2].T + T[:2, 3]

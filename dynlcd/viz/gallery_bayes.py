@@ -103,15 +103,10 @@ def write_bayes_gallery(out_dir, cases: list, summary: dict, images=None, *, dpi
     images : list or dict, optional
     dpi : int
     """
-    from dynlcd.viz.gallery_page import PageCase, write_page
+    from dynlcd.viz.gallery_page import failure_cases, write_page
 
-    page_cases, count = [], {"false positive": 0, "miss": 0}
-    for c in cases:
-        tag = "fp" if c["kind"] == "false positive" else "miss"
-        name = f"{tag}_{count[c['kind']]:02d}_f{c['frame']}.png"
-        count[c["kind"]] += 1
-        page_cases.append(PageCase("Top false positives" if tag == "fp" else "Worst misses", name,
-                                   bayes_case_figure(c, images, dpi=dpi), bayes_case_facts(c, summary)))
+    page_cases = failure_cases(cases, lambda c: f"f{c['frame']}", lambda c: bayes_case_figure(c, images, dpi=dpi),
+                               lambda c: bayes_case_facts(c, summary))
     sm = summary
     agree = ""
     if "agrees_with_table" in sm:

@@ -22,7 +22,7 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["TOOL", "PageCase", "write_page", "show_page", "embedded_block"]
+__all__ = ["TOOL", "PageCase", "failure_cases", "write_page", "show_page", "embedded_block"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,30 @@ class PageCase:
     name: str
     png: bytes
     facts: list = field(default_factory=list)
+
+
+#: Section headings of a failure gallery, by case kind.
+SECTIONS = {"false positive": "Top false positives", "miss": "Worst misses"}
+
+
+def failure_cases(cases, label, figure, facts) -> list[PageCase]:
+    """Page cases of false positives and misses, numbered per kind.
+
+    Parameters
+    ----------
+    cases : list of dict
+        Each with ``"kind"``: ``"false positive"`` or ``"miss"``.
+    label, figure, facts : callable
+        ``label(case) -> str`` ends the file name (``fp_00_<label>.png``),
+        ``figure(case) -> bytes`` is the PNG, ``facts(case) -> list of (str, str)``.
+    """
+    out, count = [], {kind: 0 for kind in SECTIONS}
+    for c in cases:
+        tag = "fp" if c["kind"] == "false positive" else "miss"
+        name = f"{tag}_{count[c['kind']]:02d}_{label(c)}.png"
+        count[c["kind"]] += 1
+        out.append(PageCase(SECTIONS[c["kind"]], name, figure(c), facts(c)))
+    return out
 
 
 def _check_name(name: str) -> None:

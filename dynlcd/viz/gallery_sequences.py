@@ -118,16 +118,10 @@ def write_sequence_gallery(out_dir, cases: list, summary: dict, maps, queries, *
     strip : int
     dpi : int
     """
-    from dynlcd.viz.gallery_page import PageCase, write_page
+    from dynlcd.viz.gallery_page import failure_cases, write_page
 
-    page_cases, count = [], {"false positive": 0, "miss": 0}
-    for c in cases:
-        tag = "fp" if c["kind"] == "false positive" else "miss"
-        name = f"{tag}_{count[c['kind']]:02d}_q{c['start']}.png"
-        count[c["kind"]] += 1
-        page_cases.append(PageCase("Top false positives" if tag == "fp" else "Worst misses", name,
-                                   sequence_case_figure(c, maps, queries, strip=strip, dpi=dpi),
-                                   sequence_case_facts(c, summary)))
+    page_cases = failure_cases(cases, lambda c: f"q{c['start']}", lambda c: sequence_case_figure(c, maps, queries, strip=strip, dpi=dpi),
+                               lambda c: sequence_case_facts(c, summary))
     sm = summary
     agree = ("the re-solved decisions give the table's recall and accuracy" if sm["agrees_with_table"] else
              f"NOTE: the re-solved decisions give R@100P {sm['r100']:.3f}, accuracy {sm['acc']:.3f} where the "
