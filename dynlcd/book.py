@@ -317,16 +317,18 @@ def longest_first(notebooks: list[Path], expected: dict[Path, float | None]) -> 
     """Longest-processing-time order: notebooks by expected cost, longest first.
 
     A notebook without an estimate counts as the median of the known ones
-    (a new notebook is neither assumed free nor the longest); ties and the
-    no-estimate case keep the TOC order.
+    (a new notebook is neither assumed free nor the longest) and follows the
+    known ones of that cost; other ties and the no-estimate case keep the
+    TOC order.
     """
     known = sorted(v for v in expected.values() if v is not None)
     fill = known[len(known) // 2] if known else 0.0
-    cost: dict[Path, float] = {}
+    cost: dict[Path, tuple[float, int]] = {}
     for nb in notebooks:
         v = expected.get(nb)
-        cost[nb] = fill if v is None else v
-    return sorted(notebooks, key=lambda nb: -cost[nb])   # sorted is stable: TOC order among ties
+        # on a tie a measured estimate goes first: with one hint, that notebook leads
+        cost[nb] = (-fill, 1) if v is None else (-v, 0)
+    return sorted(notebooks, key=lambda nb: cost[nb])   # sorted is stable: TOC order among ties
 
 
 #: Environment variables that cap the threads of BLAS, OpenMP and torch.

@@ -171,8 +171,10 @@ def test_execute_records_wall_and_cpu_seconds_in_timings_json(mini_project):
 def test_longest_first_orders_by_expected_cost_unknown_as_median():
     a, b, c, d = (book.Path(f"notebooks/{x}.ipynb") for x in "abcd")
     assert book.longest_first([a, b, c], {a: 1.0, b: 30.0, c: 5.0}) == [b, c, a]
-    # d unknown: counts as the median of the known (5), after c by TOC order on the tie
-    assert book.longest_first([a, d, b, c], {a: 1.0, b: 30.0, c: 5.0, d: None}) == [b, d, c, a]
+    # d unknown: counts as the median of the known (5), after the measured c on the tie
+    assert book.longest_first([a, d, b, c], {a: 1.0, b: 30.0, c: 5.0, d: None}) == [b, c, d, a]
+    # one hint among unknowns (a clean clone): the hinted notebook leads, the rest keep TOC order
+    assert book.longest_first([a, b, c, d], {a: None, b: None, c: 9.0, d: None}) == [c, a, b, d]
     assert book.longest_first([a, b], {a: None, b: None}) == [a, b]
 
 
