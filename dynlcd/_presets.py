@@ -89,6 +89,10 @@ class Presets(Mapping[str, C], Generic[C]):
         """A conf given by preset name or as an object, with overrides."""
         if isinstance(conf, str):
             return self.get_conf(conf, **overrides)
+        expected = {type(c) for c in self._presets.values()}
+        if len(expected) == 1 and not isinstance(conf, tuple(expected)):
+            name = next(iter(expected)).__name__
+            raise TypeError(f"config: expected a {name} or a {self.kind} preset name, got {type(conf).__name__}")
         if overrides:
             return dataclasses.replace(conf, **overrides)  # type: ignore[type-var]
         return conf

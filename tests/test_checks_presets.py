@@ -81,3 +81,9 @@ def test_presets_lookup_overrides_and_one_error_type():
             P.get_conf("nope")
     with pytest.raises(ValueError, match=r"unknown demo setting\(s\) \['j'\]"):
         P.get_conf("small", j=1)
+
+
+def test_presets_resolve_refuses_another_type():
+    P = Presets("demo", {"small": Conf(1)})
+    with pytest.raises(TypeError, match=r"config: expected a Conf or a demo preset name, got dict"):
+        P.resolve({"k": 1})

@@ -287,13 +287,7 @@ class DynamicSuppressor:
                  projection: CrossModalProjection | None = None):
         from dynlcd.bev import BevConfig
 
-        if config is None:
-            config = "default"
-        if isinstance(config, str):
-            config = SuppressorConfig.preset(config)
-        if not isinstance(config, SuppressorConfig):
-            raise TypeError(f"config: expected a SuppressorConfig or a preset name, got {type(config).__name__}")
-        self.config = config
+        self.config = SUPPRESSOR_PRESETS.resolve("default" if config is None else config)
         self.bev = BevConfig() if bev is None else bev
         self.projection = projection
         # every cell centre of the BEV image in sensor metres (for hit maps)

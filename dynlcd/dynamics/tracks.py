@@ -135,13 +135,7 @@ class TrackPersistence:
     """
 
     def __init__(self, config: TrackConfig | str | None = None):
-        if config is None:
-            config = "default"
-        if isinstance(config, str):
-            config = TRACK_PRESETS.get_conf(config)
-        if not isinstance(config, TrackConfig):
-            raise TypeError(f"config: expected a TrackConfig or a preset name, got {type(config).__name__}")
-        self.config = config
+        self.config = TRACK_PRESETS.resolve("default" if config is None else config)
         self.reset()
 
     def reset(self) -> None:
