@@ -49,7 +49,7 @@ def _import_distributed():
 
 
 def client(scheduler: str | None = None, workers: int | None = None, *, processes: bool = True,
-           threads_per_worker: int = 1, **cluster_kwargs: Any):
+           threads_per_worker: int = 1, policy=None, **cluster_kwargs: Any):
     """A Dask client: a remote scheduler if one is named, else a ``LocalCluster``.
 
     Parameters
@@ -63,8 +63,13 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
     processes : bool
         Local workers as processes (default; sidesteps the GIL) or threads.
     threads_per_worker : int
-        Threads per local worker. One, so workers do not oversubscribe the
-        cores with BLAS and torch threads.
+        Tasks a local worker runs at once (each in its own thread, under the
+        thread policy).
+    policy : ThreadPolicy or str, optional
+        The thread policy of every worker (:mod:`dynlcd._threads`; default
+        ``"reproducible"``, one BLAS, OpenMP, torch and OpenCV thread per
+        task), applied by a worker plugin when a worker starts, on a local
+        cluster and on a scheduler's.
     **cluster_kwargs
         Passed to ``distributed.LocalCluster``.
 
@@ -86,6 +91,9 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
         check_int(workers, "workers", minimum=1)
     check_int(threads_per_worker, "threads_per_worker", minimum=1)
     distributed = _import_distributed()
+    from dynlcd import _threads
+
+    pol = _threads.resolve(policy)
     if address is not None:
         c = distributed.Client(address)
         log.info("connected to Dask scheduler %s", address)
@@ -94,25 +102,56 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
         # loopback only, and a free port for the dashboard (8787 may be taken)
         if processes:  # thread workers talk in-process
             cluster_kwargs.setdefault("host", "127.0.0.1")
-            # one BLAS/OpenMP/torch thread budget per worker, so workers do not oversubscribe the cores
-            n_threads = str(threads_per_worker)
-            cluster_kwargs.setdefault("env", {k: n_threads for k in (
-                "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")})
         cluster_kwargs.setdefault("dashboard_address", "127.0.0.1:0")
         import dask
 
-        # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in workers, which turns off glibc's dynamic
+        # The workers' libraries start with the thread policy's counts (set before they spawn: BLAS reads
+        # them when it loads). Dask's nanny writes its pre-spawn variables into this process's environment;
+        # they are put back afterwards, so later children of this process are not changed.
+        # Dask's nanny also sets MALLOC_TRIM_THRESHOLD_=65536 in workers, which turns off glibc's dynamic
         # mmap threshold: per-frame extraction (large short-lived arrays) then ran 1.7x slower in a
         # worker than in the main process. Workers keep glibc's default.
-        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
-                                               processes=processes, **cluster_kwargs)
+        env = _threads.worker_env(pol)
+        saved = {k: os.environ.get(k) for k in (*env, "MALLOC_TRIM_THRESHOLD_", "PYTHONHASHSEED")}
+        try:
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": {**env, "MALLOC_TRIM_THRESHOLD_": None}}):
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=threads_per_worker,
+                                                   processes=processes, **cluster_kwargs)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         c = distributed.Client(cluster)
         log.info("started a LocalCluster: %d %s worker(s)", n, "process" if processes else "thread")
+    if address is not None or processes:
+        # every worker process applies the policy when it starts (and any worker that joins later)
+        c.register_plugin(_threads.worker_plugin(pol))
     link = getattr(c, "dashboard_link", None)
     if link:
         log.info("Dask dashboard: %s", link)
     return c
+
+
+class _UnderPolicy:
+    """``fn`` run under the thread policy (:func:`dynlcd._threads.policy`), picklable for Dask."""
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, *args, **kwargs):
+        from dynlcd._threads import policy
+
+        with policy():
+            return self.fn(*args, **kwargs)
+
+
+def _task_name(fn: Callable) -> str:
+    """The task-name prefix Dask would give ``fn`` (``functools.partial`` unwrapped)."""
+    from dask.utils import funcname
+
+    return funcname(fn)
 
 
 def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progress: bool = False,
@@ -161,11 +200,14 @@ def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progre
         bar = tqdm(total=len(seq), desc=desc, unit=unit)
     try:
         if client is None:
+            from dynlcd._threads import policy
+
             out: list[R] = []
-            for x in seq:
-                out.append(fn(x, **kwargs))
-                if bar is not None:
-                    bar.update()
+            with policy():  # the counts the workers run with
+                for x in seq:
+                    out.append(fn(x, **kwargs))
+                    if bar is not None:
+                        bar.update()
             return out
         distributed = _import_distributed()
         step = batch or max(1, len(seq))
@@ -174,7 +216,8 @@ def map_ordered(fn: Callable[..., R], items: Iterable[T], *, client=None, progre
         for start in range(0, len(seq), step):
             chunk = seq[start:start + step]
             args = client.scatter(chunk, hash=False) if scatter else chunk  # no tokenizing of large items
-            futures = client.map(fn, args, pure=False, **remote)
+            # every task under the thread policy, on the thread that runs it; tasks keep fn's name
+            futures = client.map(_UnderPolicy(fn), args, pure=False, key=_task_name(fn), **remote)
             if bar is not None:
                 for _ in distributed.as_completed(futures):
                     bar.update()

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from dynlcd.experiments import Table, cached, conf_key, resolve_conf
+from dynlcd.experiments import Table, cached, resolve_conf
 
 
 @dataclass(frozen=True)
@@ -34,27 +34,26 @@ def test_cache_computes_once_per_conf(tmp_path):
         calls.append(1)
         return {"v": np.float64(0.5), "arr": np.arange(3), "nan": float("nan")}
 
-    first = cached("exp", Conf(), compute, cache_dir=tmp_path)
-    second = cached("exp", Conf(), compute, cache_dir=tmp_path)
+    first = cached("exp", Conf(), compute, inputs=[], cache_dir=tmp_path)
+    second = cached("exp", Conf(), compute, inputs=[], cache_dir=tmp_path)
     assert first == second == {"v": 0.5, "arr": [0, 1, 2], "nan": "nan"}
     assert len(calls) == 1
-    cached("exp", Conf(a=2), compute, cache_dir=tmp_path)
+    cached("exp", Conf(a=2), compute, inputs=[], cache_dir=tmp_path)
     assert len(calls) == 2
-    assert conf_key(Conf()) != conf_key(Conf(a=2))
     files = sorted((tmp_path / "exp").iterdir())
     assert len(files) == 2 and all(f.suffix == ".json" for f in files)  # no temporary left behind
 
 
 def test_damaged_cache_entry_is_recomputed(tmp_path):
-    cached("exp", Conf(), lambda: [1], cache_dir=tmp_path)
+    cached("exp", Conf(), lambda: [1], inputs=[], cache_dir=tmp_path)
     (entry,) = (tmp_path / "exp").iterdir()
     entry.write_text("{not json")
-    assert cached("exp", Conf(), lambda: [2], cache_dir=tmp_path) == [2]
-    assert json.loads(entry.read_text()) == [2]
+    assert cached("exp", Conf(), lambda: [2], inputs=[], cache_dir=tmp_path) == [2]
+    assert json.loads(entry.read_text())["result"] == [2]
 
 
 def test_use_cache_false_writes_nothing(tmp_path):
-    assert cached("exp", Conf(), lambda: [3], cache_dir=tmp_path, use_cache=False) == [3]
+    assert cached("exp", Conf(), lambda: [3], inputs=[], cache_dir=tmp_path, use_cache=False) == [3]
     assert not (tmp_path / "exp").exists()
 
 

@@ -88,7 +88,7 @@ def toy_main(conf: Conf, *, cache_dir=None):
         CALLS.append(conf)
         return [{"metric": "a", "value": conf.lam * conf.s}, {"metric": "b", "value": conf.s - conf.lam}]
 
-    return cached("toy", conf, compute, cache_dir=cache_dir)
+    return cached("toy", conf, compute, inputs=[], cache_dir=cache_dir)
 
 
 def test_grid_and_sweep_serial_equals_dask_and_resumes(tmp_path, thread_client):

@@ -22,10 +22,9 @@ from dynlcd.experiments._base import (
     cache_root,
     cached,
     code_fingerprint,
-    conf_key,
     grid,
     resolve_conf,
     sweep,
 )
 
-__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "grid", "resolve_conf", "sweep"]
+__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "grid", "resolve_conf", "sweep"]

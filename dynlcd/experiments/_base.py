@@ -1,35 +1,52 @@
-"""What every experiment module shares: named confs, tidy tables, a result cache.
+"""What every experiment module shares: named confs, tidy tables, and the result cache.
 
-A result is cached under ``<cache_root>/<experiment>/<key>.json`` where the
-key hashes the conf *and* :func:`code_fingerprint` (every ``.py`` file of the
-installed ``dynlcd``), so a change to the library never serves a stale
-result. Writes are atomic (a fresh temporary name in the target folder, then
-``os.replace``).
+Results are cached by :func:`dynlcd.cache.cached` (re-exported here as
+:func:`cached`): ``<cache_root>/<experiment>/<key>.json``, where the key
+hashes the resolved input files (their content, not only their names), every
+conf field, any ``extra`` inputs and the code (:func:`code_fingerprint`),
+and every entry carries its checksum. See :mod:`dynlcd.cache`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 import json
 import logging
 import math
-import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any, TypeVar
 
-import numpy as np
+from dynlcd import cache as _cache
+from dynlcd.cache import CACHE_ENV, cache_root, code_fingerprint
+from dynlcd.cache import plain as _plain
 
-__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "conf_key", "grid", "resolve_conf", "sweep"]
+__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "grid", "resolve_conf", "sweep"]
 
 log = logging.getLogger(__name__)
 
-#: Environment variable naming the experiments' result cache folder.
-CACHE_ENV = "DYNLCD_EXPERIMENT_CACHE"
-
 C = TypeVar("C")
+
+_NO_INPUTS = object()
+
+
+def cached(experiment: str, conf: Any, compute: Callable[[], Any], *, inputs: Any = _NO_INPUTS,
+           extra: Sequence[Any] = (), cache_dir=None, use_cache: bool = True) -> Any:
+    """:func:`dynlcd.cache.cached` (see there); ``inputs`` names every file or folder the result reads.
+
+    Calling it without ``inputs`` is a transition (the modules are being
+    converted): it logs a warning and keys on the conf, ``extra`` and the
+    code only. It will become a required argument.
+    """
+    if inputs is _NO_INPUTS:
+        log.warning("%s: cached() without inputs= (the key does not name the files read)", experiment)
+        inputs = ()
+    return _cache.cached(experiment, conf, compute, inputs=inputs, extra=extra, cache_dir=cache_dir,
+                         use_cache=use_cache)
+
+
+def conf_key(conf: Any, *extra: Any) -> str:
+    """Transition only: a digest of a conf, ``extra`` and the code; use :func:`dynlcd.cache.key` (with inputs)."""
+    return _cache.key("conf", conf, inputs=(), extra=extra).digest[:20]
 
 
 def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:
@@ -62,96 +79,6 @@ def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:
             raise ValueError(f"unknown conf field(s) {bad}; expected some of {sorted(names)}")
         conf = dataclasses.replace(conf, **overrides)
     return conf
-
-
-def _plain(x: Any) -> Any:
-    """JSON-ready copy of dataclasses, paths, numpy scalars/arrays and containers."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, Path):
-        return str(x)
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, np.generic):
-        return _plain(x.item())
-    if isinstance(x, float) and not math.isfinite(x):
-        return repr(x)  # "nan", "inf": JSON has no such numbers
-    return x
-
-
-@functools.cache
-def code_fingerprint() -> str:
-    """SHA-256 over the source of every module of the installed ``dynlcd``."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        h.update(p.relative_to(root).as_posix().encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()
-
-
-def conf_key(conf: Any, *extra: Any) -> str:
-    """Hex key of a conf (and any extra inputs) plus the library's code."""
-    blob = json.dumps([_plain(conf), _plain(list(extra)), code_fingerprint()], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
-
-def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
-    """``cache_dir``, else ``$DYNLCD_EXPERIMENT_CACHE``, else ``~/.cache/dynlcd/experiments``."""
-    if cache_dir is not None:
-        return Path(cache_dir).expanduser()
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env).expanduser()
-    return Path.home() / ".cache" / "dynlcd" / "experiments"
-
-
-def _write_json_atomic(path: Path, obj: Any) -> None:
-    from dynlcd._io import atomic_write
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, json.dumps(obj, sort_keys=True))
-
-
-def cached(experiment: str, conf: Any, compute: Callable[[], Any], *,
-           cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
-           extra: Sequence[Any] = ()) -> Any:
-    """``compute()``'s JSON-ready result, read from or written to the cache.
-
-    Parameters
-    ----------
-    experiment : str
-        The experiment's name (the cache sub-folder).
-    conf : dataclass instance
-        What the result depends on (with ``extra``), hashed by :func:`conf_key`.
-    compute : callable
-        Returns the result; it must be made of dicts, lists, strings and
-        numbers (numpy scalars and arrays are converted).
-    cache_dir : path, optional
-        See :func:`cache_root`.
-    use_cache : bool
-        ``False`` always computes and writes nothing.
-    extra : sequence
-        Further inputs of the result (e.g. a data folder's path).
-    """
-    if not use_cache:
-        return _plain(compute())
-    path = cache_root(cache_dir) / experiment / f"{conf_key(conf, *extra)}.json"
-    if path.is_file():
-        try:
-            with open(path) as f:
-                out = json.load(f)
-            log.info("%s: cached result %s", experiment, path)
-            return out
-        except (OSError, json.JSONDecodeError) as e:  # a damaged entry is recomputed
-            log.warning("%s: ignoring unreadable cache entry %s (%s)", experiment, path, e)
-    out = _plain(compute())
-    _write_json_atomic(path, out)
-    return out
 
 
 class Table(list):

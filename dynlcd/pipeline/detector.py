@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dynlcd._threads import computes
 from dynlcd.pipeline.config import PipelineConfig
 from dynlcd.pipeline.features import (
     FrameFeatures,
@@ -205,6 +206,7 @@ class LoopPipeline:
         keep = np.linalg.norm(xy, axis=1) > self.config.min_range
         return xy[keep], pix[keep].astype(np.float32), f.descriptors[keep]
 
+    @computes
     def frame_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray]:
         """Features of one dataset frame (and its BEV image ``(H, W, 3)`` float32).
 
@@ -259,6 +261,7 @@ class LoopPipeline:
         return None
 
     # -- stage 1 ----------------------------------------------------------
+    @computes
     def extract(self, dataset, frames: np.ndarray | None = None, *, rotated: bool = True, client=None,
                 batch: int = 64) -> SequenceFeatures:
         """Stage 1 over a dataset (``len``, ``ds[i]``, ``.calib``, optional ``.poses_lidar``).
@@ -311,6 +314,7 @@ class LoopPipeline:
                 out.bev_images[n] = bev_img
         return out
 
+    @computes
     def query_features(self, frame, calib: dict | None = None) -> tuple[FrameFeatures, np.ndarray, list[FrameFeatures]]:
         """A frame's features, its BEV image, and its features at every rotation of :attr:`angles`.
 
@@ -327,6 +331,7 @@ class LoopPipeline:
         return FrameFeatures(xy, pix, desc, z, np.zeros(len(xy), bool))
 
     # -- stage 2 ----------------------------------------------------------
+    @computes
     def suppress(self, feats: Sequence[FrameFeatures], poses_lidar: np.ndarray | None = None,
                  variant: str | None = None, *, config: PipelineConfig | Mapping | str | None = None) -> list[np.ndarray]:
         """Soft weights per frame (``(N_i,)`` float64), in frame order.
@@ -368,6 +373,7 @@ class LoopPipeline:
         return out
 
     # -- stage 3 ----------------------------------------------------------
+    @computes
     def fit_vocabulary(self, feats: Sequence[FrameFeatures], *, config: PipelineConfig | Mapping | str | None = None):
         """Fit NetVLAD centres by k-means on up to ``vocab_frames`` evenly spaced frames.
 
@@ -389,6 +395,7 @@ class LoopPipeline:
         """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``."""
         return _kmeans_layer(feats, self.config, seed)
 
+    @computes
     def describe(self, feats: Sequence[FrameFeatures], weights: list[np.ndarray] | None = None, *,
                  config: PipelineConfig | Mapping | str | None = None, netvlad=None) -> np.ndarray:
         """NetVLAD descriptor of every frame: ``(F, K*D)`` float32 (zero rows for empty frames).
@@ -416,6 +423,7 @@ class LoopPipeline:
         return out
 
     # -- stage 4 ----------------------------------------------------------
+    @computes
     def retrieve(self, descriptors: np.ndarray, *, config: PipelineConfig | Mapping | str | None = None) -> Candidates:
         """Causal top-k cosine retrieval with the exclusion window."""
         from dynlcd.retrieval import search
@@ -462,6 +470,7 @@ class LoopPipeline:
         d = np.abs((grid - yaw + 180.0) % 360.0 - 180.0)
         return float(grid[int(np.argmin(d))])
 
+    @computes
     def verify(self, feats: Sequence[FrameFeatures], cands: Candidates, *,
                config: PipelineConfig | Mapping | str | None = None, client=None, batch: int = 128) -> RunResult:
         """Geometric + temporal verification of the top ``verify_top`` candidates of every query.
@@ -676,6 +685,7 @@ class LoopPipeline:
             return det.result()
 
     # -- all stages -------------------------------------------------------
+    @computes
     def run(self, data, *, config: PipelineConfig | Mapping | str | None = None,
             poses_lidar: np.ndarray | None = None, feats: Sequence[FrameFeatures] | None = None,
             variant: str | None = None, descriptors: np.ndarray | None = None, netvlad=None,

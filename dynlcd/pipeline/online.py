@@ -187,16 +187,10 @@ class OnlineDetector:
             raise ValueError("next_frame: features are made ahead only by a detector made with pipelined=True")
         if self._pending is not None and self._pending[0] is not frame:
             raise ValueError("frame: not the next_frame given to the previous step (frames are made ahead in order)")
-        if not (self.parallel or self.pipelined):
-            return self._step(frame, pose_lidar, next_frame)
-        import torch
+        from dynlcd._threads import policy
 
-        n = torch.get_num_threads()
-        torch.set_num_threads(1)  # one intra-op thread per path (the worker threads set their own)
-        try:
+        with policy():  # the thread policy's counts on every path (the worker threads enter it too)
             return self._step(frame, pose_lidar, next_frame)
-        finally:
-            torch.set_num_threads(n)
 
     def _step(self, frame, pose_lidar, next_frame=None) -> StreamStep:
         cfg, pipe = self.cfg, self.pipe
@@ -297,13 +291,13 @@ class _Clock:
 
 
 def _one_thread(fn, *args):
-    """``(fn(*args), CPU seconds of this thread)`` with one torch intra-op thread in this (worker) thread."""
-    import torch
+    """``(fn(*args), CPU seconds of this thread)`` under the thread policy in this (worker) thread."""
+    from dynlcd._threads import policy
 
-    torch.set_num_threads(1)
-    c0 = time.thread_time()
-    out = fn(*args)
-    return out, time.thread_time() - c0
+    with policy():
+        c0 = time.thread_time()
+        out = fn(*args)
+        return out, time.thread_time() - c0
 
 
 def _timed_frame_features(pipe, frame, calib, sec: dict, cpu: dict, camera_future):
