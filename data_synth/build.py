@@ -94,7 +94,7 @@ def config_hash(cfg: SynthConfig) -> str:
     payload = {"config": cfg.to_dict(), "generator": __version__, "code": code_version()}
     if cfg.route == "kitti-trajectory" and cfg.poses_path:
         p = Path(cfg.poses_path).expanduser()
-        payload["poses_sha256"] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
+        payload["poses_sha256"] = _sha256_file(p) if p.is_file() else "missing"
         payload["config"]["poses_path"] = p.name
     blob = json.dumps(payload, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
@@ -477,8 +477,6 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
 OWNER = "data_synth"
 #: Per-file sizes and SHA-256 of a dataset, hashed into ``meta.json``.
 MANIFEST = "manifest.json"
-#: Datasets up to this size are verified file by file (SHA-256) before reuse; larger ones by size.
-HASH_VERIFY_BYTES = 512 * 1024 * 1024
 _TOP_LEVEL = {"sequences", "poses", "meta.json", MANIFEST, MARKER_NAME}
 #: Inside a partial folder while it renders: the host and process writing it.
 PARTIAL_INFO = ".data_synth-partial.json"
@@ -492,11 +490,15 @@ def _data_files(root: Path) -> list[Path]:
 
 
 def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    """The file's SHA-256 through the project's one digest table (:func:`dynlcd.cache.file_sha256`).
+
+    A digest is remembered by the file's identity on disk (inode, size,
+    modification and change times), so checking a reused dataset again reads
+    only what changed.
+    """
+    from dynlcd.cache import file_sha256
+
+    return file_sha256(path)
 
 
 def _manifest(root: Path) -> bytes:
@@ -510,8 +512,7 @@ def verify_dataset(out: Path, h: str | None = None) -> str | None:
 
     Checks ``meta.json`` (and its config hash ``h``), that ``manifest.json``
     hashes to the value in ``meta.json``, that every listed file exists with
-    its size and no data file is unlisted, and, for datasets up to
-    :data:`HASH_VERIFY_BYTES`, every file's SHA-256.
+    its size and its SHA-256, and that no data file is unlisted.
     """
     out = Path(out)
     try:
@@ -531,12 +532,11 @@ def verify_dataset(out: Path, h: str | None = None) -> str | None:
     if set(on_disk) != set(files):
         extra = sorted(set(on_disk) ^ set(files))[:3]
         return f"files differ from {MANIFEST} (e.g. {extra})"
-    total = sum(int(v[0]) for v in files.values())
     for rel, (size, digest) in files.items():
         p = on_disk[rel]
         if p.stat().st_size != size:
             return f"{rel}: {p.stat().st_size} bytes, {MANIFEST} says {size}"
-        if total <= HASH_VERIFY_BYTES and _sha256_file(p) != digest:
+        if _sha256_file(p) != digest:
             return f"{rel}: content changed (SHA-256 differs from {MANIFEST})"
     return None
 

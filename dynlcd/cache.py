@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CACHE_ENV", "DIGEST_ENV", "Key", "cache_root", "code_fingerprint", "file_sha256", "fingerprint",
-           "key", "cached", "cached_arrays", "memo", "clear_memo", "entry_dir", "plain"]
+           "key", "cached", "cached_arrays", "cached_file", "memo", "clear_memo", "entry_dir", "plain"]
 
 log = logging.getLogger(__name__)
 
@@ -129,11 +129,16 @@ def code_fingerprint() -> str:
 
 
 class _DigestTable:
-    """SHA-256 of files by their identity on disk, in memory and in a SQLite table shared by processes."""
+    """SHA-256 of files by their identity on disk, in memory and in a SQLite table shared by processes.
+
+    The identity (device, inode, size, modification and change time) is the
+    key, not the path: a folder renamed into place (a finished dataset) keeps
+    its files' digests.
+    """
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.mem: dict[str, tuple[tuple, str]] = {}
+        self.mem: dict[tuple, str] = {}
         self.db: sqlite3.Connection | None = None
         self.db_path: str | None = None
         self.pid = -1
@@ -149,39 +154,39 @@ class _DigestTable:
         try:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
             db = sqlite3.connect(path, timeout=30, check_same_thread=False, isolation_level=None)
-            db.execute("CREATE TABLE IF NOT EXISTS digests (path TEXT PRIMARY KEY, ident TEXT NOT NULL, "
-                       "sha256 TEXT NOT NULL)")
+            db.execute("CREATE TABLE IF NOT EXISTS file_digests (ident TEXT PRIMARY KEY, sha256 TEXT NOT NULL, "
+                       "path TEXT)")
             self.db = db
         except sqlite3.Error as e:
             log.warning("file digests: cannot use %s (%s); digests are kept in memory only", path, e)
         return self.db
 
-    def get(self, path: str, ident: tuple) -> str | None:
+    def get(self, ident: tuple) -> str | None:
         with self.lock:
-            hit = self.mem.get(path)
-            if hit is not None and hit[0] == ident:
-                return hit[1]
+            hit = self.mem.get(ident)
+            if hit is not None:
+                return hit
             db = self._conn()
             if db is None:
                 return None
             try:
-                row = db.execute("SELECT ident, sha256 FROM digests WHERE path = ?", (path,)).fetchone()
+                row = db.execute("SELECT sha256 FROM file_digests WHERE ident = ?", (_dumps(list(ident)),)).fetchone()
             except sqlite3.Error as e:
                 log.debug("file digests: lookup failed (%s)", e)
                 return None
-            if row is not None and row[0] == _dumps(list(ident)):
-                self.mem[path] = (ident, row[1])
-                return row[1]
+            if row is not None:
+                self.mem[ident] = row[0]
+                return row[0]
             return None
 
-    def put(self, path: str, ident: tuple, sha: str) -> None:
+    def put(self, ident: tuple, sha: str, path: str) -> None:
         with self.lock:
-            self.mem[path] = (ident, sha)
+            self.mem[ident] = sha
             db = self._conn()
             if db is None:
                 return
             try:
-                db.execute("INSERT OR REPLACE INTO digests VALUES (?, ?, ?)", (path, _dumps(list(ident)), sha))
+                db.execute("INSERT OR REPLACE INTO file_digests VALUES (?, ?, ?)", (_dumps(list(ident)), sha, path))
             except sqlite3.Error as e:
                 log.debug("file digests: store failed (%s)", e)
 
@@ -206,8 +211,7 @@ def file_sha256(path: str | os.PathLike) -> str:
     if not p.is_file():
         raise IsADirectoryError(f"{p}: expected a file")
     ident = _ident(st)
-    key = str(p)
-    hit = _DIGESTS.get(key, ident)
+    hit = _DIGESTS.get(ident)
     if hit is not None:
         return hit
     h = hashlib.sha256()
@@ -218,7 +222,7 @@ def file_sha256(path: str | os.PathLike) -> str:
     after = p.stat()
     young = time.time_ns() - max(after.st_mtime_ns, after.st_ctime_ns) < _RACY_NS
     if _ident(after) == ident and not young:
-        _DIGESTS.put(key, ident, sha)
+        _DIGESTS.put(ident, sha, str(p))
     return sha
 
 
@@ -472,6 +476,38 @@ def cached_arrays(name: str, conf: Any, compute: Callable[[], Mapping[str, np.nd
     _write_atomic(rec, _json_entry(k, {"npz_sha256": hashlib.sha256(data).hexdigest(),
                                        "arrays": {n: [str(a.dtype), list(a.shape)] for n, a in arrays.items()}}))
     return arrays
+
+
+def cached_file(name: str, conf: Any, write: Callable[[Path], Any], filename: str, *,
+                inputs: Iterable[str | os.PathLike | None], extra: Sequence[Any] = (),
+                cache_dir: str | os.PathLike | None = None) -> Path:
+    """A file made by ``write(path)``, kept at ``<root>/<name>/<digest>/<filename>`` (for tools that read a path).
+
+    ``write`` fills a fresh temporary file; it is renamed into place, then
+    ``.entry.json`` records its SHA-256. A file without its record, or whose
+    bytes differ from it, is written again.
+    """
+    from dynlcd._io import atomic_write_path
+
+    k = key(name, conf, inputs=inputs, extra=extra)
+    folder = entry_dir(k, cache_dir)
+    path, rec = folder / filename, folder / ".entry.json"
+    ok, meta = _read_json_entry(rec, k)
+    if ok and path.is_file() and file_sha256(path) == meta.get("sha256") and meta.get("file") == filename:
+        return path
+    if ok or path.exists():
+        log.warning("%s: %s differs from its record or has none; writing it again", name, path)
+    folder.mkdir(parents=True, exist_ok=True)
+    with _threads_policy():
+        atomic_write_path(path, write)
+    _write_atomic(rec, _json_entry(k, {"file": filename, "sha256": file_sha256(path)}))
+    return path
+
+
+def _threads_policy():
+    from dynlcd._threads import policy
+
+    return policy()
 
 
 # ------------------------------------------------------------------ per-process memos

@@ -174,6 +174,17 @@ class _Subset:
 
 
 def _run(args) -> int:
+    """``dynlcd run`` under the thread policy (``--threads`` asks for torch's intra-op count; recorded in run.json)."""
+    from dynlcd import _threads
+
+    n = args.threads
+    ok = isinstance(n, int) and not isinstance(n, bool) and n >= 1  # a bad one is refused by check_run_args
+    pol = _threads.ThreadPolicy(name=f"torch-threads-{n}", torch=n) if ok and n != 1 else None
+    with _threads.policy(pol):
+        return _run_under_policy(args)
+
+
+def _run_under_policy(args) -> int:
     import numpy as np
 
     from dynlcd._preflight import RUN_OWNER, check_run_args
@@ -196,10 +207,6 @@ def _run(args) -> int:
         raise CliError("--stream: needs --vocabulary (a frame-by-frame run cannot fit NetVLAD centres on later frames)")
     if args.stream and (args.workers or args.scheduler):
         raise CliError("--stream: runs in this process; drop --workers/--scheduler")
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     ds = _open_dataset(args.dataset, args.root, args.sequence)
     if ds.poses is None:
         raise CliError(f"{args.dataset} sequence {args.sequence}: no ground-truth poses (needed for suppression and metrics)")
@@ -390,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--vocabulary", default=None, help="NetVLAD layer saved by dynlcd.netvlad.save_layer")
     p_lcd_run.add_argument("--radius", type=float, default=4.0, help="loop radius in metres (default 4)")
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
-    p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p_lcd_run.add_argument("--threads", type=int, default=None, help="torch intra-op threads of each computing thread (default 1: the thread policy)")
     p_lcd_run.add_argument("--workers", type=int, default=None,
                            help="extract frames and verify candidates on a local Dask cluster of N worker processes "
                            "(pip install 'dynlcd[scale]')")

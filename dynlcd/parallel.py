@@ -67,9 +67,9 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
         thread policy).
     policy : ThreadPolicy or str, optional
         The thread policy of every worker (:mod:`dynlcd._threads`; default
-        ``"reproducible"``, one BLAS, OpenMP, torch and OpenCV thread per
-        task), applied by a worker plugin when a worker starts, on a local
-        cluster and on a scheduler's.
+        the one active here, else ``"reproducible"``: one BLAS, OpenMP, torch
+        and OpenCV thread per task), applied by a worker plugin when a worker
+        starts, on a local cluster and on a scheduler's.
     **cluster_kwargs
         Passed to ``distributed.LocalCluster``.
 
@@ -93,7 +93,7 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
     distributed = _import_distributed()
     from dynlcd import _threads
 
-    pol = _threads.resolve(policy)
+    pol = _threads.current() if policy is None else _threads.resolve(policy)
     if address is not None:
         c = distributed.Client(address)
         log.info("connected to Dask scheduler %s", address)

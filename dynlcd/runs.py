@@ -1,9 +1,12 @@
 """Run folders: what ``dynlcd run`` writes and ``dynlcd eval`` reads.
 
 A run folder holds the candidates (NPZ + CSV), the verified closures (CSV,
-g2o, TUM-style), the metrics and ``run.json``, written last, which lists
-every file with its SHA-256: a folder without it, or with a changed file, is
-refused by :func:`~dynlcd.runs.read_run`.
+g2o, TUM-style), the metrics, ``run.json`` (the settings, the data it ran on
+with its root resolved, the thread policy) and ``SHA256SUMS``, written last:
+the SHA-256 of every other file, ``run.json`` included (``sha256sum -c
+SHA256SUMS`` checks it too). :func:`~dynlcd.runs.read_run` refuses a folder
+without it, with a file missing or changed (editing ``run.json``'s radius
+included), or written by an older layout, in one line naming the file.
 """
 
 from __future__ import annotations
@@ -20,11 +23,15 @@ import numpy as np
 if TYPE_CHECKING:
     from dynlcd.pipeline import PipelineConfig, RunResult
 
-__all__ = ["RUN_FILES", "RunFolderError", "write_run", "read_run", "to_jsonable"]
+__all__ = ["RUN_FILES", "RUN_MANIFEST", "RUN_LAYOUT", "RunFolderError", "write_run", "read_run", "to_jsonable"]
 
 
-#: Files of a complete run folder (``run.json`` lists them with their hashes).
+#: Data files of a complete run folder (with ``run.json``, listed in :data:`RUN_MANIFEST`).
 RUN_FILES = ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt", "metrics.json")
+#: The manifest, written last: ``<sha256>  <name>`` per line for every file of the folder, ``run.json`` included.
+RUN_MANIFEST = "SHA256SUMS"
+#: Layout of the folder (``run.json``'s ``layout``); 1, the first, had the hashes inside ``run.json`` and none of it.
+RUN_LAYOUT = 2
 
 
 class RunFolderError(ValueError):
@@ -50,8 +57,10 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
               positions: np.ndarray, meta: dict[str, Any], frame_ids: np.ndarray | None = None) -> Path:
     """Write a run folder: candidates (NPZ + CSV), closures (CSV, g2o, TUM-style), metrics, ``run.json``.
 
-    ``run.json`` is written last and lists every file with its SHA-256, so a
-    folder without it (or with a file that changed) is incomplete.
+    :data:`RUN_MANIFEST` is written last and lists every file with its
+    SHA-256, ``run.json`` included, so a folder without it (or with a file
+    that changed) is refused. ``meta["root"]`` is stored resolved;
+    ``run.json`` records the thread policy (:func:`dynlcd._threads.describe`).
 
     Parameters
     ----------
@@ -69,9 +78,10 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    stale = out / "run.json"
-    if stale.exists():
-        stale.unlink()  # an interrupted rewrite must not look complete
+    for name in (RUN_MANIFEST, "run.json"):
+        stale = out / name
+        if stale.exists():
+            stale.unlink()  # an interrupted rewrite must not look complete
     c = result.candidates
 
     def npz(tmp):
@@ -127,13 +137,51 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
 
     _atomic_write(out / "closures_tum.txt", tum)
     _atomic_write(out / "metrics.json", lambda tmp: tmp.write_text(json.dumps(to_jsonable(metrics), indent=2)))
+    from dynlcd import _threads
     from dynlcd._version import __version__
 
-    record = dict(status="complete", config=config.to_dict(), meta=to_jsonable(meta), version=__version__,
-                  n_queries=int(len(c)), stage_seconds=result.stage_seconds,
-                  files={name: _sha256(out / name) for name in RUN_FILES})
+    meta = dict(meta)
+    if meta.get("root") is not None:  # a relative root would name another folder when read from elsewhere
+        meta["root"] = str(Path(meta["root"]).expanduser().resolve())
+    with _threads.policy():  # the policy the run computed with (the active one, else the default)
+        threads = _threads.describe(_threads.current())
+    record = dict(status="complete", layout=RUN_LAYOUT, config=config.to_dict(), meta=to_jsonable(meta),
+                  version=__version__, n_queries=int(len(c)), threads=threads, stage_seconds=result.stage_seconds)
     _atomic_write(out / "run.json", lambda tmp: tmp.write_text(json.dumps(to_jsonable(record), indent=2)))
+    _seal(out)
     return out
+
+
+def _seal(out: Path) -> None:
+    """Write :data:`RUN_MANIFEST` (last): the SHA-256 of every file of the run, ``run.json`` included."""
+    lines = "".join(f"{_sha256(out / name)}  {name}\n" for name in (*RUN_FILES, "run.json"))
+    _atomic_write(out / RUN_MANIFEST, lambda tmp: tmp.write_text(lines))
+
+
+def _read_manifest(d: Path) -> dict[str, str]:
+    """``{name: sha256}`` of a run folder's manifest; refused in one line when it is missing or malformed."""
+    m = d / RUN_MANIFEST
+    rj = d / "run.json"
+    if not m.is_file():
+        if rj.is_file():
+            try:
+                old = json.loads(rj.read_text())
+            except (OSError, ValueError):
+                old = None
+            if isinstance(old, dict) and "files" in old and "layout" not in old:
+                raise RunFolderError(f"{rj}: written by an older dynlcd run (layout 1: run.json is not covered by "
+                                     f"a checksum); run dynlcd run again to rewrite the folder")
+        raise RunFolderError(f"{d}: incomplete run (no {RUN_MANIFEST}; the run did not finish)")
+    want: dict[str, str] = {}
+    for n, line in enumerate(m.read_text().splitlines(), 1):
+        parts = line.split("  ", 1)
+        if len(parts) != 2 or len(parts[0]) != 64 or parts[1] in want:
+            raise RunFolderError(f"{m}: line {n}: expected '<sha256>  <file name>' once per file, got {line[:80]!r}")
+        want[parts[1]] = parts[0]
+    expected = {*RUN_FILES, "run.json"}
+    if set(want) != expected:
+        raise RunFolderError(f"{m}: lists {sorted(want)}; expected {sorted(expected)}")
+    return want
 
 
 def to_jsonable(x):
@@ -173,8 +221,10 @@ def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, d
     Raises
     ------
     RunFolderError
-        With the reason: missing ``run.json`` (incomplete run), a missing or
-        changed file, or a config mismatch.
+        With the reason, in one line naming the file: missing ``run.json`` or
+        :data:`RUN_MANIFEST` (incomplete run), a missing or changed file
+        (``run.json`` included), a folder of an older layout, or a config
+        mismatch.
     """
     d = Path(run_dir)
     if not d.is_dir():
@@ -182,19 +232,23 @@ def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, d
     rj = d / "run.json"
     if not rj.is_file():
         raise RunFolderError(f"{d}: incomplete run (no run.json; the run did not finish)")
+    want = _read_manifest(d)
+    for name in (*RUN_FILES, "run.json"):
+        p = d / name
+        if not p.is_file():
+            raise RunFolderError(f"{d}: incomplete run ({name} is missing)")
+        if _sha256(p) != want[name]:
+            raise RunFolderError(f"{p}: changed since the run wrote it (SHA-256 differs from {RUN_MANIFEST})")
     try:
         record = json.loads(rj.read_text())
     except json.JSONDecodeError as exc:
         raise RunFolderError(f"{rj}: not valid JSON ({exc})") from exc
-    if record.get("status") != "complete":
-        raise RunFolderError(f"{rj}: status is {record.get('status')!r}, not 'complete'")
-    for name in RUN_FILES:
-        p = d / name
-        if not p.is_file():
-            raise RunFolderError(f"{d}: incomplete run ({name} is missing)")
-        want = record.get("files", {}).get(name)
-        if want is None or _sha256(p) != want:
-            raise RunFolderError(f"{p}: changed since the run wrote it (SHA-256 differs from run.json)")
+    if not isinstance(record, dict) or record.get("status") != "complete":
+        raise RunFolderError(f"{rj}: status is {record.get('status') if isinstance(record, dict) else None!r}, "
+                             "not 'complete'")
+    if record.get("layout") != RUN_LAYOUT:
+        raise RunFolderError(f"{rj}: layout {record.get('layout')!r}; this dynlcd reads layout {RUN_LAYOUT} "
+                             "(run dynlcd run again)")
     name = record.get("config", {}).get("name")
     if config is not None:
         from dynlcd.pipeline.config import PIPELINE_PRESETS

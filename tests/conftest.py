@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Variables Dask's nanny writes into the process that starts a LocalCluster, as they were before any did.
+ENV_AT_START = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                               "PYTHONHASHSEED", "MALLOC_TRIM_THRESHOLD_")}
 
 
 @pytest.fixture(scope="session")
@@ -26,3 +30,72 @@ def shared_data() -> Path:
     if not p.is_dir():
         pytest.skip(f"real data not found at {p} (set ${DATA_ROOT_ENV})")
     return p
+
+
+# ------------------------------------------------------------------ Dask and load
+
+#: Bounds that only catch a hang: a LocalCluster on a 2-core machine under a load of 20 took ~40 s to start.
+DASK_TIMEOUTS = {"distributed.comm.timeouts.connect": "300s", "distributed.comm.timeouts.tcp": "600s",
+                 "distributed.deploy.lost-worker-timeout": "600s"}
+
+
+@pytest.fixture(scope="session")
+def dask_config():
+    """Generous Dask timeouts for the whole session (no test depends on how fast a cluster starts)."""
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")
+    with dask.config.set(DASK_TIMEOUTS):
+        yield
+
+
+@pytest.fixture(scope="session")
+def dask_processes(dask_config):
+    """One LocalCluster of two process workers, shared by every test that needs one."""
+    from dynlcd.parallel import client
+
+    with client(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def dask_threads(dask_config):
+    """One LocalCluster of two thread workers, shared."""
+    from dynlcd.parallel import client
+
+    with client(workers=2, processes=False) as c:
+        yield c
+
+
+#: Longest a CPU hog may run (it is stopped at the end of its test; this only bounds a killed session).
+HOG_SECONDS = 1800
+
+
+@pytest.fixture
+def cpu_hog():
+    """A busy loop on every core while the test runs (bounded; stopped when the test ends).
+
+    The determinism tests run once quiet and once beside it: a result that
+    depends on the load, a time budget or a thread count shows up as a
+    difference.
+    """
+    import subprocess
+    import sys
+
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    code = f"import time\nend = time.monotonic() + {HOG_SECONDS}\nwhile time.monotonic() < end:\n    pass\n"
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(n)]
+    try:
+        yield n
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+@pytest.fixture(params=["quiet", "beside a CPU hog"])
+def load(request):
+    """Parametrise a determinism test: as it is, then with :func:`cpu_hog` running."""
+    if request.param != "quiet":
+        request.getfixturevalue("cpu_hog")
+    return request.param

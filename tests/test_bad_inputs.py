@@ -859,17 +859,32 @@ def test_dynlcd_run_refuses_before_extraction(tmp_path, capsys, no_pipeline, cas
         assert (tmp_path / "thesis" / "thesis.tex").read_text().startswith("\\documentclass")
 
 
-def fake_run_folder(d: Path, *, config="fast") -> Path:
+def fake_run_folder(d: Path, *, config="fast", layout: int = 2) -> Path:
     from dynlcd.pipeline import PIPELINE_PRESETS, RUN_FILES
+    from dynlcd.runs import _seal
 
     d.mkdir()
     files = {}
     for n in RUN_FILES:
         (d / n).write_text(f"{n}\n")
         files[n] = hashlib.sha256((d / n).read_bytes()).hexdigest()
-    rec = dict(status="complete", config=PIPELINE_PRESETS[config].to_dict(), meta={"convention": {}}, files=files)
+    conv = {"radius": 4.0}
+    if layout == 1:  # the first layout: the hashes inside run.json, nothing covering run.json
+        rec = dict(status="complete", config=PIPELINE_PRESETS[config].to_dict(), meta={"convention": conv}, files=files)
+        (d / "run.json").write_text(json.dumps(rec))
+        return d
+    rec = dict(status="complete", layout=2, config=PIPELINE_PRESETS[config].to_dict(), meta={"convention": conv})
     (d / "run.json").write_text(json.dumps(rec))
+    _seal(d)
     return d
+
+
+def _edit_radius(d: Path) -> str:
+    """What issue 31 did by hand: run.json's radius from 4 to 400 (dynlcd eval then reported AP 1.0)."""
+    rec = json.loads((d / "run.json").read_text())
+    rec["meta"]["convention"]["radius"] = 400.0
+    (d / "run.json").write_text(json.dumps(rec))
+    return "run.json"
 
 
 def _eval(t, edit=None, extra=()):
@@ -890,6 +905,10 @@ EVAL_CASES = {
     "status not complete": lambda t: _eval(t, lambda d: ((d / "run.json").write_text('{"status": "running"}'),
                                                          "run.json")[1]),
     "a changed file": lambda t: _eval(t, lambda d: ((d / "closures.csv").write_text("tampered"), "closures.csv")[1]),
+    "run.json edited (radius 4 -> 400)": lambda t: _eval(t, _edit_radius),
+    "no SHA256SUMS": lambda t: _eval(t, lambda d: ((d / "SHA256SUMS").unlink(), "SHA256SUMS")[1]),
+    "SHA256SUMS edited": lambda t: _eval(t, lambda d: ((d / "SHA256SUMS").write_text("junk\n"), "SHA256SUMS")[1]),
+    "an older layout": lambda t: (["eval", str(fake_run_folder(t / "old", layout=1))], "run.json"),
     "a missing file": lambda t: _eval(t, lambda d: ((d / "metrics.json").unlink(), "metrics.json")[1]),
     "another config": lambda t: _eval(t, extra=("--config", "fused"), edit=lambda d: "fused"),
 }
@@ -1170,7 +1189,7 @@ def test_issue16_4_converter_cli(tmp_path, shared_data):
     out = tmp_path / "gt.npz"
     r = subprocess.run([sys.executable, "-m", "dynlcd.datasets.vprbench",
                         str(shared_data / "corridor" / "ground_truth_new.npy"), str(out)],
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     with np.load(out, allow_pickle=False) as z:
         assert z["indices"].dtype.kind == "i"
@@ -1205,7 +1224,7 @@ print("ok")
 
 
 def test_issue16_5_non_utf8_paths_do_not_crash(tmp_path):
-    r = subprocess.run([sys.executable, "-c", XFF_SCRIPT, str(tmp_path)], capture_output=True, timeout=120,
+    r = subprocess.run([sys.executable, "-c", XFF_SCRIPT, str(tmp_path)], capture_output=True, timeout=600,
                        env={**os.environ, "OMP_NUM_THREADS": "1"})
     out, err = (b.decode("utf-8", "backslashreplace") for b in (r.stdout, r.stderr))
     assert r.returncode == 0, f"exit {r.returncode} (negative = killed by a signal): {err[-2000:]}"

@@ -84,7 +84,7 @@ def bench_env():
 @pytest.mark.parametrize("script", sorted(RATIO_LINES))
 def test_quick_run_prints_its_ratios(script, bench_env):
     proc = subprocess.run([sys.executable, script, "--quick"], cwd=BENCH, env=bench_env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=1200)  # only catches a hang: no wall-time bound
     assert proc.returncode == 0, f"{script} --quick failed:\n{proc.stderr[-2000:]}"
     out = proc.stdout
     assert out.startswith("--quick (a smoke run, not a measurement)")

@@ -129,7 +129,7 @@ def test_a_young_file_is_hashed_again(tmp_path):
     f = tmp_path / "new.bin"
     f.write_bytes(b"fresh")
     cache.file_sha256(f)
-    assert str(f.resolve()) not in cache._DIGESTS.mem  # written within 2 s: not remembered
+    assert cache._ident(f.stat()) not in cache._DIGESTS.mem  # written within 2 s: not remembered
 
 
 # ------------------------------------------------------------------ JSON entries

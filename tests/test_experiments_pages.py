@@ -23,26 +23,31 @@ def test_run_page_caches_numbers_and_returns_figures_only_on_request(tmp_path):
         calls.append(keep)
         return {"v": 0.5, "nan": float("nan"), "rows": [{"x": np.float64(2.0)}]}, ({"arr": np.arange(3)} if keep else {})
 
-    first = _pages.run_page("exp", Conf(), compute, cache_dir=tmp_path, figures=True)
+    first = _pages.run_page("exp", Conf(), compute, inputs=[], cache_dir=tmp_path, figures=True)
     assert calls == [True] and np.array_equal(first["figures"]["arr"], np.arange(3))
-    again = _pages.run_page("exp", Conf(), compute, cache_dir=tmp_path)
+    again = _pages.run_page("exp", Conf(), compute, inputs=[], cache_dir=tmp_path)
     assert calls == [True]  # served from the cache written by the figures run
     assert "figures" not in again and again["v"] == 0.5 and math.isnan(again["nan"]) and again["rows"] == [{"x": 2.0}]
-    _pages.run_page("exp", Conf(a=2), compute, cache_dir=tmp_path)
+    _pages.run_page("exp", Conf(a=2), compute, inputs=[], cache_dir=tmp_path)
     assert calls == [True, False]
 
 
-def test_folder_stamp_changes_when_the_data_is_rewritten(tmp_path):
+def test_run_page_is_keyed_by_the_content_of_its_inputs(tmp_path):
+    """A data file rewritten with its old size and time stamp is new content (not served the old numbers)."""
     import os
 
     (tmp_path / "seq").mkdir()
     f = tmp_path / "seq" / "a.bin"
     f.write_bytes(b"12")
-    before = _pages.folder_stamp(tmp_path)
-    assert _pages.folder_stamp(tmp_path) == before and _pages.folder_stamp(None) is None
+
+    def compute(keep):
+        return {"data": f.read_text()}, {}
+
+    assert _pages.run_page("exp", Conf(), compute, inputs=[tmp_path / "seq"], cache_dir=tmp_path / "c")["data"] == "12"
     st = f.stat()
-    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    assert _pages.folder_stamp(tmp_path) != before
+    f.write_bytes(b"34")
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert _pages.run_page("exp", Conf(), compute, inputs=[tmp_path / "seq"], cache_dir=tmp_path / "c")["data"] == "34"
 
 
 def test_paper_value_and_result_box(tmp_path):

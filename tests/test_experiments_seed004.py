@@ -46,7 +46,7 @@ def test_grid_configs_cover_grid_times_window():
     assert len(g) == 6 and {x.coverage for x in g} == {1.0, 2.0} and g[-1].cell == (20, 20)
 
 
-def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path):
+def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path, request):
     rng = np.random.default_rng(0)
     seq = tmp_path / "sequences" / "00" / "image_0"
     seq.mkdir(parents=True)
@@ -73,10 +73,7 @@ def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path):
     assert [r["tp"] for r in again] == [r["tp"] for r in rows]
     # the surface's points as Dask tasks (no cache): the serial rows, in the serial order
     pytest.importorskip("distributed")
-    from dynlcd.parallel import client
-
-    with client(workers=2, processes=False) as c:
-        dask = partition_surface.main(conf, client=c, use_cache=False)
+    dask = partition_surface.main(conf, client=request.getfixturevalue("dask_threads"), use_cache=False)
     assert json.dumps(dask, default=str) == json.dumps(rows, default=str)
     res = table1.main(table1.Conf(surface=conf), cache_dir=tmp_path / "cache")
     assert {r["method"] for r in res.table} <= {"salient", "fixed"}

@@ -28,12 +28,9 @@ def _plain(result):
                                               for k, r in result["results"].items()}}, default=str))
 
 
-def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, tmp_path):
-    from dynlcd.parallel import client
-
+def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, tmp_path, dask_processes, load):
     serial = fig7.main(tiny, cache_dir=tmp_path / "serial")
-    with client(workers=2) as c:
-        dask = fig7.main(tiny, cache_dir=tmp_path / "dask", client=c)
+    dask = fig7.main(tiny, cache_dir=tmp_path / "dask", client=dask_processes)
     assert [r["level"] for r in serial["levels"]] == ["kitti-like", "high-dynamic"]
     assert serial["results"]["kitti-like"]["towns"][0]["moving_share_points"] < \
         serial["results"]["high-dynamic"]["towns"][0]["moving_share_points"]

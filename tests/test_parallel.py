@@ -46,9 +46,8 @@ def test_scheduler_from_environment_is_checked(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def thread_client():
-    with client(workers=2, processes=False) as c:
-        yield c
+def thread_client(dask_threads):
+    return dask_threads
 
 
 def test_map_ordered_keeps_order(thread_client):
@@ -62,15 +61,46 @@ def test_map_ordered_keeps_order(thread_client):
     assert map_ordered(fn, same, client=thread_client, batch=6, scatter=True) == [3 * x for x in same]
 
 
-def test_map_ordered_on_process_workers():
+def _product(seed: int):
+    """A float32 product whose bits depend on the BLAS thread count (OpenBLAS splits its rows between threads)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.random((700, 128), dtype=np.float32), rng.random((650, 128), dtype=np.float32)
+    return a @ b.T
+
+
+def test_map_ordered_on_process_workers(dask_processes):
     import os
 
-    with client(workers=2) as c:
-        assert map_ordered(math.sqrt, [4.0, 9.0, 2.0], client=c) == [2.0, 3.0, math.sqrt(2.0)]
-        env = c.run(lambda: {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")})
+    import numpy as np
+    from conftest import ENV_AT_START
+    from threadpoolctl import threadpool_limits
+
+    c = dask_processes
+    assert map_ordered(math.sqrt, [4.0, 9.0, 2.0], client=c) == [2.0, 3.0, math.sqrt(2.0)]
+    env = c.run(lambda: {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS",
+                                                        "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")})
     assert len(env) == 2
-    # glibc's default allocator behaviour (Dask's 64 KiB trim threshold slowed extraction 1.7x), one thread each
-    assert all(e == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"} for e in env.values())
+    # glibc's default allocator behaviour (Dask's 64 KiB trim threshold slowed extraction 1.7x); the thread
+    # policy's counts from the start
+    assert all(e == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                     "OPENCV_FOR_THREADS_NUM": "1"} for e in env.values())
+    # a task's bits are the main process's under the policy, whatever BLAS threads this process has
+    with threadpool_limits(2, user_api="blas"):
+        serial = map_ordered(_product, [0, 1])
+        np.testing.assert_array_equal(serial[0], _product_one_thread(0))
+    for a, b in zip(map_ordered(_product, [0, 1], client=c), serial, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # starting the cluster left this process's environment as it was (Dask's nanny writes its variables here)
+    assert {k: os.environ.get(k) for k in ENV_AT_START} == ENV_AT_START
+
+
+def _product_one_thread(seed):
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        return _product(seed)
 
 
 @dataclass(frozen=True)

@@ -143,14 +143,36 @@ def test_suppression_variants_give_weights_in_unit_interval(run_result, world):
 def test_run_folder_roundtrip_and_refusals(run_result, small_config, tmp_path, world):
     pl, feats, res, truth = run_result
     m = res.metrics(truth, k=10)
-    out = write_run(tmp_path / "run", res, small_config, metrics=m, positions=world.poses_lidar[:, :3, 3],
-                    meta=dict(dataset="poles", convention=truth.convention))
+    import os
+
+    cwd = os.getcwd()
+    try:  # a relative root is stored resolved: a gallery drawn from another folder reads the same frames
+        os.chdir(tmp_path)
+        out = write_run(tmp_path / "run", res, small_config, metrics=m, positions=world.poses_lidar[:, :3, 3],
+                        meta=dict(dataset="poles", root="data/poles", convention=truth.convention))
+    finally:
+        os.chdir(cwd)
     for name in ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt",
-                 "metrics.json", "run.json"):
+                 "metrics.json", "run.json", "SHA256SUMS"):
         assert (out / name).is_file()
     assert not list(out.glob("*.tmp"))
     record, arrays = read_run(out)
     assert record["config"]["name"] == "fast"
+    assert record["meta"]["root"] == str((tmp_path / "data" / "poles").resolve())
+    assert record["layout"] == 2 and record["threads"]["policy"]["name"] == "reproducible"
+    assert {lib["num_threads"] for lib in record["threads"]["libraries"] if lib["user_api"] == "blas"} == {1}
+    sums = dict(line.split("  ")[::-1] for line in (out / "SHA256SUMS").read_text().splitlines())
+    assert set(sums) == {"candidates.npz", "candidates.csv", "closures.csv", "closures.g2o", "closures_tum.txt",
+                         "metrics.json", "run.json"}
+    # run.json itself is covered: the radius edited from 4 to 400 is refused, not evaluated
+    raw = (out / "run.json").read_text()
+    edited = json.loads(raw)
+    edited["meta"]["convention"]["radius"] = 400.0
+    (out / "run.json").write_text(json.dumps(edited))
+    with pytest.raises(RunFolderError, match=r"run.json: changed since the run wrote it"):
+        read_run(out)
+    (out / "run.json").write_text(raw)
+    read_run(out)
     np.testing.assert_array_equal(arrays["best"], res.best)
     g2o = (out / "closures.g2o").read_text().splitlines()
     assert sum(line.startswith("EDGE_SE2") for line in g2o) == len(res.closures)

@@ -29,11 +29,8 @@ def kitti_root(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def process_client():
-    from dynlcd.parallel import client
-
-    with client(workers=2) as c:
-        yield c
+def process_client(dask_processes):
+    return dask_processes
 
 
 def _same_frames(a, b):
@@ -51,7 +48,7 @@ def _same_features(a, b):
             np.testing.assert_array_equal(ra.desc, rb.desc)
 
 
-def test_extract_on_process_workers_equals_serial(kitti_root, process_client):
+def test_extract_on_process_workers_equals_serial(kitti_root, process_client, load):
     from dynlcd.datasets import KittiOdometry
 
     ds = KittiOdometry(kitti_root, "00")
@@ -74,7 +71,7 @@ def _ran(c, prefix):
 
 
 @pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
-def test_verify_on_process_workers_equals_serial(kitti_root, process_client, search):
+def test_verify_on_process_workers_equals_serial(kitti_root, process_client, search, load):
     from dynlcd.datasets import KittiOdometry
 
     ds = KittiOdometry(kitti_root, "00")
@@ -104,8 +101,13 @@ def test_verify_on_process_workers_equals_serial(kitti_root, process_client, sea
 
 
 def _folder(path):
+    from dynlcd.runs import read_run
+
+    read_run(path)  # intact: SHA256SUMS covers every file (it hashes run.json's timings, so it is not compared)
     out = {}
     for p in sorted(path.iterdir()):
+        if p.name == "SHA256SUMS":
+            continue
         if p.name == "run.json":
             record = json.loads(p.read_text())
             record.pop("stage_seconds", None)
@@ -116,16 +118,46 @@ def _folder(path):
     return out
 
 
-def test_cli_run_with_workers_writes_the_serial_run_folder(kitti_root, tmp_path, monkeypatch, capsys):
+class _Shared:
+    """The session's cluster handed to ``dynlcd run --workers`` (kept open when the command closes its client)."""
+
+    def __init__(self, c, asked):
+        self.c, self.asked = c, asked
+
+    def __call__(self, scheduler=None, workers=None, **kw):
+        self.asked.append((scheduler, workers))
+        return self
+
+    def __enter__(self):
+        return self.c
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_cli_run_with_workers_or_threads_writes_the_serial_run_folder(kitti_root, tmp_path, monkeypatch, capsys,
+                                                                       process_client, load):
+    from dynlcd import parallel
     from dynlcd import pipeline as P
     from dynlcd.cli import main
 
     monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", _config())
     args = ["run", "--dataset", "kitti", "--root", str(kitti_root), "--sequence", "00", "--config", "fast",
-            "--min-gap", "15", "--no-progress", "--threads", "1"]
-    assert main([*args, "--out", str(tmp_path / "serial")]) == 0
+            "--min-gap", "15", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "serial"), "--threads", "1"]) == 0
+    assert main([*args, "--out", str(tmp_path / "threads"), "--threads", "2"]) == 0
+    asked: list = []
+    monkeypatch.setattr(parallel, "client", _Shared(process_client, asked))
     assert main([*args, "--out", str(tmp_path / "dask"), "--workers", "2"]) == 0
-    # extraction and the geometric checks ran as tasks; the folders are equal byte for byte
+    assert asked == [(None, 2)]
+    monkeypatch.undo()
+    monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", _config())
+    # extraction and the geometric checks ran as tasks, or torch had two threads: the folders are equal byte
+    # for byte but for the recorded thread policy
+    serial, threads = _folder(tmp_path / "serial"), _folder(tmp_path / "threads")
+    assert serial["run.json"].pop("threads")["policy"]["name"] == "reproducible"
+    assert threads["run.json"].pop("threads")["policy"]["torch"] == 2
+    assert serial == threads
     assert _folder(tmp_path / "serial") == _folder(tmp_path / "dask")
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--workers", "0"]) == 1

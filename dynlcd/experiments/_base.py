@@ -13,40 +13,97 @@ import dataclasses
 import json
 import logging
 import math
+import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
-from dynlcd import cache as _cache
-from dynlcd.cache import CACHE_ENV, cache_root, code_fingerprint
+from dynlcd.cache import CACHE_ENV, cache_root, cached, code_fingerprint
 from dynlcd.cache import plain as _plain
 
-__all__ = ["CACHE_ENV", "Table", "cache_root", "cached", "code_fingerprint", "grid", "resolve_conf", "sweep"]
+__all__ = ["CACHE_ENV", "KITTI", "Table", "cache_root", "cached", "code_fingerprint", "data_inputs", "grid",
+           "kitti_inputs", "resolve_conf", "sweep", "weights_inputs"]
 
 log = logging.getLogger(__name__)
 
 C = TypeVar("C")
 
-_NO_INPUTS = object()
+#: Where KITTI odometry sits in the real-data folder.
+KITTI = "kitti/odometry/dataset"
 
 
-def cached(experiment: str, conf: Any, compute: Callable[[], Any], *, inputs: Any = _NO_INPUTS,
-           extra: Sequence[Any] = (), cache_dir=None, use_cache: bool = True) -> Any:
-    """:func:`dynlcd.cache.cached` (see there); ``inputs`` names every file or folder the result reads.
+def data_inputs(data_root: str | os.PathLike | None, *parts: str) -> list[Path | None]:
+    """The files and folders under the real-data folder a result reads, resolved (a cache key's inputs).
 
-    Calling it without ``inputs`` is a transition (the modules are being
-    converted): it logs a warning and keys on the conf, ``extra`` and the
-    code only. It will become a required argument.
+    Parameters
+    ----------
+    data_root : path or None
+        A conf's ``data_root``; None resolves as the computation resolves it
+        (:func:`dynlcd.paths.data_root`: ``$DYNLCD_DATA_ROOT``, or a
+        ``shared/data`` folder above the current one).
+    *parts : str
+        Paths relative to it (e.g. ``"nordland"``); none: the folder itself.
+
+    Returns
+    -------
+    list
+        One resolved path per part, or ``[None]`` when no data folder is found.
     """
-    if inputs is _NO_INPUTS:
-        log.warning("%s: cached() without inputs= (the key does not name the files read)", experiment)
-        inputs = ()
-    return _cache.cached(experiment, conf, compute, inputs=inputs, extra=extra, cache_dir=cache_dir,
-                         use_cache=use_cache)
+    from dynlcd.paths import data_root as find_root
+
+    root = find_root(data_root)
+    if root is None:
+        return [None]
+    return [root / part for part in parts] if parts else [root]
 
 
-def conf_key(conf: Any, *extra: Any) -> str:
-    """Transition only: a digest of a conf, ``extra`` and the code; use :func:`dynlcd.cache.key` (with inputs)."""
-    return _cache.key("conf", conf, inputs=(), extra=extra).digest[:20]
+def kitti_inputs(data_root: str | os.PathLike | None, sequence: str, frames: Iterable[int] | None = None, *,
+                 under: str = KITTI) -> list[Path | None]:
+    """KITTI odometry inputs of one sequence (a cache key's inputs).
+
+    Parameters
+    ----------
+    data_root : path or None
+        As :func:`data_inputs`.
+    sequence : str
+        ``"00"`` ...
+    frames : iterable of int, optional
+        The frames read: each sub-folder's ``NNNNNN.*`` file of those frames
+        (scans, labels, images), besides ``calib.txt``, ``times.txt`` and the
+        poses. None: the whole sequence folder.
+    under : str
+        Where the dataset sits in the data folder.
+    """
+    roots = data_inputs(data_root, under)
+    if roots[0] is None:
+        return [None]
+    base = roots[0]
+    seq = base / "sequences" / sequence
+    out: list[Path | None] = [base / "poses" / f"{sequence}.txt"]
+    if frames is None:
+        return [*out, seq]
+    out += [seq / "calib.txt", seq / "times.txt"]
+    subs = sorted(p for p in seq.iterdir() if p.is_dir()) if seq.is_dir() else []
+    for i in sorted(set(int(f) for f in frames)):
+        for sub in subs:
+            out += sorted(sub.glob(f"{i:06d}.*"))
+    return out
+
+
+def weights_inputs(data_root: str | os.PathLike | None, weights: str | os.PathLike | None = None) -> list[Path | None]:
+    """The ALIKE weights an extractor may read (a cache key's inputs).
+
+    ``[weights]`` when given; else ``<data_root>/weights/alike`` (None when no
+    data folder is found) and ``$DYNLCD_ALIKE_WEIGHTS`` when it is set (the
+    two places :func:`dynlcd.features.default_extractor` and the pages look).
+    """
+    from dynlcd.features import ALIKE_WEIGHTS_ENV
+
+    if weights is not None:
+        return [Path(weights).expanduser().resolve()]
+    out = data_inputs(data_root, "weights/alike")
+    env = os.environ.get(ALIKE_WEIGHTS_ENV)
+    return out + ([Path(env).expanduser().resolve()] if env else [])
 
 
 def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:

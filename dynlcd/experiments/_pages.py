@@ -14,7 +14,7 @@ from typing import Any
 
 from dynlcd.experiments._base import _plain, cached
 
-__all__ = ["run_page", "unplain", "data_root_or_none", "folder_stamp"]
+__all__ = ["run_page", "unplain", "data_root_or_none"]
 
 _SPECIAL = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
@@ -37,40 +37,26 @@ def data_root_or_none(path: str | os.PathLike | None):
     return data_root(path)
 
 
-def folder_stamp(path: str | os.PathLike | None) -> str | None:
-    """A digest of a data folder's files (relative path, size, modification time), for cache keys.
-
-    A regenerated synthetic sequence gets new modification times, so results
-    computed on its previous contents are not served again.
-    """
-    import hashlib
-    from pathlib import Path
-
-    if path is None:
-        return None
-    root = Path(path)
-    h = hashlib.sha256(str(root.resolve()).encode())
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            st = p.stat()
-            h.update(f"{p.relative_to(root).as_posix()}:{st.st_size}:{st.st_mtime_ns}".encode())
-    return h.hexdigest()[:16]
-
-
-def run_page(name: str, conf: Any, compute: Callable[[bool], tuple[dict, dict]], *,
+def run_page(name: str, conf: Any, compute: Callable[[bool], tuple[dict, dict]], *, inputs,
              cache_dir=None, use_cache: bool = True, figures: bool = False, extra=()) -> dict:
-    """A page's result: ``compute(keep)`` gives ``(numbers, arrays)``; numbers are cached by conf.
+    """A page's result: ``compute(keep)`` gives ``(numbers, arrays)``; numbers are cached by conf and ``inputs``.
+
+    ``inputs`` are the files and folders the page reads (see
+    :func:`dynlcd.cache.key`), ``extra`` anything else its numbers depend on.
 
     With ``figures=True`` the experiment runs (cache or not), the numbers are
     written to the cache and the result gains a ``"figures"`` entry with the arrays.
     """
     if not figures:
-        return unplain(cached(name, conf, lambda: compute(False)[0], cache_dir=cache_dir,
+        return unplain(cached(name, conf, lambda: compute(False)[0], inputs=inputs, cache_dir=cache_dir,
                               use_cache=use_cache, extra=extra))
-    numbers, arrays = compute(True)
+    from dynlcd._threads import policy
+
+    with policy():
+        numbers, arrays = compute(True)
     plain = _plain(numbers)
     if use_cache:
-        cached(name, conf, lambda: plain, cache_dir=cache_dir, extra=extra)
+        cached(name, conf, lambda: plain, inputs=inputs, cache_dir=cache_dir, extra=extra)
     out = unplain(plain)
     out["figures"] = arrays
     return out

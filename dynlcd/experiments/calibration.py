@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import KITTI, Table, cached, data_inputs, resolve_conf
 
 __all__ = ["BANDS", "CalibrationConf", "confs", "diagnostics", "image_keypoints", "main", "real_samples",
            "road_height", "scan_stats", "synthetic_samples"]
@@ -462,7 +462,10 @@ def main(conf: CalibrationConf | str = "smoke", *, cache_dir=None, progress: boo
         real = real_samples(root, pipe) if root is not None else None
         return {"synthetic": synth, "real": real, "pipeline": pname}
 
-    out = cached("calibration", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                 extra=(str(root), data_synth.__version__, data_synth.build.code_version()))
+    read = data_inputs(root, "weights/alike", "kitti/image_0_unknown_sequence", f"{KITTI}/sequences/00/image_0",
+                       *(f"{KITTI}/sequences/{r}.bin" for r in REAL_SCANS),
+                       *(f"{KITTI}/sequences/{r.replace('velodyne', 'labels')}.label" for r in REAL_SCANS))
+    out = cached("calibration", conf, compute, inputs=read, cache_dir=cache_dir, use_cache=use_cache,
+                 extra=(data_synth.__version__, data_synth.build.code_version()))
     return {**out, "table": compare(out["synthetic"], out["real"]),
             "diagnostics": diagnostics(out["synthetic"], out["real"])}

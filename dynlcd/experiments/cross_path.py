@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
-from dynlcd.experiments._pages import folder_stamp, run_page
+from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "static_agreement", "NAME"]
 
@@ -122,8 +122,8 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
         (rows: extractor, n, u_aligned, u_shuffled), ``synth`` (AUC of S1 and
         counts); each None without its data. ``figures`` with ``figures=True``.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.synth_root)))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "00", [0, 1]),
+                                            conf.synth_root])

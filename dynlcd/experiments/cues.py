@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd.experiments import table3
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import Table, cached, kitti_inputs, resolve_conf, weights_inputs
 
 __all__ = ["READINGS", "CuesConf", "auc_interval", "confs", "main", "track_sensitivity"]
 
@@ -203,8 +203,8 @@ def _run(conf: CuesConf, cache_dir, use_cache: bool) -> dict:
             rows.append(_real_pair(root, ex))
         return {"extractor": ex.name, "rows": rows}
 
-    return cached("cues", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                  extra=(str(root), data_synth.__version__, code_version()))
+    return cached("cues", conf, compute, inputs=[*weights_inputs(root), *kitti_inputs(root, "08", [720, 1500])],
+                  cache_dir=cache_dir, use_cache=use_cache, extra=(data_synth.__version__, code_version()))
 
 
 def main(conf: CuesConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,

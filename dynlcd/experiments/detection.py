@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
-from dynlcd.experiments._pages import folder_stamp, run_page
+from dynlcd.experiments._base import resolve_conf, weights_inputs
+from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "static_agreement", "summary", "NAME"]
 
@@ -163,9 +163,7 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
         counts, ``u_static``/``u_shuffled``), ``training`` (pairs per extractor),
         ``skipped`` extractors; ``figures`` (ROC inputs of the higher ratio) with ``figures=True``.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.train_root),
-                                            *(folder_stamp(r) for _, r in conf.test_roots)))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root), conf.train_root, *(r for _, r in conf.test_roots)])

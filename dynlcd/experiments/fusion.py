@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
-from dynlcd.experiments._pages import folder_stamp, run_page
+from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "labelled_pair", "SCALES", "NAME"]
 
@@ -119,8 +119,8 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
         ``extractor``, ``synth`` (per-variant rows, the scale sweep), ``kitti08``
         (AUCs on the labelled pair; None without the data); ``figures`` with ``figures=True``.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.synth_root)))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "08", [720, 1500]),
+                                            conf.synth_root])

@@ -15,8 +15,9 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from dynlcd import cache
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import cache_root, conf_key, resolve_conf
+from dynlcd.experiments._base import kitti_inputs, resolve_conf
 
 __all__ = ["GalleryConf", "confs", "main"]
 
@@ -94,7 +95,8 @@ def main(conf: GalleryConf | str = "full", *, root, cache_dir=None, progress: bo
     root = Path(root).expanduser()
     if not root.is_dir():
         raise FileNotFoundError(f"root: {root} is not a folder (expected a KITTI-odometry layout)")
-    run_dir = cache_root(cache_dir) / "gallery" / conf_key(conf, str(root.resolve())) / "run"
+    run_dir = cache.entry_dir(cache.key("gallery", conf, inputs=kitti_inputs(root, conf.sequence, under=".")),
+                              cache_dir) / "run"
     try:
         read_run(run_dir, config=conf.config)
         fresh = False

@@ -34,8 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd import cache
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import cache_root, cached, conf_key, resolve_conf
+from dynlcd.experiments._base import cached, resolve_conf
 
 __all__ = ["BayesGalleryConf", "confs", "main", "Replay", "replay", "select_cases"]
 
@@ -355,7 +356,11 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
     else:
         raise ValueError(f"page: expected 'memory' or 'table1', got {page!r}")
     key = [page, c, rules, method]
-    out = cached("gallery_bayes", conf, compute, cache_dir=cache_dir, use_cache=use_cache, extra=key)
+    from dynlcd.experiments import partition_surface
+
+    read = (partition_surface.inputs(c.surface) if page == "table1"
+            else partition_surface.inputs(partition_surface.Conf(data_root=c.data_root, corridor_truth=c.corridor_truth)))
+    out = cached("gallery_bayes", conf, compute, inputs=read, cache_dir=cache_dir, use_cache=use_cache, extra=key)
     if out is None:
         return None
     out["page"] = None
@@ -368,6 +373,7 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
             _, sc, ps = _table1_setting(c, rules, method, cache_dir)
             ref, qry, _ = ps.load_corridor(sc)
             images = {"query": list(qry), "map": list(ref)}
-        folder = Path(out_dir) if out_dir is not None else cache_root(cache_dir) / "gallery_bayes" / conf_key(conf, *key)
+        folder = Path(out_dir) if out_dir is not None else cache.entry_dir(
+            cache.key("gallery_bayes", conf, inputs=read, extra=key), cache_dir)
         out["page"] = write_bayes_gallery(folder, out["cases"], out["summary"], images, dpi=conf.dpi)
     return out

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import KITTI, data_inputs, resolve_conf
 from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "figure_eight", "NAME"]
@@ -116,8 +116,9 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
         ``figures`` (trajectories and :class:`~dynlcd.groundtruth.LoopTruth` per
         (sequence, radius)) with ``figures=True``.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)),))
+                    figures=figures, inputs=data_inputs(conf.data_root, *(f"{KITTI}/{p}" for s in conf.sequences for p in
+                                                                   (f"poses/{s}.txt", f"sequences/{s}/times.txt",
+                                                                    f"sequences/{s}/calib.txt"))))

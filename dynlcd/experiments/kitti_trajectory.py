@@ -12,15 +12,14 @@ trajectory).
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from dynlcd import cache
 from dynlcd.experiments import table3
-from dynlcd.experiments._base import cache_root, resolve_conf
+from dynlcd.experiments._base import resolve_conf
 
 __all__ = ["KittiTrajectoryConf", "confs", "main", "real_revisits", "town_dataset"]
 
@@ -85,17 +84,12 @@ def _poses_file(conf: KittiTrajectoryConf, root: Path, cache_dir) -> tuple[Path,
     real = read_kitti_poses(src)
     seg = real[conf.start:min(conf.start + conf.frames, len(real))]
     pick = every_metres(seg, conf.step)
-    out = cache_root(cache_dir) / "kitti_trajectory" / f"{conf.sequence}_from{conf.start}_n{conf.frames}_every{conf.step:g}m.txt"
-    if not out.is_file():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            write_kitti_poses(tmp, seg[pick])
-            os.replace(tmp, out)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+    # keyed by the source poses' content and the fields that make the file (its name, which data_synth's
+    # dataset hash reads with the content, stays the same)
+    made = {"sequence": conf.sequence, "start": conf.start, "frames": conf.frames, "step": conf.step}
+    out = cache.cached_file("kitti_trajectory", made, lambda tmp: write_kitti_poses(tmp, seg[pick]),
+                            f"{conf.sequence}_from{conf.start}_n{conf.frames}_every{conf.step:g}m.txt",
+                            inputs=[src], cache_dir=cache_dir)
     rate = 10.0 * (len(pick) - 1) / max(int(pick[-1]), 1)   # KITTI is recorded at 10 Hz
     return out, len(pick), round(rate, 4), conf.start + pick
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
-from dynlcd.experiments._pages import folder_stamp, run_page
+from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
+from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "NAME"]
 
@@ -258,9 +258,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
         ``bev_check`` (the ALIKE BEV pair through the pipeline's RANSAC);
         ``figures`` (arrays for the plots) when ``figures=True``.
     """
-    from dynlcd.paths import data_root
-
     conf = resolve_conf(conf, confs)
-    root = data_root(conf.data_root)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(root), folder_stamp(conf.synth_root)))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root, conf.alike_weights),
+                                            *kitti_inputs(conf.data_root, "00", range(max(2, min(conf.kitti_frames, 5)))),
+                                            conf.synth_root])

@@ -122,4 +122,4 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     """
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures)
+                    figures=figures, inputs=[])

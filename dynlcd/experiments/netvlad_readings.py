@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "triplet_demo", "SCANS", "NAME"]
@@ -163,8 +163,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
         the true loop, the best cosine to another place, the change vs no
         weights and the mean cosine; ``triplet``: :func:`triplet_demo`.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep, progress), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)),))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root),
+                                            *(p for seq, idx in SCANS for p in kitti_inputs(conf.data_root, seq, idx))])

@@ -21,7 +21,6 @@ the best ``key``). Each row keeps the test part's per-frame outcome, so
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 from dataclasses import dataclass, field, replace
@@ -30,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd import cache
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "choose", "grid_configs", "load_corridor", "load_synthetic"]
+__all__ = ["Conf", "confs", "main", "choose", "grid_configs", "inputs", "load_corridor", "load_synthetic"]
 
 log = logging.getLogger(__name__)
 
@@ -167,10 +167,17 @@ def _row(res, truth, frames, **info):
                 n_loops=e["n_loops"], scores=s, correct=c, has_loop=h)
 
 
-@functools.lru_cache(maxsize=2)
+def inputs(conf: Conf) -> list:
+    """What the surface reads, resolved (its cache keys' inputs): the corridor, its truth file, the synthetic folder."""
+    truth = Path(conf.corridor_truth)
+    return [*data_inputs(conf.data_root, "corridor"), *(data_inputs(conf.data_root, str(truth)) if not truth.is_absolute()
+                                                       else [truth]), conf.synthetic]
+
+
 def _data(conf: Conf):
-    """Both datasets of ``conf``, loaded once per process (every setting of a sweep reads them)."""
-    return load_corridor(conf), load_synthetic(conf)
+    """Both datasets of ``conf``, loaded once per process and inputs (every setting of a sweep reads them)."""
+    return cache.memo("partition_surface_data", conf, lambda: (load_corridor(conf), load_synthetic(conf)),
+                      inputs=inputs(conf), maxsize=2)
 
 
 def _jobs(conf: Conf) -> list[tuple[str, int]]:
@@ -189,7 +196,12 @@ def _setting(job: tuple[str, int], *, conf: Conf, progress: bool = False) -> lis
     from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector
 
     dataset, k = job
-    det_cfg = RtabmapConfig(**dict(conf.detector))
+    # no time budget: RTAB-Map's 700 ms moves locations to LTM by wall-clock time, so a cached row would
+    # depend on how busy the machine was (the replay galleries run without one for the same reason)
+    det_cfg = RtabmapConfig(**{"time_budget_ms": None, **dict(conf.detector)})
+    if det_cfg.time_budget_ms:
+        raise ValueError(f"detector: time_budget_ms={det_cfg.time_budget_ms} makes the surface depend on the "
+                         "machine's speed; expected None")
     corridor, synth = _data(conf)
     rows = []
     if dataset == "real corridor":
@@ -220,7 +232,7 @@ def _cached_setting(job: tuple[str, int], *, conf: Conf, extra: list, cache_dir,
                     progress: bool = False) -> list[dict]:
     """:func:`_setting` cached per point, so an interrupted surface resumes where it stopped."""
     return cached("seed004_partition_surface_points", conf, lambda: _setting(job, conf=conf, progress=progress),
-                  cache_dir=cache_dir, use_cache=use_cache, extra=[*extra, list(job)])
+                  inputs=inputs(conf), cache_dir=cache_dir, use_cache=use_cache, extra=[*extra, list(job)])
 
 
 def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = None, progress: bool = False,

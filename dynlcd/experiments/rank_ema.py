@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
-from dynlcd.experiments._pages import folder_stamp, run_page
+from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "jitter", "GAMMAS", "NAME"]
 
@@ -83,8 +83,6 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
         ``extractor``, ``synth`` (``auc_q``: AUC of q over :data:`GAMMAS` per EMA key;
         ``max_moving_po``; ``jitter`` per γ); ``figures`` (p_o histograms' data) with ``figures=True``.
     """
-    from dynlcd.paths import data_root
-
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)), folder_stamp(conf.synth_root)))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root), conf.synth_root])

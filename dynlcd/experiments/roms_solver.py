@@ -115,6 +115,6 @@ def _run(conf: Conf) -> dict:
 def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, **overrides):
     """Run the checks; ``rows`` is a :class:`Table` (one row per problem and version)."""
     conf = resolve_conf(conf, confs, **overrides)
-    out = cached("roms_solver", conf, lambda: _run(conf), cache_dir=cache_dir, use_cache=use_cache)
+    out = cached("roms_solver", conf, lambda: _run(conf), inputs=[], cache_dir=cache_dir, use_cache=use_cache)
     out["rows"] = Table(out["rows"])
     return out

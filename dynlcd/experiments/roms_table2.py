@@ -24,20 +24,17 @@ its solves.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cache_root, cached, resolve_conf
+from dynlcd import cache
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
-__all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "validation_point", "paper_values",
-           "verdicts", "result_box", "VARIANT_ROWS"]
+__all__ = ["Conf", "PointConf", "confs", "main", "inputs", "load_images", "raw_features", "validation_point",
+           "paper_values", "verdicts", "result_box", "VARIANT_ROWS"]
 
 log = logging.getLogger(__name__)
 
@@ -138,38 +135,32 @@ def load_images(conf: Conf) -> tuple[list, list]:
     raise ValueError(f"source: expected 'nordland' or 'images', got {conf.source!r}")
 
 
-def _data_key(conf: Conf, what: str) -> str:
-    blob = json.dumps([conf.source, conf.data_root, conf.map_dir, conf.query_dir, int(conf.places), what])
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+def inputs(conf: Conf) -> list:
+    """The folders the experiment reads, resolved (its cache keys' inputs): the two traversals."""
+    if conf.source == "nordland":
+        return data_inputs(conf.data_root, "nordland/summer", "nordland/winter")
+    return [conf.map_dir, conf.query_dir]
 
 
 def raw_features(conf: Conf, name: str, images_map, images_query, *, cache_dir=None) -> tuple[np.ndarray, np.ndarray]:
-    """One modality's raw rows for the map and query images, cached as .npy (atomic writes).
+    """One modality's raw rows for the map and query images, cached as arrays (:func:`dynlcd.cache.cached_arrays`).
 
-    Learned modalities (ORB-BoW) are fitted on the validation map frames only.
+    Keyed by the folders read (:func:`inputs`), every conf field (the seed
+    fits ORB-BoW's vocabulary) and the descriptor code. Learned modalities
+    (ORB-BoW) are fitted on the validation map frames only.
     """
     from dynlcd import descriptors as dd
 
-    folder = cache_root(cache_dir) / "roms_features"
-    path = folder / f"{_data_key(conf, name + repr(conf.val_fraction))}.npz"
-    if path.is_file():
-        with np.load(path, allow_pickle=False) as z:
-            return z["map"], z["query"]
-    d = dd.get_descriptor(name)
-    if hasattr(d, "fit"):
-        n_val = int(round(conf.val_fraction * len(images_map)))
-        d.fit(images_map[:n_val], seed=conf.seed)
-    Xm, Xq = d.describe(images_map), d.describe(images_query)
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".feat.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, map=Xm, query=Xq)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return Xm, Xq
+    def compute():
+        d = dd.get_descriptor(name)
+        if hasattr(d, "fit"):
+            n_val = int(round(conf.val_fraction * len(images_map)))
+            d.fit(images_map[:n_val], seed=conf.seed)
+        return {"map": d.describe(images_map), "query": d.describe(images_query)}
+
+    out = cache.cached_arrays("roms_features", conf, compute, inputs=inputs(conf), extra=[name, len(images_map)],
+                              cache_dir=cache_dir)
+    return out["map"], out["query"]
 
 
 def _features(raw, mods, pca, n_val):
@@ -280,21 +271,17 @@ class PointConf:
     s: int
 
 
-#: Validation features per (conf, modalities, pca), made once per process.
-_VALIDATION: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
 def _validation_data(conf: Conf, modalities: str, pca: int, cache_dir) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Map and query features ``(n_val, d)`` of the validation part and its query offsets ``(n,)``."""
-    key = (conf, modalities, int(pca))
-    if key not in _VALIDATION:
+    """Map and query features ``(n_val, d)`` of the validation part and its query offsets ``(n,)``, once per process."""
+    def load():
         maps, queries = load_images(conf)
         n_val, _, starts = _part_starts(conf, len(maps))
         mods = modalities.split("+")
         raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
         Xm, Xq = _features(raw, mods, pca, n_val)
-        _VALIDATION[key] = (Xm[:n_val], Xq[:n_val], starts["validation"])
-    return _VALIDATION[key]
+        return Xm[:n_val], Xq[:n_val], starts["validation"]
+
+    return cache.memo("roms_validation_data", conf, load, inputs=inputs(conf), extra=[modalities, int(pca)])
 
 
 def validation_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> list[dict]:
@@ -312,7 +299,8 @@ def validation_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True)
         res = _roms(Xm, Xq, starts, conf.s, conf.lam1, conf.lam2, conf.table2)
         return [{"score": name, **r} for name, r in res.items()]
 
-    return cached("roms_validation_point", conf, compute, cache_dir=cache_dir, use_cache=use_cache)
+    return cached("roms_validation_point", conf, compute, inputs=inputs(conf.table2), cache_dir=cache_dir,
+                  use_cache=use_cache)
 
 
 def validation_points(conf: Conf, modalities: str, pca: int, settings, *, client=None, cache_dir=None,
@@ -373,7 +361,8 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
     Xm, Xq = _features(raw, mods_c, pca_c, n_val)
     chosen_feats = ("+".join(mods_c), int(min(pca_c, n_val)))
     # the validation points (validation_point) read these instead of loading the data again
-    _VALIDATION.setdefault((conf, *chosen_feats), (Xm[:n_val], Xq[:n_val], starts["validation"]))
+    cache.memo("roms_validation_data", conf, lambda: (Xm[:n_val], Xq[:n_val], starts["validation"]),
+               inputs=inputs(conf), extra=list(chosen_feats))
     P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
 
     def part(p, X):
@@ -494,8 +483,8 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
         raise ValueError(f"val_fraction: expected a value in (0, 1), got {conf.val_fraction}")
     if conf.s_ref not in conf.seq_lens:
         raise ValueError(f"s_ref: expected one of seq_lens {conf.seq_lens}, got {conf.s_ref}")
-    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), cache_dir=cache_dir,
-                 use_cache=use_cache)
+    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), inputs=inputs(conf),
+                 cache_dir=cache_dir, use_cache=use_cache)
     for k in ("features", "validation", "test"):
         out[k] = Table(out[k])
     return out

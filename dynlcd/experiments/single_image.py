@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
 __all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
 
@@ -406,7 +406,8 @@ def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool
         return rows
 
     conf_for_key = replace(conf, data_root=str(root) if root is not None else None)
-    return Table(cached("single_image", conf_for_key, compute, cache_dir=cache_dir, use_cache=use_cache))
+    return Table(cached("single_image", conf_for_key, compute, inputs=data_inputs(root, *conf.datasets),
+                        cache_dir=cache_dir, use_cache=use_cache))
 
 
 def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
@@ -469,8 +470,8 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
             r["dataset"] = t2["column"]
         return rows
 
-    return Table(cached("single_image_table2_split", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                        extra=[t2conf, t2["starts"]["test"], s]))
+    return Table(cached("single_image_table2_split", conf, compute, inputs=roms_table2.inputs(t2conf),
+                        cache_dir=cache_dir, use_cache=use_cache, extra=[t2conf, t2["starts"]["test"], s]))
 
 
 def stored_curves(rows, part: str = "test") -> dict:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import KITTI, Table, cached, data_inputs, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "Result", "METHODS", "change_image", "load_frames"]
 
@@ -258,6 +258,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
         eq2, sigmas = _eq2()
         return dict(eq2=eq2, sigmas=sigmas, blobs=_blobs(), counts=_counts(frames), curves=_curves(conf, frames))
 
-    out = cached("seed004_surf_checks", conf, compute, cache_dir=cache_dir, use_cache=use_cache, extra=[source])
+    read = data_inputs(conf.data_root, *(f"{KITTI}/sequences/00/image_0/{i:06d}.png" for i in conf.kitti_frames))
+    out = cached("seed004_surf_checks", conf, compute, inputs=read, cache_dir=cache_dir, use_cache=use_cache,
+                 extra=[source])
     return Result(out["eq2"], Table(out["sigmas"]), Table(out["blobs"]), Table(out["counts"]), Table(out["curves"]),
                   _timing(conf, frames[0]), source)

@@ -85,7 +85,7 @@ def main(conf: Table2Conf | str = "smoke", *, cache_dir=None, progress: bool = F
     for town in t3["towns"]:
         seed = int(town["seed"])
         base = cached("table2-town", dataclasses.replace(conf, n_boot=0), functools.partial(_baseline_town, conf, t3c, seed),
-                      cache_dir=cache_dir, use_cache=use_cache,
+                      inputs=table3.inputs(t3c), cache_dir=cache_dir, use_cache=use_cache,
                       extra=(seed, dataclasses.asdict(t3c), data_synth.__version__, code_version()))
         for name, d in base.items():
             per_method.setdefault(name, []).append(d)

@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import Table, cached, resolve_conf, weights_inputs
 
-__all__ = ["ROWS", "Table3Conf", "assemble", "confs", "differences", "keypoint_labels", "main", "mid_high_precision",
+__all__ = ["ROWS", "Table3Conf", "assemble", "confs", "differences", "inputs", "keypoint_labels", "main", "mid_high_precision",
            "per_town", "pr_curves", "summary", "town", "town_dataset", "verdicts"]
 
 log = logging.getLogger(__name__)
@@ -422,8 +422,14 @@ def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, pro
     from data_synth.build import code_version
 
     sub = dataclasses.replace(conf, test_seeds=(), n_boot=0)
-    return cached("table3-town", sub, functools.partial(_town, conf, int(seed), progress), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
+    return cached("table3-town", sub, functools.partial(_town, conf, int(seed), progress), inputs=inputs(conf),
+                  cache_dir=cache_dir, use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
+
+
+def inputs(conf: Table3Conf) -> list:
+    """The files a town's result reads besides what ``data_synth`` renders: the ALIKE weights, a poses file."""
+    poses = dict(conf.overrides).get("poses_path")
+    return [*weights_inputs(conf.data_root), *([poses] if poses else [])]
 
 
 def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
@@ -435,21 +441,13 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": list(towns)}
     # page 28 asks for the same tables up to four times (Table 3, Fig. 7's top level, Table 2, the
     # real-time check): the bootstrap runs once per (conf, towns) in a process
-    import hashlib
-    import json
+    from dynlcd import cache
 
-    key = hashlib.sha256(json.dumps(result, sort_keys=True, default=str).encode()).hexdigest()
-    if key not in _TABLES:
-        while len(_TABLES) >= 8:  # a few recent entries, not a growing store
-            _TABLES.pop(next(iter(_TABLES)))
-        _TABLES[key] = (summary(result), differences(result))
-    result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in _TABLES[key])
+    tables = cache.memo("table3_tables", conf, lambda: (summary(result), differences(result)), inputs=[],
+                        extra=[towns], maxsize=8)
+    result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in tables)
     result["verdicts"] = verdicts(result["differences"])
     return result
-
-
-#: The pooled tables of recent :func:`assemble` calls, by a hash of the conf and towns.
-_TABLES: dict[str, tuple[Table, Table]] = {}
 
 
 def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,

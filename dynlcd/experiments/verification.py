@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd.experiments._base import resolve_conf
+from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
 __all__ = ["Conf", "confs", "main", "ransac_vs_opencv", "OUTLIERS", "NAME"]
@@ -147,8 +147,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
         08 reverse loop's recovered vs true pose; ``rejections``: 00 scans vs
         the 08 pair; None without the data); ``figures`` (the matched BEV pair) with ``figures=True``.
     """
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
-                    figures=figures, extra=(str(data_root(conf.data_root)),))
+                    figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "08", [720, 1500]),
+                                            *kitti_inputs(conf.data_root, "00", [0, 1, 5, 15])])
