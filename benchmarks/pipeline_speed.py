@@ -127,13 +127,14 @@ def _poses(n: int) -> np.ndarray:
 
 def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bool) -> tuple[list[dict], list[tuple]]:
     """Per-frame timings of ``n`` frames (cycling ``frames``; the first ``verify_top + 1`` not kept) and every step's result."""
-    import torch
+    from dynlcd import _threads
 
-    torch.set_num_threads(threads)
+    # one stream, torch with `threads` intra-op threads (its only way to use a second core); pipelined: one each
+    pol = _threads.ThreadPolicy(name=f"torch-threads-{threads}", torch=threads) if threads > 1 and not pipelined else None
     poses = _poses(n)
     seq = [frames[i % len(frames)] for i in range(n)]
     out, steps = [], []
-    with pipe.online(layer, calib=calib, config=cfg, pipelined=pipelined) as det:
+    with _threads.policy(pol), pipe.online(layer, calib=calib, config=cfg, pipelined=pipelined) as det:
         last = time.perf_counter()
         for i in range(n):
             if hasattr(pipe.extractor, "clear_cache"):

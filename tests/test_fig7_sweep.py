@@ -28,8 +28,15 @@ def _plain(result):
                                               for k, r in result["results"].items()}}, default=str))
 
 
-def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, tmp_path, dask_processes, load):
-    serial = fig7.main(tiny, cache_dir=tmp_path / "serial")
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    """The serial sweep, once for the module (the Dask runs, quiet and beside a CPU hog, compare with it)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(table3.confs, "tiny", TINY)
+        return fig7.main(fig7.Fig7Conf(base="tiny"), cache_dir=tmp_path_factory.mktemp("serial"))
+
+
+def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, serial, tmp_path, dask_processes, load):
     dask = fig7.main(tiny, cache_dir=tmp_path / "dask", client=dask_processes)
     assert [r["level"] for r in serial["levels"]] == ["kitti-like", "high-dynamic"]
     assert serial["results"]["kitti-like"]["towns"][0]["moving_share_points"] < \

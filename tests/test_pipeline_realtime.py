@@ -137,7 +137,7 @@ def eager(world, cfg, memo):
 
 
 @pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
-def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, memo, search):
+def test_stream_gives_the_batch_run_with_fixed_centres(world, cfg, eager, memo, search, load):
     layer, ref = eager
     pipe = LoopPipeline(replace(cfg, rotation_search=search), extractor=memo)
     online = pipe.run_stream(world, netvlad=layer)
@@ -233,7 +233,7 @@ def test_sparse_head_and_half_scale_on_a_real_frame(kitti):
     assert np.median(cos) > 0.8  # the same places, seen at half resolution
 
 
-def test_parallel_paths_give_the_serial_features(kitti):
+def test_parallel_paths_give_the_serial_features(kitti, load):
     frames, calib, w = kitti
     cfg = replace(PIPELINE_PRESETS["fused-realtime"], camera=0, exclusion=0, vocab_frames=2)
     pipe = LoopPipeline(cfg, weights=w)

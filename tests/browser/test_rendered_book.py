@@ -135,7 +135,7 @@ def browser(tmp_path_factory):
         opts.add_argument(flag)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     driver = webdriver.Chrome(service=Service(driver_bin), options=opts)
-    driver.set_page_load_timeout(60)
+    driver.set_page_load_timeout(300)  # local files; a loaded machine only makes it slower
     yield driver
     driver.quit()
 
@@ -165,7 +165,7 @@ def page_problems(browser, url: str) -> list[str]:
     """Console errors, images that did not load and unrendered math on one page."""
     browser.get_log("browser")  # drop messages of earlier pages
     browser.get(url)
-    browser.set_script_timeout(30)
+    browser.set_script_timeout(120)
     problems = []
     if browser.execute_async_script(_WAIT_MATHJAX) is False:
         problems.append("MathJax failed to start")
