@@ -78,8 +78,9 @@ class ThreadPolicy:
         torch intra-op threads of the thread that computes
         (``torch.set_num_threads`` acts on the calling thread's OpenMP team).
     torch_interop : int
-        torch's inter-op pool; set once per process, before its first use
-        (torch refuses later changes), so only a worker applies it.
+        torch's inter-op pool (used by TorchScript forks only, so it cannot
+        change a result); torch takes it once per process, before the pool
+        starts, so only :func:`apply_to_process` sets it, when torch is loaded.
     opencv : int
         OpenCV's threads (``cv2.setNumThreads``).
     env : tuple of (str, str)
@@ -315,13 +316,13 @@ def apply_to_process(p: ThreadPolicy | str | None = None) -> dict:
     os.environ.update(worker_env(p))
     _apply_process_wide(p)
     _apply_thread(p)
-    import torch
-
-    torch.set_num_threads(p.torch)
-    try:
-        torch.set_num_interop_threads(p.torch_interop)
-    except RuntimeError:  # the inter-op pool already started: torch refuses a change
-        log.debug("torch inter-op threads already fixed at %d", torch.get_num_interop_threads())
+    torch = sys.modules.get("torch")  # not imported for a worker that never uses it: it starts from the environment
+    if torch is not None:
+        torch.set_num_threads(p.torch)
+        try:
+            torch.set_num_interop_threads(p.torch_interop)
+        except RuntimeError:  # the inter-op pool already started: torch refuses a change
+            log.debug("torch inter-op threads already fixed at %d", torch.get_num_interop_threads())
     _PROCESS.active = _PROCESS.permanent = p
     return describe(p)
 
