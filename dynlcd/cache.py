@@ -423,7 +423,7 @@ def cached(name: str, conf: Any, compute: Callable[[], Any], *, inputs: Iterable
     computed or read).
     """
     if not use_cache:
-        return json.loads(_dumps(plain(_compute(compute))))
+        return plain(_compute(compute))
     k = key(name, conf, inputs=inputs, extra=extra)
     path = cache_root(cache_dir) / name / f"{k.digest}.json"
     ok, out = _read_json_entry(path, k)
