@@ -1,6 +1,6 @@
-"""RTAB-Map-style loop-closure detection: discrete Bayes filter and memory management.
+"""Discrete Bayes filter of seed 004's Eq. 3, with RTAB-Map's likelihood and prediction.
 
-Seed 004, Eq. 3, after Labbé & Michaud (IEEE T-RO 2013) and Angeli et al. (2008):
+After Labbé & Michaud (IEEE T-RO 2013) and Angeli et al. (2008):
 
 .. math::
 
@@ -10,86 +10,69 @@ Seed 004, Eq. 3, after Labbé & Michaud (IEEE T-RO 2013) and Angeli et al. (2008
 over the hypotheses ``S_t = -1`` (a new location, RTAB-Map's "virtual place")
 and ``S_t = j`` for every location j in Working Memory (WM). RTAB-Map's rules
 are the defaults; each earlier rule of this module stays as a named
-alternative, labelled a departure.
+alternative, labelled a departure. The detector around the filter (words,
+memory, acceptance) is :mod:`dynlcd.rtabmap`, its per-frame result and
+evaluation :mod:`dynlcd.rtabmap_eval`; their names stay importable from here.
 
 Likelihood (:func:`likelihood`)
-    ``"rtabmap"`` (RTAB-Map's ``adjustLikelihood``): the mean ``mu`` and the
-    (n - 1) standard deviation ``sigma`` of the *non-zero* similarities (zero
-    scores are ignored, ``Rtabmap/LikelihoodNullValuesIgnored``);
-    ``L_j = (s_j - sigma + eps) / mu`` where ``s_j > mu + sigma`` (eps = 1e-4),
-    else 1; the new place gets ``mu / sigma + 1`` when some location stood out
-    and ``sigma > eps``, else 2. ``"zscore"`` (departure, this module's former
-    rule): ``(s_j - mu) / sigma + 1`` above ``mu + sigma`` over all scores,
-    zeros included, new place ``mu / sigma + 1``.
+    ``"rtabmap"`` (RTAB-Map's ``Rtabmap::adjustLikelihood``): the mean ``mu``
+    and the (n - 1) standard deviation ``sigma`` of the *non-zero*
+    similarities (zero scores are ignored); ``L_j = (s_j - (sigma - eps)) / mu``
+    where ``s_j > mu + sigma`` (eps = 1e-4), else 1; the new place gets
+    ``mu / sigma + 1`` when ``sigma > eps`` and the largest similarity is
+    non-zero, else 2. Departures: ``"standout"`` (this module's reading before:
+    the new place gets ``mu / sigma + 1`` only when some location stood out
+    above ``mu + sigma``, else 2) and ``"zscore"`` (``(s_j - mu) / sigma + 1``
+    above ``mu + sigma`` over all scores, zeros included, new place
+    ``mu / sigma + 1``).
 
 Transition model (:class:`TransitionModel`)
     From "new": stay new with ``virtual_prior`` (``Bayes/VirtualPlacePriorThr``
-    = 0.9); the rest spread evenly over WM. From location j (``"rtabmap"``):
-    go to "new" with ``prediction[0]`` (0.1); a neighbour at graph distance d
-    (neighbour links in time and loop-closure links, traversed through the
-    locations in memory, depth up to ``len(prediction) - 2``) that is in WM
-    receives ``prediction[1 + d]`` (``Bayes/PredictionLC`` = 0.1 0.36 0.30
-    0.16 0.062 ...); if these sum to less than ``sum(prediction) -
-    prediction[0]`` the missing neighbours' mass goes to j itself, and the
-    column is then scaled to ``1 - prediction[0]``. ``"proportional"``
-    (departure, the former rule): neighbours in time only, the column
-    renormalised over the neighbours present.
+    = 0.9); the rest spreads evenly over WM. From location j (``"rtabmap"``,
+    RTAB-Map's ``BayesFilter::generatePrediction``): go to "new" with
+    ``prediction[0]`` (0.1); a location at *margin* m of j that is in WM
+    receives ``prediction[1 + m]`` (``Bayes/PredictionLC`` = 0.1 0.36 0.30
+    0.16 0.062 ...), for m up to ``len(prediction) - 2``. The margin counts
+    neighbour links in time (consecutive ids) walked through the locations in
+    memory (WM and STM); a loop-closure link does **not** add to it (RTAB-Map
+    walks the graph with ``incrementMarginOnLoop = false``), so j and the
+    location it closed a loop with share margin 0. If the weights given sum
+    to less than ``sum(prediction) - prediction[0]``, the missing neighbours'
+    mass goes to j itself, and the column is then scaled to
+    ``1 - prediction[0]``. ``"proportional"`` (departure, the former rule):
+    neighbours in time only, the column renormalised over the neighbours
+    present.
 
-Memory (:class:`RtabmapDetector`)
-    A new location enters Short-Term Memory (STM, a FIFO of ``stm_size`` = 10,
-    RTAB-Map ``Mem/STMSize``), which is excluded from the loop search; the
-    oldest STM location moves to WM. When an update exceeds the time budget
-    (``time_budget_ms`` = 700, ``Rtabmap/TimeThr`` in the RTAB-Map releases of
-    Labbé & Michaud 2013; today's releases default to 0, no limit) or WM
-    exceeds ``memory_threshold`` locations (``Rtabmap/MemoryThr``), the WM
-    locations of lowest weight, oldest first, move to Long-Term Memory (LTM);
-    the current best hypothesis and its neighbours are protected. Words
-    referenced only by LTM locations leave the vocabulary search (as RTAB-Map
-    removes them from its dictionary) until a location using them is
-    retrieved. When a loop to j is accepted, j's neighbours (up to
-    ``max_retrieved`` = 2, ``Rtabmap/MaxRetrieved``) come back from LTM and a
-    loop link joins the two locations. Rehearsal: when a new location is at
-    least ``rehearsal_similarity`` (0.6, ``Mem/RehearsalSimilarity``) similar
-    to the previous one, its weight is the previous weight + 1 (RTAB-Map
-    merges the two; we keep both so frame ids stay aligned with the ground
-    truth). WM is scored through an incremental inverted index
-    (:class:`dynlcd.bow.InvertedIndex`), so a frame costs its posting lists,
-    not a rebuild over WM.
-
-Acceptance
-    ``"rtabmap"``: the loop hypothesis is the WM location of highest
-    posterior, and it is accepted when the sum of all loop hypotheses,
-    ``1 - p(new)``, reaches ``loop_threshold`` (0.11, ``Rtabmap/LoopThr``),
-    there are at least two WM locations, and, if given, ``verify(t, j)``
-    agrees (geometry). ``"max"`` (departure, the former rule): the highest
-    single posterior must reach the threshold.
+Prediction (``Bayes/FullPredictionUpdate``)
+    :meth:`TransitionModel.predict` builds the whole prediction every step
+    (``full_prediction_update=True``). The default, like RTAB-Map's, keeps the
+    columns of the last step and recomputes only those a change can reach
+    (:class:`IncrementalPrediction`): a location entering or leaving WM or
+    memory, or a new loop link, changes the columns of the locations within
+    ``len(prediction) - 2`` margins of it. RTAB-Map caches each location's
+    neighbours when it enters WM and does not revisit them when a later loop
+    link joins two older locations; here every column the change can reach is
+    recomputed, so the incremental prediction equals the full one (tested).
 """
 
 from __future__ import annotations
 
 import logging
-import time
 from collections import deque
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd._checks import as_1d, check_choice, check_fraction, check_int
-from dynlcd.bow import InvertedIndex, Signature, Vocabulary, similarity
+from dynlcd._checks import as_1d, check_choice, check_fraction
 
 __all__ = [
     "likelihood",
     "TransitionModel",
+    "IncrementalPrediction",
     "BayesFilter",
-    "RtabmapConfig",
-    "RtabmapDetector",
-    "LcdResult",
     "RTABMAP_PREDICTION",
     "LIKELIHOODS",
     "TRANSITIONS",
-    "ACCEPTANCES",
-    "traversals_truth",
 ]
 
 log = logging.getLogger(__name__)
@@ -98,14 +81,13 @@ log = logging.getLogger(__name__)
 RTABMAP_PREDICTION = (0.1, 0.36, 0.30, 0.16, 0.062, 0.0151, 0.00255, 0.000324, 2.5e-05, 1.3e-06, 4.8e-08,
                       1.2e-09, 1.9e-11, 2.2e-13, 1.7e-15, 8.5e-18, 2.9e-20, 6.9e-23)
 
-#: Likelihood rules: RTAB-Map's (default) and the former z-score rule (a departure).
-LIKELIHOODS = ("rtabmap", "zscore")
+#: Likelihood rules: RTAB-Map's (default), then two departures (this module's earlier readings).
+LIKELIHOODS = ("rtabmap", "standout", "zscore")
 #: Transition rules: RTAB-Map's graph model (default) and the former proportional one (a departure).
 TRANSITIONS = ("rtabmap", "proportional")
-#: Acceptance rules: RTAB-Map's 1 - p(new) (default) and the former highest posterior (a departure).
-ACCEPTANCES = ("rtabmap", "max")
 
 _EPS = 1e-4  # RTAB-Map's epsilon in adjustLikelihood
+_LOOP_STEP = 1e-7  # length of a loop link in the shortest-path search (margins are whole time steps)
 
 
 def likelihood(scores: np.ndarray, method: str = "rtabmap") -> tuple[float, np.ndarray]:
@@ -115,13 +97,21 @@ def likelihood(scores: np.ndarray, method: str = "rtabmap") -> tuple[float, np.n
     ----------
     scores : ndarray, shape (K,), float
         Similarities ``s_j`` of the current location to the K WM locations.
-    method : {"rtabmap", "zscore"}
-        See the module docstring ("zscore" is a departure from RTAB-Map).
+    method : {"rtabmap", "standout", "zscore"}
+        See the module docstring ("standout" and "zscore" are departures).
 
     Returns
     -------
     l_new : float
     l : ndarray, shape (K,), float64
+
+    Examples
+    --------
+    Nothing stands out above mu + sigma, yet the largest score is not zero:
+    RTAB-Map gives the new place mu / sigma + 1, the "standout" reading 2.
+
+    >>> round(likelihood([0.0, 1.0, 3.0])[0], 4), likelihood([0.0, 1.0, 3.0], "standout")[0]
+    (2.4142, 2.0)
     """
     check_choice(method, "method", LIKELIHOODS)
     s = as_1d(scores, "scores", dtype=np.float64)
@@ -139,8 +129,11 @@ def likelihood(scores: np.ndarray, method: str = "rtabmap") -> tuple[float, np.n
     lik = np.ones_like(s)
     stand_out = (s > mu + sigma) & (mu != 0)
     lik[stand_out] = (s[stand_out] - (sigma - _EPS)) / mu
-    some = bool(stand_out.any()) or bool(np.any((s == 1.0) & (sigma == 0)))
-    l_new = mu / sigma + 1.0 if (sigma > _EPS and some) else 2.0
+    if method == "rtabmap":
+        informative = bool(len(s)) and float(s.max()) > 0  # RTAB-Map: the largest raw score is not 0
+    else:  # "standout": some location stood out above mu + sigma
+        informative = bool(stand_out.any())
+    l_new = mu / sigma + 1.0 if (sigma > _EPS and informative) else 2.0
     return float(l_new), lik
 
 
@@ -153,12 +146,12 @@ class TransitionModel:
     virtual_prior : float
         p(new | new) (``Bayes/VirtualPlacePriorThr`` = 0.9).
     prediction : tuple of float
-        ``(p(new | j), w_0, w_1, ...)``: probability of leaving a loop for a new
-        location, then the weight of j itself and of neighbours at graph
-        distance 1, 2, ...
+        ``(p(new | j), w_0, w_1, ...)`` (``Bayes/PredictionLC``): probability
+        of leaving a loop for a new location, then the weight of the locations
+        at margin 0 (j itself and its loop-closure partners), 1, 2, ...
     method : {"rtabmap", "proportional"}
-        RTAB-Map's column (missing neighbours' mass to j itself, loop links
-        followed), or the former proportional renormalisation over time
+        RTAB-Map's column (graph margins, missing neighbours' mass to j
+        itself), or the former proportional renormalisation over time
         neighbours (a departure).
     """
 
@@ -175,19 +168,24 @@ class TransitionModel:
 
     @property
     def depth(self) -> int:
-        """Deepest graph distance that gets a weight (``len(prediction) - 2``)."""
+        """Largest margin that gets a weight (``len(prediction) - 2``)."""
         return len(self.prediction) - 2
+
+    @property
+    def target(self) -> float:
+        """What a column's neighbour weights add up to before scaling (``sum(prediction) - prediction[0]``)."""
+        return float(np.sum(self.prediction)) - float(self.prediction[0])
 
     def predict(self, p_new: float, ids: np.ndarray, posterior: np.ndarray, *,
                 memory: np.ndarray | None = None, links: dict | None = None) -> tuple[float, np.ndarray]:
-        """Prior over {new} U ids from the previous posterior over the same ids.
+        """Prior over {new} U ids from the previous posterior over the same ids (the whole prediction).
 
         Parameters
         ----------
         p_new : float
             Previous posterior of "new".
         ids : ndarray, shape (K,), int
-            Sorted WM location ids (frame indices) of this step.
+            Sorted WM location ids of this step.
         posterior : ndarray, shape (K,)
             Previous posterior of each id (0 for ids new to WM).
         memory : ndarray, int, optional
@@ -224,7 +222,7 @@ class TransitionModel:
             return float(prior_new), spread[ids - lo] + base
         mem = ids if memory is None else np.union1d(np.asarray(memory, dtype=np.int64), ids)
         depth = self.depth
-        target = float(np.sum(self.prediction)) - p0  # what a column's neighbours should add up to
+        target = self.target
         # chain-only columns, vectorised: walk the dense id range, a gap (not in memory) of the
         # chain stops the walk, so each gap is widened to more than `depth` empty slots
         lo = mem[0]
@@ -252,8 +250,8 @@ class TransitionModel:
         dense_w = np.zeros(n_slots)
         dense_w[ids_pos] = weight
         prior = _conv_same(dense_w, kern)[ids_pos] + self_part + base
-        for j, (rows, vals) in exact.items():
-            c = _rtabmap_column(vals, rows, j, ids, w, target, p0)
+        for j, (rows, margins) in exact.items():
+            c = _rtabmap_column(margins, rows, j, ids, w, target, p0)
             prior += post[np.searchsorted(ids, j)] * c
         return float(prior_new), prior
 
@@ -277,11 +275,10 @@ class TransitionModel:
             W = np.where(d < len(w), w[np.minimum(d, len(w) - 1)], 0.0)
             T[1:, 1:] = (1 - p0) * W / W.sum(0, keepdims=True)
             return T
-        target = float(np.sum(self.prediction)) - p0
         in_mem = set(mem.tolist())
         for i, j in enumerate(ids):
-            rows, vals = _walk(int(j), in_mem, links or {}, self.depth, ids)
-            T[1:, 1 + i] = _rtabmap_column(vals, rows, int(j), ids, w, target, p0)
+            rows, margins = _walk(int(j), in_mem, links or {}, self.depth, ids)
+            T[1:, 1 + i] = _rtabmap_column(margins, rows, int(j), ids, w, self.target, p0)
         return T
 
 
@@ -292,33 +289,45 @@ def _conv_same(a: np.ndarray, kern: np.ndarray) -> np.ndarray:
 
 
 def _walk(j: int, in_mem: set, links: dict, depth: int, ids: np.ndarray):
-    """Graph distance from j to the WM locations within ``depth`` (BFS through the ids in ``in_mem``).
+    """Margins from j to the WM locations within ``depth`` (0-1 breadth-first search through ``in_mem``).
 
-    Returns positions in ``ids`` and distances (int arrays).
+    A neighbour link in time (``u - 1``, ``u + 1``) adds one to the margin, a
+    loop link none (RTAB-Map's ``Memory::getNeighborsId`` with
+    ``incrementMarginOnLoop = false``).
+
+    Returns positions in ``ids`` and margins (int arrays).
     """
     seen = {j: 0}
-    frontier = deque([j])
-    while frontier:
-        u = frontier.popleft()
+    queue = deque([j])
+    done: set[int] = set()
+    while queue:
+        u = queue.popleft()
+        if u in done:
+            continue
+        done.add(u)
         d = seen[u]
+        for v in links.get(u, ()):  # same margin: to the front
+            if v in in_mem and seen.get(v, depth + 1) > d:
+                seen[v] = d
+                queue.appendleft(v)
         if d == depth:
             continue
-        for v in (u - 1, u + 1, *links.get(u, ())):
-            if v in in_mem and v not in seen:
+        for v in (u - 1, u + 1):
+            if v in in_mem and seen.get(v, depth + 1) > d + 1:
                 seen[v] = d + 1
-                frontier.append(v)
+                queue.append(v)
     nodes = np.fromiter(seen, np.int64, len(seen))
-    dist = np.fromiter(seen.values(), np.int64, len(seen))
+    margin = np.fromiter(seen.values(), np.int64, len(seen))
     pos = np.searchsorted(ids, nodes)
     ok = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == nodes)
-    return pos[ok], dist[ok]
+    return pos[ok], margin[ok]
 
 
-def _rtabmap_column(dist: np.ndarray, rows: np.ndarray, j: int, ids: np.ndarray, w: np.ndarray,
+def _rtabmap_column(margins: np.ndarray, rows: np.ndarray, j: int, ids: np.ndarray, w: np.ndarray,
                     target: float, p0: float) -> np.ndarray:
     """One column of RTAB-Map's prediction over WM (the "new" entry, p0, excluded)."""
     col = np.zeros(len(ids))
-    col[rows] = w[dist]
+    col[rows] = w[margins]
     total = col.sum()
     if total < target:  # missing neighbours: their mass to the location itself
         col[np.searchsorted(ids, j)] += target - total
@@ -331,19 +340,213 @@ def _rtabmap_column(dist: np.ndarray, rows: np.ndarray, j: int, ids: np.ndarray,
 def _loop_columns(ids: np.ndarray, mem: np.ndarray, links: dict, depth: int) -> dict:
     """Exact columns (walked) of the WM locations whose walk may use a loop link.
 
-    A walk of ``depth`` steps can only use a loop link if it reaches one of
-    its ends along the chain first, so only ids within ``depth - 1`` of an
-    end need walking; the rest are chain-only columns.
+    A walk reaches a loop link only through one of its ends, within ``depth``
+    time steps along the chain, so only ids that near an end need walking;
+    the rest are chain-only columns.
     """
     ends = np.fromiter((u for u, vs in links.items() if vs), np.int64)
     if len(ends) == 0:
         return {}
-    near = np.unique((ends[:, None] + np.arange(-depth + 1, depth)[None]).ravel())
+    near = np.unique((ends[:, None] + np.arange(-depth, depth + 1)[None]).ravel())
     near = near[np.isin(near, ids)]
     if len(near) == 0:
         return {}
     in_mem = set(mem.tolist())
     return {int(j): _walk(int(j), in_mem, links, depth, ids) for j in near}
+
+
+class IncrementalPrediction:
+    """RTAB-Map's prediction kept between steps, recomputing only the columns a change reaches.
+
+    The columns (``p(S_t = . | S_{t-1} = j)`` over WM, "new" excluded) are
+    kept as sparse (row id, column id, value) triples. At each call the WM
+    ids, the memory and the loop links are compared with the previous call's;
+    the columns of the WM locations within ``model.depth`` margins of a
+    changed location (in the old or the new graph) are recomputed from
+    shortest margins (:func:`scipy.sparse.csgraph.dijkstra` over the memory
+    graph, a loop link of length ~0), the others are kept. The prior is then
+    one sparse product. :meth:`predict` returns what
+    :meth:`TransitionModel.predict` returns for the same inputs.
+
+    Parameters
+    ----------
+    model : TransitionModel
+        ``method="rtabmap"`` (the proportional departure has no incremental form).
+    """
+
+    def __init__(self, model: TransitionModel | None = None):
+        self.model = model or TransitionModel()
+        if self.model.method != "rtabmap":
+            raise ValueError(f"model: expected method 'rtabmap' (incremental), got {self.model.method!r}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every column."""
+        self._wm: np.ndarray = np.zeros(0, np.int64)
+        self._mem: np.ndarray = np.zeros(0, np.int64)
+        self._links: dict[int, set[int]] = {}
+        self._graph = None
+        self._n = 0
+        self._rows = np.zeros(0, np.int64)  # COO store: row id, column id, value per slot
+        self._cols = np.zeros(0, np.int64)
+        self._vals = np.zeros(0)
+        self._slot: dict[int, tuple[int, int]] = {}  # column id -> (start, capacity)
+        self._end = 0
+        self.recomputed = 0  # columns recomputed by the last call (for benchmarks and tests)
+
+    # -- the graph ---------------------------------------------------------------
+
+    def _build_graph(self, mem: np.ndarray, links: dict[int, set[int]], n: int):
+        from scipy.sparse import coo_matrix
+
+        chain = mem[:-1][np.diff(mem) == 1]
+        in_mem = np.zeros(n, bool)
+        in_mem[mem] = True
+        lu = [(u, v) for u, vs in links.items() for v in vs if u < v]
+        la = np.asarray(lu, np.int64).reshape(-1, 2)
+        la = la[in_mem[la[:, 0]] & in_mem[la[:, 1]]] if len(la) else la
+        r = np.r_[chain, chain + 1, la[:, 0], la[:, 1]]
+        c = np.r_[chain + 1, chain, la[:, 1], la[:, 0]]
+        v = np.r_[np.ones(2 * len(chain)), np.full(2 * len(la), _LOOP_STEP)]
+        return coo_matrix((v, (r, c)), shape=(n, n)).tocsr()
+
+    def _ball(self, graph, sources: np.ndarray, radius: int, n: int) -> np.ndarray:
+        """Ids within ``radius`` margins of any of ``sources`` (bool mask over 0..n-1)."""
+        from scipy.sparse.csgraph import dijkstra
+
+        out = np.zeros(n, bool)
+        if graph is None or len(sources) == 0:
+            return out
+        src = sources[sources < graph.shape[0]]
+        if len(src) == 0:
+            return out
+        d = dijkstra(graph, directed=False, indices=src, limit=radius + 0.5, min_only=True)
+        out[: len(d)] = np.isfinite(d)
+        out[src] = True
+        return out
+
+    # -- columns -----------------------------------------------------------------
+
+    def _compute(self, graph, cols: np.ndarray, in_wm: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """(column id, row ids, values) of each column in ``cols``, from shortest margins."""
+        from scipy.sparse.csgraph import dijkstra
+
+        m = self.model
+        p0 = float(m.prediction[0])
+        w = np.asarray(m.prediction[1:], float)
+        out = []
+        for c0 in range(0, len(cols), 256):
+            src = cols[c0:c0 + 256]
+            d = dijkstra(graph, directed=False, indices=src, limit=m.depth + 0.5)
+            r, c = np.nonzero(np.isfinite(d) & in_wm[None, :])
+            vals = w[np.rint(d[r, c]).astype(np.int64)]
+            total = np.bincount(r, vals, minlength=len(src))
+            own = np.flatnonzero(c == src[r])  # the diagonal entry of each column
+            deficit = np.maximum(m.target - total, 0.0)  # missing neighbours: their mass to the location itself
+            vals[own] += deficit[r[own]]
+            total = total + deficit
+            scale = np.where(np.abs(total - (1.0 - p0)) > 1e-4, (1.0 - p0) / np.where(total > 0, total, 1.0), 1.0)
+            vals *= scale[r]
+            bounds = np.searchsorted(r, np.arange(len(src) + 1))
+            for k, j in enumerate(src.tolist()):
+                out.append((j, c[bounds[k]:bounds[k + 1]], vals[bounds[k]:bounds[k + 1]]))
+        return out
+
+    def _store(self, j: int, rows: np.ndarray, vals: np.ndarray) -> None:
+        start, cap = self._slot.get(j, (0, 0))
+        if len(rows) > cap:
+            if cap:
+                self._vals[start:start + cap] = 0.0
+            cap = len(rows) + 8
+            start = self._end
+            if start + cap > len(self._vals):
+                grow = max(2 * len(self._vals), start + cap, 1024)
+                self._rows = np.resize(self._rows, grow)
+                self._cols = np.resize(self._cols, grow)
+                self._vals = np.r_[self._vals, np.zeros(grow - len(self._vals))]
+            self._end = start + cap
+            self._slot[j] = (start, cap)
+        n = len(rows)
+        self._rows[start:start + n] = rows
+        self._cols[start:start + cap] = j
+        self._vals[start:start + n] = vals
+        self._vals[start + n:start + cap] = 0.0
+        self._rows[start + n:start + cap] = j
+
+    def _drop(self, j: int) -> None:
+        start, cap = self._slot.pop(j)
+        self._vals[start:start + cap] = 0.0
+
+    def _compact(self) -> None:
+        live = sum(cap for _, cap in self._slot.values())
+        if self._end < 1024 or live > self._end // 2:
+            return
+        keep = np.concatenate([np.arange(s, s + c) for s, c in self._slot.values()]) if self._slot else np.zeros(0, int)
+        rows, cols, vals = self._rows[keep], self._cols[keep], self._vals[keep]
+        pos = 0
+        for j, (_, cap) in list(self._slot.items()):
+            self._slot[j] = (pos, cap)
+            pos += cap
+        self._rows, self._cols, self._vals, self._end = rows, cols, vals, pos
+
+    # -- the step ----------------------------------------------------------------
+
+    def predict(self, p_new: float, ids: np.ndarray, posterior: np.ndarray, *,
+                memory: np.ndarray | None = None, links: dict | None = None) -> tuple[float, np.ndarray]:
+        """As :meth:`TransitionModel.predict`, from the columns kept since the last call."""
+        m = self.model
+        ids = np.asarray(ids, dtype=np.int64)
+        post = np.asarray(posterior, dtype=np.float64)
+        if len(ids) == 0:
+            self.reset()
+            return 1.0, np.zeros(0)
+        mem = ids if memory is None else np.union1d(np.asarray(memory, dtype=np.int64), ids)
+        links = links or {}
+        self._n = n = max(self._n, int(mem[-1]) + 1)
+        changed: np.ndarray
+        if np.array_equal(mem, self._mem) and np.array_equal(ids, self._wm):
+            changed = np.zeros(0, np.int64)
+        else:
+            changed = np.union1d(np.setxor1d(mem, self._mem), np.setxor1d(ids, self._wm))
+        frozen = self._links
+        if links != self._links:  # compared as dicts of sets; copied only when they changed
+            frozen = {int(u): {int(v) for v in vs} for u, vs in links.items() if vs}
+            ends = {u for u in set(frozen) | set(self._links) if frozen.get(u) != self._links.get(u)}
+            ends |= {v for u in ends for v in frozen.get(u, set()) | self._links.get(u, set())}
+            changed = np.union1d(changed, np.fromiter(ends, np.int64, len(ends)))
+        self.recomputed = 0
+        if len(changed):
+            graph = self._build_graph(mem, frozen, n)
+            in_wm = np.zeros(n, bool)
+            in_wm[ids] = True
+            todo: np.ndarray
+            if not self._slot:
+                todo = ids
+            else:
+                old = self._graph
+                if old is not None and old.shape[0] < n:
+                    from scipy.sparse import csr_matrix
+
+                    old = csr_matrix((old.data, old.indices, np.r_[old.indptr, np.full(n - old.shape[0], old.indptr[-1])]),
+                                     shape=(n, n))
+                reach = self._ball(graph, changed, m.depth, n) | self._ball(old, changed, m.depth, n)
+                todo = ids[reach[ids]]
+            for j in [j for j in self._slot if not in_wm[j]]:
+                self._drop(j)
+            for j, rows, vals in self._compute(graph, todo, in_wm):
+                self._store(j, rows, vals)
+            self.recomputed = len(todo)
+            self._compact()
+            self._graph, self._links = graph, frozen
+            self._mem, self._wm = np.asarray(mem, np.int64), np.asarray(ids, np.int64).copy()
+        # the prior: "new" by hand, the WM part as one sparse product
+        p0 = float(m.prediction[0])
+        dense = np.zeros(n)
+        dense[ids] = post
+        e = self._end
+        prior_dense = np.bincount(self._rows[:e], self._vals[:e] * dense[self._cols[:e]], minlength=n)
+        prior_new = m.virtual_prior * p_new + p0 * post.sum()
+        return float(prior_new), prior_dense[ids] + (1.0 - m.virtual_prior) * p_new / len(ids)
 
 
 class BayesFilter:
@@ -352,14 +555,22 @@ class BayesFilter:
     Parameters
     ----------
     transition : TransitionModel, optional
-    likelihood : {"rtabmap", "zscore"}
+    likelihood : {"rtabmap", "standout", "zscore"}
         See :func:`likelihood`.
+    full_prediction_update : bool
+        ``Bayes/FullPredictionUpdate`` (RTAB-Map's default False): rebuild the
+        whole prediction every step instead of updating the columns a change
+        reaches (:class:`IncrementalPrediction`; same numbers). The
+        proportional transition (a departure) is always rebuilt.
     """
 
-    def __init__(self, transition: TransitionModel | None = None, likelihood: str = "rtabmap"):
+    def __init__(self, transition: TransitionModel | None = None, likelihood: str = "rtabmap", *,
+                 full_prediction_update: bool = False):
         check_choice(likelihood, "likelihood", LIKELIHOODS)
         self.transition = transition or TransitionModel()
         self.likelihood = likelihood
+        self.full_prediction_update = bool(full_prediction_update) or self.transition.method != "rtabmap"
+        self._incremental = None if self.full_prediction_update else IncrementalPrediction(self.transition)
         self.p_new = 1.0
         self._ids: np.ndarray = np.zeros(0, dtype=np.int64)
         self._vals: np.ndarray = np.zeros(0)
@@ -372,6 +583,8 @@ class BayesFilter:
     def reset(self) -> None:
         """Forget the posterior (WM emptied)."""
         self.p_new, self._ids, self._vals = 1.0, np.zeros(0, dtype=np.int64), np.zeros(0)
+        if self._incremental is not None:
+            self._incremental.reset()
 
     def update(self, ids: np.ndarray, scores: np.ndarray, *, memory: np.ndarray | None = None,
                links: dict | None = None) -> tuple[float, np.ndarray]:
@@ -411,7 +624,8 @@ class BayesFilter:
         total = self.p_new + prev.sum()
         p_new_prev = self.p_new / total if total > 0 else 1.0
         prev = prev / total if total > 0 else prev
-        prior_new, prior = self.transition.predict(p_new_prev, ids, prev, memory=memory, links=links)
+        predict = self.transition.predict if self._incremental is None else self._incremental.predict
+        prior_new, prior = predict(p_new_prev, ids, prev, memory=memory, links=links)
         l_new, lik = likelihood(scores, self.likelihood)
         un_new, un = l_new * prior_new, lik * prior
         z = un_new + un.sum()
@@ -421,398 +635,14 @@ class BayesFilter:
         return self.p_new, post
 
 
-@dataclass(frozen=True)
-class RtabmapConfig:
-    """Settings of :class:`RtabmapDetector` (RTAB-Map parameter names in brackets).
-
-    Attributes
-    ----------
-    nndr : float
-        NNDR ratio of the vocabulary [Kp/NndrRatio = 0.8].
-    similarity : {"tfidf", "pairs", "cosine"}
-        [Kp/TfIdfLikelihoodUsed = true -> "tfidf"]; "cosine" rebuilds the
-        scores over WM every frame (no incremental form).
-    stm_size : int
-        [Mem/STMSize = 10].
-    loop_threshold : float
-        [Rtabmap/LoopThr = 0.11].
-    virtual_prior : float
-        [Bayes/VirtualPlacePriorThr = 0.9].
-    prediction : tuple
-        [Bayes/PredictionLC].
-    time_budget_ms : float or None
-        [Rtabmap/TimeThr = 700 ms in the releases of Labbé & Michaud 2013;
-        0 or None: no limit, today's default].
-    memory_threshold : int
-        Maximum WM size, 0 = no limit [Rtabmap/MemoryThr = 0].
-    max_retrieved : int
-        Neighbours brought back from LTM after a loop [Rtabmap/MaxRetrieved = 2].
-    rehearsal_similarity : float
-        ["pairs" similarity to the previous location above which it is rehearsed;
-        Mem/RehearsalSimilarity = 0.6].
-    likelihood : {"rtabmap", "zscore"}
-        RTAB-Map's adjustLikelihood, or the former rule (a departure).
-    acceptance : {"rtabmap", "max"}
-        1 - p(new) against the threshold (RTAB-Map), or the highest single
-        posterior (a departure).
-    transition : {"rtabmap", "proportional"}
-        RTAB-Map's graph transition model, or the former one (a departure).
-    index : {"auto", "brute", "flann", "kdtree"}
-        Word lookup of the vocabulary (:class:`dynlcd.bow.Vocabulary`).
-    """
-
-    nndr: float = 0.8
-    similarity: str = "tfidf"
-    stm_size: int = 10
-    loop_threshold: float = 0.11
-    virtual_prior: float = 0.9
-    prediction: tuple = RTABMAP_PREDICTION
-    time_budget_ms: float | None = 700.0
-    memory_threshold: int = 0
-    max_retrieved: int = 2
-    rehearsal_similarity: float = 0.6
-    likelihood: str = "rtabmap"
-    acceptance: str = "rtabmap"
-    transition: str = "rtabmap"
-    index: str = "auto"
-
-    def __post_init__(self):
-        check_int(self.stm_size, "stm_size", minimum=0)
-        check_fraction(self.loop_threshold, "loop_threshold")
-        check_int(self.memory_threshold, "memory_threshold", minimum=0)
-        check_int(self.max_retrieved, "max_retrieved", minimum=0)
-        if self.time_budget_ms is not None and not self.time_budget_ms >= 0:
-            raise ValueError(f"time_budget_ms: expected >= 0 or None, got {self.time_budget_ms}")
-        check_choice(self.similarity, "similarity", ("tfidf", "pairs", "cosine"))
-        for name, allowed in (("likelihood", LIKELIHOODS), ("acceptance", ACCEPTANCES),
-                              ("transition", TRANSITIONS)):
-            check_choice(getattr(self, name), name, allowed)
-
-    def departures(self) -> list[str]:
-        """The settings that depart from RTAB-Map's rules (empty for the defaults)."""
-        return [f"{n}={getattr(self, n)!r}" for n in ("likelihood", "acceptance", "transition")
-                if getattr(self, n) != "rtabmap"]
+# the detector and its evaluation moved to their own modules; their names stay importable from here
+_MOVED = {"RtabmapConfig": "dynlcd.rtabmap", "RtabmapDetector": "dynlcd.rtabmap", "ACCEPTANCES": "dynlcd.rtabmap",
+          "LcdResult": "dynlcd.rtabmap_eval", "traversals_truth": "dynlcd.rtabmap_eval"}
 
 
-@dataclass
-class LcdResult:
-    """Per-frame output of :meth:`RtabmapDetector.run`.
+def __getattr__(name: str):
+    if name in _MOVED:
+        import importlib
 
-    Attributes
-    ----------
-    hypothesis : ndarray (T,), int64
-        WM location of highest posterior (``-1``: WM empty).
-    score : ndarray (T,), float64
-        The acceptance statistic (``"rtabmap"``: 1 - p(new); ``"max"``: the
-        hypothesis' posterior; 0 when WM is empty): the score to threshold
-        for PR curves.
-    accepted : ndarray (T,), bool
-        ``score >= loop_threshold`` (and the other checks passed).
-    p_new : ndarray (T,), float64
-        Posterior of "new location".
-    wm_size, ltm_size : ndarray (T,), int64
-    n_words : ndarray (T,), int64
-        Vocabulary size after the frame.
-    seconds : ndarray (T,), float64
-        Update time (quantisation + filter + memory), descriptor extraction excluded.
-    p_best : ndarray (T,), float64
-        Posterior of the hypothesis alone.
-    """
-
-    hypothesis: np.ndarray
-    score: np.ndarray
-    accepted: np.ndarray
-    p_new: np.ndarray
-    wm_size: np.ndarray
-    ltm_size: np.ndarray
-    n_words: np.ndarray
-    seconds: np.ndarray
-    config: RtabmapConfig = field(default_factory=RtabmapConfig)
-    p_best: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.hypothesis)
-
-    def outcome(self, truth, frames=None):
-        """Per-frame metric inputs (see :mod:`dynlcd.metrics`).
-
-        Parameters
-        ----------
-        truth : LoopTruth or (T, T) bool matrix
-            True matches between frames of the processed sequence.
-        frames : array_like of int, optional
-            Frames to evaluate (e.g. a validation or test part); default all.
-
-        Returns
-        -------
-        scores (F,) float64, correct (F,) bool, has_loop (F,) bool
-            Scores are ``-inf`` where WM was empty.
-        """
-        from dynlcd import metrics
-
-        f = np.arange(len(self)) if frames is None else np.asarray(frames, dtype=np.int64)
-        return metrics.per_query(self.hypothesis[f], self.score[f], truth, queries=f)
-
-    def evaluate(self, truth, frames=None) -> dict:
-        """Precision at the acceptance threshold (the paper's measure), recall at 100 %
-        precision, AP and counts over ``frames``.
-
-        Precision counts accepted loops only: a frame whose hypothesis was
-        rejected by ``verify`` does not count, whatever its score.
-        """
-        from dynlcd import metrics
-
-        s, c, h = self.outcome(truth, frames)
-        f = np.arange(len(self)) if frames is None else np.asarray(frames, dtype=np.int64)
-        acc = self.accepted[f]
-        tp, fp = int((acc & c).sum()), int((acc & ~c).sum())
-        return dict(
-            precision=tp / (tp + fp) if tp + fp else float("nan"),
-            recall=tp / h.sum() if h.sum() else float("nan"),
-            recall_at_full_precision=metrics.recall_at_full_precision(s, c, h),
-            average_precision=metrics.average_precision(s, c, h),
-            n_accepted=int(acc.sum()), tp=tp, fp=fp, n_frames=int(len(f)), n_loops=int(h.sum()),
-        )
-
-
-def traversals_truth(truth, n_ref: int | None = None):
-    """Truth for one sequence made of a reference traversal followed by a query traversal.
-
-    Parameters
-    ----------
-    truth : LoopTruth
-        ``(n_query, n_ref)`` matches of query frame i to reference frames.
-    n_ref : int, optional
-        Reference length (default ``truth.shape[1]``).
-
-    Returns
-    -------
-    LoopTruth
-        ``(n_ref + n_query, n_ref + n_query)``: frame ``n_ref + i`` matches the
-        reference frames of query i; reference frames match nothing (they
-        come first, so a causal detector cannot close a loop there).
-    """
-    from dynlcd.groundtruth import LoopTruth
-
-    nq, nr = truth.shape
-    nr = nr if n_ref is None else int(n_ref)
-    pairs = np.asarray(truth.pairs, dtype=np.int64).reshape(-1, 2).copy()
-    pairs[:, 0] += nr
-    n = nr + nq
-    conv = dict(truth.convention)
-    conv["layout"] = f"reference ({nr}) then query ({nq}) as one sequence"
-    return LoopTruth.from_pairs((n, n), pairs, conv)
-
-
-class RtabmapDetector:
-    """Incremental BoW + Bayes-filter loop-closure detector with STM / WM / LTM.
-
-    Parameters
-    ----------
-    dim : int
-        Descriptor size (64 for SURF).
-    config : RtabmapConfig, optional
-    verify : callable, optional
-        ``verify(t, j) -> bool``: geometric check of an accepted hypothesis.
-    **overrides
-        Fields of :class:`RtabmapConfig`.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> rng = np.random.default_rng(0)
-    >>> det = RtabmapDetector(dim=8, stm_size=1)
-    >>> places = [rng.normal(size=(30, 8)).astype(np.float32) for _ in range(5)]
-    >>> res = det.run(places + places)   # the route visited twice
-    >>> int(res.hypothesis[7])
-    2
-    """
-
-    def __init__(self, dim: int, config: RtabmapConfig | None = None,
-                 verify: Callable[[int, int], bool] | None = None, **overrides):
-        from dataclasses import replace
-
-        config = config or RtabmapConfig()
-        self.config = replace(config, **overrides) if overrides else config
-        self.vocabulary = Vocabulary(dim, nndr=self.config.nndr, index=self.config.index)
-        self.filter = BayesFilter(TransitionModel(self.config.virtual_prior, tuple(self.config.prediction),
-                                                  self.config.transition), self.config.likelihood)
-        self.verify = verify
-        self.signatures: list[Signature] = []
-        self.weights: list[int] = []
-        self.stm: list[int] = []
-        self.wm: list[int] = []  # kept sorted
-        self.ltm: set[int] = set()
-        self.links: dict[int, set[int]] = {}  # loop-closure links (both directions)
-        self.index = InvertedIndex()  # holds WM (and STM while localising)
-        self._index_has_stm = False
-        self._rows: list[dict] = []
-
-    # -- memory ------------------------------------------------------------
-
-    def _to_ltm(self, n: int, protected: set[int]):
-        """Move up to n WM locations of lowest weight (oldest first) to LTM."""
-        cand = [j for j in self.wm if j not in protected]
-        cand.sort(key=lambda j: (self.weights[j], j))
-        moved = cand[:n]
-        for j in moved:  # words seen only in LTM leave the search (RTAB-Map's dictionary upkeep)
-            self.vocabulary.reference(self.signatures[j].words, -1)
-            self.index.remove(j)
-        if moved:
-            gone = set(moved)
-            self.wm = [j for j in self.wm if j not in gone]
-            self.ltm |= gone
-        return moved
-
-    def _retrieve(self, j: int):
-        """Bring the graph neighbours of j (time, then loop links) back from LTM to WM."""
-        near = [i for d in range(1, self.config.max_retrieved + 1) for i in (j - d, j + d)]
-        near += sorted(self.links.get(j, ()))
-        back = list(dict.fromkeys(i for i in near if i in self.ltm))[: self.config.max_retrieved]
-        for i in back:
-            self.ltm.discard(i)
-            self.vocabulary.reference(self.signatures[i].words, +1)
-            self.index.add(i, self.signatures[i])
-        if back:
-            self.wm = sorted(self.wm + back)
-        return back
-
-    def _scores(self, sig: Signature, ids: np.ndarray) -> np.ndarray:
-        if self.config.similarity == "cosine":
-            return similarity(sig, [self.signatures[j] for j in ids], "cosine")
-        return self.index.scores(sig, ids, self.config.similarity)
-
-    # -- one frame -----------------------------------------------------------
-
-    def process(self, descriptors: np.ndarray, *, localize: bool = False) -> dict:
-        """Add one location (the descriptors of one image) and search for a loop.
-
-        Parameters
-        ----------
-        descriptors : ndarray, shape (N, dim), float
-        localize : bool
-            Localisation mode (RTAB-Map ``Mem/IncrementalMemory = false``):
-            the map is fixed. The descriptors are looked up in the vocabulary
-            without adding words (those failing the NNDR test are dropped),
-            the location is not stored, and the search covers the whole map
-            (WM and STM; LTM stays out).
-
-        Returns
-        -------
-        dict
-            ``id`` of the new location (``-1`` in localisation mode),
-            ``hypothesis``, ``score``, ``p_best``, ``accepted``, ``p_new``,
-            ``wm_size``, ``ltm_size``, ``n_words``, ``seconds``.
-        """
-        t0 = time.perf_counter()
-        cfg = self.config
-        if localize:
-            if not self.signatures:
-                raise ValueError("localize: the map is empty; process some frames with localize=False first")
-            if not self._index_has_stm:
-                for j in self.stm:
-                    self.index.add(j, self.signatures[j])
-                self._index_has_stm = True
-            words = self.vocabulary.quantize(descriptors, add=False)
-            sig = Signature.from_ids(words)
-            t = -1
-            ids = np.asarray(sorted(self.wm + self.stm), dtype=np.int64)
-        else:
-            if self._index_has_stm:
-                for j in self.stm:
-                    self.index.remove(j)
-                self._index_has_stm = False
-            t = len(self.signatures)
-            words = self.vocabulary.quantize(descriptors)
-            sig = Signature.from_ids(words)
-            self.signatures.append(sig)
-            self.vocabulary.reference(sig.words, +1)
-            weight = 0
-            if self.stm:  # rehearsal with the previous location
-                prev = self.stm[-1]
-                if similarity(sig, [self.signatures[prev]], "pairs")[0] >= cfg.rehearsal_similarity:
-                    weight = self.weights[prev] + 1
-            self.weights.append(weight)
-            self.stm.append(t)
-            while len(self.stm) > cfg.stm_size:
-                j = self.stm.pop(0)
-                self.wm.append(j)  # ids grow, so WM stays sorted
-                self.index.add(j, self.signatures[j])
-            ids = np.asarray(self.wm, dtype=np.int64)
-        hyp, score, p_best, accepted, p_new = -1, 0.0, 0.0, False, 1.0
-        if len(ids):
-            s = self._scores(sig, ids)
-            memory = ids if localize else np.asarray(self.wm + self.stm, dtype=np.int64)
-            p_new, post = self.filter.update(ids, s, memory=memory, links=self.links)
-            b = int(np.argmax(post))
-            hyp, p_best = int(ids[b]), float(post[b])
-            if cfg.acceptance == "rtabmap":
-                score = 1.0 - p_new
-                accepted = score >= cfg.loop_threshold and len(ids) > 1
-            else:
-                score = p_best
-                accepted = score >= cfg.loop_threshold
-            accepted = accepted and (self.verify is None or bool(self.verify(t, hyp)))
-        else:
-            self.filter.reset()
-        protected: set[int] = set()
-        if hyp >= 0:
-            protected = {hyp + d for d in range(-cfg.max_retrieved, cfg.max_retrieved + 1)}
-        if accepted and not localize:
-            self._retrieve(hyp)
-            self.links.setdefault(t, set()).add(hyp)
-            self.links.setdefault(hyp, set()).add(t)
-        # memory management: size limit, then time budget
-        if not localize and cfg.memory_threshold and len(self.wm) > cfg.memory_threshold:
-            self._to_ltm(len(self.wm) - cfg.memory_threshold, protected)
-        elapsed = time.perf_counter() - t0
-        if not localize and cfg.time_budget_ms and elapsed * 1e3 > cfg.time_budget_ms and self.wm:
-            excess = 1.0 - cfg.time_budget_ms / (elapsed * 1e3)
-            self._to_ltm(int(np.ceil(excess * len(self.wm))), protected)
-        row = dict(id=t, hypothesis=hyp, score=score, p_best=p_best, accepted=bool(accepted), p_new=float(p_new),
-                   wm_size=len(self.wm), ltm_size=len(self.ltm), n_words=len(self.vocabulary),
-                   seconds=time.perf_counter() - t0)
-        self._rows.append(row)
-        return row
-
-    def run(self, frames: Iterable[np.ndarray], extractor=None, *, localize: bool = False,
-            progress: bool = False) -> LcdResult:
-        """Process a whole sequence.
-
-        Parameters
-        ----------
-        frames : iterable of ndarray or of dataset frames
-            Descriptor arrays ``(N, dim)``, or images when ``extractor`` is
-            given; a loader's frame records (:class:`dynlcd.datasets.base.Frame`)
-            give their ``image`` or else ``image_0``.
-        extractor : Extractor, optional
-            Applied to each frame (``extractor.extract(img).descriptors``).
-        localize : bool
-            Localisation mode against the map built so far (see :meth:`process`).
-        progress : bool
-            Show a progress bar (tqdm).
-
-        Returns
-        -------
-        LcdResult
-            For the frames processed by this call.
-        """
-        start = len(self._rows)
-        if progress:
-            from tqdm.auto import tqdm
-
-            frames = tqdm(frames, desc="rtabmap", leave=False)
-        for f in frames:
-            if not isinstance(f, np.ndarray):  # a dataset frame record
-                img = getattr(f, "image", None)
-                f = img if img is not None else getattr(f, "image_0", None)
-                if f is None:
-                    raise ValueError("frames: a frame record without 'image' or 'image_0'")
-            d = extractor.extract(f).descriptors if extractor is not None else f
-            self.process(d, localize=localize)
-        rows = self._rows[start:]
-        col = lambda k, dt: np.array([r[k] for r in rows], dtype=dt)  # noqa: E731
-        return LcdResult(col("hypothesis", np.int64), col("score", float), col("accepted", bool),
-                         col("p_new", float), col("wm_size", np.int64), col("ltm_size", np.int64),
-                         col("n_words", np.int64), col("seconds", float), self.config,
-                         p_best=col("p_best", float))
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -22,17 +22,22 @@ are also compared with each other.
 
 :class:`InvertedIndex` keeps, incrementally, word -> locations with term
 counts and each word's document frequency over the locations it holds (RTAB-Map:
-Working Memory), updated as locations enter or leave; its scores equal
-:func:`similarity` over the same locations, at a cost that follows the
-query's posting lists instead of the number of locations.
+every signature in memory), updated as locations enter or leave; it scores any
+subset of them (RTAB-Map: Working Memory) and its scores equal
+:func:`similarity` over that subset with the held locations as population, at a
+cost that follows the query's posting lists instead of the number of locations.
 
 A location's signature is its bag of words (word ids and counts).
 :func:`similarity` scores a query signature against many signatures:
 
-- ``"tfidf"`` (RTAB-Map's ``Kp/TfIdfLikelihoodUsed = true``, its default):
-  ``s_j = sum_{w in q} (n_jw / n_j) log(N / N_w)``, with ``n_jw`` the count of
-  word w in location j, ``n_j`` the size of j's signature, ``N`` the number of
-  locations searched and ``N_w`` how many of them contain w;
+- ``"tfidf"`` (RTAB-Map's ``Kp/TfIdfLikelihoodUsed = true``, its default,
+  ``Memory::computeLikelihood``): ``s_j = sum_{w in q} (n_jw / n_j) log10(N / N_w)``
+  over the query's distinct words, with ``n_jw`` the count of word w in
+  location j and ``n_j`` the size of j's signature. ``N`` and ``N_w`` count
+  the *population*: RTAB-Map counts every signature in memory (Working
+  Memory, Short-Term Memory and the current one), not only the locations
+  searched (``similarity(population=)``, :class:`InvertedIndex` holding
+  memory and scoring a subset);
 - ``"pairs"`` (RTAB-Map's original score): ``N_pair / max(n_q, n_j)``, with
   ``N_pair = sum_w min(n_qw, n_jw)``;
 - ``"cosine"``: cosine of the tf-idf vectors, in [0, 1].
@@ -403,13 +408,16 @@ class InvertedIndex:
     >>> idx = InvertedIndex()
     >>> idx.add(0, Signature.from_ids([1, 2, 2])); idx.add(1, Signature.from_ids([2, 3]))
     >>> idx.scores(Signature.from_ids([3]), np.array([0, 1]), "tfidf").round(3).tolist()
-    [0.0, 0.347]
+    [0.0, 0.151]
+    >>> idx.scores(Signature.from_ids([3]), np.array([1]), "tfidf").round(3).tolist()  # N counts both held
+    [0.151]
     """
 
     def __init__(self):
         self._post: dict[int, list] = {}  # word -> [locations (int64), counts (float64), length]
         self._where: dict[int, dict[int, int]] = {}  # location -> {word: slot in the word's posting}
         self._size = np.zeros(0, dtype=np.float64)  # n_j by location id
+        self._held = np.zeros(0, dtype=bool)  # held, by location id
 
     def __len__(self) -> int:
         return len(self._where)
@@ -428,6 +436,9 @@ class InvertedIndex:
             grown = np.zeros(max(2 * len(self._size), loc + 1, 1024))
             grown[: len(self._size)] = self._size
             self._size = grown
+            held = np.zeros(len(grown), bool)
+            held[: len(self._held)] = self._held
+            self._held = held
         slots = {}
         for word, cnt in zip(signature.words.tolist(), signature.counts.tolist(), strict=True):
             p = self._post.get(word)
@@ -442,6 +453,7 @@ class InvertedIndex:
             slots[word] = n
         self._where[loc] = slots
         self._size[loc] = signature.size
+        self._held[loc] = True
 
     def remove(self, loc: int) -> None:
         """Stop searching location ``loc`` (moves to LTM)."""
@@ -449,6 +461,7 @@ class InvertedIndex:
         slots = self._where.pop(loc, None)
         if slots is None:
             raise ValueError(f"loc: location {loc} is not in the index")
+        self._held[loc] = False
         for word, i in slots.items():
             p = self._post[word]
             last = p[2] - 1
@@ -472,7 +485,8 @@ class InvertedIndex:
         ----------
         query : Signature
         ids : ndarray, shape (K,), int
-            Sorted ids of the locations held (all of them, for tf-idf's ``N``).
+            Sorted ids of some of the locations held; tf-idf's ``N`` and
+            ``N_w`` count every location held (RTAB-Map: every signature in memory).
         method : {"tfidf", "pairs"}
 
         Returns
@@ -484,9 +498,11 @@ class InvertedIndex:
                              f"got {method!r}")
         ids = np.asarray(ids, dtype=np.int64)
         n = len(self._where)
-        if len(ids) != n:
-            raise ValueError(f"ids: expected the {n} held locations, got {len(ids)}")
-        if n == 0 or len(query) == 0:
+        if len(ids) > n or (len(ids) > 1 and np.any(np.diff(ids) <= 0)):
+            raise ValueError(f"ids: expected sorted unique ids of the {n} held locations, got {len(ids)}")
+        if len(ids) and (ids[0] < 0 or ids[-1] >= len(self._held) or not self._held[ids].all()):
+            raise ValueError("ids: do not match the held locations")
+        if len(ids) == 0 or len(query) == 0:
             return np.zeros(len(ids))
         locs, vals = [], []
         for word, qc in zip(query.words.tolist(), query.counts.tolist(), strict=True):
@@ -495,14 +511,18 @@ class InvertedIndex:
                 continue
             k = p[2]
             locs.append(p[0][:k])
-            vals.append(p[1][:k] * np.log(n / k) if method == "tfidf" else np.minimum(p[1][:k], qc))
+            vals.append(p[1][:k] * np.log10(n / k) if method == "tfidf" else np.minimum(p[1][:k], qc))
         if not locs:
             return np.zeros(len(ids))
         keys = np.concatenate(locs)
-        pos = np.searchsorted(ids, keys)
-        if np.any(pos >= len(ids)) or np.any(ids[np.minimum(pos, len(ids) - 1)] != keys):
-            raise ValueError("ids: do not match the held locations")
-        out = np.bincount(pos, weights=np.concatenate(vals), minlength=len(ids))
+        v = np.concatenate(vals)
+        if len(ids) < n:  # a subset: keep the postings of the locations asked for
+            pos = np.searchsorted(ids, keys)
+            inside = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == keys)
+            pos, v = pos[inside], v[inside]
+        else:
+            pos = np.searchsorted(ids, keys)
+        out = np.bincount(pos, weights=v, minlength=len(ids))
         sizes = self._size[ids]
         if method == "tfidf":
             return np.where(sizes > 0, out / np.where(sizes > 0, sizes, 1.0), 0.0)
@@ -528,16 +548,20 @@ def _matrix(signatures, n_words: int):
     return csr_matrix((vals.astype(np.float64), (rows, cols)), shape=(len(signatures), n_words))
 
 
-def similarity(query: Signature, signatures: list[Signature], method: str = "tfidf") -> np.ndarray:
+def similarity(query: Signature, signatures: list[Signature], method: str = "tfidf", *,
+               population: list[Signature] | None = None) -> np.ndarray:
     """Score one signature against many (see the module docstring for the formulas).
 
     Parameters
     ----------
     query : Signature
     signatures : list of Signature
-        The searched locations (RTAB-Map: Working Memory without STM); they
-        also define ``N`` and ``N_w`` for tf-idf.
+        The searched locations (RTAB-Map: Working Memory without STM).
     method : {"tfidf", "pairs", "cosine"}
+    population : list of Signature, optional
+        The signatures that define tf-idf's ``N`` and ``N_w`` (RTAB-Map:
+        every signature in memory, the current one included); default
+        ``signatures``.
 
     Returns
     -------
@@ -549,7 +573,8 @@ def similarity(query: Signature, signatures: list[Signature], method: str = "tfi
         return np.zeros(0)
     if len(query) == 0:
         return np.zeros(n)
-    n_words = int(max(query.words.max(), max((s.words.max() for s in signatures if len(s)), default=0))) + 1
+    pop = signatures if population is None else population
+    n_words = int(max(query.words.max(), max((s.words.max() for s in [*signatures, *pop] if len(s)), default=0))) + 1
     M = _matrix(signatures, n_words)
     sizes = np.asarray(M.sum(axis=1)).ravel()
     q = np.zeros(n_words)
@@ -559,8 +584,9 @@ def similarity(query: Signature, signatures: list[Signature], method: str = "tfi
         n_pair = np.minimum(sub, query.counts[None]).sum(1)
         denom = np.maximum(sizes, query.size)
         return np.where(denom > 0, n_pair / np.where(denom > 0, denom, 1), 0.0)
-    df = np.bincount(M.indices, minlength=n_words)
-    idf = np.log(n / np.maximum(df, 1))
+    P = M if population is None else _matrix(pop, n_words)
+    df = np.bincount(P.indices, minlength=n_words)
+    idf = np.log10(P.shape[0] / np.maximum(df, 1))
     tf = M.multiply(1.0 / np.where(sizes > 0, sizes, 1)[:, None]).tocsr()
     if method == "tfidf":
         w = np.zeros(n_words)

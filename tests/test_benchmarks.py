@@ -55,7 +55,7 @@ def test_scripts_import_the_helpers_from_their_own_folder():
 #: What each script's ``--quick`` run must print: a regular expression with one
 #: group (a positive ratio) and how many lines must match it.
 RATIO_LINES = {
-    "bow_speed.py": (r"ratio\s+([\d.]+), max \|diff\|", 2),
+    "bow_speed.py": (r"ratio\s+([\d.]+), max \|diff\|", 6),
     "dask_run.py": (r"ratio serial/dask ([\d.]+); identical results: yes", 1),
     "datasets_speed.py": (r"ratio ([\d.]+)", 2),
     "dynamics_speed.py": (r"^Eq\. .* ms\s+([\d.]+)x$", 5),

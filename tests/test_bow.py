@@ -81,10 +81,13 @@ def test_similarities_by_hand():
     b = Signature.from_ids(np.array([1, 4]))  # shares word 1
     c = Signature.from_ids(np.array([5]))  # nothing
     sigs = [a, b, c]
-    # tf-idf (RTAB-Map): sum over query words of n_jw / n_j * log(N / N_w); N = 3, N_0 = 1, N_1 = 2
-    expect_a = 1 / 4 * np.log(3 / 1) + 1 / 4 * np.log(3 / 2)
-    expect_b = 1 / 2 * np.log(3 / 2)
+    # tf-idf (RTAB-Map): sum over query words of n_jw / n_j * log10(N / N_w); N = 3, N_0 = 1, N_1 = 2
+    expect_a = 1 / 4 * np.log10(3 / 1) + 1 / 4 * np.log10(3 / 2)
+    expect_b = 1 / 2 * np.log10(3 / 2)
     np.testing.assert_allclose(similarity(q, sigs, "tfidf"), [expect_a, expect_b, 0.0])
+    # RTAB-Map's N and N_w count every signature in memory, the query's own included: N = 4, N_0 = 2, N_1 = 3
+    got = similarity(q, sigs, "tfidf", population=sigs + [q])
+    np.testing.assert_allclose(got, [1 / 4 * np.log10(4 / 2) + 1 / 4 * np.log10(4 / 3), 1 / 2 * np.log10(4 / 3), 0.0])
     # pairs: sum_w min(n_qw, n_jw) / max(n_q, n_j)
     np.testing.assert_allclose(similarity(q, sigs, "pairs"), [2 / 4, 1 / 3, 0.0])
     cos = similarity(q, sigs, "cosine")
@@ -135,6 +138,12 @@ def test_inverted_index_scores_equal_the_rebuild_as_locations_come_and_go():
             got = idx.scores(q, ids, method)
             ref = similarity(q, [sigs[i] for i in ids], method) if len(ids) else np.zeros(0)
             np.testing.assert_allclose(got, ref, atol=1e-12, err_msg=f"step {step} {method}")
+            # a subset scored with every held location as tf-idf's population (RTAB-Map: WM within memory)
+            sub = ids[::2]
+            got = idx.scores(q, sub, method)
+            ref = similarity(q, [sigs[i] for i in sub], method, population=[sigs[i] for i in ids]) if len(sub) \
+                else np.zeros(0)
+            np.testing.assert_allclose(got, ref, atol=1e-12, err_msg=f"step {step} {method} subset")
     assert len(idx) == len(held)
     w = np.array([1, 2, 299, 5000])
     ref_df = [sum(int(x in sigs[i].words) for i in held) for x in w]

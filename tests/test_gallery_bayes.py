@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dynlcd._io import MARKER_NAME, OutputFolderError
-from dynlcd.bayes_filter import RtabmapDetector
 from dynlcd.experiments.gallery_bayes import Replay, replay, select_cases
 from dynlcd.groundtruth import LoopTruth
+from dynlcd.rtabmap import RtabmapDetector
 from dynlcd.viz.gallery_bayes import write_bayes_gallery
 
 
@@ -22,8 +22,9 @@ def _route():
 
 def test_replay_keeps_the_detectors_decisions_and_their_evidence():
     frames, truth = _route()
-    rep = replay(RtabmapDetector(8, stm_size=1, time_budget_ms=None), frames, truth)
-    ref = RtabmapDetector(8, stm_size=1, time_budget_ms=None).run(frames)
+    # 30 descriptors an image: the "paper" preset (RTAB-Map's Kp/MaxFeatures 500 would make them bad signatures)
+    rep = replay(RtabmapDetector(8, "paper", stm_size=1), frames, truth)
+    ref = RtabmapDetector(8, "paper", stm_size=1).run(frames)
     np.testing.assert_array_equal(rep.hypothesis, ref.hypothesis)
     np.testing.assert_allclose(rep.score, ref.score)
     np.testing.assert_array_equal(rep.accepted, ref.accepted)
@@ -35,7 +36,7 @@ def test_replay_keeps_the_detectors_decisions_and_their_evidence():
     # first lap: no true match exists
     assert rep.true_match[5] == -1 and rep.true_rank[5] == -1
     with pytest.raises(ValueError, match="time_budget_ms"):
-        replay(RtabmapDetector(8), frames, truth)
+        replay(RtabmapDetector(8, time_budget_ms=700.0), frames, truth)
 
 
 def _hand_replay():
@@ -113,7 +114,7 @@ def test_main_on_the_toy_route_matches_the_detectors_own_counts(tmp_path):
                              cache_dir=tmp_path / "cache", out_dir=tmp_path / "g")
     descs, truth, data = bayes_memory.load_sequence(bayes_memory.Conf(data_root=str(tmp_path)))
     assert data.startswith("toy route")
-    e = RtabmapDetector(64, time_budget_ms=None).run(descs).evaluate(truth)
+    e = RtabmapDetector(64, bayes_memory.Conf().detector).run(descs).evaluate(truth)
     sm = out["summary"]
     assert (sm["tp"], sm["accepted"], sm["n_loops"]) == (e["tp"], e["n_accepted"], e["n_loops"])
     assert len([c for c in out["cases"] if c["kind"] == "false positive"]) == min(4, sm["n_false_total"])

@@ -127,9 +127,6 @@ def replay(detector, frames, truth, *, rows=None, extractor=None, localize: bool
     -------
     Replay
     """
-    from dynlcd.bayes_filter import likelihood
-    from dynlcd.bow import Signature
-
     if detector.config.time_budget_ms:
         raise ValueError("detector: expected time_budget_ms=None (a time budget makes the replay irreproducible)")
     T = len(frames)
@@ -140,40 +137,47 @@ def replay(detector, frames, truth, *, rows=None, extractor=None, localize: bool
                                                  "true_likelihood", "l_new")})
     out["accepted"] = np.zeros(T, bool)
     for k, f in enumerate(frames):
-        d = extractor.extract(f).descriptors if extractor is not None else f
-        if localize:
-            ids = np.asarray(sorted(detector.wm + detector.stm), np.int64)
-        row = detector.process(d, localize=localize)
-        if localize:
-            sig = Signature.from_ids(detector.vocabulary.quantize(d, add=False))
+        if extractor is not None:
+            feat = extractor.extract(f)
+            row = detector.process(feat.descriptors, scores=feat.scores, localize=localize)
         else:
-            sig = detector.signatures[row["id"]]
-            ids = np.asarray(detector.wm, np.int64)
+            row = detector.process(f, localize=localize)
         out["hypothesis"][k], out["score"][k], out["accepted"][k] = row["hypothesis"], row["score"], row["accepted"]
-        out["p_new"][k], out["n_words"][k], out["n_searched"][k] = row["p_new"], len(sig), len(ids)
-        if not len(ids):
+        out["p_new"][k] = row["p_new"]
+        last = detector.last  # what the detector searched (empty: a bad signature or an empty WM)
+        if not last:
+            out["n_words"][k], out["n_searched"][k] = 0, 0
             continue
-        s = detector._scores(sig, ids)
-        l_new, lik = likelihood(s, detector.config.likelihood)
-        post = detector.filter.posterior
-        p = np.array([post.get(int(j), 0.0) for j in ids])
-        out["l_new"][k] = l_new
+        sig, ids, p, lik = last["signature"], last["ids"], last["posterior"], last["likelihood"]
+        locs = last["locations"]
+        out["n_words"][k], out["n_searched"][k] = len(sig), len(ids)
+        out["l_new"][k] = last["l_new"]
         h = row["hypothesis"]
         if h >= 0:
             b = int(np.searchsorted(ids, h))
             out["posterior"][k], out["likelihood"][k] = p[b], lik[b]
-            out["shared"][k] = _shared(sig, detector.signatures[h])
-        tm = np.flatnonzero(truth.is_match(np.full(len(ids), rows[k]), ids))
+            out["shared"][k] = _shared(sig, detector.signatures[locs[b]])
+        # a location is a true match when any of its frames is
+        members = _members(detector, ids)
+        tm = np.array([i for i, m in enumerate(members) if truth.is_match(np.full(len(m), rows[k]), m).any()], np.int64)
         if len(tm):
             order = np.argsort(-p, kind="mergesort")
             rank = np.empty(len(ids), np.int64)
             rank[order] = np.arange(1, len(ids) + 1)
             t = int(tm[np.argmax(p[tm])])
             out["true_match"][k], out["true_posterior"][k], out["true_likelihood"][k] = ids[t], p[t], lik[t]
-            out["true_shared"][k], out["true_rank"][k] = _shared(sig, detector.signatures[ids[t]]), rank[t]
+            out["true_shared"][k], out["true_rank"][k] = _shared(sig, detector.signatures[locs[t]]), rank[t]
         elif len(truth.matches(int(rows[k]))):
             out["true_rank"][k] = 0  # a true match exists but was not searched (STM, LTM or not yet mapped)
     return Replay(**out)
+
+
+def _members(detector, ids) -> list[np.ndarray]:
+    """The mapped frames of each location (named by its first frame)."""
+    fl = detector.frame_locations
+    if np.all(fl == np.arange(len(fl))):
+        return [np.array([j]) for j in ids.tolist()]
+    return [np.flatnonzero(fl == j) for j in ids.tolist()]
 
 
 def select_cases(rep: Replay, correct, has_loop, frames, *, n_false: int, n_miss: int) -> tuple[list, list]:
@@ -236,7 +240,7 @@ def _memory(conf, c) -> dict:
     from dynlcd.experiments import bayes_memory
 
     descs, truth, data = bayes_memory.load_sequence(c)
-    rep = replay(RtabmapDetector(64, time_budget_ms=None), descs, truth)
+    rep = replay(RtabmapDetector(64, c.detector), descs, truth)
     f = np.arange(len(descs))
     s, cor, has = metrics.per_query(rep.hypothesis, rep.score, truth, queries=f)
     fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
