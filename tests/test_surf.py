@@ -13,6 +13,7 @@ from dynlcd.features.surf import (
     SurfConfig,
     box_sum,
     describe,
+    filter_boxes,
     filter_size,
     hessian_responses,
     integral_image,
@@ -48,10 +49,19 @@ def test_integral_image_and_box_sum_by_hand():
     assert box_sum(ii, np.array([0, 1]), 0, np.array([1, 3]), 4).tolist() == [img[:1].sum(), img[1:].sum()]
 
 
-def test_filter_sizes_follow_bay():
-    assert [filter_size(0, i) for i in range(4)] == [9, 15, 21, 27]
-    assert [filter_size(1, i) for i in range(4)] == [15, 27, 39, 51]
-    assert [filter_size(2, i) for i in range(4)] == [27, 51, 75, 99]
+def test_filter_sizes_follow_opencv():
+    # OpenCV's SURF: (9 + 6 l) << o (Bay et al.'s 15, 27, ... for the second octave was the former layout)
+    assert [filter_size(0, i) for i in range(5)] == [9, 15, 21, 27, 33]
+    assert [filter_size(1, i) for i in range(5)] == [18, 30, 42, 54, 66]
+    assert [filter_size(2, i) for i in range(4)] == [36, 60, 84, 108]
+    # the boxes: OpenCV's 9 x 9 patterns scaled and rounded; 9 and 15 as Bay's, 21 not
+    assert filter_boxes(9) == {"third": 3, "band": (2, 7), "xy": (1, 4, 5, 8)}
+    assert filter_boxes(15) == {"third": 5, "band": (3, 12), "xy": (2, 7, 8, 13)}
+    assert filter_boxes(21) == {"third": 7, "band": (5, 16), "xy": (2, 9, 12, 19)}
+    assert SurfConfig().n_octave_layers == 3 and SurfConfig().n_intervals == 5
+    assert Surf("rtabmap").config.n_octave_layers == 2  # RTAB-Map's SURF/OctaveLayers
+    with pytest.raises(ValueError, match="multiple of 3"):
+        filter_boxes(10)
 
 
 def test_box_filter_hessian_on_a_quadratic_by_hand():
@@ -59,7 +69,7 @@ def test_box_filter_hessian_on_a_quadratic_by_hand():
     # each 3 x 5 lobe divided by its own area 15 (OpenCV's units): 270 / 15
     y, x = np.mgrid[0:64, 0:64].astype(float)
     img = (x - 30.0) ** 2 + (y - 30.0) ** 2
-    out = hessian_responses(img, SurfConfig(n_octaves=1, n_intervals=3))
+    out = hessian_responses(img, SurfConfig(n_octaves=1, n_octave_layers=1))
     det = out[0]["det"][0]
     dxx = 270.0 / 15.0
     np.testing.assert_allclose(det[20:44, 20:44], dxx * dxx, rtol=1e-9)  # Dxy = 0
@@ -188,8 +198,10 @@ def test_real_kitti_frame(shared_data):
     # OpenCV's default threshold 100 in OpenCV's units: SIFT's order of magnitude (OpenCV SIFT
     # finds 3,206 here); the old whole-filter normalisation found 712 at the same number
     n_sift = len(cv2.SIFT_create().detect(img, None))
-    assert 2000 < len(f) < 3000 and 0.5 < len(f) / n_sift < 1.5, (len(f), n_sift)
-    assert 1200 < len(Surf(hessian_threshold=500).extract(img)) < 1800  # RTAB-Map's default
+    assert 2500 < len(f) < 4000 and 0.5 < len(f) / n_sift < 1.5, (len(f), n_sift)  # OpenCV's 3 layers: 3,235
+    # at 2 layers (the layout before, and RTAB-Map's SURF/OctaveLayers): 2,687, an OpenCV-geometry port's count
+    assert 2000 < len(Surf(n_octave_layers=2).extract(img)) < 3000
+    assert 1200 < len(Surf(hessian_threshold=500, n_octave_layers=2).extract(img)) < 1800  # RTAB-Map's default
     assert len(Surf("rtabmap").extract(img)) == 500  # Kp/MaxFeatures
     assert f.keypoints[:, 0].max() < img.shape[1] and f.keypoints[:, 1].max() < img.shape[0]
 
@@ -228,8 +240,8 @@ def test_bad_input_is_a_clear_error():
         surf.describe_at(np.zeros((32, 32)), np.zeros((3, 3)))
     with pytest.raises(ValueError, match="SURF preset 'nope'"):
         Surf("nope")
-    with pytest.raises(ValueError, match="n_intervals"):
-        SurfConfig(n_intervals=2)
+    with pytest.raises(ValueError, match="n_octave_layers"):
+        SurfConfig(n_octave_layers=0)
     # an image too small for any filter gives no keypoints, not an error
     assert len(surf.extract(np.zeros((8, 8), np.float32))) == 0
 

@@ -162,18 +162,19 @@ def _extractor(name: str, threshold: float):
 
 
 def _eq2():
-    from dynlcd.features.surf import SurfConfig, hessian_responses
+    from dynlcd.features.surf import SurfConfig, filter_boxes, hessian_responses
 
     y, x = np.mgrid[0:96, 0:96].astype(float)
-    out = hessian_responses((x - 48.0) ** 2 + (y - 48.0) ** 2, SurfConfig(n_octaves=2, n_intervals=4))
+    out = hessian_responses((x - 48.0) ** 2 + (y - 48.0) ** 2, SurfConfig(n_octaves=2, n_octave_layers=2))
     det9 = out[0]["det"][0][40:56, 40:56]
     sig = []
     for o in out:
         c = 48 // o["step"]
         for L, det in zip(o["sizes"], o["det"], strict=True):
-            lobe = int(L) // 3
+            b = filter_boxes(int(L))
+            area = b["third"] * (b["band"][1] - b["band"][0])  # one lobe of Dyy
             # back to the whole-filter normalisation (box sum / L^2), where D_yy on y^2 = 2 sigma^2
-            moment = det[c, c] ** 0.5 * lobe * (2 * lobe - 1) / (L * L)
+            moment = float(det[c, c]) ** 0.5 * area / (L * L)
             sig.append(dict(L=int(L), nominal=1.2 * L / 9, second_moment_sigma=float(np.sqrt(moment / 2))))
     uniq = {r["L"]: r for r in sig}
     return dict(det=float(det9.mean()), by_hand=(270 / 15) ** 2, spread=float(det9.std())), Table(
@@ -187,7 +188,7 @@ def _blobs():
     for b in (4.0, 6.0, 8.0):
         yy, xx = np.mgrid[0:200, 0:200]
         img = 255 * (0.2 + 0.6 * np.exp(-((xx - 100) ** 2 + (yy - 100) ** 2) / (2 * b * b)))
-        o = hessian_responses(img, SurfConfig(n_octaves=1, n_intervals=16))[0]
+        o = hessian_responses(img, SurfConfig(n_octaves=1, n_octave_layers=14))[0]
         s = 1.2 * o["sizes"] / 9
         d = o["det"][:, 100, 100]
         rows.append(dict(blob_sigma=b, peak_scale=float(s[np.argmax(d)]), ratio=float(s[np.argmax(d)] / b),
@@ -235,17 +236,20 @@ def _timing(conf: Conf, im):
 
     from dynlcd.features.surf import Surf
 
-    def best(fn, n=3):
-        t = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            fn()
-            t.append(time.perf_counter() - t0)
-        return min(t)
-
     surf = Surf(hessian_threshold=conf.threshold)
-    return dict(ours=best(lambda: surf.extract(im)), sift=best(lambda: cv2.SIFT_create().detectAndCompute(im, None)),  # type: ignore[attr-defined]
-                shape=list(im.shape))
+    sift = cv2.SIFT_create()  # type: ignore[attr-defined]
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # CPU time of one thread each, interleaved so that a load change hits both
+    try:
+        best = {"ours": np.inf, "sift": np.inf}
+        for _ in range(3):
+            for name, fn in (("ours", lambda: surf.extract(im)), ("sift", lambda: sift.detectAndCompute(im, None))):
+                t0 = time.process_time()
+                fn()
+                best[name] = min(best[name], time.process_time() - t0)
+    finally:
+        cv2.setNumThreads(threads)
+    return dict(best, shape=list(im.shape), clock="CPU (process_time), one thread", load=os.getloadavg()[0])
 
 
 def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = None, progress: bool = False,
