@@ -397,7 +397,7 @@ _RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.uint8)
 _SQUARE = np.ones((3, 3), np.uint8)
 
 
-def _local_maxima(det: np.ndarray, threshold: float, k: int, margin: int, fast: bool = True,
+def _local_maxima(det: np.ndarray, threshold, k: int, margin: int, fast: bool = True,
                   dilated: dict | None = None) -> tuple:
     """(row, col) of strict 3x3x3 maxima of layer ``k`` above ``threshold``, ``margin`` samples from the edges.
 
