@@ -489,7 +489,7 @@ class RtabmapDetector:
             (first frame of its location, ``-1`` in localisation mode),
             ``hypothesis`` (first frame of the hypothesis' location, ``-1``:
             none), ``score``, ``p_best``, ``accepted``, ``p_new``, ``bad``,
-            ``merged``, ``wm_size``, ``ltm_size``, ``n_words``, ``seconds``.
+            ``merged``, ``n_descriptors`` (after the cap), ``wm_size``, ``ltm_size``, ``n_words``, ``seconds``.
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -562,7 +562,7 @@ class RtabmapDetector:
                 self._to_ltm(int(np.ceil(excess * len(self.wm))), immune)
         row = dict(id=t, location=-1 if localize else self._first_frame[k],
                    hypothesis=self._first_frame[hyp] if hyp >= 0 else -1, score=score, p_best=p_best,
-                   accepted=bool(accepted), p_new=float(p_new), bad=bool(bad), merged=merged,
+                   accepted=bool(accepted), p_new=float(p_new), bad=bool(bad), merged=merged, n_descriptors=len(d),
                    wm_size=len(self.wm), ltm_size=len(self.ltm), n_words=len(self.vocabulary),
                    seconds=time.perf_counter() - t0)
         self._rows.append(row)
@@ -646,5 +646,6 @@ class RtabmapDetector:
                          col("p_new", float), col("wm_size", np.int64), col("ltm_size", np.int64),
                          col("n_words", np.int64), col("seconds", float), self.config,
                          p_best=col("p_best", float), bad=col("bad", bool), merged=col("merged", bool),
-                         location=col("location", np.int64), map_location=self.frame_locations)
+                         location=col("location", np.int64), map_location=self.frame_locations,
+                         n_descriptors=col("n_descriptors", np.int64))
 

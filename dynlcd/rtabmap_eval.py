@@ -58,6 +58,8 @@ class LcdResult:
         First frame of the location the frame belongs to (``-1`` in localisation mode).
     map_location : ndarray (M,), int64
         For every frame the map holds after the run, the first frame of its location.
+    n_descriptors : ndarray (T,), int64
+        Descriptors of each image after ``Kp/MaxFeatures``.
     """
 
     hypothesis: np.ndarray
@@ -74,6 +76,7 @@ class LcdResult:
     merged: np.ndarray | None = None
     location: np.ndarray | None = None
     map_location: np.ndarray | None = None
+    n_descriptors: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.hypothesis)

@@ -20,8 +20,8 @@ __all__ = ["Claim", "claim", "collect", "counts", "to_markdown", "load_inventory
 
 #: MIME type of the machine-readable copy of a claim in a cell's output.
 MIME = "application/vnd.dynlcd.claim+json"
-#: The verdicts a claim can have.
-STATUSES = ("reproduced", "differs", "not reproducible here")
+#: The verdicts a claim can have ("inconclusive": the interval of a difference spans zero, or nothing to judge).
+STATUSES = ("reproduced", "differs", "inconclusive", "not reproducible here")
 #: The papers, by their numbers (seed 001, 002 and 004).
 PAPERS = ("001", "002", "004")
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "Result", "load_sequence", "verdicts", "HAND_EXAMPLES"]
+__all__ = ["Conf", "confs", "main", "Result", "load_sequence", "verdicts", "result_box", "HAND_EXAMPLES"]
 
 
 @dataclass(frozen=True)
@@ -247,3 +247,30 @@ def verdicts(result: Result) -> list[dict]:
                     status="reproduced" if ok_mem else "differs",
                     why="" if ok_mem else "WM exceeded the limit beyond RTAB-Map's immunised neighbourhood, or STM was searched"))
     return out
+
+
+def result_box(result: Result) -> str:
+    """The page's opening: what was checked and how it came out (from :func:`verdicts`)."""
+    conf = result.conf or Conf()
+    mem = {r["run"]: r for r in result.memory}
+    e = result.eq3
+    h = {r["example"]: r for r in result.hand}
+    differ = h.get("nothing stands out")
+    lines = ["```{admonition} Result", ":class: tip",
+             f"**Eq. 3**: the vectorised prediction equals the transition matrix written from its definition to "
+             f"{e['err_pred']:.0e} (a graph with a loop link), the incremental prediction (`Bayes/FullPredictionUpdate` "
+             f"false, RTAB-Map's default) equals the full one to {e['err_incremental']:.0e}, and the posterior sums to one "
+             f"within {e['err_sum']:.0e}.",
+             "", "**Likelihood**: RTAB-Map's `adjustLikelihood` gives the new place mu/sigma + 1 whenever sigma > eps and "
+                 "the largest score is not zero"
+             + (f"; on s = {tuple(differ['scores'])} nothing stands out and it gives {differ['rtabmap']:.4f}, where the "
+                f"former reading gave {differ['standout']:.1f}." if differ else "."),
+             "", f"**Memory**: STM is never searched; a WM limit of {conf.memory_threshold} gives at most "
+                 f"{mem[f'WM <= {conf.memory_threshold}']['max_wm']} locations in WM (unbounded "
+                 f"{mem['no limit']['max_wm']}); a budget of 700 ms never bites at "
+                 f"{mem['budget 700 ms (2013 default)']['median_update_ms']:.1f} ms per update here. Data: {result.data}; "
+                 f"detector preset {conf.detector!r}.", ""]
+    for v in verdicts(result):
+        lines.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v["why"] else "") + ".")
+    lines.append("```")
+    return "\n".join(lines)

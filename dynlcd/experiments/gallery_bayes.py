@@ -267,48 +267,67 @@ def _memory_images(c):
 
 
 def _table1_setting(c, rules, method, cache_dir):
+    """Table I's row of ``method`` on the real corridor, the surface conf of ``rules``, and the test frames
+    of the folds that used the row's main setting (None when the corridor was not found)."""
     from dataclasses import replace
 
-    from dynlcd.experiments import partition_surface, table1
+    from dynlcd.experiments import partition_surface, place_cv, table1
 
     res = table1.main(c, cache_dir=cache_dir)
     row = next((r for r in res.table if r["rules"] == rules and r["dataset"] == "real corridor"
                 and r["method"] == method), None)
-    return row, replace(c.surface, detector=table1.RULES[rules]), partition_surface
+    sc = replace(c.surface, detector=rules)
+    if row is None:
+        return None, sc, None
+    info = partition_surface.places(c.surface)["real corridor"]
+    fold = place_cv.place_folds(info["places"], c.n_folds, info["order"])
+    used = [ch["fold"] for ch in res.choices if ch["rules"] == rules and ch["dataset"] == "real corridor"
+            and ch["method"] == method and ch["setting"] == row["main_setting"]]
+    frames = np.flatnonzero(np.isin(fold, used))
+    return row, sc, frames
 
 
 def _table1(conf, c, rules, method, cache_dir) -> dict | None:
-    from dataclasses import replace
-
     from dynlcd import metrics
-    from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector, traversals_truth
+    from dynlcd.experiments import partition_surface, place_cv
+    from dynlcd.rtabmap import RtabmapDetector
+    from dynlcd.rtabmap_eval import traversals_truth
 
-    row, sc, ps = _table1_setting(c, rules, method, cache_dir)
-    data = ps.load_corridor(sc)
-    if row is None or data is None:
+    row, sc, f = _table1_setting(c, rules, method, cache_dir)
+    data = partition_surface.load_corridor(sc)
+    if row is None or data is None or f is None:
         log.info("table1 gallery: no real-corridor row for %s / %s", rules, method)
         return None
     ref, qry, truth = data
-    ex = next(e for m, label, e in ps._extractors(sc, ref[0].shape) if m == method and label == row["setting"])
-    det = RtabmapDetector(ex.dim, replace(RtabmapConfig(**dict(sc.detector)), time_budget_ms=None))
+    label = row["main_setting"]
+    ex = next(e for m, lab, e in partition_surface._extractors(sc, ref[0].shape) if m == method and lab == label)
+    det = RtabmapDetector(ex.dim, rules, time_budget_ms=None)
     det.run(ref, extractor=ex)
     rep = replay(det, qry, traversals_truth(truth), rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)
-    f = np.arange(sc.val_frames, len(qry))
-    s, cor, has = metrics.per_query(rep.hypothesis[f], rep.score[f], truth, queries=f)
+    hyp = rep.hypothesis.copy()  # first frames of locations: the frame of the location that is a true match
+    ml = det.frame_locations
+    for k in f.tolist():
+        if hyp[k] >= 0:
+            m = np.flatnonzero(ml == hyp[k])
+            hit = m[truth.is_match(np.full(len(m), k), m)]
+            hyp[k] = hit[0] if len(hit) else hyp[k]
+    s, cor, has = metrics.per_query(hyp[f], rep.score[f], truth, queries=f)
     fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
     cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
     for cs in cases:  # the query frame is a query-traversal index, the others reference frames
         cs["query_traversal"] = True
     acc = rep.accepted[f]
-    chosen = "chosen on validation" if row["chosen"] else "not chosen: no signal on validation"
+    surface = partition_surface.main(sc, cache_dir=cache_dir)
+    expect = place_cv.scores(next(r for r in surface if r["dataset"] == "real corridor" and r["setting"] == label), f)
     summary = dict(data=f"VPR-Bench corridor: reference mapped ({len(ref)} frames), query traversal localised; "
-                        f"test queries {f[0]}-{f[-1]}; {method} '{row['setting']}' ({chosen}), {rules} rules",
+                        f"the {len(f)} test queries of the folds that used {method} '{label}' (chosen on "
+                        f"{row['chosen_folds']}/{row['folds']} folds), detector {rules!r}",
                    mode="localisation, no time budget", frames=len(f), n_loops=int(has.sum()),
                    accepted=int(acc.sum()), tp=int((acc & cor).sum()), n_false_total=int((acc & ~cor).sum()),
                    n_miss_total=int((has & ~(acc & cor)).sum()), threshold=float(det.config.loop_threshold),
                    r100=float(metrics.recall_at_full_precision(s, cor, has)),
-                   table_tp=int(row["tp"]), table_accepted=int(row["accepted"]))
-    summary["agrees_with_table"] = bool(summary["tp"] == row["tp"] and summary["accepted"] == row["accepted"])
+                   table_tp=int(expect["tp"]), table_accepted=int(expect["accepted"]))
+    summary["agrees_with_table"] = bool(summary["tp"] == expect["tp"] and summary["accepted"] == expect["accepted"])
     return dict(cases=cases, summary=summary)
 
 
@@ -327,7 +346,7 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
     experiment : conf or str
         The page's conf (``bayes_memory`` or ``table1``), with ``experiment_overrides``.
     rules : str
-        Table I: key of :data:`dynlcd.experiments.table1.RULES`.
+        Table I: a detector preset of the conf's ``rules`` (:data:`dynlcd.rtabmap.PRESETS`).
     method : {"fixed", "salient"}
         Table I's method.
     cache_dir, out_dir : path, optional
@@ -369,8 +388,10 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
         if page == "memory":
             images = _memory_images(c)
         else:
-            _, sc, ps = _table1_setting(c, rules, method, cache_dir)
-            ref, qry, _ = ps.load_corridor(sc)
+            from dynlcd.experiments import partition_surface
+
+            _, sc, _ = _table1_setting(c, rules, method, cache_dir)
+            ref, qry, _ = partition_surface.load_corridor(sc)
             images = {"query": list(qry), "map": list(ref)}
         folder = Path(out_dir) if out_dir is not None else cache_root(cache_dir) / "gallery_bayes" / conf_key(conf, *key)
         out["page"] = write_bayes_gallery(folder, out["cases"], out["summary"], images, dpi=conf.dpi)

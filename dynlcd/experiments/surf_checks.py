@@ -21,7 +21,7 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "Result", "METHODS", "change_image", "load_frames"]
+__all__ = ["Conf", "confs", "main", "Result", "METHODS", "change_image", "load_frames", "verdicts", "result_box"]
 
 #: Methods compared: ours (SURF, U-SURF) and OpenCV's SIFT and ORB (1000 features).
 METHODS = ("ours SURF", "ours U-SURF", "OpenCV SIFT", "OpenCV ORB")
@@ -86,9 +86,11 @@ class Result:
     curves : Table
         One row per (change, value, method): repeatability and matching score.
     timing : dict
-        Seconds of one extraction (best of 3): ours SURF, OpenCV SIFT, and the image size.
+        CPU seconds of one extraction (one thread, best of 3, in turns): ours SURF, OpenCV SIFT; the image
+        size, the clock and the load average.
     source : str
         What the frames are.
+    conf : Conf
     """
 
     eq2: dict
@@ -98,6 +100,7 @@ class Result:
     curves: Table
     timing: dict
     source: str
+    conf: Conf | None = None
 
 
 def load_frames(conf: Conf):
@@ -264,4 +267,81 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
 
     out = cached("seed004_surf_checks", conf, compute, cache_dir=cache_dir, use_cache=use_cache, extra=[source])
     return Result(out["eq2"], Table(out["sigmas"]), Table(out["blobs"]), Table(out["counts"]), Table(out["curves"]),
-                  _timing(conf, frames[0]), source)
+                  _timing(conf, frames[0]), source, conf)
+
+
+def _rotation(result: Result) -> float:
+    """The rotation the orientation claim is read at: 45 degrees when tried, else the middle one."""
+    rots = sorted({r["value"] for r in result.curves if r["change"] == "rotation"})
+    return 45.0 if 45.0 in rots else float(rots[len(rots) // 2])
+
+
+def verdicts(result: Result) -> list[dict]:
+    """The page's claims (keyword arguments of :func:`dynlcd.scorecard.claim`), one rule each.
+
+    - Eq. 2: reproduced when det(H) on the quadratic equals the hand count to 1e-6.
+    - The L x L box filter stands for sigma = 1.2 L / 9 (L = 9, 27): reproduced
+      within 10 % of the second-moment sigma.
+    - Orientation: reproduced when the matching score at the claim's rotation
+      beats U-SURF's by more than 0.2.
+    - "Fast": reproduced when one extraction takes less CPU time than OpenCV
+      SIFT's on the same image; otherwise not reproducible here (numpy
+      against C++: the claim is about implementations in one language).
+    """
+    from dynlcd import scorecard
+
+    e = result.eq2
+    ok2 = abs(e["det"] - e["by_hand"]) < 1e-6
+    out = [dict(paper="004", item="Eq. 2, det(H_approx) = Dxx Dyy - (0.9 Dxy)^2 on box filters",
+                paper_value=scorecard.paper_value("004", "Eq. 2, det(H) with box filters"),
+                ours=f"{e['det']:.4f} = (270/15)^2 by hand", data="synthetic quadratic image x^2 + y^2",
+                settings="9x9 filter, interior pixels, each box over its own area (OpenCV units)",
+                status="reproduced" if ok2 else "differs", why="" if ok2 else "box-filter value differs from the hand count")]
+    eff = {r["L"]: r["second_moment_sigma"] for r in result.sigmas}
+    for L, nominal in ((9, 1.2), (27, 3.6)):
+        if L not in eff:
+            continue
+        rel = abs(eff[L] - nominal) / nominal
+        out.append(dict(paper="004", item=f"Sec. 3.2, {L}x{L} box filter approximates sigma = {nominal}",
+                        paper_value=f"sigma = {nominal}", ours=f"second-moment sigma = {eff[L]:.2f} ({100 * rel:.0f} % off)",
+                        data="synthetic quadratic image", settings=f"L = {L}, OpenCV's boxes, moment of Dyy on y^2",
+                        status="reproduced" if rel <= 0.10 else "differs",
+                        why="" if rel <= 0.10 else "the lobes' extent across the derivative makes the box filter wider "
+                                                   "than 1.2 L / 9 in the second-moment sense"))
+    rot = _rotation(result)
+    msc = {(r["change"], r["value"], r["method"]): r["matching_score"] for r in result.curves}
+    ours, up = msc[("rotation", rot, "ours SURF")], msc[("rotation", rot, "ours U-SURF")]
+    ok = ours > up + 0.2
+    out.append(dict(paper="004", item="Sec. 3.2, orientation assignment makes the descriptor rotation invariant",
+                    paper_value=scorecard.paper_value("004", "Sec. 3.2, rotation-invariant SURF orientation"),
+                    ours=f"matching score at {rot:g} deg: {ours:.2f} (U-SURF {up:.2f})", data=result.source,
+                    settings="threshold 100 (OpenCV units), OpenCV's SURF_create layout (4 octaves, 3 layers)",
+                    status="reproduced" if ok else "differs", why="" if ok else "oriented SURF not clearly better than U-SURF"))
+    t = result.timing
+    ratio = t["ours"] / t["sift"]
+    fast = ratio < 1
+    out.append(dict(paper="004", item="Sec. 3.2, SURF finds correspondences 'in a fast way'",
+                    paper_value=scorecard.paper_value("004", "Sec. 3.2, SURF is fast"),
+                    ours=f"{ratio:.2f}x the CPU time of OpenCV SIFT", data=result.source,
+                    settings=f"one {t['shape'][1]}x{t['shape'][0]} image, {t.get('clock', 'wall clock')}, best of 3, "
+                             f"load {t.get('load', float('nan')):.1f}",
+                    status="reproduced" if fast else "not reproducible here",
+                    why="" if fast else "our SURF is vectorised numpy, OpenCV's SIFT optimised C++: the speed claim is "
+                                        "about implementations in the same language"))
+    return out
+
+
+def result_box(result: Result) -> str:
+    """The page's opening (numbers from the result, statuses from :func:`verdicts`)."""
+    c0 = result.counts[0]
+    t = result.timing
+    lines = ["```{admonition} Result", ":class: tip",
+             f"**Eq. 2** on a quadratic image equals the hand count ({result.eq2['det']:.3f} vs "
+             f"{result.eq2['by_hand']:.3f}, OpenCV's units: each box divided by its own area). **Keypoints** on the "
+             f"first frame ({result.source}): ours {c0['ours_100']} at OpenCV's default threshold 100 (OpenCV's "
+             f"`SURF_create` layout: 4 octaves, 3 layers), OpenCV SIFT {c0['sift']}. **Speed:** "
+             f"{t['ours'] / t['sift']:.2f}x OpenCV SIFT's CPU time on this {t['shape'][1]}x{t['shape'][0]} image.", ""]
+    for v in verdicts(result):
+        lines.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v["why"] else "") + ".")
+    lines.append("```")
+    return "\n".join(lines)

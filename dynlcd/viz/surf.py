@@ -14,6 +14,7 @@ __all__ = [
     "plot_lcd_timeline",
     "plot_memory",
     "plot_partition_surface",
+    "plot_filter_step",
 ]
 
 
@@ -248,3 +249,33 @@ def plot_partition_surface(rows, dataset: str, *, split: str = "val", metric: st
     ax.figure.colorbar(im, ax=ax, label=metric.replace("_", " "))
     ax.set_title(title or f"{dataset}, {split}: {metric.replace('_', ' ')} (TP / accepted)")
     return ax
+
+
+def plot_filter_step(step: dict, *, axs=None):
+    """One step of the Bayes filter: similarities to WM (with the mean and mean + std of the non-zero ones),
+    the likelihood and the posterior of every WM location.
+
+    Parameters
+    ----------
+    step : dict
+        ``t``, ``ids``, ``scores``, ``likelihood``, ``l_new``, ``posterior``, ``p_new``
+        (:attr:`dynlcd.experiments.bayes_memory.Result.step`).
+    """
+    import matplotlib.pyplot as plt
+
+    if axs is None:
+        _, axs = plt.subplots(1, 3, figsize=(15, 3.4), constrained_layout=True)
+    s = np.asarray(step["scores"], float)
+    v = s[s > 0]
+    mu, sd = (v.mean(), v.std(ddof=1)) if len(v) > 1 else (0.0, 0.0)
+    axs[0].plot(step["ids"], s, ".", ms=4)
+    axs[0].axhline(mu, color="k", lw=0.8, label="mean of non-zero")
+    axs[0].axhline(mu + sd, color="tab:red", lw=0.8, label="mean + std")
+    axs[0].legend(fontsize="small")
+    axs[0].set_title(f"frame {step['t']}: tf-idf similarity to WM")
+    axs[0].set_xlabel("location (first frame)")
+    axs[1].plot(step["ids"], step["likelihood"], ".", ms=4)
+    axs[1].set_title(f"likelihood (new place: {step['l_new']:.2f})")
+    axs[2].plot(step["ids"], step["posterior"], ".-", ms=3)
+    axs[2].set_title(f"posterior (new place: {step['p_new']:.2f})")
+    return axs

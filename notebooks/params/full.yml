@@ -7,12 +7,7 @@ quick_frames: 120   # used by: 00_quickstart
 features_kitti_frames: 5   # used by: 20_features
 features_synth_frames: 6   # used by: 20_features
 metrics_frames: 3000   # used by: 12_metrics
-surf_kitti_frames: [0, 2, 4]   # used by: 40_surf
-surf_rotations: [0, 15, 30, 45, 60, 90, 135, 180]   # used by: 40_surf
-surf_scales: [0.5, 0.7, 0.85, 1.25, 1.5, 2.0]   # used by: 40_surf
-surf_viewpoints: [0.1, 0.2, 0.3, 0.4, 0.5]   # used by: 40_surf
-surf_blurs: [1.0, 2.0, 3.0, 4.0]   # used by: 40_surf
-surf_gains: [0.4, 0.6, 0.8, 1.3, 1.6]   # used by: 40_surf
+surf_conf: full   # used by: 40_surf
 dyn_frames: 60   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -24,20 +19,12 @@ det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
 fp_conf: full   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed", "salient"]   # used by: 41_partition_table1
 gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter
-fp_coverages: [1.0, 2.0, 3.0]   # used by: 41_partition_table1
-fp_surf_thresholds: [100.0, 500.0]   # used by: 41_partition_table1
-fp_rules: [rtabmap, former]   # used by: 41_partition_table1
-fp_counts: [4, 8, 20]   # used by: 41_partition_table1
-fp_cells: [20]   # used by: 41_partition_table1
-fp_corridor_frames: 260   # used by: 41_partition_table1
-fp_corridor_step: 1.4   # used by: 41_partition_table1
-fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 20   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
-fb_grid: 8   # used by: 42_bayes_filter
+fb_conf: full   # used by: 42_bayes_filter
 lcd_table3: full   # used by: 28_seed001_tables
 lcd_gallery: full   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables

@@ -8,12 +8,7 @@ quick_frames: 70   # used by: 00_quickstart
 features_kitti_frames: 2   # used by: 20_features
 features_synth_frames: 2   # used by: 20_features
 metrics_frames: 1000   # used by: 12_metrics
-surf_kitti_frames: [0]   # used by: 40_surf
-surf_rotations: [0, 45]   # used by: 40_surf
-surf_scales: [1.5]   # used by: 40_surf
-surf_viewpoints: [0.3]   # used by: 40_surf
-surf_blurs: [2.0]   # used by: 40_surf
-surf_gains: [0.5]   # used by: 40_surf
+surf_conf: smoke   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -25,18 +20,12 @@ det_extractors: [builtin]   # used by: 25_dyn_detection
 fp_conf: smoke   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed"]   # used by: 41_partition_table1
 gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
-fp_coverages: [1.0, 2.0]   # used by: 41_partition_table1
-fp_counts: [4, 8]   # used by: 41_partition_table1
-fp_cells: []   # used by: 41_partition_table1
-fp_corridor_frames: 130   # used by: 41_partition_table1
-fp_corridor_step: 2.0   # used by: 41_partition_table1
-fp_corridor_seed: 0   # used by: 41_partition_table1
 verify_trials: 5   # used by: 27_verification
 verify_seed: 0   # used by: 27_verification
 netvlad_clusters: 16   # used by: 26_netvlad_retrieval
 netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
-fb_grid: 6   # used by: 42_bayes_filter
+fb_conf: smoke   # used by: 42_bayes_filter
 lcd_table3: smoke   # used by: 28_seed001_tables
 lcd_gallery: smoke   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables
