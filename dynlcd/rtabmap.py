@@ -320,8 +320,8 @@ class RtabmapDetector:
         Loop-closure links between locations (both directions).
     last : dict
         What the last search saw: ``ids`` (first frames of the locations
-        searched), ``scores``, ``likelihood``, ``l_new``, ``posterior``,
-        ``signature`` (of the current location).
+        searched), ``locations`` (their indices), ``scores``, ``likelihood``,
+        ``l_new``, ``posterior``, ``signature`` (of the current location).
 
     Examples
     --------
@@ -355,9 +355,14 @@ class RtabmapDetector:
         self._words_in_memory = 0  # words (with repetition) of the locations in WM and STM
         self._n_frames = 0
         self._rows: list[dict] = []
-        self.last: dict = {}
+        self._last: dict = {}
 
     # -- frames and locations -------------------------------------------------
+
+    @property
+    def last(self) -> dict:
+        """What the last search saw (see the class docstring); empty when nothing was searched."""
+        return self._last
 
     @property
     def location_frames(self) -> np.ndarray:
@@ -496,7 +501,7 @@ class RtabmapDetector:
         d = self._cap(descriptors, scores)
         bad = self.is_bad(len(d))
         merged = False
-        self.last = {}
+        self._last = {}
         if localize:
             if not self.signatures:
                 raise ValueError("localize: the map is empty; process some frames with localize=False first")
@@ -540,7 +545,7 @@ class RtabmapDetector:
             frame_of = self._first_frame
             accepted = accepted and (self.verify is None or bool(self.verify(t, frame_of[hyp])))
             l_new, lik = likelihood(s, cfg.likelihood)
-            self.last = dict(ids=np.asarray([frame_of[j] for j in ids.tolist()], np.int64), scores=s,
+            self._last = dict(ids=np.asarray([frame_of[j] for j in ids.tolist()], np.int64), scores=s,
                              likelihood=lik, l_new=l_new, posterior=post, signature=cur, locations=ids)
         else:
             self.filter.reset()
