@@ -184,7 +184,7 @@ def _tiny_folder(tmp_path):
                                   synth_radius=1.0, synth_min_gap=5, detector="paper")
 
 
-def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path):
+def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path, request):
     conf = _tiny_folder(tmp_path)
     rows = partition_surface.main(conf, cache_dir=tmp_path / "cache")
     assert {r["setting"] for r in rows} == {"SURF 100", "4x4", "4x4, window 2x"}
@@ -193,10 +193,7 @@ def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path):
     assert [r["accepted"].tolist() for r in again] == [r["accepted"].tolist() for r in rows]
     # the surface's points as Dask tasks (no cache): the serial rows, in the serial order
     pytest.importorskip("distributed")
-    from dynlcd.parallel import client
-
-    with client(workers=2, processes=False) as c:
-        dask = partition_surface.main(conf, client=c, use_cache=False)
+    dask = partition_surface.main(conf, client=request.getfixturevalue("dask_threads"), use_cache=False)
     assert json.dumps(dask, default=str) == json.dumps(rows, default=str)
     res = table1.main(table1.Conf(surface=conf, rules=("rtabmap", "paper"), n_folds=2, min_true_loops=1, n_boot=50),
                       cache_dir=tmp_path / "cache")

@@ -26,7 +26,6 @@ a size in pixels, the other reading) stays available and is off by default.
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 from dataclasses import dataclass
@@ -35,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd import cache
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "grid_configs", "load_corridor", "load_synthetic", "places", "DATASETS"]
+__all__ = ["Conf", "confs", "main", "grid_configs", "inputs", "load_corridor", "load_synthetic", "places", "DATASETS"]
 
 log = logging.getLogger(__name__)
 
@@ -179,10 +179,18 @@ def load_synthetic(conf: Conf):
     return imgs, truth, np.asarray(seq.poses)
 
 
-@functools.lru_cache(maxsize=2)
+def inputs(conf: Conf) -> list:
+    """What the surface reads, resolved (its cache keys' inputs): the corridor, its truth file, the synthetic
+    corridor's folder (rendered first when the conf describes one)."""
+    truth = Path(conf.corridor_truth)
+    return [*data_inputs(conf.data_root, "corridor"), *(data_inputs(conf.data_root, str(truth)) if not truth.is_absolute()
+                                                       else [truth]), _synthetic_root(conf)]
+
+
 def _data(conf: Conf):
-    """Both datasets of ``conf``, loaded once per process (every setting of a sweep reads them)."""
-    return load_corridor(conf), load_synthetic(conf)
+    """Both datasets of ``conf``, loaded once per process and inputs (every setting of a sweep reads them)."""
+    return cache.memo("partition_surface_data", conf, lambda: (load_corridor(conf), load_synthetic(conf)),
+                      inputs=inputs(conf), maxsize=2)
 
 
 def places(conf: Conf, stm_size: int = 10) -> dict:
@@ -272,7 +280,7 @@ def _cached_setting(job: tuple[str, int], *, conf: Conf, extra: list, cache_dir,
                     progress: bool = False) -> dict:
     """:func:`_setting` cached per point, so an interrupted surface resumes where it stopped."""
     return cached("seed004_partition_surface_points", conf, lambda: _setting(job, conf=conf, progress=progress),
-                  cache_dir=cache_dir, use_cache=use_cache, extra=[*extra, list(job)])
+                  inputs=inputs(conf), cache_dir=cache_dir, use_cache=use_cache, extra=[*extra, list(job)])
 
 
 def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = None, progress: bool = False,
@@ -299,17 +307,15 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
 
     if conf.detector not in PRESETS:
         raise ValueError(f"detector: expected a preset of dynlcd.rtabmap.PRESETS {sorted(PRESETS)}, got {conf.detector!r}")
+    if PRESETS[conf.detector].time_budget_ms:  # a budget moves locations by wall-clock time: rows would depend on load
+        raise ValueError(f"detector: preset {conf.detector!r} has time_budget_ms={PRESETS[conf.detector].time_budget_ms}, "
+                         "which makes the surface depend on the machine's speed; expected None")
     if conf.synthetic is not None and not Path(conf.synthetic).expanduser().is_dir():
         raise ValueError(f"synthetic: expected a KITTI-layout folder, got {conf.synthetic!r} (not a folder)")
     if conf.synth_frames < 0 or not conf.synth_step > 0:
         raise ValueError(f"synth_frames, synth_step: expected >= 0 and > 0, got {conf.synth_frames}, {conf.synth_step}")
     root = paths.data_root(conf.data_root)
     extra: list[Any] = [str(root) if root is not None else None]
-    if conf.synthetic is None and conf.synth_frames:
-        import data_synth
-        from data_synth.build import code_version
-
-        extra += [data_synth.__version__, code_version()]
     from dynlcd.parallel import map_ordered
 
     parts = map_ordered(_cached_setting, _jobs(conf), client=client, progress=progress and client is not None,

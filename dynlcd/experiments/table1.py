@@ -182,6 +182,8 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
         raise ValueError(f"rules: expected presets of dynlcd.rtabmap.PRESETS {sorted(PRESETS)}, got {list(conf.rules)}")
     if conf.n_folds < 2 or conf.min_true_loops < 1:
         raise ValueError(f"n_folds, min_true_loops: expected >= 2 and >= 1, got {conf.n_folds}, {conf.min_true_loops}")
+    runs = {rules: partition_surface.main(replace(conf.surface, detector=rules), cache_dir=cache_dir,
+                                          progress=progress, use_cache=use_cache) for rules in conf.rules}
     info = partition_surface.places(conf.surface)
     folds = {ds: place_cv.place_folds(d["places"], conf.n_folds, d["order"]) for ds, d in info.items()}
     data = Table(dict(dataset=ds, describe=d["describe"], frames=len(d["frames"]),
@@ -191,9 +193,7 @@ def main(conf: Conf | str = "smoke", *, cache_dir: str | os.PathLike | None = No
     choices: list[dict] = []
     comparison: list[dict] = []
     surfaces: dict[str, Table] = {}
-    for rules in conf.rules:
-        rows = partition_surface.main(replace(conf.surface, detector=rules), cache_dir=cache_dir, progress=progress,
-                                      use_cache=use_cache)
+    for rules, rows in runs.items():
         surfaces[rules] = _summary(rows)
         for ds, d in info.items():
             pooled = {}
