@@ -211,3 +211,65 @@ def test_surface_and_table_on_a_tiny_synthetic_folder(tmp_path, request):
         table1.main(table1.Conf(surface=conf, rules=("nope",)))
     with pytest.raises(ValueError, match="detector"):
         partition_surface.main(conf, detector="nope", use_cache=False)
+
+
+# -- the verdict rules of the SURF page and of the detector page -------------------------------------------------
+
+def _surf_result(det=324.0, sigma27=3.7, ours45=0.6, up45=0.2, ours=0.1, sift=0.2):
+    from dynlcd.experiments import surf_checks
+
+    curves = Table([dict(change="rotation", value=v, method=m, repeatability=0.5, matching_score=s)
+                    for v in (0.0, 45.0) for m, s in (("ours SURF", ours45), ("ours U-SURF", up45))])
+    return surf_checks.Result(dict(det=det, by_hand=324.0, spread=0.0),
+                              Table([dict(L=9, nominal=1.2, second_moment_sigma=1.25),
+                                     dict(L=27, nominal=3.6, second_moment_sigma=sigma27)]),
+                              Table([]), Table([dict(frame=0, ours_100=100, ours_500=50, ours_2900=5, sift=120)]), curves,
+                              dict(ours=ours, sift=sift, shape=[376, 640], clock="CPU", load=1.0), "test frames")
+
+
+def test_surf_page_rules():
+    from dynlcd.experiments import surf_checks
+
+    def status(r, item):
+        return next(v["status"] for v in surf_checks.verdicts(r) if v["item"].startswith(item))
+
+    assert status(_surf_result(), "Eq. 2") == "reproduced" and status(_surf_result(det=323.0), "Eq. 2") == "differs"
+    assert status(_surf_result(sigma27=3.9), "Sec. 3.2, 27x27") == "reproduced"  # 8 % off
+    assert status(_surf_result(sigma27=4.1), "Sec. 3.2, 27x27") == "differs"  # 14 % off
+    assert status(_surf_result(), "Sec. 3.2, orientation") == "reproduced"
+    assert status(_surf_result(ours45=0.3), "Sec. 3.2, orientation") == "differs"
+    assert status(_surf_result(), "Sec. 3.2, SURF finds") == "reproduced"
+    assert status(_surf_result(ours=0.3), "Sec. 3.2, SURF finds") == "not reproducible here"
+    assert "Result" in surf_checks.result_box(_surf_result())
+
+
+def test_detector_page_rules():
+    from dynlcd.experiments import bayes_memory
+    from dynlcd.rtabmap_eval import LcdResult
+
+    def result(err=1e-16, max_wm=60, hyp=None, hand=None):
+        n = 40
+        h = np.full(n, -1) if hyp is None else hyp
+        run = LcdResult(h, np.zeros(n), np.zeros(n, bool), np.ones(n), np.zeros(n, int), np.zeros(n, int),
+                        np.zeros(n, int), np.zeros(n))
+        memory = Table([dict(run="no limit", max_wm=200, tp=1, accepted=2, median_update_ms=5.0),
+                        dict(run="WM <= 60", max_wm=max_wm, tp=0, accepted=1, median_update_ms=4.0),
+                        dict(run="budget 700 ms (2013 default)", max_wm=200, tp=1, accepted=2, median_update_ms=5.0)])
+        return bayes_memory.Result("toy", {}, dict(err_pred=err, err_incremental=err, err_sum=err, columns_sum=0.0),
+                                   {"no limit": run}, memory, None, hand if hand is not None else bayes_memory._hand(),
+                                   bayes_memory.Conf())
+
+    def status(r, item):
+        return next(v for v in bayes_memory.verdicts(r) if v["item"].startswith(item))
+
+    assert status(result(), "Eq. 3")["status"] == "reproduced" and status(result(err=1e-9), "Eq. 3")["status"] == "differs"
+    v = status(result(), "Sec. 3.3")
+    assert v["status"] == "reproduced" and "nothing stands out" in v["why"]  # the example where the rules differ
+    wrong = Table([dict(r, rtabmap=r["standout"]) for r in bayes_memory._hand()])
+    assert status(result(hand=wrong), "Sec. 3.3")["status"] == "differs"
+    assert status(result(), "Sec. 3.1")["status"] == "reproduced"
+    assert status(result(max_wm=60 + 2 * 17 + 1), "Sec. 3.1")["status"] == "differs"  # beyond the immunised 2 x 17
+    inside_stm = np.full(40, -1)
+    inside_stm[30] = 25
+    assert status(result(hyp=inside_stm), "Sec. 3.1")["status"] == "differs"
+    assert "Result" in bayes_memory.result_box(result())

@@ -14,7 +14,7 @@ from typing import Any
 
 from dynlcd.experiments._base import _plain, cached
 
-__all__ = ["run_page", "unplain", "data_root_or_none"]
+__all__ = ["run_page", "unplain", "data_root_or_none", "result_admonition"]
 
 _SPECIAL = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
@@ -60,3 +60,12 @@ def run_page(name: str, conf: Any, compute: Callable[[bool], tuple[dict, dict]],
     out = unplain(plain)
     out["figures"] = arrays
     return out
+
+
+def result_admonition(lines: list[str], verdicts: list[dict]) -> str:
+    """A page's opening: a MyST "Result" admonition of ``lines``, then one bullet per verdict (its item, status, why)."""
+    out = ["```{admonition} Result", ":class: tip", *lines, ""]
+    for v in verdicts:
+        out.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v.get("why") else "") + ".")
+    out.append("```")
+    return "\n".join(out)

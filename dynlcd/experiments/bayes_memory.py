@@ -256,8 +256,7 @@ def result_box(result: Result) -> str:
     e = result.eq3
     h = {r["example"]: r for r in result.hand}
     differ = h.get("nothing stands out")
-    lines = ["```{admonition} Result", ":class: tip",
-             f"**Eq. 3**: the vectorised prediction equals the transition matrix written from its definition to "
+    lines = [f"**Eq. 3**: the vectorised prediction equals the transition matrix written from its definition to "
              f"{e['err_pred']:.0e} (a graph with a loop link), the incremental prediction (`Bayes/FullPredictionUpdate` "
              f"false, RTAB-Map's default) equals the full one to {e['err_incremental']:.0e}, and the posterior sums to one "
              f"within {e['err_sum']:.0e}.",
@@ -269,8 +268,7 @@ def result_box(result: Result) -> str:
                  f"{mem[f'WM <= {conf.memory_threshold}']['max_wm']} locations in WM (unbounded "
                  f"{mem['no limit']['max_wm']}); a budget of 700 ms never bites at "
                  f"{mem['budget 700 ms (2013 default)']['median_update_ms']:.1f} ms per update here. Data: {result.data}; "
-                 f"detector preset {conf.detector!r}.", ""]
-    for v in verdicts(result):
-        lines.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v["why"] else "") + ".")
-    lines.append("```")
-    return "\n".join(lines)
+                 f"detector preset {conf.detector!r}."]
+    from dynlcd.experiments._pages import result_admonition
+
+    return result_admonition(lines, verdicts(result))

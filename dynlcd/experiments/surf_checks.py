@@ -337,13 +337,11 @@ def result_box(result: Result) -> str:
     """The page's opening (numbers from the result, statuses from :func:`verdicts`)."""
     c0 = result.counts[0]
     t = result.timing
-    lines = ["```{admonition} Result", ":class: tip",
-             f"**Eq. 2** on a quadratic image equals the hand count ({result.eq2['det']:.3f} vs "
+    lines = [f"**Eq. 2** on a quadratic image equals the hand count ({result.eq2['det']:.3f} vs "
              f"{result.eq2['by_hand']:.3f}, OpenCV's units: each box divided by its own area). **Keypoints** on the "
              f"first frame ({result.source}): ours {c0['ours_100']} at OpenCV's default threshold 100 (OpenCV's "
              f"`SURF_create` layout: 4 octaves, 3 layers), OpenCV SIFT {c0['sift']}. **Speed:** "
-             f"{t['ours'] / t['sift']:.2f}x OpenCV SIFT's CPU time on this {t['shape'][1]}x{t['shape'][0]} image.", ""]
-    for v in verdicts(result):
-        lines.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v["why"] else "") + ".")
-    lines.append("```")
-    return "\n".join(lines)
+             f"{t['ours'] / t['sift']:.2f}x OpenCV SIFT's CPU time on this {t['shape'][1]}x{t['shape'][0]} image."]
+    from dynlcd.experiments._pages import result_admonition
+
+    return result_admonition(lines, verdicts(result))

@@ -366,8 +366,7 @@ def _signed(x) -> str:
 def result_box(result: Result) -> str:
     """The page's opening: Table I under both detector settings beside the paper's, and the verdicts."""
     conf = result.conf
-    lines = ["```{admonition} Result", ":class: tip",
-             "**Table I, precision at the acceptance threshold** (the paper's measure) on the test frames of "
+    lines = ["**Table I, precision at the acceptance threshold** (the paper's measure) on the test frames of "
              f"{conf.n_folds} folds disjoint in place, each scored by the setting chosen on the other folds:", ""]
     rows = []
     for r in result.table:
@@ -391,12 +390,9 @@ def result_box(result: Result) -> str:
         lines.append(f"* Under RTAB-Map's defaults an image with fewer than {thr} descriptors "
                      f"(`Kp/BadSignRatio` {d0.bad_sign_ratio:g} x `Kp/MaxFeatures` {d0.max_features}) is a bad "
                      f"signature: no words, no search. {bad} of {tot} test frames were ({_pct_share(bad, tot)}).")
-    lines.append("")
-    for v in verdicts(result):
-        if v["status"] != "not reproducible here":
-            lines.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v["why"] else "") + ".")
-    lines.append("```")
-    return "\n".join(lines)
+    from dynlcd.experiments._pages import result_admonition
+
+    return result_admonition(lines, [v for v in verdicts(result) if v["status"] != "not reproducible here"])
 
 
 def bad_signatures(result: Result) -> Table:
