@@ -404,7 +404,9 @@ class IncrementalPrediction:
         in_mem[mem] = True
         lu = [(u, v) for u, vs in links.items() for v in vs if u < v]
         la = np.asarray(lu, np.int64).reshape(-1, 2)
-        la = la[in_mem[la[:, 0]] & in_mem[la[:, 1]]] if len(la) else la
+        if len(la):  # links walk only between locations in memory
+            la = la[(la.min(1) >= 0) & (la.max(1) < n)]
+            la = la[in_mem[la[:, 0]] & in_mem[la[:, 1]]]
         r = np.r_[chain, chain + 1, la[:, 0], la[:, 1]]
         c = np.r_[chain + 1, chain, la[:, 1], la[:, 0]]
         v = np.r_[np.ones(2 * len(chain)), np.full(2 * len(la), _LOOP_STEP)]
