@@ -23,8 +23,8 @@
    a fixed set of 20k "true" words plus noise (so the vocabulary saturates
    as on real data).
 
-Synthetic data; all numbers from the same process; CPU time
-(``time.process_time``) for the filter, with the load average printed.
+Synthetic data; all numbers from the same process, in CPU time
+(``time.process_time``), with the load average printed.
 """
 
 from __future__ import annotations
@@ -66,15 +66,15 @@ def _bench_scoring(rng, sizes, frames, kind):
         t_inc, t_reb, diff = [], [], 0.0
         for f in range(frames):
             q = sigs[held + f]
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             idx.add(held, q)  # the location entering WM ...
             ids1 = np.arange(held + 1)
             a = idx.scores(q, ids1)  # ... and the query scored against WM
-            t_inc.append(time.perf_counter() - t0)
+            t_inc.append(time.process_time() - t0)
             idx.remove(held)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             b = similarity(q, sigs[:held] + [q], "tfidf")
-            t_reb.append(time.perf_counter() - t0)
+            t_reb.append(time.process_time() - t0)
             diff = max(diff, float(np.abs(a - b).max()))
             assert diff < 1e-9, "incremental and rebuilt scores differ"
         inc, reb = 1e3 * np.median(t_inc), 1e3 * np.median(t_reb)
@@ -91,10 +91,10 @@ def bench_lookup(rng, sizes, desc):
             v = Vocabulary(64, index=index, compare_new_together=False)
             v.quantize(words)
             v.knn2(q[:2])  # builds the trees outside the timing
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for _ in range(5):
                 _, ids = v.knn2(q)
-            out[index] = ((time.perf_counter() - t0) / 5, ids)
+            out[index] = ((time.process_time() - t0) / 5, ids)
         agree = float(np.mean(out["brute"][1][:, 0] == out["flann"][1][:, 0]))
         print(f"  {n:7d} words: brute {1e3 * out['brute'][0]:7.2f} ms, flann {1e3 * out['flann'][0]:6.2f} ms, "
               f"ratio {out['brute'][0] / out['flann'][0]:5.1f}, same nearest word {100 * agree:.0f} %")
@@ -158,7 +158,9 @@ def bench_detector(rng, sizes, desc, n_words=20_000):
         times = []
         for _ in range(20):
             d = protos[rng.integers(n_words, size=desc)] + 0.02 * rng.normal(size=(desc, 64)).astype(np.float32)
-            times.append(det.process(d)["seconds"])
+            t0 = time.process_time()
+            det.process(d)
+            times.append(time.process_time() - t0)
         print(f"  WM {len(det.wm):6d}, {len(det.vocabulary):6d} words: update {1e3 * np.median(times):7.2f} ms per frame")
 
 

@@ -227,8 +227,8 @@ def verdicts(result: Result) -> list[dict]:
                     data="hand examples", settings="zeros ignored, (n - 1) std, eps 1e-4; the new place gets "
                     "mu/sigma + 1 whenever sigma > eps and the largest score is not 0",
                     status="reproduced" if ok_l else "differs",
-                    why=("" if ok_l else "formula mismatch") + (f" (the former reading differs on: {', '.join(differ)})"
-                                                                 if ok_l and differ else "")))
+                    why="formula mismatch" if not ok_l else (
+                        f"the former reading gives another value on: {', '.join(differ)}" if differ else "")))
     mem = {r["run"]: r for r in result.memory}
     bounded = mem[f"WM <= {conf.memory_threshold}"]
     r = result.runs["no limit"]
