@@ -385,11 +385,11 @@ def result_box(result: Result) -> str:
     thr = int(d0.bad_sign_ratio * d0.max_features) if d0.max_features else None
     if thr is not None:
         worst = [r for r in result.table if r["rules"] == conf.rules[0]]
-        bad = sum(r["n_bad"] for r in worst)
-        tot = sum(r["n_frames"] for r in worst)
+        each = "; ".join(f"{r['dataset']}, {r['method']} ({r['descriptors']:.0f} descriptors an image): "
+                         f"{r['n_bad']}/{r['n_frames']}" for r in worst)
         lines.append(f"* Under RTAB-Map's defaults an image with fewer than {thr} descriptors "
                      f"(`Kp/BadSignRatio` {d0.bad_sign_ratio:g} x `Kp/MaxFeatures` {d0.max_features}) is a bad "
-                     f"signature: no words, no search. {bad} of {tot} test frames were ({_pct_share(bad, tot)}).")
+                     f"signature: no words, no search. Bad test frames: {each}.")
     from dynlcd.experiments._pages import result_admonition
 
     return result_admonition(lines, [v for v in verdicts(result) if v["status"] != "not reproducible here"])
@@ -413,5 +413,3 @@ def bad_signatures(result: Result) -> Table:
     return Table(rows)
 
 
-def _pct_share(k: int, n: int) -> str:
-    return f"{100 * k / n:.0f} %" if n else "no frames"
