@@ -259,7 +259,7 @@ def plot_filter_step(step: dict, *, axs=None):
     ----------
     step : dict
         ``t``, ``ids``, ``scores``, ``likelihood``, ``l_new``, ``posterior``, ``p_new``
-        (:attr:`dynlcd.experiments.bayes_memory.Result.step`).
+        (the ``step`` of :class:`dynlcd.experiments.bayes_memory.Result`).
     """
     import matplotlib.pyplot as plt
 
