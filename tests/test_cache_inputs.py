@@ -208,12 +208,13 @@ ROWS = [
     Row("gallery", "gallery", _call("gallery", lambda m, d, s: m.main("smoke", root=d / K, write=False)),
         f"data/{K}/sequences/00/velodyne/000000.bin"),
     Row("partition_surface", "seed004_partition_surface_points", _call("partition_surface", lambda m, d, s: m.main(
-        m.Conf(counts=(4,), cells=(), coverages=(1.0,), surf_thresholds=()))), "data/corridor/query/000.png",
+        m.Conf(counts=(4,), cells=(), coverages=(1.0,), surf_thresholds=(), synth_frames=0))), "data/corridor/query/000.png",
         _stub_surface_loaders),
     Row("partition_surface", "partition_surface_data", _call("partition_surface", lambda m, d, s: m._data(
         m.Conf(synthetic=str(s)))), "synth/meta.json"),
     Row("table1", "seed004_partition_surface_points", _call("table1", lambda m, d, s: m.main(
-        m.Conf(surface=m.partition_surface.Conf(counts=(4,), cells=(), coverages=(1.0,), surf_thresholds=())))),
+        m.Conf(surface=m.partition_surface.Conf(counts=(4,), cells=(), coverages=(1.0,), surf_thresholds=(),
+                                                synth_frames=0)))),
         "data/corridor/ref/000.png", _stub_surface_loaders),
     Row("table3", "table3-town", _call("table3", lambda m, d, s: m.main("test")), "data/weights/alike/alike-t.pth"),
     Row("table3", "table3_tables", _call("table3", lambda m, d, s: m.assemble("test", [{"seed": 201}])), None),

@@ -128,9 +128,6 @@ def replay(detector, frames, truth, *, rows=None, extractor=None, localize: bool
     -------
     Replay
     """
-    from dynlcd.bayes_filter import likelihood
-    from dynlcd.bow import Signature
-
     if detector.config.time_budget_ms:
         raise ValueError("detector: expected time_budget_ms=None (a time budget makes the replay irreproducible)")
     T = len(frames)
@@ -141,40 +138,47 @@ def replay(detector, frames, truth, *, rows=None, extractor=None, localize: bool
                                                  "true_likelihood", "l_new")})
     out["accepted"] = np.zeros(T, bool)
     for k, f in enumerate(frames):
-        d = extractor.extract(f).descriptors if extractor is not None else f
-        if localize:
-            ids = np.asarray(sorted(detector.wm + detector.stm), np.int64)
-        row = detector.process(d, localize=localize)
-        if localize:
-            sig = Signature.from_ids(detector.vocabulary.quantize(d, add=False))
+        if extractor is not None:
+            feat = extractor.extract(f)
+            row = detector.process(feat.descriptors, scores=feat.scores, localize=localize)
         else:
-            sig = detector.signatures[row["id"]]
-            ids = np.asarray(detector.wm, np.int64)
+            row = detector.process(f, localize=localize)
         out["hypothesis"][k], out["score"][k], out["accepted"][k] = row["hypothesis"], row["score"], row["accepted"]
-        out["p_new"][k], out["n_words"][k], out["n_searched"][k] = row["p_new"], len(sig), len(ids)
-        if not len(ids):
+        out["p_new"][k] = row["p_new"]
+        last = detector.last  # what the detector searched (empty: a bad signature or an empty WM)
+        if not last:
+            out["n_words"][k], out["n_searched"][k] = 0, 0
             continue
-        s = detector._scores(sig, ids)
-        l_new, lik = likelihood(s, detector.config.likelihood)
-        post = detector.filter.posterior
-        p = np.array([post.get(int(j), 0.0) for j in ids])
-        out["l_new"][k] = l_new
+        sig, ids, p, lik = last["signature"], last["ids"], last["posterior"], last["likelihood"]
+        locs = last["locations"]
+        out["n_words"][k], out["n_searched"][k] = len(sig), len(ids)
+        out["l_new"][k] = last["l_new"]
         h = row["hypothesis"]
         if h >= 0:
             b = int(np.searchsorted(ids, h))
             out["posterior"][k], out["likelihood"][k] = p[b], lik[b]
-            out["shared"][k] = _shared(sig, detector.signatures[h])
-        tm = np.flatnonzero(truth.is_match(np.full(len(ids), rows[k]), ids))
+            out["shared"][k] = _shared(sig, detector.signatures[locs[b]])
+        # a location is a true match when any of its frames is
+        members = _members(detector, ids)
+        tm = np.array([i for i, m in enumerate(members) if truth.is_match(np.full(len(m), rows[k]), m).any()], np.int64)
         if len(tm):
             order = np.argsort(-p, kind="mergesort")
             rank = np.empty(len(ids), np.int64)
             rank[order] = np.arange(1, len(ids) + 1)
             t = int(tm[np.argmax(p[tm])])
             out["true_match"][k], out["true_posterior"][k], out["true_likelihood"][k] = ids[t], p[t], lik[t]
-            out["true_shared"][k], out["true_rank"][k] = _shared(sig, detector.signatures[ids[t]]), rank[t]
+            out["true_shared"][k], out["true_rank"][k] = _shared(sig, detector.signatures[locs[t]]), rank[t]
         elif len(truth.matches(int(rows[k]))):
             out["true_rank"][k] = 0  # a true match exists but was not searched (STM, LTM or not yet mapped)
     return Replay(**out)
+
+
+def _members(detector, ids) -> list[np.ndarray]:
+    """The mapped frames of each location (named by its first frame)."""
+    fl = detector.frame_locations
+    if np.all(fl == np.arange(len(fl))):
+        return [np.array([j]) for j in ids.tolist()]
+    return [np.flatnonzero(fl == j) for j in ids.tolist()]
 
 
 def select_cases(rep: Replay, correct, has_loop, frames, *, n_false: int, n_miss: int) -> tuple[list, list]:
@@ -237,7 +241,7 @@ def _memory(conf, c) -> dict:
     from dynlcd.experiments import bayes_memory
 
     descs, truth, data = bayes_memory.load_sequence(c)
-    rep = replay(RtabmapDetector(64, time_budget_ms=None), descs, truth)
+    rep = replay(RtabmapDetector(64, c.detector), descs, truth)
     f = np.arange(len(descs))
     s, cor, has = metrics.per_query(rep.hypothesis, rep.score, truth, queries=f)
     fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
@@ -264,48 +268,67 @@ def _memory_images(c):
 
 
 def _table1_setting(c, rules, method, cache_dir):
+    """Table I's row of ``method`` on the real corridor, the surface conf of ``rules``, and the test frames
+    of the folds that used the row's main setting (None when the corridor was not found)."""
     from dataclasses import replace
 
-    from dynlcd.experiments import partition_surface, table1
+    from dynlcd.experiments import partition_surface, place_cv, table1
 
     res = table1.main(c, cache_dir=cache_dir)
     row = next((r for r in res.table if r["rules"] == rules and r["dataset"] == "real corridor"
                 and r["method"] == method), None)
-    return row, replace(c.surface, detector=table1.RULES[rules]), partition_surface
+    sc = replace(c.surface, detector=rules)
+    if row is None:
+        return None, sc, None
+    info = partition_surface.places(c.surface)["real corridor"]
+    fold = place_cv.place_folds(info["places"], c.n_folds, info["order"])
+    used = [ch["fold"] for ch in res.choices if ch["rules"] == rules and ch["dataset"] == "real corridor"
+            and ch["method"] == method and ch["setting"] == row["main_setting"]]
+    frames = np.flatnonzero(np.isin(fold, used))
+    return row, sc, frames
 
 
 def _table1(conf, c, rules, method, cache_dir) -> dict | None:
-    from dataclasses import replace
-
     from dynlcd import metrics
-    from dynlcd.bayes_filter import RtabmapConfig, RtabmapDetector, traversals_truth
+    from dynlcd.experiments import partition_surface, place_cv
+    from dynlcd.rtabmap import RtabmapDetector
+    from dynlcd.rtabmap_eval import traversals_truth
 
-    row, sc, ps = _table1_setting(c, rules, method, cache_dir)
-    data = ps.load_corridor(sc)
-    if row is None or data is None:
+    row, sc, f = _table1_setting(c, rules, method, cache_dir)
+    data = partition_surface.load_corridor(sc)
+    if row is None or data is None or f is None:
         log.info("table1 gallery: no real-corridor row for %s / %s", rules, method)
         return None
     ref, qry, truth = data
-    ex = next(e for m, label, e in ps._extractors(sc, ref[0].shape) if m == method and label == row["setting"])
-    det = RtabmapDetector(ex.dim, replace(RtabmapConfig(**dict(sc.detector)), time_budget_ms=None))
+    label = row["main_setting"]
+    ex = next(e for m, lab, e in partition_surface._extractors(sc, ref[0].shape) if m == method and lab == label)
+    det = RtabmapDetector(ex.dim, rules, time_budget_ms=None)
     det.run(ref, extractor=ex)
     rep = replay(det, qry, traversals_truth(truth), rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)
-    f = np.arange(sc.val_frames, len(qry))
-    s, cor, has = metrics.per_query(rep.hypothesis[f], rep.score[f], truth, queries=f)
+    hyp = rep.hypothesis.copy()  # first frames of locations: the frame of the location that is a true match
+    ml = det.frame_locations
+    for k in f.tolist():
+        if hyp[k] >= 0:
+            m = np.flatnonzero(ml == hyp[k])
+            hit = m[truth.is_match(np.full(len(m), k), m)]
+            hyp[k] = hit[0] if len(hit) else hyp[k]
+    s, cor, has = metrics.per_query(hyp[f], rep.score[f], truth, queries=f)
     fp, miss = select_cases(rep, cor, has, f, n_false=conf.n_false, n_miss=conf.n_miss)
     cases = _cases(rep, fp, miss, dict(zip(f.tolist(), cor.tolist(), strict=True)), _score_rank(rep.score, f), len(f))
     for cs in cases:  # the query frame is a query-traversal index, the others reference frames
         cs["query_traversal"] = True
     acc = rep.accepted[f]
-    chosen = "chosen on validation" if row["chosen"] else "not chosen: no signal on validation"
+    surface = partition_surface.main(sc, cache_dir=cache_dir)
+    expect = place_cv.scores(next(r for r in surface if r["dataset"] == "real corridor" and r["setting"] == label), f)
     summary = dict(data=f"VPR-Bench corridor: reference mapped ({len(ref)} frames), query traversal localised; "
-                        f"test queries {f[0]}-{f[-1]}; {method} '{row['setting']}' ({chosen}), {rules} rules",
+                        f"the {len(f)} test queries of the folds that used {method} '{label}' (chosen on "
+                        f"{row['chosen_folds']}/{row['folds']} folds), detector {rules!r}",
                    mode="localisation, no time budget", frames=len(f), n_loops=int(has.sum()),
                    accepted=int(acc.sum()), tp=int((acc & cor).sum()), n_false_total=int((acc & ~cor).sum()),
                    n_miss_total=int((has & ~(acc & cor)).sum()), threshold=float(det.config.loop_threshold),
                    r100=float(metrics.recall_at_full_precision(s, cor, has)),
-                   table_tp=int(row["tp"]), table_accepted=int(row["accepted"]))
-    summary["agrees_with_table"] = bool(summary["tp"] == row["tp"] and summary["accepted"] == row["accepted"])
+                   table_tp=int(expect["tp"]), table_accepted=int(expect["accepted"]))
+    summary["agrees_with_table"] = bool(summary["tp"] == expect["tp"] and summary["accepted"] == expect["accepted"])
     return dict(cases=cases, summary=summary)
 
 
@@ -324,7 +347,7 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
     experiment : conf or str
         The page's conf (``bayes_memory`` or ``table1``), with ``experiment_overrides``.
     rules : str
-        Table I: key of :data:`dynlcd.experiments.table1.RULES`.
+        Table I: a detector preset of the conf's ``rules`` (:data:`dynlcd.rtabmap.PRESETS`).
     method : {"fixed", "salient"}
         Table I's method.
     cache_dir, out_dir : path, optional
@@ -359,7 +382,8 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
     from dynlcd.experiments import partition_surface
 
     read = (partition_surface.inputs(c.surface) if page == "table1"
-            else partition_surface.inputs(partition_surface.Conf(data_root=c.data_root, corridor_truth=c.corridor_truth)))
+            else partition_surface.inputs(partition_surface.Conf(data_root=c.data_root, corridor_truth=c.corridor_truth,
+                                                                 synth_frames=0)))
     out = cached("gallery_bayes", conf, compute, inputs=read, cache_dir=cache_dir, use_cache=use_cache, extra=key)
     if out is None:
         return None
@@ -370,8 +394,8 @@ def main(conf: BayesGalleryConf | str = "full", *, page: str = "memory", experim
         if page == "memory":
             images = _memory_images(c)
         else:
-            _, sc, ps = _table1_setting(c, rules, method, cache_dir)
-            ref, qry, _ = ps.load_corridor(sc)
+            _, sc, _ = _table1_setting(c, rules, method, cache_dir)
+            ref, qry, _ = partition_surface.load_corridor(sc)
             images = {"query": list(qry), "map": list(ref)}
         folder = Path(out_dir) if out_dir is not None else cache.entry_dir(
             cache.key("gallery_bayes", conf, inputs=read, extra=key), cache_dir)
