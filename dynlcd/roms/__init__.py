@@ -8,8 +8,11 @@ sub-modules, one concept each:
   (:func:`solve_roms`, IRLS) and the cvxpy reference (:func:`solve_roms_cvxpy`);
 - :mod:`~dynlcd.roms.certificate`: the duality gap that certifies how far an
   iterate is from the optimum (what ``converged`` means);
-- :mod:`~dynlcd.roms.exact`: the faster exact solver
+- :mod:`~dynlcd.roms.exact`: an active-set IRLS solver
   (:func:`solve_roms_active`: screening, active set, certified gap);
+- :mod:`~dynlcd.roms.fast`: the fast certified solver the experiments call
+  (:func:`solve_roms_fast`, ADMM through the map's m×m factor
+  :class:`RomsMap`, stopped by the duality gap);
 - :mod:`~dynlcd.roms.decision`: the paper's decision rule and template update;
 - :mod:`~dynlcd.roms.scores`: named score variants (``"paper"``,
   ``"diagonal"``) and the calibrated best − second-best confidence;
@@ -31,8 +34,10 @@ from dynlcd.roms.core import (
 )
 from dynlcd.roms.decision import detect_loop, group_scores, update_templates
 from dynlcd.roms.exact import solve_roms_active
+from dynlcd.roms.fast import RomsMap, solve_roms_fast
 from dynlcd.roms.matching import (
     PRESETS,
+    SOLVERS,
     RomsConfig,
     RomsMatch,
     SequenceMatches,
@@ -54,7 +59,7 @@ from dynlcd.roms.scores import (
 __all__ = [
     "RomsResult", "RomsConfig", "PRESETS", "VARIANTS", "variant_lambdas", "check_groups", "contiguous_groups",
     "roms_objective", "lambda_max", "roms_objective_smoothed", "solve_roms", "solve_roms_cvxpy",
-    "solve_roms_active", "Certificate", "duality_gap", "group_violation", "group_scores", "detect_loop",
+    "solve_roms_active", "solve_roms_fast", "RomsMap", "SOLVERS", "Certificate", "duality_gap", "group_violation", "group_scores", "detect_loop",
     "update_templates", "RomsMatch", "roms_match", "SequenceMatches", "match_sequences", "evaluate_sequences",
     "score_names", "wilson", "SCORES", "CONFIDENCES", "Decision", "candidate_scores", "decide", "velocity_band",
 ]

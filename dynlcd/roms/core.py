@@ -261,6 +261,9 @@ class RomsResult:
         (an upper bound on ``(P(A) - P*) / P(A)``).
     active : ndarray of int, optional
         Active group indices (active-set solver only), for warm starts.
+    theta : ndarray, shape (m, s), optional
+        The feasible dual point behind ``gap`` (:func:`dynlcd.roms.solve_roms_fast`),
+        a warm start for the next solve.
     """
 
     A: np.ndarray
@@ -272,6 +275,7 @@ class RomsResult:
     method: str
     gap: float = float("nan")
     active: np.ndarray | None = None
+    theta: np.ndarray | None = None
 
     @property
     def final_objective(self) -> float:

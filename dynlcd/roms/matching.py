@@ -18,9 +18,10 @@ from dynlcd.roms.core import (
 )
 from dynlcd.roms.decision import _group_scores
 from dynlcd.roms.exact import solve_roms_active
+from dynlcd.roms.fast import RomsMap
 from dynlcd.roms.scores import CONFIDENCES, SCORES, candidate_scores, decide
 
-__all__ = ["RomsConfig", "PRESETS", "RomsMatch", "roms_match", "SequenceMatches", "match_sequences",
+__all__ = ["RomsConfig", "PRESETS", "RomsMatch", "roms_match", "SequenceMatches", "match_sequences", "SOLVERS",
            "score_names", "evaluate_sequences", "wilson"]
 
 log = logging.getLogger(__name__)
@@ -150,9 +151,14 @@ class SequenceMatches:
         return self.confidence["paper"]
 
 
+#: Solvers :func:`match_sequences` dispatches to, and their default iteration budgets.
+SOLVERS = {"fast": 20000, "irls": 100, "active": 100}
+
+
 def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int, lam1: float, lam2: float,
-                    *, solver: str = "irls", tol: float = 1e-3, gap_tol: float = 1e-4, max_iter: int = 100,
-                    prune: float = 1e-10, velocities=(1.0,), progress: bool = False) -> SequenceMatches:
+                    *, solver: str = "fast", tol: float = 1e-3, gap_tol: float = 1e-4, max_iter: int | None = None,
+                    prune: float = 1e-10, velocities=(1.0,), progress: bool = False,
+                    prepared: RomsMap | None = None) -> SequenceMatches:
     """Match query sequences ``query_feats[t : t + seq_len]`` (t in ``starts``) against a grouped map.
 
     Parameters
@@ -164,17 +170,29 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         Any frames (need not be multiples of ``group_len``).
     seq_len, group_len : int
     lam1, lam2 : float
-    solver : {"irls", "active"}
-        :func:`dynlcd.roms.solve_roms` (stops on the relative decrease ``tol``)
-        or :func:`dynlcd.roms.solve_roms_active` (stops at certified gap ``tol``,
-        warm-started from the previous query's active groups).
+    solver : {"fast", "irls", "active"}
+        ``"fast"`` (default): :func:`dynlcd.roms.solve_roms_fast` (ADMM, stops
+        at the certified relative gap ``gap_tol``; the map's m×m factor is
+        computed once for all queries, and a query that starts one frame
+        after the previous one is warm-started from its solution shifted by
+        one frame). ``"irls"``: Algorithm 1, :func:`dynlcd.roms.solve_roms`
+        (stops on the relative decrease ``tol``, then checks the gap).
+        ``"active"``: :func:`dynlcd.roms.solve_roms_active` (stops at
+        certified gap ``tol``, warm-started from the previous query's active groups).
     tol, gap_tol, max_iter, prune
         Solver settings; every solve reports its certified gap, and
-        ``converged`` is ``gap <= gap_tol``.
+        ``converged`` is ``gap <= gap_tol``. ``max_iter`` defaults to the
+        solver's budget in :data:`SOLVERS` (ADMM iterations are cheap and
+        many: 20,000; reweighting iterations: 100). ``tol`` and ``prune``
+        are not used by ``"fast"``.
     velocities : sequence of float
         For the ``"diagonal"`` score (see :func:`dynlcd.roms.scores.velocity_band`).
     progress : bool
         A tqdm bar over the queries.
+    prepared : RomsMap, optional
+        The map already prepared for ``"fast"`` (built from ``map_feats.T``
+        and groups of ``group_len``), when one map is matched many times
+        (e.g. a λ grid); built here otherwise.
 
     Returns
     -------
@@ -188,12 +206,22 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
     starts = np.asarray(starts, dtype=np.intp)
     if np.any(starts < 0) or np.any(starts + seq_len > len(Qf)):
         raise ValueError(f"starts: each sequence must lie inside the {len(Qf)} query frames")
-    if solver not in ("irls", "active"):
-        raise ValueError(f"solver: expected 'irls' or 'active', got {solver!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: expected one of {tuple(SOLVERS)}, got {solver!r}")
+    if max_iter is None:
+        max_iter = SOLVERS[solver]
     D = np.ascontiguousarray(M.T)
     groups = contiguous_groups(D.shape[1], group_len)
     gstart, gsize = check_groups(groups, D.shape[1])
-    G = D.T @ D
+    if solver == "fast":
+        if prepared is None:
+            prepared = RomsMap(D, groups)
+        elif (prepared.m, prepared.n) != D.shape or not np.array_equal(prepared.sizes, gsize):
+            raise ValueError(f"prepared: expected a map of shape {D.shape} in groups of {group_len}, got "
+                             f"({prepared.m}, {prepared.n}) in groups of {int(prepared.sizes[0])}")
+        G = None
+    else:
+        G = D.T @ D
     K = len(starts)
     names = score_names()
     centre = {k: np.empty(K) for k in names}
@@ -206,10 +234,19 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
 
         loop = tqdm(loop, desc="ROMS queries")
     active = None
+    prev_t, prev = -2, None
     for q in loop:
         t = int(starts[q])
         Bq = Qf[t:t + seq_len].T
-        if solver == "irls":
+        if solver == "fast":
+            A0 = theta0 = None
+            if prev is not None and prev.theta is not None and t == prev_t + 1:  # s - 1 frames shared: shift by one
+                A0 = np.concatenate([prev.A[:, 1:], prev.A[:, -1:]], axis=1)
+                theta0 = np.concatenate([prev.theta[:, 1:], prev.theta[:, -1:]], axis=1)
+            assert prepared is not None
+            res = prepared.solve(Bq, lam1, lam2, gap_tol=gap_tol, max_iter=max_iter, A0=A0, theta0=theta0, warn=False)
+            prev_t, prev = t, res
+        elif solver == "irls":
             res = solve_roms(D, Bq, groups, lam1, lam2, tol=tol, max_iter=max_iter, gram=G, prune=prune,
                              gap_tol=gap_tol, warn=False)
         else:

@@ -1,0 +1,373 @@
+"""The fast certified solver of Eq. 8: ADMM on the problem's shape, stopped by the duality gap.
+
+Eq. 8 is split into four blocks that each have a closed-form step,
+
+.. math::
+
+    \\min_{A, r, X, Y}\\; \\sum_i \\lVert r_i\\rVert_2 + \\lambda_1 \\lVert X\\rVert_{2,1}
+    + \\lambda_2 \\lVert Y\\rVert_{G_1}
+    \\quad\\text{s.t.}\\quad DA - B = r,\\; A = X,\\; A = Y,
+
+and solved by ADMM (scaled duals U, V, W; penalties ρ for the residual and
+σ1, σ2 for the two copies):
+
+1. the A-step is the ridge system ``(D^T D + c I) A = D^T w + q`` with
+   ``c = (σ1 + σ2) / ρ``; by the push-through identity it needs only the
+   m×m matrix ``D D^T``, whose eigendecomposition is computed once per map
+   (:class:`RomsMap`), so any ``c`` costs two products with D (O(m n s))
+   and no n×n system is ever formed;
+2. the r-, X- and Y-steps are group shrinkages of residual columns, rows of
+   A and per-frame group blocks (over-relaxed, factor ``relax``);
+3. σ1, σ2 follow residual balancing (each copy's relative primal and dual
+   residuals kept within a factor ``balance`` of each other).
+
+**Certificate and stopping rule.** Every ``check_every`` iterations the
+dual point of the splitting is made feasible and compared with the primal
+value. ``Θ = -ρ U`` has columns of norm at most 1 by construction; over the
+*whole* map ``C = D^T Θ`` is split group by group into ``Z1 + Z2`` (rows of
+Z1 within λ1, group blocks of Z2 within λ2), taking per group the best of
+the ADMM split ``Z1 = σ1 V`` (or ``Z2 = σ2 W``), the scalar split
+``Z1 = α C`` and a rows-first projection; Θ is scaled by ``1 / max(1, t)``
+with ``t`` the largest violation. Then ``<Θ, B> / max(1, t) <= P* <= P(A)``
+(:mod:`dynlcd.roms.certificate`), and the solver stops at the first check
+whose relative gap ``(P(A) - dual) / P(A)`` is at most ``gap_tol``, or after
+``max_iter`` iterations. ``converged`` means exactly that the gap was
+certified; the returned A is the best of the row-sparse X and block-sparse
+Y (exact zeros), the one the certificate was computed for.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from dynlcd._checks import check_positive
+from dynlcd.roms.core import RomsResult, _as_matrix, _check_lambda, check_groups
+
+__all__ = ["RomsMap", "solve_roms_fast"]
+
+log = logging.getLogger(__name__)
+
+
+def _col_norms(X: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ms,ms->s", X, X))
+
+
+def _row_norms(X: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ns,ns->n", X, X))
+
+
+class RomsMap:
+    """A map prepared for many Eq. 8 solves: templates, groups and the m×m factor.
+
+    Building it costs one ``D D^T`` (O(m² n)) and one m×m eigendecomposition
+    (O(m³)), paid once per map, like a KD-tree build; every query solve then
+    costs O(m n s) per iteration.
+
+    Parameters
+    ----------
+    D : array_like, shape (m, n), float
+        Templates as columns.
+    groups : array_like, shape (n,), int
+        Contiguous group id of each template.
+
+    Attributes
+    ----------
+    D : ndarray, shape (m, n), float64
+    starts, sizes : ndarray, shape (k,), int
+        Group runs (see :func:`dynlcd.roms.check_groups`).
+    gram : ndarray, shape (m, m), float64
+        ``D D^T``.
+    eigvals : ndarray, shape (m,), float64
+    eigvecs : ndarray, shape (m, m), float64
+        ``D D^T = Q diag(eigvals) Q^T``.
+    """
+
+    def __init__(self, D, groups):
+        D = _as_matrix(D, "D")
+        self.D = np.ascontiguousarray(D)
+        self.DT = np.ascontiguousarray(D.T)
+        self.m, self.n = D.shape
+        self.starts, self.sizes = check_groups(groups, self.n)
+        self.groups = np.asarray(groups)
+        self.gram = self.D @ self.DT
+        ev, Q = np.linalg.eigh(self.gram)
+        self.eigvals = np.maximum(ev, 0.0)
+        self.eigvecs = np.ascontiguousarray(Q)
+        self.col_scale = float(np.sqrt(np.mean(np.einsum("mn,mn->n", D, D))))
+
+    # ------------------------------------------------------------- block helpers
+
+    def _block_norms(self, X):
+        """(k, s) norms of the per-frame group blocks."""
+        return np.sqrt(np.add.reduceat(X * X, self.starts, axis=0))
+
+    def _group_max_rows(self, X):
+        """(k,) largest row norm in each group."""
+        return np.maximum.reduceat(_row_norms(X), self.starts)
+
+    def shrink_rows(self, X, thr):
+        nx = _row_norms(X)
+        return X * np.maximum(0.0, 1.0 - thr / np.maximum(nx, 1e-300))[:, None]
+
+    def shrink_blocks(self, X, thr):
+        nb = self._block_norms(X)
+        return X * np.repeat(np.maximum(0.0, 1.0 - thr / np.maximum(nb, 1e-300)), self.sizes, axis=0)
+
+    def objective(self, A, R, lam1, lam2):
+        """Eq. 8 at A with residual ``R = D A - B`` already known."""
+        f = float(_col_norms(R).sum())
+        if lam1 > 0:
+            f += lam1 * float(_row_norms(A).sum())
+        if lam2 > 0:
+            f += lam2 * float(self._block_norms(A).sum())
+        return f
+
+    def violation(self, C, lam1, lam2, splits=()):
+        """Per group, the smallest ``t`` found with ``C = Z1 + Z2``, rows of Z1 ≤ tλ1, blocks of Z2 ≤ tλ2.
+
+        Parameters
+        ----------
+        C : ndarray, shape (n, s)
+            ``D^T Θ``.
+        lam1, lam2 : float
+        splits : sequence of ndarray, shape (n, s)
+            Candidate Z1 (the ADMM split); ``C - Z1`` is the matching Z2.
+
+        Returns
+        -------
+        ndarray, shape (k,)
+            An upper bound on each group's dual norm (≤ 1: feasible).
+        """
+        if lam2 == 0:
+            return self._group_max_rows(C) / lam1
+        blocks = self._block_norms(C).max(axis=1)
+        if lam1 == 0:
+            return blocks / lam2
+        rows = self._group_max_rows(C)
+        with np.errstate(divide="ignore", invalid="ignore"):  # Z1 = alpha C, alpha chosen per group
+            best = np.where((rows > 0) & (blocks > 0), rows * blocks / (lam1 * blocks + lam2 * rows), 0.0)
+        nr = _row_norms(C)
+        rows_first = C * np.minimum(1.0, lam1 / np.maximum(nr, 1e-300))[:, None]
+        for Z1 in (rows_first, *splits):
+            t = np.maximum(self._group_max_rows(Z1) / lam1, self._block_norms(C - Z1).max(axis=1) / lam2)
+            best = np.minimum(best, t)
+        return best
+
+    # --------------------------------------------------------------------- solve
+
+    def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
+              check_every: int = 10, A0=None, theta0=None, relax: float = 1.6, balance: float = 5.0,
+              warn: bool = True) -> RomsResult:
+        """Eq. 8 for one query sequence, to a certified relative duality gap ``gap_tol``.
+
+        Parameters
+        ----------
+        B : array_like, shape (m, s), float
+            The query sequence, one frame per column.
+        lam1, lam2 : float, >= 0
+            Weights of ``||A||_{2,1}`` (rows) and ``||A||_{G1}`` (per-frame group blocks).
+        gap_tol : float
+            Stop at the first certificate with relative gap ``<= gap_tol``
+            (``converged`` is True iff that happened).
+        max_iter : int
+            ADMM iteration budget.
+        check_every : int
+            Iterations between two certificates (each costs about two iterations).
+        A0 : array_like, shape (n, s), optional
+            Warm start (e.g. the previous query's A shifted by one frame, or
+            the previous λ's solution).
+        theta0 : array_like, shape (m, s), optional
+            Warm start of the dual (``result.theta`` of a previous solve).
+        relax : float in (0, 2)
+            Over-relaxation factor.
+        balance : float > 1
+            Residual-balancing threshold for σ1, σ2.
+        warn : bool
+            Log a warning when the gap was not certified.
+
+        Returns
+        -------
+        RomsResult
+            ``A`` (n, s); ``objective`` Eq. 8 at every certificate; ``gap``
+            the certified relative gap; ``iterations``; ``theta`` (m, s) the
+            feasible dual point of the last certificate; ``method = "admm"``.
+        """
+        m, n = self.m, self.n
+        B = _as_matrix(B, "B")
+        if B.shape[0] != m:
+            raise ValueError(f"B: expected {m} rows (feature dimension m of D), got shape {B.shape}")
+        s = B.shape[1]
+        lam1, lam2 = _check_lambda(lam1, "lam1"), _check_lambda(lam2, "lam2")
+        check_positive(gap_tol, "gap_tol")
+        if max_iter < 1 or check_every < 1:
+            raise ValueError(f"max_iter, check_every: expected >= 1, got {max_iter}, {check_every}")
+        if not (0 < relax < 2):
+            raise ValueError(f"relax: expected a value in (0, 2), got {relax}")
+        if not (balance > 1):
+            raise ValueError(f"balance: expected > 1, got {balance}")
+        if A0 is not None:
+            A0 = _as_matrix(A0, "A0", (n, s))
+        if theta0 is not None:
+            theta0 = _as_matrix(theta0, "theta0", (m, s))
+        D, DT, G, ev, Q = self.D, self.DT, self.gram, self.eigvals, self.eigvecs
+        nb = _col_norms(B)
+        f0 = float(nb.sum())
+
+        if lam1 == 0 and lam2 == 0:  # frames decouple into least-squares fits
+            A = np.linalg.lstsq(D, B, rcond=None)[0]
+            f = float(_col_norms(D @ A - B).sum())
+            return RomsResult(A, np.array([f]), np.array([f]), 0, True, 0.0, "lstsq", 0.0)
+
+        # A = 0 is optimal iff the residual directions at 0 are dual feasible
+        theta_at0 = B / np.maximum(nb, 1e-300)
+        if f0 == 0 or self.violation(DT @ theta_at0, lam1, lam2).max() <= 1.0:
+            return RomsResult(np.zeros((n, s)), np.array([f0]), np.array([f0]), 0, True, 0.0, "admm", 0.0,
+                              theta=theta_at0)
+
+        use1, use2 = lam1 > 0, lam2 > 0
+        bscale = max(float(nb.mean()), 1e-300)
+        rho = 1.0 / bscale
+        # σ in the units of the curvature λ/||a|| of each regulariser at a typical weight ||a|| ~ ||b|| / ||d||
+        s1 = 7.0 * lam1 * self.col_scale / bscale if use1 else 0.0
+        s2 = 7.0 * lam2 * self.col_scale / bscale if use2 else 0.0
+
+        # state
+        if A0 is None:
+            X = np.zeros((n, s))
+            r = -B.copy()
+        else:
+            X = A0.copy()
+            r = D @ X - B
+        Y = X.copy()
+        U = np.zeros((m, s)) if theta0 is None else -theta0 / rho
+        V = np.zeros((n, s))
+        W = np.zeros((n, s))
+        if A0 is not None:  # duals of the copies from A0's own optimality conditions
+            if use1:
+                nr = _row_norms(X)
+                V = (lam1 / s1) * X / np.where(nr > 0, nr, np.inf)[:, None]
+            if use2:
+                nbk = np.repeat(self._block_norms(X), self.sizes, axis=0)
+                W = (lam2 / s2) * X / np.where(nbk > 0, nbk, np.inf)
+        history: list[float] = []
+        best_P, best_A, best_dual, best_theta = np.inf, X, 0.0, theta_at0
+        gap = np.inf
+        it = 0
+        a = relax
+        while it < max_iter:
+            it += 1
+            # A-step: (D^T D + c I) A = D^T w + q, c = (s1 + s2) / rho, through the m×m factor
+            c = (s1 + s2) / rho
+            w = B + r - U
+            if use1 and use2:
+                q = (s1 * (X - V) + s2 * (Y - W)) / rho
+            elif use1:
+                q = (s1 / rho) * (X - V)
+            else:
+                q = (s2 / rho) * (Y - W)
+            Dq = D @ q
+            z = Q @ ((Q.T @ (G @ w + Dq)) / (c + ev)[:, None])
+            wz = w - z
+            A = (q + DT @ wz) / c
+            DA = (Dq + G @ wz) / c
+            # r-, X-, Y-steps (over-relaxed) and scaled dual updates
+            Rh = a * (DA - B) + (1 - a) * r
+            T = Rh + U
+            ntc = _col_norms(T)
+            r = T * np.maximum(0.0, 1.0 - (1.0 / rho) / np.maximum(ntc, 1e-300))
+            U = T - r
+            if use1:
+                X_prev = X
+                T = a * A + (1 - a) * X + V
+                X = self.shrink_rows(T, lam1 / s1)
+                V = T - X
+            if use2:
+                Y_prev = Y
+                T = a * A + (1 - a) * Y + W
+                Y = self.shrink_blocks(T, lam2 / s2)
+                W = T - Y
+            if it % check_every and it < max_iter:
+                continue
+            # ---- certificate on the whole map
+            theta = -rho * U
+            C = DT @ theta
+            splits = []
+            if use1 and use2:
+                Z1, Z2 = s1 * V, s2 * W
+                splits = [Z1, C - Z2, 0.5 * (Z1 + C - Z2)]
+            t = float(self.violation(C, lam1, lam2, splits).max())
+            scale = max(1.0, t, float(_col_norms(theta).max()))
+            dual = float(np.einsum("ms,ms->", theta, B)) / scale
+            for cand in ([X] if use1 else []) + ([Y] if use2 else []):
+                P = self.objective(cand, D @ cand - B, lam1, lam2)
+                if P < best_P:
+                    best_P, best_A = P, cand
+            if dual > best_dual:
+                best_dual, best_theta = dual, theta / scale
+            history.append(best_P)
+            gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
+            if gap <= gap_tol:
+                break
+            # ---- residual balancing of the copy penalties
+            nA = max(float(np.linalg.norm(A)), 1e-300)
+            if use1:
+                pres = np.linalg.norm(A - X) / max(nA, float(np.linalg.norm(X)))
+                dres = np.linalg.norm(X - X_prev) / max(float(np.linalg.norm(V)), 1e-300)
+                if pres > balance * dres:
+                    s1 *= 2.0
+                    V /= 2.0
+                elif dres > balance * pres:
+                    s1 /= 2.0
+                    V *= 2.0
+            if use2:
+                pres = np.linalg.norm(A - Y) / max(nA, float(np.linalg.norm(Y)))
+                dres = np.linalg.norm(Y - Y_prev) / max(float(np.linalg.norm(W)), 1e-300)
+                if pres > balance * dres:
+                    s2 *= 2.0
+                    W /= 2.0
+                elif dres > balance * pres:
+                    s2 /= 2.0
+                    W *= 2.0
+        converged = bool(gap <= gap_tol)
+        if not converged and warn:
+            log.warning("solve_roms_fast: not converged: certified relative gap %.3g > gap_tol %.3g after %d iterations",
+                        gap, gap_tol, it)
+        obj = np.asarray(history)
+        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, "admm", float(gap),
+                          theta=best_theta)
+
+
+def solve_roms_fast(D, B, groups, lam1: float, lam2: float, *, prepared: RomsMap | None = None,
+                    **kw) -> RomsResult:
+    """Eq. 8 by ADMM to a certified relative duality gap (the solver the experiments call).
+
+    Parameters
+    ----------
+    D : array_like, shape (m, n), float
+        Templates as columns.
+    B : array_like, shape (m, s), float
+        The query sequence.
+    groups : array_like, shape (n,), int
+        Contiguous group id of each template.
+    lam1, lam2 : float, >= 0
+    prepared : RomsMap, optional
+        The map already prepared (:class:`RomsMap`), to pay its m×m factor
+        once for many queries; it must have been built from this D and groups.
+    **kw
+        Passed to :meth:`RomsMap.solve` (``gap_tol``, ``max_iter``,
+        ``check_every``, ``A0``, ``theta0``, ``relax``, ``balance``, ``warn``).
+
+    Returns
+    -------
+    RomsResult
+        See :meth:`RomsMap.solve`.
+    """
+    if prepared is None:
+        prepared = RomsMap(D, groups)
+    else:
+        shape = np.shape(D)
+        if shape != (prepared.m, prepared.n):
+            raise ValueError(f"D: expected shape ({prepared.m}, {prepared.n}) (the prepared map), got {shape}")
+    return prepared.solve(B, lam1, lam2, **kw)
