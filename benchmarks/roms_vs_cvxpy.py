@@ -1,61 +1,97 @@
-"""ROMS solver speed at equal objective: cvxpy/Clarabel, Algorithm 1 (IRLS) and the active-set solver.
+"""ROMS solvers at equal certified gap: the fast ADMM solver against cvxpy/Clarabel, Algorithm 1 and the active set.
 
-For n templates of real Nordland features (summer map, a winter query of
-s = 10 frames, groups of 10; the four-modality mix of the Table II chapter
-after PCA) all three solvers run in this process on the same problem:
+Protocol (issue 25), all tolerances fixed here before anything runs:
 
-* cvxpy/Clarabel gives the reference optimum f*;
-* IRLS (``dynlcd.roms.solve_roms``) is timed at the loosest stopping
-  tolerance whose objective is within a relative 1e-4 of f* (tolerances
-  1e-4, 1e-5, … are tried; the time of that one run is reported);
-* the active-set solver (``dynlcd.roms.solve_roms_active``) is timed at a
-  *certified* relative duality gap of 1e-4, which bounds its distance to
-  the optimum without looking at f*; its measured gap to f* is printed.
+* **features**: the shared Nordland route, summer frames are the map, winter
+  frames the queries, each frame downsampled to 16×8 pixels and
+  patch-normalised (``dynlcd.descriptors.Intensity(size=(16, 8))``, m = 128);
+  groups of s = 10 consecutive templates;
+* **part 1**: the first ``--n`` (1,000) map frames are the templates; ``--queries``
+  (5) query windows start at random offsets inside them (seeded). Per query,
+  in this process and on one BLAS thread: cvxpy/Clarabel (its default
+  tolerances), the fast solver (``dynlcd.roms.solve_roms_fast``),
+  Algorithm 1 (``solve_roms``) and the active-set IRLS (``solve_roms_active``),
+  the last three stopped at a certified relative gap of ``--gap`` (1e-4).
+  Clarabel's answer is certified too: its relative distance to the fast
+  solver's dual lower bound (``cvx cert``) bounds its own gap;
+* **part 2**: the whole map (1,788 frames) against ``--queries`` random s = 10
+  windows for each regulariser version and λ fraction (λ1 = f λ1_max,
+  λ2 = f λ2_max of that query, ``dynlcd.roms.lambda_max``), cold starts;
+  then the same windows solved as a sliding sequence (warm starts).
 
-Ratios are cvxpy time / solver time. BLAS runs on one thread. A second part
-times one query against the whole 1,788-frame map. Without the Nordland data
-(or with ``--random``) the problems are random unit-norm templates.
+Times are CPU seconds of this process (``time.process_time``), one BLAS
+thread; the CPU model, BLAS and load average are printed first. Ratios are
+cvxpy (or the other solver) time / fast solver time, per query.
 
 Usage::
 
-    python benchmarks/roms_vs_cvxpy.py                     # n = 250, 500, 1000
-    python benchmarks/roms_vs_cvxpy.py --quick             # tiny random sizes, a smoke run (the tests)
-    python benchmarks/roms_vs_cvxpy.py --sizes 1000 --lam1 0.1 --lam2 0.2
+    python benchmarks/roms_vs_cvxpy.py                  # the protocol above (about 15 min on 2 busy cores)
+    python benchmarks/roms_vs_cvxpy.py --skip-slow      # without Algorithm 1 and the active set in part 1
+    python benchmarks/roms_vs_cvxpy.py --quick          # tiny random problems, a smoke run (the tests)
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import time
 
 import numpy as np
 from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
+FRACS = (0.01, 0.05, 0.2, 0.5)
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def blas_info() -> str:
+    from threadpoolctl import threadpool_info
+
+    libs = [f"{d.get('internal_api')} {d.get('version')} ({d.get('num_threads')} threads)" for d in threadpool_info()
+            if d.get("user_api") == "blas"]
+    return ", ".join(libs) or "unknown BLAS"
+
 
 def random_features(n_map: int, m: int, seed: int):
-    """Unit-norm random templates and queries that follow them (noisy), aligned by index."""
+    """Random unit templates, correlated along the route, and noisy queries aligned by index."""
     rng = np.random.default_rng(seed)
-    Xs = rng.standard_normal((n_map, m))
-    Xs /= np.linalg.norm(Xs, axis=1, keepdims=True)
+    walk = np.cumsum(rng.standard_normal((n_map, m)), axis=0) * 0.3 + rng.standard_normal((n_map, m))
+    Xs = walk / np.linalg.norm(walk, axis=1, keepdims=True)
     Xw = Xs + 0.5 * rng.standard_normal((n_map, m)) / np.sqrt(m)
     return Xs, Xw / np.linalg.norm(Xw, axis=1, keepdims=True)
 
 
-def nordland_features(modalities, pca: int):
-    """Summer / winter features of the shared Nordland subset (cached by dynlcd.experiments.roms_table2)."""
-    from dynlcd.experiments import roms_table2
+def nordland_features(size=(16, 8)):
+    """Summer (map) and winter (query) rows of the shared Nordland subset, 16×8 patch-normalised intensities."""
+    from dynlcd import descriptors as dd
+    from dynlcd.datasets import get_dataset
+    from dynlcd.paths import data_root
 
-    conf = roms_table2.confs["full"]
-    maps, queries = roms_table2.load_images(conf)
-    raw = {k: roms_table2.raw_features(conf, k, maps, queries) for k in modalities}
-    n_val = int(round(conf.val_fraction * len(maps)))
-    return roms_table2._features(raw, modalities, pca, n_val)
+    root = data_root(None)
+    if root is None or not (os.path.isdir(os.path.join(root, "nordland", "summer"))):
+        raise FileNotFoundError(f"no nordland/summer under the data root {root!r}")
+    ds = get_dataset("nordland", os.path.join(root, "nordland"))
+    d = dd.Intensity(size=size)
+    n = len(ds)
+    return (d.describe([ds["summer"].image(i) for i in range(n)]),
+            d.describe([ds["winter"].image(i) for i in range(n)]))
 
 
-def timed(fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - t0, out
+def cpu(fn, *a, **kw):
+    """CPU seconds of ``fn(*a, **kw)`` in this process, and its result."""
+    t0 = time.process_time()
+    out = fn(*a, **kw)
+    return time.process_time() - t0, out
 
 
 def main(argv=None):
@@ -64,73 +100,135 @@ def main(argv=None):
     from dynlcd import roms
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[250, 500, 1000])
-    ap.add_argument("--s", type=int, default=10)
-    ap.add_argument("--lam1", type=float, default=0.1)
-    ap.add_argument("--lam2", type=float, default=0.2)
-    ap.add_argument("--gap", type=float, default=1e-4, help="relative gap defining 'equal objective'")
-    ap.add_argument("--modalities", nargs="+", default=["intensity", "ldb", "gist", "hog"])
-    ap.add_argument("--pca", type=int, default=128)
-    ap.add_argument("--query", type=int, default=1200, help="first winter frame of the query")
+    ap.add_argument("--n", type=int, default=1000, help="templates of part 1 (first n map frames)")
+    ap.add_argument("--s", type=int, default=10, help="query frames = templates per group")
+    ap.add_argument("--queries", type=int, default=5, help="random query windows per setting")
+    ap.add_argument("--variant", default="full", choices=roms.VARIANTS, help="regulariser version of part 1")
+    ap.add_argument("--frac", type=float, default=0.1, help="λ / λ_max of part 1")
+    ap.add_argument("--fracs", type=float, nargs="+", default=list(FRACS), help="λ / λ_max grid of part 2")
+    ap.add_argument("--gap", type=float, default=1e-4, help="certified relative duality gap every solver stops at")
+    ap.add_argument("--map-n", type=int, default=1788, help="templates of part 2 (the whole map)")
     ap.add_argument("--random", action="store_true", help="random features instead of Nordland")
-    ap.add_argument("--map-n", type=int, default=1788, help="templates of the whole-map query (second part)")
+    ap.add_argument("--pca", type=int, default=128, help="feature dimension of --random")
+    ap.add_argument("--skip-slow", action="store_true", help="part 1 without Algorithm 1 and the active set")
+    ap.add_argument("--part", choices=("1", "2", "both"), default="both", help="run part 1, part 2 or both")
     ap.add_argument("--seed", type=int, default=0)
-    args = parse_args(ap, argv, quick=dict(sizes=[20, 40], random=True, pca=16, map_n=60))
+    args = parse_args(ap, argv, quick=dict(n=40, map_n=60, queries=2, random=True, pca=16, fracs=[0.05, 0.3]))
 
-    n_map = args.map_n
     if args.random:
-        Xs, Xw = random_features(max(max(args.sizes), n_map), args.pca, args.seed)
-        what = f"random unit-norm features, m = {args.pca}"
+        Xs, Xw = random_features(max(args.n, args.map_n), args.pca, args.seed)
+        what = f"random features, m = {args.pca}"
     else:
-        try:
-            Xs, Xw = nordland_features(args.modalities, args.pca)
-            what = f"Nordland summer map / winter query, {'+'.join(args.modalities)} PCA {args.pca}"
-        except FileNotFoundError as e:
-            print(f"({e}; using random features)")
-            Xs, Xw = random_features(max(max(args.sizes), n_map), args.pca, args.seed)
-            what = f"random unit-norm features, m = {args.pca}"
-    s, lam1, lam2 = args.s, args.lam1, args.lam2
-    print(f"{what}; s = {s}, groups of {s}, lam1 = {lam1}, lam2 = {lam2}; equal objective = relative gap "
-          f"<= {args.gap:g}; 1 BLAS thread")
-    print(f"{'n':>5} {'cvxpy [s]':>9} {'IRLS [s]':>9} {'IRLS tol':>8} {'IRLS gap':>9} {'active [s]':>10} "
-          f"{'cert. gap':>9} {'true gap':>9} {'cvx/IRLS':>8} {'cvx/active':>10} {'IRLS/active':>11}")
+        Xs, Xw = nordland_features()
+        what = "Nordland summer map / winter queries, 16x8 patch-normalised intensities, m = 128"
+    s, gap_tol = args.s, args.gap
+    print(f"CPU: {cpu_model()} ({os.cpu_count()} logical); {blas_info()}; timed with 1 BLAS thread; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{what}; s = {s}, groups of {s}; every solver stops at certified relative gap <= {gap_tol:g}; "
+          f"CPU seconds per query (time.process_time)")
+    rng = np.random.default_rng(args.seed)
     with threadpool_limits(1):
-        for n in args.sizes:
-            q = min(args.query, len(Xw) - s)
-            D = np.ascontiguousarray(Xs[:n].T)
-            B = np.ascontiguousarray(Xw[q:q + s].T)
-            g = roms.contiguous_groups(n, s)
-            t_cvx, (_, f_star) = timed(lambda D=D, B=B, g=g: roms.solve_roms_cvxpy(D, B, g, lam1, lam2))
-            t_irls, tol_irls, gap_irls = np.nan, np.nan, np.nan
-            for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
-                t, r = timed(lambda D=D, B=B, g=g, tol=tol: roms.solve_roms(D, B, g, lam1, lam2, tol=tol, max_iter=5000,
-                                                                            gap_tol=1.0))
-                gap = (r.final_objective - f_star) / f_star
-                if gap <= args.gap:
-                    t_irls, tol_irls, gap_irls = t, tol, gap
-                    break
-            t_act, a = timed(lambda D=D, B=B, g=g: roms.solve_roms_active(D, B, g, lam1, lam2, tol=args.gap,
-                                                                          max_iter=20000))
-            true_gap = (a.final_objective - f_star) / f_star
-            print(f"{n:>5} {t_cvx:>9.2f} {t_irls:>9.3f} {tol_irls:>8.0e} {gap_irls:>9.1e} {t_act:>10.3f} "
-                  f"{a.gap:>9.1e} {true_gap:>9.1e} {t_cvx / t_irls:>8.1f} {t_cvx / t_act:>10.1f} "
-                  f"{t_irls / t_act:>11.2f}", flush=True)
+        # ---------------------------------------------------------- part 1: n templates, all solvers
+        if args.part in ("1", "both"):
+            _part1(args, roms, Xs, Xw, rng)
+        else:
+            rng.choice(2, size=1)  # keep part 2's offsets those of a full run
+        if args.part in ("2", "both"):
+            _part2(args, roms, Xs, Xw, rng)
 
-        # one query against the whole map
-        n = min(n_map, len(Xs))
+
+def _part1(args, roms, Xs, Xw, rng):
+    s, gap_tol = args.s, args.gap
+    if True:  # one indentation level with part 2
+        n = min(args.n, len(Xs))
         D = np.ascontiguousarray(Xs[:n].T)
         g = roms.contiguous_groups(n, s)
-        G = D.T @ D
-        times, gaps, prev = [], [], None
-        for q in range(min(args.query, len(Xw) - s - 5), min(args.query, len(Xw) - s - 5) + 5):
+        t_prep, M = cpu(roms.RomsMap, D, g)
+        offsets = np.sort(rng.choice(n - s + 1, size=min(args.queries, n - s + 1), replace=False))
+        print(f"\npart 1: n = {n} templates, {args.variant} at lambda = {args.frac:g} lambda_max, queries at "
+              f"{offsets.tolist()}; map preparation (D D^T and its eigendecomposition) {1e3 * t_prep:.1f} ms, once")
+        ratios = {"cvxpy": [], "irls": [], "active": []}
+        for q in offsets:
             B = np.ascontiguousarray(Xw[q:q + s].T)
-            t, a = timed(lambda B=B, prev=prev: roms.solve_roms_active(D, B, g, lam1, lam2, tol=args.gap, gram=G,
-                                                                       active=prev, max_iter=20000))
-            prev = a.active
-            times.append(t)
-            gaps.append(a.gap)
-    print(f"whole map (n = {n}), 5 consecutive queries, warm-started active set, certified gap <= {args.gap:g}: "
-          f"median {1e3 * np.median(times):.0f} ms per query (max {1e3 * max(times):.0f} ms; max gap {max(gaps):.1e})")
+            l1m, l2m = roms.lambda_max(D, B, g)
+            lam1, lam2 = roms.variant_lambdas(args.variant, args.frac * l1m, args.frac * l2m)
+            t_cvx, (_, f_cvx) = cpu(roms.solve_roms_cvxpy, D, B, g, lam1, lam2)
+            t_fast, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)
+            dual = r.final_objective * (1 - r.gap)  # the fast solver's certified lower bound on the optimum
+            cvx_cert = (f_cvx - dual) / f_cvx
+            line = (f"q {q:>5}  cvxpy {t_cvx:7.2f} s (cvx cert {cvx_cert:8.1e})  fast {t_fast:7.3f} s "
+                    f"({r.iterations} it, gap {r.gap:.1e})")
+            ratios["cvxpy"].append(t_cvx / t_fast)
+            if not args.skip_slow:
+                t_irls, ri = cpu(roms.solve_roms, D, B, g, lam1, lam2, gap_tol=gap_tol, max_iter=20000, warn=False)
+                t_act, ra = cpu(roms.solve_roms_active, D, B, g, lam1, lam2, tol=gap_tol, max_iter=20000,
+                                  warn=False)
+                line += (f"  irls {t_irls:7.2f} s ({ri.iterations} it, gap {ri.gap:.1e})  active {t_act:7.2f} s "
+                         f"({ra.iterations} it, gap {ra.gap:.1e})")
+                ratios["irls"].append(t_irls / t_fast)
+                ratios["active"].append(t_act / t_fast)
+            print(line + f"  ratio cvxpy/fast {t_cvx / t_fast:.1f}", flush=True)
+        for k, v in ratios.items():
+            if v:
+                print(f"ratio {k}/fast over {len(v)} queries: median {np.median(v):.1f}, worst {min(v):.1f}")
+
+
+
+def _part2(args, roms, Xs, Xw, rng):
+    s, gap_tol = args.s, args.gap
+    if True:
+        n = min(args.map_n, len(Xs))
+        D = np.ascontiguousarray(Xs[:n].T)
+        g = roms.contiguous_groups(n, s)
+        t_prep, M = cpu(roms.RomsMap, D, g)
+        offsets = np.sort(rng.choice(n - s + 1, size=min(args.queries, n - s + 1), replace=False))
+        print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
+              f"map preparation {1e3 * t_prep:.1f} ms, once")
+        print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
+              f"{'worst gap':>9} {'certified':>9}")
+        worst_all = []
+        for variant in roms.VARIANTS:
+            for frac in args.fracs:
+                times, its, gaps = [], [], []
+                for q in offsets:
+                    B = np.ascontiguousarray(Xw[q:q + s].T)
+                    l1m, l2m = roms.lambda_max(D, B, g)
+                    lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
+                    t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)
+                    times.append(t)
+                    its.append(r.iterations)
+                    gaps.append(r.gap)
+                worst_all.append(max(times))
+                ok = sum(x <= gap_tol for x in gaps)
+                print(f"{variant:>7} {frac:>7.2f} {1e3 * np.median(times):>9.1f} {1e3 * max(times):>8.1f} "
+                      f"{int(np.median(its)):>6} {max(its):>6} {max(gaps):>9.1e} {ok:>5}/{len(gaps)}", flush=True)
+        print(f"whole map, s = {s}: worst query over every setting {1e3 * max(worst_all):.1f} ms CPU (target 100 ms)")
+
+        # sliding sequence: consecutive windows, each warm-started from the previous one shifted by a frame
+        start = int(offsets[0])
+        seq = np.arange(start, min(start + 4 * args.queries, n - s + 1))
+        for variant, frac in (("full", 0.05), ("l21", 0.2)):
+            t, res = cpu(_sliding, roms, M, Xw, seq, s, variant, frac, gap_tol)
+            print(f"sliding sequence of {len(seq)} windows, {variant} at {frac:g} lambda_max (lambda fixed at the first "
+                  f"window's): {1e3 * t / len(seq):.1f} ms per query, iterations median {int(np.median(res[0]))}, "
+                  f"worst gap {max(res[1]):.1e}")
+
+
+def _sliding(roms, M, Xw, seq, s, variant, frac, gap_tol):
+    B0 = np.ascontiguousarray(Xw[seq[0]:seq[0] + s].T)
+    l1m, l2m = roms.lambda_max(M.D, B0, M.groups)
+    lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
+    its, gaps, prev = [], [], None
+    for t in seq:
+        B = np.ascontiguousarray(Xw[t:t + s].T)
+        kw = {}
+        if prev is not None:
+            kw = dict(A0=np.concatenate([prev.A[:, 1:], prev.A[:, -1:]], axis=1),
+                      theta0=np.concatenate([prev.theta[:, 1:], prev.theta[:, -1:]], axis=1))
+        prev = M.solve(B, lam1, lam2, gap_tol=gap_tol, warn=False, **kw)
+        its.append(prev.iterations)
+        gaps.append(prev.gap)
+    return its, gaps
 
 
 if __name__ == "__main__":

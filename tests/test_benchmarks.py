@@ -62,7 +62,7 @@ RATIO_LINES = {
     "features_speed.py": (r"([\d.]+) x SIFT speed", 1),
     "page28_cost.py": (r"^ratio extraction/all ([\d.]+)$", 1),
     "pipeline_speed.py": (r"ratio (?:today/real-time|ours/OpenCV) ([\d.]+)", 3),
-    "roms_vs_cvxpy.py": (r"^\s*\d+(?:\s+\S+){8}\s+([\d.]+)\s+[\d.]+$", 2),
+    "roms_vs_cvxpy.py": (r"ratio cvxpy/fast ([\d.]+)$", 2),
     "surf_speed.py": (r"ratio\s+([\d.]+)", 4),
     "synth_fps.py": (r"speed-up over naive: ([\d.]+)x wall", 1),
 }
@@ -92,10 +92,11 @@ def test_quick_run_prints_its_ratios(script, bench_env):
     ratios = [float(m.group(1)) for m in re.finditer(pattern, out, re.MULTILINE)]
     assert len(ratios) >= n, f"{script}: expected {n} ratio lines matching {pattern!r}, got:\n{out}"
     assert all(r > 0 for r in ratios), out
-    if script == "roms_vs_cvxpy.py":  # timed at equal objective: IRLS and the active set within 1e-4 of Clarabel
-        rows = re.finditer(r"^\s*\d+\s+\S+\s+\S+\s+\S+\s+(\S+)\s+\S+\s+(\S+)\s+(\S+)(?:\s+\S+){3}$", out, re.MULTILINE)
-        gaps = [float(x) for m in rows for x in m.groups()]
-        assert gaps and all(abs(g) <= 1e-4 for g in gaps), out
+    if script == "roms_vs_cvxpy.py":  # timed at equal certified gap: every solve (and Clarabel's answer) within 1e-4
+        gaps = [float(x) for x in re.findall(r"(?:gap|cvx cert) +(\S+?)\)", out)]
+        assert len(gaps) >= 8 and all(abs(g) <= 1e-4 for g in gaps), out
+        rows = re.findall(r"^\s+(?:l21|g1|full)\s.*\s(\d+)/(\d+)$", out, re.MULTILINE)
+        assert len(rows) == 6 and all(a == b for a, b in rows), out
 
 
 def test_quick_replaces_only_the_given_settings(timing, capsys):

@@ -96,6 +96,15 @@ class RomsMap:
         self.eigvals = np.maximum(ev, 0.0)
         self.eigvecs = np.ascontiguousarray(Q)
         self.col_scale = float(np.sqrt(np.mean(np.einsum("mn,mn->n", D, D))))
+        self._cast: dict = {}
+
+    def _factors(self, dtype):
+        """D, D^T, D D^T and its eigendecomposition in the iteration's dtype (cast once per map)."""
+        key = np.dtype(dtype).str
+        if key not in self._cast:
+            self._cast[key] = tuple(np.ascontiguousarray(x, dtype=dtype)
+                                    for x in (self.D, self.DT, self.gram, self.eigvals, self.eigvecs))
+        return self._cast[key]
 
     # ------------------------------------------------------------- block helpers
 
@@ -109,11 +118,11 @@ class RomsMap:
 
     def shrink_rows(self, X, thr):
         nx = _row_norms(X)
-        return X * np.maximum(0.0, 1.0 - thr / np.maximum(nx, 1e-300))[:, None]
+        return X * np.maximum(0.0, 1.0 - thr / np.maximum(nx, 1e-30))[:, None]
 
     def shrink_blocks(self, X, thr):
         nb = self._block_norms(X)
-        return X * np.repeat(np.maximum(0.0, 1.0 - thr / np.maximum(nb, 1e-300)), self.sizes, axis=0)
+        return X * np.repeat(np.maximum(0.0, 1.0 - thr / np.maximum(nb, 1e-30)), self.sizes, axis=0)
 
     def objective(self, A, R, lam1, lam2):
         """Eq. 8 at A with residual ``R = D A - B`` already known."""
@@ -149,7 +158,7 @@ class RomsMap:
         with np.errstate(divide="ignore", invalid="ignore"):  # Z1 = alpha C, alpha chosen per group
             best = np.where((rows > 0) & (blocks > 0), rows * blocks / (lam1 * blocks + lam2 * rows), 0.0)
         nr = _row_norms(C)
-        rows_first = C * np.minimum(1.0, lam1 / np.maximum(nr, 1e-300))[:, None]
+        rows_first = C * np.minimum(1.0, lam1 / np.maximum(nr, 1e-30))[:, None]
         for Z1 in (rows_first, *splits):
             t = np.maximum(self._group_max_rows(Z1) / lam1, self._block_norms(C - Z1).max(axis=1) / lam2)
             best = np.minimum(best, t)
@@ -159,7 +168,7 @@ class RomsMap:
 
     def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
               check_every: int = 10, A0=None, theta0=None, relax: float = 1.6, balance: float = 5.0,
-              warn: bool = True) -> RomsResult:
+              dtype: str = "auto", warn: bool = True) -> RomsResult:
         """Eq. 8 for one query sequence, to a certified relative duality gap ``gap_tol``.
 
         Parameters
@@ -184,6 +193,17 @@ class RomsMap:
             Over-relaxation factor.
         balance : float > 1
             Residual-balancing threshold for σ1, σ2.
+        dtype : {"auto", "float32", "float64"}
+            Precision of the ADMM iterations. ``"auto"``: float32 when
+            ``gap_tol >= 1e-5`` (half the memory traffic; its rounding,
+            ~1e-7 relative, is far below such a gap), switched to float64 at
+            the first certificate that finds a residual column exactly 0 (the
+            exact-fit regime of small λ, where float32 rounding of ``D A - B``
+            would stall the gap); float64 throughout otherwise. The
+            certificate and the returned A are always float64: the primal
+            value, ``D^T Θ``, the split and the scaling are computed in double
+            precision from the iterate, so the bound holds whatever the
+            iteration's precision.
         warn : bool
             Log a warning when the gap was not certified.
 
@@ -211,39 +231,43 @@ class RomsMap:
             A0 = _as_matrix(A0, "A0", (n, s))
         if theta0 is not None:
             theta0 = _as_matrix(theta0, "theta0", (m, s))
-        D, DT, G, ev, Q = self.D, self.DT, self.gram, self.eigvals, self.eigvecs
+        if dtype not in ("auto", "float32", "float64"):
+            raise ValueError(f"dtype: expected 'auto', 'float32' or 'float64', got {dtype!r}")
+        work = np.float32 if dtype == "float32" or (dtype == "auto" and gap_tol >= 1e-5) else np.float64
+        D, DT, G, ev, Q = self._factors(work)
         nb = _col_norms(B)
         f0 = float(nb.sum())
 
         if lam1 == 0 and lam2 == 0:  # frames decouple into least-squares fits
-            A = np.linalg.lstsq(D, B, rcond=None)[0]
-            f = float(_col_norms(D @ A - B).sum())
+            A = np.linalg.lstsq(self.D, B, rcond=None)[0]
+            f = float(_col_norms(self.D @ A - B).sum())
             return RomsResult(A, np.array([f]), np.array([f]), 0, True, 0.0, "lstsq", 0.0)
 
         # A = 0 is optimal iff the residual directions at 0 are dual feasible
-        theta_at0 = B / np.maximum(nb, 1e-300)
+        theta_at0 = B / np.maximum(nb, 1e-30)
         if f0 == 0 or self.violation(DT @ theta_at0, lam1, lam2).max() <= 1.0:
             return RomsResult(np.zeros((n, s)), np.array([f0]), np.array([f0]), 0, True, 0.0, "admm", 0.0,
                               theta=theta_at0)
 
         use1, use2 = lam1 > 0, lam2 > 0
-        bscale = max(float(nb.mean()), 1e-300)
+        bscale = max(float(nb.mean()), 1e-30)
         rho = 1.0 / bscale
         # σ in the units of the curvature λ/||a|| of each regulariser at a typical weight ||a|| ~ ||b|| / ||d||
         s1 = 7.0 * lam1 * self.col_scale / bscale if use1 else 0.0
         s2 = 7.0 * lam2 * self.col_scale / bscale if use2 else 0.0
 
-        # state
+        # state, in the iteration's precision
+        B64, B = B, B.astype(work)
         if A0 is None:
-            X = np.zeros((n, s))
-            r = -B.copy()
+            X = np.zeros((n, s), dtype=work)
+            r = -B
         else:
-            X = A0.copy()
+            X = A0.astype(work)
             r = D @ X - B
         Y = X.copy()
-        U = np.zeros((m, s)) if theta0 is None else -theta0 / rho
-        V = np.zeros((n, s))
-        W = np.zeros((n, s))
+        U = np.zeros((m, s), dtype=work) if theta0 is None else (-theta0 / rho).astype(work)
+        V = np.zeros((n, s), dtype=work)
+        W = np.zeros((n, s), dtype=work)
         if A0 is not None:  # duals of the copies from A0's own optimality conditions
             if use1:
                 nr = _row_norms(X)
@@ -252,7 +276,8 @@ class RomsMap:
                 nbk = np.repeat(self._block_norms(X), self.sizes, axis=0)
                 W = (lam2 / s2) * X / np.where(nbk > 0, nbk, np.inf)
         history: list[float] = []
-        best_P, best_A, best_dual, best_theta = np.inf, X, 0.0, theta_at0
+        gaps: list[float] = []
+        best_P, best_A, best_dual, best_theta = np.inf, X.astype(np.float64), 0.0, theta_at0
         gap = np.inf
         it = 0
         a = relax
@@ -276,7 +301,7 @@ class RomsMap:
             Rh = a * (DA - B) + (1 - a) * r
             T = Rh + U
             ntc = _col_norms(T)
-            r = T * np.maximum(0.0, 1.0 - (1.0 / rho) / np.maximum(ntc, 1e-300))
+            r = T * np.maximum(0.0, 1.0 - (1.0 / rho) / np.maximum(ntc, 1e-30))
             U = T - r
             if use1:
                 X_prev = X
@@ -290,18 +315,19 @@ class RomsMap:
                 W = T - Y
             if it % check_every and it < max_iter:
                 continue
-            # ---- certificate on the whole map
-            theta = -rho * U
-            C = DT @ theta
+            # ---- certificate on the whole map, in float64 whatever the iteration's precision
+            theta = -rho * U.astype(np.float64)
+            C = self.DT @ theta
             splits = []
             if use1 and use2:
-                Z1, Z2 = s1 * V, s2 * W
+                Z1, Z2 = s1 * V.astype(np.float64), s2 * W.astype(np.float64)
                 splits = [Z1, C - Z2, 0.5 * (Z1 + C - Z2)]
             t = float(self.violation(C, lam1, lam2, splits).max())
             scale = max(1.0, t, float(_col_norms(theta).max()))
-            dual = float(np.einsum("ms,ms->", theta, B)) / scale
+            dual = float(np.einsum("ms,ms->", theta, B64)) / scale
             for cand in ([X] if use1 else []) + ([Y] if use2 else []):
-                P = self.objective(cand, D @ cand - B, lam1, lam2)
+                cand = cand.astype(np.float64)
+                P = self.objective(cand, self.D @ cand - B64, lam1, lam2)
                 if P < best_P:
                     best_P, best_A = P, cand
             if dual > best_dual:
@@ -310,11 +336,21 @@ class RomsMap:
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
                 break
+            gaps.append(gap)
+            stalled = len(gaps) > 5 and gap > 0.9 * gaps[-6]
+            if work == np.float32 and (stalled or not np.all(np.any(r, axis=0))):
+                # a residual column exactly 0 (the exact-fit regime of small λ: the gap is relative to a small P
+                # and float32 rounding of D A - B stalls it), or no progress in 5 checks: go on in float64
+                work = np.float64
+                D, DT, G, ev, Q = self._factors(work)
+                B = B64
+                r, U, X, V, Y, W, A = (x.astype(work) for x in (r, U, X, V, Y, W, A))
+                X_prev, Y_prev = X_prev.astype(work) if use1 else X, Y_prev.astype(work) if use2 else Y
             # ---- residual balancing of the copy penalties
-            nA = max(float(np.linalg.norm(A)), 1e-300)
+            nA = max(float(np.linalg.norm(A)), 1e-30)
             if use1:
                 pres = np.linalg.norm(A - X) / max(nA, float(np.linalg.norm(X)))
-                dres = np.linalg.norm(X - X_prev) / max(float(np.linalg.norm(V)), 1e-300)
+                dres = np.linalg.norm(X - X_prev) / max(float(np.linalg.norm(V)), 1e-30)
                 if pres > balance * dres:
                     s1 *= 2.0
                     V /= 2.0
@@ -323,7 +359,7 @@ class RomsMap:
                     V *= 2.0
             if use2:
                 pres = np.linalg.norm(A - Y) / max(nA, float(np.linalg.norm(Y)))
-                dres = np.linalg.norm(Y - Y_prev) / max(float(np.linalg.norm(W)), 1e-300)
+                dres = np.linalg.norm(Y - Y_prev) / max(float(np.linalg.norm(W)), 1e-30)
                 if pres > balance * dres:
                     s2 *= 2.0
                     W /= 2.0
