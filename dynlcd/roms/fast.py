@@ -58,6 +58,22 @@ def _row_norms(X: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ns,ns->n", X, X))
 
 
+def _balance(A, X, X_prev, V, sigma, nA, balance):
+    """Residual balancing of one copy ``A = X``: double σ (halve the scaled dual V) or the reverse.
+
+    The relative primal residual ``||A - X|| / max(||A||, ||X||)`` and the
+    relative dual residual ``||X - X_prev|| / ||V||`` are kept within a
+    factor ``balance`` of each other.
+    """
+    pres = np.linalg.norm(A - X) / max(nA, float(np.linalg.norm(X)))
+    dres = np.linalg.norm(X - X_prev) / max(float(np.linalg.norm(V)), 1e-30)
+    if pres > balance * dres:
+        return sigma * 2.0, V / 2.0
+    if dres > balance * pres:
+        return sigma / 2.0, V * 2.0
+    return sigma, V
+
+
 class RomsMap:
     """A map prepared for many Eq. 8 solves: templates, groups and the m×m factor.
 
@@ -349,23 +365,9 @@ class RomsMap:
             # ---- residual balancing of the copy penalties
             nA = max(float(np.linalg.norm(A)), 1e-30)
             if use1:
-                pres = np.linalg.norm(A - X) / max(nA, float(np.linalg.norm(X)))
-                dres = np.linalg.norm(X - X_prev) / max(float(np.linalg.norm(V)), 1e-30)
-                if pres > balance * dres:
-                    s1 *= 2.0
-                    V /= 2.0
-                elif dres > balance * pres:
-                    s1 /= 2.0
-                    V *= 2.0
+                s1, V = _balance(A, X, X_prev, V, s1, nA, balance)
             if use2:
-                pres = np.linalg.norm(A - Y) / max(nA, float(np.linalg.norm(Y)))
-                dres = np.linalg.norm(Y - Y_prev) / max(float(np.linalg.norm(W)), 1e-30)
-                if pres > balance * dres:
-                    s2 *= 2.0
-                    W /= 2.0
-                elif dres > balance * pres:
-                    s2 /= 2.0
-                    W *= 2.0
+                s2, W = _balance(A, Y, Y_prev, W, s2, nA, balance)
         converged = bool(gap <= gap_tol)
         if not converged and warn:
             log.warning("solve_roms_fast: not converged: certified relative gap %.3g > gap_tol %.3g after %d iterations",
