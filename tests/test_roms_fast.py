@@ -97,6 +97,20 @@ def test_warm_starts_reach_the_same_optimum(reference):
     assert restart.iterations <= cold.iterations
 
 
+def test_working_set_gives_the_same_certified_optimum():
+    D, B, g = _problem(60, 300, 4, 5, seed=12)  # 60 groups, few of them non-zero at 0.4 λ_max
+    l1m, l2m = roms.lambda_max(D, B, g)
+    for variant in roms.VARIANTS:
+        lam1, lam2 = roms.variant_lambdas(variant, 0.4 * l1m, 0.4 * l2m)
+        ws = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6)
+        plain = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, working_set=False)
+        assert ws.converged and plain.converged
+        assert len(plain.active) == 60 and len(ws.active) < 30  # the working set was used, and certified on all 60
+        assert abs(ws.final_objective - plain.final_objective) <= 2e-6 * plain.final_objective
+        outside = np.setdiff1d(np.arange(60), ws.active)
+        assert not np.any(ws.A[np.isin(g, outside)])
+
+
 def test_prepared_map_gives_the_same_bytes_and_solve_is_deterministic(reference):
     D, B, g, lam1, lam2, _ = reference["l21", 0.2]
     a = roms.solve_roms_fast(D, B, g, lam1, lam2)

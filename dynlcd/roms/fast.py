@@ -19,7 +19,11 @@ and solved by ADMM (scaled duals U, V, W; penalties ρ for the residual and
 2. the r-, X- and Y-steps are group shrinkages of residual columns, rows of
    A and per-frame group blocks (over-relaxed, factor ``relax``);
 3. σ1, σ2 follow residual balancing (each copy's relative primal and dual
-   residuals kept within a factor ``balance`` of each other).
+   residuals kept within a factor ``balance`` of each other);
+4. once the groups that are non-zero or dual-violated are at most 60 % of
+   the map, the iterations continue on their templates only (a working
+   set with its own m×m factor); groups the full certificate finds violated
+   are added back.
 
 **Certificate and stopping rule.** Every ``check_every`` iterations the
 dual point of the splitting is made feasible and compared with the primal
@@ -184,7 +188,7 @@ class RomsMap:
 
     def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
               check_every: int = 10, A0=None, theta0=None, relax: float = 1.6, balance: float = 5.0,
-              dtype: str = "auto", warn: bool = True) -> RomsResult:
+              dtype: str = "auto", working_set: bool = True, warn: bool = True) -> RomsResult:
         """Eq. 8 for one query sequence, to a certified relative duality gap ``gap_tol``.
 
         Parameters
@@ -215,11 +219,20 @@ class RomsMap:
             ~1e-7 relative, is far below such a gap), switched to float64 at
             the first certificate that finds a residual column exactly 0 (the
             exact-fit regime of small λ, where float32 rounding of ``D A - B``
-            would stall the gap); float64 throughout otherwise. The
+            would stall the gap) or a gap above 0.9 times the gap five
+            certificates earlier; float64 throughout otherwise. The
             certificate and the returned A are always float64: the primal
             value, ``D^T Θ``, the split and the scaling are computed in double
             precision from the iterate, so the bound holds whatever the
             iteration's precision.
+        working_set : bool
+            Iterate on a working set of groups once it is small: at a
+            certificate, the groups that are non-zero in the iterate or whose
+            dual constraint is violated; when they are at most 60 % of the
+            map, the ADMM continues on their templates only (their own m×m
+            factor), and every later certificate, still over the whole map,
+            adds back any group outside whose constraint it finds violated.
+            The stopping rule is unchanged: the gap of the full problem.
         warn : bool
             Log a warning when the gap was not certified.
 
@@ -228,7 +241,9 @@ class RomsMap:
         RomsResult
             ``A`` (n, s); ``objective`` Eq. 8 at every certificate; ``gap``
             the certified relative gap; ``iterations``; ``theta`` (m, s) the
-            feasible dual point of the last certificate; ``method = "admm"``.
+            best feasible dual point found; ``active`` the group indices of
+            the final working set (all groups when it was never restricted);
+            ``method = "admm"``.
         """
         m, n = self.m, self.n
         B = _as_matrix(B, "B")
@@ -297,6 +312,16 @@ class RomsMap:
         gap = np.inf
         it = 0
         a = relax
+        cur, sel = self, None  # the map iterated on, and its template indices in this map (None: all)
+        k = len(self.starts)
+
+        def full(x):
+            if sel is None:
+                return x
+            out = np.zeros((n, s), dtype=x.dtype)
+            out[sel] = x
+            return out
+
         while it < max_iter:
             it += 1
             # A-step: (D^T D + c I) A = D^T w + q, c = (s1 + s2) / rho, through the m×m factor
@@ -322,12 +347,12 @@ class RomsMap:
             if use1:
                 X_prev = X
                 T = a * A + (1 - a) * X + V
-                X = self.shrink_rows(T, lam1 / s1)
+                X = cur.shrink_rows(T, lam1 / s1)
                 V = T - X
             if use2:
                 Y_prev = Y
                 T = a * A + (1 - a) * Y + W
-                Y = self.shrink_blocks(T, lam2 / s2)
+                Y = cur.shrink_blocks(T, lam2 / s2)
                 W = T - Y
             if it % check_every and it < max_iter:
                 continue
@@ -336,16 +361,17 @@ class RomsMap:
             C = self.DT @ theta
             splits = []
             if use1 and use2:
-                Z1, Z2 = s1 * V.astype(np.float64), s2 * W.astype(np.float64)
+                Z1, Z2 = s1 * full(V).astype(np.float64), s2 * full(W).astype(np.float64)
                 splits = [Z1, C - Z2, 0.5 * (Z1 + C - Z2)]
-            t = float(self.violation(C, lam1, lam2, splits).max())
+            tg = self.violation(C, lam1, lam2, splits)
+            t = float(tg.max())
             scale = max(1.0, t, float(_col_norms(theta).max()))
             dual = float(np.einsum("ms,ms->", theta, B64)) / scale
             for cand in ([X] if use1 else []) + ([Y] if use2 else []):
                 cand = cand.astype(np.float64)
-                P = self.objective(cand, self.D @ cand - B64, lam1, lam2)
+                P = cur.objective(cand, cur.D @ cand - B64, lam1, lam2)
                 if P < best_P:
-                    best_P, best_A = P, cand
+                    best_P, best_A = P, full(cand)
             if dual > best_dual:
                 best_dual, best_theta = dual, theta / scale
             history.append(best_P)
@@ -358,7 +384,7 @@ class RomsMap:
                 # a residual column exactly 0 (the exact-fit regime of small λ: the gap is relative to a small P
                 # and float32 rounding of D A - B stalls it), or no progress in 5 checks: go on in float64
                 work = np.float64
-                D, DT, G, ev, Q = self._factors(work)
+                D, DT, G, ev, Q = cur._factors(work)
                 B = B64
                 r, U, X, V, Y, W, A = (x.astype(work) for x in (r, U, X, V, Y, W, A))
                 X_prev, Y_prev = X_prev.astype(work) if use1 else X, Y_prev.astype(work) if use2 else Y
@@ -368,12 +394,35 @@ class RomsMap:
                 s1, V = _balance(A, X, X_prev, V, s1, nA, balance)
             if use2:
                 s2, W = _balance(A, Y, Y_prev, W, s2, nA, balance)
+            # ---- working set: restrict to the support and the violated groups, or add violated groups back
+            if working_set:
+                support = np.zeros(k, dtype=bool)
+                for cand in ([X] if use1 else []) + ([Y] if use2 else []):
+                    support |= np.add.reduceat(np.abs(full(cand)).sum(axis=1), self.starts) > 0
+                violated = tg > 1.0
+                inside: np.ndarray = np.ones(k, dtype=bool)
+                if sel is not None:
+                    inside = np.add.reduceat(np.isin(np.arange(n), sel).astype(np.intp), self.starts) > 0
+                want = None
+                if sel is None and len(gaps) >= 2 and 0 < (support | violated).sum() <= 0.6 * k:
+                    want = support | violated
+                elif sel is not None and np.any(violated & ~inside):
+                    want = inside | violated
+                if want is not None:
+                    new = np.flatnonzero(np.repeat(want, self.sizes))
+                    X, Y, V, W, A, X_prev, Y_prev = (full(x)[new] for x in (X, Y, V, W, A, X_prev if use1 else X,
+                                                                             Y_prev if use2 else Y))
+                    sel = new
+                    cur = RomsMap(self.D[:, sel], self.groups[sel])
+                    D, DT, G, ev, Q = cur._factors(work)
         converged = bool(gap <= gap_tol)
         if not converged and warn:
             log.warning("solve_roms_fast: not converged: certified relative gap %.3g > gap_tol %.3g after %d iterations",
                         gap, gap_tol, it)
         obj = np.asarray(history)
-        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, "admm", float(gap),
+        ws_groups = np.arange(k) if sel is None else np.flatnonzero(np.add.reduceat(
+            np.isin(np.arange(n), sel).astype(np.intp), self.starts) > 0)
+        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, "admm", float(gap), ws_groups,
                           theta=best_theta)
 
 
