@@ -231,8 +231,10 @@ class RomsMap:
             dual constraint is violated; when they are at most 60 % of the
             map, the ADMM continues on their templates only (their own m×m
             factor), and every later certificate, still over the whole map,
-            adds back any group outside whose constraint it finds violated.
-            The stopping rule is unchanged: the gap of the full problem.
+            adds back any group outside whose constraint it finds violated
+            (when that makes it more than 60 % of the map, the iterations go
+            back to the whole map for good). The stopping rule is unchanged:
+            the gap of the full problem.
         warn : bool
             Log a warning when the gap was not certified.
 
@@ -313,6 +315,7 @@ class RomsMap:
         it = 0
         a = relax
         cur, sel = self, None  # the map iterated on, and its template indices in this map (None: all)
+        kept_V = kept_W = V
         k = len(self.starts)
 
         def full(x):
@@ -408,12 +411,23 @@ class RomsMap:
                     want = support | violated
                 elif sel is not None and np.any(violated & ~inside):
                     want = inside | violated
+                if want is not None and sel is not None and want.sum() > 0.6 * k:
+                    want, working_set = np.ones(k, dtype=bool), False  # grew back: the whole map from here on
                 if want is not None:
                     new = np.flatnonzero(np.repeat(want, self.sizes))
-                    X, Y, V, W, A, X_prev, Y_prev = (full(x)[new] for x in (X, Y, V, W, A, X_prev if use1 else X,
-                                                                             Y_prev if use2 else Y))
+                    # the copies' duals of the groups left out are kept, and restored when they come back
+                    Vf, Wf = full(V), full(W)
+                    if sel is not None:
+                        out_rows = ~np.isin(np.arange(n), sel)
+                        Vf[out_rows], Wf[out_rows] = kept_V[out_rows], kept_W[out_rows]
+                    kept_V, kept_W = Vf, Wf
+                    X, Y, A, X_prev, Y_prev = (full(x)[new] for x in (X, Y, A, X_prev if use1 else X,
+                                                                       Y_prev if use2 else Y))
+                    V, W = Vf[new], Wf[new]
                     sel = new
-                    cur = RomsMap(self.D[:, sel], self.groups[sel])
+                    cur = RomsMap(self.D[:, sel], self.groups[sel]) if len(sel) < n else self
+                    if cur is self:
+                        sel = None
                     D, DT, G, ev, Q = cur._factors(work)
         converged = bool(gap <= gap_tol)
         if not converged and warn:
