@@ -184,6 +184,36 @@ class RomsMap:
             best = np.minimum(best, t)
         return best
 
+    def certify(self, theta, B, lam1, lam2, splits=()):
+        """Scale a dual point feasible over the whole map (float64): its value is a lower bound on Eq. 8.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (m, s), float64
+            Any dual point (e.g. ``-ρU`` of the ADMM, or the Newton finish's).
+        B : ndarray, shape (m, s), float64
+        lam1, lam2 : float
+        splits : sequence of ndarray (n, s) or callable
+            Candidate row parts Z1 of ``C = D^T theta`` (see :meth:`violation`);
+            a callable is called with C (None results are skipped).
+
+        Returns
+        -------
+        dual : float
+            ``<theta, B> / scale`` with ``scale = max(1, t, max_i ||theta_i||)``.
+        theta : ndarray, shape (m, s)
+            ``theta / scale`` (feasible).
+        C : ndarray, shape (n, s)
+            ``D^T theta`` (unscaled).
+        t : ndarray, shape (k,)
+            Per-group violation of the unscaled point.
+        """
+        C = self.DT @ theta
+        cand = [z(C) if callable(z) else z for z in splits]
+        tg = self.violation(C, lam1, lam2, [z for z in cand if z is not None])
+        scale = max(1.0, float(tg.max()), float(_col_norms(theta).max()))
+        return float(np.einsum("ms,ms->", theta, B)) / scale, theta / scale, C, tg
+
     # --------------------------------------------------------------------- solve
 
     def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
@@ -361,22 +391,18 @@ class RomsMap:
                 continue
             # ---- certificate on the whole map, in float64 whatever the iteration's precision
             theta = -rho * U.astype(np.float64)
-            C = self.DT @ theta
             splits = []
             if use1 and use2:
                 Z1, Z2 = s1 * full(V).astype(np.float64), s2 * full(W).astype(np.float64)
-                splits = [Z1, C - Z2, 0.5 * (Z1 + C - Z2)]
-            tg = self.violation(C, lam1, lam2, splits)
-            t = float(tg.max())
-            scale = max(1.0, t, float(_col_norms(theta).max()))
-            dual = float(np.einsum("ms,ms->", theta, B64)) / scale
+                splits = [Z1, lambda C: C - Z2, lambda C: 0.5 * (Z1 + C - Z2)]
+            dual, theta_f, C, tg = self.certify(theta, B64, lam1, lam2, splits)
             for cand in ([X] if use1 else []) + ([Y] if use2 else []):
                 cand = cand.astype(np.float64)
                 P = cur.objective(cand, cur.D @ cand - B64, lam1, lam2)
                 if P < best_P:
                     best_P, best_A = P, full(cand)
             if dual > best_dual:
-                best_dual, best_theta = dual, theta / scale
+                best_dual, best_theta = dual, theta_f
             history.append(best_P)
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
