@@ -2,10 +2,12 @@
 
 ``main(conf, table2=...)`` reads the Table II result (:mod:`dynlcd.experiments.roms_table2`,
 its public output: the chosen features, each row's s and λ, the test
-offsets), solves the chosen ROMS row again on the test part, query by query
-as :func:`dynlcd.roms.match_sequences` does (same solver, same warm starts),
-and keeps for every query its decision (predicted centre, confidence), the
-rank of the true place among the row's candidates and the solve's gap; for
+offsets), solves the chosen ROMS row again on the test part through the
+very code path of the table's point (:func:`roms_table2._solve_part`: same
+solver, same warm-start chain, ``|A|`` kept), and keeps for every query its
+decision (predicted centre, confidence), the rank of the true place among
+the row's candidates (within the table's correctness window) and the
+solve's certified gap; for
 the shown cases also the difference matrix ``1 - cos`` between the query
 frames and the map places around the match and around the truth, and
 ``|A|`` there. It checks that its per-query decisions give the table's
@@ -129,79 +131,52 @@ def _row(test, label):
     raise ValueError(f"row: expected a ROMS row of the Table II test table {roms_rows}, got {label!r}")
 
 
-def _val_row(val, score, s, lam1, lam2):
-    for v in val:
-        if v["kind"] == "roms" and v["row"] == score and v["s"] == s and v["lam1"] == lam1 and v["lam2"] == lam2:
-            return v
-    return None
-
-
-def _features(raw, mods, pca, n_val):
-    from dynlcd import descriptors as dd
-
-    mm = dd.Multimodal([dd.get_descriptor(k) for k in mods],
-                       pca=min(int(pca), n_val, sum(raw[k][0].shape[1] for k in mods)))
-    mm.fit(raw=[raw[k][0][:n_val] for k in mods])
-    return mm.transform([raw[k][0] for k in mods]), mm.transform([raw[k][1] for k in mods])
-
-
 def _window(lo_hi, n):
     lo, hi = lo_hi
     return max(0, int(lo)), min(n, int(hi))
 
 
-def _compute(conf, t2conf, t2, cache_dir, progress):
+def _compute(conf, t2conf, t2, cache_dir):
     from dynlcd import roms
     from dynlcd.experiments import roms_table2
 
     r = _row(t2["test"], conf.row)
-    s, lam1, lam2, score = int(r["s"]), float(r["lam1"]), float(r["lam2"]), r["score"]
-    maps, queries = roms_table2.load_images(t2conf)
-    N, n_val = len(maps), int(t2["n_val"])
-    mods = t2["chosen_features"]["modalities"].split("+")
-    raw = {k: roms_table2.raw_features(t2conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
-    Xm, Xq = _features(raw, mods, t2["chosen_features"]["pca"], n_val)
+    s, score = int(r["s"]), r["score"]
+    feats = t2["chosen_features"]
+    n_val = int(t2["n_val"])
+    if conf.part == "test":
+        pc = roms_table2.PointConf(t2conf, feats["modalities"], int(feats["pca"]), float(r["f1"]), float(r["f2"]), s,
+                                   "test")
+        ref = r
+    else:
+        ch = next(c for c in t2["choices"] if c["row"] == conf.row)
+        pc = roms_table2.PointConf(t2conf, feats["modalities"], int(feats["pca"]), float(ch["f1"]), float(ch["f2"]), s)
+        ref = next((v for v in t2["validation"] if v["kind"] == "roms" and v["row"] == score and v["s"] == s
+                    and v["f1"] == pc.f1 and v["f2"] == pc.f2), None)
+    # the very solves of the table's point (same code path, same warm-start chain), with |A| kept
+    m, starts, lam, _, M, Q = roms_table2._solve_part(pc, cache_dir, keep_weights=True)
+    assert m.weights is not None
     off = n_val if conf.part == "test" else 0
-    M, Q = (Xm[n_val:], Xq[n_val:]) if conf.part == "test" else (Xm[:n_val], Xq[:n_val])
-    starts = np.asarray(t2["starts"][conf.part], np.intp)
     D = np.ascontiguousarray(M.T)
-    groups = roms.contiguous_groups(D.shape[1], s)
-    gstart, gsize = roms.check_groups(groups, D.shape[1])
-    G = D.T @ D
+    gstart, gsize = roms.check_groups(roms.contiguous_groups(D.shape[1], s), D.shape[1])
     sc, cf = (score.split("+") + ["raw"])[:2]
     vel = roms.velocity_band(t2conf.band)
     win = {"paper": 1.5 * s, "diagonal": float(s)}[sc]
+    tol = float(t2conf.windows[0])
     K = len(starts)
-    centre, confd, second, gaps, ranks, absAs = np.empty(K), np.empty(K), np.empty(K), np.empty(K), [], []
-    active = None
-    loop = range(K)
-    if progress:
-        from tqdm.auto import tqdm
-
-        loop = tqdm(loop, desc="gallery: ROMS queries")
-    for q in loop:  # as roms.match_sequences: the same solver and warm-start chain
-        t = int(starts[q])
-        B = Q[t:t + s].T
-        if t2conf.solver == "irls":
-            res = roms.solve_roms(D, B, groups, lam1, lam2, tol=t2conf.tol, max_iter=t2conf.max_iter, gram=G,
-                                  gap_tol=t2conf.gap_tol, warn=False)
-        else:
-            res = roms.solve_roms_active(D, B, groups, lam1, lam2, tol=t2conf.tol, max_iter=t2conf.max_iter, gram=G,
-                                         active=active, warn=False)
-            active = res.active
-        absA = np.abs(res.A)
-        value, cen, anchor = roms.candidate_scores(absA, gstart, gsize, sc, vel)
-        d = roms.decide(value, cen, anchor, cf, window=win)
-        centre[q], confd[q], second[q], gaps[q] = d.centre, d.confidence, d.second, res.gap
-        ranks.append(true_rank(value, cen, t + (s - 1) / 2, s))
-        absAs.append(absA)
-    ev = roms.evaluate_sequences(centre, confd, starts, s)
+    centre, confd = np.asarray(m.centre[score]), np.asarray(m.confidence[score])
+    second, ranks = np.empty(K), []
+    for q in range(K):
+        value, cen, anchor = roms.candidate_scores(m.weights[q], gstart, gsize, sc, vel)
+        second[q] = roms.decide(value, cen, anchor, cf, window=win).second
+        ranks.append(true_rank(value, cen, int(starts[q]) + (s - 1) / 2, tol))
+    gaps = np.asarray(m.gap)
+    ev = roms.evaluate_sequences(centre, confd, starts, s, tolerance=tol)
     correct = np.asarray(ev["correct"], bool)
-    ref = r if conf.part == "test" else _val_row(t2["validation"], score, s, lam1, lam2)
     agrees = bool(ref is not None and np.isclose(ev["r100"], ref["r100"]) and np.isclose(ev["acc"], ref["acc"]))
     if not agrees:
         log.warning("gallery: re-solved %s (%s part) gives R@100P %.3f, accuracy %.3f; the table has %s",
-                    conf.row, conf.part, ev["r100"], ev["acc"], ref)
+                    conf.row, conf.part, ev["r100"], ev["acc"], None if ref is None else (ref["r100"], ref["acc"]))
     fp, miss, thr = select_failures(correct, confd, n_false=conf.n_false, n_miss=conf.n_miss)
     order = np.argsort(-confd, kind="mergesort")
     conf_rank = np.empty(K, np.intp)
@@ -220,21 +195,23 @@ def _compute(conf, t2conf, t2, cache_dir, progress):
             wins = []
             for lo, hi in (_window(w, len(M)) for w in spans):
                 wins.append({"lo": lo, "diff": (1.0 - Mn[lo:hi] @ Qn[t:t + s].T).round(4).tolist(),
-                             "absA": absAs[q][lo:hi].round(5).tolist()})
+                             "absA": m.weights[q][lo:hi].round(5).tolist()})
             m0 = int(np.clip(round(pred - (s - 1) / 2), 0, len(M) - s))
             cases.append(dict(kind=kind, part=conf.part, query=int(q), start=t, place=off + t, s=s, pred_centre=pred,
                               true_centre=truth, offset=pred - truth, correct=bool(correct[q]),
                               confidence=float(confd[q]), second=float(second[q]), conf_rank=int(conf_rank[q]),
-                              true_rank=ranks[q], gap=float(gaps[q]),
+                              true_rank=ranks[q], gap=float(gaps[q]), certified=bool(gaps[q] <= t2conf.gap_tol),
                               query_frames=[off + t + i for i in range(s)],
                               matched_frames=[off + m0 + i for i in range(s)],
                               true_frames=[off + t + i for i in range(s)], windows=wins))
-    summary = dict(row=conf.row, s=s, lam1=lam1, lam2=lam2, column=t2["column"], places=N, n_val=n_val,
-                   features=t2["chosen_features"], n=int(K), k100=int(ev["k100"]), n_correct=int(ev["n_correct"]),
-                   r100=float(ev["r100"]), acc=float(ev["acc"]),
+    summary = dict(row=conf.row, s=s, lam1=lam[0], lam2=lam[1], f1=pc.f1, f2=pc.f2, column=t2["column"],
+                   places=int(t2["places"]), n_val=n_val, features=feats, n=int(K), k100=int(ev["k100"]),
+                   n_correct=int(ev["n_correct"]), r100=float(ev["r100"]), acc=float(ev["acc"]), window=tol,
                    threshold=thr if np.isfinite(thr) else None, agrees_with_table=agrees,
                    part=conf.part, table_r100=None if ref is None else float(ref["r100"]),
                    table_acc=None if ref is None else float(ref["acc"]),
+                   certified=int((gaps <= t2conf.gap_tol).sum()), n_solves=int(K), gap_tol=t2conf.gap_tol,
+                   gap_max=float(gaps.max()) if K else None,
                    n_false_total=int((~correct).sum()), n_miss_total=int((~(correct & (confd >= thr))).sum()))
     return {"cases": cases, "summary": summary}
 
@@ -275,14 +252,14 @@ def main(conf: SequenceGalleryConf | str = "full", *, table2="full", cache_dir=N
     t2conf = resolve_conf(table2, roms_table2.confs, **table2_overrides)
     t2 = roms_table2.main(t2conf, cache_dir=cache_dir, progress=progress)
     _row(t2["test"], conf.row)  # a clear error before any work
-    out = cached("gallery_sequences", conf, lambda: _compute(conf, t2conf, t2, cache_dir, progress),
-                 cache_dir=cache_dir, use_cache=use_cache, extra=[t2conf])
+    out = cached("gallery_sequences", conf, lambda: _compute(conf, t2conf, t2, cache_dir),
+                 cache_dir=cache_dir, use_cache=use_cache, extra=[t2conf, roms_table2.input_key(t2conf)])
     page = None
     if write:
         from dynlcd.viz.gallery_sequences import write_sequence_gallery
 
         folder = Path(out_dir) if out_dir is not None else (
-            cache_root(cache_dir) / "gallery_sequences" / conf_key(conf, t2conf))
+            cache_root(cache_dir) / "gallery_sequences" / conf_key(conf, t2conf, roms_table2.input_key(t2conf)))
         maps, queries = roms_table2.load_images(t2conf)
         page = write_sequence_gallery(folder, out["cases"], out["summary"], maps, queries, strip=conf.strip,
                                       dpi=conf.dpi)

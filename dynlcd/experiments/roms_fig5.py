@@ -1,30 +1,33 @@
 """Fig. 5 of ROMS (parameter study) under the Table II protocol, on the validation part only.
 
-(a) λ1 × λ2 of the full version and (b) the sequence length come from the
-validation runs of :mod:`dynlcd.experiments.roms_table2` (same queries at
-random offsets, same features); (c) compares query sequences that do not
-overlap (stride s) with 50 % overlap (stride s/2); (d) runs the full
-version on each modality alone and on the chosen feature set. Every point
-is reported for the paper's score and for the order-aware one, with its
-count and Wilson interval. The test part is never touched.
+Every panel is a sweep (:func:`dynlcd.experiments.sweep`) of
+:func:`~dynlcd.experiments.roms_table2.roms_point`, one certified ROMS run
+per point, cached per point (the points Table II already ran are read from
+the cache; with ``client=`` the others run as Dask tasks; an interrupted
+study resumes):
 
-(a) and (b) are sweeps (:func:`dynlcd.experiments.sweep`) of
-:func:`~dynlcd.experiments.roms_table2.validation_point`, one ROMS run per
-(λ1, λ2, s), cached per point: the points Table II already ran are read from
-the cache, the others run here or, with ``client=``, as Dask tasks, and an
-interrupted study resumes.
+(a) the full version over Table II's final λ1 × λ2 grid (fractions of
+    λ_max, edge extensions included) at ``s_ref``, and each regulariser
+    alone on its own grid;
+(b) the sequence length over the full version's final s grid, at the λ each
+    score chose;
+(c) block-aligned query sequences that do not overlap (stride s) against
+    50 % overlap (stride s/2), at ``s_ref`` and the chosen λ;
+(d) the full version on each modality alone and on the chosen feature set.
+
+Every point is reported for the paper's score and the order-aware one, with
+its count, Wilson interval and certified solves. The test part is never
+touched.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-
 from dynlcd.experiments import roms_table2
 from dynlcd.experiments._base import Table, cached, grid, resolve_conf, sweep
 
-__all__ = ["Conf", "confs", "main"]
+__all__ = ["Conf", "confs", "main", "verdicts"]
 
 
 @dataclass(frozen=True)
@@ -34,8 +37,7 @@ class Conf:
     Attributes
     ----------
     table2 : roms_table2.Conf
-        The Table II conf whose validation runs give (a) and (b) and whose
-        choices (features, λ) the other studies use.
+        The Table II conf whose validation part, features, grids and choices the study uses.
     modalities : tuple of str
         Single modalities of study (d).
     scores : tuple of str
@@ -49,90 +51,180 @@ class Conf:
 
 confs = {
     "full": Conf(),
-    "smoke": Conf(table2=roms_table2.confs["smoke"], modalities=("hog",)),
+    "smoke": Conf(table2=roms_table2.confs["smoke"], modalities=("hog", "intensity")),
 }
 
+_KEEP = ("score", "f1", "f2", "lam1", "lam2", "s", "r100", "k100", "n", "ci_lo", "ci_hi", "ap", "acc", "alt_r100",
+         "alt_k100", "certified", "n_solves", "gap_max", "cert_r100", "cert_k100", "cert_n", "curve")
 
-def _sweep(conf: Conf, points: list, *, client, cache_dir, use_cache) -> Table:
-    """Validation points as one sweep: a row per point and score in ``conf.scores``, with its λ1, λ2 and s."""
-    rows = sweep(roms_table2.validation_point, list(dict.fromkeys(points)), client=client,
-                 columns=("lam1", "lam2", "s"), cache_dir=cache_dir, use_cache=use_cache)
-    return Table(r for r in rows if r["score"] in conf.scores)
+
+_COLUMNS = ("modalities", "pca", "f1", "f2", "s", "stride")
+
+
+def _sweep(conf: Conf, pcs: list, *, client, cache_dir, use_cache) -> Table:
+    """Points as one sweep: a row per point and score in ``conf.scores`` (summaries, no per-query arrays)."""
+    rows = sweep(roms_table2.roms_point, list(dict.fromkeys(pcs)), client=client, columns=_COLUMNS,
+                 cache_dir=cache_dir, use_cache=use_cache)
+    return Table({k: r[k] for k in (*_COLUMNS, *_KEEP) if k in r} for r in rows if r["score"] in conf.scores)
 
 
 def _run(conf: Conf, t2: dict, cache_dir, client=None, use_cache: bool = True) -> dict:
     c2 = conf.table2
-    lams = [float(x) for x in c2.lambda_grid]
     feats = t2["chosen_features"]
-    base = roms_table2.PointConf(c2, feats["modalities"], int(feats["pca"]), lam1=0.0, lam2=0.0, s=c2.s_ref)
-    # (a): the full version's lambda grid at s_ref, and each regulariser alone, per score
-    single = [replace(base, lam1=a) for a in lams] + [replace(base, lam2=b) for b in lams]
-    ta = _sweep(conf, grid(base, lam1=lams, lam2=lams) + single, client=client, cache_dir=cache_dir,
-                use_cache=use_cache)
-    keep = ("score", "lam1", "lam2", "r100", "ap")
-    fig_a = [{k: r[k] for k in keep} for r in ta if r["lam1"] and r["lam2"]]
-    lam_only = [{k: r[k] for k in keep} for r in ta if not r["lam1"] or not r["lam2"]]
-    # the lambda each score chose for the full version
-    chosen = {}
-    for sc in conf.scores:
-        rows = [r for r in fig_a if r["score"] == sc]
-        best = max(rows, key=lambda r: (r["r100"], r["ap"]))
-        chosen[sc] = (best["lam1"], best["lam2"])
-    # (b): sequence length at that lambda, per score
-    tb = _sweep(conf, [replace(base, lam1=chosen[sc][0], lam2=chosen[sc][1], s=s) for sc in conf.scores
-                       for s in c2.seq_lens], client=client, cache_dir=cache_dir, use_cache=use_cache)
-    fig_b = []
-    for sc in conf.scores:
-        for s in c2.seq_lens:
-            r = next(r for r in tb if r["score"] == sc and (r["lam1"], r["lam2"], r["s"]) == (*chosen[sc], s))
-            fig_b.append(dict(score=sc, s=s, lam1=r["lam1"], lam2=r["lam2"], r100=r["r100"], k100=r["k100"],
-                              n=r["n"], ap=r["ap"], ci=r["r100_ci"], curve=r["curve"]))
-    # (c), (d): at the chosen lambda, here
-    # (b): sequence length at that lambda (validation rows of table2, or run here)
-    maps, queries = roms_table2.load_images(c2)
-    N = len(maps)
-    n_val = int(round(c2.val_fraction * N))
-    starts = np.asarray(t2["starts"]["validation"])
-    mods = t2["chosen_features"]["modalities"].split("+")
-    raw = {k: roms_table2.raw_features(c2, k, maps, queries, cache_dir=cache_dir)
-           for k in sorted(set(mods) | set(conf.modalities))}
-    Xm, Xq = roms_table2._features(raw, mods, t2["chosen_features"]["pca"], n_val)
-    Xm, Xq = Xm[:n_val], Xq[:n_val]
-    fig_c, fig_d = [], []
-    for sc in conf.scores:
-        lam = chosen[sc]
-        s = c2.s_ref
-        for label, stride in (("no overlap", s), ("50 % overlap", max(1, s // 2))):
-            st = np.arange(0, n_val - s + 1, stride)
-            r = roms_table2._roms(Xm, Xq, st, s, *lam, c2)[sc]
-            fig_c.append(dict(score=sc, overlap=label, r100=r["r100"], k100=r["k100"], n=r["n"], ap=r["ap"],
-                              curve=r["curve"]))
-        for name in dict.fromkeys(list(conf.modalities) + ["+".join(mods)]):
-            ms = name.split("+")
-            Ym, Yq = roms_table2._features(raw, ms, t2["chosen_features"]["pca"], n_val)
-            r = roms_table2._roms(Ym[:n_val], Yq[:n_val], starts, s, *lam, c2)[sc]
-            fig_d.append(dict(score=sc, modality=name, multimodal=len(ms) > 1, r100=r["r100"], k100=r["k100"],
-                              n=r["n"], ap=r["ap"], curve=r["curve"]))
-    return {"a": fig_a, "a_single": lam_only, "b": fig_b, "c": fig_c, "d": fig_d,
-            "chosen_lambda": {k: list(v) for k, v in chosen.items()}, "n_val": n_val,
-            "chosen_features": t2["chosen_features"]}
+    base = roms_table2.PointConf(c2, feats["modalities"], int(feats["pca"]), f1=0.0, f2=0.0, s=c2.s_ref)
+    kw = dict(client=client, cache_dir=cache_dir, use_cache=use_cache)
+    g = t2["lambda_grids"]
+    # (a) the full version's final grid, and each regulariser alone on its own
+    single = [replace(base, f1=a) for a in g["l21"]["f1"]] + [replace(base, f2=b) for b in g["g1"]["f2"]]
+    ta = _sweep(conf, grid(base, f1=g["full"]["f1"], f2=g["full"]["f2"]) + single, **kw)
+    fig_a = Table(r for r in ta if r["f1"] and r["f2"])
+    a_single = Table(r for r in ta if not (r["f1"] and r["f2"]))
+    # the λ and s grid each score chose for the full version (Table II's choices, on this validation part)
+    ch = {sc: next(c for c in t2["choices"] if c["row"] == f"{roms_table2.VARIANT_ROWS['full']}, {sc}")
+          for sc in conf.scores}
+    lam = {sc: (float(ch[sc]["f1"]), float(ch[sc]["f2"])) for sc in conf.scores}
+    s_grid = {sc: [int(x) for x in str(ch[sc]["s_grid"]).split(", ")] for sc in conf.scores}
+    # (b) sequence length at that λ
+    tb = _sweep(conf, [replace(base, f1=lam[sc][0], f2=lam[sc][1], s=s) for sc in conf.scores for s in s_grid[sc]],
+                **kw)
+    fig_b = Table(r for sc in conf.scores for r in tb
+                  if r["score"] == sc and (r["f1"], r["f2"]) == lam[sc] and r["s"] in s_grid[sc])
+    # (c) overlap of block-aligned queries, (d) modality, at s_ref and the chosen λ
+    s = c2.s_ref
+    tc = _sweep(conf, [replace(base, f1=lam[sc][0], f2=lam[sc][1], stride=k) for sc in conf.scores
+                       for k in (s, max(1, s // 2))], **kw)
+    fig_c = Table(dict(r, overlap="no overlap" if r["stride"] == s else "50 % overlap") for sc in conf.scores
+                  for r in tc if r["score"] == sc and (r["f1"], r["f2"]) == lam[sc])
+    names = list(dict.fromkeys([*conf.modalities, feats["modalities"]]))
+    td = _sweep(conf, [replace(base, modalities=m, f1=lam[sc][0], f2=lam[sc][1]) for sc in conf.scores
+                       for m in names], **kw)
+    fig_d = Table(dict(r, modality=r["modalities"], multimodal="+" in r["modalities"]) for sc in conf.scores
+                  for r in td if r["score"] == sc and (r["f1"], r["f2"]) == lam[sc])
+    # every solve behind the figure, once per point (rows of one point share its solves)
+    seen = {}
+    for r in [*ta, *tb, *tc, *td]:
+        seen[tuple(r[k] for k in _COLUMNS)] = (
+            r["certified"], r["n_solves"])
+    solves = {"certified": sum(k for k, _ in seen.values()), "n": sum(n for _, n in seen.values()),
+              "points": len(seen)}
+    return {"a": fig_a, "a_single": a_single, "b": fig_b, "c": fig_c, "d": fig_d,
+            "chosen_lambda": {k: list(v) for k, v in lam.items()},
+            "choices": {sc: {k: ch[sc][k] for k in ("lam_how", "lam_edge", "lam_extended", "s_how", "s_edge")}
+                        for sc in conf.scores},
+            "n_val": t2["n_val"], "first": t2["first"], "places": t2["places"], "windows": t2["windows"],
+            "gap_tol": t2["gap_tol"], "chosen_features": feats, "solves": solves, "s_ref": s,
+            "n_queries": len(t2["starts"]["validation"])}
 
 
 def main(conf: Conf | str = "full", *, data_root=None, cache_dir=None, progress: bool = False,
-         use_cache: bool = True, client=None, **overrides):
-    """Run (or read from the cache) the study; returns tables ``a``, ``a_single``, ``b``, ``c``, ``d``.
+         use_cache: bool = True, client=None, **table2_overrides):
+    """Run (or read from the cache) the study; returns tables ``a``, ``a_single``, ``b``, ``c``, ``d`` and ``solves``.
 
-    ``data_root`` (optional) replaces the Table II conf's data folder.
-    ``client`` (:func:`dynlcd.parallel.client`) runs the validation points
-    of (a), (b) and of the Table II run as Dask tasks; the results equal the
-    serial ones.
+    ``data_root`` and ``table2_overrides`` (``first``, ``places``, …) replace
+    fields of the Table II conf. ``client`` (:func:`dynlcd.parallel.client`)
+    runs every panel's points, and those of the Table II run, as Dask tasks;
+    the results equal the serial ones.
     """
-    conf = resolve_conf(conf, confs, **overrides)
+    conf = resolve_conf(conf, confs)
     if data_root is not None:
-        conf = replace(conf, table2=replace(conf.table2, data_root=str(data_root)))
+        table2_overrides["data_root"] = str(data_root)
+    if table2_overrides:
+        conf = replace(conf, table2=resolve_conf(conf.table2, {}, **table2_overrides))
     t2 = roms_table2.main(conf.table2, cache_dir=cache_dir, progress=progress, use_cache=use_cache, client=client)
     out = cached("roms_fig5", conf, lambda: _run(conf, t2, cache_dir, client, use_cache), cache_dir=cache_dir,
-                 use_cache=use_cache)
+                 use_cache=use_cache, extra=[roms_table2.input_key(conf.table2)])
     for k in ("a", "a_single", "b", "c", "d"):
         out[k] = Table(out[k])
     return out
+
+
+# --------------------------------------------------------------- verdicts
+
+
+def _pct(r) -> str:
+    return f"{100 * r['r100']:.1f} % ({r['k100']}/{r['n']}, 95 % CI {100 * r['ci_lo']:.1f}–{100 * r['ci_hi']:.1f})"
+
+
+def _best(rows):
+    return max(rows, key=lambda r: (r["r100"], r["ap"]))
+
+
+def verdicts(result: dict) -> Table:
+    """One verdict per Fig. 5 claim and score, computed from the result (never typed in a notebook).
+
+    Rules (each has a unit test):
+
+    * **5a, both regularisers needed, G1 weighted more**: reproduced when the
+      best point of the λ1 × λ2 grid recalls more queries than the best
+      single-regulariser point and has λ2 > λ1; the text says whether the
+      two are clearly apart (Wilson intervals) or within noise;
+    * **5b, longer sequences perform better**: reproduced when recall never
+      falls as s grows and the longest s recalls more than the shortest
+      (flat at zero is no gain);
+    * **5c, overlap barely matters**: reproduced when the AP of no overlap
+      and of 50 % overlap differ by at most 0.05;
+    * **5d, the ensemble is best**: reproduced when the chosen multimodal
+      set recalls at least as much as the best single modality (and the
+      chosen set is multimodal at all).
+
+    Returns
+    -------
+    Table
+        Columns ``item, score, ours, status, why, settings``.
+    """
+    rows = []
+    a, single, b, c, d = (Table(result[k]) for k in ("a", "a_single", "b", "c", "d"))
+    for sc in result["chosen_lambda"]:
+        ch = result.get("choices", {}).get(sc, {})
+        # 5a
+        if a.where(score=sc) and single.where(score=sc):
+            best, one = _best(a.where(score=sc)), _best(single.where(score=sc))
+            ok = best["k100"] > one["k100"] and best["lam2"] > best["lam1"]
+            apart = best["ci_lo"] > one["ci_hi"]
+            why = "" if ok else ("the best grid point does not recall more than one regulariser alone"
+                                 if best["k100"] <= one["k100"] else "the best grid point has lam2 <= lam1")
+            rows.append({"item": f"Fig. 5a, both regularisers needed, G1 weighted more ({sc} score)", "score": sc,
+                         "ours": f"best f1={best['f1']:g}, f2={best['f2']:g} (lam1={best['lam1']:.3g}, "
+                                 f"lam2={best['lam2']:.3g}): {_pct(best)} vs one regulariser {_pct(one)}"
+                                 f" ({'clearly apart' if apart else 'intervals overlap'})"
+                                 + (f"; choice by {ch['lam_how']}" if ch.get("lam_how", "recall") != "recall" else ""),
+                         "status": "reproduced" if ok else "differs", "why": why,
+                         "settings": f"{len(a.where(score=sc))}-point grid of fractions of lambda_max, "
+                                     f"s={result['s_ref']}"})
+        # 5b
+        bb = sorted(b.where(score=sc), key=lambda r: r["s"])
+        if len(bb) >= 2:
+            ks = [r["k100"] for r in bb]
+            ok = all(y >= x for x, y in zip(ks, ks[1:], strict=False)) and ks[-1] > ks[0]
+            rows.append({"item": f"Fig. 5b, longer sequences perform better ({sc} score)", "score": sc,
+                         "ours": ", ".join(f"s={r['s']}: {_pct(r)}" for r in bb),
+                         "status": "reproduced" if ok else "differs",
+                         "why": "" if ok else ("recall is zero at every s" if not any(ks) else
+                                               "recall does not grow with s under this score"),
+                         "settings": f"f1={bb[0]['f1']:g}, f2={bb[0]['f2']:g} of lambda_max"})
+        # 5c
+        cc = {r["overlap"]: r for r in c.where(score=sc)}
+        if len(cc) == 2:
+            diff = abs(cc["no overlap"]["ap"] - cc["50 % overlap"]["ap"])
+            ok = diff <= 0.05
+            rows.append({"item": f"Fig. 5c, overlap gives almost identical performance ({sc} score)", "score": sc,
+                         "ours": f"AP {cc['no overlap']['ap']:.3f} (none, {cc['no overlap']['n']} queries) vs "
+                                 f"{cc['50 % overlap']['ap']:.3f} (50 %, {cc['50 % overlap']['n']} queries)",
+                         "status": "reproduced" if ok else "differs",
+                         "why": "" if ok else f"AP differs by {diff:.3f} > 0.05",
+                         "settings": f"block-aligned starts, stride s and s/2, s={result['s_ref']}"})
+        # 5d
+        dd = d.where(score=sc)
+        if dd:
+            multi = [r for r in dd if r["multimodal"]]
+            singles = [r for r in dd if not r["multimodal"]]
+            best1 = _best(singles) if singles else None
+            ok = bool(multi) and best1 is not None and multi[0]["k100"] >= best1["k100"]
+            why = "" if ok else ("the feature set chosen on validation is a single modality "
+                                 f"({result['chosen_features']['modalities']}): no ensemble to compare"
+                                 if not multi else "the ensemble recalls less than the best single modality")
+            rows.append({"item": f"Fig. 5d, the ensemble of modalities is best ({sc} score)", "score": sc,
+                         "ours": ", ".join(f"{r['modality']}: {_pct(r)}" for r in dd),
+                         "status": "reproduced" if ok else "differs", "why": why,
+                         "settings": f"full ROMS, PCA {result['chosen_features']['pca']}, s={result['s_ref']}"})
+    return Table(rows)

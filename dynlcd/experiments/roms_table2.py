@@ -1,48 +1,72 @@
-"""Table II of ROMS (seed 002) under a fair protocol.
+"""Table II of ROMS (seed 002) under a protocol that can choose its settings.
 
 Every matcher sees the **same features**: ROMS (three regulariser versions
 × the paper's score and an order-aware score × raw and calibrated
 confidence), SeqSLAM and single-image nearest neighbour; SeqSLAM on its own
-patch-normalised images is the literature row. The protocol:
+patch-normalised images is the literature row. The protocol, fixed before
+the test part is scored:
 
-1. places ``[0, val_fraction)`` are the validation part, the rest the test
-   part; in each part the map is the map traversal's frames, grouped in
-   fixed runs of ``s`` templates, and the queries are sequences of the query
-   traversal starting at **random offsets** (never aligned to the groups);
+1. a **stretch** of the route (places ``first … first + places - 1``) is
+   split: its first ``val_fraction`` is the validation part, the rest the
+   test part; in each part the map is the map traversal's frames, grouped
+   in fixed runs of ``s`` templates, and the queries are sequences of the
+   query traversal starting at **random offsets** (never aligned to the
+   groups; offsets leave room for the longest ``s`` the search may reach,
+   ``s_limit``, so a validation query never touches a test place);
 2. the features (a modality set and a PCA size) are chosen on validation by
    single-image nearest-neighbour accuracy, a criterion that favours no
    sequence matcher;
-3. per row, λ (on the row's own grid) and then the sequence length s are
-   chosen on validation by recall at 100 % precision (ties: AP);
-4. the test part is run once with the chosen settings.
+3. λ is a **fraction of λ_max** (:func:`dynlcd.roms.lambda_max`, the
+   median over the validation queries at each ``s``): ℓ2,1-only searches
+   λ1/λ1_max, G1-only λ2/λ2_max, the full version both, on the log-spaced
+   grid ``lambda_fractions``; a row's choice that lands on a grid edge
+   **extends the grid** by one log step on that side (at most
+   ``max_extensions`` times, never below ``lambda_floor`` nor above
+   λ_max), and the extensions are recorded;
+4. per row, λ is chosen at ``s_ref`` and then ``s`` at that λ (grid
+   ``seq_lens``, doubled or halved at an edge up to ``s_limit``), by
+   recall at 100 % precision, ties broken by AP (then grid order) and
+   **reported as tie-breaks**;
+5. the test part is run once with the chosen settings.
 
-A query is correct when its predicted centre is within s places of the
-truth; every query has a true match. Counts and Wilson 95 % intervals go
-with every number; each ROMS row also reports the certified duality gap of
-its solves.
+A query is correct when its predicted centre is within ``windows[0]``
+places of the truth, the same window for every row; every number is also
+given at ``windows[1]``. Every ROMS solve is certified by its duality gap
+(``gap_tol``); the counts of certified solves go with every row, and a
+row's numbers on its certified solves only are kept beside the others.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import logging
-import os
-import tempfile
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cache_root, cached, resolve_conf
+from dynlcd.experiments._base import Table, cache_root, cached, code_fingerprint, resolve_conf
 
-__all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "validation_point", "paper_values",
-           "verdicts", "result_box", "VARIANT_ROWS"]
+__all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "roms_point", "points",
+           "input_key", "lambda_scale", "paper_values", "verdicts", "result_box", "fraction_grid", "VARIANT_ROWS",
+           "SOLVERS"]
 
 log = logging.getLogger(__name__)
 
 #: ROMS versions: the regulariser kept, and their names in Table II.
 VARIANT_ROWS = {"l21": "ROMS (l2,1 only)", "g1": "ROMS (G1 only)", "full": "ROMS (full)"}
+#: Solvers a conf may name (see :func:`dynlcd.roms.match_sequences`).
+SOLVERS = ("active", "irls", "fast")
+
+
+def fraction_grid(lo: float = 0.01, hi: float = 0.5, steps: int = 6) -> tuple[float, ...]:
+    """``steps`` log-spaced fractions of λ_max from ``lo`` to ``hi`` (4 significant digits)."""
+    if not (0 < lo < hi <= 1) or steps < 2:
+        raise ValueError(f"lo, hi, steps: expected 0 < lo < hi <= 1 and steps >= 2, got {lo}, {hi}, {steps}")
+    return tuple(float(f"{x:.4g}") for x in np.geomspace(lo, hi, int(steps)))
 
 
 @dataclass(frozen=True)
@@ -57,30 +81,43 @@ class Conf:
     data_root, map_dir, query_dir : str, optional
     column : str
         Table II column the result stands for ("Nordland", "St Lucia", "CMU-VL").
-    places : int
-        First N aligned places used.
+    first, places : int
+        The stretch: aligned places ``first … first + places - 1`` (fewer if
+        the data ends sooner).
     val_fraction : float
+        Share of the stretch (its beginning) that validates.
     modality_sets : tuple of tuple of str
         Candidate feature sets (see :mod:`dynlcd.descriptors`).
     pca_grid : tuple of int
-        Candidate PCA sizes (bounded by the solver's cost, m² per system).
+        Candidate PCA sizes.
     seq_lens : tuple of int
         Candidate sequence lengths s (= templates per group).
     s_ref : int
         Sequence length at which λ is chosen.
-    lambda_grid : tuple of float
-        λ values; ℓ2,1-only and G1-only search it, the full version its square.
+    s_limit : int
+        Longest s the edge extension of ``seq_lens`` may reach; query offsets
+        leave room for it.
+    lambda_fractions : tuple of float
+        λ / λ_max values, increasing (see :func:`fraction_grid`); ℓ2,1-only
+        and G1-only search it, the full version its square.
+    lambda_floor : float
+        Smallest fraction a lower-edge extension may add.
+    max_extensions : int
+        Extensions per grid axis and side.
+    windows : tuple of int
+        Correctness windows in places: settings are chosen at the first,
+        every number is given at both.
     band : float
         Velocity band of the order-aware score (1 ± band).
     n_val_queries, n_test_queries : int
         Random query offsets per part.
-    solver : {"active", "irls"}
-        :func:`dynlcd.roms.solve_roms_active` (stops at the certified
-        relative gap ``tol``) or Algorithm 1 (stops on the relative decrease ``tol``).
+    solver : {"active", "irls", "fast"}
+        The solver of :func:`dynlcd.roms.match_sequences`.
     tol, gap_tol, max_iter : float, float, int
-        Stopping rule; each solve's certified gap is reported, and a solve
-        counts as converged when it is at most ``gap_tol``.
+        Stopping rule and budget; a solve counts as certified when its
+        duality gap is at most ``gap_tol``.
     seed : int
+        Query offsets and learned modalities (ORB vocabulary).
     """
 
     source: str = "nordland"
@@ -88,35 +125,67 @@ class Conf:
     map_dir: str | None = None
     query_dir: str | None = None
     column: str = "Nordland"
+    first: int = 0
     places: int = 1788
     val_fraction: float = 0.3
     modality_sets: tuple = (("intensity", "ldb", "gist", "hog"), ("hog",), ("intensity", "hog"))
     pca_grid: tuple = (16, 32)
     seq_lens: tuple = (5, 10, 20)
     s_ref: int = 10
-    lambda_grid: tuple = (0.1, 0.3)
+    s_limit: int = 40
+    lambda_fractions: tuple = field(default_factory=fraction_grid)
+    lambda_floor: float = 1e-3
+    max_extensions: int = 2
+    windows: tuple = (10, 5)
     band: float = 0.2
-    n_val_queries: int = 24
-    n_test_queries: int = 80
+    n_val_queries: int = 120
+    n_test_queries: int = 120
     solver: str = "active"
-    tol: float = 1e-2
-    gap_tol: float = 1e-2
-    max_iter: int = 100
+    tol: float = 1e-4
+    gap_tol: float = 1e-4
+    max_iter: int = 20000
     seed: int = 0
 
 
 confs = {
     "full": Conf(),
     "smoke": Conf(places=150, modality_sets=(("hog",), ("intensity", "hog")), pca_grid=(16,), seq_lens=(5, 10),
-                  lambda_grid=(0.1, 0.3), n_val_queries=8, n_test_queries=16),
+                  s_ref=5, s_limit=10, lambda_fractions=fraction_grid(0.03, 0.3, 3), max_extensions=1,
+                  n_val_queries=16, n_test_queries=24),
 }
+
+
+def _check_conf(conf: Conf) -> None:
+    """Clear errors before any work."""
+    if conf.source not in ("nordland", "images"):
+        raise ValueError(f"source: expected 'nordland' or 'images', got {conf.source!r}")
+    if not (0 < conf.val_fraction < 1):
+        raise ValueError(f"val_fraction: expected a value in (0, 1), got {conf.val_fraction}")
+    if conf.s_ref not in conf.seq_lens:
+        raise ValueError(f"s_ref: expected one of seq_lens {conf.seq_lens}, got {conf.s_ref}")
+    if min(conf.seq_lens) < 2 or conf.s_limit < max(conf.seq_lens):
+        raise ValueError(f"seq_lens, s_limit: expected lengths >= 2 and s_limit >= {max(conf.seq_lens)}, got "
+                         f"{conf.seq_lens}, {conf.s_limit}")
+    fr = list(conf.lambda_fractions)
+    if not fr or fr != sorted(set(fr)) or fr[0] <= 0 or fr[-1] > 1:
+        raise ValueError(f"lambda_fractions: expected increasing values in (0, 1], got {conf.lambda_fractions}")
+    if not (0 < conf.lambda_floor <= fr[0]):
+        raise ValueError(f"lambda_floor: expected 0 < floor <= {fr[0]}, got {conf.lambda_floor}")
+    if len(conf.windows) != 2 or min(conf.windows) <= 0:
+        raise ValueError(f"windows: expected two positive windows (choice, second), got {conf.windows}")
+    if conf.solver not in SOLVERS:
+        raise ValueError(f"solver: expected one of {SOLVERS}, got {conf.solver!r}")
+    if conf.first < 0 or conf.places < 4:
+        raise ValueError(f"first, places: expected first >= 0 and places >= 4, got {conf.first}, {conf.places}")
+    if conf.max_extensions < 0:
+        raise ValueError(f"max_extensions: expected >= 0, got {conf.max_extensions}")
 
 
 # ------------------------------------------------------------------ data
 
 
-def load_images(conf: Conf) -> tuple[list, list]:
-    """The map and query images of the first ``conf.places`` aligned places."""
+def _sequences(conf: Conf):
+    """The map and query image sequences and the stretch's frame indices."""
     from dynlcd.datasets import get_dataset
 
     if conf.source == "nordland":
@@ -127,48 +196,76 @@ def load_images(conf: Conf) -> tuple[list, list]:
         if folder is None or not (folder / "summer").is_dir():
             raise FileNotFoundError(f"data_root: no nordland/summer under {root!r}")
         ds = get_dataset("nordland", folder)
-        n = min(int(conf.places), len(ds))
-        return [ds["summer"].image(i) for i in range(n)], [ds["winter"].image(i) for i in range(n)]
-    if conf.source == "images":
+        a, b, total = ds["summer"], ds["winter"], len(ds)
+    elif conf.source == "images":
         if not conf.map_dir or not conf.query_dir:
             raise ValueError("map_dir, query_dir: both required when source = 'images'")
         a, b = get_dataset("images", conf.map_dir), get_dataset("images", conf.query_dir)
-        n = min(int(conf.places), len(a), len(b))
-        return [a.image(i) for i in range(n)], [b.image(i) for i in range(n)]
-    raise ValueError(f"source: expected 'nordland' or 'images', got {conf.source!r}")
+        total = min(len(a), len(b))
+    else:
+        raise ValueError(f"source: expected 'nordland' or 'images', got {conf.source!r}")
+    if conf.first >= total:
+        raise ValueError(f"first: the data has {total} aligned places, got first = {conf.first}")
+    idx = range(int(conf.first), min(int(conf.first) + int(conf.places), total))
+    return a, b, idx
 
 
-def _data_key(conf: Conf, what: str) -> str:
-    blob = json.dumps([conf.source, conf.data_root, conf.map_dir, conf.query_dir, int(conf.places), what])
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+def load_images(conf: Conf) -> tuple[list, list]:
+    """The map and query images of the stretch (``places`` aligned places from ``first``)."""
+    a, b, idx = _sequences(conf)
+    return [a.image(i) for i in idx], [b.image(i) for i in idx]
+
+
+_INPUT_KEYS: dict[tuple, str] = {}
+
+
+def input_key(conf: Conf) -> dict:
+    """What the experiment reads: the resolved folders, the stretch and a SHA-256 of the files' bytes.
+
+    Part of every cache key of this module (features, points, results), so
+    another folder, another stretch or edited images never get another's
+    results. Hashed once per process per file state (path, size, mtime, inode).
+    """
+    a, b, idx = _sequences(conf)
+    files = [Path(seq.paths[i]).resolve() for seq in (a, b) for i in idx]
+    stats = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ino) for p in files for st in [p.stat()])
+    if stats not in _INPUT_KEYS:
+        h = hashlib.sha256()
+        for p in files:
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+        _INPUT_KEYS[stats] = h.hexdigest()
+    return {"map": str(Path(a.folder).resolve()), "query": str(Path(b.folder).resolve()), "first": idx.start,
+            "places": len(idx), "sha256": _INPUT_KEYS[stats]}
 
 
 def raw_features(conf: Conf, name: str, images_map, images_query, *, cache_dir=None) -> tuple[np.ndarray, np.ndarray]:
-    """One modality's raw rows for the map and query images, cached as .npy (atomic writes).
+    """One modality's raw rows for the map and query images, cached as .npz (atomic writes).
 
     Learned modalities (ORB-BoW) are fitted on the validation map frames only.
+    The cache key holds :func:`input_key` (the files really read), the
+    validation share, the seed and the library's code.
     """
     from dynlcd import descriptors as dd
+    from dynlcd._io import atomic_write
 
+    blob = json.dumps([input_key(conf), name, conf.val_fraction, conf.seed, code_fingerprint()], sort_keys=True)
     folder = cache_root(cache_dir) / "roms_features"
-    path = folder / f"{_data_key(conf, name + repr(conf.val_fraction))}.npz"
+    path = folder / f"{hashlib.sha256(blob.encode()).hexdigest()[:24]}.npz"
     if path.is_file():
-        with np.load(path, allow_pickle=False) as z:
-            return z["map"], z["query"]
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if z["map"].shape[0] == len(images_map) and z["query"].shape[0] == len(images_query):
+                    return z["map"], z["query"]
+        except (OSError, ValueError, KeyError) as e:  # a damaged entry is recomputed
+            log.warning("roms features: ignoring unreadable cache entry %s (%s)", path, e)
     d = dd.get_descriptor(name)
     if hasattr(d, "fit"):
         n_val = int(round(conf.val_fraction * len(images_map)))
         d.fit(images_map[:n_val], seed=conf.seed)
     Xm, Xq = d.describe(images_map), d.describe(images_query)
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".feat.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, map=Xm, query=Xq)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, writer=lambda fh: np.savez(fh, map=Xm, query=Xq))
     return Xm, Xq
 
 
@@ -181,7 +278,24 @@ def _features(raw, mods, pca, n_val):
     return mm.transform([raw[k][0] for k in mods]), mm.transform([raw[k][1] for k in mods])
 
 
-# -------------------------------------------------------------- matchers
+def _starts(n_part, s_max, k, rng):
+    return np.sort(rng.choice(n_part - s_max + 1, size=min(k, n_part - s_max + 1), replace=False))
+
+
+def _part_starts(conf: Conf, N: int) -> tuple[int, dict, dict]:
+    """``n_val``, the parts' ``(lo, hi)`` and their random query offsets (the first draws of ``conf.seed``)."""
+    rng = np.random.default_rng(conf.seed)
+    n_val = int(round(conf.val_fraction * N))
+    parts = {"validation": (0, n_val), "test": (n_val, N)}
+    for p, (lo, hi) in parts.items():
+        if hi - lo < conf.s_limit:
+            raise ValueError(f"places: the {p} part has {hi - lo} places, fewer than s_limit = {conf.s_limit}")
+    starts = {p: _starts(hi - lo, conf.s_limit, k, rng) for (p, (lo, hi)), k in
+              zip(parts.items(), (conf.n_val_queries, conf.n_test_queries), strict=True)}
+    return n_val, parts, starts
+
+
+# ------------------------------------------------------------ evaluation
 
 
 def _curve(ev):
@@ -189,35 +303,49 @@ def _curve(ev):
     return {"precision": np.asarray(pr.precision).round(4).tolist(), "recall": np.asarray(pr.recall).round(4).tolist()}
 
 
-def _summary(ev):
-    return {k: ev[k] for k in ("r100", "k100", "n", "r100_ci", "ap", "acc", "n_correct", "acc_ci")}
+def _summary(centre, confidence, starts, s, windows, gap=None, gap_tol=None) -> dict:
+    """Recall at 100 % precision, AP and accuracy at ``windows[0]`` (and ``alt_`` at ``windows[1]``).
 
-
-def _roms(Xm, Xq, starts, s, lam1, lam2, conf):
+    With ``gap``: the certified solves (``gap <= gap_tol``), their gaps, and
+    ``cert_`` numbers on the certified queries only.
+    """
     from dynlcd import roms
 
-    vel = roms.velocity_band(conf.band)
-    m = roms.match_sequences(Xm, Xq, starts, s, s, lam1, lam2, solver=conf.solver, tol=conf.tol, gap_tol=conf.gap_tol,
-                             max_iter=conf.max_iter, velocities=vel)
-    out = {}
-    for name in roms.score_names():
-        ev = roms.evaluate_sequences(m.centre[name], m.confidence[name], starts, s)
-        out[name] = dict(_summary(ev), gap_median=float(np.median(m.gap)), gap_max=float(np.max(m.gap)),
-                         converged=int(m.converged.sum()), curve=_curve(ev))
+    centre, confidence, starts = np.asarray(centre, float), np.asarray(confidence, float), np.asarray(starts)
+    ev = roms.evaluate_sequences(centre, confidence, starts, s, tolerance=windows[0])
+    out = {"r100": ev["r100"], "k100": ev["k100"], "n": ev["n"], "ci_lo": ev["r100_ci"][0], "ci_hi": ev["r100_ci"][1],
+           "ap": ev["ap"], "acc": ev["acc"], "n_correct": ev["n_correct"], "curve": _curve(ev)}
+    alt = roms.evaluate_sequences(centre, confidence, starts, s, tolerance=windows[1])
+    out.update(alt_r100=alt["r100"], alt_k100=alt["k100"], alt_ci_lo=alt["r100_ci"][0], alt_ci_hi=alt["r100_ci"][1],
+               alt_acc=alt["acc"])
+    if gap is not None:
+        gap = np.asarray(gap, float)
+        cert = gap <= gap_tol
+        out.update(certified=int(cert.sum()), n_solves=int(len(gap)), gap_median=float(np.median(gap)),
+                   gap_max=float(np.max(gap)))
+        if cert.all():
+            c = ev
+        elif cert.any():
+            c = roms.evaluate_sequences(centre[cert], confidence[cert], starts[cert], s, tolerance=windows[0])
+        else:
+            c = {"r100": float("nan"), "k100": 0, "n": 0, "r100_ci": (0.0, 1.0)}
+        out.update(cert_r100=c["r100"], cert_k100=c["k100"], cert_n=c["n"], cert_ci_lo=c["r100_ci"][0],
+                   cert_ci_hi=c["r100_ci"][1])
     return out
 
 
-def _seqslam(Pm, Pq, starts, s):
-    from dynlcd import roms, seqslam
+# -------------------------------------------------------------- matchers
+
+
+def _seqslam(Pm, Pq, starts, s, windows):
+    from dynlcd import seqslam
 
     r = seqslam.seqslam(Pm, Pq, seqslam.SeqSlamConfig(ds=s), queries=starts + s - 1)
-    ev = roms.evaluate_sequences(r.match - (s - 1) / 2, r.confidence, starts, s)
-    return dict(_summary(ev), curve=_curve(ev))
+    return _summary(r.match - (s - 1) / 2, r.confidence, starts, s, windows)
 
 
-def _nn(Xm, Xq, starts, s, calibrated):
-    from dynlcd import roms
-
+def _nn(Xm, Xq, starts, s, calibrated, windows):
+    """Cosine nearest neighbour of each sequence's centre frame (calibrated: minus the best rival beyond the window)."""
     Mn = Xm / np.maximum(np.linalg.norm(Xm, axis=1, keepdims=True), 1e-12)
     c = starts + s // 2
     Qn = Xq[c] / np.maximum(np.linalg.norm(Xq[c], axis=1, keepdims=True), 1e-12)
@@ -226,110 +354,496 @@ def _nn(Xm, Xq, starts, s, calibrated):
     best = S[np.arange(len(c)), match]
     conf = best.copy()
     if calibrated:
-        far = np.abs(np.arange(len(Xm))[None, :] - match[:, None]) > s
+        far = np.abs(np.arange(len(Xm))[None, :] - match[:, None]) > windows[0]
         conf = best - np.where(far, S, -np.inf).max(axis=1)
-    ev = roms.evaluate_sequences(match + (s - 1) / 2 - s // 2, conf, starts, s)
-    return dict(_summary(ev), curve=_curve(ev))
+    return _summary(match + (s - 1) / 2 - s // 2, conf, starts, s, windows)
 
 
-def _starts(n_part, s_max, k, rng):
-    return np.sort(rng.choice(n_part - s_max + 1, size=min(k, n_part - s_max + 1), replace=False))
-
-
-def _better(a, b):
-    return (a["r100"], a["ap"]) > (b["r100"], b["ap"])
-
-
-def _part_starts(conf: Conf, N: int) -> tuple[int, dict, dict]:
-    """``n_val``, the parts' ``(lo, hi)`` and their random query offsets (the first draws of ``conf.seed``)."""
-    rng = np.random.default_rng(conf.seed)
-    n_val = int(round(conf.val_fraction * N))
-    parts = {"validation": (0, n_val), "test": (n_val, N)}
-    s_max = max(conf.seq_lens)
-    starts = {p: _starts(hi - lo, s_max, k, rng) for (p, (lo, hi)), k in
-              zip(parts.items(), (conf.n_val_queries, conf.n_test_queries), strict=True)}
-    return n_val, parts, starts
-
-
-# ------------------------------------------------------ validation points
+# ------------------------------------------------------------ ROMS points
 
 
 @dataclass(frozen=True)
 class PointConf:
-    """One ROMS run on the validation part: a point of the λ and sequence-length studies.
+    """One ROMS run on a part of the stretch: a point of the λ and sequence-length studies.
 
     Attributes
     ----------
     table2 : Conf
-        The Table II conf (data, validation part, query offsets, solver).
+        The Table II conf (data, parts, query offsets, solver, windows).
     modalities : str
-        Feature set, ``"+"``-joined (the one chosen on validation).
+        Feature set, ``"+"``-joined.
     pca : int
-        PCA size (at most the validation part's size).
-    lam1, lam2 : float
-        Regularisers (ℓ2,1 and G1; zero turns one off).
+        PCA size (at most the validation part's size and the raw dimension).
+    f1, f2 : float
+        λ1 / λ1_max and λ2 / λ2_max (zero turns a regulariser off); λ_max is
+        :func:`lambda_scale` at ``s`` on the validation part, for either part.
     s : int
-        Sequence length.
+        Sequence length (= templates per group).
+    part : {"validation", "test"}
+    stride : int
+        0: the part's random query offsets; k > 0: offsets ``0, k, 2k, …``
+        (block-aligned queries, for the overlap study).
     """
 
     table2: Conf
     modalities: str
     pca: int
-    lam1: float
-    lam2: float
+    f1: float
+    f2: float
     s: int
+    part: str = "validation"
+    stride: int = 0
 
 
-#: Validation features per (conf, modalities, pca), made once per process.
-_VALIDATION: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+#: Features per (conf, inputs, modalities, pca), made once per process.
+_DATA: dict[tuple, dict] = {}
 
 
-def _validation_data(conf: Conf, modalities: str, pca: int, cache_dir) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Map and query features ``(n_val, d)`` of the validation part and its query offsets ``(n,)``."""
-    key = (conf, modalities, int(pca))
-    if key not in _VALIDATION:
+def _point_data(conf: Conf, modalities: str, pca: int, cache_dir) -> dict:
+    """Features ``Xm, Xq`` (N, d) of the stretch (fitted on validation), ``n_val``, parts and query offsets."""
+    key = (conf, json.dumps(input_key(conf), sort_keys=True), modalities, int(pca))
+    if key not in _DATA:
         maps, queries = load_images(conf)
-        n_val, _, starts = _part_starts(conf, len(maps))
+        n_val, parts, starts = _part_starts(conf, len(maps))
         mods = modalities.split("+")
         raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
         Xm, Xq = _features(raw, mods, pca, n_val)
-        _VALIDATION[key] = (Xm[:n_val], Xq[:n_val], starts["validation"])
-    return _VALIDATION[key]
+        _DATA[key] = {"Xm": Xm, "Xq": Xq, "n_val": n_val, "parts": parts, "starts": starts, "lmax": {}}
+    return _DATA[key]
 
 
-def validation_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> list[dict]:
-    """ROMS on the validation part at one (λ1, λ2, s): one row per score, cached by ``conf``.
+def lambda_scale(map_feats, query_feats, starts, s: int) -> tuple[float, float]:
+    """Median over the query sequences of :func:`dynlcd.roms.lambda_max` (λ1_max, λ2_max) for groups of ``s``.
+
+    Parameters
+    ----------
+    map_feats : array_like, shape (N, m)
+    query_feats : array_like, shape (Q, m)
+    starts : array_like of int, shape (K,)
+        First frame of each query sequence (``seq_len = s``).
+    s : int
+    """
+    from dynlcd import roms
+
+    M = np.asarray(map_feats, float)
+    Q = np.asarray(query_feats, float)
+    starts = np.asarray(starts, np.intp)
+    if M.ndim != 2 or Q.ndim != 2 or M.shape[1] != Q.shape[1]:
+        raise ValueError(f"map_feats, query_feats: expected (N, m) and (Q, m), got {M.shape}, {Q.shape}")
+    if starts.size == 0 or starts.min() < 0 or starts.max() + s > len(Q):
+        raise ValueError(f"starts: expected offsets with a full sequence of {s} inside {len(Q)} query frames")
+    D = np.ascontiguousarray(M.T)
+    g = roms.contiguous_groups(D.shape[1], s)
+    lm = np.array([roms.lambda_max(D, Q[t:t + s].T, g) for t in starts])
+    return float(np.median(lm[:, 0])), float(np.median(lm[:, 1]))
+
+
+def _lmax(d: dict, s: int) -> tuple[float, float]:
+    if s not in d["lmax"]:
+        n_val = d["n_val"]
+        d["lmax"][s] = lambda_scale(d["Xm"][:n_val], d["Xq"][:n_val], d["starts"]["validation"], s)
+    return d["lmax"][s]
+
+
+def _solve_part(conf: PointConf, cache_dir=None, keep_weights: bool = False):
+    """The point's solves: ``(SequenceMatches, starts, (lam1, lam2), (lam1_max, lam2_max), map, query)``."""
+    from dynlcd import roms
+
+    c = conf.table2
+    if conf.part not in ("validation", "test"):
+        raise ValueError(f"part: expected 'validation' or 'test', got {conf.part!r}")
+    d = _point_data(c, conf.modalities, conf.pca, cache_dir)
+    lo, hi = d["parts"][conf.part]
+    s = int(conf.s)
+    lmax = _lmax(d, s)
+    lam1, lam2 = float(conf.f1) * lmax[0], float(conf.f2) * lmax[1]
+    starts = (d["starts"][conf.part] if conf.stride == 0 else np.arange(0, hi - lo - s + 1, int(conf.stride)))
+    M, Q = d["Xm"][lo:hi], d["Xq"][lo:hi]
+    m = roms.match_sequences(M, Q, starts, s, s, lam1, lam2, solver=c.solver, tol=c.tol, gap_tol=c.gap_tol,
+                             max_iter=c.max_iter, velocities=roms.velocity_band(c.band), keep_weights=keep_weights)
+    return m, starts, (lam1, lam2), lmax, M, Q
+
+
+def roms_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> list[dict]:
+    """ROMS at one (λ1/λ1_max, λ2/λ2_max, s) on one part: one row per score, cached by ``conf`` and the inputs.
 
     A module-level ``main`` of one point, so :func:`dynlcd.experiments.sweep`
     can run a grid of them as Dask tasks, and an interrupted grid resumes.
-    Rows: ``score`` and the fields of the Table II runs (``r100``, ``k100``,
-    ``n``, ``r100_ci``, ``ap``, ``acc``, ..., ``curve``). A worker computes
-    the validation features itself (from the feature cache); they equal this
-    process's when both use the same number of BLAS threads.
+    Rows: ``score``, ``lam1``, ``lam2`` (absolute), ``lam1_max``,
+    ``lam2_max``, the query ``starts`` and per query ``centre``,
+    ``confidence``, ``gap``, ``iterations``; and the summary of
+    :func:`_summary` (``r100``, ``k100``, ``n``, ``ci_lo``, ``ci_hi``, ``ap``,
+    ``alt_…``, ``certified``, ``n_solves``, ``cert_…``, ``curve``).
     """
+    from dynlcd import roms
+
     def compute():
-        Xm, Xq, starts = _validation_data(conf.table2, conf.modalities, conf.pca, cache_dir)
-        res = _roms(Xm, Xq, starts, conf.s, conf.lam1, conf.lam2, conf.table2)
-        return [{"score": name, **r} for name, r in res.items()]
+        m, starts, lam, lmax, _, _ = _solve_part(conf, cache_dir)
+        c = conf.table2
+        rows = []
+        for name in roms.score_names():
+            rows.append({"score": name, "lam1": lam[0], "lam2": lam[1], "lam1_max": lmax[0], "lam2_max": lmax[1],
+                         "starts": starts.tolist(), "centre": m.centre[name].tolist(),
+                         "confidence": m.confidence[name].tolist(), "gap": m.gap.tolist(),
+                         "iterations": m.iterations.tolist(),
+                         **_summary(m.centre[name], m.confidence[name], starts, conf.s, c.windows, m.gap, c.gap_tol)})
+        return rows
 
-    return cached("roms_validation_point", conf, compute, cache_dir=cache_dir, use_cache=use_cache)
+    return cached("roms_point", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
+                  extra=[input_key(conf.table2)])
 
 
-def validation_points(conf: Conf, modalities: str, pca: int, settings, *, client=None, cache_dir=None,
-                      use_cache: bool = True, progress: bool = False) -> dict[tuple, dict]:
-    """:func:`validation_point` at each ``(λ1, λ2, s)`` of ``settings``, as Dask tasks with a client.
-
-    Returns ``{(lam1, lam2, s): {score: row}}``.
-    """
-    import functools
-
+def points(point_confs, *, client=None, cache_dir=None, use_cache: bool = True, progress: bool = False,
+           desc: str = "ROMS points") -> list[dict]:
+    """:func:`roms_point` for each conf (Dask tasks with a client), as ``{score: row}`` per conf, in order."""
     from dynlcd.parallel import map_ordered
 
-    settings = list(dict.fromkeys((float(a), float(b), int(s)) for a, b, s in settings))
-    points = [PointConf(conf, modalities, int(pca), a, b, s) for a, b, s in settings]
-    done = map_ordered(functools.partial(validation_point, cache_dir=cache_dir, use_cache=use_cache), points,
-                       client=client, progress=progress, desc="ROMS validation")
-    return {setting: {r["score"]: r for r in rows} for setting, rows in zip(settings, done, strict=True)}
+    pcs = list(point_confs)
+    done = map_ordered(functools.partial(roms_point, cache_dir=cache_dir, use_cache=use_cache), pcs, client=client,
+                       progress=progress, desc=desc)
+    return [{r["score"]: r for r in rows} for rows in done]
+
+
+# ------------------------------------------------------------ choosing
+
+
+def _pick(cands: list) -> tuple:
+    """Best ``(key, summary)`` by recall at 100 % precision, then AP, then order; and how it was decided.
+
+    Returns ``(key, how, n_tied)``: ``how`` is ``"recall"``, ``"AP (recall
+    tied)"`` or ``"plateau middle (…)"`` (recall and AP tied: the middle of
+    the tied settings in grid order); ``n_tied`` the candidates sharing the
+    best recall.
+    """
+    best_r = max(r["r100"] for _, r in cands)
+    tied = [(k, r) for k, r in cands if r["r100"] == best_r]
+    if len(tied) == 1:
+        return tied[0][0], "recall", 1
+    best_ap = max(r["ap"] for _, r in tied)
+    tied_ap = [(k, r) for k, r in tied if r["ap"] == best_ap]
+    if len(tied_ap) == 1:
+        return tied_ap[0][0], "AP (recall tied)", len(tied)
+    # a plateau: its middle setting (in grid order), not the first, so a flat stretch does not pull to an edge
+    return tied_ap[(len(tied_ap) - 1) // 2][0], f"plateau middle (recall and AP tied over {len(tied_ap)})", len(tied)
+
+
+def _sig(x: float) -> float:
+    return float(f"{x:.4g}")
+
+
+def _edge(values: list, v, at_limit_low: bool, at_limit_high: bool, budget_low: bool, budget_high: bool) -> tuple:
+    """``(steps from the nearest edge, text)`` of value ``v`` on the (final) grid ``values``."""
+    i = values.index(v)
+    steps = min(i, len(values) - 1 - i)
+    if len(values) == 1:
+        return 0, "single value"
+    if i == 0:
+        why = "the floor" if at_limit_low else "extension budget used" if budget_low else "not extended"
+        return 0, f"at the lower edge ({why})"
+    if i == len(values) - 1:
+        why = "the limit" if at_limit_high else "extension budget used" if budget_high else "not extended"
+        return 0, f"at the upper edge ({why})"
+    return steps, f"{steps} step{'s' if steps > 1 else ''} inside"
+
+
+class _Axis:
+    """One grid axis that grows by a log step (λ fractions) or by doubling (s) at an edge."""
+
+    def __init__(self, values, *, floor, cap, kind: str, budget: int):
+        self.values = sorted(values)
+        self.floor, self.cap, self.kind, self.budget = floor, cap, kind, budget
+        self.used = {"low": 0, "high": 0}
+        self.log: list[str] = []
+
+    def _next(self, side):
+        v = self.values
+        if self.kind == "s":
+            x = v[0] // 2 if side == "low" else v[-1] * 2
+        else:
+            ratio = v[1] / v[0] if len(v) > 1 else 3.0
+            x = _sig(v[0] / ratio) if side == "low" else _sig(min(self.cap, v[-1] * ratio))
+        if side == "low":
+            return x if x >= self.floor and x < v[0] else None
+        return x if x <= self.cap and x > v[-1] else None
+
+    def at_limit(self, side) -> bool:
+        return self._next(side) is None
+
+    def extend(self, side) -> bool:
+        if self.used[side] >= self.budget:
+            return False
+        x = self._next(side)
+        if x is None:
+            return False
+        self.values = sorted([*self.values, x])
+        self.used[side] += 1
+        self.log.append(f"{side} +{x:g}")
+        return True
+
+    def describe(self, v) -> tuple:
+        return _edge(self.values, v, self.at_limit("low"), self.at_limit("high"),
+                     self.used["low"] >= self.budget, self.used["high"] >= self.budget)
+
+
+def _search(axes: dict, evaluate, names) -> dict:
+    """Grid search with edge extension.
+
+    ``axes``: ``{field: _Axis}``; ``evaluate(keys)`` returns ``{key: {name:
+    summary}}`` for keys (tuples of the axes' values in ``axes`` order);
+    every name picks its own best, and any pick on an edge extends that axis
+    (then the search runs again) until no pick is on an extendable edge.
+    Returns ``{name: (key, how, n_tied, summary, results)}``.
+    """
+    import itertools
+
+    fields = list(axes)
+    while True:
+        keys = list(itertools.product(*(axes[f].values for f in fields)))
+        res = evaluate(keys)
+        picks = {}
+        for name in names:
+            key, how, tied = _pick([(k, res[k][name]) for k in keys])
+            picks[name] = (key, how, tied, res[key][name], res)
+        grow = set()
+        for key, *_ in picks.values():
+            for f, v in zip(fields, key, strict=True):
+                vals = axes[f].values
+                if len(vals) > 1 and v == vals[0]:
+                    grow.add((f, "low"))
+                if v == vals[-1]:
+                    grow.add((f, "high"))
+        if not any([axes[f].extend(side) for f, side in sorted(grow)]):
+            return picks
+
+
+# ------------------------------------------------------------ the run
+
+
+def _choose_features(conf: Conf, raw: dict, n_val: int):
+    """Feature rows (single-image NN accuracy on every validation frame) and the chosen ``(mods, pca)``."""
+    from dynlcd import roms
+
+    rows: list[dict] = []
+    best: tuple[float, tuple, int] | None = None
+    for ms in conf.modality_sets:
+        for pca in conf.pca_grid:
+            Xm, Xq = _features(raw, ms, pca, n_val)
+            # one frame, the nearest place only: a criterion of its own, independent of the sequence windows
+            allv = np.arange(n_val)
+            Mn = Xm[:n_val] / np.maximum(np.linalg.norm(Xm[:n_val], axis=1, keepdims=True), 1e-12)
+            Qn = Xq[:n_val] / np.maximum(np.linalg.norm(Xq[:n_val], axis=1, keepdims=True), 1e-12)
+            hit = np.abs(np.argmax(Qn @ Mn.T, axis=1) - allv) <= 1
+            k = int(hit.sum())
+            pca_used = int(min(pca, n_val, sum(raw[m][0].shape[1] for m in ms)))
+            row = {"modalities": "+".join(ms), "pca": pca_used, "nn_acc": k / n_val, "n": int(n_val),
+                   "n_correct": k, "acc_ci": roms.wilson(k, n_val)}
+            rows.append(row)
+            if best is None or k / n_val > best[0]:
+                best = (k / n_val, ms, pca_used)
+    assert best is not None  # modality_sets and pca_grid are non-empty
+    return rows, "+".join(best[1]), best[2]
+
+
+def _brief(r: dict) -> dict:
+    """A summary without the per-query arrays."""
+    drop = ("starts", "centre", "confidence", "gap", "iterations", "curve")
+    return {k: v for k, v in r.items() if k not in drop}
+
+
+def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = True) -> dict:
+    from dynlcd import roms, seqslam
+
+    maps, queries = load_images(conf)
+    N = len(maps)
+    n_val, parts, starts = _part_starts(conf, N)
+    mods_all = sorted({k for ms in conf.modality_sets for k in ms})
+    raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods_all}
+
+    # 1. features on validation
+    feat_rows, mods, pca = _choose_features(conf, raw, n_val)
+    d = _point_data(conf, mods, pca, cache_dir)
+    Xm, Xq = d["Xm"], d["Xq"]
+    P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
+    names = roms.score_names()
+    W = conf.windows
+    seen: dict = {"validation": {}, "test": {}}  # every point's results, once
+
+    def run_points(pcs):
+        todo = [pc for pc in dict.fromkeys(pcs) if pc not in seen[pc.part]]
+        for pc, res in zip(todo, points(todo, client=client, cache_dir=cache_dir, use_cache=use_cache,
+                                        progress=progress), strict=True):
+            seen[pc.part][pc] = res
+        return [seen[pc.part][pc] for pc in pcs]
+
+    def point(f1, f2, s, part="validation"):
+        return PointConf(conf, mods, pca, _sig(f1), _sig(f2), int(s), part)
+
+    # 2. λ per variant at s_ref (every score picks its own), with edge extension
+    fr = [float(x) for x in conf.lambda_fractions]
+
+    def lam_axes(variant):
+        mk = functools.partial(_Axis, floor=conf.lambda_floor, cap=1.0, kind="lambda", budget=conf.max_extensions)
+        return {"f1": mk(fr)} if variant == "l21" else {"f2": mk(fr)} if variant == "g1" else \
+            {"f1": mk(fr), "f2": mk(fr)}
+
+    def lam_eval(variant, keys):
+        fs = [(k[0], 0.0) if variant == "l21" else (0.0, k[0]) if variant == "g1" else k for k in keys]
+        res = run_points([point(a, b, conf.s_ref) for a, b in fs])
+        return dict(zip(keys, res, strict=True))
+
+    # every variant's first grid in one batch (Dask tasks with a client)
+    run_points([point(a, 0.0, conf.s_ref) for a in fr] + [point(0.0, b, conf.s_ref) for b in fr]
+               + [point(a, b, conf.s_ref) for a in fr for b in fr])
+    lam_choice, grids = {}, {}
+    for v in VARIANT_ROWS:
+        axes = lam_axes(v)
+        picks = _search(axes, functools.partial(lam_eval, v), names)
+        grids[v] = {f: list(a.values) for f, a in axes.items()}
+        for name, (key, how, tied, _, res) in picks.items():
+            f1, f2 = (key[0], 0.0) if v == "l21" else (0.0, key[0]) if v == "g1" else key
+            edges = {f: axes[f].describe(val) for f, val in zip(axes, key, strict=True)}
+            zero = all(res[k][name]["r100"] == 0 for k in res)
+            lam_choice[v, name] = dict(f1=f1, f2=f2, how=how, tied=tied, grid_points=len(res), zero_everywhere=zero,
+                                       steps=min(e[0] for e in edges.values()),
+                                       edge="; ".join(f"{f}: {e[1]}" for f, e in edges.items()),
+                                       extended="; ".join(f"{f} {x}" for f, a in axes.items() for x in a.log) or "none",
+                                       grid={f: list(a.values) for f, a in axes.items()})
+
+    # 3. s per row at its λ, with edge extension
+    def s_axis():
+        return {"s": _Axis(conf.seq_lens, floor=2, cap=conf.s_limit, kind="s", budget=conf.max_extensions)}
+
+    run_points([point(c["f1"], c["f2"], s) for c in lam_choice.values() for s in conf.seq_lens])
+    chosen: dict = {}
+    for (v, name), c in lam_choice.items():
+        ax = s_axis()
+
+        def s_eval(keys, c=c):
+            res = run_points([point(c["f1"], c["f2"], k[0]) for k in keys])
+            return dict(zip(keys, res, strict=True))
+
+        key, how, tied, r, _ = _search(ax, s_eval, [name])[name]
+        steps, edge = ax["s"].describe(key[0])
+        chosen[f"{VARIANT_ROWS[v]}, {name}"] = dict(
+            kind="roms", variant=v, score=name, s=key[0], f1=c["f1"], f2=c["f2"], lam1=r["lam1"], lam2=r["lam2"],
+            lam_how=c["how"], lam_tied=c["tied"], lam_steps=c["steps"], lam_edge=c["edge"],
+            lam_extended=c["extended"], lam_zero_everywhere=c["zero_everywhere"], s_how=how, s_tied=tied,
+            s_steps=steps, s_edge=edge, s_extended="; ".join(ax["s"].log) or "none", s_grid=list(ax["s"].values),
+            val_r100=r["r100"], val_k100=r["k100"], val_n=r["n"], val_ap=r["ap"])
+
+    # baselines: SeqSLAM's s (same rule), single-image NN has no setting (centre frame at s_ref)
+    def part_of(p, X):
+        lo, hi = parts[p]
+        return X[lo:hi]
+
+    def baseline(kind, p, s):
+        st = starts[p]
+        if kind == "seqslam-same":
+            return {"SeqSLAM (same features)": _seqslam(part_of(p, Xm), part_of(p, Xq), st, s, W)}
+        if kind == "seqslam-own":
+            return {"SeqSLAM (own images)": _seqslam(part_of(p, P[0]), part_of(p, P[1]), st, s, W)}
+        return {"single image (NN)": _nn(part_of(p, Xm), part_of(p, Xq), st, s, False, W),
+                "single image (NN)+calibrated": _nn(part_of(p, Xm), part_of(p, Xq), st, s, True, W)}
+
+    val_rows = []
+    for kind, label in (("seqslam-same", "SeqSLAM (same features)"), ("seqslam-own", "SeqSLAM (own images)")):
+        ax = s_axis()
+        memo: dict = {}
+
+        def b_eval(keys, kind=kind, memo=memo):
+            for k in keys:
+                if k not in memo:
+                    memo[k] = baseline(kind, "validation", k[0])
+            return {k: memo[k] for k in keys}
+
+        key, how, tied, r, _ = _search(ax, b_eval, [label])[label]
+        steps, edge = ax["s"].describe(key[0])
+        chosen[label] = dict(kind=kind, variant="", score=None, s=key[0], s_how=how, s_tied=tied, s_steps=steps,
+                             s_edge=edge, s_extended="; ".join(ax["s"].log) or "none", s_grid=list(ax["s"].values),
+                             val_r100=r["r100"], val_k100=r["k100"], val_n=r["n"], val_ap=r["ap"])
+        val_rows += [{"kind": kind, "row": label, "s": k[0], "f1": None, "f2": None, "lam1": None, "lam2": None,
+                      **_brief(res[label])} for k, res in memo.items()]
+    for label, r in baseline("nn", "validation", conf.s_ref).items():
+        chosen[label] = dict(kind="nn", variant="", score=None, s=conf.s_ref, s_how="no setting", s_steps=None,
+                             s_edge="fixed (the centre frame)", s_extended="none", s_grid=[conf.s_ref],
+                             val_r100=r["r100"], val_k100=r["k100"], val_n=r["n"], val_ap=r["ap"])
+        val_rows.append({"kind": "nn", "row": label, "s": conf.s_ref, "f1": None, "f2": None, "lam1": None,
+                         "lam2": None, **_brief(r)})
+    for pc, res in seen["validation"].items():
+        for name, r in res.items():
+            val_rows.append({"kind": "roms", "row": name, "s": pc.s, "f1": pc.f1, "f2": pc.f2, **_brief(r)})
+
+    # 4. test, once per distinct setting (settings fixed above)
+    test_pcs = list(dict.fromkeys(point(c["f1"], c["f2"], c["s"], "test") for c in chosen.values()
+                                  if c["kind"] == "roms"))
+    test_res = dict(zip(test_pcs, run_points(test_pcs), strict=True))
+    test_rows, curves, done = [], {}, {}
+    for label, c in chosen.items():
+        if c["kind"] == "roms":
+            r = test_res[point(c["f1"], c["f2"], c["s"], "test")][c["score"]]
+        else:
+            if (c["kind"], c["s"]) not in done:
+                done[c["kind"], c["s"]] = baseline(c["kind"], "test", c["s"])
+            r = done[c["kind"], c["s"]][label]
+        test_rows.append({"row": label, "kind": c["kind"], "variant": c["variant"], "score": c["score"], "s": c["s"],
+                          "f1": c.get("f1"), "f2": c.get("f2"), "lam1": c.get("lam1"), "lam2": c.get("lam2"),
+                          **{k: v for k, v in _brief(r).items() if k not in ("score", "lam1", "lam2")}})
+        curves[label] = r["curve"]
+    solves = {}
+    for p, done_p in seen.items():
+        firsts = [next(iter(res.values())) for res in done_p.values()]
+        solves[p] = {"certified": sum(int(r["certified"]) for r in firsts), "n": sum(int(r["n_solves"]) for r in firsts),
+                     "points": len(firsts)}
+    return {"column": conf.column, "first": int(conf.first), "places": N, "n_val": n_val, "windows": list(W),
+            "solver": conf.solver, "gap_tol": conf.gap_tol, "inputs": input_key(conf), "features": feat_rows,
+            "chosen_features": {"modalities": mods, "pca": pca},
+            "lambda_max": [{"s": s, "lam1_max": lm[0], "lam2_max": lm[1]} for s, lm in sorted(d["lmax"].items())],
+            "lambda_grids": grids, "validation": val_rows,
+            "choices": [{"row": k, **{f: (", ".join(f"{x:g}" for x in v) if isinstance(v, list) else v)
+                                      for f, v in c.items()}} for k, c in chosen.items()],
+            "test": test_rows, "curves": curves, "solves": solves,
+            "starts": {k: v.tolist() for k, v in starts.items()}}
+
+
+def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, client=None,
+         **overrides):
+    """Run the protocol; returns a dict of tidy tables (``features``, ``validation``, ``choices``, ``test``) and more.
+
+    Parameters
+    ----------
+    conf : Conf or str
+        A conf or a name in ``confs``.
+    cache_dir : path, optional
+        Result and feature cache (see :func:`dynlcd.experiments.cache_root`).
+    progress : bool
+    use_cache : bool
+    client : distributed.Client, optional
+        Run the ROMS points (every λ and s of the searches, and the test
+        runs) as Dask tasks, one :func:`roms_point` each, cached per point so
+        an interrupted run resumes; the choices are made here, in order.
+    **overrides
+        Conf fields to replace (``data_root``, ``first``, ``places``, …).
+
+    Returns
+    -------
+    dict
+        ``features``, ``validation``, ``choices`` (per Table II row: the
+        chosen settings, how they were chosen, the grid, the distance from
+        its edge, the extensions), ``test`` (per row: counts, Wilson
+        intervals at both windows, certified solves, numbers on the
+        certified solves only), ``solves`` (certified / total per part),
+        ``lambda_max``, ``lambda_grids``, ``curves``, ``starts``, ``inputs``.
+    """
+    conf = resolve_conf(conf, confs, **overrides)
+    _check_conf(conf)
+    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), cache_dir=cache_dir,
+                 use_cache=use_cache, extra=[input_key(conf)])
+    for k in ("features", "validation", "choices", "test"):
+        out[k] = Table(out[k])
+    return out
+
+
+# --------------------------------------------------------------- verdicts
 
 
 def paper_values(column: str, *, path=None) -> dict:
@@ -344,166 +858,11 @@ def paper_values(column: str, *, path=None) -> dict:
     return out
 
 
-# ------------------------------------------------------------------ main
-
-
-def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = True) -> dict:
-    from dynlcd import seqslam
-
-    maps, queries = load_images(conf)
-    N = len(maps)
-    n_val, parts, starts = _part_starts(conf, N)
-    mods = sorted({k for ms in conf.modality_sets for k in ms})
-    raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
-
-    # 1. features on validation, by single-image NN accuracy over every validation frame
-    feat_rows, best = [], None
-    allv = np.arange(n_val - 1)
-    for ms in conf.modality_sets:
-        for pca in conf.pca_grid:
-            Xm, Xq = _features(raw, ms, pca, n_val)
-            ev = _nn(Xm[:n_val], Xq[:n_val], allv, 1, False)
-            row = {"modalities": "+".join(ms), "pca": int(min(pca, n_val)), "nn_acc": ev["acc"],
-                   "n": ev["n"], "n_correct": ev["n_correct"], "acc_ci": ev["acc_ci"]}
-            feat_rows.append(row)
-            if best is None or row["nn_acc"] > best[0]["nn_acc"]:
-                best = (row, ms, pca)
-    assert best is not None  # modality_sets and pca_grid are non-empty
-    _, mods_c, pca_c = best
-    Xm, Xq = _features(raw, mods_c, pca_c, n_val)
-    chosen_feats = ("+".join(mods_c), int(min(pca_c, n_val)))
-    # the validation points (validation_point) read these instead of loading the data again
-    _VALIDATION.setdefault((conf, *chosen_feats), (Xm[:n_val], Xq[:n_val], starts["validation"]))
-    P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
-
-    def part(p, X):
-        lo, hi = parts[p]
-        return X[lo:hi]
-
-    def run_row(p, kind, s, lam=None):
-        st = starts[p]
-        if kind == "roms":
-            return _roms(part(p, Xm), part(p, Xq), st, s, lam[0], lam[1], conf)
-        if kind == "seqslam-same":
-            return {"SeqSLAM (same features)": _seqslam(part(p, Xm), part(p, Xq), st, s)}
-        if kind == "seqslam-own":
-            return {"SeqSLAM (own images)": _seqslam(part(p, P[0]), part(p, P[1]), st, s)}
-        return {"single image (NN)": _nn(part(p, Xm), part(p, Xq), st, s, False),
-                "single image (NN)+calibrated": _nn(part(p, Xm), part(p, Xq), st, s, True)}
-
-    # 2. validation: lambda at s_ref per row, then s at the row's lambda
-    grid = [float(x) for x in conf.lambda_grid]
-    cand = {"l21": [(a, 0.0) for a in grid], "g1": [(0.0, b) for b in grid],
-            "full": [(a, b) for a in grid for b in grid]}
-    val_rows, chosen = [], {}
-    memo: dict = {}
-    points: dict = {}  # ROMS validation runs per (lam1, lam2, s), from validation_points
-
-    def sweep_roms(settings):
-        todo = [x for x in dict.fromkeys(settings) if x not in points]
-        points.update(validation_points(conf, *chosen_feats, todo, client=client, cache_dir=cache_dir,
-                                        use_cache=use_cache))
-
-    def val(kind, s, lam=None):
-        key = (kind, s, lam)
-        if key not in memo:
-            if kind == "roms":
-                sweep_roms([(*lam, s)])
-                memo[key] = points[(*lam, s)]
-            else:
-                memo[key] = run_row("validation", kind, s, lam)
-            for name, r in memo[key].items():
-                val_rows.append({"kind": kind, "row": name, "s": s, "lam1": lam[0] if lam else None,
-                                 "lam2": lam[1] if lam else None, **{k: r[k] for k in ("r100", "ap", "acc")}})
-        return memo[key]
-
-    todo: list[tuple[str, str]] = [("roms", v) for v in cand] + [("seqslam-same", ""), ("seqslam-own", ""),
-                                                                  ("nn", "")]
-    loop = todo
-    if progress:
-        from tqdm.auto import tqdm
-
-        loop = tqdm(todo, desc="validation")
-    # (a) λ at s_ref per row; every ROMS run of the grids is one validation point (Dask tasks with a client)
-    sweep_roms([(*lam, conf.s_ref) for v in cand for lam in cand[v]])
-    per_rows: dict = {}
-    for kind, v in loop:
-        lams: list = cand[v] if kind == "roms" else [None]
-        per_row: dict = {}
-        for lam in lams:
-            for name, r in val(kind, conf.s_ref, lam).items():
-                if name not in per_row or _better(r, per_row[name][1]):
-                    per_row[name] = (lam, r)
-        per_rows[kind, v] = per_row
-    # (b) then s at the row's λ
-    sweep_roms([(*lam, s) for (kind, _), per_row in per_rows.items() if kind == "roms"
-                for lam, _ in per_row.values() for s in conf.seq_lens])
-    for (kind, v), per_row in per_rows.items():
-        for name, (lam, r0) in per_row.items():
-            best_s, best_r = conf.s_ref, r0
-            for s in conf.seq_lens:
-                if s != conf.s_ref:
-                    r = val(kind, s, lam)[name]
-                    if _better(r, best_r):
-                        best_s, best_r = s, r
-            label = f"{VARIANT_ROWS[v]}, {name}" if kind == "roms" else name
-            chosen[label] = {"kind": kind, "variant": v, "score": name, "lam": lam, "s": best_s}
-
-    # 3. test, once per distinct setting
-    test_rows, curves, done = [], {}, {}
-    for label, c in chosen.items():
-        key = (c["kind"], c["s"], c["lam"])
-        if key not in done:
-            done[key] = run_row("test", c["kind"], c["s"], c["lam"])
-        r = done[key][c["score"]]
-        lam = c["lam"]
-        test_rows.append({
-            "row": label, "variant": c["variant"], "score": c["score"] if c["kind"] == "roms" else None,
-            "s": c["s"], "lam1": lam[0] if lam else None, "lam2": lam[1] if lam else None,
-            "r100": r["r100"], "k100": r["k100"], "n": r["n"], "ci_lo": r["r100_ci"][0], "ci_hi": r["r100_ci"][1],
-            "ap": r["ap"], "acc": r["acc"], "n_correct": r["n_correct"],
-            "gap_median": r.get("gap_median"), "gap_max": r.get("gap_max"), "converged": r.get("converged")})
-        curves[label] = r["curve"]
-    return {"column": conf.column, "places": N, "n_val": n_val, "features": feat_rows,
-            "chosen_features": {"modalities": "+".join(mods_c), "pca": int(min(pca_c, n_val))},
-            "validation": val_rows, "test": test_rows, "curves": curves,
-            "starts": {k: v.tolist() for k, v in starts.items()}}
-
-
-def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, use_cache: bool = True, client=None,
-         **overrides):
-    """Run the protocol; returns a dict of tidy tables (``features``, ``validation``, ``test``) and PR ``curves``.
-
-    Parameters
-    ----------
-    conf : Conf or str
-        A conf or a name in ``confs``.
-    cache_dir : path, optional
-        Result and feature cache (see :func:`dynlcd.experiments.cache_root`).
-    progress : bool
-    use_cache : bool
-    client : distributed.Client, optional
-        Run the ROMS validation grids (λ at ``s_ref``, then s at the chosen
-        λ) as Dask tasks, one :func:`validation_point` each, cached per point
-        so an interrupted run resumes; the choices are made here, in order.
-    **overrides
-        Conf fields to replace.
-    """
-    conf = resolve_conf(conf, confs, **overrides)
-    if not (0 < conf.val_fraction < 1):
-        raise ValueError(f"val_fraction: expected a value in (0, 1), got {conf.val_fraction}")
-    if conf.s_ref not in conf.seq_lens:
-        raise ValueError(f"s_ref: expected one of seq_lens {conf.seq_lens}, got {conf.s_ref}")
-    out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), cache_dir=cache_dir,
-                 use_cache=use_cache)
-    for k in ("features", "validation", "test"):
-        out[k] = Table(out[k])
-    return out
-
-
-# --------------------------------------------------------------- verdicts
-
-_MARGIN = 5.0  # percentage points within which a cell counts as reproduced
+#: Percentage points within which a cell counts as reproduced (besides the paper's value inside our interval).
+MARGIN = 5.0
+#: The alternatives to the paper's score, and what each one removes.
+_ALTERNATIVES = {"diagonal": "order-free score", "paper+calibrated": "uncalibrated confidence",
+                 "diagonal+calibrated": "order-free score and uncalibrated confidence"}
 
 
 def _row(test, label):
@@ -513,91 +872,174 @@ def _row(test, label):
     raise KeyError(f"no test row {label!r}")
 
 
-def _clearly_above(a, b) -> bool:
-    """Row a's recall is above row b's beyond both Wilson intervals."""
-    return a["ci_lo"] > b["ci_hi"]
+def _pct(r, key):
+    return 100 * r[key]
 
 
-def verdicts(result: dict, paper: dict) -> Table:
-    """One verdict per Table II cell: paper, ours as written, the alternatives, and what explains the difference.
+def _cell_verdict(test, cell: str, p: float, pre: str = "") -> tuple[str, str, str, float]:
+    """``(status, explained_by, backing_row, ours %)`` of one cell from the fields ``pre + "r100"``, ``pre + "ci_lo"`` …
+
+    ``pre`` is ``""`` (the choice window), ``"alt_"`` (the second window) or
+    ``"cert_"`` (certified solves only).
+    """
+    r, lo, hi = pre + "r100", pre + "ci_lo", pre + "ci_hi"
+    nn = _row(test, "single image (NN)")
+    seq_same, seq_own = _row(test, "SeqSLAM (same features)"), _row(test, "SeqSLAM (own images)")
+    ours = seq_own if cell == "SeqSLAM" else _row(test, f"{cell}, paper")
+
+    def above(a, b):  # a clearly above b: the intervals do not overlap
+        return a[lo] > b[hi]
+
+    o = _pct(ours, r)
+    if not math.isfinite(o):
+        return "not reproducible here", "no certified solve", ours["row"], o
+    if abs(o - p) <= MARGIN or _pct(ours, lo) <= p <= _pct(ours, hi):
+        return "reproduced", "reproduced", ours["row"], o
+    if cell != "SeqSLAM":
+        alts = [_row(test, f"{cell}, {k}") for k in _ALTERNATIVES]
+        best = max(alts, key=lambda x: (x[r], x["ap"]))
+        if above(best, ours):
+            return "differs", f"the paper's rule ({_ALTERNATIVES[best['row'].split(', ')[-1]]})", best["row"], o
+        if above(seq_same, ours):
+            return ("differs", "the method (Eq. 8's weights; SeqSLAM on the same features is clearly above)",
+                    seq_same["row"], o)
+        if nn["acc"] < 0.5:
+            return "differs", "the features", nn["row"], o
+        return "differs", "the data", seq_own["row"], o
+    if above(seq_same, seq_own) or above(seq_own, seq_same):
+        return "differs", "the features", seq_same["row"], o
+    return "differs", "the data", seq_own["row"], o
+
+
+def _choice(result, label):
+    for c in result.get("choices", []):
+        if c["row"] == label:
+            return c
+    return None
+
+
+def verdicts(result: dict, paper: dict | None = None) -> Table:
+    """One verdict per Table II cell, computed from the result (never typed in a notebook).
+
+    Rules, in order (each has a unit test):
+
+    1. **reproduced** when the paper's value lies inside our Wilson 95 %
+       interval or within :data:`MARGIN` points of ours;
+    2. else **the paper's rule (…)** when the best of the order-aware /
+       calibrated scores on the same solves is clearly above the paper's
+       score (intervals apart);
+    3. else for ROMS **the method (…)** when SeqSLAM on the same features is
+       clearly above; **the features** when single-image top-1 accuracy on
+       the shared features is below 0.5; else **the data**; for SeqSLAM
+       **the features** when its own-image and same-feature rows are clearly
+       apart, else **the data**;
+    4. the same rules at the second window (``alt_…``): ``stable`` says
+       whether the verdict is the same there;
+    5. when some solves behind the cell were not certified, the verdict is
+       also taken on the certified solves only; if it changes the status is
+       **not reproducible here** (the numbers rest on uncertified solves);
+    6. notes: a setting chosen by a tie-break (and a row with zero recall
+       at every λ on validation), a choice at a grid edge, zero recall on
+       the test part.
 
     Parameters
     ----------
     result : dict
         :func:`main`'s output.
-    paper : dict
-        Paper values in percent, keyed ``"SeqSLAM"``, ``"ROMS (l2,1 only)"``, … (:func:`paper_values`).
+    paper : dict, optional
+        Paper values in percent (default :func:`paper_values` of the result's column).
 
     Returns
     -------
     Table
-        Columns ``cell, paper, ours, order_aware, calibrated, status, explained_by, backing_row``.
-        ``explained_by`` is "reproduced"; "the paper's rule (…)" when the best
-        of the order-aware / calibrated scores on the same solves is clearly
-        above the paper's score; for SeqSLAM "the features" when its own-image
-        and same-feature rows are clearly apart, else "the data"; for ROMS
-        "the method (…)" when SeqSLAM on the same features is clearly above
-        it, "the features" when single-image matching is weak, else "the data".
+        Columns ``cell, paper, ours, ours_n, ours_ci, order_aware, calibrated,
+        seqslam_same, status, explained_by, backing_row, window, alt_window,
+        alt_ours, alt_n, alt_status, alt_explained_by, stable, certified,
+        cert_ours, cert_status, notes``.
     """
+    if paper is None:
+        paper = paper_values(result["column"])
     test = result["test"]
-    nn = _row(test, "single image (NN)")
-    seq_same = _row(test, "SeqSLAM (same features)")
-    seq_own = _row(test, "SeqSLAM (own images)")
-    what = {"diagonal": "order-free score", "paper+calibrated": "uncalibrated confidence",
-            "diagonal+calibrated": "order-free score and uncalibrated confidence"}
+    W = result.get("windows", [None, None])
     rows = []
     for cell, p in paper.items():
-        alt = cal = best_alt = None
-        if cell == "SeqSLAM":
-            ours = seq_own
-        else:
-            if cell not in VARIANT_ROWS.values():
-                continue
-            ours = _row(test, f"{cell}, paper")
-            alt = _row(test, f"{cell}, diagonal")
-            cal = _row(test, f"{cell}, paper+calibrated")
-            best_alt = max((_row(test, f"{cell}, {k}") for k in what), key=lambda r: (r["r100"], r["ap"]))
-        o = 100 * ours["r100"]
-        if abs(o - p) <= _MARGIN:
-            why, back = "reproduced", ours["row"]
-        elif best_alt is not None and _clearly_above(best_alt, ours):
-            why, back = f"the paper's rule ({what[best_alt['row'].split(', ')[-1]]})", best_alt["row"]
-        elif cell == "SeqSLAM":
-            apart = _clearly_above(seq_same, seq_own) or _clearly_above(seq_own, seq_same)
-            why, back = ("the features", seq_same["row"]) if apart else ("the data", seq_own["row"])
-        elif _clearly_above(seq_same, ours):
-            why, back = "the method (Eq. 8's weights; SeqSLAM on the same features is clearly above)", seq_same["row"]
-        elif nn["acc"] < 0.5:
-            why, back = "the features", nn["row"]
-        else:
-            why, back = "the data", seq_own["row"]
-        rows.append({"cell": cell, "paper": p, "ours": o, "ours_n": f"{ours['k100']}/{ours['n']}",
-                     "ours_ci": f"[{100 * ours['ci_lo']:.1f}, {100 * ours['ci_hi']:.1f}]",
-                     "order_aware": 100 * alt["r100"] if alt else None,
-                     "calibrated": 100 * cal["r100"] if cal else None, "seqslam_same": 100 * seq_same["r100"],
-                     "status": "reproduced" if why == "reproduced" else "differs", "explained_by": why,
-                     "backing_row": back})
+        if cell != "SeqSLAM" and cell not in VARIANT_ROWS.values():
+            continue
+        ours = _row(test, "SeqSLAM (own images)" if cell == "SeqSLAM" else f"{cell}, paper")
+        status, why, back, o = _cell_verdict(test, cell, p)
+        a_status, a_why, _, a_o = _cell_verdict(test, cell, p, "alt_")
+        notes = []
+        cert = None
+        c_status = c_o = None
+        if ours.get("n_solves") is not None:
+            cert = f"{ours['certified']}/{ours['n_solves']}"
+            if ours["certified"] < ours["n_solves"]:
+                c_status, c_why, _, c_o = _cell_verdict(test, cell, p, "cert_")
+                notes.append(f"{cert} solves certified; on those only {c_o:.1f} % "
+                             f"({ours['cert_k100']}/{ours['cert_n']}): {c_status} ({c_why})")
+                if (c_status, c_why) != (status, why):
+                    status, why = "not reproducible here", (f"rests on uncertified solves: {why} on all queries, "
+                                                            f"{c_why} on the {ours['certified']} certified ones")
+        ch = _choice(result, ours["row"])
+        if ch is not None:
+            if ch.get("lam_how") not in (None, "recall"):
+                zero = " (every λ scored 0 on validation)" if ch.get("lam_zero_everywhere") else ""
+                notes.append(f"λ chosen by {ch['lam_how']}{zero}")
+            if ch.get("s_how") not in (None, "recall", "no setting"):
+                notes.append(f"s chosen by {ch['s_how']}")
+            for what in ("lam", "s"):
+                e = ch.get(f"{what}_edge") or ""
+                if "edge" in e:
+                    notes.append(f"{'λ' if what == 'lam' else 's'} {e}")
+        if ours["k100"] == 0:
+            notes.append(f"zero recall: 0/{ours['n']} queries before the first false positive")
+        alts = {k: _row(test, f"{cell}, {k}") for k in _ALTERNATIVES} if cell != "SeqSLAM" else {}
+        rows.append({
+            "cell": cell, "paper": p, "ours": o, "ours_n": f"{ours['k100']}/{ours['n']}",
+            "ours_ci": f"[{100 * ours['ci_lo']:.1f}, {100 * ours['ci_hi']:.1f}]",
+            "order_aware": 100 * alts["diagonal"]["r100"] if alts else None,
+            "calibrated": 100 * alts["paper+calibrated"]["r100"] if alts else None,
+            "order_aware_calibrated": 100 * alts["diagonal+calibrated"]["r100"] if alts else None,
+            "seqslam_same": 100 * _row(test, "SeqSLAM (same features)")["r100"],
+            "status": status, "explained_by": why, "backing_row": back, "window": W[0], "alt_window": W[1],
+            "alt_ours": a_o, "alt_n": f"{ours['alt_k100']}/{ours['n']}", "alt_status": a_status,
+            "alt_explained_by": a_why, "stable": (a_status, a_why) == _cell_verdict(test, cell, p)[:2],
+            "certified": cert, "cert_ours": c_o, "cert_status": c_status, "notes": "; ".join(notes)})
     return Table(rows)
 
 
-def result_box(result: dict, paper: dict) -> str:
-    """A short Markdown "Result" admonition for the top of a page."""
+def result_box(result: dict, paper: dict | None = None) -> str:
+    """A short Markdown "Result" admonition for the top of a page (from :func:`verdicts`)."""
     v = verdicts(result, paper)
     cf = result["chosen_features"]
-    lines = [f"```{{admonition}} Result ({result['column']})", ":class: tip",
-             f"Recall at 100 % precision on the test part ({_row(result['test'], 'SeqSLAM (own images)')['n']} "
-             f"query sequences at random offsets; features chosen on validation: {cf['modalities']}, PCA {cf['pca']}).",
-             "", "| cell | paper % | ours as written % (count, 95 % CI) | order-aware % | calibrated % | verdict |",
-             "|---|---|---|---|---|---|"]
+    sv = result["solves"]
+    k = sv["validation"]["certified"] + sv["test"]["certified"]
+    n = sv["validation"]["n"] + sv["test"]["n"]
+    nq = _row(result["test"], "SeqSLAM (own images)")["n"]
+    W = result["windows"]
+    last = result["first"] + result["places"] - 1
+    lines = [f"```{{admonition}} Result ({result['column']}, places {result['first']}–{last})", ":class: tip",
+             f"Recall at 100 % precision on the test part ({nq} query sequences at random offsets; a match is "
+             f"correct within ±{W[0]} places, second window ±{W[1]}; features chosen on validation: "
+             f"{cf['modalities']}, PCA {cf['pca']}). ROMS solves certified at gap ≤ {result['gap_tol']:g}: "
+             f"**{k}/{n}** ({sv['validation']['certified']}/{sv['validation']['n']} validation, "
+             f"{sv['test']['certified']}/{sv['test']['n']} test).", "",
+             f"| cell | paper % | ours as written % (count, 95 % CI) | order-aware % | calibrated % | verdict "
+             f"(±{W[0]}) | at ±{W[1]} | notes |", "|---|---|---|---|---|---|---|---|"]
 
     def pct(x):
         return "–" if x is None else f"{x:.1f}"
 
     for r in v:
+        verdict = "reproduced" if r["status"] == "reproduced" else f"{r['status']}: {r['explained_by']}"
+        if r["status"] == "differs":
+            verdict += f" (row *{r['backing_row']}*)"
+        alt = "same" if r["stable"] else f"{r['alt_status']}: {r['alt_explained_by']}"
         lines.append(f"| {r['cell']} | {r['paper']:.2f} | {r['ours']:.1f} ({r['ours_n']}, {r['ours_ci']}) | "
-                     f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | "
-                     + ("reproduced |" if r["status"] == "reproduced"
-                        else f"differs: {r['explained_by']} (row *{r['backing_row']}*) |"))
-    lines.append(f"SeqSLAM on the same features as ROMS: {pct(v[0]['seqslam_same']) if v else '–'} %.")
+                     f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | {verdict} | {alt} ({pct(r['alt_ours'])} %, "
+                     f"{r['alt_n']}) | {r['notes'] or '–'} |")
+    if v:
+        lines.append("")
+        lines.append(f"SeqSLAM on the same features as ROMS: {pct(v[0]['seqslam_same'])} %.")
     lines.append("```")
     return "\n".join(lines)

@@ -135,6 +135,8 @@ class SequenceMatches:
         Certified relative duality gap of each solve.
     converged : ndarray, shape (K,), bool
         ``gap <= gap_tol``.
+    weights : list of ndarray, shape (n, s), float64, optional
+        ``|A|`` of every solve (``keep_weights=True`` only).
     """
 
     starts: np.ndarray
@@ -143,6 +145,7 @@ class SequenceMatches:
     iterations: np.ndarray | None = None
     gap: np.ndarray | None = None
     converged: np.ndarray | None = None
+    weights: list | None = None
 
     @property
     def score(self) -> np.ndarray:
@@ -152,7 +155,8 @@ class SequenceMatches:
 
 def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int, lam1: float, lam2: float,
                     *, solver: str = "irls", tol: float = 1e-3, gap_tol: float = 1e-4, max_iter: int = 100,
-                    prune: float = 1e-10, velocities=(1.0,), progress: bool = False) -> SequenceMatches:
+                    prune: float = 1e-10, velocities=(1.0,), progress: bool = False,
+                    keep_weights: bool = False) -> SequenceMatches:
     """Match query sequences ``query_feats[t : t + seq_len]`` (t in ``starts``) against a grouped map.
 
     Parameters
@@ -175,6 +179,9 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         For the ``"diagonal"`` score (see :func:`dynlcd.roms.scores.velocity_band`).
     progress : bool
         A tqdm bar over the queries.
+    keep_weights : bool
+        Keep every solve's ``|A|`` (``SequenceMatches.weights``), e.g. for a
+        failure gallery that must show the very solves a table scored.
 
     Returns
     -------
@@ -206,6 +213,7 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
 
         loop = tqdm(loop, desc="ROMS queries")
     active = None
+    kept: list | None = [] if keep_weights else None
     for q in loop:
         t = int(starts[q])
         Bq = Qf[t:t + seq_len].T
@@ -217,6 +225,8 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
                                     warn=False)
             active = res.active
         absA = np.abs(res.A)
+        if kept is not None:
+            kept.append(absA)
         for sc in SCORES:
             value, cen, anchor = candidate_scores(absA, gstart, gsize, sc, velocities)
             for cf in CONFIDENCES:
@@ -228,7 +238,7 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
     if not conv.all():
         log.info("match_sequences: %d of %d solves above gap_tol %.3g (worst %.3g)", int((~conv).sum()), K,
                  gap_tol, float(gaps.max()))
-    return SequenceMatches(starts, centre, conf, its, gaps, conv)
+    return SequenceMatches(starts, centre, conf, its, gaps, conv, kept)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

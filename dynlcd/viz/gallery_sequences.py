@@ -94,13 +94,14 @@ def sequence_case_facts(case: dict, summary: dict) -> list[tuple[str, str]]:
     return [("decision", "right place (confidence below the threshold)" if case["correct"] else "wrong place"),
             ("query sequence (dataset places)", f"{case['query_frames'][0]}-{case['query_frames'][-1]} (s = {case['s']})"),
             (f"predicted centre / true centre ({case.get('part', 'test')}-part places)", f"{case['pred_centre']:.1f} / {case['true_centre']:.1f}"),
-            ("ground-truth frame offset (predicted - true)", f"{case['offset']:+.1f} places (tolerance ±{case['s']})"),
+            ("ground-truth frame offset (predicted - true)", f"{case['offset']:+.1f} places (tolerance ±{summary.get('window', case['s']):g})"),
             ("confidence (rank among test queries)", f"{case['confidence']:.4f} ({case['conf_rank']} of {summary['n']})"),
             ("best rival outside the neighbourhood", _f(case["second"], "{:.4f}")),
             ("threshold of recall at 100 % precision", _f(summary["threshold"], "{:.4f}") if summary["threshold"] is not None
              else "none (the most confident query is wrong)"),
             ("rank of the true place among the candidates", _f(case["true_rank"], "{}")),
-            ("certified duality gap of the solve", f"{case['gap']:.1e}")]
+            ("duality gap of the solve", f"{case['gap']:.1e}" + (
+                "" if "certified" not in case else " (certified)" if case["certified"] else " (NOT certified)"))]
 
 
 def write_sequence_gallery(out_dir, cases: list, summary: dict, maps, queries, *, strip: int = 5, dpi: int = 60):
@@ -128,10 +129,12 @@ def write_sequence_gallery(out_dir, cases: list, summary: dict, maps, queries, *
              f"table has {sm['table_r100']} and {sm['table_acc']}")
     head = (f"row <b>{html.escape(sm['row'])}</b> of Table II ({html.escape(sm['column'])}) on the "
             f"{html.escape(sm.get('part', 'test'))} part: "
-            f"s = {sm['s']}, lam1 = {sm['lam1']}, lam2 = {sm['lam2']} (chosen on validation), features "
+            f"s = {sm['s']}, lam1 = {sm['lam1']:.4g}, lam2 = {sm['lam2']:.4g} (chosen on validation), features "
             f"{html.escape(str(sm['features']))}; {sm['n']} query sequences at random offsets; recall at 100 % "
             f"precision {sm['k100']}/{sm['n']}, right place {sm['n_correct']}/{sm['n']}; "
-            f"{sm['n_false_total']} wrong, {sm['n_miss_total']} not recovered in all ({html.escape(agree)}).")
+            f"{sm['n_false_total']} wrong, {sm['n_miss_total']} not recovered in all ({html.escape(agree)})"
+            + (f"; correct within ±{sm['window']:g} places; {sm['certified']}/{sm['n_solves']} solves certified at "
+               f"gap ≤ {sm['gap_tol']:g}" if "certified" in sm else "") + ".")
     return write_page(out_dir, "Failure gallery: sequence matching", head, page_cases,
                       empty={"Top false positives": "none: every query's place is right",
                              "Worst misses": "none: every query is recovered at 100 % precision"})
