@@ -117,19 +117,26 @@ def test_main_re_solves_the_row_and_says_whether_it_agrees_with_the_table(tmp_pa
     raw_query[n_val + 19:n_val + 23] = raw_map[n_val + 35:n_val + 39]
     images = [(rng.random((6, 10)) * 255).astype(np.uint8) for _ in range(N)]
     starts = [0, 6, 11, 19, 27, 33]
-    row = {"row": "ROMS (full), paper", "score": "paper", "s": s, "lam1": 0.05, "lam2": 0.05, "r100": 0.9,
+    row = {"row": "ROMS (full), paper", "score": "paper", "s": s, "f1": 0.05, "f2": 0.05, "r100": 0.9,
            "acc": 0.9, "k100": 5, "n_correct": 5}
     t2 = {"column": "Nordland", "places": N, "n_val": n_val, "chosen_features": {"modalities": "hog", "pca": 8},
-          "starts": {"validation": [0, 4], "test": starts}, "test": [row], "validation": []}
+          "starts": {"validation": [0, 4], "test": starts}, "test": [row], "validation": [], "choices": [],
+          "windows": [10, 5]}
+    parts = {"validation": (0, n_val), "test": (n_val, N)}
     monkeypatch.setattr(roms_table2, "main", lambda conf, **kw: t2)
     monkeypatch.setattr(roms_table2, "load_images", lambda conf: (images, images))
+    monkeypatch.setattr(roms_table2, "input_key", lambda conf: {"test": "tiny route"})
+    monkeypatch.setattr(roms_table2, "_DATA", {})
+    monkeypatch.setattr(roms_table2, "_part_starts", lambda conf, n: (n_val, parts, {
+        "validation": np.array([0, 4]), "test": np.array(starts)}))
     monkeypatch.setattr(roms_table2, "raw_features", lambda conf, k, m, q, cache_dir=None: (raw_map, raw_query))
     out = gallery_sequences.main("smoke", table2="smoke", cache_dir=tmp_path / "cache", out_dir=tmp_path / "g",
                                  gallery={"n_false": 6, "n_miss": 6, "window": 8})
     sm = out["summary"]
     assert sm["n"] == len(starts) and sm["s"] == s
-    # only the aliased query is placed wrong: the one false positive, about 16 places ahead of its truth
-    assert sm["n_correct"] == len(starts) - 1 and sm["agrees_with_table"] is False
+    # only the aliased query is placed wrong (±10 places): the one false positive, about 16 places ahead of its truth
+    assert sm["n_correct"] == len(starts) - 1 and sm["agrees_with_table"] is False and sm["window"] == 10
+    assert sm["certified"] == sm["n_solves"] == len(starts)  # the re-solves are certified too, and counted
     assert "NOTE: the re-solved decisions give" in out["page"].read_text()
     fp = [c for c in out["cases"] if c["kind"] == "false positive"]
     assert [c["start"] for c in fp] == [19] and not fp[0]["correct"]

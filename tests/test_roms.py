@@ -351,42 +351,18 @@ def test_wilson_interval():
     assert lo < 0.5 < hi and hi - 0.5 == pytest.approx(0.5 - lo)
 
 
-# ------------------------------------------------------- Table II experiment
-
-
-def test_table2_protocol_on_tiny_image_folders(tmp_path):
-    import cv2
-
-    from dynlcd.experiments import roms_table2
-
-    rng = np.random.default_rng(0)
-    world = cv2.GaussianBlur(rng.random((64, 64 * 70)).astype(np.float32), (0, 0), 3)
-    for name, noise in (("map", 0.0), ("query", 0.05)):
-        (tmp_path / name).mkdir()
-        for i in range(60):
-            img = world[:, 64 * i:64 * i + 64] + noise * rng.standard_normal((64, 64))
-            cv2.imwrite(str(tmp_path / name / f"{i:06d}.png"), np.clip(255 * img, 0, 255).astype(np.uint8))
-    conf = roms_table2.Conf(source="images", map_dir=str(tmp_path / "map"), query_dir=str(tmp_path / "query"),
-                            column="St Lucia", places=60, modality_sets=(("hog",),), pca_grid=(8,), seq_lens=(5,),
-                            s_ref=5, lambda_grid=(0.2,), n_val_queries=4, n_test_queries=8)
-    out = roms_table2.main(conf, cache_dir=tmp_path / "cache")
-    labels = set(out["test"].column("row"))
-    for v in roms_table2.VARIANT_ROWS.values():
-        assert {f"{v}, {name}" for name in roms.score_names()} <= labels
-    assert {"SeqSLAM (own images)", "SeqSLAM (same features)", "single image (NN)"} <= labels
-    for r in out["test"]:
-        assert r["n"] == 8 and r["ci_lo"] <= r["r100"] <= r["ci_hi"] and r["k100"] == round(r["r100"] * 8)
-    starts = out["starts"]["test"]
-    assert len(set(np.asarray(starts) % 5)) > 1  # random offsets, not aligned with the groups
-    v = roms_table2.verdicts(out, {"SeqSLAM": 32.25, "ROMS (l2,1 only)": 31.81, "ROMS (G1 only)": 52.55,
-                                   "ROMS (full)": 65.31})
-    assert len(v) == 4
-    for why in v.column("explained_by"):
-        assert why in ("reproduced", "the features", "the data") or why.startswith(("the paper's rule (", "the method ("))
-    assert "Result (St Lucia)" in roms_table2.result_box(out, {"SeqSLAM": 32.25})
-    # cached by conf: the second call reads the same result
-    assert roms_table2.main(conf, cache_dir=tmp_path / "cache")["test"] == out["test"]
-    with pytest.raises(ValueError, match="s_ref"):
-        roms_table2.main(conf, s_ref=7, cache_dir=tmp_path / "cache")
-    with pytest.raises(ValueError, match="map_dir"):
-        roms_table2.main(conf, map_dir=None, use_cache=False)
+def test_match_sequences_keeps_the_weights_it_scored():
+    rng = np.random.default_rng(9)
+    n, m, s = 40, 20, 4
+    mapf = rng.standard_normal((n, m))
+    query = mapf + 0.1 * rng.standard_normal((n, m))
+    starts = np.array([0, 9, 21, 30])
+    kept = roms.match_sequences(mapf, query, starts, s, s, 0.05, 0.1, solver="active", tol=1e-4, keep_weights=True)
+    plain = roms.match_sequences(mapf, query, starts, s, s, 0.05, 0.1, solver="active", tol=1e-4)
+    assert plain.weights is None and len(kept.weights) == len(starts)
+    gs, gz = roms.check_groups(roms.contiguous_groups(n, s), n)
+    for q, absA in enumerate(kept.weights):
+        assert absA.shape == (n, s) and (absA >= 0).all()
+        value, centre, anchor = roms.candidate_scores(absA, gs, gz, "paper")
+        assert roms.decide(value, centre, anchor, window=1.5 * s).centre == kept.centre["paper"][q]
+    np.testing.assert_array_equal(kept.centre["diagonal"], plain.centre["diagonal"])

@@ -872,38 +872,36 @@ def _row(test, label):
     raise KeyError(f"no test row {label!r}")
 
 
-def _pct(r, key):
-    return 100 * r[key]
-
-
 def _cell_verdict(test, cell: str, p: float, pre: str = "") -> tuple[str, str, str, float]:
     """``(status, explained_by, backing_row, ours %)`` of one cell from the fields ``pre + "r100"``, ``pre + "ci_lo"`` …
 
     ``pre`` is ``""`` (the choice window), ``"alt_"`` (the second window) or
-    ``"cert_"`` (certified solves only).
+    ``"cert_"`` (certified solves only; rows without solves use their own numbers).
     """
-    r, lo, hi = pre + "r100", pre + "ci_lo", pre + "ci_hi"
+    def g(row, key):
+        return row.get(pre + key, row[key])
+
     nn = _row(test, "single image (NN)")
     seq_same, seq_own = _row(test, "SeqSLAM (same features)"), _row(test, "SeqSLAM (own images)")
     ours = seq_own if cell == "SeqSLAM" else _row(test, f"{cell}, paper")
 
     def above(a, b):  # a clearly above b: the intervals do not overlap
-        return a[lo] > b[hi]
+        return g(a, "ci_lo") > g(b, "ci_hi")
 
-    o = _pct(ours, r)
+    o = 100 * g(ours, "r100")
     if not math.isfinite(o):
         return "not reproducible here", "no certified solve", ours["row"], o
-    if abs(o - p) <= MARGIN or _pct(ours, lo) <= p <= _pct(ours, hi):
+    if abs(o - p) <= MARGIN or 100 * g(ours, "ci_lo") <= p <= 100 * g(ours, "ci_hi"):
         return "reproduced", "reproduced", ours["row"], o
     if cell != "SeqSLAM":
         alts = [_row(test, f"{cell}, {k}") for k in _ALTERNATIVES]
-        best = max(alts, key=lambda x: (x[r], x["ap"]))
+        best = max(alts, key=lambda x: (g(x, "r100"), x["ap"]))
         if above(best, ours):
             return "differs", f"the paper's rule ({_ALTERNATIVES[best['row'].split(', ')[-1]]})", best["row"], o
         if above(seq_same, ours):
             return ("differs", "the method (Eq. 8's weights; SeqSLAM on the same features is clearly above)",
                     seq_same["row"], o)
-        if nn["acc"] < 0.5:
+        if g(nn, "acc") < 0.5:
             return "differs", "the features", nn["row"], o
         return "differs", "the data", seq_own["row"], o
     if above(seq_same, seq_own) or above(seq_own, seq_same):

@@ -414,15 +414,18 @@ def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
 
     maps, queries = roms_table2.load_images(t2conf)
     n_val = int(t2["n_val"])
+    w = float(t2["windows"][0]) if "windows" in t2 else float(s)  # Table II's one correctness window
+    first = int(t2.get("first", 0))
     vq = np.arange(0, n_val - s + 1, s) + s // 2
     tq = np.asarray(t2["starts"]["test"], np.int64) + s // 2
-    val = _Split(maps[:n_val], [queries[int(i)] for i in vq], vq, tolerance=s)
-    test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=s)
+    val = _Split(maps[:n_val], [queries[int(i)] for i in vq], vq, tolerance=w)
+    test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=w)
     val.train_images = test.train_images = list(maps[:n_val]) + list(queries[:n_val])
-    val.describe = (f"{t2['column']} validation part (places 0-{n_val - 1}): centre frames of {len(vq)} "
-                    f"non-overlapping sequences of {s}; correct = within {s} places")
-    test.describe = (f"{t2['column']} test part of Table II (places {n_val}-{len(maps) - 1}): the centre frames of "
-                     f"its {len(tq)} query sequences (s = {s}, random offsets); correct = within {s} places")
+    val.describe = (f"{t2['column']} validation part (places {first}-{first + n_val - 1}): centre frames of {len(vq)} "
+                    f"non-overlapping sequences of {s}; correct = within {w:g} places")
+    test.describe = (f"{t2['column']} test part of Table II (places {first + n_val}-{first + len(maps) - 1}): the "
+                     f"centre frames of its {len(tq)} query sequences (s = {s}, random offsets); correct = within "
+                     f"{w:g} places")
     return {"validation": val, "test": test}
 
 
@@ -432,7 +435,7 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
 
     The test queries are the centre frames of :mod:`dynlcd.experiments.roms_table2`'s test
     sequences (its single-image row's ``s``, random offsets), scored as that row is (correct
-    within ``s`` places); each method's settings are chosen on the validation part of the same
+    within Table II's window); each method's settings are chosen on the validation part of the same
     split (centre frames of non-overlapping sequences, as :func:`main` does), and FAB-MAP
     learns on the validation part only.
 
@@ -470,7 +473,8 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
         return rows
 
     return Table(cached("single_image_table2_split", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                        extra=[t2conf, t2["starts"]["test"], s]))
+                        extra=[t2conf, roms_table2.input_key(t2conf), t2["starts"]["test"], s,
+                               t2.get("windows")]))
 
 
 def stored_curves(rows, part: str = "test") -> dict:
