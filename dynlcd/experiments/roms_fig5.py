@@ -170,9 +170,20 @@ def verdicts(result: dict) -> Table:
     Returns
     -------
     Table
-        Columns ``item, score, ours, status, why, settings``.
+        Columns ``item, paper_value, ours, data, settings, status, why``:
+        the keyword arguments of :func:`dynlcd.scorecard.claim`.
     """
+    from dynlcd import scorecard
+
     rows = []
+    data = (f"Nordland validation part of places {result['first']}–{result['first'] + result['places'] - 1} "
+            f"({result['n_val']} places, {result['n_queries']} queries at random offsets, correct within "
+            f"±{result['windows'][0]} places)")
+
+    def add(item, **kw):
+        rows.append({"item": item, "paper_value": scorecard.paper_value("002", item.split(",")[0]), "data": data,
+                     **kw})
+
     a, single, b, c, d = (Table(result[k]) for k in ("a", "a_single", "b", "c", "d"))
     for sc in result["chosen_lambda"]:
         ch = result.get("choices", {}).get(sc, {})
@@ -183,36 +194,33 @@ def verdicts(result: dict) -> Table:
             apart = best["ci_lo"] > one["ci_hi"]
             why = "" if ok else ("the best grid point does not recall more than one regulariser alone"
                                  if best["k100"] <= one["k100"] else "the best grid point has lam2 <= lam1")
-            rows.append({"item": f"Fig. 5a, both regularisers needed, G1 weighted more ({sc} score)", "score": sc,
-                         "ours": f"best f1={best['f1']:g}, f2={best['f2']:g} (lam1={best['lam1']:.3g}, "
-                                 f"lam2={best['lam2']:.3g}): {_pct(best)} vs one regulariser {_pct(one)}"
-                                 f" ({'clearly apart' if apart else 'intervals overlap'})"
-                                 + (f"; choice by {ch['lam_how']}" if ch.get("lam_how", "recall") != "recall" else ""),
-                         "status": "reproduced" if ok else "differs", "why": why,
-                         "settings": f"{len(a.where(score=sc))}-point grid of fractions of lambda_max, "
-                                     f"s={result['s_ref']}"})
+            add(f"Fig. 5a, both regularisers needed, G1 weighted more ({sc} score)",
+                ours=f"best lam1/lam1_max={best['f1']:g}, lam2/lam2_max={best['f2']:g} (lam1={best['lam1']:.3g}, "
+                     f"lam2={best['lam2']:.3g}): {_pct(best)} vs one regulariser {_pct(one)}"
+                     f" ({'clearly apart' if apart else 'intervals overlap'})"
+                     + (f"; choice by {ch['lam_how']}" if ch.get("lam_how", "recall") != "recall" else ""),
+                status="reproduced" if ok else "differs", why=why,
+                settings=f"{len(a.where(score=sc))}-point grid of fractions of lambda_max, s={result['s_ref']}")
         # 5b
         bb = sorted(b.where(score=sc), key=lambda r: r["s"])
         if len(bb) >= 2:
             ks = [r["k100"] for r in bb]
             ok = all(y >= x for x, y in zip(ks, ks[1:], strict=False)) and ks[-1] > ks[0]
-            rows.append({"item": f"Fig. 5b, longer sequences perform better ({sc} score)", "score": sc,
-                         "ours": ", ".join(f"s={r['s']}: {_pct(r)}" for r in bb),
-                         "status": "reproduced" if ok else "differs",
-                         "why": "" if ok else ("recall is zero at every s" if not any(ks) else
-                                               "recall does not grow with s under this score"),
-                         "settings": f"f1={bb[0]['f1']:g}, f2={bb[0]['f2']:g} of lambda_max"})
+            add(f"Fig. 5b, longer sequences perform better ({sc} score)",
+                ours=", ".join(f"s={r['s']}: {_pct(r)}" for r in bb), status="reproduced" if ok else "differs",
+                why="" if ok else ("recall is zero at every s" if not any(ks) else
+                                   "recall does not grow with s under this score"),
+                settings=f"lam1/lam1_max={bb[0]['f1']:g}, lam2/lam2_max={bb[0]['f2']:g}")
         # 5c
         cc = {r["overlap"]: r for r in c.where(score=sc)}
         if len(cc) == 2:
             diff = abs(cc["no overlap"]["ap"] - cc["50 % overlap"]["ap"])
             ok = diff <= 0.05
-            rows.append({"item": f"Fig. 5c, overlap gives almost identical performance ({sc} score)", "score": sc,
-                         "ours": f"AP {cc['no overlap']['ap']:.3f} (none, {cc['no overlap']['n']} queries) vs "
-                                 f"{cc['50 % overlap']['ap']:.3f} (50 %, {cc['50 % overlap']['n']} queries)",
-                         "status": "reproduced" if ok else "differs",
-                         "why": "" if ok else f"AP differs by {diff:.3f} > 0.05",
-                         "settings": f"block-aligned starts, stride s and s/2, s={result['s_ref']}"})
+            add(f"Fig. 5c, overlap gives almost identical performance ({sc} score)",
+                ours=f"AP {cc['no overlap']['ap']:.3f} (none, {cc['no overlap']['n']} queries) vs "
+                     f"{cc['50 % overlap']['ap']:.3f} (50 %, {cc['50 % overlap']['n']} queries)",
+                status="reproduced" if ok else "differs", why="" if ok else f"AP differs by {diff:.3f} > 0.05",
+                settings=f"block-aligned starts, stride s and s/2, s={result['s_ref']}")
         # 5d
         dd = d.where(score=sc)
         if dd:
@@ -223,8 +231,7 @@ def verdicts(result: dict) -> Table:
             why = "" if ok else ("the feature set chosen on validation is a single modality "
                                  f"({result['chosen_features']['modalities']}): no ensemble to compare"
                                  if not multi else "the ensemble recalls less than the best single modality")
-            rows.append({"item": f"Fig. 5d, the ensemble of modalities is best ({sc} score)", "score": sc,
-                         "ours": ", ".join(f"{r['modality']}: {_pct(r)}" for r in dd),
-                         "status": "reproduced" if ok else "differs", "why": why,
-                         "settings": f"full ROMS, PCA {result['chosen_features']['pca']}, s={result['s_ref']}"})
+            add(f"Fig. 5d, the ensemble of modalities is best ({sc} score)",
+                ours=", ".join(f"{r['modality']}: {_pct(r)}" for r in dd), status="reproduced" if ok else "differs",
+                why=why, settings=f"full ROMS, PCA {result['chosen_features']['pca']}, s={result['s_ref']}")
     return Table(rows)

@@ -51,15 +51,13 @@ import numpy as np
 from dynlcd.experiments._base import Table, cache_root, cached, code_fingerprint, resolve_conf
 
 __all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "roms_point", "points",
-           "input_key", "lambda_scale", "paper_values", "verdicts", "result_box", "fraction_grid", "VARIANT_ROWS",
-           "SOLVERS"]
+           "input_key", "lambda_scale", "paper_values", "verdicts", "claims", "result_box", "fraction_grid",
+           "VARIANT_ROWS"]
 
 log = logging.getLogger(__name__)
 
 #: ROMS versions: the regulariser kept, and their names in Table II.
 VARIANT_ROWS = {"l21": "ROMS (l2,1 only)", "g1": "ROMS (G1 only)", "full": "ROMS (full)"}
-#: Solvers a conf may name (see :func:`dynlcd.roms.match_sequences`).
-SOLVERS = ("active", "irls", "fast")
 
 
 def fraction_grid(lo: float = 0.01, hi: float = 0.5, steps: int = 6) -> tuple[float, ...]:
@@ -111,11 +109,14 @@ class Conf:
         Velocity band of the order-aware score (1 ± band).
     n_val_queries, n_test_queries : int
         Random query offsets per part.
-    solver : {"active", "irls", "fast"}
-        The solver of :func:`dynlcd.roms.match_sequences`.
+    solver : {"fast", "active", "irls"}
+        The solver of :func:`dynlcd.roms.match_sequences` (``"fast"``: ADMM
+        stopped at the certified gap ``gap_tol``).
     tol, gap_tol, max_iter : float, float, int
-        Stopping rule and budget; a solve counts as certified when its
-        duality gap is at most ``gap_tol``.
+        Stopping rule and budget (``tol``: the certified-gap target of
+        ``"active"``, the relative decrease of ``"irls"``; unused by
+        ``"fast"``); a solve counts as certified when its duality gap is at
+        most ``gap_tol``.
     seed : int
         Query offsets and learned modalities (ORB vocabulary).
     """
@@ -140,7 +141,7 @@ class Conf:
     band: float = 0.2
     n_val_queries: int = 120
     n_test_queries: int = 120
-    solver: str = "active"
+    solver: str = "fast"
     tol: float = 1e-4
     gap_tol: float = 1e-4
     max_iter: int = 20000
@@ -173,8 +174,10 @@ def _check_conf(conf: Conf) -> None:
         raise ValueError(f"lambda_floor: expected 0 < floor <= {fr[0]}, got {conf.lambda_floor}")
     if len(conf.windows) != 2 or min(conf.windows) <= 0:
         raise ValueError(f"windows: expected two positive windows (choice, second), got {conf.windows}")
+    from dynlcd.roms.matching import SOLVERS
+
     if conf.solver not in SOLVERS:
-        raise ValueError(f"solver: expected one of {SOLVERS}, got {conf.solver!r}")
+        raise ValueError(f"solver: expected one of {tuple(SOLVERS)}, got {conf.solver!r}")
     if conf.first < 0 or conf.places < 4:
         raise ValueError(f"first, places: expected first >= 0 and places >= 4, got {conf.first}, {conf.places}")
     if conf.max_extensions < 0:
@@ -1041,3 +1044,77 @@ def result_box(result: dict, paper: dict | None = None) -> str:
         lines.append(f"SeqSLAM on the same features as ROMS: {pct(v[0]['seqslam_same'])} %.")
     lines.append("```")
     return "\n".join(lines)
+
+
+def _places(result) -> str:
+    return f"places {result['first']}–{result['first'] + result['places'] - 1}"
+
+
+def claims(result: dict, *, label: str = "", data: str = "", paper: dict | None = None,
+           caption: bool = True) -> list[dict]:
+    """Keyword arguments of :func:`dynlcd.scorecard.claim` for every Table II cell and the single-image caption.
+
+    Parameters
+    ----------
+    result : dict
+        :func:`main`'s output.
+    label : str
+        Added after the column in each item (e.g. ``" (places 894–1787)"`` for a second stretch).
+    data : str
+        What the data is (prefixed to the split computed from the result).
+    paper : dict, optional
+        As :func:`verdicts`.
+    caption : bool
+        Add the caption's claim (single-image matching has about 0 recall).
+
+    Returns
+    -------
+    list of dict
+        ``item, paper_value, ours, data, settings, status, why`` each; the
+        texts come from :func:`verdicts` and the result, never from a notebook.
+    """
+    test = result["test"]
+    W = result["windows"]
+    n = _row(test, "SeqSLAM (own images)")["n"]
+    split = (f"{data + '; ' if data else ''}{_places(result)}: validation {result['first']}–"
+             f"{result['first'] + result['n_val'] - 1}, test the rest, {n} test query sequences at random offsets, "
+             f"correct within ±{W[0]} places")
+    cf = result["chosen_features"]
+    out = []
+    for v in verdicts(result, paper):
+        ours = _row(test, "SeqSLAM (own images)" if v["cell"] == "SeqSLAM" else f"{v['cell']}, paper")
+        ch = _choice(result, ours["row"]) or {}
+        if ours.get("lam1") is not None:
+            lam = (f"lam1/lam1_max={ours['f1']:g}, lam2/lam2_max={ours['f2']:g} (lam1={ours['lam1']:.3g}, "
+                   f"lam2={ours['lam2']:.3g}; lambda by {ch.get('lam_how')}, {ch.get('lam_edge')}), ")
+        else:
+            lam = ""
+        settings = (f"s={ours['s']} (by {ch.get('s_how')}, {ch.get('s_edge')}), {lam}chosen on validation; features "
+                    f"{cf['modalities']}, PCA {cf['pca']}"
+                    + (f"; solver {result['solver']}, certified gap <= {result['gap_tol']:g}" if lam else ""))
+        alt = ("same verdict" if v["stable"] else f"{v['alt_status']} ({v['alt_explained_by']})")
+        text = (f"{v['ours']:.1f} % ({v['ours_n']}, 95 % CI {v['ours_ci']}); at ±{v['alt_window']}: "
+                f"{v['alt_ours']:.1f} % ({v['alt_n']}), {alt}")
+        if v["certified"] is not None:
+            text += f"; {v['certified']} solves certified"
+        why = ""
+        if v["status"] != "reproduced":
+            pct = (lambda x: "–" if x is None else f"{x:.1f} %")  # noqa: E731
+            why = (f"{v['explained_by']}: row '{v['backing_row']}'; order-aware {pct(v['order_aware'])}, calibrated "
+                   f"{pct(v['calibrated'])}, SeqSLAM on the same features {pct(v['seqslam_same'])}")
+        if v["notes"]:
+            why = f"{why}; {v['notes']}" if why else ""
+            settings += f"; notes: {v['notes']}"
+        out.append(dict(item=f"Table II, {result['column']}{label}, {v['cell']}", paper_value=f"{v['paper']:.2f} %",
+                        ours=text, data=split, settings=settings, status=v["status"], why=why))
+    nn = _row(test, "single image (NN)")
+    ok = nn["r100"] <= 0.05
+    if caption:
+        out.append(dict(item=f"Table II caption, single-image matching has ~0 recall{label}", paper_value="about 0 %",
+                        ours=f"{100 * nn['r100']:.1f} % ({nn['k100']}/{nn['n']}, 95 % CI {100 * nn['ci_lo']:.1f}–"
+                             f"{100 * nn['ci_hi']:.1f})",
+                        data=split, settings="cosine nearest neighbour of the centre frame, same features",
+                        status="reproduced" if ok else "differs",
+                        why="" if ok else "the cosine similarity of the best match already ranks some correct "
+                                          "matches above every wrong one here"))
+    return out

@@ -86,12 +86,15 @@ def plot_roms_weights(A, groups=None, *, ax=None, title: str | None = None, true
     return ax
 
 
-def plot_lambda_grid(values, lam1s, lam2s, *, ax=None, title: str | None = None, label="recall at 100 % precision"):
+def plot_lambda_grid(values, lam1s, lam2s, *, ax=None, title: str | None = None, label="recall at 100 % precision",
+                     axis_labels=("λ1 (ℓ2,1)", "λ2 (G1)")):
     """A metric over a λ1 × λ2 grid (Fig. 5a) as an annotated image.
 
     Parameters
     ----------
     values : array_like, shape (len(lam1s), len(lam2s))
+    axis_labels : (str, str)
+        Labels of the λ1 (rows) and λ2 (columns) axes.
     """
     v = np.asarray(values, dtype=float)
     ax = _axes(ax, figsize=(4.6, 3.8))
@@ -102,8 +105,8 @@ def plot_lambda_grid(values, lam1s, lam2s, *, ax=None, title: str | None = None,
                     color="w" if v[a, b] < 0.6 * np.nanmax(v) else "k")
     ax.set_xticks(range(len(lam2s)), [f"{x:g}" for x in lam2s])
     ax.set_yticks(range(len(lam1s)), [f"{x:g}" for x in lam1s])
-    ax.set_xlabel("λ2 (G1)")
-    ax.set_ylabel("λ1 (ℓ2,1)")
+    ax.set_xlabel(axis_labels[1])
+    ax.set_ylabel(axis_labels[0])
     ax.figure.colorbar(im, ax=ax, shrink=0.85, label=label)
     if title:
         ax.set_title(title)
@@ -201,12 +204,18 @@ def plot_recall_rows(rows, *, paper: dict | None = None, ax=None, title: str | N
     return ax
 
 
-def plot_lambda_table(rows, score: str, *, ax=None, title: str | None = None):
-    """Fig. 5a from tidy rows (``score, lam1, lam2, r100``): recall over the λ1 × λ2 grid of one score."""
+def plot_lambda_table(rows, score: str, *, ax=None, title: str | None = None, keys=("lam1", "lam2")):
+    """Fig. 5a from tidy rows (``score``, ``keys``, ``r100``): recall over the λ1 × λ2 grid of one score.
+
+    ``keys=("f1", "f2")`` draws the grid in fractions of λ_max (rows of
+    :mod:`dynlcd.experiments.roms_fig5`).
+    """
     sel = [r for r in rows if r["score"] == score]
-    l1 = sorted({r["lam1"] for r in sel})
-    l2 = sorted({r["lam2"] for r in sel})
+    k1, k2 = keys
+    l1 = sorted({r[k1] for r in sel})
+    l2 = sorted({r[k2] for r in sel})
     V = np.full((len(l1), len(l2)), np.nan)
     for r in sel:
-        V[l1.index(r["lam1"]), l2.index(r["lam2"])] = r["r100"]
-    return plot_lambda_grid(V, l1, l2, ax=ax, title=title or score)
+        V[l1.index(r[k1]), l2.index(r[k2])] = r["r100"]
+    labels = ("λ1 / λ1_max (ℓ2,1)", "λ2 / λ2_max (G1)") if keys == ("f1", "f2") else ("λ1 (ℓ2,1)", "λ2 (G1)")
+    return plot_lambda_grid(V, l1, l2, ax=ax, title=title or score, axis_labels=labels)

@@ -64,6 +64,7 @@ cli_config: fast   # used by: 29_run_and_eval
 roms_seed: 0   # used by: 30_roms_solver
 roms_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 gal_seq_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
+roms_stretches: [[0, 894], [894, 894]]   # used by: 31_roms_nordland, 32_roms_parameters
 roms_solver_m: 128   # used by: 30_roms_solver
 roms_solver_n: 300   # used by: 30_roms_solver
 roms_solver_s: 10   # used by: 30_roms_solver
