@@ -62,7 +62,9 @@ def test_5c_overlap_within_0_05_ap():
 
 def test_5d_the_ensemble_must_match_the_best_single_modality():
     assert _v(_result(), "5d")["status"] == "reproduced"
-    v = _v(_result(d=[_p(30, modality="hog", multimodal=False), _p(20, modality="hog+gist", multimodal=True)]), "5d")
-    assert v["status"] == "differs" and "recalls less" in v["why"]
+    v = _v(_result(d=[_p(30, modality="hog", multimodal=False), _p(20, modality="hog+gist", multimodal=True),
+                      _p(25, modality="intensity+hog", multimodal=True)]), "5d")
+    assert v["status"] == "differs" and v["why"] == ("the best ensemble (intensity+hog) recalls less than the best "
+                                                     "single modality (hog)")
     v = _v(_result(mods="hog", d=[_p(30, modality="hog", multimodal=False)]), "5d")
-    assert v["status"] == "differs" and "single modality (hog)" in v["why"]
+    assert v["status"] == "differs" and v["why"] == "no ensemble among the feature sets studied"

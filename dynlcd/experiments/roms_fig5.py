@@ -13,7 +13,8 @@ study resumes):
     score chose;
 (c) block-aligned query sequences that do not overlap (stride s) against
     50 % overlap (stride s/2), at ``s_ref`` and the chosen λ;
-(d) the full version on each modality alone and on the chosen feature set.
+(d) the full version on each modality alone, on their ensemble and on the
+    feature set chosen for Table II.
 
 Every point is reported for the paper's score and the order-aware one, with
 its count, Wilson interval and certified solves. The test part is never
@@ -95,7 +96,8 @@ def _run(conf: Conf, t2: dict, cache_dir, client=None, use_cache: bool = True) -
                        for k in (s, max(1, s // 2))], **kw)
     fig_c = Table(dict(r, overlap="no overlap" if r["stride"] == s else "50 % overlap") for sc in conf.scores
                   for r in tc if r["score"] == sc and (r["f1"], r["f2"]) == lam[sc])
-    names = list(dict.fromkeys([*conf.modalities, feats["modalities"]]))
+    # each modality alone, their ensemble, and the set chosen for Table II
+    names = list(dict.fromkeys([*conf.modalities, "+".join(conf.modalities), feats["modalities"]]))
     td = _sweep(conf, [replace(base, modalities=m, f1=lam[sc][0], f2=lam[sc][1]) for sc in conf.scores
                        for m in names], **kw)
     fig_d = Table(dict(r, modality=r["modalities"], multimodal="+" in r["modalities"]) for sc in conf.scores
@@ -163,9 +165,9 @@ def verdicts(result: dict) -> Table:
       (flat at zero is no gain);
     * **5c, overlap barely matters**: reproduced when the AP of no overlap
       and of 50 % overlap differ by at most 0.05;
-    * **5d, the ensemble is best**: reproduced when the chosen multimodal
-      set recalls at least as much as the best single modality (and the
-      chosen set is multimodal at all).
+    * **5d, the ensemble is best**: reproduced when the best multimodal set
+      (the ensemble of the studied modalities, or the set chosen for Table
+      II) recalls at least as much as the best single modality.
 
     Returns
     -------
@@ -227,10 +229,11 @@ def verdicts(result: dict) -> Table:
             multi = [r for r in dd if r["multimodal"]]
             singles = [r for r in dd if not r["multimodal"]]
             best1 = _best(singles) if singles else None
-            ok = bool(multi) and best1 is not None and multi[0]["k100"] >= best1["k100"]
-            why = "" if ok else ("the feature set chosen on validation is a single modality "
-                                 f"({result['chosen_features']['modalities']}): no ensemble to compare"
-                                 if not multi else "the ensemble recalls less than the best single modality")
+            bestm = _best(multi) if multi else None
+            ok = bestm is not None and best1 is not None and bestm["k100"] >= best1["k100"]
+            why = "" if ok else ("no ensemble among the feature sets studied" if not multi else
+                                 f"the best ensemble ({bestm['modality']}) recalls less than the best single "
+                                 f"modality ({best1['modality']})")
             add(f"Fig. 5d, the ensemble of modalities is best ({sc} score)",
                 ours=", ".join(f"{r['modality']}: {_pct(r)}" for r in dd), status="reproduced" if ok else "differs",
                 why=why, settings=f"full ROMS, PCA {result['chosen_features']['pca']}, s={result['s_ref']}")

@@ -1035,7 +1035,8 @@ def result_box(result: dict, paper: dict | None = None) -> str:
         verdict = "reproduced" if r["status"] == "reproduced" else f"{r['status']}: {r['explained_by']}"
         if r["status"] == "differs":
             verdict += f" (row *{r['backing_row']}*)"
-        alt = "same" if r["stable"] else f"{r['alt_status']}: {r['alt_explained_by']}"
+        alt = ("same" if r["stable"] else "reproduced" if r["alt_status"] == "reproduced"
+               else f"{r['alt_status']}: {r['alt_explained_by']}")
         lines.append(f"| {r['cell']} | {r['paper']:.2f} | {r['ours']:.1f} ({r['ours_n']}, {r['ours_ci']}) | "
                      f"{pct(r['order_aware'])} | {pct(r['calibrated'])} | {verdict} | {alt} ({pct(r['alt_ours'])} %, "
                      f"{r['alt_n']}) | {r['notes'] or '–'} |")
@@ -1092,7 +1093,8 @@ def claims(result: dict, *, label: str = "", data: str = "", paper: dict | None 
         settings = (f"s={ours['s']} (by {ch.get('s_how')}, {ch.get('s_edge')}), {lam}chosen on validation; features "
                     f"{cf['modalities']}, PCA {cf['pca']}"
                     + (f"; solver {result['solver']}, certified gap <= {result['gap_tol']:g}" if lam else ""))
-        alt = ("same verdict" if v["stable"] else f"{v['alt_status']} ({v['alt_explained_by']})")
+        alt = ("same verdict" if v["stable"] else "reproduced" if v["alt_status"] == "reproduced"
+               else f"{v['alt_status']} ({v['alt_explained_by']})")
         text = (f"{v['ours']:.1f} % ({v['ours_n']}, 95 % CI {v['ours_ci']}); at ±{v['alt_window']}: "
                 f"{v['alt_ours']:.1f} % ({v['alt_n']}), {alt}")
         if v["certified"] is not None:
