@@ -231,9 +231,13 @@ def verdicts(result: dict) -> Table:
             best1 = _best(singles) if singles else None
             bestm = _best(multi) if multi else None
             ok = bestm is not None and best1 is not None and bestm["k100"] >= best1["k100"]
-            why = "" if ok else ("no ensemble among the feature sets studied" if not multi else
-                                 f"the best ensemble ({bestm['modality']}) recalls less than the best single "
-                                 f"modality ({best1['modality']})")
+            if ok:
+                why = ""
+            elif bestm is None or best1 is None:
+                why = "no ensemble among the feature sets studied" if bestm is None else "no single modality studied"
+            else:
+                why = (f"the best ensemble ({bestm['modality']}) recalls less than the best single modality "
+                       f"({best1['modality']})")
             add(f"Fig. 5d, the ensemble of modalities is best ({sc} score)",
                 ours=", ".join(f"{r['modality']}: {_pct(r)}" for r in dd), status="reproduced" if ok else "differs",
                 why=why, settings=f"full ROMS, PCA {result['chosen_features']['pca']}, s={result['s_ref']}")

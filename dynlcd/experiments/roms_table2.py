@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from dynlcd.experiments._base import Table, cache_root, cached, code_fingerprint, resolve_conf
+from dynlcd.experiments._search import Axis, round_sig, search
 
 __all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "roms_point", "points",
            "input_key", "lambda_scale", "paper_values", "verdicts", "claims", "result_box", "fraction_grid",
@@ -507,118 +508,6 @@ def points(point_confs, *, client=None, cache_dir=None, use_cache: bool = True, 
     return [{r["score"]: r for r in rows} for rows in done]
 
 
-# ------------------------------------------------------------ choosing
-
-
-def _pick(cands: list) -> tuple:
-    """Best ``(key, summary)`` by recall at 100 % precision, then AP, then order; and how it was decided.
-
-    Returns ``(key, how, n_tied)``: ``how`` is ``"recall"``, ``"AP (recall
-    tied)"`` or ``"plateau middle (…)"`` (recall and AP tied: the middle of
-    the tied settings in grid order); ``n_tied`` the candidates sharing the
-    best recall.
-    """
-    best_r = max(r["r100"] for _, r in cands)
-    tied = [(k, r) for k, r in cands if r["r100"] == best_r]
-    if len(tied) == 1:
-        return tied[0][0], "recall", 1
-    best_ap = max(r["ap"] for _, r in tied)
-    tied_ap = [(k, r) for k, r in tied if r["ap"] == best_ap]
-    if len(tied_ap) == 1:
-        return tied_ap[0][0], "AP (recall tied)", len(tied)
-    # a plateau: its middle setting (in grid order), not the first, so a flat stretch does not pull to an edge
-    return tied_ap[(len(tied_ap) - 1) // 2][0], f"plateau middle (recall and AP tied over {len(tied_ap)})", len(tied)
-
-
-def _sig(x: float) -> float:
-    return float(f"{x:.4g}")
-
-
-def _edge(values: list, v, at_limit_low: bool, at_limit_high: bool, budget_low: bool, budget_high: bool) -> tuple:
-    """``(steps from the nearest edge, text)`` of value ``v`` on the (final) grid ``values``."""
-    i = values.index(v)
-    steps = min(i, len(values) - 1 - i)
-    if len(values) == 1:
-        return 0, "single value"
-    if i == 0:
-        why = "the floor" if at_limit_low else "extension budget used" if budget_low else "not extended"
-        return 0, f"at the lower edge ({why})"
-    if i == len(values) - 1:
-        why = "the limit" if at_limit_high else "extension budget used" if budget_high else "not extended"
-        return 0, f"at the upper edge ({why})"
-    return steps, f"{steps} step{'s' if steps > 1 else ''} inside"
-
-
-class _Axis:
-    """One grid axis that grows by a log step (λ fractions) or by doubling (s) at an edge."""
-
-    def __init__(self, values, *, floor, cap, kind: str, budget: int):
-        self.values = sorted(values)
-        self.floor, self.cap, self.kind, self.budget = floor, cap, kind, budget
-        self.used = {"low": 0, "high": 0}
-        self.log: list[str] = []
-
-    def _next(self, side):
-        v = self.values
-        if self.kind == "s":
-            x = v[0] // 2 if side == "low" else v[-1] * 2
-        else:
-            ratio = v[1] / v[0] if len(v) > 1 else 3.0
-            x = _sig(v[0] / ratio) if side == "low" else _sig(min(self.cap, v[-1] * ratio))
-        if side == "low":
-            return x if x >= self.floor and x < v[0] else None
-        return x if x <= self.cap and x > v[-1] else None
-
-    def at_limit(self, side) -> bool:
-        return self._next(side) is None
-
-    def extend(self, side) -> bool:
-        if self.used[side] >= self.budget:
-            return False
-        x = self._next(side)
-        if x is None:
-            return False
-        self.values = sorted([*self.values, x])
-        self.used[side] += 1
-        self.log.append(f"{side} +{x:g}")
-        return True
-
-    def describe(self, v) -> tuple:
-        return _edge(self.values, v, self.at_limit("low"), self.at_limit("high"),
-                     self.used["low"] >= self.budget, self.used["high"] >= self.budget)
-
-
-def _search(axes: dict, evaluate, names) -> dict:
-    """Grid search with edge extension.
-
-    ``axes``: ``{field: _Axis}``; ``evaluate(keys)`` returns ``{key: {name:
-    summary}}`` for keys (tuples of the axes' values in ``axes`` order);
-    every name picks its own best, and any pick on an edge extends that axis
-    (then the search runs again) until no pick is on an extendable edge.
-    Returns ``{name: (key, how, n_tied, summary, results)}``.
-    """
-    import itertools
-
-    fields = list(axes)
-    while True:
-        keys = list(itertools.product(*(axes[f].values for f in fields)))
-        res = evaluate(keys)
-        picks = {}
-        for name in names:
-            key, how, tied = _pick([(k, res[k][name]) for k in keys])
-            picks[name] = (key, how, tied, res[key][name], res)
-        grow = set()
-        for key, *_ in picks.values():
-            for f, v in zip(fields, key, strict=True):
-                vals = axes[f].values
-                if len(vals) > 1 and v == vals[0]:
-                    grow.add((f, "low"))
-                if v == vals[-1]:
-                    grow.add((f, "high"))
-        if not any([axes[f].extend(side) for f, side in sorted(grow)]):
-            return picks
-
-
 # ------------------------------------------------------------ the run
 
 
@@ -679,13 +568,13 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
         return [seen[pc.part][pc] for pc in pcs]
 
     def point(f1, f2, s, part="validation"):
-        return PointConf(conf, mods, pca, _sig(f1), _sig(f2), int(s), part)
+        return PointConf(conf, mods, pca, round_sig(f1), round_sig(f2), int(s), part)
 
     # 2. λ per variant at s_ref (every score picks its own), with edge extension
     fr = [float(x) for x in conf.lambda_fractions]
 
     def lam_axes(variant):
-        mk = functools.partial(_Axis, floor=conf.lambda_floor, cap=1.0, kind="lambda", budget=conf.max_extensions)
+        mk = functools.partial(Axis, floor=conf.lambda_floor, cap=1.0, kind="lambda", budget=conf.max_extensions)
         return {"f1": mk(fr)} if variant == "l21" else {"f2": mk(fr)} if variant == "g1" else \
             {"f1": mk(fr), "f2": mk(fr)}
 
@@ -700,7 +589,7 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
     lam_choice, grids = {}, {}
     for v in VARIANT_ROWS:
         axes = lam_axes(v)
-        picks = _search(axes, functools.partial(lam_eval, v), names)
+        picks = search(axes, functools.partial(lam_eval, v), names)
         grids[v] = {f: list(a.values) for f, a in axes.items()}
         for name, (key, how, tied, _, res) in picks.items():
             f1, f2 = (key[0], 0.0) if v == "l21" else (0.0, key[0]) if v == "g1" else key
@@ -714,7 +603,7 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
 
     # 3. s per row at its λ, with edge extension
     def s_axis():
-        return {"s": _Axis(conf.seq_lens, floor=2, cap=conf.s_limit, kind="s", budget=conf.max_extensions)}
+        return {"s": Axis(conf.seq_lens, floor=2, cap=conf.s_limit, kind="s", budget=conf.max_extensions)}
 
     run_points([point(c["f1"], c["f2"], s) for c in lam_choice.values() for s in conf.seq_lens])
     chosen: dict = {}
@@ -725,7 +614,7 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
             res = run_points([point(c["f1"], c["f2"], k[0]) for k in keys])
             return dict(zip(keys, res, strict=True))
 
-        key, how, tied, r, _ = _search(ax, s_eval, [name])[name]
+        key, how, tied, r, _ = search(ax, s_eval, [name])[name]
         steps, edge = ax["s"].describe(key[0])
         chosen[f"{VARIANT_ROWS[v]}, {name}"] = dict(
             kind="roms", variant=v, score=name, s=key[0], f1=c["f1"], f2=c["f2"], lam1=r["lam1"], lam2=r["lam2"],
@@ -759,7 +648,7 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
                     memo[k] = baseline(kind, "validation", k[0])
             return {k: memo[k] for k in keys}
 
-        key, how, tied, r, _ = _search(ax, b_eval, [label])[label]
+        key, how, tied, r, _ = search(ax, b_eval, [label])[label]
         steps, edge = ax["s"].describe(key[0])
         chosen[label] = dict(kind=kind, variant="", score=None, s=key[0], s_how=how, s_tied=tied, s_steps=steps,
                              s_edge=edge, s_extended="; ".join(ax["s"].log) or "none", s_grid=list(ax["s"].values),

@@ -414,7 +414,7 @@ def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
 
     maps, queries = roms_table2.load_images(t2conf)
     n_val = int(t2["n_val"])
-    w = float(t2["windows"][0]) if "windows" in t2 else float(s)  # Table II's one correctness window
+    w = int(t2["windows"][0]) if "windows" in t2 else int(s)  # Table II's one correctness window (places)
     first = int(t2.get("first", 0))
     vq = np.arange(0, n_val - s + 1, s) + s // 2
     tq = np.asarray(t2["starts"]["test"], np.int64) + s // 2
@@ -422,10 +422,10 @@ def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
     test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=w)
     val.train_images = test.train_images = list(maps[:n_val]) + list(queries[:n_val])
     val.describe = (f"{t2['column']} validation part (places {first}-{first + n_val - 1}): centre frames of {len(vq)} "
-                    f"non-overlapping sequences of {s}; correct = within {w:g} places")
+                    f"non-overlapping sequences of {s}; correct = within {w} places")
     test.describe = (f"{t2['column']} test part of Table II (places {first + n_val}-{first + len(maps) - 1}): the "
                      f"centre frames of its {len(tq)} query sequences (s = {s}, random offsets); correct = within "
-                     f"{w:g} places")
+                     f"{w} places")
     return {"validation": val, "test": test}
 
 
