@@ -107,6 +107,7 @@ def test_show_page_embeds_the_images(tiny, tmp_path):
 
 def test_main_re_solves_the_row_and_says_whether_it_agrees_with_the_table(tmp_path, monkeypatch):
     """End to end on a tiny aligned route with one perceptual alias: offsets, frames, windows, the agreement check."""
+    from dynlcd import cache
     from dynlcd.experiments import gallery_sequences, roms_table2
 
     rng = np.random.default_rng(1)
@@ -125,8 +126,8 @@ def test_main_re_solves_the_row_and_says_whether_it_agrees_with_the_table(tmp_pa
     parts = {"validation": (0, n_val), "test": (n_val, N)}
     monkeypatch.setattr(roms_table2, "main", lambda conf, **kw: t2)
     monkeypatch.setattr(roms_table2, "load_images", lambda conf: (images, images))
-    monkeypatch.setattr(roms_table2, "input_key", lambda conf: {"test": "tiny route"})
-    monkeypatch.setattr(roms_table2, "_DATA", {})
+    monkeypatch.setattr(roms_table2, "inputs", lambda conf: [])  # the route is made here, in memory
+    cache.clear_memo("roms_point_data")
     monkeypatch.setattr(roms_table2, "_part_starts", lambda conf, n: (n_val, parts, {
         "validation": np.array([0, 4]), "test": np.array(starts)}))
     monkeypatch.setattr(roms_table2, "raw_features", lambda conf, k, m, q, cache_dir=None: (raw_map, raw_query))

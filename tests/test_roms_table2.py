@@ -231,23 +231,24 @@ def test_bad_confs_fail_before_any_work(tmp_path):
 
 
 def test_cache_keys_follow_the_files_read_and_the_stretch(tmp_path):
-    """Two folders with the same names and conf, or another stretch: never each other's features."""
+    """Two folders with the same names and conf, or another stretch: never each other's features or results."""
+    import shutil
+
     a = _folders(tmp_path / "a", n=30, seed=1)
     b = _folders(tmp_path / "b", n=30, seed=2)
     ca = _tiny_conf(a, places=30)
-    key_a = t2.input_key(ca)
-    assert key_a["map"] == str((a / "map").resolve()) and key_a["places"] == 30
-    assert t2.input_key(_tiny_conf(b, places=30))["sha256"] != key_a["sha256"]
-    assert t2.input_key(_tiny_conf(a, places=30, first=5))["sha256"] != key_a["sha256"]
+    assert t2.inputs(ca) == [(a / "map").resolve(), (a / "query").resolve()]
     fa = t2.raw_features(ca, "hog", *t2.load_images(ca), cache_dir=tmp_path / "c")
-    # b's files copied over a's (same paths and names): the content hash changes, the features follow
-    import shutil
-
+    # another stretch of the same folder: its own entry
+    c5 = _tiny_conf(a, places=25, first=5)
+    f5 = t2.raw_features(c5, "hog", *t2.load_images(c5), cache_dir=tmp_path / "c")
+    np.testing.assert_array_equal(f5[0], fa[0][5:])
+    # b's files copied over a's (same paths, same names): the content changes, the features follow
     for sub in ("map", "query"):
         shutil.rmtree(a / sub)
         shutil.copytree(b / sub, a / sub)
     fb = t2.raw_features(ca, "hog", *t2.load_images(ca), cache_dir=tmp_path / "c")
     assert not np.array_equal(fa[0], fb[0])
-    assert len(list((tmp_path / "c" / "roms_features").glob("*.npz"))) == 2
+    assert len(list((tmp_path / "c" / "roms_features").glob("*.npz"))) == 3
     with pytest.raises(ValueError, match="first"):
-        t2.input_key(_tiny_conf(a, places=30, first=30))
+        t2.inputs(_tiny_conf(a, places=30, first=30))

@@ -33,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd import cache
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import cache_root, cached, conf_key, resolve_conf
+from dynlcd.experiments._base import cached, resolve_conf
 
 __all__ = ["SequenceGalleryConf", "confs", "main", "select_failures", "true_rank"]
 
@@ -253,13 +254,14 @@ def main(conf: SequenceGalleryConf | str = "full", *, table2="full", cache_dir=N
     t2 = roms_table2.main(t2conf, cache_dir=cache_dir, progress=progress)
     _row(t2["test"], conf.row)  # a clear error before any work
     out = cached("gallery_sequences", conf, lambda: _compute(conf, t2conf, t2, cache_dir),
-                 cache_dir=cache_dir, use_cache=use_cache, extra=[t2conf, roms_table2.input_key(t2conf)])
+                 cache_dir=cache_dir, use_cache=use_cache, inputs=roms_table2.inputs(t2conf), extra=[t2conf])
     page = None
     if write:
         from dynlcd.viz.gallery_sequences import write_sequence_gallery
 
         folder = Path(out_dir) if out_dir is not None else (
-            cache_root(cache_dir) / "gallery_sequences" / conf_key(conf, t2conf, roms_table2.input_key(t2conf)))
+            cache.entry_dir(cache.key("gallery_sequences", conf, inputs=roms_table2.inputs(t2conf), extra=[t2conf]),
+                            cache_dir))
         maps, queries = roms_table2.load_images(t2conf)
         page = write_sequence_gallery(folder, out["cases"], out["summary"], maps, queries, strip=conf.strip,
                                       dpi=conf.dpi)

@@ -134,7 +134,7 @@ def main(conf: Conf | str = "full", *, data_root=None, cache_dir=None, progress:
         conf = replace(conf, table2=resolve_conf(conf.table2, {}, **table2_overrides))
     t2 = roms_table2.main(conf.table2, cache_dir=cache_dir, progress=progress, use_cache=use_cache, client=client)
     out = cached("roms_fig5", conf, lambda: _run(conf, t2, cache_dir, client, use_cache), cache_dir=cache_dir,
-                 use_cache=use_cache, extra=[roms_table2.input_key(conf.table2)])
+                 use_cache=use_cache, inputs=roms_table2.inputs(conf.table2))
     for k in ("a", "a_single", "b", "c", "d"):
         out[k] = Table(out[k])
     return out

@@ -39,8 +39,6 @@ row's numbers on its certified solves only are kept beside the others.
 from __future__ import annotations
 
 import functools
-import hashlib
-import json
 import logging
 import math
 from dataclasses import dataclass, field
@@ -48,11 +46,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cache_root, cached, code_fingerprint, resolve_conf
+from dynlcd.experiments._base import Table, cached, resolve_conf
 from dynlcd.experiments._search import Axis, round_sig, search
 
 __all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "roms_point", "points",
-           "input_key", "lambda_scale", "paper_values", "verdicts", "claims", "result_box", "fraction_grid",
+           "inputs", "lambda_scale", "paper_values", "verdicts", "claims", "result_box", "fraction_grid",
            "VARIANT_ROWS"]
 
 log = logging.getLogger(__name__)
@@ -220,57 +218,36 @@ def load_images(conf: Conf) -> tuple[list, list]:
     return [a.image(i) for i in idx], [b.image(i) for i in idx]
 
 
-_INPUT_KEYS: dict[tuple, str] = {}
-
-
-def input_key(conf: Conf) -> dict:
-    """What the experiment reads: the resolved folders, the stretch and a SHA-256 of the files' bytes.
-
-    Part of every cache key of this module (features, points, results), so
-    another folder, another stretch or edited images never get another's
-    results. Hashed once per process per file state (path, size, mtime, inode).
+def inputs(conf: Conf) -> list[Path]:
+    """The folders the experiment reads, resolved (map and query traversal): every cache key of this module holds
+    their content (:func:`dynlcd.cache.fingerprint`), so another folder or edited images never get another's results.
     """
-    a, b, idx = _sequences(conf)
-    files = [Path(seq.paths[i]).resolve() for seq in (a, b) for i in idx]
-    stats = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ino) for p in files for st in [p.stat()])
-    if stats not in _INPUT_KEYS:
-        h = hashlib.sha256()
-        for p in files:
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
-        _INPUT_KEYS[stats] = h.hexdigest()
-    return {"map": str(Path(a.folder).resolve()), "query": str(Path(b.folder).resolve()), "first": idx.start,
-            "places": len(idx), "sha256": _INPUT_KEYS[stats]}
+    a, b, _ = _sequences(conf)
+    return [Path(a.folder).resolve(), Path(b.folder).resolve()]
 
 
 def raw_features(conf: Conf, name: str, images_map, images_query, *, cache_dir=None) -> tuple[np.ndarray, np.ndarray]:
-    """One modality's raw rows for the map and query images, cached as .npz (atomic writes).
+    """One modality's raw rows for the map and query images of the stretch (:func:`dynlcd.cache.cached_arrays`).
 
-    Learned modalities (ORB-BoW) are fitted on the validation map frames only.
-    The cache key holds :func:`input_key` (the files really read), the
-    validation share, the seed and the library's code.
+    Learned modalities (ORB-BoW) are fitted on the validation map frames only,
+    with ``conf.seed``. The key holds the folders read (:func:`inputs`, by
+    content), the stretch, the validation share, the seed, the modality and
+    the code.
     """
+    from dynlcd import cache
     from dynlcd import descriptors as dd
-    from dynlcd._io import atomic_write
 
-    blob = json.dumps([input_key(conf), name, conf.val_fraction, conf.seed, code_fingerprint()], sort_keys=True)
-    folder = cache_root(cache_dir) / "roms_features"
-    path = folder / f"{hashlib.sha256(blob.encode()).hexdigest()[:24]}.npz"
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                if z["map"].shape[0] == len(images_map) and z["query"].shape[0] == len(images_query):
-                    return z["map"], z["query"]
-        except (OSError, ValueError, KeyError) as e:  # a damaged entry is recomputed
-            log.warning("roms features: ignoring unreadable cache entry %s (%s)", path, e)
-    d = dd.get_descriptor(name)
-    if hasattr(d, "fit"):
-        n_val = int(round(conf.val_fraction * len(images_map)))
-        d.fit(images_map[:n_val], seed=conf.seed)
-    Xm, Xq = d.describe(images_map), d.describe(images_query)
-    folder.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, writer=lambda fh: np.savez(fh, map=Xm, query=Xq))
-    return Xm, Xq
+    def compute():
+        d = dd.get_descriptor(name)
+        if hasattr(d, "fit"):
+            n_val = int(round(conf.val_fraction * len(images_map)))
+            d.fit(images_map[:n_val], seed=conf.seed)
+        return {"map": d.describe(images_map), "query": d.describe(images_query)}
+
+    key = {"modality": name, "source": conf.source, "first": int(conf.first), "places": int(conf.places),
+           "n": [len(images_map), len(images_query)], "val_fraction": conf.val_fraction, "seed": conf.seed}
+    z = cache.cached_arrays("roms_features", key, compute, inputs=inputs(conf), cache_dir=cache_dir)
+    return z["map"], z["query"]
 
 
 def _features(raw, mods, pca, n_val):
@@ -399,21 +376,23 @@ class PointConf:
     stride: int = 0
 
 
-#: Features per (conf, inputs, modalities, pca), made once per process.
-_DATA: dict[tuple, dict] = {}
-
-
 def _point_data(conf: Conf, modalities: str, pca: int, cache_dir) -> dict:
-    """Features ``Xm, Xq`` (N, d) of the stretch (fitted on validation), ``n_val``, parts and query offsets."""
-    key = (conf, json.dumps(input_key(conf), sort_keys=True), modalities, int(pca))
-    if key not in _DATA:
+    """Features ``Xm, Xq`` (N, d) of the stretch (fitted on validation), ``n_val``, parts and query offsets.
+
+    Made once per process and inputs (:func:`dynlcd.cache.memo`; a swapped folder is loaded again).
+    """
+    from dynlcd import cache
+
+    def compute():
         maps, queries = load_images(conf)
         n_val, parts, starts = _part_starts(conf, len(maps))
         mods = modalities.split("+")
         raw = {k: raw_features(conf, k, maps, queries, cache_dir=cache_dir) for k in mods}
         Xm, Xq = _features(raw, mods, pca, n_val)
-        _DATA[key] = {"Xm": Xm, "Xq": Xq, "n_val": n_val, "parts": parts, "starts": starts, "lmax": {}}
-    return _DATA[key]
+        return {"Xm": Xm, "Xq": Xq, "n_val": n_val, "parts": parts, "starts": starts}
+
+    return cache.memo("roms_point_data", {"conf": conf, "modalities": modalities, "pca": int(pca)}, compute,
+                      inputs=inputs(conf))
 
 
 def lambda_scale(map_feats, query_feats, starts, s: int) -> tuple[float, float]:
@@ -443,10 +422,9 @@ def lambda_scale(map_feats, query_feats, starts, s: int) -> tuple[float, float]:
 
 
 def _lmax(d: dict, s: int) -> tuple[float, float]:
-    if s not in d["lmax"]:
-        n_val = d["n_val"]
-        d["lmax"][s] = lambda_scale(d["Xm"][:n_val], d["Xq"][:n_val], d["starts"]["validation"], s)
-    return d["lmax"][s]
+    """:func:`lambda_scale` on the validation part of ``d`` (its random query offsets)."""
+    n_val = d["n_val"]
+    return lambda_scale(d["Xm"][:n_val], d["Xq"][:n_val], d["starts"]["validation"], s)
 
 
 def _solve_part(conf: PointConf, cache_dir=None, keep_weights: bool = False):
@@ -494,7 +472,7 @@ def roms_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> li
         return rows
 
     return cached("roms_point", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                  extra=[input_key(conf.table2)])
+                  inputs=inputs(conf.table2))
 
 
 def points(point_confs, *, client=None, cache_dir=None, use_cache: bool = True, progress: bool = False,
@@ -687,9 +665,11 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
         solves[p] = {"certified": sum(int(r["certified"]) for r in firsts), "n": sum(int(r["n_solves"]) for r in firsts),
                      "points": len(firsts)}
     return {"column": conf.column, "first": int(conf.first), "places": N, "n_val": n_val, "windows": list(W),
-            "solver": conf.solver, "gap_tol": conf.gap_tol, "inputs": input_key(conf), "features": feat_rows,
+            "solver": conf.solver, "gap_tol": conf.gap_tol, "inputs": [str(p) for p in inputs(conf)],
+            "features": feat_rows,
             "chosen_features": {"modalities": mods, "pca": pca},
-            "lambda_max": [{"s": s, "lam1_max": lm[0], "lam2_max": lm[1]} for s, lm in sorted(d["lmax"].items())],
+            "lambda_max": [{"s": s, "lam1_max": lm[0], "lam2_max": lm[1]}
+                           for s in sorted({int(pc.s) for pc in seen["validation"]}) for lm in [_lmax(d, s)]],
             "lambda_grids": grids, "validation": val_rows,
             "choices": [{"row": k, **{f: (", ".join(f"{x:g}" for x in v) if isinstance(v, list) else v)
                                       for f, v in c.items()}} for k, c in chosen.items()],
@@ -729,7 +709,7 @@ def main(conf: Conf | str = "full", *, cache_dir=None, progress: bool = False, u
     conf = resolve_conf(conf, confs, **overrides)
     _check_conf(conf)
     out = cached("roms_table2", conf, lambda: _run(conf, progress, cache_dir, client, use_cache), cache_dir=cache_dir,
-                 use_cache=use_cache, extra=[input_key(conf)])
+                 use_cache=use_cache, inputs=inputs(conf))
     for k in ("features", "validation", "choices", "test"):
         out[k] = Table(out[k])
     return out

@@ -473,8 +473,7 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
         return rows
 
     return Table(cached("single_image_table2_split", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
-                        extra=[t2conf, roms_table2.input_key(t2conf), t2["starts"]["test"], s,
-                               t2.get("windows")]))
+                        inputs=roms_table2.inputs(t2conf), extra=[t2conf, t2["starts"]["test"], s, t2.get("windows")]))
 
 
 def stored_curves(rows, part: str = "test") -> dict:
