@@ -41,7 +41,7 @@ def test_fig5_sweep_on_a_local_cluster_equals_serial_and_resumes(table2_conf, tm
     assert {(r["f1"], r["f2"]) for r in serial["a"]} == {(a, b) for a in (0.05, 0.3) for b in (0.05, 0.3)}
     assert {r["s"] for r in serial["b"]} == {3, 5} and len(serial["b"]) == 2 * len(conf.scores)
     assert {r["overlap"] for r in serial["c"]} == {"no overlap", "50 % overlap"}
-    assert {r["modality"] for r in serial["d"]} == {"hog", "intensity"}
+    assert {r["modality"] for r in serial["d"]} == {"hog", "intensity", "hog+intensity"}  # alone, and their ensemble
     sv = serial["solves"]
     assert sv["certified"] == sv["n"] > 0  # every solve behind the figure certified, counted once per point
     # Fig. 5a's points are Table II's own validation runs of the full version (one cache, one computation)
