@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
+from dynlcd.experiments._base import Table, cached, resolve_conf
 
 __all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
 
@@ -406,8 +406,7 @@ def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool
         return rows
 
     conf_for_key = replace(conf, data_root=str(root) if root is not None else None)
-    return Table(cached("single_image", conf_for_key, compute, inputs=data_inputs(root, *conf.datasets),
-                        cache_dir=cache_dir, use_cache=use_cache))
+    return Table(cached("single_image", conf_for_key, compute, cache_dir=cache_dir, use_cache=use_cache))
 
 
 def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
@@ -415,15 +414,18 @@ def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:
 
     maps, queries = roms_table2.load_images(t2conf)
     n_val = int(t2["n_val"])
+    w = int(t2["windows"][0]) if "windows" in t2 else int(s)  # Table II's one correctness window (places)
+    first = int(t2.get("first", 0))
     vq = np.arange(0, n_val - s + 1, s) + s // 2
     tq = np.asarray(t2["starts"]["test"], np.int64) + s // 2
-    val = _Split(maps[:n_val], [queries[int(i)] for i in vq], vq, tolerance=s)
-    test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=s)
+    val = _Split(maps[:n_val], [queries[int(i)] for i in vq], vq, tolerance=w)
+    test = _Split(maps[n_val:], [queries[n_val + int(i)] for i in tq], tq, tolerance=w)
     val.train_images = test.train_images = list(maps[:n_val]) + list(queries[:n_val])
-    val.describe = (f"{t2['column']} validation part (places 0-{n_val - 1}): centre frames of {len(vq)} "
-                    f"non-overlapping sequences of {s}; correct = within {s} places")
-    test.describe = (f"{t2['column']} test part of Table II (places {n_val}-{len(maps) - 1}): the centre frames of "
-                     f"its {len(tq)} query sequences (s = {s}, random offsets); correct = within {s} places")
+    val.describe = (f"{t2['column']} validation part (places {first}-{first + n_val - 1}): centre frames of {len(vq)} "
+                    f"non-overlapping sequences of {s}; correct = within {w} places")
+    test.describe = (f"{t2['column']} test part of Table II (places {first + n_val}-{first + len(maps) - 1}): the "
+                     f"centre frames of its {len(tq)} query sequences (s = {s}, random offsets); correct = within "
+                     f"{w} places")
     return {"validation": val, "test": test}
 
 
@@ -433,7 +435,7 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
 
     The test queries are the centre frames of :mod:`dynlcd.experiments.roms_table2`'s test
     sequences (its single-image row's ``s``, random offsets), scored as that row is (correct
-    within ``s`` places); each method's settings are chosen on the validation part of the same
+    within Table II's window); each method's settings are chosen on the validation part of the same
     split (centre frames of non-overlapping sequences, as :func:`main` does), and FAB-MAP
     learns on the validation part only.
 
@@ -470,8 +472,8 @@ def on_table2_split(table2="full", conf: SingleImageConf | str = "full", *, cach
             r["dataset"] = t2["column"]
         return rows
 
-    return Table(cached("single_image_table2_split", conf, compute, inputs=roms_table2.inputs(t2conf),
-                        cache_dir=cache_dir, use_cache=use_cache, extra=[t2conf, t2["starts"]["test"], s]))
+    return Table(cached("single_image_table2_split", conf, compute, cache_dir=cache_dir, use_cache=use_cache,
+                        inputs=roms_table2.inputs(t2conf), extra=[t2conf, t2["starts"]["test"], s, t2.get("windows")]))
 
 
 def stored_curves(rows, part: str = "test") -> dict:

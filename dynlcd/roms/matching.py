@@ -136,6 +136,8 @@ class SequenceMatches:
         Certified relative duality gap of each solve.
     converged : ndarray, shape (K,), bool
         ``gap <= gap_tol``.
+    weights : list of ndarray, shape (n, s), float64, optional
+        ``|A|`` of every solve (``keep_weights=True`` only).
     """
 
     starts: np.ndarray
@@ -144,6 +146,7 @@ class SequenceMatches:
     iterations: np.ndarray | None = None
     gap: np.ndarray | None = None
     converged: np.ndarray | None = None
+    weights: list | None = None
 
     @property
     def score(self) -> np.ndarray:
@@ -158,7 +161,7 @@ SOLVERS = {"fast": 20000, "irls": 100, "active": 100}
 def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int, lam1: float, lam2: float,
                     *, solver: str = "fast", tol: float = 1e-3, gap_tol: float = 1e-4, max_iter: int | None = None,
                     prune: float = 1e-10, velocities=(1.0,), progress: bool = False,
-                    prepared: RomsMap | None = None) -> SequenceMatches:
+                    prepared: RomsMap | None = None, keep_weights: bool = False) -> SequenceMatches:
     """Match query sequences ``query_feats[t : t + seq_len]`` (t in ``starts``) against a grouped map.
 
     Parameters
@@ -193,6 +196,9 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
         The map already prepared for ``"fast"`` (built from ``map_feats.T``
         and groups of ``group_len``), when one map is matched many times
         (e.g. a λ grid); built here otherwise.
+    keep_weights : bool
+        Keep every solve's ``|A|`` (``SequenceMatches.weights``), e.g. for a
+        failure gallery that must show the very solves a table scored.
 
     Returns
     -------
@@ -234,6 +240,7 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
 
         loop = tqdm(loop, desc="ROMS queries")
     active = None
+    kept: list | None = [] if keep_weights else None
     prev_t, prev = -2, None
     for q in loop:
         t = int(starts[q])
@@ -254,6 +261,8 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
                                     warn=False)
             active = res.active
         absA = np.abs(res.A)
+        if kept is not None:
+            kept.append(absA)
         for sc in SCORES:
             value, cen, anchor = candidate_scores(absA, gstart, gsize, sc, velocities)
             for cf in CONFIDENCES:
@@ -265,7 +274,7 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
     if not conv.all():
         log.info("match_sequences: %d of %d solves above gap_tol %.3g (worst %.3g)", int((~conv).sum()), K,
                  gap_tol, float(gaps.max()))
-    return SequenceMatches(starts, centre, conf, its, gaps, conv)
+    return SequenceMatches(starts, centre, conf, its, gaps, conv, kept)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
