@@ -76,7 +76,7 @@ class RansacConfig:
     confidence: float = 0.999
     chunk: int = 64
 
-    def accepts(self, n_inliers: int, n_matches: int) -> bool:
+    def accepts(self, n_inliers: float, n_matches: int) -> bool:
         """The verification rule: enough inliers, absolutely and as a share of the matches."""
         return n_inliers >= max(self.min_inliers, 2) and n_inliers >= self.min_inlier_ratio * n_matches
 
@@ -94,6 +94,9 @@ class RigidTransform2D:
         Enough inliers by the :class:`RansacConfig` rules.
     rmse : float
         Root-mean-square residual of the inliers.
+    weights : ndarray, shape (N,), float64, or None
+        The matches' weights when the estimate was weighted
+        (:func:`ransac_rigid_2d` ``weights=``), else None.
     """
 
     R: np.ndarray
@@ -101,10 +104,18 @@ class RigidTransform2D:
     inliers: np.ndarray
     verified: bool
     rmse: float = float("nan")
+    weights: np.ndarray | None = None
 
     @property
     def n_inliers(self) -> int:
         return int(self.inliers.sum())
+
+    @property
+    def support(self) -> float:
+        """What the acceptance rule counts: the inliers, or the sum of their weights when weighted."""
+        if self.weights is None:
+            return float(self.n_inliers)
+        return float(self.weights[self.inliers].sum())
 
     @property
     def angle(self) -> float:
@@ -201,7 +212,7 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
 
 
 def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = RansacConfig(), *,
-                    seed: int | np.random.Generator = 0) -> RigidTransform2D:
+                    seed: int | np.random.Generator = 0, weights: np.ndarray | None = None) -> RigidTransform2D:
     """Robust 2-D rigid transform between matched points.
 
     Parameters
@@ -211,6 +222,13 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     config : RansacConfig
     seed : int or numpy.random.Generator
         Same seed, same result.
+    weights : ndarray, shape (N,), float, optional
+        Per-match weights in [0, 1]. Each match then counts with its weight:
+        in the MSAC cost (``w * min(r², threshold²)``), in the adaptive stop,
+        in the Kabsch refinement and in the acceptance rule, which compares
+        the weighted inlier sum (``RigidTransform2D.support``) with
+        ``min_inliers``. Hypotheses are still drawn uniformly. Without
+        weights every match counts 1 (the same computation as before).
 
     Returns
     -------
@@ -222,14 +240,22 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     if p.ndim != 2 or p.shape[1] != 2 or q.shape != p.shape:
         raise ValueError(f"src/dst: expected equal shapes (N, 2), got {p.shape}, {q.shape}")
     n = len(p)
+    wt = None
+    if weights is not None:
+        wt = np.asarray(weights, float)
+        if wt.shape != (n,):
+            raise ValueError(f"weights: expected shape ({n},) (one per match), got {wt.shape}")
+        if not np.all(np.isfinite(wt)) or (wt < 0).any() or (wt > 1).any():
+            raise ValueError("weights: expected finite values in [0, 1]")
     if n < 2:
-        return RigidTransform2D.failed(n)
+        out = RigidTransform2D.failed(n)
+        return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
     rng = np.random.default_rng(seed)
     thr2 = config.threshold**2
     # all samples drawn up front (same seed, same draws whatever the early stop)
     a = rng.integers(0, n, config.iterations)
     b = (a + rng.integers(1, n, config.iterations)) % n
-    best_cost, best_R, best_t, best_k = np.inf, None, None, 0
+    best_cost, best_R, best_t = np.inf, None, None
     done = 0
     needed = config.iterations
     for s0 in range(0, config.iterations, config.chunk):
@@ -248,27 +274,31 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
         R, t = two_point_rigid(P[ok], Q[ok])
         pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
         r2 = ((pred - q[None]) ** 2).sum(-1)
-        # MSAC cost: truncated squared residuals; the lowest wins
-        cost = np.minimum(r2, thr2).sum(1)
+        # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
+        cost = np.minimum(r2, thr2).sum(1) if wt is None else (np.minimum(r2, thr2) * wt).sum(1)
         h = int(np.argmin(cost))
         if cost[h] < best_cost:
             best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
-            best_k = int((r2[h] <= thr2).sum())
+            # inlier share (weighted: of the total weight)
+            if wt is None:
+                w = int((r2[h] <= thr2).sum()) / n
+            else:
+                w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
             # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
-            w = best_k / n
             if w >= 1.0:
                 needed = 0
             elif w > 0:
                 needed = min(config.iterations,
                              int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
     if best_R is None or best_t is None:
-        return RigidTransform2D.failed(n)
+        out = RigidTransform2D.failed(n)
+        return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
     inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
     Rb, tb = best_R, best_t
     for _ in range(config.refine_steps):
-        if inl.sum() < 2:
+        if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
             break
-        Rb, tb = kabsch_2d(p[inl], q[inl])
+        Rb, tb = kabsch_2d(p[inl], q[inl]) if wt is None else kabsch_2d(p[inl], q[inl], wt[inl])
         res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
         new = res2 <= thr2
         if np.array_equal(new, inl):
@@ -277,8 +307,9 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
     k = int(inl.sum())
     rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
-    verified = config.accepts(k, n)
-    return RigidTransform2D(Rb, tb, inl, bool(verified), rmse)
+    support = k if wt is None else float(wt[inl].sum())
+    verified = config.accepts(support, n)
+    return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)
 
 
 # --------------------------------------------------------------------------- temporal consistency

@@ -1,53 +1,119 @@
-"""Table 3 of paper 001 (the cue ablation) on calibrated synthetic towns, with oracle and no-traffic rows.
+"""Table 3 of paper 001 (the cue ablation) on calibrated synthetic towns, with oracle, control and no-traffic rows.
 
-Rows (the same features, poses, vocabulary and verification for every row;
-only the soft weights before NetVLAD, or the world, differ):
+Rows (the same towns, poses, features, vocabulary and verification for every
+row; only the soft weights, where they act, or the world differ):
 
 - ``baseline``: w = 1;
 - ``cross-path``, ``persistence``, ``fused``: the paper's suppressor (Eq. 1-10),
-  one cue, the other, both;
-- ``oracle-moving``: w = 0 on keypoints whose 3 x 3 BEV neighbourhood holds a
-  point of a moving object (SemanticKITTI labels), w = 1 elsewhere;
-- ``oracle-moving+churn``: also w = 0 on parked vehicles that arrive or
-  leave between two visits (the semi-static change);
+  one cue, the other, both; the weights act before NetVLAD only, as the
+  paper has it;
+- controls of the fused row: ``constant`` (every keypoint gets one weight,
+  the median of the fused weights on the conf's *validation* towns, never
+  the test towns: what the weights' overall scale alone does to NetVLAD) and
+  ``shuffled`` (the fused weights permuted among a frame's keypoints, seeded:
+  the same weights on the wrong keypoints);
+- oracles: ``oracle-moving`` (w = 0 on keypoints whose 3 x 3 BEV
+  neighbourhood holds a point of a moving object, SemanticKITTI labels),
+  ``oracle-moving+churn`` (also parked vehicles that arrive or leave between
+  two visits: the best a *dynamic* probability could do) and ``oracle-all``
+  (every vehicle and person, parked or not); w = 1 elsewhere;
+- the same weights also in verification: ``fused+ransac``,
+  ``oracle-moving+churn+ransac``, ``oracle-all+ransac``: NetVLAD as in the
+  row named, and RANSAC sees the weights too (below);
 - ``no-traffic``: the baseline on the same town and poses with no moving
   agents and every parking bay frozen in its first-visit state.
+
+**Weights in verification** (fixed before the run). A frame's weights are
+divided by their median over its keypoints of positive weight and capped at
+1 (:func:`verification_weights`): a constant weight then changes nothing,
+an oracle's 0/1 weights stay 0/1. Keypoints of weight 0 are not matched;
+every match counts with the product of its two keypoints' weights in the
+MSAC cost, the refinement and the inlier count that the thresholds are
+compared with (:func:`dynlcd.pipeline.features.verify_pair`). The query's
+rotated BEV copies are re-detected keypoints: an oracle labels them from
+the scan like any keypoint, a suppressor's weight is that of the nearest
+unrotated keypoint. The paper's text has the weights act before NetVLAD
+only ("Without modifying the standard NetVLAD-based retrieval and geometric
+verification backbone"); these rows are the other reading.
 
 Metrics, pooled over the test towns: AP of the top-1 NetVLAD similarity
 (retrieval alone), R@1 and R@1 % (share of loop queries with a true match in
 the first candidate / the first 1 % of the frames), and AP after geometric
 and temporal verification at fixed minimum inlier counts. Differences to the
-baseline come with paired bootstrap intervals over queries.
+baseline come with paired-bootstrap intervals and p-values over queries
+(:mod:`dynlcd.experiments._paired`).
 
-**Verdict rule** (fixed before any run): on a benchmark and metric, the claim
-"suppression raises AP" is testable only where ``oracle-moving+churn -
-baseline`` (the best a dynamic probability could do) has a 95 % interval
-above 0; there the ``fused`` row is judged: its interval above 0 is a gain
-(reproduced), below 0 a loss (differs), else no detectable gain (differs).
-Where the oracle gain is not significant the benchmark cannot test the claim.
+**Verdict rule** (fixed before any run; :func:`metric_verdicts` per metric on
+the page, :func:`family_verdict` for the scorecard). The claim "suppression
+raises AP" is testable on a metric only where ``oracle-moving+churn -
+baseline`` has a 95 % interval above 0; there the ``fused`` row is judged:
+its interval above 0 is a gain (reproduced), else no detectable gain
+(differs). Two repairs, fixed before the run of this version:
+
+1. a fused row whose interval lies *below* 0 is reported as "differs (fused
+   significantly worse than the baseline)" whatever the oracle does: a loss
+   is a finding, not an untestable case;
+2. the scorecard judges verified AP at *every* inlier threshold together,
+   with Holm's step-down correction over the thresholds at a family-wise
+   level of 5 % (two-sided bootstrap p-values): differs if fused is
+   significantly worse at any threshold; else not testable if the oracle's
+   gain is significant at none; else reproduced if fused gains significantly
+   at a threshold where the oracle does, differs otherwise.
+
+The ``fused+ransac`` row is judged by the same rule against
+``oracle-moving+churn+ransac``. The control rows are not part of the rule;
+the page shows ``fused - constant`` and ``fused - shuffled`` beside it, so a
+gain that a constant weight gives as well is read as what it is.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import json
 import logging
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments import _paired
+from dynlcd.experiments._base import Table, cached, resolve_conf, sweep
+from dynlcd.experiments._odometry import OdometryNoise, noisy_poses, pose_errors
 
-__all__ = ["ROWS", "Table3Conf", "assemble", "confs", "differences", "keypoint_labels", "main", "mid_high_precision",
-           "per_town", "pr_curves", "summary", "town", "town_dataset", "verdicts"]
+__all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "RANSAC_OF", "ROWS", "SUPPRESSION",
+           "Table3Conf", "assemble", "confs", "contrasts", "differences", "family_verdict", "keypoint_labels", "main",
+           "metric_verdicts", "mid_high_precision", "per_town", "pr_curves", "recovered", "run", "summary", "town",
+           "town_dataset", "validation", "verdicts", "verification_weights"]
 
 log = logging.getLogger(__name__)
 
-ROWS = ("baseline", "cross-path", "persistence", "fused", "oracle-moving", "oracle-moving+churn", "no-traffic")
 SUPPRESSION = ("cross-path", "persistence", "fused")
 ORACLE = "oracle-moving+churn"
+ORACLES = ("oracle-moving", ORACLE, "oracle-all")
+#: verification rows and the row whose weights they use
+RANSAC_OF = {"fused+ransac": "fused", "oracle-moving+churn+ransac": ORACLE, "oracle-all+ransac": "oracle-all"}
+ROWS = ("baseline", *SUPPRESSION, "constant", "shuffled", *ORACLES, *RANSAC_OF, "no-traffic")
+#: the judged rows and the oracle that gates each
+GATES = {"fused": ORACLE, "fused+ransac": "oracle-moving+churn+ransac"}
+#: family-wise level of the verdicts
+ALPHA = 0.05
+#: NetVLAD vocabularies a conf can name ("kmeans": centres fitted on each test town's own features, no labels)
+NETVLAD = ("kmeans",)
+#: SemanticKITTI classes of "every vehicle and person" (parked and moving)
+VEHICLE_PERSON = (10, 11, 13, 15, 16, 18, 20, 30, 31, 32, *range(252, 260))
+
+LABELS = {
+    "baseline": "baseline (w = 1)", "cross-path": "cross-path only", "persistence": "persistence only",
+    "fused": "fused (the paper's method)", "constant": "control: one constant weight",
+    "shuffled": "control: fused weights shuffled in the frame", "oracle-moving": "oracle: moving objects w = 0",
+    ORACLE: "oracle: moving + churned parked w = 0", "oracle-all": "oracle: every vehicle and person w = 0",
+    "fused+ransac": "fused, also in RANSAC", "oracle-moving+churn+ransac": "oracle moving + churned, also in RANSAC",
+    "oracle-all+ransac": "oracle every vehicle and person, also in RANSAC", "no-traffic": "no traffic at all",
+}
 
 
 @dataclass(frozen=True)
@@ -57,9 +123,9 @@ class Table3Conf:
     Attributes
     ----------
     preset : str
-        ``data_synth`` preset of the test towns (the dynamic level).
+        ``data_synth`` preset of the towns (the world and its dynamic level).
     test_seeds : tuple of int
-        Town seeds; each town is one sequence driving the whole town-loop route.
+        Town seeds; each town is one sequence driving the town-loop route.
     step : float
         Metres between frames (the frame rate follows from the preset's ``ego_speed``).
     frames : int or None
@@ -67,8 +133,10 @@ class Table3Conf:
     pipeline : str
         ``LoopPipeline`` preset ("town": ALIKE-T, 0/180 degree rotations; the
         built-in extractor replaces ALIKE-T when its weights are missing).
+    netvlad : str
+        NetVLAD vocabulary, one of :data:`NETVLAD`.
     thresholds : tuple of int
-        Minimum RANSAC inliers of the verified rows.
+        Minimum RANSAC inliers of the verified metrics (the verdict's family).
     radius, min_gap : float, int
         Ground truth: frames within ``radius`` m, more than ``min_gap`` frames apart, causal.
     n_boot : int
@@ -76,10 +144,17 @@ class Table3Conf:
     data_root : str or None
         Real-data folder (ALIKE weights); None: :func:`dynlcd.data_root`.
     overrides : tuple of (str, value)
-        Extra ``data_synth.presets.get`` overrides for every town.
-    no_traffic : bool
-        Also run the ``no-traffic`` row (one more LiDAR-only rendering per town);
-        without it the row is absent from the tables.
+        Extra ``data_synth.presets.get`` overrides for every town (test and validation).
+    rows : tuple of str
+        Rows computed, a subset of :data:`ROWS` holding ``baseline``.
+    val_seeds : tuple of int
+        Validation towns (same preset and overrides, other seeds): the
+        ``constant`` row's weight is the median fused weight there.
+    val_frames : int or None
+        Frames per validation town (None: ``frames``).
+    odometry : OdometryNoise or None
+        Poses given to suppression and to an odometry rotation search: None
+        the ground truth, else :func:`dynlcd.experiments._odometry.noisy_poses`.
     """
 
     preset: str = "high-dynamic"
@@ -87,24 +162,52 @@ class Table3Conf:
     step: float = 4.0
     frames: int | None = None
     pipeline: str = "town"
+    netvlad: str = "kmeans"
     thresholds: tuple[int, ...] = (25, 40, 60)
     radius: float = 4.0
     min_gap: int = 50
     n_boot: int = 1000
     data_root: str | None = None
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
-    no_traffic: bool = True
+    rows: tuple[str, ...] = ROWS
+    val_seeds: tuple[int, ...] = (101,)
+    val_frames: int | None = None
+    odometry: OdometryNoise | None = None
+
+    def __post_init__(self):
+        bad = [r for r in self.rows if r not in ROWS]
+        if bad or "baseline" not in self.rows:
+            raise ValueError(f"rows: expected a subset of {list(ROWS)} holding 'baseline', got {list(self.rows)}")
+        if len(set(self.rows)) != len(self.rows):
+            raise ValueError(f"rows: a row is named twice in {list(self.rows)}")
+        if self.netvlad not in NETVLAD:
+            raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {self.netvlad!r}")
+        if not self.thresholds or any(int(t) != t or t < 2 for t in self.thresholds):
+            raise ValueError(f"thresholds: expected integers >= 2, got {self.thresholds}")
+        if "constant" in self.rows:
+            if not self.val_seeds:
+                raise ValueError("val_seeds: the constant row needs at least one validation town")
+            shared = sorted(set(self.val_seeds) & set(self.test_seeds))
+            if shared:
+                raise ValueError(f"val_seeds: {shared} are also test seeds; the constant must not see the test towns")
 
 
 #: a small camera and a coarse LiDAR for quick runs (tests, the smoke profile): KITTI's intrinsics at quarter size
 QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("camera.fy", 179.7),
          ("camera.cx", 151.8), ("camera.cy", 46.3), ("lidar.azimuth_resolution", 0.8))
+#: the rows a quick run computes (no verification rows: each needs its own RANSAC checks)
+QUICK_ROWS = tuple(r for r in ROWS if r not in ("oracle-moving+churn+ransac",))
 
 confs: dict[str, Table3Conf] = {
-    "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=100, overrides=QUICK),
-    "smoke": Table3Conf(test_seeds=(201,), frames=84, pipeline="fast", n_boot=200, overrides=QUICK),
+    "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=100, overrides=QUICK, val_frames=30),
+    "smoke": Table3Conf(test_seeds=(201,), frames=84, pipeline="fast", n_boot=200, overrides=QUICK, val_frames=40,
+                        rows=QUICK_ROWS),
+    "smoke-kitti-like": Table3Conf(preset="kitti-like", test_seeds=(201,), frames=84, pipeline="fast", n_boot=200,
+                                   overrides=QUICK, val_frames=40, rows=QUICK_ROWS),
     # three towns x 200 frames (4 m apart): about 70 loop queries each, more than 200 in all
-    "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000),
+    "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000, val_frames=100),
+    "full-kitti-like": Table3Conf(preset="kitti-like", test_seeds=(201, 202, 203), frames=200, n_boot=1000,
+                                  val_frames=100),
 }
 
 
@@ -129,7 +232,8 @@ def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], ra
     Returns
     -------
     dict of ndarray (N,) bool
-        ``moving`` and ``churn`` (a churned parked vehicle in the neighbourhood).
+        ``moving``, ``churn`` (a churned parked vehicle in the neighbourhood)
+        and ``vehicle_person`` (any vehicle or person, :data:`VEHICLE_PERSON`).
     """
     from scipy import ndimage
 
@@ -138,19 +242,39 @@ def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], ra
 
     n = len(bev_xy)
     if frame.labels is None or n == 0:
-        return {"moving": np.zeros(n, bool), "churn": np.zeros(n, bool)}
+        return {k: np.zeros(n, bool) for k in ("moving", "churn", "vehicle_person")}
     bev = point_cloud_to_bev(frame.scan, bev_config)
     moving = moving_features(bev, frame.labels, bev_xy, radius=radius)
     inst = (np.asarray(frame.labels, np.uint32) >> np.uint32(16)).astype(np.int64)
     cls = np.asarray(frame.labels, np.uint32) & 0xFFFF
-    mask = np.isin(inst, sorted(churned)) & np.isin(cls, (10, 18, 13))
-    cells = bev.labels_per_cell(mask)
-    if radius > 0:
-        cells = ndimage.binary_dilation(cells, np.ones((2 * radius + 1,) * 2, bool))
-    h, w = cells.shape
     pix = np.round(np.asarray(bev_xy, float)).astype(np.int64)
-    churn = cells[np.clip(pix[:, 1], 0, h - 1), np.clip(pix[:, 0], 0, w - 1)]
-    return {"moving": np.asarray(moving, bool), "churn": np.asarray(churn, bool)}
+
+    def near(mask):
+        cells = bev.labels_per_cell(mask)
+        if radius > 0:
+            cells = ndimage.binary_dilation(cells, np.ones((2 * radius + 1,) * 2, bool))
+        h, w = cells.shape
+        return cells[np.clip(pix[:, 1], 0, h - 1), np.clip(pix[:, 0], 0, w - 1)]
+
+    churn = near(np.isin(inst, sorted(churned)) & np.isin(cls, (10, 18, 13)))
+    every = near(np.isin(cls, VEHICLE_PERSON))
+    return {"moving": np.asarray(moving, bool), "churn": np.asarray(churn, bool),
+            "vehicle_person": np.asarray(every, bool) | np.asarray(moving, bool)}
+
+
+def verification_weights(w: np.ndarray) -> np.ndarray:
+    """A frame's weights as verification counts them: ``min(1, w / median(w[w > 0]))``, zeros kept.
+
+    A constant weight becomes 1 everywhere (no change to verification); 0/1
+    oracle weights stay 0/1. ``(N,)`` float64 in [0, 1].
+    """
+    w = np.asarray(w, float)
+    if w.ndim != 1 or not np.all(np.isfinite(w)) or (w < 0).any():
+        raise ValueError(f"w: expected finite non-negative weights (N,), got shape {w.shape}")
+    pos = w[w > 0]
+    if not len(pos):
+        return np.zeros_like(w)
+    return np.minimum(1.0, w / float(np.median(pos)))
 
 
 # --------------------------------------------------------------------------- one town
@@ -170,9 +294,18 @@ def _pipeline(conf: Table3Conf):
     return pipe
 
 
-def _dataset(conf: Table3Conf, seed: int, **extra):
-    import json
+def _check(conf: Table3Conf) -> None:
+    """Refuse a conf whose rows its pipeline cannot run, before any rendering."""
+    from dynlcd.pipeline import PipelineConfig
 
+    cfg = PipelineConfig.preset(conf.pipeline)
+    ransac_rows = [r for r in conf.rows if r in RANSAC_OF]
+    if ransac_rows and cfg.rotations > 1 and cfg.rotation_search != "all":
+        raise ValueError(f"rows: {ransac_rows} need every query rotation extracted up front (rotation_search='all'); "
+                         f"pipeline {conf.pipeline!r} has rotation_search={cfg.rotation_search!r}")
+
+
+def _dataset(conf: Table3Conf, seed: int, **extra):
     import data_synth
     from dynlcd.datasets.kitti import KittiOdometry
 
@@ -186,6 +319,22 @@ def _dataset(conf: Table3Conf, seed: int, **extra):
 def town_dataset(conf: Table3Conf | str, seed: int):
     """The KITTI-layout dataset of one town of ``conf`` (rendered, or read from the data_synth cache)."""
     return _dataset(resolve_conf(conf, confs), seed)[0]
+
+
+def _poses(conf: Table3Conf, ds, seed: int) -> tuple[np.ndarray, dict | None]:
+    """The poses suppression and verification see: the ground truth, or the conf's noisy odometry."""
+    truth = np.asarray(ds.poses_lidar, float)
+    if conf.odometry is None:
+        return truth, None
+    odo, flipped = noisy_poses(truth, conf.odometry, seed=seed)
+    return odo, {**pose_errors(truth, odo), "flipped": flipped.tolist()}
+
+
+def _vocabulary(conf: Table3Conf, pipe, feats):
+    """The NetVLAD layer every row of a town shares (:data:`NETVLAD`)."""
+    if conf.netvlad == "kmeans":
+        return pipe.fit_vocabulary(feats)
+    raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {conf.netvlad!r}")
 
 
 def _per_query_retrieval(cands, truth, k1: int) -> dict:
@@ -203,63 +352,213 @@ def _per_query_retrieval(cands, truth, k1: int) -> dict:
     return {"sim_s": s, "sim_c": c, "has": h, "r1": c & h, "rk": hit_k & h}
 
 
-def _town(conf: Table3Conf, seed: int, progress: bool) -> dict:
+def _nearest(pix_from: np.ndarray, values: np.ndarray, pix_to: np.ndarray, default: float) -> np.ndarray:
+    """The value of the nearest ``pix_from`` keypoint at each ``pix_to`` keypoint (``default`` without any)."""
+    if not len(pix_to):
+        return np.zeros(0)
+    if not len(pix_from):
+        return np.full(len(pix_to), default)
+    from scipy.spatial import cKDTree
+
+    _, j = cKDTree(np.asarray(pix_from, float)).query(np.asarray(pix_to, float))
+    return np.asarray(values, float)[j]
+
+
+def _verification_features(feats, w: list[np.ndarray], rotated: dict[int, list[np.ndarray]] | None):
+    """A copy of ``feats`` whose keypoints carry verification weights (a fresh pair-check cache).
+
+    ``w`` are the row's raw weights per frame; ``rotated`` the raw weights of
+    each query's rotated copies (None: the nearest unrotated keypoint's).
+    Every frame is normalised by its own unrotated weights' median
+    (:func:`verification_weights`).
+    """
+    from dynlcd.pipeline.features import SequenceFeatures
+
+    frames, rot = [], {}
+    for i, (f, wi) in enumerate(zip(feats, w, strict=True)):
+        pos = np.asarray(wi, float)[np.asarray(wi) > 0]
+        med = float(np.median(pos)) if len(pos) else 1.0
+        frames.append(dataclasses.replace(f, weight=verification_weights(wi)))
+        if i in feats.rotated:
+            copies = [frames[-1]]
+            for k, rf in enumerate(feats.rotated[i][1:]):
+                raw = rotated[i][k] if rotated is not None else _nearest(f.pix, wi, rf.pix, med)
+                copies.append(dataclasses.replace(rf, weight=np.minimum(1.0, np.asarray(raw, float) / med)))
+            rot[i] = copies
+    return SequenceFeatures(frames, rotated=rot, angles=feats.angles, extraction=feats.extraction,
+                            poses_lidar=feats.poses_lidar)
+
+
+def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -> dict:
     """Per-query results of every row on one test town (JSON-ready)."""
     from dynlcd import metrics as M
     from dynlcd.groundtruth import loop_pairs
 
+    rows = set(conf.rows)
     pipe = _pipeline(conf)
     pipe.progress = progress
     ds, meta = _dataset(conf, seed)
     truth = loop_pairs(ds.poses, radius=conf.radius, min_gap=conf.min_gap, causal=True)
     base_cfg = pipe.config
     feats = pipe.extract(ds)                    # SequenceFeatures: owns the pair-check cache of this town
-    layer = pipe.fit_vocabulary(feats)          # k-means on this town's features, shared by every row
+    poses, odometry = _poses(conf, ds, seed)
+    feats.poses_lidar = poses
+    layer = _vocabulary(conf, pipe, feats)      # shared by every row
     churned = {int(e["instance"]) for e in meta.get("semi_static_events", [])}
-    kp = [keypoint_labels(ds[i], pipe.bev_config, f.pix, churned) for i, f in enumerate(feats)]
-    weights = {"baseline": [np.ones(len(f)) for f in feats]}
-    for v in SUPPRESSION:
-        weights[v] = pipe.suppress(feats, variant=v)
-    weights["oracle-moving"] = [(~k["moving"]).astype(float) for k in kp]
-    weights[ORACLE] = [(~(k["moving"] | k["churn"])).astype(float) for k in kp]
+    need_rot = any(RANSAC_OF.get(r) in ORACLES for r in rows)
+    kp, kp_rot = [], {}
+    for i, f in enumerate(feats):
+        frame = ds[i]
+        kp.append(keypoint_labels(frame, pipe.bev_config, f.pix, churned))
+        if need_rot and i in feats.rotated:
+            kp_rot[i] = [keypoint_labels(frame, pipe.bev_config, rf.pix, churned) for rf in feats.rotated[i][1:]]
+
+    def oracle_w(k: dict, name: str) -> np.ndarray:
+        bad = {"oracle-moving": k["moving"], ORACLE: k["moving"] | k["churn"],
+               "oracle-all": k["moving"] | k["churn"] | k["vehicle_person"]}[name]
+        return (~bad).astype(float)
+
+    weights: dict[str, list[np.ndarray]] = {"baseline": [np.ones(len(f)) for f in feats]}
+    for v in SUPPRESSION:                        # fused always: the controls and the weight statistics use it
+        if v in rows or v == "fused":
+            weights[v] = pipe.suppress(feats, variant=v)
+    if "constant" in rows:
+        if constant is None:
+            raise ValueError("constant: the constant row needs the validation towns' median weight")
+        weights["constant"] = [np.full(len(f), float(constant)) for f in feats]
+    if "shuffled" in rows:                       # each frame's fused weights on a seeded permutation of its keypoints
+        weights["shuffled"] = [w[np.random.default_rng([seed, i, 0x5F]).permutation(len(w))]
+                               for i, w in enumerate(weights["fused"])]
+    for name in ORACLES:
+        weights[name] = [oracle_w(k, name) for k in kp]
     k1 = max(1, math.ceil(0.01 * len(ds)))
 
-    def evaluate(feats_, w):
+    def evaluate(feats_, w, ver_feats=None):
         g = pipe.describe(feats_, w, netvlad=layer)
         cands = pipe.retrieve(g)
         out = _per_query_retrieval(cands, truth, k1)
-        for thr in conf.thresholds:   # the pair checks are cached in feats_: only the acceptance rule changes
+        vf = feats_ if ver_feats is None else ver_feats
+        for thr in conf.thresholds:   # the pair checks are cached in vf: only the acceptance rule changes
             ransac = dataclasses.replace(base_cfg.ransac, min_inliers=int(thr))
-            res = pipe.verify(feats_, cands, config={"ransac": ransac})
+            res = pipe.verify(vf, cands, config={"ransac": ransac})
             s, c, _ = M.per_query(res.best, res.score, truth, queries=cands.queries)
             out[f"ver{thr}_s"], out[f"ver{thr}_c"] = s, c
             out[f"ver{thr}_tier"] = res.tiers[:, 0].astype(int)
         return out
 
-    rows = {}
-    for name in ROWS[:-1]:
-        rows[name] = evaluate(feats, weights[name])
-    if conf.no_traffic:  # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
+    results = {}
+    for name in conf.rows:
+        if name == "no-traffic":
+            continue
+        if name in RANSAC_OF:
+            src = RANSAC_OF[name]
+            rot = ({i: [oracle_w(k, src) for k in ks] for i, ks in kp_rot.items()} if src in ORACLES else None)
+            results[name] = evaluate(feats, weights[src], _verification_features(feats, weights[src], rot))
+        else:
+            results[name] = evaluate(feats, weights[name])
+    if "no-traffic" in rows:  # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
         ds0, _ = _dataset(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
         feats0 = pipe.extract(ds0)              # its own pair-check cache
-        rows["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
+        feats0.poses_lidar = poses
+        results["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
     n_kp = sum(len(f) for f in feats)
-    mov = np.concatenate([k["moving"] for k in kp]) if kp else np.zeros(0, bool)
-    semi = np.concatenate([k["moving"] | k["churn"] for k in kp]) if kp else np.zeros(0, bool)
-    auc = {v: {"moving": _auc(mov, 1 - np.concatenate(weights[v])),
-               "moving+churn": _auc(semi, 1 - np.concatenate(weights[v]))} for v in SUPPRESSION}
-    w_spread = {v: float(np.median([w.std() for w in weights[v] if len(w)])) for v in SUPPRESSION}
+    cat = {k: (np.concatenate([x[k] for x in kp]) if kp else np.zeros(0, bool)) for k in ("moving", "churn",
+                                                                                          "vehicle_person")}
+    dyn = cat["moving"] | cat["churn"]
+    auc = {v: {"moving": _auc(cat["moving"], 1 - np.concatenate(weights[v])),
+               "moving+churn": _auc(dyn, 1 - np.concatenate(weights[v]))} for v in SUPPRESSION if v in weights}
+    fused = np.concatenate(weights["fused"]) if n_kp else np.zeros(0)
+    w_spread = {v: float(np.median([w.std() for w in weights[v] if len(w)])) for v in SUPPRESSION if v in weights}
+    q25, q50, q75 = (np.percentile(fused, [25, 50, 75]) if len(fused) else (np.nan,) * 3)
     return {
         "auc": auc, "weight_spread": w_spread,
+        "fused_weights": {"median": float(q50), "q25": float(q25), "q75": float(q75), "keypoints": int(len(fused))},
+        "constant": None if constant is None else float(constant),
+        "odometry": odometry,
         "seed": seed, "frames": len(ds), "loop_queries": int(truth.n_loop_queries),
-        "queries": int(len(rows["baseline"]["has"])), "k1": k1,
+        "queries": int(len(results["baseline"]["has"])), "k1": k1,
         "moving_share_points": meta["dynamic_share_measured"], "paper_pixel_share": meta.get("paper_dynamic_pixel_share"),
         "churn_events": len(churned), "keypoints": n_kp,
-        "moving_keypoint_share": float(sum(k["moving"].sum() for k in kp) / max(n_kp, 1)),
-        "churn_keypoint_share": float(sum((k["churn"] & ~k["moving"]).sum() for k in kp) / max(n_kp, 1)),
+        "moving_keypoint_share": float(cat["moving"].sum() / max(n_kp, 1)),
+        "churn_keypoint_share": float((cat["churn"] & ~cat["moving"]).sum() / max(n_kp, 1)),
+        "dynamic_keypoint_share": float(dyn.sum() / max(n_kp, 1)),
+        "vehicle_person_keypoint_share": float((cat["vehicle_person"] | dyn).sum() / max(n_kp, 1)),
         "extractor": pipe.config.extractor,
-        "rows": {k: {m: np.asarray(v).tolist() for m, v in r.items()} for k, r in rows.items()},
+        "rows": {k: {m: np.asarray(v).tolist() for m, v in r.items()} for k, r in results.items()},
     }
+
+
+def _validation(conf: Table3Conf, progress: bool) -> dict:
+    """The fused weights on the validation towns: their median is the ``constant`` row's weight."""
+    pipe = _pipeline(conf)
+    pipe.progress = progress
+    pooled, per = [], []
+    frames = conf.frames if conf.val_frames is None else conf.val_frames
+    for seed in conf.val_seeds:
+        ds, _ = _dataset(dataclasses.replace(conf, frames=frames), int(seed))
+        feats = pipe.extract(ds, rotated=False)      # never queried: no rotated copies
+        poses, _ = _poses(conf, ds, int(seed))
+        w = np.concatenate(pipe.suppress(feats, poses, variant="fused") or [np.zeros(0)])
+        pooled.append(w)
+        per.append({"seed": int(seed), "frames": len(ds), "keypoints": int(len(w)),
+                    "median": float(np.median(w)) if len(w) else float("nan")})
+    w = np.concatenate(pooled) if pooled else np.zeros(0)
+    if not len(w):
+        raise ValueError(f"val_seeds {conf.val_seeds}: the validation towns gave no keypoints")
+    q25, q50, q75 = np.percentile(w, [25, 50, 75])
+    return {"median": float(q50), "q25": float(q25), "q75": float(q75), "keypoints": int(len(w)), "towns": per}
+
+
+def _key_conf(conf: Table3Conf) -> Table3Conf:
+    """What a cached town depends on besides its seed: the conf without the seed list and bootstrap count."""
+    return dataclasses.replace(conf, test_seeds=(), n_boot=0)
+
+
+def validation(conf: Table3Conf | str, *, cache_dir=None, progress: bool = False, use_cache: bool = True) -> dict:
+    """The validation towns' fused-weight statistics (cached; ``median`` is the constant row's weight).
+
+    Keyed by what the weights depend on: the world (preset, overrides,
+    step, validation seeds and frames), the pipeline, the poses given to the
+    suppressor, the library and ``data_synth``'s code.
+    """
+    conf = resolve_conf(conf, confs)
+    import data_synth
+    from data_synth.build import code_version
+
+    key = {"preset": conf.preset, "overrides": conf.overrides, "step": conf.step, "pipeline": conf.pipeline,
+           "frames": conf.frames if conf.val_frames is None else conf.val_frames, "val_seeds": conf.val_seeds,
+           "data_root": conf.data_root, "odometry": conf.odometry}
+    return cached("table3-validation", key, functools.partial(_validation, conf, progress), cache_dir=cache_dir,
+                  use_cache=use_cache, extra=(data_synth.__version__, code_version()))
+
+
+def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, progress: bool = False,
+         use_cache: bool = True) -> dict:
+    """Per-query results of every row on one town of ``conf`` (cached; JSON-ready).
+
+    The cache key is the conf without its seed list and bootstrap count, plus
+    the seed, the library code and ``data_synth``'s code: a town is computed
+    once whichever conf (one town or several) asks for it. ``seed`` defaults
+    to the conf's only seed. The constant row's weight comes from
+    :func:`validation` (cached). Module-level, so a sweep can ship it to Dask workers.
+    """
+    conf = resolve_conf(conf, confs)
+    _check(conf)
+    if seed is None:
+        if len(conf.test_seeds) != 1:
+            raise ValueError(f"seed: the conf has {len(conf.test_seeds)} test seeds {conf.test_seeds}; name one")
+        seed = conf.test_seeds[0]
+    import data_synth
+    from data_synth.build import code_version
+
+    def compute():
+        constant = None
+        if "constant" in conf.rows:
+            constant = validation(conf, cache_dir=cache_dir, progress=progress, use_cache=use_cache)["median"]
+        return _town(conf, int(seed), constant, progress)
+
+    return cached("table3-town", _key_conf(conf), compute, cache_dir=cache_dir, use_cache=use_cache,
+                  extra=(int(seed), data_synth.__version__, code_version()))
 
 
 # --------------------------------------------------------------------------- statistics
@@ -294,11 +593,10 @@ def per_town(result: dict, rows=("baseline", "fused", ORACLE), metric: str = "ve
 
     out = []
     for t in result["towns"]:
-        one = {**result, "towns": [t]}
-        r = {"seed": t["seed"], "loop queries": t["loop_queries"], "moving points": t["moving_share_points"],
-             "paper pixel share": t["paper_pixel_share"]}
+        r = {"seed": t["seed"], "loop queries": t["loop_queries"], "queries": t["queries"],
+             "moving points": t["moving_share_points"], "paper pixel share": t["paper_pixel_share"]}
         for name in rows:
-            d = _pooled(one["towns"], name)
+            d = _pooled([t], name)
             s, c, h = d[f"{metric}_s"], d[f"{metric}_c"], d["has"]
             r[f"AP {name}"] = M.average_precision(s, c, h)
             r[f"F1max {name}"] = M.f1_max(s, c, h)
@@ -316,8 +614,13 @@ def _metric_fns(thresholds):
            "R@1": lambda d, ix: float(d["r1"][ix].sum() / max(d["has"][ix].sum(), 1)),
            "R@1%": lambda d, ix: float(d["rk"][ix].sum() / max(d["has"][ix].sum(), 1))}
     for thr in thresholds:
-        fns[f"AP (verified, {thr} inliers)"] = ap(f"ver{thr}")
+        fns[verified(thr)] = ap(f"ver{thr}")
     return fns
+
+
+def verified(threshold: int) -> str:
+    """The name of the verified-AP metric at one inlier threshold."""
+    return f"AP (verified, {int(threshold)} inliers)"
 
 
 def _rows(result: dict) -> list[str]:
@@ -346,85 +649,267 @@ def _pooled(towns: list[dict], row: str) -> dict:
     return out
 
 
+def _samples(result: dict) -> list[np.ndarray]:
+    n = int(sum(t["queries"] for t in result["towns"]))
+    return _paired.resamples(n, int(result["conf"]["n_boot"]), seed=0)
+
+
 def summary(result: dict) -> Table:
-    """One row per Table 3 row: every metric pooled over the towns."""
+    """One row per Table 3 row: every metric pooled over the towns, AP with its 95 % bootstrap interval, counts."""
     towns, thr = result["towns"], result["conf"]["thresholds"]
     fns = _metric_fns(thr)
+    samples = _samples(result)
     rows = []
     for name in _rows(result):
         d = _pooled(towns, name)
         ix = np.arange(len(d["has"]))
-        r: dict[str, Any] = {"row": name}
+        r: dict[str, Any] = {"row": name, "queries": int(len(d["has"])), "loop queries": int(d["has"].sum())}
         for m, f in fns.items():
             r[m] = f(d, ix)
+            if m.startswith("AP"):
+                boot = np.array([f(d, s) for s in samples], float)
+                boot = boot[np.isfinite(boot)]
+                r[f"{m} low"], r[f"{m} high"] = (np.percentile(boot, [2.5, 97.5]).tolist() if len(boot)
+                                                 else (float("nan"),) * 2)
         for t in thr:   # wrong places accepted: non-loop queries whose best candidate passed RANSAC
             r[f"false verified @{t}"] = int(((np.asarray(d[f"ver{t}_tier"]) >= 1) & ~d["has"]).sum())
+        r["non-loop queries"] = int((~d["has"]).sum())
         rows.append(r)
     return Table(rows)
 
 
-def differences(result: dict) -> Table:
-    """Row minus baseline for every metric, with paired-bootstrap intervals over queries (95 %)."""
+def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
+    """``b - a`` for each pair of rows and metric: paired-bootstrap rows, and the resampled values by (a, b, metric)."""
     towns, conf = result["towns"], result["conf"]
     fns = _metric_fns(conf["thresholds"])
-    base = _pooled(towns, "baseline")
-    n = len(base["has"])
-    rng = np.random.default_rng(0)
-    samples = [rng.integers(0, n, n) for _ in range(int(conf["n_boot"]))]
-    full = np.arange(n)
-    rows = []
-    for name in _rows(result)[1:]:
-        d = _pooled(towns, name)
+    samples = _samples(result)
+    have = set(_rows(result))
+    pooled = {r: _pooled(towns, r) for r in {x for p in pairs for x in p} if r in have}
+    n = int(sum(t["queries"] for t in towns))
+    rows, boots = [], {}
+    for a, b in pairs:
+        if a not in pooled or b not in pooled:
+            continue
         for m, f in fns.items():
-            diff = f(d, full) - f(base, full)
-            boot = np.array([f(d, ix) - f(base, ix) for ix in samples])
-            boot = boot[np.isfinite(boot)]
-            lo, hi = (np.percentile(boot, [2.5, 97.5]) if len(boot) else (np.nan, np.nan))
-            rows.append({"row": name, "metric": m, "diff": float(diff), "low": float(lo), "high": float(hi),
-                         "significant": bool(lo > 0 or hi < 0)})
-    return Table(rows)
+            res = _paired.paired(functools.partial(f, pooled[a]), functools.partial(f, pooled[b]), n, samples)
+            boots[(a, b, m)] = res.pop("boot")
+            rows.append({"row": b, "against": a, "metric": m, "diff": res["diff"], "low": res["low"],
+                         "high": res["high"], "p": res["p"], "significant": bool(res["low"] > 0 or res["high"] < 0),
+                         "queries": n, "loop queries": int(pooled[a]["has"].sum())})
+    return Table(rows), boots
 
 
-def verdicts(diffs: Table) -> Table:
-    """The verdict rule, metric by metric (see the module docstring)."""
+#: the control contrasts shown beside the verdict (a, b: b - a)
+CONTRASTS = (("constant", "fused"), ("shuffled", "fused"), ("fused", "fused+ransac"),
+             ("oracle-all", "oracle-all+ransac"), (ORACLE, "no-traffic"))
+
+
+def differences(result: dict) -> Table:
+    """Row minus baseline for every metric, with paired-bootstrap 95 % intervals and p-values over queries."""
+    return _compare(result, [("baseline", r) for r in _rows(result)[1:]])[0]
+
+
+def contrasts(result: dict) -> Table:
+    """The control contrasts (:data:`CONTRASTS`), ``row - against``, with paired-bootstrap intervals."""
+    return _compare(result, CONTRASTS)[0]
+
+
+def recovered(result: dict, row: str = "fused", oracle: str = ORACLE) -> Table:
+    """Per metric: the share of the oracle's gain that ``row`` recovers, ``(row - base) / (oracle - base)``.
+
+    The interval is the percentile interval over the same paired resamples,
+    keeping those where the oracle gains (``kept``); it is shown only where
+    the oracle's gain is significant (a share of no gain means nothing).
+    """
+    d, boots = _compare(result, [("baseline", row), ("baseline", oracle)])
     out = []
-    for m in dict.fromkeys(diffs.column("metric")):
-        o = diffs.where(row=ORACLE, metric=m)[0]
-        f = diffs.where(row="fused", metric=m)[0]
-        if not o["low"] > 0:
-            v = "not testable (oracle gain not significant)"
-        elif f["low"] > 0:
-            v = "reproduced (fused gain significant)"
-        elif f["high"] < 0:
-            v = "differs (fused significantly worse)"
-        else:
-            v = "differs (no significant fused gain)"
-        out.append({"metric": m, "oracle - baseline": f"{o['diff']:+.3f} [{o['low']:+.3f}, {o['high']:+.3f}]",
-                    "fused - baseline": f"{f['diff']:+.3f} [{f['low']:+.3f}, {f['high']:+.3f}]", "verdict": v})
+    for m in dict.fromkeys(d.column("metric") if len(d) else []):
+        o = d.where(row=oracle, metric=m)
+        f = d.where(row=row, metric=m)
+        if not o or not f:
+            continue
+        r = _paired.ratio(boots[("baseline", row, m)], boots[("baseline", oracle, m)], f[0]["diff"], o[0]["diff"])
+        ok = o[0]["low"] > 0
+        out.append({"metric": m, "row": row, "oracle": oracle, "share": r["ratio"] if ok else float("nan"),
+                    "low": r["low"] if ok else float("nan"), "high": r["high"] if ok else float("nan"),
+                    "kept": r["kept"], "oracle significant": bool(ok)})
     return Table(out)
 
 
-def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, progress: bool = False,
-         use_cache: bool = True) -> dict:
-    """Per-query results of every row on one town of ``conf`` (cached; JSON-ready).
+def _fmt(d: Mapping) -> str:
+    return f"{d['diff']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
 
-    The cache key is the conf without its seed list and bootstrap count, plus
-    the seed, the library code and ``data_synth``'s code: a town is computed
-    once whichever conf (one town or several) asks for it. ``seed`` defaults
-    to the conf's only seed. Module-level, so a sweep can ship it to Dask workers.
+
+def metric_verdicts(diffs: Table, row: str = "fused", gate: str | None = None) -> Table:
+    """The verdict rule, metric by metric at the 95 % level (the module docstring; repair 1 included).
+
+    Parameters
+    ----------
+    diffs : Table
+        :func:`differences` rows (``row``, ``metric``, ``diff``, ``low``, ``high``).
+    row : str
+        The judged row (``fused`` or ``fused+ransac``).
+    gate : str, optional
+        Its oracle; default :data:`GATES` ``[row]``.
     """
-    conf = resolve_conf(conf, confs)
-    if seed is None:
-        if len(conf.test_seeds) != 1:
-            raise ValueError(f"seed: the conf has {len(conf.test_seeds)} test seeds {conf.test_seeds}; name one")
-        seed = conf.test_seeds[0]
-    import data_synth
-    from data_synth.build import code_version
+    gate = GATES[row] if gate is None else gate
+    out = []
+    for m in dict.fromkeys(diffs.column("metric") if len(diffs) else []):
+        o, f = diffs.where(row=gate, metric=m), diffs.where(row=row, metric=m)
+        if not o or not f:
+            continue
+        o, f = o[0], f[0]
+        if f["high"] < 0:
+            v = f"differs ({row} significantly worse than the baseline)"
+        elif not o["low"] > 0:
+            v = "not testable (oracle gain not significant)"
+        elif f["low"] > 0:
+            v = f"reproduced ({row} gain significant)"
+        else:
+            v = f"differs (no significant {row} gain)"
+        out.append({"metric": m, "row": row, "oracle - baseline": _fmt(o), f"{row} - baseline": _fmt(f), "verdict": v})
+    return Table(out)
 
-    sub = dataclasses.replace(conf, test_seeds=(), n_boot=0)
-    return cached("table3-town", sub, functools.partial(_town, conf, int(seed), progress), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
 
+def family_verdict(diffs: Table, thresholds: Sequence[int], row: str = "fused", gate: str | None = None,
+                   alpha: float = ALPHA) -> dict:
+    """The scorecard's verdict: verified AP at every threshold, Holm-corrected (repair 2 of the module docstring).
+
+    Returns
+    -------
+    dict
+        ``status`` ("reproduced", "differs" or "not testable"), ``why``, and
+        ``tests``: per threshold the oracle's and the row's difference,
+        interval and Holm-adjusted p-value.
+    """
+    gate = GATES[row] if gate is None else gate
+    ms = [verified(t) for t in thresholds]
+    o = [diffs.where(row=gate, metric=m) for m in ms]
+    f = [diffs.where(row=row, metric=m) for m in ms]
+    if not all(o) or not all(f):
+        raise ValueError(f"diffs: expected rows {row!r} and {gate!r} at every metric {ms}")
+    o, f = [x[0] for x in o], [x[0] for x in f]
+    po, pf = _paired.holm([x["p"] for x in o]), _paired.holm([x["p"] for x in f])
+    tests = [{"threshold": int(t), "oracle": _fmt(a), "oracle p (Holm)": float(pa), row: _fmt(b),
+              f"{row} p (Holm)": float(pb)} for t, a, b, pa, pb in zip(thresholds, o, f, po, pf, strict=True)]
+    worse = [t for t, b, p in zip(thresholds, f, pf, strict=True) if p <= alpha and b["diff"] < 0]
+    o_gain = [t for t, a, p in zip(thresholds, o, po, strict=True) if p <= alpha and a["diff"] > 0]
+    f_gain = [t for t, b, p in zip(thresholds, f, pf, strict=True) if p <= alpha and b["diff"] > 0]
+    at = ", ".join(str(t) for t in worse)
+    if worse:
+        return {"status": "differs", "tests": tests,
+                "why": f"{row} significantly worse than the baseline at {at} inliers (Holm over {len(ms)} thresholds)"}
+    if not o_gain:
+        return {"status": "not testable", "tests": tests,
+                "why": f"the oracle's gain is significant at no inlier threshold (Holm over {len(ms)} thresholds): "
+                       "the benchmark cannot show a suppression gain"}
+    both = [t for t in f_gain if t in o_gain]
+    if both:
+        return {"status": "reproduced", "tests": tests, "why": ""}
+    return {"status": "differs", "tests": tests,
+            "why": f"the oracle gains significantly at {', '.join(map(str, o_gain))} inliers, {row} does not "
+                   f"(Holm over {len(ms)} thresholds)"}
+
+
+# --------------------------------------------------------------------------- claims
+
+#: scorecard status of a verdict status
+STATUS = {"reproduced": "reproduced", "differs": "differs", "not testable": "not reproducible here"}
+
+
+def _paper(paper: Mapping[str, str] | None, item: str) -> str:
+    if paper is not None:
+        return str(paper[item])
+    from dynlcd.scorecard import paper_value
+
+    return paper_value("001", item)
+
+
+def describe_data(result: dict) -> tuple[str, str]:
+    """``(data, settings)`` strings of a result for a scorecard claim."""
+    c, towns = result["conf"], result["towns"]
+    n_loop = sum(t["loop_queries"] for t in towns)
+    n = sum(t["queries"] for t in towns)
+    data = f"data_synth {c['preset']} towns calibrated to KITTI (synthetic), not KITTI-360-00"
+    settings = (f"seeds {tuple(c['test_seeds'])}, {towns[0]['frames']} frames every {c['step']} m per town "
+                f"({n_loop} loop queries of {n} queries), pipeline {c['pipeline']} ({towns[0]['extractor']}), "
+                f"NetVLAD {c['netvlad']}, GT {c['radius']} m / {c['min_gap']} frames causal, "
+                f"paired bootstrap {c['n_boot']}, inlier thresholds {tuple(c['thresholds'])}")
+    return data, settings
+
+
+def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
+    """Every scorecard claim of Table 3 and Fig. 8 from one :func:`main` result (the notebook records them).
+
+    Parameters
+    ----------
+    result : dict
+        :func:`main` / :func:`assemble` output (the high-dynamic level: the
+        paper's Table 3 is on its high-dynamic sequence 00).
+    paper : mapping, optional
+        The paper's values by ``book/claims.yml`` item (default: read from it).
+
+    Returns
+    -------
+    Table
+        One row per claim: ``paper``, ``item``, ``paper_value``, ``ours``,
+        ``data``, ``settings``, ``status`` (a scorecard status), ``why``.
+    """
+    data, settings = describe_data(result)
+    summ, diffs = result["summary"], result["differences"]
+    thr = [int(t) for t in result["conf"]["thresholds"]]
+    main_m = verified(thr[0])
+    ap = {r["row"]: r for r in summ}
+    why_data = "synthetic towns instead of KITTI-360-00 (not available here); absolute values are not comparable"
+
+    def ap_text(row):
+        r = ap[row]
+        return (f"{r[main_m]:.3f} [{r[main_m + ' low']:.3f}, {r[main_m + ' high']:.3f}] ({main_m}, "
+                f"{r['loop queries']} loop queries of {r['queries']})")
+
+    out = [dict(item="Table 3, baseline, AP", paper_value=_paper(paper, "Table 3, baseline AP (KITTI-360-00)"),
+                ours=ap_text("baseline"), status="differs", why=why_data),
+           dict(item="Table 3, fused, AP", paper_value=_paper(paper, "Table 3, fused AP (KITTI-360-00)"),
+                ours=ap_text("fused"), status="differs", why=why_data)]
+    fam = family_verdict(diffs, thr)
+    ctrl = contrasts(result)
+    c_text = "; ".join(f"fused - {r['against']} {_fmt(r)}" for r in ctrl
+                       if r["row"] == "fused" and r["metric"] == main_m)
+    gains = "; ".join(f"{t['threshold']} inliers: fused {t['fused']} (Holm p {t['fused p (Holm)']:.3f}), oracle "
+                      f"{t['oracle']} (Holm p {t['oracle p (Holm)']:.3f})" for t in fam["tests"])
+    out.append(dict(item="Table 3: fusing both cues raises AP over the baseline (oracle-gated)",
+                    paper_value="+0.050 AP (0.895 -> 0.945)", ours=gains + (f"; controls: {c_text}" if c_text else ""),
+                    status=STATUS[fam["status"]], why=fam["why"]))
+    for v in ("cross-path", "persistence"):
+        d = diffs.where(row=v, metric=main_m)
+        if d:
+            out.append(dict(item=f"Table 3, {v} only, AP vs baseline",
+                            paper_value=_paper(paper, "Table 3, a single cue raises precision and loses some recall"),
+                            ours=f"{_fmt(d[0])} ({main_m})", status="not reproducible here",
+                            why="the paper's per-cue numbers are in a table image not available to us"))
+    # Fig. 8: the fused PR curve steadier than both single cues at mid-to-high recall, gated like Table 3
+    curves = pr_curves(result, f"ver{thr[0]}", rows=SUPPRESSION)
+    if all(v in curves for v in SUPPRESSION):
+        r_max = min(float(np.nanmax(curves[v].recall)) for v in SUPPRESSION)
+        mhp = {v: mid_high_precision(curves[v], r_max) for v in SUPPRESSION}
+        ok = all(mhp["fused"] > mhp[v] + 0.01 for v in ("cross-path", "persistence"))
+        gated = fam["status"] == "not testable"
+        status = "reproduced" if ok else ("not reproducible here" if gated else "differs")
+        why = "" if ok else (("the benchmark cannot test suppression gains (Table 3 rule); " if gated else "")
+                             + "fused not above both single cues")
+        out.append(dict(item="Fig. 8: fused PR curve steadier than single cues at mid-to-high recall",
+                        paper_value=_paper(paper, "Fig. 8, PR curves of the ablation"),
+                        ours=", ".join(f"{v} {p:.3f}" for v, p in mhp.items())
+                        + f" (interpolated precision, recall {r_max / 2:.2f}-{r_max:.2f}, {main_m})",
+                        status=status, why=why))
+    out.append(dict(item="Sec. 3.2: KITTI-360-09 headroom (baseline precision 96.8 %, +1.5 %)",
+                    paper_value=_paper(paper, "Sec. 3.2, headroom on KITTI-360-09"), ours="not run",
+                    status="not reproducible here", why="KITTI-360 is not available on this machine", data="—",
+                    settings="—"))
+    return Table({"paper": "001", "data": data, "settings": settings, **c} for c in out)
+
+
+# --------------------------------------------------------------------------- running
 
 def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     """The pooled tables of ``conf`` from its towns' results (:func:`town`, in ``conf.test_seeds`` order)."""
@@ -433,18 +918,17 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     if got != [int(s) for s in conf.test_seeds]:
         raise ValueError(f"towns: expected the seeds {list(conf.test_seeds)} in order, got {got}")
     result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": list(towns)}
-    # page 28 asks for the same tables up to four times (Table 3, Fig. 7's top level, Table 2, the
-    # real-time check): the bootstrap runs once per (conf, towns) in a process
-    import hashlib
-    import json
-
+    # page 28 asks for the same tables several times (Table 3, Fig. 7, Table 2, the real-time check):
+    # the bootstrap runs once per (conf, towns) in a process
     key = hashlib.sha256(json.dumps(result, sort_keys=True, default=str).encode()).hexdigest()
     if key not in _TABLES:
-        while len(_TABLES) >= 8:  # a few recent entries, not a growing store
+        while len(_TABLES) >= 16:  # a few recent entries, not a growing store
             _TABLES.pop(next(iter(_TABLES)))
         _TABLES[key] = (summary(result), differences(result))
     result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in _TABLES[key])
-    result["verdicts"] = verdicts(result["differences"])
+    result["verdicts"] = Table([*metric_verdicts(result["differences"]),
+                                *(metric_verdicts(result["differences"], "fused+ransac")
+                                  if "fused+ransac" in _rows(result) else [])])
     return result
 
 
@@ -452,13 +936,47 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
 _TABLES: dict[str, tuple[Table, Table]] = {}
 
 
-def main(conf: Table3Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
-         **overrides) -> dict:
+def _town_task(conf: Table3Conf, **kwargs) -> dict:
+    """One sweep task: the town of a one-town conf, as a row ``{"town": result}``."""
+    return {"town": town(conf, **kwargs)}
+
+
+def _validation_task(conf: Table3Conf, **kwargs) -> dict:
+    """One sweep task: the validation statistics of a conf, as a row ``{"validation": result}``."""
+    return {"validation": validation(conf, **kwargs)}
+
+
+def run(conf_list: Sequence[Table3Conf | str], *, client=None, cache_dir=None, progress: bool = False,
+        use_cache: bool = True) -> list[dict]:
+    """Several Table 3 runs as one sweep: validation towns first, then every (conf, town) task.
+
+    With ``client`` (a ``distributed.Client``, :func:`dynlcd.parallel.client`)
+    the tasks run as Dask tasks; each is cached on its own, so an interrupted
+    run resumes. The results equal the serial ones (``client=None``).
+    """
+    cs = [resolve_conf(c, confs) for c in conf_list]
+    for c in cs:
+        _check(c)
+    kw = {"cache_dir": cache_dir, "use_cache": use_cache}
+    vals = {json.dumps(_val_key(c), sort_keys=True, default=str): c for c in cs if "constant" in c.rows}
+    if vals and use_cache:  # the constant rows' weights, before the towns that need them (no task computes them twice)
+        sweep(_validation_task, list(vals.values()), client=client, progress=progress, columns=(), **kw)
+    tasks = [dataclasses.replace(c, test_seeds=(int(s),)) for c in cs for s in c.test_seeds]
+    got = iter(sweep(_town_task, tasks, client=client, progress=progress, columns=(), **kw).column("town"))
+    return [assemble(c, [next(got) for _ in c.test_seeds]) for c in cs]
+
+
+def _val_key(conf: Table3Conf) -> tuple:
+    return (conf.preset, conf.overrides, conf.step, conf.pipeline, conf.frames, conf.val_frames, conf.val_seeds,
+            conf.data_root, conf.odometry)
+
+
+def main(conf: Table3Conf | str = "smoke", *, client=None, cache_dir=None, progress: bool = False,
+         use_cache: bool = True, **overrides) -> dict:
     """Run Table 3; returns ``{"conf", "towns", "summary", "differences", "verdicts"}``.
 
     Each town is cached separately (:func:`town`), so a longer run reuses
-    the towns it shares.
+    the towns it shares; ``client`` runs the towns as Dask tasks (:func:`run`).
     """
     conf = resolve_conf(conf, confs, **overrides)
-    towns = [town(conf, int(s), cache_dir=cache_dir, progress=progress, use_cache=use_cache) for s in conf.test_seeds]
-    return assemble(conf, towns)
+    return run([conf], client=client, cache_dir=cache_dir, progress=progress, use_cache=use_cache)[0]

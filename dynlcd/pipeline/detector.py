@@ -584,7 +584,8 @@ class LoopPipeline:
         sims = sims[ok]
         checks = self._check_query(sf, q, top, cfg)
         # the decision from the inlier counts, so a cached check serves any min_inliers
-        ver = np.array([cfg.ransac.accepts(c.n_inliers, c.n_matches) for c in checks])
+        ver = np.array([cfg.ransac.accepts(c.support if c.support is not None else c.n_inliers, c.n_matches)
+                        for c in checks])
         tn = np.array([c.translation_norm if v else np.nan for c, v in zip(checks, ver, strict=True)])
         hist = None
         if cfg.temporal_window > 0:
@@ -778,7 +779,7 @@ def _check_view(sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConf
 
 def _geometry_only(f: FrameFeatures) -> FrameFeatures:
     """``f`` without its image-branch descriptors (a geometric check reads positions and BEV descriptors only)."""
-    return FrameFeatures(f.xy, f.pix, f.desc, np.zeros((len(f), 0), np.float32), np.zeros(0, bool))
+    return FrameFeatures(f.xy, f.pix, f.desc, np.zeros((len(f), 0), np.float32), np.zeros(0, bool), f.weight)
 
 
 def _check_job(job: tuple[int, np.ndarray, SequenceFeatures], *, pipe: LoopPipeline, cfg: PipelineConfig):

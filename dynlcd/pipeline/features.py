@@ -30,6 +30,11 @@ class FrameFeatures:
         Image-branch descriptors at the projections (zeros where invalid).
     valid : ndarray, shape (N,), bool
         The projection lands in the image.
+    weight : ndarray, shape (N,), float64, or None
+        Per-keypoint weights in [0, 1] that geometric verification uses
+        (:func:`verify_pair`: keypoints of weight 0 are not matched, each
+        match counts with the product of its two weights); None: every
+        keypoint counts 1, as in the paper's verification.
     """
 
     xy: np.ndarray
@@ -37,6 +42,7 @@ class FrameFeatures:
     desc: np.ndarray
     img_desc: np.ndarray
     valid: np.ndarray
+    weight: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -50,6 +56,8 @@ class PairCheck:
     (metres); ``angle`` in radians. ``pix_query``/``pix_cand`` ``(M, 2)``
     are the matched BEV pixels of the best rotation (query pixels in its
     unrotated image) and ``inliers`` ``(M,)`` their RANSAC inliers.
+    ``support`` is what the acceptance rule counts: ``n_inliers``, or the
+    weighted inlier sum when the features carried weights.
     """
 
     verified: bool
@@ -62,6 +70,11 @@ class PairCheck:
     pix_query: np.ndarray | None = None
     pix_cand: np.ndarray | None = None
     inliers: np.ndarray | None = None
+    support: float | None = None
+
+    def __post_init__(self):
+        if self.support is None:
+            self.support = float(self.n_inliers)
 
     @property
     def translation_norm(self) -> float:
@@ -185,24 +198,56 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
     Returns
     -------
     PairCheck
-        The rotation with the most inliers.
+        The rotation with the most inliers (with weights: the largest weighted support).
+
+    Notes
+    -----
+    When the features carry weights (:attr:`FrameFeatures.weight`), keypoints
+    of weight 0 are removed before matching and each remaining match counts
+    with the product of its two keypoints' weights
+    (:func:`dynlcd.verify.ransac_rigid_2d` ``weights=``).
     """
     from dynlcd.features.matching import mutual_nn
     from dynlcd.verify import ransac_rigid_2d
 
+    weighted = cand.weight is not None or any(qf.weight is not None for qf in query_feats)
+    cand = _kept(cand) if weighted else cand
     best = None
     for qf, ang in zip(query_feats, angles, strict=False):
+        qf = _kept(qf) if weighted else qf
         if len(qf) < 2 or len(cand) < 2:
             continue
         m = mutual_nn(qf.desc, cand.desc)
         if len(m) < 2:
             continue
-        res = ransac_rigid_2d(qf.xy[m[:, 0]], cand.xy[m[:, 1]], ransac, seed=seed)
-        key = (res.n_inliers, -res.rmse if np.isfinite(res.rmse) else -np.inf)
+        w = None
+        if weighted:
+            w = _weights_of(qf)[m[:, 0]] * _weights_of(cand)[m[:, 1]]
+        res = ransac_rigid_2d(qf.xy[m[:, 0]], cand.xy[m[:, 1]], ransac, seed=seed, weights=w)
+        key = (res.support, -res.rmse if np.isfinite(res.rmse) else -np.inf)
         if best is None or key > best[0]:
             best = (key, res, m, ang, qf)
     if best is None:
         return PairCheck(False, 0, 0, np.eye(2), np.zeros(2), 0.0, 0.0)
     _, res, m, ang, qf = best
     return PairCheck(res.verified, res.n_inliers, len(m), res.R, res.t, res.angle, float(ang),
-                     qf.pix[m[:, 0]], cand.pix[m[:, 1]], res.inliers)
+                     qf.pix[m[:, 0]], cand.pix[m[:, 1]], res.inliers, support=res.support)
+
+
+def _weights_of(f: FrameFeatures) -> np.ndarray:
+    """``f.weight``, or ones."""
+    return np.ones(len(f)) if f.weight is None else np.asarray(f.weight, float)
+
+
+def _kept(f: FrameFeatures) -> FrameFeatures:
+    """``f`` without its keypoints of weight 0 (unchanged when it has no weights)."""
+    if f.weight is None:
+        return f
+    w = np.asarray(f.weight, float)
+    if w.shape != (len(f),):
+        raise ValueError(f"weight: expected shape ({len(f)},) (one per keypoint), got {w.shape}")
+    k = w > 0
+    if k.all():
+        return f
+    return FrameFeatures(f.xy[k], f.pix[k], f.desc[k], f.img_desc[k] if len(f.img_desc) == len(f) else f.img_desc,
+                         f.valid[k] if len(f.valid) == len(f) else f.valid, w[k])
