@@ -36,37 +36,162 @@ def test_keypoint_labels_use_the_3x3_neighbourhood():
     assert not empty["moving"].any() and not empty["churn"].any()
 
 
-def _diffs(oracle, fused):
+def _diffs(oracle, fused, metrics=("AP",), row="fused", gate="oracle-moving+churn", p=None):
+    """Hand-made :func:`table3.differences` rows: (diff, low, high) per metric for the oracle and the judged row."""
     rows = []
-    for who, (d, lo, hi) in (("oracle-moving+churn", oracle), ("fused", fused)):
-        rows.append({"row": who, "metric": "AP", "diff": d, "low": lo, "high": hi, "significant": lo > 0 or hi < 0})
+    for k, m in enumerate(metrics):
+        for who, vals in ((gate, oracle), (row, fused)):
+            d, lo, hi = vals[k] if isinstance(vals, list) else vals
+            pv = (p or {}).get((who, m), 0.001 if (lo > 0 or hi < 0) else 0.5)
+            rows.append({"row": who, "metric": m, "diff": d, "low": lo, "high": hi, "p": pv,
+                         "significant": lo > 0 or hi < 0})
     return Table(rows)
 
 
-@pytest.mark.parametrize("oracle, fused, word", [
-    ((0.10, 0.05, 0.15), (0.04, 0.01, 0.07), "reproduced"),
-    ((0.10, 0.05, 0.15), (0.01, -0.02, 0.04), "no significant fused gain"),
-    ((0.10, 0.05, 0.15), (-0.05, -0.08, -0.02), "significantly worse"),
-    ((0.02, -0.01, 0.05), (0.04, 0.01, 0.07), "not testable"),
-])
-def test_verdict_rule_is_gated_by_the_oracle(oracle, fused, word):
-    v = table3.verdicts(_diffs(oracle, fused))[0]
-    assert word in v["verdict"]
+# the page's per-metric rule: one test per outcome
+def test_metric_rule_fused_gain_where_the_oracle_gains_is_reproduced():
+    v = table3.metric_verdicts(_diffs((0.10, 0.05, 0.15), (0.04, 0.01, 0.07)))[0]
+    assert v["verdict"].startswith("reproduced")
 
 
-def test_fig7_rule():
-    m = "AP"
+def test_metric_rule_no_fused_gain_where_the_oracle_gains_differs():
+    v = table3.metric_verdicts(_diffs((0.10, 0.05, 0.15), (0.01, -0.02, 0.04)))[0]
+    assert v["verdict"] == "differs (no significant fused gain)"
 
-    def level(name, o, f):
-        return {"level": name, f"oracle gain, {m}": o[0], f"oracle low, {m}": o[1], f"oracle high, {m}": o[2],
-                f"fused gain, {m}": f[0], f"fused low, {m}": f[1], f"fused high, {m}": f[2]}
 
-    grows = Table([level("low", (0.05, 0.01, 0.1), (0.01, -0.01, 0.03)), level("high", (0.1, 0.05, 0.2), (0.05, 0.02, 0.08))])
-    assert fig7.verdict(grows, m)["status"] == "reproduced"
-    flat = Table([level("low", (0.05, 0.01, 0.1), (0.06, 0.02, 0.1)), level("high", (0.1, 0.05, 0.2), (0.05, 0.02, 0.08))])
-    assert fig7.verdict(flat, m)["status"] == "differs"
-    none = Table([level("low", (0.0, -0.1, 0.1), (0.05, 0.02, 0.08))])
-    assert fig7.verdict(none, m)["status"] == "not testable"
+def test_metric_rule_oracle_without_gain_is_not_testable():
+    v = table3.metric_verdicts(_diffs((0.02, -0.01, 0.05), (0.04, 0.01, 0.07)))[0]
+    assert v["verdict"].startswith("not testable")
+
+
+def test_metric_rule_repair_a_fused_loss_is_reported_even_without_an_oracle_gain():
+    # issue 29: on the kitti-like town fused was -0.007 [-0.017, -0.0002] while the oracle gained nothing
+    v = table3.metric_verdicts(_diffs((0.0, -0.01, 0.01), (-0.007, -0.017, -0.0002)))[0]
+    assert v["verdict"] == "differs (fused significantly worse than the baseline)"
+    v = table3.metric_verdicts(_diffs((0.10, 0.05, 0.15), (-0.05, -0.08, -0.02)))[0]
+    assert "significantly worse" in v["verdict"]
+
+
+def test_metric_rule_judges_the_ransac_row_against_its_own_oracle():
+    d = _diffs((0.10, 0.05, 0.15), (0.04, 0.01, 0.07), row="fused+ransac", gate="oracle-moving+churn+ransac")
+    assert table3.metric_verdicts(d, "fused+ransac")[0]["verdict"].startswith("reproduced")
+
+
+# the scorecard's family rule: every inlier threshold, Holm-corrected
+THR = (25, 40, 60)
+MS = [table3.verified(t) for t in THR]
+
+
+def _family(oracle, fused, p):
+    return table3.family_verdict(_diffs(oracle, fused, MS, p={(w, table3.verified(t)): v for (w, t), v in p.items()}),
+                                 THR)
+
+
+def test_family_rule_holm_keeps_a_lone_marginal_oracle_gain_from_counting():
+    # issue 29: a significant oracle gain at 40 inliers only (+0.018 [+0.001, +0.040]), p = 0.03 unadjusted:
+    # Holm over three thresholds multiplies the smallest p by 3, so it no longer counts
+    o = [(0.0, -0.01, 0.01), (0.018, 0.001, 0.040), (0.0, -0.01, 0.01)]
+    f = [(0.0, -0.01, 0.01)] * 3
+    p = {("oracle-moving+churn", 25): 0.9, ("oracle-moving+churn", 40): 0.03, ("oracle-moving+churn", 60): 0.8,
+         ("fused", 25): 0.9, ("fused", 40): 0.9, ("fused", 60): 0.9}
+    v = _family(o, f, p)
+    assert v["status"] == "not testable" and "Holm over 3" in v["why"]
+    # sorted 0.03, 0.8, 0.9 -> x3, x2, x1 = 0.09, 1.6, 0.9 -> clipped running max 0.09, 1, 1
+    assert [t["oracle p (Holm)"] for t in v["tests"]] == pytest.approx([1.0, 0.09, 1.0])
+
+
+def test_family_rule_a_strong_oracle_gain_without_fused_gain_differs():
+    o = [(0.0, -0.01, 0.01), (0.05, 0.02, 0.08), (0.0, -0.01, 0.01)]
+    f = [(0.0, -0.01, 0.01)] * 3
+    p = {("oracle-moving+churn", 25): 0.9, ("oracle-moving+churn", 40): 0.002, ("oracle-moving+churn", 60): 0.8,
+         ("fused", 25): 0.9, ("fused", 40): 0.9, ("fused", 60): 0.9}
+    v = _family(o, f, p)
+    assert v["status"] == "differs" and "40 inliers" in v["why"]
+
+
+def test_family_rule_fused_gain_where_the_oracle_gains_is_reproduced():
+    o = [(0.05, 0.02, 0.08)] * 3
+    f = [(0.03, 0.01, 0.05), (0.0, -0.01, 0.01), (0.0, -0.01, 0.01)]
+    p = {("oracle-moving+churn", t): 0.002 for t in THR} | {("fused", 25): 0.004, ("fused", 40): 0.9,
+                                                            ("fused", 60): 0.9}
+    assert _family(o, f, p)["status"] == "reproduced"
+
+
+def test_family_rule_a_fused_loss_at_any_threshold_differs_first():
+    o = [(0.05, 0.02, 0.08)] * 3
+    f = [(0.03, 0.01, 0.05), (0.0, -0.01, 0.01), (-0.03, -0.05, -0.01)]
+    p = {("oracle-moving+churn", t): 0.002 for t in THR} | {("fused", 25): 0.004, ("fused", 40): 0.9,
+                                                            ("fused", 60): 0.003}
+    v = _family(o, f, p)
+    assert v["status"] == "differs" and "worse than the baseline at 60" in v["why"]
+
+
+def test_holm_and_bootstrap_p_by_hand():
+    from dynlcd.experiments import _paired
+
+    # sorted 0.01, 0.03, 0.04 -> x3, x2, x1 = 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06
+    assert _paired.holm([0.01, 0.04, 0.03]).tolist() == pytest.approx([0.03, 0.06, 0.06])
+    assert np.isnan(_paired.holm([np.nan, 0.02])[0]) and _paired.holm([np.nan, 0.02])[1] == pytest.approx(0.02)
+    assert _paired.bootstrap_p(np.full(99, 0.1)) == pytest.approx(0.02)       # (1 + 0) / 100, twice
+    assert _paired.bootstrap_p(np.r_[np.full(50, -1.0), np.full(49, 1.0)]) == pytest.approx(1.0)
+    r = _paired.ratio(np.array([1.0, 2.0, 3.0]), np.array([2.0, 4.0, 0.0]), 1.0, 2.0)
+    assert r["ratio"] == 0.5 and r["kept"] == 2 and r["low"] == pytest.approx(0.5)
+
+
+def test_verification_weights_leave_a_constant_and_oracle_weights_unchanged():
+    assert table3.verification_weights(np.full(5, 0.495)).tolist() == [1.0] * 5
+    assert table3.verification_weights(np.array([0.0, 1, 1, 0])).tolist() == [0, 1, 1, 0]
+    w = table3.verification_weights(np.array([0.4, 0.5, 0.6]))        # median 0.5: 0.8, 1, 1.2 -> capped at 1
+    assert w.tolist() == pytest.approx([0.8, 1.0, 1.0])
+    assert table3.verification_weights(np.zeros(3)).tolist() == [0, 0, 0]
+    with pytest.raises(ValueError, match="finite non-negative"):
+        table3.verification_weights(np.array([-1.0]))
+
+
+def test_conf_refuses_a_constant_tuned_on_the_test_towns_and_unknown_rows():
+    with pytest.raises(ValueError, match="also test seeds"):
+        table3.Table3Conf(test_seeds=(201,), val_seeds=(201,))
+    with pytest.raises(ValueError, match="rows: expected a subset"):
+        table3.Table3Conf(rows=("fused",))
+    with pytest.raises(ValueError, match="netvlad"):
+        table3.Table3Conf(netvlad="trained-on-the-test-towns")
+    # RANSAC rows need every rotation extracted: refused before any rendering
+    c = table3.Table3Conf(pipeline="town-realtime", rows=("baseline", "fused+ransac"))
+    with pytest.raises(ValueError, match="rotation_search='all'"):
+        table3.town(c, 201, use_cache=False)
+
+
+def test_fig7_rule_by_status():
+    def pt(name, x, o, f, p_f=None):
+        r = {"point": name, "dynamic keypoints": x}
+        for m in MS:
+            r |= {f"oracle gain, {m}": o[0], f"oracle low, {m}": o[1], f"oracle high, {m}": o[2],
+                  f"fused gain, {m}": f[0], f"fused low, {m}": f[1], f"fused high, {m}": f[2],
+                  f"fused p, {m}": p_f if p_f is not None else (0.001 if f[1] > 0 or f[2] < 0 else 0.5)}
+        return r
+
+    rng = np.random.default_rng(0)
+
+    def boots(points, spread=0.005):
+        return {(r["point"], "fused", m): r[f"fused gain, {m}"] + spread * rng.standard_normal(200)
+                for r in points for m in MS}
+
+    grows = Table([pt("low", 0.05, (0.05, 0.01, 0.1), (0.01, -0.01, 0.03)),
+                   pt("mid", 0.2, (0.08, 0.03, 0.12), (0.03, 0.0, 0.06)),
+                   pt("high", 0.4, (0.1, 0.05, 0.2), (0.05, 0.02, 0.08))])
+    assert fig7.rule(grows, boots(grows), THR)["status"] == "reproduced"
+    flat = Table([pt("low", 0.05, (0.05, 0.01, 0.1), (0.06, 0.02, 0.1)), pt("high", 0.4, (0.1, 0.05, 0.2),
+                                                                            (0.05, 0.02, 0.08))])
+    assert fig7.rule(flat, boots(flat), THR)["status"] == "differs"
+    one = Table([pt("low", 0.05, (0.0, -0.1, 0.1), (0.05, 0.02, 0.08)), pt("high", 0.4, (0.1, 0.05, 0.2),
+                                                                           (0.05, 0.02, 0.08))])
+    assert fig7.rule(one, boots(one), THR)["status"] == "not testable"
+    worse = Table([pt("none", 0.0, (0.0, 0.0, 0.0), (-0.03, -0.05, -0.01), p_f=0.001),
+                   pt("high", 0.4, (0.1, 0.05, 0.2), (0.05, 0.02, 0.08))])
+    v = fig7.rule(worse, boots(worse), THR)
+    assert v["status"] == "differs" and "none at 25 inliers" in v["why"]
+    assert fig7.slope(np.array([0.0, 1.0, 2.0]), np.array([1.0, 3.0, 5.0])) == pytest.approx(2.0)
+    assert np.isnan(fig7.slope(np.array([1.0, 1.0]), np.array([0.0, 1.0])))
 
 
 def test_auc_and_mid_high_precision():

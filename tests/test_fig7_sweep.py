@@ -1,4 +1,4 @@
-"""Fig. 7 as a sweep of (level, town) tasks: on a LocalCluster it equals the serial run; Table 3 shares its cache."""
+"""Fig. 7 as a sweep of (point, town) tasks: on a LocalCluster it equals the serial run; Table 3 shares its cache."""
 
 from __future__ import annotations
 
@@ -11,18 +11,18 @@ from dynlcd.experiments import fig7, table3
 
 pytest.importorskip("distributed")
 
-#: the test conf of Table 3 without its no-traffic world (one rendering less per level)
-TINY = dataclasses.replace(table3.confs["test"], no_traffic=False, n_boot=50)
+#: the test conf of Table 3 with the curve's rows only (no validation towns, no no-traffic world)
+TINY = dataclasses.replace(table3.confs["test"], rows=fig7.ROWS, n_boot=50)
 
 
 @pytest.fixture
 def tiny(monkeypatch):
     monkeypatch.setitem(table3.confs, "tiny", TINY)
-    return fig7.Fig7Conf(base="tiny")
+    return fig7.Fig7Conf(base="tiny", tables=("tiny",), points=fig7.DENSITIES[:1])
 
 
 def _plain(result):
-    return json.loads(json.dumps({"levels": list(result["levels"]),
+    return json.loads(json.dumps({"points": list(result["points"]), "rule": result["rule"],
                                   "results": {k: {"towns": r["towns"], "summary": list(r["summary"]),
                                                   "differences": list(r["differences"])}
                                               for k, r in result["results"].items()}}, default=str))
@@ -34,21 +34,28 @@ def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, tmp_path):
     serial = fig7.main(tiny, cache_dir=tmp_path / "serial")
     with client(workers=2) as c:
         dask = fig7.main(tiny, cache_dir=tmp_path / "dask", client=c)
-    assert [r["level"] for r in serial["levels"]] == ["kitti-like", "high-dynamic"]
-    assert serial["results"]["kitti-like"]["towns"][0]["moving_share_points"] < \
-        serial["results"]["high-dynamic"]["towns"][0]["moving_share_points"]
+    pts = serial["points"]
+    assert [r["point"] for r in pts] == ["no traffic", "high-dynamic (Table 3)"]     # sorted by the dynamic share
+    assert pts[0]["dynamic keypoints"] == 0.0 < pts[1]["dynamic keypoints"]
     assert _plain(dask) == _plain(serial)
-    # each (level, town) task is cached: the top level is Table 3 itself, read back without recomputing
+    # each (point, town) task is cached: the Table 3 point is Table 3 itself, read back without recomputing
     t3 = table3.main(TINY, cache_dir=tmp_path / "dask")
-    assert t3["towns"] == dask["results"]["high-dynamic"]["towns"]
+    assert t3["towns"] == dask["results"]["high-dynamic (Table 3)"]["towns"]
     cached = sorted(p.name for p in (tmp_path / "dask").rglob("*.json"))
     assert len(cached) == 2, cached
 
 
-def test_level_confs_top_level_is_table3s_conf(tiny):
-    levels = fig7.level_confs(tiny)
-    assert levels[-1][1] == TINY                      # same conf, so the same cached towns
-    assert levels[0][1].preset == "kitti-like" and levels[0][1].no_traffic is False
+def test_points_are_the_tables_then_the_densities(tiny):
+    pcs = fig7.point_confs(tiny)
+    assert pcs[0][1] == TINY                      # same conf, so the same cached towns
+    assert pcs[1][1].preset == "kitti-like" and ("dynamic_ratio", 0.0) in pcs[1][1].overrides
+    assert pcs[1][1].rows == fig7.ROWS and pcs[1][1].test_seeds == TINY.test_seeds
+
+
+def test_a_table_on_other_towns_is_refused(monkeypatch):
+    monkeypatch.setitem(table3.confs, "other", dataclasses.replace(TINY, test_seeds=(205,)))
+    with pytest.raises(ValueError, match="points must share towns"):
+        fig7.point_confs(fig7.Fig7Conf(base="test", tables=("other",)))
 
 
 def test_assemble_refuses_towns_out_of_order():

@@ -445,3 +445,29 @@ def test_describe_never_changes_a_layer_passed_in(run_result, world, small_confi
     assert layer.config == before and pc.netvlad is layer
     pc.run(feats, variant="fused")
     assert layer.config == before
+
+
+def test_verify_pair_drops_zero_weight_keypoints_and_counts_the_rest_by_weight():
+    from dynlcd.pipeline.features import FrameFeatures, verify_pair
+    from dynlcd.verify import RansacConfig
+
+    rng = np.random.default_rng(0)
+    n = 80
+    desc = rng.normal(size=(n, 16)).astype(np.float32)
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+    xy = rng.uniform(-30, 30, (n, 2))
+    cand_xy = xy + np.array([2.0, 1.0])
+    cand_xy[:50] = xy[:50] + np.array([-8.0, 5.0])         # 50 keypoints on a car that moved between the visits
+
+    def ff(p, w=None):
+        return FrameFeatures(p, p.astype(np.float32), desc, np.zeros_like(desc), np.ones(n, bool), w)
+
+    cfg = RansacConfig(threshold=0.5, min_inliers=25)
+    plain = verify_pair([ff(xy)], ff(cand_xy), cfg, angles=np.zeros(1))
+    assert plain.verified and plain.n_inliers == 50 and plain.support == 50      # the car decides unweighted
+    w = np.r_[np.zeros(50), np.ones(30)]
+    masked = verify_pair([ff(xy, w)], ff(cand_xy, w), cfg, angles=np.zeros(1))
+    assert masked.n_matches == 30 and masked.n_inliers == 30 and masked.verified    # only the static 30 are matched
+    np.testing.assert_allclose(masked.t, [2.0, 1.0], atol=1e-6)
+    half = verify_pair([ff(xy, np.r_[np.zeros(50), np.full(30, 0.5)])], ff(cand_xy), cfg, angles=np.zeros(1))
+    assert half.n_inliers == 30 and half.support == pytest.approx(15.0) and not half.verified

@@ -53,25 +53,23 @@ def test_other_towns_are_refused():
         table3_realtime.paired_differences(ref, _result([_town(202, rng)]))
 
 
-def test_the_reference_run_is_table3s_own_conf():
-    assert table3_realtime._conf(table3_realtime.confs["full-all-towns"], "town") == table3.confs["full"]
-    one = table3_realtime._conf(table3_realtime.confs["full"], "town")     # one town of Table 3: its cached town
-    assert one.test_seeds == (201,) and dataclasses_replace_equal(one, table3.confs["full"], test_seeds=True)
-    one = table3_realtime.RealtimeTablesConf(test_seeds=(202,))
-    assert table3_realtime._conf(one, "town-realtime").test_seeds == (202,)
+def test_the_runs_share_towns_frames_and_rows_and_differ_where_they_should():
+    cs = table3_realtime.run_confs("full")
+    ref, gt, odo = cs["reference"], cs["candidate"], cs["candidate, odometry"]
+    assert ref.pipeline == table3.confs["full"].pipeline and gt.pipeline == odo.pipeline == "fused-realtime"
+    assert ref.test_seeds == gt.test_seeds == odo.test_seeds == (201,)
+    assert ref.odometry is None and gt.odometry is None and odo.odometry == table3_realtime.OdometryNoise()
+    assert dict(ref.overrides)["camera.width"] == 1241 and dict(ref.overrides)["camera.height"] == 376
+    assert ref.overrides == gt.overrides == odo.overrides and ref.rows == table3_realtime.ROWS
+    base = table3_realtime.run_confs("smoke")["reference"]        # camera="base": the base conf's camera
+    assert dict(base.overrides)["camera.width"] == 310
 
 
-def test_a_pipeline_other_than_table3s_skips_the_no_traffic_world():
-    c = table3_realtime._conf(table3_realtime.confs["full-all-towns"], "town-realtime")
-    assert c.pipeline == "town-realtime" and c.no_traffic is False
-    assert dataclasses_replace_equal(c, table3.confs["full"])
-
-
-def dataclasses_replace_equal(a, b, test_seeds=False):
-    import dataclasses
-
-    extra = {"test_seeds": b.test_seeds} if test_seeds else {}
-    return dataclasses.replace(a, pipeline=b.pipeline, no_traffic=b.no_traffic, **extra) == b
+def test_rows_that_need_every_rotation_or_other_towns_are_refused():
+    with pytest.raises(ValueError, match="rows"):
+        table3_realtime.RealtimeTablesConf(rows=("baseline", "fused+ransac"))
+    with pytest.raises(ValueError, match="camera"):
+        table3_realtime.RealtimeTablesConf(camera="huge")
 
 
 def test_report_names_what_is_outside_the_noise():
@@ -79,10 +77,11 @@ def test_report_names_what_is_outside_the_noise():
     ref = _result([_town(201, rng)])
     cand = copy.deepcopy(ref)
     cand["towns"][0]["rows"]["fused"]["r1"] = [False] * ref["towns"][0]["queries"]
-    res = {"conf": {"reference": "town", "candidate": "town-realtime"}, "candidate": {"conf": {"test_seeds": [201]}},
-           "differences": table3_realtime.paired_differences(ref, cand)}
+    ref["conf"] |= {"pipeline": "town", "overrides": []}
+    res = {"conf": {"candidate": "fused-realtime"}, "runs": {"reference": ref},
+           "differences": {"candidate": table3_realtime.paired_differences(ref, cand)}}
     text = table3_realtime.report(res)
-    assert "11 of 12" in text and "fused / R@1" in text and "120 queries" in text
+    assert "11 of 12" in text and "fused / R@1" in text and "120 queries" in text and "620 x 188" in text
 
 
 def test_assemble_bootstraps_once_per_conf_and_towns(monkeypatch):
@@ -90,7 +89,7 @@ def test_assemble_bootstraps_once_per_conf_and_towns(monkeypatch):
     towns = [_town(201, rng, thresholds=(25, 40, 60))]
     for name in table3.ROWS:
         towns[0]["rows"].setdefault(name, towns[0]["rows"]["baseline"])
-    conf = table3.Table3Conf(test_seeds=(201,), n_boot=30)
+    conf = table3.Table3Conf(test_seeds=(201,), n_boot=30, val_seeds=(101,))
     calls = []
     real = table3.differences
     monkeypatch.setattr(table3, "differences", lambda r: calls.append(1) or real(r))

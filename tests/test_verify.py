@@ -104,6 +104,38 @@ def test_ransac_agrees_with_opencv():
     assert agree > 0.97
 
 
+def test_ransac_with_unit_weights_is_the_unweighted_computation():
+    src, dst, _, _, _ = _scene(3)
+    a = ransac_rigid_2d(src, dst, RansacConfig(threshold=2.0), seed=5)
+    b = ransac_rigid_2d(src, dst, RansacConfig(threshold=2.0), seed=5, weights=np.ones(len(src)))
+    assert np.array_equal(a.inliers, b.inliers) and b.support == a.n_inliers
+    np.testing.assert_allclose(b.R, a.R, atol=1e-12)
+    np.testing.assert_allclose(b.t, a.t, atol=1e-9)
+
+
+def test_ransac_weights_decide_the_model_and_the_acceptance():
+    # two consistent groups: 60 matches of a wrong motion (weight 0.1, a moving car) and 40 of the true one
+    rng = np.random.default_rng(0)
+    src = rng.uniform(0, 100, (100, 2))
+    R, t = _rot(0.3), np.array([5.0, -2.0])
+    dst = src @ R.T + t
+    dst[:60] = src[:60] + np.array([20.0, 0.0])
+    w = np.r_[np.full(60, 0.1), np.ones(40)]
+    cfg = RansacConfig(threshold=1.0, min_inliers=30)
+    plain = ransac_rigid_2d(src, dst, cfg, seed=0)
+    weighted = ransac_rigid_2d(src, dst, cfg, seed=0, weights=w)
+    assert plain.inliers[:60].all() and plain.verified                   # the larger, wrong group wins unweighted
+    assert weighted.inliers[60:].all() and not weighted.inliers[:60].any()
+    np.testing.assert_allclose(weighted.R, R, atol=1e-9)
+    assert weighted.support == pytest.approx(40.0) and weighted.verified
+    low = ransac_rigid_2d(src, dst, cfg, seed=0, weights=np.r_[np.full(60, 0.1), np.full(40, 0.5)])
+    assert low.support == pytest.approx(20.0) and not low.verified       # 40 inliers weigh 20 < 30
+    with pytest.raises(ValueError, match="weights: expected shape"):
+        ransac_rigid_2d(src, dst, cfg, weights=np.ones(3))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        ransac_rigid_2d(src, dst, cfg, weights=np.full(100, 2.0))
+
+
 def test_temporal_consistency_keeps_the_mode_and_rejects_outliers():
     # query 500; a true revisit near j=100 (offset -400), one stray verified match at j=300
     cand = np.array([101, 99, 300, 103, 250])

@@ -1,133 +1,277 @@
-"""Fig. 7 of paper 001 (the gain grows with the dynamic level) as a sweep, the oracle's gain beside the fused one.
+"""Fig. 7 of paper 001 (stronger dynamics, larger gains) as a dose-response curve, the oracle's gain beside the fused one.
 
-Each level is a :mod:`dynlcd.experiments.table3` run on the same town seeds
-and poses with another ``data_synth`` traffic preset (and overrides), so a
-level's towns are cached with Table 3's and the top level *is* Table 3. For
-every level: the measured dynamic share (moving LiDAR points; the paper's
-pixel share of pedestrians, riders and cars, parked included), and the AP
-gain over the baseline of the fused suppressor and of the oracle that zeroes
-moving and churned parked objects, with paired-bootstrap intervals.
+Each point is a :mod:`dynlcd.experiments.table3` run on the same town seeds
+and poses with more or less traffic: the two Table 3 levels themselves
+(their cached towns) and further densities made by ``data_synth`` overrides
+of the same presets (``dynamic_ratio``, ``parked_change``; the presets keep
+their meaning). The x axis is the *measured* share of keypoints on dynamic
+objects (a moving object or a parked vehicle that changes between visits in
+the keypoint's 3 x 3 BEV neighbourhood: what the ``oracle-moving+churn`` row
+zeroes), pooled over the point's towns; the y axis the gain over the
+baseline of that oracle and of the fused suppressor, with paired-bootstrap
+95 % intervals, and the share of the oracle's gain that fused recovers.
 
-The claim "stronger dynamics give larger gains" is judged on the fused gain
-only at levels where the oracle gain is significant (the Table 3 rule): it
-holds when the fused gain is significant at the highest such level and grows
-with the level.
+Points share the towns' seeds, frames and poses, so they answer the same
+queries; their bootstrap resamples (the same index vectors) are then paired
+across points too, and the slope below is resampled with them.
+
+**Rule** (fixed before the run; :func:`rule`). The family is verified AP at
+each inlier threshold of the base conf. At a threshold, a point is
+*testable* where the oracle's gain has a 95 % interval above 0. The slope
+is the least-squares slope of the fused gain on the dynamic keypoint share
+over the testable points, with a two-sided bootstrap p-value; the slopes'
+p-values are Holm-corrected over the thresholds (5 %). Then:
+
+- differs, where the fused gain is significantly *below* 0 at some point
+  (Holm over every point and threshold): a loss is reported, whatever the
+  oracle does;
+- not testable, where no threshold has two testable points;
+- reproduced, where some threshold has a significantly positive slope and a
+  significant fused gain at its highest testable point;
+- differs otherwise.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments import table3
-from dynlcd.experiments._base import Table, resolve_conf, sweep
+from dynlcd.experiments import _paired, table3
+from dynlcd.experiments._base import Table, resolve_conf
 
-__all__ = ["Fig7Conf", "confs", "level_confs", "main", "verdict"]
+__all__ = ["DENSITIES", "Fig7Conf", "ROWS", "confs", "main", "point_confs", "rule", "slope", "verdicts"]
+
+#: the rows a density point computes (the ones the curve and its verdict read)
+ROWS = ("baseline", "fused", "oracle-moving", table3.ORACLE, "oracle-all")
+
+#: further densities: (name, data_synth preset, overrides), fixed before the run
+DENSITIES: tuple[tuple[str, str, tuple], ...] = (
+    ("no traffic", "kitti-like", (("dynamic_ratio", 0.0), ("parked_churn", False))),
+    ("kitti-like, 5 % moving points", "kitti-like", (("dynamic_ratio", 0.05),)),
+    ("high-dynamic, 6 % moving points", "high-dynamic", (("dynamic_ratio", 0.06),)),
+    ("high-dynamic, 20 % moving points", "high-dynamic", (("dynamic_ratio", 0.2),)),
+    ("high-dynamic, 30 % moving points, 80 % churn", "high-dynamic", (("dynamic_ratio", 0.3), ("parked_change", 0.8))),
+)
 
 
 @dataclass(frozen=True)
 class Fig7Conf:
-    """Settings of the sweep.
+    """Settings of the dose-response sweep.
 
     Attributes
     ----------
-    levels : tuple of (str, str, tuple)
-        (name, ``data_synth`` preset, extra overrides) per level, lowest first.
     base : str
-        The ``table3.confs`` entry every level inherits (seeds, frames, pipeline, thresholds).
+        The ``table3.confs`` entry every density point inherits (seeds,
+        frames, pipeline, NetVLAD, thresholds, bootstrap count).
+    tables : tuple of str
+        ``table3.confs`` entries that are points too (their cached towns),
+        e.g. the two Table 3 levels; each must have the base's seeds and frames.
+    points : tuple of (str, str, tuple)
+        (name, ``data_synth`` preset, extra overrides) of the further densities.
+    rows : tuple of str
+        Table 3 rows a further point computes.
     metrics : tuple of str
-        Table 3 metrics whose gains are shown.
+        Table 3 metrics drawn.
     """
 
-    levels: tuple[tuple[str, str, tuple], ...] = (("kitti-like", "kitti-like", ()),
-                                                  ("high-dynamic", "high-dynamic", ()))
     base: str = "full"
+    tables: tuple[str, ...] = ("full-kitti-like", "full")
+    points: tuple[tuple[str, str, tuple], ...] = DENSITIES
+    rows: tuple[str, ...] = ROWS
     metrics: tuple[str, ...] = ("AP (similarity)", "AP (verified, 25 inliers)")
+
+    def __post_init__(self):
+        missing = [r for r in ("baseline", "fused", table3.ORACLE) if r not in self.rows]
+        if missing:
+            raise ValueError(f"rows: the curve needs {missing}")
 
 
 confs: dict[str, Fig7Conf] = {
-    "test": Fig7Conf(base="test"),
-    "smoke": Fig7Conf(base="smoke"),
+    "test": Fig7Conf(base="test", tables=(), points=DENSITIES[:1] + DENSITIES[3:4]),
+    "smoke": Fig7Conf(base="smoke", tables=("smoke-kitti-like", "smoke"), points=DENSITIES[:1] + DENSITIES[3:4]),
     "full": Fig7Conf(base="full"),
 }
 
 
-def level_confs(conf: Fig7Conf | str) -> list[tuple[str, table3.Table3Conf]]:
-    """``(level name, Table 3 conf)`` per level, lowest first.
+def point_confs(conf: Fig7Conf | str) -> list[tuple[str, table3.Table3Conf]]:
+    """``(point name, Table 3 conf)`` for every point: the tables first, then the further densities.
 
-    The top level is Table 3's own conf (same cache); lower levels skip the
-    ``no-traffic`` row (the world without traffic is the same at every level).
+    Raises
+    ------
+    ValueError
+        A table conf with other seeds or frames than the base (the points
+        must answer the same queries).
     """
     conf = resolve_conf(conf, confs)
     base = table3.confs[conf.base]
     out = []
-    for k, (name, preset, extra) in enumerate(conf.levels):
-        top = k == len(conf.levels) - 1 and preset == base.preset and not extra
+    for name in conf.tables:
+        c = table3.confs[name]
+        if (c.test_seeds, c.frames, c.step) != (base.test_seeds, base.frames, base.step):
+            raise ValueError(f"tables: {name!r} has seeds/frames/step {(c.test_seeds, c.frames, c.step)}, the base "
+                             f"{conf.base!r} {(base.test_seeds, base.frames, base.step)}; points must share towns")
+        out.append((f"{c.preset} (Table 3)", c))
+    for name, preset, extra in conf.points:
         out.append((name, dataclasses.replace(base, preset=preset, overrides=tuple(base.overrides) + tuple(extra),
-                                              no_traffic=base.no_traffic and top)))
+                                              rows=tuple(conf.rows))))
     return out
+
+
+def slope(x: np.ndarray, y: np.ndarray) -> float:
+    """Least-squares slope of ``y`` on ``x`` (NaN with fewer than two distinct ``x``)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if len(x) < 2 or np.ptp(x) == 0:
+        return float("nan")
+    xc = x - x.mean()
+    return float((xc * (y - y.mean())).sum() / (xc * xc).sum())
+
+
+def _point(name: str, c: table3.Table3Conf, r: dict, metrics) -> tuple[dict, dict]:
+    """One point's row (shares, counts, gains per metric) and its resampled gains per (who, metric)."""
+    towns = r["towns"]
+    kp = np.array([t["keypoints"] for t in towns], float)
+
+    def share(k):
+        return float((np.array([t[k] for t in towns], float) * kp).sum() / max(kp.sum(), 1))
+
+    row: dict[str, Any] = {"point": name, "preset": c.preset, "overrides": dict(c.overrides),
+                           "dynamic keypoints": share("dynamic_keypoint_share"),
+                           "moving keypoints": share("moving_keypoint_share"),
+                           "vehicle/person keypoints": share("vehicle_person_keypoint_share"),
+                           "moving points": float(np.mean([t["moving_share_points"] for t in towns])),
+                           "paper pixel share": float(np.mean([t["paper_pixel_share"] or np.nan for t in towns])),
+                           "loop queries": int(sum(t["loop_queries"] for t in towns)),
+                           "queries": int(sum(t["queries"] for t in towns))}
+    pairs = [("baseline", "fused"), ("baseline", table3.ORACLE)] + (
+        [("baseline", "oracle-all")] if "oracle-all" in table3._rows(r) else [])
+    diffs, boots = table3._compare(r, pairs)
+    rec = table3.recovered(r)
+    out_boot = {}
+    for m in dict.fromkeys(diffs.column("metric")):
+        for who, key in (("fused", "fused"), (table3.ORACLE, "oracle"), ("oracle-all", "oracle-all")):
+            d = diffs.where(row=who, metric=m)
+            if d:
+                row[f"{key} gain, {m}"], row[f"{key} low, {m}"] = d[0]["diff"], d[0]["low"]
+                row[f"{key} high, {m}"], row[f"{key} p, {m}"] = d[0]["high"], d[0]["p"]
+                out_boot[(key, m)] = boots[("baseline", who, m)]
+        s = rec.where(metric=m)
+        if s:
+            row[f"recovered, {m}"], row[f"recovered low, {m}"] = s[0]["share"], s[0]["low"]
+            row[f"recovered high, {m}"] = s[0]["high"]
+    return row, out_boot
+
+
+def rule(points: Table, boots: Mapping[tuple[str, str, str], np.ndarray], thresholds, alpha: float = 0.05) -> dict:
+    """The Fig. 7 rule (module docstring) on point rows and their resampled gains.
+
+    Parameters
+    ----------
+    points : Table
+        Rows with ``point``, ``dynamic keypoints`` and, per verified metric,
+        ``fused``/``oracle`` ``gain``/``low``/``high``/``p``.
+    boots : mapping
+        ``(point, "fused", metric) -> (B,)`` resampled fused gains, the same
+        resample index ``b`` at every point.
+    thresholds : sequence of int
+
+    Returns
+    -------
+    dict
+        ``status``, ``why`` and per threshold ``tests`` (testable points,
+        slope, its interval and Holm-adjusted p-value).
+    """
+    ms = [table3.verified(t) for t in thresholds]
+    # a loss anywhere, Holm over every point and threshold
+    cells = [(r["point"], t, m) for t, m in zip(thresholds, ms, strict=True) for r in points]
+    p_all = _paired.holm([float(points.where(point=pt)[0][f"fused p, {m}"]) for pt, _, m in cells])
+    worse = [(pt, t) for (pt, t, m), p in zip(cells, p_all, strict=True)
+             if p <= alpha and points.where(point=pt)[0][f"fused gain, {m}"] < 0]
+    tests, p_slope = [], []
+    for t, m in zip(thresholds, ms, strict=True):
+        ok = sorted((r for r in points if r[f"oracle low, {m}"] > 0), key=lambda r: r["dynamic keypoints"])
+        x = np.array([r["dynamic keypoints"] for r in ok], float)
+        y = np.array([r[f"fused gain, {m}"] for r in ok], float)
+        s = slope(x, y)
+        if len(ok) >= 2:
+            bs = np.stack([np.asarray(boots[(r["point"], "fused", m)], float) for r in ok])  # (points, B)
+            b = np.array([slope(x, bs[:, k]) for k in range(bs.shape[1])])
+            fin = b[np.isfinite(b)]
+            lo, hi = (np.percentile(fin, [2.5, 97.5]) if len(fin) else (np.nan, np.nan))
+            p = _paired.bootstrap_p(fin)
+        else:
+            lo = hi = p = float("nan")
+        p_slope.append(p)
+        tests.append({"threshold": int(t), "testable": [r["point"] for r in ok], "slope": s, "slope low": float(lo),
+                      "slope high": float(hi), "top": ok[-1] if ok else None})
+    adj = _paired.holm(p_slope)
+    for tt, a in zip(tests, adj, strict=True):
+        tt["slope p (Holm)"] = float(a)
+    if worse:
+        at = "; ".join(f"{pt} at {t} inliers" for pt, t in worse)
+        return {"status": "differs", "tests": _plain_tests(tests), "why": f"fused significantly worse than the "
+                f"baseline: {at} (Holm over {len(cells)} point-threshold tests)"}
+    if not any(len(tt["testable"]) >= 2 for tt in tests):
+        return {"status": "not testable", "tests": _plain_tests(tests),
+                "why": "fewer than two dynamic levels where the oracle gains significantly, at every inlier threshold"}
+    for tt, m in zip(tests, ms, strict=True):
+        top = tt["top"]
+        if (len(tt["testable"]) >= 2 and tt["slope p (Holm)"] <= alpha and tt["slope"] > 0
+                and top[f"fused low, {m}"] > 0):
+            return {"status": "reproduced", "tests": _plain_tests(tests), "why": ""}
+    parts = [f"{tt['threshold']} inliers: slope {tt['slope']:+.3f} per unit share [{tt['slope low']:+.3f}, "
+             f"{tt['slope high']:+.3f}] (Holm p {tt['slope p (Holm)']:.3f}) over {len(tt['testable'])} testable points"
+             for tt in tests if len(tt["testable"]) >= 2]
+    return {"status": "differs", "tests": _plain_tests(tests),
+            "why": "no significantly growing fused gain with a significant gain at the top: " + "; ".join(parts)}
+
+
+def _plain_tests(tests: list[dict]) -> list[dict]:
+    return [{k: v for k, v in t.items() if k != "top"} for t in tests]
 
 
 def main(conf: Fig7Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
          client=None, **overrides) -> dict:
-    """Run every level; returns ``{"levels": Table, "results": {name: table3 result}}``.
+    """Run every point; returns ``{"points": Table, "results": {name: table3 result}, "rule": dict, "conf"}``.
 
-    The sweep's tasks are the (level, town) pairs (:func:`dynlcd.experiments.sweep`
-    over one-town confs of :func:`dynlcd.experiments.table3.town`), each cached
-    on its own, so with ``client`` (a ``distributed.Client``, see
-    :func:`dynlcd.parallel.client`) they run as Dask tasks and an interrupted
-    sweep resumes; the pooled tables are computed here from the gathered towns.
-    ``client=None`` runs them one after another; the result is the same.
+    The sweep's tasks are the (point, town) pairs
+    (:func:`dynlcd.experiments.table3.run`), each cached on its own, so with
+    ``client`` (a ``distributed.Client``, :func:`dynlcd.parallel.client`)
+    they run as Dask tasks and an interrupted sweep resumes. Points are
+    sorted by their measured dynamic keypoint share.
     """
     conf = resolve_conf(conf, confs, **overrides)
-    levels = level_confs(conf)
-    tasks = [dataclasses.replace(c, test_seeds=(int(s),)) for _, c in levels for s in c.test_seeds]
-    towns = iter(sweep(_town_task, tasks, client=client, progress=progress, cache_dir=cache_dir,
-                       use_cache=use_cache).column("town"))
-    rows, results = [], {}
-    for name, c in levels:
-        r = table3.assemble(c, [next(towns) for _ in c.test_seeds])
-        results[name] = r
-        rows.append(_level_row(conf, name, c.preset, r))
-    return {"levels": Table(rows), "results": results}
+    pcs = point_confs(conf)
+    results = table3.run([c for _, c in pcs], client=client, cache_dir=cache_dir, progress=progress,
+                         use_cache=use_cache)
+    rows, boots = [], {}
+    for (name, c), r in zip(pcs, results, strict=True):
+        row, b = _point(name, c, r, conf.metrics)
+        rows.append(row)
+        boots.update({(name, who, m): v for (who, m), v in b.items()})
+    rows.sort(key=lambda r: r["dynamic keypoints"])
+    pts = Table(rows)
+    thr = table3.confs[conf.base].thresholds
+    return {"conf": dataclasses.asdict(conf), "points": pts, "results": {n: r for (n, _), r in zip(pcs, results,
+                                                                                                  strict=True)},
+            "rule": rule(pts, boots, thr), "boots": boots}
 
 
-def _town_task(conf: table3.Table3Conf, **kwargs) -> dict:
-    """One sweep task: the town of a one-town conf, as a row ``{"town": result}``."""
-    return {"town": table3.town(conf, **kwargs)}
-
-
-def _level_row(conf: Fig7Conf, name: str, preset: str, r: dict) -> dict:
-    towns = r["towns"]
-    row = {"level": name, "preset": preset,
-           "moving points": float(np.mean([t["moving_share_points"] for t in towns])),
-           "paper pixel share": float(np.mean([t["paper_pixel_share"] for t in towns])),
-           "moving keypoints": float(np.mean([t["moving_keypoint_share"] for t in towns])),
-           "loop queries": int(sum(t["loop_queries"] for t in towns))}
-    for m in conf.metrics:
-        for who in ("fused", table3.ORACLE):
-            d = r["differences"].where(row=who, metric=m)[0]
-            key = "oracle" if who == table3.ORACLE else "fused"
-            row[f"{key} gain, {m}"] = d["diff"]
-            row[f"{key} low, {m}"] = d["low"]
-            row[f"{key} high, {m}"] = d["high"]
-    return row
-
-
-def verdict(levels: Table, metric: str) -> dict:
-    """The Fig. 7 rule on one metric: ``{"status", "why", "testable"}`` (see the module docstring)."""
-    ok = [r for r in levels if r[f"oracle low, {metric}"] > 0]
-    if not ok:
-        return {"status": "not testable", "testable": [],
-                "why": "at no dynamic level does the oracle gain exceed the bootstrap noise"}
-    top = ok[-1]
-    gains = [r[f"fused gain, {metric}"] for r in ok]
-    grows = len(gains) < 2 or all(b > a for a, b in zip(gains, gains[1:], strict=False))
-    if top[f"fused low, {metric}"] > 0 and grows:
-        return {"status": "reproduced", "testable": [r["level"] for r in ok], "why": ""}
-    why = (f"fused gain at {top['level']} {top[f'fused gain, {metric}']:+.3f} "
-           f"[{top[f'fused low, {metric}']:+.3f}, {top[f'fused high, {metric}']:+.3f}] while the oracle gains "
-           f"{top[f'oracle gain, {metric}']:+.3f}")
-    return {"status": "differs", "testable": [r["level"] for r in ok], "why": why}
+def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
+    """The scorecard claim of Fig. 7 from one :func:`main` result (the notebook records it)."""
+    pts, r = result["points"], result["rule"]
+    m = table3.verified(table3.confs[result["conf"]["base"]].thresholds[0])
+    ours = "; ".join(f"{p['point']} ({100 * p['dynamic keypoints']:.0f} % dynamic keypoints, {p['loop queries']} loop "
+                     f"queries): fused {p[f'fused gain, {m}']:+.3f} [{p[f'fused low, {m}']:+.3f}, "
+                     f"{p[f'fused high, {m}']:+.3f}], oracle {p[f'oracle gain, {m}']:+.3f} "
+                     f"[{p[f'oracle low, {m}']:+.3f}, {p[f'oracle high, {m}']:+.3f}]" for p in pts)
+    first = next(iter(result["results"].values()))
+    data, settings = table3.describe_data(first)
+    paper_value = table3._paper(paper, "Fig. 7, stronger dynamics give larger gains")
+    return Table([{"paper": "001", "item": "Fig. 7: stronger dynamics give larger gains", "paper_value": paper_value,
+                   "ours": f"{ours} ({m})", "data": data.replace(first["conf"]["preset"], "kitti-like and high-dynamic"),
+                   "settings": settings + f"; {len(pts)} traffic densities", "status": table3.STATUS[r["status"]],
+                   "why": r["why"]}])

@@ -133,7 +133,8 @@ def _table3_conf(conf: KittiTrajectoryConf, cache_dir) -> tuple[table3.Table3Con
     path, n, rate, real_idx = _poses_file(conf, _root(conf), cache_dir)
     t3 = table3.Table3Conf(preset="kitti-trajectory", test_seeds=(conf.seed,), frames=n, step=conf.step,
                            pipeline=conf.pipeline, n_boot=conf.n_boot, data_root=conf.data_root,
-                           no_traffic=conf.no_traffic,
+                           rows=tuple(r for r in table3.ROWS if r not in ("constant", *table3.RANSAC_OF)
+                                      and (conf.no_traffic or r != "no-traffic")),
                            overrides=(("poses_path", str(path)), ("poses_start", 0), ("frame_rate", rate),
                                       *conf.traffic))
     return t3, rate, real_idx

@@ -1,70 +1,116 @@
-"""Issue 17's accuracy check: Table 3 under the ``town`` and the ``town-realtime`` pipeline on the same towns.
+"""Issue 17's and 29's accuracy check: Table 3 under the real-time preset, on KITTI-size frames, with odometry.
 
-``town-realtime`` (a :class:`dynlcd.pipeline.PipelineConfig` preset) is the
-``town`` pipeline with the sparse ALIKE head, the half-resolution camera and
-one query rotation per pair from the odometry yaw. Both runs see the same
-towns, frames, poses and ground truth, so every query is answered by both:
-for every Table 3 row and metric the difference ``realtime - town`` gets a
-paired-bootstrap 95 % interval over the queries (resampling the same queries
-for both). The tables "change by no more than their bootstrap interval" where
-that interval contains 0.
+The real-time preset (``fused-realtime``, a :class:`dynlcd.pipeline.PipelineConfig`
+preset: the sparse ALIKE head, the half-resolution camera and one query
+rotation per pair, the one nearest the odometry's relative yaw) is compared
+with Table 3's pipeline on the same towns. Two things make the check a real
+one:
 
-The reference run is Table 3's own conf (the same cache), so on the full
-profile only the real-time run costs anything; a run under another pipeline
-than the base conf's leaves out the ``no-traffic`` row (the rows compared are
-those both runs have).
+- **KITTI-size frames.** The towns are rendered with KITTI's full camera
+  (1241 x 376, its intrinsics), not the 620 x 188 of the tables, so the
+  half-resolution camera of the real-time preset sees what it would see on
+  KITTI (``camera="kitti"``);
+- **odometry that is not the ground truth.** Suppression's persistence cue
+  and the real-time rotation search both read the poses; the candidate runs
+  once with the ground truth and once with a drifting odometry with a few
+  flipped headings (:class:`dynlcd.experiments._odometry.OdometryNoise`,
+  fixed before the run), while the reference keeps the ground truth, as
+  Table 3 does.
+
+Every run sees the same towns, frames, poses and ground truth, so every
+query is answered by all: for every row and metric the difference
+``candidate - reference`` gets a paired-bootstrap 95 % interval over the
+queries. The tables "keep their numbers" where that interval contains 0.
+The rows compared are Table 3's rows whose weights act before NetVLAD (the
+verification rows need every rotation extracted up front, which the
+real-time preset does not do; the constant row needs validation towns).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import functools
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments import table3
+from dynlcd.experiments import _paired, table3
 from dynlcd.experiments._base import Table, resolve_conf
+from dynlcd.experiments._odometry import OdometryNoise
 
-__all__ = ["RealtimeTablesConf", "confs", "main", "paired_differences", "report"]
+__all__ = ["ROWS", "RealtimeTablesConf", "confs", "main", "paired_differences", "report", "run_confs"]
+
+#: Table 3 rows compared
+ROWS = ("baseline", "cross-path", "persistence", "fused", "shuffled", "oracle-moving", table3.ORACLE, "oracle-all")
+
+#: KITTI odometry camera at full resolution (``data_synth.config.KITTI_FULL``)
+KITTI_CAMERA = (("camera.width", 1241), ("camera.height", 376), ("camera.fx", 718.856), ("camera.fy", 718.856),
+                ("camera.cx", 607.1928), ("camera.cy", 185.2157))
 
 
 @dataclass(frozen=True)
 class RealtimeTablesConf:
-    """Settings of the comparison.
+    """Settings of the comparison (fixed before the run).
 
     Attributes
     ----------
     base : str
-        The ``table3.confs`` entry (towns, frames, thresholds, bootstrap count).
-    reference, candidate : str
-        ``LoopPipeline`` presets compared (``candidate - reference``).
+        The ``table3.confs`` entry (world, frames, thresholds, bootstrap count).
+    reference : str or None
+        ``LoopPipeline`` preset of the reference run (None: the base conf's, Table 3's).
+    candidate : str
+        The real-time preset compared (``candidate - reference``).
+    camera : str
+        ``"kitti"``: render the towns with KITTI's full-size camera;
+        ``"base"``: the base conf's camera.
+    odometry : OdometryNoise or None
+        The candidate's second run uses this odometry (None: no second run).
     test_seeds : tuple of int or None
         Towns (None: all of the base conf's).
+    rows : tuple of str
+        Table 3 rows compared.
     """
 
     base: str = "full"
-    reference: str = "town"
-    candidate: str = "town-realtime"
+    reference: str | None = None
+    candidate: str = "fused-realtime"
+    camera: str = "kitti"
+    odometry: OdometryNoise | None = field(default_factory=OdometryNoise)
     test_seeds: tuple[int, ...] | None = None
+    rows: tuple[str, ...] = ROWS
+
+    def __post_init__(self):
+        if self.camera not in ("kitti", "base"):
+            raise ValueError(f"camera: expected 'kitti' or 'base', got {self.camera!r}")
+        bad = [r for r in self.rows if r in table3.RANSAC_OF or r in ("constant", "no-traffic")]
+        if bad:
+            raise ValueError(f"rows: {bad} cannot run under an on-demand rotation search or need other towns")
 
 
 confs: dict[str, RealtimeTablesConf] = {
-    "test": RealtimeTablesConf(base="test"),
-    "smoke": RealtimeTablesConf(base="smoke"),
-    # one town: all three would add about 2 CPU min to page 28 (its budget is 12); see book/conventions.md
+    "test": RealtimeTablesConf(base="test", camera="base"),
+    "smoke": RealtimeTablesConf(base="smoke", camera="base"),
+    # one KITTI-size town: about 7 CPU min from a cold cache; see book/conventions.md
     "full": RealtimeTablesConf(base="full", test_seeds=(201,)),
     "full-all-towns": RealtimeTablesConf(base="full"),
 }
 
 
-def _conf(conf: RealtimeTablesConf, pipeline: str) -> table3.Table3Conf:
-    """The Table 3 conf of one side: the base conf itself for its own pipeline (Table 3's cache), else without
-    the ``no-traffic`` world (a second rendering and extraction per town that the comparison does not need)."""
+def run_confs(conf: RealtimeTablesConf | str) -> dict[str, table3.Table3Conf]:
+    """The Table 3 confs of the runs: ``reference``, ``candidate`` (ground truth) and ``candidate, odometry``."""
+    conf = resolve_conf(conf, confs)
     base = table3.confs[conf.base]
     seeds = base.test_seeds if conf.test_seeds is None else tuple(int(s) for s in conf.test_seeds)
-    own = pipeline == base.pipeline
-    return dataclasses.replace(base, pipeline=pipeline, test_seeds=seeds, no_traffic=base.no_traffic and own)
+    over = tuple(base.overrides)
+    if conf.camera == "kitti":
+        over = tuple(kv for kv in over if not kv[0].startswith("camera.")) + KITTI_CAMERA
+    ref = dataclasses.replace(base, pipeline=conf.reference or base.pipeline, test_seeds=seeds, overrides=over,
+                              rows=tuple(conf.rows), odometry=None)
+    out = {"reference": ref, "candidate": dataclasses.replace(ref, pipeline=conf.candidate)}
+    if conf.odometry is not None:
+        out["candidate, odometry"] = dataclasses.replace(ref, pipeline=conf.candidate, odometry=conf.odometry)
+    return out
 
 
 def paired_differences(reference: dict, candidate: dict) -> Table:
@@ -80,8 +126,8 @@ def paired_differences(reference: dict, candidate: dict) -> Table:
     -------
     Table
         Rows ``row``, ``metric``, ``reference``, ``candidate``, ``diff``,
-        ``low``, ``high`` (95 %), ``within noise`` (the interval holds 0),
-        ``queries`` and ``loop queries``.
+        ``low``, ``high`` (95 %), ``p``, ``within noise`` (the interval holds
+        0), ``queries`` and ``loop queries``.
     """
     ta, tb = reference["towns"], candidate["towns"]
     ka = [(t["seed"], t["frames"], t["queries"]) for t in ta]
@@ -94,47 +140,55 @@ def paired_differences(reference: dict, candidate: dict) -> Table:
     names = [r for r in rows_a if r in rows_b]
     n = int(sum(t["queries"] for t in ta))
     n_loop = int(sum(t["loop_queries"] for t in ta))
-    rng = np.random.default_rng(0)
-    samples = [rng.integers(0, n, n) for _ in range(int(conf["n_boot"]))]
-    full = np.arange(n)
+    samples = _paired.resamples(n, int(conf["n_boot"]), seed=0)
     out: list[dict[str, Any]] = []
     for name in names:
         da, db = table3._pooled(ta, name), table3._pooled(tb, name)
         if not np.array_equal(da["has"], db["has"]):
             raise ValueError(f"candidate: row {name!r} has other loop queries than the reference's")
         for m, f in fns.items():
-            a, b = f(da, full), f(db, full)
-            boot = np.array([f(db, ix) - f(da, ix) for ix in samples])
-            boot = boot[np.isfinite(boot)]
-            lo, hi = (np.percentile(boot, [2.5, 97.5]) if len(boot) else (np.nan, np.nan))
-            out.append({"row": name, "metric": m, "reference": float(a), "candidate": float(b),
-                        "diff": float(b - a), "low": float(lo), "high": float(hi),
-                        "within noise": bool(lo <= 0 <= hi), "queries": n, "loop queries": n_loop})
+            r = _paired.paired(functools.partial(f, da), functools.partial(f, db), n, samples)
+            out.append({"row": name, "metric": m, "reference": r["a"], "candidate": r["b"], "diff": r["diff"],
+                        "low": r["low"], "high": r["high"], "p": r["p"],
+                        "within noise": bool(r["low"] <= 0 <= r["high"]), "queries": n, "loop queries": n_loop})
     return Table(out)
 
 
 def main(conf: RealtimeTablesConf | str = "smoke", *, cache_dir=None, progress: bool = False,
-         use_cache: bool = True, **overrides) -> dict:
-    """Run both pipelines; returns ``{"reference", "candidate", "differences", "conf"}``.
+         use_cache: bool = True, client=None, **overrides) -> dict:
+    """Run every side; returns ``{"conf", "runs": {name: table3 result}, "differences": {name: Table}, "odometry"}``.
 
-    Each run is a Table 3 run (cached per town); with the base conf's own
-    pipeline as the reference, that run is Table 3's.
+    ``differences`` holds ``candidate - reference`` for the candidate with
+    the ground truth and, when the conf has one, with the noisy odometry.
+    Each run is a Table 3 run (cached per town, Dask tasks with ``client``).
     """
     conf = resolve_conf(conf, confs, **overrides)
-    ref = table3.main(_conf(conf, conf.reference), cache_dir=cache_dir, progress=progress, use_cache=use_cache)
-    cand = table3.main(_conf(conf, conf.candidate), cache_dir=cache_dir, progress=progress, use_cache=use_cache)
-    return {"conf": dataclasses.asdict(conf), "reference": ref, "candidate": cand,
-            "differences": paired_differences(ref, cand)}
+    cs = run_confs(conf)
+    got = table3.run(list(cs.values()), client=client, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
+    runs = dict(zip(cs, got, strict=True))
+    diffs = {name: paired_differences(runs["reference"], r) for name, r in runs.items() if name != "reference"}
+    odo = [t["odometry"] | {"seed": t["seed"]} for t in runs.get("candidate, odometry", {"towns": []})["towns"]]
+    return {"conf": dataclasses.asdict(conf), "runs": runs, "differences": diffs, "odometry": Table(odo)}
 
 
 def report(result: dict) -> str:
-    """One Markdown sentence: towns, query counts and how many differences are within the noise (the others named)."""
-    d = result["differences"]
-    if not len(d):
-        return "No row is common to both runs."
-    outside = [f"{r['row']} / {r['metric']} {r['diff']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}]" for r in d
-               if not r["within noise"]]
-    head = (f"Towns {tuple(result['candidate']['conf']['test_seeds'])}, {d[0]['queries']} queries "
-            f"({d[0]['loop queries']} loop queries), {result['conf']['candidate']} − {result['conf']['reference']}: "
-            f"{len(d) - len(outside)} of {len(d)} row/metric differences within the bootstrap noise")
-    return head + (f"; outside it: {'; '.join(outside)}." if outside else ".")
+    """One Markdown paragraph: towns, frame size, counts and, per candidate run, how many differences are within the noise."""
+    ref = result["runs"]["reference"]
+    towns = ref["towns"]
+    c = result["conf"]
+    cam = dict(ref["conf"]["overrides"])
+    size = f"{cam.get('camera.width', 620)} x {cam.get('camera.height', 188)} camera"
+    parts = []
+    for name, d in result["differences"].items():
+        if not len(d):
+            parts.append(f"{name}: no row common to both runs")
+            continue
+        outside = [f"{r['row']} / {r['metric']} {r['diff']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}]" for r in d
+                   if not r["within noise"]]
+        parts.append(f"**{c['candidate']}, {'noisy odometry' if 'odometry' in name else 'ground-truth poses'}** − "
+                     f"{ref['conf']['pipeline']}: {len(d) - len(outside)} of {len(d)} row/metric differences within "
+                     f"the bootstrap noise" + (f" (outside it: {'; '.join(outside)})" if outside else ""))
+    first = next((d for d in result["differences"].values() if len(d)), None)
+    head = "" if first is None else (f"Towns {tuple(t['seed'] for t in towns)} with a {size}, {first[0]['queries']} "
+                                     f"queries ({first[0]['loop queries']} loop queries). ")
+    return head + "; ".join(parts) + "."
