@@ -49,7 +49,8 @@ def main(argv=None) -> None:
     ap.add_argument("--preset", default=None, help="data_synth preset (default: the conf's)")
     ap.add_argument("--pipeline", default=None, help="LoopPipeline preset (default: the conf's)")
     ap.add_argument("--page", action="store_true",
-                    help="the whole page's calls (Table 3, Fig. 7, Table 2, gallery) on the named confs, --seeds ignored")
+                    help="the whole page's calls (Table 3 at both levels, Fig. 7, the real-time check, Table 2, "
+                         "gallery) on the named confs, --seeds ignored")
     args = parse_args(ap, argv, quick={"conf": "test"})
     import torch
 
@@ -62,6 +63,8 @@ def main(argv=None) -> None:
         _timed(LoopPipeline, name, acc)
     _timed(table3, "_dataset", acc, "render/read town")
     _timed(table3, "keypoint_labels", acc)
+    _timed(table3, "_validation", acc, "validation towns (constant row)")
+    _timed(table3, "_verification_features", acc, "weights for RANSAC rows")
     over = {"test_seeds": tuple(args.seeds)}
     if args.preset:
         over["preset"] = args.preset
@@ -91,12 +94,16 @@ def _page(conf: str, tmp: str, acc: dict, calls: dict) -> None:
     import resource
 
     from dynlcd.baselines import m2dp, mapclosures, scancontext
-    from dynlcd.experiments import fig7, gallery, table2, table3
+    from dynlcd.experiments import fig7, gallery, table2, table3, table3_realtime
 
     _timed(scancontext.ScanContext, "retrieve", acc, "table2 Scan Context")
     _timed(m2dp.M2DPBaseline, "retrieve", acc, "table2 M2DP")
     _timed(mapclosures.MapClosuresBaseline, "retrieve", acc, "table2 MapClosures")
-    for name, fn in (("fig7.main", lambda: fig7.main(conf, cache_dir=tmp)),
+    low = f"{conf}-kitti-like"
+    for name, fn in (("table3.main, kitti-like", lambda: table3.main(low, cache_dir=tmp) if low in table3.confs
+                      else None),
+                     ("fig7.main", lambda: fig7.main(conf, cache_dir=tmp)),
+                     ("table3_realtime.main", lambda: table3_realtime.main(conf, cache_dir=tmp)),
                      ("table2.main", lambda: table2.main(conf, cache_dir=tmp))):
         t = time.process_time()
         fn()

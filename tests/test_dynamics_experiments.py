@@ -203,3 +203,25 @@ def test_auc_and_mid_high_precision():
     curve = M.pr_curve(np.array([0.9, 0.8, 0.7, 0.6]), np.array([1, 1, 0, 1], bool), np.ones(4, bool))
     assert 0.8 < table3.mid_high_precision(curve, 0.75) < 1.0        # 1 up to recall 0.5, then 0.75
     assert table3.mid_high_precision(curve, 1.0) < 0.5                 # beyond the reachable recall: 0
+
+
+def test_dose_response_plot_draws_each_curve_at_the_measured_shares():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dynlcd import viz
+
+    m = "AP"
+
+    def pt(name, x, g):
+        return {"point": name, "dynamic keypoints": x,
+                **{f"{w} {k}, {m}": v for w in ("oracle", "fused", "oracle-all")
+                   for k, v in (("gain", g), ("low", g - 0.01), ("high", g + 0.01))}}
+
+    ax = viz.plot_dose_response([pt("b", 0.4, 0.1), pt("a", 0.0, 0.0)], m)
+    assert len(ax.containers) == 3                                   # oracle, fused, every vehicle and person
+    xs = sorted(round(float(v), 1) for v in ax.containers[1].lines[0].get_xdata())
+    assert xs == [0.0, 40.0]                                         # percent, sorted by the share
+    plt.close("all")

@@ -23,7 +23,7 @@ import numpy as np
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["BASELINES", "Table2Conf", "confs", "main"]
+__all__ = ["BASELINES", "Table2Conf", "confs", "main", "verdicts"]
 
 BASELINES = ("Scan Context", "M2DP", "MapClosures")
 
@@ -117,3 +117,57 @@ def main(conf: Table2Conf | str = "smoke", *, cache_dir=None, progress: bool = F
     rows.append({"method": "OverlapTransformer", "AP": float("nan"), "F1max": float("nan"), "R@100%P": float("nan"),
                  "ours - this AP": "not run: no pretrained weights offline"})
     return {"table": Table(rows), "per_town": table3.per_town(t3, rows=("baseline", "fused")), "table3": t3}
+
+
+def verdicts(result: dict, table3_status: str, paper: dict | None = None) -> Table:
+    """Every scorecard claim of Table 2 and Fig. 6 from one :func:`main` result (the notebook records them).
+
+    Parameters
+    ----------
+    result : dict
+        :func:`main` output.
+    table3_status : str
+        The Table 3 family verdict's status (``table3.family_verdict``):
+        Fig. 6's suppression claim is not testable where Table 3's is not.
+    paper : mapping, optional
+        The paper's values by ``book/claims.yml`` item (default: read from it).
+
+    Rules (fixed before the run): Fig. 6 is reproduced when F1max with
+    suppression is higher than without on every town; where it is not, the
+    verdict is "not reproducible here" if the Table 3 rule found the
+    benchmark unable to test a suppression gain, else "differs". Table 2's
+    ranking claim is reproduced when the fused row has the best AP of the
+    methods run. The baselines' values exist only in the paper's table image.
+    """
+    data, settings = table3.describe_data(result["table3"])
+    pt, tab = result["per_town"], {r["method"]: r for r in result["table"]}
+    gated = table3_status == "not testable"
+    gate_why = "the benchmark cannot test suppression gains (Table 3 rule: oracle gain not significant); " if gated else ""
+    f1_ok = all(r["F1max fused"] > r["F1max baseline"] for r in pt)
+    out = [dict(item="Fig. 6: suppression improves F1 on every sequence",
+                paper_value=table3._paper(paper, "Fig. 6, F1 improvement"),
+                ours=", ".join(f"seed {r['seed']} ({r['loop queries']} loop queries): {r['F1max baseline']:.3f} -> "
+                               f"{r['F1max fused']:.3f}" for r in pt),
+                status="reproduced" if f1_ok else ("not reproducible here" if gated else "differs"),
+                why="" if f1_ok else gate_why + "F1max is not higher with suppression on every town")]
+    for name in BASELINES:
+        if name in tab:
+            out.append(dict(item=f"Table 2, {name}, AP", paper_value="in the paper's table image only",
+                            ours=f"{tab[name]['AP']:.3f} (ours - this: {tab[name].get('ours - this AP', '—')})",
+                            status="not reproducible here",
+                            why="the paper gives Table 2's values only as an image, on KITTI-360, which is not here"))
+    base = tab["NetVLAD, no suppression"]
+    out.append(dict(item="Table 2, FUSIONLCD-like NetVLAD baseline, AP", paper_value="in the paper's table image only",
+                    ours=f"{base['AP']:.3f} (ours - this: {base.get('ours - this AP', '—')})",
+                    status="not reproducible here",
+                    why="FUSIONLCD is approximated by our pipeline without suppression; the paper's value is an image"))
+    out.append(dict(item="Table 2, OverlapTransformer", paper_value="reported in Table 2 (table image)", ours="not run",
+                    data="—", settings="—", status="not reproducible here",
+                    why="no pretrained OverlapTransformer weights can be obtained offline; no number is invented"))
+    best = max((r for r in result["table"] if r["AP"] == r["AP"]), key=lambda r: r["AP"])["method"]
+    ok = best == "NetVLAD, fused suppression"
+    out.append(dict(item="Table 2: ours (fused suppression) has the best AP",
+                    paper_value=table3._paper(paper, "Table 2, the proposed method best in AP, R@100 and F1"),
+                    ours=f"best AP: {best} ({tab[best]['AP']:.3f})", status="reproduced" if ok else "differs",
+                    why="" if ok else f"{best} has the higher AP on these towns"))
+    return Table({"paper": "001", "data": data, "settings": settings, **c} for c in out)

@@ -85,9 +85,9 @@ from dynlcd.experiments._base import Table, cached, resolve_conf, sweep
 from dynlcd.experiments._odometry import OdometryNoise, noisy_poses, pose_errors
 
 __all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "RANSAC_OF", "ROWS", "SUPPRESSION",
-           "Table3Conf", "assemble", "confs", "contrasts", "differences", "family_verdict", "keypoint_labels", "main",
-           "metric_verdicts", "mid_high_precision", "per_town", "pr_curves", "recovered", "run", "summary", "town",
-           "town_dataset", "validation", "verdicts", "verification_weights"]
+           "PAPER_AP", "Table3Conf", "assemble", "confs", "contrasts", "describe_data", "headline", "differences", "family_verdict", "keypoint_labels", "main",
+           "metric_verdicts", "mid_high_precision", "per_town", "pr_curves", "recovered", "run", "side_by_side", "summary", "town",
+           "town_dataset", "validation", "verdicts", "verification_weights", "verified"]
 
 log = logging.getLogger(__name__)
 
@@ -907,6 +907,69 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
                     status="not reproducible here", why="KITTI-360 is not available on this machine", data="—",
                     settings="—"))
     return Table({"paper": "001", "data": data, "settings": settings, **c} for c in out)
+
+
+#: the paper's Table 3 numbers on KITTI-360-00 we can read (the rest is in a table image)
+PAPER_AP = {"baseline": "0.895", "fused": "0.945", "cross-path": "table image only", "persistence": "table image only"}
+
+
+def _cell(r: Mapping, m: str) -> str:
+    return f"{r[m]:.3f} [{r[m + ' low']:.3f}, {r[m + ' high']:.3f}]" if f"{m} low" in r else f"{r[m]:.3f}"
+
+
+def side_by_side(results: Mapping[str, dict], metrics: Sequence[str] | None = None) -> Table:
+    """The paper's Table 3 beside ours at each level: one row per Table 3 row, AP with its interval.
+
+    Parameters
+    ----------
+    results : mapping
+        Level name -> :func:`main` result (e.g. ``{"kitti-like": ..., "high-dynamic": ...}``).
+    metrics : sequence of str, optional
+        Default: AP on similarity and verified AP at the first threshold.
+    """
+    first = next(iter(results.values()))
+    ms = list(metrics) if metrics is not None else ["AP (similarity)", verified(first["conf"]["thresholds"][0])]
+    out = []
+    for name in ROWS:
+        if not any(name in _rows(r) for r in results.values()):
+            continue
+        row: dict[str, Any] = {"row": LABELS[name], "paper AP, KITTI-360-00": PAPER_AP.get(name, "—")}
+        for level, r in results.items():
+            s = r["summary"].where(row=name)
+            for m in ms:
+                row[f"{level}: {m}"] = _cell(s[0], m) if s else "—"
+        out.append(row)
+    return Table(out)
+
+
+def headline(results: Mapping[str, dict]) -> str:
+    """The Result box's note: per level, the key numbers with intervals and counts, and the verdict."""
+    lines = []
+    for level, r in results.items():
+        thr = [int(t) for t in r["conf"]["thresholds"]]
+        m = verified(thr[0])
+        s = {x["row"]: x for x in r["summary"]}
+        d = r["differences"]
+        n_loop, n = s["baseline"]["loop queries"], s["baseline"]["queries"]
+
+        def gain(row, metric=m, d=d):
+            g = d.where(row=row, metric=metric)
+            return _fmt(g[0]) if g else "—"
+
+        fam = family_verdict(d, thr)
+        parts = [f"**{level}** ({len(r['towns'])} towns, {n_loop} loop queries of {n}): {m} baseline "
+                 f"{_cell(s['baseline'], m)}, fused {_cell(s['fused'], m)}; gain over the baseline: fused "
+                 f"{gain('fused')}, oracle (moving + churned) {gain(ORACLE)}"]
+        if "oracle-all+ransac" in s:
+            parts.append(f"every vehicle and person removed from NetVLAD and RANSAC {gain('oracle-all+ransac')}")
+        if "constant" in s:
+            c = contrasts(r).where(row="fused", against="constant", metric="AP (similarity)")
+            if c:
+                parts.append(f"on similarity AP fused {gain('fused', 'AP (similarity)')} and a constant weight "
+                             f"{gain('constant', 'AP (similarity)')} (fused − constant {_fmt(c[0])})")
+        verdict = fam["status"] + (f" — {fam['why']}" if fam["why"] else "")
+        lines.append("; ".join(parts) + f". Verdict over {len(thr)} inlier thresholds (Holm): {verdict}.")
+    return "\n\n".join(lines)
 
 
 # --------------------------------------------------------------------------- running

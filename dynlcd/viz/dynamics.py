@@ -13,7 +13,7 @@ __all__ = [
     "plot_projection",
     "plot_series",
     "plot_roc_curves",
-    "plot_gain_sweep",
+    "plot_dose_response",
 ]
 
 
@@ -192,31 +192,41 @@ def plot_roc_curves(scores: dict, moving, *, ax=None, title: str | None = None):
     return ax
 
 
-def plot_gain_sweep(levels, metric: str, *, ax=None, title: str | None = None):
-    """Fig. 7 as a sweep: the fused and the oracle gain over the baseline per dynamic level, with intervals.
+def plot_dose_response(points, metric: str, *, ax=None, title: str | None = None, every_vehicle: bool = True):
+    """Fig. 7 as a dose-response curve: gains over the baseline against the share of keypoints on dynamic objects.
 
     Parameters
     ----------
-    levels : list of dict
-        Rows of ``dynlcd.experiments.fig7.main(...)["levels"]`` (``level``,
-        ``paper pixel share``, ``moving points`` and the ``fused``/``oracle``
-        ``gain``/``low``/``high`` columns of ``metric``).
+    points : list of dict
+        Rows of ``dynlcd.experiments.fig7.main(...)["points"]``: ``point``,
+        ``dynamic keypoints`` (share in [0, 1]) and, for ``metric``, the
+        ``oracle``/``fused`` (and ``oracle-all``) ``gain``/``low``/``high`` columns.
     metric : str
-        A Table 3 metric name, e.g. ``"AP (similarity)"``.
+        A Table 3 metric name, e.g. ``"AP (verified, 25 inliers)"``.
+    every_vehicle : bool
+        Also draw the oracle that removes every vehicle and person (dashed).
     """
-    ax = _axes(ax, (6.5, 3.8))
-    x = np.arange(len(levels))
-    for k, (who, color) in enumerate((("oracle", "tab:green"), ("fused", "tab:blue"))):
-        g = np.array([float(r[f"{who} gain, {metric}"]) for r in levels])
-        lo = np.array([float(r[f"{who} low, {metric}"]) for r in levels])
-        hi = np.array([float(r[f"{who} high, {metric}"]) for r in levels])
-        ax.errorbar(x + (k - 0.5) * 0.12, g, yerr=[g - lo, hi - g], fmt="o-", color=color, capsize=4,
-                    label="oracle (moving + churned parked: w = 0)" if who == "oracle" else "fused suppression")
+    ax = _axes(ax, (7.0, 4.2))
+    pts = sorted(points, key=lambda r: float(r["dynamic keypoints"]))
+    x = 100 * np.array([float(r["dynamic keypoints"]) for r in pts])
+    span = max(float(np.ptp(x)), 1.0)
+    series = [("oracle", "tab:green", "-", "oracle: moving + churned parked w = 0"),
+              ("fused", "tab:blue", "-", "fused suppression (the paper's)")]
+    if every_vehicle and all(f"oracle-all gain, {metric}" in r for r in pts):
+        series.append(("oracle-all", "0.45", "--", "oracle: every vehicle and person w = 0"))
+    for k, (who, color, ls, label) in enumerate(series):
+        g = np.array([float(r[f"{who} gain, {metric}"]) for r in pts])
+        lo = np.array([float(r[f"{who} low, {metric}"]) for r in pts])
+        hi = np.array([float(r[f"{who} high, {metric}"]) for r in pts])
+        ax.errorbar(x + (k - 1) * 0.006 * span, g, yerr=[g - lo, hi - g], fmt="o", ls=ls, color=color, capsize=3,
+                    label=label)
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xticks(x, [f"{r['level']}\n{100 * float(r['moving points']):.1f} % moving pts, "
-                      f"{100 * float(r['paper pixel share']):.0f} % dyn. pixels" for r in levels])
+    for xi, r in zip(x, pts, strict=True):
+        ax.annotate(str(r["point"]), (xi, 0.0), xytext=(0, -14), textcoords="offset points", rotation=25,
+                    ha="right", fontsize=6, color="0.35")
+    ax.set_xlabel("keypoints on dynamic objects (moving or churned parked, 3 x 3 BEV cells), %")
     ax.set_ylabel(f"{metric} − baseline")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left")
     if title:
         ax.set_title(title)
     return ax

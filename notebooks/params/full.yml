@@ -39,6 +39,8 @@ netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 8   # used by: 26_netvlad_retrieval
 fb_grid: 8   # used by: 42_bayes_filter
 lcd_table3: full   # used by: 28_seed001_tables
+lcd_table3_low: full-kitti-like   # used by: 28_seed001_tables
+lcd_workers: 0   # used by: 28_seed001_tables
 lcd_gallery: full   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables
 lcd_fig7: full   # used by: 28_seed001_tables

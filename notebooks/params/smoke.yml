@@ -38,6 +38,8 @@ netvlad_seed: 0   # used by: 26_netvlad_retrieval
 netvlad_epochs: 3   # used by: 26_netvlad_retrieval
 fb_grid: 6   # used by: 42_bayes_filter
 lcd_table3: smoke   # used by: 28_seed001_tables
+lcd_table3_low: smoke-kitti-like   # used by: 28_seed001_tables
+lcd_workers: 0   # used by: 28_seed001_tables
 lcd_gallery: smoke   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables
 lcd_fig7: smoke   # used by: 28_seed001_tables
