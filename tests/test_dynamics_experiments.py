@@ -155,6 +155,8 @@ def test_conf_refuses_a_constant_tuned_on_the_test_towns_and_unknown_rows():
         table3.Table3Conf(rows=("fused",))
     with pytest.raises(ValueError, match="netvlad"):
         table3.Table3Conf(netvlad="trained-on-the-test-towns")
+    with pytest.raises(ValueError, match="n_boot >= 119"):       # 2 / (B + 1) * 3 must reach 0.05
+        table3.Table3Conf(n_boot=100)
     # RANSAC rows need every rotation extracted: refused before any rendering
     c = table3.Table3Conf(pipeline="town-realtime", rows=("baseline", "fused+ransac"))
     with pytest.raises(ValueError, match="rotation_search='all'"):
@@ -225,3 +227,43 @@ def test_dose_response_plot_draws_each_curve_at_the_measured_shares():
     xs = sorted(round(float(v), 1) for v in ax.containers[1].lines[0].get_xdata())
     assert xs == [0.0, 40.0]                                         # percent, sorted by the share
     plt.close("all")
+
+
+def _fake_town(seed, rng, better=(), n=160, thresholds=(25, 40, 60)):
+    """A town result with every Table 3 row; rows in ``better`` find their true match far more often."""
+    has = rng.random(n) < 0.6
+    rows = {}
+    for name in table3.ROWS:
+        c = has & (rng.random(n) < (0.9 if name in better else 0.4))
+        r = {"sim_s": rng.random(n) + c, "sim_c": c, "has": has, "r1": c & has, "rk": has}
+        for t in thresholds:
+            r[f"ver{t}_s"], r[f"ver{t}_c"], r[f"ver{t}_tier"] = rng.random(n) + c, c, np.ones(n, int)
+        rows[name] = {k: np.asarray(v).tolist() for k, v in r.items()}
+    return {"seed": seed, "frames": n + 60, "queries": n, "loop_queries": int(has.sum()), "extractor": "builtin",
+            "rows": rows}
+
+
+PAPER = {"Table 3, baseline AP (KITTI-360-00)": "0.895", "Table 3, fused AP (KITTI-360-00)": "0.945",
+         "Table 3, a single cue raises precision and loses some recall": "both single cues",
+         "Fig. 8, PR curves of the ablation": "fused steadier", "Sec. 3.2, headroom on KITTI-360-09": "96.8 %"}
+
+
+def test_claims_of_a_hand_made_result_follow_the_rule():
+    rng = np.random.default_rng(0)
+    conf = table3.Table3Conf(test_seeds=(201, 202), n_boot=150)
+    good = table3.assemble(conf, [_fake_town(s, rng, better=("fused", table3.ORACLE)) for s in (201, 202)])
+    claims = {c["item"]: c for c in table3.verdicts(good, paper=PAPER)}
+    rule = claims["Table 3: fusing both cues raises AP over the baseline (oracle-gated)"]
+    assert rule["status"] == "reproduced" and "Holm p" in rule["ours"] and "fused - constant" in rule["ours"]
+    assert claims["Table 3, baseline, AP"]["paper_value"] == "0.895" and "loop queries of 320" in \
+        claims["Table 3, baseline, AP"]["ours"]
+    assert {c["paper"] for c in claims.values()} == {"001"}
+    nothing = table3.assemble(conf, [_fake_town(s, rng) for s in (201, 202)])
+    rule = {c["item"]: c for c in table3.verdicts(nothing, paper=PAPER)}[
+        "Table 3: fusing both cues raises AP over the baseline (oracle-gated)"]
+    assert rule["status"] == "not reproducible here" and "oracle" in rule["why"]
+    levels = {"kitti-like": nothing, "high-dynamic": good}
+    side = table3.side_by_side(levels)
+    assert side.where(row=table3.LABELS["baseline"])[0]["paper AP, KITTI-360-00"] == "0.895"
+    text = table3.headline(levels)
+    assert "**high-dynamic**" in text and "reproduced" in text and "not testable" in text

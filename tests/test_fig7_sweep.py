@@ -12,7 +12,7 @@ from dynlcd.experiments import fig7, table3
 pytest.importorskip("distributed")
 
 #: the test conf of Table 3 with the curve's rows only (no validation towns, no no-traffic world)
-TINY = dataclasses.replace(table3.confs["test"], rows=fig7.ROWS, n_boot=50)
+TINY = dataclasses.replace(table3.confs["test"], rows=fig7.ROWS, n_boot=150)
 
 
 @pytest.fixture

@@ -89,7 +89,7 @@ def test_assemble_bootstraps_once_per_conf_and_towns(monkeypatch):
     towns = [_town(201, rng, thresholds=(25, 40, 60))]
     for name in table3.ROWS:
         towns[0]["rows"].setdefault(name, towns[0]["rows"]["baseline"])
-    conf = table3.Table3Conf(test_seeds=(201,), n_boot=30, val_seeds=(101,))
+    conf = table3.Table3Conf(test_seeds=(201,), n_boot=150, val_seeds=(101,))
     calls = []
     real = table3.differences
     monkeypatch.setattr(table3, "differences", lambda r: calls.append(1) or real(r))

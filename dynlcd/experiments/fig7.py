@@ -52,9 +52,9 @@ ROWS = ("baseline", "fused", "oracle-moving", table3.ORACLE, "oracle-all")
 DENSITIES: tuple[tuple[str, str, tuple], ...] = (
     ("no traffic", "kitti-like", (("dynamic_ratio", 0.0), ("parked_churn", False))),
     ("kitti-like, 5 % moving points", "kitti-like", (("dynamic_ratio", 0.05),)),
-    ("high-dynamic, 6 % moving points", "high-dynamic", (("dynamic_ratio", 0.06),)),
-    ("high-dynamic, 20 % moving points", "high-dynamic", (("dynamic_ratio", 0.2),)),
     ("high-dynamic, 30 % moving points, 80 % churn", "high-dynamic", (("dynamic_ratio", 0.3), ("parked_change", 0.8))),
+    ("high-dynamic, 45 % moving points, all parked churn", "high-dynamic",
+     (("dynamic_ratio", 0.45), ("parked_change", 1.0))),
 )
 
 
@@ -69,7 +69,11 @@ class Fig7Conf:
         frames, pipeline, NetVLAD, thresholds, bootstrap count).
     tables : tuple of str
         ``table3.confs`` entries that are points too (their cached towns),
-        e.g. the two Table 3 levels; each must have the base's seeds and frames.
+        e.g. the two Table 3 levels; each must hold the curve's seeds and
+        have the base's frames and step.
+    seeds : tuple of int or None
+        The towns of every point (None: the base's test seeds); a table
+        point is its conf on these towns (the same cached towns).
     points : tuple of (str, str, tuple)
         (name, ``data_synth`` preset, extra overrides) of the further densities.
     rows : tuple of str
@@ -80,6 +84,7 @@ class Fig7Conf:
 
     base: str = "full"
     tables: tuple[str, ...] = ("full-kitti-like", "full")
+    seeds: tuple[int, ...] | None = None
     points: tuple[tuple[str, str, tuple], ...] = DENSITIES
     rows: tuple[str, ...] = ROWS
     metrics: tuple[str, ...] = ("AP (similarity)", "AP (verified, 25 inliers)")
@@ -91,9 +96,10 @@ class Fig7Conf:
 
 
 confs: dict[str, Fig7Conf] = {
-    "test": Fig7Conf(base="test", tables=(), points=DENSITIES[:1] + DENSITIES[3:4]),
-    "smoke": Fig7Conf(base="smoke", tables=("smoke-kitti-like", "smoke"), points=DENSITIES[:1] + DENSITIES[3:4]),
-    "full": Fig7Conf(base="full"),
+    "test": Fig7Conf(base="test", tables=(), points=DENSITIES[:1] + DENSITIES[3:]),
+    "smoke": Fig7Conf(base="smoke", tables=("smoke-kitti-like", "smoke"), points=DENSITIES[:1] + DENSITIES[3:]),
+    # two towns a point (the first two of Table 3's three): about 140 loop queries each
+    "full": Fig7Conf(base="full", seeds=(201, 202)),
 }
 
 
@@ -108,16 +114,18 @@ def point_confs(conf: Fig7Conf | str) -> list[tuple[str, table3.Table3Conf]]:
     """
     conf = resolve_conf(conf, confs)
     base = table3.confs[conf.base]
+    seeds = tuple(base.test_seeds if conf.seeds is None else conf.seeds)
     out = []
     for name in conf.tables:
         c = table3.confs[name]
-        if (c.test_seeds, c.frames, c.step) != (base.test_seeds, base.frames, base.step):
-            raise ValueError(f"tables: {name!r} has seeds/frames/step {(c.test_seeds, c.frames, c.step)}, the base "
-                             f"{conf.base!r} {(base.test_seeds, base.frames, base.step)}; points must share towns")
-        out.append((f"{c.preset} (Table 3)", c))
+        if not set(seeds) <= set(c.test_seeds) or (c.frames, c.step) != (base.frames, base.step):
+            raise ValueError(f"tables: {name!r} has seeds/frames/step {(c.test_seeds, c.frames, c.step)}; the curve "
+                             f"needs the seeds {seeds} and the base's frames/step {(base.frames, base.step)}: points "
+                             "must share towns")
+        out.append((f"{c.preset} (Table 3)", dataclasses.replace(c, test_seeds=seeds)))
     for name, preset, extra in conf.points:
         out.append((name, dataclasses.replace(base, preset=preset, overrides=tuple(base.overrides) + tuple(extra),
-                                              rows=tuple(conf.rows))))
+                                              rows=tuple(conf.rows), test_seeds=seeds)))
     return out
 
 
@@ -130,7 +138,7 @@ def slope(x: np.ndarray, y: np.ndarray) -> float:
     return float((xc * (y - y.mean())).sum() / (xc * xc).sum())
 
 
-def _point(name: str, c: table3.Table3Conf, r: dict, metrics) -> tuple[dict, dict]:
+def _point(name: str, c: table3.Table3Conf, r: dict) -> tuple[dict, dict]:
     """One point's row (shares, counts, gains per metric) and its resampled gains per (who, metric)."""
     towns = r["towns"]
     kp = np.array([t["keypoints"] for t in towns], float)
@@ -146,9 +154,7 @@ def _point(name: str, c: table3.Table3Conf, r: dict, metrics) -> tuple[dict, dic
                            "paper pixel share": float(np.mean([t["paper_pixel_share"] or np.nan for t in towns])),
                            "loop queries": int(sum(t["loop_queries"] for t in towns)),
                            "queries": int(sum(t["queries"] for t in towns))}
-    pairs = [("baseline", "fused"), ("baseline", table3.ORACLE)] + (
-        [("baseline", "oracle-all")] if "oracle-all" in table3._rows(r) else [])
-    diffs, boots = table3._compare(r, pairs)
+    diffs, boots = table3._compare(r, table3._against_baseline(r))
     rec = table3.recovered(r)
     out_boot = {}
     for m in dict.fromkeys(diffs.column("metric")):
@@ -190,7 +196,8 @@ def rule(points: Table, boots: Mapping[tuple[str, str, str], np.ndarray], thresh
     p_all = _paired.holm([float(points.where(point=pt)[0][f"fused p, {m}"]) for pt, _, m in cells])
     worse = [(pt, t) for (pt, t, m), p in zip(cells, p_all, strict=True)
              if p <= alpha and points.where(point=pt)[0][f"fused gain, {m}"] < 0]
-    tests, p_slope = [], []
+    tests: list[dict[str, Any]] = []
+    p_slope = []
     for t, m in zip(thresholds, ms, strict=True):
         ok = sorted((r for r in points if r[f"oracle low, {m}"] > 0), key=lambda r: r["dynamic keypoints"])
         x = np.array([r["dynamic keypoints"] for r in ok], float)
@@ -249,7 +256,7 @@ def main(conf: Fig7Conf | str = "smoke", *, cache_dir=None, progress: bool = Fal
                          use_cache=use_cache)
     rows, boots = [], {}
     for (name, c), r in zip(pcs, results, strict=True):
-        row, b = _point(name, c, r, conf.metrics)
+        row, b = _point(name, c, r)
         rows.append(row)
         boots.update({(name, who, m): v for (who, m), v in b.items()})
     rows.sort(key=lambda r: r["dynamic keypoints"])
@@ -269,9 +276,11 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
                      f"{p[f'fused high, {m}']:+.3f}], oracle {p[f'oracle gain, {m}']:+.3f} "
                      f"[{p[f'oracle low, {m}']:+.3f}, {p[f'oracle high, {m}']:+.3f}]" for p in pts)
     first = next(iter(result["results"].values()))
-    data, settings = table3.describe_data(first)
+    _, settings = table3.describe_data(first)
+    presets = sorted({x["conf"]["preset"] for x in result["results"].values()})
+    data = (f"data_synth {' and '.join(presets)} towns calibrated to KITTI (synthetic) at {len(pts)} traffic "
+            "densities, not KITTI-360")
     paper_value = table3._paper(paper, "Fig. 7, stronger dynamics give larger gains")
     return Table([{"paper": "001", "item": "Fig. 7: stronger dynamics give larger gains", "paper_value": paper_value,
-                   "ours": f"{ours} ({m})", "data": data.replace(first["conf"]["preset"], "kitti-like and high-dynamic"),
-                   "settings": settings + f"; {len(pts)} traffic densities", "status": table3.STATUS[r["status"]],
-                   "why": r["why"]}])
+                   "ours": f"{ours} ({m})", "data": data, "settings": settings + " (per point)",
+                   "status": table3.STATUS[r["status"]], "why": r["why"]}])

@@ -184,6 +184,10 @@ class Table3Conf:
             raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {self.netvlad!r}")
         if not self.thresholds or any(int(t) != t or t < 2 for t in self.thresholds):
             raise ValueError(f"thresholds: expected integers >= 2, got {self.thresholds}")
+        need = math.ceil(2 * len(self.thresholds) / ALPHA) - 1
+        if 0 < self.n_boot < need:  # n_boot = 0 is the cache key's placeholder
+            raise ValueError(f"n_boot: the smallest two-sided bootstrap p-value is 2 / (n_boot + 1), so Holm over "
+                             f"{len(self.thresholds)} thresholds at {ALPHA} needs n_boot >= {need}, got {self.n_boot}")
         if "constant" in self.rows:
             if not self.val_seeds:
                 raise ValueError("val_seeds: the constant row needs at least one validation town")
@@ -199,7 +203,7 @@ QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("c
 QUICK_ROWS = tuple(r for r in ROWS if r not in ("oracle-moving+churn+ransac",))
 
 confs: dict[str, Table3Conf] = {
-    "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=100, overrides=QUICK, val_frames=30),
+    "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=200, overrides=QUICK, val_frames=30),
     "smoke": Table3Conf(test_seeds=(201,), frames=84, pipeline="fast", n_boot=200, overrides=QUICK, val_frames=40,
                         rows=QUICK_ROWS),
     "smoke-kitti-like": Table3Conf(preset="kitti-like", test_seeds=(201,), frames=84, pipeline="fast", n_boot=200,
@@ -679,7 +683,28 @@ def summary(result: dict) -> Table:
 
 
 def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
-    """``b - a`` for each pair of rows and metric: paired-bootstrap rows, and the resampled values by (a, b, metric)."""
+    """``b - a`` for each pair of rows and metric: paired-bootstrap rows, and the resampled values by (a, b, metric).
+
+    Memoised per assembled result (its ``key``) and pairs: a page asks for
+    the same comparisons several times.
+    """
+    memo = (result.get("key"), tuple(map(tuple, pairs)))
+    if memo[0] is not None and memo in _COMPARED:
+        t, b = _COMPARED[memo]
+        return Table([dict(r) for r in t]), dict(b)
+    out = _compare_now(result, pairs)
+    if memo[0] is not None:
+        while len(_COMPARED) >= 64:
+            _COMPARED.pop(next(iter(_COMPARED)))
+        _COMPARED[memo] = out
+    return Table([dict(r) for r in out[0]]), dict(out[1])
+
+
+#: :func:`_compare` results by (result key, pairs), a few recent ones.
+_COMPARED: dict[tuple, tuple[Table, dict]] = {}
+
+
+def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
     towns, conf = result["towns"], result["conf"]
     fns = _metric_fns(conf["thresholds"])
     samples = _samples(result)
@@ -704,9 +729,13 @@ CONTRASTS = (("constant", "fused"), ("shuffled", "fused"), ("fused", "fused+rans
              ("oracle-all", "oracle-all+ransac"), (ORACLE, "no-traffic"))
 
 
+def _against_baseline(result: dict) -> list[tuple[str, str]]:
+    return [("baseline", r) for r in _rows(result)[1:]]
+
+
 def differences(result: dict) -> Table:
     """Row minus baseline for every metric, with paired-bootstrap 95 % intervals and p-values over queries."""
-    return _compare(result, [("baseline", r) for r in _rows(result)[1:]])[0]
+    return _compare(result, _against_baseline(result))[0]
 
 
 def contrasts(result: dict) -> Table:
@@ -721,7 +750,7 @@ def recovered(result: dict, row: str = "fused", oracle: str = ORACLE) -> Table:
     keeping those where the oracle gains (``kept``); it is shown only where
     the oracle's gain is significant (a share of no gain means nothing).
     """
-    d, boots = _compare(result, [("baseline", row), ("baseline", oracle)])
+    d, boots = _compare(result, _against_baseline(result))
     out = []
     for m in dict.fromkeys(d.column("metric") if len(d) else []):
         o = d.where(row=oracle, metric=m)
@@ -784,11 +813,12 @@ def family_verdict(diffs: Table, thresholds: Sequence[int], row: str = "fused", 
     """
     gate = GATES[row] if gate is None else gate
     ms = [verified(t) for t in thresholds]
-    o = [diffs.where(row=gate, metric=m) for m in ms]
-    f = [diffs.where(row=row, metric=m) for m in ms]
-    if not all(o) or not all(f):
+    o_rows = [diffs.where(row=gate, metric=m) for m in ms]
+    f_rows = [diffs.where(row=row, metric=m) for m in ms]
+    if not all(o_rows) or not all(f_rows):
         raise ValueError(f"diffs: expected rows {row!r} and {gate!r} at every metric {ms}")
-    o, f = [x[0] for x in o], [x[0] for x in f]
+    o: list[dict] = [x[0] for x in o_rows]
+    f: list[dict] = [x[0] for x in f_rows]
     po, pf = _paired.holm([x["p"] for x in o]), _paired.holm([x["p"] for x in f])
     tests = [{"threshold": int(t), "oracle": _fmt(a), "oracle p (Holm)": float(pa), row: _fmt(b),
               f"{row} p (Holm)": float(pb)} for t, a, b, pa, pb in zip(thresholds, o, f, po, pf, strict=True)]
@@ -984,6 +1014,7 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     # page 28 asks for the same tables several times (Table 3, Fig. 7, Table 2, the real-time check):
     # the bootstrap runs once per (conf, towns) in a process
     key = hashlib.sha256(json.dumps(result, sort_keys=True, default=str).encode()).hexdigest()
+    result["key"] = key
     if key not in _TABLES:
         while len(_TABLES) >= 16:  # a few recent entries, not a growing store
             _TABLES.pop(next(iter(_TABLES)))
