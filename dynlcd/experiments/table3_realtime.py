@@ -90,7 +90,8 @@ class RealtimeTablesConf:
 
 confs: dict[str, RealtimeTablesConf] = {
     "test": RealtimeTablesConf(base="test", camera="base"),
-    "smoke": RealtimeTablesConf(base="smoke", camera="base"),
+    # the smoke towns under the tables' own pipeline (ALIKE-T, 2 rotations) as the reference
+    "smoke": RealtimeTablesConf(base="smoke", reference="town", camera="base"),
     # one KITTI-size town: about 7 CPU min from a cold cache; see book/conventions.md
     "full": RealtimeTablesConf(base="full", test_seeds=(201,)),
     "full-all-towns": RealtimeTablesConf(base="full"),
@@ -171,8 +172,11 @@ def main(conf: RealtimeTablesConf | str = "smoke", *, cache_dir=None, progress: 
     return {"conf": dataclasses.asdict(conf), "runs": runs, "differences": diffs, "odometry": Table(odo)}
 
 
-def report(result: dict) -> str:
-    """One Markdown paragraph: towns, frame size, counts and, per candidate run, how many differences are within the noise."""
+def report(result: dict, shown: int = 3) -> str:
+    """One Markdown paragraph: towns, frame size, counts and, per candidate run, how many differences are within the noise.
+
+    The ``shown`` largest differences outside the noise are named, with how many more there are.
+    """
     ref = result["runs"]["reference"]
     towns = ref["towns"]
     c = result["conf"]
@@ -183,11 +187,14 @@ def report(result: dict) -> str:
         if not len(d):
             parts.append(f"{name}: no row common to both runs")
             continue
-        outside = [f"{r['row']} / {r['metric']} {r['diff']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}]" for r in d
-                   if not r["within noise"]]
+        out_rows = sorted((r for r in d if not r["within noise"]), key=lambda r: -abs(r["diff"]))
+        outside = [f"{r['row']} / {r['metric']} {r['diff']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}]"
+                   for r in out_rows[:shown]]
+        more = f" and {len(out_rows) - shown} more" if len(out_rows) > shown else ""
         parts.append(f"**{c['candidate']}, {'noisy odometry' if 'odometry' in name else 'ground-truth poses'}** − "
-                     f"{ref['conf']['pipeline']}: {len(d) - len(outside)} of {len(d)} row/metric differences within "
-                     f"the bootstrap noise" + (f" (outside it: {'; '.join(outside)})" if outside else ""))
+                     f"{ref['conf']['pipeline']}: {len(d) - len(out_rows)} of {len(d)} row/metric differences within "
+                     f"the bootstrap noise" + (f" (outside it, largest first: {'; '.join(outside)}{more})"
+                                               if outside else ""))
     first = next((d for d in result["differences"].values() if len(d)), None)
     head = "" if first is None else (f"Towns {tuple(t['seed'] for t in towns)} with a {size}, {first[0]['queries']} "
                                      f"queries ({first[0]['loop queries']} loop queries). ")
