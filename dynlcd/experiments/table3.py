@@ -70,7 +70,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 import logging
 import math
@@ -80,14 +79,16 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd import cache
 from dynlcd.experiments import _paired
-from dynlcd.experiments._base import Table, cached, resolve_conf, sweep
+from dynlcd.experiments._base import Table, cached, resolve_conf, sweep, weights_inputs
 from dynlcd.experiments._odometry import OdometryNoise, noisy_poses, pose_errors
 
-__all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "RANSAC_OF", "ROWS", "SUPPRESSION",
-           "PAPER_AP", "Table3Conf", "assemble", "confs", "contrasts", "describe_data", "headline", "differences", "family_verdict", "keypoint_labels", "main",
-           "metric_verdicts", "mid_high_precision", "per_town", "pr_curves", "recovered", "run", "side_by_side", "summary", "town",
-           "town_dataset", "validation", "verdicts", "verification_weights", "verified"]
+__all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "PAPER_AP", "RANSAC_OF", "ROWS", "SUPPRESSION",
+           "Table3Conf", "assemble", "confs", "contrasts", "describe_data", "differences", "family_verdict",
+           "headline", "inputs", "keypoint_labels", "main", "metric_verdicts", "mid_high_precision", "per_town",
+           "pr_curves", "recovered", "run", "side_by_side", "summary", "town", "town_dataset", "validation",
+           "verdicts", "verification_weights", "verified"]
 
 log = logging.getLogger(__name__)
 
@@ -532,8 +533,8 @@ def validation(conf: Table3Conf | str, *, cache_dir=None, progress: bool = False
     key = {"preset": conf.preset, "overrides": conf.overrides, "step": conf.step, "pipeline": conf.pipeline,
            "frames": conf.frames if conf.val_frames is None else conf.val_frames, "val_seeds": conf.val_seeds,
            "data_root": conf.data_root, "odometry": conf.odometry}
-    return cached("table3-validation", key, functools.partial(_validation, conf, progress), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(data_synth.__version__, code_version()))
+    return cached("table3-validation", key, functools.partial(_validation, conf, progress), inputs=inputs(conf),
+                  cache_dir=cache_dir, use_cache=use_cache, extra=(data_synth.__version__, code_version()))
 
 
 def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, progress: bool = False,
@@ -561,8 +562,14 @@ def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, pro
             constant = validation(conf, cache_dir=cache_dir, progress=progress, use_cache=use_cache)["median"]
         return _town(conf, int(seed), constant, progress)
 
-    return cached("table3-town", _key_conf(conf), compute, cache_dir=cache_dir, use_cache=use_cache,
-                  extra=(int(seed), data_synth.__version__, code_version()))
+    return cached("table3-town", _key_conf(conf), compute, inputs=inputs(conf), cache_dir=cache_dir,
+                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
+
+
+def inputs(conf: Table3Conf) -> list:
+    """The files a town's result reads besides what ``data_synth`` renders: the ALIKE weights, a poses file."""
+    poses = dict(conf.overrides).get("poses_path")
+    return [*weights_inputs(conf.data_root), *([poses] if poses else [])]
 
 
 # --------------------------------------------------------------------------- statistics
@@ -688,20 +695,13 @@ def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dic
     Memoised per assembled result (its ``key``) and pairs: a page asks for
     the same comparisons several times.
     """
-    memo = (result.get("key"), tuple(map(tuple, pairs)))
-    if memo[0] is not None and memo in _COMPARED:
-        t, b = _COMPARED[memo]
-        return Table([dict(r) for r in t]), dict(b)
-    out = _compare_now(result, pairs)
-    if memo[0] is not None:
-        while len(_COMPARED) >= 64:
-            _COMPARED.pop(next(iter(_COMPARED)))
-        _COMPARED[memo] = out
+    pairs = [tuple(p) for p in pairs]
+    if result.get("key") is None:
+        out = _compare_now(result, pairs)
+    else:
+        out = cache.memo("table3_compare", {"result": result["key"], "pairs": pairs},
+                         lambda: _compare_now(result, pairs), inputs=[], maxsize=64)
     return Table([dict(r) for r in out[0]]), dict(out[1])
-
-
-#: :func:`_compare` results by (result key, pairs), a few recent ones.
-_COMPARED: dict[tuple, tuple[Table, dict]] = {}
 
 
 def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
@@ -1013,21 +1013,14 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     result: dict[str, Any] = {"conf": dataclasses.asdict(conf), "towns": list(towns)}
     # page 28 asks for the same tables several times (Table 3, Fig. 7, Table 2, the real-time check):
     # the bootstrap runs once per (conf, towns) in a process
-    key = hashlib.sha256(json.dumps(result, sort_keys=True, default=str).encode()).hexdigest()
-    result["key"] = key
-    if key not in _TABLES:
-        while len(_TABLES) >= 16:  # a few recent entries, not a growing store
-            _TABLES.pop(next(iter(_TABLES)))
-        _TABLES[key] = (summary(result), differences(result))
-    result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in _TABLES[key])
+    result["key"] = cache.key("table3_tables", conf, inputs=[], extra=[towns]).digest
+    tables = cache.memo("table3_tables", conf, lambda: (summary(result), differences(result)), inputs=[],
+                        extra=[towns], maxsize=16)
+    result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in tables)
     result["verdicts"] = Table([*metric_verdicts(result["differences"]),
                                 *(metric_verdicts(result["differences"], "fused+ransac")
                                   if "fused+ransac" in _rows(result) else [])])
     return result
-
-
-#: The pooled tables of recent :func:`assemble` calls, by a hash of the conf and towns.
-_TABLES: dict[str, tuple[Table, Table]] = {}
 
 
 def _town_task(conf: Table3Conf, **kwargs) -> dict:
