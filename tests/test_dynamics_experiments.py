@@ -148,7 +148,7 @@ def test_verification_weights_leave_a_constant_and_oracle_weights_unchanged():
         table3.verification_weights(np.array([-1.0]))
 
 
-def test_conf_refuses_a_constant_tuned_on_the_test_towns_and_unknown_rows():
+def test_conf_refuses_a_constant_tuned_on_the_test_towns_unknown_rows_and_too_few_resamples():
     with pytest.raises(ValueError, match="also test seeds"):
         table3.Table3Conf(test_seeds=(201,), val_seeds=(201,))
     with pytest.raises(ValueError, match="rows: expected a subset"):
@@ -157,10 +157,6 @@ def test_conf_refuses_a_constant_tuned_on_the_test_towns_and_unknown_rows():
         table3.Table3Conf(netvlad="trained-on-the-test-towns")
     with pytest.raises(ValueError, match="n_boot >= 119"):       # 2 / (B + 1) * 3 must reach 0.05
         table3.Table3Conf(n_boot=100)
-    # RANSAC rows need every rotation extracted: refused before any rendering
-    c = table3.Table3Conf(pipeline="town-realtime", rows=("baseline", "fused+ransac"))
-    with pytest.raises(ValueError, match="rotation_search='all'"):
-        table3.town(c, 201, use_cache=False)
 
 
 def test_fig7_rule_by_status():

@@ -493,3 +493,27 @@ def test_verify_pair_drops_zero_weight_keypoints_and_counts_the_rest_by_weight()
     np.testing.assert_allclose(masked.t, [2.0, 1.0], atol=1e-6)
     half = verify_pair([ff(xy, np.r_[np.zeros(50), np.full(30, 0.5)])], ff(cand_xy), cfg, angles=np.zeros(1))
     assert half.n_inliers == 30 and half.support == pytest.approx(15.0) and not half.verified
+
+
+@pytest.mark.parametrize("search", ["all", "odometry"])
+def test_unit_verification_weights_reproduce_the_unweighted_verification(world, small_config, search):
+    """Table 3's RANSAC rows: weights of 1 on every keypoint and rotated copy change no decision, in either search."""
+    from dynlcd.experiments import table3
+
+    cfg = replace(small_config, rotations=4, rotation_search=search)
+    pl = LoopPipeline(cfg)
+    feats = pl.extract(world)
+    cands = pl.retrieve(pl.describe(feats))
+    plain = pl.verify(feats, cands)
+    copies = table3._query_copies(pl, feats, cands, cfg)
+    assert copies and all(k[0] == ("at" if search == "odometry" else "rot") for got in copies.values() for k in got)
+    ones = [np.ones(len(f)) for f in feats]
+    vf = table3._verification_features(feats, ones, copies, lambda q, rf, wq: np.ones(len(rf)))
+    assert not vf.bev_images and not vf.pairs                        # nothing is made on demand, nothing reused
+    weighted = pl.verify(vf, cands)
+    assert np.array_equal(weighted.best, plain.best) and np.array_equal(weighted.tiers, plain.tiers)
+    np.testing.assert_allclose(weighted.score, plain.score)
+    # zero weights on every keypoint of the candidates leave nothing to verify
+    zeros = table3._verification_features(feats, [np.zeros(len(f)) for f in feats], copies,
+                                          lambda q, rf, wq: np.zeros(len(rf)))
+    assert (pl.verify(zeros, cands).tiers <= 0).all()                # unverified (0) or no candidate (-1)

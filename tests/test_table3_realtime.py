@@ -65,9 +65,9 @@ def test_the_runs_share_towns_frames_and_rows_and_differ_where_they_should():
     assert dict(base.overrides)["camera.width"] == 310
 
 
-def test_rows_that_need_every_rotation_or_other_towns_are_refused():
-    with pytest.raises(ValueError, match="rows"):
-        table3_realtime.RealtimeTablesConf(rows=("baseline", "fused+ransac"))
+def test_rows_that_need_other_towns_are_refused():
+    with pytest.raises(ValueError, match="towns of their own"):
+        table3_realtime.RealtimeTablesConf(rows=("baseline", "constant"))
     with pytest.raises(ValueError, match="camera"):
         table3_realtime.RealtimeTablesConf(camera="huge")
 

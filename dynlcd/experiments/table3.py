@@ -218,8 +218,8 @@ confs: dict[str, Table3Conf] = {
 
 # --------------------------------------------------------------------------- per-keypoint labels
 
-def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], radius: int = 1) -> dict:
-    """Ground truth per keypoint of one frame.
+def label_cells(frame, bev_config, churned: set[int], radius: int = 1) -> dict | None:
+    """Per BEV cell of one frame: is a moving object, a churned parked vehicle, any vehicle or person within ``radius``?
 
     Parameters
     ----------
@@ -227,8 +227,6 @@ def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], ra
         Needs ``scan`` and ``labels`` (SemanticKITTI, instance in the high 16 bits).
     bev_config : dynlcd.bev.BevConfig
         The pipeline's BEV settings.
-    bev_xy : ndarray, shape (N, 2)
-        Keypoints in BEV pixels.
     churned : set of int
         Instance ids of the parked vehicles that change between visits.
     radius : int
@@ -236,35 +234,54 @@ def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], ra
 
     Returns
     -------
-    dict of ndarray (N,) bool
-        ``moving``, ``churn`` (a churned parked vehicle in the neighbourhood)
-        and ``vehicle_person`` (any vehicle or person, :data:`VEHICLE_PERSON`).
+    dict of ndarray (H, W) bool, or None
+        ``moving``, ``churn`` and ``vehicle_person`` (:data:`VEHICLE_PERSON`);
+        None when the frame has no labels.
     """
     from scipy import ndimage
 
     from dynlcd.bev import point_cloud_to_bev
-    from dynlcd.dynamics import moving_features
+    from dynlcd.datasets.kitti import is_moving
 
-    n = len(bev_xy)
-    if frame.labels is None or n == 0:
-        return {k: np.zeros(n, bool) for k in ("moving", "churn", "vehicle_person")}
+    if frame.labels is None:
+        return None
     bev = point_cloud_to_bev(frame.scan, bev_config)
-    moving = moving_features(bev, frame.labels, bev_xy, radius=radius)
-    inst = (np.asarray(frame.labels, np.uint32) >> np.uint32(16)).astype(np.int64)
-    cls = np.asarray(frame.labels, np.uint32) & 0xFFFF
-    pix = np.round(np.asarray(bev_xy, float)).astype(np.int64)
-
-    def near(mask):
-        cells = bev.labels_per_cell(mask)
+    lab = np.asarray(frame.labels, np.uint32)
+    inst = (lab >> np.uint32(16)).astype(np.int64)
+    cls = lab & 0xFFFF
+    masks = {"moving": is_moving(lab), "churn": np.isin(inst, sorted(churned)) & np.isin(cls, (10, 18, 13)),
+             "vehicle_person": np.isin(cls, VEHICLE_PERSON)}
+    out = {}
+    for k, m in masks.items():
+        cells = bev.labels_per_cell(m)
         if radius > 0:
             cells = ndimage.binary_dilation(cells, np.ones((2 * radius + 1,) * 2, bool))
-        h, w = cells.shape
-        return cells[np.clip(pix[:, 1], 0, h - 1), np.clip(pix[:, 0], 0, w - 1)]
+        out[k] = cells
+    out["vehicle_person"] = out["vehicle_person"] | out["moving"]
+    return out
 
-    churn = near(np.isin(inst, sorted(churned)) & np.isin(cls, (10, 18, 13)))
-    every = near(np.isin(cls, VEHICLE_PERSON))
-    return {"moving": np.asarray(moving, bool), "churn": np.asarray(churn, bool),
-            "vehicle_person": np.asarray(every, bool) | np.asarray(moving, bool)}
+
+def labels_at(cells: dict | None, bev_xy: np.ndarray) -> dict:
+    """:func:`label_cells` read at keypoints ``(N, 2)`` in BEV pixels: ``{name: (N,) bool}``."""
+    n = len(bev_xy)
+    if cells is None or n == 0:
+        return {k: np.zeros(n, bool) for k in ("moving", "churn", "vehicle_person")}
+    pix = np.round(np.asarray(bev_xy, float)).astype(np.int64)
+    h, w = cells["moving"].shape
+    r, c = np.clip(pix[:, 1], 0, h - 1), np.clip(pix[:, 0], 0, w - 1)
+    return {k: np.asarray(v[r, c], bool) for k, v in cells.items()}
+
+
+def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], radius: int = 1) -> dict:
+    """Ground truth per keypoint of one frame (:func:`label_cells` read at ``bev_xy``).
+
+    Returns
+    -------
+    dict of ndarray (N,) bool
+        ``moving``, ``churn`` (a churned parked vehicle in the neighbourhood)
+        and ``vehicle_person`` (any vehicle or person, :data:`VEHICLE_PERSON`).
+    """
+    return labels_at(label_cells(frame, bev_config, churned, radius) if len(bev_xy) else None, bev_xy)
 
 
 def verification_weights(w: np.ndarray) -> np.ndarray:
@@ -297,17 +314,6 @@ def _pipeline(conf: Table3Conf):
         config = dataclasses.replace(config, extractor="builtin")
     pipe = LoopPipeline(config, weights=weights if config.extractor.startswith("alike") else None)
     return pipe
-
-
-def _check(conf: Table3Conf) -> None:
-    """Refuse a conf whose rows its pipeline cannot run, before any rendering."""
-    from dynlcd.pipeline import PipelineConfig
-
-    cfg = PipelineConfig.preset(conf.pipeline)
-    ransac_rows = [r for r in conf.rows if r in RANSAC_OF]
-    if ransac_rows and cfg.rotations > 1 and cfg.rotation_search != "all":
-        raise ValueError(f"rows: {ransac_rows} need every query rotation extracted up front (rotation_search='all'); "
-                         f"pipeline {conf.pipeline!r} has rotation_search={cfg.rotation_search!r}")
 
 
 def _dataset(conf: Table3Conf, seed: int, **extra):
@@ -369,29 +375,66 @@ def _nearest(pix_from: np.ndarray, values: np.ndarray, pix_to: np.ndarray, defau
     return np.asarray(values, float)[j]
 
 
-def _verification_features(feats, w: list[np.ndarray], rotated: dict[int, list[np.ndarray]] | None):
-    """A copy of ``feats`` whose keypoints carry verification weights (a fresh pair-check cache).
+def _query_copies(pipe, feats, cands, cfg) -> dict[int, dict]:
+    """The rotated query copies verification will match for these candidates, made now where not made yet.
 
-    ``w`` are the row's raw weights per frame; ``rotated`` the raw weights of
-    each query's rotated copies (None: the nearest unrotated keypoint's).
-    Every frame is normalised by its own unrotated weights' median
+    ``{q: {key: FrameFeatures}}`` with ``("rot", k)`` keys for the ``k``-th
+    rotation of ``feats.rotated`` (rotation search "all" or "lazy") and
+    ``("at", degrees)`` keys for single rotations (rotation search
+    "odometry"). They are the copies the unweighted verification makes, kept
+    in ``feats``.
+    """
+    out: dict[int, dict] = {}
+    if cfg.rotations == 1:
+        return out
+    odometry = pipe._uses_odometry(feats, cfg)
+    for r in range(len(cands)):
+        q = int(cands.queries[r])
+        top = cands.indices[r, :cfg.verify_top]
+        top = top[top >= 0]
+        if not len(top):
+            continue
+        got = out.setdefault(q, {})
+        if odometry:
+            for j in top:
+                a = pipe._odometry_angle(feats.poses_lidar, q, int(j), cfg)
+                if a != 0.0:
+                    got[("at", float(a))] = pipe._query_feats_at(feats, q, a, cfg)
+        else:
+            for k, rf in enumerate(pipe._query_feats(feats, q, cfg)[1:], start=1):
+                got[("rot", k)] = rf
+    return out
+
+
+def _verification_features(feats, w: list[np.ndarray], copies: dict[int, dict], copy_weights):
+    """A copy of ``feats`` whose keypoints carry verification weights (fresh caches, nothing made on demand).
+
+    ``w`` are the row's raw weights per frame; ``copies`` the rotated query
+    copies verification will read (:func:`_query_copies`); ``copy_weights(q,
+    copy, w_q)`` gives a copy's raw weights. Every frame and its copies are
+    normalised by the frame's own median positive weight
     (:func:`verification_weights`).
     """
     from dynlcd.pipeline.features import SequenceFeatures
 
-    frames, rot = [], {}
-    for i, (f, wi) in enumerate(zip(feats, w, strict=True)):
-        pos = np.asarray(wi, float)[np.asarray(wi) > 0]
+    frames = [dataclasses.replace(f, weight=verification_weights(wi)) for f, wi in zip(feats, w, strict=True)]
+    rotated: dict[int, list] = {}
+    rotated_at: dict[tuple[int, float], Any] = {}
+    for q, got in copies.items():
+        pos = np.asarray(w[q], float)[np.asarray(w[q]) > 0]
         med = float(np.median(pos)) if len(pos) else 1.0
-        frames.append(dataclasses.replace(f, weight=verification_weights(wi)))
-        if i in feats.rotated:
-            copies = [frames[-1]]
-            for k, rf in enumerate(feats.rotated[i][1:]):
-                raw = rotated[i][k] if rotated is not None else _nearest(f.pix, wi, rf.pix, med)
-                copies.append(dataclasses.replace(rf, weight=np.minimum(1.0, np.asarray(raw, float) / med)))
-            rot[i] = copies
-    return SequenceFeatures(frames, rotated=rot, angles=feats.angles, extraction=feats.extraction,
-                            poses_lidar=feats.poses_lidar)
+
+        def weigh(rf, q=q, med=med):
+            return dataclasses.replace(rf, weight=np.minimum(1.0, np.asarray(copy_weights(q, rf, w[q]), float) / med))
+
+        rot = sorted((k[1], rf) for k, rf in got.items() if k[0] == "rot")
+        if rot:
+            rotated[q] = [frames[q], *(weigh(rf) for _, rf in rot)]
+        for k, rf in got.items():
+            if k[0] == "at":
+                rotated_at[(q, k[1])] = weigh(rf)
+    return SequenceFeatures(frames, rotated=rotated, angles=feats.angles, extraction=feats.extraction,
+                            poses_lidar=feats.poses_lidar, rotated_at=rotated_at)
 
 
 def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -> dict:
@@ -410,13 +453,8 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -
     feats.poses_lidar = poses
     layer = _vocabulary(conf, pipe, feats)      # shared by every row
     churned = {int(e["instance"]) for e in meta.get("semi_static_events", [])}
-    need_rot = any(RANSAC_OF.get(r) in ORACLES for r in rows)
-    kp, kp_rot = [], {}
-    for i, f in enumerate(feats):
-        frame = ds[i]
-        kp.append(keypoint_labels(frame, pipe.bev_config, f.pix, churned))
-        if need_rot and i in feats.rotated:
-            kp_rot[i] = [keypoint_labels(frame, pipe.bev_config, rf.pix, churned) for rf in feats.rotated[i][1:]]
+    kp = [keypoint_labels(ds[i], pipe.bev_config, f.pix, churned) for i, f in enumerate(feats)]
+    cells_of = functools.lru_cache(maxsize=8)(lambda q: label_cells(ds[q], pipe.bev_config, churned))
 
     def oracle_w(k: dict, name: str) -> np.ndarray:
         bad = {"oracle-moving": k["moving"], ORACLE: k["moving"] | k["churn"],
@@ -438,11 +476,20 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -
         weights[name] = [oracle_w(k, name) for k in kp]
     k1 = max(1, math.ceil(0.01 * len(ds)))
 
-    def evaluate(feats_, w, ver_feats=None):
+    def copy_weights(src):
+        """Raw weights of a rotated query copy: an oracle labels it from the scan, a suppressor's is the nearest."""
+        if src in ORACLES:
+            return lambda q, rf, wq: oracle_w(labels_at(cells_of(q), rf.pix), src)
+        return lambda q, rf, wq: _nearest(feats[q].pix, wq, rf.pix, 1.0)
+
+    def evaluate(feats_, w, ransac_src=None):
         g = pipe.describe(feats_, w, netvlad=layer)
         cands = pipe.retrieve(g)
         out = _per_query_retrieval(cands, truth, k1)
-        vf = feats_ if ver_feats is None else ver_feats
+        vf = feats_
+        if ransac_src is not None:   # the row's weights in verification too: its own features and pair checks
+            vf = _verification_features(feats_, w, _query_copies(pipe, feats_, cands, base_cfg),
+                                        copy_weights(ransac_src))
         for thr in conf.thresholds:   # the pair checks are cached in vf: only the acceptance rule changes
             ransac = dataclasses.replace(base_cfg.ransac, min_inliers=int(thr))
             res = pipe.verify(vf, cands, config={"ransac": ransac})
@@ -456,9 +503,7 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -
         if name == "no-traffic":
             continue
         if name in RANSAC_OF:
-            src = RANSAC_OF[name]
-            rot = ({i: [oracle_w(k, src) for k in ks] for i, ks in kp_rot.items()} if src in ORACLES else None)
-            results[name] = evaluate(feats, weights[src], _verification_features(feats, weights[src], rot))
+            results[name] = evaluate(feats, weights[RANSAC_OF[name]], RANSAC_OF[name])
         else:
             results[name] = evaluate(feats, weights[name])
     if "no-traffic" in rows:  # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
@@ -548,7 +593,6 @@ def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, pro
     :func:`validation` (cached). Module-level, so a sweep can ship it to Dask workers.
     """
     conf = resolve_conf(conf, confs)
-    _check(conf)
     if seed is None:
         if len(conf.test_seeds) != 1:
             raise ValueError(f"seed: the conf has {len(conf.test_seeds)} test seeds {conf.test_seeds}; name one")
@@ -1042,8 +1086,6 @@ def run(conf_list: Sequence[Table3Conf | str], *, client=None, cache_dir=None, p
     run resumes. The results equal the serial ones (``client=None``).
     """
     cs = [resolve_conf(c, confs) for c in conf_list]
-    for c in cs:
-        _check(c)
     kw = {"cache_dir": cache_dir, "use_cache": use_cache}
     vals = {json.dumps(_val_key(c), sort_keys=True, default=str): c for c in cs if "constant" in c.rows}
     if vals and use_cache:  # the constant rows' weights, before the towns that need them (no task computes them twice)

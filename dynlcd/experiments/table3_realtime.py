@@ -22,8 +22,9 @@ query is answered by all: for every row and metric the difference
 ``candidate - reference`` gets a paired-bootstrap 95 % interval over the
 queries. The tables "keep their numbers" where that interval contains 0.
 The rows compared are Table 3's rows whose weights act before NetVLAD (the
-verification rows need every rotation extracted up front, which the
-real-time preset does not do; the constant row needs validation towns).
+rows with weights in RANSAC would each add a verification pass per run;
+the constant row needs validation towns of its own; the no-traffic row
+another rendering per town).
 """
 
 from __future__ import annotations
@@ -83,9 +84,9 @@ class RealtimeTablesConf:
     def __post_init__(self):
         if self.camera not in ("kitti", "base"):
             raise ValueError(f"camera: expected 'kitti' or 'base', got {self.camera!r}")
-        bad = [r for r in self.rows if r in table3.RANSAC_OF or r in ("constant", "no-traffic")]
+        bad = [r for r in self.rows if r in ("constant", "no-traffic")]
         if bad:
-            raise ValueError(f"rows: {bad} cannot run under an on-demand rotation search or need other towns")
+            raise ValueError(f"rows: {bad} need towns of their own (validation towns, an empty world)")
 
 
 confs: dict[str, RealtimeTablesConf] = {
