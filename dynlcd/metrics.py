@@ -47,6 +47,9 @@ Two "Recall@100" readings (the book's "Conventions and choices",
 (the highest recall at 100 % precision, ROMS and the FUSIONLCD evaluation
 code) and :func:`recall_at_top_k` with ``k = 100`` (a true match among the
 top 100 retrieved candidates, the text of the dynamic-suppression paper).
+
+Counts get their interval from :func:`wilson_interval` (scipy's Wilson
+score interval; the one helper every experiment calls).
 """
 
 from __future__ import annotations
@@ -71,6 +74,8 @@ __all__ = [
     "per_query",
     "summary",
     "paired_bootstrap",
+    "wilson_interval",
+    "z_to_level",
 ]
 
 
@@ -466,3 +471,56 @@ def paired_bootstrap(a, b, truth, *, metric: str = "average_precision", n_boot: 
     d = d[np.isfinite(d)]
     lo, hi = (np.quantile(d, [(1 - level) / 2, (1 + level) / 2]) if len(d) else (np.nan, np.nan))
     return dict(diff=diff, low=float(lo), high=float(hi), n_boot=int(n_boot), level=float(level), metric=metric)
+
+
+def z_to_level(z: float) -> float:
+    """The two-sided confidence level of a normal quantile ``z`` (1.96 gives 0.9500042)."""
+    from scipy.special import ndtr
+
+    return float(2.0 * ndtr(float(z)) - 1.0)
+
+
+def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion ``k / n``: ``scipy.stats.binomtest(k, n).proportion_ci(level, "wilson")``.
+
+    The one interval of counts in the library (every experiment's "17/18
+    [0.742, 0.990]"). scipy's bounds are exactly 0 at ``k = 0`` and exactly
+    1 at ``k = n``.
+
+    Parameters
+    ----------
+    k : int
+        Successes, ``0 <= k <= n``.
+    n : int
+        Trials, ``>= 0``.
+    level : float
+        Two-sided confidence level in (0, 1) (:func:`z_to_level` converts a
+        normal quantile such as 1.96).
+
+    Returns
+    -------
+    (float, float)
+        ``(low, high)``. With ``n = 0`` (no trials; scipy refuses them) the
+        result is defined as ``(0.0, 1.0)``: every proportion is plausible,
+        which is also the limit of Wilson's formula as ``n -> 0`` (centre
+        1/2, half-width 1/2). The proportion itself stays undefined (NaN)
+        wherever the caller reports it.
+
+    Examples
+    --------
+    >>> [round(x, 3) for x in wilson_interval(17, 18)]
+    [0.742, 0.99]
+    >>> wilson_interval(0, 0)
+    (0.0, 1.0)
+    """
+    from scipy.stats import binomtest
+
+    from dynlcd._checks import check_fraction, check_int
+
+    n = check_int(n, "n", minimum=0)
+    k = check_int(k, "k", minimum=0, maximum=n)
+    level = check_fraction(level, "level", open_low=True, open_high=True)
+    if n == 0:
+        return 0.0, 1.0
+    ci = binomtest(k, n).proportion_ci(confidence_level=level, method="wilson")
+    return float(ci.low), float(ci.high)

@@ -13,7 +13,7 @@ from dynlcd.experiments import partition_surface, table1
 def test_wilson_by_hand():
     lo, hi = table1.wilson(17, 18)
     assert lo == pytest.approx(0.7421, abs=1e-3) and hi == pytest.approx(0.9901, abs=1e-3)
-    assert table1.wilson(0, 5)[0] == 0.0 and np.isnan(table1.wilson(0, 0)[0])
+    assert table1.wilson(0, 5)[0] == 0.0 and table1.wilson(0, 0) == (0.0, 1.0)  # no accepted loop: vacuous
 
 
 def test_precision_at_recall():

@@ -189,3 +189,35 @@ def test_evaluation_plots_draw(tmp_path):
     ax = viz.plot_recall_at_k([1, 10], {"a": [0.2, 0.5]}, full_precision={"a": 0.1})
     assert len(ax.lines) == 2
     plt.close("all")
+
+
+def test_wilson_interval_is_scipys_and_the_old_names_call_it():
+    from scipy.stats import binomtest
+
+    from dynlcd import roms
+    from dynlcd.experiments import calibration, realtime, single_image, table1
+
+    for k, n in [(0, 1), (1, 1), (0, 24), (12, 24), (17, 18), (3, 1000)]:
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        assert M.wilson_interval(k, n) == (ref.low, ref.high)
+        for f in (roms.wilson, table1.wilson, calibration._wilson, realtime._wilson):
+            assert f(k, n) == pytest.approx((ref.low, ref.high), abs=1e-4)  # z = 1.96, not 1.959964...
+        assert single_image.wilson_interval(k, n) == (ref.low, ref.high)
+    # hand-computed: 17/18 at z = 1.96; 0/n's upper bound z^2 / (n + z^2)
+    assert M.wilson_interval(17, 18) == pytest.approx((0.7424, 0.9901), abs=1e-4)
+    lo, hi = M.wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(1.959964**2 / (10 + 1.959964**2), rel=1e-6)
+    assert M.wilson_interval(5, 5)[1] == 1.0
+    # n = 0, which scipy refuses: every proportion is plausible, for every name
+    for f in (M.wilson_interval, roms.wilson, table1.wilson, calibration._wilson, realtime._wilson,
+              single_image.wilson_interval):
+        assert f(0, 0) == (0.0, 1.0)
+    assert M.wilson_interval(3, 10, level=0.9) == pytest.approx(
+        tuple(binomtest(3, 10).proportion_ci(0.9, "wilson")), abs=1e-15)
+    assert M.z_to_level(1.959963984540054) == pytest.approx(0.95, abs=1e-15)
+    for bad, match in (((5, 4), "k: expected an integer in"), ((-1, 4), "k: expected"), ((1, -2), "n: expected"),
+                       ((1.5, 4), "k: expected an integer")):
+        with pytest.raises((ValueError, TypeError), match=match):
+            M.wilson_interval(*bad)
+    with pytest.raises(ValueError, match="level"):
+        M.wilson_interval(1, 4, level=1.0)

@@ -11,7 +11,7 @@ def test_wilson_interval_known_values():
     assert lo == 0.0 and hi == pytest.approx(3.8415 / 13.8415, abs=1e-4)   # z^2 / (n + z^2)
     lo, hi = si.wilson_interval(5, 10)
     assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
-    assert np.isnan(si.wilson_interval(0, 0)[0])
+    assert si.wilson_interval(0, 0) == (0.0, 1.0)  # no trials: every proportion (dynlcd.metrics.wilson_interval)
 
 
 def _nordland_like(root, n=80, seed=0):

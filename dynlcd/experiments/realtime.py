@@ -56,13 +56,10 @@ confs = {"smoke": Conf(n_boot=200), "full": Conf()}
 
 
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (float(c - h), float(c + h))
+    """:func:`dynlcd.metrics.wilson_interval` at normal quantile ``z``."""
+    from dynlcd import metrics
+
+    return metrics.wilson_interval(k, n, metrics.z_to_level(z))
 
 
 def main(conf: Conf | str = "smoke", *, train_root, test_roots, progress: bool = False, **overrides) -> Table:

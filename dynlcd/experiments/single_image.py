@@ -37,7 +37,6 @@ ordering would reach.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -134,17 +133,10 @@ confs: Presets[SingleImageConf] = Presets("single-image experiment", {
 
 
 def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a proportion ``k / n`` (NaN, NaN when ``n == 0``)."""
-    from scipy.stats import norm
+    """Wilson score interval of a proportion ``k / n``: :func:`dynlcd.metrics.wilson_interval` (``(0, 1)`` at n = 0)."""
+    from dynlcd import metrics
 
-    if n <= 0:
-        return float("nan"), float("nan")
-    z = float(norm.ppf(0.5 + level / 2))
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
+    return metrics.wilson_interval(k, n, level)
 
 
 # --------------------------------------------------------------------------- data

@@ -21,7 +21,6 @@ transition).
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field, replace
 
@@ -71,20 +70,18 @@ _REAL_ONLY = {"former"}
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of a proportion ``k / n`` (95 % by default); (nan, nan) when n = 0.
+    """Wilson score interval of a proportion ``k / n`` at normal quantile ``z``: :func:`dynlcd.metrics.wilson_interval`.
+
+    ``(0, 1)`` when n = 0 (no accepted loop: every precision is plausible).
 
     Examples
     --------
     >>> [round(x, 3) for x in wilson(17, 18)]
     [0.742, 0.99]
     """
-    if n <= 0:
-        return float("nan"), float("nan")
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    from dynlcd import metrics
+
+    return metrics.wilson_interval(k, n, metrics.z_to_level(z))
 
 
 def precision_at_recall(scores, correct, has_loop, recall: float) -> float:

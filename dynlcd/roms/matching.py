@@ -232,14 +232,10 @@ def match_sequences(map_feats, query_feats, starts, seq_len: int, group_len: int
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a proportion k/n (95 % by default)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (float(max(0.0, mid - half)), float(min(1.0, mid + half)))
+    """Wilson score interval of a proportion k/n at normal quantile ``z``: :func:`dynlcd.metrics.wilson_interval`."""
+    from dynlcd import metrics
+
+    return metrics.wilson_interval(k, n, metrics.z_to_level(z))
 
 
 def evaluate_sequences(centre, score, starts, seq_len: int, tolerance: float | None = None) -> dict:
