@@ -60,6 +60,7 @@ RATIO_LINES = {
     "datasets_speed.py": (r"ratio ([\d.]+)", 2),
     "dynamics_speed.py": (r"^Eq\. .* ms\s+([\d.]+)x$", 5),
     "features_speed.py": (r"([\d.]+) x SIFT speed", 1),
+    "kmeans_speed.py": (r"ratio former/scikit-learn ([\d.]+); inertia", 3),
     "page28_cost.py": (r"^ratio extraction/all ([\d.]+)$", 1),
     "pipeline_speed.py": (r"ratio (?:today/real-time|ours/OpenCV) ([\d.]+)", 3),
     "roms_vs_cvxpy.py": (r"^\s*\d+(?:\s+\S+){8}\s+([\d.]+)\s+[\d.]+$", 2),
