@@ -49,7 +49,7 @@ class OrbBow:
 
         g = gray_float(im)
         g = cv2.resize(g, (int(self.size[0]), int(self.size[1])), interpolation=cv2.INTER_LINEAR)
-        g8 = np.clip(g * 255.0, 0, 255).astype(np.uint8)
+        g8 = np.clip(np.rint(g * 255.0), 0, 255).astype(np.uint8)  # rounded to the nearest level, never truncated
         orb = cv2.ORB_create(nfeatures=self.n_features, edgeThreshold=15, patchSize=15, fastThreshold=5)
         _, d = orb.detectAndCompute(g8, None)
         if d is None:

@@ -125,10 +125,44 @@ def check_image(image: np.ndarray, name: str = "image", *, channels: int | None 
     return out
 
 
+# OpenCV's fixed-point RGB -> grey weights for 8-bit images (ITU-R 601 scaled by 2**15, rounded)
+_GRAY_SHIFT = 15
+_GRAY_WEIGHTS = (9798, 19235, 3735)  # R, G, B; they sum to 2**15
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
-    """ITU-R 601 luma of an ``(H, W, 3)`` RGB image; ``(H, W)`` passes through."""
+    """ITU-R 601 luma of an ``(H, W, 3)`` RGB image, as ``cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)``.
+
+    ``(H, W)`` passes through. A ``uint8`` image is converted with OpenCV's
+    fixed-point rule, ``(9798 R + 19235 G + 3735 B + 2**14) >> 15``: rounded
+    to the nearest grey level, the same bytes as OpenCV (truncating the
+    float sum would put 65 of the 256 greys ``(v, v, v)`` one level low).
+    Other integer images are rounded to the nearest level; a float image
+    gets ``0.299 R + 0.587 G + 0.114 B`` in its own dtype.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) or (H, W), uint8 or float
+
+    Returns
+    -------
+    ndarray, shape (H, W), the input's dtype
+
+    Examples
+    --------
+    >>> to_gray(np.full((1, 1, 3), 77, np.uint8)).tolist()
+    [[77]]
+    """
     if image.ndim == 2:
         return image
+    if image.dtype == np.uint8:
+        r, g, b = (image[..., c].astype(np.int32) for c in range(3))
+        wr, wg, wb = _GRAY_WEIGHTS
+        y = (r * wr + g * wg + b * wb + (1 << (_GRAY_SHIFT - 1))) >> _GRAY_SHIFT
+        return y.astype(np.uint8)
+    if image.dtype.kind in "iu":  # other integers: rounded too, never truncated
+        x = image.astype(np.float64)
+        return np.rint(x[..., 0] * 0.299 + x[..., 1] * 0.587 + x[..., 2] * 0.114).astype(image.dtype)
     return (image[..., 0] * 0.299 + image[..., 1] * 0.587 + image[..., 2] * 0.114).astype(image.dtype)
 
 
