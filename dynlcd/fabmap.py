@@ -23,8 +23,10 @@ vocabulary is present or not. The model has four parts, all in this module:
    images (the paper's sampling approximation of ``p(Z | L_new)``).
 
 :meth:`FabMap.localize` turns likelihoods into the posterior over the map
-places and "a new place" (uniform prior over the map, ``p_new`` for the new
-place) and scores each query by the log-odds of its best map place.
+places and "a new place" and scores each query by the log-odds of its best
+map place. The prior is openFABMAP's (without its motion model): every one
+of the ``N`` map places and the new place gets ``1 / (N + 1)``;
+``FabMapConfig(p_new=...)`` fixes the new place's share instead.
 
 Every likelihood is in log space. Our own code, written from the paper's
 equations; the default detector rates are the values the paper reports
@@ -219,9 +221,12 @@ class FabMapConfig:
         (one minus the false-negative rate). Paper: 0.39.
     p_false : float
         ``p(z = 1 | e = 0)``: the false-positive rate. Paper: 0.005.
-    p_new : float
-        Prior probability that a query is a new place (the rest is spread
-        uniformly over the map).
+    p_new : float or None
+        Prior probability that a query is a new place, the rest spread
+        uniformly over the map. ``None`` (default) is openFABMAP's rule
+        without a motion model: the new place and each of the ``N`` map
+        places get ``1 / (N + 1)`` (its ``normaliseDistribution`` normalises
+        the likelihoods over all ``N + 1`` hypotheses).
     new_place_samples : int
         Training images sampled for the new-place likelihood.
     smoothing : float
@@ -232,14 +237,16 @@ class FabMapConfig:
 
     p_detect: float = 0.39
     p_false: float = 0.005
-    p_new: float = 0.5
+    p_new: float | None = None
     new_place_samples: int = 100
     smoothing: float = 1.0
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("p_detect", "p_false", "p_new"):
+        for name in ("p_detect", "p_false"):
             check_fraction(getattr(self, name), name, open_low=True, open_high=True)
+        if self.p_new is not None:
+            check_fraction(self.p_new, "p_new", open_low=True, open_high=True)
         if self.p_false >= self.p_detect:
             raise ValueError(f"p_false: expected below p_detect ({self.p_detect}), got {self.p_false}")
         check_int(self.new_place_samples, "new_place_samples", minimum=1)
@@ -374,8 +381,9 @@ class FabMap:
     def localize(self, map_obs, query_obs) -> Localization:
         """Posterior over the map places and a new place, for every query.
 
-        Uniform prior ``(1 - p_new) / N`` over the ``N`` map places and
-        ``p_new`` for a new place.
+        Prior ``1 / (N + 1)`` for each of the ``N`` map places and the new
+        place (openFABMAP's), or ``(1 - p_new) / N`` and ``p_new`` when the
+        config sets ``p_new``.
         """
         from scipy.special import logsumexp
 
@@ -384,8 +392,9 @@ class FabMap:
         if N == 0:
             raise ValueError("map_obs: the map has no places")
         ln = self.log_new_place(query_obs)
-        lp = ll + np.log((1 - self.config.p_new) / N)
-        lnew = ln + np.log(self.config.p_new)
+        p_new = 1.0 / (N + 1) if self.config.p_new is None else self.config.p_new
+        lp = ll + np.log((1 - p_new) / N)
+        lnew = ln + np.log(p_new)
         total = logsumexp(np.c_[lp, lnew], axis=1)
         match = np.argmax(lp, axis=1)
         rows = np.arange(len(lp))

@@ -125,7 +125,7 @@ def test_likelihood_against_brute_force_on_eight_words():
 def test_hand_computed_single_word():
     # one word, seen in 3 of 4 training images: marginal (3 + 2) / (4 + 4) = 0.625 with smoothing 1
     train = np.array([[1], [1], [1], [0]], bool)
-    c = FabMapConfig(p_detect=0.4, p_false=0.1, new_place_samples=4)
+    c = FabMapConfig(p_detect=0.4, p_false=0.1, new_place_samples=4, p_new=0.5)
     fm = FabMap(c).fit(train)
     m = 0.625
     b = 0.4 * m / (0.4 * m + 0.1 * (1 - m))         # p(e = 1 | z = 1) = 0.25 / 0.2875
@@ -143,6 +143,32 @@ def test_hand_computed_single_word():
     assert loc.match[0] == 0
     assert loc.posterior[0] == pytest.approx(prior * like_seen / den)
     assert loc.score[0] == pytest.approx(np.log(loc.posterior[0] / (1 - loc.posterior[0])))
+
+
+def test_default_prior_is_openfabmaps_one_over_n_plus_one():
+    # openFABMAP without its motion model (FabMap::normaliseDistribution): the new place and every map place
+    # are normalised together from their likelihoods alone, i.e. a prior of 1 / (N + 1) each
+    from scipy.special import logsumexp
+
+    rng = np.random.default_rng(3)
+    V, N = 30, 12
+    rates = rng.uniform(0.05, 0.4, V)
+    train = rng.random((80, V)) < rates
+    fm = FabMap(FabMapConfig(new_place_samples=20)).fit(train)
+    assert fm.config.p_new is None
+    places, queries = rng.random((N, V)) < rates, rng.random((7, V)) < rates
+    loc = fm.localize(places, queries)
+    ll, ln = fm.log_likelihood(places, queries), fm.log_new_place(queries)
+    total = logsumexp(np.c_[ln, ll], axis=1)
+    post = np.exp(ll - total[:, None])
+    np.testing.assert_allclose(loc.p_new, np.exp(ln - total), rtol=1e-12)
+    np.testing.assert_allclose(loc.posterior, post.max(axis=1), rtol=1e-12)
+    np.testing.assert_array_equal(loc.match, post.argmax(axis=1))
+    # the same as fixing p_new = 1 / (N + 1)
+    fixed = FabMap(FabMapConfig(new_place_samples=20, p_new=1 / (N + 1))).fit(train)
+    np.testing.assert_allclose(fixed.localize(places, queries).score, loc.score, rtol=1e-12)
+    with pytest.raises(ValueError, match="p_new"):
+        FabMapConfig(p_new=1.0)
 
 
 def test_localize_finds_noisy_revisits_and_flags_new_places():

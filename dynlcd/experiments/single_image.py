@@ -90,7 +90,9 @@ class SingleImageConf:
         FAB-MAP ``p(z | e)`` values tried on validation (the paper's 0.39 first).
     p_false : tuple of float
         FAB-MAP false-positive rates ``p(z | not e)`` tried on validation (the paper's 0.005).
-    p_new : float
+    p_new : float or None
+        FAB-MAP's new-place prior; ``None`` is openFABMAP's ``1 / (N + 1)``
+        (:class:`dynlcd.fabmap.FabMapConfig`).
     new_place_samples : int
     fit_images : int
         Validation images (evenly spaced) the k-means vocabulary is fitted on.
@@ -116,7 +118,7 @@ class SingleImageConf:
     words: tuple[int, ...] = (256, 512, 1024)
     p_detect: tuple[float, ...] = (0.39, 0.8)
     p_false: tuple[float, ...] = (0.005,)
-    p_new: float = 0.5
+    p_new: float | None = None
     new_place_samples: int = 100
     fit_images: int = 200
     kmeans_descriptors: int = 10000
@@ -329,7 +331,8 @@ def _run_dataset(conf, name, splits, progress) -> list[dict]:
                 m, sc = fab.run(splits, "validation", words, pd, pf)
                 r = _evaluate(splits["validation"], m, sc, conf.level)
                 r.update(settings=f"ORB {orb_size[0]}x{orb_size[1]} px ({conf.orb_features} keypoints), {words} k-means "
-                                  f"words, p(z|e) {pd}, p(z|not e) {pf}, p_new {conf.p_new}, "
+                                  f"words, p(z|e) {pd}, p(z|not e) {pf}, "
+                                  f"p_new {'1/(N+1)' if conf.p_new is None else conf.p_new}, "
                                   f"{conf.new_place_samples} new-place samples",
                          choice=dict(words=words, p_detect=pd, p_false=pf))
                 val.append(r)
