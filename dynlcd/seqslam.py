@@ -3,18 +3,29 @@
 Four steps, each a function:
 
 1. :func:`preprocess`: grey, downsample, patch-normalise (each patch to zero
-   mean and unit variance).
+   mean and unit variance; OpenSeqSLAM stores ``127 + round(z)`` as 8 bits).
 2. :func:`difference_matrix`: mean absolute difference between every map and
    every query image.
 3. :func:`enhance_contrast`: local contrast enhancement — each entry is
-   normalised by the mean and standard deviation of the differences of the
-   neighbouring map images (a window along the map axis) for the same query.
+   normalised by the mean and (sample) standard deviation of the differences
+   of the neighbouring map images (a window along the map axis) for the same
+   query.
 4. :func:`trajectory_search`: for each query frame, straight-line trajectories
-   through the last ``ds`` query frames, over a range of velocities (map frames
-   per query frame); the best trajectory ending at each map frame scores the
-   mean enhanced difference along it, and the match is the map frame with the
-   lowest score. The confidence is the ratio of the best score to the best
+   over a range of velocities (map frames per query frame). OpenSeqSLAM's
+   trajectories are **centred** on the query (``ds + 1`` query frames, from
+   ``ds / 2`` before it to ``ds / 2`` after); the ``"end"`` variant uses the
+   ``ds`` frames ending at the query (all an online detector has). Each
+   trajectory scores the mean enhanced difference along it, and the match is
+   the lowest. The confidence is the ratio of the best score to the best
    score outside a window around the match (smaller is more distinctive).
+
+The defaults of :class:`SeqSlamConfig` (preset ``"openseqslam"``) are
+OpenSeqSLAM's (Sünderhauf et al. 2013, ``defaultParameters.m``):
+64 x 32 images, 8-pixel patches, ``R = 10`` (±5 map images) for the
+contrast enhancement, ``ds = 10``, velocities 0.8 to 1.2 in steps of
+``1 / ds`` (5), ``Rwindow = 10`` (±5) for the uniqueness test, the trajectory
+centred on the query, the ratio taken on the enhanced matrix shifted to a
+minimum of 0.
 
 :func:`single_image_match` is the second baseline: nearest neighbour on the
 same features, one query frame at a time.
@@ -26,12 +37,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd._checks import as_2d
+from dynlcd._checks import as_2d, check_choice, check_int
 from dynlcd._presets import Presets
 
 __all__ = [
     "SeqSlamConfig",
     "PRESETS",
+    "TRAJECTORIES",
+    "velocities",
     "preprocess",
     "patch_normalize",
     "difference_matrix",
@@ -43,44 +56,103 @@ __all__ = [
 ]
 
 
+#: Trajectory placements: OpenSeqSLAM's ``"centred"`` on the query, or ``"end"`` (ending at the query).
+TRAJECTORIES = ("centred", "end")
+
+
 @dataclass(frozen=True)
 class SeqSlamConfig:
-    """SeqSLAM settings (OpenSeqSLAM's names in brackets).
+    """SeqSLAM settings; the defaults are OpenSeqSLAM's (its ``params`` names in brackets).
 
     Attributes
     ----------
     size : (int, int)
-        Downsampled image (width, height) [downsample].
+        Downsampled image (width, height) [downsample.size = [32 64], height
+        and width]. OpenSeqSLAM does not resize by default (``DO_RESIZE = 0``)
+        and is run on 64 x 32 Nordland frames.
     patch : int
-        Side of the square normalisation patches, in downsampled pixels [patchNormalization].
+        Side of the square normalisation patches, in downsampled pixels
+        [normalization.sideLength = 8].
+    quantize : bool
+        Store each normalised pixel as ``127 + round(z)`` in 8 bits, as
+        OpenSeqSLAM's ``patchNormalize`` (normalization.mode = 1) does;
+        ``False`` keeps ``z`` as a float.
     contrast_window : int
-        Map images on each side used by the local contrast enhancement [Rwindow / 2].
+        Map images on each side used by the local contrast enhancement
+        [contrastEnhancement.R = 10, i.e. ±5].
     ds : int
-        Number of query frames in a trajectory [ds].
+        Trajectory length [matching.ds = 10]: ``ds + 1`` query frames centred
+        on the query for ``"centred"`` (an odd ``ds`` is rounded up to even,
+        as OpenSeqSLAM does), ``ds`` frames ending at the query for ``"end"``.
     vmin, vmax : float
-        Range of trajectory velocities, map frames per query frame [vmin, vmax].
-    n_velocities : int
-        Velocities tried, evenly spaced in [vmin, vmax].
+        Range of trajectory velocities, map frames per query frame
+        [matching.vmin = 0.8, matching.vmax = 1.2].
+    n_velocities : int or None
+        Velocities tried, evenly spaced in [vmin, vmax]. ``None``:
+        OpenSeqSLAM's rule, every whole number of map frames moved over the
+        trajectory, ``(vmin ds + i) / ds`` up to ``vmax`` (5 at ``ds = 10``;
+        :func:`velocities`).
     uniqueness_window : int
         Half-width of the window around the best match excluded when looking
-        for the second-best score [matching.Rwindow].
+        for the second-best score [matching.Rwindow = 10, i.e. ±5].
+    trajectory : {"centred", "end"}
+        Where the trajectory sits: OpenSeqSLAM's, centred on the query, or
+        the causal variant ending at it (see :data:`TRAJECTORIES`).
     """
 
-    size: tuple[int, int] = (32, 16)
+    size: tuple[int, int] = (64, 32)
     patch: int = 8
+    quantize: bool = True
     contrast_window: int = 5
     ds: int = 10
     vmin: float = 0.8
-    vmax: float = 1.25
-    n_velocities: int = 10
-    uniqueness_window: int = 10
+    vmax: float = 1.2
+    n_velocities: int | None = None
+    uniqueness_window: int = 5
+    trajectory: str = "centred"
+
+    def __post_init__(self):
+        check_choice(self.trajectory, "trajectory", TRAJECTORIES)
+        check_int(self.ds, "ds", minimum=1)
+        check_int(self.contrast_window, "contrast_window", minimum=1)
+        check_int(self.uniqueness_window, "uniqueness_window", minimum=0)
+        if self.n_velocities is not None:
+            check_int(self.n_velocities, "n_velocities", minimum=1)
+        if not 0 < self.vmin <= self.vmax:
+            raise ValueError(f"vmin, vmax: expected 0 < vmin <= vmax, got {self.vmin}, {self.vmax}")
 
 
-#: Named configurations: ``"nordland"`` (the defaults) and ``"openseqslam"`` (64 x 32 images).
+#: Named configurations. ``"openseqslam"``: OpenSeqSLAM's defaults (the
+#: dataclass defaults). ``"causal"``: the same with the trajectory ending at
+#: the query (an online detector, or a comparison where every matcher sees the
+#: same query frames). ``"nordland"``: the project's earlier variant (32 x 16
+#: float patches, velocities 0.8-1.25 in 10 steps, ±10 uniqueness window,
+#: trajectory ending at the query).
 PRESETS = Presets("SeqSLAM", {
-    "nordland": SeqSlamConfig(),
-    "openseqslam": SeqSlamConfig(size=(64, 32), patch=8, contrast_window=5, ds=10, vmin=0.8, vmax=1.25),
+    "openseqslam": SeqSlamConfig(),
+    "causal": SeqSlamConfig(trajectory="end"),
+    "nordland": SeqSlamConfig(size=(32, 16), quantize=False, vmax=1.25, n_velocities=10, uniqueness_window=10,
+                              trajectory="end"),
 })
+
+
+def velocities(ds: int, vmin: float, vmax: float, n_velocities: int | None = None) -> np.ndarray:
+    """Trajectory velocities (map frames per query frame), ``(V,)`` float64.
+
+    ``n_velocities`` evenly spaced in ``[vmin, vmax]``; with ``None``,
+    OpenSeqSLAM's rule: the velocities ``move / ds`` for the whole numbers of
+    frames ``move = vmin ds, vmin ds + 1, ... <= vmax ds``.
+
+    Examples
+    --------
+    >>> velocities(10, 0.8, 1.2).tolist()
+    [0.8, 0.9, 1.0, 1.1, 1.2]
+    """
+    if n_velocities is not None:
+        return np.linspace(vmin, vmax, max(1, int(n_velocities)))
+    lo, hi = vmin * ds, vmax * ds
+    moves = lo + np.arange(int(np.floor(hi - lo + 1e-9)) + 1)
+    return moves / ds
 
 
 def _feature_pair(map_feats, query_feats):
@@ -115,15 +187,63 @@ def patch_normalize(img: np.ndarray, patch: int) -> np.ndarray:
     return out.reshape(h, w)
 
 
-def preprocess(images, size=(32, 16), patch: int = 8) -> np.ndarray:
+def _matlab_round(x: np.ndarray) -> np.ndarray:
+    """Round half away from zero (MATLAB's ``round``; numpy's rounds half to even)."""
+    return np.sign(x) * np.floor(np.abs(x) + 0.5)
+
+
+def quantize_patches(img: np.ndarray, patch: int) -> np.ndarray:
+    """OpenSeqSLAM's stored patch normalisation: ``127 + round(z)`` per pixel, saturated to 0..255.
+
+    ``z`` uses the patch's sample standard deviation (MATLAB's ``std``); a
+    constant patch (``z`` undefined) is stored as 0, as OpenSeqSLAM's NaN
+    becomes 0 in its 8-bit image.
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W), float
+        H and W multiples of ``patch``.
+
+    Returns
+    -------
+    ndarray, shape (H, W), float64 holding integers in 0..255
+
+    Examples
+    --------
+    >>> quantize_patches(np.array([[0.0, 2.0], [4.0, 6.0]]), 2).tolist()
+    [[126.0, 127.0], [127.0, 128.0]]
+    """
+    img = np.asarray(img, dtype=np.float64)
+    if img.ndim != 2:
+        raise ValueError(f"img: expected a 2-D grey image, got shape {img.shape}")
+    h, w = img.shape
+    if patch < 2 or h % patch or w % patch:
+        raise ValueError(f"patch: image size {w}x{h} must be a multiple of patch={patch} (>= 2)")
+    blocks = img.reshape(h // patch, patch, w // patch, patch)
+    mu = blocks.mean(axis=(1, 3), keepdims=True)
+    sd = blocks.std(axis=(1, 3), keepdims=True, ddof=1)
+    z = (blocks - mu) / np.where(sd > 0, sd, 1.0)
+    out = np.where(sd > 0, np.clip(127.0 + _matlab_round(z), 0.0, 255.0), 0.0)
+    return out.reshape(h, w)
+
+
+def preprocess(images, size=None, patch: int | None = None, *, quantize: bool | None = None,
+               config: SeqSlamConfig | None = None) -> np.ndarray:
     """Grey, downsample (area interpolation) and patch-normalise a batch of images.
 
     Parameters
     ----------
     images : sequence of ndarray, each (H, W) or (H, W, 3), uint8 or float
-    size : (int, int)
-        Output (width, height).
-    patch : int
+        Colour is made grey as OpenCV does (:func:`dynlcd.features.base.to_gray`).
+    size : (int, int), optional
+        Output (width, height); an image of that size is not resized.
+    patch : int, optional
+    quantize : bool, optional
+        OpenSeqSLAM's 8-bit patches (:func:`quantize_patches`) instead of
+        float ``z`` values (:func:`patch_normalize`).
+    config : SeqSlamConfig, optional
+        Where ``size``, ``patch`` and ``quantize`` come from when not given
+        (default :class:`SeqSlamConfig`: OpenSeqSLAM's 64 x 32, 8, quantised).
 
     Returns
     -------
@@ -134,13 +254,17 @@ def preprocess(images, size=(32, 16), patch: int = 8) -> np.ndarray:
 
     from dynlcd.features.base import to_gray
 
+    cfg = SeqSlamConfig() if config is None else config
+    size = cfg.size if size is None else size
+    patch = cfg.patch if patch is None else patch
+    quantize = cfg.quantize if quantize is None else quantize
     w, h = int(size[0]), int(size[1])
     out = np.empty((len(images), w * h))
     for k, im in enumerate(images):
         g: np.ndarray = np.asarray(to_gray(np.asarray(im)), dtype=np.float32)
         if g.shape != (h, w):
             g = cv2.resize(g, (w, h), interpolation=cv2.INTER_AREA)
-        out[k] = patch_normalize(g, patch).ravel()
+        out[k] = (quantize_patches(g, patch) if quantize else patch_normalize(g, patch)).ravel()
     return out
 
 
@@ -168,8 +292,8 @@ def enhance_contrast(diff, window: int) -> np.ndarray:
     """Local contrast enhancement along the map axis.
 
     Entry (i, q) becomes ``(diff[i, q] - mu) / sigma`` with mu, sigma the mean
-    and standard deviation of ``diff[i - window : i + window + 1, q]``
-    (clipped at the ends).
+    and the sample standard deviation (MATLAB's ``std``, as OpenSeqSLAM) of
+    ``diff[i - window : i + window + 1, q]`` (clipped at the ends).
 
     Parameters
     ----------
@@ -180,68 +304,87 @@ def enhance_contrast(diff, window: int) -> np.ndarray:
     -------
     ndarray, shape (N, Q), float64
     """
-    d = np.asarray(diff, dtype=np.float64)
-    if d.ndim != 2:
-        raise ValueError(f"diff: expected shape (N, Q), got {d.shape}")
-    if window < 1:
-        raise ValueError(f"window: expected >= 1, got {window}")
+    d = as_2d(diff, "diff", dtype=np.float64)
+    check_int(window, "window", minimum=1)
     n = d.shape[0]
-    c1 = np.vstack([np.zeros((1, d.shape[1])), np.cumsum(d, axis=0)])
-    c2 = np.vstack([np.zeros((1, d.shape[1])), np.cumsum(d * d, axis=0)])
+    # window sums from cumulative sums, centred on the window mean for accuracy
+    ref = d.mean(axis=0, keepdims=True)
+    x = d - ref
+    c1 = np.vstack([np.zeros((1, d.shape[1])), np.cumsum(x, axis=0)])
+    c2 = np.vstack([np.zeros((1, d.shape[1])), np.cumsum(x * x, axis=0)])
     lo = np.clip(np.arange(n) - window, 0, n)
     hi = np.clip(np.arange(n) + window + 1, 0, n)
     cnt = (hi - lo)[:, None]
     mu = (c1[hi] - c1[lo]) / cnt
-    var = np.maximum((c2[hi] - c2[lo]) / cnt - mu * mu, 0.0)
+    var = np.maximum((c2[hi] - c2[lo]) / cnt - mu * mu, 0.0) * cnt / np.maximum(cnt - 1, 1)
     sd = np.sqrt(var)
-    return (d - mu) / np.maximum(sd, 1e-12)
+    return (x - mu) / np.maximum(sd, 1e-12)
 
 
-def trajectory_search(enhanced, ds: int, vmin: float, vmax: float, n_velocities: int,
-                      queries=None) -> np.ndarray:
-    """Best straight-line trajectory score ending at every map frame, for each query frame.
+def trajectory_search(enhanced, ds: int, vmin: float, vmax: float, n_velocities: int | None = None,
+                      queries=None, *, trajectory: str = "centred") -> np.ndarray:
+    """Best straight-line trajectory score at every map frame, for each query frame.
 
-    A trajectory ending at map frame j for query frame q with velocity v visits
-    map frame ``round(j - v (ds - 1 - t))`` at query frame ``q - (ds - 1) + t``
-    for t = 0 … ds-1; its score is the mean enhanced difference along it.
-    Trajectories that leave the map are not considered.
+    ``"centred"`` (OpenSeqSLAM's ``findSingleMatch``): with ``ds`` rounded up
+    to even, a trajectory starting at map frame ``s`` with velocity ``v``
+    visits map frame ``s + floor(v t)`` at query frame ``q - ds/2 + t`` for
+    t = 0 … ds (``ds + 1`` frames centred on ``q``), and is reported at map
+    frame ``s + ds/2``. ``"end"``: a trajectory ending at map frame ``j``
+    visits ``round(j - v (ds - 1 - t))`` at query frame ``q - (ds - 1) + t``
+    for t = 0 … ds-1, and is reported at ``j``. Its score is the mean
+    enhanced difference along it; trajectories that leave the map are not
+    considered, and none is reported beyond the last map frame.
 
     Parameters
     ----------
     enhanced : array_like, shape (N, Q)
     ds : int
     vmin, vmax : float
-    n_velocities : int
+    n_velocities : int, optional
+        Evenly spaced velocities; default OpenSeqSLAM's whole-frame moves
+        (:func:`velocities`).
     queries : array_like of int, optional
-        Query frames to score (each must be >= ds - 1). Default: every q >= ds - 1.
+        Query frames to score. Default: every query with a full trajectory
+        (``ds/2 <= q < Q - ds/2`` centred, ``q >= ds - 1`` ending).
+    trajectory : {"centred", "end"}
 
     Returns
     -------
     ndarray, shape (len(queries), N), float64
-        ``inf`` where no trajectory fits.
+        Column ``m``: the best trajectory reported at map frame ``m``;
+        ``inf`` where none fits.
     """
-    E = np.asarray(enhanced, dtype=np.float64)
-    if E.ndim != 2:
-        raise ValueError(f"enhanced: expected shape (N, Q), got {E.shape}")
+    check_choice(trajectory, "trajectory", TRAJECTORIES)
+    E = as_2d(enhanced, "enhanced", dtype=np.float64)
     n, nq = E.shape
-    if ds < 1 or ds > nq:
-        raise ValueError(f"ds: expected 1 <= ds <= {nq} (query frames), got {ds}")
-    qs = np.arange(ds - 1, nq) if queries is None else np.asarray(queries, dtype=np.intp)
-    if np.any(qs < ds - 1) or np.any(qs >= nq):
-        raise ValueError(f"queries: each must lie in [{ds - 1}, {nq - 1}]")
-    vs = np.linspace(vmin, vmax, max(1, int(n_velocities)))
-    t = np.arange(ds)
-    back = (ds - 1 - t)[None, :] * vs[:, None]  # (V, ds) map frames behind the end
-    j = np.arange(n)
-    rows = np.rint(j[None, :, None] - back[:, None, :]).astype(np.intp)  # (V, N, ds)
-    valid = (rows >= 0).all(axis=2)  # (V, N)
+    ds = check_int(ds, "ds", minimum=1)
+    centred = trajectory == "centred"
+    if centred:
+        ds += ds % 2  # OpenSeqSLAM: "make sure ds is dividable by two"
+        length, first, last = ds + 1, ds // 2, nq - 1 - ds // 2
+    else:
+        length, first, last = ds, ds - 1, nq - 1
+    if length > nq:
+        raise ValueError(f"ds: a trajectory of {length} query frames does not fit in {nq} query frames")
+    qs = np.arange(first, last + 1) if queries is None else np.asarray(queries, dtype=np.intp)
+    if qs.ndim != 1 or np.any(qs < first) or np.any(qs > last):
+        raise ValueError(f"queries: each must lie in [{first}, {last}] (a full trajectory), got {qs}")
+    vs = velocities(ds, vmin, vmax, n_velocities)
+    t = np.arange(length)
+    m = np.arange(n)  # the map frame a trajectory is reported at
+    if centred:
+        rows = m[None, :, None] - ds // 2 + np.floor(t[None, :] * vs[:, None])[:, None, :].astype(np.intp)
+    else:
+        rows = np.rint(m[None, :, None] - (ds - 1 - t)[None, None, :] * vs[:, None, None]).astype(np.intp)
+    valid = ((rows >= 0) & (rows < n)).all(axis=2)  # (V, N)
     rows = np.clip(rows, 0, n - 1)
+    offset = first  # query frame of t = 0 is q - offset
     out = np.empty((len(qs), n))
     for k, q in enumerate(qs):
-        cols = q - (ds - 1) + t  # (ds,)
-        s = E[rows, cols[None, None, :]].mean(axis=2)  # (V, N)
-        s[~valid] = np.inf
-        out[k] = s.min(axis=0)
+        cols = q - offset + t  # (length,)
+        sc = E[rows, cols[None, None, :]].mean(axis=2)  # (V, N)
+        sc[~valid] = np.inf
+        out[k] = sc.min(axis=0)
     return out
 
 
@@ -252,18 +395,19 @@ class SeqSlamResult:
     Attributes
     ----------
     queries : ndarray, shape (Q,), int
-        Query frame indices that were matched (each has ds - 1 frames before it).
+        Query frame indices that were matched (each with a full trajectory).
     match : ndarray, shape (Q,), int
-        Best map frame (end of the best trajectory).
+        Best map frame: where the best trajectory is reported (its start
+        plus ``ds/2`` for ``"centred"``, as OpenSeqSLAM; its end for ``"end"``).
     score : ndarray, shape (Q,), float
         Mean enhanced difference of the best trajectory (lower is better).
     ratio : ndarray, shape (Q,), float
         Best score divided by the best score outside ± uniqueness_window of
-        the match (OpenSeqSLAM's criterion; lower is more distinctive).
+        the match (OpenSeqSLAM's criterion; lower is more distinctive), both
+        on the enhanced matrix shifted to a minimum of 0 (OpenSeqSLAM's
+        ``DD - min(min(DD))``). 1 where no trajectory lies outside the window.
     confidence : ndarray, shape (Q,), float
-        ``1 - ratio`` for precision–recall (higher is more confident). The
-        enhanced scores are negative for good matches, so ``ratio`` is
-        computed on scores shifted to be positive (``score - min_all + 1``).
+        ``1 - ratio`` for precision–recall (higher is more confident).
     """
 
     queries: np.ndarray
@@ -281,26 +425,34 @@ def seqslam(map_feats, query_feats, config: SeqSlamConfig = SeqSlamConfig(), que
     map_feats : array_like, shape (N, d)
     query_feats : array_like, shape (Q, d), in traversal order
     config : SeqSlamConfig
+        Default: OpenSeqSLAM's settings (preset ``"openseqslam"``).
     queries : array_like of int, optional
         Which query frames to match (default: all with a full trajectory).
     """
     diff = difference_matrix(map_feats, query_feats)
     E = enhance_contrast(diff, config.contrast_window)
-    S = trajectory_search(E, config.ds, config.vmin, config.vmax, config.n_velocities, queries)
-    qs = np.arange(config.ds - 1, E.shape[1]) if queries is None else np.asarray(queries, dtype=np.intp)
+    S = trajectory_search(E, config.ds, config.vmin, config.vmax, config.n_velocities, queries,
+                          trajectory=config.trajectory)
+    if queries is None:
+        ds = config.ds + config.ds % 2 if config.trajectory == "centred" else config.ds
+        first = ds // 2 if config.trajectory == "centred" else ds - 1
+        last = E.shape[1] - 1 - ds // 2 if config.trajectory == "centred" else E.shape[1] - 1
+        qs = np.arange(first, last + 1)
+    else:
+        qs = np.asarray(queries, dtype=np.intp)
     match = np.argmin(S, axis=1)
     best = S[np.arange(len(qs)), match]
-    # positive shift so the ratio is meaningful for negative (good) scores
-    finite = S[np.isfinite(S)]
-    shift = (finite.min() if finite.size else 0.0) - 1.0
-    n = S.shape[1]
-    ratio = np.empty(len(qs))
+    # OpenSeqSLAM's ratio: scores of the enhanced matrix shifted to a minimum of 0
+    shift = float(E.min())
+    n, w = S.shape[1], config.uniqueness_window
+    ratio = np.ones(len(qs))
     for k in range(len(qs)):
-        lo, hi = max(0, match[k] - config.uniqueness_window), min(n, match[k] + config.uniqueness_window + 1)
+        lo, hi = max(0, match[k] - w), min(n, match[k] + w + 1)
         rest = np.concatenate([S[k, :lo], S[k, hi:]])
         second = rest.min() if rest.size else np.inf
         # nothing to compare with (the window covers the map): no confidence, not full confidence
-        ratio[k] = (best[k] - shift) / (second - shift) if np.isfinite(second) else 1.0
+        if np.isfinite(second) and second - shift > 0:
+            ratio[k] = (best[k] - shift) / (second - shift)
     return SeqSlamResult(qs, match.astype(np.intp), best, ratio, 1.0 - ratio)
 
 
