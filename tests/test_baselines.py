@@ -1,9 +1,11 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
 from dynlcd.baselines import scans_of
 from dynlcd.baselines.m2dp import M2DPBaseline, M2DPConfig, m2dp_descriptor
-from dynlcd.baselines.mapclosures import MapClosuresBaseline, MapClosuresBaselineConfig, local_map
+from dynlcd.baselines.mapclosures import MapClosuresBaseline, MapClosuresBaselineConfig
 from dynlcd.baselines.scancontext import (
     ScanContext,
     ScanContextConfig,
@@ -126,32 +128,148 @@ def test_m2dp_retrieval_runs_with_the_shared_interface():
     assert m["n_loops"] > 15 and np.isfinite(m["average_precision"])
 
 
-def test_local_maps_split_by_distance_and_sit_in_the_anchor_frame(world):
-    from scipy.spatial import cKDTree
+class _RecordingMapClosures:
+    """Stands in for ``map_closures.MapClosures``: records every map it is given, returns set closures."""
 
-    from dynlcd.baselines.mapclosures import split_local_maps
+    calls: list = []
+
+    def __init__(self, config=None):
+        self.config = config
+
+    def get_closures(self, map_id, points):
+        from types import SimpleNamespace
+
+        type(self).calls.append((int(map_id), np.array(points, dtype=np.float64)))
+        # map m >= 4 closes with every map up to m - 4, with 2, 5, 6 or 11 inliers (5 is not kept: "more than 5")
+        return [SimpleNamespace(source_id=r, target_id=map_id, number_of_inliers=[2, 5, 6, 11][r % 4],
+                                pose=np.eye(4)) for r in range(max(0, map_id - 3))]
+
+    def get_density_map_from_id(self, map_id):
+        return np.zeros((2, 2))
+
+    def get_ground_alignment_from_id(self, map_id):
+        return np.eye(4)
+
+
+def _upstream_pipeline_run(monkeypatch, scans, T, max_range):
+    """The package's own ``MapClosurePipeline`` with its odometry replaced by the poses ``T`` (T[0] = I)."""
+    import sys
+    from types import ModuleType, SimpleNamespace
+
+    import map_closures.map_closures
+    from map_closures.voxel_map import VoxelMap
+
+    class Odometry:  # KISS-ICP as the pipeline uses it: the range-cropped frame and the frame's pose
+        def __init__(self, config):
+            self.k, self.last_pose, self.local_map = 0, np.eye(4), SimpleNamespace(point_cloud=lambda: None)
+
+        def register_frame(self, frame, timestamps):
+            r = np.linalg.norm(frame, axis=1)
+            self.last_pose, self.k = T[self.k], self.k + 1
+            return frame[(r > 0) & (r < max_range)], None
+
+    kiss = ModuleType("kiss_icp")
+    kiss_config, kiss_main = ModuleType("kiss_icp.config"), ModuleType("kiss_icp.kiss_icp")
+    kiss_config.KISSConfig = lambda: SimpleNamespace(mapping=SimpleNamespace(), data=SimpleNamespace())
+    kiss_main.KissICP = Odometry
+    for name, mod in (("kiss_icp", kiss), ("kiss_icp.config", kiss_config), ("kiss_icp.kiss_icp", kiss_main)):
+        monkeypatch.setitem(sys.modules, name, mod)
+    monkeypatch.setattr(map_closures.map_closures, "MapClosures", _RecordingMapClosures)
+    monkeypatch.delitem(sys.modules, "map_closures.pipeline", raising=False)
+    from map_closures.pipeline import MapClosurePipeline
+
+    class Data(list):
+        sequence_id = "test"
+
+        def __getitem__(self, i):
+            return np.asarray(scans[i], np.float64)[:, :3], None
+
+    data = Data(scans)
+    pipe = MapClosurePipeline.__new__(MapClosurePipeline)
+    pipe.__init__(data, None, ".")
+    # the pipeline ties the map extent, the voxel map's reach and the scan crop to KISS-ICP's max_range
+    pipe._map_range = max_range
+    pipe.voxel_local_map = VoxelMap(pipe.closure_config.density_map_resolution, max_range)
+    _RecordingMapClosures.calls = []
+    pipe._run_pipeline()
+    return pipe, list(_RecordingMapClosures.calls)
+
+
+def test_local_maps_and_closures_are_the_package_pipelines(world, monkeypatch):
+    import map_closures.map_closures
 
     scans, T = world
-    maps = split_local_maps(T, 15.0)
-    assert np.concatenate(maps).tolist() == list(range(len(T)))
-    for m in maps:
-        assert np.linalg.norm(T[m, :3, 3] - T[m[0], :3, 3], axis=1).max() <= 15.0
-    # a static world seen from frame 10: merged scans land on the single-scan points
-    m = local_map(scans, T, [10, 11, 12], 10, 0.5, 50.0)
-    only = local_map(scans, T, [10], 10, 0.5, 50.0)
-    d, _ = cKDTree(only).query(m)
-    assert np.median(d) < 0.5
+    T = np.linalg.inv(T[0]) @ T  # the odometry's frame: the first pose is the identity
+    R = 30.0
+    upstream, up_calls = _upstream_pipeline_run(monkeypatch, scans, T, R)
+    cfg = MapClosuresBaselineConfig(map_range=R, max_range=R)
+    _RecordingMapClosures.calls = []
+    maps, kept = MapClosuresBaseline(cfg).closures(scans, poses_lidar=T)
+    ours = list(_RecordingMapClosures.calls)
+    assert len(maps) == len(up_calls) >= 8
+    # the same local maps, point for point (the package's voxel map, fed the same frames)
+    for (uid, upts), (oid, opts), lm in zip(up_calls, ours, maps, strict=True):
+        assert uid == oid == lm.id and np.array_equal(opts, lm.points)
+        np.testing.assert_array_equal(upts[np.lexsort(upts.T)], opts[np.lexsort(opts.T)])
+    # frame ranges: upstream's [start, end + 1) repeats each closing scan as the next map's origin
+    ranges = upstream.data.local_maps_scan_index_range
+    assert [lm.frames[-1] + 1 for lm in maps] == [b for _, b in ranges]
+    assert [lm.frames[0] for lm in maps[1:]] == [a + 1 for a, _ in ranges[1:]]
+    assert all(np.array_equal(lm.origin, T[ranges[m][0]]) for m, lm in enumerate(maps))
+    # the pipeline's filter: more than inliers_threshold (5) inliers
+    up = [(int(c[0]), int(c[1])) for c in upstream.data.closures]
+    assert [(c.reference, c.query) for c in kept] == up and len(up) > 0
+    assert all(c.inliers > 5 for c in kept)
+    # carried over: a later map holds points of the frames before its own, within max_range
+    assert np.setdiff1d(maps[3].members, maps[3].frames).size > 0
+    fresh, _ = MapClosuresBaseline(dataclasses.replace(cfg, carry_over=False)).closures(scans, poses_lidar=T)
+    assert all(np.array_equal(f.frames, m.frames) for f, m in zip(fresh, maps, strict=True))
+    assert sum(len(f.points) for f in fresh[1:]) < sum(len(m.points) for m in maps[1:])
+    assert all(np.array_equal(f.members, f.frames) for f in fresh)
+    assert map_closures.map_closures.MapClosures is _RecordingMapClosures
 
 
-def test_mapclosures_inserts_every_query_and_respects_exclusion(world):
+def test_inliers_threshold_filters_closures(world, monkeypatch):
+    import map_closures.map_closures
+
     scans, T = world
-    c = MapClosuresBaseline(MapClosuresBaselineConfig(k=5, exclusion=15, map_range=10.0)).retrieve(
-        scans_of(scans), poses_lidar=T)
+    monkeypatch.setattr(map_closures.map_closures, "MapClosures", _RecordingMapClosures)
+    base = MapClosuresBaselineConfig(map_range=30.0, max_range=30.0)
+    counts = {}
+    for thr in (0, 5, 10):
+        _, kept = MapClosuresBaseline(dataclasses.replace(base, inliers_threshold=thr)).closures(scans, poses_lidar=T)
+        counts[thr] = len(kept)
+        assert all(c.inliers > thr for c in kept)
+    assert counts[0] > counts[5] > counts[10] > 0
+
+
+def test_mapclosures_finds_the_second_lap_and_respects_exclusion(world):
+    scans, T = world
+    # 10 m maps carrying over 50 m (the toy world is a 160 m loop; the pipeline's 100 m would be one lap a map)
+    cfg = MapClosuresBaselineConfig(k=5, exclusion=15, map_range=10.0, max_range=50.0)
+    c = MapClosuresBaseline(cfg).retrieve(scans_of(scans), poses_lidar=T)
     assert c.indices.shape == (80, 5)
     for i, row in enumerate(c.indices):
         assert np.all(row[row >= 0] < i - 15)
     got = c.indices[:, 0] >= 0
-    assert got[45:].mean() > 0.5  # the second lap finds the first
+    assert got[45:].mean() > 0.4 and not got[:30].any()  # the second lap finds the first
     assert _ap(c, T, 15)["average_precision"] > 0.5
     with pytest.raises(ValueError, match="poses_lidar"):
         MapClosuresBaseline().retrieve(scans, poses_lidar=T[:3])
+
+
+def test_local_maps_of_the_real_08_pair_keep_up_to_20_points_a_voxel(shared_data):
+    from map_closures.voxel_map import VoxelMap
+
+    from dynlcd.baselines.mapclosures import crop_scan, local_maps
+
+    seq = shared_data / "kitti" / "odometry" / "dataset" / "sequences" / "08" / "velodyne"
+    for frame in (720, 1500):
+        scan = np.fromfile(seq / f"{frame:06d}.bin", np.float32).reshape(-1, 4)
+        (lm,) = local_maps([scan], np.eye(4)[None])
+        ref = VoxelMap(0.5, 100.0)
+        ref.integrate_frame(crop_scan(scan, 100.0), np.eye(4))
+        assert np.array_equal(lm.points, ref.point_cloud()) and lm.frames.tolist() == [0]
+        # up to 20 points a 0.5 m voxel: about 4.5 times what one point per voxel keeps
+        _, per_voxel = np.unique(np.floor(lm.points / 0.5).astype(np.int64), axis=0, return_counts=True)
+        assert per_voxel.max() == 20 and len(lm.points) > 3 * len(per_voxel)
