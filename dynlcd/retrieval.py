@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._checks import as_1d, as_2d, check_choice, check_int
+
 __all__ = ["Candidates", "cosine_similarity", "allowed_mask", "search", "faiss_available"]
 
 log = logging.getLogger(__name__)
@@ -70,13 +72,6 @@ def faiss_available() -> bool:
     return True
 
 
-def _check_2d(name, x):
-    x = np.asarray(x)
-    if x.ndim != 2:
-        raise ValueError(f"{name}: expected shape (N, D), got {x.shape}")
-    return x
-
-
 def cosine_similarity(queries: np.ndarray, database: np.ndarray) -> np.ndarray:
     """Cosine similarity of every query row with every database row.
 
@@ -90,8 +85,8 @@ def cosine_similarity(queries: np.ndarray, database: np.ndarray) -> np.ndarray:
     ndarray, shape (Q, M), float64
         Zero rows have similarity 0 with everything.
     """
-    q = _check_2d("queries", queries).astype(np.float64)
-    d = _check_2d("database", database).astype(np.float64)
+    q = as_2d(queries, "queries", dtype=np.float64)
+    d = as_2d(database, "database", dtype=np.float64)
     if q.shape[1] != d.shape[1]:
         raise ValueError(f"database: expected {q.shape[1]} columns like queries, got {d.shape[1]}")
     return _unit_rows(q) @ _unit_rows(d).T
@@ -161,17 +156,15 @@ def search(descriptors: np.ndarray, *, k: int = 10, exclusion: int = 50, causal:
     -------
     Candidates
     """
-    d = _check_2d("descriptors", descriptors)
+    d = as_2d(descriptors, "descriptors")  # NaN / inf rows refused: they would score 0.0 silently
     n = len(d)
-    qids = np.arange(n) if queries is None else np.asarray(queries, dtype=np.int64)
-    if qids.ndim != 1 or (len(qids) and (qids.min() < 0 or qids.max() >= n)):
+    qids = np.arange(n) if queries is None else as_1d(queries, "queries", dtype=np.int64)
+    if len(qids) and (qids.min() < 0 or qids.max() >= n):
         raise ValueError(f"queries: expected frame indices in [0, {n}), got {qids}")
-    if k < 1:
-        raise ValueError(f"k: expected >= 1, got {k}")
+    k = check_int(k, "k", minimum=1)
+    check_choice(backend, "backend", ("numpy", "faiss"))
     if backend == "faiss":
         return _search_faiss(d, qids, k, exclusion, causal)
-    if backend != "numpy":
-        raise ValueError(f"backend: expected 'numpy' or 'faiss', got {backend!r}")
     all_ids = np.arange(n)
     unit = _unit_rows(d.astype(np.float64))  # once, not per chunk
     idx_out, sc_out = [], []

@@ -78,6 +78,20 @@ def test_bad_arguments():
         search(np.ones((3, 2)), backend="annoy")
     with pytest.raises(ValueError, match="queries"):
         search(np.ones((3, 2)), queries=[5])
+    with pytest.raises(ValueError, match=r"k: expected an integer in \[1, inf\], got 0"):
+        search(np.ones((3, 2)), k=0)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_nan_or_inf_descriptor_row_is_refused_not_scored_zero(bad):
+    d = np.random.default_rng(0).random((60, 4))
+    d[7, 2] = bad
+    with pytest.raises(ValueError, match="descriptors: contains NaN or infinite values"):
+        search(d, k=3, exclusion=5)
+    with pytest.raises(ValueError, match="database: contains NaN"):
+        cosine_similarity(d[:2] * 0 + 1, d)
+    with pytest.raises(ValueError, match=r"descriptors: expected shape \(N, D\), got \(60,\)"):
+        search(d[:, 0])
 
 
 @pytest.mark.skipif(not faiss_available(), reason="faiss is not installed (optional)")
