@@ -18,6 +18,8 @@ __all__ = [
     "as_array",
     "as_1d",
     "as_2d",
+    "as_transform",
+    "check_rigid",
     "check_positive",
     "check_fraction",
     "check_int",
@@ -64,7 +66,9 @@ def as_array(x: Any, name: str, *, ndim: int | None = None, shape: Sequence[int 
     except (TypeError, ValueError) as e:  # ragged nested sequences
         raise ValueError(f"{name}: expected an array, got {type(x).__name__} ({e})") from None
     if arr.dtype.kind not in kinds:
-        raise TypeError(f"{name}: expected a numeric dtype, got {arr.dtype}")
+        want = {"f": "a float dtype", "b": "a bool dtype", "u": "an unsigned integer dtype",
+                "iu": "an integer dtype", "ui": "an integer dtype"}.get(kinds, "a numeric dtype")
+        raise TypeError(f"{name}: expected {want}, got {arr.dtype}")
     if shape is not None:
         ndim = len(shape)
     if ndim is not None and arr.ndim != ndim:
@@ -89,6 +93,59 @@ def as_2d(x: Any, name: str, *, rows: int | None = None, cols: int | None = None
           finite: bool = True) -> np.ndarray:
     """A 2-D array of shape ``(rows, cols)`` (``None`` matches any; see :func:`as_array`)."""
     return as_array(x, name, shape=(rows, cols), dtype=dtype, finite=finite)
+
+
+def as_transform(T: Any, name: str, *, error: type[Exception] = ValueError) -> np.ndarray:
+    """A finite ``(4, 4)`` float64 homogeneous transform; a ``(3, 4)`` one gets the row ``[0, 0, 0, 1]``.
+
+    ``error`` is the exception raised (a subclass of ``ValueError``, e.g. a
+    file-format error naming the file and line in ``name``).
+    """
+    try:
+        M = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise error(f"{name}: expected a (4, 4) or (3, 4) numeric transform, got {type(T).__name__}") from None
+    if M.shape == (3, 4):
+        M = np.vstack([M, [0.0, 0.0, 0.0, 1.0]])
+    if M.shape != (4, 4):
+        raise error(f"{name}: expected shape (4, 4) or (3, 4), got {M.shape}")
+    if not np.isfinite(M).all():
+        raise error(f"{name}: contains NaN or infinite values")
+    return M
+
+
+def check_rigid(T: Any, name: str, *, tol: float = 1e-5, error: type[Exception] = ValueError) -> np.ndarray:
+    """A rigid transform (rotation with det +1 and a translation), as ``(4, 4)`` float64.
+
+    Parameters
+    ----------
+    T : array_like, shape (4, 4) or (3, 4)
+    name : str
+        The argument (or file and line) for the message.
+    tol : float
+        Tolerance on the last row ``[0, 0, 0, 1]`` and on ``max |R^T R - I|``.
+    error : exception class
+        Raised instead of ``ValueError`` (e.g. ``DatasetFormatError``).
+
+    Examples
+    --------
+    >>> check_rigid(np.eye(4)[:3], "pose").shape
+    (4, 4)
+    """
+    M = as_transform(T, name, error=error)
+    if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > tol:
+        raise error(f"{name}: last row is {M[3].tolist()}, expected [0, 0, 0, 1]")
+    R = M[:3, :3]
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if err > tol:
+        kind = "singular" if abs(det) < 1e-9 else "not orthonormal"
+        raise error(f"{name}: not a rigid transform: the rotation is {kind} (max |R^T R - I| = {err:.3g} > {tol:g}, "
+                    f"det R = {det:.6f}); expected a rotation")
+    if det < 0:
+        raise error(f"{name}: not a rigid transform: the rotation is a reflection (det R = {det:.3g}); "
+                    "expected det R = +1")
+    return M
 
 
 def _real(value: Any, name: str) -> float:

@@ -257,12 +257,10 @@ def point_cloud_to_bev(points, config: BevConfig | None = None) -> BevImage:
 
 
 def _as_h(T, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    if T.shape == (3, 4):
-        T = np.vstack([T, [0, 0, 0, 1.0]])
-    if T.shape != (4, 4):
-        raise ValueError(f"{name}: expected shape (3, 4) or (4, 4), got {T.shape}")
-    return T
+    """A finite ``(4, 4)`` transform from a ``(3, 4)`` or ``(4, 4)`` one (:func:`dynlcd._checks.as_transform`)."""
+    from dynlcd._checks import as_transform
+
+    return as_transform(T, name)
 
 
 def project_points(xyz, P, Tr, image_shape, min_depth: float = 0.5):

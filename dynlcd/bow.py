@@ -174,14 +174,9 @@ class Vocabulary:
         return self._words[: self._n]
 
     def _check(self, descriptors: np.ndarray) -> np.ndarray:
-        d = np.asarray(descriptors)
-        if d.ndim != 2 or d.shape[1] != self.dim:
-            raise ValueError(f"descriptors: expected shape (N, {self.dim}), got {d.shape}")
-        if d.dtype.kind != "f":
-            raise TypeError(f"descriptors: expected a float dtype, got {d.dtype}")
-        if not np.isfinite(d).all():
-            raise ValueError("descriptors: contains NaN or infinite values")
-        return d.astype(np.float32, copy=False)
+        from dynlcd._checks import as_array
+
+        return as_array(descriptors, "descriptors", shape=(None, self.dim), kinds="f", dtype=np.float32)
 
     def knn2(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances and ids of the two nearest words of each descriptor (exact).

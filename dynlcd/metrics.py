@@ -93,14 +93,12 @@ def check_inputs(scores, correct, has_loop):
     ValueError
         Wrong shapes, NaN scores, or ``correct`` where ``has_loop`` is False.
     """
-    s = np.asarray(scores, dtype=np.float64)
-    c = np.asarray(correct)
-    h = np.asarray(has_loop)
-    if s.ndim != 1:
-        raise ValueError(f"scores: expected shape (Q,), got {s.shape}")
+    from dynlcd._checks import as_1d
+
+    s = as_1d(scores, "scores", dtype=np.float64, finite=False)  # -inf is "no candidate"; NaN refused below
+    c = as_1d(correct, "correct", n=len(s))
+    h = as_1d(has_loop, "has_loop", n=len(s))
     for name, v in (("correct", c), ("has_loop", h)):
-        if v.shape != s.shape:
-            raise ValueError(f"{name}: expected shape {s.shape} (like scores), got {v.shape}")
         if v.dtype != bool and not np.all((v == 0) | (v == 1)):
             raise ValueError(f"{name}: expected booleans")
     c, h = c.astype(bool), h.astype(bool)

@@ -59,7 +59,9 @@ def test_registered_and_bad_input():
         BriefGist(bits=12)
     with pytest.raises(ValueError, match="divisible"):
         BriefGist(size=(63, 32), tiles=(2, 1))
-    with pytest.raises(ValueError, match="uint8"):
+    with pytest.raises(TypeError, match="a: expected uint8 packed bits, got float64"):
         hamming(np.zeros((2, 3)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"b: expected shape \(N, D\), got \(3,\)"):
+        hamming(np.zeros((2, 3), np.uint8), np.zeros(3, np.uint8))
     with pytest.raises(ValueError, match="bytes"):
         hamming(np.zeros((2, 3), np.uint8), np.zeros((2, 4), np.uint8))

@@ -87,3 +87,44 @@ def test_presets_resolve_refuses_another_type():
     P = Presets("demo", {"small": Conf(1)})
     with pytest.raises(TypeError, match=r"config: expected a Conf or a demo preset name, got dict"):
         P.resolve({"k": 1})
+
+
+def test_rigid_transforms_and_their_messages():
+    from dynlcd._checks import as_transform, check_rigid
+    from dynlcd.datasets import DatasetFormatError
+
+    T = check_rigid(np.eye(4)[:3], "pose")
+    assert T.shape == (4, 4) and T.dtype == np.float64 and np.array_equal(T, np.eye(4))
+    c, s = np.cos(0.3), np.sin(0.3)
+    R = np.array([[c, -s, 0, 1.0], [s, c, 0, 2.0], [0, 0, 1, 3.0], [0, 0, 0, 1]])
+    assert np.array_equal(check_rigid(R, "pose"), R)
+    cases = [(np.eye(3), r"pose: expected shape \(4, 4\) or \(3, 4\), got \(3, 3\)"),
+             (np.full((4, 4), np.nan), "pose: contains NaN or infinite values"),
+             (np.diag([2.0, 1, 1, 1]), "pose: not a rigid transform: the rotation is not orthonormal"),
+             (np.diag([0.0, 0, 0, 1]), "pose: not a rigid transform: the rotation is singular"),
+             (np.diag([1.0, 1, -1, 1]), r"pose: not a rigid transform: the rotation is a reflection \(det R = -1\)"),
+             (np.vstack([np.eye(4)[:3], [1.0, 0, 0, 1]]), r"pose: last row is \[1.0, 0.0, 0.0, 1.0\]")]
+    for bad, match in cases:
+        with pytest.raises(ValueError, match=match):
+            check_rigid(bad, "pose")
+    # a looser tolerance and a file-format error for files, with the same rule
+    wobble = np.eye(4)
+    wobble[0, 1] = 1e-4
+    with pytest.raises(ValueError, match="not orthonormal"):
+        check_rigid(wobble, "pose")
+    assert check_rigid(wobble, "pose", tol=1e-3)[0, 1] == 1e-4
+    with pytest.raises(DatasetFormatError, match="calib.txt line 5"):
+        check_rigid(np.diag([1.0, 1, -1, 1]), "calib.txt line 5", error=DatasetFormatError)
+    # as_transform: the shape step alone (any finite matrix)
+    assert as_transform(np.diag([2.0, 1, 1, 1])[:3], "Tr")[3].tolist() == [0, 0, 0, 1]
+    with pytest.raises(ValueError, match="Tr: expected a"):
+        as_transform("abc", "Tr")
+
+
+def test_dtype_kind_messages_say_what_was_expected():
+    from dynlcd._checks import as_array
+
+    with pytest.raises(TypeError, match="x: expected a float dtype, got int64"):
+        as_array(np.zeros(2, np.int64), "x", kinds="f")
+    with pytest.raises(TypeError, match="x: expected a numeric dtype, got <U1"):
+        as_array(np.array(["a"]), "x")

@@ -198,7 +198,7 @@ def test_ema_without_keys():
         e.update([1.0])
     with pytest.raises(ValueError, match="gamma"):
         Ema(gamma=1.2)
-    with pytest.raises(ValueError, match="keys: expected length 2"):
+    with pytest.raises(ValueError, match=r"keys: expected shape \(2,\), got \(1,\)"):
         Ema().update([1.0, 2.0], keys=[1])
 
 
@@ -363,7 +363,7 @@ def test_suppressor_bad_input():
         sup.step(xy, f[:2], f, v, np.eye(4))
     with pytest.raises(ValueError, match=r"f_img: expected shape \(3, D\)"):
         sup.step(xy, f, f[:1], v, np.eye(4))
-    with pytest.raises(ValueError, match="valid: expected length 3"):
+    with pytest.raises(ValueError, match=r"valid: expected shape \(3,\), got \(2,\)"):
         sup.step(xy, f, f, v[:2], np.eye(4))
     with pytest.raises(TypeError, match="valid: expected a bool"):
         sup.step(xy, f, f, np.ones(3), np.eye(4))

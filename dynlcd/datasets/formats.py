@@ -281,28 +281,12 @@ def read_mask(path) -> np.ndarray:
 def check_rigid(T, where: str, *, tol: float = RIGID_TOL) -> np.ndarray:
     """Refuse a 4×4 (or 3×4) transform that is not finite and rigid (rotation + translation).
 
+    :func:`dynlcd._checks.check_rigid` raising :class:`DatasetFormatError`.
     Returns the ``(4, 4)`` float64 matrix; ``where`` names the file and line.
     """
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape == (3, 4):
-        T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]])
-    if T.shape != (4, 4):
-        raise DatasetFormatError(f"{where}: expected a 3x4 or 4x4 transform, got shape {T.shape}")
-    if not np.isfinite(T).all():
-        raise DatasetFormatError(f"{where}: transform contains NaN or inf")
-    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > tol:
-        raise DatasetFormatError(f"{where}: last row is {T[3].tolist()}, expected [0, 0, 0, 1]")
-    R = T[:3, :3]
-    err = float(np.abs(R.T @ R - np.eye(3)).max())
-    if err > tol:
-        det = float(np.linalg.det(R))
-        kind = "singular" if abs(det) < 1e-9 else "not orthonormal"
-        raise DatasetFormatError(f"{where}: rotation is {kind} (|R^T R - I| = {err:.3g} > {tol:g}); "
-                                 "expected a rigid transform")
-    det = float(np.linalg.det(R))
-    if det < 0:
-        raise DatasetFormatError(f"{where}: rotation is a reflection (det = {det:.3g}); expected det = +1")
-    return T
+    from dynlcd._checks import check_rigid as _check_rigid
+
+    return _check_rigid(T, where, tol=tol, error=DatasetFormatError)
 
 
 def _non_rigid(T: np.ndarray, tol: float = RIGID_TOL) -> np.ndarray:

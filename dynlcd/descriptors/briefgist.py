@@ -138,9 +138,12 @@ _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
 
 
 def _check_codes(a, name) -> np.ndarray:
-    a = np.asarray(a)
-    if a.ndim != 2 or a.dtype != np.uint8:
-        raise ValueError(f"{name}: expected an (N, n_bytes) uint8 array of packed bits, got {a.dtype} {a.shape}")
+    """Packed bit strings: an ``(N, n_bytes)`` uint8 array (:func:`dynlcd._checks.as_array`)."""
+    from dynlcd._checks import as_array
+
+    a = as_array(a, name, shape=(None, None))
+    if a.dtype != np.uint8:
+        raise TypeError(f"{name}: expected uint8 packed bits, got {a.dtype}")
     return a
 
 

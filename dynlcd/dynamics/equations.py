@@ -11,6 +11,9 @@ import logging
 
 import numpy as np
 
+from dynlcd._checks import as_1d, as_array, check_positive
+from dynlcd._checks import check_rigid as _check_rigid
+
 log = logging.getLogger(__name__)
 
 __all__ = ["VARIANTS", "CrossModalProjection", "Ema", "PersistenceGrid", "beta_fusion", "check_rigid",
@@ -25,64 +28,34 @@ VARIANTS = ("none", "cross-path", "persistence", "fused")
 # --------------------------------------------------------------------------
 
 def _as_2d(f, name: str) -> np.ndarray:
-    f = np.asarray(f)
-    if f.ndim != 2:
-        raise ValueError(f"{name}: expected shape (N, D), got {f.shape}")
-    if f.dtype.kind not in "fiu":
-        raise TypeError(f"{name}: expected a numeric dtype, got {f.dtype}")
-    if not np.isfinite(f).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return f
+    """A finite numeric ``(N, D)`` array (:func:`dynlcd._checks.as_array`)."""
+    return as_array(f, name, shape=(None, None), kinds="fiu")
 
 
 def _as_1d(x, name: str, n: int | None = None, dtype=None) -> np.ndarray:
-    x = np.asarray(x) if dtype is None else np.asarray(x, dtype=dtype)
-    if x.ndim != 1:
-        raise ValueError(f"{name}: expected shape (N,), got {x.shape}")
-    if n is not None and len(x) != n:
-        raise ValueError(f"{name}: expected length {n}, got {len(x)}")
-    if x.dtype.kind == "f" and not np.isfinite(x).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return x
+    """A 1-D array, of length ``n`` when given (:func:`dynlcd._checks.as_1d`)."""
+    return as_1d(x, name, n=n, dtype=dtype)
 
 
 def _check_c(c: float) -> float:
-    if not (c > 0):
-        raise ValueError(f"c: expected a small positive constant, got {c}")
-    return float(c)
+    return check_positive(c, "c")
 
 
 def check_rigid(pose, name: str = "pose", tol: float = 1e-5) -> np.ndarray:
-    """Validate a 4x4 rigid transform (rotation with det +1, last row 0 0 0 1).
+    """Validate a 4x4 rigid transform (rotation with det +1, last row 0 0 0 1): :func:`dynlcd._checks.check_rigid`.
 
     Parameters
     ----------
     pose : array_like, shape (4, 4) or (3, 4)
         A ``(3, 4)`` pose gets the row ``[0, 0, 0, 1]`` appended.
     tol : float
-        Tolerance on ``R^T R = I``, ``det R = 1`` and the last row.
+        Tolerance on ``R^T R = I`` and the last row.
 
     Returns
     -------
     ndarray, shape (4, 4), float64
     """
-    T = np.asarray(pose, dtype=float)
-    if T.shape == (3, 4):
-        T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]])
-    if T.shape != (4, 4):
-        raise ValueError(f"{name}: expected shape (4, 4) or (3, 4), got {T.shape}")
-    if not np.isfinite(T).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    if np.abs(T[3] - [0, 0, 0, 1]).max() > tol:
-        raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {T[3].tolist()}")
-    R = T[:3, :3]
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    det = np.linalg.det(R)
-    if err > tol or abs(det - 1.0) > tol:
-        raise ValueError(
-            f"{name}: not a rigid transform (max |R^T R - I| = {err:.2e}, det R = {det:.6f}; expected 0 and 1)"
-        )
-    return T
+    return _check_rigid(pose, name, tol=tol)
 
 
 # --------------------------------------------------------------------------

@@ -27,13 +27,10 @@ _CHUNK = 4096
 
 
 def _check_desc(d1, d2):
-    d1 = np.asarray(d1)
-    d2 = np.asarray(d2)
-    for name, d in (("d1", d1), ("d2", d2)):
-        if d.ndim != 2:
-            raise ValueError(f"{name}: expected shape (N, D), got {d.shape}")
-        if d.dtype.kind not in "fiu":
-            raise TypeError(f"{name}: expected a numeric dtype, got {d.dtype}")
+    from dynlcd._checks import as_array
+
+    d1 = as_array(d1, "d1", shape=(None, None), kinds="fiu")
+    d2 = as_array(d2, "d2", shape=(None, None), kinds="fiu")
     if d1.shape[1] != d2.shape[1]:
         raise ValueError(f"d1, d2: descriptor sizes differ, got {d1.shape} and {d2.shape}")
     return d1.astype(np.float32, copy=False), d2.astype(np.float32, copy=False)
