@@ -49,3 +49,15 @@ def test_data_root_searches_parents(tmp_path, monkeypatch):
     work.mkdir(parents=True)
     monkeypatch.chdir(work)
     assert data_root() == (tmp_path / "shared" / "data").resolve()
+
+
+def test_docstring_examples_run_with_the_tests(project_root):
+    import re
+    import tomllib
+
+    cfg = tomllib.loads((project_root / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert "--doctest-modules" in cfg["addopts"].split()
+    assert {"tests", "dynlcd", "data_synth"} <= set(cfg["testpaths"])
+    # and there are examples to run: every module with one is collected from those folders
+    with_examples = [p for p in (project_root / "dynlcd").rglob("*.py") if re.search(r"^\s*>>> ", p.read_text(), re.M)]
+    assert len(with_examples) >= 11
