@@ -66,9 +66,9 @@ def as_array(x: Any, name: str, *, ndim: int | None = None, shape: Sequence[int 
     except (TypeError, ValueError) as e:  # ragged nested sequences
         raise ValueError(f"{name}: expected an array, got {type(x).__name__} ({e})") from None
     if arr.dtype.kind not in kinds:
-        want = {"f": "a float dtype", "b": "a bool dtype", "u": "an unsigned integer dtype",
-                "iu": "an integer dtype", "ui": "an integer dtype"}.get(kinds, "a numeric dtype")
-        raise TypeError(f"{name}: expected {want}, got {arr.dtype}")
+        kind_text = {"f": "a float dtype", "b": "a bool dtype", "u": "an unsigned integer dtype",
+                     "iu": "an integer dtype", "ui": "an integer dtype"}.get(kinds, "a numeric dtype")
+        raise TypeError(f"{name}: expected {kind_text}, got {arr.dtype}")
     if shape is not None:
         ndim = len(shape)
     if ndim is not None and arr.ndim != ndim:
