@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynlcd._checks import as_2d, check_choice, check_int
+from dynlcd._checks import as_2d, as_array, check_choice, check_int
 from dynlcd._presets import Presets
 
 __all__ = [
@@ -174,17 +174,19 @@ def patch_normalize(img: np.ndarray, patch: int) -> np.ndarray:
     -------
     ndarray, shape (H, W), float64
     """
-    img = np.asarray(img, dtype=np.float64)
-    if img.ndim != 2:
-        raise ValueError(f"img: expected a 2-D grey image, got shape {img.shape}")
-    h, w = img.shape
-    if patch < 1 or h % patch or w % patch:
-        raise ValueError(f"patch: image size {w}x{h} must be a multiple of patch={patch}")
-    blocks = img.reshape(h // patch, patch, w // patch, patch)
-    mu = blocks.mean(axis=(1, 3), keepdims=True)
-    sd = blocks.std(axis=(1, 3), keepdims=True)
+    blocks, mu, sd = _patches(img, patch, ddof=0)
     out = np.where(sd > 1e-12, (blocks - mu) / np.where(sd > 1e-12, sd, 1.0), 0.0)
-    return out.reshape(h, w)
+    return out.reshape(np.shape(img))
+
+
+def _patches(img, patch: int, ddof: int):
+    """``img`` as ``patch`` x ``patch`` blocks, with each block's mean and standard deviation (``ddof``)."""
+    img = as_array(img, "img", ndim=2, dtype=np.float64)
+    h, w = img.shape
+    if patch < 1 + ddof or h % patch or w % patch:
+        raise ValueError(f"patch: image size {w}x{h} must be a multiple of patch={patch} (>= {1 + ddof})")
+    blocks = img.reshape(h // patch, patch, w // patch, patch)
+    return blocks, blocks.mean(axis=(1, 3), keepdims=True), blocks.std(axis=(1, 3), keepdims=True, ddof=ddof)
 
 
 def _matlab_round(x: np.ndarray) -> np.ndarray:
@@ -213,18 +215,10 @@ def quantize_patches(img: np.ndarray, patch: int) -> np.ndarray:
     >>> quantize_patches(np.array([[0.0, 2.0], [4.0, 6.0]]), 2).tolist()
     [[126.0, 127.0], [127.0, 128.0]]
     """
-    img = np.asarray(img, dtype=np.float64)
-    if img.ndim != 2:
-        raise ValueError(f"img: expected a 2-D grey image, got shape {img.shape}")
-    h, w = img.shape
-    if patch < 2 or h % patch or w % patch:
-        raise ValueError(f"patch: image size {w}x{h} must be a multiple of patch={patch} (>= 2)")
-    blocks = img.reshape(h // patch, patch, w // patch, patch)
-    mu = blocks.mean(axis=(1, 3), keepdims=True)
-    sd = blocks.std(axis=(1, 3), keepdims=True, ddof=1)
+    blocks, mu, sd = _patches(img, patch, ddof=1)
     z = (blocks - mu) / np.where(sd > 0, sd, 1.0)
     out = np.where(sd > 0, np.clip(127.0 + _matlab_round(z), 0.0, 255.0), 0.0)
-    return out.reshape(h, w)
+    return out.reshape(np.shape(img))
 
 
 def preprocess(images, size=None, patch: int | None = None, *, quantize: bool | None = None,
