@@ -235,14 +235,7 @@ class MapClosuresBaseline:
         return maps, kept
 
     def retrieve(self, scans, *, poses_lidar: np.ndarray) -> Candidates:
-        """Top-k candidates per frame (scores = number of inliers of the map closure).
-
-        Parameters
-        ----------
-        scans : dataset or sequence of (N, 3|4) arrays
-        poses_lidar : ndarray, shape (F, 4, 4)
-            Poses used to build the local maps (ground truth here).
-        """
+        """Top-k candidates per frame (scores = number of inliers of the map closure); arguments as :meth:`closures`."""
         c = self.config
         maps, kept = self.closures(scans, poses_lidar=poses_lidar)
         poses = np.asarray(poses_lidar, dtype=np.float64)
