@@ -47,6 +47,7 @@ __all__ = [
     "velocities",
     "preprocess",
     "patch_normalize",
+    "quantize_patches",
     "difference_matrix",
     "enhance_contrast",
     "trajectory_search",
