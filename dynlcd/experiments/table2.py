@@ -2,7 +2,13 @@
 
 The LiDAR baselines see the same scans as our pipeline: our Scan Context,
 M2DP from the ``m2dp`` package and MapClosures from ``map-closures`` (local
-maps from the ground-truth poses). Our rows are Table 3's ``baseline``
+maps from the ground-truth poses, built as its pipeline builds them). The
+pipeline's 100 m local maps suit KITTI's kilometres of road; a town loop of
+about 800 m that stays within a few hundred metres of its start makes only a
+few of them, too few for the package, which never matches a map with its 3
+predecessors. So MapClosures also runs with smaller local maps
+(``mapclosures_map_ranges``, every one shown as its own row, none chosen on
+the test towns): the row ``"MapClosures"`` is the pipeline's setting. Our rows are Table 3's ``baseline``
 (NetVLAD without suppression, the FUSIONLCD-like pipeline) and ``fused``,
 after verification at the first fixed inlier threshold. OverlapTransformer
 needs pretrained weights that cannot be obtained offline: its row stays
@@ -30,12 +36,18 @@ BASELINES = ("Scan Context", "M2DP", "MapClosures")
 
 @dataclass(frozen=True)
 class Table2Conf:
-    """Settings: the Table 3 conf whose towns are used, the baselines run and their candidate count."""
+    """Settings: the Table 3 conf whose towns are used, the baselines run and their candidate count.
+
+    ``mapclosures_map_ranges``: MapClosures' local-map extents (m), one row
+    each; the pipeline's 100 m is the row ``"MapClosures"``, the others
+    ``"MapClosures (R m local maps)"``.
+    """
 
     table3: str = "full"
     baselines: tuple[str, ...] = BASELINES
     k: int = 100
     n_boot: int = 1000
+    mapclosures_map_ranges: tuple[float, ...] = (100.0, 50.0, 25.0)
 
 
 confs: dict[str, Table2Conf] = {
@@ -45,7 +57,6 @@ confs: dict[str, Table2Conf] = {
 
 
 def _baseline_town(conf: Table2Conf, t3: table3.Table3Conf, seed: int) -> dict:
-    from dynlcd import metrics as M
     from dynlcd.baselines.m2dp import M2DPBaseline, M2DPConfig
     from dynlcd.baselines.mapclosures import MapClosuresBaseline, MapClosuresBaselineConfig
     from dynlcd.baselines.scancontext import ScanContext, ScanContextConfig
@@ -61,13 +72,24 @@ def _baseline_town(conf: Table2Conf, t3: table3.Table3Conf, seed: int) -> dict:
         elif name == "M2DP":
             c = M2DPBaseline(M2DPConfig(k=conf.k)).retrieve(scans)
         elif name == "MapClosures":
-            c = MapClosuresBaseline(MapClosuresBaselineConfig(k=conf.k)).retrieve(scans, poses_lidar=ds.poses_lidar)
+            for r in conf.mapclosures_map_ranges:
+                mc = MapClosuresBaselineConfig(k=conf.k, map_range=float(r))
+                label = name if mc.map_range == MapClosuresBaselineConfig().map_range else f"{name} ({r:g} m local maps)"
+                out[label] = _scored(MapClosuresBaseline(mc).retrieve(scans, poses_lidar=ds.poses_lidar), truth)
+            continue
         else:
             raise ValueError(f"baselines: unknown baseline {name!r}; expected some of {BASELINES}")
-        best, score = c.best
-        s, cor, has = M.per_query(best, score, truth, queries=c.queries)
-        out[name] = {"s": s.tolist(), "c": cor.tolist(), "has": has.tolist()}
+        out[name] = _scored(c, truth)
     return out
+
+
+def _scored(c, truth) -> dict:
+    """Best candidate, score, correctness and loop flag per query of a baseline's candidates (JSON-ready)."""
+    from dynlcd import metrics as M
+
+    best, score = c.best
+    s, cor, has = M.per_query(best, score, truth, queries=c.queries)
+    return {"s": s.tolist(), "c": cor.tolist(), "has": has.tolist()}
 
 
 def main(conf: Table2Conf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
