@@ -3,11 +3,7 @@
 Every matcher sees the **same features**: ROMS (three regulariser versions
 × the paper's score and an order-aware score × raw and calibrated
 confidence), SeqSLAM and single-image nearest neighbour; SeqSLAM on its own
-patch-normalised images is the literature row. SeqSLAM runs with
-OpenSeqSLAM's settings (:data:`dynlcd.seqslam.PRESETS` ``"causal"``: its
-64 x 32 8-bit patches, velocities and uniqueness window) on the ``s`` frames
-of each query sequence, its trajectory ending at the last of them, so that
-it sees the frames ROMS sees. The protocol:
+patch-normalised images is the literature row. The protocol:
 
 1. places ``[0, val_fraction)`` are the validation part, the rest the test
    part; in each part the map is the map traversal's frames, grouped in
@@ -28,7 +24,6 @@ its solves.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -213,11 +208,9 @@ def _roms(Xm, Xq, starts, s, lam1, lam2, conf):
 
 
 def _seqslam(Pm, Pq, starts, s):
-    """SeqSLAM with OpenSeqSLAM's settings on the s frames of each query sequence (its ``"causal"`` preset)."""
     from dynlcd import roms, seqslam
 
-    cfg = dataclasses.replace(seqslam.PRESETS["causal"], ds=s)
-    r = seqslam.seqslam(Pm, Pq, cfg, queries=starts + s - 1)
+    r = seqslam.seqslam(Pm, Pq, seqslam.SeqSlamConfig(ds=s, trajectory="end"), queries=starts + s - 1)
     ev = roms.evaluate_sequences(r.match - (s - 1) / 2, r.confidence, starts, s)
     return dict(_summary(ev), curve=_curve(ev))
 
@@ -381,8 +374,7 @@ def _run(conf: Conf, progress: bool, cache_dir, client=None, use_cache: bool = T
     chosen_feats = ("+".join(mods_c), int(min(pca_c, n_val)))
     # the validation points (validation_point) read these instead of loading the data again
     _VALIDATION.setdefault((conf, *chosen_feats), (Xm[:n_val], Xq[:n_val], starts["validation"]))
-    pre = seqslam.PRESETS["causal"]  # OpenSeqSLAM's images: 64 x 32, 8-pixel patches stored as 8 bits
-    P = (seqslam.preprocess(maps, config=pre), seqslam.preprocess(queries, config=pre))
+    P = (seqslam.preprocess(maps), seqslam.preprocess(queries))
 
     def part(p, X):
         lo, hi = parts[p]
