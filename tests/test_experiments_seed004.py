@@ -14,7 +14,7 @@ from dynlcd.experiments._base import Table
 def test_wilson_by_hand():
     lo, hi = table1.wilson(17, 18)
     assert lo == pytest.approx(0.7421, abs=1e-3) and hi == pytest.approx(0.9901, abs=1e-3)
-    assert table1.wilson(0, 5)[0] == 0.0 and np.isnan(table1.wilson(0, 0)[0])
+    assert table1.wilson(0, 5)[0] == 0.0 and table1.wilson(0, 0) == (0.0, 1.0)  # no accepted loop: vacuous
     assert place_cv.wilson_lower(17, 18) == pytest.approx(lo, abs=1e-8)  # scipy's Wilson interval
 
 

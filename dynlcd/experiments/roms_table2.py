@@ -321,7 +321,7 @@ def _summary(centre, confidence, starts, s, windows, gap=None, gap_tol=None) -> 
 def _seqslam(Pm, Pq, starts, s, windows):
     from dynlcd import seqslam
 
-    r = seqslam.seqslam(Pm, Pq, seqslam.SeqSlamConfig(ds=s), queries=starts + s - 1)
+    r = seqslam.seqslam(Pm, Pq, seqslam.SeqSlamConfig(ds=s, trajectory="end"), queries=starts + s - 1)
     return _summary(r.match - (s - 1) / 2, r.confidence, starts, s, windows)
 
 
