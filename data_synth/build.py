@@ -377,6 +377,10 @@ def generate(config: SynthConfig, out: str | os.PathLike | None = None, *, overw
     if out is None:
         root = Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
         out = root / f"{config.preset}-{h}"
+        if root.exists() and not root.is_dir():
+            raise NotADirectoryError(f"cache: {root} is a file, not a folder; set ${CACHE_ENV} to a folder")
+        if out.parent != root or out.resolve().parent != root.resolve():  # validate() allows plain names only
+            raise ValueError(f"preset: {config.preset!r} would place the dataset outside the cache folder {root}")
         if root.is_dir():
             clean_stale_partials(root)
         if _complete(out, h):

@@ -19,14 +19,19 @@ import typing
 from pathlib import Path
 
 from data_synth import presets
-from data_synth.config import Appearance, CameraConfig, LidarConfig, SynthConfig, WorldConfig
+from data_synth.config import NESTED as _NESTED
+from data_synth.config import SynthConfig
 from dynlcd._io import printable
-
-_NESTED = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig}
 
 
 class ArgumentError(ValueError):
     """A command-line value is refused (one line, names the argument)."""
+
+
+def _field_hints(cls) -> dict:
+    """Type hints of a config dataclass's fields (not its class constants such as ``LIMITS``)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
 def _parse_json(text: str):
@@ -69,7 +74,7 @@ def _check_type(value, hint, what: str):
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise ArgumentError(f"{what}: expected a JSON object of {hint.__name__} fields, got {value!r}")
-        hints = typing.get_type_hints(hint)
+        hints = _field_hints(hint)
         unknown = sorted(set(value) - set(hints))
         if unknown:
             raise ArgumentError(f"{what}: unknown field {unknown[0]!r}; {hint.__name__} has {sorted(hints)}")
@@ -81,13 +86,13 @@ def check_override(key: str, text: str):
     """Parse and type-check one ``--set KEY=TEXT``; returns ``(key, value)`` for :func:`presets.get`."""
     what = f"--set {key}={text}" if (key + text).isprintable() else f"--set {key + '=' + text!r}"
     head, _, sub = key.partition(".")
-    top = typing.get_type_hints(SynthConfig)
+    top = _field_hints(SynthConfig)
     if head not in top:
         raise ArgumentError(f"{what}: unknown config field {head!r}; fields are {sorted(top)}")
     if sub:
         if head not in _NESTED:
             raise ArgumentError(f"{what}: {head!r} has no sub-fields")
-        hints = typing.get_type_hints(_NESTED[head])
+        hints = _field_hints(_NESTED[head])
         if sub not in hints:
             raise ArgumentError(f"{what}: unknown config field {key!r}; {head} has {sorted(hints)}")
         hint = hints[sub]
@@ -104,6 +109,16 @@ def _check_args(args) -> None:
         v = getattr(args, name, None)
         if v is not None and v < (0 if name == "seed" else 1):
             raise ArgumentError(f"--{name}: expected {'>= 0' if name == 'seed' else '>= 1'}, got {v}")
+    if getattr(args, "workers", None) is not None:
+        import os
+
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            cpus = os.cpu_count() or 1
+        if args.workers > cpus:
+            raise ArgumentError(f"--workers: expected 1 to {cpus} (the CPUs this machine gives the process), "
+                                f"got {args.workers}")
     if args.dynamic_ratio is not None and not math.isfinite(args.dynamic_ratio):
         raise ArgumentError(f"--dynamic-ratio: expected a finite number, got {args.dynamic_ratio}")
     if args.poses:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 #: Trajectory kinds understood by the generator.
 ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
@@ -19,8 +21,14 @@ WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 
 #: Sanity caps, so a typo cannot ask for a terabyte of pixels or rays.
 MAX_PIXELS_SIDE = 16384
+MAX_PIXELS = 4096 * 4096       # pixels per image (width * height)
 MAX_BEAMS = 1024
+MAX_RAYS = 1 << 22             # LiDAR rays per sweep (beams * 360 / azimuth_resolution)
+MAX_FRAMES = 100_000           # frames per sequence
+MAX_GROUND_CELLS = 100_000_000  # cells of a town's ground raster (0.1 m; a town of 1 km a side)
 BEAM_LAYOUTS = ("uniform", "hdl64e")
+#: A preset name: it starts the cache folder's name, so no path separators, no leading dot.
+PRESET_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 # KITTI odometry intrinsics of camera 0 at full resolution (1241 x 376).
 KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
@@ -29,6 +37,13 @@ KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, c
 @dataclass
 class CameraConfig:
     """Pinhole camera; default is KITTI's camera 0 at half resolution."""
+
+    #: Range of every number (inclusive), checked before anything is built: a value the checks below
+    #: allow but no camera has (a 1e9 px blur, a 1e300 focal length) would only end in an allocation error.
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "fx": (1.0, 1e5), "fy": (1.0, 1e5), "cx": (-1e5, 1e5), "cy": (-1e5, 1e5), "height_m": (0.0, 50.0),
+        "noise_sigma": (0.0, 255.0), "shot_noise": (0.0, 16.0), "contrast": (0.0, 100.0), "exposure": (0.0, 100.0),
+        "blur_sigma": (0.0, 50.0), "vignetting": (0.0, 1.0)}
 
     width: int = 620
     height: int = 188
@@ -46,10 +61,14 @@ class CameraConfig:
     vignetting: float = 0.25        # brightness loss in the image corners
 
     def validate(self, name: str = "camera") -> None:
+        _check_limits(self, name)
         _positive(f"{name}.width", self.width, integer=True)
         _positive(f"{name}.height", self.height, integer=True)
         if self.width > MAX_PIXELS_SIDE or self.height > MAX_PIXELS_SIDE:
             raise ValueError(f"{name}.width and {name}.height must be <= {MAX_PIXELS_SIDE}, "
+                             f"got {self.width} x {self.height}")
+        if self.width * self.height > MAX_PIXELS:
+            raise ValueError(f"{name}.width x {name}.height must be <= {MAX_PIXELS} pixels, "
                              f"got {self.width} x {self.height}")
         for k in ("fx", "fy", "height_m"):
             _positive(f"{name}.{k}", getattr(self, k))
@@ -62,6 +81,12 @@ class CameraConfig:
 @dataclass
 class LidarConfig:
     """Spinning 64-beam LiDAR (HDL-64E-like)."""
+
+    #: Range of every number (inclusive), checked before anything is built.
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "fov_up": (-90.0, 90.0), "fov_down": (-90.0, 90.0), "azimuth_resolution": (0.01, 10.0),
+        "max_range": (0.0, 1000.0), "min_range": (0.0, 1000.0), "rate_hz": (0.0, 100.0), "range_noise": (0.0, 10.0),
+        "dropout": (0.0, 1.0), "height_m": (0.0, 50.0), "foliage_porosity": (0.0, 1.0)}
 
     beams: int = 64
     fov_up: float = 2.0             # degrees
@@ -77,6 +102,7 @@ class LidarConfig:
     foliage_porosity: float = 0.0   # share of LiDAR rays passing through vegetation (leaves are not opaque)
 
     def validate(self, name: str = "lidar") -> None:
+        _check_limits(self, name)
         _positive(f"{name}.beams", self.beams, integer=True)
         if self.beams > MAX_BEAMS:
             raise ValueError(f"{name}.beams must be <= {MAX_BEAMS}, got {self.beams}")
@@ -86,6 +112,9 @@ class LidarConfig:
             raise ValueError(f"{name}.fov_down must be < {name}.fov_up, got {self.fov_down} and {self.fov_up}")
         if not 0 < self.azimuth_resolution <= 10:
             raise ValueError(f"{name}.azimuth_resolution must be in (0, 10] degrees, got {self.azimuth_resolution}")
+        if self.beams * 360.0 / self.azimuth_resolution > MAX_RAYS:
+            raise ValueError(f"{name}.beams x 360 / {name}.azimuth_resolution must be <= {MAX_RAYS} rays per sweep, "
+                             f"got {self.beams} beams at {self.azimuth_resolution} degrees")
         _positive(f"{name}.max_range", self.max_range)
         _nonneg(f"{name}.min_range", self.min_range)
         if self.min_range >= self.max_range:
@@ -103,6 +132,9 @@ class LidarConfig:
 class Appearance:
     """Illumination, season and weather of one traversal."""
 
+    #: Range of every number (inclusive), checked before anything is built.
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"hour": (0.0, 24.0), "fog_visibility": (0.0, 1e5)}
+
     hour: float = 13.0              # local solar time, 0..24; night when the sun is down
     season: str = "summer"          # spring | summer | autumn | winter
     weather: str = "clear"          # clear | overcast | fog | rain | snow
@@ -110,6 +142,7 @@ class Appearance:
     name: str = ""                  # free label for the traversal ("night", ...)
 
     def validate(self, name: str = "appearance") -> None:
+        _check_limits(self, name)
         if not 0 <= self.hour <= 24:
             raise ValueError(f"{name}.hour must be in [0, 24], got {self.hour}")
         if self.season not in SEASONS:
@@ -126,6 +159,18 @@ class Appearance:
 @dataclass
 class WorldConfig:
     """Procedural town (or office floor) layout."""
+
+    #: Range of every number (inclusive), checked before anything is built: the town's size and its
+    #: object counts follow from these (a 1e-9 m lamp spacing asked for 24 billion lamps).
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "block_min": (0.0, 1000.0), "block_max": (0.0, 1000.0), "lane_width": (0.5, 20.0), "parking_width": (0.5, 20.0),
+        "sidewalk_width": (0.5, 20.0), "building_height_min": (0.0, 500.0), "building_height_max": (0.0, 500.0),
+        "tree_spacing": (1.0, 1000.0), "lamp_spacing": (1.0, 1000.0), "park_share": (0.0, 1.0),
+        "margin_blocks": (0, 10), "setback_share": (0.0, 1.0), "setback_max": (0.0, 50.0),
+        "height_spread": (0.0, 1.0), "gap_share": (0.0, 1.0), "gap_max": (2.0, 100.0),
+        "building_width_min": (5.0, 500.0), "building_width_max": (5.0, 500.0), "lot_trees": (0.0, 100.0),
+        "street_tree_share": (0.0, 1.0), "facade_relief": (0.0, 1.0), "garden_shrubs": (0.0, 100.0),
+        "fence_share": (0.0, 1.0), "pole_spacing": (0.0, 1000.0), "tree_trunk_scale": (0.0, 10.0)}
 
     block_min: float = 55.0         # block side length range, metres (centre line to centre line)
     block_max: float = 85.0
@@ -156,6 +201,7 @@ class WorldConfig:
     porous_foliage: bool = False    # street-tree crowns as loose clusters of small spheres (rays pass between)
 
     def validate(self, name: str = "world") -> None:
+        _check_limits(self, name)
         _positive(f"{name}.block_min", self.block_min)
         if self.block_max < self.block_min:
             raise ValueError(f"{name}.block_max must be >= block_min, got {self.block_max} < {self.block_min}")
@@ -187,6 +233,18 @@ class WorldConfig:
             raise ValueError(f"{name}.height_spread must be in [0, 1), got {self.height_spread}")
         if self.margin_blocks < 0:
             raise ValueError(f"{name}.margin_blocks must be >= 0, got {self.margin_blocks}")
+        if 0 < self.pole_spacing < 1:
+            raise ValueError(f"{name}.pole_spacing must be 0 (no poles) or >= 1 m, got {self.pole_spacing}")
+        cells = (self.town_side_max / 0.1) ** 2
+        if cells > MAX_GROUND_CELLS:
+            raise ValueError(f"{name}.block_max={self.block_max} with {name}.margin_blocks={self.margin_blocks} makes a "
+                             f"town up to {self.town_side_max:.0f} m a side: {cells:.3g} ground cells, more than "
+                             f"{MAX_GROUND_CELLS:.3g}; lower one of them")
+
+    @property
+    def town_side_max(self) -> float:
+        """The largest side (m) of a ``town-loop`` town with these settings (its ground raster's extent)."""
+        return (3 + 2 * self.margin_blocks) * self.block_max + 2 * (self.road_half_width + 32 + 20)
 
     @property
     def road_half_width(self) -> float:
@@ -204,6 +262,12 @@ class TrafficConfig:
     pedestrians, no heavy vehicles or crowds).
     """
 
+    #: Range of every number (inclusive), checked before anything is built (agent counts follow from them).
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "cars": (0.0, 20.0), "pedestrians": (0.0, 20.0), "cyclists": (0.0, 20.0), "heavy": (0.0, 20.0),
+        "crowds": (0.0, 20.0), "crowd_size": (0.0, 50.0), "clearance": (0.0, 100.0),
+        "follow_gap_min": (0.0, 1000.0), "follow_gap_max": (0.0, 1000.0), "parked_heavy": (0.0, 1.0)}
+
     cars: float = 1.0               # multiplier on oncoming, same-direction and following cars
     pedestrians: float = 1.0        # multiplier on sidewalk and crossing pedestrians
     cyclists: float = 1.0           # multiplier on cyclists
@@ -217,6 +281,7 @@ class TrafficConfig:
     parked_heavy: float = 0.0       # share of parked vehicles that are vans (tall: they hide facades)
 
     def validate(self, name: str = "traffic") -> None:
+        _check_limits(self, name)
         for k in ("cars", "pedestrians", "cyclists", "heavy", "crowds", "clearance"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.crowd_size", self.crowd_size)
@@ -249,6 +314,12 @@ class SynthConfig:
     dynamic_ratio : float
         Expected share of LiDAR points on moving objects (0 .. ~0.3).
     """
+
+    #: Range of every number (inclusive), checked before anything is built.
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "step": (0.05, 20.0), "frame_rate": (0.0, 1000.0), "ego_speed": (0.0, 40.0), "dynamic_ratio": (0.0, 0.5),
+        "parked_share": (0.0, 1.0), "parked_change": (0.0, 1.0), "camera_time_offset": (-0.5, 0.5),
+        "poses_start": (0, 10_000_000), "lateral_jitter": (0.0, 5.0)}
 
     preset: str = "town-loop"
     route: str = "town-loop"
@@ -283,13 +354,17 @@ class SynthConfig:
 
     def validate(self) -> SynthConfig:
         """Check every parameter; raise ValueError naming the first bad one."""
+        if not isinstance(self.preset, str) or not PRESET_NAME.fullmatch(self.preset):
+            raise ValueError(f"preset must be a plain name ({PRESET_NAME.pattern}, it names the cache folder), "
+                             f"got {self.preset!r}")
         if self.route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {self.route!r}")
+        _check_limits(self, "")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
         if self.frames is not None:
-            if not isinstance(self.frames, int) or isinstance(self.frames, bool) or self.frames <= 0:
-                raise ValueError(f"frames must be a positive int or None, got {self.frames!r}")
+            if not isinstance(self.frames, int) or isinstance(self.frames, bool) or not 0 < self.frames <= MAX_FRAMES:
+                raise ValueError(f"frames must be an int in 1..{MAX_FRAMES} or None, got {self.frames!r}")
         _positive("step", self.step)
         if self.step > 20:
             raise ValueError(f"step must be <= 20 m per frame, got {self.step}")
@@ -342,17 +417,30 @@ class SynthConfig:
         return [self.appearance] * self.traversals
 
 
+#: The nested config fields of :class:`SynthConfig` and their classes (``--set camera.width=...``).
+NESTED: dict[str, type] = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance,
+                           "world": WorldConfig, "traffic": TrafficConfig}
+
+
 def from_dict(d: dict) -> SynthConfig:
     """Rebuild a :class:`SynthConfig` from :meth:`SynthConfig.to_dict` output."""
     d = dict(d)
-    sub = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig,
-           "traffic": TrafficConfig}
-    for k, cls in sub.items():
+    for k, cls in NESTED.items():
         if k in d and isinstance(d[k], dict):
             d[k] = cls(**d[k])
     if "conditions" in d:
         d["conditions"] = [a if isinstance(a, Appearance) else Appearance(**a) for a in d["conditions"]]
     return SynthConfig(**d)
+
+
+def _check_limits(obj, name: str) -> None:
+    """Every number of ``obj`` within its class's ``LIMITS`` (one line naming the field and the range)."""
+    for k, (lo, hi) in type(obj).LIMITS.items():
+        v = getattr(obj, k)
+        full = f"{name}.{k}" if name else k
+        _number(full, v)
+        if not lo <= v <= hi:
+            raise ValueError(f"{full} must be in [{lo:g}, {hi:g}] (a bound on the work it asks for), got {v!r}")
 
 
 def _number(name, v):

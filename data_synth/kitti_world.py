@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_synth.config import SynthConfig
+from data_synth.config import MAX_GROUND_CELLS, SynthConfig
 from data_synth.route import Route
 from data_synth.scene import (
     G_MARKING,
@@ -74,6 +74,9 @@ def build_around_track(cfg: SynthConfig, rng: np.random.Generator):
     x0, y0 = centre.min(0) - 70
     x1, y1 = centre.max(0) + 70
     Wd, Hd = int(np.ceil((x1 - x0) / res)), int(np.ceil((y1 - y0) / res))
+    if Wd * Hd * (res / 0.1) ** 2 > MAX_GROUND_CELLS:  # the same bound as a town's, before any raster exists
+        raise ValueError(f"poses_path: the track spans {x1 - x0:.0f} m x {y1 - y0:.0f} m, too large a world to build "
+                         f"(at most {MAX_GROUND_CELLS:.3g} cells of 0.1 m); use --frames or poses_start for a part")
     dense_s = np.arange(0, route.length, res * 0.5)
     dxy, _, _ = route.at(dense_s)
     ii = np.clip(((dxy[:, 1] - y0) / res).astype(int), 0, Hd - 1)

@@ -14,6 +14,7 @@ import copy
 import dataclasses
 
 from data_synth.config import (
+    NESTED,
     Appearance,
     CameraConfig,
     LidarConfig,
@@ -112,8 +113,7 @@ def get(name: str, **overrides) -> SynthConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; expected one of {names()}")
     cfg = PRESETS[name]()
-    nested = {"camera": CameraConfig, "lidar": LidarConfig, "appearance": Appearance, "world": WorldConfig,
-              "traffic": TrafficConfig}
+    nested = NESTED
     top = {f.name for f in dataclasses.fields(SynthConfig)}
     for key, value in overrides.items():
         if "." in key:

@@ -15,6 +15,15 @@ Three rules every writer of the project follows (``dynlcd`` and ``data_synth``):
   folder is absent, empty, or carries the marker of that tool
   (:func:`check_output_dir`); anything else is refused with an error that
   names the folder. :func:`remove_owned` deletes only a marked folder.
+* **Owned files.** A command that replaces or removes single files of its
+  folder (``dynlcd gallery``, ``dynlcd book execute``) goes through
+  :class:`OwnedFolder`: the marker lists every file the command wrote, a
+  name is resolved and checked to stay inside the folder (no absolute
+  path, no ``..``, no symlink on the way), and only a listed file is
+  replaced or removed. Names are listed *before* they are written, so an
+  interrupted run leaves a folder the next run recognises as its own; the
+  fresh temporary files of a killed run (``.NAME.PID.*.tmp``, its process
+  gone) are removed by the next one (:meth:`OwnedFolder.clean_stale`).
 * **Images on any path.** OpenCV's ``imread``/``imwrite`` take a C string
   and misbehave (up to a crash) on file names that are not valid UTF-8.
   :func:`read_image_file` / :func:`write_image_file` do the file I/O in
@@ -23,12 +32,15 @@ Three rules every writer of the project follows (``dynlcd`` and ``data_synth``):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import re
 import shutil
+import socket
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -37,10 +49,12 @@ import numpy as np
 __all__ = [
     "MARKER_NAME",
     "OutputFolderError",
+    "OwnedFolder",
     "atomic_write",
     "atomic_write_path",
     "mark_owned",
     "owner_of",
+    "read_marker",
     "check_output_dir",
     "remove_owned",
     "read_image_file",
@@ -60,8 +74,14 @@ class OutputFolderError(FileExistsError):
     """An output folder exists and was not written by this project (or is a file)."""
 
 
+#: Largest marker file read (a marker lists the files of its folder).
+MARKER_MAX_BYTES = 1 << 20
+
+
 def _temp_in(folder: Path, name: str) -> tuple[int, Path]:
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+    # fresh (O_CREAT | O_EXCL), in the target folder, and named after its writer's pid, so the
+    # next run can tell a killed run's leftovers (.NAME.PID.XXXXXXXX.tmp) from a live one's
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.{os.getpid()}.", suffix=".tmp")
     return fd, Path(tmp)
 
 
@@ -148,16 +168,22 @@ def mark_owned(folder: str | os.PathLike, tool: str, **info: Any) -> Path:
     return atomic_write(folder / MARKER_NAME, json.dumps(payload, sort_keys=True) + "\n")
 
 
-def owner_of(folder: str | os.PathLike) -> str | None:
-    """The tool named by ``folder``'s marker, or None (no marker, unreadable, or a symlink)."""
+def read_marker(folder: str | os.PathLike) -> dict | None:
+    """``folder``'s marker as a dict, or None (no marker, unreadable, too large, or a symlink)."""
     m = Path(folder) / MARKER_NAME
     try:
-        if m.is_symlink() or not m.is_file() or m.stat().st_size > 4096:
+        if m.is_symlink() or not m.is_file() or m.stat().st_size > MARKER_MAX_BYTES:
             return None
-        owner = json.loads(m.read_text()).get("owner")
-    except (OSError, ValueError, AttributeError):
+        data = json.loads(m.read_text())
+    except (OSError, ValueError):
         return None
-    return owner if isinstance(owner, str) else None
+    return data if isinstance(data, dict) and isinstance(data.get("owner"), str) else None
+
+
+def owner_of(folder: str | os.PathLike) -> str | None:
+    """The tool named by ``folder``'s marker, or None (no marker, unreadable, or a symlink)."""
+    data = read_marker(folder)
+    return None if data is None else data["owner"]
 
 
 def check_output_dir(folder: str | os.PathLike, tool: str, *, what: str = "out", replace: bool = True,
@@ -213,6 +239,229 @@ def remove_owned(folder: str | os.PathLike, tool: str, *, legacy: Callable[[Path
         return
     check_output_dir(folder, tool, legacy=legacy)
     shutil.rmtree(folder)  # does not follow symlinks inside the folder
+
+
+class OwnedFolder:
+    """An output folder of one tool, and the files that tool wrote into it (listed in its marker).
+
+    Every command that replaces or removes single files of its output folder
+    goes through this class, so the rules hold everywhere:
+
+    * the folder itself is checked as by :func:`check_output_dir` (absent,
+      empty, marked by ``tool``, or ``legacy``; never a symlink or a file);
+    * a file name is resolved inside the folder (:meth:`child`): an absolute
+      name, ``..``, or a symlink on the way is refused, so a hand-edited list
+      can never reach outside;
+    * a file is replaced or removed only when the marker lists it (or, in a
+      ``legacy`` folder written before markers listed files, ``adopt(name)``
+      says it is ours); an existing file the tool did not write is refused;
+    * names are listed (:meth:`claim`) before they are written, so an
+      interrupted run leaves a folder the next run still recognises.
+
+    Parameters
+    ----------
+    folder : path-like
+    tool : str
+        Owner name in the marker (e.g. ``"dynlcd gallery"``).
+    what : str
+        How the folder is named in error messages (an argument such as ``"--out"``).
+    legacy : callable, optional
+        ``legacy(folder)``: an unmarked, non-empty folder that is an older
+        output of ``tool``.
+    adopt : callable, optional
+        ``adopt(name)``: in such a legacy folder, whether an existing file of
+        that name counts as the tool's (default: no file does).
+
+    Raises
+    ------
+    OutputFolderError
+        From the constructor when the folder may not be written into.
+    """
+
+    def __init__(self, folder: str | os.PathLike, tool: str, *, what: str = "out",
+                 legacy: Callable[[Path], bool] | None = None, adopt: Callable[[str], bool] | None = None):
+        self.path = Path(folder)
+        self.tool, self.what = tool, what
+        check_output_dir(self.path, tool, what=what, replace=False, legacy=legacy)
+        info = read_marker(self.path) if self.path.is_dir() else None
+        ours = info is not None and info["owner"] == tool
+        listed = info.get("files", []) if ours and info is not None else []
+        listed = listed if isinstance(listed, list) else []
+        bad = [f for f in listed if not (isinstance(f, str) and _plain_name(f))]
+        if bad:  # a hand-edited marker: such an entry is never followed
+            log.warning("%s: the marker lists %r, not a file name inside the folder; ignored", self.path / MARKER_NAME,
+                        bad[0])
+        self.files: set[str] = {f for f in listed if isinstance(f, str) and _plain_name(f)}
+        self.host = info.get("host") if ours and info is not None else None
+        self.legacy = not ours and self.path.is_dir() and next(os.scandir(self.path), None) is not None
+        self._adopt = adopt
+
+    # -- names -------------------------------------------------------------
+    def child(self, name: str) -> Path:
+        """``folder / name``, checked to stay inside the folder (relative, no ``..``, no symlink on the way).
+
+        Raises
+        ------
+        OutputFolderError
+            The name is absolute, climbs out, crosses a symlink, or names a
+            symlink or a folder.
+        """
+        text = str(name)
+        if not _plain_name(text):
+            raise OutputFolderError(f"{self.what}: {text!r} is not a file name inside {self.path} "
+                                    "(absolute, empty or climbing out); refused")
+        parts = text.split("/")
+        p = self.path
+        for k, part in enumerate(parts):
+            p = p / part
+            if p.is_symlink():
+                raise OutputFolderError(f"{self.what}: {p} is a symlink; {self.tool} writes and removes only its own "
+                                        "files inside the folder, never through a link")
+            if k < len(parts) - 1 and p.exists() and not p.is_dir():
+                raise OutputFolderError(f"{self.what}: {p} is a file, so {text!r} cannot be written under it")
+        if p.exists() and not p.is_file():
+            raise OutputFolderError(f"{self.what}: {p} is a folder, not a file {self.tool} wrote")
+        try:
+            p.resolve().relative_to(self.path.resolve())
+        except ValueError:
+            raise OutputFolderError(f"{self.what}: {text!r} resolves outside {self.path}; refused") from None
+        return p
+
+    def owns(self, name: str) -> bool:
+        """Whether ``name`` is the tool's: listed in the marker, or adopted in a legacy folder."""
+        if name in self.files:
+            return True
+        return bool(self.legacy and self._adopt is not None and self._adopt(name))
+
+    # -- marker ------------------------------------------------------------
+    def _save(self) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.host = socket.gethostname()
+        mark_owned(self.path, self.tool, files=sorted(self.files), host=self.host)
+        self.legacy = False
+
+    def check(self, names: Iterable[str]) -> None:
+        """Refuse, before any work, names that are not inside the folder or exist and are not the tool's."""
+        for n in names:
+            p = self.child(n)
+            if (p.exists() or p.is_symlink()) and not self.owns(n):
+                raise OutputFolderError(f"{self.what}: {p} exists and was not written by {self.tool}; not overwritten "
+                                        "(move it away or choose another folder)")
+
+    def claim(self, names: Iterable[str]) -> None:
+        """List ``names`` as the tool's before writing them; refuse any that exists and is not the tool's.
+
+        Nothing is listed (and the marker is not touched) when one name is
+        refused, and a call whose names are all listed writes nothing.
+        """
+        names = list(names)
+        self.check(names)
+        adopted = {n for n in names if n not in self.files}
+        if adopted or self.legacy or not (self.path / MARKER_NAME).is_file():
+            self.files |= set(names)
+            self._save()
+
+    def release(self, names: Iterable[str]) -> None:
+        """Remove ``names`` (already deleted) from the marker."""
+        names = set(names) & self.files
+        if names:
+            self.files -= names
+            self._save()
+
+    # -- files -------------------------------------------------------------
+    def _prepare(self, name: str) -> Path:
+        if name not in self.files:
+            self.claim([name])
+        p = self.child(name)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        self.child(name)  # the sub-folders just made are still inside and no links
+        return p
+
+    def write(self, name: str, data: bytes | str | None = None, *,
+              writer: Callable[[IO[bytes]], Any] | None = None) -> Path:
+        """:func:`atomic_write` to ``name`` (listed first; refused if it exists and is not the tool's)."""
+        return atomic_write(self._prepare(name), data, writer=writer)
+
+    def write_path(self, name: str, fill: Callable[[Path], Any]) -> Path:
+        """:func:`atomic_write_path` to ``name`` (listed first)."""
+        return atomic_write_path(self._prepare(name), fill)
+
+    @contextlib.contextmanager
+    def temp(self, name: str) -> Iterator[Path]:
+        """A fresh temporary file beside ``name`` (``.NAME.PID.XXXXXXXX.tmp``), removed on exit unless committed.
+
+        For writers that need a path and may fail half-way (papermill):
+        write to the yielded path, then :meth:`commit` it to a listed name.
+        """
+        p = self._prepare(name)
+        fd, tmp = _temp_in(p.parent, p.name)
+        os.close(fd)
+        try:
+            yield tmp
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def commit(self, tmp: Path, name: str) -> Path:
+        """Rename a temporary file from :meth:`temp` over ``name`` (which must be the tool's or absent)."""
+        p = self._prepare(name)
+        if Path(tmp).parent.resolve() != p.parent.resolve():
+            raise ValueError(f"commit: {tmp} is not beside {p}")
+        os.replace(tmp, p)
+        return p
+
+    def remove(self, name: str) -> bool:
+        """Delete ``name`` if it is the tool's (True when a file was removed).
+
+        Refused (:class:`OutputFolderError`) when the file exists and is not
+        the tool's; a listed name that is absent is fine.
+        """
+        p = self.child(name)
+        if not p.exists():
+            return False
+        if not self.owns(name):
+            raise OutputFolderError(f"{self.what}: {p} was not written by {self.tool}; not removed")
+        p.unlink()
+        return True
+
+    def clean_stale(self) -> list[Path]:
+        """Remove the temporary files a killed run of the tool left beside its listed files.
+
+        Only ``.NAME.PID.XXXXXXXX.tmp`` files next to a listed ``NAME``, whose
+        process is gone, on this host (a marker written elsewhere on a shared
+        disk is left alone).
+        """
+        if not self.path.is_dir() or (self.host is not None and self.host != socket.gethostname()):
+            return []
+        removed = []
+        by_dir: dict[str, set[str]] = {}
+        for n in self.files:
+            head, _, base = n.rpartition("/")
+            by_dir.setdefault(head, set()).add(base)
+        for head, bases in sorted(by_dir.items()):
+            folder = self.path / head if head else self.path
+            if folder.is_symlink() or not folder.is_dir():
+                continue
+            for entry in listdir_names(folder, "."):
+                m = _TEMP_RE.match(entry)
+                if not m or m.group(1) not in bases or pid_alive(int(m.group(2))):
+                    continue
+                p = folder / entry
+                if p.is_file() and not p.is_symlink():
+                    p.unlink()
+                    removed.append(p)
+        if removed:
+            log.info("%s: removed %d temporary file(s) of an interrupted run in %s", self.tool, len(removed), self.path)
+        return removed
+
+
+def _plain_name(text: str) -> bool:
+    """A relative POSIX file name without ``..``, ``.``, empty parts, backslashes or NUL (syntax only)."""
+    if not text or text.startswith("/") or "\\" in text or "\0" in text or text == MARKER_NAME:
+        return False
+    return not any(p in ("", ".", "..") for p in text.split("/"))
+
+
+_TEMP_RE = re.compile(r"^\.(.+)\.(\d+)\.[A-Za-z0-9_]{6,}\.tmp$")
 
 
 def printable(text: str) -> str:

@@ -175,9 +175,11 @@ def execute_notebook(
 ) -> RunResult:
     """Execute one notebook with papermill, keeping only declared parameters.
 
-    The executed copy goes to ``out_dir / notebook`` (written to a temporary
-    name and renamed, so a failed run never leaves a complete-looking file; on
-    failure the partial copy is kept as ``*.failed.ipynb`` for inspection).
+    The executed copy goes to ``out_dir / notebook`` (written to a fresh
+    temporary name beside it and renamed, so a failed run never leaves a
+    complete-looking file and a planted symlink is never followed; on failure
+    the partial copy is kept as ``*.failed.ipynb`` for inspection). Only files
+    listed in ``out_dir``'s marker (:func:`executed_folder`) are replaced.
     """
     import papermill
     from papermill.exceptions import PapermillExecutionError
@@ -185,45 +187,71 @@ def execute_notebook(
     src = root / notebook
     declared = declared_parameters(src)
     params = {k: v for k, v in parameters.items() if k in declared}
-    dst = out_dir / notebook
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.stem + ".partial.ipynb")
-    failed = dst.with_name(dst.stem + ".failed.ipynb")
-    for stale in (dst, failed):
-        stale.unlink(missing_ok=True)
+    folder = executed_folder(root, out_dir)
+    rel, failed = _output_names(notebook)
+    folder.claim([rel, failed])  # nothing if execute_notebooks listed them already
+    for stale in (rel, failed):
+        folder.remove(stale)
     t0 = time.perf_counter()
     cpu0 = _cpu_seconds()
     error = None
     sockets = _ipc_dir()
-    try:
-        papermill.execute_notebook(
-            str(src),
-            str(tmp),
-            parameters=params,
-            cwd=str(src.parent),
-            kernel_name="python3",
-            progress_bar=False,
-            log_output=False,
-            execution_timeout=timeout,
-            **_kernel_transport(sockets),
-        )
-    except PapermillExecutionError as exc:
-        error = NotebookFailed(notebook, exc.exec_count, f"{exc.ename}: {exc.evalue}")
-    except Exception as exc:  # kernel death, timeout, bad notebook
-        error = NotebookFailed(notebook, None, f"{type(exc).__name__}: {exc}")
-    finally:
-        if sockets is not None:
-            shutil.rmtree(sockets, ignore_errors=True)
-    seconds = time.perf_counter() - t0
-    cpu1 = _cpu_seconds()
-    cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
-    if error is not None:
-        if tmp.exists():
-            tmp.replace(failed)
-        return RunResult(notebook, None, seconds, params, error, cpu)
-    _hide_injected(tmp)
-    tmp.replace(dst)
+    with folder.temp(rel) as tmp:  # a fresh name beside the output, never a fixed one
+        try:
+            papermill.execute_notebook(
+                str(src),
+                str(tmp),
+                parameters=params,
+                cwd=str(src.parent),
+                kernel_name="python3",
+                progress_bar=False,
+                log_output=False,
+                execution_timeout=timeout,
+                **_kernel_transport(sockets),
+            )
+        except PapermillExecutionError as exc:
+            error = NotebookFailed(notebook, exc.exec_count, f"{exc.ename}: {exc.evalue}")
+        except Exception as exc:  # kernel death, timeout, bad notebook
+            error = NotebookFailed(notebook, None, f"{type(exc).__name__}: {exc}")
+        finally:
+            if sockets is not None:
+                shutil.rmtree(sockets, ignore_errors=True)
+        seconds = time.perf_counter() - t0
+        cpu1 = _cpu_seconds()
+        cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
+        if error is not None:
+            if tmp.stat().st_size:  # papermill wrote a partial copy: keep it for inspection
+                folder.commit(tmp, failed)
+            return RunResult(notebook, None, seconds, params, error, cpu)
+        _hide_injected(tmp)
+        dst = folder.commit(tmp, rel)
     return RunResult(notebook, dst, seconds, params, cpu_seconds=cpu)
+
+
+#: Owner name in the marker of the folders ``dynlcd book execute`` writes executed notebooks into.
+EXECUTE_OWNER = "dynlcd book execute"
+
+
+def _output_names(notebook: Path) -> tuple[str, str]:
+    """The executed copy and the kept partial copy of a failed run, relative to the executed folder."""
+    rel = Path(notebook)
+    return rel.as_posix(), rel.with_name(rel.stem + ".failed.ipynb").as_posix()
+
+
+def executed_folder(root: Path, out_dir: str | os.PathLike):
+    """The folder executed notebooks go to, as an :class:`dynlcd._io.OwnedFolder` of ``dynlcd book execute``.
+
+    Absent, empty, marked by this command, or (written before markers listed
+    files) inside the project's ``_build`` or a ``dynlcd book run`` folder;
+    anything else is refused before a notebook runs.
+    """
+    from dynlcd._io import OwnedFolder, owner_of
+
+    def older(p: Path) -> bool:
+        return _inside_build(root, p) or owner_of(p.parent) == RUN_OWNER
+
+    return OwnedFolder(out_dir, EXECUTE_OWNER, what="executed folder", legacy=older,
+                       adopt=lambda name: name.endswith((".ipynb", TIMINGS_FILE)))
 
 
 def _cpu_seconds() -> float | None:
@@ -252,12 +280,28 @@ def read_timings(out_dir: Path, profile: str | os.PathLike) -> dict[str, dict[st
     Empty when the file is missing or unreadable (a timing file is a hint,
     never a reason to fail).
     """
-    try:
-        data = json.loads((Path(out_dir) / TIMINGS_FILE).read_text())
-        got = data["profiles"][_profile_key(profile)]
-    except (OSError, ValueError, KeyError, TypeError):
+    path = Path(out_dir) / TIMINGS_FILE
+    if not path.exists():
         return {}
-    return got if isinstance(got, dict) else {}
+    data = _timings_data(path)
+    got = data.get("profiles", {}).get(_profile_key(profile), {})
+    return {k: v for k, v in got.items() if isinstance(k, str) and isinstance(v, dict)}
+
+
+def _timings_data(path: Path) -> dict:
+    """``timings.json`` as ``{"profiles": {profile: {notebook: entry}}}``; a malformed file (hand-edited) is
+    ignored with a warning, never a reason to fail."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        log.warning("%s: unreadable (%s); ignored (it only orders the notebooks)", path, type(exc).__name__)
+        return {"profiles": {}}
+    profiles = data.get("profiles") if isinstance(data, dict) else None
+    if not isinstance(profiles, dict) or not all(isinstance(v, dict) for v in profiles.values()):
+        log.warning("%s: not a {profiles: {profile: {notebook: times}}} mapping; ignored (it only orders the "
+                    "notebooks)", path)
+        return {"profiles": {}}
+    return data
 
 
 def _profile_key(profile: str | os.PathLike) -> str:
@@ -265,31 +309,26 @@ def _profile_key(profile: str | os.PathLike) -> str:
     return p.stem if p.suffix in (".yml", ".yaml") else str(profile)
 
 
-def write_timings(out_dir: Path, profile: str | os.PathLike, results: Iterable[RunResult]) -> Path:
+def write_timings(out_dir: Path, profile: str | os.PathLike, results: Iterable[RunResult], *, folder=None) -> Path:
     """Merge ``results``' times into ``out_dir/timings.json`` (atomically), keyed by profile and notebook.
 
     Notebooks not in ``results`` keep their earlier entry, so running one
-    notebook does not forget the others' times.
+    notebook does not forget the others' times. A malformed file is replaced
+    (with a warning). ``folder``: the :func:`executed_folder` of ``out_dir``.
     """
-    from dynlcd._io import atomic_write
+    if folder is None:
+        from dynlcd._io import OwnedFolder
 
+        folder = OwnedFolder(out_dir, EXECUTE_OWNER, what="executed folder")
     path = Path(out_dir) / TIMINGS_FILE
-    try:
-        data = json.loads(path.read_text())
-        if not isinstance(data, dict) or not isinstance(data.get("profiles"), dict):
-            data = {}
-    except (OSError, ValueError):
-        data = {}
-    data.setdefault("profiles", {})
+    data = _timings_data(path) if path.exists() else {"profiles": {}}
     prof = data["profiles"].setdefault(_profile_key(profile), {})
     for r in results:
         prof[r.notebook.as_posix()] = {"wall": round(r.seconds, 3),
                                        "cpu": None if r.cpu_seconds is None else round(r.cpu_seconds, 3),
                                        "ok": r.ok}
     data["note"] = "seconds per notebook of the last `dynlcd book execute` of each profile (wall; cpu = kernel + papermill)"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
-    return path
+    return folder.write(TIMINGS_FILE, json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
 def expected_seconds(root: Path, notebook: Path, timings: dict[str, dict[str, Any]], profile: str | os.PathLike) -> float | None:
@@ -398,16 +437,22 @@ def execute_notebooks(
         failure. Their wall and CPU seconds are merged into
         ``out_dir/timings.json`` (:func:`write_timings`).
     """
+    from dynlcd._checks import check_int
+
+    check_int(jobs, "jobs", minimum=1)
+    if timeout is not None:
+        check_int(timeout, "timeout", minimum=1, maximum=MAX_TIMEOUT)
     params = load_profile(root, profile)
     params.update(overrides or {})
     out_dir = out_dir or root / "_build" / "executed"
-    notebooks = toc_notebooks(root)
-    if only:
-        wanted = {Path(o).stem for o in only}
-        unknown = wanted - {n.stem for n in notebooks}
-        if unknown:
-            raise ValueError(f"not in _toc.yml: {', '.join(sorted(unknown))}")
-        notebooks = [n for n in notebooks if n.stem in wanted]
+    notebooks = select_notebooks(root, only)
+    check_overrides(root, notebooks, overrides or {})
+    # the output folder and every name written into it are checked (and listed) before a notebook runs
+    folder = executed_folder(root, out_dir)
+    names = [n for nb in notebooks for n in _output_names(nb)] + [TIMINGS_FILE]
+    folder.check(names)
+    folder.clean_stale()
+    folder.claim(names)
     index = {nb: i for i, nb in enumerate(notebooks, 1)}
 
     def started(nb: Path) -> None:
@@ -461,8 +506,42 @@ def execute_notebooks(
         started(nb)
         done[nb] = finished(execute_notebook(root, nb, out_dir, params, timeout=timeout))
     results = [done[nb] for nb in notebooks]
-    write_timings(out_dir, profile, results)
+    write_timings(out_dir, profile, results, folder=folder)
     return results
+
+
+#: Longest per-cell timeout accepted (seconds): a week.
+MAX_TIMEOUT = 7 * 24 * 3600
+
+
+def select_notebooks(root: Path, only: Iterable[str] | None = None) -> list[Path]:
+    """The TOC notebooks, or those whose stems ``only`` names (an unknown one is refused)."""
+    notebooks = toc_notebooks(root)
+    if only:
+        wanted = {Path(o).stem for o in only}
+        unknown = wanted - {n.stem for n in notebooks}
+        if unknown:
+            raise ValueError(f"not in _toc.yml: {', '.join(sorted(unknown))}")
+        notebooks = [n for n in notebooks if n.stem in wanted]
+    return notebooks
+
+
+def check_overrides(root: Path, notebooks: Iterable[Path], overrides: dict[str, Any], what: str = "-p") -> None:
+    """Refuse an override that none of ``notebooks`` declares (a typo would silently run on defaults)."""
+    if not overrides:
+        return
+    notebooks = list(notebooks)
+    declared: set[str] = set()
+    for nb in notebooks:
+        declared |= set(declared_parameters(root / nb))
+    unknown = [k for k in overrides if k not in declared]
+    if unknown:
+        import difflib
+
+        close = difflib.get_close_matches(unknown[0], sorted(declared), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        which = ", ".join(nb.stem for nb in notebooks[:3]) + (" ..." if len(notebooks) > 3 else "")
+        raise ValueError(f"{what} {unknown[0]}: no parameter of that name in {which} (see `dynlcd book params`){hint}")
 
 
 def runs_after_all(notebook: Path) -> bool:

@@ -39,7 +39,9 @@ def _cpu(seconds: float | None) -> str:
 
 def _book_execute(args) -> int:
     from dynlcd import book
+    from dynlcd._preflight import check_book_args
 
+    check_book_args(args)
     root = book.project_root(args.root)
     overrides = _params(args.param)
     failures = []
@@ -107,6 +109,7 @@ def _book_run(args) -> int:
         raise CliError(f"NOTEBOOK: {args.notebook!r} is not in _toc.yml (see `dynlcd book params`)")
     overrides = _params(args.param)
     book.load_profile(root, args.profile)  # a bad profile is refused before anything is written
+    book.check_overrides(root, book.select_notebooks(root, [stem]), overrides)  # a -p typo, too
     out = book.prepare_run_dir(root, args.out, stem)  # refuses a file or a folder it did not write
     results = book.execute_notebooks(root, args.profile, out_dir=out / "executed", only=[stem],
                                      overrides=overrides)
@@ -176,26 +179,20 @@ class _Subset:
 def _run(args) -> int:
     import numpy as np
 
-    from dynlcd._preflight import RUN_OWNER, check_run_args
+    from dynlcd._preflight import RUN_OWNER, check_run_args, run_scheduler
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig
     from dynlcd.runs import write_run
 
     check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
-    if args.workers is not None and args.workers < 1:
-        raise CliError(f"--workers: expected an integer >= 1, got {args.workers}")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        raise CliError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
-    if args.workers or args.scheduler:
-        import importlib.util
+    scheduler, _ = run_scheduler(args.scheduler, args.workers)  # $DYNLCD_SCHEDULER unless --workers
+    distributed = not args.stream and (args.workers is not None or scheduler is not None)
+    netvlad = None
+    if args.vocabulary:
+        from dynlcd.netvlad import load_layer
 
-        if importlib.util.find_spec("distributed") is None:
-            raise CliError("--workers/--scheduler need Dask: pip install 'dynlcd[scale]'")
-    if args.stream and not args.vocabulary:
-        raise CliError("--stream: needs --vocabulary (a frame-by-frame run cannot fit NetVLAD centres on later frames)")
-    if args.stream and (args.workers or args.scheduler):
-        raise CliError("--stream: runs in this process; drop --workers/--scheduler")
+        netvlad = load_layer(args.vocabulary)  # a bad file is refused before the dataset is read
     if args.threads:
         import torch
 
@@ -216,22 +213,22 @@ def _run(args) -> int:
     if hasattr(ds, "check_files"):
         ds.check_files(numbers)  # empty or truncated frame files refused before extraction
     sub = _Subset(ds, start, stop)
-    netvlad = None
-    if args.vocabulary:
-        from dynlcd.netvlad import load_layer
-
-        netvlad = load_layer(args.vocabulary)
     poses_lidar = ds.poses_lidar[start:stop]  # needs a valid calibration: checked before extraction
-    pipe = LoopPipeline(config, weights=args.weights, netvlad=netvlad, progress=not args.no_progress)
+    pipe = LoopPipeline(config, weights=args.weights, progress=not args.no_progress)
+    if netvlad is not None:
+        from dynlcd.netvlad import check_layer_for
+
+        check_layer_for(netvlad, pipe.extractor, f"--vocabulary {args.vocabulary}")  # before the first frame
+        pipe.netvlad = netvlad
     import time
 
     t_run = time.perf_counter()
     if args.stream:
         result = pipe.run_stream(sub, poses_lidar=poses_lidar, pipelined=True)
-    elif args.workers or args.scheduler:
+    elif distributed:
         from dynlcd.parallel import client as dask_client
 
-        with dask_client(args.scheduler, args.workers) as c:
+        with dask_client(scheduler, args.workers) as c:
             if getattr(c, "dashboard_link", None):
                 print(f"Dask dashboard: {c.dashboard_link}", flush=True)
             result = pipe.run(sub, poses_lidar=poses_lidar, client=c)
@@ -283,8 +280,9 @@ def _eval(args) -> int:
 
 def _gallery(args) -> int:
     # the failure gallery of a run folder (dynlcd.viz.gallery); matplotlib is imported there
-    from dynlcd.viz.gallery import write_gallery
+    from dynlcd.viz.gallery import check_gallery_args, write_gallery
 
+    check_gallery_args(args.false, args.misses, args.dpi)
     page = write_gallery(args.run_dir, n_false=args.false, n_miss=args.misses, dpi=args.dpi)
     print(f"gallery written: {page}", flush=True)
     return 0
@@ -297,9 +295,9 @@ def _add_gallery_parser(sub) -> None:
         "each as query | retrieved | true match (camera and BEV) with distances, scores, ranks, inliers and "
         "moving / parked point shares; written to RUN_DIR/gallery/index.html.")
     p.add_argument("run_dir", help="folder written by dynlcd run")
-    p.add_argument("--false", type=int, default=8, help="false positives shown (default 8)")
-    p.add_argument("--misses", type=int, default=8, help="misses shown (default 8)")
-    p.add_argument("--dpi", type=int, default=80, help="PNG resolution (default 80)")
+    p.add_argument("--false", type=int, default=8, help="false positives shown, 0 to 500 (default 8)")
+    p.add_argument("--misses", type=int, default=8, help="misses shown, 0 to 500 (default 8)")
+    p.add_argument("--dpi", type=int, default=80, help="PNG resolution, 20 to 600 (default 80)")
     p.set_defaults(func=_gallery)
 
 
@@ -344,8 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_exec.add_argument("--notebook", action="append", help="only this notebook (stem); repeatable")
     p_exec.add_argument("-p", "--param", action="append", nargs=2, metavar=("NAME", "VALUE"),
                         help="override one parameter (VALUE parsed as YAML); repeatable")
-    p_exec.add_argument("--timeout", type=int, default=None, help="per-cell timeout in seconds")
-    p_exec.add_argument("-j", "--jobs", type=int, default=1, help="notebooks executed at once (default 1)")
+    p_exec.add_argument("--timeout", type=int, default=None, help="per-cell timeout in seconds (default none)")
+    p_exec.add_argument("-j", "--jobs", type=int, default=1,
+                        help="notebooks executed at once, at most the CPUs (default 1)")
     p_exec.add_argument("--root", default=None, help="project root (default: search upwards)")
     p_exec.set_defaults(func=_book_execute)
     p_build = book_sub.add_parser("build", help="render executed notebooks to _build/html")
@@ -392,11 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_lcd_run.add_argument("--min-gap", type=int, default=50, help="minimum frame gap of a loop (default 50)")
     p_lcd_run.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p_lcd_run.add_argument("--workers", type=int, default=None,
-                           help="extract frames and verify candidates on a local Dask cluster of N worker processes "
-                           "(pip install 'dynlcd[scale]')")
+                           help="extract frames and verify candidates on a local Dask cluster of N worker processes, "
+                           "at most the CPUs (pip install 'dynlcd[scale]')")
     p_lcd_run.add_argument("--scheduler", default=None,
                            help="extract frames and verify candidates on the Dask cluster at this address (tcp://host:8786; "
-                           "default $DYNLCD_SCHEDULER when --workers is not given)")
+                           "default $DYNLCD_SCHEDULER when --workers is not given); refused at once when nothing "
+                           "answers there")
     p_lcd_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_lcd_run.add_argument("--stream", action="store_true",
                            help="process frame by frame (each frame retrieved and verified on arrival, the next "

@@ -321,7 +321,15 @@ def positions_of(poses, axes=None) -> np.ndarray:
         xyz = xyz[:, axes]
     if not np.all(np.isfinite(xyz)):
         raise ValueError("poses: positions contain NaN or inf")
+    if xyz.size and np.abs(xyz).max() > MAX_POSITION_M:
+        k = int(np.flatnonzero((np.abs(xyz) > MAX_POSITION_M).any(axis=1))[0])
+        raise ValueError(f"poses: position {k} is {xyz[k].tolist()}; expected metres within {MAX_POSITION_M:g} "
+                         "(beyond the Earth's size: a misread file or wrong units)")
     return np.ascontiguousarray(xyz)
+
+
+#: Largest position coordinate (m) accepted: beyond the Earth's size, the sign of a misread file.
+MAX_POSITION_M = 1e8
 
 
 def headings_of(poses, forward_axis: int = 2) -> np.ndarray:
@@ -424,6 +432,10 @@ def loop_pairs(poses, radius: float = 4.0, min_gap: float = 50, causal: bool = T
             raise ValueError(f"times: expected shape ({n},), got {t.shape}")
         if not np.isfinite(t).all():
             raise ValueError("times: contain NaN or inf")
+        if n > 1 and np.any(np.diff(t) < 0):
+            k = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
+            raise ValueError(f"times: expected timestamps in frame order (non-decreasing), but times[{k}] = {t[k]:g} "
+                             f"< times[{k - 1}] = {t[k - 1]:g}")
     else:
         if times is not None:
             log.debug("times given but gap_unit='frames'; times ignored")

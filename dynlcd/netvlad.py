@@ -52,6 +52,7 @@ __all__ = [
     "train_triplet",
     "save_layer",
     "load_layer",
+    "check_layer_for",
     "WEIGHTINGS",
 ]
 
@@ -482,6 +483,19 @@ def _check_layer_payload(payload, path: Path) -> NetVLADConfig:
         return NetVLADConfig(**conf)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path}: bad config ({exc})") from None
+
+
+def check_layer_for(layer: NetVLADLayer, extractor, what: str = "netvlad") -> None:
+    """Refuse a layer whose descriptor size is not the extractor's (``layer.config.dim != extractor.dim``).
+
+    Checked when a pipeline gets a layer, so a wrong vocabulary fails before
+    the first frame is extracted, not after all of them.
+    """
+    want = getattr(extractor, "dim", None)
+    if isinstance(want, int) and want > 0 and layer.config.dim != want:
+        name = getattr(extractor, "name", type(extractor).__name__)
+        raise ValueError(f"{what}: a NetVLAD layer for {layer.config.dim}-D descriptors; the {name} extractor makes "
+                         f"{want}-D ones (fit or train the layer on this extractor's features)")
 
 
 def load_layer(path: str | Path) -> NetVLADLayer:

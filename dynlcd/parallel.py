@@ -49,14 +49,17 @@ def _import_distributed():
 
 
 def client(scheduler: str | None = None, workers: int | None = None, *, processes: bool = True,
-           threads_per_worker: int = 1, **cluster_kwargs: Any):
+           threads_per_worker: int = 1, connect_timeout: float = 10.0, **cluster_kwargs: Any):
     """A Dask client: a remote scheduler if one is named, else a ``LocalCluster``.
 
     Parameters
     ----------
     scheduler : str, optional
-        Scheduler address (``tcp://host:8786``); default ``$DYNLCD_SCHEDULER``.
-        When neither is set, a ``LocalCluster`` is started.
+        Scheduler address (``tcp://host:8786``); default ``$DYNLCD_SCHEDULER``
+        unless ``workers`` is given (an explicit local cluster wins over the
+        environment). When neither is set, a ``LocalCluster`` is started. A
+        scheduler that does not answer within ``connect_timeout`` seconds is
+        an ``OSError`` naming the address.
     workers : int, optional
         Local worker count; default :func:`default_workers`. Ignored with a
         scheduler (the cluster's size is the cluster's).
@@ -79,7 +82,10 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
         ``workers`` or ``threads_per_worker`` is not a positive integer, or
         the scheduler address has no ``scheme://``.
     """
-    address = scheduler if scheduler is not None else os.environ.get(SCHEDULER_ENV) or None
+    if scheduler is not None:
+        address: str | None = scheduler
+    else:
+        address = (os.environ.get(SCHEDULER_ENV) or None) if workers is None else None
     if address is not None and "://" not in str(address):
         raise ValueError(f"scheduler: expected an address like tcp://host:8786, got {address!r}")
     if workers is not None:
@@ -87,7 +93,7 @@ def client(scheduler: str | None = None, workers: int | None = None, *, processe
     check_int(threads_per_worker, "threads_per_worker", minimum=1)
     distributed = _import_distributed()
     if address is not None:
-        c = distributed.Client(address)
+        c = distributed.Client(address, timeout=f"{float(connect_timeout)}s")
         log.info("connected to Dask scheduler %s", address)
     else:
         n = workers or default_workers()

@@ -20,7 +20,7 @@ import numpy as np
 if TYPE_CHECKING:
     from dynlcd.pipeline import PipelineConfig, RunResult
 
-__all__ = ["RUN_FILES", "RunFolderError", "write_run", "read_run", "to_jsonable"]
+__all__ = ["RUN_FILES", "RunFolderError", "write_run", "read_run", "check_run_contents", "to_jsonable"]
 
 
 #: Files of a complete run folder (``run.json`` lists them with their hashes).
@@ -183,9 +183,13 @@ def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, d
     if not rj.is_file():
         raise RunFolderError(f"{d}: incomplete run (no run.json; the run did not finish)")
     try:
-        record = json.loads(rj.read_text())
+        record = json.loads(rj.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RunFolderError(f"{rj}: not UTF-8 text (byte {exc.start}); expected the JSON dynlcd run writes") from None
     except json.JSONDecodeError as exc:
         raise RunFolderError(f"{rj}: not valid JSON ({exc})") from exc
+    if not isinstance(record, dict):
+        raise RunFolderError(f"{rj}: expected a JSON object, got {type(record).__name__}")
     if record.get("status") != "complete":
         raise RunFolderError(f"{rj}: status is {record.get('status')!r}, not 'complete'")
     for name in RUN_FILES:
@@ -205,4 +209,77 @@ def read_run(run_dir: str | Path, *, config: str | None = None) -> tuple[dict, d
             raise RunFolderError(f"{d}: run's {config!r} settings differ from the current preset {config!r}")
     with np.load(d / "candidates.npz") as z:
         arrays = {k: z[k] for k in z.files}
+    check_run_contents(d, record, arrays)
     return record, arrays
+
+
+#: Arrays of ``candidates.npz`` and their (row, column) layout: "Q" per query, "F" per frame.
+_ARRAYS = {"queries": ("Q",), "indices": ("Q", "K"), "similarity": ("Q", "K"), "ranked": ("Q", "V"),
+           "tiers": ("Q", "V"), "translation": ("Q", "V"), "inliers": ("Q", "V"), "best": ("Q",), "score": ("Q",)}
+def check_run_contents(run_dir: str | Path, record: dict, arrays: dict) -> None:
+    """Refuse a run folder whose ``run.json`` or ``candidates.npz`` is not what ``dynlcd run`` writes.
+
+    The one check of a run folder's contents (after the hashes): ``meta``
+    with its ground-truth convention (a radius > 0, a frame gap >= 0), the
+    arrays with their shapes and dtypes, positions finite and within
+    :data:`MAX_POSITION_M`, and every frame index (queries, candidates,
+    re-ranked and best candidates) inside the run's frames. Each error is
+    one line naming the file and the entry.
+
+    Raises
+    ------
+    RunFolderError
+    """
+    from dynlcd.groundtruth import MAX_POSITION_M
+
+    d = Path(run_dir)
+    rj, npz = d / "run.json", d / "candidates.npz"
+    meta = record.get("meta")
+    if not isinstance(meta, dict):
+        raise RunFolderError(f"{rj}: no 'meta' object (dataset, frames and the ground-truth convention); "
+                             "expected a run.json written by dynlcd run")
+    conv = meta.get("convention")
+    if not isinstance(conv, dict):
+        raise RunFolderError(f"{rj}: meta.convention missing (needed to rebuild the ground truth)")
+    for key, zero_ok in (("radius", False), ("min_gap", True)):
+        v = conv.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0 or (v == 0 and not zero_ok):
+            raise RunFolderError(f"{rj}: meta.convention.{key} is {v!r}; expected a number {'>=' if zero_ok else '>'} 0")
+    if not isinstance(conv.get("causal", True), bool):
+        raise RunFolderError(f"{rj}: meta.convention.causal is {conv.get('causal')!r}; expected true or false")
+    top_k = meta.get("top_k", 100)
+    if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
+        raise RunFolderError(f"{rj}: meta.top_k is {top_k!r}; expected an integer >= 1")
+    if not isinstance(record.get("config"), dict) or not isinstance(record["config"].get("name"), str):
+        raise RunFolderError(f"{rj}: no config name; expected the settings dynlcd run stores")
+    sizes: dict[str, int] = {}
+    for name, axes in {**_ARRAYS, "positions": ("F", "D")}.items():
+        a = arrays.get(name)
+        if a is None:
+            raise RunFolderError(f"{npz}: no array {name!r} (an older or foreign run folder); run dynlcd run again")
+        if a.ndim != len(axes):
+            raise RunFolderError(f"{npz}: {name} has shape {a.shape}; expected {len(axes)}-D ({', '.join(axes)})")
+        for ax, n in zip(axes, a.shape, strict=True):
+            if sizes.setdefault(ax, n) != n:
+                raise RunFolderError(f"{npz}: {name} has shape {a.shape}; expected {ax} = {sizes[ax]} like the other arrays")
+        kind = "f" if name in ("similarity", "translation", "score", "positions") else "iu"
+        if a.dtype.kind not in kind:
+            raise RunFolderError(f"{npz}: {name} has dtype {a.dtype}; expected {'floats' if kind == 'f' else 'integers'}")
+    pos = arrays["positions"]
+    if pos.shape[1] not in (2, 3):
+        raise RunFolderError(f"{npz}: positions has shape {pos.shape}; expected (F, 2) or (F, 3) metres")
+    if not np.isfinite(pos).all() or (pos.size and np.abs(pos).max() > MAX_POSITION_M):
+        bad = int(np.flatnonzero(~np.isfinite(pos).all(1) | (np.abs(np.nan_to_num(pos, nan=np.inf)) > MAX_POSITION_M).any(1))[0])
+        raise RunFolderError(f"{npz}: positions[{bad}] = {pos[bad].tolist()}; expected finite metres within "
+                             f"{MAX_POSITION_M:g}")
+    n_frames = len(pos)
+    for name, low in (("queries", 0), ("indices", -1), ("ranked", -1), ("best", -1)):
+        a = arrays[name]
+        out = (a < low) | (a >= n_frames)
+        if out.any():
+            where = tuple(int(i) for i in np.argwhere(out)[0])
+            raise RunFolderError(f"{npz}: {name}{list(where)} = {int(a[where])} is outside the run's {n_frames} frames "
+                                 f"(expected {low} .. {n_frames - 1})")
+    fid = arrays.get("frame_ids")
+    if fid is not None and (fid.shape != (n_frames,) or fid.dtype.kind not in "iu" or np.any(np.diff(fid) <= 0)):
+        raise RunFolderError(f"{npz}: frame_ids must be {n_frames} increasing integers, got shape {fid.shape}")

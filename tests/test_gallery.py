@@ -101,8 +101,8 @@ def test_page_and_pngs_with_images_bev_and_label_shares(run_dir):
     assert "moving / parked" in text
     # rewriting is allowed (the gallery's own files), and the run folder still reads
     G.write_gallery(run_dir, n_false=1, n_miss=1, dpi=40)
-    assert sorted(p.name for p in page.parent.iterdir()) == ["fp_00_q11.png", "gallery.json", "index.html",
-                                                             "miss_00_q13.png"]
+    assert sorted(p.name for p in page.parent.iterdir()) == [".dynlcd-owner.json", "fp_00_q11.png", "gallery.json",
+                                                             "index.html", "miss_00_q13.png"]
     from dynlcd.pipeline import read_run
 
     read_run(run_dir)

@@ -77,7 +77,7 @@ def test_page_pngs_marker_and_rewrite(tiny, tmp_path):
     assert not (out / "fp_00_q20.png").exists() and (out / "miss_00_q3.png").is_file()
     # a file someone else put into our folder under a name the page would write is not overwritten
     (out / "fp_00_q20.png").write_bytes(b"theirs")
-    with pytest.raises(OutputFolderError, match="not written by the gallery"):
+    with pytest.raises(OutputFolderError, match="not written by dynlcd gallery"):
         write_sequence_gallery(out, cases, summary, maps, queries, strip=2, dpi=30)
     assert (out / "fp_00_q20.png").read_bytes() == b"theirs"
 

@@ -114,7 +114,7 @@ def read_positions(path, *, latlon: bool = False):
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: positions file not found")
-    names, rows = [], []
+    names, rows, line_of = [], [], []
     for ln, line in _text_lines(path):
         line = line.split("#", 1)[0].replace(",", " ").strip()
         if not line:
@@ -129,6 +129,7 @@ def read_positions(path, *, latlon: bool = False):
             raise DatasetFormatError(f"{path}, line {ln}: expected 2 or 3 coordinates, got {len(parts)}")
         try:
             rows.append([float(v) for v in parts])
+            line_of.append(ln)
         except ValueError:
             raise DatasetFormatError(f"{path}, line {ln}: not a number in {line[:60]!r}") from None
         if not np.isfinite(rows[-1]).all():
@@ -143,6 +144,19 @@ def read_positions(path, *, latlon: bool = False):
         dup = next(n for n in names if names.count(n) > 1)
         raise DatasetFormatError(f"{path}: name {dup!r} appears twice; expected one position per frame")
     xyz = np.asarray(rows, dtype=np.float64).reshape(len(rows), -1)
+    if latlon:
+        for col, name, lim in ((0, "latitude", 90.0), (1, "longitude", 180.0)):
+            bad = np.flatnonzero(np.abs(xyz[:, col]) > lim)
+            if len(bad):
+                raise DatasetFormatError(f"{path}, line {line_of[bad[0]]}: {name} {xyz[bad[0], col]:g} is outside "
+                                         f"[-{lim:g}, {lim:g}] degrees (latlon=True expects latitude, longitude)")
+    else:
+        from dynlcd.groundtruth import MAX_POSITION_M
+
+        bad = np.flatnonzero((np.abs(xyz) > MAX_POSITION_M).any(axis=1))
+        if len(bad):
+            raise DatasetFormatError(f"{path}, line {line_of[bad[0]]}: {xyz[bad[0]].tolist()} is beyond "
+                                     f"{MAX_POSITION_M:g} m; expected metres (or pass latlon=True for degrees)")
     if latlon:
         lat0 = np.deg2rad(xyz[:, 0].mean())
         r_earth = 6_371_000.0

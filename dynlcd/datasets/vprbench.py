@@ -102,6 +102,9 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
         raise DatasetFormatError(f"{path}: expected an (N, 2) array [query, [refs]], got shape {arr.shape}")
     if arr.dtype != object and arr.dtype.kind not in "iuf":
         raise DatasetFormatError(f"{path}: dtype {arr.dtype}; expected [query, [refs]] integers")
+    # one row per query: the row count bounds every query index (nothing is sized by a forged index)
+    if n_queries is not None and int(n_queries) != len(arr):
+        raise DatasetFormatError(f"{path}: {len(arr)} rows for {int(n_queries)} queries (expected one row per query)")
     q_list: list[int] = []
     pair_list: list[tuple[int, int]] = []
     first_row: dict[int, int] = {}
@@ -117,15 +120,14 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
         raise DatasetFormatError(f"{path}: no rows; expected one row per query")
     q_idx = np.asarray(q_list)
     pairs = np.asarray(pair_list, dtype=np.int64).reshape(-1, 2)
-    nq = int(q_idx.max()) + 1 if n_queries is None else int(n_queries)
+    nq = len(arr) if n_queries is None else int(n_queries)
     nr = (int(pairs[:, 1].max()) + 1 if len(pairs) else 0) if n_references is None else int(n_references)
     if q_idx.min() < 0 or q_idx.max() >= nq:
         bad = int(np.flatnonzero((q_idx < 0) | (q_idx >= nq))[0])
-        raise DatasetFormatError(f"{path}, row {bad}: query {q_idx[bad]} outside the {nq} queries")
-    if len(q_idx) != nq:
-        missing = sorted(set(range(nq)) - set(q_idx.tolist()))
-        raise DatasetFormatError(f"{path}: {len(q_idx)} rows for {nq} queries; no row for queries "
-                                 f"{missing[:5]}{' ...' if len(missing) > 5 else ''} (expected one row per query)")
+        raise DatasetFormatError(f"{path}, row {bad}: query {q_idx[bad]} outside the {nq} queries "
+                                 f"(one row per query 0 .. {nq - 1})")
+    if len(q_idx) != nq:  # unreachable: nq is the row count and the queries are distinct and in range
+        raise DatasetFormatError(f"{path}: {len(q_idx)} rows for {nq} queries (expected one row per query)")
     if len(pairs) and (pairs[:, 1].min() < 0 or pairs[:, 1].max() >= nr):
         k = int(np.flatnonzero((pairs[:, 1] < 0) | (pairs[:, 1] >= nr))[0])
         raise DatasetFormatError(f"{path}, row {first_row[int(pairs[k, 0])]}: reference {pairs[k, 1]} outside "
@@ -133,12 +135,45 @@ def read_vpr_bench_truth(path, n_queries: int | None = None, n_references: int |
     return LoopTruth.from_pairs((nq, nr), pairs, {"source": f"VPR-Bench {path.name}"})
 
 
-def convert_vpr_bench_truth(path, out, n_queries: int | None = None, n_references: int | None = None) -> Path:
-    """Convert a VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`~dynlcd.groundtruth.LoopTruth.save`), without unpickling."""
-    truth = read_vpr_bench_truth(path, n_queries, n_references)
+def _check_convert_args(path, out, n_queries, n_references) -> Path:
+    """The converter's arguments, before the file is parsed: sizes >= 1, an ``.npz`` out that is not the input,
+    not a folder, and not a file this project did not write."""
+    from dynlcd._checks import check_int
+    from dynlcd.groundtruth import LoopTruth
+
+    for v, what in ((n_queries, "--queries (n_queries)"), (n_references, "--references (n_references)")):
+        if v is not None:
+            check_int(v, what, minimum=1, maximum=MAX_INDEX)
     out = Path(out)
     if out.suffix != ".npz":
         raise ValueError(f"out: {out} must end in .npz")
+    if out.is_dir() or out.is_symlink():
+        raise ValueError(f"out: {out} is a {'symlink' if out.is_symlink() else 'folder'}; give a new .npz file name")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"out: {out.parent} is not a folder")
+    if Path(path).exists() and out.exists() and out.resolve() == Path(path).resolve():
+        raise ValueError(f"out: {out} is the input file")
+    if out.exists():
+        try:
+            LoopTruth.load(out)
+        except Exception:  # anything but a readable LoopTruth file is someone else's
+            raise ValueError(f"out: {out} exists and is not a ground-truth file this converter wrote; "
+                             "not overwritten (give a new name)") from None
+    return out
+
+
+#: Largest query or reference count accepted (indices are int64; this is far beyond any dataset).
+MAX_INDEX = 10**9
+
+
+def convert_vpr_bench_truth(path, out, n_queries: int | None = None, n_references: int | None = None) -> Path:
+    """Convert a VPR-Bench ``.npy`` once to a plain ``.npz`` (:meth:`~dynlcd.groundtruth.LoopTruth.save`), without unpickling.
+
+    ``out`` must be a new ``.npz`` name or a ground-truth file written by this
+    converter (replaced); anything else is refused before the input is read.
+    """
+    out = _check_convert_args(path, out, n_queries, n_references)
+    truth = read_vpr_bench_truth(path, n_queries, n_references)
     truth.save(out)
     log.info("wrote %s (%d queries, %d pairs)", out, truth.shape[0], len(truth.indices))
     return out

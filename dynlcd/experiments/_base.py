@@ -110,6 +110,25 @@ def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
     return Path.home() / ".cache" / "dynlcd" / "experiments"
 
 
+def _check_cache_entry(path: Path, experiment: str) -> None:
+    """Refuse, before any work, a cache entry that could not be written: a file where the folder goes, a
+    folder where the entry goes, an unwritable folder, or an experiment name that is not a plain name."""
+    if not experiment or experiment.startswith(".") or any(c in experiment for c in "/\\\0"):
+        raise ValueError(f"experiment: {experiment!r} is not a plain folder name")
+    folder = path.parent
+    hint = f"set ${CACHE_ENV} to a folder (or pass use_cache=False)"
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise NotADirectoryError(f"experiment cache: {p} is a file, so results cannot be stored in {folder}; "
+                                         f"{hint}")
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise PermissionError(f"experiment cache: {p} is not writable, so results cannot be stored; {hint}")
+            break
+    if path.is_dir() and not path.is_symlink():
+        raise IsADirectoryError(f"experiment cache: {path} is a folder, not a cached result; remove it or {hint}")
+
+
 def _write_json_atomic(path: Path, obj: Any) -> None:
     from dynlcd._io import atomic_write
 
@@ -141,7 +160,10 @@ def cached(experiment: str, conf: Any, compute: Callable[[], Any], *,
     if not use_cache:
         return _plain(compute())
     path = cache_root(cache_dir) / experiment / f"{conf_key(conf, *extra)}.json"
-    if path.is_file():
+    _check_cache_entry(path, experiment)  # before compute: a result that cannot be stored is not computed
+    if path.is_symlink():
+        log.warning("%s: cache entry %s is a symlink; not followed, recomputed", experiment, path)
+    elif path.is_file():
         try:
             with open(path) as f:
                 out = json.load(f)

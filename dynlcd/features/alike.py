@@ -254,7 +254,20 @@ def load_state_dict(path: str | os.PathLike, variant: str) -> dict[str, torch.Te
     bad = [k for k, v in sd.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
         raise ValueError(f"{path}: {len(bad)} tensors contain NaN or inf, e.g. {bad[0]}")
+    # the published weights stay below 20 in magnitude: a file scaled by 1e30 loads but finds no keypoints
+    big = [(float(v.abs().max()), k) for k, v in sd.items() if v.is_floating_point() and v.numel()]
+    peak, where = max(big) if big else (0.0, "")
+    if peak > MAX_ABS_WEIGHT:
+        raise ValueError(f"{path}: {where} holds a weight of magnitude {peak:.3g}; ALIKE weights are below "
+                         f"{MAX_ABS_WEIGHT:g} (a corrupted or rescaled file)")
+    neg = [k for k, v in sd.items() if k.endswith("running_var") and bool((v < 0).any())]
+    if neg:
+        raise ValueError(f"{path}: {neg[0]} has negative variances (a corrupted file)")
     return sd
+
+
+#: Largest weight magnitude accepted from an ALIKE state dict (the published ones peak at about 17).
+MAX_ABS_WEIGHT = 1e4
 
 
 # ----------------------------------------------------------------- detector

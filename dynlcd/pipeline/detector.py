@@ -149,6 +149,10 @@ class LoopPipeline:
             extractor = get_extractor(self.config.extractor, **kw)
         self.extractor = extractor
         self.bev_config = BevConfig.preset(self.config.bev)
+        if netvlad is not None:
+            from dynlcd.netvlad import check_layer_for
+
+            check_layer_for(netvlad, extractor)  # a wrong vocabulary fails here, not after every frame
         self.netvlad = netvlad
         self.progress = progress
 

@@ -97,6 +97,9 @@ class OnlineDetector:
             raise ValueError("config.causal: an online detector searches earlier frames only; got causal=False")
         if netvlad is None:
             raise ValueError("netvlad: an online detector needs fixed NetVLAD centres (fit or load a layer first)")
+        from dynlcd.netvlad import check_layer_for
+
+        check_layer_for(netvlad, pipeline.extractor)  # before the first frame
         for name in SequenceFeatures.EXTRACTION_FIELDS:
             if getattr(cfg, name) != getattr(pipeline.config, name):
                 raise ValueError(f"config.{name}: the pipeline extracts with {getattr(pipeline.config, name)!r}, "

@@ -48,6 +48,9 @@ log = logging.getLogger(__name__)
 #: Sub-folder of the run folder the gallery is written to.
 GALLERY_DIR = "gallery"
 _MANIFEST = "gallery.json"
+#: Most cases of one kind a gallery shows, and its PNG resolution range (dpi).
+MAX_CASES = 500
+MIN_DPI, MAX_DPI = 20, 600
 #: SemanticKITTI classes of (static) vehicles: parked car, bicycle, bus, motorcycle, on-rails, truck, other vehicle.
 PARKED_CLASSES = (10, 11, 13, 15, 16, 18, 20)
 
@@ -131,10 +134,11 @@ def gallery_cases(run_dir, *, n_false: int = 8, n_miss: int = 8) -> tuple[list[G
         ``metrics`` (:func:`dynlcd.metrics.summary`), ``n_false_total``, ``n_miss_total``.
     """
     from dynlcd import metrics
+    from dynlcd._checks import check_int
     from dynlcd.pipeline import read_run
 
-    if int(n_false) < 0 or int(n_miss) < 0:
-        raise ValueError(f"n_false, n_miss: expected >= 0, got {n_false}, {n_miss}")
+    check_int(n_false, "n_false", minimum=0)
+    check_int(n_miss, "n_miss", minimum=0)
     record, A = read_run(run_dir)
     truth = _truth(record, A)
     q, best, score = A["queries"], A["best"], A["score"]
@@ -285,12 +289,6 @@ def _figure(case: GalleryCase, frames: dict[int, dict], dpi: int) -> bytes:
     return buf.getvalue()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    from dynlcd._io import atomic_write
-
-    atomic_write(path, data)
-
-
 def _facts(c: GalleryCase) -> list[tuple[str, str]]:
     out = [("retrieved frame is a true match", "yes (score below the threshold)" if c.retrieved_correct else "no"),
            ("ground-truth distance query ↔ retrieved", _fmt(c.distance_m, " m")),
@@ -304,49 +302,16 @@ def _facts(c: GalleryCase) -> list[tuple[str, str]]:
     return out
 
 
-def _html(cases, summary, images: dict[str, str]) -> str:
+def _head(summary) -> str:
+    """The page's summary paragraph (HTML)."""
     rec = summary["record"]
     meta, m = rec.get("meta", {}), summary["metrics"]
-    head = (f"config <b>{html.escape(str(rec.get('config', {}).get('name')))}</b> · "
+    return (f"config <b>{html.escape(str(rec.get('config', {}).get('name')))}</b> · "
             f"{html.escape(str(meta.get('dataset')))} {html.escape(str(meta.get('sequence')))} frames "
             f"{html.escape(str(meta.get('frames')))} · {m['n_queries']} queries, {m['n_loops']} with a loop · "
             f"AP {m['average_precision']:.3f} · recall at 100 % precision {summary['recall_at_full_precision']:.3f} "
             f"(threshold {summary['threshold']:.3f}) · {summary['n_false_total']} false positives, "
             f"{summary['n_miss_total']} misses in all")
-    parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>dynlcd failure gallery</title>",
-             "<style>body{font-family:sans-serif;margin:1em;max-width:1100px}td{padding:1px 8px}</style>"
-             "</head><body>",
-             "<h1>Failure gallery</h1>", f"<p>{head}</p>"]
-    for kind, title in (("false positive", "Top false positives"), ("miss", "Worst misses")):
-        sel = [c for c in cases if c.kind == kind]
-        parts.append(f"<h2>{title} ({len(sel)} shown)</h2>")
-        if not sel:
-            parts.append("<p>none</p>")
-        for c in sel:
-            rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>" for k, v in _facts(c))
-            parts.append(f"<div class='case' style='border:1px solid #ccc;margin:0.8em 0;padding:0.5em'>"
-                         f"<img src='{images[c.image]}' style='max-width:100%' alt='{html.escape(c.kind)} {c.query}'>"
-                         f"<table style='font-size:0.9em'>{rows}</table></div>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
-
-
-def _check_folder(out: Path) -> set[str]:
-    """Names the gallery wrote before (from its manifest); refuse a folder it did not make."""
-    if not out.exists():
-        out.mkdir()
-        return set()
-    if not out.is_dir():
-        raise FileExistsError(f"{out}: exists and is not a folder; the gallery will not replace it")
-    man = out / _MANIFEST
-    if man.is_file():
-        try:
-            return set(json.loads(man.read_text()).get("files", []))
-        except (json.JSONDecodeError, AttributeError) as exc:
-            raise FileExistsError(f"{man}: not a gallery manifest ({exc}); remove the folder to rebuild") from None
-    if any(out.iterdir()):
-        raise FileExistsError(f"{out}: a folder the gallery did not write; it will not write into it")
-    return set()
 
 
 def write_gallery(run_dir, *, n_false: int = 8, n_miss: int = 8, dataset=None, dpi: int = 80) -> Path:
@@ -373,38 +338,41 @@ def write_gallery(run_dir, *, n_false: int = 8, n_miss: int = 8, dataset=None, d
     FileExistsError
         ``gallery/`` holds files the gallery did not write.
     """
+    from dynlcd._io import OwnedFolder
+    from dynlcd.viz.gallery_page import TOOL, PageCase, older_gallery, write_page
+
+    check_gallery_args(n_false, n_miss, dpi)
     run_dir = Path(run_dir)
     cases, summary = gallery_cases(run_dir, n_false=n_false, n_miss=n_miss)
     out = run_dir / GALLERY_DIR
-    ours = _check_folder(out)
+    count = {"false positive": 0, "miss": 0}
+    for c in cases:
+        c.image = f"{'fp' if c.kind == 'false positive' else 'miss'}_{count[c.kind]:02d}_q{c.query}.png"
+        count[c.kind] += 1
+    # the folder and every name are checked before the dataset is opened and the figures drawn
+    OwnedFolder(out, TOOL, what="gallery folder", legacy=older_gallery).check(
+        [c.image for c in cases] + ["index.html", _MANIFEST])
     fr = _Frames(summary["record"], dataset)
     need = sorted({i for c in cases for i in (c.query, c.retrieved, c.true_match) if i >= 0})
     frames = {i: fr.get(i) for i in need}
     frames[-1] = {"camera": None, "bev": None, "shares": None}
-    written = []
-    images = {}
-    count = {"false positive": 0, "miss": 0}
+    page_cases = []
     for c in cases:
         c.shares = {i: frames[i]["shares"] for i in (c.query, c.retrieved, c.true_match)
                     if i >= 0 and frames[i]["shares"] is not None}
-        c.image = f"{'fp' if c.kind == 'false positive' else 'miss'}_{count[c.kind]:02d}_q{c.query}.png"
-        count[c.kind] += 1
-        written.append(c.image)
-        images[c.image] = c.image
-    names = set(written) | {"index.html", _MANIFEST}
-    clash = sorted(n for n in names if (out / n).exists() and n not in ours and n != _MANIFEST)
-    if clash:
-        raise FileExistsError(f"{out}: {clash[0]} exists and was not written by the gallery; not overwritten")
-    for c in cases:
-        _write_atomic(out / c.image, _figure(c, frames, dpi))
-    _write_atomic(out / "index.html", _html(cases, summary, images).encode())
-    _write_atomic(out / _MANIFEST, json.dumps({"files": sorted(set(written) | {"index.html"}),
-                                                "cases": [asdict(c) for c in cases]}, indent=1,
-                                               default=lambda x: None).encode())
-    for name in sorted(ours - set(written) - {"index.html", _MANIFEST}):  # our own PNGs of an earlier gallery
-        (out / name).unlink(missing_ok=True)
-    log.info("gallery: %s (%d cases)", out / "index.html", len(cases))
-    return out / "index.html"
+        section = "Top false positives" if c.kind == "false positive" else "Worst misses"
+        page_cases.append(PageCase(section, c.image, _figure(c, frames, dpi), _facts(c)))
+    manifest = {"files": sorted([c.image for c in cases] + ["index.html"]), "cases": [asdict(c) for c in cases]}
+    return write_page(out, "Failure gallery", _head(summary), page_cases, manifest=manifest)
+
+
+def check_gallery_args(n_false, n_miss, dpi) -> None:
+    """The gallery's sizes, before any work: 0..500 cases of each kind, 20..600 dpi."""
+    from dynlcd._checks import check_int
+
+    for value, name in ((n_false, "--false (n_false)"), (n_miss, "--misses (n_miss)")):
+        check_int(value, name, minimum=0, maximum=MAX_CASES)
+    check_int(dpi, "--dpi (dpi)", minimum=MIN_DPI, maximum=MAX_DPI)
 
 
 def _jpeg(png: bytes, quality: int = 80) -> bytes:

@@ -4,10 +4,10 @@ The run-folder gallery (:mod:`dynlcd.viz.gallery`) writes inside ``RUN_DIR``;
 experiments that are not ``dynlcd run`` folders (sequence matching, the
 Bayes filter) write their gallery here instead: a results folder of its own,
 marked with the project's ownership marker (:func:`dynlcd._io.mark_owned`,
-tool :data:`TOOL`). :func:`write_page` refuses a folder that exists, is not
-empty and is not marked by the gallery; every file is written atomically;
-PNGs of an earlier gallery in the same folder (listed in its marker) are
-removed, nothing else is.
+tool :data:`TOOL`, listing every file the gallery wrote). :func:`write_page`
+refuses a folder that exists, is not empty and is not marked by the gallery;
+every file is written atomically; PNGs of an earlier gallery in the same
+folder (listed in its marker) are removed, nothing else is.
 
 :func:`show_page` displays a written page in a notebook as a collapsed
 ``<details>`` block with the images embedded (so the book shows it).
@@ -19,6 +19,7 @@ import base64
 import html
 import json
 import logging
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,9 +101,33 @@ def _html(title: str, head: str, sections: list[str], cases: list[PageCase], emp
     return "\n".join(parts)
 
 
+#: File names a gallery writes (and in a folder of an older gallery, the only ones it adopts).
+_GALLERY_NAME = re.compile(r"(?:fp|miss)_\d{2,}_[A-Za-z0-9_.-]+\.png|index\.html|gallery\.json")
+
+
+def _is_gallery_name(name: str) -> bool:
+    return _GALLERY_NAME.fullmatch(name) is not None
+
+
+def older_gallery(folder: Path) -> bool:
+    """A folder an older gallery wrote (its ``gallery.json``, from before the marker listed files)."""
+    man = folder / "gallery.json"
+    return man.is_file() and not man.is_symlink()
+
+
 def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
-               sections=("Top false positives", "Worst misses"), empty: dict | None = None) -> Path:
+               sections=("Top false positives", "Worst misses"), empty: dict | None = None,
+               manifest: dict | None = None, what: str = "gallery folder") -> Path:
     """Write ``out_dir/index.html`` and the cases' PNGs; return the page's path.
+
+    The folder is an :class:`dynlcd._io.OwnedFolder` of :data:`TOOL`: every
+    file name is listed in its marker before it is written, PNGs of an
+    earlier gallery that the marker lists are removed, and nothing else is
+    touched. In a folder of an older gallery (a ``gallery.json``, no marker)
+    only files named like the gallery's own (``fp_NN_*.png``,
+    ``miss_NN_*.png``, ``index.html``, ``gallery.json``) are adopted; the file
+    list inside ``gallery.json`` is never trusted. A run interrupted half-way
+    leaves a folder the next run recognises and completes.
 
     Parameters
     ----------
@@ -116,22 +141,20 @@ def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
         Section order; every case's ``section`` must be one of them.
     empty : dict, optional
         Text shown for a section without cases.
+    manifest : dict, optional
+        Content of ``gallery.json`` (default: the title and every case's section, name and facts).
+    what : str
+        The folder's name in error messages.
 
     Raises
     ------
     dynlcd._io.OutputFolderError
         ``out_dir`` is a file, a symlink, or a non-empty folder the gallery did not write; or a
-        file the page would write exists and is not in the folder's list of the gallery's files.
+        file the page would write exists and is not one the gallery wrote.
     ValueError
         A case name that is not a plain PNG file name, a duplicate, or an unknown section.
     """
-    from dynlcd._io import (
-        MARKER_NAME,
-        OutputFolderError,
-        atomic_write,
-        check_output_dir,
-        mark_owned,
-    )
+    from dynlcd._io import OwnedFolder, listdir_names
 
     out = Path(out_dir)
     names = [c.name for c in cases]
@@ -141,43 +164,38 @@ def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
             raise ValueError(f"case {c.name}: section {c.section!r} is not one of {list(sections)}")
     if len(set(names)) != len(names):
         raise ValueError(f"cases: duplicate file names in {names}")
-    check_output_dir(out, TOOL, what="gallery folder", replace=False)
-    before: set[str] = set()
-    if out.is_dir() and (out / MARKER_NAME).is_file():
-        try:
-            before = set(json.loads((out / MARKER_NAME).read_text()).get("files", []))
-        except (ValueError, AttributeError):
-            before = set()
-    clash = sorted(n for n in set(names) | {"index.html", "gallery.json"} if (out / n).exists() and n not in before)
-    if clash:
-        raise OutputFolderError(f"gallery folder: {out / clash[0]} exists and was not written by the gallery; "
-                                "not overwritten")
-    out.mkdir(parents=True, exist_ok=True)
+    folder = OwnedFolder(out, TOOL, what=what, legacy=older_gallery, adopt=_is_gallery_name)
+    folder.clean_stale()
+    earlier = {n for n in folder.files if _is_gallery_name(n)}
+    if folder.legacy:
+        earlier |= {n for n in listdir_names(out) if _is_gallery_name(n)}
+    page = set(names) | {"index.html", "gallery.json"}
+    folder.claim(sorted(page | earlier))  # listed before anything is written (an interrupted run stays ours)
     for c in cases:
-        atomic_write(out / c.name, c.png)
-    atomic_write(out / "index.html", _html(title, head_html, list(sections), cases, empty or {}))
-    atomic_write(out / "gallery.json", json.dumps(
-        {"title": title, "cases": [{"section": c.section, "name": c.name, "facts": [list(f) for f in c.facts]}
-                                   for c in cases]}, indent=1))
-    # the marker stays small (owner_of reads at most 4 KiB): the file list only
-    mark_owned(out, TOOL, files=sorted(names + ["index.html", "gallery.json"]))
-    for name in sorted(before - set(names) - {"index.html"}):  # our own PNGs of an earlier gallery
-        if name.endswith(".png") and "/" not in name:
-            (out / name).unlink(missing_ok=True)
+        folder.write(c.name, c.png)
+    folder.write("index.html", _html(title, head_html, list(sections), cases, empty or {}))
+    if manifest is None:
+        manifest = {"title": title, "cases": [{"section": c.section, "name": c.name,
+                                               "facts": [list(f) for f in c.facts]} for c in cases]}
+    folder.write("gallery.json", json.dumps(manifest, indent=1, default=lambda x: None))
+    stale = sorted(earlier - page)  # our own PNGs of an earlier gallery
+    for name in stale:
+        folder.remove(name)
+    folder.release(stale)
     log.info("gallery: %s (%d cases)", out / "index.html", len(cases))
     return out / "index.html"
 
 
 def embedded_block(page, summary: str, *, expanded: bool = False) -> str:
     """The page's body as a collapsed ``<details>`` block, PNGs re-encoded as embedded JPEGs."""
-    from dynlcd._io import MARKER_NAME
+    from dynlcd._io import read_marker
     from dynlcd.viz.gallery import _jpeg
 
     page = Path(page)
     text = page.read_text()
-    files = json.loads((page.parent / MARKER_NAME).read_text()).get("files", [])
-    for name in files:
-        if name.endswith(".png"):
+    files = (read_marker(page.parent) or {}).get("files", [])
+    for name in files if isinstance(files, list) else []:
+        if isinstance(name, str) and name.endswith(".png") and _is_gallery_name(name):  # inside the folder only
             data = base64.b64encode(_jpeg((page.parent / name).read_bytes())).decode()
             text = text.replace(f"src='{name}'", f"src='data:image/jpeg;base64,{data}'")
     body = text.split("<body>", 1)[-1].rsplit("</body>", 1)[0]
