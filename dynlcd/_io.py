@@ -78,10 +78,10 @@ class OutputFolderError(FileExistsError):
 MARKER_MAX_BYTES = 1 << 20
 
 
-def _temp_in(folder: Path, name: str) -> tuple[int, Path]:
+def _temp_in(folder: Path, name: str, suffix: str = "") -> tuple[int, Path]:
     # fresh (O_CREAT | O_EXCL), in the target folder, and named after its writer's pid, so the
     # next run can tell a killed run's leftovers (.NAME.PID.XXXXXXXX.tmp) from a live one's
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.{os.getpid()}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.{os.getpid()}.", suffix=".tmp" + suffix)
     return fd, Path(tmp)
 
 
@@ -387,14 +387,16 @@ class OwnedFolder:
         return atomic_write_path(self._prepare(name), fill)
 
     @contextlib.contextmanager
-    def temp(self, name: str) -> Iterator[Path]:
-        """A fresh temporary file beside ``name`` (``.NAME.PID.XXXXXXXX.tmp``), removed on exit unless committed.
+    def temp(self, name: str, suffix: str = "") -> Iterator[Path]:
+        """A fresh temporary file beside ``name`` (``.NAME.PID.XXXXXXXX.tmp`` + ``suffix``), removed on exit
+        unless committed.
 
-        For writers that need a path and may fail half-way (papermill):
-        write to the yielded path, then :meth:`commit` it to a listed name.
+        For writers that need a path and may fail half-way (papermill, which
+        wants a ``.ipynb`` suffix): write to the yielded path, then
+        :meth:`commit` it to a listed name.
         """
         p = self._prepare(name)
-        fd, tmp = _temp_in(p.parent, p.name)
+        fd, tmp = _temp_in(p.parent, p.name, suffix)
         os.close(fd)
         try:
             yield tmp
@@ -461,7 +463,7 @@ def _plain_name(text: str) -> bool:
     return not any(p in ("", ".", "..") for p in text.split("/"))
 
 
-_TEMP_RE = re.compile(r"^\.(.+)\.(\d+)\.[A-Za-z0-9_]{6,}\.tmp$")
+_TEMP_RE = re.compile(r"^\.(.+)\.(\d+)\.[A-Za-z0-9_]{6,}\.tmp(?:\.[A-Za-z0-9]{1,8})?$")
 
 
 def printable(text: str) -> str:

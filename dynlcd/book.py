@@ -196,7 +196,7 @@ def execute_notebook(
     cpu0 = _cpu_seconds()
     error = None
     sockets = _ipc_dir()
-    with folder.temp(rel) as tmp:  # a fresh name beside the output, never a fixed one
+    with folder.temp(rel, ".ipynb") as tmp:  # a fresh name beside the output, never a fixed one
         try:
             papermill.execute_notebook(
                 str(src),

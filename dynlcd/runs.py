@@ -247,6 +247,9 @@ def check_run_contents(run_dir: str | Path, record: dict, arrays: dict) -> None:
             raise RunFolderError(f"{rj}: meta.convention.{key} is {v!r}; expected a number {'>=' if zero_ok else '>'} 0")
     if not isinstance(conv.get("causal", True), bool):
         raise RunFolderError(f"{rj}: meta.convention.causal is {conv.get('causal')!r}; expected true or false")
+    for key in ("dataset", "root", "sequence"):
+        if key in meta and not isinstance(meta[key], str):
+            raise RunFolderError(f"{rj}: meta.{key} is {meta[key]!r}; expected a string")
     top_k = meta.get("top_k", 100)
     if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
         raise RunFolderError(f"{rj}: meta.top_k is {top_k!r}; expected an integer >= 1")
@@ -273,6 +276,12 @@ def check_run_contents(run_dir: str | Path, record: dict, arrays: dict) -> None:
         raise RunFolderError(f"{npz}: positions[{bad}] = {pos[bad].tolist()}; expected finite metres within "
                              f"{MAX_POSITION_M:g}")
     n_frames = len(pos)
+    frames = meta.get("frames")
+    if frames is not None and not (isinstance(frames, list) and len(frames) == 2
+                                   and all(isinstance(f, int) and not isinstance(f, bool) for f in frames)
+                                   and 0 <= frames[0] and frames[1] - frames[0] == n_frames):
+        raise RunFolderError(f"{rj}: meta.frames is {frames!r}; expected [start, stop] with stop - start = "
+                             f"{n_frames} (the run's frames)")
     for name, low in (("queries", 0), ("indices", -1), ("ranked", -1), ("best", -1)):
         a = arrays[name]
         out = (a < low) | (a >= n_frames)

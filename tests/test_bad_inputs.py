@@ -17,6 +17,7 @@ the test instead of killing pytest.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -1440,6 +1441,958 @@ def test_property_set_values(key, text):
     else:
         if isinstance(v, float):
             assert np.isfinite(v)
+
+
+# --------------------------------------------------------------------------- issue 26: the newer commands
+#
+# Every case plants one bad input next to a decoy folder (a user's files and a symlink) and asserts the exact
+# refusal: exit code 1 (or the exception), one line, the argument or file named, and the decoy's listing and
+# hashes unchanged (``snapshot`` of the whole tmp folder, outside the command's own output folder).
+
+
+def decoy(tmp: Path) -> Path:
+    """A user's folder beside the command's: files, a sub-folder and a symlink that must never change."""
+    d = tmp / "decoy"
+    (d / "sub").mkdir(parents=True, exist_ok=True)
+    (d / "notes.txt").write_text("the user's notes")
+    (d / "sub" / "data.bin").write_bytes(bytes(range(256)))
+    if not (d / "link").is_symlink():
+        (d / "link").symlink_to(d / "notes.txt")
+    return d
+
+
+def _real_run(d: Path, *, frames: int = 14) -> Path:
+    """A small but complete run folder written by ``write_run`` (frames 10..13 revisit 0..3)."""
+    from dynlcd.pipeline import PIPELINE_PRESETS, RunResult, write_run
+    from dynlcd.retrieval import Candidates
+
+    pos = np.c_[np.arange(frames) * 30.0, np.zeros(frames)]
+    pos[10:14] = pos[0:4] + [2.0, 0.0]
+    q = np.arange(5, frames)
+    idx = np.array([[(i + 1) % 5, (i + 2) % 5, (i + 3) % 5] for i in range(len(q))])
+    sims = np.tile([0.9, 0.8, 0.7], (len(q), 1))
+    best = idx[:, 0].copy()
+    score = np.linspace(0.2, 0.9, len(q))
+    ranked = np.c_[best, np.full(len(q), -1)]
+    tiers = np.c_[np.full(len(q), 2), np.full(len(q), -1)].astype(np.int8)
+    res = RunResult(Candidates(idx, sims, q), ranked, tiers, np.zeros((len(q), 2)), np.full((len(q), 2), 12), best,
+                    score, [])
+    meta = dict(dataset="kitti", root="", sequence="00", frames=[0, frames], top_k=3,
+                convention=dict(radius=4.0, min_gap=3, causal=True))
+    return write_run(d, res, PIPELINE_PRESETS["fast"], metrics={}, positions=pos, meta=meta)
+
+
+def _rehash(run: Path, edit=None, raw=None) -> None:
+    """Re-sign a hand-edited run folder (run.json lists every file's SHA-256) after ``edit(record)``."""
+    rec = json.loads((run / "run.json").read_text())
+    for n in rec["files"]:
+        rec["files"][n] = hashlib.sha256((run / n).read_bytes()).hexdigest()
+    if edit is not None:
+        edit(rec)
+    (run / "run.json").write_bytes(raw(rec) if raw else json.dumps(rec).encode())
+
+
+def _edit_npz(run: Path, fn) -> Path:
+    with np.load(run / "candidates.npz") as z:
+        a = {k: z[k] for k in z.files}
+    fn(a)
+    with open(run / "candidates.npz", "wb") as fh:
+        np.savez(fh, **a)
+    _rehash(run)
+    return run / "candidates.npz"
+
+
+def _set(a, key, index, value):
+    arr = a[key].astype(np.float64) if isinstance(value, float) and a[key].dtype.kind != "f" else a[key]
+    arr[index] = value
+    a[key] = arr
+
+
+def _run_edit(edit=None, raw=None, npz=None, name="run.json"):
+    """A run folder with one hand edit of ``run.json`` (``edit``/``raw``) or ``candidates.npz`` (``npz``)."""
+
+    def build(tmp):
+        run = _real_run(tmp / "run")
+        if npz is not None:
+            _edit_npz(run, npz)
+        else:
+            _rehash(run, edit, raw)
+        return run, name
+
+    return build
+
+
+RUN_FOLDER_EDITS = {
+    "candidate index out of range": _run_edit(npz=lambda a: _set(a, "indices", (0, 0), 999), name="indices"),
+    "candidate index -5": _run_edit(npz=lambda a: _set(a, "indices", (1, 2), -5), name="indices"),
+    "best out of range": _run_edit(npz=lambda a: _set(a, "best", 3, 14), name="best"),
+    "query out of range": _run_edit(npz=lambda a: _set(a, "queries", 0, 20), name="queries"),
+    "re-ranked out of range": _run_edit(npz=lambda a: _set(a, "ranked", (0, 0), 10**6), name="ranked"),
+    "an older layout (no 'ranked')": _run_edit(npz=lambda a: a.pop("ranked"), name="candidates.npz"),
+    "positions of 1e308": _run_edit(npz=lambda a: _set(a, "positions", (3, 0), 1e308), name="positions"),
+    "positions NaN": _run_edit(npz=lambda a: _set(a, "positions", (2, 1), float("nan")), name="positions"),
+    "indices as floats": _run_edit(npz=lambda a: a.__setitem__("indices", a["indices"] + 0.5), name="indices"),
+    "scores of another length": _run_edit(npz=lambda a: a.__setitem__("score", a["score"][:-1]), name="score"),
+    "run.json without meta": _run_edit(lambda r: r.pop("meta")),
+    "run.json with a non-UTF-8 byte": _run_edit(raw=lambda r: json.dumps(r).encode().replace(b'"kitti"', b'"kit\xfft"')),
+    "run.json not an object": _run_edit(raw=lambda r: b"[1, 2]"),
+    "radius 'four'": _run_edit(lambda r: r["meta"]["convention"].__setitem__("radius", "four"), name="radius"),
+    "radius 0": _run_edit(lambda r: r["meta"]["convention"].__setitem__("radius", 0), name="radius"),
+    "min_gap -3": _run_edit(lambda r: r["meta"]["convention"].__setitem__("min_gap", -3), name="min_gap"),
+    "causal 'yes'": _run_edit(lambda r: r["meta"]["convention"].__setitem__("causal", "yes"), name="causal"),
+    "top_k 0": _run_edit(lambda r: r["meta"].__setitem__("top_k", 0), name="top_k"),
+    "frames ['a', 'b']": _run_edit(lambda r: r["meta"].__setitem__("frames", ["a", "b"]), name="frames"),
+    "frames of another length": _run_edit(lambda r: r["meta"].__setitem__("frames", [0, 99]), name="frames"),
+    "root a number": _run_edit(lambda r: r["meta"].__setitem__("root", 5), name="meta.root"),
+    "no config name": _run_edit(lambda r: r["config"].pop("name"), name="config"),
+}
+
+
+def _eval_of(edit):
+    def build(t):
+        run, name = edit(t)
+        return ["eval", str(run)], name
+
+    return build
+
+
+EVAL_CASES.update({f"{k} (issue 26)": _eval_of(v) for k, v in RUN_FOLDER_EDITS.items()})
+COUNTS["dynlcd eval"] = len(EVAL_CASES)
+
+
+@pytest.fixture
+def no_figures(monkeypatch):
+    """Fail the test if the gallery starts drawing before the bad input was refused."""
+    from dynlcd.viz import gallery
+
+    def boom(*a, **k):
+        raise AssertionError("a figure was drawn before the bad input was refused")
+
+    monkeypatch.setattr(gallery, "_figure", boom)
+
+
+def _gal(*extra, edit=None, plant=None):
+    def build(t):
+        if edit is not None:
+            run, name = edit(t)
+        else:
+            run, name = _real_run(t / "run"), None
+        named = plant(run) if plant is not None else None
+        return ["gallery", str(run), *extra], named or name or str(run), run / "gallery"
+
+    return build
+
+
+def _user_file_at_our_name(run):
+    g = run / "gallery"
+    g.mkdir()
+    (g / "gallery.json").write_text("{}")  # an older gallery's folder (no marker) ...
+    (g / "index.html").symlink_to(run.parent / "decoy" / "notes.txt")  # ... with a symlink at a name we write
+    return "index.html"
+
+
+def _gallery_symlink(run):
+    (run / "gallery").symlink_to(run.parent / "decoy")
+    return "gallery"
+
+
+def _gallery_file(run):
+    (run / "gallery").write_text("a file of the user's")
+    return "gallery"
+
+
+def _foreign_gallery(run):
+    (run / "gallery").mkdir()
+    (run / "gallery" / "thesis.tex").write_text("x")
+    return "gallery"
+
+
+def _marked_by_other(run):
+    (run / "gallery").mkdir()
+    mark_owned(run / "gallery", "someone-else")
+    (run / "gallery" / "index.html").write_text("theirs")
+    return "someone-else"
+
+
+GALLERY_CASES = {
+    "--dpi 100000": _gal("--dpi", "100000", plant=lambda r: "--dpi"),
+    "--dpi 0": _gal("--dpi", "0", plant=lambda r: "--dpi"),
+    "--false -1": _gal("--false", "-1", plant=lambda r: "--false"),
+    "--misses 10^6": _gal("--misses", "1000000", plant=lambda r: "--misses"),
+    "run_dir missing": lambda t: (["gallery", str(t / "nope")], "nope", None),
+    "run_dir a file": lambda t: (["gallery", str((t / "f").write_text("x") and t / "f")], "f", None),
+    "gallery/ a symlink to a user's folder": _gal(plant=_gallery_symlink),
+    "gallery/ a file": _gal(plant=_gallery_file),
+    "gallery/ a user's folder": _gal(plant=_foreign_gallery),
+    "gallery/ marked by another tool": _gal(plant=_marked_by_other),
+    "a symlink at a name the gallery writes": _gal(plant=_user_file_at_our_name),
+    **{f"{k}": _gal(edit=v) for k, v in RUN_FOLDER_EDITS.items()
+       if k in ("candidate index out of range", "an older layout (no 'ranked')", "positions of 1e308",
+                "run.json without meta", "run.json with a non-UTF-8 byte", "radius 'four'", "frames ['a', 'b']",
+                "root a number")},
+}
+COUNTS["dynlcd gallery"] = len(GALLERY_CASES)
+
+
+@pytest.mark.parametrize("case", list(GALLERY_CASES))
+def test_dynlcd_gallery_refuses_before_drawing(tmp_path, capsys, no_figures, case):
+    decoy(tmp_path)
+    argv, name, out = GALLERY_CASES[case](tmp_path)
+    inner = snapshot(out) if out is not None and out.is_dir() and not out.is_symlink() else None
+    cli_case(tmp_path, capsys, argv, name, out=out)
+    if inner is not None:
+        assert snapshot(out) == inner, "a refused gallery changed its folder"
+    assert (tmp_path / "decoy" / "notes.txt").read_text() == "the user's notes"
+
+
+def test_issue26_1_gallery_never_follows_its_manifest_outside(tmp_path, capsys):
+    """gallery.json naming ../../notes.txt or an absolute path: both stay; only our own PNGs are replaced."""
+    from dynlcd.cli import main
+
+    d = decoy(tmp_path)
+    run = _real_run(tmp_path / "run")
+    (tmp_path / "notes.txt").write_text("beside the run folder")
+    assert main(["gallery", str(run), "--false", "2", "--misses", "1", "--dpi", "20"]) == 0
+    g = run / "gallery"
+    for forged in (g / "gallery.json", g / MARKER_NAME):  # the old list, then the marker itself, hand-edited
+        data = json.loads(forged.read_text())
+        data["files"] = [*data.get("files", []), "../../notes.txt", str(d / "notes.txt"), "sub/../../../x"]
+        forged.write_text(json.dumps(data))
+        before = snapshot(tmp_path, exclude=g)
+        assert main(["gallery", str(run), "--false", "1", "--misses", "0", "--dpi", "20"]) == 0
+        capsys.readouterr()
+        assert snapshot(tmp_path, exclude=g) == before
+        assert (tmp_path / "notes.txt").read_text() == "beside the run folder"
+        assert (d / "notes.txt").read_text() == "the user's notes"
+    assert sorted(p.name for p in g.iterdir()) == [MARKER_NAME, "fp_00_q13.png", "gallery.json", "index.html"]
+
+
+def test_issue26_1_an_older_gallery_folder_is_adopted_by_name_only(tmp_path):
+    """A gallery folder from before the marker: our own file names are replaced, a user's file is kept."""
+    from dynlcd.viz.gallery import write_gallery
+
+    run = _real_run(tmp_path / "run")
+    g = run / "gallery"
+    g.mkdir()
+    (g / "gallery.json").write_text(json.dumps({"files": ["../../../etc/passwd", "fp_09_q1.png"]}))
+    (g / "fp_09_q1.png").write_bytes(b"an old png of ours")
+    (g / "notes.txt").write_text("mine")
+    write_gallery(run, n_false=1, n_miss=0, dpi=20)
+    assert not (g / "fp_09_q1.png").exists() and (g / "notes.txt").read_text() == "mine"
+    assert json.loads((g / MARKER_NAME).read_text())["owner"] == "dynlcd gallery"
+
+
+def test_issue26_6_gallery_interrupted_is_completed_by_the_next_run(tmp_path, monkeypatch):
+    """SIGINT after the first PNG: the next gallery run completes the folder (no manual deletion)."""
+    import dynlcd._io as io_
+    from dynlcd.viz.gallery import write_gallery
+
+    run = _real_run(tmp_path / "run")
+    real = io_.atomic_write
+    calls = {"n": 0}
+
+    def interrupted(path, *a, **k):
+        out = real(path, *a, **k)
+        calls["n"] += 1
+        if str(path).endswith(".png"):
+            raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(io_, "atomic_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_gallery(run, n_false=2, n_miss=1, dpi=20)
+    monkeypatch.setattr(io_, "atomic_write", real)
+    g = run / "gallery"
+    assert not (g / "index.html").exists()
+    dead = 2 ** 22 + 4321
+    while io_.pid_alive(dead):
+        dead += 1
+    (g / f".fp_01_q12.png.{dead}.abcdefgh.tmp").write_bytes(b"half")      # a killed run's temporary file
+    (g / f".fp_01_q12.png.{os.getpid()}.zyxwvuts.tmp").write_bytes(b"live")  # a running one's: kept
+    (g / ".notes.txt.1.abcdefgh.tmp").write_text("not a name the gallery lists")
+    page = write_gallery(run, n_false=2, n_miss=1, dpi=20)
+    assert page.is_file() and not (g / f".fp_01_q12.png.{dead}.abcdefgh.tmp").exists()
+    assert (g / f".fp_01_q12.png.{os.getpid()}.zyxwvuts.tmp").exists() and (g / ".notes.txt.1.abcdefgh.tmp").exists()
+
+
+# --------------------------------------------------------------------------- issue 26: dynlcd run
+
+
+@pytest.fixture
+def dead_address():
+    """A local TCP port nothing listens on."""
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return f"tcp://127.0.0.1:{port}"
+
+
+def _env_case(env, *over_args):
+    def build(t, monkeypatch, address):
+        for k, v in env.items():
+            monkeypatch.setenv(k, v.format(address=address))
+        return _run_args(t, **dict(over_args))
+
+    return build
+
+
+RUN26_CASES = {
+    "--workers 1000": (_env_case({}, ("--workers", "1000")), "--workers"),
+    "--workers -1": (_env_case({}, ("--workers", "-1")), "--workers"),
+    "--threads 1000": (_env_case({}, ("--threads", "1000")), "--threads"),
+    "--workers and --scheduler": (_env_case({}, ("--workers", "1"), ("--scheduler", "{address}")), "--workers"),
+    "--scheduler without a port": (_env_case({}, ("--scheduler", "tcp://127.0.0.1")), "--scheduler"),
+    "--scheduler dead address": (_env_case({}, ("--scheduler", "{address}")), "--scheduler"),
+    "$DYNLCD_SCHEDULER dead address": (_env_case({"DYNLCD_SCHEDULER": "{address}"}), "$DYNLCD_SCHEDULER"),
+    "$DYNLCD_SCHEDULER not an address": (_env_case({"DYNLCD_SCHEDULER": "localhost"}), "$DYNLCD_SCHEDULER"),
+    "--stream without --vocabulary": (_env_case({}, ("--stream", None)), "--stream"),
+    "--stream with --workers": (_env_case({}, ("--stream", None), ("--workers", "1"), ("--vocabulary", "v.pt")),
+                                "--stream"),
+}
+COUNTS["dynlcd run (issue 26: workers, scheduler, stream)"] = len(RUN26_CASES)
+
+
+@pytest.mark.parametrize("case", list(RUN26_CASES))
+def test_dynlcd_run_refuses_workers_and_schedulers_at_once(tmp_path, capsys, monkeypatch, no_pipeline, dead_address,
+                                                           case):
+    import time
+
+    decoy(tmp_path)
+    build, name = RUN26_CASES[case]
+    argv = [a.format(address=dead_address) for a in build(tmp_path, monkeypatch, dead_address)]
+    if "--vocabulary" in argv:
+        argv[argv.index("--vocabulary") + 1] = str(tmp_path / "v.pt")
+        (tmp_path / "v.pt").write_bytes(b"x")
+    t0 = time.perf_counter()
+    cli_case(tmp_path, capsys, argv, name, out=tmp_path / "run")
+    assert time.perf_counter() - t0 < 15, "a dead scheduler address was waited on"
+
+
+def test_issue26_2_scheduler_env_is_the_default_only_without_workers(monkeypatch, dead_address):
+    """--help: $DYNLCD_SCHEDULER is the default when --workers is not given; with --workers a local cluster."""
+    import distributed
+
+    from dynlcd._preflight import run_scheduler
+    from dynlcd.parallel import client
+
+    monkeypatch.setenv("DYNLCD_SCHEDULER", dead_address)
+    assert run_scheduler(None, None) == (dead_address, "$DYNLCD_SCHEDULER")
+    assert run_scheduler(None, 2) == (None, "")
+    assert run_scheduler("tcp://h:1", None) == ("tcp://h:1", "--scheduler")
+    started = {}
+
+    class Started(Exception):
+        pass
+
+    def local(*a, **k):
+        started.update(k)
+        raise Started
+
+    monkeypatch.setattr(distributed, "LocalCluster", local)
+    with pytest.raises(Started):
+        client(workers=1)  # the environment's dead address is not contacted
+    assert started["n_workers"] == 1
+
+
+def test_issue26_4_vocabulary_of_another_dimension_refused_before_the_first_frame(tmp_path, capsys, monkeypatch):
+    from dynlcd import pipeline
+    from dynlcd.netvlad import NetVLADLayer, save_layer
+
+    def boom(*a, **k):
+        raise AssertionError("frames were extracted before the vocabulary was checked")
+
+    for name in ("run", "run_stream", "extract"):
+        monkeypatch.setattr(pipeline.LoopPipeline, name, boom)
+    decoy(tmp_path)
+    save_layer(NetVLADLayer(dim=7, n_clusters=2), tmp_path / "v.pt")
+    for extra in ((), ("--stream", None)):
+        argv = _run_args(tmp_path, **{"--vocabulary": str(tmp_path / "v.pt")}, **dict([extra] if extra else []))
+        cli_case(tmp_path, capsys, argv, "--vocabulary", out=tmp_path / "run")
+    from dynlcd.pipeline import LoopPipeline
+
+    with pytest.raises(ValueError, match="7-D descriptors"):  # the library refuses it too
+        LoopPipeline("fast", netvlad=NetVLADLayer(dim=7, n_clusters=2))
+
+
+# --------------------------------------------------------------------------- issue 26: dynlcd book execute
+
+
+def mini_book_nb(root: Path) -> Path:
+    """``mini_book`` whose notebook declares ``n`` and prints it (really executable)."""
+    mini_book(root)
+    cells = [{"cell_type": "code", "metadata": {"tags": ["parameters"]}, "source": "n = 1", "outputs": [],
+              "execution_count": None, "id": "p"},
+             {"cell_type": "code", "metadata": {}, "source": "print(n)", "outputs": [], "execution_count": None,
+              "id": "q"}]
+    nb = {"cells": cells, "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
+                                                      "language": "python"}}, "nbformat": 4, "nbformat_minor": 5}
+    (root / "notebooks" / "nb.ipynb").write_text(json.dumps(nb))
+    return root
+
+
+@pytest.fixture
+def no_papermill(monkeypatch):
+    import papermill
+
+    def boom(*a, **k):
+        raise AssertionError("a notebook ran before the bad input was refused")
+
+    monkeypatch.setattr(papermill, "execute_notebook", boom)
+
+
+def _exe(*extra, plant=None, name=None):
+    def build(t):
+        root = mini_book_nb(t / "proj")
+        named = plant(root, t) if plant is not None else None
+        return ["book", "execute", "--root", str(root), "--profile", "smoke", *extra], named or name, \
+            root / "_build" / "executed"
+
+    return build
+
+
+def _executed_symlink(root, t):
+    (root / "_build").mkdir()
+    (root / "_build" / "executed").symlink_to(t / "decoy")
+    return "executed"
+
+
+def _output_symlink(root, t):
+    ex = root / "_build" / "executed" / "notebooks"
+    ex.mkdir(parents=True)
+    (ex / "nb.ipynb").symlink_to(t / "decoy" / "notes.txt")
+    return "nb.ipynb"
+
+
+def _timings_folder(root, t):
+    (root / "_build" / "executed" / "timings.json").mkdir(parents=True)
+    return "timings.json"
+
+
+def _users_file_in_marked(root, t):
+    ex = root / "_build" / "executed"
+    (ex / "notebooks").mkdir(parents=True)
+    mark_owned(ex, "dynlcd book execute", files=["timings.json"])
+    (ex / "notebooks" / "nb.ipynb").write_text("the user's own notebook")
+    return "nb.ipynb"
+
+
+BOOK_EXECUTE_CASES = {
+    "-j 0": _exe("-j", "0", name="-j"),
+    "-j -1": _exe("-j", "-1", name="-j"),
+    "-j 1000": _exe("-j", "1000", name="-j"),
+    "--timeout 0": _exe("--timeout", "0", name="--timeout"),
+    "--timeout -5": _exe("--timeout", "-5", name="--timeout"),
+    "--timeout 10^9": _exe("--timeout", "1000000000", name="--timeout"),
+    "-p a typo": _exe("-p", "nn", "5", name="-p nn"),
+    "-p a name of no notebook": _exe("-p", "quick_frames", "5", name="quick_frames"),
+    "--notebook unknown": _exe("--notebook", "nope", name="nope"),
+    "profile not YAML": _exe("--profile", "x", plant=lambda r, t: (r / "notebooks" / "params" / "x.yml").write_text(
+        "a: [1\n") and "x.yml"),
+    "executed folder a symlink": _exe(plant=_executed_symlink),
+    "a symlink at the executed copy": _exe(plant=_output_symlink),
+    "timings.json a folder": _exe(plant=_timings_folder),
+    "a user's file at an output name": _exe(plant=_users_file_in_marked),
+}
+COUNTS["dynlcd book execute"] = len(BOOK_EXECUTE_CASES)
+
+
+@pytest.mark.parametrize("case", list(BOOK_EXECUTE_CASES))
+def test_book_execute_refuses_before_any_notebook_runs(tmp_path, capsys, no_papermill, case):
+    decoy(tmp_path)
+    argv, name, out = BOOK_EXECUTE_CASES[case](tmp_path)
+    if case in ("executed folder a symlink", "a symlink at the executed copy"):
+        out = None  # the planted link itself is the input: nothing may change anywhere
+    inner = snapshot(out) if out is not None and out.is_dir() else None
+    cli_case(tmp_path, capsys, argv, name, out=out)
+    if inner is not None:
+        assert snapshot(out) == inner
+
+
+BOOK_CASES["-p a typo"] = lambda t: (_book(t, "nb", "-p", "nn", "5"), "-p nn", None)
+
+
+def test_issue26_1_book_execute_never_follows_a_planted_partial_symlink(tmp_path, capsys):
+    """The old fixed name NAME.partial.ipynb, planted as a symlink: untouched, the notebook runs, the victim stays."""
+    from dynlcd.cli import main
+
+    d = decoy(tmp_path)
+    root = mini_book_nb(tmp_path / "proj")
+    ex = root / "_build" / "executed" / "notebooks"
+    ex.mkdir(parents=True)
+    (ex / "nb.partial.ipynb").symlink_to(d / "notes.txt")
+    before = snapshot(d)
+    assert main(["book", "execute", "--root", str(root), "--profile", "smoke"]) == 0
+    assert snapshot(d) == before and (ex / "nb.partial.ipynb").is_symlink()
+    assert json.loads((ex / "nb.ipynb").read_text())["cells"]
+    assert not [p for p in ex.iterdir() if p.name.endswith(".tmp")]
+    marker = json.loads((root / "_build" / "executed" / MARKER_NAME).read_text())
+    assert "notebooks/nb.ipynb" in marker["files"] and "notebooks/nb.partial.ipynb" not in marker["files"]
+
+
+def test_issue26_4_hand_edited_timings_is_only_a_hint(tmp_path, capsys, caplog):
+    """A timings.json of the wrong shape: a warning, the notebooks run, the file is rewritten."""
+    from dynlcd import book
+
+    root = mini_book_nb(tmp_path / "proj")
+    ex = root / "_build" / "executed"
+    ex.mkdir(parents=True)
+    for bad in ({"profiles": {"smoke": []}}, {"profiles": []}, [1, 2], {"profiles": {"smoke": {"x": 5}}}):
+        (ex / book.TIMINGS_FILE).write_text(json.dumps(bad))
+        with caplog.at_level("WARNING"):
+            results = book.execute_notebooks(root, "smoke", jobs=1)
+        assert all(r.ok for r in results)
+        assert "notebooks/nb.ipynb" in book.read_timings(ex, "smoke")
+
+
+# --------------------------------------------------------------------------- issue 26: data_synth generate
+
+
+def _synth_cache(t, *extra):
+    return ["generate", *SMALL, *extra], t / "cache"
+
+
+SYNTH26_CASES = {
+    "--set preset=../escaped": lambda t: (*_synth_cache(t, "--set", "preset=../escaped"), "preset"),
+    "--set preset=/absolute": lambda t: (*_synth_cache(t, "--set", f"preset={t}/abs"), "preset"),
+    "--set preset=.hidden": lambda t: (*_synth_cache(t, "--set", "preset=.hidden"), "preset"),
+    "--set camera.blur_sigma=1e9 (17 GB kernel)": lambda t: (*_gen(t, "--set", "camera.blur_sigma=1e9"),
+                                                             "camera.blur_sigma"),
+    "--set lidar.azimuth_resolution=1e-9 (2.6 TiB)": lambda t: (*_gen(t, "--set", "lidar.azimuth_resolution=1e-9"),
+                                                                "lidar.azimuth_resolution"),
+    "--set world.lamp_spacing=1e-9 (179 GiB)": lambda t: (*_gen(t, "--set", "world.lamp_spacing=1e-9"),
+                                                          "world.lamp_spacing"),
+    "--set world.pole_spacing=1e-9 (238 GiB)": lambda t: (*_gen(t, "--set", "world.pole_spacing=1e-9"),
+                                                          "world.pole_spacing"),
+    "--set world.margin_blocks=10^6 (1.7 EiB)": lambda t: (*_gen(t, "--set", "world.margin_blocks=1000000"),
+                                                           "world.margin_blocks"),
+    "--set world.block_max=1e9 (array is too big)": lambda t: (*_gen(t, "--set", "world.block_max=1e9"),
+                                                               "world.block_max"),
+    "--set world.block_max=900 (a 4.6 km town)": lambda t: (*_gen(t, "--set", "world.block_max=900"), "world.block_max"),
+    "--set world.lot_trees=1e300 (lam value too large)": lambda t: (*_gen(t, "--set", "world.lot_trees=1e300"),
+                                                                    "world.lot_trees"),
+    "--set world.garden_shrubs=1e9": lambda t: (*_gen(t, "--set", "world.garden_shrubs=1e9"), "world.garden_shrubs"),
+    "--set traffic.crowd_size=1e30": lambda t: (*_gen(t, "--set", "traffic.crowd_size=1e30"), "traffic.crowd_size"),
+    "--set camera.noise_sigma=1e300": lambda t: (*_gen(t, "--set", "camera.noise_sigma=1e300"), "camera.noise_sigma"),
+    "--set camera.width x height 16384^2": lambda t: (*_gen(t, "--set", "camera.width=16384", "--set",
+                                                            "camera.height=16384"), "camera.width"),
+    "--set lidar.beams=1024 at 0.05 deg": lambda t: (*_gen(t, "--set", "lidar.beams=1024", "--set",
+                                                           "lidar.azimuth_resolution=0.05"), "lidar.beams"),
+    "--frames 10^9": lambda t: (*_gen(t, "--frames", "1000000000"), "frames"),
+    "--workers 1000": lambda t: (*_gen(t, "--workers", "1000"), "--workers"),
+}
+COUNTS["data_synth generate (issue 26: sizes, preset names)"] = len(SYNTH26_CASES)
+
+
+@pytest.mark.parametrize("case", list(SYNTH26_CASES))
+def test_data_synth_bounds_every_size_up_front(tmp_path, capsys, monkeypatch, no_render, case):
+    monkeypatch.setenv("DATA_SYNTH_CACHE", str(tmp_path / "cache"))
+    decoy(tmp_path)
+    argv, out, name = SYNTH26_CASES[case](tmp_path)
+    synth_case(tmp_path, capsys, argv, name, out)
+
+
+def test_issue26_5_set_traffic_fields_accepted(tmp_path):
+    from data_synth import presets
+    from data_synth.cli import check_override
+
+    assert check_override("traffic.cars", "2") == ("traffic.cars", 2.0)
+    assert presets.get("town-loop", **{"traffic.cars": 2.0}).traffic.cars == 2.0
+
+
+def test_every_numeric_config_field_has_a_bound():
+    """No number of a data_synth config is unbounded (a bound on the work it asks for)."""
+    import typing
+
+    from data_synth.config import NESTED, SynthConfig
+
+    for cls in (SynthConfig, *NESTED.values()):
+        hints = typing.get_type_hints(cls)
+        numeric = {f.name for f in dataclasses.fields(cls) if hints[f.name] in (int, float)}
+        exempt = {"seed", "sequence", "traversals", "width", "height", "beams"}  # checked by their own rules
+        assert numeric - exempt <= set(cls.LIMITS), (cls.__name__, sorted(numeric - exempt - set(cls.LIMITS)))
+
+
+# --------------------------------------------------------------------------- issue 26: the VPR-Bench converter
+
+
+def _laughs_wide(p: Path) -> Path:
+    """Ten lists of ten references to one list, nine deep: 10^9 values from a 1 KB file."""
+    x = list(range(10))
+    for _ in range(9):
+        x = [x] * 10
+    np.save(p, _obj_rows([(0, x)]), allow_pickle=True)
+    return p
+
+
+def _self_list(p: Path) -> Path:
+    x: list = [0]
+    x.append(x)
+    np.save(p, _obj_rows([(0, x)]), allow_pickle=True)
+    return p
+
+
+def _raw_element(p: Path, opcodes: bytes) -> Path:
+    """A (1, 2) object .npy whose second element is whatever ``opcodes`` push."""
+    tag = "PLACEHOLDER_0123456789"
+    np.save(p, _obj_rows([(0, tag)]), allow_pickle=True)
+    data = p.read_bytes()
+    k = data.index(tag.encode())
+    start = k - 2 if data[k - 2:k - 1] == b"\x8c" else k - 5
+    p.write_bytes(data[:start] + opcodes + data[k + len(tag):])
+    return p
+
+
+def _declares_more(p: Path) -> Path:
+    """A valid header declaring a (10^7, 2) object array, followed by a two-row pickle."""
+    import io
+
+    from numpy.lib import format as npformat
+
+    np.save(p, _obj_rows([(0, [0]), (1, [1])]), allow_pickle=True)
+    with open(p, "rb") as fh:
+        npformat.read_magic(fh)
+        npformat.read_array_header_1_0(fh)
+        body = fh.read()
+    head = io.BytesIO()
+    npformat.write_array_header_1_0(head, {"descr": "|O", "fortran_order": False, "shape": (10**7, 2)})
+    p.write_bytes(head.getvalue() + body)
+    return p
+
+
+def _vpr(make, *extra, name=None):
+    def build(t):
+        p = make(t / "gt.npy") if make is not None else None
+        args = [str(p if p is not None else t / "gt.npy"), str(t / "out.npz"), *extra]
+        return args, name or "gt.npy"
+
+    return build
+
+
+def _existing_out(p: Path) -> Path:
+    np.save(p, _obj_rows([(0, [0]), (1, [1])]), allow_pickle=True)
+    (p.parent / "out.npz").write_bytes(b"the user's own npz")
+    return p
+
+
+VPR_CLI_CASES = {
+    "billion laughs (memo reuse)": _vpr(_laughs_wide, name="billion laughs"),
+    "billion laughs, deep": _vpr(lambda p: _raw_element(p, b"]\x94" + b"".join(
+        bytes([0x68, k, 0x68, k]) + b"\x86\x94" for k in range(40))), name="gt.npy"),
+    "one row [[1e9, 0]]": _vpr(lambda p: np.save(p, _obj_rows([(10**9, [0])]), allow_pickle=True) or p),
+    "--queries 1e12": _vpr(lambda p: np.save(p, _obj_rows([(0, [0]), (1, [1])]), allow_pickle=True) or p,
+                           "--queries", str(10**12), name="--queries"),
+    "--queries 0": _vpr(lambda p: np.save(p, _obj_rows([(0, [0])]), allow_pickle=True) or p, "--queries", "0",
+                        name="--queries"),
+    "--references -1": _vpr(lambda p: np.save(p, _obj_rows([(0, [0])]), allow_pickle=True) or p, "--references",
+                            "-1", name="--references"),
+    "a self-containing list": _vpr(_self_list, name="contains itself"),
+    "300,000-deep nested list": _vpr(lambda p: _raw_element(p, b"]" * 300_000 + b"a" * 299_999), name="deeper"),
+    "a file above the size cap": _vpr(lambda p: (np.save(p, _obj_rows([(0, [0])]), allow_pickle=True),
+                                                 p.write_bytes(p.read_bytes() + b"\0" * (5 << 20)), p)[2]),
+    "a huge declared byte count": _vpr(lambda p: _raw_element(p, b"\x8e" + (2 ** 62).to_bytes(8, "little"))),
+    "a huge declared string": _vpr(lambda p: _raw_element(p, b"X" + (2 ** 31).to_bytes(4, "little"))),
+    "header declares more elements than bytes": _vpr(_declares_more, name="declares"),
+    "a global of another module": _vpr(lambda p: _raw_element(p, b"cos\nsystem\n"), name="os.system"),
+    "out not .npz": lambda t: ([str(np.save(t / "gt.npy", _obj_rows([(0, [0])]), allow_pickle=True) or t / "gt.npy"),
+                                str(t / "out.txt")], "out.txt"),
+    "out is the user's file": _vpr(_existing_out, name="out.npz"),
+    "out is a folder": lambda t: ([str(np.save(t / "gt.npy", _obj_rows([(0, [0])]), allow_pickle=True) or t / "gt.npy"),
+                                   str((t / "o.npz").mkdir() or t / "o.npz")], "o.npz"),
+}
+COUNTS["python -m dynlcd.datasets.vprbench"] = len(VPR_CLI_CASES)
+PARSER_CASES = {"billion laughs (memo reuse)", "billion laughs, deep", "a self-containing list",
+                "300,000-deep nested list", "a huge declared byte count", "a huge declared string",
+                "header declares more elements than bytes", "a global of another module"}
+
+
+@pytest.mark.parametrize("case", list(VPR_CLI_CASES))
+def test_vprbench_converter_refuses_with_bounded_work(tmp_path, capsys, case):
+    import time
+    import tracemalloc
+
+    from dynlcd.datasets.vprbench import main
+
+    decoy(tmp_path)
+    argv, name = VPR_CLI_CASES[case](tmp_path)
+    before = snapshot(tmp_path)
+    existed = (tmp_path / "out.npz").exists()
+    tracemalloc.start()
+    t0 = time.process_time()
+    rc = main(argv)
+    cpu = time.process_time() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    err = capsys.readouterr().err
+    assert rc == 1, f"accepted: {argv}"
+    assert_clear(err, name)
+    assert snapshot(tmp_path) == before and (tmp_path / "out.npz").exists() == existed
+    assert cpu < 10 and peak < 200 * 2**20, f"{cpu:.1f} CPU s, {peak / 2**20:.0f} MiB before refusing"
+    if case in PARSER_CASES:  # the pickle parser names where in the file it stopped
+        assert "byte" in err, f"no byte offset: {err}"
+
+
+# --------------------------------------------------------------------------- issue 26: the experiment cache
+
+
+def _cache(call_dir=None, env=None, experiment="x", plant=None, name=None):
+    def build(t, monkeypatch):
+        if env is not None:
+            monkeypatch.setenv("DYNLCD_EXPERIMENT_CACHE", str(env(t)))
+        named = plant(t) if plant is not None else None
+        return (call_dir(t) if call_dir else None), experiment, named or name
+
+    return build
+
+
+def _file(t, rel="cachefile"):
+    (t / rel).write_text("a file of the user's")
+    return t / rel
+
+
+def _entry_folder(t):
+    from dynlcd.experiments._base import conf_key
+
+    (t / "c" / "x" / f"{conf_key({'n': 1})}.json").mkdir(parents=True)
+    return "json"
+
+
+CACHE_CASES = {
+    "$DYNLCD_EXPERIMENT_CACHE a file": _cache(env=_file, name="cachefile"),
+    "cache_dir a file": _cache(call_dir=_file, name="cachefile"),
+    "cache_dir under a file": _cache(call_dir=lambda t: _file(t) / "deeper", name="cachefile"),
+    "the experiment's folder a file": _cache(call_dir=lambda t: t / "c",
+                                             plant=lambda t: ((t / "c").mkdir(), _file(t, "c/x"))[1] and "c/x"),
+    "the entry a folder": _cache(call_dir=lambda t: t / "c", plant=_entry_folder),
+    "experiment '../escape'": _cache(call_dir=lambda t: t / "c", experiment="../escape", name="experiment"),
+    "experiment 'a/b'": _cache(call_dir=lambda t: t / "c", experiment="a/b", name="experiment"),
+    "experiment ''": _cache(call_dir=lambda t: t / "c", experiment="", name="experiment"),
+    "experiment '.hidden'": _cache(call_dir=lambda t: t / "c", experiment=".hidden", name="experiment"),
+    "experiment with a NUL": _cache(call_dir=lambda t: t / "c", experiment="a\0b", name="experiment"),
+    "experiment '..'": _cache(call_dir=lambda t: t / "c", experiment="..", name="experiment"),
+}
+COUNTS["experiment cache (experiments._base.cached)"] = len(CACHE_CASES)
+
+
+@pytest.mark.parametrize("case", list(CACHE_CASES))
+def test_experiment_cache_refuses_before_computing(tmp_path, monkeypatch, case):
+    from dynlcd.experiments._base import cached
+
+    decoy(tmp_path)
+    cache_dir, experiment, name = CACHE_CASES[case](tmp_path, monkeypatch)
+    calls = []
+    before = snapshot(tmp_path)
+    with pytest.raises((ValueError, OSError)) as info:
+        cached(experiment, {"n": 1}, lambda: calls.append(1) or {"a": 1}, cache_dir=cache_dir)
+    assert_clear(str(info.value), name)
+    assert not calls, "the result was computed although it could not be cached"
+    assert snapshot(tmp_path) == before
+
+
+def test_experiment_cache_never_reads_through_a_symlinked_entry(tmp_path):
+    from dynlcd.experiments._base import cached, conf_key
+
+    d = decoy(tmp_path)
+    (d / "forged.json").write_text('{"a": "forged"}')
+    entry = tmp_path / "c" / "x" / f"{conf_key({'n': 1})}.json"
+    entry.parent.mkdir(parents=True)
+    entry.symlink_to(d / "forged.json")
+    assert cached("x", {"n": 1}, lambda: {"a": 1}, cache_dir=tmp_path / "c") == {"a": 1}
+    assert (d / "forged.json").read_text() == '{"a": "forged"}' and not entry.is_symlink()
+
+
+# --------------------------------------------------------------------------- issue 26: library arguments
+
+
+def _alike_edit(fn):
+    def build(tmp, sd):
+        import torch
+
+        p = tmp / "w.pth"
+        torch.save(fn({k: v.clone() for k, v in sd.items()}), p)
+        return (lambda: __import__("dynlcd.features.alike", fromlist=["x"]).load_state_dict(p, "alike-t")), "w.pth"
+
+    return build
+
+
+def _scaled_sd(sd):
+    return {k: v * 1e30 if v.is_floating_point() else v for k, v in sd.items()}
+
+
+def _neg_var(sd):
+    k = next(k for k in sd if k.endswith("running_var"))
+    sd[k] = -sd[k].abs() - 1
+    return sd
+
+
+def _positions_file(text, latlon):
+    def build(tmp, sd):
+        from dynlcd.datasets.imagefolder import read_positions
+
+        p = tmp / "pos.txt"
+        p.write_text(text)
+        return (lambda: read_positions(p, latlon=latlon)), "pos.txt"
+
+    return build
+
+
+def _lib(call, name):
+    return lambda tmp, sd: (call, name)
+
+
+LIB_CASES = {
+    "loop_pairs: unsorted times": _lib(lambda: loop_pairs(np.zeros((20, 2)), 4.0, 3, gap_unit="seconds",
+                                                          times=np.arange(20.0)[::-1]), "times"),
+    "loop_pairs: positions of 1e308": _lib(lambda: loop_pairs(np.r_[np.zeros((5, 2)), [[1e308, 0]]], 4.0, 2), "poses"),
+    "loop_pairs: positions of -1e9 m": _lib(lambda: loop_pairs(np.r_[np.zeros((5, 2)), [[-1e9, 0]]], 4.0, 2), "poses"),
+    "positions file: latitude 1000": _positions_file("1000 10\n45 10\n", True),
+    "positions file: latitude -91": _positions_file("45 10\n-91 10\n", True),
+    "positions file: longitude 500": _positions_file("45 500\n45 10\n", True),
+    "positions file: 1e9 m": _positions_file("0 0\n1e9 0\n", False),
+    "ALIKE weights scaled by 1e30": _alike_edit(_scaled_sd),
+    "ALIKE weights: negative variances": _alike_edit(_neg_var),
+    "NetVLAD layer of another dimension": _lib(lambda: __import__("dynlcd.netvlad", fromlist=["x"]).check_layer_for(
+        __import__("dynlcd.netvlad", fromlist=["x"]).NetVLADLayer(dim=7, n_clusters=2),
+        type("E", (), {"dim": 64, "name": "alike-t"})()), "7-D"),
+}
+COUNTS["library arguments (loop_pairs, read_positions, ALIKE, NetVLAD)"] = len(LIB_CASES)
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+@pytest.mark.parametrize("case", list(LIB_CASES))
+def test_library_arguments_refused(tmp_path, alike_sd, case):
+    decoy(tmp_path)
+    call, name = LIB_CASES[case](tmp_path, alike_sd)
+    before = snapshot(tmp_path)
+    with pytest.raises((ValueError, OSError)) as info:
+        call()
+    assert_clear(str(info.value), name)
+    assert snapshot(tmp_path) == before
+
+
+def test_published_alike_weights_still_load(shared_data):
+    from dynlcd.features.alike import load_state_dict
+
+    for v in ("alike-t", "alike-s", "alike-n", "alike-l"):
+        load_state_dict(shared_data / "weights" / "alike" / f"{v}.pth", v)
+
+
+# --------------------------------------------------------------------------- issue 26: the owned-folder rules
+
+
+def test_owned_folder_names_stay_inside(tmp_path):
+    from dynlcd._io import OwnedFolder
+
+    d = decoy(tmp_path)
+    f = OwnedFolder(tmp_path / "out", "t")
+    for bad in ("../x", "/etc/passwd", "", ".", "a/../../x", "a//b", "a\\b", MARKER_NAME, str(d / "notes.txt")):
+        with pytest.raises(OutputFolderError):
+            f.child(bad)
+    f.claim(["a/b.txt"])
+    f.write("a/b.txt", "ours")
+    (tmp_path / "out" / "a" / "c.txt").write_text("theirs")
+    with pytest.raises(OutputFolderError, match="not written by t"):
+        f.remove("a/c.txt")
+    with pytest.raises(OutputFolderError, match="not written by t"):
+        f.claim(["a/c.txt"])
+    (tmp_path / "out" / "link").symlink_to(d)
+    with pytest.raises(OutputFolderError, match="symlink"):
+        f.child("link/notes.txt")
+    assert f.remove("a/b.txt") and (tmp_path / "out" / "a" / "c.txt").read_text() == "theirs"
+    assert (d / "notes.txt").read_text() == "the user's notes"
+    again = OwnedFolder(tmp_path / "out", "t")  # the marker lists what was claimed
+    assert again.files == {"a/b.txt"}
+
+
+def test_owned_folder_temp_names_are_fresh(tmp_path):
+    from dynlcd._io import OwnedFolder
+
+    d = decoy(tmp_path)
+    f = OwnedFolder(tmp_path / "out", "t")
+    f.claim(["x.txt"])
+    (tmp_path / "out" / "x.txt.partial").symlink_to(d / "notes.txt")
+    with f.temp("x.txt") as tmp:
+        assert tmp.parent == tmp_path / "out" and tmp.name.startswith(f".x.txt.{os.getpid()}.")
+        tmp.write_text("new")
+        f.commit(tmp, "x.txt")
+    assert (tmp_path / "out" / "x.txt").read_text() == "new" and (d / "notes.txt").read_text() == "the user's notes"
+    with pytest.raises(RuntimeError):
+        with f.temp("x.txt") as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed half-way")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [MARKER_NAME, "x.txt", "x.txt.partial"]
+
+
+# --------------------------------------------------------------------------- issue 26: the pickle parser, fuzzed
+
+#: Opcodes (with arguments) a random stream is made of: every kind the parser reads, and some it refuses.
+_OPS = [b"(", b"]", b")", b"l", b"t", b"\x85", b"\x86", b"\x87", b"a", b"e", b"\x94", b"N", b"\x88", b"\x89",
+        b"K\x01", b"K\x07", b"M\x00\x01", b"J\xff\xff\xff\x7f", b"G?\xf0\x00\x00\x00\x00\x00\x00", b"\x8c\x01a",
+        b"X\x01\x00\x00\x00b", b"C\x02ab", b"q\x00", b"q\x01", b"h\x00", b"h\x01", b"h\x02", b"0", b"2", b"R", b"b",
+        b"\x8a\x01\x05", b"cnumpy\nndarray\n", b"cnumpy.core.multiarray\n_reconstruct\n", b"cnumpy\ndtype\n",
+        b"cos\nsystem\n", b"}", b"s", b"\x93", b"\x80\x04", b"."]
+
+
+@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=st.lists(st.sampled_from(_OPS), max_size=120), reps=st.integers(0, 12))
+def test_property_random_opcode_streams_bounded(tmp_path, ops, reps):
+    """Any opcode stream: an object array or one clear line, within 1 CPU s and 50 MiB, never unpickled."""
+    import time
+    import tracemalloc
+
+    p = tmp_path / "o.npy"
+    np.save(p, _obj_rows([(0, [0])]), allow_pickle=True)
+    body = b"".join(ops)
+    body = body + (b"h\x00" * (reps * 20)) + b"."
+    p.write_bytes(p.read_bytes()[:128] + b"\x80\x02" + body)
+    tracemalloc.start()
+    t0 = time.process_time()
+    try:
+        out = read_object_npy(p)
+    except UnsafeNpyError as e:
+        assert_clear(str(e), str(p))
+    else:
+        assert isinstance(out, np.ndarray) and out.dtype == object
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert time.process_time() - t0 < 1.0 and peak < 50 * 2**20
+    assert not (tmp_path / "PWNED").exists()
+
+
+@settings(max_examples=40, deadline=3000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(width=st.integers(2, 12), depth=st.integers(1, 12))
+def test_property_memo_reuse_never_expands_beyond_the_file(tmp_path, width, depth):
+    """Shared references: accepted while the structure is no larger than the file, refused beyond, fast either way."""
+    import time
+
+    x: list = [0]
+    for _ in range(depth):
+        x = [x] * width
+    p = tmp_path / "m.npy"
+    np.save(p, _obj_rows([(0, x)]), allow_pickle=True)
+    size = p.stat().st_size
+    t0 = time.process_time()
+    try:
+        read_object_npy(p)
+        accepted = True
+    except UnsafeNpyError as e:
+        assert_clear(str(e), str(p))
+        accepted = False
+    assert time.process_time() - t0 < 1.0
+    expanded = sum(width ** k for k in range(1, depth + 1)) + 1
+    if expanded > size:
+        assert not accepted
+
+
+def test_issue26_3_real_corridor_parses_in_well_under_a_second(shared_data):
+    import time
+
+    t0 = time.process_time()
+    arr = read_object_npy(shared_data / "corridor" / "ground_truth_new.npy")
+    assert arr.shape == (111, 2) and time.process_time() - t0 < 1.0
 
 
 def test_campaign_size():

@@ -339,7 +339,7 @@ def write_gallery(run_dir, *, n_false: int = 8, n_miss: int = 8, dataset=None, d
         ``gallery/`` holds files the gallery did not write.
     """
     from dynlcd._io import OwnedFolder
-    from dynlcd.viz.gallery_page import TOOL, PageCase, older_gallery, write_page
+    from dynlcd.viz.gallery_page import TOOL, PageCase, is_gallery_name, older_gallery, write_page
 
     check_gallery_args(n_false, n_miss, dpi)
     run_dir = Path(run_dir)
@@ -350,7 +350,7 @@ def write_gallery(run_dir, *, n_false: int = 8, n_miss: int = 8, dataset=None, d
         c.image = f"{'fp' if c.kind == 'false positive' else 'miss'}_{count[c.kind]:02d}_q{c.query}.png"
         count[c.kind] += 1
     # the folder and every name are checked before the dataset is opened and the figures drawn
-    OwnedFolder(out, TOOL, what="gallery folder", legacy=older_gallery).check(
+    OwnedFolder(out, TOOL, what="gallery folder", legacy=older_gallery, adopt=is_gallery_name).check(
         [c.image for c in cases] + ["index.html", _MANIFEST])
     fr = _Frames(summary["record"], dataset)
     need = sorted({i for c in cases for i in (c.query, c.retrieved, c.true_match) if i >= 0})

@@ -105,7 +105,7 @@ def _html(title: str, head: str, sections: list[str], cases: list[PageCase], emp
 _GALLERY_NAME = re.compile(r"(?:fp|miss)_\d{2,}_[A-Za-z0-9_.-]+\.png|index\.html|gallery\.json")
 
 
-def _is_gallery_name(name: str) -> bool:
+def is_gallery_name(name: str) -> bool:
     return _GALLERY_NAME.fullmatch(name) is not None
 
 
@@ -164,11 +164,11 @@ def write_page(out_dir, title: str, head_html: str, cases: list[PageCase], *,
             raise ValueError(f"case {c.name}: section {c.section!r} is not one of {list(sections)}")
     if len(set(names)) != len(names):
         raise ValueError(f"cases: duplicate file names in {names}")
-    folder = OwnedFolder(out, TOOL, what=what, legacy=older_gallery, adopt=_is_gallery_name)
+    folder = OwnedFolder(out, TOOL, what=what, legacy=older_gallery, adopt=is_gallery_name)
     folder.clean_stale()
-    earlier = {n for n in folder.files if _is_gallery_name(n)}
+    earlier = {n for n in folder.files if is_gallery_name(n)}
     if folder.legacy:
-        earlier |= {n for n in listdir_names(out) if _is_gallery_name(n)}
+        earlier |= {n for n in listdir_names(out) if is_gallery_name(n)}
     page = set(names) | {"index.html", "gallery.json"}
     folder.claim(sorted(page | earlier))  # listed before anything is written (an interrupted run stays ours)
     for c in cases:
@@ -195,7 +195,7 @@ def embedded_block(page, summary: str, *, expanded: bool = False) -> str:
     text = page.read_text()
     files = (read_marker(page.parent) or {}).get("files", [])
     for name in files if isinstance(files, list) else []:
-        if isinstance(name, str) and name.endswith(".png") and _is_gallery_name(name):  # inside the folder only
+        if isinstance(name, str) and name.endswith(".png") and is_gallery_name(name):  # inside the folder only
             data = base64.b64encode(_jpeg((page.parent / name).read_bytes())).decode()
             text = text.replace(f"src='{name}'", f"src='data:image/jpeg;base64,{data}'")
     body = text.split("<body>", 1)[-1].rsplit("</body>", 1)[0]
