@@ -110,12 +110,9 @@ def _check_args(args) -> None:
         if v is not None and v < (0 if name == "seed" else 1):
             raise ArgumentError(f"--{name}: expected {'>= 0' if name == 'seed' else '>= 1'}, got {v}")
     if getattr(args, "workers", None) is not None:
-        import os
+        from dynlcd.parallel import default_workers
 
-        try:
-            cpus = len(os.sched_getaffinity(0))
-        except AttributeError:  # not Linux
-            cpus = os.cpu_count() or 1
+        cpus = default_workers()  # the CPUs this process may use
         if args.workers > cpus:
             raise ArgumentError(f"--workers: expected 1 to {cpus} (the CPUs this machine gives the process), "
                                 f"got {args.workers}")

@@ -45,14 +45,14 @@ def _check_min_gap(value) -> None:
         check_positive(value, "--min-gap", allow_zero=True)
 
 
-def check_cpus(value, what: str) -> int:
-    """A count of parallel processes: an integer from 1 to the CPUs this process may use."""
+def check_cpus(value, what: str, hint: str = "") -> int:
+    """A count of parallel processes or threads: an integer from 1 to the CPUs this process may use."""
     from dynlcd.parallel import default_workers
 
     n = default_workers()
     if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= n:
         raise ValueError(f"{what}: expected an integer from 1 to {n} (the CPUs this machine gives the process), "
-                         f"got {value!r}; for more, start a Dask cluster and pass --scheduler")
+                         f"got {value!r}{hint}")
     return value
 
 
@@ -109,7 +109,7 @@ def check_run_args(args) -> Path:
     if workers is not None and scheduler is not None:
         raise ValueError("--workers, --scheduler: give one (--workers starts a local cluster, --scheduler joins one)")
     if workers is not None:
-        check_cpus(workers, "--workers")
+        check_cpus(workers, "--workers", "; for more, start a Dask cluster and pass --scheduler")
     address, source = run_scheduler(scheduler, workers)
     stream = getattr(args, "stream", False)
     if stream and not args.vocabulary:

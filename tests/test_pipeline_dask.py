@@ -129,7 +129,7 @@ def test_cli_run_with_workers_writes_the_serial_run_folder(kitti_root, tmp_path,
     assert _folder(tmp_path / "serial") == _folder(tmp_path / "dask")
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--workers", "0"]) == 1
-    assert "--workers: expected an integer >= 1, got 0" in capsys.readouterr().err
+    assert "--workers: expected an integer from 1 to" in capsys.readouterr().err
     assert main([*args, "--out", str(tmp_path / "bad"), "--scheduler", "host:1"]) == 1
     assert "--scheduler: expected an address like tcp://host:8786" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
