@@ -1560,15 +1560,20 @@ EVAL_CASES.update({f"{k} (issue 26)": _eval_of(v) for k, v in RUN_FOLDER_EDITS.i
 COUNTS["dynlcd eval"] = len(EVAL_CASES)
 
 
-@pytest.fixture
-def no_figures(monkeypatch):
-    """Fail the test if the gallery starts drawing before the bad input was refused."""
-    from dynlcd.viz import gallery
+def forbid(monkeypatch, target, name: str, what: str) -> None:
+    """Make ``target.name`` fail the test: the expensive step ``what`` must not be reached."""
 
     def boom(*a, **k):
-        raise AssertionError("a figure was drawn before the bad input was refused")
+        raise AssertionError(f"{what} before the bad input was refused")
 
-    monkeypatch.setattr(gallery, "_figure", boom)
+    monkeypatch.setattr(target, name, boom)
+
+
+@pytest.fixture
+def no_figures(monkeypatch):
+    from dynlcd.viz import gallery
+
+    forbid(monkeypatch, gallery, "_figure", "a figure was drawn")
 
 
 def _gal(*extra, edit=None, plant=None):
@@ -1801,11 +1806,8 @@ def test_issue26_4_vocabulary_of_another_dimension_refused_before_the_first_fram
     from dynlcd import pipeline
     from dynlcd.netvlad import NetVLADLayer, save_layer
 
-    def boom(*a, **k):
-        raise AssertionError("frames were extracted before the vocabulary was checked")
-
     for name in ("run", "run_stream", "extract"):
-        monkeypatch.setattr(pipeline.LoopPipeline, name, boom)
+        forbid(monkeypatch, pipeline.LoopPipeline, name, "frames were extracted")
     decoy(tmp_path)
     save_layer(NetVLADLayer(dim=7, n_clusters=2), tmp_path / "v.pt")
     for extra in ((), ("--stream", None)):
@@ -1837,10 +1839,7 @@ def mini_book_nb(root: Path) -> Path:
 def no_papermill(monkeypatch):
     import papermill
 
-    def boom(*a, **k):
-        raise AssertionError("a notebook ran before the bad input was refused")
-
-    monkeypatch.setattr(papermill, "execute_notebook", boom)
+    forbid(monkeypatch, papermill, "execute_notebook", "a notebook ran")
 
 
 def _exe(*extra, plant=None, name=None):
@@ -1912,6 +1911,7 @@ def test_book_execute_refuses_before_any_notebook_runs(tmp_path, capsys, no_pape
 
 
 BOOK_CASES["-p a typo"] = lambda t: (_book(t, "nb", "-p", "nn", "5"), "-p nn", None)
+COUNTS["dynlcd book run"] = len(BOOK_CASES)
 
 
 def test_issue26_1_book_execute_never_follows_a_planted_partial_symlink(tmp_path, capsys):
@@ -1958,24 +1958,14 @@ SYNTH26_CASES = {
     "--set preset=../escaped": lambda t: (*_synth_cache(t, "--set", "preset=../escaped"), "preset"),
     "--set preset=/absolute": lambda t: (*_synth_cache(t, "--set", f"preset={t}/abs"), "preset"),
     "--set preset=.hidden": lambda t: (*_synth_cache(t, "--set", "preset=.hidden"), "preset"),
-    "--set camera.blur_sigma=1e9 (17 GB kernel)": lambda t: (*_gen(t, "--set", "camera.blur_sigma=1e9"),
-                                                             "camera.blur_sigma"),
-    "--set lidar.azimuth_resolution=1e-9 (2.6 TiB)": lambda t: (*_gen(t, "--set", "lidar.azimuth_resolution=1e-9"),
-                                                                "lidar.azimuth_resolution"),
-    "--set world.lamp_spacing=1e-9 (179 GiB)": lambda t: (*_gen(t, "--set", "world.lamp_spacing=1e-9"),
-                                                          "world.lamp_spacing"),
-    "--set world.pole_spacing=1e-9 (238 GiB)": lambda t: (*_gen(t, "--set", "world.pole_spacing=1e-9"),
-                                                          "world.pole_spacing"),
-    "--set world.margin_blocks=10^6 (1.7 EiB)": lambda t: (*_gen(t, "--set", "world.margin_blocks=1000000"),
-                                                           "world.margin_blocks"),
-    "--set world.block_max=1e9 (array is too big)": lambda t: (*_gen(t, "--set", "world.block_max=1e9"),
-                                                               "world.block_max"),
-    "--set world.block_max=900 (a 4.6 km town)": lambda t: (*_gen(t, "--set", "world.block_max=900"), "world.block_max"),
-    "--set world.lot_trees=1e300 (lam value too large)": lambda t: (*_gen(t, "--set", "world.lot_trees=1e300"),
-                                                                    "world.lot_trees"),
-    "--set world.garden_shrubs=1e9": lambda t: (*_gen(t, "--set", "world.garden_shrubs=1e9"), "world.garden_shrubs"),
-    "--set traffic.crowd_size=1e30": lambda t: (*_gen(t, "--set", "traffic.crowd_size=1e30"), "traffic.crowd_size"),
-    "--set camera.noise_sigma=1e300": lambda t: (*_gen(t, "--set", "camera.noise_sigma=1e300"), "camera.noise_sigma"),
+    **{f"--set {kv}{note}": (lambda t, kv=kv: (*_gen(t, "--set", kv), kv.split("=")[0])) for kv, note in (
+        # what each asked for on main, where the validator let it through
+        ("camera.blur_sigma=1e9", " (a 17 GB kernel)"), ("lidar.azimuth_resolution=1e-9", " (2.6 TiB)"),
+        ("world.lamp_spacing=1e-9", " (179 GiB)"), ("world.pole_spacing=1e-9", " (238 GiB)"),
+        ("world.margin_blocks=1000000", " (1.7 EiB)"), ("world.block_max=1e9", " (array is too big)"),
+        ("world.block_max=900", " (a 4.6 km town)"), ("world.lot_trees=1e300", " (lam value too large)"),
+        ("world.garden_shrubs=1e9", " (ran until killed)"), ("traffic.crowd_size=1e30", ""),
+        ("camera.noise_sigma=1e300", " (OverflowError)"), ("step=1e-9", " (a 1e9-frame route)"))},
     "--set camera.width x height 16384^2": lambda t: (*_gen(t, "--set", "camera.width=16384", "--set",
                                                             "camera.height=16384"), "camera.width"),
     "--set lidar.beams=1024 at 0.05 deg": lambda t: (*_gen(t, "--set", "lidar.beams=1024", "--set",
