@@ -408,6 +408,7 @@ class OwnedFolder:
         p = self._prepare(name)
         if Path(tmp).parent.resolve() != p.parent.resolve():
             raise ValueError(f"commit: {tmp} is not beside {p}")
+        os.chmod(tmp, 0o644 & ~_umask())  # mkstemp made it private; the result is an ordinary file
         os.replace(tmp, p)
         return p
 

@@ -1556,8 +1556,15 @@ def _eval_of(edit):
     return build
 
 
-EVAL_CASES.update({f"{k} (issue 26)": _eval_of(v) for k, v in RUN_FOLDER_EDITS.items()})
-COUNTS["dynlcd eval"] = len(EVAL_CASES)
+EVAL26_CASES = {k: _eval_of(v) for k, v in RUN_FOLDER_EDITS.items()}
+COUNTS["dynlcd eval"] = len(EVAL_CASES) + len(EVAL26_CASES)
+
+
+@pytest.mark.parametrize("case", list(EVAL26_CASES))
+def test_dynlcd_eval_refuses_hand_edited_run_folders(tmp_path, capsys, case):
+    decoy(tmp_path)
+    argv, name = EVAL26_CASES[case](tmp_path)
+    cli_case(tmp_path, capsys, argv, name)
 
 
 def forbid(monkeypatch, target, name: str, what: str) -> None:
@@ -1910,8 +1917,15 @@ def test_book_execute_refuses_before_any_notebook_runs(tmp_path, capsys, no_pape
         assert snapshot(out) == inner
 
 
-BOOK_CASES["-p a typo"] = lambda t: (_book(t, "nb", "-p", "nn", "5"), "-p nn", None)
-COUNTS["dynlcd book run"] = len(BOOK_CASES)
+def test_book_run_refuses_a_parameter_no_notebook_declares(tmp_path, capsys, no_execute):
+    decoy(tmp_path)
+    root = mini_book_nb(tmp_path / "proj")
+    argv = ["book", "run", "nb", "--root", str(root), "--profile", "smoke", "-p", "nn", "5"]
+    cli_case(tmp_path, capsys, argv, "-p nn", out=root / "_build")
+    assert not (root / "_build").exists()
+
+
+COUNTS["dynlcd book run"] = len(BOOK_CASES) + 1
 
 
 def test_issue26_1_book_execute_never_follows_a_planted_partial_symlink(tmp_path, capsys):
@@ -2297,7 +2311,7 @@ def test_owned_folder_names_stay_inside(tmp_path):
 
 
 def test_owned_folder_temp_names_are_fresh(tmp_path):
-    from dynlcd._io import OwnedFolder
+    from dynlcd._io import OwnedFolder, _umask
 
     d = decoy(tmp_path)
     f = OwnedFolder(tmp_path / "out", "t")
@@ -2308,6 +2322,7 @@ def test_owned_folder_temp_names_are_fresh(tmp_path):
         tmp.write_text("new")
         f.commit(tmp, "x.txt")
     assert (tmp_path / "out" / "x.txt").read_text() == "new" and (d / "notes.txt").read_text() == "the user's notes"
+    assert (tmp_path / "out" / "x.txt").stat().st_mode & 0o777 == 0o644 & ~_umask()
     with pytest.raises(RuntimeError):
         with f.temp("x.txt") as tmp:
             tmp.write_text("half")
