@@ -1985,6 +1985,8 @@ SYNTH26_CASES = {
     "--set lidar.beams=1024 at 0.05 deg": lambda t: (*_gen(t, "--set", "lidar.beams=1024", "--set",
                                                            "lidar.azimuth_resolution=0.05"), "lidar.beams"),
     "--frames 10^9": lambda t: (*_gen(t, "--frames", "1000000000"), "frames"),
+    "$DATA_SYNTH_CACHE a file": lambda t: (["generate", *SMALL], (t / "cache").write_text("x") and t / "cache",
+                                           "DATA_SYNTH_CACHE"),
     "--workers 1000": lambda t: (*_gen(t, "--workers", "1000"), "--workers"),
 }
 COUNTS["data_synth generate (issue 26: sizes, preset names)"] = len(SYNTH26_CASES)
