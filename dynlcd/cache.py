@@ -356,8 +356,31 @@ def _write_atomic(path: Path, data: bytes) -> None:
     atomic_write(path, data)
 
 
+def _check_entry(path: Path, name: str) -> None:
+    """Refuse, before any work, an entry that could not be stored: a file where a folder goes, an unwritable
+    folder, or a folder where the entry goes (a result that cannot be stored is not computed)."""
+    folder = path.parent
+    hint = "set $DYNLCD_EXPERIMENT_CACHE to a folder (or pass use_cache=False)"
+    for p in (folder, *folder.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                raise NotADirectoryError(f"experiment cache: {p} is a file, so results cannot be stored in {folder}; "
+                                         f"{hint}")
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise PermissionError(f"experiment cache: {p} is not writable, so results cannot be stored; {hint}")
+            break
+    if path.is_dir() and not path.is_symlink():
+        raise IsADirectoryError(f"experiment cache: {path} is a folder, not a cached result; remove it or {hint}")
+
+
 def _read_json_entry(path: Path, k: Key) -> tuple[bool, Any]:
-    """``(True, result)`` for an intact entry of ``k``, else ``(False, None)`` (a damaged one is logged)."""
+    """``(True, result)`` for an intact entry of ``k``, else ``(False, None)`` (a damaged one is logged).
+
+    An entry that is a symlink is never read through (it is replaced by the entry written next).
+    """
+    if path.is_symlink():
+        log.warning("%s: cache entry %s is a symlink; not followed, recomputed", k.name, path)
+        return False, None
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -426,6 +449,7 @@ def cached(name: str, conf: Any, compute: Callable[[], Any], *, inputs: Iterable
         return plain(_compute(compute))
     k = key(name, conf, inputs=inputs, extra=extra)
     path = cache_root(cache_dir) / name / f"{k.digest}.json"
+    _check_entry(path, name)
     ok, out = _read_json_entry(path, k)
     if ok:
         log.info("%s: cached result %s", name, path)
@@ -453,8 +477,10 @@ def cached_arrays(name: str, conf: Any, compute: Callable[[], Mapping[str, np.nd
     k = key(name, conf, inputs=inputs, extra=extra)
     folder = cache_root(cache_dir) / name
     npz, rec = folder / f"{k.digest}.npz", folder / f"{k.digest}.json"
+    _check_entry(npz, name)
+    _check_entry(rec, name)
     ok, meta = _read_json_entry(rec, k)
-    if ok and npz.is_file():
+    if ok and npz.is_file() and not npz.is_symlink():
         if file_sha256(npz) == meta.get("npz_sha256"):
             try:
                 with np.load(npz, allow_pickle=False) as z:
@@ -492,6 +518,7 @@ def cached_file(name: str, conf: Any, write: Callable[[Path], Any], filename: st
     k = key(name, conf, inputs=inputs, extra=extra)
     folder = entry_dir(k, cache_dir)
     path, rec = folder / filename, folder / ".entry.json"
+    _check_entry(rec, name)
     ok, meta = _read_json_entry(rec, k)
     if ok and path.is_file() and file_sha256(path) == meta.get("sha256") and meta.get("file") == filename:
         return path

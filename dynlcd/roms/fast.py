@@ -394,7 +394,7 @@ class RomsMap:
             splits = []
             if use1 and use2:
                 Z1, Z2 = s1 * full(V).astype(np.float64), s2 * full(W).astype(np.float64)
-                splits = [Z1, lambda C: C - Z2, lambda C: 0.5 * (Z1 + C - Z2)]
+                splits = [Z1, lambda C, Z2=Z2: C - Z2, lambda C, Z1=Z1, Z2=Z2: 0.5 * (Z1 + C - Z2)]
             dual, theta_f, C, tg = self.certify(theta, B64, lam1, lam2, splits)
             for cand in ([X] if use1 else []) + ([Y] if use2 else []):
                 cand = cand.astype(np.float64)
