@@ -117,10 +117,11 @@ class SequencePlan:
 def _world_and_route(cfg: SynthConfig):
     """Static world, road centre line and parking slots for the route kind."""
     rng = rng_for(cfg.seed, STREAM["world"])
-    if cfg.route in ("town-loop", "multi-traversal"):
+    if cfg.route in ("town-loop", "town-nested", "multi-traversal"):
+        from data_synth.route import TOWN_ROUTES
         from data_synth.town import build_town
 
-        world, route, slots = build_town(cfg.world, rng, cfg.seed)
+        world, route, slots = build_town(cfg.world, rng, cfg.seed, TOWN_ROUTES.get(cfg.route, TOWN_ROUTES["town-loop"]))
         if cfg.route == "multi-traversal":
             m = cfg.world.margin_blocks
             xs, ys = world.info["xs"], world.info["ys"]

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 #: Trajectory kinds understood by the generator.
-ROUTES = ("town-loop", "kitti-trajectory", "multi-traversal", "corridor")
+ROUTES = ("town-loop", "town-nested", "kitti-trajectory", "multi-traversal", "corridor")
 SEASONS = ("spring", "summer", "autumn", "winter")
 WEATHERS = ("clear", "overcast", "fog", "rain", "snow")
 
@@ -154,6 +154,8 @@ class WorldConfig:
     pole_spacing: float = 0.0       # mean spacing of extra kerb-side poles (bollards, posts); 0 = none
     tree_trunk_scale: float = 1.0   # trunk height factor (< 1: crowns low enough for the LiDAR's +2 deg beam)
     porous_foliage: bool = False    # street-tree crowns as loose clusters of small spheres (rays pass between)
+    ground_relief: float = 0.0      # LiDAR: the ground's height varies within +-this (m) about its plane (0: flat)
+    ground_relief_scale: float = 4.0  # metres between the coarsest bumps of the relief
 
     def validate(self, name: str = "world") -> None:
         _positive(f"{name}.block_min", self.block_min)
@@ -180,9 +182,12 @@ class WorldConfig:
                              f"{self.building_width_min}, {self.building_width_max}")
         if self.gap_max < 2:
             raise ValueError(f"{name}.gap_max must be >= 2 m, got {self.gap_max}")
-        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees"):
+        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees", "ground_relief"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
+        _positive(f"{name}.ground_relief_scale", self.ground_relief_scale)
+        if self.ground_relief > 0.5:
+            raise ValueError(f"{name}.ground_relief must be <= 0.5 m (a bumpy road, not a hill), got {self.ground_relief}")
         if not 0 <= self.height_spread < 1:
             raise ValueError(f"{name}.height_spread must be in [0, 1), got {self.height_spread}")
         if self.margin_blocks < 0:
@@ -234,7 +239,8 @@ class SynthConfig:
     Attributes
     ----------
     route : str
-        ``town-loop``, ``kitti-trajectory``, ``multi-traversal`` or ``corridor``.
+        ``town-loop``, ``town-nested`` (loops sharing streets in one direction), ``kitti-trajectory``,
+        ``multi-traversal`` or ``corridor``.
     seed : int
         Seed of the town, its traffic and the sensor noise. Different seeds
         give different towns.

@@ -110,6 +110,42 @@ def ground_hit(dz, ground_z: float, max_range: float):
     return np.where(ok, t, INF).astype(np.float32), ok
 
 
+def ground_relief(x, y, amplitude: float, scale: float, seed: int) -> np.ndarray:
+    """Height (m) of an uneven road above its plane at world ``(x, y)``: world-fixed, within +-amplitude.
+
+    Three octaves of value noise with the coarsest lattice ``scale`` metres apart, centred on 0: the
+    same place has the same bumps on every visit, two places have different ones.
+    """
+    from data_synth.noise import fbm
+
+    n = fbm(np.asarray(x) / scale, np.asarray(y) / scale, seed=seed, octaves=3)
+    return (np.float32(2.0 * amplitude) * (n - np.float32(0.5))).astype(np.float32)
+
+
+def relief_hit(t, ok, D, origin, ground_z: float, max_range: float, amplitude: float, scale: float, seed: int,
+               steps: int = 2):
+    """Ground hits ``t`` of :func:`ground_hit` moved onto the relief ``ground_z + ground_relief(x, y)``.
+
+    A few fixed-point steps ``t = (ground_z + h(x(t), y(t)) - o_z) / d_z`` along each ray (the relief
+    is smooth and a few centimetres high, so two steps land within millimetres).
+    """
+    dz = D[2]
+    tt = t.copy()
+    sel = np.flatnonzero(ok.ravel())
+    if not len(sel):
+        return t, ok
+    dx, dy, dzs = D[0].ravel()[sel], D[1].ravel()[sel], dz.ravel()[sel]
+    ts = tt.ravel()[sel].astype(np.float64)
+    for _ in range(steps):
+        h = ground_relief(origin[0] + ts * dx, origin[1] + ts * dy, amplitude, scale, seed)
+        ts = (ground_z + h.astype(np.float64) - origin[2]) / dzs
+    good = (ts > 0) & (ts <= max_range)
+    flat_t, flat_ok = tt.ravel(), ok.ravel().copy()
+    flat_t[sel] = np.where(good, ts, INF).astype(np.float32)
+    flat_ok[sel] = good
+    return flat_t.reshape(t.shape), flat_ok.reshape(ok.shape)
+
+
 def cast_one(D, kind, c, h, yaw, r0, r1, c0, c1, t, pid, id_, dmin=0.0, cull=True) -> int:
     """Cast one primitive into the window rows r0:r1, columns c0:c1 of the buffers; returns rays tested."""
     tb = t[r0:r1, c0:c1]

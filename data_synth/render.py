@@ -15,7 +15,7 @@ import numpy as np
 
 from data_synth.agents import Agents
 from data_synth.config import Appearance, CameraConfig, LidarConfig
-from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit
+from data_synth.raycast import GROUND, NO_HIT, cast_one, cast_windows, ground_hit, relief_hit
 from data_synth.scene import LABELS, Prims, World
 from data_synth.sensors import Camera, Lidar, prim_corners
 from data_synth.shading import (
@@ -168,6 +168,9 @@ class Renderer:
             tb, pid = cached[0].copy(), cached[1].copy()
         else:
             tb, ok = ground_hit(D[2], ground_z - o[2], max_range)
+            relief = self.world.info.get("ground_relief")
+            if relief is not None and relief[0] > 0:
+                tb, ok = relief_hit(tb, ok, D, o, ground_z, max_range, *relief)
             pid = np.where(ok, GROUND, NO_HIT).astype(np.int32)
             idx = self._static(o, t, max_range)
             sp = self.world.prims.subset(idx)

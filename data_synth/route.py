@@ -22,6 +22,23 @@ TOWN_LOOP_NODES = [
     (1, 2),                                   # the west street again
 ]
 
+#: Template of the ``town-nested`` route: loops that share streets driven in the same direction, as
+#: KITTI's loops mostly are (00: 1 % of the loop queries revisit a place in reverse, 05-07 and 09: none;
+#: the ``town-loop`` route drives its first block in reverse). A loop around one block, counter-clockwise;
+#: the loop around it and the block east of it, also counter-clockwise, so three of the first block's
+#: streets come again in their first direction; an outer loop round the south and north streets that
+#: revisits two more streets in their direction; the first street once more. No U-turn, no reverse revisit.
+TOWN_NESTED_NODES = [
+    (1, 1), (2, 1), (2, 2), (1, 2), (1, 1),           # block loop, counter-clockwise
+    (2, 1), (3, 1), (3, 2), (2, 2), (1, 2), (1, 1),   # two-block loop: three streets again, same direction
+    (1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (3, 3),   # outer loop: south streets, the east street again
+    (2, 3), (1, 3), (1, 2), (1, 1),                   # north streets, the west street again
+    (2, 1), (2, 2),                                   # the first block's first streets once more
+]
+
+#: Node templates of the town routes, by route name.
+TOWN_ROUTES = {"town-loop": TOWN_LOOP_NODES, "town-nested": TOWN_NESTED_NODES}
+
 #: Route of the ``multi-traversal`` preset: one loop around two blocks.
 MULTI_TRAVERSAL_NODES = [(1, 1), (3, 1), (3, 2), (1, 2), (1, 1), (2, 1)]
 

@@ -76,8 +76,13 @@ def add_facade_material(mats: Materials, rng: np.random.Generator, height: float
                     seed=int(rng.integers(1 << 30)))
 
 
-def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[World, Route, list[Slot]]:
-    """Build a town and its ``town-loop`` road centre line.
+def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
+               nodes=TOWN_LOOP_NODES) -> tuple[World, Route, list[Slot]]:
+    """Build a town and the road centre line of a route through its node grid.
+
+    ``nodes`` is a template of (i, j) grid nodes (default the ``town-loop``
+    route, ``data_synth.route.TOWN_ROUTES`` holds the others); the town itself
+    does not depend on it.
 
     Returns
     -------
@@ -216,12 +221,13 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> tuple[W
                 slots.append(Slot(x, y - off, 0.0))
                 slots.append(Slot(x, y + off, np.pi))
 
-    nodes = np.array([(xs[i + m], ys[j + m]) for i, j in TOWN_LOOP_NODES])
-    route = Route.from_nodes(nodes, radius=10.0)
+    route = Route.from_nodes(np.array([(xs[i + m], ys[j + m]) for i, j in nodes]), radius=10.0)
     ground = GroundMap(code=code, x0=x0, y0=y0, res=res, seed=seed)
     world = World(prims=pb.build(), materials=mats.arrays(), ground=ground, lamps=np.asarray(lamps).reshape(-1, 3),
                   info={"xs": xs.tolist(), "ys": ys.tolist(), "road_half_width": hw, "materials": mats,
                         "lane_offset": cfg.lane_width / 2})
+    if cfg.ground_relief > 0:   # uneven ground (LiDAR): world-fixed bumps, seeded apart from the rest of the town
+        world.info["ground_relief"] = (cfg.ground_relief, cfg.ground_relief_scale, int(seed) * 7919 + 17)
     return world, route, slots
 
 

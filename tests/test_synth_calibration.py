@@ -71,3 +71,17 @@ def test_scan_stats_moving_range():
     s = C.scan_stats(pts, np.array([254, 252, 40], np.uint32))
     assert s["moving_range_median"] == pytest.approx(7.5) and s["moving_range_p5"] == pytest.approx(5.25)
     assert np.isnan(C.scan_stats(pts)["moving_range_median"])
+
+
+def test_ground_roughness_of_a_plane_and_of_a_bumpy_one():
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-20, 20, (2, 4000))
+    keep = np.hypot(x, y) > 4.5
+    x, y = x[keep], y[keep]
+    flat = np.c_[x, y, -1.73 + 0.01 * x, np.zeros_like(x)]        # a tilted plane: no roughness
+    assert C.ground_roughness(flat) < 1e-9
+    bumpy = flat.copy()
+    bumpy[:, 2] += rng.normal(0, 0.05, len(x))
+    assert C.ground_roughness(bumpy) == pytest.approx(0.05, rel=0.15)
+    assert np.isnan(C.ground_roughness(flat[:50]))
+    assert "ground_roughness" in C.scan_stats(bumpy)

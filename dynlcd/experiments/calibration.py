@@ -41,8 +41,8 @@ import numpy as np
 
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
-__all__ = ["BANDS", "CalibrationConf", "confs", "diagnostics", "image_keypoints", "main", "real_samples",
-           "road_height", "scan_stats", "synthetic_samples"]
+__all__ = ["BANDS", "CalibrationConf", "confs", "diagnostics", "ground_roughness", "image_keypoints", "main",
+           "real_samples", "road_height", "scan_stats", "synthetic_samples"]
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +123,37 @@ def road_height(points: np.ndarray) -> float:
     return float(e[int(h.argmax())] + 0.025)
 
 
+def ground_roughness(points: np.ndarray, *, near: float = 4.0, far: float = 20.0, band: float = 0.25) -> float:
+    """Standard deviation (m) of the ground returns about their plane: how uneven the road looks.
+
+    The returns ``near``-``far`` metres away within ``band`` of :func:`road_height` are fitted by a
+    plane ``z = a x + b y + c`` (least squares, then once more without the residuals beyond three
+    median absolute residuals: kerbs, low objects); the result is the standard deviation of the kept
+    residuals (NaN with fewer than 100 such returns). It includes the range noise (KITTI's HDL-64E
+    about 2 cm) and the road's camber.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, >=3), float
+        Velodyne-frame points.
+    """
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] < 3:
+        raise ValueError(f"points: expected an (N, >=3) array, got shape {p.shape}")
+    g = road_height(p)
+    r = np.hypot(p[:, 0], p[:, 1])
+    m = (r > near) & (r < far) & (np.abs(p[:, 2] - g) < band)
+    if m.sum() < 100:
+        return float("nan")
+    A = np.c_[p[m, 0], p[m, 1], np.ones(int(m.sum()))]
+    z = p[m, 2]
+    c, *_ = np.linalg.lstsq(A, z, rcond=None)
+    res = z - A @ c
+    keep = np.abs(res) <= 3.0 * np.median(np.abs(res)) + 1e-9
+    c, *_ = np.linalg.lstsq(A[keep], z[keep], rcond=None)
+    return float(np.std(z[keep] - A[keep] @ c))
+
+
 def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: float = 0.4, extent: float = 40.0,
                min_height: float = 0.3) -> dict:
     """Statistics of one scan.
@@ -140,7 +171,8 @@ def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: fl
         ``points``, ``structure_cells``, ``range_median``, ``range_p90``,
         ``moving_share``, and the median and 5th percentile of the horizontal
         range of the moving returns, ``moving_range_median``,
-        ``moving_range_p5`` (NaN without labels or moving returns).
+        ``moving_range_p5`` (NaN without labels or moving returns), and
+        ``ground_roughness`` (:func:`ground_roughness`).
     """
     p = np.asarray(points, np.float64)
     if p.ndim != 2 or p.shape[1] < 3:
@@ -159,7 +191,8 @@ def scan_stats(points: np.ndarray, labels: np.ndarray | None = None, *, cell: fl
     return {"points": int(len(p)), "structure_cells": int(len(cells)),
             "range_median": float(np.median(r)) if len(r) else float("nan"),
             "range_p90": float(np.percentile(r, 90)) if len(r) else float("nan"), "moving_share": moving,
-            "moving_range_median": moving_range, "moving_range_p5": moving_near}
+            "moving_range_median": moving_range, "moving_range_p5": moving_near,
+            "ground_roughness": ground_roughness(p) if len(p) else float("nan")}
 
 
 def image_keypoints(grey: np.ndarray, size: tuple[int, int] = (620, 188)) -> int:
