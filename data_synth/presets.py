@@ -92,8 +92,34 @@ def _high_dynamic() -> SynthConfig:
                        parked_change=0.5, ego_speed=8.0, lidar=_kitti_lidar(), world=_kitti_world(), traffic=traffic)
 
 
-PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "high-dynamic": _high_dynamic, "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal,
-           "corridor": _corridor}
+def _loops(cfg: SynthConfig, name: str) -> SynthConfig:
+    """``cfg`` in the regime of the paper's benchmark (issue 29): KITTI's revisits and KITTI's uneven ground.
+
+    The ``town-nested`` route revisits streets in the direction first driven (KITTI 00: 1 % of the
+    loop queries revisit in reverse; the ``town-loop`` route about 75 %), frames about 1 m apart as
+    KITTI's (its 10 Hz at street speed; ``step``), and the road has a world-fixed relief whose
+    roughness matches the real scans' (``dynlcd.experiments.calibration.ground_roughness``): a flat
+    road draws the LiDAR's rings at the same places in every scan, which made unrelated places
+    agree geometrically (see ``dynlcd.experiments.baseline_diagnosis``).
+    """
+    cfg.preset, cfg.route, cfg.step = name, "town-nested", 1.0
+    cfg.world.ground_relief, cfg.world.ground_relief_scale = 0.2, 3.0
+    return cfg
+
+
+def _kitti_loops() -> SynthConfig:
+    """The ``kitti-like`` streets and traffic with KITTI's loops, frame spacing and road relief."""
+    return _loops(_kitti_like(), "kitti-loops")
+
+
+def _high_dynamic_loops() -> SynthConfig:
+    """The ``high-dynamic`` traffic on the ``kitti-loops`` streets and route."""
+    return _loops(_high_dynamic(), "high-dynamic-loops")
+
+
+PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "high-dynamic": _high_dynamic,
+           "kitti-loops": _kitti_loops, "high-dynamic-loops": _high_dynamic_loops,
+           "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal, "corridor": _corridor}
 
 
 def names() -> list[str]:

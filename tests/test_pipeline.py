@@ -253,6 +253,42 @@ def test_real_kitti_08_reverse_loop_and_00_rejections(shared_data):
             assert not c.verified, (i, c.n_inliers)
 
 
+@pytest.mark.parametrize("name", ["town", "town-baseline", "town-realtime"])
+def test_the_table_presets_verify_the_real_kitti_08_reverse_loop(shared_data, name):
+    """KITTI 08's 720 / 1500 (3.6 m apart, 148 degrees): every preset used for tables verifies it (issue 29).
+
+    Through the pipeline's own stages: features of the two frames with their poses (one rotation per
+    pair from the relative yaw), the candidate given, the geometric check at the preset's inlier rule;
+    and without poses (every rotation of the grid) the same.
+    """
+    from dynlcd.datasets.kitti import KittiOdometry
+    from dynlcd.features import alike_available
+    from dynlcd.retrieval import Candidates
+
+    weights = shared_data / "weights" / "alike"
+    if not alike_available("alike-t", weights):
+        pytest.skip("ALIKE weights not in the shared data")
+    root = shared_data / "kitti" / "odometry" / "dataset"
+    if not (root / "sequences" / "08" / "velodyne" / "001500.bin").is_file():
+        pytest.skip("KITTI 08 scans 720 / 1500 not in the shared data")
+    ds8 = KittiOdometry(root, "08", strict=False, modalities=("velodyne",))
+    cfg = replace(PipelineConfig.preset(name), exclusion=0)
+    pl = LoopPipeline(cfg, weights=weights)
+    feats = pl.extract(ds8, frames=np.array([720, 1500]))
+    cands = Candidates(np.array([[-1], [0]]), np.array([[-np.inf], [1.0]]), np.array([0, 1]))
+    res = pl.verify(feats, cands)
+    assert res.tiers[1, 0] >= 1 and res.best[1] == 0, (name, res.inliers[1])
+    assert res.inliers[1, 0] >= 2 * cfg.ransac.min_inliers, res.inliers[1]
+    T = np.linalg.inv(ds8.poses_lidar[720]) @ ds8.poses_lidar[1500]
+    assert len(res.closures) == 1    # one candidate: its own offset is the temporal mode
+    assert np.hypot(res.closures[0]["dx"] - T[0, 3], res.closures[0]["dy"] - T[1, 3]) < 1.0
+    # without poses: every rotation of the grid, the same verdict
+    feats.poses_lidar = None
+    feats.pairs.clear()
+    blind = pl.verify(feats, cands)
+    assert blind.tiers[1, 0] >= 1 and blind.inliers[1, 0] >= 2 * cfg.ransac.min_inliers
+
+
 def test_precomputed_descriptors_and_min_inliers_from_the_cache(run_result, world, small_config):
     from dynlcd.pipeline import candidates_metrics, run_variants, variant_descriptors
 

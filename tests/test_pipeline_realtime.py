@@ -88,9 +88,13 @@ def _same(a, b):
 def test_defaults_are_the_books_and_realtime_presets_differ_only_in_the_speed_fields():
     fused = PIPELINE_PRESETS["fused"]
     assert (fused.camera_scale, fused.alike_head, fused.rotation_search) == ("full", "dense", "all")
-    for name in ("baseline", "cross-path", "persistence", "town", "fast"):
+    for name in ("baseline", "cross-path", "persistence", "fast"):
         c = PIPELINE_PRESETS[name]
         assert (c.camera_scale, c.alike_head, c.rotation_search) == ("full", "dense", "all"), name
+    # the tables' preset takes one rotation per pair from the poses (issue 29); town-realtime adds the camera speed-ups
+    town, town_rt = PIPELINE_PRESETS["town"], PIPELINE_PRESETS["town-realtime"]
+    assert (town.camera_scale, town.alike_head, town.rotation_search, town.rotations) == ("full", "dense", "odometry", 8)
+    assert replace(town_rt, name="town", camera_scale="full", alike_head="dense") == town
     rt = PIPELINE_PRESETS["fused-realtime"]
     assert replace(rt, name="fused", camera_scale="full", alike_head="dense", rotation_search="all") == fused
     assert PipelineConfig.from_dict({k: v for k, v in fused.to_dict().items() if k != "rotation_search"}) == fused

@@ -36,7 +36,8 @@ def dataset(tmp_path_factory):
 
 
 def test_presets_names_and_overrides():
-    assert presets.names() == ["town-loop", "kitti-like", "high-dynamic", "kitti-trajectory", "multi-traversal", "corridor"]
+    assert presets.names() == ["town-loop", "kitti-like", "high-dynamic", "kitti-loops", "high-dynamic-loops",
+                              "kitti-trajectory", "multi-traversal", "corridor"]
     cfg = presets.get("town-loop", seed=3, frames=10, **{"camera.width": 320}, lidar={"beams": 32})
     assert (cfg.seed, cfg.frames, cfg.camera.width, cfg.lidar.beams) == (3, 10, 320, 32)
     assert presets.get("multi-traversal", traversals=3).conditions[2].name == "winter-snow"

@@ -155,9 +155,11 @@ def _presets() -> dict[str, PipelineConfig]:
         "fused": base,
         # the other reading of the soft weights
         "fused-contribution": replace(base, name="fused-contribution", weighting="contribution"),
-        # the synthetic town's revisits are same-direction or reverse: 0 and 180 degrees only
-        "town": replace(base, name="town", rotations=2),
-        "town-baseline": replace(base, name="town-baseline", rotations=2, variant="none"),
+        # the tables' preset: the 45-degree grid, one rotation per pair from the poses' relative yaw (every
+        # rotation without poses). 0 and 180 degrees alone reject KITTI 08's reverse loop (148 degrees: 20
+        # inliers at 180, 98 at 225), and every rotation of every pair costs four times the checks
+        "town": replace(base, name="town", rotation_search="odometry"),
+        "town-baseline": replace(base, name="town-baseline", variant="none", rotation_search="odometry"),
         # no weights needed (the built-in extractor), fewer rotations: quick runs
         "fast": replace(base, name="fast", extractor="builtin", rotations=4, top_k=300),
         # real time (issue 17): the same detector, cheaper where it costs least accuracy. The sparse head
@@ -166,8 +168,8 @@ def _presets() -> dict[str, PipelineConfig]:
         # + half-resolution camera, one rotation per pair from the odometry yaw
         "fused-realtime": replace(base, name="fused-realtime", alike_head="sparse", camera_scale="half",
                                   rotation_search="odometry"),
-        # the same on the synthetic town's "town" preset (the seed-001 tables' settings)
-        "town-realtime": replace(base, name="town-realtime", rotations=2, alike_head="sparse", camera_scale="half",
+        # the same on the "town" preset (the seed-001 tables' settings): half camera and the sparse head
+        "town-realtime": replace(base, name="town-realtime", alike_head="sparse", camera_scale="half",
                                  rotation_search="odometry"),
     }
     return out
