@@ -26,6 +26,7 @@ parts:
           - file: notebooks/26_netvlad_retrieval
           - file: notebooks/27_verification
           - file: notebooks/28_seed001_tables
+          - file: notebooks/28a_baseline_diagnosis
           - file: notebooks/28b_kitti_trajectory
           - file: notebooks/29_run_and_eval
           - file: book/realtime

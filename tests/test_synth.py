@@ -190,6 +190,56 @@ def test_town_loop_route_revisits_with_reverse():
     assert (np.diff(has.astype(int)) == 1).sum() >= 3
 
 
+def test_town_nested_route_revisits_in_the_direction_first_driven():
+    # KITTI 00 revisits 5 of its 791 loop queries in reverse; the town-nested route none, with several episodes
+    for seed in (0, 201):
+        sp = plan(presets.get("kitti-loops", seed=seed, dynamic_ratio=0.0, parked_share=0.0))[0]
+        xy = sp.track.xy
+        steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        assert steps.sum() >= 1200 and 0.9 < steps.mean() < 1.1
+        fwd = sp.track.T_w_cam[:, :2, 2]
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        i = np.arange(len(xy))
+        loop = (d <= 4.0) & (i[:, None] - i[None] > 50)
+        cos = np.einsum("ik,jk->ij", fwd, fwd)
+        assert not (loop & (cos < -0.5)).any()                 # no reverse revisit
+        has = loop.any(1)
+        assert has.sum() > 250 and (np.diff(has.astype(int)) == 1).sum() >= 3
+    # the town itself does not depend on the route
+    a = plan(presets.get("kitti-like", seed=3, frames=5, dynamic_ratio=0.0, parked_share=0.0))[0].world
+    b = plan(presets.get("kitti-like", seed=3, frames=5, dynamic_ratio=0.0, parked_share=0.0, route="town-nested"))[0].world
+    assert np.array_equal(a.prims.center, b.prims.center) and np.array_equal(a.ground.code, b.ground.code)
+
+
+def test_ground_relief_is_world_fixed_bounded_and_off_by_default():
+    from data_synth.raycast import ground_relief
+    from dynlcd.experiments.calibration import ground_roughness
+
+    x, y = np.meshgrid(np.linspace(0, 60, 121), np.linspace(0, 60, 121))
+    h = ground_relief(x, y, 0.2, 3.0, 7)
+    assert np.abs(h).max() <= 0.2 and h.std() > 0.02
+    assert np.array_equal(h, ground_relief(x, y, 0.2, 3.0, 7))          # the same place, the same bump
+    assert not np.array_equal(h, ground_relief(x, y, 0.2, 3.0, 8))
+    assert "ground_relief" not in plan(small(frames=2))[0].world.info   # off unless asked for
+    flat = small(frames=3, dynamic_ratio=0.0, parked_share=0.0, **{"lidar.range_noise": 0.0})
+    rough = small(frames=3, dynamic_ratio=0.0, parked_share=0.0, **{"lidar.range_noise": 0.0,
+                                                                    "world.ground_relief": 0.2})
+    from data_synth.build import STREAM, rng_for
+    from data_synth.render import Renderer
+    from data_synth.sensors import velo_to_cam
+
+    out = []
+    for cfg in (flat, rough):
+        sp = plan(cfg)[0]
+        r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+        T = sp.track.T_w_cam[1] @ velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
+        pts = r.lidar(T, float(sp.track.t[1]), float(sp.track.ground_z[1]), rng=rng_for(cfg.seed, STREAM["lidar"], 0, 1)).points
+        out.append(ground_roughness(pts))
+    assert out[1] > out[0] + 0.02, out
+    with pytest.raises(ValueError, match="ground_relief"):
+        small(**{"world.ground_relief": 2.0})
+
+
 def test_semi_static_parked_cars_change_between_visits():
     sp = plan(presets.get("town-loop", dynamic_ratio=0.0, parked_change=0.5))[0]
     p = sp.world.prims

@@ -68,8 +68,10 @@ import numpy as np
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
 __all__ = ["DESCRIPTORS", "DIRECTIONS", "DiagnosisConf", "REAL_SEQUENCES", "REGIME_BANDS", "REGIME_INLIERS",
-           "TrainConf", "confs", "direction_table", "factors", "judge", "main", "real", "real_sequences", "regime",
-           "retrieval_table", "town", "train", "train_confs", "trained_layer", "verification_table", "wrong_places"]
+           "GroundConf", "TrainConf", "confs", "direction_table", "factor_rows", "factors", "ground", "ground_confs",
+           "inlier_groups", "judge", "main", "real", "real_sequences", "regime",
+           "result_text", "retrieval_table", "town", "train", "train_confs", "trained_layer", "verification_table",
+           "wrong_places"]
 
 log = logging.getLogger(__name__)
 
@@ -189,7 +191,7 @@ train_confs: dict[str, TrainConf] = {
                       subsample=(1,), epochs=1),
     "smoke": TrainConf(seeds=(211,), frames=180, step=2.0, overrides=QUICK, pipeline="fast", kinds=("bev",),
                        subsample=(1, 2), epochs=2),
-    "full": TrainConf(seeds=(211, 212)),
+    "full": TrainConf(seeds=(211,)),
     # the regime presets' training towns (no traffic; BEV only, the pipeline's descriptor)
     "regime-smoke": TrainConf(preset="kitti-loops", seeds=(211,), frames=180, step=2.0, overrides=QUICK,
                               pipeline="fast", kinds=("bev",), subsample=(1,), epochs=2),
@@ -241,7 +243,7 @@ class DiagnosisConf:
 
     preset: str = "kitti-like"
     overrides: tuple[tuple[str, object], ...] = BEFORE
-    seeds: tuple[int, ...] = (201, 202)
+    seeds: tuple[int, ...] = (201,)
     frames: int = 800
     step: float = 1.0
     subsample: tuple[int, ...] = (1, 4)
@@ -272,7 +274,8 @@ confs: dict[str, DiagnosisConf] = {
     "test": DiagnosisConf(seeds=(201,), frames=90, step=4.0, overrides=BEFORE + QUICK, pipeline="fast", images=False,
                           subsample=(1,), train="test", unrelated=20, n_boot=100),
     # the last round's benchmark (kitti-like streets, town-loop route): one small town 2 m / 4 m apart (smoke),
-    # two towns 1 m / 4 m apart, camera and BEV, with the rotations of the last round's "town" preset (full)
+    # one town of 800 frames 1 m / 4 m apart, camera and BEV, with the rotations of the last round's "town" preset
+    # (full; its NetVLAD trained on one other town)
     "smoke": DiagnosisConf(seeds=(201,), frames=180, step=2.0, overrides=BEFORE + QUICK, pipeline="fast",
                            images=False, subsample=(1, 2), train="smoke", unrelated=40, n_boot=200),
     "full": DiagnosisConf(pipeline_overrides=(("rotations", 2), ("rotation_search", "all"))),
@@ -468,7 +471,7 @@ def _ranks(cands, truth, k: int) -> np.ndarray:
     return out
 
 
-def _pair_inliers(pipe, sf, cands, cfg, n: int) -> list[list[float]]:
+def _pair_inliers(pipe, sf, cands, cfg, n: int) -> list[list[int]]:
     """``[query, candidate, rank]`` and the check's inliers of the first ``n`` candidates of every query (checks made)."""
     rows = []
     for r, q in enumerate(cands.queries):
@@ -530,7 +533,8 @@ def _level(conf: DiagnosisConf, pipe, full, ds, every: int, trained: dict | None
     xy = np.asarray(ds.poses_lidar, float)[idx, :2, 3]
     rng = np.random.default_rng([int(seed), int(every)])
     qs = np.array(sorted(set(sf.rotated) | set(sf.bev_images)) if cfg.rotations > 1 else np.arange(len(sf)), np.int64)
-    un_q, un_j = [], []
+    un_q: list[int] = []
+    un_j: list[int] = []
     for _ in range(50 * conf.unrelated):
         if len(un_q) >= conf.unrelated or not len(qs):
             break
@@ -719,7 +723,7 @@ def _top(d: dict, ix: np.ndarray, k: int) -> float:
     return float(np.mean((d["rank"][sel] >= 0) & (d["rank"][sel] < k))) if len(sel) else float("nan")
 
 
-def _interval(values: np.ndarray) -> tuple[float, float]:
+def _interval(values) -> tuple[float, float]:
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     return (float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))) if len(v) else (float("nan"), float("nan"))
@@ -755,6 +759,7 @@ def retrieval_table(result: dict) -> Table:
                 hits = int(round(_top(d, ix, k) * n))
                 r[f"top {k}"] = _rate(hits, n)
                 r[f"top{k}_value"] = hits / n if n else float("nan")
+                r[f"top{k}_low"], r[f"top{k}_high"] = _wilson(hits, n)
             ap = _ap(d, ix)
             lo, hi = _interval([_ap(d, s) for s in _samples(len(ix), conf["n_boot"])])
             r["AP (similarity)"] = f"{ap:.3f} [{lo:.3f}, {hi:.3f}]"
@@ -851,11 +856,11 @@ def _inlier_row(label: str, values, thresholds) -> dict:
     return r
 
 
-def verification_table(result: dict, vocabulary: str = "kmeans") -> Table:
-    """RANSAC inliers of right and wrong retrieved pairs (the first ``verify_top`` candidates of every query, finest
-    spacing, BEV retrieval), of random unrelated synthetic pairs, of the real unrelated pairs and the real 08 loop."""
+def inlier_groups(result: dict, vocabulary: str = "kmeans") -> dict[str, list[float]]:
+    """RANSAC inliers per group of pairs (finest spacing): the retrieved pairs (the first ``verify_top`` candidates of
+    every query, BEV retrieval with ``vocabulary``) at the right place and at wrong places near and far, random
+    unrelated synthetic pairs, the real unrelated KITTI pairs and the real 08 loop (both ways)."""
     conf = result["conf"]
-    thr = conf["thresholds"]
     every = _spacings(result)[0]
     inl, dist, right, unrel = [], [], [], []
     for t in result["towns"]:
@@ -867,16 +872,22 @@ def verification_table(result: dict, vocabulary: str = "kmeans") -> Table:
         right += lv["pair_right"][vocabulary]
         unrel += lv["unrelated"]
     inl_a, dist_a, right_a = np.asarray(inl, float), np.asarray(dist, float), np.asarray(right, bool)
-    rows = [_inlier_row("retrieved, right place", inl_a[right_a], thr),
-            _inlier_row("retrieved, wrong place 4–20 m away", inl_a[~right_a & (dist_a <= 20)], thr),
-            _inlier_row("retrieved, wrong place > 20 m away", inl_a[~right_a & (dist_a > 20)], thr),
-            _inlier_row(f"random unrelated (> {conf['unrelated_distance']:g} m), synthetic", unrel, thr)]
+    out = {"retrieved, right place": inl_a[right_a].tolist(),
+           "retrieved, wrong place 4–20 m away": inl_a[~right_a & (dist_a <= 20)].tolist(),
+           "retrieved, wrong place > 20 m away": inl_a[~right_a & (dist_a > 20)].tolist(),
+           f"random unrelated (> {conf['unrelated_distance']:g} m), synthetic": [float(x) for x in unrel]}
     rl = result.get("real")
     if rl:
-        rows.append(_inlier_row("unrelated real KITTI (00 against 08)", rl["unrelated"], thr))
-        rows.append(_inlier_row("the real 08 reverse loop (720 / 1500, both ways)", [x["inliers"] for x in rl["loop_08"]],
-                                thr))
-    return Table(rows)
+        out["unrelated real KITTI (00 against 08)"] = [float(x) for x in rl["unrelated"]]
+        out["the real 08 reverse loop (720 / 1500, both ways)"] = [float(x["inliers"]) for x in rl["loop_08"]]
+    return out
+
+
+def verification_table(result: dict, vocabulary: str = "kmeans") -> Table:
+    """Per group of :func:`inlier_groups`: pairs, median, 90th percentile and range of the inliers, and the share of
+    pairs at or above each inlier threshold (Wilson intervals)."""
+    thr = result["conf"]["thresholds"]
+    return Table(_inlier_row(k, v, thr) for k, v in inlier_groups(result, vocabulary).items())
 
 
 def wrong_places(result: dict) -> Table:
@@ -958,4 +969,189 @@ def regime(result: dict) -> Table:
     sp = _metres(result, every)
     k00 = seqs.get("00", {}).get("spacing")
     add("spacing", sp, f"{sp:.2f} m", k00, f"{k00:.2f} m (KITTI 00)" if k00 else "—")
+    return Table(rows)
+
+
+def factor_rows(result: dict, metric: str = "top 5") -> Table:
+    """:func:`factors` rows of one metric as ``row``/``metric``/``diff``/``low``/``high`` (for ``viz.plot_paired_differences``)."""
+    return Table({"row": f"{r['factor']}: {r['from']} → {r['to']}", "metric": r["metric"], "diff": r["change"],
+                  "low": r["low"], "high": r["high"]} for r in factors(result) if r["metric"] == metric)
+
+
+def result_text(before: dict, after: dict) -> str:
+    """The page's opening box (Markdown): the last round's baseline, its largest factor, and the regime bands."""
+    every = _spacings(before)[0]
+    d = _pooled(before, every, "kmeans/bev")
+    ix = np.arange(len(d["has"]))
+    n = int(d["has"].sum())
+    rev = int((d["has"] & (d["direction"] == 2)).sum())
+    same = d["has"] & (d["direction"] != 2)
+    k5 = int(round(_top(d, ix, 5) * n))
+    k5s = int(((d["rank"] >= 0) & (d["rank"] < 5) & same).sum())
+    reg = regime(after)
+    out = [r["band"] for r in reg if r["inside"] == "OUT"]
+    unjudged = [r["band"] for r in reg if r["inside"] == "not judged"]
+    rv = d["has"] & (d["direction"] == 2)
+    k5r = int(((d["rank"] >= 0) & (d["rank"] < 5) & rv).sum())
+    lines = [":::{admonition} Result", ":class: tip", "",
+             f"- **The last round's benchmark** ({before['conf']['preset']} streets, "
+             f"{dict(before['conf']['overrides']).get('route', 'its own')} route, no traffic, "
+             f"{_metres(before, every):.1f} m spacing, k-means NetVLAD): the true place is in the top 5 for "
+             f"{_rate(k5, n)} loop queries, similarity AP {_ap(d, ix):.3f}. {rev} of the {n} loop queries revisit "
+             f"their place in the reverse direction (KITTI 00: {_kitti_share(before, '00')}); the true place is in "
+             f"the top 5 for {_rate(k5r, rev)} of those and for {_rate(k5s, int(same.sum()))} of the others.",
+             f"- **The regime presets** ({after['conf']['preset']}, {len(after['towns'])} towns): "
+             + "; ".join(f"{r['band']} {r['synthetic']} ({r['inside']})" for r in reg) + ".",
+             "- **Verdict:** " + ("every regime band is met" if not out and not unjudged else
+                                  (f"outside: {', '.join(out)}" if out else "") +
+                                  (f"; not judged (no real data): {', '.join(unjudged)}" if unjudged else "")) + ".",
+             ":::"]
+    return "\n".join(lines)
+
+
+def _kitti_share(result: dict, seq: str) -> str:
+    s = (result.get("real") or {}).get("sequences", {}).get(seq)
+    if not s:
+        return "not measured, no real data"
+    return f"{s['reverse revisits']} of {s['loop_queries']}"
+
+
+# --------------------------------------------------------------------------- the ground probe
+
+@dataclass(frozen=True)
+class GroundConf:
+    """Unrelated pairs with and without the road, on flat and uneven synthetic roads and on real KITTI.
+
+    Attributes
+    ----------
+    preset : str
+        ``data_synth`` preset whose streets are probed (traffic removed).
+    reliefs : tuple of (float, float)
+        ``(world.ground_relief, world.ground_relief_scale)`` per world probed; ``(0, ...)`` is a flat road.
+    seeds : tuple of int
+        Towns; ``frames`` frames rendered in memory along each one's route.
+    frames : int
+    min_distance : float
+        Two frames further apart than this (m) form an unrelated pair.
+    pipeline : str
+    pipeline_overrides : tuple of (str, value)
+    road_band : float
+        Returns within this height (m) of :func:`dynlcd.experiments.calibration.road_height` are "the road".
+    data_root : str or None
+    """
+
+    preset: str = "kitti-like"
+    reliefs: tuple[tuple[float, float], ...] = ((0.0, 4.0), (0.2, 3.0))
+    seeds: tuple[int, ...] = (0, 1, 2)
+    frames: int = 12
+    min_distance: float = 100.0
+    pipeline: str = "town"
+    pipeline_overrides: tuple[tuple[str, object], ...] = (("rotations", 2), ("rotation_search", "all"))
+    road_band: float = 0.3
+    data_root: str | None = None
+
+
+ground_confs: dict[str, GroundConf] = {
+    "smoke": GroundConf(seeds=(0,), frames=8, pipeline="fast", pipeline_overrides=()),
+    "full": GroundConf(),
+}
+
+
+def _without_road(points: np.ndarray, band: float) -> np.ndarray:
+    from dynlcd.experiments.calibration import road_height
+
+    p = np.asarray(points)
+    return p[p[:, 2] > road_height(p) + band]
+
+
+def _unrelated_inliers(pipe, scans: list[np.ndarray], xy: np.ndarray | None, min_distance: float) -> list[int]:
+    from dynlcd.datasets.base import Frame
+    from dynlcd.pipeline import verify_pair
+
+    feats = [pipe.query_features(Frame(index=k, scan=s), None) for k, s in enumerate(scans)]
+    out = []
+    for a in range(len(scans)):
+        for b in range(a + 1, len(scans)):
+            if xy is None or np.linalg.norm(xy[a] - xy[b]) > min_distance:
+                out.append(int(verify_pair(feats[a][2], feats[b][0], pipe.config.ransac, angles=pipe.angles,
+                                           seed=pipe.config.seed).n_inliers))
+    return out
+
+
+def _ground(conf: GroundConf) -> dict:
+    from pathlib import Path
+
+    import data_synth
+    from data_synth.build import STREAM, plan, rng_for
+    from data_synth.render import Renderer
+    from data_synth.sensors import velo_to_cam
+    from dynlcd.datasets.base import Frame
+    from dynlcd.experiments import calibration as C
+    from dynlcd.paths import data_root
+    from dynlcd.pipeline import verify_pair
+
+    pipe = _pipeline(conf.pipeline, conf.pipeline_overrides, conf.data_root)
+    rows = []
+    for relief, scale in conf.reliefs:
+        rough: list[float] = []
+        inl: dict[bool, list[int]] = {True: [], False: []}
+        for s in conf.seeds:
+            cfg = data_synth.presets.get(conf.preset, seed=int(s), dynamic_ratio=0.0, parked_change=0.0,
+                                         write_images=False, **{"world.ground_relief": float(relief),
+                                                                "world.ground_relief_scale": float(scale)})
+            sp = plan(cfg)[0]
+            r = Renderer(sp.world, sp.agents, cfg.camera, cfg.lidar, sp.appearance)
+            Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
+            n = len(sp.track)
+            town_scans, town_xy = [], []
+            for i in np.unique(np.linspace(min(5, n - 1), n - 1, conf.frames).astype(int)):
+                T, t, gz = sp.track.T_w_cam[i], float(sp.track.t[i]), float(sp.track.ground_z[i])
+                lf = r.lidar(T @ Tr, t, gz, rng=rng_for(cfg.seed, STREAM["lidar"], sp.number, int(i)))
+                town_scans.append(lf.points)
+                town_xy.append(sp.track.xy[i].copy())
+                rough.append(C.ground_roughness(lf.points))
+            xy = np.array(town_xy)
+            for keep in (True, False):
+                sc = town_scans if keep else [_without_road(p, conf.road_band) for p in town_scans]
+                inl[keep] += _unrelated_inliers(pipe, sc, xy, conf.min_distance)
+        for keep in (True, False):
+            rows.append({"world": "flat road" if relief == 0 else f"relief ±{relief:g} m / {scale:g} m",
+                         "road": "kept" if keep else "removed", "inliers": inl[keep],
+                         "roughness": float(np.nanmedian(rough))})
+    root = data_root(conf.data_root)
+    if root is not None:
+        seqs = Path(root) / "kitti" / "odometry" / "dataset" / "sequences"
+        real_scans = [np.fromfile(seqs / f"{rel}.bin", np.float32).reshape(-1, 4) for rel in C.REAL_SCANS]
+        pairs = [(C.REAL_SCANS.index(a), C.REAL_SCANS.index(b)) for a, b in C.REAL_PAIRS]
+        for keep in (True, False):
+            sc = real_scans if keep else [_without_road(p, conf.road_band) for p in real_scans]
+            feats = [pipe.query_features(Frame(index=k, scan=p), None) for k, p in enumerate(sc)]
+            inl_real = [int(verify_pair(feats[a][2], feats[b][0], pipe.config.ransac, angles=pipe.angles,
+                                        seed=pipe.config.seed).n_inliers) for a, b in pairs]
+            rows.append({"world": "real KITTI (00 against 08)", "road": "kept" if keep else "removed",
+                         "inliers": inl_real,
+                         "roughness": float(np.median([C.ground_roughness(p) for p in real_scans]))})
+    return {"rows": rows, "extractor": pipe.config.extractor}
+
+
+def ground(conf: GroundConf | str = "smoke", *, cache_dir=None, use_cache: bool = True) -> Table:
+    """Unrelated pairs' inliers with the road kept and removed, per world (cached): one row per (world, road).
+
+    Columns ``world``, ``road``, ``pairs``, ``median``, ``p90``, ``max`` and ``ground roughness (m)`` (the median
+    of :func:`dynlcd.experiments.calibration.ground_roughness` over the world's scans).
+    """
+    import data_synth
+    from data_synth.build import code_version
+    from dynlcd.paths import data_root
+
+    conf = resolve_conf(conf, ground_confs)
+    out = cached("baseline-diagnosis-ground", conf, functools.partial(_ground, conf), cache_dir=cache_dir,
+                 use_cache=use_cache, extra=(str(data_root(conf.data_root)), data_synth.__version__, code_version()))
+    rows = []
+    for r in out["rows"]:
+        v = np.asarray(r["inliers"], float)
+        rows.append({"world": r["world"], "road": r["road"], "pairs": len(v),
+                     "median": float(np.median(v)) if len(v) else float("nan"),
+                     "p90": float(np.percentile(v, 90)) if len(v) else float("nan"),
+                     "max": float(v.max()) if len(v) else float("nan"), "ground roughness (m)": r["roughness"]})
     return Table(rows)

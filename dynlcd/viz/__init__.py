@@ -7,6 +7,7 @@ matplotlib is imported inside each function, never at import time.
 """
 
 from dynlcd.viz.core import *  # noqa: F403
+from dynlcd.viz.diagnosis import *  # noqa: F403
 from dynlcd.viz.dynamics import *  # noqa: F403
 from dynlcd.viz.evaluation import *  # noqa: F403
 from dynlcd.viz.features import *  # noqa: F403
