@@ -47,6 +47,7 @@ lcd_realtime: smoke   # used by: 28_seed001_tables
 bd_before: smoke   # used by: 28a_baseline_diagnosis
 bd_regime: regime-smoke   # used by: 28a_baseline_diagnosis
 bd_calibration: smoke   # used by: 28a_baseline_diagnosis
+bd_ground: smoke   # used by: 28a_baseline_diagnosis
 bd_threads: 1   # used by: 28a_baseline_diagnosis
 kt_conf: smoke   # used by: 28b_kitti_trajectory
 kt_gallery: smoke   # used by: 28b_kitti_trajectory
