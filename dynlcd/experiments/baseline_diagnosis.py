@@ -998,8 +998,9 @@ def result_text(before: dict, after: dict) -> str:
              f"{dict(before['conf']['overrides']).get('route', 'its own')} route, no traffic, "
              f"{_metres(before, every):.1f} m spacing, k-means NetVLAD): the true place is in the top 5 for "
              f"{_rate(k5, n)} loop queries, similarity AP {_ap(d, ix):.3f}. {rev} of the {n} loop queries revisit "
-             f"their place in the reverse direction (KITTI 00: {_kitti_share(before, '00')}); the true place is in "
-             f"the top 5 for {_rate(k5r, rev)} of those and for {_rate(k5s, int(same.sum()))} of the others.",
+             f"their place in the reverse direction (KITTI 00: {_kitti_share(before, '00')})"
+             + (f"; the true place is in the top 5 for {_rate(k5r, rev)} of those and for "
+                f"{_rate(k5s, int(same.sum()))} of the others." if rev else "."),
              f"- **The regime presets** ({after['conf']['preset']}, {len(after['towns'])} towns): "
              + "; ".join(f"{r['band']} {r['synthetic']} ({r['inside']})" for r in reg) + ".",
              "- **Verdict:** " + ("every regime band is met" if not out and not unjudged else

@@ -31,8 +31,8 @@ def plot_topk(rows, *, ks=(1, 5, 25), label=("spacing (m)", "vocabulary", "descr
         lo = np.array([float(r[f"top{k}_low"]) for r in rows])
         hi = np.array([float(r[f"top{k}_high"]) for r in rows])
         off = (n - (len(ks) - 1) / 2) * width
-        ax.barh(y + off, v, height=width, xerr=[np.nan_to_num(v - lo), np.nan_to_num(hi - v)], capsize=2,
-                label=f"top {k}")
+        err = np.clip(np.nan_to_num([v - lo, hi - v]), 0.0, None)   # Wilson's bound at k = n is 1 - 1e-16
+        ax.barh(y + off, v, height=width, xerr=err, capsize=2, label=f"top {k}")
     ax.set_yticks(y, [" · ".join(str(r[c]) for c in label if c in r) for r in rows], fontsize=8)
     ax.set_xlim(0, 1)
     ax.set_xlabel("share of loop queries with the true place among the first k")

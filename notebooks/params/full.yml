@@ -50,6 +50,7 @@ bd_regime: regime-full   # used by: 28a_baseline_diagnosis
 bd_calibration: full   # used by: 28a_baseline_diagnosis
 bd_ground: full   # used by: 28a_baseline_diagnosis
 bd_threads: 1   # used by: 28a_baseline_diagnosis
+bd_workers: 0   # used by: 28a_baseline_diagnosis
 kt_conf: full   # used by: 28b_kitti_trajectory
 kt_gallery: full   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory

@@ -49,6 +49,7 @@ bd_regime: regime-smoke   # used by: 28a_baseline_diagnosis
 bd_calibration: smoke   # used by: 28a_baseline_diagnosis
 bd_ground: smoke   # used by: 28a_baseline_diagnosis
 bd_threads: 1   # used by: 28a_baseline_diagnosis
+bd_workers: 0   # used by: 28a_baseline_diagnosis
 kt_conf: smoke   # used by: 28b_kitti_trajectory
 kt_gallery: smoke   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory
