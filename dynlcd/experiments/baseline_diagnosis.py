@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf, weights_inputs
 
 __all__ = ["DESCRIPTORS", "DIRECTIONS", "DiagnosisConf", "REAL_SEQUENCES", "REGIME_BANDS", "REGIME_INLIERS",
            "GroundConf", "TrainConf", "confs", "direction_table", "factor_rows", "factors", "ground", "ground_confs",
@@ -421,7 +421,7 @@ def train(conf: TrainConf | str = "smoke", *, cache_dir=None, progress: bool = F
 
     conf = resolve_conf(conf, train_confs)
     return cached("baseline-diagnosis-train", conf, functools.partial(_train, conf, progress), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(data_synth.__version__, code_version()))
+                  use_cache=use_cache, inputs=[], extra=(data_synth.__version__, code_version()))
 
 
 def trained_layer(conf: TrainConf | str = "regime-full", kind: str = "bev", every: int = 1, **kw):
@@ -588,7 +588,7 @@ def town(conf: DiagnosisConf | str, seed: int, *, cache_dir=None, progress: bool
     sub = dataclasses.replace(conf, seeds=(), n_boot=0)
     key_train = None if conf.train is None else dataclasses.asdict(train_confs[conf.train])
     return cached("baseline-diagnosis-town", sub, functools.partial(_town, conf, int(seed), trained, progress),
-                  cache_dir=cache_dir, use_cache=use_cache,
+                  cache_dir=cache_dir, use_cache=use_cache, inputs=weights_inputs(conf.data_root),
                   extra=(int(seed), key_train, data_synth.__version__, code_version()))
 
 
@@ -642,6 +642,20 @@ def _real(conf: DiagnosisConf, root) -> dict:
             "loop_08": loop, "sequences": sequences, "extractor": pipe.config.extractor}
 
 
+def _real_inputs(data_root) -> list:
+    """The real files :func:`real` and :func:`ground` read (their cache keys' inputs): the scans, labels and
+    images of the calibration, the two 08 scans of the reverse loop, the KITTI poses and the ALIKE weights."""
+    from dynlcd.experiments import calibration as C
+
+    k = "kitti/odometry/dataset"
+    return [*data_inputs(data_root, "kitti/image_0_unknown_sequence", f"{k}/sequences/00/image_0",
+                         *(f"{k}/sequences/{r}.bin" for r in C.REAL_SCANS),
+                         *(f"{k}/sequences/{r.replace('velodyne', 'labels')}.label" for r in C.REAL_SCANS),
+                         f"{k}/sequences/08/velodyne/000720.bin", f"{k}/sequences/08/velodyne/001500.bin",
+                         f"{k}/poses"),
+            *weights_inputs(data_root)]
+
+
 def real(conf: DiagnosisConf | str = "smoke", *, cache_dir=None, use_cache: bool = True) -> dict | None:
     """The real references (cached): unrelated KITTI pairs' inliers, the 08 reverse loop, ground roughness, and per
     KITTI sequence its frame spacing, loop queries and reverse share (from the poses). None without the real data."""
@@ -654,7 +668,7 @@ def real(conf: DiagnosisConf | str = "smoke", *, cache_dir=None, use_cache: bool
     sub = {"pipeline": conf.pipeline, "pipeline_overrides": conf.pipeline_overrides, "radius": conf.radius,
            "min_gap": conf.min_gap}
     return cached("baseline-diagnosis-real", sub, functools.partial(_real, conf, root), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(str(root),))
+                  use_cache=use_cache, inputs=_real_inputs(root))
 
 
 # --------------------------------------------------------------------------- the run
@@ -1143,11 +1157,11 @@ def ground(conf: GroundConf | str = "smoke", *, cache_dir=None, use_cache: bool 
     """
     import data_synth
     from data_synth.build import code_version
-    from dynlcd.paths import data_root
 
     conf = resolve_conf(conf, ground_confs)
     out = cached("baseline-diagnosis-ground", conf, functools.partial(_ground, conf), cache_dir=cache_dir,
-                 use_cache=use_cache, extra=(str(data_root(conf.data_root)), data_synth.__version__, code_version()))
+                 use_cache=use_cache, inputs=_real_inputs(conf.data_root),
+                 extra=(data_synth.__version__, code_version()))
     rows = []
     for r in out["rows"]:
         v = np.asarray(r["inliers"], float)

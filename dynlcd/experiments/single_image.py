@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd._presets import Presets
-from dynlcd.experiments._base import Table, cached, resolve_conf
+from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
 __all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
 
@@ -401,7 +401,8 @@ def main(conf: SingleImageConf | str = "full", *, cache_dir=None, progress: bool
         return rows
 
     conf_for_key = replace(conf, data_root=str(root) if root is not None else None)
-    return Table(cached("single_image", conf_for_key, compute, cache_dir=cache_dir, use_cache=use_cache))
+    return Table(cached("single_image", conf_for_key, compute, inputs=data_inputs(root, *conf.datasets),
+                        cache_dir=cache_dir, use_cache=use_cache))
 
 
 def _table2_splits(t2: dict, t2conf, s: int) -> dict[str, _Split]:

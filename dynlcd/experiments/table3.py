@@ -739,7 +739,7 @@ def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dic
     Memoised per assembled result (its ``key``) and pairs: a page asks for
     the same comparisons several times.
     """
-    pairs = [tuple(p) for p in pairs]
+    pairs = [(str(a), str(b)) for a, b in pairs]
     if result.get("key") is None:
         out = _compare_now(result, pairs)
     else:
