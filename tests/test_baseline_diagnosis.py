@@ -128,3 +128,28 @@ def test_trained_layer_is_made_here_and_deterministic(small_run, cache):
     assert np.isfinite(a["layers"]["bev/1"]["loss"]).all()
     with pytest.raises(ValueError, match="layers"):
         B.trained_layer("test", kind="camera", cache_dir=cache)
+
+
+def test_unrelated_pairs_are_checked_at_every_rotation_as_the_real_ones(small_run):
+    """Under the odometry rotation search too, an unrelated pair's inliers are the best of every rotation (issue 29):
+    the same number as the real pairs' check (``calibration._false_verifications``) made from the raw frames."""
+    import dataclasses
+
+    from dynlcd.pipeline import LoopPipeline, verify_pair
+
+    conf = B.confs["test"]
+    ds = B._dataset(conf.preset, conf.overrides, conf.seeds[0], conf.frames, conf.step, images=False)
+    base = B._pipeline(conf.pipeline, (), None)
+    pipe = LoopPipeline(dataclasses.replace(base.config, rotation_search="odometry"))
+    assert pipe.config.rotations > 1
+    sf = pipe.extract(ds)
+    qs, js = [60, 75, 85], [5, 20, 30]
+    got = B._unrelated_checks(pipe, sf, qs, js)
+    want = []
+    for q, j in zip(qs, js, strict=True):
+        _, _, rotated = pipe.query_features(ds[q], None)
+        target, _ = pipe.frame_features(ds[j], None)
+        want.append(int(verify_pair(rotated, target, pipe.config.ransac, angles=pipe.angles,
+                                    seed=pipe.config.seed).n_inliers))
+    assert got == want
+    assert len(sf.query(qs[0], pipe.config)) == pipe.config.rotations

@@ -484,11 +484,25 @@ def _pair_inliers(pipe, sf, cands, cfg, n: int) -> list[list[int]]:
     return rows
 
 
+def _unrelated_checks(pipe, sf, queries: list[int], matches: list[int]) -> list[int]:
+    """RANSAC inliers of unrelated pairs ``(queries[k], matches[k])``, the query at every rotation of the grid.
+
+    The real unrelated KITTI pairs are checked so (their poses say nothing about a relative yaw), so the
+    synthetic ones are too, whatever the pipeline's ``rotation_search``: the best of every rotation, never
+    the one rotation the poses give (a change made after the first ``regime-full`` measurement, issue 29).
+    """
+    from dynlcd.pipeline import verify_pair
+
+    cfg = pipe.config
+    return [int(verify_pair(pipe._query_feats(sf, int(q), cfg), sf[int(j)], cfg.ransac, angles=pipe.angles,
+                            seed=cfg.seed).n_inliers) for q, j in zip(queries, matches, strict=True)]
+
+
 def _level(conf: DiagnosisConf, pipe, full, ds, every: int, trained: dict | None, seed: int) -> dict:
     """Every stage on the frames ``every`` apart of one town (JSON-ready)."""
     from dynlcd import metrics as M
     from dynlcd.groundtruth import loop_pairs
-    from dynlcd.retrieval import Candidates, search
+    from dynlcd.retrieval import search
 
     cfg = pipe.config
     sf = _subset(full, every)
@@ -542,11 +556,7 @@ def _level(conf: DiagnosisConf, pipe, full, ds, every: int, trained: dict | None
         if np.linalg.norm(xy[q] - xy[j]) > conf.unrelated_distance and (q, j) not in zip(un_q, un_j, strict=True):
             un_q.append(q)
             un_j.append(j)
-    unrelated: list[int] = []
-    if un_q:
-        uc = Candidates(np.array(un_j, np.int64)[:, None], np.zeros((len(un_q), 1)), np.array(un_q, np.int64))
-        pipe.verify(sf, uc)
-        unrelated = [int(r[3]) for r in _pair_inliers(pipe, sf, uc, cfg, 1)]
+    unrelated = _unrelated_checks(pipe, sf, un_q, un_j)
     step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     return {"every": every, "spacing": float(np.median(step)) if len(step) else float("nan"),
             "frames": len(sf), "loop_queries": int(truth.n_loop_queries), "queries": queries,
