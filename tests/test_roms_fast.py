@@ -46,7 +46,7 @@ def reference():
 def test_fast_matches_cvxpy_and_its_certificate_is_a_bound(reference, variant, frac):
     D, B, g, lam1, lam2, f_star = reference[variant, frac]
     res = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6)
-    assert res.converged and res.gap <= 1e-6 and res.method == "admm"
+    assert res.converged and res.gap <= 1e-6 and res.method in ("admm", "admm+newton")
     f = roms.roms_objective(res.A, D, B, g, lam1, lam2)
     assert f == pytest.approx(res.final_objective, rel=1e-12)
     # equal optimum: within 1e-6 relative of Clarabel's (explicit tolerance; Clarabel's own error ~1e-9)
@@ -102,8 +102,9 @@ def test_working_set_gives_the_same_certified_optimum():
     l1m, l2m = roms.lambda_max(D, B, g)
     for variant in roms.VARIANTS:
         lam1, lam2 = roms.variant_lambdas(variant, 0.4 * l1m, 0.4 * l2m)
-        ws = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6)
-        plain = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, working_set=False)
+        # the ADMM alone (the second-order finish, tests/test_roms_newton.py, often certifies before the working set starts)
+        ws = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, newton=False)
+        plain = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, working_set=False, newton=False)
         assert ws.converged and plain.converged
         assert len(plain.active) == 60 and len(ws.active) < 30  # the working set was used, and certified on all 60
         assert abs(ws.final_objective - plain.final_objective) <= 2e-6 * plain.final_objective

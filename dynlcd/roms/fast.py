@@ -117,6 +117,7 @@ class RomsMap:
         self.eigvecs = np.ascontiguousarray(Q)
         self.col_scale = float(np.sqrt(np.mean(np.einsum("mn,mn->n", D, D))))
         self._cast: dict = {}
+        self._range: tuple | None = None  # range(D) and D in it, for the second-order finish (dynlcd.roms.newton)
 
     def _factors(self, dtype):
         """D, D^T, D D^T and its eigendecomposition in the iteration's dtype (cast once per map)."""
@@ -218,7 +219,8 @@ class RomsMap:
 
     def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
               check_every: int = 10, A0=None, theta0=None, relax: float = 1.6, balance: float = 5.0,
-              dtype: str = "auto", working_set: bool = True, warn: bool = True) -> RomsResult:
+              dtype: str = "auto", working_set: bool = True, newton: bool | None = None, newton_from: float = 1e-2,
+              newton_steps: int = 10, warn: bool = True) -> RomsResult:
         """Eq. 8 for one query sequence, to a certified relative duality gap ``gap_tol``.
 
         Parameters
@@ -265,6 +267,27 @@ class RomsMap:
             (when that makes it more than 60 % of the map, the iterations go
             back to the whole map for good). The stopping rule is unchanged:
             the gap of the full problem.
+        newton : bool, optional
+            Try the second-order finish (:func:`dynlcd.roms.newton.newton_finish`)
+            from the ADMM iterate at the first certificate whose gap is at
+            most ``newton_from`` or whose support (the non-zero pattern of
+            the copies) has not changed for 3 certificates, and again
+            whenever the gap has halved or the support has settled on a new
+            pattern since the last try (at most 4 tries), and only while the
+            non-zero rows of the iterate are at most ``min(n / 2, 15 √n)``
+            (the finish's Newton system is free × free, never n × n; at this
+            size a step costs about as much as a few dozen ADMM iterations). Its iterates are certified by the
+            same whole-map duality gap; the solve stops as soon as one of
+            them reaches ``gap_tol``, otherwise the ADMM goes on from where
+            it was (a failed try changes nothing but the time). Default
+            (None): on for one regulariser (ℓ2,1 or G1 only), off for both,
+            where the finish's split of ``D^T Θ`` in the corners (a zero row
+            meeting a zero block) often stays 10-20 % infeasible and the
+            tries only cost time (measured in ``benchmarks/roms_vs_cvxpy.py``).
+        newton_from : float
+            The ADMM gap at which the finish is first tried.
+        newton_steps : int
+            Newton steps per try.
         warn : bool
             Log a warning when the gap was not certified.
 
@@ -288,6 +311,11 @@ class RomsMap:
             raise ValueError(f"max_iter, check_every: expected >= 1, got {max_iter}, {check_every}")
         if not (0 < relax < 2):
             raise ValueError(f"relax: expected a value in (0, 2), got {relax}")
+        if max(newton_steps, 0) != newton_steps:
+            raise ValueError(f"newton_steps: expected an int >= 0, got {newton_steps}")
+        check_positive(newton_from, "newton_from")
+        if newton not in (None, True, False):
+            raise ValueError(f"newton: expected None, True or False, got {newton!r}")
         if not (balance > 1):
             raise ValueError(f"balance: expected > 1, got {balance}")
         if A0 is not None:
@@ -313,6 +341,8 @@ class RomsMap:
                               theta=theta_at0)
 
         use1, use2 = lam1 > 0, lam2 > 0
+        if newton is None:
+            newton = not (use1 and use2)
         bscale = max(float(nb.mean()), 1e-30)
         rho = 1.0 / bscale
         # σ in the units of the curvature λ/||a|| of each regulariser at a typical weight ||a|| ~ ||b|| / ||d||
@@ -347,6 +377,8 @@ class RomsMap:
         cur, sel = self, None  # the map iterated on, and its template indices in this map (None: all)
         kept_V = kept_W = V
         k = len(self.starts)
+        tries, last_try, method = 0, np.inf, "admm"
+        sig, last_sig, same = None, None, 0  # the support of the copies, and for how many checks it has not changed
 
         def full(x):
             if sel is None:
@@ -407,6 +439,31 @@ class RomsMap:
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
                 break
+            if newton and newton_steps:
+                new_sig = b"".join(np.packbits(cand != 0).tobytes() for cand in ((X,) if use1 else ()) + ((Y,) if use2 else ()))
+                same = same + 1 if new_sig == sig else 0
+                sig = new_sig
+            # the finish's system is (free rows)²: tried only while the rows of X are few (at most n/2 and 15 √n)
+            small = not use1 or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
+            if newton and newton_steps and tries < 4 and small and (
+                    (gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)):
+                # ---- second-order finish from this iterate, certified on the whole map
+                tries, last_try, last_sig = tries + 1, gap, sig
+                nr = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
+                                  full(Y).astype(np.float64) if use2 else None,
+                                  s1 * full(V).astype(np.float64) if use1 and use2 else None, gap_tol, newton_steps)
+                log.debug("newton try %d at ADMM gap %.2e (iteration %d): %d steps, gap %.2e",
+                          tries, gap, it, nr.steps, nr.gap)
+                if nr.primal < best_P or nr.dual > best_dual:
+                    if nr.primal < best_P:
+                        best_P, best_A = nr.primal, nr.A
+                    if nr.dual > best_dual:
+                        best_dual, best_theta = nr.dual, nr.theta
+                    history[-1] = best_P
+                    gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
+                    if gap <= gap_tol:
+                        method = "admm+newton"
+                        break
             gaps.append(gap)
             stalled = len(gaps) > 5 and gap > 0.9 * gaps[-6]
             if work == np.float32 and (stalled or not np.all(np.any(r, axis=0))):
@@ -462,8 +519,24 @@ class RomsMap:
         obj = np.asarray(history)
         ws_groups = np.arange(k) if sel is None else np.flatnonzero(np.add.reduceat(
             np.isin(np.arange(n), sel).astype(np.intp), self.starts) > 0)
-        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, "admm", float(gap), ws_groups,
+        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, method, float(gap), ws_groups,
                           theta=best_theta)
+
+    def _newton(self, B, lam1, lam2, X, Y, Z1, gap_tol, steps):
+        """One try of the second-order finish from the ADMM copies X (row-sparse) and Y (block-sparse)."""
+        from dynlcd.roms.newton import newton_finish
+
+        def certify(theta, make_A, make_split):
+            C = self.DT @ theta
+            A = make_A(C)
+            P = self.objective(A, self.D @ A - B, lam1, lam2)
+            dual, theta_f, _, _ = self.certify(theta, B, lam1, lam2, [make_split] if lam1 > 0 and lam2 > 0 else [])
+            return P, dual, theta_f, C, A
+
+        A0 = X if X is not None else Y
+        nu0 = _col_norms(self.D @ A0 - B)
+        return newton_finish(self, B, lam1, lam2, A0, nu0, A0_blocks=Y, gap_tol=gap_tol, max_steps=steps,
+                             certify=certify, split0=Z1)
 
 
 def solve_roms_fast(D, B, groups, lam1: float, lam2: float, *, prepared: RomsMap | None = None,
