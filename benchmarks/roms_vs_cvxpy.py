@@ -17,7 +17,10 @@ Protocol (issue 25), all tolerances fixed here before anything runs:
 * **part 2**: the whole map (1,788 frames) against ``--queries`` random s = 10
   windows for each regulariser version and λ fraction (λ1 = f λ1_max,
   λ2 = f λ2_max of that query, ``dynlcd.roms.lambda_max``), cold starts;
-  then the same windows solved as a sliding sequence (warm starts).
+  then the same windows solved as a sliding sequence (warm starts). Each
+  query is solved twice in this process: as the experiments call it (the
+  second-order finish of :mod:`dynlcd.roms.newton` on for ℓ2,1 and G1) and
+  with ``newton=False`` (the ADMM alone), at the same ``--gap``.
 
 Times are CPU seconds of this process (``time.process_time``), one BLAS
 thread; the CPU model, BLAS and load average are printed first. Ratios are
@@ -153,11 +156,11 @@ def _part1(args, roms, Xs, Xw, rng):
             l1m, l2m = roms.lambda_max(D, B, g)
             lam1, lam2 = roms.variant_lambdas(args.variant, args.frac * l1m, args.frac * l2m)
             t_cvx, (_, f_cvx) = cpu(roms.solve_roms_cvxpy, D, B, g, lam1, lam2)
-            t_fast, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)
+            t_fast, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)  # as the experiments call it
             dual = r.final_objective * (1 - r.gap)  # the fast solver's certified lower bound on the optimum
             cvx_cert = (f_cvx - dual) / f_cvx
             line = (f"q {q:>5}  cvxpy {t_cvx:7.2f} s (cvx cert {cvx_cert:8.1e})  fast {t_fast:7.3f} s "
-                    f"({r.iterations} it, gap {r.gap:.1e})")
+                    f"({r.iterations} it, gap {r.gap:.1e}, {r.method})")
             ratios["cvxpy"].append(t_cvx / t_fast)
             if not args.skip_slow:
                 t_irls, ri = cpu(roms.solve_roms, D, B, g, lam1, lam2, gap_tol=gap_tol, max_iter=20000, warn=False)
@@ -184,24 +187,32 @@ def _part2(args, roms, Xs, Xw, rng):
         offsets = np.sort(rng.choice(n - s + 1, size=min(args.queries, n - s + 1), replace=False))
         print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
               f"map preparation {1e3 * t_prep:.1f} ms, once")
+        print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
+              "admm = the same with newton=False, in this process; newton = solves certified by the finish")
         print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
-              f"{'worst gap':>9} {'certified':>9}")
+              f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
+              f"{'it max':>6} {'certified':>9} {'speed-up med/worst':>18}")
         worst_all = []
         for variant in roms.VARIANTS:
             for frac in args.fracs:
-                times, its, gaps = [], [], []
+                out: dict = {True: ([], [], [], []), False: ([], [], [], [])}
                 for q in offsets:
                     B = np.ascontiguousarray(Xw[q:q + s].T)
                     l1m, l2m = roms.lambda_max(D, B, g)
                     lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
-                    t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)
-                    times.append(t)
-                    its.append(r.iterations)
-                    gaps.append(r.gap)
+                    for default in (True, False):
+                        kw = {} if default else dict(newton=False)
+                        t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False, **kw)
+                        for lst, v in zip(out[default], (t, r.iterations, r.gap, r.method == "admm+newton")):
+                            lst.append(v)
+                (times, its, gaps, fin), (t0, its0, gaps0, _) = out[True], out[False]
                 worst_all.append(max(times))
-                ok = sum(x <= gap_tol for x in gaps)
+                ok, ok0 = sum(x <= gap_tol for x in gaps), sum(x <= gap_tol for x in gaps0)
+                ratio = np.asarray(t0) / np.asarray(times)
                 print(f"{variant:>7} {frac:>7.2f} {1e3 * np.median(times):>9.1f} {1e3 * max(times):>8.1f} "
-                      f"{int(np.median(its)):>6} {max(its):>6} {max(gaps):>9.1e} {ok:>5}/{len(gaps)}", flush=True)
+                      f"{int(np.median(its)):>6} {max(its):>6} {max(gaps):>9.1e} {ok:>5}/{len(gaps)} {sum(fin):>4}/"
+                      f"{len(fin)} | {1e3 * np.median(t0):>8.1f} {1e3 * max(t0):>10.1f} {int(np.median(its0)):>6} "
+                      f"{max(its0):>6} {ok0:>5}/{len(gaps0)} {np.median(ratio):>10.1f} / {min(ratio):.1f}", flush=True)
         print(f"whole map, s = {s}: worst query over every setting {1e3 * max(worst_all):.1f} ms CPU (target 100 ms)")
 
         # sliding sequence: consecutive windows, each warm-started from the previous one shifted by a frame

@@ -23,7 +23,14 @@ and solved by ADMM (scaled duals U, V, W; penalties ρ for the residual and
 4. once the groups that are non-zero or dual-violated are at most 60 % of
    the map, the iterations continue on their templates only (a working
    set with its own m×m factor); groups the full certificate finds violated
-   are added back.
+   are added back;
+5. for one regulariser (ℓ2,1 or G1), once the gap is below ``newton_from``
+   (1e-2) or the support has not changed for 3 certificates, a
+   second-order finish (:func:`dynlcd.roms.newton.newton_finish`: projected
+   Newton on the variational form of Eq. 8, r×r and free×free linear algebra)
+   starts from the ADMM copies; its iterates are certified by the same
+   whole-map gap, and the ADMM goes on unchanged when a try does not reach
+   ``gap_tol``.
 
 **Certificate and stopping rule.** Every ``check_every`` iterations the
 dual point of the splitting is made feasible and compared with the primal
@@ -37,7 +44,8 @@ with ``t`` the largest violation. Then ``<Θ, B> / max(1, t) <= P* <= P(A)``
 whose relative gap ``(P(A) - dual) / P(A)`` is at most ``gap_tol``, or after
 ``max_iter`` iterations. ``converged`` means exactly that the gap was
 certified; the returned A is the best of the row-sparse X and block-sparse
-Y (exact zeros), the one the certificate was computed for.
+Y (exact zeros) or of the finish's iterates (exact zeros off the support),
+the one the certificate was computed for.
 """
 
 from __future__ import annotations
