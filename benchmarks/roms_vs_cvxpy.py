@@ -203,7 +203,7 @@ def _part2(args, roms, Xs, Xw, rng):
                     for default in (True, False):
                         kw = {} if default else dict(newton=False)
                         t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False, **kw)
-                        for lst, v in zip(out[default], (t, r.iterations, r.gap, r.method == "admm+newton")):
+                        for lst, v in zip(out[default], (t, r.iterations, r.gap, r.method == "admm+newton"), strict=True):
                             lst.append(v)
                 (times, its, gaps, fin), (t0, its0, gaps0, _) = out[True], out[False]
                 worst_all.append(max(times))
