@@ -141,7 +141,8 @@ class _Rows:
         if np.any((nu <= 0) & (q.beta > 0)):
             return np.inf, None
         DJ = q.Dh[:, J]
-        K = (DJ * mu[J]) @ DJ.T
+        W = DJ * np.sqrt(mu[J])
+        K = W @ W.T  # one symmetric rank-|J| product (numpy calls syrk for W @ W.T)
         ev, P = linalg.eigh(K, check_finite=False)
         ev = np.maximum(ev, 0.0)
         den = ev[:, None] + nu[None, :]
@@ -215,7 +216,8 @@ class _Blocks:
         for i in range(self.s):
             J = np.flatnonzero(h[:, i] > 0)
             DJ = q.Dh[:, J]
-            K = (DJ * h[J, i]) @ DJ.T
+            W = DJ * np.sqrt(h[J, i])
+            K = W @ W.T
             K[np.diag_indices_from(K)] += nu[i]
             try:
                 L = linalg.cholesky(K, lower=True, check_finite=False)
@@ -311,7 +313,8 @@ class _Full:
         for i in range(self.s):
             J = np.flatnonzero(h[:, i] > 0)
             DJ = q.Dh[:, J]
-            K = (DJ * h[J, i]) @ DJ.T
+            W = DJ * np.sqrt(h[J, i])
+            K = W @ W.T
             K[np.diag_indices_from(K)] += nu[i]
             try:
                 L = linalg.cholesky(K, lower=True, check_finite=False)
