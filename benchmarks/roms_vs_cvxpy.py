@@ -160,7 +160,7 @@ def _part1(args, roms, Xs, Xw, rng):
             dual = r.final_objective * (1 - r.gap)  # the fast solver's certified lower bound on the optimum
             cvx_cert = (f_cvx - dual) / f_cvx
             line = (f"q {q:>5}  cvxpy {t_cvx:7.2f} s (cvx cert {cvx_cert:8.1e})  fast {t_fast:7.3f} s "
-                    f"({r.iterations} it, gap {r.gap:.1e}, {r.method})")
+                    f"({r.iterations} it, gap {r.gap:.1e}) {r.method:<11}")
             ratios["cvxpy"].append(t_cvx / t_fast)
             if not args.skip_slow:
                 t_irls, ri = cpu(roms.solve_roms, D, B, g, lam1, lam2, gap_tol=gap_tol, max_iter=20000, warn=False)

@@ -96,8 +96,10 @@ def test_quick_run_prints_its_ratios(script, bench_env):
     if script == "roms_vs_cvxpy.py":  # timed at equal certified gap: every solve (and Clarabel's answer) within 1e-4
         gaps = [float(x) for x in re.findall(r"(?:gap|cvx cert) +(\S+?)\)", out)]
         assert len(gaps) >= 8 and all(abs(g) <= 1e-4 for g in gaps), out
-        rows = re.findall(r"^\s+(?:l21|g1|full)\s.*\s(\d+)/(\d+)$", out, re.MULTILINE)
-        assert len(rows) == 6 and all(a == b for a, b in rows), out
+        # part 2 rows: certified k/n as called (then how many by the finish) | certified k/n by the ADMM alone
+        rows = re.findall(r"^\s+(?:l21|g1|full)\s.*?\s(\d+)/(\d+)\s+\d+/\d+ \|.*\s(\d+)/(\d+)\s+\S+ / \S+$", out,
+                          re.MULTILINE)
+        assert len(rows) == 6 and all(a == b and c == d for a, b, c, d in rows), out
 
 
 def test_quick_replaces_only_the_given_settings(timing, capsys):
