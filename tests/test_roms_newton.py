@@ -150,3 +150,19 @@ def test_newton_arguments_are_checked():
         M.solve(B, 0.1, 0.0, newton_from=0.0)
     with pytest.raises(ValueError, match="newton: expected"):
         M.solve(B, 0.1, 0.0, newton="yes")
+
+
+@pytest.mark.parametrize("variant", roms.VARIANTS)
+def test_queries_outside_the_range_of_a_short_map(variant):
+    """m = 40 > n = 20: part of each b_i no A can fit (β_i > 0 in the finish); still the optimum, certified."""
+    D, B, g = _problem(40, 20, 4, 5, seed=5)
+    l1m, l2m = roms.lambda_max(D, B, g)
+    lam1, lam2 = roms.variant_lambdas(variant, 0.2 * l1m, 0.2 * l2m)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        _, f_star = roms.solve_roms_cvxpy(D, B, g, lam1, lam2, **TIGHT)
+    res = roms.RomsMap(D, g).solve(B, lam1, lam2, gap_tol=1e-6, newton=True)
+    assert res.converged and res.gap <= 1e-6
+    assert abs(res.final_objective - f_star) / f_star <= 1e-6
+    if variant == "g1":
+        assert res.method == "admm+newton"
