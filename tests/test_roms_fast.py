@@ -25,20 +25,24 @@ def _problem(m, n, s, group, seed, noise=0.3):
     return D, B, roms.contiguous_groups(n, group)
 
 
-@pytest.fixture(scope="module")
-def reference():
-    """cvxpy optima of the test problems, computed once: {(variant, frac): (D, B, g, lam1, lam2, f*)}."""
+def cvxpy_references(D, B, g, fracs=(0.01, 0.05, 0.2, 0.5)):
+    """cvxpy optima of one problem for every version and λ fraction: {(variant, frac): (D, B, g, lam1, lam2, f*)}."""
     out = {}
+    l1m, l2m = roms.lambda_max(D, B, g)
     for variant in roms.VARIANTS:
-        for frac in (0.01, 0.05, 0.2, 0.5):
-            D, B, g = _problem(24, 60, 4, 5, seed=7)
-            l1m, l2m = roms.lambda_max(D, B, g)
+        for frac in fracs:
             lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
             with warnings.catch_warnings():  # at 1e-10 Clarabel may call one solve "inaccurate" (still ~1e-9)
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
                 _, f_star = roms.solve_roms_cvxpy(D, B, g, lam1, lam2, **TIGHT)
             out[variant, frac] = (D, B, g, lam1, lam2, f_star)
     return out
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """cvxpy optima of the test problem, computed once."""
+    return cvxpy_references(*_problem(24, 60, 4, 5, seed=7))
 
 
 @pytest.mark.parametrize("variant", roms.VARIANTS)

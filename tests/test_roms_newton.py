@@ -6,39 +6,16 @@ import warnings
 
 import numpy as np
 import pytest
+from test_roms_fast import TIGHT, _problem, cvxpy_references  # noqa: E402  (tests/ is on sys.path): the same problems, the same reference
 
 from dynlcd import roms
 from dynlcd.roms import newton as nw
 
-#: Clarabel to a tight tolerance: the reference optimum f* (relative accuracy ~1e-9).
-TIGHT = dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
-
-
-def _problem(m, n, s, group, seed, noise=0.3):
-    """Unit-norm templates, neighbours alike as along a route; a query following one group."""
-    rng = np.random.default_rng(seed)
-    base = rng.standard_normal((m, n // 2 + 1))
-    D = base[:, np.arange(n) // 2] + 0.5 * rng.standard_normal((m, n))
-    D /= np.linalg.norm(D, axis=0)
-    j0 = (n // 3 // group) * group
-    B = D[:, j0:j0 + s] + noise * rng.standard_normal((m, s)) / np.sqrt(m)
-    return D, B, roms.contiguous_groups(n, group)
-
 
 @pytest.fixture(scope="module")
 def reference():
-    """cvxpy optima, computed once: {(variant, frac): (D, B, g, lam1, lam2, f*)} (m = 24, n = 200)."""
-    out = {}
-    D, B, g = _problem(24, 200, 4, 5, seed=21)
-    l1m, l2m = roms.lambda_max(D, B, g)
-    for variant in roms.VARIANTS:
-        for frac in (0.01, 0.05, 0.2, 0.5):
-            lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                _, f_star = roms.solve_roms_cvxpy(D, B, g, lam1, lam2, **TIGHT)
-            out[variant, frac] = (D, B, g, lam1, lam2, f_star)
-    return out
+    """cvxpy optima, computed once (m = 24, n = 200: enough rows for the finish's size rule)."""
+    return cvxpy_references(*_problem(24, 200, 4, 5, seed=21))
 
 
 @pytest.mark.parametrize("variant", roms.VARIANTS)

@@ -121,6 +121,25 @@ class _Query:
         return self.Q @ Th + self.Bnull * w
 
 
+def _frame_factors(q: _Query, h, nu):
+    """Per frame, the Cholesky factor of ``K_i + ν_i I`` (``K_i = D̂ diag(h_·i) D̂^T``) and ``θ̂_i``; None if singular."""
+    Ls, Th = [], np.empty_like(q.Bh)
+    for i in range(q.s):
+        J = np.flatnonzero(h[:, i] > 0)
+        W = q.Dh[:, J] * np.sqrt(h[J, i])
+        K = W @ W.T  # one symmetric rank-|J| product (numpy calls syrk for W @ W.T)
+        K[np.diag_indices_from(K)] += nu[i]
+        try:
+            L = linalg.cholesky(K, lower=True, check_finite=False)
+        except linalg.LinAlgError:
+            return None
+        if np.min(np.abs(np.diag(L))) <= 1e-7 * np.max(np.abs(np.diag(L))):
+            return None
+        Ls.append(L)
+        Th[:, i] = linalg.cho_solve((L, True), q.Bh[:, i], check_finite=False)
+    return Ls, Th
+
+
 # ----------------------------------------------------------- the three variational forms
 
 
@@ -212,21 +231,10 @@ class _Blocks:
         if np.any((nu <= 0) & (q.beta > 0)):
             return np.inf, None
         h = self._weights(x)
-        Ls, Th = [], np.empty_like(q.Bh)
-        for i in range(self.s):
-            J = np.flatnonzero(h[:, i] > 0)
-            DJ = q.Dh[:, J]
-            W = DJ * np.sqrt(h[J, i])
-            K = W @ W.T
-            K[np.diag_indices_from(K)] += nu[i]
-            try:
-                L = linalg.cholesky(K, lower=True, check_finite=False)
-            except linalg.LinAlgError:
-                return np.inf, None
-            if np.min(np.abs(np.diag(L))) <= 1e-7 * np.max(np.abs(np.diag(L))):
-                return np.inf, None
-            Ls.append(L)
-            Th[:, i] = linalg.cho_solve((L, True), q.Bh[:, i], check_finite=False)
+        fac = _frame_factors(q, h, nu)
+        if fac is None:
+            return np.inf, None
+        Ls, Th = fac
         kap = x[:self.k * self.s]
         f = 0.5 * (np.sum(q.Bh * Th) + q.nu_terms(nu)[0].sum() + nu.sum() + self.lam ** 2 * kap.sum())
         return float(f), dict(L=Ls, Th=Th)
@@ -309,21 +317,10 @@ class _Full:
         if np.any((nu <= 0) & (q.beta > 0)):
             return np.inf, None
         h = self._h(mu, kap)[0]
-        Ls, Th = [], np.empty_like(q.Bh)
-        for i in range(self.s):
-            J = np.flatnonzero(h[:, i] > 0)
-            DJ = q.Dh[:, J]
-            W = DJ * np.sqrt(h[J, i])
-            K = W @ W.T
-            K[np.diag_indices_from(K)] += nu[i]
-            try:
-                L = linalg.cholesky(K, lower=True, check_finite=False)
-            except linalg.LinAlgError:
-                return np.inf, None
-            if np.min(np.abs(np.diag(L))) <= 1e-7 * np.max(np.abs(np.diag(L))):
-                return np.inf, None
-            Ls.append(L)
-            Th[:, i] = linalg.cho_solve((L, True), q.Bh[:, i], check_finite=False)
+        fac = _frame_factors(q, h, nu)
+        if fac is None:
+            return np.inf, None
+        Ls, Th = fac
         f = 0.5 * (np.sum(q.Bh * Th) + q.nu_terms(nu)[0].sum() + nu.sum()
                    + self.lam1 ** 2 * mu.sum() + self.lam2 ** 2 * x[self.n:self.n + self.k * self.s].sum())
         return float(f), dict(L=Ls, Th=Th)
