@@ -284,14 +284,16 @@ class RomsMap:
             pattern since the last try (at most 4 tries), and only while the
             non-zero rows of the iterate are at most ``min(n / 2, 15 √n)``
             (the finish's Newton system is free × free, never n × n; at this
-            size a step costs about as much as a few dozen ADMM iterations). Its iterates are certified by the
-            same whole-map duality gap; the solve stops as soon as one of
-            them reaches ``gap_tol``, otherwise the ADMM goes on from where
-            it was (a failed try changes nothing but the time). Default
-            (None): on for one regulariser (ℓ2,1 or G1 only), off for both,
-            where the finish's split of ``D^T Θ`` in the corners (a zero row
-            meeting a zero block) often stays 10-20 % infeasible and the
-            tries only cost time (measured in ``benchmarks/roms_vs_cvxpy.py``).
+            size a step costs about as much as a few dozen ADMM
+            iterations). Its iterates are certified by the same whole-map
+            duality gap; the solve stops as soon as one of them reaches
+            ``gap_tol``, otherwise the ADMM goes on from where it was (a
+            failed try changes nothing but the time). Default (None): on for
+            one regulariser (ℓ2,1 or G1 only), off for both, where Newton
+            cannot open a template whose row and block weights are both 0,
+            its dual point then often stays 10-25 % infeasible on the whole
+            map, and the tries cost more than they save (measured in
+            ``benchmarks/roms_vs_cvxpy.py``, book chapter on seed 002).
         newton_from : float
             The ADMM gap at which the finish is first tried.
         newton_steps : int
@@ -306,7 +308,8 @@ class RomsMap:
             the certified relative gap; ``iterations``; ``theta`` (m, s) the
             best feasible dual point found; ``active`` the group indices of
             the final working set (all groups when it was never restricted);
-            ``method = "admm"``.
+            ``method = "admm"``, or ``"admm+newton"`` when the returned A or
+            θ is the second-order finish's.
         """
         m, n = self.m, self.n
         B = _as_matrix(B, "B")
@@ -385,7 +388,8 @@ class RomsMap:
         cur, sel = self, None  # the map iterated on, and its template indices in this map (None: all)
         kept_V = kept_W = V
         k = len(self.starts)
-        tries, last_try, method = 0, np.inf, "admm"
+        tries, last_try = 0, np.inf
+        from_newton = [False, False]  # whether best_A, best_theta are the finish's
         sig, last_sig, same = None, None, 0  # the support of the copies, and for how many checks it has not changed
 
         def full(x):
@@ -440,21 +444,22 @@ class RomsMap:
                 cand = cand.astype(np.float64)
                 P = cur.objective(cand, cur.D @ cand - B64, lam1, lam2)
                 if P < best_P:
-                    best_P, best_A = P, full(cand)
+                    best_P, best_A, from_newton[0] = P, full(cand), False
             if dual > best_dual:
-                best_dual, best_theta = dual, theta_f
+                best_dual, best_theta, from_newton[1] = dual, theta_f, False
             history.append(best_P)
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
                 break
-            if newton and newton_steps:
-                new_sig = b"".join(np.packbits(cand != 0).tobytes() for cand in ((X,) if use1 else ()) + ((Y,) if use2 else ()))
+            small = False
+            if newton and newton_steps and tries < 4:
+                copies = ((X,) if use1 else ()) + ((Y,) if use2 else ())
+                new_sig = b"".join(np.packbits(cand != 0).tobytes() for cand in copies)
                 same = same + 1 if new_sig == sig else 0
                 sig = new_sig
-            # the finish's system is (free rows)²: tried only while the rows of X are few (at most n/2 and 15 √n)
-            small = not use1 or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
-            if newton and newton_steps and tries < 4 and small and (
-                    (gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)):
+                # the finish's system is (free rows)²: tried only while the rows of X are few (≤ n/2 and 15 √n)
+                small = not use1 or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
+            if small and ((gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)):
                 # ---- second-order finish from this iterate, certified on the whole map
                 tries, last_try, last_sig = tries + 1, gap, sig
                 nr = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
@@ -464,13 +469,12 @@ class RomsMap:
                           tries, gap, it, nr.steps, nr.gap)
                 if nr.primal < best_P or nr.dual > best_dual:
                     if nr.primal < best_P:
-                        best_P, best_A = nr.primal, nr.A
+                        best_P, best_A, from_newton[0] = nr.primal, nr.A, True
                     if nr.dual > best_dual:
-                        best_dual, best_theta = nr.dual, nr.theta
+                        best_dual, best_theta, from_newton[1] = nr.dual, nr.theta, True
                     history[-1] = best_P
                     gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
                     if gap <= gap_tol:
-                        method = "admm+newton"
                         break
             gaps.append(gap)
             stalled = len(gaps) > 5 and gap > 0.9 * gaps[-6]
@@ -527,6 +531,7 @@ class RomsMap:
         obj = np.asarray(history)
         ws_groups = np.arange(k) if sel is None else np.flatnonzero(np.add.reduceat(
             np.isin(np.arange(n), sel).astype(np.intp), self.starts) > 0)
+        method = "admm+newton" if any(from_newton) else "admm"
         return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, method, float(gap), ws_groups,
                           theta=best_theta)
 
