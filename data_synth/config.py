@@ -170,7 +170,8 @@ class WorldConfig:
         "height_spread": (0.0, 1.0), "gap_share": (0.0, 1.0), "gap_max": (2.0, 100.0),
         "building_width_min": (5.0, 500.0), "building_width_max": (5.0, 500.0), "lot_trees": (0.0, 100.0),
         "street_tree_share": (0.0, 1.0), "facade_relief": (0.0, 1.0), "garden_shrubs": (0.0, 100.0),
-        "fence_share": (0.0, 1.0), "pole_spacing": (0.0, 1000.0), "tree_trunk_scale": (0.0, 10.0)}
+        "fence_share": (0.0, 1.0), "pole_spacing": (0.0, 1000.0), "tree_trunk_scale": (0.0, 10.0),
+        "ground_relief": (0.0, 0.5), "ground_relief_scale": (0.1, 1000.0)}
 
     block_min: float = 55.0         # block side length range, metres (centre line to centre line)
     block_max: float = 85.0

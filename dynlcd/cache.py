@@ -306,8 +306,11 @@ class Key:
 
 
 def _check_name(name: str) -> None:
-    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
-        raise ValueError(f"name: expected a plain folder name, got {name!r}")
+    """An entry family is one plain folder name under the cache root (nothing that climbs out or hides)."""
+    if (not isinstance(name, str) or not name or "/" in name or "\\" in name or "\0" in name
+            or name.startswith(".")):
+        raise ValueError(f"experiment cache: name: expected a plain folder name (no '/', '\\', NUL or leading "
+                         f"'.'), got {name!r}")
 
 
 def key(name: str, conf: Any, *, inputs: Iterable[str | os.PathLike | None], extra: Sequence[Any] = (),

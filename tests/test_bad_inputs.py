@@ -1502,13 +1502,17 @@ def _real_run(d: Path, *, frames: int = 14) -> Path:
 
 
 def _rehash(run: Path, edit=None, raw=None) -> None:
-    """Re-sign a hand-edited run folder (run.json lists every file's SHA-256) after ``edit(record)``."""
+    """Re-seal a hand-edited run folder after ``edit(record)`` (``SHA256SUMS`` lists every file, run.json too).
+
+    Resealed, the folder passes the checksums, so what is tried is the contents check behind them.
+    """
+    from dynlcd.runs import _seal
+
     rec = json.loads((run / "run.json").read_text())
-    for n in rec["files"]:
-        rec["files"][n] = hashlib.sha256((run / n).read_bytes()).hexdigest()
     if edit is not None:
         edit(rec)
     (run / "run.json").write_bytes(raw(rec) if raw else json.dumps(rec).encode())
+    _seal(run)
 
 
 def _edit_npz(run: Path, fn) -> Path:
@@ -2177,10 +2181,14 @@ def _file(t, rel="cachefile"):
     return t / rel
 
 
-def _entry_folder(t):
-    from dynlcd.experiments._base import conf_key
+def _digest() -> str:
+    from dynlcd.cache import key
 
-    (t / "c" / "x" / f"{conf_key({'n': 1})}.json").mkdir(parents=True)
+    return key("x", {"n": 1}, inputs=()).digest
+
+
+def _entry_folder(t):
+    (t / "c" / "x" / f"{_digest()}.json").mkdir(parents=True)
     return "json"
 
 
@@ -2210,21 +2218,21 @@ def test_experiment_cache_refuses_before_computing(tmp_path, monkeypatch, case):
     calls = []
     before = snapshot(tmp_path)
     with pytest.raises((ValueError, OSError)) as info:
-        cached(experiment, {"n": 1}, lambda: calls.append(1) or {"a": 1}, cache_dir=cache_dir)
+        cached(experiment, {"n": 1}, lambda: calls.append(1) or {"a": 1}, inputs=(), cache_dir=cache_dir)
     assert_clear(str(info.value), name)
     assert not calls, "the result was computed although it could not be cached"
     assert snapshot(tmp_path) == before
 
 
 def test_experiment_cache_never_reads_through_a_symlinked_entry(tmp_path):
-    from dynlcd.experiments._base import cached, conf_key
+    from dynlcd.experiments._base import cached
 
     d = decoy(tmp_path)
     (d / "forged.json").write_text('{"a": "forged"}')
-    entry = tmp_path / "c" / "x" / f"{conf_key({'n': 1})}.json"
+    entry = tmp_path / "c" / "x" / f"{_digest()}.json"
     entry.parent.mkdir(parents=True)
     entry.symlink_to(d / "forged.json")
-    assert cached("x", {"n": 1}, lambda: {"a": 1}, cache_dir=tmp_path / "c") == {"a": 1}
+    assert cached("x", {"n": 1}, lambda: {"a": 1}, inputs=(), cache_dir=tmp_path / "c") == {"a": 1}
     assert (d / "forged.json").read_text() == '{"a": "forged"}' and not entry.is_symlink()
 
 
