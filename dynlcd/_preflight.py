@@ -18,6 +18,7 @@ from pathlib import Path
 
 from dynlcd._checks import check_positive
 from dynlcd._io import check_output_dir
+from dynlcd.runs import RUN_OWNER, is_run_folder
 
 __all__ = ["RUN_OWNER", "check_run_args", "check_eval_args", "check_radius", "is_run_folder", "check_cpus",
            "run_scheduler", "check_scheduler", "check_book_args"]
@@ -25,13 +26,6 @@ __all__ = ["RUN_OWNER", "check_run_args", "check_eval_args", "check_radius", "is
 #: Seconds a scheduler address gets to answer before ``dynlcd run`` gives up (Dask itself waits 30).
 CONNECT_TIMEOUT = 3.0
 
-#: Owner name in the marker of run folders written by ``dynlcd run``.
-RUN_OWNER = "dynlcd run"
-
-
-def is_run_folder(folder: Path) -> bool:
-    """A folder written by an older ``dynlcd run`` (holds its ``run.json``)."""
-    return (Path(folder) / "run.json").is_file()
 
 
 def check_radius(value, what: str = "--radius") -> None:

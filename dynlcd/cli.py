@@ -179,7 +179,9 @@ class _Subset:
 def _run(args) -> int:
     """``dynlcd run`` under the thread policy (``--threads`` asks for torch's intra-op count; recorded in run.json)."""
     from dynlcd import _threads
+    from dynlcd._preflight import check_run_args
 
+    check_run_args(args)  # every argument before the first expensive step (and before the policy is set)
     n = args.threads
     ok = isinstance(n, int) and not isinstance(n, bool) and n >= 1  # a bad one is refused by check_run_args
     pol = _threads.ThreadPolicy(name=f"torch-threads-{n}", torch=n) if ok and n != 1 else None
@@ -190,12 +192,11 @@ def _run(args) -> int:
 def _run_under_policy(args) -> int:
     import numpy as np
 
-    from dynlcd._preflight import RUN_OWNER, check_run_args, run_scheduler
+    from dynlcd._preflight import run_scheduler
     from dynlcd.groundtruth import loop_pairs
     from dynlcd.pipeline import LoopPipeline, PipelineConfig
     from dynlcd.runs import write_run
 
-    check_run_args(args)  # every argument before the first expensive step
     config = PipelineConfig.preset(args.config)
     scheduler, _ = run_scheduler(args.scheduler, args.workers)  # $DYNLCD_SCHEDULER unless --workers
     distributed = not args.stream and (args.workers is not None or scheduler is not None)
@@ -254,9 +255,6 @@ def _run_under_policy(args) -> int:
     result.stage_seconds = dict(result.stage_seconds, frames_per_second=n_frames / wall,
                                 per_frame={k: v / n_frames for k, v in result.stage_seconds.items()})
     out = write_run(args.out, result, config, metrics=metrics, positions=positions, meta=meta, frame_ids=frame_ids)
-    from dynlcd._io import mark_owned
-
-    mark_owned(out, RUN_OWNER)
     print(f"run written to {out}: {len(result.closures)} verified closures, "
           f"AP {metrics['average_precision']:.3f}, F1max {metrics['f1_max']:.3f}; "
           f"{n_frames / wall:.2f} frames/s", flush=True)

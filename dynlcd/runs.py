@@ -23,7 +23,7 @@ import numpy as np
 if TYPE_CHECKING:
     from dynlcd.pipeline import PipelineConfig, RunResult
 
-__all__ = ["RUN_FILES", "RUN_MANIFEST", "RUN_LAYOUT", "RunFolderError", "write_run", "read_run", "check_run_contents",
+__all__ = ["RUN_FILES", "RUN_MANIFEST", "RUN_LAYOUT", "RUN_OWNER", "RunFolderError", "is_run_folder", "write_run", "read_run", "check_run_contents",
            "to_jsonable"]
 
 
@@ -33,6 +33,15 @@ RUN_FILES = ("candidates.npz", "candidates.csv", "closures.csv", "closures.g2o",
 RUN_MANIFEST = "SHA256SUMS"
 #: Layout of the folder (``run.json``'s ``layout``); 1, the first, had the hashes inside ``run.json`` and none of it.
 RUN_LAYOUT = 2
+
+
+#: Owner name in the marker of a run folder (:mod:`dynlcd._io`).
+RUN_OWNER = "dynlcd run"
+
+
+def is_run_folder(folder: str | Path) -> bool:
+    """A folder written by an older ``dynlcd run`` (holds its ``run.json``, from before the marker)."""
+    return (Path(folder) / "run.json").is_file()
 
 
 class RunFolderError(ValueError):
@@ -77,8 +86,14 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
         Raw frame numbers when they have gaps (KITTI-360); kept so ``eval``
         counts the frame gap of the truth the same way.
     """
+    from dynlcd._io import check_output_dir, mark_owned
+
     out = Path(out)
+    # the folder is refused unless it is new, empty or a run folder; it is marked before its first
+    # file, so an interrupted write leaves a folder the next run recognises as its own
+    check_output_dir(out, RUN_OWNER, what="out", replace=False, legacy=is_run_folder)
     out.mkdir(parents=True, exist_ok=True)
+    mark_owned(out, RUN_OWNER)
     for name in (RUN_MANIFEST, "run.json"):
         stale = out / name
         if stale.exists():

@@ -1122,6 +1122,7 @@ def test_issue16_3_atomic_writes_ignore_planted_symlinks(tmp_path, writer):
     target = out / names[writer]
     if writer == "write_run":
         target.mkdir()
+        mark_owned(target, "dynlcd run")  # our own run folder, with links planted at the old fixed names
         plant = [target / f"{n}.tmp" for n in ("candidates.npz", "candidates.csv", "closures.csv", "metrics.json",
                                                 "run.json", "closures.g2o", "closures_tum.txt")]
     else:
@@ -1748,6 +1749,41 @@ def test_issue26_6_gallery_interrupted_is_completed_by_the_next_run(tmp_path, mo
     page = write_gallery(run, n_false=2, n_miss=1, dpi=20)
     assert page.is_file() and not (g / f".fp_01_q12.png.{dead}.abcdefgh.tmp").exists()
     assert (g / f".fp_01_q12.png.{os.getpid()}.zyxwvuts.tmp").exists() and (g / ".notes.txt.1.abcdefgh.tmp").exists()
+
+
+def test_issue26_6_run_folder_interrupted_is_reused_by_the_next_run(tmp_path, monkeypatch):
+    """SIGINT half-way through writing a run folder: it is marked first, so the next dynlcd run --out takes it."""
+    import dynlcd.runs as runs
+    from dynlcd._preflight import check_run_args
+
+    real = runs._atomic_write
+
+    def interrupted(path, write):
+        if path.name == "closures.csv":
+            raise KeyboardInterrupt
+        return real(path, write)
+
+    monkeypatch.setattr(runs, "_atomic_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _real_run(tmp_path / "run")
+    monkeypatch.setattr(runs, "_atomic_write", real)
+    assert (tmp_path / "run" / "candidates.npz").is_file() and not (tmp_path / "run" / "run.json").exists()
+
+    class A:
+        radius, min_gap, threads, weights, vocabulary = 4.0, 50, None, None, None
+        root, out = str(tmp_path), str(tmp_path / "run")
+
+    assert check_run_args(A) == tmp_path / "run"
+    runs.read_run(_real_run(tmp_path / "run"))
+
+
+def test_write_run_refuses_a_users_folder(tmp_path):
+    d = decoy(tmp_path)
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputFolderError) as info:
+        _real_run(d)
+    assert_clear(str(info.value), str(d))
+    assert snapshot(tmp_path) == before
 
 
 # --------------------------------------------------------------------------- issue 26: dynlcd run
