@@ -345,8 +345,17 @@ def key(name: str, conf: Any, *, inputs: Iterable[str | os.PathLike | None], ext
 
 
 def entry_dir(k: Key, cache_dir: str | os.PathLike | None = None) -> Path:
-    """The folder of key ``k`` under the cache root (``<root>/<name>/<digest>``), for outputs written as files."""
-    return cache_root(cache_dir) / k.name / k.digest
+    """The folder of key ``k`` under the cache root (``<root>/<name>/<digest>``), for outputs written as files.
+
+    Raises
+    ------
+    NotADirectoryError
+        A symlink or a file sits where the cache's folders go (checked before any work).
+    """
+    root = cache_root(cache_dir)
+    folder = root / k.name / k.digest
+    _check_entry(folder / ".entry.json", k.name, root)
+    return folder
 
 
 # ------------------------------------------------------------------ entries
@@ -359,11 +368,33 @@ def _write_atomic(path: Path, data: bytes) -> None:
     atomic_write(path, data)
 
 
-def _check_entry(path: Path, name: str) -> None:
+def _no_links_below(root: Path, path: Path) -> None:
+    """Refuse a symlink between the cache root and ``path``'s folder: an entry is never written through a link.
+
+    The root itself may be a link (a cache kept on another disk); the folders the cache makes under it are
+    its own, so a link there was planted, and writing through it would reach a folder the cache did not make.
+    """
+    try:
+        parts = path.parent.relative_to(root).parts
+    except ValueError:
+        return
+    p = root
+    for part in parts:
+        p = p / part
+        if p.is_symlink():
+            raise NotADirectoryError(f"experiment cache: {p} is a symlink inside the cache folder {root}; entries "
+                                     "are never written or read through a link (remove it, or set "
+                                     "$DYNLCD_EXPERIMENT_CACHE to another folder)")
+
+
+def _check_entry(path: Path, name: str, root: Path | None = None) -> None:
     """Refuse, before any work, an entry that could not be stored: a file where a folder goes, an unwritable
-    folder, or a folder where the entry goes (a result that cannot be stored is not computed)."""
+    folder, a symlinked folder under the cache root, or a folder where the entry goes (a result that cannot be
+    stored is not computed)."""
     folder = path.parent
     hint = "set $DYNLCD_EXPERIMENT_CACHE to a folder (or pass use_cache=False)"
+    if root is not None:
+        _no_links_below(root, path)
     for p in (folder, *folder.parents):
         if p.exists() or p.is_symlink():
             if not p.is_dir():
@@ -451,8 +482,9 @@ def cached(name: str, conf: Any, compute: Callable[[], Any], *, inputs: Iterable
     if not use_cache:
         return plain(_compute(compute))
     k = key(name, conf, inputs=inputs, extra=extra)
-    path = cache_root(cache_dir) / name / f"{k.digest}.json"
-    _check_entry(path, name)
+    root = cache_root(cache_dir)
+    path = root / name / f"{k.digest}.json"
+    _check_entry(path, name, root)
     ok, out = _read_json_entry(path, k)
     if ok:
         log.info("%s: cached result %s", name, path)
@@ -478,10 +510,11 @@ def cached_arrays(name: str, conf: Any, compute: Callable[[], Mapping[str, np.nd
     if not use_cache:
         return {n: np.asarray(a) for n, a in _compute(compute).items()}
     k = key(name, conf, inputs=inputs, extra=extra)
-    folder = cache_root(cache_dir) / name
+    root = cache_root(cache_dir)
+    folder = root / name
     npz, rec = folder / f"{k.digest}.npz", folder / f"{k.digest}.json"
-    _check_entry(npz, name)
-    _check_entry(rec, name)
+    _check_entry(npz, name, root)
+    _check_entry(rec, name, root)
     ok, meta = _read_json_entry(rec, k)
     if ok and npz.is_file() and not npz.is_symlink():
         if file_sha256(npz) == meta.get("npz_sha256"):
@@ -521,9 +554,10 @@ def cached_file(name: str, conf: Any, write: Callable[[Path], Any], filename: st
     k = key(name, conf, inputs=inputs, extra=extra)
     folder = entry_dir(k, cache_dir)
     path, rec = folder / filename, folder / ".entry.json"
-    _check_entry(rec, name)
+    _check_entry(rec, name, cache_root(cache_dir))
+    _check_entry(path, name)
     ok, meta = _read_json_entry(rec, k)
-    if ok and path.is_file() and file_sha256(path) == meta.get("sha256") and meta.get("file") == filename:
+    if ok and path.is_file() and not path.is_symlink() and file_sha256(path) == meta.get("sha256") and meta.get("file") == filename:
         return path
     if ok or path.exists():
         log.warning("%s: %s differs from its record or has none; writing it again", name, path)

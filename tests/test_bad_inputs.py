@@ -2272,6 +2272,92 @@ def test_experiment_cache_never_reads_through_a_symlinked_entry(tmp_path):
     assert (d / "forged.json").read_text() == '{"a": "forged"}' and not entry.is_symlink()
 
 
+def _link_family(t):
+    """``<cache>/x`` (the family folder the cache makes) planted as a symlink to the user's folder."""
+    (t / "c").mkdir()
+    (t / "c" / "x").symlink_to(t / "decoy")
+
+
+def _link_entry_dir(t):
+    """``<cache>/x/<digest>`` (a cached_file entry folder) planted as a symlink to the user's folder."""
+    (t / "c" / "x").mkdir(parents=True)
+    (t / "c" / "x" / _digest()).symlink_to(t / "decoy")
+
+
+def _cache_call(kind):
+    from dynlcd import cache
+
+    def call(t, calls):
+        def compute():
+            calls.append(1)
+            return {"a": np.arange(3)} if kind == "cached_arrays" else {"a": 1}
+
+        if kind == "cached":
+            return cache.cached("x", {"n": 1}, compute, inputs=(), cache_dir=t / "c")
+        if kind == "cached_arrays":
+            return cache.cached_arrays("x", {"n": 1}, compute, inputs=(), cache_dir=t / "c")
+        if kind == "cached_file":
+            return cache.cached_file("x", {"n": 1}, lambda p: (calls.append(1), p.write_text("ours")), "notes.txt",
+                                     inputs=(), cache_dir=t / "c")
+        return cache.entry_dir(cache.key("x", {"n": 1}, inputs=()), t / "c")
+
+    return call
+
+
+CACHE_LINK_CASES = {
+    "cached: the family folder a symlink": (_link_family, "cached"),
+    "cached_arrays: the family folder a symlink": (_link_family, "cached_arrays"),
+    "cached_file: the family folder a symlink": (_link_family, "cached_file"),
+    "cached_file: the entry folder a symlink": (_link_entry_dir, "cached_file"),
+    "entry_dir: the entry folder a symlink": (_link_entry_dir, "entry_dir"),
+}
+COUNTS["experiment cache (experiments._base.cached)"] += len(CACHE_LINK_CASES)
+
+
+@pytest.mark.parametrize("case", list(CACHE_LINK_CASES))
+def test_experiment_cache_never_writes_through_a_symlinked_folder(tmp_path, case):
+    """A link planted where the cache makes its folders: refused before computing; the user's folder unchanged."""
+    decoy(tmp_path)
+    plant, kind = CACHE_LINK_CASES[case]
+    plant(tmp_path)
+    calls: list = []
+    before = snapshot(tmp_path)
+    with pytest.raises(OSError) as info:
+        _cache_call(kind)(tmp_path, calls)
+    assert_clear(str(info.value), "symlink")
+    assert not calls and snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("kind", ["cached_arrays", "cached_file"])
+def test_experiment_cache_never_serves_an_entry_through_a_symlink(tmp_path, kind):
+    """An entry file replaced by a link to the user's file (its record forged to match): recomputed, the link
+    replaced by our own file, the user's file unchanged."""
+    import hashlib as _h
+
+    from dynlcd import cache
+
+    d = decoy(tmp_path)
+    calls: list = []
+    _cache_call(kind)(tmp_path, calls)  # a real entry first
+    k = cache.key("x", {"n": 1}, inputs=())
+    if kind == "cached_arrays":
+        entry, rec = tmp_path / "c" / "x" / f"{k.digest}.npz", tmp_path / "c" / "x" / f"{k.digest}.json"
+        body = {"npz_sha256": _h.sha256((d / "notes.txt").read_bytes()).hexdigest(), "arrays": {}}
+    else:
+        entry, rec = tmp_path / "c" / "x" / k.digest / "notes.txt", tmp_path / "c" / "x" / k.digest / ".entry.json"
+        body = {"file": "notes.txt", "sha256": _h.sha256((d / "notes.txt").read_bytes()).hexdigest()}
+    entry.unlink()
+    entry.symlink_to(d / "notes.txt")
+    rec.write_bytes(cache._json_entry(k, body))  # the record vouches for the user's file
+    before = snapshot(d)
+    calls.clear()
+    out = _cache_call(kind)(tmp_path, calls)
+    assert calls == [1], "an entry was served through a symlink"
+    assert not entry.is_symlink() and snapshot(d) == before
+    if kind == "cached_file":
+        assert out.read_text() == "ours"
+
+
 # --------------------------------------------------------------------------- issue 26: library arguments
 
 
