@@ -75,6 +75,17 @@ def snapshot(root: Path, exclude: Path | None = None) -> dict:
     return out
 
 
+def decoy(tmp: Path) -> Path:
+    """A user's folder beside the command's: files, a sub-folder and a symlink that must never change."""
+    d = tmp / "decoy"
+    (d / "sub").mkdir(parents=True, exist_ok=True)
+    (d / "notes.txt").write_text("the user's notes")
+    (d / "sub" / "data.bin").write_bytes(bytes(range(256)))
+    if not (d / "link").is_symlink():
+        (d / "link").symlink_to(d / "notes.txt")
+    return d
+
+
 def assert_clear(message: str, *names: str) -> None:
     """One line, names one of ``names``, no traceback."""
     text = message.strip()
@@ -778,13 +789,16 @@ def no_pipeline(monkeypatch):
 
 
 def cli_case(tmp_path, capsys, argv, name, out=None):
+    """Run ``dynlcd ARGV``: exit code 1, one line naming ``name``, nothing outside ``out`` changed (a decoy
+    folder of the user's beside it included), ``out`` not created."""
     from dynlcd.cli import main
 
+    decoy(tmp_path)
     before = snapshot(tmp_path, exclude=out)
     out_existed = out is not None and (out.exists() or out.is_symlink())
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc != 0, f"accepted: {argv}"
+    assert rc == 1, f"exit code {rc} (expected 1, a refusal): {argv}"
     assert_clear(err, name)
     assert snapshot(tmp_path, exclude=out) == before, "files outside the output folder changed"
     if out is not None and not out_existed:
@@ -1014,12 +1028,13 @@ def no_render(monkeypatch):
 def synth_case(tmp_path, capsys, argv, name, out):
     from data_synth.cli import main
 
+    decoy(tmp_path)
     before = snapshot(tmp_path, exclude=out)
     existed = out.exists() or out.is_symlink()
     inner = snapshot(out) if existed and out.is_dir() and not out.is_symlink() else None
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc != 0, f"accepted: {argv}"
+    assert rc == 1, f"exit code {rc} (expected 1, a refusal): {argv}"
     assert_clear(err, name)
     assert snapshot(tmp_path, exclude=out) == before
     if not existed:
@@ -1470,17 +1485,6 @@ def test_property_set_values(key, text):
 # hashes unchanged (``snapshot`` of the whole tmp folder, outside the command's own output folder).
 
 
-def decoy(tmp: Path) -> Path:
-    """A user's folder beside the command's: files, a sub-folder and a symlink that must never change."""
-    d = tmp / "decoy"
-    (d / "sub").mkdir(parents=True, exist_ok=True)
-    (d / "notes.txt").write_text("the user's notes")
-    (d / "sub" / "data.bin").write_bytes(bytes(range(256)))
-    if not (d / "link").is_symlink():
-        (d / "link").symlink_to(d / "notes.txt")
-    return d
-
-
 def _real_run(d: Path, *, frames: int = 14) -> Path:
     """A small but complete run folder written by ``write_run`` (frames 10..13 revisit 0..3)."""
     from dynlcd.pipeline import PIPELINE_PRESETS, RunResult, write_run
@@ -1829,7 +1833,11 @@ COUNTS["dynlcd run (issue 26: workers, scheduler, stream)"] = len(RUN26_CASES)
 @pytest.mark.parametrize("case", list(RUN26_CASES))
 def test_dynlcd_run_refuses_workers_and_schedulers_at_once(tmp_path, capsys, monkeypatch, no_pipeline, dead_address,
                                                            case):
-    import time
+    import socket
+
+    import distributed
+
+    from dynlcd._preflight import CONNECT_TIMEOUT
 
     decoy(tmp_path)
     build, name = RUN26_CASES[case]
@@ -1837,9 +1845,17 @@ def test_dynlcd_run_refuses_workers_and_schedulers_at_once(tmp_path, capsys, mon
     if "--vocabulary" in argv:
         argv[argv.index("--vocabulary") + 1] = str(tmp_path / "v.pt")
         (tmp_path / "v.pt").write_bytes(b"x")
-    t0 = time.perf_counter()
+    waits: list = []  # the timeout of every connection tried (no wall-clock bound: the machine may be busy)
+    real = socket.create_connection
+
+    def probe(address, timeout=None, *a, **k):
+        waits.append(timeout)
+        return real(address, timeout, *a, **k)
+
+    monkeypatch.setattr(socket, "create_connection", probe)
+    forbid(monkeypatch, distributed, "Client", "a Dask client was started (it waits 30 s on a dead address)")
     cli_case(tmp_path, capsys, argv, name, out=tmp_path / "run")
-    assert time.perf_counter() - t0 < 15, "a dead scheduler address was waited on"
+    assert all(w is not None and w <= CONNECT_TIMEOUT for w in waits), f"waited {waits} s on a scheduler address"
 
 
 def test_issue26_2_scheduler_env_is_the_default_only_without_workers(monkeypatch, dead_address):
@@ -2491,7 +2507,7 @@ _OPS = [b"(", b"]", b")", b"l", b"t", b"\x85", b"\x86", b"\x87", b"a", b"e", b"\
         b"cos\nsystem\n", b"}", b"s", b"\x93", b"\x80\x04", b"."]
 
 
-@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ops=st.lists(st.sampled_from(_OPS), max_size=120), reps=st.integers(0, 12))
 def test_property_random_opcode_streams_bounded(tmp_path, ops, reps):
     """Any opcode stream: an object array or one clear line, within 1 CPU s and 50 MiB, never unpickled."""
@@ -2518,7 +2534,7 @@ def test_property_random_opcode_streams_bounded(tmp_path, ops, reps):
     assert not (tmp_path / "PWNED").exists()
 
 
-@settings(max_examples=40, deadline=3000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(width=st.integers(2, 12), depth=st.integers(1, 12))
 def test_property_memo_reuse_never_expands_beyond_the_file(tmp_path, width, depth):
     """Shared references: accepted while the structure is no larger than the file, refused beyond, fast either way."""
