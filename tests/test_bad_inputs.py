@@ -2215,6 +2215,15 @@ def test_vprbench_converter_refuses_with_bounded_work(tmp_path, capsys, case):
         assert "byte" in err, f"no byte offset: {err}"
 
 
+def test_vprbench_converter_program_refuses_in_one_line(tmp_path):
+    """``python -m dynlcd.datasets.vprbench`` as a user types it: exit 1 and one line on stderr (no runpy warning)."""
+    argv, name = VPR_CLI_CASES["one row [[1e9, 0]]"](tmp_path)
+    r = subprocess.run([sys.executable, "-m", "dynlcd.datasets.vprbench", *argv], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 1
+    assert_clear(r.stderr, name)
+
+
 # --------------------------------------------------------------------------- issue 26: the experiment cache
 
 

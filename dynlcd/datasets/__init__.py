@@ -15,12 +15,34 @@ naming it; nothing is ever unpickled (:mod:`dynlcd.datasets.safe_npy`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from dynlcd.datasets.base import DatasetFormatError, Frame
 from dynlcd.datasets.imagefolder import ImageSequence, load_truth
 from dynlcd.datasets.kitti import KittiOdometry
 from dynlcd.datasets.kitti360 import Kitti360
 from dynlcd.datasets.traversal import MultiTraversal
-from dynlcd.datasets.vprbench import VprBench, convert_vpr_bench_truth, read_vpr_bench_truth
+
+# dynlcd.datasets.vprbench is imported on first use (``__getattr__`` below), not here: it is also the converter
+# program ``python -m dynlcd.datasets.vprbench``, and a module the package has already imported runs as
+# ``__main__`` with a RuntimeWarning on stderr (a second line under its one-line refusals)
+_VPR_NAMES = ("VprBench", "convert_vpr_bench_truth", "read_vpr_bench_truth")
+
+
+def __getattr__(name: str):
+    if name in _VPR_NAMES:
+        from dynlcd.datasets import vprbench
+
+        return getattr(vprbench, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _vpr_bench(root, **kw):
+    """:class:`dynlcd.datasets.vprbench.VprBench` (imported here, see above)."""
+    from dynlcd.datasets.vprbench import VprBench
+
+    return VprBench(root, **kw)
 
 __all__ = [
     "Frame",
@@ -38,7 +60,7 @@ __all__ = [
 ]
 
 #: Names accepted by :func:`get_dataset` and the loader each builds.
-DATASETS = {
+DATASETS: dict[str, Callable[..., Any]] = {
     "kitti": KittiOdometry,
     "kitti-odometry": KittiOdometry,
     "synthetic": KittiOdometry,
@@ -48,8 +70,8 @@ DATASETS = {
     "image-sequence": ImageSequence,
     "multi-traversal": MultiTraversal,
     "nordland": MultiTraversal,
-    "vpr-bench": VprBench,
-    "corridor": VprBench,
+    "vpr-bench": _vpr_bench,
+    "corridor": _vpr_bench,
 }
 
 
