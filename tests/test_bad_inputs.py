@@ -1884,6 +1884,41 @@ def test_issue26_2_scheduler_env_is_the_default_only_without_workers(monkeypatch
     assert started["n_workers"] == 1
 
 
+@pytest.mark.parametrize("extra,expected", [((), "env"), (("--workers", "1"), None)])
+def test_issue26_2_dynlcd_run_joins_the_scheduler_env_only_without_workers(tmp_path, capsys, monkeypatch, extra,
+                                                                          expected):
+    """The command itself (not only the helper): $DYNLCD_SCHEDULER is the default; --workers starts a local one."""
+    import socket
+
+    from dynlcd import parallel, pipeline
+    from dynlcd.cli import main
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)  # answers the up-front check; the run never gets further than the client below
+    address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    monkeypatch.setenv("DYNLCD_SCHEDULER", address)
+    monkeypatch.setattr(pipeline.LoopPipeline, "__init__", lambda self, *a, **k: None)
+    asked = {}
+
+    class Asked(Exception):
+        pass
+
+    def client(scheduler=None, workers=None, **k):
+        asked.update(scheduler=scheduler, workers=workers)
+        raise Asked
+
+    monkeypatch.setattr(parallel, "client", client)
+    argv = _run_args(tmp_path, **dict(zip(extra[::2], extra[1::2], strict=True)))
+    try:
+        with pytest.raises(Asked):
+            main(["--debug", *argv])
+    finally:
+        listener.close()
+    assert asked == {"scheduler": address if expected == "env" else None, "workers": 1 if extra else None}
+    assert not (tmp_path / "run").exists()
+
+
 def test_issue26_4_vocabulary_of_another_dimension_refused_before_the_first_frame(tmp_path, capsys, monkeypatch):
     from dynlcd import pipeline
     from dynlcd.netvlad import NetVLADLayer, save_layer
@@ -2019,6 +2054,38 @@ def test_issue26_1_book_execute_never_follows_a_planted_partial_symlink(tmp_path
     assert not [p for p in ex.iterdir() if p.name.endswith(".tmp")]
     marker = json.loads((root / "_build" / "executed" / MARKER_NAME).read_text())
     assert "notebooks/nb.ipynb" in marker["files"] and "notebooks/nb.partial.ipynb" not in marker["files"]
+
+
+def test_issue26_6_book_execute_interrupted_is_completed_by_the_next_run(tmp_path, monkeypatch):
+    """Ctrl-C inside papermill, and a killed run's temporary copy: the next book execute runs and cleans up."""
+    import papermill
+
+    import dynlcd._io as io_
+    from dynlcd import book
+
+    root = mini_book_nb(tmp_path / "proj")
+    ex = root / "_build" / "executed"
+
+    def interrupted(src, dst, **k):
+        Path(dst).write_text("half a notebook")
+        raise KeyboardInterrupt
+
+    def fake(src, dst, **k):  # what papermill leaves: the notebook, executed
+        Path(dst).write_text(Path(src).read_text())
+
+    monkeypatch.setattr(papermill, "execute_notebook", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        book.execute_notebooks(root, "smoke", jobs=1)
+    assert not [p for p in ex.rglob("*.tmp*")], "an interrupted run left its temporary copy"
+    dead = 2 ** 22 + 4321
+    while io_.pid_alive(dead):
+        dead += 1
+    killed = ex / "notebooks" / f".nb.ipynb.{dead}.abcdefgh.tmp.ipynb"  # what a SIGKILL leaves
+    killed.write_text("half")
+    monkeypatch.setattr(papermill, "execute_notebook", fake)
+    (res,) = book.execute_notebooks(root, "smoke", jobs=1)
+    assert res.ok and (ex / "notebooks" / "nb.ipynb").is_file() and not killed.exists()
+    assert "notebooks/nb.ipynb" in book.read_timings(ex, "smoke")
 
 
 def test_issue26_4_hand_edited_timings_is_only_a_hint(tmp_path, capsys, caplog):
