@@ -25,6 +25,7 @@ MAX_PIXELS = 4096 * 4096       # pixels per image (width * height)
 MAX_BEAMS = 1024
 MAX_RAYS = 1 << 22             # LiDAR rays per sweep (beams * 360 / azimuth_resolution)
 MAX_FRAMES = 100_000           # frames per sequence
+MAX_SEED = 2**32 - 1           # seeds are hashed as 64-bit integers (numpy's legacy seed range)
 MAX_GROUND_CELLS = 100_000_000  # cells of a town's ground raster (0.1 m; a town of 1 km a side)
 BEAM_LAYOUTS = ("uniform", "hdl64e")
 #: A preset name: it starts the cache folder's name, so no path separators, no leading dot.
@@ -367,8 +368,8 @@ class SynthConfig:
         if self.route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {self.route!r}")
         _check_limits(self, "")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be an int in 0..{MAX_SEED}, got {self.seed!r}")
         if self.frames is not None:
             if not isinstance(self.frames, int) or isinstance(self.frames, bool) or not 0 < self.frames <= MAX_FRAMES:
                 raise ValueError(f"frames must be an int in 1..{MAX_FRAMES} or None, got {self.frames!r}")

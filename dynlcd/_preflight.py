@@ -69,18 +69,22 @@ def run_scheduler(scheduler: str | None, workers: int | None) -> tuple[str | Non
 def check_scheduler(address: str, what: str = "--scheduler", timeout: float = CONNECT_TIMEOUT) -> str:
     """A Dask scheduler address that answers: ``tcp://HOST:PORT`` (or ``tls://``) reached within ``timeout`` s.
 
-    Other schemes (``inproc://``, ``ucx://``) are only checked for their form.
+    Other schemes (``ucx://``, ``inproc://``) are checked for their form and
+    for a Dask transport that can connect over them here (``ucx://`` without
+    its library is refused now, not after the dataset is read).
     """
     from urllib.parse import urlsplit
 
+    form = f"{what}: expected an address like tcp://host:8786, got {address!r}"
     if "://" not in str(address):
-        raise ValueError(f"{what}: expected an address like tcp://host:8786, got {address!r}")
-    u = urlsplit(str(address))
-    if u.scheme in ("tcp", "tls"):
-        try:
-            host, port = u.hostname, u.port
-        except ValueError:
-            host, port = None, None
+        raise ValueError(form)
+    try:
+        u = urlsplit(str(address))
+        host, port = u.hostname, u.port
+    except ValueError:  # a malformed host ("tcp://[::1") or port ("tcp://h:99999")
+        host, port = None, None
+        u = None
+    if u is None or u.scheme in ("tcp", "tls"):
         if not host or port is None:
             raise ValueError(f"{what}: expected an address like tcp://host:8786 (with a port), got {address!r}")
         try:
@@ -90,6 +94,14 @@ def check_scheduler(address: str, what: str = "--scheduler", timeout: float = CO
             why = exc.strerror or type(exc).__name__
             raise ValueError(f"{what}: no Dask scheduler answers at {address} ({why} within {timeout:g} s); "
                              "start it, or drop the address to run here") from None
+    else:
+        try:
+            from distributed.comm.registry import get_backend
+
+            get_backend(u.scheme).get_connector()
+        except Exception as exc:  # an unknown scheme, or a transport whose library is missing
+            raise ValueError(f"{what}: Dask cannot connect over {u.scheme}:// here ({type(exc).__name__}); "
+                             "expected an address like tcp://host:8786") from None
     return str(address)
 
 
@@ -120,6 +132,14 @@ def check_run_args(args) -> Path:
         raise FileNotFoundError(f"--root: {root} is not a folder")
     if args.weights is not None and not Path(args.weights).exists():
         raise FileNotFoundError(f"--weights: {args.weights} not found")
+    config = getattr(args, "config", None)
+    if config is not None:
+        from dynlcd.pipeline.config import PipelineConfig
+
+        extractor = PipelineConfig.preset(config).extractor  # an unknown preset is refused here, naming it
+        if args.weights is not None and not extractor.startswith("alike"):
+            raise ValueError(f"--weights: --config {config} uses the {extractor!r} extractor, which reads no "
+                             "weights; drop --weights or choose a config with ALIKE features")
     if args.vocabulary is not None and not Path(args.vocabulary).is_file():
         raise FileNotFoundError(f"--vocabulary: {args.vocabulary} is not a file")
     out = Path(args.out)

@@ -1820,10 +1820,15 @@ RUN26_CASES = {
     "--threads 1000": (_env_case({}, ("--threads", "1000")), "--threads"),
     "--workers and --scheduler": (_env_case({}, ("--workers", "1"), ("--scheduler", "{address}")), "--workers"),
     "--scheduler without a port": (_env_case({}, ("--scheduler", "tcp://127.0.0.1")), "--scheduler"),
+    "--scheduler a malformed host": (_env_case({}, ("--scheduler", "tcp://[::1")), "--scheduler"),
+    "--scheduler port 99999": (_env_case({}, ("--scheduler", "tcp://127.0.0.1:99999")), "--scheduler"),
+    "--scheduler ucx:// without its library": (_env_case({}, ("--scheduler", "ucx://127.0.0.1:1")), "--scheduler"),
+    "--scheduler an unknown scheme": (_env_case({}, ("--scheduler", "gopher://127.0.0.1:1")), "--scheduler"),
     "--scheduler dead address": (_env_case({}, ("--scheduler", "{address}")), "--scheduler"),
     "$DYNLCD_SCHEDULER dead address": (_env_case({"DYNLCD_SCHEDULER": "{address}"}), "$DYNLCD_SCHEDULER"),
     "$DYNLCD_SCHEDULER not an address": (_env_case({"DYNLCD_SCHEDULER": "localhost"}), "$DYNLCD_SCHEDULER"),
     "--stream without --vocabulary": (_env_case({}, ("--stream", None)), "--stream"),
+    "--weights with a config that reads none": (_env_case({}, ("--weights", "{weights}")), "--weights"),
     "--stream with --workers": (_env_case({}, ("--stream", None), ("--workers", "1"), ("--vocabulary", "v.pt")),
                                 "--stream"),
 }
@@ -1841,7 +1846,9 @@ def test_dynlcd_run_refuses_workers_and_schedulers_at_once(tmp_path, capsys, mon
 
     decoy(tmp_path)
     build, name = RUN26_CASES[case]
-    argv = [a.format(address=dead_address) for a in build(tmp_path, monkeypatch, dead_address)]
+    (tmp_path / "w.pth").write_bytes(b"weights")
+    argv = [a.format(address=dead_address, weights=tmp_path / "w.pth") for a in build(tmp_path, monkeypatch,
+                                                                                        dead_address)]
     if "--vocabulary" in argv:
         argv[argv.index("--vocabulary") + 1] = str(tmp_path / "v.pt")
         (tmp_path / "v.pt").write_bytes(b"x")
@@ -2127,6 +2134,7 @@ SYNTH26_CASES = {
     "--set lidar.beams=1024 at 0.05 deg": lambda t: (*_gen(t, "--set", "lidar.beams=1024", "--set",
                                                            "lidar.azimuth_resolution=0.05"), "lidar.beams"),
     "--frames 10^9": lambda t: (*_gen(t, "--frames", "1000000000"), "frames"),
+    "--seed 10^30 (OverflowError while rendering)": lambda t: (*_gen(t, "--seed", str(10**30)), "seed"),
     "$DATA_SYNTH_CACHE a file": lambda t: (["generate", *SMALL], (t / "cache").write_text("x") and t / "cache",
                                            "DATA_SYNTH_CACHE"),
     "--workers 1000": lambda t: (*_gen(t, "--workers", "1000"), "--workers"),

@@ -145,6 +145,9 @@ class LoopPipeline:
 
             if self.config.extractor.startswith("alike"):
                 kw = {"top_k": self.config.top_k, "weights": weights, "head": self.config.alike_head}
+            elif weights is not None:
+                raise ValueError(f"weights: the {self.config.extractor!r} extractor of config {self.config.name!r} "
+                                 "reads no weights; drop them or choose a config with ALIKE features")
             else:
                 kw = {"max_keypoints": self.config.top_k}
             extractor = get_extractor(self.config.extractor, **kw)
