@@ -2404,7 +2404,15 @@ def _cache_call(kind):
     return call
 
 
+def _cache_file(t):
+    """The cache folder itself a file of the user's."""
+    (t / "c").write_text("a file of the user's")
+
+
 CACHE_LINK_CASES = {
+    "cached_arrays: the cache folder a file": (_cache_file, "cached_arrays"),
+    "cached_file: the cache folder a file": (_cache_file, "cached_file"),
+    "entry_dir: the cache folder a file": (_cache_file, "entry_dir"),
     "cached: the family folder a symlink": (_link_family, "cached"),
     "cached_arrays: the family folder a symlink": (_link_family, "cached_arrays"),
     "cached_file: the family folder a symlink": (_link_family, "cached_file"),
@@ -2415,8 +2423,9 @@ COUNTS["experiment cache (experiments._base.cached)"] += len(CACHE_LINK_CASES)
 
 
 @pytest.mark.parametrize("case", list(CACHE_LINK_CASES))
-def test_experiment_cache_never_writes_through_a_symlinked_folder(tmp_path, case):
-    """A link planted where the cache makes its folders: refused before computing; the user's folder unchanged."""
+def test_experiment_cache_refuses_a_planted_link_or_file_before_computing(tmp_path, case):
+    """A link planted where the cache makes its folders, or a file where its folder goes: refused before computing,
+    naming it; the user's files unchanged."""
     decoy(tmp_path)
     plant, kind = CACHE_LINK_CASES[case]
     plant(tmp_path)
@@ -2424,7 +2433,7 @@ def test_experiment_cache_never_writes_through_a_symlinked_folder(tmp_path, case
     before = snapshot(tmp_path)
     with pytest.raises(OSError) as info:
         _cache_call(kind)(tmp_path, calls)
-    assert_clear(str(info.value), "symlink")
+    assert_clear(str(info.value), "symlink" if plant is not _cache_file else str(tmp_path / "c"))
     assert not calls and snapshot(tmp_path) == before
 
 
