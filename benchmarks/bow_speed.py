@@ -18,6 +18,10 @@
    ``--links`` locations revisit the first ones, each closing a loop with
    its twin (a revisit, as loops come in a real run); a second row puts the
    links between random pairs instead (every column is then near a link).
+   Each row prints how many entries the kept prediction holds and how many
+   columns the last frame recomputed: with random links a loop link's zero
+   margin joins far parts of the route, every column reaches most of WM, and
+   the prediction is dense (RTAB-Map's would be too: its columns are the same).
 4. The whole update of ``RtabmapDetector`` (quantise + score + filter +
    memory) per frame at each WM size, on a route whose descriptors come from
    a fixed set of 20k "true" words plus noise (so the vocabulary saturates
@@ -141,8 +145,12 @@ def bench_filter(rng, n, n_links, frames, stm=10):
         assert diff < 1e-9, "incremental and full posteriors differ"
         inc, full = 1e3 * np.median(cpu["incremental"]), 1e3 * np.median(cpu["full"])
         n_l = sum(len(v) for v in links.values()) // 2
+        kept = filters["incremental"]._incremental
+        assert kept is not None
+        nnz = int(np.count_nonzero(kept._vals[:kept._end]))  # how dense the kept prediction is
         print(f"  {layout:7s} links ({n_l}): incremental {inc:7.2f} ms, full {full:8.1f} ms, ratio {full / inc:7.1f}, "
-              f"max |diff| {diff:.1e}")
+              f"max |diff| {diff:.1e}; prediction {nnz} entries ({nnz / len(kept._slot):.0f} per column), "
+              f"{kept.recomputed} of {len(kept._slot)} columns recomputed on the last frame")
 
 
 def bench_detector(rng, sizes, desc, n_words=20_000):

@@ -328,8 +328,8 @@ _FLOATS = ("coverage", "descriptors")
 
 
 def _revive(row: dict) -> dict:
-    """Numbers back from the JSON cache ("nan" strings, lists)."""
-    r = dict(row)
+    """Numbers back from the JSON cache ("nan" strings, lists); keys in the cache's (sorted) order on every path."""
+    r = dict(sorted(row.items()))
     for k in _FLOATS:
         if k in r:
             r[k] = float(r[k])
