@@ -136,7 +136,7 @@ def _dyn(module):
 def _t2conf():
     from dynlcd.experiments import roms_table2
 
-    return dataclasses.replace(roms_table2.confs["smoke"], places=2, pca_grid=(2,), seq_lens=(1,), s_ref=1,
+    return dataclasses.replace(roms_table2.confs["smoke"], places=4, pca_grid=(2,), seq_lens=(2,), s_ref=2,
                                n_val_queries=1, n_test_queries=1)
 
 
@@ -195,9 +195,9 @@ ROWS = [
         "data/nordland/winter/images-00010.png"),
     Row("roms_table2", "roms_features", _call("roms_table2", lambda m, d, s: m.raw_features(
         _t2conf(), "hog", [np.zeros((32, 64))], [np.zeros((32, 64))])), "data/nordland/summer/images-00020.png"),
-    Row("roms_table2", "roms_validation_point", _call("roms_table2", lambda m, d, s: m.validation_point(
-        m.PointConf(_t2conf(), "hog", 2, 0.1, 0.1, 1))), "data/nordland/winter/images-00020.png"),
-    Row("roms_table2", "roms_validation_data", _call("roms_table2", lambda m, d, s: m._validation_data(
+    Row("roms_table2", "roms_point", _call("roms_table2", lambda m, d, s: m.roms_point(
+        m.PointConf(_t2conf(), "hog", 2, 0.1, 0.1, 2))), "data/nordland/winter/images-00020.png"),
+    Row("roms_table2", "roms_point_data", _call("roms_table2", lambda m, d, s: m._point_data(
         _t2conf(), "hog", 2, None)), "data/nordland/summer/images-00010.png"),
     Row("roms_fig5", "roms_fig5", _call("roms_fig5", lambda m, d, s: m.main(m.Conf(table2=_t2conf()))),
         "data/nordland/winter/images-00010.png", _stub_table2),
@@ -227,6 +227,14 @@ ROWS = [
         "data/weights/alike/alike-t.pth", _stub_table3_main),
     Row("surf_checks", "seed004_surf_checks", _call("surf_checks", lambda m, d, s: m.main(m.Conf(kitti_frames=(0, 2)))),
         f"data/{K}/sequences/00/image_0/000002.png"),
+    Row("baseline_diagnosis", "baseline-diagnosis-train", _call("baseline_diagnosis", lambda m, d, s: m.train("smoke")),
+        None),
+    Row("baseline_diagnosis", "baseline-diagnosis-town", _call("baseline_diagnosis", lambda m, d, s: m.town(
+        dataclasses.replace(m.confs["smoke"], train=None), 201)), "data/weights/alike/alike-t.pth"),
+    Row("baseline_diagnosis", "baseline-diagnosis-real", _call("baseline_diagnosis", lambda m, d, s: m.real("smoke")),
+        f"data/{K}/sequences/08/velodyne/001500.bin"),
+    Row("baseline_diagnosis", "baseline-diagnosis-ground", _call("baseline_diagnosis", lambda m, d, s: m.ground(
+        "smoke")), f"data/{K}/sequences/00/velodyne/000000.bin"),
     Row("kitti_trajectory", "kitti_trajectory", _call("kitti_trajectory", lambda m, d, s: m.main(
         m.KittiTrajectoryConf(frames=100, step=8.0))), f"data/{K}/poses/00.txt"),
 ]
