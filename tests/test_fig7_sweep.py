@@ -15,10 +15,14 @@ pytest.importorskip("distributed")
 TINY = dataclasses.replace(table3.confs["test"], rows=fig7.ROWS, n_boot=150)
 
 
+#: the curve of the tests: the tiny Table 3 point and the no-traffic density
+CURVE = fig7.Fig7Conf(base="tiny", tables=("tiny",), points=fig7.DENSITIES[:1])
+
+
 @pytest.fixture
 def tiny(monkeypatch):
     monkeypatch.setitem(table3.confs, "tiny", TINY)
-    return fig7.Fig7Conf(base="tiny", tables=("tiny",), points=fig7.DENSITIES[:1])
+    return CURVE
 
 
 def _plain(result):
@@ -33,7 +37,7 @@ def serial(tmp_path_factory):
     """The serial sweep, once for the module (the Dask runs, quiet and beside a CPU hog, compare with it)."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setitem(table3.confs, "tiny", TINY)
-        return fig7.main(fig7.Fig7Conf(base="tiny"), cache_dir=tmp_path_factory.mktemp("serial"))
+        return fig7.main(CURVE, cache_dir=tmp_path_factory.mktemp("serial"))
 
 
 def test_sweep_on_a_local_cluster_equals_the_serial_run(tiny, serial, tmp_path, dask_processes, load):
