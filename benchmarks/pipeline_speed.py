@@ -55,7 +55,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from _timing import median_time, parse_args  # benchmarks/_timing.py (scripts run from this folder)
+from _timing import parse_args  # benchmarks/_timing.py (scripts run from this folder)
 
 
 @dataclass
@@ -117,6 +117,95 @@ def _cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def _environment() -> tuple[dict, list[str]]:
+    """What the numbers depend on: the CPU, the BLAS/OpenMP libraries and their threads, the thread policy, the load.
+
+    Returns the record (for ``--out``) and the lines printed with every run.
+    """
+    import cv2
+    import threadpoolctl
+    import torch
+
+    from dynlcd import _threads
+
+    info: dict = {}
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        first = text.split("\n\n")[0]
+        fields = dict(line.split(":", 1) for line in first.splitlines() if ":" in line)
+        fields = {k.strip(): v.strip() for k, v in fields.items()}
+        flags = set(fields.get("flags", "").split())
+        info["cpu"] = {"model": fields.get("model name", platform.processor()), "vendor": fields.get("vendor_id"),
+                       "family/model/stepping": "/".join(fields.get(k, "?") for k in ("cpu family", "model", "stepping")),
+                       "simd": [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile")
+                                if f in flags]}
+    except OSError:
+        info["cpu"] = {"model": platform.processor() or platform.machine()}
+    info["cpus"] = os.cpu_count()
+    info["load"] = list(os.getloadavg())
+    info["libraries"] = [{k: d.get(k) for k in ("internal_api", "version", "num_threads", "architecture",
+                                                "threading_layer", "prefix")} for d in threadpoolctl.threadpool_info()]
+    par = torch.__config__.parallel_info()
+    info["torch"] = {"version": torch.__version__, "intra_op": torch.get_num_threads(),
+                     "inter_op": torch.get_num_interop_threads(),
+                     "backend": next((ln.split(":", 1)[1].strip() for ln in par.splitlines() if "parallel backend" in ln), "?"),
+                     "mkl": torch.backends.mkl.is_available(), "mkldnn": torch.backends.mkldnn.is_available()}
+    info["opencv"] = {"version": cv2.__version__, "threads": cv2.getNumThreads()}
+    info["env"] = {k: v for k, v in sorted(os.environ.items())
+                   if k.split("_")[0] in ("OMP", "KMP", "MKL", "OPENBLAS", "GOMP", "BLIS") or k.startswith("OPENCV_FOR")}
+    pol = _threads.resolve()
+    info["policy"] = pol.to_dict()
+    cpu = info["cpu"]
+    lines = [f"CPU: {cpu['model']} ({cpu.get('vendor', '?')}, family/model/stepping {cpu.get('family/model/stepping', '?')}, "
+             f"SIMD {' '.join(cpu.get('simd', [])) or '?'}), {info['cpus']} CPUs; "
+             f"load average {info['load'][0]:.2f} {info['load'][1]:.2f} {info['load'][2]:.2f} (1, 5, 15 min)"]
+    for d in info["libraries"]:
+        lines.append(f"library: {d['internal_api']} {d['version'] or ''} ({d['prefix']}; kernels {d['architecture'] or '-'}, "
+                     f"{d['threading_layer'] or '-'}) at {d['num_threads']} thread(s) before the policy")
+    t = info["torch"]
+    lines.append(f"torch {t['version']}: {t['backend']} backend, MKL {'yes' if t['mkl'] else 'no'}, oneDNN "
+                 f"{'yes' if t['mkldnn'] else 'no'}; {t['intra_op']} intra-op and {t['inter_op']} inter-op thread(s) "
+                 f"before the policy; OpenCV {info['opencv']['version']} at {info['opencv']['threads']} thread(s)")
+    lines.append("thread policy (every stage; set by the library): " + ", ".join(
+        f"{k} {v}" for k, v in info["policy"].items() if k != "env") + "; environment: "
+        + (", ".join(f"{k}={v}" for k, v in info["env"].items()) or "no OMP/MKL/OpenBLAS variables set"))
+    return info, lines
+
+
+def _thread_cpu() -> dict[int, float]:
+    """CPU seconds of every thread of this process so far (``/proc/self/task/*/schedstat``; empty where there is none)."""
+    out: dict[int, float] = {}
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for tid in tasks:
+        try:
+            out[int(tid)] = int(Path(f"/proc/self/task/{tid}/schedstat").read_text().split()[0]) * 1e-9
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def _per_thread(before: dict[int, float], after: dict[int, float], frames: int) -> list[tuple[str, float]]:
+    """CPU seconds per frame of each thread that ran between two :func:`_thread_cpu` snapshots, busiest first.
+
+    Threads are named by role: the calling thread (``main``), the stream's
+    Python worker threads by their names, and the rest (BLAS, OpenMP,
+    OpenCV pools: threads Python did not start) ``library pool``.
+    """
+    import threading
+
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    main = threading.main_thread().native_id
+    rows = []
+    for tid, c in after.items():
+        d = (c - before.get(tid, 0.0)) / max(frames, 1)
+        if d > 0:
+            rows.append(("main" if tid == main else names.get(tid, "library pool"), d))
+    return sorted(rows, key=lambda r: -r[1])
+
+
 def _poses(n: int) -> np.ndarray:
     T = np.tile(np.eye(4), (n, 1, 1))
     flip = (np.arange(n) // 2) % 2 == 1
@@ -125,20 +214,30 @@ def _poses(n: int) -> np.ndarray:
     return T
 
 
-def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bool) -> tuple[list[dict], list[tuple]]:
-    """Per-frame timings of ``n`` frames (cycling ``frames``; the first ``verify_top + 1`` not kept) and every step's result."""
+def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bool,
+            pol=None) -> tuple[list[dict], list[tuple], list[tuple[str, float]]]:
+    """Per-frame timings of ``n`` frames (cycling ``frames``; the first ``verify_top + 1`` not kept), every step's result
+    and the CPU seconds per timed frame of each thread of the process (:func:`_per_thread`).
+
+    ``pol``: the thread policy to run under (default: torch with ``threads`` intra-op threads when not pipelined,
+    else the library's own).
+    """
     from dynlcd import _threads
 
     # one stream, torch with `threads` intra-op threads (its only way to use a second core); pipelined: one each
-    pol = _threads.ThreadPolicy(name=f"torch-threads-{threads}", torch=threads) if threads > 1 and not pipelined else None
+    if pol is None and threads > 1 and not pipelined:
+        pol = _threads.ThreadPolicy(name=f"torch-threads-{threads}", torch=threads)
     poses = _poses(n)
     seq = [frames[i % len(frames)] for i in range(n)]
     out, steps = [], []
+    per_thread = before = None
     with _threads.policy(pol), pipe.online(layer, calib=calib, config=cfg, pipelined=pipelined) as det:
         last = time.perf_counter()
         for i in range(n):
             if hasattr(pipe.extractor, "clear_cache"):
                 pipe.extractor.clear_cache()  # a stream never sees an image twice: no cached maps (harmless if pipelined)
+            if i == cfg.verify_top + 1:
+                before = _thread_cpu()
             c0, t0 = time.process_time(), time.perf_counter()
             step = det.step(seq[i], poses[i], next_frame=seq[i + 1] if pipelined and i + 1 < n else None)
             t1 = time.perf_counter()
@@ -149,7 +248,9 @@ def _stream(pipe, cfg, layer, frames, calib, n: int, threads: int, pipelined: bo
             last = t1
             steps.append((step.best, round(float(step.score), 12), None if step.closure is None else
                           (step.closure["match"], step.closure["inliers"])))
-    return out, steps
+        if before is not None:  # inside the block: the stream's worker thread still exists
+            per_thread = _per_thread(before, _thread_cpu(), len(out))
+    return out, steps, per_thread or []
 
 
 def _med(rows: list[dict], key: str, stage: str | None = None) -> float:
@@ -163,9 +264,9 @@ def _busiest(r: dict, pipelined: bool) -> float:
     return max(feats, rest) if pipelined else feats + rest
 
 
-def _summary(rows: list[dict], stages, pipelined: bool) -> dict:
+def _summary(rows: list[dict], stages, pipelined: bool, per_thread=()) -> dict:
     busy = float(statistics.median(_busiest(r, pipelined) for r in rows))
-    return {"period": _med(rows, "period"), "latency": _med(rows, "latency"), "cpu": _med(rows, "cpu"), "busiest": busy,
+    return {"per_thread": [list(t) for t in per_thread], "period": _med(rows, "period"), "latency": _med(rows, "latency"), "cpu": _med(rows, "cpu"), "busiest": busy,
             "stage_wall": {s: _med(rows, "wall", s) for s in stages}, "stage_cpu": {s: _med(rows, "stage_cpu", s) for s in stages},
             "frames": len(rows)}
 
@@ -210,8 +311,12 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts to time (1 and/or 2)")
     ap.add_argument("--synthetic", action="store_true",
                     help="ignore the real data and the ALIKE weights (synthetic frames, built-in extractor)")
+    ap.add_argument("--defaults", action="store_true",
+                    help="also stream the real-time preset (pipelined, 2 threads) under the libraries' own default "
+                         "thread counts (BLAS, OpenMP, torch and OpenCV at one thread per CPU, what a process gets "
+                         "without the library's thread policy) and compare it with the policy")
     ap.add_argument("--out", default=None, help="also write the medians to this JSON file (and the table to .md beside it)")
-    args = parse_args(ap, argv, quick=dict(frames=8, synthetic=True, threads=[1, 2]))
+    args = parse_args(ap, argv, quick=dict(frames=8, synthetic=True, threads=[1, 2], defaults=True))
     bad = sorted(set(args.threads) - {1, 2})
     if bad:
         ap.error(f"--threads: expected 1 and/or 2, got {bad}")
@@ -243,13 +348,15 @@ def main(argv=None):
     # every frame after the first verify_top has verify_top earlier candidates
     old, new = (replace(c, exclusion=0, vocab_frames=1) for c in (old, new))
     machine = f"{_cpu_name()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
+    env, env_lines = _environment()
+    print("\n".join(env_lines))
     print(f"{machine}; presets {old.name} (old) vs {new.name} (new); {args.frames} frames per setting")
     sets = [("synthetic KITTI-size", *_synthetic(min(args.frames, 8)))]
     real = _kitti(root, min(args.frames, 8)) if root is not None and not args.synthetic else None
     if real is not None:
         sets.append((f"real KITTI 00 (frames {', '.join(str(f.index) for f in real[0])})", *real))
     pipes = {c.name: LoopPipeline(c, weights=weights) for c in (old, new)}
-    results: dict = {"machine": machine, "command": "python benchmarks/pipeline_speed.py " + " ".join(argv or []),
+    results: dict = {"machine": machine, "environment": env, "command": "python benchmarks/pipeline_speed.py " + " ".join(argv or []),
                      "presets": {"old": old.name, "new": new.name}, "sets": {}}
     keep = None
     for label, frames, calib in sets:
@@ -265,8 +372,10 @@ def main(argv=None):
         for threads in args.threads:
             for side, c in (("old", old), ("new", new)):
                 pipelined = side == "new" and threads == 2
-                rows, steps[side, threads] = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads, pipelined)
-                cols.append(dict(_summary(rows, STAGES, pipelined), side=side, preset=c.name, threads=threads, pipelined=pipelined))
+                rows, steps[side, threads], per = _stream(pipes[c.name], c, layer, frames, calib, args.frames, threads,
+                                                          pipelined)
+                cols.append(dict(_summary(rows, STAGES, pipelined, per), side=side, preset=c.name, threads=threads,
+                                 pipelined=pipelined))
         torch.set_num_threads(1)
         same = all(steps["new", t] == steps["new", args.threads[0]] for t in args.threads)
         results["sets"][label] = dict(columns=cols, threads=list(args.threads), stages=list(STAGES),
@@ -286,6 +395,31 @@ def main(argv=None):
                   f"{a['period'] / b['period']:.2f}; {new.name} {'meets' if b['period'] <= 0.1 else 'misses'} 100 ms; "
                   f"CPU per frame {1e3 * a['cpu']:.1f} ms, {1e3 * b['cpu']:.1f} ms (load average {os.getloadavg()[0]:.1f})")
         print(f"{new.name} steps identical at {' and '.join(map(str, args.threads))} thread(s): {'yes' if same else 'NO'}")
+        for c in cols:
+            print(f"threads of {c['preset']}@{c['threads']}{' (pipelined)' if c['pipelined'] else ''}, CPU ms per frame: "
+                  + (", ".join(f"{name} {1e3 * sec:.1f}" for name, sec in c["per_thread"]) or "not available"))
+        if args.defaults and 2 in args.threads:
+            from dynlcd._threads import ThreadPolicy
+
+            n_cpu = os.cpu_count() or 2
+            dflt = ThreadPolicy(name="libraries-defaults", blas=n_cpu, openmp=n_cpu, torch=n_cpu, opencv=n_cpu)
+            rows, steps_d, per = _stream(pipes[new.name], new, layer, frames, calib, args.frames, 2, True, pol=dflt)
+            d = dict(_summary(rows, STAGES, True, per), side="new", preset=new.name, threads=2, pipelined=True,
+                     policy=dflt.name)
+            p = next(c for c in cols if c["threads"] == 2 and c["side"] == "new")
+            results["sets"][label]["libraries_defaults"] = d
+            results["sets"][label]["libraries_defaults_identical"] = steps_d == steps["new", 2]
+            print(f"{new.name}@2 (pipelined) under the libraries' defaults ({n_cpu} BLAS, OpenMP, torch and OpenCV "
+                  f"threads per computing thread) vs the library's thread policy (1 each): period "
+                  f"{1e3 * d['period']:.1f} vs {1e3 * p['period']:.1f} ms, CPU per frame {1e3 * d['cpu']:.1f} vs "
+                  f"{1e3 * p['cpu']:.1f} ms, busiest thread (stages) {1e3 * d['busiest']:.1f} vs {1e3 * p['busiest']:.1f} ms; "
+                  f"ratio defaults/policy {d['cpu'] / p['cpu']:.2f} (CPU), {d['period'] / p['period']:.2f} (period); "
+                  f"steps equal to the policy's: {'yes' if steps_d == steps['new', 2] else 'NO'} "
+                  f"(load average {os.getloadavg()[0]:.1f})")
+            print(f"threads of {new.name}@2 under the libraries' defaults, CPU ms per frame: "
+                  + (", ".join(f"{name} {1e3 * sec:.1f}" for name, sec in per) or "not available"))
+            for s_ in STAGES:
+                print(f"  {s_} (CPU) {1e3 * d['stage_cpu'][s_]:.1f} vs {1e3 * p['stage_cpu'][s_]:.1f} ms")
 
     # our RANSAC vs OpenCV on the same matches
     rng = np.random.default_rng(0)
@@ -296,16 +430,40 @@ def main(argv=None):
     out = rng.random(len(noisy)) < 0.4
     noisy[out] = rng.uniform(-40, 40, (out.sum(), 2))
     rc = RansacConfig(threshold=0.8, iterations=500, min_inliers=10)
-    t_ours = median_time(lambda: ransac_rigid_2d(src, noisy, rc, seed=0), 20)
     s32, d32 = src.astype(np.float32), noisy.astype(np.float32)
-    t_cv = median_time(lambda: cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8,
-                                                       maxIters=500, confidence=0.999), 20)
-    ours = ransac_rigid_2d(src, noisy, rc, seed=0)
-    M, inl = cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500)
-    print(f"\nRANSAC on {len(src)} matches (40 % outliers): ours {1e3 * t_ours:.2f} ms, "
-          f"OpenCV estimateAffinePartial2D {1e3 * t_cv:.2f} ms, ratio ours/OpenCV {t_ours / t_cv:.2f}; "
-          f"inliers ours {ours.n_inliers}, OpenCV {int(inl.sum()) if inl is not None else 0}, "
-          f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None}")
+
+    def ours_fn():
+        return ransac_rigid_2d(src, noisy, rc, seed=0)
+
+    def cv_fn():
+        return cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500,
+                                           confidence=0.999)
+
+    from dynlcd import _threads
+
+    with _threads.policy():  # both on one thread (OpenCV's RANSAC would otherwise use its pool)
+        cpu = {"ours": [], "cv": []}
+        for f in (ours_fn, cv_fn):
+            f()
+        for _ in range(15):  # interleaved batches: a load change hits both sides alike
+            for key, f in (("ours", ours_fn), ("cv", cv_fn)):
+                c0 = time.process_time()
+                for _ in range(10):
+                    f()
+                cpu[key].append((time.process_time() - c0) / 10)
+        t_ours, t_cv = statistics.median(cpu["ours"]), statistics.median(cpu["cv"])
+        ours = ours_fn()
+        M, inl = cv_fn()
+    same = int((ours.inliers == inl.ravel().astype(bool)).sum()) if inl is not None else 0
+    print(f"\nRANSAC on {len(src)} matches (40 % outliers, 500 iterations, threshold 0.8 px), median CPU per call: "
+          f"ours {1e3 * t_ours:.3f} ms, OpenCV estimateAffinePartial2D {1e3 * t_cv:.3f} ms, ratio ours/OpenCV "
+          f"{t_ours / t_cv:.2f} (goal <= 3); inliers ours {ours.n_inliers}, OpenCV "
+          f"{int(inl.sum()) if inl is not None else 0}, same verdict on {same}/{len(src)} matches; "
+          f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None} "
+          f"(load average {os.getloadavg()[0]:.1f})")
+    results["ransac"] = {"matches": len(src), "ours_cpu": t_ours, "opencv_cpu": t_cv, "ratio": t_ours / t_cv,
+                         "inliers_ours": ours.n_inliers, "inliers_opencv": int(inl.sum()) if inl is not None else 0,
+                         "same_verdict": same}
     if args.out is not None:
         path = Path(args.out)
         atomic_write(path, json.dumps(results, indent=1) + "\n")

@@ -146,7 +146,9 @@ class RigidTransform2D:
 
 def _rot(theta):
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    R = np.empty(np.shape(theta) + (2, 2))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, -s, s, c
+    return R
 
 
 def two_point_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +207,8 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
     mq = w @ q
     h = (p - mp).T @ ((q - mq) * w[:, None])
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
+    d = 1.0 if (u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]) * (vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]) >= 0 else -1.0
     R = vt.T @ np.diag([1.0, d]) @ u.T
     t = mq - R @ mp
     return R, t
@@ -255,33 +258,55 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     # all samples drawn up front (same seed, same draws whatever the early stop)
     a = rng.integers(0, n, config.iterations)
     b = (a + rng.integers(1, n, config.iterations)) % n
+    # coordinates as contiguous rows: the residuals of a chunk are (H, N) arrays, one numpy call per operation
+    px, py, qx, qy = (np.ascontiguousarray(c) for c in (p[:, 0], p[:, 1], q[:, 0], q[:, 1]))
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
     needed = config.iterations
     for s0 in range(0, config.iterations, config.chunk):
         if done >= needed:
             break
-        sl = slice(s0, s0 + config.chunk)
-        done += len(a[sl])
-        P = np.stack([p[a[sl]], p[b[sl]]], 1)
-        Q = np.stack([q[a[sl]], q[b[sl]]], 1)
-        lp = np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
-        lq = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=1)
-        # a rigid motion keeps distances: drop degenerate or inconsistent samples early
+        sa, sb = a[s0:s0 + config.chunk], b[s0:s0 + config.chunk]
+        done += len(sa)
+        # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
+        dpx, dpy, dqx, dqy = px[sb] - px[sa], py[sb] - py[sa], qx[sb] - qx[sa], qy[sb] - qy[sa]
+        lp = np.sqrt(dpx * dpx + dpy * dpy)
+        lq = np.sqrt(dqx * dqx + dqy * dqy)
         ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
         if not ok.any():
             continue
-        R, t = two_point_rigid(P[ok], Q[ok])
-        pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
-        r2 = ((pred - q[None]) ** 2).sum(-1)
+        ia, ib = sa[ok], sb[ok]
+        P, Q = np.empty((len(ia), 2, 2)), np.empty((len(ia), 2, 2))
+        P[:, 0], P[:, 1], Q[:, 0], Q[:, 1] = p[ia], p[ib], q[ia], q[ib]
+        R, t = two_point_rigid(P, Q)
+        # residuals of every match under every hypothesis: (R @ p + t - q), each product and sum in
+        # the order of R @ p (no fused multiply-add), so the bits equal the (H, N, 2) einsum's
+        r00, r01, r10, r11 = R[:, 0, 0, None], R[:, 0, 1, None], R[:, 1, 0, None], R[:, 1, 1, None]
+        ex = r00 * px
+        tmp = r01 * py
+        ex += tmp
+        ex += t[:, 0, None]
+        ex -= qx
+        ex *= ex
+        ey = np.multiply(r10, px)
+        np.multiply(r11, py, out=tmp)
+        ey += tmp
+        ey += t[:, 1, None]
+        ey -= qy
+        ey *= ey
+        ex += ey
+        r2 = ex
         # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
-        cost = np.minimum(r2, thr2).sum(1) if wt is None else (np.minimum(r2, thr2) * wt).sum(1)
+        np.minimum(r2, thr2, out=tmp)
+        if wt is not None:
+            tmp *= wt
+        cost = tmp.sum(1)
         h = int(np.argmin(cost))
         if cost[h] < best_cost:
             best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
             # inlier share (weighted: of the total weight)
             if wt is None:
-                w = int((r2[h] <= thr2).sum()) / n
+                w = int(np.count_nonzero(r2[h] <= thr2)) / n
             else:
                 w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
             # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
@@ -295,6 +320,7 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
     inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
     Rb, tb = best_R, best_t
+    res2 = None  # the residuals of (Rb, tb) once a refinement computed them
     for _ in range(config.refine_steps):
         if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
             break
@@ -304,7 +330,8 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
         if np.array_equal(new, inl):
             break
         inl = new
-    res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+    if res2 is None:
+        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
     k = int(inl.sum())
     rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
     support = k if wt is None else float(wt[inl].sum())

@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 
 from dynlcd.verify import (
     RansacConfig,
+    RigidTransform2D,
     TemporalConfig,
     kabsch_2d,
     rank_candidates,
@@ -26,6 +27,79 @@ def _scene(seed, n=200, outlier_frac=0.5, noise=0.5, angle=0.7, t=(30.0, -12.0))
     bad = rng.random(n) < outlier_frac
     dst[bad] = rng.uniform(0, 400, size=(bad.sum(), 2))
     return src, dst, R, np.asarray(t), ~bad
+
+
+def _ransac_reference(src, dst, config, *, seed=0, weights=None):
+    """The chunked-einsum RANSAC of dynlcd 0.x before issue 30 (kept verbatim, input checks aside): the reference."""
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    n = len(p)
+    wt = None
+    if weights is not None:
+        wt = np.asarray(weights, float)
+    if n < 2:
+        out = RigidTransform2D.failed(n)
+        return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
+    rng = np.random.default_rng(seed)
+    thr2 = config.threshold**2
+    # all samples drawn up front (same seed, same draws whatever the early stop)
+    a = rng.integers(0, n, config.iterations)
+    b = (a + rng.integers(1, n, config.iterations)) % n
+    best_cost, best_R, best_t = np.inf, None, None
+    done = 0
+    needed = config.iterations
+    for s0 in range(0, config.iterations, config.chunk):
+        if done >= needed:
+            break
+        sl = slice(s0, s0 + config.chunk)
+        done += len(a[sl])
+        P = np.stack([p[a[sl]], p[b[sl]]], 1)
+        Q = np.stack([q[a[sl]], q[b[sl]]], 1)
+        lp = np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
+        lq = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=1)
+        # a rigid motion keeps distances: drop degenerate or inconsistent samples early
+        ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
+        if not ok.any():
+            continue
+        R, t = two_point_rigid(P[ok], Q[ok])
+        pred = np.einsum("hij,nj->hni", R, p) + t[:, None, :]
+        r2 = ((pred - q[None]) ** 2).sum(-1)
+        # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
+        cost = np.minimum(r2, thr2).sum(1) if wt is None else (np.minimum(r2, thr2) * wt).sum(1)
+        h = int(np.argmin(cost))
+        if cost[h] < best_cost:
+            best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
+            # inlier share (weighted: of the total weight)
+            if wt is None:
+                w = int((r2[h] <= thr2).sum()) / n
+            else:
+                w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
+            # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
+            if w >= 1.0:
+                needed = 0
+            elif w > 0:
+                needed = min(config.iterations,
+                             int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
+    if best_R is None or best_t is None:
+        out = RigidTransform2D.failed(n)
+        return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
+    inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
+    Rb, tb = best_R, best_t
+    for _ in range(config.refine_steps):
+        if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
+            break
+        Rb, tb = kabsch_2d(p[inl], q[inl]) if wt is None else kabsch_2d(p[inl], q[inl], wt[inl])
+        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+        new = res2 <= thr2
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+    k = int(inl.sum())
+    rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
+    support = k if wt is None else float(wt[inl].sum())
+    verified = config.accepts(support, n)
+    return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)
 
 
 def test_two_point_solver_exact():
@@ -134,6 +208,41 @@ def test_ransac_weights_decide_the_model_and_the_acceptance():
         ransac_rigid_2d(src, dst, cfg, weights=np.ones(3))
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         ransac_rigid_2d(src, dst, cfg, weights=np.full(100, 2.0))
+
+
+def _same(a, b):
+    """Bit for bit: R, t, inliers, the verdict, rmse and weights."""
+    return (a.R.tobytes() == b.R.tobytes() and a.t.tobytes() == b.t.tobytes() and np.array_equal(a.inliers, b.inliers)
+            and a.verified == b.verified and np.array_equal(np.float64(a.rmse), np.float64(b.rmse), equal_nan=True)
+            and (a.weights is None) == (b.weights is None))
+
+
+@pytest.mark.parametrize("outliers", [0.0, 0.2, 0.4, 0.6, 0.8, 0.95])
+@pytest.mark.parametrize("n", [2, 3, 40, 496])
+def test_ransac_equals_the_einsum_reference_bit_for_bit(outliers, n):
+    # the same hypotheses, the same costs, the same early stop: the same bytes (issue 30's vectorised scoring)
+    for seed in range(4):
+        src, dst, *_ = _scene(seed, n=n, outlier_frac=outliers, noise=0.3)
+        rng = np.random.default_rng(seed)
+        for cfg in (RansacConfig(threshold=2.0), RansacConfig(threshold=0.8, iterations=500, min_inliers=10),
+                    RansacConfig(threshold=1.0, iterations=130, chunk=16, refine_steps=1, confidence=0.99)):
+            assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+            w = rng.random(n)
+            w[rng.random(n) < 0.2] = 0.0
+            assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed, weights=w),
+                         _ransac_reference(src, dst, cfg, seed=seed, weights=w))
+
+
+def test_ransac_equals_the_reference_on_integer_pixels_and_ties():
+    # BEV keypoints are integer pixels: many equal distances and equal costs (argmin's first-minimum rule)
+    rng = np.random.default_rng(7)
+    src = rng.integers(0, 200, (300, 2)).astype(float)
+    dst = np.rint(src @ _rot(np.pi / 2).T + [17, -3])
+    dst[:120] = rng.integers(0, 200, (120, 2))
+    for seed in range(6):
+        for thr in (0.5, 1.0, 3.0):
+            cfg = RansacConfig(threshold=thr)
+            assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
 
 
 def test_temporal_consistency_keeps_the_mode_and_rejects_outliers():
