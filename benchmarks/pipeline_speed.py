@@ -149,7 +149,8 @@ def _environment() -> tuple[dict, list[str]]:
     info["torch"] = {"version": torch.__version__, "intra_op": torch.get_num_threads(),
                      "inter_op": torch.get_num_interop_threads(),
                      "backend": next((ln.split(":", 1)[1].strip() for ln in par.splitlines() if "parallel backend" in ln), "?"),
-                     "mkl": torch.backends.mkl.is_available(), "mkldnn": torch.backends.mkldnn.is_available()}
+                     "mkl": torch.backends.mkl.is_available(), "mkldnn": torch.backends.mkldnn.is_available(),
+                     "cpu_capability": torch.backends.cpu.get_cpu_capability()}
     info["opencv"] = {"version": cv2.__version__, "threads": cv2.getNumThreads()}
     info["env"] = {k: v for k, v in sorted(os.environ.items())
                    if k.split("_")[0] in ("OMP", "KMP", "MKL", "OPENBLAS", "GOMP", "BLIS") or k.startswith("OPENCV_FOR")}
@@ -164,7 +165,7 @@ def _environment() -> tuple[dict, list[str]]:
                      f"{d['threading_layer'] or '-'}) at {d['num_threads']} thread(s) before the policy")
     t = info["torch"]
     lines.append(f"torch {t['version']}: {t['backend']} backend, MKL {'yes' if t['mkl'] else 'no'}, oneDNN "
-                 f"{'yes' if t['mkldnn'] else 'no'}; {t['intra_op']} intra-op and {t['inter_op']} inter-op thread(s) "
+                 f"{'yes' if t['mkldnn'] else 'no'}, kernels {t['cpu_capability']}; {t['intra_op']} intra-op and {t['inter_op']} inter-op thread(s) "
                  f"before the policy; OpenCV {info['opencv']['version']} at {info['opencv']['threads']} thread(s)")
     lines.append("thread policy (every stage; set by the library): " + ", ".join(
         f"{k} {v}" for k, v in info["policy"].items() if k != "env") + "; environment: "

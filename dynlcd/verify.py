@@ -176,8 +176,8 @@ def two_point_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.nd
     dq = q[..., 1, :] - q[..., 0, :]
     theta = np.arctan2(dq[..., 1], dq[..., 0]) - np.arctan2(dp[..., 1], dp[..., 0])
     R = _rot(theta)
-    mp = p.mean(-2)
-    mq = q.mean(-2)
+    mp = (p[..., 0, :] + p[..., 1, :]) / 2  # the midpoints (what p.mean(-2) computes, without its overhead)
+    mq = (q[..., 0, :] + q[..., 1, :]) / 2
     t = mq - np.einsum("...ij,...j->...i", R, mp)
     return R, t
 
