@@ -395,7 +395,10 @@ def main(argv=None):
                   f"{1e3 * b['period']:.1f} ms{' (pipelined)' if b['pipelined'] else ''}, ratio today/real-time "
                   f"{a['period'] / b['period']:.2f}; {new.name} {'meets' if b['period'] <= 0.1 else 'misses'} 100 ms; "
                   f"CPU per frame {1e3 * a['cpu']:.1f} ms, {1e3 * b['cpu']:.1f} ms (load average {os.getloadavg()[0]:.1f})")
-        print(f"{new.name} steps identical at {' and '.join(map(str, args.threads))} thread(s): {'yes' if same else 'NO'}")
+        if len(args.threads) > 1:
+            print(f"{new.name} steps identical at {' and '.join(map(str, args.threads))} thread(s): {'yes' if same else 'NO'}")
+        else:
+            print(f"{new.name} steps at {args.threads[0]} thread(s) only: nothing to compare (--threads 1 2 checks them)")
         for c in cols:
             print(f"threads of {c['preset']}@{c['threads']}{' (pipelined)' if c['pipelined'] else ''}, CPU ms per frame: "
                   + (", ".join(f"{name} {1e3 * sec:.1f}" for name, sec in c["per_thread"]) or "not available"))
