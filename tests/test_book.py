@@ -138,8 +138,9 @@ def test_kernel_talks_over_local_ipc_sockets_and_they_are_removed(mini_project, 
 
 
 def test_limit_threads_respects_a_users_setting(monkeypatch):
-    for name in book.THREAD_ENV:
-        monkeypatch.delenv(name, raising=False)
+    for name in book.THREAD_ENV:  # set, then removed: monkeypatch restores each at teardown (what limit_threads sets)
+        monkeypatch.setenv(name, "0")
+        monkeypatch.delenv(name)
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
     book.limit_threads(1)
     import os
