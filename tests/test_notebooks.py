@@ -80,3 +80,20 @@ def test_profile_keys_name_the_notebooks_that_use_them(profile):
         assert comments.get(key) == users[key], (
             f"{profile.name}: {key!r} should say 'used by: {', '.join(sorted(users[key]))}', got {comments.get(key)}"
         )
+
+
+def test_ruff_lints_the_notebooks():
+    import shutil
+    import subprocess
+    import sys
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["ruff"]
+    excluded = cfg.get("exclude", []) + cfg.get("extend-exclude", [])
+    assert not any("notebooks" in e or e.endswith(".ipynb") for e in excluded), excluded
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    if ruff is None:
+        pytest.skip("ruff is not installed")
+    out = subprocess.run([ruff, "check", "--no-cache", "--output-format", "concise", "notebooks"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr

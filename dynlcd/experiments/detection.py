@@ -17,7 +17,7 @@ import numpy as np
 from dynlcd.experiments._base import resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "static_agreement", "summary", "NAME"]
+__all__ = ["Conf", "confs", "main", "static_agreement", "summary", "value_range", "NAME"]
 
 NAME = "detection"
 #: Column headers of the table.
@@ -91,6 +91,18 @@ def summary(rows: list[dict]) -> dict:
         n_projected_q_above_literal=sum(prj[k]["q"] > lit[k]["q"] for k in keys),
         n_projected_q_above_s2=sum(prj[k]["q"] > prj[k]["s2"] for k in keys),
         best_q=max(r["q"] for r in rows))
+
+
+def value_range(values) -> str:
+    """The span ``"min–max"`` of a list of AUCs or gaps, two decimals, as page 25 prints it.
+
+    >>> value_range([0.61, 0.5, 0.734])
+    '0.50–0.73'
+    """
+    vals = [float(v) for v in values]
+    if not vals:
+        raise ValueError("value_range: expected at least one value, got none")
+    return f"{min(vals):.2f}–{max(vals):.2f}"
 
 
 def _extractors(conf: Conf):
