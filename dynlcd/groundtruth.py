@@ -66,6 +66,8 @@ class LoopTruth:
     convention: Mapping[str, Any] = field(default_factory=dict)
     distance: np.ndarray | None = None
     reverse: np.ndarray | None = None
+    #: sorted keys ``row * R + col`` for vectorised membership tests (set in __post_init__)
+    _keys: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         q, r = int(self.shape[0]), int(self.shape[1])
@@ -79,7 +81,6 @@ class LoopTruth:
         object.__setattr__(self, "indptr", indptr)
         object.__setattr__(self, "indices", indices)
         object.__setattr__(self, "convention", dict(self.convention))
-        # Sorted keys row * R + col for vectorised membership tests.
         rows = np.repeat(np.arange(q, dtype=np.int64), np.diff(indptr))
         keys = rows * max(r, 1) + indices
         if np.any(np.diff(keys) <= 0):
@@ -165,8 +166,8 @@ class LoopTruth:
         if np.any((i_arr < 0) | (i_arr >= q)):
             raise IndexError(f"query index out of range [0, {q})")
         valid = (j_arr >= 0) & (j_arr < r)
-        keys = i_arr * max(r, 1) + np.where(valid, j_arr, 0)
-        pos = np.searchsorted(self._keys, keys)
+        keys = np.asarray(i_arr * max(r, 1) + np.where(valid, j_arr, 0), dtype=np.int64)
+        pos = np.asarray(np.searchsorted(self._keys, keys))
         found = np.zeros(keys.shape, dtype=bool)
         inside = pos < len(self._keys)
         found[inside] = self._keys[pos[inside]] == keys[inside]

@@ -86,11 +86,14 @@ def write_run(out: str | Path, result: RunResult, config: PipelineConfig, *, met
     c = result.candidates
 
     def npz(tmp):
+        arrays: dict[str, np.ndarray] = dict(
+            queries=c.queries, indices=c.indices, similarity=c.scores, ranked=result.ranked, tiers=result.tiers,
+            translation=result.translation, inliers=result.inliers, best=result.best, score=result.score,
+            positions=np.asarray(positions, float))
+        if frame_ids is not None:
+            arrays["frame_ids"] = np.asarray(frame_ids, np.int64)
         with open(tmp, "wb") as fh:
-            np.savez(fh, queries=c.queries, indices=c.indices, similarity=c.scores, ranked=result.ranked,
-                     tiers=result.tiers, translation=result.translation, inliers=result.inliers,
-                     best=result.best, score=result.score, positions=np.asarray(positions, float),
-                     **({} if frame_ids is None else {"frame_ids": np.asarray(frame_ids, np.int64)}))
+            np.savez(fh, allow_pickle=False, **arrays)
 
     _atomic_write(out / "candidates.npz", npz)
 

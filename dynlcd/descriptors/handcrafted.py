@@ -150,7 +150,7 @@ class Gist:
                 th = np.pi * o / self.orientations
                 even = cv2.getGaborKernel((ks, ks), sigma, th, lam, 1.0, 0.0, ktype=cv2.CV_32F)
                 odd = cv2.getGaborKernel((ks, ks), sigma, th, lam, 1.0, np.pi / 2, ktype=cv2.CV_32F)
-                even -= even.mean()
+                even = even - even.mean()  # zero-mean even part (float32, as the kernel)
                 bank.append((even / np.abs(even).sum(), odd / np.abs(odd).sum()))
         return bank
 

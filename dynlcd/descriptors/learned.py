@@ -50,7 +50,7 @@ class OrbBow:
         g = gray_float(im)
         g = cv2.resize(g, (int(self.size[0]), int(self.size[1])), interpolation=cv2.INTER_LINEAR)
         g8 = np.clip(np.rint(g * 255.0), 0, 255).astype(np.uint8)  # rounded to the nearest level, never truncated
-        orb = cv2.ORB_create(nfeatures=self.n_features, edgeThreshold=15, patchSize=15, fastThreshold=5)
+        orb = cv2.ORB_create(nfeatures=self.n_features, edgeThreshold=15, patchSize=15, fastThreshold=5)  # type: ignore[attr-defined]  # not in the stubs
         _, d = orb.detectAndCompute(g8, None)
         if d is None:
             return np.zeros((0, 256), dtype=np.float32)
@@ -85,6 +85,8 @@ class OrbBow:
 
     def _assign(self, x):
         c = self.centres
+        if c is None:
+            raise RuntimeError("OrbBow: call fit() before describing images")
         d2 = (x * x).sum(1)[:, None] - 2 * x @ c.T + (c * c).sum(1)[None, :]
         return np.argmin(d2, axis=1)
 
@@ -184,5 +186,5 @@ class AlikePooled:
             D = dmap.shape[0]
             pooled = cv2.resize(np.moveaxis(dmap, 0, -1), (gw, gh), interpolation=cv2.INTER_AREA)
             pooled = pooled.reshape(gh * gw, D)
-            pooled /= np.maximum(np.linalg.norm(pooled, axis=1, keepdims=True), 1e-12)
+            pooled = pooled / np.maximum(np.linalg.norm(pooled, axis=1, keepdims=True), 1e-12)
             out[k] = pooled.ravel()

@@ -478,7 +478,7 @@ def main(conf: CalibrationConf | str = "smoke", *, cache_dir=None, progress: boo
 
     def compute():
         pipe, pname = _pipeline(conf.pipeline, root)
-        synth = {"scans": [], "images": [], "false_verification": []}
+        synth: dict[str, list] = {"scans": [], "images": [], "false_verification": []}
         seeds = conf.seeds
         if progress:
             from tqdm import tqdm

@@ -158,7 +158,7 @@ def _extractor(name: str, threshold: float):
         kp, d = det.detectAndCompute(im, None)
         if d is None:
             return Features(np.zeros((0, 2), np.float32), np.zeros((0, 32), np.float32), np.zeros(0, np.float32))
-        return Features(np.float32([k.pt for k in kp]).reshape(-1, 2), d.astype(np.float32),
+        return Features(np.asarray([k.pt for k in kp], np.float32).reshape(-1, 2), d.astype(np.float32),
                         np.ones(len(kp), np.float32))
 
     return run

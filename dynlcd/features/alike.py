@@ -169,8 +169,8 @@ class ALNet(nn.Module):
         h, w = image.shape[-2:]
         maps = self.encode(image)
         # aggregation to dim channels at full resolution, then the head at every pixel
-        up = dict(size=(h, w), mode="bilinear", align_corners=True)
-        feats = torch.cat([maps[0]] + [F.interpolate(m, **up) for m in maps[1:]], dim=1)
+        feats = torch.cat([maps[0]] + [F.interpolate(m, size=(h, w), mode="bilinear", align_corners=True)
+                                       for m in maps[1:]], dim=1)
         return self.head(feats)
 
     def head_at(self, maps, xy, size):

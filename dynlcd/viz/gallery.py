@@ -154,7 +154,7 @@ def gallery_cases(run_dir, *, n_false: int = 8, n_miss: int = 8) -> tuple[list[G
         qi, b = int(q[r]), int(best[r])
         tm = truth.matches(qi)
         t = int(tm[np.argmin(np.linalg.norm(pos[tm] - pos[qi], axis=1))]) if len(tm) else -1
-        hits = np.flatnonzero(truth.is_match(np.full(A["indices"].shape[1], qi), A["indices"][r])) if len(tm) else []
+        hits = np.flatnonzero(truth.is_match(np.full(A["indices"].shape[1], qi), A["indices"][r])) if len(tm) else np.zeros(0, np.int64)
         true_rank = int(hits[0]) + 1 if len(hits) else None
         ranked = A["ranked"][r]
         inl = int(A["inliers"][r, 0]) if b >= 0 and ranked[0] == b else None
