@@ -6,7 +6,7 @@ quick_frames: 120   # used by: 00_quickstart
 
 features_kitti_frames: 5   # used by: 20_features
 features_synth_frames: 6   # used by: 20_features
-metrics_frames: 3000   # used by: 12_metrics
+metrics_conf: full   # used by: 12_metrics
 surf_conf: full   # used by: 40_surf
 dyn_frames: 60   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -19,11 +19,8 @@ det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
 fp_conf: full   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed", "salient"]   # used by: 41_partition_table1
 gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter
-verify_trials: 20   # used by: 27_verification
-verify_seed: 0   # used by: 27_verification
-netvlad_clusters: 16   # used by: 26_netvlad_retrieval
-netvlad_seed: 0   # used by: 26_netvlad_retrieval
-netvlad_epochs: 8   # used by: 26_netvlad_retrieval
+verify_conf: full   # used by: 27_verification
+netvlad_conf: full   # used by: 26_netvlad_retrieval
 fb_conf: full   # used by: 42_bayes_filter
 lcd_table3: full   # used by: 28_seed001_tables
 lcd_table3_low: full-kitti-like   # used by: 28_seed001_tables

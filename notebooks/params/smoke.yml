@@ -7,7 +7,7 @@ quick_frames: 70   # used by: 00_quickstart
 
 features_kitti_frames: 2   # used by: 20_features
 features_synth_frames: 2   # used by: 20_features
-metrics_frames: 1000   # used by: 12_metrics
+metrics_conf: smoke   # used by: 12_metrics
 surf_conf: smoke   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -20,11 +20,8 @@ det_extractors: [builtin]   # used by: 25_dyn_detection
 fp_conf: smoke   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed"]   # used by: 41_partition_table1
 gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
-verify_trials: 5   # used by: 27_verification
-verify_seed: 0   # used by: 27_verification
-netvlad_clusters: 16   # used by: 26_netvlad_retrieval
-netvlad_seed: 0   # used by: 26_netvlad_retrieval
-netvlad_epochs: 3   # used by: 26_netvlad_retrieval
+verify_conf: smoke   # used by: 27_verification
+netvlad_conf: smoke   # used by: 26_netvlad_retrieval
 fb_conf: smoke   # used by: 42_bayes_filter
 lcd_table3: smoke   # used by: 28_seed001_tables
 lcd_table3_low: smoke-kitti-like   # used by: 28_seed001_tables
