@@ -87,8 +87,10 @@ def profile_problems(profile_name: str, profile: dict, notebook: str, code: list
 
 
 def _same(a, b) -> bool:
-    norm = (lambda v: list(v) if isinstance(v, (list, tuple)) else v)
-    return norm(a) == norm(b)
+    """Equal values, a YAML list equal to a conf's tuple."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return list(a) == list(b)
+    return a == b
 
 
 def test_selectors_are_found():

@@ -5,14 +5,13 @@
 
 quick_frames: 70   # used by: 00_quickstart
 
-features_kitti_frames: 2   # used by: 20_features
-features_synth_frames: 2   # used by: 20_features
+features_conf: smoke   # used by: 20_features
 metrics_conf: smoke   # used by: 12_metrics
 surf_conf: smoke   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_seed: 11   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
-dyn_extractor: builtin   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
+dyn_conf: smoke   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 det_train_frames: 15   # used by: 25_dyn_detection
 det_test_frames: 12   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
