@@ -122,3 +122,31 @@ def test_netvlad_with_weighting_is_a_view():
     d, w = rng.normal(size=(30, 8)).astype(np.float32), rng.uniform(0, 1, 30)
     assert not np.allclose(view.describe(d, w), layer.describe(d, w))
     np.testing.assert_allclose(view.describe(d), layer.describe(d), rtol=1e-6)  # equal without weights
+
+
+def _verification_page(verified=True, t_err=0.3, yaw_err=1.0, false=(False, False)):
+    loop = dict(verified=verified, n_inliers=40, t_err=t_err, yaw_err_deg=yaw_err)
+    rej = [dict(verified=v, inliers=30 if v else 5) for v in false]
+    return dict(kitti=dict(loop=loop, rejections=rej, settings="preset s"))
+
+
+def test_verification_verdict_true_loop_needs_the_pose_within_tolerance():
+    from dynlcd.experiments import verification as exp
+
+    t_tol, yaw_tol = exp.LOOP_TOLERANCE
+    assert exp.verdicts(_verification_page())[0]["status"] == "reproduced"
+    for page in (_verification_page(verified=False), _verification_page(t_err=t_tol),
+                 _verification_page(yaw_err=yaw_tol + 0.1)):
+        v = exp.verdicts(page)[0]
+        assert v["status"] == "differs" and f"{t_tol:g} m" in v["why"]
+    assert exp.verdicts(_verification_page(verified=False))[0]["ours"].startswith("not verified")
+
+
+def test_verification_verdict_one_false_verification_is_a_difference():
+    from dynlcd.experiments import verification as exp
+
+    assert exp.verdicts(_verification_page())[1]["status"] == "reproduced"
+    v = exp.verdicts(_verification_page(false=(False, True)))[1]
+    assert v["status"] == "differs" and v["ours"].startswith("1 of 2") and "max 30 inliers" in v["ours"]
+    assert exp.false_verifications(_verification_page(false=(True, True))["kitti"]) == (2, 30)
+    assert exp.verdicts(dict(kitti=None)) == []

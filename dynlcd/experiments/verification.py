@@ -16,13 +16,16 @@ import numpy as np
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "ransac_vs_opencv", "OUTLIERS", "NAME"]
+__all__ = ["Conf", "confs", "main", "ransac_vs_opencv", "false_verifications", "verdicts", "OUTLIERS", "LOOP_TOLERANCE", "NAME"]
 
 NAME = "verification"
 #: Column headers of the tables.
 LABELS = {"median_yaw_deg": "median yaw err [deg]", "median_t": "median |t| err", "max_yaw_deg": "max yaw err [deg]"}
 #: Outlier ratios of the OpenCV comparison.
 OUTLIERS = (0.0, 0.3, 0.5, 0.7)
+#: The true loop counts as recovered when verified within these errors of the
+#: ground-truth relative pose: (metres, degrees).
+LOOP_TOLERANCE = (1.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -152,3 +155,53 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "08", [720, 1500]),
                                             *kitti_inputs(conf.data_root, "00", [0, 1, 5, 15])])
+
+
+def false_verifications(kitti: dict) -> tuple[int, int]:
+    """``(verified, most inliers)`` over the unrelated 00-vs-08 pairs of ``main(...)["kitti"]``."""
+    rej = kitti["rejections"]
+    return sum(bool(r["verified"]) for r in rej), max((int(r["inliers"]) for r in rej), default=0)
+
+
+def verdicts(page: dict) -> list[dict]:
+    """The page's claims as keyword arguments of :func:`dynlcd.scorecard.claim`, one rule each.
+
+    - The true reverse loop (KITTI 08, 1500 -> 720) is *reproduced* when it
+      is verified with a pose within :data:`LOOP_TOLERANCE` (1 m, 5 deg) of
+      the ground truth, else it *differs*.
+    - "RANSAC rejects unrelated places" is *reproduced* when none of the
+      00-vs-08 pairs is verified, else it *differs*.
+
+    Without the real KITTI scans (``page["kitti"]`` None) there is no claim.
+
+    Examples
+    --------
+    >>> loop = dict(verified=True, n_inliers=40, t_err=0.3, yaw_err_deg=1.0)
+    >>> page = dict(kitti=dict(loop=loop, rejections=[dict(verified=False, inliers=4)], settings="s"))
+    >>> [v["status"] for v in verdicts(page)]
+    ['reproduced', 'reproduced']
+    """
+    from dynlcd import scorecard
+
+    kit = page.get("kitti")
+    if kit is None:
+        return []
+    lp, rej = kit["loop"], kit["rejections"]
+    t_tol, yaw_tol = LOOP_TOLERANCE
+    ok = bool(lp["verified"]) and lp["t_err"] < t_tol and lp["yaw_err_deg"] < yaw_tol
+    n_false, max_neg = false_verifications(kit)
+    return [
+        dict(paper="001", item="Sec. 2.4: 2-D rigid RANSAC verifies a true loop (KITTI 08 720/1500, reverse)",
+             paper_value=scorecard.paper_value("001", "Sec. 2.4, geometric verification"),
+             ours=f"{'verified' if lp['verified'] else 'not verified'}, {lp['n_inliers']} inliers; "
+                  f"pose error {lp['t_err']:.2f} m, {lp['yaw_err_deg']:.2f} deg",
+             data="KITTI odometry 08 frames 720, 1500 (real scans)", settings=kit["settings"],
+             status="reproduced" if ok else "differs",
+             why="" if ok else f"the true reverse loop was not verified within {t_tol:g} m / {yaw_tol:g} deg"),
+        dict(paper="001", item="Sec. 2.4: RANSAC rejects unrelated places (KITTI 00 vs 08)",
+             paper_value="geometric verification suppresses false positives",
+             ours=f"{n_false} of {len(rej)} unrelated pairs verified (max {max_neg} inliers)",
+             data="KITTI odometry 00 frames 0, 1, 5, 15 against 08 frames 720, 1500", settings=kit["settings"],
+             status="reproduced" if n_false == 0 else "differs",
+             why="" if n_false == 0 else "some unrelated pairs passed the inlier threshold"),
+    ]
