@@ -150,3 +150,19 @@ def test_verification_verdict_one_false_verification_is_a_difference():
     assert v["status"] == "differs" and v["ours"].startswith("1 of 2") and "max 30 inliers" in v["ours"]
     assert exp.false_verifications(_verification_page(false=(True, True))["kitti"]) == (2, 30)
     assert exp.verdicts(dict(kitti=None)) == []
+
+
+def test_detection_verdict_is_the_auc_bar_on_the_fov_rows():
+    from dynlcd.experiments import detection as exp
+
+    row = dict(exposure="fov", extractor="builtin", ratio=0.1, reading="literal", s1=0.5, s2=0.6,
+               q=exp.Q_AUC_BAR, n_moving=3, n_static=40)
+    rows = [row, dict(row, q=exp.Q_AUC_BAR - 1e-3, ratio=0.3), dict(row, exposure="lidar", q=0.99)]
+    res = dict(rows=rows, test_frames={"0.1": 12, "0.3": 12})
+    v = exp.verdicts(res, exp.Conf(ridge=0.05), train_seed=11, test_seeds={0.1: 21, 0.3: 22})
+    assert [x["status"] for x in v] == ["reproduced", "differs"]  # the lidar-exposure row makes no claim
+    assert "seed 22" in v[1]["data"] and "ridge 0.05" in v[1]["settings"] and "12 frames" in v[1]["settings"]
+    assert str(exp.Q_AUC_BAR) in v[1]["why"]
+    assert exp.value_range([0.2, 0.75]) == "0.20–0.75"
+    with pytest.raises(ValueError, match="at least one"):
+        exp.value_range([])

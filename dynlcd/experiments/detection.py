@@ -17,7 +17,7 @@ import numpy as np
 from dynlcd.experiments._base import resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "static_agreement", "summary", "value_range", "NAME"]
+__all__ = ["Conf", "confs", "main", "static_agreement", "summary", "value_range", "verdicts", "Q_AUC_BAR", "NAME"]
 
 NAME = "detection"
 #: Column headers of the table.
@@ -51,6 +51,9 @@ class Conf:
 
 
 confs = {"smoke": Conf(extractors=("builtin",)), "full": Conf(extractors=("alike-t", "builtin"))}
+#: The fused q "separates dynamic features" (the paper's qualitative claim,
+#: Fig. 3) when its ROC AUC, moving vs static, reaches this bar.
+Q_AUC_BAR = 0.7
 
 
 def static_agreement(runs, projection=None, seed: int = 0) -> tuple[float, float]:
@@ -103,6 +106,42 @@ def value_range(values) -> str:
     if not vals:
         raise ValueError("value_range: expected at least one value, got none")
     return f"{min(vals):.2f}–{max(vals):.2f}"
+
+
+def verdicts(result: dict, conf: Conf, *, train_seed: int, test_seeds: dict) -> list[dict]:
+    """The page's claims as keyword arguments of :func:`dynlcd.scorecard.claim`, one per FOV-exposure row.
+
+    A row (extractor, dynamic ratio, reading of Eq. 2) is *reproduced* when
+    the fused q's ROC AUC reaches :data:`Q_AUC_BAR`, else it *differs*.
+    ``train_seed`` and ``test_seeds`` (dynamic ratio -> seed) name the
+    synthetic towns in the claim's data.
+
+    Examples
+    --------
+    >>> row = dict(exposure="fov", extractor="builtin", ratio=0.3, reading="projected", s1=0.6, s2=0.7, q=0.72,
+    ...            n_moving=10, n_static=90)
+    >>> res = dict(rows=[row, dict(row, exposure="lidar")], test_frames={"0.3": 12})
+    >>> [v["status"] for v in verdicts(res, Conf(), train_seed=11, test_seeds={0.3: 21})]
+    ['reproduced']
+    """
+    out = []
+    for r in result["rows"]:
+        if r["exposure"] != "fov":
+            continue
+        ok = r["q"] >= Q_AUC_BAR
+        frames = result["test_frames"][str(r["ratio"])]
+        out.append(dict(
+            paper="001", item=f"Sec. 2.2-2.3, q separates dynamic features ({r['extractor']}, dynamic ratio "
+                              f"{r['ratio']}, {r['reading']} Eq. 2)",
+            paper_value="dynamic features get a high dynamic probability q (qualitative, Fig. 3)",
+            ours=f"ROC AUC S1 {r['s1']:.3f}, S2 {r['s2']:.3f}, q {r['q']:.3f}",
+            data=f"data_synth town-loop seed {test_seeds[r['ratio']]}, {r['n_moving']} moving / {r['n_static']} static features",
+            settings=(f"preset default (lam 0.9, gamma 0.9, scale 10), hits = keypoint cells, exposure = FOV; "
+                      f"{frames} frames, first 5 not scored; projection ridge {conf.ridge} fitted on seed {train_seed}; "
+                      f"bar: AUC q >= {Q_AUC_BAR}"),
+            status="reproduced" if ok else "differs",
+            why="" if ok else f"AUC q below {Q_AUC_BAR}: both cues are weak on this data (see the discussion below)"))
+    return out
 
 
 def _extractors(conf: Conf):

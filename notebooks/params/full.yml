@@ -14,7 +14,7 @@ dyn_conf: full   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_em
 det_train_frames: 60   # used by: 25_dyn_detection
 det_test_frames: 40   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
-det_extractors: [alike-t, builtin]   # used by: 25_dyn_detection
+det_conf: full   # used by: 25_dyn_detection
 fp_conf: full   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed", "salient"]   # used by: 41_partition_table1
 gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter

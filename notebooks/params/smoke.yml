@@ -15,7 +15,7 @@ dyn_conf: smoke   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_e
 det_train_frames: 15   # used by: 25_dyn_detection
 det_test_frames: 12   # used by: 25_dyn_detection
 det_ratios: [0.1, 0.3]   # used by: 25_dyn_detection
-det_extractors: [builtin]   # used by: 25_dyn_detection
+det_conf: smoke   # used by: 25_dyn_detection
 fp_conf: smoke   # used by: 41_partition_table1
 gal_bayes_methods: ["fixed"]   # used by: 41_partition_table1
 gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
