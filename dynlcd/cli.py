@@ -309,7 +309,7 @@ def _add_gallery_parser(sub) -> None:
 
 
 def _synth(args) -> int:
-    # data_synth is a separate package that dynlcd never imports: run it as a program.
+    # data_synth is a separate package (only dynlcd.experiments imports it): run it as a program.
     import subprocess
 
     argv = list(args.synth_args)
