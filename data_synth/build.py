@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_synth import __version__
+from data_synth._version import __version__
 from data_synth.agents import Agents, make_agents, parked_cars
 from data_synth.config import Appearance, SynthConfig
 from data_synth.render import Renderer, develop
