@@ -181,3 +181,19 @@ def test_the_helpers_import_only_helpers(graph):
         above = {m for m in graph[name] if m.startswith("dynlcd") and m not in HELPERS
                  and m not in ("dynlcd", "dynlcd.datasets", "dynlcd._version", "dynlcd._threads")}
         assert not above, f"{name} imports {sorted(above)} at import time"
+
+
+def test_the_online_detector_calls_nothing_private_of_the_pipeline():
+    # OnlineDetector and LoopPipeline share a public per-frame API (conventions, "One pipeline without hidden state")
+    import dynlcd.pipeline as pipeline
+
+    tree = ast.parse(MODULES["dynlcd.pipeline.online"].read_text())
+    names = {"pipe", "pipeline"}
+    private = sorted({node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                      and not node.attr.startswith("__")
+                      and ((isinstance(node.value, ast.Name) and node.value.id in names)
+                           or (isinstance(node.value, ast.Attribute) and node.value.attr == "pipe"))})
+    assert not private, f"OnlineDetector uses private LoopPipeline members {private}"
+    for name in ("frame_features", "camera_input", "rotated_features", "query_rotations", "query_rotation_at",
+                 "odometry_angle", "verify_query", "rotation_angles"):
+        assert callable(getattr(pipeline.LoopPipeline, name)) and getattr(pipeline.LoopPipeline, name).__doc__

@@ -115,9 +115,9 @@ def test_odometry_angle_is_the_image_rotation_that_maps_the_query_onto_the_candi
     Rq = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
     poses = np.tile(np.eye(4), (2, 1, 1))
     poses[0, :3, :3] = Rq  # query 0 turned by 90 degrees, candidate 1 not, same position
-    a = pipe._odometry_angle(poses, 0, 1, pipe.config)
+    a = pipe.odometry_angle(poses, 0, 1, pipe.config)
     assert a == 90.0
-    assert pipe._odometry_angle(poses, 1, 0, pipe.config) == 270.0
+    assert pipe.odometry_angle(poses, 1, 0, pipe.config) == 270.0
     scan_q = np.c_[world @ Rq, np.ones(len(world))].astype(np.float32)  # R_q^T p
     scan_j = np.c_[world, np.ones(len(world))].astype(np.float32)
     bq = point_cloud_to_bev(scan_q, pipe.bev_config).image[..., 0]

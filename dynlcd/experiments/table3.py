@@ -397,11 +397,11 @@ def _query_copies(pipe, feats, cands, cfg) -> dict[int, dict]:
         got = out.setdefault(q, {})
         if odometry:
             for j in top:
-                a = pipe._odometry_angle(feats.poses_lidar, q, int(j), cfg)
+                a = pipe.odometry_angle(feats.poses_lidar, q, int(j), cfg)
                 if a != 0.0:
-                    got[("at", float(a))] = pipe._query_feats_at(feats, q, a, cfg)
+                    got[("at", float(a))] = pipe.query_rotation_at(feats, q, a, cfg)
         else:
-            for k, rf in enumerate(pipe._query_feats(feats, q, cfg)[1:], start=1):
+            for k, rf in enumerate(pipe.query_rotations(feats, q, cfg)[1:], start=1):
                 got[("rot", k)] = rf
     return out
 

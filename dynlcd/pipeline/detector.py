@@ -189,13 +189,14 @@ class LoopPipeline:
         raise TypeError(f"config: expected PipelineConfig, preset name or mapping of overrides, got {type(config).__name__}")
 
     @staticmethod
-    def _angles(cfg: PipelineConfig) -> np.ndarray:
+    def rotation_angles(cfg: PipelineConfig) -> np.ndarray:
+        """Query BEV rotations (degrees) of ``cfg``: ``(cfg.rotations,)`` float64, from 0 in equal steps."""
         return np.arange(cfg.rotations) * (360.0 / cfg.rotations)
 
     @property
     def angles(self) -> np.ndarray:
         """Query BEV rotations (degrees) of ``config``."""
-        return self._angles(self.config)
+        return self.rotation_angles(self.config)
 
     def _bev_features(self, bev_image: np.ndarray, degrees: float = 0.0):
         img = bev_image
@@ -230,7 +231,7 @@ class LoopPipeline:
         n = len(xy)
         img_desc = np.zeros_like(desc)
         valid: np.ndarray = np.zeros(n, bool)
-        cam_in = self._camera_input(frame, calib) if n else None
+        cam_in = self.camera_input(frame, calib) if n else None
         if cam_in is not None and calib is not None:
             cam, image, shape = cam_in
             al = align_to_camera(bev, calib[f"P{cam}"], calib["Tr"], shape, bev_xy=pix)
@@ -243,7 +244,7 @@ class LoopPipeline:
                 img_desc[valid] = self.extractor.describe_at(image, uv)
         return FrameFeatures(xy, pix, desc.astype(np.float32), img_desc.astype(np.float32), valid), bev.image
 
-    def _camera_input(self, frame, calib: dict | None):
+    def camera_input(self, frame, calib: dict | None):
         """``(camera, image at config.camera_scale, recorded (H, W))`` of the image branch, or None.
 
         The first of ``config.camera`` and the other camera that has an image and a projection.
@@ -299,7 +300,7 @@ class LoopPipeline:
         poses = getattr(dataset, "poses_lidar", None)
         if poses is not None:
             poses = np.asarray(poses, float)[idx]
-        angles = self._angles(cfg)
+        angles = self.rotation_angles(cfg)
         out = SequenceFeatures([], angles=angles, poses_lidar=poses,
                                extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
         # rotated copies of frames that will be queries with candidates (causal: only after the exclusion);
@@ -327,9 +328,10 @@ class LoopPipeline:
         the unrotated frame. This is what :func:`~dynlcd.pipeline.features.verify_pair` takes as the query.
         """
         f, bev = self.frame_features(frame, calib)
-        return f, bev, [f] + [self._rotated_features(bev, a) for a in self.angles[1:]]
+        return f, bev, [f] + [self.rotated_features(bev, a) for a in self.angles[1:]]
 
-    def _rotated_features(self, bev_img, degrees) -> FrameFeatures:
+    def rotated_features(self, bev_img, degrees) -> FrameFeatures:
+        """BEV-only features of a BEV image rotated by ``degrees`` (no camera part: zero image descriptors)."""
         xy, pix, desc = self._bev_features(bev_img, degrees)
         z = np.zeros_like(desc)
         return FrameFeatures(xy, pix, desc, z, np.zeros(len(xy), bool))
@@ -436,7 +438,7 @@ class LoopPipeline:
         return search(descriptors, k=cfg.k, exclusion=cfg.exclusion, causal=cfg.causal)
 
     # -- stage 5 ----------------------------------------------------------
-    def _query_feats(self, feats: SequenceFeatures, q: int, cfg: PipelineConfig | None = None) -> list[FrameFeatures]:
+    def query_rotations(self, feats: SequenceFeatures, q: int, cfg: PipelineConfig | None = None) -> list[FrameFeatures]:
         """Frame ``q``'s query features (every rotation) from the features given.
 
         Made now from the kept BEV image when the features have none yet
@@ -445,23 +447,23 @@ class LoopPipeline:
         cfg = self.config if cfg is None else cfg
         if cfg.rotations > 1 and q not in feats.rotated and q in feats.bev_images:
             img = feats.bev_images[q]
-            feats.rotated[q] = [feats[q]] + [self._rotated_features(img, a) for a in self._angles(cfg)[1:]]
+            feats.rotated[q] = [feats[q]] + [self.rotated_features(img, a) for a in self.rotation_angles(cfg)[1:]]
         return feats.query(q, cfg)
 
-    def _query_feats_at(self, feats: SequenceFeatures, q: int, degrees: float, cfg: PipelineConfig) -> FrameFeatures:
+    def query_rotation_at(self, feats: SequenceFeatures, q: int, degrees: float, cfg: PipelineConfig) -> FrameFeatures:
         """Frame ``q``'s features from its BEV image rotated by ``degrees`` (made once, kept with the features)."""
         if degrees == 0.0 or cfg.rotations == 1:
             return feats[q]
         if q in feats.rotated:
-            return feats.rotated[q][int(np.argmin(np.abs(self._angles(cfg) - degrees)))]
+            return feats.rotated[q][int(np.argmin(np.abs(self.rotation_angles(cfg) - degrees)))]
         key = (q, float(degrees))
         if key not in feats.rotated_at:
             if q not in feats.bev_images:
                 raise RuntimeError(f"frame {q}: neither rotated features nor its BEV image were kept")
-            feats.rotated_at[key] = self._rotated_features(feats.bev_images[q], degrees)
+            feats.rotated_at[key] = self.rotated_features(feats.bev_images[q], degrees)
         return feats.rotated_at[key]
 
-    def _odometry_angle(self, poses: np.ndarray, q: int, j: int, cfg: PipelineConfig) -> float:
+    def odometry_angle(self, poses: np.ndarray, q: int, j: int, cfg: PipelineConfig) -> float:
         """The rotation of the grid nearest to the odometry's yaw of frame ``q`` relative to ``j`` (degrees).
 
         Rotating the query's BEV image by the relative yaw ``R_j^T R_q`` makes
@@ -470,7 +472,7 @@ class LoopPipeline:
         """
         R = poses[j, :3, :3].T @ poses[q, :3, :3]
         yaw = np.degrees(np.arctan2(R[1, 0], R[0, 0])) % 360.0
-        grid = self._angles(cfg)
+        grid = self.rotation_angles(cfg)
         d = np.abs((grid - yaw + 180.0) % 360.0 - 180.0)
         return float(grid[int(np.argmin(d))])
 
@@ -506,7 +508,7 @@ class LoopPipeline:
         Q, V = len(cands), cfg.verify_top
         self._check_queries(sf, cands, cfg, client=client, batch=batch)
         history: list[tuple[int, np.ndarray]] = []
-        rows = [self._verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
+        rows = [self.verify_query(sf, int(cands.queries[r]), cands.indices[r, :V], cands.scores[r, :V], cfg, history)
                 for r in range(Q)]
         return RunResult.from_rows(cands, rows, V)
 
@@ -516,7 +518,7 @@ class LoopPipeline:
 
     def _pair_keys(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[tuple]:
         """Cache keys of ``sf.pairs`` for query ``q`` against each of ``top`` (valid indices only)."""
-        # a check depends on every RANSAC setting but the acceptance rule, applied in _verify_query
+        # a check depends on every RANSAC setting but the acceptance rule, applied in verify_query
         rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed) + (
             ("odometry",) if self._uses_odometry(sf, cfg) else ())
         return [(q, int(j), rk) for j in top]
@@ -526,16 +528,16 @@ class LoopPipeline:
         odometry = self._uses_odometry(sf, cfg)
         keys = self._pair_keys(sf, q, top, cfg)
         if any(key not in sf.pairs for key in keys):
-            angles = self._angles(cfg)
-            qf = None if odometry else self._query_feats(sf, q, cfg)
+            angles = self.rotation_angles(cfg)
+            qf = None if odometry else self.query_rotations(sf, q, cfg)
             for key in keys:
                 if key in sf.pairs:
                     continue
                 j = key[1]
                 if odometry:
                     assert sf.poses_lidar is not None  # checked by _uses_odometry
-                    a = self._odometry_angle(sf.poses_lidar, q, j, cfg)
-                    sf.pairs[key] = verify_pair([self._query_feats_at(sf, q, a, cfg)], sf[j], cfg.ransac,
+                    a = self.odometry_angle(sf.poses_lidar, q, j, cfg)
+                    sf.pairs[key] = verify_pair([self.query_rotation_at(sf, q, a, cfg)], sf[j], cfg.ransac,
                                                 angles=np.array([a]), seed=cfg.seed)
                 else:
                     assert qf is not None
@@ -576,7 +578,7 @@ class LoopPipeline:
             sf.rotated.update({q: [sf[q], *rot[1:]] for q, rot in rotated.items()})
             sf.rotated_at.update(rotated_at)
 
-    def _verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
+    def verify_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, sims: np.ndarray, cfg: PipelineConfig,
                       history: list[tuple[int, np.ndarray]]) -> dict | None:
         """Verification of one query's top candidates (``-1`` = none); ``history`` is updated in place.
 
@@ -677,7 +679,7 @@ class LoopPipeline:
             step = det.step(frame if ahead else dataset[int(idx[n])], poses[n], next_frame=nxt)
             frame = nxt
             if self.progress and step.closure is not None and hasattr(bar, "set_postfix"):
-                bar.set_postfix(closures=sum(r is not None and r["closure"] is not None for r in det._rows))
+                bar.set_postfix(closures=det.n_closures)
             yield step
 
     def run_stream(self, dataset, frames: np.ndarray | None = None, **kw) -> RunResult:
@@ -767,7 +769,7 @@ def _extract_job(job: tuple[int, bool, bool], *, pipe: LoopPipeline, dataset, ca
     """Stage 1 of one frame (a Dask task): its features, if asked its rotated copies, and if asked its BEV image."""
     i, rotate, keep_bev = job
     ff, bev_img = pipe.frame_features(dataset[i], calib)
-    rot = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe.angles[1:]] if rotate else None
+    rot = [ff] + [pipe.rotated_features(bev_img, a) for a in pipe.angles[1:]] if rotate else None
     return ff, rot, (bev_img if keep_bev else None)
 
 

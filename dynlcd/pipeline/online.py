@@ -4,7 +4,10 @@ A frame's retrieval never waits for later frames: frame ``t`` is extracted,
 weighted (the suppressor's step), described with fixed NetVLAD centres,
 retrieved against frames ``< t - exclusion`` and verified as it arrives. With
 the same centres this is the batch :meth:`LoopPipeline.run`, one row at a
-time (tested). The camera and BEV paths of a frame can run on two threads,
+time (tested): both call the same public per-frame methods of
+:class:`LoopPipeline` (``frame_features``, ``camera_input``,
+``rotated_features``, ``query_rotations``, ``query_rotation_at``,
+``odometry_angle``, ``verify_query``), and nothing private of it. The camera and BEV paths of a frame can run on two threads,
 each with one torch intra-op thread (``parallel=True``), and the next frame's
 features can be made on a worker thread while this frame is verified
 (``pipelined=True``: a bounded queue of one frame; every result is the serial
@@ -110,7 +113,7 @@ class OnlineDetector:
         if cfg.variant != "none":
             bev = pipeline.bev_config if cfg.bev == pipeline.config.bev else BevConfig.preset(cfg.bev)
             self.sup = DynamicSuppressor(SuppressorConfig.preset(cfg.suppressor, variant=cfg.variant), bev=bev)
-        angles = pipeline._angles(cfg)
+        angles = pipeline.rotation_angles(cfg)
         self.feats = SequenceFeatures([], angles=angles, poses_lidar=np.zeros((0, 4, 4)),
                                       extraction={k: getattr(cfg, k) for k in SequenceFeatures.EXTRACTION_FIELDS})
         self._poses: list[np.ndarray] = []
@@ -126,6 +129,11 @@ class OnlineDetector:
 
     def __len__(self) -> int:
         return len(self.feats)
+
+    @property
+    def n_closures(self) -> int:
+        """Verified, temporally consistent closures so far."""
+        return sum(r is not None and r["closure"] is not None for r in self._rows)
 
     def close(self) -> None:
         """Stop the camera and feature threads (if any); a frame made ahead and never stepped is dropped."""
@@ -151,7 +159,7 @@ class OnlineDetector:
         cpu: dict[str, float] = {}
         fut = None
         if self._pool is not None:
-            cam_in = pipe._camera_input(frame, self.calib)
+            cam_in = pipe.camera_input(frame, self.calib)
             ex = pipe.extractor
             if cam_in is not None and hasattr(ex, "_encoded"):
                 from dynlcd.features.base import check_image
@@ -238,16 +246,16 @@ class OnlineDetector:
         if cfg.rotations > 1 and (top >= 0).any():
             # the rotated copies this frame's verification uses (made here so that they are timed apart)
             if cfg.rotation_search == "all":
-                self.feats.rotated[t] = [ff] + [pipe._rotated_features(bev_img, a) for a in pipe._angles(cfg)[1:]]
+                self.feats.rotated[t] = [ff] + [pipe.rotated_features(bev_img, a) for a in pipe.rotation_angles(cfg)[1:]]
             elif cfg.rotation_search == "lazy":
                 self.feats.bev_images[t] = bev_img
-                pipe._query_feats(self.feats, t, cfg)
+                pipe.query_rotations(self.feats, t, cfg)
             else:
                 self.feats.bev_images[t] = bev_img
-                for a in sorted({pipe._odometry_angle(self.feats.poses_lidar, t, int(j), cfg) for j in top[top >= 0]}):
-                    pipe._query_feats_at(self.feats, t, a, cfg)
+                for a in sorted({pipe.odometry_angle(self.feats.poses_lidar, t, int(j), cfg) for j in top[top >= 0]}):
+                    pipe.query_rotation_at(self.feats, t, a, cfg)
             clock.lap("rotations")
-        row = pipe._verify_query(self.feats, t, top, cands.scores[0, :cfg.verify_top], cfg, self._history)
+        row = pipe.verify_query(self.feats, t, top, cands.scores[0, :cfg.verify_top], cfg, self._history)
         clock.lap("verify")
         # the BEV image is not needed once the frame is verified (later frames never query it)
         self.feats.bev_images.pop(t, None)
