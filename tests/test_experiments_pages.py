@@ -166,3 +166,26 @@ def test_detection_verdict_is_the_auc_bar_on_the_fov_rows():
     assert exp.value_range([0.2, 0.75]) == "0.20–0.75"
     with pytest.raises(ValueError, match="at least one"):
         exp.value_range([])
+
+
+def test_fusion_verdict_is_the_kitti08_auc_bar():
+    from dynlcd.experiments import fusion
+
+    k8 = dict(auc_q=fusion.KITTI08_AUC_BAR, n_moving_cells=12, n_cells=900)
+    assert [v["status"] for v in fusion.verdicts(dict(kitti08=k8))] == ["reproduced"]
+    v = fusion.verdicts(dict(kitti08=dict(k8, auc_q=fusion.KITTI08_AUC_BAR - 1e-3)))
+    assert v[0]["status"] == "differs" and "12 moving-person cells among 900" in v[0]["ours"]
+    assert fusion.verdicts(dict(kitti08=None)) == []
+
+
+def test_cross_path_verdicts_agreement_differs_and_alignment_must_beat_every_rotation():
+    from dynlcd.experiments import cross_path
+
+    agree = [dict(extractor="builtin", u_aligned=0.11, u_shuffled=0.10)]
+    al = dict(true_ratio=1.5, best_wrong=1.5, valid_share=0.4)
+    v = cross_path.verdicts(dict(agreement=agree, alignment=al))
+    assert [x["status"] for x in v] == ["differs", "differs"]  # a tie is not a win
+    assert "builtin" in v[0]["item"] and "rotated calibration" in v[1]["why"]
+    v = cross_path.verdicts(dict(agreement=None, alignment=dict(al, true_ratio=1.6)))
+    assert [x["status"] for x in v] == ["reproduced"]
+    assert cross_path.verdicts(dict(agreement=[], alignment=None)) == []

@@ -14,7 +14,7 @@ from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "static_agreement", "NAME"]
+__all__ = ["Conf", "confs", "main", "static_agreement", "verdicts", "NAME"]
 
 NAME = "cross_path"
 Conf = DynConf
@@ -127,3 +127,42 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "00", [0, 1]),
                                             conf.synth_root])
+
+
+def verdicts(result: dict) -> list[dict]:
+    """The data-dependent claims of page 21 as keyword arguments of :func:`dynlcd.scorecard.claim`.
+
+    - The static cross-path agreement premise (Sec. 2.2) *differs* on every
+      extractor measured: raw BEV-raster and camera-patch descriptors live in
+      different spaces (page 25 fits a projection); one claim per extractor.
+    - The BEV-camera alignment (Sec. 2.1) is *reproduced* when the true
+      calibration's edge-alignment ratio beats every rotated calibration's
+      (``true_ratio > best_wrong``), else it *differs*.
+
+    Examples
+    --------
+    >>> al = dict(true_ratio=1.8, best_wrong=1.2, valid_share=0.4)
+    >>> [v["status"] for v in verdicts(dict(agreement=None, alignment=al))]
+    ['reproduced']
+    """
+    out = []
+    for row in result.get("agreement") or []:
+        out.append(dict(
+            paper="001", item=f"Sec. 2.2 premise, static cross-path agreement ({row['extractor']})",
+            paper_value="static structures exhibit strong directional alignment",
+            ours=f"mean U aligned {row['u_aligned']:.3f} vs shuffled {row['u_shuffled']:.3f}",
+            data="KITTI 00 frames 0-1, all occupied BEV cells in view",
+            settings=f"{row['extractor']} describe_at on BEV image and image_0; BEV 0.4 m", status="differs",
+            why="raw descriptors of a BEV raster and a camera patch live in different spaces; "
+                "page 25 fits a cross-modal projection on training sequences"))
+    al = result.get("alignment")
+    if al:
+        ok = al["true_ratio"] > al["best_wrong"]
+        out.append(dict(
+            paper="001", item="Sec. 2.1 BEV-camera alignment",
+            paper_value="point cloud projected to BEV and aligned with the image",
+            ours=f"edge-alignment ratio {al['true_ratio']:.2f} (best 2-degree rotation {al['best_wrong']:.2f}); "
+                 f"{al['valid_share']:.1%} of points in image",
+            data="KITTI 00 scan/image 000000", settings="BEV +-40 m, 0.4 m; P0, Tr of calib.txt",
+            status="reproduced" if ok else "differs", why="" if ok else "a rotated calibration scores higher"))
+    return out

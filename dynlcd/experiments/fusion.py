@@ -18,11 +18,14 @@ from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "labelled_pair", "SCALES", "NAME"]
+__all__ = ["Conf", "confs", "main", "labelled_pair", "verdicts", "SCALES", "KITTI08_AUC_BAR", "NAME"]
 
 NAME = "fusion"
 Conf = DynConf
 confs = dyn_confs
+#: Fig. 3's qualitative claim counts as reproduced on the KITTI 08 pair when
+#: the fused q ranks the moving-person cells above the rest with this ROC AUC.
+KITTI08_AUC_BAR = 0.75
 #: Pseudo-count scales of the sweep.
 SCALES = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 
@@ -124,3 +127,31 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "08", [720, 1500]),
                                             conf.synth_root])
+
+
+def verdicts(result: dict) -> list[dict]:
+    """The data-dependent claim of page 24 as keyword arguments of :func:`dynlcd.scorecard.claim`.
+
+    Fig. 3 (dynamic content picked out of the point cloud) is *reproduced*
+    when q's ROC AUC on the labelled KITTI 08 pair reaches
+    :data:`KITTI08_AUC_BAR`, else it *differs*; no claim without the data.
+
+    Examples
+    --------
+    >>> k8 = dict(auc_q=0.7, n_moving_cells=12, n_cells=900)
+    >>> [v["status"] for v in verdicts(dict(kitti08=k8))], verdicts(dict(kitti08=None))
+    (['differs'], [])
+    """
+    k8 = result.get("kitti08")
+    if not k8:
+        return []
+    ok = k8["auc_q"] >= KITTI08_AUC_BAR
+    return [dict(
+        paper="001", item="Fig. 3 (point cloud): dynamic content picked out",
+        paper_value="qualitative: abnormal (dynamic) information identified in the point cloud",
+        ours=f"AUC of q {k8['auc_q']:.3f} for {k8['n_moving_cells']} moving-person cells among {k8['n_cells']}",
+        data="KITTI 08 scans 000720 -> 001500, SemanticKITTI labels",
+        settings=f"persistence only (no images), 2-frame history, hits = cells > 0.5 m above road, scale 10; "
+                 f"bar: AUC q >= {KITTI08_AUC_BAR}",
+        status="reproduced" if ok else "differs",
+        why="" if ok else f"AUC q below {KITTI08_AUC_BAR}: two frames of history are too few to separate the persons")]
