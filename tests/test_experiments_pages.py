@@ -189,3 +189,21 @@ def test_cross_path_verdicts_agreement_differs_and_alignment_must_beat_every_rot
     v = cross_path.verdicts(dict(agreement=None, alignment=dict(al, true_ratio=1.6)))
     assert [x["status"] for x in v] == ["reproduced"]
     assert cross_path.verdicts(dict(agreement=[], alignment=None)) == []
+
+
+def test_local_features_verdicts_realtime_bar_and_bev_check():
+    from dynlcd.experiments import local_features as exp
+
+    bar = exp.REALTIME_S_PER_FRAME
+    rows = [dict(method="alike-t", s_per_frame=bar, gt_epipolar_2px=0.9), dict(method="OpenCV SIFT", s_per_frame=0.2)]
+    chk = dict(extractor="alike-t", ok=False, verified=True, n_inliers=30, n_matches=90, worst_m=0.8, threshold=0.5,
+               min_inliers=12)
+    res = dict(kitti=dict(rows=rows, n_frames=2), bev_check=chk, bev=[dict(extractor="alike-t", within_1_5px=0.5)])
+    v = exp.verdicts(res, exp.Conf())
+    assert [x["status"] for x in v] == ["reproduced", "differs"]
+    assert "off by more than the RANSAC threshold" in v[1]["why"]
+    rows[0]["s_per_frame"] = bar * 1.01
+    chk.update(ok=False, verified=False)
+    v = exp.verdicts(res, exp.Conf())
+    assert v[0]["status"] == "differs" and "10 Hz" in v[0]["why"] and "too few BEV matches" in v[1]["why"]
+    assert exp.verdicts(dict(kitti=None, bev_check=None), exp.Conf()) == []

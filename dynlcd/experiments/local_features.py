@@ -18,7 +18,7 @@ import numpy as np
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "NAME"]
+__all__ = ["Conf", "confs", "main", "opencv_features", "opencv_mutual", "verdicts", "REALTIME_S_PER_FRAME", "NAME"]
 
 NAME = "local_features"
 #: Column headers of the tables.
@@ -62,6 +62,9 @@ class Conf:
 
 
 confs = {"smoke": Conf(kitti_frames=2, synth_frames=2), "full": Conf(kitti_frames=5, synth_frames=6)}
+#: "Suitable for online operation": ALIKE-t keeps up with KITTI's 10 Hz camera
+#: (seconds per frame at most this).
+REALTIME_S_PER_FRAME = 0.1
 
 
 def _image(frame) -> np.ndarray:
@@ -263,3 +266,61 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
                     figures=figures, inputs=[*weights_inputs(conf.data_root, conf.alike_weights),
                                             *kitti_inputs(conf.data_root, "00", range(max(2, min(conf.kitti_frames, 5)))),
                                             conf.synth_root])
+
+
+def verdicts(result: dict, conf: Conf) -> list[dict]:
+    """Page 20's claims as keyword arguments of :func:`dynlcd.scorecard.claim`, one rule each.
+
+    - "ALIKE is lightweight, suitable for online operation" is *reproduced*
+      when ALIKE-t takes at most :data:`REALTIME_S_PER_FRAME` (10 Hz) per
+      KITTI frame on this machine's CPU, else it *differs*;
+    - "one ALIKE network for image and BEV" is *reproduced* when the BEV
+      matches of two consecutive KITTI scans verify and give the motion
+      within the RANSAC threshold (``bev_check["ok"]``), else it *differs*.
+
+    No claim without the real KITTI frames.
+
+    Examples
+    --------
+    >>> rows = [dict(method="alike-t", s_per_frame=0.5), dict(method="OpenCV SIFT", s_per_frame=0.2)]
+    >>> [v["status"] for v in verdicts(dict(kitti=dict(rows=rows, n_frames=2), bev_check=None), Conf())]
+    ['differs']
+    """
+    import os
+
+    import torch
+
+    kit, chk = result.get("kitti"), result.get("bev_check")
+    cam = {r["method"]: r for r in kit["rows"]} if kit else {}
+    out = []
+    cores = os.cpu_count()
+    if "alike-t" in cam:
+        t = cam["alike-t"]["s_per_frame"]
+        ok = t <= REALTIME_S_PER_FRAME
+        out.append(dict(
+            paper="001", item="Sec. 1: ALIKE is lightweight, suitable for online operation",
+            paper_value="lightweight, minimises inference delay, suitable for online operation",
+            ours=f"ALIKE-t {1 / t:.1f} frames/s on 1241x376 (SIFT {1 / cam['OpenCV SIFT']['s_per_frame']:.1f})",
+            data=f"KITTI 00 frames 0..{kit['n_frames'] - 1} (grey 1241x376)",
+            settings=f"dynlcd ALIKE-t, threshold 0.2, n_limit 5000, {cores} CPU cores "
+                     f"(torch {torch.get_num_threads()} threads), no GPU; bar: <= {REALTIME_S_PER_FRAME} s a frame",
+            status="reproduced" if ok else "differs",
+            why="" if ok else f"slower than the 10 Hz camera rate on {cores} CPU cores; the paper's hardware "
+                              "(likely a GPU) is not available here"))
+    if chk:
+        k = chk["extractor"]
+        bev_row = {r["extractor"]: r for r in result["bev"]}[k]
+        why = "" if chk["ok"] else ("too few BEV matches survive RANSAC to verify a pair of consecutive scans"
+                                    if not chk["verified"] else
+                                    "the BEV matches verify, but the motion they give is off by more than the RANSAC threshold")
+        out.append(dict(
+            paper="001", item="Sec. 2.1 / Fig. 2: one ALIKE network for image and BEV features",
+            paper_value="same feature extraction network on image and BEV",
+            ours=(f"{k} on BEV: {chk['n_inliers']}/{chk['n_matches']} RANSAC inliers, recovered motion within "
+                  f"{chk['worst_m']:.2f} m of GT ({bev_row['within_1_5px']:.0%} of mutual-NN matches within 1.5 px of "
+                  f"GT motion; image pair: {cam[k]['gt_epipolar_2px']:.0%} within 2 px of GT epipolar lines)"),
+            data="KITTI 00 scans 0 -> 1, BEV +-40 m at 0.4 m (200x200x3)",
+            settings=f"dynlcd.bev default config, {k} threshold 0.2, mutual NN, 2-point RANSAC {chk['threshold']} m / "
+                     f">= {chk['min_inliers']} inliers (pipeline default), seed {conf.seed}",
+            status="reproduced" if chk["ok"] else "differs", why=why))
+    return out
