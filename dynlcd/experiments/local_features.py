@@ -294,7 +294,7 @@ def verdicts(result: dict, conf: Conf) -> list[dict]:
     cam = {r["method"]: r for r in kit["rows"]} if kit else {}
     out = []
     cores = os.cpu_count()
-    if "alike-t" in cam:
+    if kit and "alike-t" in cam:
         t = cam["alike-t"]["s_per_frame"]
         ok = t <= REALTIME_S_PER_FRAME
         out.append(dict(
