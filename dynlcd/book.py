@@ -550,11 +550,24 @@ def runs_after_all(notebook: Path) -> bool:
     return bool(meta.get("dynlcd", {}).get("after_all", False))
 
 
+#: Owner name of the staged sources folder (``_build/src``).
+STAGE_OWNER = "dynlcd book build"
+
+
 def stage_sources(root: Path, executed_dir: Path, stage_dir: Path) -> Path:
-    """Copy the book sources into ``stage_dir``, notebooks replaced by executed copies."""
-    if stage_dir.exists():
-        shutil.rmtree(stage_dir)
+    """Copy the book sources into ``stage_dir``, notebooks replaced by executed copies.
+
+    ``stage_dir`` is replaced only when it is this step's own (its marker, or the staged layout of a build made
+    before markers: ``_config.yml``, ``_toc.yml`` and ``book/``); any other non-empty folder is refused.
+    """
+    from dynlcd._io import mark_owned, remove_owned
+
+    def staged_before(folder: Path) -> bool:
+        return (folder / "_config.yml").is_file() and (folder / "_toc.yml").is_file() and (folder / "book").is_dir()
+
+    remove_owned(stage_dir, STAGE_OWNER, legacy=staged_before)
     stage_dir.mkdir(parents=True)
+    mark_owned(stage_dir, STAGE_OWNER)
     for name in ("_config.yml", "_toc.yml"):
         shutil.copy2(root / name, stage_dir / name)
     shutil.copytree(root / "book", stage_dir / "book")

@@ -235,3 +235,25 @@ def test_cli_summary_shows_wall_and_cpu_longest_first(mini_project, capsys):
     assert {ln.split()[0] for ln in lines} == {"good", "bad"}
     cpus = [float(ln.split("cpu")[1].split()[0]) for ln in lines]
     assert cpus == sorted(cpus, reverse=True) and "CPU s)" in out
+
+
+def test_stage_sources_replaces_only_its_own_folder(tmp_path):
+    """The staged sources folder is replaced when it is the build's own, never a user's folder of that name."""
+    from dynlcd._io import OutputFolderError
+
+    root = tmp_path / "proj"
+    (root / "book").mkdir(parents=True)
+    (root / "_config.yml").write_text("title: t\n")
+    (root / "_toc.yml").write_text("format: jb-book\nroot: book/intro\n")
+    (root / "book" / "intro.md").write_text("# intro\n")
+    stage = root / "_build" / "src"
+    stage.mkdir(parents=True)
+    (stage / "notes.txt").write_text("a user's notes")
+    with pytest.raises(OutputFolderError, match="did not write"):
+        book.stage_sources(root, root / "_build" / "executed", stage)
+    assert (stage / "notes.txt").read_text() == "a user's notes"
+    (stage / "notes.txt").unlink()
+    book.stage_sources(root, root / "_build" / "executed", stage)      # empty: staged and marked
+    (stage / "leftover.md").write_text("from the last build")
+    book.stage_sources(root, root / "_build" / "executed", stage)      # its own: replaced
+    assert not (stage / "leftover.md").exists() and (stage / "book" / "intro.md").is_file()
