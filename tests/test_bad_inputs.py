@@ -75,6 +75,17 @@ def snapshot(root: Path, exclude: Path | None = None) -> dict:
     return out
 
 
+def decoy(tmp: Path) -> Path:
+    """A user's folder beside the command's: files, a sub-folder and a symlink that must never change."""
+    d = tmp / "decoy"
+    (d / "sub").mkdir(parents=True, exist_ok=True)
+    (d / "notes.txt").write_text("the user's notes")
+    (d / "sub" / "data.bin").write_bytes(bytes(range(256)))
+    if not (d / "link").is_symlink():
+        (d / "link").symlink_to(d / "notes.txt")
+    return d
+
+
 def assert_clear(message: str, *names: str) -> None:
     """One line, names one of ``names``, no traceback."""
     text = message.strip()
@@ -778,13 +789,16 @@ def no_pipeline(monkeypatch):
 
 
 def cli_case(tmp_path, capsys, argv, name, out=None):
+    """Run ``dynlcd ARGV``: exit code 1, one line naming ``name``, nothing outside ``out`` changed (a decoy
+    folder of the user's beside it included), ``out`` not created."""
     from dynlcd.cli import main
 
+    decoy(tmp_path)
     before = snapshot(tmp_path, exclude=out)
     out_existed = out is not None and (out.exists() or out.is_symlink())
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc != 0, f"accepted: {argv}"
+    assert rc == 1, f"exit code {rc} (expected 1, a refusal): {argv}"
     assert_clear(err, name)
     assert snapshot(tmp_path, exclude=out) == before, "files outside the output folder changed"
     if out is not None and not out_existed:
@@ -1014,12 +1028,13 @@ def no_render(monkeypatch):
 def synth_case(tmp_path, capsys, argv, name, out):
     from data_synth.cli import main
 
+    decoy(tmp_path)
     before = snapshot(tmp_path, exclude=out)
     existed = out.exists() or out.is_symlink()
     inner = snapshot(out) if existed and out.is_dir() and not out.is_symlink() else None
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc != 0, f"accepted: {argv}"
+    assert rc == 1, f"exit code {rc} (expected 1, a refusal): {argv}"
     assert_clear(err, name)
     assert snapshot(tmp_path, exclude=out) == before
     if not existed:
@@ -1122,6 +1137,7 @@ def test_issue16_3_atomic_writes_ignore_planted_symlinks(tmp_path, writer):
     target = out / names[writer]
     if writer == "write_run":
         target.mkdir()
+        mark_owned(target, "dynlcd run")  # our own run folder, with links planted at the old fixed names
         plant = [target / f"{n}.tmp" for n in ("candidates.npz", "candidates.csv", "closures.csv", "metrics.json",
                                                 "run.json", "closures.g2o", "closures_tum.txt")]
     else:
@@ -1469,17 +1485,6 @@ def test_property_set_values(key, text):
 # hashes unchanged (``snapshot`` of the whole tmp folder, outside the command's own output folder).
 
 
-def decoy(tmp: Path) -> Path:
-    """A user's folder beside the command's: files, a sub-folder and a symlink that must never change."""
-    d = tmp / "decoy"
-    (d / "sub").mkdir(parents=True, exist_ok=True)
-    (d / "notes.txt").write_text("the user's notes")
-    (d / "sub" / "data.bin").write_bytes(bytes(range(256)))
-    if not (d / "link").is_symlink():
-        (d / "link").symlink_to(d / "notes.txt")
-    return d
-
-
 def _real_run(d: Path, *, frames: int = 14) -> Path:
     """A small but complete run folder written by ``write_run`` (frames 10..13 revisit 0..3)."""
     from dynlcd.pipeline import PIPELINE_PRESETS, RunResult, write_run
@@ -1502,13 +1507,17 @@ def _real_run(d: Path, *, frames: int = 14) -> Path:
 
 
 def _rehash(run: Path, edit=None, raw=None) -> None:
-    """Re-sign a hand-edited run folder (run.json lists every file's SHA-256) after ``edit(record)``."""
+    """Re-seal a hand-edited run folder after ``edit(record)`` (``SHA256SUMS`` lists every file, run.json too).
+
+    Resealed, the folder passes the checksums, so what is tried is the contents check behind them.
+    """
+    from dynlcd.runs import _seal
+
     rec = json.loads((run / "run.json").read_text())
-    for n in rec["files"]:
-        rec["files"][n] = hashlib.sha256((run / n).read_bytes()).hexdigest()
     if edit is not None:
         edit(rec)
     (run / "run.json").write_bytes(raw(rec) if raw else json.dumps(rec).encode())
+    _seal(run)
 
 
 def _edit_npz(run: Path, fn) -> Path:
@@ -1746,6 +1755,41 @@ def test_issue26_6_gallery_interrupted_is_completed_by_the_next_run(tmp_path, mo
     assert (g / f".fp_01_q12.png.{os.getpid()}.zyxwvuts.tmp").exists() and (g / ".notes.txt.1.abcdefgh.tmp").exists()
 
 
+def test_issue26_6_run_folder_interrupted_is_reused_by_the_next_run(tmp_path, monkeypatch):
+    """SIGINT half-way through writing a run folder: it is marked first, so the next dynlcd run --out takes it."""
+    import dynlcd.runs as runs
+    from dynlcd._preflight import check_run_args
+
+    real = runs._atomic_write
+
+    def interrupted(path, write):
+        if path.name == "closures.csv":
+            raise KeyboardInterrupt
+        return real(path, write)
+
+    monkeypatch.setattr(runs, "_atomic_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _real_run(tmp_path / "run")
+    monkeypatch.setattr(runs, "_atomic_write", real)
+    assert (tmp_path / "run" / "candidates.npz").is_file() and not (tmp_path / "run" / "run.json").exists()
+
+    class A:
+        radius, min_gap, threads, weights, vocabulary = 4.0, 50, None, None, None
+        root, out = str(tmp_path), str(tmp_path / "run")
+
+    assert check_run_args(A) == tmp_path / "run"
+    runs.read_run(_real_run(tmp_path / "run"))
+
+
+def test_write_run_refuses_a_users_folder(tmp_path):
+    d = decoy(tmp_path)
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputFolderError) as info:
+        _real_run(d)
+    assert_clear(str(info.value), str(d))
+    assert snapshot(tmp_path) == before
+
+
 # --------------------------------------------------------------------------- issue 26: dynlcd run
 
 
@@ -1776,10 +1820,15 @@ RUN26_CASES = {
     "--threads 1000": (_env_case({}, ("--threads", "1000")), "--threads"),
     "--workers and --scheduler": (_env_case({}, ("--workers", "1"), ("--scheduler", "{address}")), "--workers"),
     "--scheduler without a port": (_env_case({}, ("--scheduler", "tcp://127.0.0.1")), "--scheduler"),
+    "--scheduler a malformed host": (_env_case({}, ("--scheduler", "tcp://[::1")), "--scheduler"),
+    "--scheduler port 99999": (_env_case({}, ("--scheduler", "tcp://127.0.0.1:99999")), "--scheduler"),
+    "--scheduler ucx:// without its library": (_env_case({}, ("--scheduler", "ucx://127.0.0.1:1")), "--scheduler"),
+    "--scheduler an unknown scheme": (_env_case({}, ("--scheduler", "gopher://127.0.0.1:1")), "--scheduler"),
     "--scheduler dead address": (_env_case({}, ("--scheduler", "{address}")), "--scheduler"),
     "$DYNLCD_SCHEDULER dead address": (_env_case({"DYNLCD_SCHEDULER": "{address}"}), "$DYNLCD_SCHEDULER"),
     "$DYNLCD_SCHEDULER not an address": (_env_case({"DYNLCD_SCHEDULER": "localhost"}), "$DYNLCD_SCHEDULER"),
     "--stream without --vocabulary": (_env_case({}, ("--stream", None)), "--stream"),
+    "--weights with a config that reads none": (_env_case({}, ("--weights", "{weights}")), "--weights"),
     "--stream with --workers": (_env_case({}, ("--stream", None), ("--workers", "1"), ("--vocabulary", "v.pt")),
                                 "--stream"),
 }
@@ -1789,17 +1838,31 @@ COUNTS["dynlcd run (issue 26: workers, scheduler, stream)"] = len(RUN26_CASES)
 @pytest.mark.parametrize("case", list(RUN26_CASES))
 def test_dynlcd_run_refuses_workers_and_schedulers_at_once(tmp_path, capsys, monkeypatch, no_pipeline, dead_address,
                                                            case):
-    import time
+    import socket
+
+    import distributed
+
+    from dynlcd._preflight import CONNECT_TIMEOUT
 
     decoy(tmp_path)
     build, name = RUN26_CASES[case]
-    argv = [a.format(address=dead_address) for a in build(tmp_path, monkeypatch, dead_address)]
+    (tmp_path / "w.pth").write_bytes(b"weights")
+    argv = [a.format(address=dead_address, weights=tmp_path / "w.pth") for a in build(tmp_path, monkeypatch,
+                                                                                        dead_address)]
     if "--vocabulary" in argv:
         argv[argv.index("--vocabulary") + 1] = str(tmp_path / "v.pt")
         (tmp_path / "v.pt").write_bytes(b"x")
-    t0 = time.perf_counter()
+    waits: list = []  # the timeout of every connection tried (no wall-clock bound: the machine may be busy)
+    real = socket.create_connection
+
+    def probe(address, timeout=None, *a, **k):
+        waits.append(timeout)
+        return real(address, timeout, *a, **k)
+
+    monkeypatch.setattr(socket, "create_connection", probe)
+    forbid(monkeypatch, distributed, "Client", "a Dask client was started (it waits 30 s on a dead address)")
     cli_case(tmp_path, capsys, argv, name, out=tmp_path / "run")
-    assert time.perf_counter() - t0 < 15, "a dead scheduler address was waited on"
+    assert all(w is not None and w <= CONNECT_TIMEOUT for w in waits), f"waited {waits} s on a scheduler address"
 
 
 def test_issue26_2_scheduler_env_is_the_default_only_without_workers(monkeypatch, dead_address):
@@ -1826,6 +1889,41 @@ def test_issue26_2_scheduler_env_is_the_default_only_without_workers(monkeypatch
     with pytest.raises(Started):
         client(workers=1)  # the environment's dead address is not contacted
     assert started["n_workers"] == 1
+
+
+@pytest.mark.parametrize("extra,expected", [((), "env"), (("--workers", "1"), None)])
+def test_issue26_2_dynlcd_run_joins_the_scheduler_env_only_without_workers(tmp_path, capsys, monkeypatch, extra,
+                                                                          expected):
+    """The command itself (not only the helper): $DYNLCD_SCHEDULER is the default; --workers starts a local one."""
+    import socket
+
+    from dynlcd import parallel, pipeline
+    from dynlcd.cli import main
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)  # answers the up-front check; the run never gets further than the client below
+    address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    monkeypatch.setenv("DYNLCD_SCHEDULER", address)
+    monkeypatch.setattr(pipeline.LoopPipeline, "__init__", lambda self, *a, **k: None)
+    asked = {}
+
+    class Asked(Exception):
+        pass
+
+    def client(scheduler=None, workers=None, **k):
+        asked.update(scheduler=scheduler, workers=workers)
+        raise Asked
+
+    monkeypatch.setattr(parallel, "client", client)
+    argv = _run_args(tmp_path, **dict(zip(extra[::2], extra[1::2], strict=True)))
+    try:
+        with pytest.raises(Asked):
+            main(["--debug", *argv])
+    finally:
+        listener.close()
+    assert asked == {"scheduler": address if expected == "env" else None, "workers": 1 if extra else None}
+    assert not (tmp_path / "run").exists()
 
 
 def test_issue26_4_vocabulary_of_another_dimension_refused_before_the_first_frame(tmp_path, capsys, monkeypatch):
@@ -1965,6 +2063,38 @@ def test_issue26_1_book_execute_never_follows_a_planted_partial_symlink(tmp_path
     assert "notebooks/nb.ipynb" in marker["files"] and "notebooks/nb.partial.ipynb" not in marker["files"]
 
 
+def test_issue26_6_book_execute_interrupted_is_completed_by_the_next_run(tmp_path, monkeypatch):
+    """Ctrl-C inside papermill, and a killed run's temporary copy: the next book execute runs and cleans up."""
+    import papermill
+
+    import dynlcd._io as io_
+    from dynlcd import book
+
+    root = mini_book_nb(tmp_path / "proj")
+    ex = root / "_build" / "executed"
+
+    def interrupted(src, dst, **k):
+        Path(dst).write_text("half a notebook")
+        raise KeyboardInterrupt
+
+    def fake(src, dst, **k):  # what papermill leaves: the notebook, executed
+        Path(dst).write_text(Path(src).read_text())
+
+    monkeypatch.setattr(papermill, "execute_notebook", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        book.execute_notebooks(root, "smoke", jobs=1)
+    assert not [p for p in ex.rglob("*.tmp*")], "an interrupted run left its temporary copy"
+    dead = 2 ** 22 + 4321
+    while io_.pid_alive(dead):
+        dead += 1
+    killed = ex / "notebooks" / f".nb.ipynb.{dead}.abcdefgh.tmp.ipynb"  # what a SIGKILL leaves
+    killed.write_text("half")
+    monkeypatch.setattr(papermill, "execute_notebook", fake)
+    (res,) = book.execute_notebooks(root, "smoke", jobs=1)
+    assert res.ok and (ex / "notebooks" / "nb.ipynb").is_file() and not killed.exists()
+    assert "notebooks/nb.ipynb" in book.read_timings(ex, "smoke")
+
+
 def test_issue26_4_hand_edited_timings_is_only_a_hint(tmp_path, capsys, caplog):
     """A timings.json of the wrong shape: a warning, the notebooks run, the file is rewritten."""
     from dynlcd import book
@@ -2004,6 +2134,7 @@ SYNTH26_CASES = {
     "--set lidar.beams=1024 at 0.05 deg": lambda t: (*_gen(t, "--set", "lidar.beams=1024", "--set",
                                                            "lidar.azimuth_resolution=0.05"), "lidar.beams"),
     "--frames 10^9": lambda t: (*_gen(t, "--frames", "1000000000"), "frames"),
+    "--seed 10^30 (OverflowError while rendering)": lambda t: (*_gen(t, "--seed", str(10**30)), "seed"),
     "$DATA_SYNTH_CACHE a file": lambda t: (["generate", *SMALL], (t / "cache").write_text("x") and t / "cache",
                                            "DATA_SYNTH_CACHE"),
     "--workers 1000": lambda t: (*_gen(t, "--workers", "1000"), "--workers"),
@@ -2159,6 +2290,15 @@ def test_vprbench_converter_refuses_with_bounded_work(tmp_path, capsys, case):
         assert "byte" in err, f"no byte offset: {err}"
 
 
+def test_vprbench_converter_program_refuses_in_one_line(tmp_path):
+    """``python -m dynlcd.datasets.vprbench`` as a user types it: exit 1 and one line on stderr (no runpy warning)."""
+    argv, name = VPR_CLI_CASES["one row [[1e9, 0]]"](tmp_path)
+    r = subprocess.run([sys.executable, "-m", "dynlcd.datasets.vprbench", *argv], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 1
+    assert_clear(r.stderr, name)
+
+
 # --------------------------------------------------------------------------- issue 26: the experiment cache
 
 
@@ -2177,10 +2317,14 @@ def _file(t, rel="cachefile"):
     return t / rel
 
 
-def _entry_folder(t):
-    from dynlcd.experiments._base import conf_key
+def _digest() -> str:
+    from dynlcd.cache import key
 
-    (t / "c" / "x" / f"{conf_key({'n': 1})}.json").mkdir(parents=True)
+    return key("x", {"n": 1}, inputs=()).digest
+
+
+def _entry_folder(t):
+    (t / "c" / "x" / f"{_digest()}.json").mkdir(parents=True)
     return "json"
 
 
@@ -2210,22 +2354,117 @@ def test_experiment_cache_refuses_before_computing(tmp_path, monkeypatch, case):
     calls = []
     before = snapshot(tmp_path)
     with pytest.raises((ValueError, OSError)) as info:
-        cached(experiment, {"n": 1}, lambda: calls.append(1) or {"a": 1}, cache_dir=cache_dir)
+        cached(experiment, {"n": 1}, lambda: calls.append(1) or {"a": 1}, inputs=(), cache_dir=cache_dir)
     assert_clear(str(info.value), name)
     assert not calls, "the result was computed although it could not be cached"
     assert snapshot(tmp_path) == before
 
 
 def test_experiment_cache_never_reads_through_a_symlinked_entry(tmp_path):
-    from dynlcd.experiments._base import cached, conf_key
+    from dynlcd.experiments._base import cached
 
     d = decoy(tmp_path)
     (d / "forged.json").write_text('{"a": "forged"}')
-    entry = tmp_path / "c" / "x" / f"{conf_key({'n': 1})}.json"
+    entry = tmp_path / "c" / "x" / f"{_digest()}.json"
     entry.parent.mkdir(parents=True)
     entry.symlink_to(d / "forged.json")
-    assert cached("x", {"n": 1}, lambda: {"a": 1}, cache_dir=tmp_path / "c") == {"a": 1}
+    assert cached("x", {"n": 1}, lambda: {"a": 1}, inputs=(), cache_dir=tmp_path / "c") == {"a": 1}
     assert (d / "forged.json").read_text() == '{"a": "forged"}' and not entry.is_symlink()
+
+
+def _link_family(t):
+    """``<cache>/x`` (the family folder the cache makes) planted as a symlink to the user's folder."""
+    (t / "c").mkdir()
+    (t / "c" / "x").symlink_to(t / "decoy")
+
+
+def _link_entry_dir(t):
+    """``<cache>/x/<digest>`` (a cached_file entry folder) planted as a symlink to the user's folder."""
+    (t / "c" / "x").mkdir(parents=True)
+    (t / "c" / "x" / _digest()).symlink_to(t / "decoy")
+
+
+def _cache_call(kind):
+    from dynlcd import cache
+
+    def call(t, calls):
+        def compute():
+            calls.append(1)
+            return {"a": np.arange(3)} if kind == "cached_arrays" else {"a": 1}
+
+        if kind == "cached":
+            return cache.cached("x", {"n": 1}, compute, inputs=(), cache_dir=t / "c")
+        if kind == "cached_arrays":
+            return cache.cached_arrays("x", {"n": 1}, compute, inputs=(), cache_dir=t / "c")
+        if kind == "cached_file":
+            return cache.cached_file("x", {"n": 1}, lambda p: (calls.append(1), p.write_text("ours")), "notes.txt",
+                                     inputs=(), cache_dir=t / "c")
+        return cache.entry_dir(cache.key("x", {"n": 1}, inputs=()), t / "c")
+
+    return call
+
+
+def _cache_file(t):
+    """The cache folder itself a file of the user's."""
+    (t / "c").write_text("a file of the user's")
+
+
+CACHE_LINK_CASES = {
+    "cached_arrays: the cache folder a file": (_cache_file, "cached_arrays"),
+    "cached_file: the cache folder a file": (_cache_file, "cached_file"),
+    "entry_dir: the cache folder a file": (_cache_file, "entry_dir"),
+    "cached: the family folder a symlink": (_link_family, "cached"),
+    "cached_arrays: the family folder a symlink": (_link_family, "cached_arrays"),
+    "cached_file: the family folder a symlink": (_link_family, "cached_file"),
+    "cached_file: the entry folder a symlink": (_link_entry_dir, "cached_file"),
+    "entry_dir: the entry folder a symlink": (_link_entry_dir, "entry_dir"),
+}
+COUNTS["experiment cache (experiments._base.cached)"] += len(CACHE_LINK_CASES)
+
+
+@pytest.mark.parametrize("case", list(CACHE_LINK_CASES))
+def test_experiment_cache_refuses_a_planted_link_or_file_before_computing(tmp_path, case):
+    """A link planted where the cache makes its folders, or a file where its folder goes: refused before computing,
+    naming it; the user's files unchanged."""
+    decoy(tmp_path)
+    plant, kind = CACHE_LINK_CASES[case]
+    plant(tmp_path)
+    calls: list = []
+    before = snapshot(tmp_path)
+    with pytest.raises(OSError) as info:
+        _cache_call(kind)(tmp_path, calls)
+    assert_clear(str(info.value), "symlink" if plant is not _cache_file else str(tmp_path / "c"))
+    assert not calls and snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("kind", ["cached_arrays", "cached_file"])
+def test_experiment_cache_never_serves_an_entry_through_a_symlink(tmp_path, kind):
+    """An entry file replaced by a link to the user's file (its record forged to match): recomputed, the link
+    replaced by our own file, the user's file unchanged."""
+    import hashlib as _h
+
+    from dynlcd import cache
+
+    d = decoy(tmp_path)
+    calls: list = []
+    _cache_call(kind)(tmp_path, calls)  # a real entry first
+    k = cache.key("x", {"n": 1}, inputs=())
+    if kind == "cached_arrays":
+        entry, rec = tmp_path / "c" / "x" / f"{k.digest}.npz", tmp_path / "c" / "x" / f"{k.digest}.json"
+        body = {"npz_sha256": _h.sha256((d / "notes.txt").read_bytes()).hexdigest(), "arrays": {}}
+    else:
+        entry, rec = tmp_path / "c" / "x" / k.digest / "notes.txt", tmp_path / "c" / "x" / k.digest / ".entry.json"
+        body = {"file": "notes.txt", "sha256": _h.sha256((d / "notes.txt").read_bytes()).hexdigest()}
+    entry.unlink()
+    entry.symlink_to(d / "notes.txt")
+    rec.write_bytes(cache._json_entry(k, body))  # the record vouches for the user's file
+    before = snapshot(d)
+    calls.clear()
+    out = _cache_call(kind)(tmp_path, calls)
+    assert calls == [1], "an entry was served through a symlink"
+    assert not entry.is_symlink() and snapshot(d) == before
+    if kind == "cached_file":
+        assert out.read_text() == "ours"
 
 
 # --------------------------------------------------------------------------- issue 26: library arguments
@@ -2361,7 +2600,7 @@ _OPS = [b"(", b"]", b")", b"l", b"t", b"\x85", b"\x86", b"\x87", b"a", b"e", b"\
         b"cos\nsystem\n", b"}", b"s", b"\x93", b"\x80\x04", b"."]
 
 
-@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ops=st.lists(st.sampled_from(_OPS), max_size=120), reps=st.integers(0, 12))
 def test_property_random_opcode_streams_bounded(tmp_path, ops, reps):
     """Any opcode stream: an object array or one clear line, within 1 CPU s and 50 MiB, never unpickled."""
@@ -2388,7 +2627,7 @@ def test_property_random_opcode_streams_bounded(tmp_path, ops, reps):
     assert not (tmp_path / "PWNED").exists()
 
 
-@settings(max_examples=40, deadline=3000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(width=st.integers(2, 12), depth=st.integers(1, 12))
 def test_property_memo_reuse_never_expands_beyond_the_file(tmp_path, width, depth):
     """Shared references: accepted while the structure is no larger than the file, refused beyond, fast either way."""

@@ -122,3 +122,88 @@ def test_netvlad_with_weighting_is_a_view():
     d, w = rng.normal(size=(30, 8)).astype(np.float32), rng.uniform(0, 1, 30)
     assert not np.allclose(view.describe(d, w), layer.describe(d, w))
     np.testing.assert_allclose(view.describe(d), layer.describe(d), rtol=1e-6)  # equal without weights
+
+
+def _verification_page(verified=True, t_err=0.3, yaw_err=1.0, false=(False, False)):
+    loop = dict(verified=verified, n_inliers=40, t_err=t_err, yaw_err_deg=yaw_err)
+    rej = [dict(verified=v, inliers=30 if v else 5) for v in false]
+    return dict(kitti=dict(loop=loop, rejections=rej, settings="preset s"))
+
+
+def test_verification_verdict_true_loop_needs_the_pose_within_tolerance():
+    from dynlcd.experiments import verification as exp
+
+    t_tol, yaw_tol = exp.LOOP_TOLERANCE
+    assert exp.verdicts(_verification_page())[0]["status"] == "reproduced"
+    for page in (_verification_page(verified=False), _verification_page(t_err=t_tol),
+                 _verification_page(yaw_err=yaw_tol + 0.1)):
+        v = exp.verdicts(page)[0]
+        assert v["status"] == "differs" and f"{t_tol:g} m" in v["why"]
+    assert exp.verdicts(_verification_page(verified=False))[0]["ours"].startswith("not verified")
+
+
+def test_verification_verdict_one_false_verification_is_a_difference():
+    from dynlcd.experiments import verification as exp
+
+    assert exp.verdicts(_verification_page())[1]["status"] == "reproduced"
+    v = exp.verdicts(_verification_page(false=(False, True)))[1]
+    assert v["status"] == "differs" and v["ours"].startswith("1 of 2") and "max 30 inliers" in v["ours"]
+    assert exp.false_verifications(_verification_page(false=(True, True))["kitti"]) == (2, 30)
+    assert exp.verdicts(dict(kitti=None)) == []
+
+
+def test_detection_verdict_is_the_auc_bar_on_the_fov_rows():
+    from dynlcd.experiments import detection as exp
+
+    row = dict(exposure="fov", extractor="builtin", ratio=0.1, reading="literal", s1=0.5, s2=0.6,
+               q=exp.Q_AUC_BAR, n_moving=3, n_static=40)
+    rows = [row, dict(row, q=exp.Q_AUC_BAR - 1e-3, ratio=0.3), dict(row, exposure="lidar", q=0.99)]
+    res = dict(rows=rows, test_frames={"0.1": 12, "0.3": 12})
+    v = exp.verdicts(res, exp.Conf(ridge=0.05), train_seed=11, test_seeds={0.1: 21, 0.3: 22})
+    assert [x["status"] for x in v] == ["reproduced", "differs"]  # the lidar-exposure row makes no claim
+    assert "seed 22" in v[1]["data"] and "ridge 0.05" in v[1]["settings"] and "12 frames" in v[1]["settings"]
+    assert str(exp.Q_AUC_BAR) in v[1]["why"]
+    assert exp.value_range([0.2, 0.75]) == "0.20–0.75"
+    with pytest.raises(ValueError, match="at least one"):
+        exp.value_range([])
+
+
+def test_fusion_verdict_is_the_kitti08_auc_bar():
+    from dynlcd.experiments import fusion
+
+    k8 = dict(auc_q=fusion.KITTI08_AUC_BAR, n_moving_cells=12, n_cells=900)
+    assert [v["status"] for v in fusion.verdicts(dict(kitti08=k8))] == ["reproduced"]
+    v = fusion.verdicts(dict(kitti08=dict(k8, auc_q=fusion.KITTI08_AUC_BAR - 1e-3)))
+    assert v[0]["status"] == "differs" and "12 moving-person cells among 900" in v[0]["ours"]
+    assert fusion.verdicts(dict(kitti08=None)) == []
+
+
+def test_cross_path_verdicts_agreement_differs_and_alignment_must_beat_every_rotation():
+    from dynlcd.experiments import cross_path
+
+    agree = [dict(extractor="builtin", u_aligned=0.11, u_shuffled=0.10)]
+    al = dict(true_ratio=1.5, best_wrong=1.5, valid_share=0.4)
+    v = cross_path.verdicts(dict(agreement=agree, alignment=al))
+    assert [x["status"] for x in v] == ["differs", "differs"]  # a tie is not a win
+    assert "builtin" in v[0]["item"] and "rotated calibration" in v[1]["why"]
+    v = cross_path.verdicts(dict(agreement=None, alignment=dict(al, true_ratio=1.6)))
+    assert [x["status"] for x in v] == ["reproduced"]
+    assert cross_path.verdicts(dict(agreement=[], alignment=None)) == []
+
+
+def test_local_features_verdicts_realtime_bar_and_bev_check():
+    from dynlcd.experiments import local_features as exp
+
+    bar = exp.REALTIME_S_PER_FRAME
+    rows = [dict(method="alike-t", s_per_frame=bar, gt_epipolar_2px=0.9), dict(method="OpenCV SIFT", s_per_frame=0.2)]
+    chk = dict(extractor="alike-t", ok=False, verified=True, n_inliers=30, n_matches=90, worst_m=0.8, threshold=0.5,
+               min_inliers=12)
+    res = dict(kitti=dict(rows=rows, n_frames=2), bev_check=chk, bev=[dict(extractor="alike-t", within_1_5px=0.5)])
+    v = exp.verdicts(res, exp.Conf())
+    assert [x["status"] for x in v] == ["reproduced", "differs"]
+    assert "off by more than the RANSAC threshold" in v[1]["why"]
+    rows[0]["s_per_frame"] = bar * 1.01
+    chk.update(ok=False, verified=False)
+    v = exp.verdicts(res, exp.Conf())
+    assert v[0]["status"] == "differs" and "10 Hz" in v[0]["why"] and "too few BEV matches" in v[1]["why"]
+    assert exp.verdicts(dict(kitti=None, bev_check=None), exp.Conf()) == []

@@ -25,14 +25,12 @@ def _problem(m, n, s, group, seed, noise=0.3):
     return D, B, roms.contiguous_groups(n, group)
 
 
-@pytest.fixture(scope="module")
-def reference():
-    """cvxpy optima of the test problems, computed once: {(variant, frac): (D, B, g, lam1, lam2, f*)}."""
+def cvxpy_references(D, B, g, fracs=(0.01, 0.05, 0.2, 0.5)):
+    """cvxpy optima of one problem for every version and λ fraction: {(variant, frac): (D, B, g, lam1, lam2, f*)}."""
     out = {}
+    l1m, l2m = roms.lambda_max(D, B, g)
     for variant in roms.VARIANTS:
-        for frac in (0.01, 0.05, 0.2, 0.5):
-            D, B, g = _problem(24, 60, 4, 5, seed=7)
-            l1m, l2m = roms.lambda_max(D, B, g)
+        for frac in fracs:
             lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
             with warnings.catch_warnings():  # at 1e-10 Clarabel may call one solve "inaccurate" (still ~1e-9)
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -41,12 +39,18 @@ def reference():
     return out
 
 
+@pytest.fixture(scope="module")
+def reference():
+    """cvxpy optima of the test problem, computed once."""
+    return cvxpy_references(*_problem(24, 60, 4, 5, seed=7))
+
+
 @pytest.mark.parametrize("variant", roms.VARIANTS)
 @pytest.mark.parametrize("frac", [0.01, 0.05, 0.2, 0.5])
 def test_fast_matches_cvxpy_and_its_certificate_is_a_bound(reference, variant, frac):
     D, B, g, lam1, lam2, f_star = reference[variant, frac]
     res = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6)
-    assert res.converged and res.gap <= 1e-6 and res.method == "admm"
+    assert res.converged and res.gap <= 1e-6 and res.method in ("admm", "admm+newton")
     f = roms.roms_objective(res.A, D, B, g, lam1, lam2)
     assert f == pytest.approx(res.final_objective, rel=1e-12)
     # equal optimum: within 1e-6 relative of Clarabel's (explicit tolerance; Clarabel's own error ~1e-9)
@@ -102,8 +106,9 @@ def test_working_set_gives_the_same_certified_optimum():
     l1m, l2m = roms.lambda_max(D, B, g)
     for variant in roms.VARIANTS:
         lam1, lam2 = roms.variant_lambdas(variant, 0.4 * l1m, 0.4 * l2m)
-        ws = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6)
-        plain = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, working_set=False)
+        # the ADMM alone (the second-order finish, tests/test_roms_newton.py, often certifies before the working set starts)
+        ws = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, newton=False)
+        plain = roms.solve_roms_fast(D, B, g, lam1, lam2, gap_tol=1e-6, working_set=False, newton=False)
         assert ws.converged and plain.converged
         assert len(plain.active) == 60 and len(ws.active) < 30  # the working set was used, and certified on all 60
         assert abs(ws.final_objective - plain.final_objective) <= 2e-6 * plain.final_objective

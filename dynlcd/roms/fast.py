@@ -23,7 +23,14 @@ and solved by ADMM (scaled duals U, V, W; penalties ρ for the residual and
 4. once the groups that are non-zero or dual-violated are at most 60 % of
    the map, the iterations continue on their templates only (a working
    set with its own m×m factor); groups the full certificate finds violated
-   are added back.
+   are added back;
+5. for one regulariser (ℓ2,1 or G1), once the gap is below ``newton_from``
+   (1e-2) or the support has not changed for 3 certificates, a
+   second-order finish (:func:`dynlcd.roms.newton.newton_finish`: projected
+   Newton on the variational form of Eq. 8, r×r and free×free linear algebra)
+   starts from the ADMM copies; its iterates are certified by the same
+   whole-map gap, and the ADMM goes on unchanged when a try does not reach
+   ``gap_tol``.
 
 **Certificate and stopping rule.** Every ``check_every`` iterations the
 dual point of the splitting is made feasible and compared with the primal
@@ -37,7 +44,8 @@ with ``t`` the largest violation. Then ``<Θ, B> / max(1, t) <= P* <= P(A)``
 whose relative gap ``(P(A) - dual) / P(A)`` is at most ``gap_tol``, or after
 ``max_iter`` iterations. ``converged`` means exactly that the gap was
 certified; the returned A is the best of the row-sparse X and block-sparse
-Y (exact zeros), the one the certificate was computed for.
+Y (exact zeros) or of the finish's iterates (exact zeros off the support),
+the one the certificate was computed for.
 """
 
 from __future__ import annotations
@@ -117,6 +125,7 @@ class RomsMap:
         self.eigvecs = np.ascontiguousarray(Q)
         self.col_scale = float(np.sqrt(np.mean(np.einsum("mn,mn->n", D, D))))
         self._cast: dict = {}
+        self._range: tuple | None = None  # range(D) and D in it, for the second-order finish (dynlcd.roms.newton)
 
     def _factors(self, dtype):
         """D, D^T, D D^T and its eigendecomposition in the iteration's dtype (cast once per map)."""
@@ -218,7 +227,8 @@ class RomsMap:
 
     def solve(self, B, lam1: float, lam2: float, *, gap_tol: float = 1e-4, max_iter: int = 20000,
               check_every: int = 10, A0=None, theta0=None, relax: float = 1.6, balance: float = 5.0,
-              dtype: str = "auto", working_set: bool = True, warn: bool = True) -> RomsResult:
+              dtype: str = "auto", working_set: bool = True, newton: bool | None = None, newton_from: float = 1e-2,
+              newton_steps: int = 10, warn: bool = True) -> RomsResult:
         """Eq. 8 for one query sequence, to a certified relative duality gap ``gap_tol``.
 
         Parameters
@@ -265,6 +275,29 @@ class RomsMap:
             (when that makes it more than 60 % of the map, the iterations go
             back to the whole map for good). The stopping rule is unchanged:
             the gap of the full problem.
+        newton : bool, optional
+            Try the second-order finish (:func:`dynlcd.roms.newton.newton_finish`)
+            from the ADMM iterate at the first certificate whose gap is at
+            most ``newton_from`` or whose support (the non-zero pattern of
+            the copies) has not changed for 3 certificates, and again
+            whenever the gap has halved or the support has settled on a new
+            pattern since the last try (at most 4 tries), and only while the
+            non-zero rows of the iterate are at most ``min(n / 2, 15 √n)``
+            (the finish's Newton system is free × free, never n × n; at this
+            size a step costs about as much as a few dozen ADMM
+            iterations). Its iterates are certified by the same whole-map
+            duality gap; the solve stops as soon as one of them reaches
+            ``gap_tol``, otherwise the ADMM goes on from where it was (a
+            failed try changes nothing but the time). Default (None): on for
+            one regulariser (ℓ2,1 or G1 only), off for both, where Newton
+            cannot open a template whose row and block weights are both 0,
+            its dual point then often stays 10-25 % infeasible on the whole
+            map, and the tries cost more than they save (measured in
+            ``benchmarks/roms_vs_cvxpy.py``, book chapter on seed 002).
+        newton_from : float
+            The ADMM gap at which the finish is first tried.
+        newton_steps : int
+            Newton steps per try.
         warn : bool
             Log a warning when the gap was not certified.
 
@@ -275,7 +308,8 @@ class RomsMap:
             the certified relative gap; ``iterations``; ``theta`` (m, s) the
             best feasible dual point found; ``active`` the group indices of
             the final working set (all groups when it was never restricted);
-            ``method = "admm"``.
+            ``method = "admm"``, or ``"admm+newton"`` when the returned A or
+            θ is the second-order finish's.
         """
         m, n = self.m, self.n
         B = _as_matrix(B, "B")
@@ -288,6 +322,11 @@ class RomsMap:
             raise ValueError(f"max_iter, check_every: expected >= 1, got {max_iter}, {check_every}")
         if not (0 < relax < 2):
             raise ValueError(f"relax: expected a value in (0, 2), got {relax}")
+        if max(newton_steps, 0) != newton_steps:
+            raise ValueError(f"newton_steps: expected an int >= 0, got {newton_steps}")
+        check_positive(newton_from, "newton_from")
+        if newton not in (None, True, False):
+            raise ValueError(f"newton: expected None, True or False, got {newton!r}")
         if not (balance > 1):
             raise ValueError(f"balance: expected > 1, got {balance}")
         if A0 is not None:
@@ -313,6 +352,8 @@ class RomsMap:
                               theta=theta_at0)
 
         use1, use2 = lam1 > 0, lam2 > 0
+        if newton is None:
+            newton = not (use1 and use2)
         bscale = max(float(nb.mean()), 1e-30)
         rho = 1.0 / bscale
         # σ in the units of the curvature λ/||a|| of each regulariser at a typical weight ||a|| ~ ||b|| / ||d||
@@ -347,6 +388,9 @@ class RomsMap:
         cur, sel = self, None  # the map iterated on, and its template indices in this map (None: all)
         kept_V = kept_W = V
         k = len(self.starts)
+        tries, last_try = 0, np.inf
+        from_newton = [False, False]  # whether best_A, best_theta are the finish's
+        sig, last_sig, same = None, None, 0  # the support of the copies, and for how many checks it has not changed
 
         def full(x):
             if sel is None:
@@ -400,13 +444,38 @@ class RomsMap:
                 cand = cand.astype(np.float64)
                 P = cur.objective(cand, cur.D @ cand - B64, lam1, lam2)
                 if P < best_P:
-                    best_P, best_A = P, full(cand)
+                    best_P, best_A, from_newton[0] = P, full(cand), False
             if dual > best_dual:
-                best_dual, best_theta = dual, theta_f
+                best_dual, best_theta, from_newton[1] = dual, theta_f, False
             history.append(best_P)
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
                 break
+            small = False
+            if newton and newton_steps and tries < 4:
+                copies = ((X,) if use1 else ()) + ((Y,) if use2 else ())
+                new_sig = b"".join(np.packbits(cand != 0).tobytes() for cand in copies)
+                same = same + 1 if new_sig == sig else 0
+                sig = new_sig
+                # the finish's system is (free rows)²: tried only while the rows of X are few (≤ n/2 and 15 √n)
+                small = not use1 or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
+            if small and ((gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)):
+                # ---- second-order finish from this iterate, certified on the whole map
+                tries, last_try, last_sig = tries + 1, gap, sig
+                nr = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
+                                  full(Y).astype(np.float64) if use2 else None,
+                                  s1 * full(V).astype(np.float64) if use1 and use2 else None, gap_tol, newton_steps)
+                log.debug("newton try %d at ADMM gap %.2e (iteration %d): %d steps, gap %.2e",
+                          tries, gap, it, nr.steps, nr.gap)
+                if nr.primal < best_P or nr.dual > best_dual:
+                    if nr.primal < best_P:
+                        best_P, best_A, from_newton[0] = nr.primal, nr.A, True
+                    if nr.dual > best_dual:
+                        best_dual, best_theta, from_newton[1] = nr.dual, nr.theta, True
+                    history[-1] = best_P
+                    gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
+                    if gap <= gap_tol:
+                        break
             gaps.append(gap)
             stalled = len(gaps) > 5 and gap > 0.9 * gaps[-6]
             if work == np.float32 and (stalled or not np.all(np.any(r, axis=0))):
@@ -462,8 +531,25 @@ class RomsMap:
         obj = np.asarray(history)
         ws_groups = np.arange(k) if sel is None else np.flatnonzero(np.add.reduceat(
             np.isin(np.arange(n), sel).astype(np.intp), self.starts) > 0)
-        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, "admm", float(gap), ws_groups,
+        method = "admm+newton" if any(from_newton) else "admm"
+        return RomsResult(np.array(best_A), obj, obj.copy(), it, converged, 0.0, method, float(gap), ws_groups,
                           theta=best_theta)
+
+    def _newton(self, B, lam1, lam2, X, Y, Z1, gap_tol, steps):
+        """One try of the second-order finish from the ADMM copies X (row-sparse) and Y (block-sparse)."""
+        from dynlcd.roms.newton import newton_finish
+
+        def certify(theta, make_A, make_split):
+            C = self.DT @ theta
+            A = make_A(C)
+            P = self.objective(A, self.D @ A - B, lam1, lam2)
+            dual, theta_f, _, _ = self.certify(theta, B, lam1, lam2, [make_split] if lam1 > 0 and lam2 > 0 else [])
+            return P, dual, theta_f, C, A
+
+        A0 = X if X is not None else Y
+        nu0 = _col_norms(self.D @ A0 - B)
+        return newton_finish(self, B, lam1, lam2, A0, nu0, A0_blocks=Y, gap_tol=gap_tol, max_steps=steps,
+                             certify=certify, split0=Z1)
 
 
 def solve_roms_fast(D, B, groups, lam1: float, lam2: float, *, prepared: RomsMap | None = None,
