@@ -494,7 +494,7 @@ def _unrelated_checks(pipe, sf, queries: list[int], matches: list[int]) -> list[
     from dynlcd.pipeline import verify_pair
 
     cfg = pipe.config
-    return [int(verify_pair(pipe._query_feats(sf, int(q), cfg), sf[int(j)], cfg.ransac, angles=pipe.angles,
+    return [int(verify_pair(pipe.query_rotations(sf, int(q), cfg), sf[int(j)], cfg.ransac, angles=pipe.angles,
                             seed=cfg.seed).n_inliers) for q, j in zip(queries, matches, strict=True)]
 
 
