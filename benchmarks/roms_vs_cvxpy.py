@@ -140,14 +140,21 @@ def main(argv=None):
             _part2(args, roms, Xs, Xw, rng)
 
 
+def _map(roms, Xs, n, s, queries, rng):
+    """The first ``n`` map frames as D (m, n), its groups of ``s``, the prepared map (and its CPU seconds) and the
+    sorted random query offsets inside it."""
+    n = min(n, len(Xs))
+    D = np.ascontiguousarray(Xs[:n].T)
+    g = roms.contiguous_groups(n, s)
+    t_prep, M = cpu(roms.RomsMap, D, g)
+    offsets = np.sort(rng.choice(n - s + 1, size=min(queries, n - s + 1), replace=False))
+    return n, D, g, t_prep, M, offsets
+
+
 def _part1(args, roms, Xs, Xw, rng):
     s, gap_tol = args.s, args.gap
     if True:  # one indentation level with part 2
-        n = min(args.n, len(Xs))
-        D = np.ascontiguousarray(Xs[:n].T)
-        g = roms.contiguous_groups(n, s)
-        t_prep, M = cpu(roms.RomsMap, D, g)
-        offsets = np.sort(rng.choice(n - s + 1, size=min(args.queries, n - s + 1), replace=False))
+        n, D, g, t_prep, M, offsets = _map(roms, Xs, args.n, s, args.queries, rng)
         print(f"\npart 1: n = {n} templates, {args.variant} at lambda = {args.frac:g} lambda_max, queries at "
               f"{offsets.tolist()}; map preparation (D D^T and its eigendecomposition) {1e3 * t_prep:.1f} ms, once")
         ratios = {"cvxpy": [], "irls": [], "active": []}
@@ -179,12 +186,8 @@ def _part1(args, roms, Xs, Xw, rng):
 
 def _part2(args, roms, Xs, Xw, rng):
     s, gap_tol = args.s, args.gap
-    if True:
-        n = min(args.map_n, len(Xs))
-        D = np.ascontiguousarray(Xs[:n].T)
-        g = roms.contiguous_groups(n, s)
-        t_prep, M = cpu(roms.RomsMap, D, g)
-        offsets = np.sort(rng.choice(n - s + 1, size=min(args.queries, n - s + 1), replace=False))
+    if True:  # one indentation level with part 1
+        n, D, g, t_prep, M, offsets = _map(roms, Xs, args.map_n, s, args.queries, rng)
         print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
               f"map preparation {1e3 * t_prep:.1f} ms, once")
         print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
