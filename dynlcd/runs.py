@@ -294,7 +294,7 @@ def check_run_contents(run_dir: str | Path, record: dict, arrays: dict) -> None:
     The one check of a run folder's contents (after the hashes): ``meta``
     with its ground-truth convention (a radius > 0, a frame gap >= 0), the
     arrays with their shapes and dtypes, positions finite and within
-    :data:`MAX_POSITION_M`, and every frame index (queries, candidates,
+    ``MAX_POSITION_M``, and every frame index (queries, candidates,
     re-ranked and best candidates) inside the run's frames. Each error is
     one line naming the file and the entry.
 

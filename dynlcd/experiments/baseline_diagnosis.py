@@ -208,7 +208,7 @@ class DiagnosisConf:
     preset : str
         ``data_synth`` preset of the test towns (its streets; the traffic is removed).
     overrides : tuple of (str, value)
-        Extra ``data_synth.presets.get`` overrides (:data:`BEFORE`: the last round's route).
+        Extra ``data_synth.presets.get`` overrides (``BEFORE``: the last round's route).
     seeds : tuple of int
         Test towns.
     frames : int
@@ -223,7 +223,7 @@ class DiagnosisConf:
     images : bool
         Render the camera too: the camera-only and fused descriptors (False: the BEV rows only).
     train : str or None
-        A :data:`train_confs` name: the trained-NetVLAD rows (None: k-means rows only).
+        A ``train_confs`` name: the trained-NetVLAD rows (None: k-means rows only).
     vocabulary : str
         The regime's NetVLAD: ``"kmeans"`` (centres on each test town's own features) or ``"trained"``.
     top : tuple of int

@@ -3,7 +3,7 @@
 ``main(conf, table2=...)`` reads the Table II result (:mod:`dynlcd.experiments.roms_table2`,
 its public output: the chosen features, each row's s and λ, the test
 offsets), solves the chosen ROMS row again on the test part through the
-very code path of the table's point (:func:`roms_table2._solve_part`: same
+very code path of the table's point (``roms_table2._solve_part``: same
 solver, same warm-start chain, ``|A|`` kept), and keeps for every query its
 decision (predicted centre, confidence), the rank of the true place among
 the row's candidates (within the table's correctness window) and the

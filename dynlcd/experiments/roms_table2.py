@@ -454,7 +454,7 @@ def roms_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> li
     Rows: ``score``, ``lam1``, ``lam2`` (absolute), ``lam1_max``,
     ``lam2_max``, the query ``starts`` and per query ``centre``,
     ``confidence``, ``gap``, ``iterations``; and the summary of
-    :func:`_summary` (``r100``, ``k100``, ``n``, ``ci_lo``, ``ci_hi``, ``ap``,
+    ``_summary`` (``r100``, ``k100``, ``n``, ``ci_lo``, ``ci_hi``, ``ap``,
     ``alt_…``, ``certified``, ``n_solves``, ``cert_…``, ``curve``).
     """
     from dynlcd import roms
@@ -794,7 +794,7 @@ def verdicts(result: dict, paper: dict | None = None) -> Table:
     Rules, in order (each has a unit test):
 
     1. **reproduced** when the paper's value lies inside our Wilson 95 %
-       interval or within :data:`MARGIN` points of ours;
+       interval or within ``MARGIN`` points of ours;
     2. else **the paper's rule (…)** when the best of the order-aware /
        calibrated scores on the same solves is clearly above the paper's
        score (intervals apart);

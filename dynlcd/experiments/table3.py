@@ -147,7 +147,7 @@ class Table3Conf:
     overrides : tuple of (str, value)
         Extra ``data_synth.presets.get`` overrides for every town (test and validation).
     rows : tuple of str
-        Rows computed, a subset of :data:`ROWS` holding ``baseline``.
+        Rows computed, a subset of ``ROWS`` holding ``baseline``.
     val_seeds : tuple of int
         Validation towns (same preset and overrides, other seeds): the
         ``constant`` row's weight is the median fused weight there.
@@ -235,7 +235,7 @@ def label_cells(frame, bev_config, churned: set[int], radius: int = 1) -> dict |
     Returns
     -------
     dict of ndarray (H, W) bool, or None
-        ``moving``, ``churn`` and ``vehicle_person`` (:data:`VEHICLE_PERSON`);
+        ``moving``, ``churn`` and ``vehicle_person`` (``VEHICLE_PERSON``);
         None when the frame has no labels.
     """
     from scipy import ndimage
@@ -262,7 +262,7 @@ def label_cells(frame, bev_config, churned: set[int], radius: int = 1) -> dict |
 
 
 def labels_at(cells: dict | None, bev_xy: np.ndarray) -> dict:
-    """:func:`label_cells` read at keypoints ``(N, 2)`` in BEV pixels: ``{name: (N,) bool}``."""
+    """``label_cells`` read at keypoints ``(N, 2)`` in BEV pixels: ``{name: (N,) bool}``."""
     n = len(bev_xy)
     if cells is None or n == 0:
         return {k: np.zeros(n, bool) for k in ("moving", "churn", "vehicle_person")}
@@ -273,13 +273,13 @@ def labels_at(cells: dict | None, bev_xy: np.ndarray) -> dict:
 
 
 def keypoint_labels(frame, bev_config, bev_xy: np.ndarray, churned: set[int], radius: int = 1) -> dict:
-    """Ground truth per keypoint of one frame (:func:`label_cells` read at ``bev_xy``).
+    """Ground truth per keypoint of one frame (``label_cells`` read at ``bev_xy``).
 
     Returns
     -------
     dict of ndarray (N,) bool
         ``moving``, ``churn`` (a churned parked vehicle in the neighbourhood)
-        and ``vehicle_person`` (any vehicle or person, :data:`VEHICLE_PERSON`).
+        and ``vehicle_person`` (any vehicle or person, ``VEHICLE_PERSON``).
     """
     return labels_at(label_cells(frame, bev_config, churned, radius) if len(bev_xy) else None, bev_xy)
 
@@ -679,7 +679,7 @@ def verified(threshold: int) -> str:
 
 
 def _rows(result: dict) -> list[str]:
-    """The rows present in every town, in :data:`ROWS` order."""
+    """The rows present in every town, in ``ROWS`` order."""
     return [r for r in ROWS if all(r in t["rows"] for t in result["towns"])]
 
 
@@ -783,7 +783,7 @@ def differences(result: dict) -> Table:
 
 
 def contrasts(result: dict) -> Table:
-    """The control contrasts (:data:`CONTRASTS`), ``row - against``, with paired-bootstrap intervals."""
+    """The control contrasts (``CONTRASTS``), ``row - against``, with paired-bootstrap intervals."""
     return _compare(result, CONTRASTS)[0]
 
 

@@ -549,7 +549,7 @@ class LoopPipeline:
 
     def _check_queries(self, sf: SequenceFeatures, cands: Candidates, cfg: PipelineConfig, *, client=None,
                        batch: int = 128) -> None:
-        """Make every query's missing geometric checks (:meth:`_check_query`) and keep them in ``sf``.
+        """Make every query's missing geometric checks (``_check_query``) and keep them in ``sf``.
 
         Each query with a missing check is one job on a small view of ``sf``
         (the query's features, rotations, BEV image and its candidates'
@@ -585,7 +585,7 @@ class LoopPipeline:
                       history: list[tuple[int, np.ndarray]]) -> dict | None:
         """Verification of one query's top candidates (``-1`` = none); ``history`` is updated in place.
 
-        The geometric checks come from :meth:`_check_query` (made here if
+        The geometric checks come from ``_check_query`` (made here if
         not made yet); the decision (temporal consistency, ranking, score)
         reads them and the earlier queries' ``history``.
 

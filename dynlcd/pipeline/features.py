@@ -202,7 +202,7 @@ def verify_pair(query_feats: list[FrameFeatures], cand: FrameFeatures, ransac: R
 
     Notes
     -----
-    When the features carry weights (:attr:`FrameFeatures.weight`), keypoints
+    When the features carry weights (``FrameFeatures.weight``), keypoints
     of weight 0 are removed before matching and each remaining match counts
     with the product of its two keypoints' weights
     (:func:`dynlcd.verify.ransac_rigid_2d` ``weights=``).
