@@ -153,79 +153,77 @@ def _map(roms, Xs, n, s, queries, rng):
 
 def _part1(args, roms, Xs, Xw, rng):
     s, gap_tol = args.s, args.gap
-    if True:  # one indentation level with part 2
-        n, D, g, t_prep, M, offsets = _map(roms, Xs, args.n, s, args.queries, rng)
-        print(f"\npart 1: n = {n} templates, {args.variant} at lambda = {args.frac:g} lambda_max, queries at "
-              f"{offsets.tolist()}; map preparation (D D^T and its eigendecomposition) {1e3 * t_prep:.1f} ms, once")
-        ratios = {"cvxpy": [], "irls": [], "active": []}
-        for q in offsets:
-            B = np.ascontiguousarray(Xw[q:q + s].T)
-            l1m, l2m = roms.lambda_max(D, B, g)
-            lam1, lam2 = roms.variant_lambdas(args.variant, args.frac * l1m, args.frac * l2m)
-            t_cvx, (_, f_cvx) = cpu(roms.solve_roms_cvxpy, D, B, g, lam1, lam2)
-            t_fast, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)  # as the experiments call it
-            dual = r.final_objective * (1 - r.gap)  # the fast solver's certified lower bound on the optimum
-            cvx_cert = (f_cvx - dual) / f_cvx
-            line = (f"q {q:>5}  cvxpy {t_cvx:7.2f} s (cvx cert {cvx_cert:8.1e})  fast {t_fast:7.3f} s "
-                    f"({r.iterations} it, gap {r.gap:.1e}) {r.method:<11}")
-            ratios["cvxpy"].append(t_cvx / t_fast)
-            if not args.skip_slow:
-                t_irls, ri = cpu(roms.solve_roms, D, B, g, lam1, lam2, gap_tol=gap_tol, max_iter=20000, warn=False)
-                t_act, ra = cpu(roms.solve_roms_active, D, B, g, lam1, lam2, tol=gap_tol, max_iter=20000,
-                                  warn=False)
-                line += (f"  irls {t_irls:7.2f} s ({ri.iterations} it, gap {ri.gap:.1e})  active {t_act:7.2f} s "
-                         f"({ra.iterations} it, gap {ra.gap:.1e})")
-                ratios["irls"].append(t_irls / t_fast)
-                ratios["active"].append(t_act / t_fast)
-            print(line + f"  ratio cvxpy/fast {t_cvx / t_fast:.1f}", flush=True)
-        for k, v in ratios.items():
-            if v:
-                print(f"ratio {k}/fast over {len(v)} queries: median {np.median(v):.1f}, worst {min(v):.1f}")
+    n, D, g, t_prep, M, offsets = _map(roms, Xs, args.n, s, args.queries, rng)
+    print(f"\npart 1: n = {n} templates, {args.variant} at lambda = {args.frac:g} lambda_max, queries at "
+          f"{offsets.tolist()}; map preparation (D D^T and its eigendecomposition) {1e3 * t_prep:.1f} ms, once")
+    ratios = {"cvxpy": [], "irls": [], "active": []}
+    for q in offsets:
+        B = np.ascontiguousarray(Xw[q:q + s].T)
+        l1m, l2m = roms.lambda_max(D, B, g)
+        lam1, lam2 = roms.variant_lambdas(args.variant, args.frac * l1m, args.frac * l2m)
+        t_cvx, (_, f_cvx) = cpu(roms.solve_roms_cvxpy, D, B, g, lam1, lam2)
+        t_fast, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False)  # as the experiments call it
+        dual = r.final_objective * (1 - r.gap)  # the fast solver's certified lower bound on the optimum
+        cvx_cert = (f_cvx - dual) / f_cvx
+        line = (f"q {q:>5}  cvxpy {t_cvx:7.2f} s (cvx cert {cvx_cert:8.1e})  fast {t_fast:7.3f} s "
+                f"({r.iterations} it, gap {r.gap:.1e}) {r.method:<11}")
+        ratios["cvxpy"].append(t_cvx / t_fast)
+        if not args.skip_slow:
+            t_irls, ri = cpu(roms.solve_roms, D, B, g, lam1, lam2, gap_tol=gap_tol, max_iter=20000, warn=False)
+            t_act, ra = cpu(roms.solve_roms_active, D, B, g, lam1, lam2, tol=gap_tol, max_iter=20000,
+                              warn=False)
+            line += (f"  irls {t_irls:7.2f} s ({ri.iterations} it, gap {ri.gap:.1e})  active {t_act:7.2f} s "
+                     f"({ra.iterations} it, gap {ra.gap:.1e})")
+            ratios["irls"].append(t_irls / t_fast)
+            ratios["active"].append(t_act / t_fast)
+        print(line + f"  ratio cvxpy/fast {t_cvx / t_fast:.1f}", flush=True)
+    for k, v in ratios.items():
+        if v:
+            print(f"ratio {k}/fast over {len(v)} queries: median {np.median(v):.1f}, worst {min(v):.1f}")
 
 
 
 def _part2(args, roms, Xs, Xw, rng):
     s, gap_tol = args.s, args.gap
-    if True:  # one indentation level with part 1
-        n, D, g, t_prep, M, offsets = _map(roms, Xs, args.map_n, s, args.queries, rng)
-        print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
-              f"map preparation {1e3 * t_prep:.1f} ms, once")
-        print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
-              "admm = the same with newton=False, in this process; newton = solves certified by the finish")
-        print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
-              f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
-              f"{'it max':>6} {'certified':>9} {'speed-up med/worst':>18}")
-        worst_all = []
-        for variant in roms.VARIANTS:
-            for frac in args.fracs:
-                out: dict = {True: ([], [], [], []), False: ([], [], [], [])}
-                for q in offsets:
-                    B = np.ascontiguousarray(Xw[q:q + s].T)
-                    l1m, l2m = roms.lambda_max(D, B, g)
-                    lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
-                    for default in (True, False):
-                        kw = {} if default else dict(newton=False)
-                        t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False, **kw)
-                        for lst, v in zip(out[default], (t, r.iterations, r.gap, r.method == "admm+newton"), strict=True):
-                            lst.append(v)
-                (times, its, gaps, fin), (t0, its0, gaps0, _) = out[True], out[False]
-                worst_all.append(max(times))
-                ok, ok0 = sum(x <= gap_tol for x in gaps), sum(x <= gap_tol for x in gaps0)
-                ratio = np.asarray(t0) / np.asarray(times)
-                print(f"{variant:>7} {frac:>7.2f} {1e3 * np.median(times):>9.1f} {1e3 * max(times):>8.1f} "
-                      f"{int(np.median(its)):>6} {max(its):>6} {max(gaps):>9.1e} {ok:>5}/{len(gaps)} {sum(fin):>4}/"
-                      f"{len(fin)} | {1e3 * np.median(t0):>8.1f} {1e3 * max(t0):>10.1f} {int(np.median(its0)):>6} "
-                      f"{max(its0):>6} {ok0:>5}/{len(gaps0)} {np.median(ratio):>10.1f} / {min(ratio):.1f}", flush=True)
-        print(f"whole map, s = {s}: worst query over every setting {1e3 * max(worst_all):.1f} ms CPU (target 100 ms)")
+    n, D, g, t_prep, M, offsets = _map(roms, Xs, args.map_n, s, args.queries, rng)
+    print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
+          f"map preparation {1e3 * t_prep:.1f} ms, once")
+    print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
+          "admm = the same with newton=False, in this process; newton = solves certified by the finish")
+    print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
+          f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
+          f"{'it max':>6} {'certified':>9} {'speed-up med/worst':>18}")
+    worst_all = []
+    for variant in roms.VARIANTS:
+        for frac in args.fracs:
+            out: dict = {True: ([], [], [], []), False: ([], [], [], [])}
+            for q in offsets:
+                B = np.ascontiguousarray(Xw[q:q + s].T)
+                l1m, l2m = roms.lambda_max(D, B, g)
+                lam1, lam2 = roms.variant_lambdas(variant, frac * l1m, frac * l2m)
+                for default in (True, False):
+                    kw = {} if default else dict(newton=False)
+                    t, r = cpu(M.solve, B, lam1, lam2, gap_tol=gap_tol, warn=False, **kw)
+                    for lst, v in zip(out[default], (t, r.iterations, r.gap, r.method == "admm+newton"), strict=True):
+                        lst.append(v)
+            (times, its, gaps, fin), (t0, its0, gaps0, _) = out[True], out[False]
+            worst_all.append(max(times))
+            ok, ok0 = sum(x <= gap_tol for x in gaps), sum(x <= gap_tol for x in gaps0)
+            ratio = np.asarray(t0) / np.asarray(times)
+            print(f"{variant:>7} {frac:>7.2f} {1e3 * np.median(times):>9.1f} {1e3 * max(times):>8.1f} "
+                  f"{int(np.median(its)):>6} {max(its):>6} {max(gaps):>9.1e} {ok:>5}/{len(gaps)} {sum(fin):>4}/"
+                  f"{len(fin)} | {1e3 * np.median(t0):>8.1f} {1e3 * max(t0):>10.1f} {int(np.median(its0)):>6} "
+                  f"{max(its0):>6} {ok0:>5}/{len(gaps0)} {np.median(ratio):>10.1f} / {min(ratio):.1f}", flush=True)
+    print(f"whole map, s = {s}: worst query over every setting {1e3 * max(worst_all):.1f} ms CPU (target 100 ms)")
 
-        # sliding sequence: consecutive windows, each warm-started from the previous one shifted by a frame
-        start = int(offsets[0])
-        seq = np.arange(start, min(start + 4 * args.queries, n - s + 1))
-        for variant, frac in (("full", 0.05), ("l21", 0.2)):
-            t, res = cpu(_sliding, roms, M, Xw, seq, s, variant, frac, gap_tol)
-            print(f"sliding sequence of {len(seq)} windows, {variant} at {frac:g} lambda_max (lambda fixed at the first "
-                  f"window's): {1e3 * t / len(seq):.1f} ms per query, iterations median {int(np.median(res[0]))}, "
-                  f"worst gap {max(res[1]):.1e}")
+    # sliding sequence: consecutive windows, each warm-started from the previous one shifted by a frame
+    start = int(offsets[0])
+    seq = np.arange(start, min(start + 4 * args.queries, n - s + 1))
+    for variant, frac in (("full", 0.05), ("l21", 0.2)):
+        t, res = cpu(_sliding, roms, M, Xw, seq, s, variant, frac, gap_tol)
+        print(f"sliding sequence of {len(seq)} windows, {variant} at {frac:g} lambda_max (lambda fixed at the first "
+              f"window's): {1e3 * t / len(seq):.1f} ms per query, iterations median {int(np.median(res[0]))}, "
+              f"worst gap {max(res[1]):.1e}")
 
 
 def _sliding(roms, M, Xw, seq, s, variant, frac, gap_tol):
