@@ -1,12 +1,19 @@
-"""Table 3 on the real KITTI odometry trajectory: a synthetic town built around real poses.
+"""Table 3 on a KITTI-style trajectory: a synthetic town built around a poses file.
 
 The ego drives the exact camera poses of a KITTI poses file (subsampled to
 one frame every ``step`` m of driven distance, the frame rate scaled so the
-time between frames matches the real 10 Hz drive), through a ``data_synth``
+time between frames matches the recorded drive), through a ``data_synth``
 town built around the driven road (preset ``kitti-trajectory``) with the
 traffic of a chosen dynamic level. The rows, metrics, intervals and verdict
 rule are those of :mod:`dynlcd.experiments.table3` (one "town": the
 trajectory).
+
+The poses (``poses``) are the real KITTI odometry sequence's (``"kitti"``,
+read from the real-data folder), or synthetic (``"synthetic"``, no data
+needed): the ego track of ``data_synth``'s ``kitti-loops`` route (KITTI's
+same-direction revisits after a few hundred metres, 1 m between poses),
+written as a KITTI poses file; ``"auto"`` takes the real ones when the
+real-data folder holds them (:func:`poses_source`).
 """
 
 from __future__ import annotations
@@ -21,13 +28,19 @@ from dynlcd import cache
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import resolve_conf
 
-__all__ = ["KittiTrajectoryConf", "confs", "main", "real_revisits", "town_dataset"]
+__all__ = ["KittiTrajectoryConf", "POSES", "SYNTHETIC_ROUTE", "confs", "main", "poses_source", "real_revisits",
+           "town_dataset"]
 
 #: traffic of the high-dynamic level (see ``data_synth.presets``), applied to the town around the real poses
 HIGH_DYNAMIC = (("dynamic_ratio", 0.12), ("parked_share", 0.95), ("parked_change", 0.5),
                 ("traffic.cars", 2.0), ("traffic.pedestrians", 2.0), ("traffic.heavy", 0.4),
                 ("traffic.crowds", 1.0), ("traffic.parked_heavy", 0.1),
                 ("lidar.azimuth_resolution", 0.18), ("lidar.beam_layout", "hdl64e"), ("lidar.foliage_porosity", 0.5))
+
+#: Where the poses come from: the real KITTI file, a synthetic one, or the real one when the data folder has it.
+POSES = ("kitti", "synthetic", "auto")
+#: ``data_synth`` preset whose ego track is the synthetic poses (its route: KITTI 00's same-direction revisits).
+SYNTHETIC_ROUTE = "kitti-loops"
 
 
 @dataclass(frozen=True)
@@ -37,7 +50,7 @@ class KittiTrajectoryConf:
     Attributes
     ----------
     sequence : str
-        KITTI odometry sequence whose poses are driven.
+        KITTI odometry sequence whose poses are driven (``poses="kitti"``).
     start, frames : int
         First real pose and number of real poses used.
     step : float
@@ -53,6 +66,12 @@ class KittiTrajectoryConf:
     n_boot : int
     data_root : str or None
         Real-data folder with ``kitti/odometry/dataset/poses``.
+    poses : str
+        One of :data:`POSES`: ``"kitti"`` (the real poses of ``sequence``;
+        the real-data folder is required), ``"synthetic"`` (the ego track of
+        the :data:`SYNTHETIC_ROUTE` route with seed ``seed``, whole route,
+        1 m apart) or ``"auto"`` (``"kitti"`` when the poses file is found,
+        else ``"synthetic"``; see :func:`poses_source`).
     """
 
     sequence: str = "00"
@@ -65,6 +84,7 @@ class KittiTrajectoryConf:
     no_traffic: bool = False
     n_boot: int = 1000
     data_root: str | None = None
+    poses: str = "kitti"
 
 
 confs: dict[str, KittiTrajectoryConf] = {
@@ -74,23 +94,68 @@ confs: dict[str, KittiTrajectoryConf] = {
 }
 
 
-def _poses_file(conf: KittiTrajectoryConf, root: Path, cache_dir) -> tuple[Path, int, float, np.ndarray]:
-    """The subsampled poses written once to the cache (stable name, atomic write); (path, frames, rate, real indices)."""
-    from data_synth.trajectory import every_metres, read_kitti_poses, write_kitti_poses
+def _kitti_poses_path(conf: KittiTrajectoryConf, root: Path) -> Path:
+    return root / "kitti" / "odometry" / "dataset" / "poses" / f"{conf.sequence}.txt"
 
-    src = root / "kitti" / "odometry" / "dataset" / "poses" / f"{conf.sequence}.txt"
+
+def poses_source(conf: KittiTrajectoryConf | str = "full") -> str:
+    """``"kitti"`` or ``"synthetic"``: where ``conf``'s poses come from (``"auto"`` resolved against the data folder)."""
+    from dynlcd.paths import data_root
+
+    conf = resolve_conf(conf, confs)
+    if conf.poses not in POSES:
+        raise ValueError(f"poses: expected one of {POSES}, got {conf.poses!r}")
+    if conf.poses != "auto":
+        return conf.poses
+    root = data_root(conf.data_root)
+    return "kitti" if root is not None and _kitti_poses_path(conf, root).is_file() else "synthetic"
+
+
+def _synthetic_track(conf: KittiTrajectoryConf):
+    """The ego track of the :data:`SYNTHETIC_ROUTE` route (seed ``conf.seed``), whole route."""
+    import data_synth
+    from data_synth.build import plan
+
+    return plan(data_synth.presets.get(SYNTHETIC_ROUTE, seed=conf.seed, frames=None, dynamic_ratio=0.0))[0].track
+
+
+def _source_poses(conf: KittiTrajectoryConf) -> tuple[np.ndarray, np.ndarray, list[Path]]:
+    """Every pose of the source (N, 4, 4), their times (N,) and the files read."""
+    from data_synth.trajectory import read_kitti_poses
+
+    if poses_source(conf) == "synthetic":
+        track = _synthetic_track(conf)
+        return track.kitti_poses(), np.asarray(track.t, dtype=np.float64), []
+    src = _kitti_poses_path(conf, _root(conf))
     if not src.is_file():
         raise FileNotFoundError(f"data_root: {src} not found (the KITTI poses of sequence {conf.sequence})")
     real = read_kitti_poses(src)
-    seg = real[conf.start:min(conf.start + conf.frames, len(real))]
+    return real, np.arange(len(real)) / 10.0, [src]   # KITTI odometry is recorded at 10 Hz
+
+
+def _poses_file(conf: KittiTrajectoryConf, cache_dir) -> tuple[Path, int, float, np.ndarray]:
+    """The subsampled poses written once to the cache (stable name, atomic write); (path, frames, rate, source indices)."""
+    import data_synth
+    from data_synth.build import code_version
+    from data_synth.trajectory import every_metres, write_kitti_poses
+
+    source = poses_source(conf)
+    poses, t, inputs = _source_poses(conf)
+    seg = poses[conf.start:min(conf.start + conf.frames, len(poses))]
     pick = every_metres(seg, conf.step)
-    # keyed by the source poses' content and the fields that make the file (its name, which data_synth's
-    # dataset hash reads with the content, stays the same)
+    # keyed by the source poses' content (the real file) or the generator's code (synthetic) and the fields that
+    # make the file (its name, which data_synth's dataset hash reads with the content, stays the same)
     made = {"sequence": conf.sequence, "start": conf.start, "frames": conf.frames, "step": conf.step}
-    out = cache.cached_file("kitti_trajectory", made, lambda tmp: write_kitti_poses(tmp, seg[pick]),
-                            f"{conf.sequence}_from{conf.start}_n{conf.frames}_every{conf.step:g}m.txt",
-                            inputs=[src], cache_dir=cache_dir)
-    rate = 10.0 * (len(pick) - 1) / max(int(pick[-1]), 1)   # KITTI is recorded at 10 Hz
+    extra: tuple = ()
+    name = f"{conf.sequence}_from{conf.start}_n{conf.frames}_every{conf.step:g}m.txt"
+    if source == "synthetic":
+        made = {**made, "sequence": None, "source": SYNTHETIC_ROUTE, "seed": conf.seed}
+        extra = (data_synth.__version__, code_version())
+        name = f"{SYNTHETIC_ROUTE}-seed{conf.seed}_from{conf.start}_n{conf.frames}_every{conf.step:g}m.txt"
+    out = cache.cached_file("kitti_trajectory", made, lambda tmp: write_kitti_poses(tmp, seg[pick]), name,
+                            inputs=inputs, extra=extra, cache_dir=cache_dir)
+    ts = t[conf.start + pick]
+    rate = (len(pick) - 1) / max(float(ts[-1] - ts[0]), 1e-9) if len(pick) > 1 else 10.0
     return out, len(pick), round(rate, 4), conf.start + pick
 
 
@@ -104,14 +169,16 @@ def _root(conf: KittiTrajectoryConf) -> Path:
 
 
 def real_revisits(conf: KittiTrajectoryConf | str = "full") -> dict:
-    """The real sequence's revisits (4 m, 50 frames, causal): ``{"xy", "truth", "segments"}``."""
-    from data_synth.trajectory import read_kitti_poses
+    """The source trajectory's revisits (4 m, 50 frames, causal): ``{"xy", "truth", "segments", "source"}``.
+
+    On the real poses (``poses_source(conf) == "kitti"``) these are the
+    real sequence's; on the synthetic ones, the synthetic route's.
+    """
     from dynlcd.groundtruth import loop_pairs
 
     conf = resolve_conf(conf, confs)
-    root = _root(conf)
-    real = read_kitti_poses(root / "kitti" / "odometry" / "dataset" / "poses" / f"{conf.sequence}.txt")
-    truth = loop_pairs(real, radius=4.0, min_gap=50, causal=True)
+    poses, _, _ = _source_poses(conf)
+    truth = loop_pairs(poses, radius=4.0, min_gap=50, causal=True)
     idx = np.flatnonzero(truth.has_loop)
     cuts = np.flatnonzero(np.diff(idx) > 1)
     seg = [(int(a), int(b), int(truth.matches(int(a)).min())) for a, b in
@@ -119,12 +186,12 @@ def real_revisits(conf: KittiTrajectoryConf | str = "full") -> dict:
     end = conf.start + conf.frames
     segments = [{"frames": f"{a}-{b}", "revisit from": m, "inside the driven range": conf.start <= m and b < end}
                 for a, b, m in seg]
-    return {"xy": real[:, [0, 2], 3], "truth": truth, "segments": segments}
+    return {"xy": poses[:, [0, 2], 3], "truth": truth, "segments": segments, "source": poses_source(conf)}
 
 
 def _table3_conf(conf: KittiTrajectoryConf, cache_dir) -> tuple[table3.Table3Conf, float, np.ndarray]:
     """Table 3's conf for the town driven along the real poses, its frame rate and the real frame numbers."""
-    path, n, rate, real_idx = _poses_file(conf, _root(conf), cache_dir)
+    path, n, rate, real_idx = _poses_file(conf, cache_dir)
     t3 = table3.Table3Conf(preset="kitti-trajectory", test_seeds=(conf.seed,), frames=n, step=conf.step,
                            pipeline=conf.pipeline, n_boot=conf.n_boot, data_root=conf.data_root,
                            rows=tuple(r for r in table3.ROWS if r not in ("constant", *table3.RANSAC_OF)
@@ -143,10 +210,14 @@ def town_dataset(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None):
 
 def main(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None, progress: bool = False, use_cache: bool = True,
          **overrides) -> dict:
-    """Run Table 3's rows on the trajectory; the :func:`table3.main` result plus ``"real_frames"``."""
+    """Run Table 3's rows on the trajectory; the :func:`table3.main` result plus ``"real_frames"`` and ``"poses"``.
+
+    ``"real_frames"`` are the first and last source poses driven; ``"poses"``
+    says which source (``"kitti"`` or ``"synthetic"``, see :func:`poses_source`).
+    """
 
     conf = resolve_conf(conf, confs, **overrides)
     t3, rate, real_idx = _table3_conf(conf, cache_dir)
     out = table3.main(t3, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     return {**out, "real_frames": [int(real_idx[0]), int(real_idx[-1])], "frame_rate": rate,
-            "conf_trajectory": dataclasses.asdict(conf)}
+            "poses": poses_source(conf), "conf_trajectory": dataclasses.asdict(conf)}
