@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 export PYTHONHASHSEED := 0
 
-.PHONY: setup browser test book clean
+.PHONY: setup browser test test-types test-pytest test-smoke book clean
 
 setup: $(STAMP)
 
@@ -22,13 +22,24 @@ browser:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; \
 	else echo "note: install Debian's chromium and chromium-driver for the browser check"; fi
 
+# mypy, pytest and the smoke notebooks are independent (separate caches' entries, no shared output folder),
+# so they run at once: pytest alone keeps about one core busy, the notebooks two; together they fill both
+# cores instead of leaving one idle for pytest's minutes. Each stage's output is printed whole when it ends
+# (--output-sync); a failing stage fails `make test` once the others have finished.
 test: setup browser
 	$(BIN)/ruff check .
-	$(BIN)/mypy
-	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
-	$(BIN)/dynlcd book execute --profile smoke --jobs 2
+	$(MAKE) --no-print-directory -j3 --output-sync=target test-types test-pytest test-smoke
 	$(BIN)/dynlcd book build
 	$(BIN)/python -m pytest tests/browser
+
+test-types: setup
+	$(BIN)/mypy
+
+test-pytest: setup
+	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
+
+test-smoke: setup
+	$(BIN)/dynlcd book execute --profile smoke --jobs 2
 
 book: setup
 	$(BIN)/dynlcd book execute --profile full --jobs 2
