@@ -41,8 +41,8 @@ kt_gallery: full   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
 kt_cues: full   # used by: 28b_kitti_trajectory
-# kt_poses auto: real KITTI 00 poses where the real-data folder has them, else synthetic
-kt_poses: auto   # used by: 28b_kitti_trajectory
+# kt_source auto: real KITTI 00 poses where the real-data folder has them, else synthetic
+kt_source: auto   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 80   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.02, 0.1, 0.2]   # used by: 10_synthetic_world

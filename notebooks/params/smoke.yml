@@ -42,7 +42,7 @@ kt_gallery: smoke   # used by: 28b_kitti_trajectory
 kt_gallery_config: fast   # used by: 28b_kitti_trajectory
 kt_threads: 1   # used by: 28b_kitti_trajectory
 kt_cues: smoke   # used by: 28b_kitti_trajectory
-kt_poses: synthetic   # used by: 28b_kitti_trajectory
+kt_source: synthetic   # used by: 28b_kitti_trajectory
 synth_seed: 0   # used by: 10_synthetic_world
 synth_frames: 24   # used by: 10_synthetic_world
 synth_share_ratios: [0.0, 0.2]   # used by: 10_synthetic_world
