@@ -110,6 +110,8 @@ def main(argv=None):
     ap.add_argument("--frac", type=float, default=0.1, help="λ / λ_max of part 1")
     ap.add_argument("--fracs", type=float, nargs="+", default=list(FRACS), help="λ / λ_max grid of part 2")
     ap.add_argument("--gap", type=float, default=1e-4, help="certified relative duality gap every solver stops at")
+    ap.add_argument("--variants", nargs="+", default=list(roms.VARIANTS), choices=roms.VARIANTS,
+                    help="regulariser versions of part 2")
     ap.add_argument("--map-n", type=int, default=1788, help="templates of part 2 (the whole map)")
     ap.add_argument("--random", action="store_true", help="random features instead of Nordland")
     ap.add_argument("--pca", type=int, default=128, help="feature dimension of --random")
@@ -194,7 +196,7 @@ def _part2(args, roms, Xs, Xw, rng):
           f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
           f"{'it max':>6} {'certified':>9} {'speed-up med/worst':>18}")
     worst_all = []
-    for variant in roms.VARIANTS:
+    for variant in args.variants:
         for frac in args.fracs:
             out: dict = {True: ([], [], [], []), False: ([], [], [], [])}
             for q in offsets:

@@ -28,9 +28,13 @@ and solved by ADMM (scaled duals U, V, W; penalties ρ for the residual and
    (1e-2) or the support has not changed for 3 certificates, a
    second-order finish (:func:`dynlcd.roms.newton.newton_finish`: projected
    Newton on the variational form of Eq. 8, r×r and free×free linear algebra)
-   starts from the ADMM copies; its iterates are certified by the same
-   whole-map gap, and the ADMM goes on unchanged when a try does not reach
-   ``gap_tol``.
+   starts from the ADMM copies; for both regularisers, once the gap is below
+   ``newton_from`` and the support on which the two copies agree has held
+   for two certificates, Newton on Eq. 8 restricted to that support
+   (:func:`dynlcd.roms.polish.polish_support`, conjugate gradients, products
+   with the support's templates only). Either finish is certified by the
+   same whole-map gap, and the ADMM goes on unchanged when a try does not
+   reach ``gap_tol``.
 
 **Certificate and stopping rule.** Every ``check_every`` iterations the
 dual point of the splitting is made feasible and compared with the primal
@@ -51,6 +55,8 @@ the one the certificate was computed for.
 from __future__ import annotations
 
 import logging
+import time
+from typing import Any
 
 import numpy as np
 
@@ -285,15 +291,16 @@ class RomsMap:
             non-zero rows of the iterate are at most ``min(n / 2, 15 √n)``
             (the finish's Newton system is free × free, never n × n; at this
             size a step costs about as much as a few dozen ADMM
-            iterations). Its iterates are certified by the same whole-map
-            duality gap; the solve stops as soon as one of them reaches
-            ``gap_tol``, otherwise the ADMM goes on from where it was (a
-            failed try changes nothing but the time). Default (None): on for
-            one regulariser (ℓ2,1 or G1 only), off for both, where Newton
-            cannot open a template whose row and block weights are both 0,
-            its dual point then often stays 10-25 % infeasible on the whole
-            map, and the tries cost more than they save (measured in
-            ``benchmarks/roms_vs_cvxpy.py``, book chapter on seed 002).
+            iterations). For both regularisers the finish is instead
+            :func:`dynlcd.roms.polish.polish_support` (the variational form is
+            degenerate where a zero row meets a zero block): tried once per
+            support of the copies that held for two certificates, at a gap
+            of at most ``newton_from``, at most 6 times. Its iterates are
+            certified by the same whole-map duality gap; the solve stops as
+            soon as one of them reaches ``gap_tol``, otherwise the ADMM goes
+            on from where it was (a failed try changes nothing but the time).
+            Default (None): on (measured in ``benchmarks/roms_vs_cvxpy.py``,
+            book chapter on seed 002).
         newton_from : float
             The ADMM gap at which the finish is first tried.
         newton_steps : int
@@ -353,7 +360,7 @@ class RomsMap:
 
         use1, use2 = lam1 > 0, lam2 > 0
         if newton is None:
-            newton = not (use1 and use2)
+            newton = True
         bscale = max(float(nb.mean()), 1e-30)
         rho = 1.0 / bscale
         # σ in the units of the curvature λ/||a|| of each regulariser at a typical weight ||a|| ~ ||b|| / ||d||
@@ -451,27 +458,44 @@ class RomsMap:
             gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
             if gap <= gap_tol:
                 break
-            small = False
-            if newton and newton_steps and tries < 4:
-                copies = ((X,) if use1 else ()) + ((Y,) if use2 else ())
-                new_sig = b"".join(np.packbits(cand != 0).tobytes() for cand in copies)
+            small = trigger = False
+            both = use1 and use2
+            if newton and newton_steps and tries < (6 if both else 4):
+                if both:  # the support the finish works on: where the two copies agree
+                    Emask = (X != 0) & (Y != 0)
+                    new_sig = np.packbits(Emask).tobytes()
+                else:
+                    new_sig = np.packbits((X if use1 else Y) != 0).tobytes()
                 same = same + 1 if new_sig == sig else 0
                 sig = new_sig
                 # the finish's system is (free rows)²: tried only while the rows of X are few (≤ n/2 and 15 √n)
-                small = not use1 or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
-            if small and ((gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)):
+                small = not use1 or both or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
+            if small and both:  # Newton on the support, once per support that held for two certificates
+                trigger = same >= 1 and sig != last_sig and gap <= newton_from
+            elif small:
+                trigger = (gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)
+            if trigger:
                 # ---- second-order finish from this iterate, certified on the whole map
                 tries, last_try, last_sig = tries + 1, gap, sig
-                nr = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
-                                  full(Y).astype(np.float64) if use2 else None,
-                                  s1 * full(V).astype(np.float64) if use1 and use2 else None, gap_tol, newton_steps)
-                log.debug("newton try %d at ADMM gap %.2e (iteration %d): %d steps, gap %.2e",
-                          tries, gap, it, nr.steps, nr.gap)
-                if nr.primal < best_P or nr.dual > best_dual:
-                    if nr.primal < best_P:
-                        best_P, best_A, from_newton[0] = nr.primal, nr.A, True
-                    if nr.dual > best_dual:
-                        best_dual, best_theta, from_newton[1] = nr.dual, nr.theta, True
+                t_try = time.process_time()
+                fin: Any
+                if both:
+                    from dynlcd.roms.polish import polish_support
+
+                    fin = polish_support(self, B64, lam1, lam2, full(X).astype(np.float64),
+                                        full(Y).astype(np.float64), s1 * full(V).astype(np.float64),
+                                        gap_tol=gap_tol, max_steps=newton_steps)
+                else:
+                    fin = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
+                                      full(Y).astype(np.float64) if use2 else None, None, gap_tol, newton_steps)
+                log.debug("newton try %d at ADMM gap %.2e (iteration %d): %s, %.1f ms CPU", tries, gap, it,
+                          "no step" if fin is None else f"{fin.steps} steps, gap {fin.gap:.2e}",
+                          1e3 * (time.process_time() - t_try))
+                if fin is not None and (fin.primal < best_P or fin.dual > best_dual):
+                    if fin.primal < best_P:
+                        best_P, best_A, from_newton[0] = fin.primal, fin.A, True
+                    if fin.dual > best_dual:
+                        best_dual, best_theta, from_newton[1] = fin.dual, fin.theta, True
                     history[-1] = best_P
                     gap = (best_P - best_dual) / best_P if best_P > 0 else 0.0
                     if gap <= gap_tol:
