@@ -19,7 +19,8 @@ Protocol (issue 25), all tolerances fixed here before anything runs:
   λ2 = f λ2_max of that query, ``dynlcd.roms.lambda_max``), cold starts;
   then the same windows solved as a sliding sequence (warm starts). Each
   query is solved twice in this process: as the experiments call it (the
-  second-order finish of :mod:`dynlcd.roms.newton` on for ℓ2,1 and G1) and
+  second-order finish on: :mod:`dynlcd.roms.newton` for ℓ2,1 and G1,
+  :mod:`dynlcd.roms.polish` for full ROMS) and
   with ``newton=False`` (the ADMM alone), at the same ``--gap``.
 
 Times are CPU seconds of this process (``time.process_time``), one BLAS
@@ -190,7 +191,8 @@ def _part2(args, roms, Xs, Xw, rng):
     n, D, g, t_prep, M, offsets = _map(roms, Xs, args.map_n, s, args.queries, rng)
     print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
           f"map preparation {1e3 * t_prep:.1f} ms, once")
-    print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
+    print("default = solve_roms_fast as the experiments call it (its second-order finish on: dynlcd.roms.newton for "
+          "l21 and g1, dynlcd.roms.polish for full); "
           "admm = the same with newton=False, in this process; newton = solves certified by the finish")
     print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
           f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
