@@ -13,8 +13,11 @@ sub-modules, one concept each:
 - :mod:`~dynlcd.roms.fast`: the fast certified solver the experiments call
   (:func:`solve_roms_fast`, ADMM through the map's m×m factor
   :class:`RomsMap`, stopped by the duality gap);
-- :mod:`~dynlcd.roms.newton`: its second-order finish (projected Newton on
-  the variational form of Eq. 8, every iterate certified by the same gap);
+- :mod:`~dynlcd.roms.newton`: its second-order finish for one regulariser
+  (projected Newton on the variational form of Eq. 8, every iterate
+  certified by the same gap);
+- :mod:`~dynlcd.roms.polish`: its second-order finish for both (Newton on
+  Eq. 8 restricted to the ADMM's support, certified by the same gap);
 - :mod:`~dynlcd.roms.decision`: the paper's decision rule and template update;
 - :mod:`~dynlcd.roms.scores`: named score variants (``"paper"``,
   ``"diagonal"``) and the calibrated best − second-best confidence;
