@@ -484,7 +484,7 @@ class RomsMap:
 
                     fin = polish_support(self, B64, lam1, lam2, full(X).astype(np.float64),
                                         full(Y).astype(np.float64), s1 * full(V).astype(np.float64),
-                                        gap_tol=gap_tol, max_steps=newton_steps)
+                                        gap_tol=gap_tol, max_steps=newton_steps, abandon=0.5 * gap)
                 else:
                     fin = self._newton(B64, lam1, lam2, full(X).astype(np.float64) if use1 else None,
                                       full(Y).astype(np.float64) if use2 else None, None, gap_tol, newton_steps)

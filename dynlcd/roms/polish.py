@@ -162,7 +162,7 @@ def _pcg(hv, g, prec, mask, iters: int, rtol: float):
 
 
 def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_tol: float = 1e-4,
-                   max_steps: int = 8, cg_iters: int = 100) -> PolishResult | None:
+                   max_steps: int = 8, cg_iters: int = 100, abandon: float = 1.0) -> PolishResult | None:
     """Newton on Eq. 8 restricted to the support on which the ADMM copies ``X`` and ``Y`` agree, certified.
 
     Parameters
@@ -181,6 +181,10 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
         Certified relative gap to reach.
     max_steps, cg_iters : int
         Newton steps, and CG iterations per step, at most.
+    abandon : float
+        Stop after two steps when the certified gap is still above
+        ``min(ABANDON, abandon)`` (the caller passes half its own gap: a
+        polish that has not beaten it by then is on a wrong support).
 
     Returns
     -------
@@ -224,7 +228,8 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
             break  # not the fast local convergence of the right support: certify what there is and stop
         if steps == 2:  # two steps in: on the right support the gap is already small, on a wrong one it is not
             *_, P2, dual2, _ = _certify(M, B, lam1, lam2, rows, A, Z1_admm)
-            if P2 - dual2 <= gap_tol * P2 or P2 - dual2 > ABANDON * P2:
+            log.debug("polish: gap %.2e after two steps", (P2 - dual2) / P2)
+            if P2 - dual2 <= gap_tol * P2 or P2 - dual2 > min(ABANDON, abandon) * P2:
                 break
         g_prev = gn
         # inexact Newton: CG to a relative residual min(0.1, ||g|| / ||g0||)
