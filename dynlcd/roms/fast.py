@@ -67,6 +67,10 @@ __all__ = ["RomsMap", "solve_roms_fast"]
 
 log = logging.getLogger(__name__)
 
+#: for both regularisers the support finish is tried from a gap of ``POLISH_FROM * newton_from`` (2.5e-3 by
+#: default): on the benchmark's whole-map queries every try above it was on a support that was still wrong
+POLISH_FROM = 0.25
+
 
 def _col_norms(X: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ms,ms->s", X, X))
@@ -295,7 +299,7 @@ class RomsMap:
             :func:`dynlcd.roms.polish.polish_support` (the variational form is
             degenerate where a zero row meets a zero block): tried once per
             support of the copies that held for two certificates, at a gap
-            of at most ``newton_from``, at most 6 times. Its iterates are
+            of at most ``POLISH_FROM * newton_from`` (2.5e-3), at most 6 times. Its iterates are
             certified by the same whole-map duality gap; the solve stops as
             soon as one of them reaches ``gap_tol``, otherwise the ADMM goes
             on from where it was (a failed try changes nothing but the time).
@@ -471,7 +475,7 @@ class RomsMap:
                 # the finish's system is (free rows)²: tried only while the rows of X are few (≤ n/2 and 15 √n)
                 small = not use1 or both or int(np.count_nonzero(np.any(X != 0, axis=1))) <= min(n // 2, 15 * np.sqrt(n))
             if small and both:  # Newton on the support, once per support that held for two certificates
-                trigger = same >= 1 and sig != last_sig and gap <= newton_from
+                trigger = same >= 1 and sig != last_sig and gap <= POLISH_FROM * newton_from
             elif small:
                 trigger = (gap <= newton_from and gap <= 0.5 * last_try) or (same >= 3 and sig != last_sig)
             if trigger:

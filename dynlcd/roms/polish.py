@@ -35,11 +35,12 @@ certificate.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PolishResult", "polish_support"]
+from dynlcd.roms.newton import NewtonResult, _corner_split
+
+__all__ = ["polish_support"]
 
 log = logging.getLogger(__name__)
 
@@ -47,36 +48,6 @@ log = logging.getLogger(__name__)
 PRUNE = 1e-6
 #: a polish whose certified gap is still above this after two Newton steps is on a wrong support: it stops
 ABANDON = 1e-2
-
-
-@dataclass(frozen=True)
-class PolishResult:
-    """What :func:`polish_support` returns.
-
-    Attributes
-    ----------
-    A : ndarray, shape (n, s), float64
-        The polished primal point (exact zeros off the support).
-    theta : ndarray, shape (m, s), float64
-        Its scaled, feasible dual point.
-    primal, dual : float
-        Eq. 8 at ``A`` and the certified lower bound.
-    steps : int
-        Newton steps taken.
-    converged : bool
-        ``(primal - dual) / primal <= gap_tol``.
-    """
-
-    A: np.ndarray
-    theta: np.ndarray
-    primal: float
-    dual: float
-    steps: int
-    converged: bool
-
-    @property
-    def gap(self) -> float:
-        return float((self.primal - self.dual) / self.primal) if self.primal > 0 else 0.0
 
 
 class _Restricted:
@@ -162,7 +133,7 @@ def _pcg(hv, g, prec, mask, iters: int, rtol: float):
 
 
 def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_tol: float = 1e-4,
-                   max_steps: int = 8, cg_iters: int = 100, abandon: float = 1.0) -> PolishResult | None:
+                   max_steps: int = 8, cg_iters: int = 100, abandon: float = 1.0) -> NewtonResult | None:
     """Newton on Eq. 8 restricted to the support on which the ADMM copies ``X`` and ``Y`` agree, certified.
 
     Parameters
@@ -188,7 +159,7 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
 
     Returns
     -------
-    PolishResult or None
+    NewtonResult or None
         The certified polished pair (``converged`` iff its gap ≤ gap_tol),
         or None when the support is empty or a norm of it vanished (the
         ADMM goes on).
@@ -214,6 +185,7 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
     f, R, rn = prob.value(A)
     steps = ncg = 0
     g0 = g_prev = None
+    cert = None  # the certificate of the current point, when already computed
     for steps in range(max_steps + 1):  # noqa: B007 (steps is reported)
         der = prob.derivs(A, R, rn)
         if der is None:
@@ -227,10 +199,11 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
         if g_prev is not None and steps >= 3 and gn > 0.25 * g_prev:
             break  # not the fast local convergence of the right support: certify what there is and stop
         if steps == 2:  # two steps in: on the right support the gap is already small, on a wrong one it is not
-            *_, P2, dual2, _ = _certify(M, B, lam1, lam2, rows, A, Z1_admm)
-            log.debug("polish: gap %.2e after two steps", (P2 - dual2) / P2)
+            cert = _certify(M, B, lam1, lam2, rows, A, Z1_admm)
+            P2, dual2 = cert[2], cert[3]
             if P2 - dual2 <= gap_tol * P2 or P2 - dual2 > min(ABANDON, abandon) * P2:
                 break
+            cert = None
         g_prev = gn
         # inexact Newton: CG to a relative residual min(0.1, ||g|| / ||g0||)
         d, k = _pcg(lambda V, h=h: prob.hv(h, V), g, lambda R, dg=h["diag"]: R / dg, E[rows], cg_iters, min(0.1, gn / g0))
@@ -248,16 +221,14 @@ def polish_support(M, B, lam1: float, lam2: float, X, Y, Z1_admm=None, *, gap_to
         else:
             break
         A, f, R, rn = An, fn, Rn, rnn
-    Af, theta_f, P, dual, tmax = _certify(M, B, lam1, lam2, rows, A, Z1_admm)
+    Af, theta_f, P, dual, tmax = cert if cert is not None else _certify(M, B, lam1, lam2, rows, A, Z1_admm)
     log.debug("polish: %d steps (%d cg), %d entries on %d rows, gap %.2e (largest violation %.6f)", steps, ncg,
               int(E.sum()), len(rows), (P - dual) / P, tmax)
-    return PolishResult(Af, theta_f, P, dual, steps, P - dual <= gap_tol * P)
+    return NewtonResult(Af, theta_f, P, dual, steps, P - dual <= gap_tol * P)
 
 
 def _certify(M, B, lam1, lam2, rows, A, Z1_admm):
     """Eq. 8 at the support's point A (rows ``rows`` of the map) and its whole-map dual bound (see the module)."""
-    from dynlcd.roms.newton import _corner_split
-
     n, s = M.n, B.shape[1]
     Af = np.zeros((n, s))
     Af[rows] = A
