@@ -16,6 +16,7 @@ Candidates are then ranked "time-consistency first, geometry dominated".
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -201,7 +202,12 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
         raise ValueError(f"src/dst: expected equal shapes (N, 2), got {p.shape}, {q.shape}")
     if len(p) < 2:
         raise ValueError(f"src: need at least 2 points, got {len(p)}")
-    w = np.ones(len(p)) if weights is None else np.asarray(weights, float)
+    return _kabsch(p, q, None if weights is None else np.asarray(weights, float))
+
+
+def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The body of :func:`kabsch_2d` on checked float64 inputs."""
+    w = np.ones(len(p)) if weights is None else weights
     w = w / w.sum()
     mp = w @ p
     mq = w @ q
@@ -253,55 +259,96 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     if n < 2:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
+    return _ransac(p, q, config, seed, wt)
+
+
+#: Per-thread scratch of :func:`_ransac` (two ``(2, chunk, N)`` float64 score buffers), kept between calls
+#: up to this many elements: a fresh allocation per call costs page faults whenever malloc has
+#: returned the previous one to the system, which under load took as long as the scoring itself.
+_WORKSPACE_MAX = 1 << 20
+_work = threading.local()
+
+
+def _workspace(size: int) -> np.ndarray:
+    """``size`` float64 scratch values: this thread's kept buffer when it is large enough."""
+    if size > _WORKSPACE_MAX:
+        return np.empty(size)
+    buf = getattr(_work, "buf", None)
+    if buf is None or len(buf) < size:
+        buf = _work.buf = np.empty(max(size, 1 << 17))
+    return buf
+
+
+def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
+            wt: np.ndarray | None) -> RigidTransform2D:
+    """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
+
+    Every array operation is the one of the straightforward version (the same
+    products, sums and reductions in the same order, so the same bits), with
+    fewer and larger numpy calls: the four coordinate rows gathered at once,
+    the hypotheses' solver inlined, the scores written into buffers
+    allocated once per call.
+    """
+    n = len(p)
     rng = np.random.default_rng(seed)
-    thr2 = config.threshold**2
+    thr = config.threshold
+    thr2 = thr**2
     # all samples drawn up front (same seed, same draws whatever the early stop)
     a = rng.integers(0, n, config.iterations)
     b = (a + rng.integers(1, n, config.iterations)) % n
-    # coordinates as contiguous rows: the residuals of a chunk are (H, N) arrays, one numpy call per operation
-    px, py, qx, qy = (np.ascontiguousarray(c) for c in (p[:, 0], p[:, 1], q[:, 0], q[:, 1]))
+    # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
+    pq = np.empty((4, n))
+    pq[:2] = p.T
+    pq[2:] = q.T
+    px, py, qx, qy = pq
+    chunk = config.chunk
+    work = _workspace(4 * min(chunk, config.iterations) * n)
+    q_rows = pq[2:, None, :]  # (2, 1, N): qx, qy
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
     needed = config.iterations
-    for s0 in range(0, config.iterations, config.chunk):
+    for s0 in range(0, config.iterations, chunk):
         if done >= needed:
             break
-        sa, sb = a[s0:s0 + config.chunk], b[s0:s0 + config.chunk]
+        sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
         done += len(sa)
         # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
-        dpx, dpy, dqx, dqy = px[sb] - px[sa], py[sb] - py[sa], qx[sb] - qx[sa], qy[sb] - qy[sa]
-        lp = np.sqrt(dpx * dpx + dpy * dpy)
-        lq = np.sqrt(dqx * dqx + dqy * dqy)
-        ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
+        d = pq[:, sb]
+        d -= pq[:, sa]  # rows dpx, dpy, dqx, dqy
+        d2 = d * d
+        lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
+        lp = lpq[0]
+        ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
         if not ok.any():
             continue
         ia, ib = sa[ok], sb[ok]
-        P, Q = np.empty((len(ia), 2, 2)), np.empty((len(ia), 2, 2))
-        P[:, 0], P[:, 1], Q[:, 0], Q[:, 1] = p[ia], p[ib], q[ia], q[ib]
-        R, t = two_point_rigid(P, Q)
-        # residuals of every match under every hypothesis: (R @ p + t - q), each product and sum in
-        # the order of R @ p (no fused multiply-add), so the bits equal the (H, N, 2) einsum's
-        r00, r01, r10, r11 = R[:, 0, 0, None], R[:, 0, 1, None], R[:, 1, 0, None], R[:, 1, 1, None]
-        ex = r00 * px
-        tmp = r01 * py
-        ex += tmp
-        ex += t[:, 0, None]
-        ex -= qx
-        ex *= ex
-        ey = np.multiply(r10, px)
-        np.multiply(r11, py, out=tmp)
-        ey += tmp
-        ey += t[:, 1, None]
-        ey -= qy
-        ey *= ey
-        ex += ey
-        r2 = ex
+        H = len(ia)
+        dk = d[:, ok]
+        # the two-point solver (two_point_rigid without its checks and stacked copies)
+        ang = np.arctan2(dk[1::2], dk[0::2])  # rows: direction of dp, of dq
+        R = _rot(ang[1] - ang[0])
+        m = pq[:, ia]
+        m += pq[:, ib]
+        m /= 2  # midpoints: rows mpx, mpy, mqx, mqy
+        t = m[2:].T - np.einsum("...ij,...j->...i", R, m[:2].T)
+        # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
+        # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
+        # so the bits equal the (H, N, 2) einsum's
+        e = work[:2 * H * n].reshape(2, H, n)
+        f = work[2 * H * n:4 * H * n].reshape(2, H, n)
+        np.multiply(R[:, :, 0].T[:, :, None], px, out=e)  # r00 px, r10 px
+        np.multiply(R[:, :, 1].T[:, :, None], py, out=f)  # r01 py, r11 py
+        e += f
+        e += t.T[:, :, None]
+        e -= q_rows
+        e *= e
+        r2 = np.add(e[0], e[1], out=f[0])
         # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
-        np.minimum(r2, thr2, out=tmp)
+        trunc = np.minimum(r2, thr2, out=f[1])
         if wt is not None:
-            tmp *= wt
-        cost = tmp.sum(1)
-        h = int(np.argmin(cost))
+            trunc *= wt
+        cost = np.add.reduce(trunc, 1)
+        h = int(cost.argmin())
         if cost[h] < best_cost:
             best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
             # inlier share (weighted: of the total weight)
@@ -324,7 +371,7 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     for _ in range(config.refine_steps):
         if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
             break
-        Rb, tb = kabsch_2d(p[inl], q[inl]) if wt is None else kabsch_2d(p[inl], q[inl], wt[inl])
+        Rb, tb = _kabsch(p[inl], q[inl], None if wt is None else wt[inl])
         res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
         new = res2 <= thr2
         if np.array_equal(new, inl):
