@@ -205,17 +205,21 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
     return _kabsch(p, q, None if weights is None else np.asarray(weights, float))
 
 
+_DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
+
+
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The body of :func:`kabsch_2d` on checked float64 inputs."""
-    w = np.ones(len(p)) if weights is None else weights
-    w = w / w.sum()
+    k = len(p)
+    # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact)
+    w = np.full(k, 1.0 / k) if weights is None else weights / weights.sum()
     mp = w @ p
     mq = w @ q
     h = (p - mp).T @ ((q - mq) * w[:, None])
     u, _, vt = np.linalg.svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
     d = 1.0 if (u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]) * (vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]) >= 0 else -1.0
-    R = vt.T @ np.diag([1.0, d]) @ u.T
+    R = vt.T @ (_DIAG_KEEP if d > 0 else _DIAG_FLIP) @ u.T
     t = mq - R @ mp
     return R, t
 
@@ -365,22 +369,45 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     if best_R is None or best_t is None:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
-    inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
+    qx, qy = pq[2], pq[3]
+
+    def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
+        # (a sum over an axis of length 2 is its two terms added: the same bits, without N tiny loops)
+        e = p @ R.T
+        x = e[:, 0] + t[0]
+        x -= qx
+        x *= x
+        y = e[:, 1] + t[1]
+        y -= qy
+        y *= y
+        x += y
+        return x
+
+    inl = residuals(best_R, best_t) <= thr2
     Rb, tb = best_R, best_t
     res2 = None  # the residuals of (Rb, tb) once a refinement computed them
     for _ in range(config.refine_steps):
-        if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
+        k = int(np.count_nonzero(inl))
+        if k < 2:
             break
-        Rb, tb = _kabsch(p[inl], q[inl], None if wt is None else wt[inl])
-        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+        idx = np.flatnonzero(inl)
+        if wt is None:
+            Rb, tb = _kabsch(p[idx], q[idx], None)
+        else:
+            wi = wt[idx]
+            if wi.sum() <= 0:
+                break
+            Rb, tb = _kabsch(p[idx], q[idx], wi)
+        res2 = residuals(Rb, tb)
         new = res2 <= thr2
         if np.array_equal(new, inl):
             break
         inl = new
     if res2 is None:
-        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
-    k = int(inl.sum())
-    rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
+        res2 = residuals(Rb, tb)
+    k = int(np.count_nonzero(inl))
+    rmse = float(np.sqrt(np.add.reduce(res2[inl]) / k)) if k else float("nan")
     support = k if wt is None else float(wt[inl].sum())
     verified = config.accepts(support, n)
     return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)
