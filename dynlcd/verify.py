@@ -206,6 +206,18 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
 
 
 _DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
+# numpy.linalg.svd's own LAPACK kernel (gesdd, full matrices), called without svd's per-call
+# wrapping (type checks, an errstate context): the same routine on the same array, the same bits
+_SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
+
+
+def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``numpy.linalg.svd(h)`` of a finite float64 ``(2, 2)`` array."""
+    if _SVD_F is not None:
+        u, s, vt = _SVD_F(h, signature="d->ddd")
+        if np.isfinite(s).all():
+            return u, s, vt
+    return np.linalg.svd(h)  # its checks and errors (e.g. non-finite input: "SVD did not converge")
 
 
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -216,7 +228,7 @@ def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[n
     mp = w @ p
     mq = w @ q
     h = (p - mp).T @ ((q - mq) * w[:, None])
-    u, _, vt = np.linalg.svd(h)
+    u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
     d = 1.0 if (u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]) * (vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]) >= 0 else -1.0
     R = vt.T @ (_DIAG_KEEP if d > 0 else _DIAG_FLIP) @ u.T
