@@ -295,6 +295,32 @@ def _workspace(size: int) -> np.ndarray:
     return buf
 
 
+def _generator(seed: int | np.random.Generator) -> np.random.Generator:
+    """``numpy.random.default_rng(seed)``: for an int seed, this thread's kept generator reset to that seed's state.
+
+    Seeding (``SeedSequence``) costs more than RANSAC's draws; setting a kept
+    generator back to the state a fresh ``default_rng(seed)`` starts from
+    gives the same stream. A ``Generator`` is used as given (its own stream).
+    """
+    if isinstance(seed, np.random.Generator) or not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        return np.random.default_rng(seed)
+    key = int(seed)
+    kept = getattr(_work, "rngs", None)
+    if kept is None or len(kept) >= _RNGS_MAX:
+        kept = _work.rngs = {}
+    entry = kept.get(key)
+    if entry is None:
+        rng = np.random.default_rng(key)
+        entry = kept[key] = (rng, rng.bit_generator.state)
+    rng, state = entry
+    rng.bit_generator.state = state
+    return rng
+
+
+#: Seeds whose generators a thread keeps (:func:`_generator`).
+_RNGS_MAX = 64
+
+
 def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
             wt: np.ndarray | None) -> RigidTransform2D:
     """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
@@ -306,7 +332,7 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     allocated once per call.
     """
     n = len(p)
-    rng = np.random.default_rng(seed)
+    rng = _generator(seed)
     thr = config.threshold
     thr2 = thr**2
     # all samples drawn up front (same seed, same draws whatever the early stop)
