@@ -230,8 +230,11 @@ def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[n
     h = (p - mp).T @ ((q - mq) * w[:, None])
     u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
-    d = 1.0 if (u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]) * (vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]) >= 0 else -1.0
-    R = vt.T @ (_DIAG_KEEP if d > 0 else _DIAG_FLIP) @ u.T
+    # (the same double products as on numpy scalars, on Python floats)
+    u00, u01, u10, u11 = u.ravel().tolist()
+    v00, v01, v10, v11 = vt.ravel().tolist()
+    keep = (u00 * u11 - u01 * u10) * (v00 * v11 - v01 * v10) >= 0
+    R = vt.T @ (_DIAG_KEEP if keep else _DIAG_FLIP) @ u.T
     t = mq - R @ mp
     return R, t
 
