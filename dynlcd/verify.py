@@ -213,11 +213,11 @@ _SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
 
 def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``numpy.linalg.svd(h)`` of a finite float64 ``(2, 2)`` array."""
-    if _SVD_F is not None:
+    if _SVD_F is not None and np.isfinite(h).all():
         u, s, vt = _SVD_F(h, signature="d->ddd")
         if np.isfinite(s).all():
             return u, s, vt
-    return np.linalg.svd(h)  # its checks and errors (e.g. non-finite input: "SVD did not converge")
+    return np.linalg.svd(h)  # its checks and errors (non-finite input: "SVD did not converge")
 
 
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

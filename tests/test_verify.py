@@ -275,3 +275,38 @@ def test_rank_time_first_then_geometry():
     order = rank_candidates(sim, ver, con, tn)
     # consistent (2: t=5, 1: t=20), then verified-inconsistent (0), then unverified (3)
     assert order.tolist() == [2, 1, 0, 3]
+
+
+def test_ransac_equals_the_reference_with_generator_and_numpy_integer_seeds():
+    # a Generator is used as given (its stream advances as before); a numpy integer is the int seed
+    src, dst, *_ = _scene(5, n=120, outlier_frac=0.5, noise=0.3)
+    cfg = RansacConfig(threshold=1.0)
+    g1, g2 = np.random.default_rng(11), np.random.default_rng(11)
+    for _ in range(3):  # consecutive calls on one generator: the same draws as the reference's
+        assert _same(ransac_rigid_2d(src, dst, cfg, seed=g1), _ransac_reference(src, dst, cfg, seed=g2))
+    assert g1.random() == g2.random()
+    assert _same(ransac_rigid_2d(src, dst, cfg, seed=np.int64(3)), _ransac_reference(src, dst, cfg, seed=3))
+    # a seed reused after other seeds (the per-thread kept generator is reset to the seed's start)
+    for s in (3, 4, 3, 0, 3):
+        assert _same(ransac_rigid_2d(src, dst, cfg, seed=s), _ransac_reference(src, dst, cfg, seed=s))
+    with pytest.raises(ValueError):
+        ransac_rigid_2d(src, dst, cfg, seed=-1)  # default_rng's own error
+
+
+def test_ransac_gives_the_same_bytes_on_concurrent_threads():
+    # per-thread scratch buffers and generators: two threads calling at once get the serial results
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = [(_scene(s, n=n, outlier_frac=0.4, noise=0.3)[:2], s) for s in range(6) for n in (40, 300)]
+    cfg = RansacConfig(threshold=1.0)
+    serial = [ransac_rigid_2d(src, dst, cfg, seed=s) for (src, dst), s in jobs]
+    with ThreadPoolExecutor(2) as pool:
+        for _ in range(3):
+            par = list(pool.map(lambda j: ransac_rigid_2d(j[0][0], j[0][1], cfg, seed=j[1]), jobs))
+            assert all(_same(a, b) for a, b in zip(serial, par, strict=True))
+
+
+def test_kabsch_refuses_non_finite_input_as_numpy_svd_does():
+    p = np.array([[0.0, 0], [1, 0], [0, 1]])
+    with pytest.raises(np.linalg.LinAlgError):
+        kabsch_2d(p, p * [1, np.nan])
