@@ -449,7 +449,7 @@ def main(argv=None):
         cpu = {"ours": [], "cv": []}
         for f in (ours_fn, cv_fn):
             f()
-        for _ in range(15):  # interleaved batches: a load change hits both sides alike
+        for _ in range(40):  # interleaved batches: a load change hits both sides alike
             for key, f in (("ours", ours_fn), ("cv", cv_fn)):
                 c0 = time.process_time()
                 for _ in range(10):
@@ -459,13 +459,15 @@ def main(argv=None):
         ours = ours_fn()
         M, inl = cv_fn()
     same = int((ours.inliers == inl.ravel().astype(bool)).sum()) if inl is not None else 0
-    print(f"\nRANSAC on {len(src)} matches (40 % outliers, 500 iterations, threshold 0.8 px), median CPU per call: "
+    print(f"\nRANSAC on {len(src)} matches (40 % outliers, 500 iterations, threshold 0.8 px), one call per candidate "
+          f"pair as the pipeline makes them, both on one thread, median CPU per call of 40 batches of 10 ({_cpu_name()}): "
           f"ours {1e3 * t_ours:.3f} ms, OpenCV estimateAffinePartial2D {1e3 * t_cv:.3f} ms, ratio ours/OpenCV "
           f"{t_ours / t_cv:.2f} (goal <= 3); inliers ours {ours.n_inliers}, OpenCV "
           f"{int(inl.sum()) if inl is not None else 0}, same verdict on {same}/{len(src)} matches; "
           f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None} "
           f"(load average {os.getloadavg()[0]:.1f})")
     results["ransac"] = {"matches": len(src), "ours_cpu": t_ours, "opencv_cpu": t_cv, "ratio": t_ours / t_cv,
+                         "batches": 40, "calls_per_batch": 10, "load": os.getloadavg()[0],
                          "inliers_ours": ours.n_inliers, "inliers_opencv": int(inl.sum()) if inl is not None else 0,
                          "same_verdict": same}
     if args.out is not None:

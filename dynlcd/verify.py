@@ -358,31 +358,36 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
         done += len(sa)
         # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
-        d = pq[:, sb]
-        d -= pq[:, sa]  # rows dpx, dpy, dqx, dqy
+        ga, gb = pq[:, sa], pq[:, sb]
+        d = gb - ga  # rows dpx, dpy, dqx, dqy
         d2 = d * d
         lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
         lp = lpq[0]
         ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
         if not ok.any():
             continue
-        ia, ib = sa[ok], sb[ok]
-        H = len(ia)
         dk = d[:, ok]
+        H = len(dk[0])
         # the two-point solver (two_point_rigid without its checks and stacked copies)
         ang = np.arctan2(dk[1::2], dk[0::2])  # rows: direction of dp, of dq
-        R = _rot(ang[1] - ang[0])
-        m = pq[:, ia]
-        m += pq[:, ib]
-        m /= 2  # midpoints: rows mpx, mpy, mqx, mqy
+        theta = ang[1] - ang[0]
+        cs = np.empty((4, H))  # rows r00, r01, r10, r11 = cos, -sin, sin, cos
+        np.cos(theta, out=cs[0])
+        np.sin(theta, out=cs[2])
+        np.negative(cs[2], out=cs[1])
+        cs[3] = cs[0]
+        R = cs.T.reshape(H, 2, 2)
+        ga += gb
+        m = ga[:, ok]
+        m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
         t = m[2:].T - np.einsum("...ij,...j->...i", R, m[:2].T)
         # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
         # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
         # so the bits equal the (H, N, 2) einsum's
         e = work[:2 * H * n].reshape(2, H, n)
         f = work[2 * H * n:4 * H * n].reshape(2, H, n)
-        np.multiply(R[:, :, 0].T[:, :, None], px, out=e)  # r00 px, r10 px
-        np.multiply(R[:, :, 1].T[:, :, None], py, out=f)  # r01 py, r11 py
+        np.multiply(cs[0::2, :, None], px, out=e)  # r00 px, r10 px
+        np.multiply(cs[1::2, :, None], py, out=f)  # r01 py, r11 py
         e += f
         e += t.T[:, :, None]
         e -= q_rows
