@@ -223,11 +223,12 @@ def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The body of :func:`kabsch_2d` on checked float64 inputs."""
     k = len(p)
-    # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact)
+    # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact),
+    # so the weighting of q - mq is a product with that one number
     w = np.full(k, 1.0 / k) if weights is None else weights / weights.sum()
     mp = w @ p
     mq = w @ q
-    h = (p - mp).T @ ((q - mq) * w[:, None])
+    h = (p - mp).T @ ((q - mq) * (1.0 / k if weights is None else w[:, None]))
     u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
     # (the same double products as on numpy scalars, on Python floats)
