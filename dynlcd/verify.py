@@ -208,6 +208,7 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
 _DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
 # numpy.linalg.svd's own LAPACK kernel (gesdd, full matrices), called without svd's per-call
 # wrapping (type checks, an errstate context): the same routine on the same array, the same bits
+# (a private name of numpy: when a numpy version lacks it, numpy.linalg.svd is called)
 _SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
 
 
@@ -332,8 +333,9 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     Every array operation is the one of the straightforward version (the same
     products, sums and reductions in the same order, so the same bits), with
     fewer and larger numpy calls: the four coordinate rows gathered at once,
-    the hypotheses' solver inlined, the scores written into buffers
-    allocated once per call.
+    the hypotheses' solver inlined, x and y residuals as one ``(2, H, N)``
+    array written into this thread's kept buffers (:func:`_workspace`), an
+    int seed's generator reset rather than re-seeded (:func:`_generator`).
     """
     n = len(p)
     rng = _generator(seed)
