@@ -35,7 +35,7 @@ PRESET_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 KITTI_FULL = dict(width=1241, height=376, fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
 
 
-@dataclass
+@dataclass(frozen=True)
 class CameraConfig:
     """Pinhole camera; default is KITTI's camera 0 at half resolution."""
 
@@ -79,7 +79,7 @@ class CameraConfig:
         _positive(f"{name}.exposure", self.exposure)
 
 
-@dataclass
+@dataclass(frozen=True)
 class LidarConfig:
     """Spinning 64-beam LiDAR (HDL-64E-like)."""
 
@@ -129,7 +129,7 @@ class LidarConfig:
             raise ValueError(f"{name}.foliage_porosity must be in [0, 1), got {self.foliage_porosity}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class Appearance:
     """Illumination, season and weather of one traversal."""
 
@@ -157,7 +157,7 @@ class Appearance:
         return self.hour < 6.5 or self.hour > 19.5
 
 
-@dataclass
+@dataclass(frozen=True)
 class WorldConfig:
     """Procedural town (or office floor) layout."""
 
@@ -258,7 +258,7 @@ class WorldConfig:
         return self.lane_width + self.parking_width
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrafficConfig:
     """Which moving agents a street has and where they drive.
 
@@ -299,7 +299,7 @@ class TrafficConfig:
             raise ValueError(f"{name}.parked_heavy must be in [0, 1], got {self.parked_heavy}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class SynthConfig:
     """Everything that defines one generated dataset.
 

@@ -1,17 +1,20 @@
-"""Named presets: each is a :class:`~data_synth.config.SynthConfig` with its own defaults.
+"""Named presets: each is a frozen :class:`~data_synth.config.SynthConfig` with its own defaults.
 
 >>> from data_synth import presets
 >>> cfg = presets.get("town-loop", seed=3, frames=300, dynamic_ratio=0.2)
 >>> cfg = presets.get("town-loop", **{"camera.width": 320, "camera.height": 96})
 
-Any field can be overridden, nested ones with a dotted name or a dict
-(``camera={"width": 320}``). Unknown presets and fields raise ValueError.
+:data:`PRESETS` is a :class:`dynlcd._presets.Presets`, the one preset
+mechanism of the project (book/conventions.md, "One configuration
+mechanism"). Any field can be overridden, nested ones with a dotted name or a
+dict (``camera={"width": 320}``). Unknown presets and fields raise the same
+``ValueError`` as every other preset's.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
+from typing import Any
 
 from data_synth.config import (
     NESTED,
@@ -22,6 +25,7 @@ from data_synth.config import (
     TrafficConfig,
     WorldConfig,
 )
+from dynlcd._presets import Presets, replace_fields
 
 #: Appearance conditions cycled through by ``multi-traversal``.
 TRAVERSAL_CONDITIONS = (
@@ -45,7 +49,7 @@ def _kitti_trajectory() -> SynthConfig:
 def _multi_traversal() -> SynthConfig:
     n = 4
     return SynthConfig(preset="multi-traversal", route="multi-traversal", traversals=n,
-                       conditions=[copy.deepcopy(TRAVERSAL_CONDITIONS[i]) for i in range(n)])
+                       conditions=list(TRAVERSAL_CONDITIONS[:n]))
 
 
 def _corridor() -> SynthConfig:
@@ -103,9 +107,8 @@ def _loops(cfg: SynthConfig, name: str) -> SynthConfig:
     road draws the LiDAR's rings at the same places in every scan, which made unrelated places
     agree geometrically (see ``dynlcd.experiments.baseline_diagnosis``).
     """
-    cfg.preset, cfg.route, cfg.step = name, "town-nested", 1.0
-    cfg.world.ground_relief, cfg.world.ground_relief_scale = 0.2, 3.0
-    return cfg
+    world = dataclasses.replace(cfg.world, ground_relief=0.2, ground_relief_scale=3.0)
+    return dataclasses.replace(cfg, preset=name, route="town-nested", step=1.0, world=world)
 
 
 def _kitti_loops() -> SynthConfig:
@@ -118,9 +121,11 @@ def _high_dynamic_loops() -> SynthConfig:
     return _loops(_high_dynamic(), "high-dynamic-loops")
 
 
-PRESETS = {"town-loop": _town_loop, "kitti-like": _kitti_like, "high-dynamic": _high_dynamic,
-           "kitti-loops": _kitti_loops, "high-dynamic-loops": _high_dynamic_loops,
-           "kitti-trajectory": _kitti_trajectory, "multi-traversal": _multi_traversal, "corridor": _corridor}
+#: The named synthetic worlds (frozen configs; :func:`get` applies overrides and validates).
+PRESETS: Presets[SynthConfig] = Presets("synthetic-world", {
+    "town-loop": _town_loop(), "kitti-like": _kitti_like(), "high-dynamic": _high_dynamic(),
+    "kitti-loops": _kitti_loops(), "high-dynamic-loops": _high_dynamic_loops(),
+    "kitti-trajectory": _kitti_trajectory(), "multi-traversal": _multi_traversal(), "corridor": _corridor()})
 
 
 def names() -> list[str]:
@@ -128,42 +133,40 @@ def names() -> list[str]:
     return list(PRESETS)
 
 
-def get(name: str, **overrides) -> SynthConfig:
+def get(name: str, **overrides: Any) -> SynthConfig:
     """The preset ``name`` with ``overrides`` applied, validated.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`names`.
+    **overrides
+        Fields of :class:`~data_synth.config.SynthConfig`; a nested one as
+        ``"camera.width"`` or ``camera={"width": 320}``; ``conditions`` as
+        ``Appearance`` objects or dicts.
 
     Raises
     ------
     ValueError
         Unknown preset or field, or an impossible value (the message names it).
     """
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; expected one of {names()}")
-    cfg = PRESETS[name]()
-    nested = NESTED
-    top = {f.name for f in dataclasses.fields(SynthConfig)}
+    cfg = PRESETS[name]
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
     for key, value in overrides.items():
-        if "." in key:
-            head, sub = key.split(".", 1)
-            if head not in nested:
-                raise ValueError(f"unknown config field {key!r}")
-            _set(getattr(cfg, head), sub, value, key)
-        elif key in nested and isinstance(value, dict):
-            for sub, v in value.items():
-                _set(getattr(cfg, key), sub, v, f"{key}.{sub}")
-        elif key in top:
-            if key == "conditions":
-                value = [v if isinstance(v, Appearance) else Appearance(**v) for v in value]
-            setattr(cfg, key, value)
+        head, dot, sub = key.partition(".")
+        if dot and head in NESTED:
+            nested.setdefault(head, {})[sub] = value
+        elif key in NESTED and isinstance(value, dict):
+            nested.setdefault(key, {}).update(value)
+        elif key == "conditions":
+            top[key] = [v if isinstance(v, Appearance) else Appearance(**v) for v in value]
         else:
-            raise ValueError(f"unknown config field {key!r}; fields are {sorted(top)}")
+            top[key] = value  # an unknown key is named by replace_fields
+    for head, subs in nested.items():
+        top[head] = replace_fields(getattr(cfg, head), subs, f"{PRESETS.kind} {head}")
+    cfg = replace_fields(cfg, top, PRESETS.kind)
     if cfg.route == "multi-traversal" and "conditions" not in overrides and len(cfg.conditions) != cfg.traversals:
-        cfg.conditions = [copy.deepcopy(TRAVERSAL_CONDITIONS[i % len(TRAVERSAL_CONDITIONS)])
-                          for i in range(cfg.traversals)]
+        cfg = dataclasses.replace(cfg, conditions=[TRAVERSAL_CONDITIONS[i % len(TRAVERSAL_CONDITIONS)]
+                                                   for i in range(cfg.traversals)])
     return cfg.validate()
-
-
-def _set(obj, field, value, full):
-    names_ = {f.name for f in dataclasses.fields(obj)}
-    if field not in names_:
-        raise ValueError(f"unknown config field {full!r}; {type(obj).__name__} has {sorted(names_)}")
-    setattr(obj, field, value)

@@ -1,9 +1,12 @@
 """The one preset mechanism: named, read-only configurations of one kind.
 
 Every config dataclass with named settings keeps them in a :class:`Presets`
-(``PIPELINE_PRESETS``, ``SURF_PRESETS``, ...). Looking up an unknown name
-raises :class:`UnknownPresetError`, a ``ValueError`` naming the kind and the
-choices, wherever it happens.
+of frozen dataclasses: the library's (``PIPELINE_PRESETS``, ``SURF_PRESETS``,
+...), every experiment module's ``confs`` and ``data_synth.presets.PRESETS``.
+Looking up an unknown name raises :class:`UnknownPresetError`, a
+``ValueError`` naming the kind and the choices, and an override of a field
+the config does not have a ``ValueError`` naming the field and the fields,
+wherever it happens (:func:`replace_fields` is the one implementation).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import dataclasses
 from collections.abc import Iterator, Mapping
 from typing import Any, Generic, TypeVar
 
-__all__ = ["Presets", "UnknownPresetError"]
+__all__ = ["Presets", "UnknownPresetError", "replace_fields"]
 
 C = TypeVar("C")
 
@@ -73,26 +76,58 @@ class Presets(Mapping[str, C], Generic[C]):
         return f"Presets({self.kind!r}, {sorted(self._presets)})"
 
     def get_conf(self, name: str, **overrides: Any) -> C:
-        """The preset ``name`` with fields replaced by ``overrides``."""
+        """The preset ``name`` with fields replaced by ``overrides``.
+
+        Raises
+        ------
+        UnknownPresetError
+            ``name`` is not one of the presets.
+        ValueError
+            An override names no field of the preset.
+        """
         conf = self[name]
-        if overrides:
-            if not dataclasses.is_dataclass(conf) or isinstance(conf, type):
-                raise TypeError(f"{self.kind} preset {name!r} is not a dataclass; overrides need one")
-            names = {f.name for f in dataclasses.fields(conf)}
-            bad = sorted(set(overrides) - names)
-            if bad:
-                raise ValueError(f"unknown {self.kind} setting(s) {bad}; expected some of {sorted(names)}")
-            conf = dataclasses.replace(conf, **overrides)
-        return conf
+        return replace_fields(conf, overrides, self.kind) if overrides else conf
 
     def resolve(self, conf: C | str, **overrides: Any) -> C:
-        """A conf given by preset name or as an object, with overrides."""
+        """A conf given by preset name or as an object, with overrides.
+
+        Raises
+        ------
+        UnknownPresetError
+            ``conf`` is a name that is not one of the presets.
+        TypeError
+            ``conf`` is neither a name nor a config of the presets' class.
+        ValueError
+            An override names no field.
+        """
         if isinstance(conf, str):
             return self.get_conf(conf, **overrides)
         expected = {type(c) for c in self._presets.values()}
         if len(expected) == 1 and not isinstance(conf, tuple(expected)):
             name = next(iter(expected)).__name__
             raise TypeError(f"config: expected a {name} or a {self.kind} preset name, got {type(conf).__name__}")
-        if overrides:
-            return dataclasses.replace(conf, **overrides)  # type: ignore[type-var]
+        return replace_fields(conf, overrides, self.kind)
+
+
+def replace_fields(conf: C, overrides: Mapping[str, Any], kind: str = "config") -> C:
+    """``dataclasses.replace(conf, **overrides)``, naming any unknown field.
+
+    The one place a preset's fields are overridden (:meth:`Presets.get_conf`,
+    :meth:`Presets.resolve`, ``dynlcd.experiments.resolve_conf``).
+
+    Raises
+    ------
+    TypeError
+        ``conf`` is not a dataclass instance.
+    ValueError
+        An override names no field of ``conf``.
+    """
+    if not dataclasses.is_dataclass(conf) or isinstance(conf, type):
+        raise TypeError(f"{kind}: expected a dataclass instance or a preset name, got {type(conf).__name__}")
+    if not overrides:
         return conf
+    names = {f.name for f in dataclasses.fields(conf)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise ValueError(f"unknown {kind} setting(s) {bad}; expected some of {sorted(names)}")
+    return dataclasses.replace(conf, **overrides)  # type: ignore[type-var]

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import Table, cached, resolve_conf
 
 
@@ -21,10 +22,19 @@ def test_resolve_conf_by_name_and_overrides():
     confs = {"smoke": Conf(), "full": Conf(a=5)}
     assert resolve_conf("full", confs) == Conf(a=5)
     assert resolve_conf(Conf(), confs, b="y") == Conf(b="y")
-    with pytest.raises(ValueError, match="unknown conf 'nope'"):
+    with pytest.raises(ValueError, match="unknown conf preset 'nope'"):
         resolve_conf("nope", confs)
-    with pytest.raises(ValueError, match=r"unknown conf field\(s\) \['c'\]"):
+    with pytest.raises(ValueError, match=r"unknown conf setting\(s\) \['c'\]"):
         resolve_conf("smoke", confs, c=1)
+    # the one implementation: a Presets' resolve and resolve_conf answer alike, errors included
+    P = Presets("demo", confs)
+    assert resolve_conf("full", P, b="z") == P.resolve("full", b="z") == P.get_conf("full", b="z") == Conf(a=5, b="z")
+    with pytest.raises(ValueError, match=r"unknown demo setting\(s\) \['c'\]"):
+        resolve_conf(Conf(), P, c=1)
+    with pytest.raises(ValueError, match="unknown demo preset 'nope'"):
+        resolve_conf("nope", P)
+    with pytest.raises(TypeError, match="expected a Conf or a demo preset name, got dict"):
+        resolve_conf({"a": 1}, P)
 
 
 def test_cache_computes_once_per_conf(tmp_path):

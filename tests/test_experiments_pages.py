@@ -88,7 +88,7 @@ def test_metric_readings_main_matches_the_metrics_module(tmp_path):
     assert res["recall_at_k"][-1] == pytest.approx(metrics.recall_at_top_k(ranked, truth, 20, queries=queries))
     assert res["subsets"][1]["queries_scored"] == "only queries with a loop"
     assert exp.main(conf, cache_dir=tmp_path) == res
-    with pytest.raises(ValueError, match="unknown conf"):
+    with pytest.raises(ValueError, match="unknown metric_readings experiment preset 'nope'; expected one of"):
         exp.main("nope")
 
 

@@ -140,7 +140,7 @@ def test_no_import_time_cycles(graph):
 # experiments may not import data_synth at all, at import time or lazily
 # (dynlcd.cli runs it as a program, `python -m data_synth`).
 MAY_IMPORT_DATA_SYNTH = ("dynlcd.experiments",)
-HELPERS = {"dynlcd._checks", "dynlcd._io", "dynlcd.paths", "dynlcd.cache", "dynlcd.parallel",
+HELPERS = {"dynlcd._checks", "dynlcd._io", "dynlcd._presets", "dynlcd.paths", "dynlcd.cache", "dynlcd.parallel",
            "dynlcd.datasets.formats"}
 
 
@@ -162,7 +162,7 @@ def test_only_the_experiments_and_the_entry_points_import_data_synth():
 
 
 def test_data_synth_uses_only_the_io_and_cache_helpers_of_dynlcd():
-    # files, caches, the KITTI formats it writes and the worker pool; never a method of dynlcd
+    # files, caches, presets, the KITTI formats it writes and the worker pool; never a method of dynlcd
     allowed = HELPERS
     used = set()
     for n in MODULES:

@@ -54,7 +54,7 @@ def test_missing_data_and_bad_names(tmp_path):
     assert len(si.main("smoke", data_root=str(tmp_path), use_cache=False)) == 0
     with pytest.raises(ValueError, match="datasets"):
         si.main("smoke", datasets=("kitti",), use_cache=False)
-    with pytest.raises(ValueError, match="unknown conf"):
+    with pytest.raises(ValueError, match="unknown single-image experiment preset 'nope'; expected one of"):
         si.main("nope")
 
 

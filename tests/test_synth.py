@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,17 @@ def test_presets_names_and_overrides():
     assert presets.get("multi-traversal", traversals=3).conditions[2].name == "winter-snow"
 
 
+def test_presets_are_frozen_and_get_leaves_them_alone():
+    import dataclasses
+
+    before = presets.PRESETS["town-loop"]
+    cfg = presets.get("town-loop", seed=4, **{"camera.width": 320})
+    assert presets.PRESETS["town-loop"] == before and before.camera.width != 320 and cfg.camera.width == 320
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.seed = 5  # type: ignore[misc]
+    assert presets.get("kitti-loops").world.ground_relief == 0.2 and presets.PRESETS["kitti-like"].world.ground_relief == 0
+
+
 @pytest.mark.parametrize("kw, word", [
     ({"dynamic_ratio": -0.1}, "dynamic_ratio"),
     ({"frames": 0}, "frames"),
@@ -52,16 +64,16 @@ def test_presets_names_and_overrides():
     ({"lidar.fov_down": 5.0}, "lidar.fov_down"),
     ({"appearance.season": "monsoon"}, "appearance.season"),
     ({"bogus": 1}, "bogus"),
-    ({"camera.bogus": 1}, "camera.bogus"),
+    ({"camera.bogus": 1}, "unknown synthetic-world camera setting(s) ['bogus']"),
     ({"traversals": 2}, "traversals"),
 ])
 def test_impossible_parameters_name_the_parameter(kw, word):
-    with pytest.raises(ValueError, match=word.replace(".", r"\.")):
+    with pytest.raises(ValueError, match=re.escape(word)):
         presets.get("town-loop", **kw)
 
 
 def test_unknown_preset_and_missing_poses():
-    with pytest.raises(ValueError, match="unknown preset 'nope'"):
+    with pytest.raises(ValueError, match="unknown synthetic-world preset 'nope'"):
         presets.get("nope")
     with pytest.raises(ValueError, match="poses_path"):
         presets.get("kitti-trajectory")

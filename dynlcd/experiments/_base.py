@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dynlcd._presets import Presets
 from dynlcd.cache import CACHE_ENV, cache_root, cached, code_fingerprint
 from dynlcd.cache import plain as _plain
 
@@ -109,11 +110,15 @@ def weights_inputs(data_root: str | os.PathLike | None, weights: str | os.PathLi
 def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:
     """A conf from a preset name or a conf object, with field overrides.
 
+    The same as ``confs.resolve(conf, **overrides)`` when ``confs`` is a
+    :class:`~dynlcd._presets.Presets` (every experiment's ``confs`` is); a
+    plain mapping is read as one.
+
     Parameters
     ----------
     conf : dataclass instance or str
         A conf, or the name of one in ``confs``.
-    confs : mapping
+    confs : Presets or mapping
         The module's named presets.
     **overrides
         Fields to replace (``dataclasses.replace``).
@@ -121,21 +126,13 @@ def resolve_conf(conf: C | str, confs: Mapping[str, C], **overrides) -> C:
     Raises
     ------
     ValueError
-        ``conf`` names no preset, or an override names no field.
+        ``conf`` names no preset (:class:`~dynlcd._presets.UnknownPresetError`),
+        or an override names no field.
+    TypeError
+        ``conf`` is neither a name nor a conf.
     """
-    if isinstance(conf, str):
-        if conf not in confs:
-            raise ValueError(f"unknown conf {conf!r}; expected one of {sorted(confs)}")
-        conf = confs[conf]
-    if not dataclasses.is_dataclass(conf) or isinstance(conf, type):
-        raise ValueError(f"conf: expected a preset name or a dataclass instance, got {type(conf).__name__}")
-    if overrides:
-        names = {f.name for f in dataclasses.fields(conf)}
-        bad = sorted(set(overrides) - names)
-        if bad:
-            raise ValueError(f"unknown conf field(s) {bad}; expected some of {sorted(names)}")
-        conf = dataclasses.replace(conf, **overrides)
-    return conf
+    presets = confs if isinstance(confs, Presets) else Presets("conf", confs)
+    return presets.resolve(conf, **overrides)
 
 
 class Table(list):

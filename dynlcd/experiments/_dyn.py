@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dynlcd._presets import Presets
+
 __all__ = ["DynConf", "dyn_confs", "synthetic_run"]
 
 
@@ -29,7 +31,7 @@ class DynConf:
     extractor: str = "auto"
 
 
-dyn_confs = {"smoke": DynConf(extractor="builtin"), "full": DynConf(extractor="auto")}
+dyn_confs = Presets("dynamics experiment", {"smoke": DynConf(extractor="builtin"), "full": DynConf(extractor="auto")})
 
 
 def synthetic_run(conf: DynConf, extractor, *, progress: bool = False):

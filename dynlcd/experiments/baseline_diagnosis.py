@@ -65,6 +65,7 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf, weights_inputs
 
 __all__ = ["DESCRIPTORS", "DIRECTIONS", "DiagnosisConf", "REAL_SEQUENCES", "REGIME_BANDS", "REGIME_INLIERS",
@@ -185,7 +186,7 @@ BEFORE = (("route", "town-loop"),)
 QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("camera.fy", 179.7),
          ("camera.cx", 151.8), ("camera.cy", 46.3), ("lidar.azimuth_resolution", 0.8))
 
-train_confs: dict[str, TrainConf] = {
+train_confs: Presets[TrainConf] = Presets("baseline_diagnosis train experiment", {
     # small towns 4 m apart along the last round's route (its first revisit comes after about 280 m)
     "test": TrainConf(seeds=(211,), frames=90, step=4.0, overrides=QUICK, pipeline="fast", kinds=("bev",),
                       subsample=(1,), epochs=1),
@@ -196,7 +197,7 @@ train_confs: dict[str, TrainConf] = {
     "regime-smoke": TrainConf(preset="kitti-loops", seeds=(211,), frames=180, step=2.0, overrides=QUICK,
                               pipeline="fast", kinds=("bev",), subsample=(1,), epochs=2),
     "regime-full": TrainConf(preset="kitti-loops", seeds=(211, 212), kinds=("bev",), subsample=(1,)),
-}
+})
 
 
 @dataclass(frozen=True)
@@ -270,7 +271,7 @@ class DiagnosisConf:
             raise ValueError(f"subsample: expected spacings >= 1, got {self.subsample}")
 
 
-confs: dict[str, DiagnosisConf] = {
+confs: Presets[DiagnosisConf] = Presets("baseline_diagnosis experiment", {
     "test": DiagnosisConf(seeds=(201,), frames=90, step=4.0, overrides=BEFORE + QUICK, pipeline="fast", images=False,
                           subsample=(1,), train="test", unrelated=20, n_boot=100),
     # the last round's benchmark (kitti-like streets, town-loop route): one small town 2 m / 4 m apart (smoke),
@@ -286,7 +287,7 @@ confs: dict[str, DiagnosisConf] = {
                                   vocabulary="trained", unrelated=40, n_boot=200),
     "regime-full": DiagnosisConf(preset="kitti-loops", overrides=(), seeds=(201, 202, 203), subsample=(1,),
                                  images=False, train="regime-full", vocabulary="trained"),
-}
+})
 
 
 # --------------------------------------------------------------------------- data and features
@@ -1076,10 +1077,10 @@ class GroundConf:
     data_root: str | None = None
 
 
-ground_confs: dict[str, GroundConf] = {
+ground_confs: Presets[GroundConf] = Presets("baseline_diagnosis ground experiment", {
     "smoke": GroundConf(seeds=(0,), frames=8, pipeline="fast", pipeline_overrides=()),
     "full": GroundConf(),
-}
+})
 
 
 def _without_road(points: np.ndarray, band: float) -> np.ndarray:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "Result", "load_sequence", "verdicts", "result_box", "HAND_EXAMPLES"]
@@ -65,7 +66,7 @@ class Conf:
     detector: str = "paper"
 
 
-confs = {"smoke": Conf(grid=6), "full": Conf(grid=8)}
+confs = Presets("bayes_memory experiment", {"smoke": Conf(grid=6), "full": Conf(grid=8)})
 
 
 @dataclass

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import KITTI, Table, cached, data_inputs, resolve_conf
 
 __all__ = ["BANDS", "CalibrationConf", "confs", "diagnostics", "ground_roughness", "image_keypoints", "main",
@@ -97,11 +98,11 @@ class CalibrationConf:
     overrides: tuple[tuple[str, object], ...] = field(default_factory=tuple)
 
 
-confs: dict[str, CalibrationConf] = {
+confs: Presets[CalibrationConf] = Presets("calibration experiment", {
     "test": CalibrationConf(frames_per_town=3, pipeline="fast"),
     "smoke": CalibrationConf(frames_per_town=4, pipeline="fast"),
     "full": CalibrationConf(seeds=(0, 1, 2, 3, 4, 5), frames_per_town=8),
-}
+})
 
 
 # --------------------------------------------------------------------------- statistics

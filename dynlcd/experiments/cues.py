@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, cached, kitti_inputs, resolve_conf, weights_inputs
 
@@ -74,10 +75,10 @@ class CuesConf:
     track_radii: tuple[float, ...] = (0.6, 1.0, 1.5)
 
 
-confs: dict[str, CuesConf] = {
+confs: Presets[CuesConf] = Presets("cues experiment", {
     "smoke": CuesConf(table3="smoke", frames=40, fit_frames=10, extractor="builtin"),
     "full": CuesConf(),
-}
+})
 
 
 def _readings(results, poses, fit_frames: int, radii=()) -> dict:

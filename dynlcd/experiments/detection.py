@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
@@ -50,7 +51,7 @@ class Conf:
     ridge: float = 0.01
 
 
-confs = {"smoke": Conf(extractors=("builtin",)), "full": Conf(extractors=("alike-t", "builtin"))}
+confs = Presets("detection experiment", {"smoke": Conf(extractors=("builtin",)), "full": Conf(extractors=("alike-t", "builtin"))})
 #: The fused q "separates dynamic features" (the paper's qualitative claim,
 #: Fig. 3) when its ROC AUC, moving vs static, reaches this bar.
 Q_AUC_BAR = 0.7

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import _paired, table3
 from dynlcd.experiments._base import Table, resolve_conf
 
@@ -95,12 +96,12 @@ class Fig7Conf:
             raise ValueError(f"rows: the curve needs {missing}")
 
 
-confs: dict[str, Fig7Conf] = {
+confs: Presets[Fig7Conf] = Presets("fig7 experiment", {
     "test": Fig7Conf(base="test", tables=(), points=DENSITIES[:1] + DENSITIES[3:]),
     "smoke": Fig7Conf(base="smoke", tables=("smoke-kitti-like", "smoke"), points=DENSITIES[:1] + DENSITIES[3:]),
     # two towns a point (the first two of Table 3's three): about 140 loop queries each
     "full": Fig7Conf(base="full", seeds=(201, 202)),
-}
+})
 
 
 def point_confs(conf: Fig7Conf | str) -> list[tuple[str, table3.Table3Conf]]:

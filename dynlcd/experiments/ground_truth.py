@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import KITTI, data_inputs, resolve_conf
 from dynlcd.experiments._pages import run_page
 
@@ -48,7 +49,7 @@ class Conf:
     synth_frames: int = 3000
 
 
-confs = {"smoke": Conf(), "full": Conf()}
+confs = Presets("ground_truth experiment", {"smoke": Conf(), "full": Conf()})
 
 
 def figure_eight(n: int) -> np.ndarray:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dynlcd import cache
+from dynlcd._presets import Presets
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import resolve_conf
 
@@ -67,11 +68,11 @@ class KittiTrajectoryConf:
     data_root: str | None = None
 
 
-confs: dict[str, KittiTrajectoryConf] = {
+confs: Presets[KittiTrajectoryConf] = Presets("kitti_trajectory experiment", {
     "smoke": KittiTrajectoryConf(frames=1700, step=12.0, pipeline="fast", n_boot=200,
                                  traffic=HIGH_DYNAMIC[:-3] + table3.QUICK),
     "full": KittiTrajectoryConf(frames=1700, step=8.0),
-}
+})
 
 
 def _poses_file(conf: KittiTrajectoryConf, root: Path, cache_dir) -> tuple[Path, int, float, np.ndarray]:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
@@ -61,7 +62,7 @@ class Conf:
     seed: int = 0
 
 
-confs = {"smoke": Conf(kitti_frames=2, synth_frames=2), "full": Conf(kitti_frames=5, synth_frames=6)}
+confs = Presets("local_features experiment", {"smoke": Conf(kitti_frames=2, synth_frames=2), "full": Conf(kitti_frames=5, synth_frames=6)})
 #: "Suitable for online operation": ALIKE-t keeps up with KITTI's 10 Hz camera
 #: (seconds per frame at most this).
 REALTIME_S_PER_FRAME = 0.1

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import resolve_conf
 from dynlcd.experiments._pages import run_page
 
@@ -46,7 +47,7 @@ class Conf:
     seed: int = 0
 
 
-confs = {"smoke": Conf(frames=1000), "full": Conf(frames=3000)}
+confs = Presets("metric_readings experiment", {"smoke": Conf(frames=1000), "full": Conf(frames=3000)})
 
 
 def retrieval_example(frames: int = 1500, noise: float = 0.25, k_max: int = 100, seed: int = 0):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
@@ -50,7 +51,7 @@ class Conf:
     epochs: int = 6
 
 
-confs = {"smoke": Conf(epochs=3), "full": Conf(epochs=8)}
+confs = Presets("netvlad_readings experiment", {"smoke": Conf(epochs=3), "full": Conf(epochs=8)})
 
 
 def triplet_demo(seed: int = 0, epochs: int = 6, *, progress: bool = False) -> dict:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd import cache
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "grid_configs", "inputs", "load_corridor", "load_synthetic", "places", "DATASETS"]
@@ -97,10 +98,10 @@ class Conf:
     detector: str = "rtabmap"
 
 
-confs = {
+confs = Presets("partition_surface experiment", {
     "smoke": Conf(counts=(4, 8), coverages=(1.0, 2.0), surf_thresholds=(100.0,), synth_frames=130, synth_step=2.0),
     "full": Conf(counts=(4, 8, 20), coverages=(1.0, 2.0, 3.0)),
-}
+})
 
 
 def grid_configs(conf: Conf):

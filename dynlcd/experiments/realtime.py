@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "NAME"]
@@ -52,7 +53,7 @@ class Conf:
     weights: str | None = None
 
 
-confs = {"smoke": Conf(n_boot=200), "full": Conf()}
+confs = Presets("realtime experiment", {"smoke": Conf(n_boot=200), "full": Conf()})
 
 
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

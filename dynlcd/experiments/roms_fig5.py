@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import roms_table2
 from dynlcd.experiments._base import Table, cached, grid, resolve_conf, sweep
 
@@ -50,10 +51,10 @@ class Conf:
     scores: tuple = ("paper", "diagonal")
 
 
-confs = {
+confs = Presets("roms_fig5 experiment", {
     "full": Conf(),
     "smoke": Conf(table2=roms_table2.confs["smoke"], modalities=("hog", "intensity")),
-}
+})
 
 _KEEP = ("score", "f1", "f2", "lam1", "lam2", "s", "r100", "k100", "n", "ci_lo", "ci_hi", "ap", "acc", "alt_r100",
          "alt_k100", "certified", "n_solves", "gap_max", "cert_r100", "cert_k100", "cert_n", "curve")

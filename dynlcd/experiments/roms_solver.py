@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "random_problem"]
@@ -67,7 +68,7 @@ class Conf:
     seed: int = 0
 
 
-confs = {"full": Conf(), "smoke": Conf(m=40, n=80, trials=1)}
+confs = Presets("roms_solver experiment", {"full": Conf(), "smoke": Conf(m=40, n=80, trials=1)})
 
 #: Regulariser versions checked (λ1, λ2).
 VERSIONS = {"l21": (0.2, 0.0), "g1": (0.0, 0.2), "full": (0.1, 0.2)}

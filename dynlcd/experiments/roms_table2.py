@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, resolve_conf
 from dynlcd.experiments._search import Axis, round_sig, search
 
@@ -147,12 +148,12 @@ class Conf:
     seed: int = 0
 
 
-confs = {
+confs = Presets("roms_table2 experiment", {
     "full": Conf(),
     "smoke": Conf(places=150, modality_sets=(("hog",), ("intensity", "hog")), pca_grid=(16,), seq_lens=(5, 10),
                   s_ref=5, s_limit=10, lambda_fractions=fraction_grid(0.03, 0.3, 3), max_extensions=1,
                   n_val_queries=16, n_test_queries=24),
-}
+})
 
 
 def _check_conf(conf: Conf) -> None:

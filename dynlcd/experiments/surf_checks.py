@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import KITTI, Table, cached, data_inputs, resolve_conf
 
 __all__ = ["Conf", "confs", "main", "Result", "METHODS", "change_image", "load_frames", "verdicts", "result_box"]
@@ -61,10 +62,10 @@ class Conf:
     threshold: float = 100.0
 
 
-confs = {
+confs = Presets("surf_checks experiment", {
     "smoke": Conf(kitti_frames=(0,), rotations=(0, 45), scales=(1.5,), viewpoints=(0.3,), blurs=(2.0,), gains=(0.5,)),
     "full": Conf(),
-}
+})
 
 
 @dataclass

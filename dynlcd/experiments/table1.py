@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import partition_surface, place_cv
 from dynlcd.experiments._base import Table, resolve_conf
 
@@ -77,10 +78,10 @@ class Conf:
     seed: int = 0
 
 
-confs = {
+confs = Presets("table1 experiment", {
     "smoke": Conf(surface=partition_surface.confs["smoke"], n_boot=500),
     "full": Conf(surface=partition_surface.confs["full"]),
-}
+})
 
 
 def conf_for(conf: Conf | str = "smoke", *, data_root: str | None = None) -> Conf:

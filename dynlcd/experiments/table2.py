@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import Table, cached, resolve_conf
 
@@ -50,10 +51,10 @@ class Table2Conf:
     mapclosures_map_ranges: tuple[float, ...] = (100.0, 50.0, 25.0)
 
 
-confs: dict[str, Table2Conf] = {
+confs: Presets[Table2Conf] = Presets("table2 experiment", {
     "smoke": Table2Conf(table3="smoke", baselines=("Scan Context",), n_boot=200),
     "full": Table2Conf(table3="full"),
-}
+})
 
 
 def _baseline_town(conf: Table2Conf, t3: table3.Table3Conf, seed: int) -> dict:

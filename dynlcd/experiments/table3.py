@@ -80,6 +80,7 @@ from typing import Any
 import numpy as np
 
 from dynlcd import cache
+from dynlcd._presets import Presets
 from dynlcd.experiments import _paired
 from dynlcd.experiments._base import Table, cached, resolve_conf, sweep, weights_inputs
 from dynlcd.experiments._odometry import OdometryNoise, noisy_poses, pose_errors
@@ -203,7 +204,7 @@ QUICK = (("camera.width", 310), ("camera.height", 94), ("camera.fx", 179.7), ("c
 #: the rows a quick run computes (no verification rows: each needs its own RANSAC checks)
 QUICK_ROWS = tuple(r for r in ROWS if r not in ("oracle-moving+churn+ransac",))
 
-confs: dict[str, Table3Conf] = {
+confs: Presets[Table3Conf] = Presets("table3 experiment", {
     "test": Table3Conf(test_seeds=(201,), frames=70, pipeline="fast", n_boot=200, overrides=QUICK, val_frames=30),
     "smoke": Table3Conf(test_seeds=(201,), frames=84, pipeline="fast", n_boot=200, overrides=QUICK, val_frames=40,
                         rows=QUICK_ROWS),
@@ -213,7 +214,7 @@ confs: dict[str, Table3Conf] = {
     "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000, val_frames=100),
     "full-kitti-like": Table3Conf(preset="kitti-like", test_seeds=(201, 202, 203), frames=200, n_boot=1000,
                                   val_frames=100),
-}
+})
 
 
 # --------------------------------------------------------------------------- per-keypoint labels

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import _paired, table3
 from dynlcd.experiments._base import Table, resolve_conf
 from dynlcd.experiments._odometry import OdometryNoise
@@ -89,14 +90,14 @@ class RealtimeTablesConf:
             raise ValueError(f"rows: {bad} need towns of their own (validation towns, an empty world)")
 
 
-confs: dict[str, RealtimeTablesConf] = {
+confs: Presets[RealtimeTablesConf] = Presets("table3_realtime experiment", {
     "test": RealtimeTablesConf(base="test", camera="base"),
     # the smoke towns under the tables' own pipeline (ALIKE-T, 2 rotations) as the reference
     "smoke": RealtimeTablesConf(base="smoke", reference="town", camera="base"),
     # one KITTI-size town: about 7 CPU min from a cold cache; see book/conventions.md
     "full": RealtimeTablesConf(base="full", test_seeds=(201,)),
     "full-all-towns": RealtimeTablesConf(base="full"),
-}
+})
 
 
 def run_confs(conf: RealtimeTablesConf | str) -> dict[str, table3.Table3Conf]:

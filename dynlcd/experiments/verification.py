@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynlcd._presets import Presets
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
@@ -47,7 +48,7 @@ class Conf:
     seed: int = 0
 
 
-confs = {"smoke": Conf(trials=5), "full": Conf(trials=20)}
+confs = Presets("verification experiment", {"smoke": Conf(trials=5), "full": Conf(trials=20)})
 
 
 def ransac_vs_opencv(trials: int = 20, seed: int = 0) -> list[dict]:

@@ -46,7 +46,7 @@ ALIKE_VARIANTS = ("alike-t", "alike-s", "alike-n", "alike-l")
 EXTRACTORS = (*ALIKE_VARIANTS, "builtin", "surf", "usurf", "surf128", "surf-rtabmap", "grid")
 
 #: Factory names of :class:`dynlcd.features.surf.Surf` -> its preset in :data:`dynlcd.features.surf.PRESETS`.
-_SURF_PRESETS = {"surf": "surf", "usurf": "usurf", "surf128": "surf128", "surf-rtabmap": "rtabmap"}
+_SURF_EXTRACTORS = {"surf": "surf", "usurf": "usurf", "surf128": "surf128", "surf-rtabmap": "rtabmap"}
 
 
 def get_extractor(name: str, **kw) -> Extractor:
@@ -95,10 +95,10 @@ def get_extractor(name: str, **kw) -> Extractor:
         from dynlcd.features.builtin import Builtin
 
         return Builtin(**kw)
-    elif key in _SURF_PRESETS:
+    elif key in _SURF_EXTRACTORS:
         from dynlcd.features.surf import Surf
 
-        return Surf(_SURF_PRESETS[key], **kw)
+        return Surf(_SURF_EXTRACTORS[key], **kw)
     elif key == "grid":
         from dynlcd.features.grid import GridSurf
 

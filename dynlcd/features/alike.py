@@ -38,6 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dynlcd._presets import Presets
 from dynlcd.features import ALIKE_WEIGHTS_ENV, resolve_weights
 from dynlcd.features.base import Features, check_image, check_points
 
@@ -71,12 +72,12 @@ class AlikeArch:
 
 
 #: The four published variants.
-ARCHS: dict[str, AlikeArch] = {
+ARCHS: Presets[AlikeArch] = Presets("ALIKE architecture", {
     "alike-t": AlikeArch(8, 16, 32, 64, 64, True),
     "alike-s": AlikeArch(8, 16, 48, 96, 96, True),
     "alike-n": AlikeArch(16, 32, 64, 128, 128, True),
     "alike-l": AlikeArch(32, 64, 128, 128, 128, False),
-}
+})
 
 
 # ----------------------------------------------------------------- network
