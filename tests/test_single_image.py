@@ -90,3 +90,31 @@ def test_on_table2_split_uses_the_sequence_matchers_test_queries(tmp_path, monke
     val = rows.where(part="validation", method="BRIEF-GIST")
     assert all(r["n"] == len(range(0, 18 - 4 + 1, 4)) for r in val)
     assert set(si.stored_curves(rows)) == set(si.METHODS)
+
+
+def _row(r100, low, method="BRIEF-GIST", part="test", k=None, n=100):
+    return dict(method=method, dataset="nordland", part=part, r100=r100, r100_low=low, r100_high=min(1.0, r100 + 0.05),
+                r100_k=round(r100 * n) if k is None else k, n=n, ap=0.1, data="Nordland test", settings="tiles 1")
+
+
+def test_near_zero_rule_passes_at_or_below_the_bar_and_fails_above():
+    # the rule: point estimate or lower Wilson bound at most NEAR_ZERO_PCT points
+    assert si.NEAR_ZERO_PCT == 5.0
+    assert si.near_zero(_row(0.0, 0.0)) and si.near_zero(_row(0.05, 0.02))
+    assert si.near_zero(_row(0.09, 0.049))  # the interval reaches 5 %: the data cannot tell it from ~0
+    assert not si.near_zero(_row(0.09, 0.051))
+    v = si.verdicts([_row(0.01, 0.0), _row(0.2, 0.15, method="FAB-MAP"), _row(0.5, 0.4, method=si.SANITY),
+                     _row(0.5, 0.4, part="validation")])
+    assert [(c["item"].rsplit(", ", 2)[1], c["status"]) for c in v] == [("BRIEF-GIST", "reproduced"),
+                                                                         ("FAB-MAP", "differs")]
+    assert "1/100" in v[0]["ours"] and v[1]["why"]
+    assert "Verdict: differs" in si.summary([_row(0.2, 0.15)]) and "Verdict: reproduced" in si.summary([_row(0.0, 0.0)])
+
+
+def test_without_test_rows_the_claim_is_not_reproducible_here():
+    v = si.verdicts([_row(0.0, 0.0, part="validation")])
+    assert [c["status"] for c in v] == ["not reproducible here"]
+    assert "not measured" in si.summary([])
+    from dynlcd import scorecard
+
+    assert scorecard.claim(**v[0]).status == "not reproducible here"  # a valid claim

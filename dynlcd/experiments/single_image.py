@@ -47,7 +47,8 @@ import numpy as np
 from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
-__all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval", "METHODS", "SANITY"]
+__all__ = ["SingleImageConf", "confs", "main", "on_table2_split", "stored_curves", "pr_curves", "wilson_interval",
+           "near_zero", "verdicts", "summary", "METHODS", "SANITY", "NEAR_ZERO_PCT"]
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,9 @@ log = logging.getLogger(__name__)
 METHODS = ("BRIEF-GIST", "FAB-MAP")
 #: A sanity row, not part of the claim: FAB-MAP's words compared by tf-idf cosine.
 SANITY = "BoW cosine (same words)"
+#: "About 0 %" recall at 100 % precision: at most this many percentage points (the point estimate or the
+#: lower Wilson bound), as for the Table II cells of the Nordland chapter.
+NEAR_ZERO_PCT = 5.0
 
 
 @dataclass(frozen=True)
@@ -488,3 +492,62 @@ def pr_curves(rows, dataset: str, part: str = "test") -> dict:
             c = np.asarray(r["correct"], bool)
             out[r["method"]] = metrics.pr_curve(np.asarray(r["score"], float), c, np.ones_like(c))
     return out
+
+
+def near_zero(row) -> bool:
+    """Whether a row's recall at 100 % precision cannot be told from "about 0 %".
+
+    True when the point estimate or the lower end of its Wilson interval is
+    at most :data:`NEAR_ZERO_PCT` percentage points.
+    """
+    return 100 * row["r100"] <= NEAR_ZERO_PCT or 100 * row["r100_low"] <= NEAR_ZERO_PCT
+
+
+def _claim_rows(rows) -> list:
+    return [r for r in rows if r["part"] == "test" and r["method"] in METHODS]
+
+
+def verdicts(result) -> list[dict]:
+    """The page's claims as keyword arguments of :func:`dynlcd.scorecard.claim`, one rule.
+
+    Per test row of :data:`METHODS` (a method on a dataset), "single-image
+    matching gets about 0 % recall at 100 % precision" is *reproduced* when
+    :func:`near_zero` holds (the data cannot tell it from about 0), else it
+    *differs* (the whole interval lies above :data:`NEAR_ZERO_PCT`). With no
+    test row (no real data folder) one claim says *not reproducible here*.
+    """
+    test = _claim_rows(result)
+    if not test:
+        return [dict(paper="002", item="Table II caption, single-image matching ~0 recall", paper_value="about 0 %",
+                     ours="not run", data="Nordland and the corridor not found in the data folder", settings="-",
+                     status="not reproducible here", why="the real data folder was not found")]
+    out = []
+    for r in test:
+        ok = near_zero(r)
+        out.append(dict(
+            paper="002", item=f"Table II caption, single-image matching ~0 recall, {r['method']}, {r['dataset']}",
+            paper_value="about 0 %",
+            ours=(f"{100 * r['r100']:.2f} % ({r['r100_k']}/{r['n']}, 95 % Wilson {100 * r['r100_low']:.1f}-"
+                  f"{100 * r['r100_high']:.1f} %), AP {r['ap']:.3f}"),
+            data=r["data"], settings=r["settings"] + f" (chosen on validation); reproduced unless the whole interval "
+                                                     f"is above {NEAR_ZERO_PCT:g} %",
+            status="reproduced" if ok else "differs",
+            why="" if ok else f"this single-image matcher keeps more than {NEAR_ZERO_PCT:g} % recall at 100 % precision"))
+    return out
+
+
+def summary(result) -> str:
+    """The page's one-sentence result: every test cell with its count and interval, and the overall verdict."""
+    test = _claim_rows(result)
+    cells = "; ".join(f"{r['method']} on {r['dataset']}: {100 * r['r100']:.1f} % ({r['r100_k']}/{r['n']}, 95 % CI "
+                      f"{100 * r['r100_low']:.1f}–{100 * r['r100_high']:.1f} %)" for r in test)
+    if not test:
+        verdict = "not measured: the real data folder was not found"
+    elif all(near_zero(r) for r in test):
+        verdict = (f"reproduced: no single-image matcher is shown to keep more than {NEAR_ZERO_PCT:g} % (point "
+                   f"estimate or the Wilson interval at or below {NEAR_ZERO_PCT:g} %)")
+    else:
+        verdict = (f"differs: a single-image matcher keeps more than {NEAR_ZERO_PCT:g} % recall at 100 % precision "
+                   "(the whole interval)")
+    return ("> **Result.** Paper (Table II caption): single-image matching gets about 0 % recall at 100 % precision. "
+            f"Ours, test parts: {cells or 'none'}. Verdict: {verdict}.")
