@@ -68,7 +68,7 @@ class Conf:
     seed: int = 0
 
 
-confs = Presets("roms_solver experiment", {"full": Conf(), "smoke": Conf(m=40, n=80, trials=1)})
+confs = Presets("roms_solver experiment", {"full": Conf(trials=1), "smoke": Conf(m=40, n=80, trials=1, gap_tol=1e-4)})
 
 #: Regulariser versions checked (λ1, λ2).
 VERSIONS = {"l21": (0.2, 0.0), "g1": (0.0, 0.2), "full": (0.1, 0.2)}

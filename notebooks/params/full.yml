@@ -52,15 +52,10 @@ synth_calibration: full   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
-roms_seed: 0   # used by: 30_roms_solver
 roms_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
+roms_solver_conf: full   # used by: 30_roms_solver
 gal_seq_conf: full   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_stretches: [[0, 894], [894, 894]]   # used by: 31_roms_nordland, 32_roms_parameters
-roms_solver_m: 128   # used by: 30_roms_solver
-roms_solver_n: 300   # used by: 30_roms_solver
-roms_solver_s: 10   # used by: 30_roms_solver
-roms_solver_trials: 1   # used by: 30_roms_solver
-roms_solver_gap_tol: 1.0e-05   # used by: 30_roms_solver
 roms_synth_frames: 480   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
