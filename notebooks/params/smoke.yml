@@ -7,6 +7,7 @@ quick_frames: 70   # used by: 00_quickstart
 
 features_conf: smoke   # used by: 20_features
 metrics_conf: smoke   # used by: 12_metrics
+gt_conf: smoke   # used by: 11_ground_truth
 surf_conf: smoke   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
