@@ -25,7 +25,7 @@ import re
 import shutil
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -193,9 +193,7 @@ def _traffic(cfg: SynthConfig, world: World, route: Route, track: EgoTrack, mats
                        lane_width=cfg.world.lane_width, road_half_width=world.info["road_half_width"],
                        sidewalk_width=cfg.world.sidewalk_width, first_instance=first_instance, indoor=world.indoor,
                        traffic=cfg.traffic)
-    coarse = copy.deepcopy(cfg.lidar)
-    coarse.azimuth_resolution = 1.0
-    coarse.dropout = 0.0
+    coarse = replace(cfg.lidar, azimuth_resolution=1.0, dropout=0.0)  # configs are frozen
     Tr = velo_to_cam(cfg.camera.height_m, cfg.lidar.height_m)
     frames = np.unique(np.linspace(0, len(track) - 1, min(sample, len(track))).astype(int))
     w = World(prims=world.prims, materials=mats.arrays(), ground=world.ground, lamps=world.lamps,

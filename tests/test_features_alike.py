@@ -210,3 +210,18 @@ def test_sparse_head_equals_the_dense_map_at_pixels(variant, weights_dir, crop):
     assert sparse.describe_at(crop, np.zeros((0, 2))).shape == (0, sparse.dim)
     with pytest.raises(ValueError, match="head: expected 'dense' or 'sparse', got 'half'"):
         Alike(variant, weights_dir, head="half")
+
+
+@pytest.mark.parametrize("head", ["dense", "sparse"])
+def test_prefetch_fills_the_cache_the_next_call_reads(head, weights_dir, crop):
+    # the public warm-up OnlineDetector runs on its worker thread (it read _encoded / _dense before)
+    ex = Alike("alike-t", weights_dir, head=head)
+    ref = Alike("alike-t", weights_dir, head=head)
+    assert ex._cache is None and ex._enc_cache is None
+    ex.prefetch(crop)
+    assert (ex._enc_cache if head == "sparse" else ex._cache) is not None
+    pts = np.array([[10.0, 12.0], [100.5, 40.25]], np.float32)
+    np.testing.assert_array_equal(ex.describe_at(crop, pts), ref.describe_at(crop, pts))
+    np.testing.assert_array_equal(ex.extract(crop).descriptors, ref.extract(crop).descriptors)
+    with pytest.raises(ValueError, match="image"):
+        ex.prefetch(np.zeros((4,), np.uint8))

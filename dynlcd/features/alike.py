@@ -509,6 +509,25 @@ class Alike:
         self._enc_cache = (key, maps, (hp, wp))
         return maps, (hp, wp)
 
+    def prefetch(self, image: np.ndarray) -> None:
+        """Run the network on ``image`` now and keep what the next call on the same image reads.
+
+        The encoder maps with ``head="sparse"`` (read by :meth:`describe_at`),
+        else the dense maps (:meth:`extract`, :meth:`dense`). Thread-safe
+        against those calls (each cache is one assignment), so a caller can
+        run the network for the next frame on another thread, as
+        :class:`dynlcd.pipeline.OnlineDetector` does while the BEV stage runs.
+
+        Parameters
+        ----------
+        image : ndarray, (H, W) or (H, W, 3), uint8 or float in [0, 1]
+        """
+        img = check_image(image, "image", channels=3)
+        if self.head == "sparse":
+            self._encoded(img)
+        else:
+            self._dense(img)
+
     def dense(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dense maps: ``scores (H, W)`` in (0, 1), ``descriptors (D, H, W)`` unit per pixel.
 

@@ -161,12 +161,9 @@ class OnlineDetector:
         if self._pool is not None:
             cam_in = pipe.camera_input(frame, self.calib)
             ex = pipe.extractor
-            if cam_in is not None and hasattr(ex, "_encoded"):
-                from dynlcd.features.base import check_image
-
-                img = check_image(cam_in[1], "image", channels=3)
-                warm = ex._encoded if getattr(ex, "head", "dense") == "sparse" else ex._dense
-                fut = self._pool.submit(_one_thread, warm, img)
+            if cam_in is not None and callable(getattr(ex, "prefetch", None)):
+                # the network for this image on the worker thread, while the BEV stage runs here
+                fut = self._pool.submit(_one_thread, ex.prefetch, cam_in[1])
         ff, bev_img = _timed_frame_features(pipe, frame, self.calib, sec, cpu, fut)
         return ff, bev_img, sec, cpu
 
