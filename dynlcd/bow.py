@@ -178,7 +178,8 @@ class Vocabulary:
         """All words so far, shape (n_words, dim), float32 (a view)."""
         return self._words[: self._n]
 
-    def _check(self, descriptors: np.ndarray) -> np.ndarray:
+    def check_descriptors(self, descriptors: np.ndarray) -> np.ndarray:
+        """``descriptors`` as ``(N, dim)`` float32, or a ValueError naming the expected shape."""
         from dynlcd._checks import as_array
 
         return as_array(descriptors, "descriptors", shape=(None, self.dim), kinds="f", dtype=np.float32)
@@ -192,7 +193,7 @@ class Vocabulary:
             Euclidean distances (not squared).
         ids : ndarray, shape (N, 2), int64 (``-1`` where fewer words exist)
         """
-        d = self._check(descriptors)
+        d = self.check_descriptors(descriptors)
         n = len(d)
         dist: np.ndarray = np.full((n, 2), np.inf)
         ids: np.ndarray = np.full((n, 2), -1, dtype=np.int64)
@@ -263,7 +264,7 @@ class Vocabulary:
         -------
         ndarray, shape (N,), int64
         """
-        d = self._check(descriptors)
+        d = self.check_descriptors(descriptors)
         if not add and self._n == 0:
             raise ValueError("vocabulary is empty: nothing to look descriptors up in (quantize with add=True first)")
         dist, ids = self.knn2(d)

@@ -453,7 +453,7 @@ class RtabmapDetector:
     def _cap(self, descriptors: np.ndarray, scores) -> np.ndarray:
         """At most ``max_features`` descriptors, the strongest first when ``scores`` are given."""
         n = self.config.max_features
-        d = self.vocabulary._check(descriptors)
+        d = self.vocabulary.check_descriptors(descriptors)
         if not n or len(d) <= n:
             return d
         if scores is None:

@@ -486,7 +486,7 @@ def test_describe_never_changes_a_layer_passed_in(run_result, world, small_confi
     from dynlcd.netvlad import NetVLADConfig
 
     pl, feats, _, _ = run_result
-    layer = pl._kmeans_layer(feats, 0)
+    layer = pl.kmeans_layer(feats, 0)
     before = layer.config
     assert before.weighting == "scale"
     params = {k: v.clone() for k, v in layer.state_dict().items()}

@@ -301,7 +301,7 @@ def _table1(conf, c, rules, method, cache_dir) -> dict | None:
         return None
     ref, qry, truth = data
     label = row["main_setting"]
-    ex = next(e for m, lab, e in partition_surface._extractors(sc, ref[0].shape) if m == method and lab == label)
+    ex = next(e for m, lab, e in partition_surface.extractors(sc, ref[0].shape) if m == method and lab == label)
     det = RtabmapDetector(ex.dim, rules, time_budget_ms=None)
     det.run(ref, extractor=ex)
     rep = replay(det, qry, traversals_truth(truth), rows=len(ref) + np.arange(len(qry)), extractor=ex, localize=True)

@@ -38,7 +38,8 @@ from dynlcd import cache
 from dynlcd._presets import Presets
 from dynlcd.experiments._base import Table, cached, data_inputs, resolve_conf
 
-__all__ = ["Conf", "confs", "main", "grid_configs", "inputs", "load_corridor", "load_synthetic", "places", "DATASETS"]
+__all__ = ["Conf", "confs", "main", "extractors", "grid_configs", "inputs", "load_corridor", "load_synthetic", "places",
+           "DATASETS"]
 
 log = logging.getLogger(__name__)
 
@@ -114,8 +115,12 @@ def grid_configs(conf: Conf):
     return [replace(g, coverage=float(cv)) for g in grids for cv in conf.coverages]
 
 
-def _extractors(conf: Conf, shape):
-    """(method, setting label, extractor) for every candidate that fits ``shape``."""
+def extractors(conf: Conf, shape):
+    """``(method, setting label, extractor)`` for every candidate of ``conf`` that fits an image of ``shape``.
+
+    The surface's candidates in its order (SURF thresholds, then the grids);
+    the Table I gallery rebuilds the chosen one from its label.
+    """
     from dynlcd.features.grid import GridSurf, setting_label
     from dynlcd.features.surf import Surf
 
@@ -242,9 +247,9 @@ def _jobs(conf: Conf) -> list[tuple[str, int]]:
     corridor, synth = _data(conf)
     jobs: list[tuple[str, int]] = []
     if corridor is not None:
-        jobs += [("real corridor", k) for k in range(len(_extractors(conf, corridor[0][0].shape)))]
+        jobs += [("real corridor", k) for k in range(len(extractors(conf, corridor[0][0].shape)))]
     if synth is not None:
-        jobs += [("synthetic corridor", k) for k in range(len(_extractors(conf, synth[0][0].shape)))]
+        jobs += [("synthetic corridor", k) for k in range(len(extractors(conf, synth[0][0].shape)))]
     return jobs
 
 
@@ -257,7 +262,7 @@ def _setting(job: tuple[str, int], *, conf: Conf, progress: bool = False) -> dic
     arr = lambda x: np.asarray(x if x is not None else [])  # noqa: E731  (run() fills every column)
     if dataset == "real corridor":
         ref, qry, truth = corridor
-        method, label, ex = _extractors(conf, ref[0].shape)[k]
+        method, label, ex = extractors(conf, ref[0].shape)[k]
         det = RtabmapDetector(ex.dim, conf.detector)
         m = det.run(ref, extractor=ex)
         mapping = dict(map_bad=int(arr(m.bad).sum()), map_merged=int(arr(m.merged).sum()), map_frames=len(ref),
@@ -265,7 +270,7 @@ def _setting(job: tuple[str, int], *, conf: Conf, progress: bool = False) -> dic
         res = det.run(qry, extractor=ex, localize=True)
     else:
         imgs, truth, _ = synth
-        method, label, ex = _extractors(conf, imgs[0].shape)[k]
+        method, label, ex = extractors(conf, imgs[0].shape)[k]
         res = RtabmapDetector(ex.dim, conf.detector).run(imgs, extractor=ex, progress=progress)
         mapping = dict(map_bad=int(arr(res.bad).sum()), map_merged=int(arr(res.merged).sum()), map_frames=len(imgs),
                        map_locations=int(len(np.unique(arr(res.location)))))

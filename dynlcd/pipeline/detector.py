@@ -400,8 +400,11 @@ class LoopPipeline:
             cache[key] = _kmeans_layer(feats, cfg, cfg.seed)
         return cache[key]
 
-    def _kmeans_layer(self, feats: Sequence[FrameFeatures], seed: int):
-        """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``."""
+    def kmeans_layer(self, feats: Sequence[FrameFeatures], seed: int):
+        """A NetVLAD layer (this config's K and reading) with k-means centres on ``vocab_frames`` of ``feats``.
+
+        The starting point of :func:`dynlcd.pipeline.train_netvlad`; not cached (see the run's own vocabulary).
+        """
         return _kmeans_layer(feats, self.config, seed)
 
     @computes

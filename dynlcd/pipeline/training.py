@@ -61,7 +61,7 @@ def train_netvlad(pipe: LoopPipeline, sequences, *, variant: str | None = None, 
         xyz[:, 0] += offset - xyz[:, 0].min()
         offset = xyz[:, 0].max() + 10.0 * triplet.neg_radius + 1.0  # no cross-sequence positives
         positions.append(xyz)
-    layer = pipe._kmeans_layer(feats, seed)
+    layer = pipe.kmeans_layer(feats, seed)
     history = train_triplet(layer, [x.desc for x in feats], np.concatenate(positions), weights=weights,
                             config=triplet, seed=seed, progress=pipe.progress if progress is None else progress)
     return layer, history
