@@ -14,7 +14,7 @@ from typing import Any
 
 from dynlcd.experiments._base import _plain, cached
 
-__all__ = ["run_page", "unplain", "data_root_or_none", "result_admonition"]
+__all__ = ["run_page", "unplain", "data_root_or_none", "result_admonition", "hand_claim"]
 
 _SPECIAL = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
@@ -69,3 +69,18 @@ def result_admonition(lines: list[str], verdicts: list[dict]) -> str:
         out.append(f"* **{v['item']}**: {v['status']}" + (f" ({v['why']})" if v.get("why") else "") + ".")
     out.append("```")
     return "\n".join(out)
+
+
+def hand_claim(paper: str, item: str, *, err: float, tol: float, paper_value: str, ours: str, data: str,
+               settings: str) -> dict:
+    """A claim checked on a hand-worked example: *reproduced* when the code is within ``tol`` of the hand values.
+
+    ``err`` is the largest absolute difference between the code and the
+    values worked out by hand; above ``tol`` (or NaN) the claim *differs*,
+    and the page says by how much. The keyword arguments of
+    :func:`dynlcd.scorecard.claim`.
+    """
+    ok = bool(err <= tol)
+    return dict(paper=paper, item=item, paper_value=paper_value, ours=ours, data=data, settings=settings,
+                status="reproduced" if ok else "differs",
+                why="" if ok else f"the code is {err:.1e} from the hand-worked values (tolerance {tol:g})")

@@ -14,7 +14,7 @@ from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "static_agreement", "verdicts", "NAME"]
+__all__ = ["Conf", "confs", "main", "static_agreement", "verdicts", "hand_examples", "HAND_TOL", "NAME"]
 
 NAME = "cross_path"
 Conf = DynConf
@@ -166,3 +166,37 @@ def verdicts(result: dict) -> list[dict]:
             data="KITTI 00 scan/image 000000", settings="BEV +-40 m, 0.4 m; P0, Tr of calib.txt",
             status="reproduced" if ok else "differs", why="" if ok else "a rotated calibration scores higher"))
     return out
+
+
+#: Eq. 1-2 on the hand-worked pairs: the code within this of the values by hand (float64 round-off).
+HAND_TOL = 1e-12
+
+
+def hand_examples() -> dict:
+    """Eq. 1 (L2 normalisation) and Eq. 2 (the cross-path score S1) on five pairs worked out by hand.
+
+    Returns
+    -------
+    dict
+        ``s1`` (5,) the code's S1, ``by_hand`` (5,), ``error`` the largest
+        difference (Eq. 1 and Eq. 2), and ``claims``: one
+        :func:`dynlcd.experiments._pages.hand_claim` per equation, each
+        *reproduced* within :data:`HAND_TOL`.
+    """
+    from dynlcd import dynamics, scorecard
+    from dynlcd.experiments._pages import hand_claim
+
+    f_bev = np.array([[3.0, 4.0], [1.0, 0.0], [1.0, 1.0], [0.0, 2.0], [0.0, 0.0]])
+    f_img = np.array([[6.0, 8.0], [-2.0, 0.0], [1.0, 0.0], [5.0, 0.0], [1.0, 0.0]])
+    by_hand = np.array([0.0, 1.0, (1 - 2 ** -0.5) / 2, 0.5, 0.5])
+    s1 = dynamics.cross_path_score(f_bev, f_img)
+    err2 = float(np.abs(s1 - by_hand).max())
+    eq1 = dynamics.l2_normalize(f_bev[:1])
+    err1 = float(np.abs(eq1 - [[3 / (5 + 1e-8), 4 / (5 + 1e-8)]]).max())
+    claims = [
+        hand_claim("001", "Eq. 1", err=err1, tol=HAND_TOL, paper_value=scorecard.paper_value("001", "Eq. 1"),
+                   ours=f"(3, 4) -> (3, 4)/(5 + 1e-8), error {err1:.1e}", data="hand-worked example", settings="c = 1e-8"),
+        hand_claim("001", "Eq. 2", err=err2, tol=HAND_TOL, paper_value=scorecard.paper_value("001", "Eq. 2"),
+                   ours=f"5 hand-worked pairs, max error {err2:.1e}", data="hand-worked example",
+                   settings="c = 1e-8; zero vector -> U = 0")]
+    return dict(s1=s1, by_hand=by_hand, error=max(err1, err2), claims=claims)

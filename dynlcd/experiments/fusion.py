@@ -18,7 +18,8 @@ from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "labelled_pair", "verdicts", "SCALES", "KITTI08_AUC_BAR", "NAME"]
+__all__ = ["Conf", "confs", "main", "labelled_pair", "verdicts", "hand_examples", "SCALES", "KITTI08_AUC_BAR", "HAND_TOL",
+           "DATA_DRIVEN_SPAN", "NAME"]
 
 NAME = "fusion"
 Conf = DynConf
@@ -155,3 +156,57 @@ def verdicts(result: dict) -> list[dict]:
                  f"bar: AUC q >= {KITTI08_AUC_BAR}",
         status="reproduced" if ok else "differs",
         why="" if ok else f"AUC q below {KITTI08_AUC_BAR}: two frames of history are too few to separate the persons")]
+
+
+#: Eq. 8-10 and the soft weight on the hand-worked example: the code within this of the values by hand.
+HAND_TOL = 1e-8
+#: "The posterior becomes data-driven": over every pair of cue values in [0, 1] with full-strength
+#: evidence, q spans at least this much of [0, 1] (reaches 0.1 and 0.9 when centred).
+DATA_DRIVEN_SPAN = 0.8
+
+
+def hand_examples() -> dict:
+    """Eq. 8-10 and the soft weight on a hand-worked example, and q over the unit square of cue values.
+
+    - Eq. 8-10: ``beta_fusion(0.8, 0.6, 0.5, 1.0) = 2 / 3.5`` and no evidence
+      gives 0.5, *reproduced* within :data:`HAND_TOL`;
+    - the soft weight ``w = 1 - q`` on that q, the same;
+    - "proportions as pseudo sample sizes" (the posterior becomes data-driven
+      as evidence accumulates): *reproduced* when, with the strengths at
+      their largest literal value (R = 1, ``strength_scale = 1``), q over the
+      unit square spans at least :data:`DATA_DRIVEN_SPAN`, else it *differs*
+      (the span at scale 10 is given beside it).
+
+    Returns
+    -------
+    dict
+        ``q`` and ``q0`` (no evidence), ``Q`` ``{scale: (101, 101) q over the unit square}`` (rows p_o,
+        columns p_x, 0 -> 1) and its ``ranges`` ``{scale: (min, max)}`` for scales 1 and 10, ``claims``.
+    """
+    from dynlcd import dynamics, scorecard
+    from dynlcd.experiments._pages import hand_claim
+
+    q, q0 = float(dynamics.beta_fusion(0.8, 0.6, 0.5, 1.0)), float(dynamics.beta_fusion(0.9, 0.1, 0.0, 0.0))
+    err = max(abs(q - 2 / 3.5), abs(q0 - 0.5))
+    w = float(dynamics.soft_weight(q))
+    px, po = np.meshgrid(np.linspace(0, 1, 101), np.linspace(0, 1, 101))
+    Q = {scale: dynamics.beta_fusion(px, po, scale, scale) for scale in (1.0, 10.0)}
+    ranges = {scale: (float(v.min()), float(v.max())) for scale, v in Q.items()}
+    span = ranges[1.0][1] - ranges[1.0][0]
+    driven = span >= DATA_DRIVEN_SPAN
+    claims = [
+        hand_claim("001", "Eq. 8-10", err=err, tol=HAND_TOL, paper_value=scorecard.paper_value("001", "Eq. 8-10"),
+                   ours=f"hand example q = {q:.6f} (2/3.5); no evidence -> {q0:.6f}", data="hand-worked example",
+                   settings="alpha0 = beta0 = 1, c = 1e-8"),
+        hand_claim("001", "Sec. 2.3, soft weight", err=abs(w - (1 - q)), tol=HAND_TOL,
+                   paper_value=scorecard.paper_value("001", "Sec. 2.3, soft weights"),
+                   ours=f"w = {w:.6f} for q = {q:.6f}", data="hand-worked example", settings="-"),
+        dict(paper="001", item="Sec. 2.3, proportions as pseudo sample sizes",
+             paper_value="posterior becomes data-driven as evidence accumulates",
+             ours=(f"with R in [0, 1], q stays in [{ranges[1.0][0]:.2f}, {ranges[1.0][1]:.2f}]; scale 10: "
+                   f"[{ranges[10.0][0]:.2f}, {ranges[10.0][1]:.2f}]"),
+             data="Eq. 8-10 over the unit square", settings=f"alpha0 = beta0 = 1; bar: q spans >= {DATA_DRIVEN_SPAN:g}",
+             status="reproduced" if driven else "differs",
+             why="" if driven else ("proportions never exceed 1, so the evidence cannot outweigh the Beta(1, 1) prior; "
+                                    "scale exposed as strength_scale"))]
+    return dict(q=q, q0=q0, Q=Q, ranges=ranges, claims=claims)

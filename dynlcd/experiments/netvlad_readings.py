@@ -11,6 +11,7 @@ loss on a toy two-lap sequence (:func:`triplet_demo`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from dynlcd._presets import Presets
 from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "triplet_demo", "SCANS", "NAME"]
+__all__ = ["Conf", "confs", "main", "triplet_demo", "verdicts", "SCANS", "UNCHANGED_TOL", "NAME"]
 
 NAME = "netvlad_readings"
 #: Column headers of the table.
@@ -169,3 +170,41 @@ def main(conf: Conf | str = "smoke", *, cache_dir=None, progress: bool = False, 
     return run_page(NAME, conf, lambda keep: _compute(conf, keep, progress), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root),
                                             *(p for seq, idx in SCANS for p in kitti_inputs(conf.data_root, seq, idx))])
+
+
+#: A descriptor "unchanged" by uniform weights: no entry moves by more than this (float32 round-off).
+UNCHANGED_TOL = 1e-5
+
+
+def verdicts(result: dict, conf: Conf | str = "smoke") -> list[dict]:
+    """Page 26's claim on the two soft-weight readings, as keyword arguments of :func:`dynlcd.scorecard.claim`.
+
+    "Soft weights applied before NetVLAD (f~ = w f)" is *reproduced* when,
+    on the real scans, a uniform weight of 0.5 leaves the ``contribution``
+    reading's descriptors unchanged (within :data:`UNCHANGED_TOL`) and
+    moves the ``scale`` reading's (the two readings differ as the
+    conventions page says), else it *differs*; no claim without the data.
+    """
+    real = result.get("real")
+    if not real:
+        return []
+    c = resolve_conf(conf, confs)
+    change = {r["reading"]: r["change_vs_none"] for r in real["rows"] if r["weights"] == "uniform 0.5"}
+    ok = change.get("contribution", math.inf) <= UNCHANGED_TOL < change.get("scale", 0.0)
+    scans = ", ".join(sorted({s["scan"] for s in real["scans"]}))
+    return [dict(
+        paper="001", item="Sec. 2.2-2.4: soft weights applied before NetVLAD (f~ = w f)",
+        paper_value=_paper_value(),
+        ours=(f"both readings implemented; a uniform w = 0.5 changes the 'contribution' reading by "
+              f"{change.get('contribution', math.nan):.1e} and the 'scale' reading by {change.get('scale', math.nan):.1e}"
+              " (table below)"),
+        data=f"KITTI odometry real scans {scans}, {real['extractor']} on BEV",
+        settings=f"K={c.clusters}, k-means seed {c.seed}, alpha from the data; unchanged: <= {UNCHANGED_TOL:g}",
+        status="reproduced" if ok else "differs",
+        why="" if ok else "a uniform weight does not separate the two readings as stated")]
+
+
+def _paper_value() -> str:
+    from dynlcd import scorecard
+
+    return scorecard.paper_value("001", "Sec. 2.3, soft weights")

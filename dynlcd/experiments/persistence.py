@@ -16,7 +16,7 @@ from dynlcd.experiments._base import kitti_inputs, resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "LAMBDAS", "NAME"]
+__all__ = ["Conf", "confs", "main", "verdicts", "hand_examples", "fresh_cell_s2", "LAMBDAS", "HAND_TOL", "NEUTRAL", "NAME"]
 
 NAME = "persistence"
 Conf = DynConf
@@ -96,3 +96,75 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root), *kitti_inputs(conf.data_root, "00", [0]),
                                             conf.synth_root])
+
+
+#: Eq. 3-5 on the hand-worked 3-cell example: the code within this of the values by hand.
+HAND_TOL = 1e-7
+#: An unbiased prior reads this dynamic probability on a fresh cell (neither static nor dynamic).
+NEUTRAL = 0.5
+
+
+def fresh_cell_s2() -> tuple[float, float]:
+    """S2 of a never-seen cell: the paper's prior H0 = M0 = 0.5, and the neutral M0 = 1 (``init_exposure``)."""
+    from dynlcd import dynamics
+
+    return (float(dynamics.PersistenceGrid((1,)).s2()[0]),
+            float(dynamics.PersistenceGrid((1,), init_exposure=1.0).s2()[0]))
+
+
+def verdicts(result: dict) -> list[dict]:
+    """The claims of page 22 that its measurements decide, as keyword arguments of :func:`dynlcd.scorecard.claim`.
+
+    - "H0 = M0 = 0.5 is a prior unbiased toward static or dynamic" is
+      *reproduced* when a fresh cell's first reading ``1 - S2`` under that
+      prior is :data:`NEUTRAL` (0.5), else it *differs* (the neutral M0 = 1
+      reading is given beside it).
+    - "Z = 1 if S_bev > 0" as a hit indicator is *reproduced* when some BEV
+      cells score 0 (the test separates cells), *differs* when every cell
+      scores above 0 (a sigmoid output: every cell would be hit); no claim
+      without the KITTI scan and ALIKE (``score_map`` None).
+    """
+    prior, neutral = fresh_cell_s2()
+    unbiased = abs((1 - prior) - NEUTRAL) <= 1e-6  # Eq. 5's c = 1e-8 moves the reading by about 1e-8
+    out = [dict(paper="001", item="Sec. 2.2, initialisation H0 = M0 = 0.5",
+                paper_value="a prior unbiased toward static or dynamic",
+                ours=f"first read p = {1 - prior:.2g} (S2 = {prior:.2g}); M0 = 1 gives p = {1 - neutral:.2g}",
+                data="Eq. 5 at t = 1", settings="H0 = M0 = 0.5, c = 1e-8",
+                status="reproduced" if unbiased else "differs",
+                why="" if unbiased else (f"H0/M0 = 1, so a fresh cell reads p = {1 - prior:.2g}, not {NEUTRAL:g}; kept as "
+                                         "the default, M0 exposed as init_exposure"))]
+    sm = result.get("score_map")
+    if sm:
+        every = sm["share_positive"] >= 1.0
+        out.append(dict(
+            paper="001", item="Eq. 3, Z = 1 if S_bev > 0", paper_value="binary hit indicator from the ALIKE BEV score",
+            ours=f"{sm['share_positive']:.1%} of cells have S_bev > 0 (min {sm['min']:.1e})"
+                 + (": every cell hit" if every else ""),
+            data="KITTI 00 scan 000000 BEV", settings=f"{sm['extractor']} score map (sigmoid)",
+            status="differs" if every else "reproduced",
+            why="a sigmoid is never 0; hits are taken as cells holding a detected keypoint instead" if every else ""))
+    return out
+
+
+def hand_examples() -> dict:
+    """Eq. 3-5 (hits, exposures, forgetting, S2) on a 3-cell, 3-step example worked out by hand.
+
+    Returns
+    -------
+    dict
+        ``reads`` (3, 3) the code's S2 per step, ``by_hand`` (3, 3),
+        ``error`` and ``claims`` (one, *reproduced* within :data:`HAND_TOL`).
+    """
+    from dynlcd import dynamics, scorecard
+    from dynlcd.experiments._pages import hand_claim
+
+    g = dynamics.PersistenceGrid((3,), forgetting=0.9, init=0.5)
+    reads = [g.update(np.array([True, False, False]), np.array([True, True, False]))]
+    reads.append(g.update(np.zeros(3, bool), np.ones(3, bool)))
+    reads.append(g.update(np.zeros(3, bool), np.ones(3, bool)))
+    by_hand = np.array([[0, 0, 0], [0, 1 - 0.45 / 1.45, 0], [1 - 1.305 / 2.305, 1 - 0.405 / 2.305, 1 - 0.45 / 1.45]])
+    err = float(np.abs(np.array(reads) - by_hand).max())
+    claim = hand_claim("001", "Eq. 3-5", err=err, tol=HAND_TOL, paper_value=scorecard.paper_value("001", "Eq. 3-5"),
+                       ours=f"3-cell, 3-step hand example (max error {err:.1e})", data="hand-worked example",
+                       settings="lam = 0.9, c = 1e-8; counts change only in exposed cells")
+    return dict(reads=np.array(reads), by_hand=by_hand, error=err, claims=[claim])

@@ -15,7 +15,7 @@ from dynlcd.experiments._base import resolve_conf, weights_inputs
 from dynlcd.experiments._dyn import DynConf, dyn_confs, synthetic_run
 from dynlcd.experiments._pages import run_page
 
-__all__ = ["Conf", "confs", "main", "jitter", "GAMMAS", "NAME"]
+__all__ = ["Conf", "confs", "main", "jitter", "hand_examples", "GAMMAS", "HAND_TOL", "NAME"]
 
 NAME = "rank_ema"
 Conf = DynConf
@@ -86,3 +86,48 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
     conf = resolve_conf(conf, confs)
     return run_page(NAME, conf, lambda keep: _compute(conf, keep), cache_dir=cache_dir, use_cache=use_cache,
                     figures=figures, inputs=[*weights_inputs(conf.data_root), conf.synth_root])
+
+
+#: Eq. 6-7 on the hand-worked examples: the code within this of the values by hand (and of scipy's ranks).
+HAND_TOL = 1e-12
+
+
+def hand_examples(seed: int = 0) -> dict:
+    """Eq. 6 (rank ECDF, ties by average rank) and Eq. 7 (per-cell EMA) on examples worked out by hand.
+
+    Eq. 6: four scores with a tie, 1000 tied integer scores against
+    ``scipy.stats.rankdata(method="average") / N``, and invariance under
+    three monotone transforms. Eq. 7: 0.5 -> 0.55 -> 0.595 for a cell seen
+    twice with value 1 (gamma 0.9), and 0.45 for a new cell seen with 0.
+
+    Returns
+    -------
+    dict
+        ``ecdf`` (the four-score example), ``ema`` (the three steps),
+        ``errors`` per check and ``claims`` (Eq. 6, Eq. 7), each *reproduced*
+        when every error of its equation is within :data:`HAND_TOL`.
+    """
+    from scipy.stats import rankdata
+
+    from dynlcd import dynamics, scorecard
+    from dynlcd.experiments._pages import hand_claim
+
+    p = dynamics.rank_ecdf(np.array([10.0, 30.0, 20.0, 20.0]))
+    x = np.random.default_rng(seed).integers(0, 20, size=1000).astype(float)
+    errors = {"hand": float(np.abs(p - [0.25, 1.0, 0.625, 0.625]).max()),
+              "scipy": float(np.abs(dynamics.rank_ecdf(x) - rankdata(x, method="average") / len(x)).max()),
+              "monotone": float(max(np.abs(dynamics.rank_ecdf(f(x)) - dynamics.rank_ecdf(x)).max()
+                                    for f in (np.exp, np.sqrt, lambda v: -1 / (v + 1))))}
+    e = dynamics.Ema(gamma=0.9, init=0.5)
+    steps = [float(e.update([1.0], keys=[7])[0]), *e.update([1.0, 0.0], keys=[7, 8]).tolist()]
+    errors["ema"] = float(np.abs(np.array(steps) - [0.55, 0.595, 0.45]).max())
+    claims = [
+        hand_claim("001", "Eq. 6", err=max(errors["hand"], errors["scipy"], errors["monotone"]), tol=HAND_TOL,
+                   paper_value=scorecard.paper_value("001", "Eq. 6"),
+                   ours=(f"hand example within {errors['hand']:.0e}; equals scipy rankdata/N (max error "
+                         f"{errors['scipy']:.0e}); invariant to 3 monotone transforms (max change {errors['monotone']:.0e})"),
+                   data="hand-worked example, 1000 tied integer scores", settings="ties by average rank"),
+        hand_claim("001", "Eq. 7", err=errors["ema"], tol=HAND_TOL, paper_value=scorecard.paper_value("001", "Eq. 7"),
+                   ours=f"0.5 -> {steps[0]:.4g} -> {steps[1]:.4g} and a new key {steps[2]:.4g} (by hand 0.55, 0.595, 0.45)",
+                   data="hand-worked example", settings="per world cell; same-cell values averaged first")]
+    return dict(ecdf=p, ema=steps, errors=errors, claims=claims)
