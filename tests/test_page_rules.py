@@ -74,3 +74,15 @@ def test_netvlad_readings_separate_under_uniform_weights(contribution, scale, st
     v = netvlad_readings.verdicts(_real(contribution, scale), "smoke")
     assert _valid(v) == [status] and "builtin on BEV" in v[0]["data"]
     assert netvlad_readings.verdicts({"real": None}) == []
+
+
+def test_detection_summary_counts_literal_s1_below_chance():
+    from dynlcd.experiments import detection
+
+    def row(reading, s1, ratio):
+        return dict(exposure="fov", extractor="builtin", ratio=ratio, reading=reading, s1=s1, s2=0.6, q=0.55,
+                    u_static=0.2, u_shuffled=0.1)
+
+    rows = [row("literal", 0.4, 0.1), row("projected", 0.7, 0.1), row("literal", 0.5, 0.3), row("projected", 0.7, 0.3)]
+    s = detection.summary(rows)
+    assert s["n"] == 2 and s["n_s1_literal_below_chance"] == 1  # 0.5 is chance, not below it

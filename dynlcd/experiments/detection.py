@@ -81,7 +81,10 @@ def static_agreement(runs, projection=None, seed: int = 0) -> tuple[float, float
 
 
 def summary(rows: list[dict]) -> dict:
-    """Counts over the FOV-exposure rows: where literal and projected Eq. 2 help or hurt the fused q."""
+    """Counts over the FOV-exposure rows: where literal and projected Eq. 2 help or hurt the fused q.
+
+    ``n_s1_literal_below_chance`` counts the cases whose literal S1 ranks worse than chance (AUC < 0.5).
+    """
     fov = [r for r in rows if r["exposure"] == "fov"]
     lit = {(r["extractor"], r["ratio"]): r for r in fov if r["reading"] == "literal"}
     prj = {(r["extractor"], r["ratio"]): r for r in fov if r["reading"] == "projected"}
@@ -91,6 +94,7 @@ def summary(rows: list[dict]) -> dict:
         s2=[lit[k]["s2"] for k in keys],
         gap_literal=[lit[k]["u_static"] - lit[k]["u_shuffled"] for k in keys],
         gap_projected=[prj[k]["u_static"] - prj[k]["u_shuffled"] for k in keys],
+        n_s1_literal_below_chance=sum(lit[k]["s1"] < 0.5 for k in keys),
         n_literal_q_below_s2=sum(lit[k]["q"] < lit[k]["s2"] for k in keys),
         n_projected_q_above_literal=sum(prj[k]["q"] > lit[k]["q"] for k in keys),
         n_projected_q_above_s2=sum(prj[k]["q"] > prj[k]["s2"] for k in keys),
