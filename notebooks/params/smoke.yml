@@ -7,6 +7,7 @@ quick_frames: 70   # used by: 00_quickstart
 
 features_conf: smoke   # used by: 20_features
 metrics_conf: smoke   # used by: 12_metrics
+gt_conf: smoke   # used by: 11_ground_truth
 surf_conf: smoke   # used by: 40_surf
 dyn_frames: 20   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
 dyn_ratio: 0.3   # used by: 21_dyn_crosspath, 22_dyn_persistence, 23_dyn_rank_ema, 24_dyn_fusion
@@ -53,15 +54,10 @@ synth_calibration: smoke   # used by: 10_synthetic_world
 cli_frames: 70   # used by: 29_run_and_eval
 cli_seed: 101   # used by: 29_run_and_eval
 cli_config: fast   # used by: 29_run_and_eval
-roms_seed: 0   # used by: 30_roms_solver
 roms_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
+roms_solver_conf: smoke   # used by: 30_roms_solver
 gal_seq_conf: smoke   # used by: 31_roms_nordland, 32_roms_parameters, 33_roms_synthetic
 roms_stretches: [[0, 150], [894, 150]]   # used by: 31_roms_nordland, 32_roms_parameters
-roms_solver_m: 40   # used by: 30_roms_solver
-roms_solver_n: 80   # used by: 30_roms_solver
-roms_solver_s: 10   # used by: 30_roms_solver
-roms_solver_trials: 1   # used by: 30_roms_solver
-roms_solver_gap_tol: 0.0001   # used by: 30_roms_solver
 roms_synth_frames: 100   # used by: 33_roms_synthetic
 roms_synth_seed: 0   # used by: 33_roms_synthetic
 roms_synth_size: [128, 64]   # used by: 33_roms_synthetic
