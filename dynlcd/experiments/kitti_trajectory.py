@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dynlcd import cache
+from dynlcd._presets import Presets
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import resolve_conf
 
@@ -87,11 +88,11 @@ class KittiTrajectoryConf:
     poses: str = "kitti"
 
 
-confs: dict[str, KittiTrajectoryConf] = {
+confs: Presets[KittiTrajectoryConf] = Presets("kitti_trajectory experiment", {
     "smoke": KittiTrajectoryConf(frames=1700, step=12.0, pipeline="fast", n_boot=200,
                                  traffic=HIGH_DYNAMIC[:-3] + table3.QUICK),
     "full": KittiTrajectoryConf(frames=1700, step=8.0),
-}
+})
 
 
 def _kitti_poses_path(conf: KittiTrajectoryConf, root: Path) -> Path:

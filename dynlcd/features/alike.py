@@ -38,6 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dynlcd._presets import Presets
 from dynlcd.features import ALIKE_WEIGHTS_ENV, resolve_weights
 from dynlcd.features.base import Features, check_image, check_points
 
@@ -71,12 +72,12 @@ class AlikeArch:
 
 
 #: The four published variants.
-ARCHS: dict[str, AlikeArch] = {
+ARCHS: Presets[AlikeArch] = Presets("ALIKE architecture", {
     "alike-t": AlikeArch(8, 16, 32, 64, 64, True),
     "alike-s": AlikeArch(8, 16, 48, 96, 96, True),
     "alike-n": AlikeArch(16, 32, 64, 128, 128, True),
     "alike-l": AlikeArch(32, 64, 128, 128, 128, False),
-}
+})
 
 
 # ----------------------------------------------------------------- network
@@ -507,6 +508,25 @@ class Alike:
             maps = self.net.encode(x)
         self._enc_cache = (key, maps, (hp, wp))
         return maps, (hp, wp)
+
+    def prefetch(self, image: np.ndarray) -> None:
+        """Run the network on ``image`` now and keep what the next call on the same image reads.
+
+        The encoder maps with ``head="sparse"`` (read by :meth:`describe_at`),
+        else the dense maps (:meth:`extract`, :meth:`dense`). Thread-safe
+        against those calls (each cache is one assignment), so a caller can
+        run the network for the next frame on another thread, as
+        :class:`dynlcd.pipeline.OnlineDetector` does while the BEV stage runs.
+
+        Parameters
+        ----------
+        image : ndarray, (H, W) or (H, W, 3), uint8 or float in [0, 1]
+        """
+        img = check_image(image, "image", channels=3)
+        if self.head == "sparse":
+            self._encoded(img)
+        else:
+            self._dense(img)
 
     def dense(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dense maps: ``scores (H, W)`` in (0, 1), ``descriptors (D, H, W)`` unit per pixel.
