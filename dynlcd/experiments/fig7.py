@@ -43,7 +43,7 @@ import numpy as np
 from dynlcd.experiments import _paired, table3
 from dynlcd.experiments._base import Table, resolve_conf
 
-__all__ = ["DENSITIES", "Fig7Conf", "ROWS", "confs", "main", "point_confs", "rule", "slope", "verdicts"]
+__all__ = ["DENSITIES", "Fig7Conf", "LOOPS", "REGIME_DENSITIES", "ROWS", "confs", "main", "point_confs", "rule", "slope", "verdicts"]
 
 #: the rows a density point computes (the ones the curve and its verdict read)
 ROWS = ("baseline", "fused", "oracle-moving", table3.ORACLE, "oracle-all")
@@ -56,6 +56,12 @@ DENSITIES: tuple[tuple[str, str, tuple], ...] = (
     ("high-dynamic, 45 % moving points, all parked churn", "high-dynamic",
      (("dynamic_ratio", 0.45), ("parked_change", 1.0))),
 )
+
+#: the regime presets of each town preset (issue 29: the same traffic knobs on KITTI's loops, 1 m frames)
+LOOPS = {"kitti-like": "kitti-loops", "high-dynamic": "high-dynamic-loops"}
+#: :data:`DENSITIES` on the regime presets (the same overrides, fixed before the run)
+REGIME_DENSITIES: tuple[tuple[str, str, tuple], ...] = tuple(
+    (name.replace(preset, LOOPS[preset], 1), LOOPS[preset], extra) for name, preset, extra in DENSITIES)
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,12 @@ confs: dict[str, Fig7Conf] = {
     "smoke": Fig7Conf(base="smoke", tables=("smoke-kitti-like", "smoke"), points=DENSITIES[:1] + DENSITIES[3:]),
     # two towns a point (the first two of Table 3's three): about 140 loop queries each
     "full": Fig7Conf(base="full", seeds=(201, 202)),
+    # the paper's regime (issue 29): Table 3's regime towns, the first two of its three (206 + 189 = 395 loop
+    # queries a point), the two Table 3 levels and the four further densities on the regime presets
+    "regime-full": Fig7Conf(base="regime-full", tables=("regime-full-kitti-like", "regime-full"), seeds=(201, 202),
+                            points=REGIME_DENSITIES),
+    "regime-smoke": Fig7Conf(base="regime-smoke", tables=("regime-smoke-kitti-like", "regime-smoke"),
+                             points=REGIME_DENSITIES[:1] + REGIME_DENSITIES[3:]),
 }
 
 

@@ -53,6 +53,9 @@ class Table2Conf:
 confs: dict[str, Table2Conf] = {
     "smoke": Table2Conf(table3="smoke", baselines=("Scan Context",), n_boot=200),
     "full": Table2Conf(table3="full"),
+    # on Table 3's regime towns (issue 29)
+    "regime-smoke": Table2Conf(table3="regime-smoke", baselines=("Scan Context",), n_boot=200),
+    "regime-full": Table2Conf(table3="regime-full"),
 }
 
 

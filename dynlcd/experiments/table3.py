@@ -86,8 +86,8 @@ from dynlcd.experiments._odometry import OdometryNoise, noisy_poses, pose_errors
 
 __all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "PAPER_AP", "RANSAC_OF", "ROWS", "SUPPRESSION",
            "Table3Conf", "assemble", "confs", "contrasts", "describe_data", "differences", "family_verdict",
-           "headline", "inputs", "keypoint_labels", "main", "metric_verdicts", "mid_high_precision", "per_town",
-           "pr_curves", "recovered", "run", "side_by_side", "summary", "town", "town_dataset", "validation",
+           "headline", "inputs", "keypoint_labels", "loop_queries", "main", "metric_verdicts", "mid_high_precision", "per_town",
+           "planned_poses", "pr_curves", "recovered", "run", "side_by_side", "summary", "town", "town_dataset", "validation",
            "verdicts", "verification_weights", "verified"]
 
 log = logging.getLogger(__name__)
@@ -102,8 +102,10 @@ ROWS = ("baseline", *SUPPRESSION, "constant", "shuffled", *ORACLES, *RANSAC_OF, 
 GATES = {"fused": ORACLE, "fused+ransac": "oracle-moving+churn+ransac"}
 #: family-wise level of the verdicts
 ALPHA = 0.05
-#: NetVLAD vocabularies a conf can name ("kmeans": centres fitted on each test town's own features, no labels)
-NETVLAD = ("kmeans",)
+#: NetVLAD vocabularies a conf can name ("kmeans": centres fitted on each test town's own features, no labels;
+#: "trained": the layer :func:`dynlcd.experiments.baseline_diagnosis.train` trains with the library's triplet
+#: training on other towns, the conf's ``train``)
+NETVLAD = ("kmeans", "trained")
 #: SemanticKITTI classes of "every vehicle and person" (parked and moving)
 VEHICLE_PERSON = (10, 11, 13, 15, 16, 18, 20, 30, 31, 32, *range(252, 260))
 
@@ -136,6 +138,10 @@ class Table3Conf:
         built-in extractor replaces ALIKE-T when its weights are missing).
     netvlad : str
         NetVLAD vocabulary, one of :data:`NETVLAD`.
+    train : str or None
+        With ``netvlad="trained"``: the ``baseline_diagnosis.train_confs``
+        entry whose BEV layer (every frame) every row of every town uses; its
+        towns are never test or validation towns, its pipeline is the conf's.
     thresholds : tuple of int
         Minimum RANSAC inliers of the verified metrics (the verdict's family).
     radius, min_gap : float, int
@@ -164,6 +170,7 @@ class Table3Conf:
     frames: int | None = None
     pipeline: str = "town"
     netvlad: str = "kmeans"
+    train: str | None = None
     thresholds: tuple[int, ...] = (25, 40, 60)
     radius: float = 4.0
     min_gap: int = 50
@@ -183,6 +190,22 @@ class Table3Conf:
             raise ValueError(f"rows: a row is named twice in {list(self.rows)}")
         if self.netvlad not in NETVLAD:
             raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {self.netvlad!r}")
+        if (self.netvlad == "trained") != (self.train is not None):
+            raise ValueError(f"train: netvlad='trained' needs a train conf and 'kmeans' none, got netvlad="
+                             f"{self.netvlad!r}, train={self.train!r}")
+        if self.train is not None:
+            from dynlcd.experiments import baseline_diagnosis as bd
+
+            if self.train not in bd.train_confs:
+                raise ValueError(f"train: expected one of {sorted(bd.train_confs)}, got {self.train!r}")
+            tc = bd.train_confs[self.train]
+            if tc.pipeline != self.pipeline or "bev" not in tc.kinds or 1 not in tc.subsample:
+                raise ValueError(f"train: {self.train!r} trains {tc.kinds} layers at spacings {tc.subsample} with "
+                                 f"the {tc.pipeline!r} pipeline; the conf needs a 'bev' layer at spacing 1 of its "
+                                 f"own pipeline {self.pipeline!r}")
+            shared = sorted(set(tc.seeds) & (set(self.test_seeds) | set(self.val_seeds)))
+            if shared:
+                raise ValueError(f"train: the training towns {shared} are also test or validation towns")
         if not self.thresholds or any(int(t) != t or t < 2 for t in self.thresholds):
             raise ValueError(f"thresholds: expected integers >= 2, got {self.thresholds}")
         need = math.ceil(2 * len(self.thresholds) / ALPHA) - 1
@@ -213,6 +236,25 @@ confs: dict[str, Table3Conf] = {
     "full": Table3Conf(test_seeds=(201, 202, 203), frames=200, n_boot=1000, val_frames=100),
     "full-kitti-like": Table3Conf(preset="kitti-like", test_seeds=(201, 202, 203), frames=200, n_boot=1000,
                                   val_frames=100),
+    # the paper's regime (issue 29; fixed before any of them was run): the regime presets' streets and route
+    # (data_synth "kitti-loops" / "high-dynamic-loops": KITTI's same-direction revisits, road relief), frames
+    # 1 m apart, NetVLAD trained with the library's triplet training on towns 211-212 (no traffic), never on a
+    # test town: the baseline page 28a judges against the regime bands. The test towns and frames are 28a's
+    # (201-203, 800 frames: 206 + 189 + 158 = 553 loop queries of 2,400 queries), so the no-traffic row is
+    # 28a's regime baseline on the same rendered towns; the constant row's weight comes from 200 frames of
+    # validation town 101 (the median of a weight, not a retrieval number).
+    "regime-full": Table3Conf(preset="high-dynamic-loops", test_seeds=(201, 202, 203), step=1.0, frames=800,
+                              netvlad="trained", train="regime-full", n_boot=1000, val_frames=200),
+    "regime-full-kitti-like": Table3Conf(preset="kitti-loops", test_seeds=(201, 202, 203), step=1.0, frames=800,
+                                         netvlad="trained", train="regime-full", n_boot=1000, val_frames=200),
+    # the same towns small (smoke, CI): 28a's regime-smoke town (180 frames 2 m apart, 34 loop queries) and
+    # its trained layer
+    "regime-smoke": Table3Conf(preset="high-dynamic-loops", test_seeds=(201,), step=2.0, frames=180,
+                               pipeline="fast", netvlad="trained", train="regime-smoke", n_boot=200, overrides=QUICK,
+                               val_frames=40, rows=QUICK_ROWS),
+    "regime-smoke-kitti-like": Table3Conf(preset="kitti-loops", test_seeds=(201,), step=2.0, frames=180,
+                                          pipeline="fast", netvlad="trained", train="regime-smoke", n_boot=200,
+                                          overrides=QUICK, val_frames=40, rows=QUICK_ROWS),
 }
 
 
@@ -332,6 +374,40 @@ def town_dataset(conf: Table3Conf | str, seed: int):
     return _dataset(resolve_conf(conf, confs), seed)[0]
 
 
+def planned_poses(conf: Table3Conf | str, seed: int) -> np.ndarray:
+    """The KITTI poses ``(N, 4, 4)`` float64 of one town of ``conf`` without rendering any sensor.
+
+    The world, route and ego track ``data_synth`` builds before it renders
+    (the first steps of :func:`data_synth.build.plan`, traffic left out: it
+    does not move the ego); a test checks them against a rendered town's
+    ``poses/00.txt``. Costs about a second, not a render.
+    """
+    import data_synth
+    from data_synth.build import STREAM, _world_and_route, rng_for
+    from data_synth.trajectory import drive_route
+
+    conf = resolve_conf(conf, confs)
+    cfg = data_synth.presets.get(conf.preset, **{**dict(conf.overrides), "seed": int(seed), "step": conf.step,
+                                                  "frames": conf.frames})
+    if cfg.route not in ("town-loop", "town-nested"):
+        raise ValueError(f"conf.preset: planned poses need a town route, {conf.preset!r} drives {cfg.route!r}")
+    world, route, _ = _world_and_route(cfg)
+    lane = world.info.get("lane_offset", cfg.world.lane_width / 2)
+    track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.rate, lane_offset=lane,
+                        cam_height=cfg.camera.height_m, rng=rng_for(cfg.seed, STREAM["track"], 0),
+                        lateral_jitter=cfg.lateral_jitter)
+    return track.kitti_poses()
+
+
+def loop_queries(conf: Table3Conf | str) -> dict[int, int]:
+    """Loop queries per test town of ``conf`` (its ground-truth rule on :func:`planned_poses`; nothing rendered)."""
+    from dynlcd.groundtruth import loop_pairs
+
+    conf = resolve_conf(conf, confs)
+    return {int(s): int(loop_pairs(planned_poses(conf, int(s)), radius=conf.radius, min_gap=conf.min_gap,
+                                   causal=True).n_loop_queries) for s in conf.test_seeds}
+
+
 def _poses(conf: Table3Conf, ds, seed: int) -> tuple[np.ndarray, dict | None]:
     """The poses suppression and verification see: the ground truth, or the conf's noisy odometry."""
     truth = np.asarray(ds.poses_lidar, float)
@@ -341,11 +417,33 @@ def _poses(conf: Table3Conf, ds, seed: int) -> tuple[np.ndarray, dict | None]:
     return odo, {**pose_errors(truth, odo), "flipped": flipped.tolist()}
 
 
-def _vocabulary(conf: Table3Conf, pipe, feats):
-    """The NetVLAD layer every row of a town shares (:data:`NETVLAD`)."""
+def _vocabulary(conf: Table3Conf, pipe, feats, trained: dict | None = None):
+    """The NetVLAD layer every row of a town shares (:data:`NETVLAD`).
+
+    ``trained`` is :func:`dynlcd.experiments.baseline_diagnosis.train`'s
+    result for ``conf.train`` (its BEV layer at spacing 1 is used).
+    """
     if conf.netvlad == "kmeans":
         return pipe.fit_vocabulary(feats)
+    if conf.netvlad == "trained":
+        from dynlcd.experiments import baseline_diagnosis as bd
+
+        if trained is None or "bev/1" not in trained["layers"]:
+            raise ValueError(f"trained: expected the layers of train conf {conf.train!r} with a 'bev/1' layer")
+        if trained["config"].get("extractor") != pipe.config.extractor:
+            raise ValueError(f"trained: the layer was trained on {trained['config'].get('extractor')!r} "
+                             f"features, the town's are {pipe.config.extractor!r}")
+        return bd._layer_from_state(trained["layers"]["bev/1"])
     raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {conf.netvlad!r}")
+
+
+def _trained(conf: Table3Conf, cache_dir=None, progress: bool = False, use_cache: bool = True) -> dict | None:
+    """The conf's trained NetVLAD layers (:func:`dynlcd.experiments.baseline_diagnosis.train`, cached), or None."""
+    if conf.train is None:
+        return None
+    from dynlcd.experiments import baseline_diagnosis as bd
+
+    return bd.train(conf.train, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
 
 
 def _per_query_retrieval(cands, truth, k1: int) -> dict:
@@ -437,7 +535,7 @@ def _verification_features(feats, w: list[np.ndarray], copies: dict[int, dict], 
                             poses_lidar=feats.poses_lidar, rotated_at=rotated_at)
 
 
-def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -> dict:
+def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool, trained: dict | None = None) -> dict:
     """Per-query results of every row on one test town (JSON-ready)."""
     from dynlcd import metrics as M
     from dynlcd.groundtruth import loop_pairs
@@ -451,7 +549,7 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool) -
     feats = pipe.extract(ds)                    # SequenceFeatures: owns the pair-check cache of this town
     poses, odometry = _poses(conf, ds, seed)
     feats.poses_lidar = poses
-    layer = _vocabulary(conf, pipe, feats)      # shared by every row
+    layer = _vocabulary(conf, pipe, feats, trained)      # shared by every row
     churned = {int(e["instance"]) for e in meta.get("semi_static_events", [])}
     kp = [keypoint_labels(ds[i], pipe.bev_config, f.pix, churned) for i, f in enumerate(feats)]
     cells_of = functools.lru_cache(maxsize=8)(lambda q: label_cells(ds[q], pipe.bev_config, churned))
@@ -604,10 +702,20 @@ def town(conf: Table3Conf | str, seed: int | None = None, *, cache_dir=None, pro
         constant = None
         if "constant" in conf.rows:
             constant = validation(conf, cache_dir=cache_dir, progress=progress, use_cache=use_cache)["median"]
-        return _town(conf, int(seed), constant, progress)
+        trained = _trained(conf, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
+        return _town(conf, int(seed), constant, progress, trained)
 
     return cached("table3-town", _key_conf(conf), compute, inputs=inputs(conf), cache_dir=cache_dir,
-                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version()))
+                  use_cache=use_cache, extra=(int(seed), data_synth.__version__, code_version(), _train_key(conf)))
+
+
+def _train_key(conf: Table3Conf) -> dict | None:
+    """The training conf itself (not only its name) for a town's cache key."""
+    if conf.train is None:
+        return None
+    from dynlcd.experiments import baseline_diagnosis as bd
+
+    return dataclasses.asdict(bd.train_confs[conf.train])
 
 
 def inputs(conf: Table3Conf) -> list:
@@ -1072,6 +1180,12 @@ def _town_task(conf: Table3Conf, **kwargs) -> dict:
     return {"town": town(conf, **kwargs)}
 
 
+def _train_task(conf: Table3Conf, **kwargs) -> dict:
+    """One sweep task: the trained NetVLAD of a conf, cached (a row ``{"train": conf.train}``)."""
+    _trained(conf, **kwargs)
+    return {"train": conf.train}
+
+
 def _validation_task(conf: Table3Conf, **kwargs) -> dict:
     """One sweep task: the validation statistics of a conf, as a row ``{"validation": result}``."""
     return {"validation": validation(conf, **kwargs)}
@@ -1079,7 +1193,7 @@ def _validation_task(conf: Table3Conf, **kwargs) -> dict:
 
 def run(conf_list: Sequence[Table3Conf | str], *, client=None, cache_dir=None, progress: bool = False,
         use_cache: bool = True) -> list[dict]:
-    """Several Table 3 runs as one sweep: validation towns first, then every (conf, town) task.
+    """Several Table 3 runs as one sweep: trained NetVLAD and validation towns first, then every (conf, town) task.
 
     With ``client`` (a ``distributed.Client``, :func:`dynlcd.parallel.client`)
     the tasks run as Dask tasks; each is cached on its own, so an interrupted
@@ -1087,6 +1201,9 @@ def run(conf_list: Sequence[Table3Conf | str], *, client=None, cache_dir=None, p
     """
     cs = [resolve_conf(c, confs) for c in conf_list]
     kw = {"cache_dir": cache_dir, "use_cache": use_cache}
+    trains = {c.train: c for c in cs if c.train is not None}
+    if trains and use_cache:  # the trained layers, once each, before the towns that read them
+        sweep(_train_task, list(trains.values()), client=client, progress=progress, columns=(), **kw)
     vals = {json.dumps(_val_key(c), sort_keys=True, default=str): c for c in cs if "constant" in c.rows}
     if vals and use_cache:  # the constant rows' weights, before the towns that need them (no task computes them twice)
         sweep(_validation_task, list(vals.values()), client=client, progress=progress, columns=(), **kw)

@@ -21,13 +21,13 @@ gal_bayes_conf: full   # used by: 41_partition_table1, 42_bayes_filter
 verify_conf: full   # used by: 27_verification
 netvlad_conf: full   # used by: 26_netvlad_retrieval
 fb_conf: full   # used by: 42_bayes_filter
-lcd_table3: full   # used by: 28_seed001_tables
-lcd_table3_low: full-kitti-like   # used by: 28_seed001_tables
+lcd_table3: regime-full   # used by: 28_seed001_tables
+lcd_table3_low: regime-full-kitti-like   # used by: 28_seed001_tables
 lcd_workers: 0   # used by: 28_seed001_tables
 lcd_gallery: full   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables
-lcd_fig7: full   # used by: 28_seed001_tables
-lcd_table2: full   # used by: 28_seed001_tables
+lcd_fig7: regime-full   # used by: 28_seed001_tables
+lcd_table2: regime-full   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 lcd_realtime: full   # used by: 28_seed001_tables
 bd_before: full   # used by: 28a_baseline_diagnosis
