@@ -8,6 +8,19 @@ the total, so the ratio is independent of the machine's speed::
 
     .venv/bin/python benchmarks/page28_cost.py                 # one town of the full conf
     .venv/bin/python benchmarks/page28_cost.py --seeds 201 202 203
+    .venv/bin/python benchmarks/page28_cost.py --conf regime-full --frames 200   # a subset of a regime town
+
+``--frames`` measures the first frames of a town (a subset). ``--estimate
+FIG7CONF`` then also measures one further Fig. 7 density (its fewer rows) on
+the same frames and extrapolates page 28's Table 3 and Fig. 7 towns
+linearly in frames (every stage is per frame or per query: extraction,
+labels, suppression, NetVLAD, verification of a fixed number of candidates;
+retrieval is quadratic but a small share); the validation towns are counted
+once per level, and what it does not measure (training, Table 2's baselines,
+the gallery, the real-time check) is named. The load average is printed
+beside the CPU seconds::
+
+    .venv/bin/python benchmarks/page28_cost.py --conf regime-full --frames 200 --estimate regime-full
 """
 
 from __future__ import annotations
@@ -48,6 +61,10 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[201])
     ap.add_argument("--preset", default=None, help="data_synth preset (default: the conf's)")
     ap.add_argument("--pipeline", default=None, help="LoopPipeline preset (default: the conf's)")
+    ap.add_argument("--frames", type=int, default=None, help="frames per town (default: the conf's)")
+    ap.add_argument("--realtime", default="full", help="table3_realtime conf of --page (default full)")
+    ap.add_argument("--estimate", default=None, metavar="FIG7CONF",
+                    help="also measure one Fig. 7 density and extrapolate page 28's towns of this fig7 conf")
     ap.add_argument("--page", action="store_true",
                     help="the whole page's calls (Table 3 at both levels, Fig. 7, the real-time check, Table 2, "
                          "gallery) on the named confs, --seeds ignored")
@@ -65,11 +82,16 @@ def main(argv=None) -> None:
     _timed(table3, "keypoint_labels", acc)
     _timed(table3, "_validation", acc, "validation towns (constant row)")
     _timed(table3, "_verification_features", acc, "weights for RANSAC rows")
+    from dynlcd.experiments import baseline_diagnosis
+
+    _timed(baseline_diagnosis, "_train", acc, "NetVLAD training")
     over = {"test_seeds": tuple(args.seeds)}
     if args.preset:
         over["preset"] = args.preset
     if args.pipeline:
         over["pipeline"] = args.pipeline
+    if args.frames:
+        over["frames"] = int(args.frames)
     if args.quick or args.page:
         over = {}
     calls: dict[str, float] = {}
@@ -78,18 +100,57 @@ def main(argv=None) -> None:
         table3.main(args.conf, cache_dir=tmp, **over)
         calls["table3.main"] = time.process_time() - t0
         if args.page:
-            _page(args.conf, tmp, acc, calls)
+            _page(args.conf, tmp, acc, calls, args.realtime)
+        t3_total = time.process_time() - t0
+        if args.estimate and not args.quick:
+            from dynlcd.experiments import fig7
+
+            _, point = fig7.point_confs(args.estimate)[-1]
+            t = time.process_time()
+            table3.main(point, cache_dir=tmp, test_seeds=tuple(args.seeds), frames=over.get("frames", point.frames))
+            calls["fig7 further point"] = time.process_time() - t
         total = time.process_time() - t0
-    print(f"table3 conf {args.conf!r} {over}: {total:.1f} CPU s in all (1 thread)")
+    load = os.getloadavg()
+    print(f"table3 conf {args.conf!r} {over}: {total:.1f} CPU s in all (1 thread), load average "
+          f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min)")
     for k, v in calls.items():
         print(f"  call {k:17s} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
     for k, v in sorted(acc.items(), key=lambda kv: -kv[1]):
         print(f"  {k:22s} {v:8.1f} s  {v / max(total, 1e-9):6.1%}")
     print(f"  {'other':22s} {total - sum(acc.values()):8.1f} s")
     print(f"ratio extraction/all {acc['extract'] / max(total, 1e-9):.3f}")
+    if args.estimate and not args.quick:
+        val, train = acc["validation towns (constant row)"], acc["NetVLAD training"]
+        _estimate(args.conf, args.estimate, over.get("frames") or table3.confs[args.conf].frames, len(args.seeds),
+                  t3_total - val - train, val, calls["fig7 further point"])
 
 
-def _page(conf: str, tmp: str, acc: dict, calls: dict) -> None:
+def _estimate(conf: str, fig7_conf: str, frames: int, n_towns: int, t3_cpu: float, val_cpu: float,
+              f7_cpu: float) -> None:
+    """Page 28's Table 3 and Fig. 7 towns from one measured subset, linear in frames (module docstring)."""
+    from dynlcd.experiments import fig7, table3
+
+    rate_t3, rate_f7 = t3_cpu / (frames * n_towns), f7_cpu / (frames * n_towns)
+    tables = [table3.confs[f"{conf}-kitti-like"], table3.confs[conf]] if f"{conf}-kitti-like" in table3.confs \
+        else [table3.confs[conf]]
+    towns = {(table3._key_conf(c), int(s)) for c in tables for s in c.test_seeds}
+    t3_frames = sum(k.frames for k, _ in towns)
+    # the curve's Table 3 points are Table 3's own cached towns
+    f7 = {(table3._key_conf(c), int(s)) for _, c in fig7.point_confs(fig7_conf) for s in c.test_seeds} - towns
+    f7_frames = sum(k.frames for k, _ in f7)
+    est = rate_t3 * t3_frames + rate_f7 * f7_frames + val_cpu * len(tables)
+    print(f"estimate from {n_towns} town(s) x {frames} frames: Table 3 {rate_t3:.2f} CPU s/frame (all rows, "
+          f"no-traffic world included), a further Fig. 7 point {rate_f7:.2f} CPU s/frame, validation "
+          f"{val_cpu:.0f} CPU s per level")
+    print(f"  Table 3 towns {len(towns)} ({t3_frames} frames): {rate_t3 * t3_frames:8.0f} CPU s")
+    print(f"  Fig. 7 further towns {len(f7)} ({f7_frames} frames): {rate_f7 * f7_frames:8.0f} CPU s")
+    print(f"  validation towns x {len(tables)}: {val_cpu * len(tables):8.0f} CPU s")
+    print(f"  page 28 Table 3 + Fig. 7 from a cold cache: {est:.0f} CPU s = {est / 120:.1f} min on 2 cores "
+          "(not counted: NetVLAD training, shared with page 28a; Table 2's baselines; the gallery; the real-time "
+          "check)")
+
+
+def _page(conf: str, tmp: str, acc: dict, calls: dict, realtime: str = "full") -> None:
     """The page's other calls after Table 3, each timed (children's CPU counted for the gallery's run)."""
     import resource
 
@@ -103,7 +164,7 @@ def _page(conf: str, tmp: str, acc: dict, calls: dict) -> None:
     for name, fn in (("table3.main, kitti-like", lambda: table3.main(low, cache_dir=tmp) if low in table3.confs
                       else None),
                      ("fig7.main", lambda: fig7.main(conf, cache_dir=tmp)),
-                     ("table3_realtime.main", lambda: table3_realtime.main(conf, cache_dir=tmp)),
+                     ("table3_realtime.main", lambda: table3_realtime.main(realtime, cache_dir=tmp)),
                      ("table2.main", lambda: table2.main(conf, cache_dir=tmp))):
         t = time.process_time()
         fn()
