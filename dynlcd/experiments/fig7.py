@@ -59,9 +59,16 @@ DENSITIES: tuple[tuple[str, str, tuple], ...] = (
 
 #: the regime presets of each town preset (issue 29: the same traffic knobs on KITTI's loops, 1 m frames)
 LOOPS = {"kitti-like": "kitti-loops", "high-dynamic": "high-dynamic-loops"}
-#: :data:`DENSITIES` on the regime presets (the same overrides, fixed before the run)
-REGIME_DENSITIES: tuple[tuple[str, str, tuple], ...] = tuple(
-    (name.replace(preset, LOOPS[preset], 1), LOOPS[preset], extra) for name, preset, extra in DENSITIES)
+#: :data:`DENSITIES` on the regime presets (the same overrides), and one further dose: the traffic knobs at their
+#: maximum (``dynamic_ratio`` 0.5, the most ``data_synth`` accepts; every parking bay filled and churning) with
+#: moving agents drawn only beyond 8 m, so the moving points spread over more BEV cells instead of crowding the
+#: nearest ones. Measured before the run on the first 300 frames of town 201 (LiDAR only, coarse azimuth): the
+#: 45 % point puts 21 % of the keypoints on dynamic objects, short of the 40 % the curve must reach. Fixed before
+#: any regime point was run.
+REGIME_DENSITIES: tuple[tuple[str, str, tuple], ...] = (*(
+    (name.replace(preset, LOOPS[preset], 1), LOOPS[preset], extra) for name, preset, extra in DENSITIES),
+    ("high-dynamic-loops, 50 % moving points beyond 8 m, every bay parked and churning", "high-dynamic-loops",
+     (("dynamic_ratio", 0.5), ("parked_share", 1.0), ("parked_change", 1.0), ("traffic.clearance", 8.0))))
 
 
 @dataclass(frozen=True)
@@ -111,7 +118,7 @@ confs: dict[str, Fig7Conf] = {
     "regime-full": Fig7Conf(base="regime-full", tables=("regime-full-kitti-like", "regime-full"), seeds=(201, 202),
                             points=REGIME_DENSITIES),
     "regime-smoke": Fig7Conf(base="regime-smoke", tables=("regime-smoke-kitti-like", "regime-smoke"),
-                             points=REGIME_DENSITIES[:1] + REGIME_DENSITIES[3:]),
+                             points=(REGIME_DENSITIES[0], REGIME_DENSITIES[3])),
 }
 
 
