@@ -63,6 +63,10 @@ def main(argv=None) -> None:
     ap.add_argument("--pipeline", default=None, help="LoopPipeline preset (default: the conf's)")
     ap.add_argument("--frames", type=int, default=None, help="frames per town (default: the conf's)")
     ap.add_argument("--realtime", default="full", help="table3_realtime conf of --page (default full)")
+    ap.add_argument("--val-frames", type=int, default=None, help="validation frames (default: the conf's)")
+    ap.add_argument("--kmeans", action="store_true",
+                    help="k-means NetVLAD instead of the conf's trained layer (the same per-frame work; training is "
+                         "then not measured)")
     ap.add_argument("--estimate", default=None, metavar="FIG7CONF",
                     help="also measure one Fig. 7 density and extrapolate page 28's towns of this fig7 conf")
     ap.add_argument("--page", action="store_true",
@@ -92,6 +96,10 @@ def main(argv=None) -> None:
         over["pipeline"] = args.pipeline
     if args.frames:
         over["frames"] = int(args.frames)
+    if args.val_frames:
+        over["val_frames"] = int(args.val_frames)
+    if args.kmeans:
+        over.update(netvlad="kmeans", train=None)
     if args.quick or args.page:
         over = {}
     calls: dict[str, float] = {}
@@ -106,8 +114,10 @@ def main(argv=None) -> None:
             from dynlcd.experiments import fig7
 
             _, point = fig7.point_confs(args.estimate)[-1]
+            acc_t3 = dict(acc)
             t = time.process_time()
-            table3.main(point, cache_dir=tmp, test_seeds=tuple(args.seeds), frames=over.get("frames", point.frames))
+            pover = {k: v for k, v in over.items() if k in ("frames", "netvlad", "train")}
+            table3.main(point, cache_dir=tmp, **{**pover, "test_seeds": tuple(args.seeds)})
             calls["fig7 further point"] = time.process_time() - t
         total = time.process_time() - t0
     load = os.getloadavg()
@@ -121,16 +131,36 @@ def main(argv=None) -> None:
     print(f"ratio extraction/all {acc['extract'] / max(total, 1e-9):.3f}")
     if args.estimate and not args.quick:
         val, train = acc["validation towns (constant row)"], acc["NetVLAD training"]
-        _estimate(args.conf, args.estimate, over.get("frames") or table3.confs[args.conf].frames, len(args.seeds),
-                  t3_total - val - train, val, calls["fig7 further point"])
+        c = table3.confs[args.conf]
+        val_full = val * c.val_frames / over.get("val_frames", c.val_frames)   # validation is linear in its frames
+        per_query = ("retrieve", "verify", "weights for RANSAC rows")
+        q3 = sum(acc_t3.get(k, 0.0) for k in per_query)
+        qf = sum(acc.get(k, 0.0) for k in per_query) - q3
+        _estimate(args.conf, args.estimate, over.get("frames") or c.frames, len(args.seeds),
+                  (t3_total - val - train - q3, q3), val_full, (calls["fig7 further point"] - qf, qf))
 
 
-def _estimate(conf: str, fig7_conf: str, frames: int, n_towns: int, t3_cpu: float, val_cpu: float,
-              f7_cpu: float) -> None:
-    """Page 28's Table 3 and Fig. 7 towns from one measured subset, linear in frames (module docstring)."""
+def _estimate(conf: str, fig7_conf: str, frames: int, n_towns: int, t3_cpu: tuple[float, float], val_cpu: float,
+              f7_cpu: tuple[float, float]) -> None:
+    """Page 28's Table 3 and Fig. 7 towns from one measured subset (module docstring).
+
+    ``t3_cpu`` and ``f7_cpu`` are (per-frame stages, per-query stages) CPU seconds of the measured towns:
+    retrieval and verification scale with the frames that have candidates (beyond the pipeline's
+    exclusion window), everything else with the frames.
+    """
     from dynlcd.experiments import fig7, table3
+    from dynlcd.pipeline import PipelineConfig
 
-    rate_t3, rate_f7 = t3_cpu / (frames * n_towns), f7_cpu / (frames * n_towns)
+    excl = PipelineConfig.preset(table3.confs[conf].pipeline).exclusion
+    nq = max(frames - excl, 1) * n_towns
+
+    def rates(cpu):
+        return cpu[0] / (frames * n_towns), cpu[1] / nq
+
+    def cost(r, keys):
+        return sum(r[0] * k.frames + r[1] * max(k.frames - excl, 0) for k, _ in keys)
+
+    r3, rf = rates(t3_cpu), rates(f7_cpu)
     tables = [table3.confs[f"{conf}-kitti-like"], table3.confs[conf]] if f"{conf}-kitti-like" in table3.confs \
         else [table3.confs[conf]]
     towns = {(table3._key_conf(c), int(s)) for c in tables for s in c.test_seeds}
@@ -138,12 +168,13 @@ def _estimate(conf: str, fig7_conf: str, frames: int, n_towns: int, t3_cpu: floa
     # the curve's Table 3 points are Table 3's own cached towns
     f7 = {(table3._key_conf(c), int(s)) for _, c in fig7.point_confs(fig7_conf) for s in c.test_seeds} - towns
     f7_frames = sum(k.frames for k, _ in f7)
-    est = rate_t3 * t3_frames + rate_f7 * f7_frames + val_cpu * len(tables)
-    print(f"estimate from {n_towns} town(s) x {frames} frames: Table 3 {rate_t3:.2f} CPU s/frame (all rows, "
-          f"no-traffic world included), a further Fig. 7 point {rate_f7:.2f} CPU s/frame, validation "
-          f"{val_cpu:.0f} CPU s per level")
-    print(f"  Table 3 towns {len(towns)} ({t3_frames} frames): {rate_t3 * t3_frames:8.0f} CPU s")
-    print(f"  Fig. 7 further towns {len(f7)} ({f7_frames} frames): {rate_f7 * f7_frames:8.0f} CPU s")
+    c3, cf = cost(r3, towns), cost(rf, f7)
+    est = c3 + cf + val_cpu * len(tables)
+    print(f"estimate from {n_towns} town(s) x {frames} frames (exclusion {excl}): Table 3 {r3[0]:.2f} CPU s a frame "
+          f"+ {r3[1]:.2f} a query with candidates (all rows, no-traffic world included); a further Fig. 7 point "
+          f"{rf[0]:.2f} + {rf[1]:.2f}; validation {val_cpu:.0f} CPU s per level")
+    print(f"  Table 3 towns {len(towns)} ({t3_frames} frames): {c3:8.0f} CPU s")
+    print(f"  Fig. 7 further towns {len(f7)} ({f7_frames} frames): {cf:8.0f} CPU s")
     print(f"  validation towns x {len(tables)}: {val_cpu * len(tables):8.0f} CPU s")
     print(f"  page 28 Table 3 + Fig. 7 from a cold cache: {est:.0f} CPU s = {est / 120:.1f} min on 2 cores "
           "(not counted: NetVLAD training, shared with page 28a; Table 2's baselines; the gallery; the real-time "
