@@ -1015,9 +1015,19 @@ def describe_data(result: dict) -> tuple[str, str]:
     data = f"data_synth {c['preset']} towns calibrated to KITTI (synthetic), not KITTI-360-00"
     settings = (f"seeds {tuple(c['test_seeds'])}, {towns[0]['frames']} frames every {c['step']} m per town "
                 f"({n_loop} loop queries of {n} queries), pipeline {c['pipeline']} ({towns[0]['extractor']}), "
-                f"NetVLAD {c['netvlad']}, GT {c['radius']} m / {c['min_gap']} frames causal, "
+                f"NetVLAD {c['netvlad']}{_trained_on(c)}, GT {c['radius']} m / {c['min_gap']} frames causal, "
                 f"paired bootstrap {c['n_boot']}, inlier thresholds {tuple(c['thresholds'])}")
     return data, settings
+
+
+def _trained_on(c: Mapping) -> str:
+    """`` on towns (211, 212)`` for a conf dict with a trained NetVLAD, else ``""``."""
+    if c.get("train") is None:
+        return ""
+    from dynlcd.experiments import baseline_diagnosis as bd
+
+    tc = bd.train_confs[c["train"]]
+    return f" (triplet-trained on {tc.preset} towns {tuple(tc.seeds)}, no traffic)"
 
 
 def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
