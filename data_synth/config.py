@@ -172,7 +172,8 @@ class WorldConfig:
         "building_width_min": (5.0, 500.0), "building_width_max": (5.0, 500.0), "lot_trees": (0.0, 100.0),
         "street_tree_share": (0.0, 1.0), "facade_relief": (0.0, 1.0), "garden_shrubs": (0.0, 100.0),
         "fence_share": (0.0, 1.0), "pole_spacing": (0.0, 1000.0), "tree_trunk_scale": (0.0, 10.0),
-        "ground_relief": (0.0, 0.5), "ground_relief_scale": (0.1, 1000.0)}
+        "ground_relief": (0.0, 0.5), "ground_relief_scale": (0.1, 1000.0), "sidewalk_spread": (0.0, 0.9),
+        "bay_jitter": (0.0, 0.6), "bay_offset": (0.0, 0.3)}
 
     block_min: float = 55.0         # block side length range, metres (centre line to centre line)
     block_max: float = 85.0
@@ -203,6 +204,11 @@ class WorldConfig:
     porous_foliage: bool = False    # street-tree crowns as loose clusters of small spheres (rays pass between)
     ground_relief: float = 0.0      # LiDAR: the ground's height varies within +-this (m) about its plane (0: flat)
     ground_relief_scale: float = 4.0  # metres between the coarsest bumps of the relief
+    # Street-to-street variety (issue 29: with these 0 every street has the same cross-section and its parked
+    # cars stand on the same 6.5 m grid, so the streets of a town register onto each other at the identity).
+    sidewalk_spread: float = 0.0    # each block side's sidewalk is sidewalk_width * U(1 - spread, 1 + spread) wide
+    bay_jitter: float = 0.0         # metres: each parking bay's pitch is 6.5 m + U(-jitter, +jitter), each side apart
+    bay_offset: float = 0.0         # metres: each bay's car stands U(-offset, +offset) off the parking lane's centre
 
     def validate(self, name: str = "world") -> None:
         _check_limits(self, name)
@@ -210,10 +216,11 @@ class WorldConfig:
         if self.block_max < self.block_min:
             raise ValueError(f"{name}.block_max must be >= block_min, got {self.block_max} < {self.block_min}")
         road_half = self.lane_width + self.parking_width
-        if self.block_min < 2 * (road_half + self.sidewalk_width) + 20:
+        widest = self.sidewalk_width * (1 + self.sidewalk_spread)
+        if self.block_min < 2 * (road_half + widest) + 20:
             raise ValueError(
                 f"{name}.block_min={self.block_min} leaves no room for buildings: it must be at least "
-                f"{2 * (road_half + self.sidewalk_width) + 20:.1f} m with these road widths")
+                f"{2 * (road_half + widest) + 20:.1f} m with these road widths (widest sidewalk {widest:g} m)")
         for k in ("lane_width", "parking_width", "sidewalk_width", "tree_spacing", "lamp_spacing"):
             _positive(f"{name}.{k}", getattr(self, k))
         if not 0 < self.building_height_min <= self.building_height_max:
@@ -230,7 +237,8 @@ class WorldConfig:
                              f"{self.building_width_min}, {self.building_width_max}")
         if self.gap_max < 2:
             raise ValueError(f"{name}.gap_max must be >= 2 m, got {self.gap_max}")
-        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees", "ground_relief"):
+        for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees", "ground_relief", "sidewalk_spread",
+                  "bay_jitter", "bay_offset"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
         _positive(f"{name}.ground_relief_scale", self.ground_relief_scale)

@@ -102,9 +102,22 @@ def _loops(cfg: SynthConfig, name: str) -> SynthConfig:
     roughness matches the real scans' (``dynlcd.experiments.calibration.ground_roughness``): a flat
     road draws the LiDAR's rings at the same places in every scan, which made unrelated places
     agree geometrically (see ``dynlcd.experiments.baseline_diagnosis``).
+
+    Streets differ from one another (a change made after the first ``regime-full`` measurement, issue 29):
+    there, 82 of the 119 non-loop queries that verified a wrong place verified one 55-83 m away, a
+    parallel street driven the same way, and RANSAC's model was the identity (translation under 4 m
+    against the true 55-83 m): every street had the same cross-section and its parked cars stood on the
+    same 6.5 m grid at the same kerb offset, so two streets registered onto each other (parked cars
+    carried 16 % of those inliers, 6 % of the keypoints). Real streets do not repeat so: each block
+    side has its own sidewalk width (``world.sidewalk_spread``: 2.1-4.9 m about the calibrated 3.5 m),
+    and parked cars stand where their drivers left them (``world.bay_jitter``: bays 6.0-7.0 m apart,
+    the longest van 5.9 m; ``world.bay_offset``: up to 0.25 m off the lane's centre), each side of a
+    street on its own. Set from those lengths before the re-measurement; the bands it must meet are
+    unchanged: every band of ``baseline_diagnosis.REGIME_BANDS`` and of ``calibration.BANDS``.
     """
     cfg.preset, cfg.route, cfg.step = name, "town-nested", 1.0
     cfg.world.ground_relief, cfg.world.ground_relief_scale = 0.2, 3.0
+    cfg.world.sidewalk_spread, cfg.world.bay_jitter, cfg.world.bay_offset = 0.4, 0.5, 0.25
     return cfg
 
 

@@ -160,6 +160,9 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
     m_hedge = mats.add(MAT_FOLIAGE, (0.05, 0.16, 0.04), refl=0.45, params=[1.0], seed=int(rng.integers(1 << 30)))
     lamps = []
     slots: list[Slot] = []
+    # Street-to-street variety (sidewalk widths, parking bays): its own stream, so a town without it
+    # (the fields at 0) is drawn exactly as before
+    vary = np.random.default_rng([int(seed), 29])
 
     # Blocks.
     for bi in range(len(lines_x) - 1):
@@ -174,11 +177,12 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
             py1 = by1 - hw if road[3] else by1
             pb.box(((px0 + px1) / 2, (py0 + py1) / 2, PLINTH / 2), ((px1 - px0) / 2, (py1 - py0) / 2, PLINTH / 2),
                    label=LABELS["sidewalk"], material=m_ground)
-            # Lot inside the sidewalks.
-            lx0 = px0 + (sw if road[0] else 0)
-            lx1 = px1 - (sw if road[1] else 0)
-            ly0 = py0 + (sw if road[2] else 0)
-            ly1 = py1 - (sw if road[3] else 0)
+            # Lot inside the sidewalks (each block side its own width when ``sidewalk_spread`` > 0).
+            sws = _sidewalks(vary, sw, cfg.sidewalk_spread)
+            lx0 = px0 + (sws[0] if road[0] else 0)
+            lx1 = px1 - (sws[1] if road[1] else 0)
+            ly0 = py0 + (sws[2] if road[2] else 0)
+            ly1 = py1 - (sws[3] if road[3] else 0)
             paved = rng.random() < 0.35
             code[iy(py0):iy(py1), ix(px0):ix(px1)] = G_SIDEWALK
             if not paved:
@@ -210,16 +214,29 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
 
     # Parking slots along every street (both sides), away from intersections.
     off = hw - pw / 2
-    for x in xs:
-        for j in range(len(ys) - 1):
-            for y in np.arange(ys[j] + hw + 8, ys[j + 1] - hw - 8, 6.5):
-                slots.append(Slot(x + off, y, np.pi / 2))
-                slots.append(Slot(x - off, y, -np.pi / 2))
-    for y in ys:
-        for i in range(len(xs) - 1):
-            for x in np.arange(xs[i] + hw + 8, xs[i + 1] - hw - 8, 6.5):
-                slots.append(Slot(x, y - off, 0.0))
-                slots.append(Slot(x, y + off, np.pi))
+    jitter, lateral = cfg.bay_jitter, cfg.bay_offset
+    if jitter == 0 and lateral == 0:   # the same 6.5 m grid on both sides of every street
+        for x in xs:
+            for j in range(len(ys) - 1):
+                for y in np.arange(ys[j] + hw + 8, ys[j + 1] - hw - 8, BAY_PITCH):
+                    slots.append(Slot(x + off, y, np.pi / 2))
+                    slots.append(Slot(x - off, y, -np.pi / 2))
+        for y in ys:
+            for i in range(len(xs) - 1):
+                for x in np.arange(xs[i] + hw + 8, xs[i + 1] - hw - 8, BAY_PITCH):
+                    slots.append(Slot(x, y - off, 0.0))
+                    slots.append(Slot(x, y + off, np.pi))
+    else:   # each side of each street its own bays: pitch 6.5 m +- jitter, each car +- lateral off the lane's centre
+        for x in xs:
+            for j in range(len(ys) - 1):
+                for sgn, yaw in ((1, np.pi / 2), (-1, -np.pi / 2)):
+                    for y in _bays(vary, ys[j] + hw + 8, ys[j + 1] - hw - 8, jitter):
+                        slots.append(Slot(x + sgn * (off + vary.uniform(-lateral, lateral)), y, yaw))
+        for y in ys:
+            for i in range(len(xs) - 1):
+                for sgn, yaw in ((-1, 0.0), (1, np.pi)):
+                    for x in _bays(vary, xs[i] + hw + 8, xs[i + 1] - hw - 8, jitter):
+                        slots.append(Slot(x, y + sgn * (off + vary.uniform(-lateral, lateral)), yaw))
 
     route = Route.from_nodes(np.array([(xs[i + m], ys[j + m]) for i, j in nodes]), radius=10.0)
     ground = GroundMap(code=code, x0=x0, y0=y0, res=res, seed=seed)
@@ -229,6 +246,25 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
     if cfg.ground_relief > 0:   # uneven ground (LiDAR): world-fixed bumps, seeded apart from the rest of the town
         world.info["ground_relief"] = (cfg.ground_relief, cfg.ground_relief_scale, int(seed) * 7919 + 17)
     return world, route, slots
+
+
+#: Distance (m) between the centres of two neighbouring parking bays (a car is 3.9-4.8 m long, a van 4.9-5.9 m).
+BAY_PITCH = 6.5
+
+
+def _sidewalks(rng: np.random.Generator, width: float, spread: float) -> np.ndarray:
+    """Sidewalk widths (m) of a block's W, E, S and N sides: ``width``, or ``width * U(1 - spread, 1 + spread)``."""
+    if spread <= 0:
+        return np.full(4, float(width))
+    return width * rng.uniform(1 - spread, 1 + spread, 4)
+
+
+def _bays(rng: np.random.Generator, start: float, stop: float, jitter: float) -> np.ndarray:
+    """Bay centres from ``start`` to below ``stop``: the first one pitch-jittered past ``start``, then one every
+    :data:`BAY_PITCH` +- ``jitter`` m (a random walk: no fixed period along the street)."""
+    n = int(max(stop - start, 0) / (BAY_PITCH - jitter)) + 2
+    pos = start + rng.uniform(0, jitter) + np.r_[0.0, np.cumsum(BAY_PITCH + rng.uniform(-jitter, jitter, n))]
+    return pos[pos < stop]
 
 
 def _buildings(pb, mats, rng, cfg, lx0, lx1, ly0, ly1, road, m_hedge):

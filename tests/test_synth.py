@@ -211,6 +211,44 @@ def test_town_nested_route_revisits_in_the_direction_first_driven():
     assert np.array_equal(a.prims.center, b.prims.center) and np.array_equal(a.ground.code, b.ground.code)
 
 
+def test_streets_differ_in_the_regime_presets_and_not_elsewhere():
+    import dataclasses
+
+    from data_synth.config import WorldConfig
+    from data_synth.town import BAY_PITCH, build_town
+
+    def town(**kw):
+        return build_town(WorldConfig(**kw), np.random.default_rng(5), 5)
+
+    plain, varied = town(), town(sidewalk_spread=0.4, bay_jitter=0.5, bay_offset=0.25)
+    # off (the default): the old 6.5 m grid, both sides of a street at the same bays, one kerb offset
+    xs = plain[0].info["xs"]
+    side = sorted(sl.y for sl in plain[2] if abs(sl.x - (xs[1] + 5.7 - 1.1)) < 1e-9)
+    gaps = np.diff(side)
+    assert np.allclose(gaps[gaps < 10], BAY_PITCH)
+    # on: bays 6.0-7.0 m apart (no fixed period), each side its own, cars 0-0.25 m off the lane's centre
+    xs = varied[0].info["xs"]
+    east = sorted((sl.y, sl.x) for sl in varied[2] if abs(sl.x - (xs[1] + 4.6)) < 0.3)
+    west = sorted((sl.y, sl.x) for sl in varied[2] if abs(sl.x - (xs[1] - 4.6)) < 0.3)
+    g = np.diff([y for y, _ in east])
+    g = g[g < 10]
+    assert len(g) > 20 and g.min() >= 6.0 - 1e-9 and g.max() <= 7.0 + 1e-9 and g.std() > 0.2
+    assert not np.allclose([y for y, _ in east][:5], [y for y, _ in west][:5])
+    off = np.abs([x - (xs[1] + 4.6) for _, x in east])
+    assert off.max() <= 0.25 + 1e-9 and off.std() > 0.05
+    # sidewalks: the lots (terrain or building fronts) start at different depths behind the kerb
+    assert not np.array_equal(plain[0].ground.code, varied[0].ground.code)
+    # the regime presets have it, the calibrated kitti-like streets and the default town do not
+    w = presets.get("kitti-loops").world
+    assert (w.sidewalk_spread, w.bay_jitter, w.bay_offset) == (0.4, 0.5, 0.25)
+    for name in ("kitti-like", "town-loop", "high-dynamic"):
+        w = presets.get(name).world
+        assert (w.sidewalk_spread, w.bay_jitter, w.bay_offset) == (0.0, 0.0, 0.0), name
+    # a sidewalk too wide for the smallest block is refused, naming the field
+    with pytest.raises(ValueError, match="block_min"):
+        dataclasses.replace(WorldConfig(), sidewalk_width=8.0, sidewalk_spread=0.9).validate()
+
+
 def test_ground_relief_is_world_fixed_bounded_and_off_by_default():
     from data_synth.raycast import ground_relief
     from dynlcd.experiments.calibration import ground_roughness
