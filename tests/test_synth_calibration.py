@@ -25,8 +25,10 @@ def test_scan_stats_on_a_hand_made_scan():
 
 
 @needs_real
-def test_kitti_like_inside_bands_small_town():
-    synth = C.synthetic_samples("kitti-like", 0, 4)
+@pytest.mark.parametrize("preset", ["kitti-like", "kitti-loops"])
+def test_kitti_like_inside_bands_small_town(preset):
+    # kitti-loops: the regime preset (its own route, road relief and street-to-street variety) keeps the bands too
+    synth = C.synthetic_samples(preset, 0, 4)
     real = C.real_samples(ROOT)
     table = C.compare({**synth, "false_verification": []}, {**real, "false_verification": []})
     judged = {r["statistic"]: r for r in table if r["inside"] != "not judged"}
