@@ -19,7 +19,8 @@ Protocol (issue 25), all tolerances fixed here before anything runs:
   λ2 = f λ2_max of that query, ``dynlcd.roms.lambda_max``), cold starts;
   then the same windows solved as a sliding sequence (warm starts). Each
   query is solved twice in this process: as the experiments call it (the
-  second-order finish of :mod:`dynlcd.roms.newton` on for ℓ2,1 and G1) and
+  second-order finish on: :mod:`dynlcd.roms.newton` for ℓ2,1 and G1,
+  :mod:`dynlcd.roms.polish` for full ROMS) and
   with ``newton=False`` (the ADMM alone), at the same ``--gap``.
 
 Times are CPU seconds of this process (``time.process_time``), one BLAS
@@ -110,6 +111,8 @@ def main(argv=None):
     ap.add_argument("--frac", type=float, default=0.1, help="λ / λ_max of part 1")
     ap.add_argument("--fracs", type=float, nargs="+", default=list(FRACS), help="λ / λ_max grid of part 2")
     ap.add_argument("--gap", type=float, default=1e-4, help="certified relative duality gap every solver stops at")
+    ap.add_argument("--variants", nargs="+", default=list(roms.VARIANTS), choices=roms.VARIANTS,
+                    help="regulariser versions of part 2")
     ap.add_argument("--map-n", type=int, default=1788, help="templates of part 2 (the whole map)")
     ap.add_argument("--random", action="store_true", help="random features instead of Nordland")
     ap.add_argument("--pca", type=int, default=128, help="feature dimension of --random")
@@ -188,13 +191,14 @@ def _part2(args, roms, Xs, Xw, rng):
     n, D, g, t_prep, M, offsets = _map(roms, Xs, args.map_n, s, args.queries, rng)
     print(f"\npart 2: the whole map, n = {n} templates, queries at {offsets.tolist()}, cold starts; "
           f"map preparation {1e3 * t_prep:.1f} ms, once")
-    print("default = solve_roms_fast as the experiments call it (the second-order finish on for l21 and g1); "
+    print("default = solve_roms_fast as the experiments call it (its second-order finish on: dynlcd.roms.newton for "
+          "l21 and g1, dynlcd.roms.polish for full); "
           "admm = the same with newton=False, in this process; newton = solves certified by the finish")
     print(f"{'version':>7} {'lam/max':>7} {'median ms':>9} {'worst ms':>8} {'it med':>6} {'it max':>6} "
           f"{'worst gap':>9} {'certified':>9} {'newton':>6} | {'admm med':>8} {'admm worst':>10} {'it med':>6} "
           f"{'it max':>6} {'certified':>9} {'speed-up med/worst':>18}")
     worst_all = []
-    for variant in roms.VARIANTS:
+    for variant in args.variants:
         for frac in args.fracs:
             out: dict = {True: ([], [], [], []), False: ([], [], [], [])}
             for q in offsets:

@@ -16,6 +16,7 @@ Candidates are then ranked "time-consistency first, geometry dominated".
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -201,15 +202,41 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
         raise ValueError(f"src/dst: expected equal shapes (N, 2), got {p.shape}, {q.shape}")
     if len(p) < 2:
         raise ValueError(f"src: need at least 2 points, got {len(p)}")
-    w = np.ones(len(p)) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
+    return _kabsch(p, q, None if weights is None else np.asarray(weights, float))
+
+
+_DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
+# numpy.linalg.svd's own LAPACK kernel (gesdd, full matrices), called without svd's per-call
+# wrapping (type checks, an errstate context): the same routine on the same array, the same bits
+# (a private name of numpy: when a numpy version lacks it, numpy.linalg.svd is called)
+_SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
+
+
+def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``numpy.linalg.svd(h)`` of a finite float64 ``(2, 2)`` array."""
+    if _SVD_F is not None and np.isfinite(h).all():
+        u, s, vt = _SVD_F(h, signature="d->ddd")
+        if np.isfinite(s).all():
+            return u, s, vt
+    return np.linalg.svd(h)  # its checks and errors (non-finite input: "SVD did not converge")
+
+
+def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The body of :func:`kabsch_2d` on checked float64 inputs."""
+    k = len(p)
+    # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact),
+    # so the weighting of q - mq is a product with that one number
+    w = np.full(k, 1.0 / k) if weights is None else weights / weights.sum()
     mp = w @ p
     mq = w @ q
-    h = (p - mp).T @ ((q - mq) * w[:, None])
-    u, _, vt = np.linalg.svd(h)
+    h = (p - mp).T @ ((q - mq) * (1.0 / k if weights is None else w[:, None]))
+    u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
-    d = 1.0 if (u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]) * (vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]) >= 0 else -1.0
-    R = vt.T @ np.diag([1.0, d]) @ u.T
+    # (the same double products as on numpy scalars, on Python floats)
+    u00, u01, u10, u11 = u.ravel().tolist()
+    v00, v01, v10, v11 = vt.ravel().tolist()
+    keep = (u00 * u11 - u01 * u10) * (v00 * v11 - v01 * v10) >= 0
+    R = vt.T @ (_DIAG_KEEP if keep else _DIAG_FLIP) @ u.T
     t = mq - R @ mp
     return R, t
 
@@ -253,55 +280,128 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     if n < 2:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
-    rng = np.random.default_rng(seed)
-    thr2 = config.threshold**2
+    return _ransac(p, q, config, seed, wt)
+
+
+#: Per-thread scratch of :func:`_ransac` (two ``(2, chunk, N)`` float64 score buffers), kept between calls
+#: up to this many elements: a fresh allocation per call costs page faults whenever malloc has
+#: returned the previous one to the system, which under load took as long as the scoring itself.
+_WORKSPACE_MAX = 1 << 20
+_work = threading.local()
+
+
+def _workspace(size: int) -> np.ndarray:
+    """``size`` float64 scratch values: this thread's kept buffer when it is large enough."""
+    if size > _WORKSPACE_MAX:
+        return np.empty(size)
+    buf = getattr(_work, "buf", None)
+    if buf is None or len(buf) < size:
+        buf = _work.buf = np.empty(max(size, 1 << 17))
+    return buf
+
+
+def _generator(seed: int | np.random.Generator) -> np.random.Generator:
+    """``numpy.random.default_rng(seed)``: for an int seed, this thread's kept generator reset to that seed's state.
+
+    Seeding (``SeedSequence``) costs more than RANSAC's draws; setting a kept
+    generator back to the state a fresh ``default_rng(seed)`` starts from
+    gives the same stream. A ``Generator`` is used as given (its own stream).
+    """
+    if isinstance(seed, np.random.Generator) or not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        return np.random.default_rng(seed)
+    key = int(seed)
+    kept = getattr(_work, "rngs", None)
+    if kept is None or len(kept) >= _RNGS_MAX:
+        kept = _work.rngs = {}
+    entry = kept.get(key)
+    if entry is None:
+        rng = np.random.default_rng(key)
+        entry = kept[key] = (rng, rng.bit_generator.state)
+    rng, state = entry
+    rng.bit_generator.state = state
+    return rng
+
+
+#: Seeds whose generators a thread keeps (:func:`_generator`).
+_RNGS_MAX = 64
+
+
+def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
+            wt: np.ndarray | None) -> RigidTransform2D:
+    """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
+
+    Every array operation is the one of the straightforward version (the same
+    products, sums and reductions in the same order, so the same bits), with
+    fewer and larger numpy calls: the four coordinate rows gathered at once,
+    the hypotheses' solver inlined, x and y residuals as one ``(2, H, N)``
+    array written into this thread's kept buffers (:func:`_workspace`), an
+    int seed's generator reset rather than re-seeded (:func:`_generator`).
+    """
+    n = len(p)
+    rng = _generator(seed)
+    thr = config.threshold
+    thr2 = thr**2
     # all samples drawn up front (same seed, same draws whatever the early stop)
     a = rng.integers(0, n, config.iterations)
     b = (a + rng.integers(1, n, config.iterations)) % n
-    # coordinates as contiguous rows: the residuals of a chunk are (H, N) arrays, one numpy call per operation
-    px, py, qx, qy = (np.ascontiguousarray(c) for c in (p[:, 0], p[:, 1], q[:, 0], q[:, 1]))
+    # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
+    pq = np.empty((4, n))
+    pq[:2] = p.T
+    pq[2:] = q.T
+    px, py, qx, qy = pq
+    chunk = config.chunk
+    work = _workspace(4 * min(chunk, config.iterations) * n)
+    q_rows = pq[2:, None, :]  # (2, 1, N): qx, qy
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
     needed = config.iterations
-    for s0 in range(0, config.iterations, config.chunk):
+    for s0 in range(0, config.iterations, chunk):
         if done >= needed:
             break
-        sa, sb = a[s0:s0 + config.chunk], b[s0:s0 + config.chunk]
+        sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
         done += len(sa)
         # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
-        dpx, dpy, dqx, dqy = px[sb] - px[sa], py[sb] - py[sa], qx[sb] - qx[sa], qy[sb] - qy[sa]
-        lp = np.sqrt(dpx * dpx + dpy * dpy)
-        lq = np.sqrt(dqx * dqx + dqy * dqy)
-        ok = (lp > config.threshold) & (np.abs(lp - lq) <= 2 * config.threshold)
+        ga, gb = pq[:, sa], pq[:, sb]
+        d = gb - ga  # rows dpx, dpy, dqx, dqy
+        d2 = d * d
+        lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
+        lp = lpq[0]
+        ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
         if not ok.any():
             continue
-        ia, ib = sa[ok], sb[ok]
-        P, Q = np.empty((len(ia), 2, 2)), np.empty((len(ia), 2, 2))
-        P[:, 0], P[:, 1], Q[:, 0], Q[:, 1] = p[ia], p[ib], q[ia], q[ib]
-        R, t = two_point_rigid(P, Q)
-        # residuals of every match under every hypothesis: (R @ p + t - q), each product and sum in
-        # the order of R @ p (no fused multiply-add), so the bits equal the (H, N, 2) einsum's
-        r00, r01, r10, r11 = R[:, 0, 0, None], R[:, 0, 1, None], R[:, 1, 0, None], R[:, 1, 1, None]
-        ex = r00 * px
-        tmp = r01 * py
-        ex += tmp
-        ex += t[:, 0, None]
-        ex -= qx
-        ex *= ex
-        ey = np.multiply(r10, px)
-        np.multiply(r11, py, out=tmp)
-        ey += tmp
-        ey += t[:, 1, None]
-        ey -= qy
-        ey *= ey
-        ex += ey
-        r2 = ex
+        dk = d[:, ok]
+        H = len(dk[0])
+        # the two-point solver (two_point_rigid without its checks and stacked copies)
+        ang = np.arctan2(dk[1::2], dk[0::2])  # rows: direction of dp, of dq
+        theta = ang[1] - ang[0]
+        cs = np.empty((4, H))  # rows r00, r01, r10, r11 = cos, -sin, sin, cos
+        np.cos(theta, out=cs[0])
+        np.sin(theta, out=cs[2])
+        np.negative(cs[2], out=cs[1])
+        cs[3] = cs[0]
+        R = cs.T.reshape(H, 2, 2)
+        ga += gb
+        m = ga[:, ok]
+        m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
+        t = m[2:].T - np.einsum("...ij,...j->...i", R, m[:2].T)
+        # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
+        # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
+        # so the bits equal the (H, N, 2) einsum's
+        e = work[:2 * H * n].reshape(2, H, n)
+        f = work[2 * H * n:4 * H * n].reshape(2, H, n)
+        np.multiply(cs[0::2, :, None], px, out=e)  # r00 px, r10 px
+        np.multiply(cs[1::2, :, None], py, out=f)  # r01 py, r11 py
+        e += f
+        e += t.T[:, :, None]
+        e -= q_rows
+        e *= e
+        r2 = np.add(e[0], e[1], out=f[0])
         # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
-        np.minimum(r2, thr2, out=tmp)
+        trunc = np.minimum(r2, thr2, out=f[1])
         if wt is not None:
-            tmp *= wt
-        cost = tmp.sum(1)
-        h = int(np.argmin(cost))
+            trunc *= wt
+        cost = np.add.reduce(trunc, 1)
+        h = int(cost.argmin())
         if cost[h] < best_cost:
             best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
             # inlier share (weighted: of the total weight)
@@ -318,22 +418,45 @@ def ransac_rigid_2d(src: np.ndarray, dst: np.ndarray, config: RansacConfig = Ran
     if best_R is None or best_t is None:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
-    inl = (((p @ best_R.T + best_t) - q) ** 2).sum(1) <= thr2
+    qx, qy = pq[2], pq[3]
+
+    def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
+        # (a sum over an axis of length 2 is its two terms added: the same bits, without N tiny loops)
+        e = p @ R.T
+        x = e[:, 0] + t[0]
+        x -= qx
+        x *= x
+        y = e[:, 1] + t[1]
+        y -= qy
+        y *= y
+        x += y
+        return x
+
+    inl = residuals(best_R, best_t) <= thr2
     Rb, tb = best_R, best_t
     res2 = None  # the residuals of (Rb, tb) once a refinement computed them
     for _ in range(config.refine_steps):
-        if inl.sum() < 2 or (wt is not None and wt[inl].sum() <= 0):
+        k = int(np.count_nonzero(inl))
+        if k < 2:
             break
-        Rb, tb = kabsch_2d(p[inl], q[inl]) if wt is None else kabsch_2d(p[inl], q[inl], wt[inl])
-        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
+        idx = np.flatnonzero(inl)
+        if wt is None:
+            Rb, tb = _kabsch(p[idx], q[idx], None)
+        else:
+            wi = wt[idx]
+            if wi.sum() <= 0:
+                break
+            Rb, tb = _kabsch(p[idx], q[idx], wi)
+        res2 = residuals(Rb, tb)
         new = res2 <= thr2
         if np.array_equal(new, inl):
             break
         inl = new
     if res2 is None:
-        res2 = (((p @ Rb.T + tb) - q) ** 2).sum(1)
-    k = int(inl.sum())
-    rmse = float(np.sqrt(res2[inl].mean())) if k else float("nan")
+        res2 = residuals(Rb, tb)
+    k = int(np.count_nonzero(inl))
+    rmse = float(np.sqrt(np.add.reduce(res2[inl]) / k)) if k else float("nan")
     support = k if wt is None else float(wt[inl].sum())
     verified = config.accepts(support, n)
     return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)
