@@ -56,3 +56,37 @@ def test_synthetic_route_revisits_in_the_driven_range():
     assert rv["source"] == "synthetic"
     assert rv["truth"].has_loop.sum() > 50
     assert any(s["inside the driven range"] for s in rv["segments"])
+
+
+def _result(fused_diff, poses="synthetic"):
+    """A hand-made :func:`kt.main` result: the fields :func:`kt.claim` reads, three thresholds."""
+    from dynlcd.experiments import Table, table3
+
+    rows = []
+    for t in (25, 40, 60):
+        for who, (d, lo, hi) in (("oracle-moving+churn", (0.10, 0.05, 0.15)), ("fused", fused_diff)):
+            sig = lo > 0 or hi < 0
+            rows.append({"row": who, "metric": table3.verified(t), "diff": d, "low": lo, "high": hi,
+                         "p": 0.001 if sig else 0.5, "significant": sig})
+    conf = dataclasses.asdict(kt.confs["smoke"])
+    return {"differences": Table(rows), "conf": {"thresholds": [25, 40, 60]}, "conf_trajectory": conf,
+            "towns": [{"frames": 140, "loop_queries": 30, "extractor": "builtin"}], "real_frames": [0, 1699],
+            "poses": poses}
+
+
+PAPER = {"Table 3, baseline AP (KITTI-360-00)": 0.895, "Table 3, fused AP (KITTI-360-00)": 0.945}
+
+
+def test_claim_status_is_table3s_family_rule_over_every_threshold():
+    ok = kt.claim(_result((0.04, 0.01, 0.07)), paper=PAPER)
+    assert ok["status"] == "reproduced" and ok["why"] == ""
+    assert "0.895 -> 0.945" in ok["paper_value"] and "not KITTI's" in ok["data"]
+    worse = kt.claim(_result((-0.05, -0.08, -0.02)), paper=PAPER)
+    assert worse["status"] == "differs" and "significantly worse" in worse["why"]
+    flat = kt.claim(_result((0.0, -0.01, 0.01)), paper=PAPER)
+    assert flat["status"] == "differs" and "oracle gains" in flat["why"]
+
+
+def test_claim_names_real_poses_only_when_they_were_driven():
+    assert kt.describe_source(_result((0.0, -0.01, 0.01), poses="kitti")) == "real KITTI 00 poses"
+    assert "synthetic" in kt.describe_source(_result((0.0, -0.01, 0.01)))

@@ -19,6 +19,7 @@ real-data folder holds them (:func:`poses_source`).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,8 +30,8 @@ from dynlcd._presets import Presets
 from dynlcd.experiments import table3
 from dynlcd.experiments._base import resolve_conf
 
-__all__ = ["KittiTrajectoryConf", "POSES", "SYNTHETIC_ROUTE", "confs", "main", "poses_source", "real_revisits",
-           "town_dataset"]
+__all__ = ["KittiTrajectoryConf", "POSES", "SYNTHETIC_ROUTE", "claim", "confs", "describe_source", "main",
+           "poses_source", "real_revisits", "town_dataset"]
 
 #: traffic of the high-dynamic level (see ``data_synth.presets``), applied to the town around the real poses
 HIGH_DYNAMIC = (("dynamic_ratio", 0.12), ("parked_share", 0.95), ("parked_change", 0.5),
@@ -222,3 +223,54 @@ def main(conf: KittiTrajectoryConf | str = "smoke", *, cache_dir=None, progress:
     out = table3.main(t3, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     return {**out, "real_frames": [int(real_idx[0]), int(real_idx[-1])], "frame_rate": rate,
             "poses": poses_source(conf), "conf_trajectory": dataclasses.asdict(conf)}
+
+
+# --------------------------------------------------------------------------- claims
+
+#: The claim the page records, and the paper's values it is read against (``book/claims.yml`` items).
+CLAIM_ITEM = "Sec. 3: suppression on the KITTI 00 trajectory (synthetic town)"
+PAPER_ITEMS = ("Table 3, baseline AP (KITTI-360-00)", "Table 3, fused AP (KITTI-360-00)")
+
+
+def describe_source(result: dict) -> str:
+    """Which poses a :func:`main` result drove: the real sequence's, or the synthetic route's (never called KITTI's)."""
+    conf = result["conf_trajectory"]
+    if result["poses"] == "kitti":
+        return f"real KITTI {conf['sequence']} poses"
+    return f"synthetic poses ({SYNTHETIC_ROUTE} route, seed {conf['seed']}; not KITTI's)"
+
+
+def claim(result: dict, *, paper: Mapping[str, str] | None = None) -> dict:
+    """The page's scorecard entry for a :func:`main` result.
+
+    The status is :func:`table3.family_verdict` over every verified-AP
+    inlier threshold (Holm), as on Table 3's scorecard rows, mapped by
+    :data:`table3.STATUS`; ``why`` is that rule's reason.
+
+    Returns
+    -------
+    dict
+        ``item``, ``paper_value``, ``ours``, ``data``, ``settings``,
+        ``status`` (a scorecard status) and ``why``: the keyword arguments
+        of :func:`dynlcd.scorecard.claim` after the paper id.
+    """
+    conf, town = result["conf_trajectory"], result["towns"][0]
+    thr = [int(t) for t in result["conf"]["thresholds"]]
+    fam = table3.family_verdict(result["differences"], thr)
+    if paper is None:
+        from dynlcd.scorecard import paper_value
+
+        base, fused = (paper_value("001", item) for item in PAPER_ITEMS)
+    else:
+        base, fused = (str(paper[item]) for item in PAPER_ITEMS)
+    source = describe_source(result)
+    gains = "; ".join(f"{t['threshold']} inliers: fused {t['fused']} (Holm p {t['fused p (Holm)']:.3f}), "
+                      f"oracle {t['oracle']} (Holm p {t['oracle p (Holm)']:.3f})" for t in fam["tests"])
+    settings = (f"{source} {result['real_frames'][0]}..{result['real_frames'][1]} every {conf['step']} m "
+                f"({town['frames']} frames, {town['loop_queries']} loop queries), town seed {conf['seed']}, "
+                f"high-dynamic traffic, pipeline {conf['pipeline']} ({town['extractor']}), k-means vocabulary on "
+                f"the sequence, GT 4 m / 50 frames causal, bootstrap {conf['n_boot']}")
+    return dict(item=CLAIM_ITEM, paper_value=f"suppression raises AP on dynamic sequences (KITTI-360-00: {base} -> "
+                                             f"{fused})",
+                ours=gains, data=f"{source}, synthetic town and traffic", settings=settings,
+                status=table3.STATUS[fam["status"]], why=fam["why"])
