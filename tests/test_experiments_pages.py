@@ -178,10 +178,36 @@ def test_fusion_verdict_is_the_kitti08_auc_bar():
     assert fusion.verdicts(dict(kitti08=None)) == []
 
 
+def test_cross_path_agreement_gap_is_paired_and_its_interval_covers_it():
+    from dynlcd.experiments import cross_path
+
+    rng = np.random.default_rng(0)
+    sh = rng.normal(0.0, 0.1, 400)
+    g = cross_path.agreement_gap(sh + 0.3, sh, n_boot=200)
+    assert g["gap"] == pytest.approx(0.3) and g["gap_low"] == pytest.approx(0.3) == g["gap_high"]  # paired: no spread
+    g = cross_path.agreement_gap(rng.normal(0.05, 0.2, 400), sh, n_boot=200)
+    assert g["gap_low"] < g["gap"] < g["gap_high"]
+    with pytest.raises(ValueError, match="u_aligned, u_shuffled"):
+        cross_path.agreement_gap(sh, sh[:-1])
+
+
+def test_cross_path_agreement_rule_needs_a_strong_cosine_and_a_gap_above_zero():
+    from dynlcd.experiments import cross_path
+
+    row = dict(extractor="alike-t", n=900, u_aligned=0.62, u_shuffled=0.10, gap=0.52, gap_low=0.48, gap_high=0.56,
+               n_boot=1000)
+    assert cross_path.verdicts(dict(agreement=[row]))[0]["status"] == "reproduced"
+    weak = cross_path.verdicts(dict(agreement=[dict(row, u_aligned=0.45)]))[0]
+    assert weak["status"] == "differs" and "below 0.5" in weak["why"]
+    flat = cross_path.verdicts(dict(agreement=[dict(row, gap_low=-0.01)]))[0]
+    assert flat["status"] == "differs" and "reaches 0" in flat["why"]
+
+
 def test_cross_path_verdicts_agreement_differs_and_alignment_must_beat_every_rotation():
     from dynlcd.experiments import cross_path
 
-    agree = [dict(extractor="builtin", u_aligned=0.11, u_shuffled=0.10)]
+    agree = [dict(extractor="builtin", n=900, u_aligned=0.11, u_shuffled=0.10, gap=0.01, gap_low=-0.01,
+                  gap_high=0.03, n_boot=1000)]
     al = dict(true_ratio=1.5, best_wrong=1.5, valid_share=0.4)
     v = cross_path.verdicts(dict(agreement=agree, alignment=al))
     assert [x["status"] for x in v] == ["differs", "differs"]  # a tie is not a win

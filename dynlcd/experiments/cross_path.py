@@ -97,7 +97,7 @@ def _compute(conf: DynConf, keep: bool):
         for name, ex in extractors.items():
             u_al, u_sh = static_agreement(k00, ex)
             out["agreement"].append(dict(extractor=name, n=len(u_al), u_aligned=float(u_al.mean()),
-                                         u_shuffled=float(u_sh.mean())))
+                                         u_shuffled=float(u_sh.mean()), **agreement_gap(u_al, u_sh)))
     if conf.synth_root is not None:
         syn, results = synthetic_run(conf, extractor)
         n_mov = [int(r.moving[r.sample.valid].sum()) for r in results]
@@ -129,12 +129,44 @@ def main(conf: DynConf | str = "smoke", *, cache_dir=None, progress: bool = Fals
                                             conf.synth_root])
 
 
+#: "Strong directional alignment" (Sec. 2.2), read as a mean cosine U of aligned BEV/camera pairs of at least
+#: this (60 degrees between the two descriptors), fixed with the rule below before it was applied.
+STRONG_COSINE = 0.5
+
+
+def agreement_gap(u_aligned: np.ndarray, u_shuffled: np.ndarray, *, n_boot: int = 1000, seed: int = 0) -> dict:
+    """The paired gap mean(U aligned - U shuffled) with its 95 % bootstrap interval (pairs resampled).
+
+    Parameters
+    ----------
+    u_aligned, u_shuffled : ndarray (P,), float64
+        :func:`static_agreement`'s cosines, pair by pair.
+
+    Returns
+    -------
+    dict
+        ``gap``, ``gap_low``, ``gap_high`` (float), ``n_boot``.
+    """
+    from dynlcd.experiments._paired import resamples
+
+    a, b = np.asarray(u_aligned, float), np.asarray(u_shuffled, float)
+    if a.shape != b.shape or a.ndim != 1 or not len(a):
+        raise ValueError(f"u_aligned, u_shuffled: expected two non-empty (P,) arrays, got {a.shape} and {b.shape}")
+    d = a - b
+    boot = np.array([d[i].mean() for i in resamples(len(d), n_boot, seed)])
+    return dict(gap=float(d.mean()), gap_low=float(np.percentile(boot, 2.5)),
+                gap_high=float(np.percentile(boot, 97.5)), n_boot=int(n_boot))
+
+
 def verdicts(result: dict) -> list[dict]:
     """The data-dependent claims of page 21 as keyword arguments of :func:`dynlcd.scorecard.claim`.
 
-    - The static cross-path agreement premise (Sec. 2.2) *differs* on every
-      extractor measured: raw BEV-raster and camera-patch descriptors live in
-      different spaces (page 25 fits a projection); one claim per extractor.
+    - The static cross-path agreement premise (Sec. 2.2), one claim per
+      extractor, is *reproduced* when the aligned pairs' mean cosine is at
+      least :data:`STRONG_COSINE` and above the shuffled pairs' (the paired
+      gap's 95 % lower bound > 0), else it *differs* (raw BEV-raster and
+      camera-patch descriptors live in different spaces; page 25 fits a
+      projection).
     - The BEV-camera alignment (Sec. 2.1) is *reproduced* when the true
       calibration's edge-alignment ratio beats every rotated calibration's
       (``true_ratio > best_wrong``), else it *differs*.
@@ -147,14 +179,21 @@ def verdicts(result: dict) -> list[dict]:
     """
     out = []
     for row in result.get("agreement") or []:
+        strong, above = row["u_aligned"] >= STRONG_COSINE, row["gap_low"] > 0
+        why = [] if strong else [f"mean aligned cosine below {STRONG_COSINE}"]
+        why += [] if above else ["aligned pairs not above shuffled ones (95 % interval of the gap reaches 0)"]
         out.append(dict(
             paper="001", item=f"Sec. 2.2 premise, static cross-path agreement ({row['extractor']})",
             paper_value="static structures exhibit strong directional alignment",
-            ours=f"mean U aligned {row['u_aligned']:.3f} vs shuffled {row['u_shuffled']:.3f}",
+            ours=(f"mean U aligned {row['u_aligned']:.3f} vs shuffled {row['u_shuffled']:.3f}, gap "
+                  f"{row['gap']:+.3f} [{row['gap_low']:+.3f}, {row['gap_high']:+.3f}] over {row['n']} pairs"),
             data="KITTI 00 frames 0-1, all occupied BEV cells in view",
-            settings=f"{row['extractor']} describe_at on BEV image and image_0; BEV 0.4 m", status="differs",
-            why="raw descriptors of a BEV raster and a camera patch live in different spaces; "
-                "page 25 fits a cross-modal projection on training sequences"))
+            settings=(f"{row['extractor']} describe_at on BEV image and image_0; BEV 0.4 m; strong = mean cosine "
+                      f">= {STRONG_COSINE}; paired bootstrap {row['n_boot']}"),
+            status="reproduced" if strong and above else "differs",
+            why="" if strong and above else "; ".join(why) + ": raw descriptors of a BEV raster and a camera patch "
+                                                              "live in different spaces; page 25 fits a cross-modal "
+                                                              "projection on training sequences"))
     al = result.get("alignment")
     if al:
         ok = al["true_ratio"] > al["best_wrong"]
