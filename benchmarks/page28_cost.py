@@ -82,7 +82,7 @@ def main(argv=None) -> None:
     acc: dict[str, float] = collections.defaultdict(float)
     for name in ("extract", "fit_vocabulary", "suppress", "describe", "retrieve", "verify"):
         _timed(LoopPipeline, name, acc)
-    _timed(table3, "_dataset", acc, "render/read town")
+    _timed(table3, "town_data", acc, "render/read town")
     _timed(table3, "keypoint_labels", acc)
     _timed(table3, "_validation", acc, "validation towns (constant row)")
     _timed(table3, "_verification_features", acc, "weights for RANSAC rows")

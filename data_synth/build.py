@@ -114,7 +114,7 @@ class SequencePlan:
     intensity: float
 
 
-def _world_and_route(cfg: SynthConfig):
+def world_and_route(cfg: SynthConfig):
     """Static world, road centre line and parking slots for the route kind."""
     rng = rng_for(cfg.seed, STREAM["world"])
     if cfg.route in ("town-loop", "town-nested", "multi-traversal"):
@@ -141,7 +141,7 @@ def _world_and_route(cfg: SynthConfig):
 def plan(cfg: SynthConfig) -> list[SequencePlan]:
     """Build the world(s), tracks and agents of every sequence of ``cfg`` (no rendering)."""
     cfg.validate()
-    world, route, slots = _world_and_route(cfg)
+    world, route, slots = world_and_route(cfg)
     base_track = None
     plans = []
     for k, app in enumerate(cfg.appearances()):

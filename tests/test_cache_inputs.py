@@ -219,7 +219,7 @@ ROWS = [
     Row("table3", "table3-town", _call("table3", lambda m, d, s: m.town("test")), "data/weights/alike/alike-t.pth"),
     Row("table3", "table3-validation", _call("table3", lambda m, d, s: m.validation("test")),
         "data/weights/alike/alike-t.pth"),
-    Row("table3", "table3_compare", _call("table3", lambda m, d, s: m._compare({"key": "k"}, [("baseline", "fused")])),
+    Row("table3", "table3_compare", _call("table3", lambda m, d, s: m.compare({"key": "k"}, [("baseline", "fused")])),
         None),
     Row("table3", "table3_tables", _call("table3", lambda m, d, s: m.assemble("test", [{"seed": 201}])), None),
     Row("fig7", "table3-town", _call("fig7", lambda m, d, s: m.main("test")), "data/weights/alike/alike-t.pth"),

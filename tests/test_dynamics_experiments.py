@@ -193,9 +193,9 @@ def test_fig7_rule_by_status():
 
 
 def test_auc_and_mid_high_precision():
-    assert table3._auc(np.array([0, 0, 1, 1], bool), np.array([0.1, 0.2, 0.8, 0.9])) == 1.0
-    assert table3._auc(np.array([0, 1, 0, 1], bool), np.array([0.1, 0.2, 0.3, 0.4])) == 0.75
-    assert np.isnan(table3._auc(np.ones(3, bool), np.arange(3.0)))
+    assert table3.label_auc(np.array([0, 0, 1, 1], bool), np.array([0.1, 0.2, 0.8, 0.9])) == 1.0
+    assert table3.label_auc(np.array([0, 1, 0, 1], bool), np.array([0.1, 0.2, 0.3, 0.4])) == 0.75
+    assert np.isnan(table3.label_auc(np.ones(3, bool), np.arange(3.0)))
     from dynlcd import metrics as M
 
     curve = M.pr_curve(np.array([0.9, 0.8, 0.7, 0.6]), np.array([1, 1, 0, 1], bool), np.ones(4, bool))

@@ -29,7 +29,7 @@ class _Town:
 
 def test_mapclosures_rows_one_per_local_map_extent(monkeypatch):
     town = _Town()
-    monkeypatch.setattr(table3, "_dataset", lambda conf, seed: (town, None))
+    monkeypatch.setattr(table3, "town_data", lambda conf, seed: (town, None))
     conf = table2.Table2Conf(table3="smoke", baselines=("MapClosures",), k=5, mapclosures_map_ranges=(100.0, 10.0))
     out = table2._baseline_town(conf, table3.confs["smoke"], 0)
     assert list(out) == ["MapClosures", "MapClosures (10 m local maps)"]

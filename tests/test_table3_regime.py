@@ -29,7 +29,7 @@ def test_every_fig7_regime_point_has_at_least_200_loop_queries():
 def test_planned_poses_are_the_rendered_poses():
     """The cheap count reads the same poses data_synth writes (a short LiDAR-only regime town)."""
     conf = dataclasses.replace(table3.confs["regime-smoke-kitti-like"], frames=12)
-    ds, _ = table3._dataset(conf, 201, write_images=False)
+    ds, _ = table3.town_data(conf, 201, write_images=False)
     planned = table3.planned_poses(conf, 201)
     assert planned.shape == (12, 4, 4)
     np.testing.assert_allclose(planned, np.asarray(ds.poses, float), atol=1e-5)

@@ -72,7 +72,7 @@ __all__ = ["DESCRIPTORS", "DIRECTIONS", "DiagnosisConf", "REAL_SEQUENCES", "REGI
            "GroundConf", "TrainConf", "confs", "direction_table", "factor_rows", "factors", "ground", "ground_confs",
            "inlier_groups", "judge", "main", "real", "real_sequences", "regime",
            "result_text", "retrieval_table", "town", "train", "train_confs", "trained_layer", "verification_table",
-           "wrong_places"]
+           "wrong_places", "layer_from_state"]
 
 log = logging.getLogger(__name__)
 
@@ -366,7 +366,8 @@ def _layer_state(layer) -> dict:
             "state": {k: v.detach().cpu().numpy().tolist() for k, v in layer.state_dict().items()}}
 
 
-def _layer_from_state(d: dict):
+def layer_from_state(d: dict):
+    """A :class:`NetVLADLayer` rebuilt from a cached training result's layer state (its config and tensors)."""
     import torch
 
     from dynlcd.netvlad import NetVLADConfig, NetVLADLayer
@@ -434,7 +435,7 @@ def trained_layer(conf: TrainConf | str = "regime-full", kind: str = "bev", ever
     key = f"{kind}/{every}"
     if key not in layers:
         raise ValueError(f"kind, every: the train conf has layers {sorted(layers)}, not {key!r}")
-    return _layer_from_state(layers[key])
+    return layer_from_state(layers[key])
 
 
 # --------------------------------------------------------------------------- one town
@@ -479,7 +480,7 @@ def _pair_inliers(pipe, sf, cands, cfg, n: int) -> list[list[int]]:
         top = cands.indices[r, :n]
         top = top[top >= 0]
         if len(top):
-            for rank, (j, key) in enumerate(zip(top, pipe._pair_keys(sf, int(q), top, cfg), strict=True)):
+            for rank, (j, key) in enumerate(zip(top, pipe.pair_keys(sf, int(q), top, cfg), strict=True)):
                 if key in sf.pairs:
                     rows.append([int(q), int(j), rank, int(sf.pairs[key].n_inliers)])
     return rows
@@ -516,7 +517,7 @@ def _level(conf: DiagnosisConf, pipe, full, ds, every: int, trained: dict | None
         descs = _local(sf, kind)
         g[f"kmeans/{kind}"] = _describe(_kmeans_layer(descs, cfg.n_clusters, cfg.vocab_frames, cfg.seed), descs)
         if trained is not None and f"{kind}/{every}" in trained["layers"]:
-            g[f"trained/{kind}"] = _describe(_layer_from_state(trained["layers"][f"{kind}/{every}"]), descs)
+            g[f"trained/{kind}"] = _describe(layer_from_state(trained["layers"][f"{kind}/{every}"]), descs)
     for init in ("kmeans", "trained"):
         if "fused" in kinds and f"{init}/bev" in g and f"{init}/camera" in g:
             g[f"{init}/fused"] = np.hstack([g[f"{init}/bev"], g[f"{init}/camera"]]) / np.sqrt(2.0)

@@ -140,7 +140,7 @@ def _synthetic(conf: CuesConf, preset: str, extractor) -> dict:
     from dynlcd.dynamics import run_sequence
 
     t3 = dataclasses.replace(table3.confs[conf.table3], preset=preset)
-    ds, meta = table3._dataset(t3, int(t3.test_seeds[0]))
+    ds, meta = table3.town_data(t3, int(t3.test_seeds[0]))
     n = min(conf.frames, len(ds))
     res = run_sequence(ds, extractor, cam=2, frames=range(n), keep_bev=True)
     out = _readings(res, ds.poses_lidar, conf.fit_frames, conf.track_radii)
@@ -182,7 +182,7 @@ def _real_pair(root, extractor) -> dict:
     mov = frames[-1].moving
     assert mov is not None
     for name, res in readings.items():
-        out[name] = {"s1": float("nan"), "s2": table3._auc(mov, res[-1].out.s2), "q": float("nan")}
+        out[name] = {"s1": float("nan"), "s2": table3.label_auc(mov, res[-1].out.s2), "q": float("nan")}
     out["n_moving"], out["n_static"] = int(mov.sum()), int((~mov).sum())
     out["track_length"] = _track_lengths(readings["track"][-1:])
     return {"level": "real KITTI 08/1500 (history: 08/720; BEV only)", "frames": 2,

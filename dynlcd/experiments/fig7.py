@@ -174,7 +174,7 @@ def _point(name: str, c: table3.Table3Conf, r: dict) -> tuple[dict, dict]:
                            "paper pixel share": float(np.mean([t["paper_pixel_share"] or np.nan for t in towns])),
                            "loop queries": int(sum(t["loop_queries"] for t in towns)),
                            "queries": int(sum(t["queries"] for t in towns))}
-    diffs, boots = table3._compare(r, table3._against_baseline(r))
+    diffs, boots = table3.compare(r, table3.against_baseline(r))
     rec = table3.recovered(r)
     out_boot = {}
     for m in dict.fromkeys(diffs.column("metric")):
@@ -300,7 +300,7 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
     presets = sorted({x["conf"]["preset"] for x in result["results"].values()})
     data = (f"data_synth {' and '.join(presets)} towns calibrated to KITTI (synthetic) at {len(pts)} traffic "
             "densities, not KITTI-360")
-    paper_value = table3._paper(paper, "Fig. 7, stronger dynamics give larger gains")
+    paper_value = table3.paper_item(paper, "Fig. 7, stronger dynamics give larger gains")
     return Table([{"paper": "001", "item": "Fig. 7: stronger dynamics give larger gains", "paper_value": paper_value,
                    "ours": f"{ours} ({m})", "data": data, "settings": settings + " (per point)",
                    "status": table3.STATUS[r["status"]], "why": r["why"]}])

@@ -3,7 +3,7 @@
 ``main(conf, table2=...)`` reads the Table II result (:mod:`dynlcd.experiments.roms_table2`,
 its public output: the chosen features, each row's s and λ, the test
 offsets), solves the chosen ROMS row again on the test part through the
-very code path of the table's point (``roms_table2._solve_part``: same
+very code path of the table's point (``roms_table2.solve_part``: same
 solver, same warm-start chain, ``|A|`` kept), and keeps for every query its
 decision (predicted centre, confidence), the rank of the true place among
 the row's candidates (within the table's correctness window) and the
@@ -155,7 +155,7 @@ def _compute(conf, t2conf, t2, cache_dir):
         ref = next((v for v in t2["validation"] if v["kind"] == "roms" and v["row"] == score and v["s"] == s
                     and v["f1"] == pc.f1 and v["f2"] == pc.f2), None)
     # the very solves of the table's point (same code path, same warm-start chain), with |A| kept
-    m, starts, lam, _, M, Q = roms_table2._solve_part(pc, cache_dir, keep_weights=True)
+    m, starts, lam, _, M, Q = roms_table2.solve_part(pc, cache_dir, keep_weights=True)
     assert m.weights is not None
     off = n_val if conf.part == "test" else 0
     D = np.ascontiguousarray(M.T)

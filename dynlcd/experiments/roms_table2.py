@@ -52,7 +52,7 @@ from dynlcd.experiments._search import Axis, round_sig, search
 
 __all__ = ["Conf", "PointConf", "confs", "main", "load_images", "raw_features", "roms_point", "points",
            "inputs", "lambda_scale", "paper_values", "verdicts", "claims", "result_box", "fraction_grid",
-           "VARIANT_ROWS"]
+           "VARIANT_ROWS", "solve_part"]
 
 log = logging.getLogger(__name__)
 
@@ -428,7 +428,7 @@ def _lmax(d: dict, s: int) -> tuple[float, float]:
     return lambda_scale(d["Xm"][:n_val], d["Xq"][:n_val], d["starts"]["validation"], s)
 
 
-def _solve_part(conf: PointConf, cache_dir=None, keep_weights: bool = False):
+def solve_part(conf: PointConf, cache_dir=None, keep_weights: bool = False):
     """The point's solves: ``(SequenceMatches, starts, (lam1, lam2), (lam1_max, lam2_max), map, query)``."""
     from dynlcd import roms
 
@@ -461,7 +461,7 @@ def roms_point(conf: PointConf, *, cache_dir=None, use_cache: bool = True) -> li
     from dynlcd import roms
 
     def compute():
-        m, starts, lam, lmax, _, _ = _solve_part(conf, cache_dir)
+        m, starts, lam, lmax, _, _ = solve_part(conf, cache_dir)
         c = conf.table2
         rows = []
         for name in roms.score_names():

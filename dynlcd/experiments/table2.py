@@ -66,7 +66,7 @@ def _baseline_town(conf: Table2Conf, t3: table3.Table3Conf, seed: int) -> dict:
     from dynlcd.baselines.scancontext import ScanContext, ScanContextConfig
     from dynlcd.groundtruth import loop_pairs
 
-    ds, _ = table3._dataset(t3, seed)
+    ds, _ = table3.town_data(t3, seed)
     truth = loop_pairs(ds.poses, radius=t3.radius, min_gap=t3.min_gap, causal=True)
     scans = [ds.scan(i) for i in range(len(ds))]
     out = {}
@@ -171,7 +171,7 @@ def verdicts(result: dict, table3_status: str, paper: dict | None = None) -> Tab
     gate_why = "the benchmark cannot test suppression gains (Table 3 rule: oracle gain not significant); " if gated else ""
     f1_ok = all(r["F1max fused"] > r["F1max baseline"] for r in pt)
     out = [dict(item="Fig. 6: suppression improves F1 on every sequence",
-                paper_value=table3._paper(paper, "Fig. 6, F1 improvement"),
+                paper_value=table3.paper_item(paper, "Fig. 6, F1 improvement"),
                 ours=", ".join(f"seed {r['seed']} ({r['loop queries']} loop queries): {r['F1max baseline']:.3f} -> "
                                f"{r['F1max fused']:.3f}" for r in pt),
                 status="reproduced" if f1_ok else ("not reproducible here" if gated else "differs"),
@@ -193,7 +193,7 @@ def verdicts(result: dict, table3_status: str, paper: dict | None = None) -> Tab
     best = max((r for r in result["table"] if r["AP"] == r["AP"]), key=lambda r: r["AP"])["method"]
     ok = best == "NetVLAD, fused suppression"
     out.append(dict(item="Table 2: ours (fused suppression) has the best AP",
-                    paper_value=table3._paper(paper, "Table 2, the proposed method best in AP, R@100 and F1"),
+                    paper_value=table3.paper_item(paper, "Table 2, the proposed method best in AP, R@100 and F1"),
                     ours=f"best AP: {best} ({tab[best]['AP']:.3f})", status="reproduced" if ok else "differs",
                     why="" if ok else f"{best} has the higher AP on these towns"))
     return Table({"paper": "001", "data": data, "settings": settings, **c} for c in out)

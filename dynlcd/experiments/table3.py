@@ -89,7 +89,8 @@ __all__ = ["ALPHA", "GATES", "LABELS", "NETVLAD", "ORACLE", "ORACLES", "PAPER_AP
            "Table3Conf", "assemble", "confs", "contrasts", "describe_data", "differences", "family_verdict",
            "headline", "inputs", "keypoint_labels", "loop_queries", "main", "metric_verdicts", "mid_high_precision", "per_town",
            "planned_poses", "pr_curves", "recovered", "run", "side_by_side", "summary", "town", "town_dataset", "validation",
-           "verdicts", "verification_weights", "verified"]
+           "verdicts", "verification_weights", "verified", "against_baseline", "compare", "label_auc", "metric_fns",
+           "paper_item", "pool_towns", "row_names", "town_data"]
 
 log = logging.getLogger(__name__)
 
@@ -359,7 +360,8 @@ def _pipeline(conf: Table3Conf):
     return pipe
 
 
-def _dataset(conf: Table3Conf, seed: int, **extra):
+def town_data(conf: Table3Conf, seed: int, **extra):
+    """One town of ``conf`` and its ``meta.json`` entry: ``(KittiOdometry, dict)``; ``extra`` overrides data_synth fields."""
     import data_synth
     from dynlcd.datasets.kitti import KittiOdometry
 
@@ -372,7 +374,7 @@ def _dataset(conf: Table3Conf, seed: int, **extra):
 
 def town_dataset(conf: Table3Conf | str, seed: int):
     """The KITTI-layout dataset of one town of ``conf`` (rendered, or read from the data_synth cache)."""
-    return _dataset(resolve_conf(conf, confs), seed)[0]
+    return town_data(resolve_conf(conf, confs), seed)[0]
 
 
 def planned_poses(conf: Table3Conf | str, seed: int) -> np.ndarray:
@@ -384,7 +386,7 @@ def planned_poses(conf: Table3Conf | str, seed: int) -> np.ndarray:
     ``poses/00.txt``. Costs about a second, not a render.
     """
     import data_synth
-    from data_synth.build import STREAM, _world_and_route, rng_for
+    from data_synth.build import STREAM, rng_for, world_and_route
     from data_synth.trajectory import drive_route
 
     conf = resolve_conf(conf, confs)
@@ -392,7 +394,7 @@ def planned_poses(conf: Table3Conf | str, seed: int) -> np.ndarray:
                                                   "frames": conf.frames})
     if cfg.route not in ("town-loop", "town-nested"):
         raise ValueError(f"conf.preset: planned poses need a town route, {conf.preset!r} drives {cfg.route!r}")
-    world, route, _ = _world_and_route(cfg)
+    world, route, _ = world_and_route(cfg)
     lane = world.info.get("lane_offset", cfg.world.lane_width / 2)
     track = drive_route(route, frames=cfg.frames, step=cfg.step, frame_rate=cfg.rate, lane_offset=lane,
                         cam_height=cfg.camera.height_m, rng=rng_for(cfg.seed, STREAM["track"], 0),
@@ -434,7 +436,7 @@ def _vocabulary(conf: Table3Conf, pipe, feats, trained: dict | None = None):
         if trained["config"].get("extractor") != pipe.config.extractor:
             raise ValueError(f"trained: the layer was trained on {trained['config'].get('extractor')!r} "
                              f"features, the town's are {pipe.config.extractor!r}")
-        return bd._layer_from_state(trained["layers"]["bev/1"])
+        return bd.layer_from_state(trained["layers"]["bev/1"])
     raise ValueError(f"netvlad: expected one of {list(NETVLAD)}, got {conf.netvlad!r}")
 
 
@@ -486,7 +488,7 @@ def _query_copies(pipe, feats, cands, cfg) -> dict[int, dict]:
     out: dict[int, dict] = {}
     if cfg.rotations == 1:
         return out
-    odometry = pipe._uses_odometry(feats, cfg)
+    odometry = pipe.uses_odometry(feats, cfg)
     for r in range(len(cands)):
         q = int(cands.queries[r])
         top = cands.indices[r, :cfg.verify_top]
@@ -544,7 +546,7 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool, t
     rows = set(conf.rows)
     pipe = _pipeline(conf)
     pipe.progress = progress
-    ds, meta = _dataset(conf, seed)
+    ds, meta = town_data(conf, seed)
     truth = loop_pairs(ds.poses, radius=conf.radius, min_gap=conf.min_gap, causal=True)
     base_cfg = pipe.config
     feats = pipe.extract(ds)                    # SequenceFeatures: owns the pair-check cache of this town
@@ -606,7 +608,7 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool, t
         else:
             results[name] = evaluate(feats, weights[name])
     if "no-traffic" in rows:  # the same town and poses without traffic or churn (LiDAR only: the baseline needs no image)
-        ds0, _ = _dataset(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
+        ds0, _ = town_data(conf, seed, dynamic_ratio=0.0, parked_churn=False, write_images=False)
         feats0 = pipe.extract(ds0)              # its own pair-check cache
         feats0.poses_lidar = poses
         results["no-traffic"] = evaluate(feats0, [np.ones(len(f)) for f in feats0])
@@ -614,8 +616,8 @@ def _town(conf: Table3Conf, seed: int, constant: float | None, progress: bool, t
     cat = {k: (np.concatenate([x[k] for x in kp]) if kp else np.zeros(0, bool)) for k in ("moving", "churn",
                                                                                           "vehicle_person")}
     dyn = cat["moving"] | cat["churn"]
-    auc = {v: {"moving": _auc(cat["moving"], 1 - np.concatenate(weights[v])),
-               "moving+churn": _auc(dyn, 1 - np.concatenate(weights[v]))} for v in SUPPRESSION if v in weights}
+    auc = {v: {"moving": label_auc(cat["moving"], 1 - np.concatenate(weights[v])),
+               "moving+churn": label_auc(dyn, 1 - np.concatenate(weights[v]))} for v in SUPPRESSION if v in weights}
     fused = np.concatenate(weights["fused"]) if n_kp else np.zeros(0)
     w_spread = {v: float(np.median([w.std() for w in weights[v] if len(w)])) for v in SUPPRESSION if v in weights}
     q25, q50, q75 = (np.percentile(fused, [25, 50, 75]) if len(fused) else (np.nan,) * 3)
@@ -644,7 +646,7 @@ def _validation(conf: Table3Conf, progress: bool) -> dict:
     pooled, per = [], []
     frames = conf.frames if conf.val_frames is None else conf.val_frames
     for seed in conf.val_seeds:
-        ds, _ = _dataset(dataclasses.replace(conf, frames=frames), int(seed))
+        ds, _ = town_data(dataclasses.replace(conf, frames=frames), int(seed))
         feats = pipe.extract(ds, rotated=False)      # never queried: no rotated copies
         poses, _ = _poses(conf, ds, int(seed))
         w = np.concatenate(pipe.suppress(feats, poses, variant="fused") or [np.zeros(0)])
@@ -727,7 +729,7 @@ def inputs(conf: Table3Conf) -> list:
 
 # --------------------------------------------------------------------------- statistics
 
-def _auc(labels: np.ndarray, score: np.ndarray) -> float:
+def label_auc(labels: np.ndarray, score: np.ndarray) -> float:
     """ROC AUC of ``score`` for ``labels`` (NaN when one class is absent)."""
     labels = np.asarray(labels, bool)
     if labels.all() or not labels.any():
@@ -745,8 +747,8 @@ def pr_curves(result: dict, metric: str = "ver25", rows=ROWS) -> dict:
 
     out = {}
     for name in rows:
-        if name in _rows(result):
-            d = _pooled(result["towns"], name)
+        if name in row_names(result):
+            d = pool_towns(result["towns"], name)
             out[name] = M.pr_curve(d[f"{metric}_s"], d[f"{metric}_c"], d["has"])
     return out
 
@@ -760,7 +762,7 @@ def per_town(result: dict, rows=("baseline", "fused", ORACLE), metric: str = "ve
         r = {"seed": t["seed"], "loop queries": t["loop_queries"], "queries": t["queries"],
              "moving points": t["moving_share_points"], "paper pixel share": t["paper_pixel_share"]}
         for name in rows:
-            d = _pooled([t], name)
+            d = pool_towns([t], name)
             s, c, h = d[f"{metric}_s"], d[f"{metric}_c"], d["has"]
             r[f"AP {name}"] = M.average_precision(s, c, h)
             r[f"F1max {name}"] = M.f1_max(s, c, h)
@@ -768,7 +770,8 @@ def per_town(result: dict, rows=("baseline", "fused", ORACLE), metric: str = "ve
     return Table(out)
 
 
-def _metric_fns(thresholds):
+def metric_fns(thresholds):
+    """Table 3's metrics by name: ``{name: f(scores, correct, has_loop) -> float}``, verified AP at each threshold."""
     from dynlcd import metrics as M
 
     def ap(prefix):
@@ -787,7 +790,7 @@ def verified(threshold: int) -> str:
     return f"AP (verified, {int(threshold)} inliers)"
 
 
-def _rows(result: dict) -> list[str]:
+def row_names(result: dict) -> list[str]:
     """The rows present in every town, in ``ROWS`` order."""
     return [r for r in ROWS if all(r in t["rows"] for t in result["towns"])]
 
@@ -799,7 +802,8 @@ def mid_high_precision(curve, r_max: float) -> float:
     return float(np.mean([prec[rec >= r].max() if (rec >= r).any() else 0.0 for r in grid]))
 
 
-def _pooled(towns: list[dict], row: str) -> dict:
+def pool_towns(towns: list[dict], row: str) -> dict:
+    """One row's per-query arrays of every town, concatenated (the pooled test set the metrics are computed on)."""
     keys = towns[0]["rows"][row].keys()
     out = {}
     for k in keys:
@@ -821,11 +825,11 @@ def _samples(result: dict) -> list[np.ndarray]:
 def summary(result: dict) -> Table:
     """One row per Table 3 row: every metric pooled over the towns, AP with its 95 % bootstrap interval, counts."""
     towns, thr = result["towns"], result["conf"]["thresholds"]
-    fns = _metric_fns(thr)
+    fns = metric_fns(thr)
     samples = _samples(result)
     rows = []
-    for name in _rows(result):
-        d = _pooled(towns, name)
+    for name in row_names(result):
+        d = pool_towns(towns, name)
         ix = np.arange(len(d["has"]))
         r: dict[str, Any] = {"row": name, "queries": int(len(d["has"])), "loop queries": int(d["has"].sum())}
         for m, f in fns.items():
@@ -842,7 +846,7 @@ def summary(result: dict) -> Table:
     return Table(rows)
 
 
-def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
+def compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
     """``b - a`` for each pair of rows and metric: paired-bootstrap rows, and the resampled values by (a, b, metric).
 
     Memoised per assembled result (its ``key``) and pairs: a page asks for
@@ -859,10 +863,10 @@ def _compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dic
 
 def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
     towns, conf = result["towns"], result["conf"]
-    fns = _metric_fns(conf["thresholds"])
+    fns = metric_fns(conf["thresholds"])
     samples = _samples(result)
-    have = set(_rows(result))
-    pooled = {r: _pooled(towns, r) for r in {x for p in pairs for x in p} if r in have}
+    have = set(row_names(result))
+    pooled = {r: pool_towns(towns, r) for r in {x for p in pairs for x in p} if r in have}
     n = int(sum(t["queries"] for t in towns))
     rows, boots = [], {}
     for a, b in pairs:
@@ -882,18 +886,19 @@ CONTRASTS = (("constant", "fused"), ("shuffled", "fused"), ("fused", "fused+rans
              ("oracle-all", "oracle-all+ransac"), (ORACLE, "no-traffic"))
 
 
-def _against_baseline(result: dict) -> list[tuple[str, str]]:
-    return [("baseline", r) for r in _rows(result)[1:]]
+def against_baseline(result: dict) -> list[tuple[str, str]]:
+    """The ``(baseline, row)`` pairs of every other row present in ``result`` (what :func:`compare` judges)."""
+    return [("baseline", r) for r in row_names(result)[1:]]
 
 
 def differences(result: dict) -> Table:
     """Row minus baseline for every metric, with paired-bootstrap 95 % intervals and p-values over queries."""
-    return _compare(result, _against_baseline(result))[0]
+    return compare(result, against_baseline(result))[0]
 
 
 def contrasts(result: dict) -> Table:
     """The control contrasts (``CONTRASTS``), ``row - against``, with paired-bootstrap intervals."""
-    return _compare(result, CONTRASTS)[0]
+    return compare(result, CONTRASTS)[0]
 
 
 def recovered(result: dict, row: str = "fused", oracle: str = ORACLE) -> Table:
@@ -903,7 +908,7 @@ def recovered(result: dict, row: str = "fused", oracle: str = ORACLE) -> Table:
     keeping those where the oracle gains (``kept``); it is shown only where
     the oracle's gain is significant (a share of no gain means nothing).
     """
-    d, boots = _compare(result, _against_baseline(result))
+    d, boots = compare(result, against_baseline(result))
     out = []
     for m in dict.fromkeys(d.column("metric") if len(d) else []):
         o = d.where(row=oracle, metric=m)
@@ -1000,7 +1005,8 @@ def family_verdict(diffs: Table, thresholds: Sequence[int], row: str = "fused", 
 STATUS = {"reproduced": "reproduced", "differs": "differs", "not testable": "not reproducible here"}
 
 
-def _paper(paper: Mapping[str, str] | None, item: str) -> str:
+def paper_item(paper: Mapping[str, str] | None, item: str) -> str:
+    """The paper's value of one ``book/claims.yml`` item: from ``paper`` when given, else read from the inventory."""
     if paper is not None:
         return str(paper[item])
     from dynlcd.scorecard import paper_value
@@ -1060,9 +1066,9 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
         return (f"{r[main_m]:.3f} [{r[main_m + ' low']:.3f}, {r[main_m + ' high']:.3f}] ({main_m}, "
                 f"{r['loop queries']} loop queries of {r['queries']})")
 
-    out = [dict(item="Table 3, baseline, AP", paper_value=_paper(paper, "Table 3, baseline AP (KITTI-360-00)"),
+    out = [dict(item="Table 3, baseline, AP", paper_value=paper_item(paper, "Table 3, baseline AP (KITTI-360-00)"),
                 ours=ap_text("baseline"), status="differs", why=why_data),
-           dict(item="Table 3, fused, AP", paper_value=_paper(paper, "Table 3, fused AP (KITTI-360-00)"),
+           dict(item="Table 3, fused, AP", paper_value=paper_item(paper, "Table 3, fused AP (KITTI-360-00)"),
                 ours=ap_text("fused"), status="differs", why=why_data)]
     fam = family_verdict(diffs, thr)
     ctrl = contrasts(result)
@@ -1077,7 +1083,7 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
         d = diffs.where(row=v, metric=main_m)
         if d:
             out.append(dict(item=f"Table 3, {v} only, AP vs baseline",
-                            paper_value=_paper(paper, "Table 3, a single cue raises precision and loses some recall"),
+                            paper_value=paper_item(paper, "Table 3, a single cue raises precision and loses some recall"),
                             ours=f"{_fmt(d[0])} ({main_m})", status="not reproducible here",
                             why="the paper's per-cue numbers are in a table image not available to us"))
     # Fig. 8: the fused PR curve steadier than both single cues at mid-to-high recall, gated like Table 3
@@ -1091,12 +1097,12 @@ def verdicts(result: dict, paper: Mapping[str, str] | None = None) -> Table:
         why = "" if ok else (("the benchmark cannot test suppression gains (Table 3 rule); " if gated else "")
                              + "fused not above both single cues")
         out.append(dict(item="Fig. 8: fused PR curve steadier than single cues at mid-to-high recall",
-                        paper_value=_paper(paper, "Fig. 8, PR curves of the ablation"),
+                        paper_value=paper_item(paper, "Fig. 8, PR curves of the ablation"),
                         ours=", ".join(f"{v} {p:.3f}" for v, p in mhp.items())
                         + f" (interpolated precision, recall {r_max / 2:.2f}-{r_max:.2f}, {main_m})",
                         status=status, why=why))
     out.append(dict(item="Sec. 3.2: KITTI-360-09 headroom (baseline precision 96.8 %, +1.5 %)",
-                    paper_value=_paper(paper, "Sec. 3.2, headroom on KITTI-360-09"), ours="not run",
+                    paper_value=paper_item(paper, "Sec. 3.2, headroom on KITTI-360-09"), ours="not run",
                     status="not reproducible here", why="KITTI-360 is not available on this machine", data="—",
                     settings="—"))
     return Table({"paper": "001", "data": data, "settings": settings, **c} for c in out)
@@ -1124,7 +1130,7 @@ def side_by_side(results: Mapping[str, dict], metrics: Sequence[str] | None = No
     ms = list(metrics) if metrics is not None else ["AP (similarity)", verified(first["conf"]["thresholds"][0])]
     out = []
     for name in ROWS:
-        if not any(name in _rows(r) for r in results.values()):
+        if not any(name in row_names(r) for r in results.values()):
             continue
         row: dict[str, Any] = {"row": LABELS[name], "paper AP, KITTI-360-00": PAPER_AP.get(name, "—")}
         for level, r in results.items():
@@ -1182,7 +1188,7 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in tables)
     result["verdicts"] = Table([*metric_verdicts(result["differences"]),
                                 *(metric_verdicts(result["differences"], "fused+ransac")
-                                  if "fused+ransac" in _rows(result) else [])])
+                                  if "fused+ransac" in row_names(result) else [])])
     return result
 
 

@@ -138,15 +138,15 @@ def paired_differences(reference: dict, candidate: dict) -> Table:
     if ka != kb:
         raise ValueError(f"candidate: expected the reference's towns (seed, frames, queries) {ka}, got {kb}")
     conf = reference["conf"]
-    fns = table3._metric_fns(conf["thresholds"])
-    rows_a, rows_b = table3._rows(reference), table3._rows(candidate)
+    fns = table3.metric_fns(conf["thresholds"])
+    rows_a, rows_b = table3.row_names(reference), table3.row_names(candidate)
     names = [r for r in rows_a if r in rows_b]
     n = int(sum(t["queries"] for t in ta))
     n_loop = int(sum(t["loop_queries"] for t in ta))
     samples = _paired.resamples(n, int(conf["n_boot"]), seed=0)
     out: list[dict[str, Any]] = []
     for name in names:
-        da, db = table3._pooled(ta, name), table3._pooled(tb, name)
+        da, db = table3.pool_towns(ta, name), table3.pool_towns(tb, name)
         if not np.array_equal(da["has"], db["has"]):
             raise ValueError(f"candidate: row {name!r} has other loop queries than the reference's")
         for m, f in fns.items():

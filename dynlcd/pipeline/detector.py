@@ -519,20 +519,21 @@ class LoopPipeline:
         return RunResult.from_rows(cands, rows, V)
 
     @staticmethod
-    def _uses_odometry(sf: SequenceFeatures, cfg: PipelineConfig) -> bool:
+    def uses_odometry(sf: SequenceFeatures, cfg: PipelineConfig) -> bool:
+        """Whether ``cfg``'s rotation search reads the odometry of ``sf`` (odometry search, several rotations, poses)."""
         return cfg.rotation_search == "odometry" and cfg.rotations > 1 and sf.poses_lidar is not None
 
-    def _pair_keys(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[tuple]:
+    def pair_keys(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[tuple]:
         """Cache keys of ``sf.pairs`` for query ``q`` against each of ``top`` (valid indices only)."""
         # a check depends on every RANSAC setting but the acceptance rule, applied in verify_query
         rk = (replace(cfg.ransac, min_inliers=0, min_inlier_ratio=0.0), cfg.rotations, cfg.seed) + (
-            ("odometry",) if self._uses_odometry(sf, cfg) else ())
+            ("odometry",) if self.uses_odometry(sf, cfg) else ())
         return [(q, int(j), rk) for j in top]
 
     def _check_query(self, sf: SequenceFeatures, q: int, top: np.ndarray, cfg: PipelineConfig) -> list[PairCheck]:
         """The geometric checks of query ``q`` against each of ``top`` (valid indices), made once, kept in ``sf.pairs``."""
-        odometry = self._uses_odometry(sf, cfg)
-        keys = self._pair_keys(sf, q, top, cfg)
+        odometry = self.uses_odometry(sf, cfg)
+        keys = self.pair_keys(sf, q, top, cfg)
         if any(key not in sf.pairs for key in keys):
             angles = self.rotation_angles(cfg)
             qf = None if odometry else self.query_rotations(sf, q, cfg)
@@ -541,7 +542,7 @@ class LoopPipeline:
                     continue
                 j = key[1]
                 if odometry:
-                    assert sf.poses_lidar is not None  # checked by _uses_odometry
+                    assert sf.poses_lidar is not None  # checked by uses_odometry
                     a = self.odometry_angle(sf.poses_lidar, q, j, cfg)
                     sf.pairs[key] = verify_pair([self.query_rotation_at(sf, q, a, cfg)], sf[j], cfg.ransac,
                                                 angles=np.array([a]), seed=cfg.seed)
@@ -571,7 +572,7 @@ class LoopPipeline:
         for r in range(len(cands)):
             q, top = int(cands.queries[r]), cands.indices[r, :V]
             top = top[top >= 0]
-            keys = self._pair_keys(sf, q, top, cfg)
+            keys = self.pair_keys(sf, q, top, cfg)
             if any(key not in sf.pairs for key in keys):
                 jobs.append((q, top, _check_view(sf, q, top, cfg, keys, at.get(q, {}))))
         # the views (a few MB each with every rotation) go to the workers directly, not through the scheduler
