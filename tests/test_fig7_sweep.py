@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from dynlcd._presets import Presets
 from dynlcd.experiments import fig7, table3
 
 pytest.importorskip("distributed")
@@ -19,9 +20,14 @@ TINY = dataclasses.replace(table3.confs["test"], rows=fig7.ROWS, n_boot=150)
 CURVE = fig7.Fig7Conf(base="tiny", tables=("tiny",), points=fig7.DENSITIES[:1])
 
 
+def _with_preset(name, conf):
+    """Table 3's presets with one more (``Presets`` is read-only, so the tests swap the whole mapping)."""
+    return Presets(table3.confs.kind, {**table3.confs, name: conf})
+
+
 @pytest.fixture
 def tiny(monkeypatch):
-    monkeypatch.setitem(table3.confs, "tiny", TINY)
+    monkeypatch.setattr(table3, "confs", _with_preset("tiny", TINY))
     return CURVE
 
 
@@ -36,7 +42,7 @@ def _plain(result):
 def serial(tmp_path_factory):
     """The serial sweep, once for the module (the Dask runs, quiet and beside a CPU hog, compare with it)."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setitem(table3.confs, "tiny", TINY)
+        mp.setattr(table3, "confs", _with_preset("tiny", TINY))
         return fig7.main(CURVE, cache_dir=tmp_path_factory.mktemp("serial"))
 
 
@@ -61,7 +67,7 @@ def test_points_are_the_tables_then_the_densities(tiny):
 
 
 def test_a_table_on_other_towns_is_refused(monkeypatch):
-    monkeypatch.setitem(table3.confs, "other", dataclasses.replace(TINY, test_seeds=(205,)))
+    monkeypatch.setattr(table3, "confs", _with_preset("other", dataclasses.replace(TINY, test_seeds=(205,))))
     with pytest.raises(ValueError, match="points must share towns"):
         fig7.point_confs(fig7.Fig7Conf(base="test", tables=("other",)))
 

@@ -23,13 +23,13 @@ gal_bayes_conf: smoke   # used by: 41_partition_table1, 42_bayes_filter
 verify_conf: smoke   # used by: 27_verification
 netvlad_conf: smoke   # used by: 26_netvlad_retrieval
 fb_conf: smoke   # used by: 42_bayes_filter
-lcd_table3: regime-smoke   # used by: 28_seed001_tables
-lcd_table3_low: regime-smoke-kitti-like   # used by: 28_seed001_tables
+lcd_table3: smoke   # used by: 28_seed001_tables
+lcd_table3_low: smoke-kitti-like   # used by: 28_seed001_tables
 lcd_workers: 0   # used by: 28_seed001_tables
 lcd_gallery: smoke   # used by: 28_seed001_tables
 lcd_gallery_config: fast   # used by: 28_seed001_tables
-lcd_fig7: regime-smoke   # used by: 28_seed001_tables
-lcd_table2: regime-smoke   # used by: 28_seed001_tables
+lcd_fig7: smoke   # used by: 28_seed001_tables
+lcd_table2: smoke   # used by: 28_seed001_tables
 lcd_threads: 1   # used by: 28_seed001_tables
 lcd_realtime: smoke   # used by: 28_seed001_tables
 bd_before: smoke   # used by: 28a_baseline_diagnosis
