@@ -35,8 +35,10 @@ test: setup browser
 test-types: setup
 	$(BIN)/mypy
 
+# Two pytest workers, each test file on one (--dist loadfile: a module's fixtures are made once): beside the
+# smoke notebooks they share the two cores, and once the notebooks end both cores stay busy.
 test-pytest: setup
-	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
+	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser -n 2 --dist loadfile
 
 test-smoke: setup
 	$(BIN)/dynlcd book execute --profile smoke --jobs 2

@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     ap.add_argument("--page", action="store_true",
                     help="the whole page's calls (Table 3 at both levels, Fig. 7, the real-time check, Table 2, "
                          "gallery) on the named confs, --seeds ignored")
-    args = parse_args(ap, argv, quick={"conf": "test"})
+    args = parse_args(ap, argv, quick={"conf": "test", "frames": 40, "val_frames": 16})
     import torch
 
     torch.set_num_threads(1)
@@ -100,7 +100,7 @@ def main(argv=None) -> None:
         over["val_frames"] = int(args.val_frames)
     if args.kmeans:
         over.update(netvlad="kmeans", train=None)
-    if args.quick or args.page:
+    if args.page:
         over = {}
     calls: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="page28-cost-") as tmp:

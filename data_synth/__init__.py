@@ -7,7 +7,11 @@ call :func:`generate`; data_synth itself uses only dynlcd's file, cache,
 format and worker helpers (book/conventions.md, "Layers").
 
 >>> import data_synth
->>> root = data_synth.generate(data_synth.presets.get("town-loop", seed=1, frames=300))
+>>> root = data_synth.generate(data_synth.presets.get("town-loop", seed=1, frames=4))
+>>> len((root / "poses" / "00.txt").read_text().splitlines())   # KITTI layout: one pose line per frame
+4
+>>> sorted(p.name for p in (root / "sequences" / "00").iterdir() if p.is_dir())[:4]
+['dynamic_0', 'dynamic_2', 'image_0', 'image_2']
 """
 
 from data_synth import presets

@@ -163,7 +163,7 @@ def verdicts(result: dict) -> list[dict]:
 
     - The static cross-path agreement premise (Sec. 2.2), one claim per
       extractor, is *reproduced* when the aligned pairs' mean cosine is at
-      least :data:`STRONG_COSINE` and above the shuffled pairs' (the paired
+      least ``STRONG_COSINE`` and above the shuffled pairs' (the paired
       gap's 95 % lower bound > 0), else it *differs* (raw BEV-raster and
       camera-patch descriptors live in different spaces; page 25 fits a
       projection).

@@ -245,7 +245,7 @@ def claim(result: dict, *, paper: Mapping[str, str] | None = None) -> dict:
 
     The status is :func:`table3.family_verdict` over every verified-AP
     inlier threshold (Holm), as on Table 3's scorecard rows, mapped by
-    :data:`table3.STATUS`; ``why`` is that rule's reason.
+    ``table3.STATUS``; ``why`` is that rule's reason.
 
     Returns
     -------

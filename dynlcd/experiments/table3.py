@@ -381,7 +381,7 @@ def planned_poses(conf: Table3Conf | str, seed: int) -> np.ndarray:
     """The KITTI poses ``(N, 4, 4)`` float64 of one town of ``conf`` without rendering any sensor.
 
     The world, route and ego track ``data_synth`` builds before it renders
-    (the first steps of :func:`data_synth.build.plan`, traffic left out: it
+    (the first steps of ``data_synth.build.plan``, traffic left out: it
     does not move the ego); a test checks them against a rendered town's
     ``poses/00.txt``. Costs about a second, not a render.
     """

@@ -14,7 +14,7 @@ copy agree) are fixed and Eq. 8 restricted to them,
 is smooth while every residual column, row and block of the support is
 non-zero. Its minimiser is found by Newton steps whose systems are solved
 by preconditioned conjugate gradients (each Hessian product costs two
-products with the support's templates, O(m |rows| s); no matrix of the
+products with the support's templates, O(m · rows · s); no matrix of the
 support's size is formed, let alone an n×n one), globalised by an Armijo
 search on F.
 
