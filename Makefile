@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 export PYTHONHASHSEED := 0
 
-.PHONY: setup browser test test-types test-pytest test-smoke book clean
+.PHONY: setup browser test test-types test-pytest test-smoke test-book book clean
 
 setup: $(STAMP)
 
@@ -28,17 +28,19 @@ browser:
 # (--output-sync); a failing stage fails `make test` once the others have finished.
 test: setup browser
 	$(BIN)/ruff check .
-	$(MAKE) --no-print-directory -j3 --output-sync=target test-types test-pytest test-smoke
+	$(MAKE) --no-print-directory -j3 --output-sync=target test-types test-pytest test-book
+
+# The strict book build and the browser check need only the smoke notebooks, so they follow them while
+# pytest (the longest stage) is still running, instead of after it on an idle core.
+test-book: test-smoke
 	$(BIN)/dynlcd book build
 	$(BIN)/python -m pytest tests/browser
 
 test-types: setup
 	$(BIN)/mypy
 
-# Two pytest workers, each test file on one (--dist loadfile: a module's fixtures are made once): beside the
-# smoke notebooks they share the two cores, and once the notebooks end both cores stay busy.
 test-pytest: setup
-	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser -n 2 --dist loadfile
+	MPLBACKEND=Agg $(BIN)/python -m pytest --ignore=tests/browser
 
 test-smoke: setup
 	$(BIN)/dynlcd book execute --profile smoke --jobs 2
