@@ -147,15 +147,13 @@ def agreement_gap(u_aligned: np.ndarray, u_shuffled: np.ndarray, *, n_boot: int 
     dict
         ``gap``, ``gap_low``, ``gap_high`` (float), ``n_boot``.
     """
-    from dynlcd.experiments._paired import resamples
+    from dynlcd.experiments._paired import paired, resamples
 
     a, b = np.asarray(u_aligned, float), np.asarray(u_shuffled, float)
     if a.shape != b.shape or a.ndim != 1 or not len(a):
         raise ValueError(f"u_aligned, u_shuffled: expected two non-empty (P,) arrays, got {a.shape} and {b.shape}")
-    d = a - b
-    boot = np.array([d[i].mean() for i in resamples(len(d), n_boot, seed)])
-    return dict(gap=float(d.mean()), gap_low=float(np.percentile(boot, 2.5)),
-                gap_high=float(np.percentile(boot, 97.5)), n_boot=int(n_boot))
+    d = paired(lambda ix: b[ix].mean(), lambda ix: a[ix].mean(), len(a), resamples(len(a), n_boot, seed))
+    return dict(gap=d["diff"], gap_low=d["low"], gap_high=d["high"], n_boot=int(n_boot))
 
 
 def verdicts(result: dict) -> list[dict]:
