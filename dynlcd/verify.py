@@ -16,6 +16,7 @@ Candidates are then ranked "time-consistency first, geometry dominated".
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from dataclasses import dataclass, field
 
@@ -212,13 +213,34 @@ _DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
 _SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
 
 
+# numpy.einsum without its Python wrapper: with optimize=False (its default) numpy.einsum is this call
+try:
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # numpy < 2
+    _einsum = np.einsum
+
+
 def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``numpy.linalg.svd(h)`` of a finite float64 ``(2, 2)`` array."""
-    if _SVD_F is not None and np.isfinite(h).all():
-        u, s, vt = _SVD_F(h, signature="d->ddd")
-        if np.isfinite(s).all():
-            return u, s, vt
+    if _SVD_F is not None:
+        # every entry finite when their sum is (a finite sum's overflow only takes numpy.linalg.svd's path:
+        # the same kernel, the same result), checked on Python floats
+        h00, h01, h10, h11 = h.ravel().tolist()
+        if math.isfinite(h00 + h01 + h10 + h11):
+            u, s, vt = _SVD_F(h, signature="d->ddd")
+            s0, s1 = s.tolist()
+            if math.isfinite(s0 + s1):
+                return u, s, vt
     return np.linalg.svd(h)  # its checks and errors (non-finite input: "SVD did not converge")
+
+
+def _centred(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``x - m`` of ``(k, 2)`` points and a ``(2,)`` mean, column by column (the same differences in the same
+    C-ordered ``(k, 2)`` array, without a broadcast's k two-element loops)."""
+    out = np.empty(x.shape)
+    np.subtract(x[:, 0], m[0], out=out[:, 0])
+    np.subtract(x[:, 1], m[1], out=out[:, 1])
+    return out
 
 
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -226,10 +248,19 @@ def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[n
     k = len(p)
     # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact),
     # so the weighting of q - mq is a product with that one number
-    w = np.full(k, 1.0 / k) if weights is None else weights / weights.sum()
+    if weights is None:
+        w = np.empty(k)
+        w.fill(1.0 / k)
+    else:
+        w = weights / weights.sum()
     mp = w @ p
     mq = w @ q
-    h = (p - mp).T @ ((q - mq) * (1.0 / k if weights is None else w[:, None]))
+    dq = _centred(q, mq)
+    if weights is None:
+        dq *= 1.0 / k
+    else:
+        dq *= w[:, None]
+    h = _centred(p, mp).T @ dq
     u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
     # (the same double products as on numpy scalars, on Python floats)
@@ -341,56 +372,68 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     rng = _generator(seed)
     thr = config.threshold
     thr2 = thr**2
-    # all samples drawn up front (same seed, same draws whatever the early stop)
-    a = rng.integers(0, n, config.iterations)
-    b = (a + rng.integers(1, n, config.iterations)) % n
+    iters = config.iterations
+    # all samples drawn up front (same seed, same draws whatever the early stop); as int32 when n allows:
+    # numpy draws a bounded int64 below 2**32 with the same 32-bit Lemire steps as an int32 (the same
+    # values, the same stream afterwards), int32 only skips the wider fill
+    itype = np.int32 if n < 2**30 else np.int64
+    a = rng.integers(0, n, iters, dtype=itype)
+    b = rng.integers(1, n, iters, dtype=itype)
+    np.add(b, a, out=b)
+    np.remainder(b, n, out=b)
     # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
     pq = np.empty((4, n))
     pq[:2] = p.T
     pq[2:] = q.T
     px, py, qx, qy = pq
     chunk = config.chunk
-    work = _workspace(4 * min(chunk, config.iterations) * n)
+    work = _workspace(4 * min(chunk, iters) * n)
     q_rows = pq[2:, None, :]  # (2, 1, N): qx, qy
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
-    needed = config.iterations
-    for s0 in range(0, config.iterations, chunk):
+    needed = iters
+    log_conf = None
+    for s0 in range(0, iters, chunk):
         if done >= needed:
             break
         sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
-        done += len(sa)
+        c = len(sa)
+        done += c
+        ga, gb = pq.take(sa, 1), pq.take(sb, 1)  # take: the same copies as pq[:, sa], without fancy indexing's set-up
+        # rows dpx, dpy, dqx, dqy (the differences), then p[a] + p[b] and q[a] + q[b] (twice the midpoints)
+        dm = np.empty((8, c))
+        d = np.subtract(gb, ga, out=dm[:4])
+        np.add(ga, gb, out=dm[4:])
         # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
-        ga, gb = pq[:, sa], pq[:, sb]
-        d = gb - ga  # rows dpx, dpy, dqx, dqy
         d2 = d * d
         lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
         lp = lpq[0]
         ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
-        if not ok.any():
+        sel = ok.nonzero()[0]
+        H = len(sel)
+        if not H:
             continue
-        dk = d[:, ok]
-        H = len(dk[0])
+        dk = dm.take(sel, 1)
         # the two-point solver (two_point_rigid without its checks and stacked copies)
-        ang = np.arctan2(dk[1::2], dk[0::2])  # rows: direction of dp, of dq
+        ang = np.arctan2(dk[1:4:2], dk[0:4:2])  # rows: direction of dp, of dq
         theta = ang[1] - ang[0]
-        cs = np.empty((4, H))  # rows r00, r01, r10, r11 = cos, -sin, sin, cos
-        np.cos(theta, out=cs[0])
-        np.sin(theta, out=cs[2])
-        np.negative(cs[2], out=cs[1])
-        cs[3] = cs[0]
-        R = cs.T.reshape(H, 2, 2)
-        ga += gb
-        m = ga[:, ok]
+        R = np.empty((H, 2, 2))  # cos, -sin; sin, cos
+        np.cos(theta, out=R[:, 0, 0])
+        np.sin(theta, out=R[:, 1, 0])
+        np.negative(R[:, 1, 0], out=R[:, 0, 1])
+        R[:, 1, 1] = R[:, 0, 0]
+        m = dk[4:]
         m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
-        t = m[2:].T - np.einsum("...ij,...j->...i", R, m[:2].T)
+        t = m[2:].T - _einsum("...ij,...j->...i", R, m[:2].T)
         # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
         # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
-        # so the bits equal the (H, N, 2) einsum's
+        # so the bits equal the (H, N, 2) einsum's. The products r00 px, r10 px (then r01 py, r11 py)
+        # as one einsum outer product: each element the one rounded product (einsum adds it to the
+        # output's zero, which changes at most the sign of a zero, and the squares below remove it)
         e = work[:2 * H * n].reshape(2, H, n)
         f = work[2 * H * n:4 * H * n].reshape(2, H, n)
-        np.multiply(cs[0::2, :, None], px, out=e)  # r00 px, r10 px
-        np.multiply(cs[1::2, :, None], py, out=f)  # r01 py, r11 py
+        _einsum("ah,n->ahn", R[:, :, 0].T, px, out=e)
+        _einsum("ah,n->ahn", R[:, :, 1].T, py, out=f)
         e += f
         e += t.T[:, :, None]
         e -= q_rows
@@ -413,12 +456,12 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
             if w >= 1.0:
                 needed = 0
             elif w > 0:
-                needed = min(config.iterations,
-                             int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
+                if log_conf is None:
+                    log_conf = np.log(1 - config.confidence)
+                needed = min(iters, math.ceil(log_conf / np.log(1 - w * w)))
     if best_R is None or best_t is None:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
-    qx, qy = pq[2], pq[3]
 
     def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
         # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
@@ -437,26 +480,25 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     Rb, tb = best_R, best_t
     res2 = None  # the residuals of (Rb, tb) once a refinement computed them
     for _ in range(config.refine_steps):
-        k = int(np.count_nonzero(inl))
-        if k < 2:
+        idx = inl.nonzero()[0]
+        if len(idx) < 2:
             break
-        idx = np.flatnonzero(inl)
         if wt is None:
-            Rb, tb = _kabsch(p[idx], q[idx], None)
+            Rb, tb = _kabsch(p.take(idx, 0), q.take(idx, 0), None)
         else:
-            wi = wt[idx]
+            wi = wt.take(idx)
             if wi.sum() <= 0:
                 break
-            Rb, tb = _kabsch(p[idx], q[idx], wi)
+            Rb, tb = _kabsch(p.take(idx, 0), q.take(idx, 0), wi)
         res2 = residuals(Rb, tb)
         new = res2 <= thr2
-        if np.array_equal(new, inl):
+        if not (new ^ inl).any():  # the same inlier set
             break
         inl = new
     if res2 is None:
         res2 = residuals(Rb, tb)
     k = int(np.count_nonzero(inl))
-    rmse = float(np.sqrt(np.add.reduce(res2[inl]) / k)) if k else float("nan")
+    rmse = math.sqrt(np.add.reduce(res2.compress(inl)) / k) if k else float("nan")
     support = k if wt is None else float(wt[inl].sum())
     verified = config.accepts(support, n)
     return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)

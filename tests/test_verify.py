@@ -233,6 +233,53 @@ def test_ransac_equals_the_einsum_reference_bit_for_bit(outliers, n):
                          _ransac_reference(src, dst, cfg, seed=seed, weights=w))
 
 
+def _kabsch_reference(src, dst, weights=None):
+    """kabsch_2d as first written (dynlcd 0.x, kept verbatim, input checks aside): the reference of the fast one."""
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mp = w @ p
+    mq = w @ q
+    h = (p - mp).T @ ((q - mq) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    R = vt.T @ np.diag([1.0, d]) @ u.T
+    t = mq - R @ mp
+    return R, t
+
+
+def test_kabsch_equals_the_reference_bit_for_bit():
+    # _ransac_reference refines with the library's kabsch_2d: this pins kabsch_2d itself to its first version
+    rng = np.random.default_rng(3)
+    for i in range(300):
+        k = int(rng.integers(2, 400))
+        p = rng.normal(size=(k, 2)) * [1.0, 100.0, 1e-3][i % 3]
+        if i % 4 == 0:
+            p = np.rint(p)  # integer pixels: zero entries and ties
+        q = p @ _rot(rng.uniform(-3, 3)).T + rng.normal(size=(k, 2)) * [0.0, 0.1, 10.0][i % 3]
+        if i % 7 == 0:
+            q = p * [1.0, -1.0]  # a reflection: the det(+1) correction
+        if i % 5 == 0:
+            p = np.asfortranarray(p)
+        w = None if i % 2 else rng.random(k)
+        a, b = kabsch_2d(p, q, w), _kabsch_reference(p, q, w)
+        assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes(), i
+
+
+def test_ransac_equals_the_reference_without_refinement():
+    # refine_steps=0: the model is the winning hypothesis itself, its inliers and rmse from its own residuals
+    for seed in range(4):
+        for outliers in (0.0, 0.4, 0.9):
+            src, dst, *_ = _scene(seed, n=300, outlier_frac=outliers, noise=0.3)
+            for cfg in (RansacConfig(threshold=0.5, iterations=37, chunk=7, refine_steps=0),
+                        RansacConfig(threshold=2.0, refine_steps=0)):
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+                w = np.random.default_rng(seed).random(300)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed, weights=w),
+                             _ransac_reference(src, dst, cfg, seed=seed, weights=w))
+
+
 def test_ransac_equals_the_reference_on_integer_pixels_and_ties():
     # BEV keypoints are integer pixels: many equal distances and equal costs (argmin's first-minimum rule)
     rng = np.random.default_rng(7)
