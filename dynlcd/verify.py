@@ -357,6 +357,112 @@ def _generator(seed: int | np.random.Generator) -> np.random.Generator:
 _RNGS_MAX = 64
 
 
+def _samples(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    """RANSAC's sample pairs: ``a = rng.integers(0, n, iters)``, ``b = (a + rng.integers(1, n, iters)) % n``.
+
+    ``rng`` is ``numpy.random.default_rng(seed)`` (:func:`_generator`), or
+    ``seed`` itself when it is a Generator (its stream advances as those
+    two calls advance it). For an int seed the same values come from
+    :func:`_fresh_draws` when it can give them.
+    """
+    if not isinstance(seed, np.random.Generator):
+        ab = _fresh_draws(seed, n, iters)
+        if ab is not None:
+            return ab
+    rng = _generator(seed)
+    # as int32 when n allows: numpy draws a bounded int64 below 2**32 with the same 32-bit Lemire steps
+    # as an int32 (the same values, the same stream afterwards), int32 only skips the wider fill
+    itype = np.int32 if n < 2**30 else np.int64
+    a = rng.integers(0, n, iters, dtype=itype)
+    b = rng.integers(1, n, iters, dtype=itype)
+    np.add(b, a, out=b)
+    np.remainder(b, n, out=b)
+    return a, b
+
+
+def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`_samples` of an int seed without a Generator call, or None when this cannot tell them.
+
+    ``Generator.integers(low, high, size)`` below 2**30 is numpy's
+    rejection-free-path Lemire draw on the bit generator's 32-bit outputs:
+    each value is ``(u * r) >> 32`` of the next 32-bit output ``u`` (the
+    low, then the high half of each 64-bit PCG64 output) and the range
+    ``r = high - low``, redrawn only when ``(u * r) mod 2**32`` is below
+    ``2**32 mod r``. Here the 64-bit outputs of a fresh ``default_rng(seed)``
+    are kept per thread and per seed (:func:`_fresh_raw`), the draws made as
+    one array product; when one of them would be redrawn, or numpy's
+    integers do not pass :func:`_fresh_draws_agree` (another numpy, a
+    big-endian machine), it returns None and :func:`_samples` calls the
+    Generator. Python's call of ``integers`` costs about ten times the draws.
+    """
+    global _FRESH_OK
+    if (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 2 <= n < 2**30
+            or not 0 < iters <= _FRESH_MAX):
+        return None
+    if _FRESH_OK is None:
+        _FRESH_OK = _fresh_draws_agree()
+    if not _FRESH_OK:
+        return None
+    return _lemire_draws(int(seed), n, iters)
+
+
+def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The body of :func:`_fresh_draws` (``2 <= n < 2**30``, ``0 < iters <= _FRESH_MAX``)."""
+    both = n > 2  # the offsets' range n - 1: one value, 1, without a draw when n == 2
+    u = _fresh_raw(seed, iters if both else (iters + 1) // 2).view(np.uint32)
+    bounds = _bounds(n)
+    m = u[:2 * iters if both else iters].astype(np.uint64).reshape(-1, iters)
+    m *= bounds[0][:len(m)]
+    if (np.bitwise_and(m, 0xFFFFFFFF) < bounds[1][:len(m)]).any():
+        return None  # a draw numpy would reject and redraw
+    m >>= 32
+    v = m.view(np.int64)
+    a = v[0]
+    if not both:
+        return a, 1 - a  # (a + 1) % 2
+    b = v[1] + 1
+    b += a
+    np.remainder(b, n, out=b)
+    return a, b
+
+
+def _bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges ``n`` and ``n - 1`` of the two draws, and numpy's rejection thresholds ``2**32 mod range``."""
+    r = np.array([[n], [n - 1]], np.uint64)
+    return r, np.array([[(1 << 32) % n], [(1 << 32) % (n - 1) if n > 2 else 0]], np.uint64)
+
+
+def _fresh_raw(seed: int, k: int) -> np.ndarray:
+    """The first ``k`` 64-bit outputs of ``default_rng(seed)``'s bit generator (this thread's kept copy)."""
+    kept = getattr(_work, "raw", None)
+    if kept is None or len(kept) >= _RNGS_MAX:
+        kept = _work.raw = {}
+    raw = kept.get(seed)
+    if raw is None or len(raw) < k:
+        raw = kept[seed] = np.random.default_rng(seed).bit_generator.random_raw(max(k, 512))
+    return raw[:k]
+
+
+def _fresh_draws_agree() -> bool:
+    """Whether :func:`_fresh_draws` gives ``Generator.integers``' values on this numpy (checked once)."""
+    for seed in (0, 1, 7, 2**40 + 3):
+        for n in (2, 3, 5, 496, 1000, 65537, 2**29 + 11):
+            for iters in (1, 2, 7, 64, 500):
+                rng = np.random.default_rng(seed)
+                a = rng.integers(0, n, iters)
+                b = (a + rng.integers(1, n, iters)) % n
+                got = _lemire_draws(seed, n, iters)
+                if got is not None and not (np.array_equal(got[0], a) and np.array_equal(got[1], b)):
+                    log.debug("numpy's bounded integers differ from the Lemire draws: Generator.integers used")
+                    return False
+    return True
+
+
+_FRESH_OK: bool | None = None
+#: Most samples :func:`_fresh_draws` makes (a kept raw stream per seed of at most this many 64-bit values).
+_FRESH_MAX = 1 << 12
+
+
 def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
             wt: np.ndarray | None) -> RigidTransform2D:
     """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
@@ -369,18 +475,11 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     int seed's generator reset rather than re-seeded (:func:`_generator`).
     """
     n = len(p)
-    rng = _generator(seed)
     thr = config.threshold
     thr2 = thr**2
     iters = config.iterations
-    # all samples drawn up front (same seed, same draws whatever the early stop); as int32 when n allows:
-    # numpy draws a bounded int64 below 2**32 with the same 32-bit Lemire steps as an int32 (the same
-    # values, the same stream afterwards), int32 only skips the wider fill
-    itype = np.int32 if n < 2**30 else np.int64
-    a = rng.integers(0, n, iters, dtype=itype)
-    b = rng.integers(1, n, iters, dtype=itype)
-    np.add(b, a, out=b)
-    np.remainder(b, n, out=b)
+    # all samples drawn up front (same seed, same draws whatever the early stop)
+    a, b = _samples(seed, n, iters)
     # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
     pq = np.empty((4, n))
     pq[:2] = p.T
@@ -437,7 +536,7 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         e += f
         e += t.T[:, :, None]
         e -= q_rows
-        e *= e
+        np.square(e, out=e)  # e * e, one operand read
         r2 = np.add(e[0], e[1], out=f[0])
         # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
         trunc = np.minimum(r2, thr2, out=f[1])
