@@ -410,26 +410,22 @@ def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray
     """The body of :func:`_fresh_draws` (``2 <= n < 2**30``, ``0 < iters <= _FRESH_MAX``)."""
     both = n > 2  # the offsets' range n - 1: one value, 1, without a draw when n == 2
     u = _fresh_raw(seed, iters if both else (iters + 1) // 2).view(np.uint32)
-    bounds = _bounds(n)
-    m = u[:2 * iters if both else iters].astype(np.uint64).reshape(-1, iters)
-    m *= bounds[0][:len(m)]
-    if (np.bitwise_and(m, 0xFFFFFFFF) < bounds[1][:len(m)]).any():
-        return None  # a draw numpy would reject and redraw
+    m = u[:2 * iters if both else iters].astype(np.uint64)
+    m[:iters] *= n
+    m[iters:] *= n - 1
+    # numpy's redraw rule, value < 2**32 mod range, tested against the larger threshold (a false alarm only
+    # takes the Generator's path)
+    if np.bitwise_and(m, 0xFFFFFFFF).min() < max((1 << 32) % n, (1 << 32) % (n - 1) if both else 0):
+        return None
     m >>= 32
     v = m.view(np.int64)
-    a = v[0]
+    a = v[:iters]
     if not both:
         return a, 1 - a  # (a + 1) % 2
-    b = v[1] + 1
+    b = v[iters:] + 1
     b += a
     np.remainder(b, n, out=b)
     return a, b
-
-
-def _bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ranges ``n`` and ``n - 1`` of the two draws, and numpy's rejection thresholds ``2**32 mod range``."""
-    r = np.array([[n], [n - 1]], np.uint64)
-    return r, np.array([[(1 << 32) % n], [(1 << 32) % (n - 1) if n > 2 else 0]], np.uint64)
 
 
 def _fresh_raw(seed: int, k: int) -> np.ndarray:
