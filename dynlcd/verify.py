@@ -482,18 +482,26 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     pq[2:] = q.T
     px, py, qx, qy = pq
     chunk = config.chunk
-    work = _workspace(4 * min(chunk, iters) * n)
+    hmax = min(chunk, iters)  # hypotheses scored at once: at most one chunk's worth (this thread's buffers)
+    work = _workspace(4 * hmax * n)
     q_rows = pq[2:, None, :]  # (2, 1, N): qx, qy
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
     needed = iters
     log_conf = None
-    for s0 in range(0, iters, chunk):
-        if done >= needed:
-            break
-        sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
-        c = len(sa)
-        done += c
+    # The sequential rule: chunk after chunk (of `chunk` samples) until `needed` samples are done, the
+    # chunk's lowest-cost hypothesis (the first of equal ones) replacing the best when strictly lower,
+    # which updates `needed`. Here the first chunk alone (the adaptive stop mostly ends there), then the
+    # chunks the bound asks for in parts: a part's sample checks and solver at once, its hypotheses scored
+    # for several consecutive chunks at a time (up to `hmax`), and the rule replayed chunk by chunk on the
+    # costs: each hypothesis's cost is its own row's sum, whatever the rows around it, so the same costs,
+    # the same winner, the same stop (a batch past a stop only costs its scoring).
+    lo = 0
+    while lo < iters and done < needed:
+        # this part: the first chunk, then the chunks the current bound `needed` asks for (at least one)
+        hi = hmax if lo == 0 else min(iters, max(-(-needed // chunk) * chunk, lo + chunk))
+        sa, sb = a[lo:hi], b[lo:hi]
+        c = hi - lo
         ga, gb = pq.take(sa, 1), pq.take(sb, 1)  # take: the same copies as pq[:, sa], without fancy indexing's set-up
         # rows dpx, dpy, dqx, dqy (the differences), then p[a] + p[b] and q[a] + q[b] (twice the midpoints)
         dm = np.empty((8, c))
@@ -505,55 +513,79 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         lp = lpq[0]
         ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
         sel = ok.nonzero()[0]
+        # the chunks of this part and where their hypotheses start among `sel` (a chunk's samples are consecutive)
+        c_lo, c_hi = lo // chunk, -(-hi // chunk)
+        if c_hi - c_lo == 1:
+            starts = [0, len(sel)]
+        else:
+            starts = [0, *np.bincount((sel + lo) // chunk - c_lo, minlength=c_hi - c_lo).cumsum().tolist()]
         H = len(sel)
-        if not H:
-            continue
-        dk = dm.take(sel, 1)
-        # the two-point solver (two_point_rigid without its checks and stacked copies)
-        ang = np.arctan2(dk[1:4:2], dk[0:4:2])  # rows: direction of dp, of dq
-        theta = ang[1] - ang[0]
-        R = np.empty((H, 2, 2))  # cos, -sin; sin, cos
-        np.cos(theta, out=R[:, 0, 0])
-        np.sin(theta, out=R[:, 1, 0])
-        np.negative(R[:, 1, 0], out=R[:, 0, 1])
-        R[:, 1, 1] = R[:, 0, 0]
-        m = dk[4:]
-        m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
-        t = m[2:].T - _einsum("...ij,...j->...i", R, m[:2].T)
-        # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
-        # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
-        # so the bits equal the (H, N, 2) einsum's. The products r00 px, r10 px (then r01 py, r11 py)
-        # as one einsum outer product: each element the one rounded product (einsum adds it to the
-        # output's zero, which changes at most the sign of a zero, and the squares below remove it)
-        e = work[:2 * H * n].reshape(2, H, n)
-        f = work[2 * H * n:4 * H * n].reshape(2, H, n)
-        _einsum("ah,n->ahn", R[:, :, 0].T, px, out=e)
-        _einsum("ah,n->ahn", R[:, :, 1].T, py, out=f)
-        e += f
-        e += t.T[:, :, None]
-        e -= q_rows
-        np.square(e, out=e)  # e * e, one operand read
-        r2 = np.add(e[0], e[1], out=f[0])
-        # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
-        trunc = np.minimum(r2, thr2, out=f[1])
-        if wt is not None:
-            trunc *= wt
-        cost = np.add.reduce(trunc, 1)
-        h = int(cost.argmin())
-        if cost[h] < best_cost:
-            best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
-            # inlier share (weighted: of the total weight)
-            if wt is None:
-                w = int(np.count_nonzero(r2[h] <= thr2)) / n
-            else:
-                w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
-            # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
-            if w >= 1.0:
-                needed = 0
-            elif w > 0:
-                if log_conf is None:
-                    log_conf = np.log(1 - config.confidence)
-                needed = min(iters, math.ceil(log_conf / np.log(1 - w * w)))
+        if H:
+            dk = dm.take(sel, 1)
+            # the two-point solver (two_point_rigid without its checks and stacked copies)
+            ang = np.arctan2(dk[1:4:2], dk[0:4:2])  # rows: direction of dp, of dq
+            theta = ang[1] - ang[0]
+            R = np.empty((H, 2, 2))  # cos, -sin; sin, cos
+            np.cos(theta, out=R[:, 0, 0])
+            np.sin(theta, out=R[:, 1, 0])
+            np.negative(R[:, 1, 0], out=R[:, 0, 1])
+            R[:, 1, 1] = R[:, 0, 0]
+            m = dk[4:]
+            m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
+            t = m[2:].T - _einsum("...ij,...j->...i", R, m[:2].T)
+        k0 = 0  # the first chunk (of this part) not replayed yet
+        while k0 < c_hi - c_lo and done < needed:
+            # a batch: chunks k0 .. k1 - 1, their hypotheses h0 .. h1 - 1 (at most hmax, at least one chunk)
+            k1 = k0 + 1
+            while k1 < c_hi - c_lo and starts[k1 + 1] - starts[k0] <= hmax:
+                k1 += 1
+            h0, h1 = starts[k0], starts[k1]
+            Hb = h1 - h0
+            if Hb:
+                # residuals of every match under every hypothesis, x and y stacked as (2, Hb, N):
+                # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
+                # so the bits equal the (Hb, N, 2) einsum's. The products r00 px, r10 px (then r01 py, r11 py)
+                # as one einsum outer product: each element the one rounded product (einsum adds it to the
+                # output's zero, which changes at most the sign of a zero, and the squares below remove it)
+                e = work[:2 * Hb * n].reshape(2, Hb, n)
+                f = work[2 * Hb * n:4 * Hb * n].reshape(2, Hb, n)
+                Rh, th = R[h0:h1], t[h0:h1]
+                _einsum("ah,n->ahn", Rh[:, :, 0].T, px, out=e)
+                _einsum("ah,n->ahn", Rh[:, :, 1].T, py, out=f)
+                e += f
+                e += th.T[:, :, None]
+                e -= q_rows
+                np.square(e, out=e)  # e * e, one operand read
+                r2 = np.add(e[0], e[1], out=f[0])
+                # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
+                trunc = np.minimum(r2, thr2, out=f[1])
+                if wt is not None:
+                    trunc *= wt
+                cost = np.add.reduce(trunc, 1)
+            for k in range(k0, k1):  # the sequential rule, chunk by chunk
+                if done >= needed:
+                    break
+                done += min(chunk, iters - (c_lo + k) * chunk)
+                s, s1 = starts[k] - h0, starts[k + 1] - h0
+                if s == s1:
+                    continue
+                h = s + int(cost[s:s1].argmin())
+                if cost[h] < best_cost:
+                    best_cost, best_R, best_t = float(cost[h]), R[h0 + h], t[h0 + h]
+                    # inlier share (weighted: of the total weight)
+                    if wt is None:
+                        w = int(np.count_nonzero(r2[h] <= thr2)) / n
+                    else:
+                        w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
+                    # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
+                    if w >= 1.0:
+                        needed = 0
+                    elif w > 0:
+                        if log_conf is None:
+                            log_conf = np.log(1 - config.confidence)
+                        needed = min(iters, math.ceil(log_conf / np.log(1 - w * w)))
+            k0 = k1
+        lo = hi
     if best_R is None or best_t is None:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)

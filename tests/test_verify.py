@@ -292,6 +292,43 @@ def test_ransac_equals_the_reference_on_integer_pixels_and_ties():
             assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
 
 
+def test_ransac_batched_chunks_equal_the_sequential_loop():
+    # after the first chunk the hypotheses of several chunks are scored at once and the stop rule replayed
+    # chunk by chunk: the reference's one-chunk-at-a-time loop must give the same bytes, whatever the chunk
+    # size, an iteration count that is no multiple of it, and the early stop falling inside a batch
+    rng = np.random.default_rng(11)
+    for seed in range(3):
+        for outliers in (0.5, 0.7, 0.85, 0.95, 1.0):
+            src, dst, *_ = _scene(seed, n=150, outlier_frac=outliers, noise=0.3)
+            if seed == 2:
+                src, dst = np.rint(src), np.rint(dst)  # integer pixels: equal costs across chunks
+            for chunk, iters in ((1, 40), (3, 100), (7, 131), (16, 500), (64, 500), (500, 500), (600, 500)):
+                cfg = RansacConfig(threshold=1.5, iterations=iters, chunk=chunk, confidence=0.99)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+                w = rng.random(150)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed, weights=w),
+                             _ransac_reference(src, dst, cfg, seed=seed, weights=w))
+
+
+def test_ransac_samples_are_the_generators_draws(monkeypatch):
+    # an int seed's samples come from its kept raw stream by numpy's Lemire steps: the Generator's values
+    from dynlcd import verify
+
+    for seed in (0, 3, 2**40 + 1):
+        for n in (2, 3, 4, 97, 496, 70001):
+            for iters in (1, 2, 9, 500):
+                rng = np.random.default_rng(seed)
+                a = rng.integers(0, n, iters)
+                b = (a + rng.integers(1, n, iters)) % n
+                got = verify._samples(seed, n, iters)
+                assert np.array_equal(got[0], a) and np.array_equal(got[1], b)
+    # and the same RANSAC bytes with the Generator's own draws
+    src, dst, *_ = _scene(4, n=200, outlier_frac=0.6, noise=0.3)
+    fast = [ransac_rigid_2d(src, dst, RansacConfig(threshold=1.0), seed=s) for s in range(3)]
+    monkeypatch.setattr(verify, "_FRESH_OK", False)
+    assert all(_same(f, ransac_rigid_2d(src, dst, RansacConfig(threshold=1.0), seed=s)) for s, f in enumerate(fast))
+
+
 def test_temporal_consistency_keeps_the_mode_and_rejects_outliers():
     # query 500; a true revisit near j=100 (offset -400), one stray verified match at j=300
     cand = np.array([101, 99, 300, 103, 250])
