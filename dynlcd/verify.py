@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 from dataclasses import dataclass, field
 
@@ -67,7 +68,11 @@ class RansacConfig:
         Adaptive stop: sampling ends once an all-inlier pair has been drawn
         with this probability, given the best inlier ratio so far.
     chunk : int
-        Hypotheses scored at once (vectorised).
+        Samples per step of the adaptive stop: the stop is tested before
+        each chunk and a chunk's best hypothesis replaces the best so far
+        when strictly lower. At most this many hypotheses are scored at once
+        (one vectorised array; after the first chunk, several chunks' at a
+        time when their checks leave fewer).
     """
 
     threshold: float = 3.0
@@ -383,20 +388,21 @@ def _samples(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.nd
 def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.ndarray, np.ndarray] | None:
     """:func:`_samples` of an int seed without a Generator call, or None when this cannot tell them.
 
-    ``Generator.integers(low, high, size)`` below 2**30 is numpy's
-    rejection-free-path Lemire draw on the bit generator's 32-bit outputs:
-    each value is ``(u * r) >> 32`` of the next 32-bit output ``u`` (the
-    low, then the high half of each 64-bit PCG64 output) and the range
+    ``Generator.integers(low, high, size)`` with ``high - low < 2**32`` is
+    numpy's Lemire draw on the bit generator's 32-bit outputs: each value is
+    ``low + (u * r) >> 32`` of the next 32-bit output ``u`` (the low, then
+    the high half of each 64-bit PCG64 output) and the range
     ``r = high - low``, redrawn only when ``(u * r) mod 2**32`` is below
     ``2**32 mod r``. Here the 64-bit outputs of a fresh ``default_rng(seed)``
-    are kept per thread and per seed (:func:`_fresh_raw`), the draws made as
-    one array product; when one of them would be redrawn, or numpy's
-    integers do not pass :func:`_fresh_draws_agree` (another numpy, a
-    big-endian machine), it returns None and :func:`_samples` calls the
-    Generator. Python's call of ``integers`` costs about ten times the draws.
+    are kept per thread and per seed (:func:`_fresh_raw`) and the draws made
+    as array products. When one of them might be redrawn, or this numpy's
+    integers do not pass :func:`_fresh_draws_agree` (checked once), or the
+    machine is big-endian, it returns None and :func:`_samples` calls the
+    Generator. (Python's call of ``integers`` costs about ten times its
+    draws here.)
     """
     global _FRESH_OK
-    if (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 2 <= n < 2**30
+    if (not _LITTLE_ENDIAN or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 2 <= n < 2**30
             or not 0 < iters <= _FRESH_MAX):
         return None
     if _FRESH_OK is None:
@@ -415,7 +421,7 @@ def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray
     m[iters:] *= n - 1
     # numpy's redraw rule, value < 2**32 mod range, tested against the larger threshold (a false alarm only
     # takes the Generator's path)
-    if np.bitwise_and(m, 0xFFFFFFFF).min() < max((1 << 32) % n, (1 << 32) % (n - 1) if both else 0):
+    if m.view(np.uint32)[0::2].min() < max((1 << 32) % n, (1 << 32) % (n - 1) if both else 0):  # the low halves
         return None
     m >>= 32
     v = m.view(np.int64)
@@ -424,7 +430,7 @@ def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray
         return a, 1 - a  # (a + 1) % 2
     b = v[iters:] + 1
     b += a
-    np.remainder(b, n, out=b)
+    np.subtract(b, n, out=b, where=b >= n)  # (a + offset) % n of a sum below 2 n
     return a, b
 
 
@@ -455,6 +461,8 @@ def _fresh_draws_agree() -> bool:
 
 
 _FRESH_OK: bool | None = None
+#: The 32-bit halves of a 64-bit output in numpy's order (low first) only on a little-endian machine.
+_LITTLE_ENDIAN = sys.byteorder == "little"
 #: Most samples :func:`_fresh_draws` makes (a kept raw stream per seed of at most this many 64-bit values).
 _FRESH_MAX = 1 << 12
 
@@ -463,12 +471,17 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
             wt: np.ndarray | None) -> RigidTransform2D:
     """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
 
-    Every array operation is the one of the straightforward version (the same
-    products, sums and reductions in the same order, so the same bits), with
-    fewer and larger numpy calls: the four coordinate rows gathered at once,
-    the hypotheses' solver inlined, x and y residuals as one ``(2, H, N)``
-    array written into this thread's kept buffers (:func:`_workspace`), an
-    int seed's generator reset rather than re-seeded (:func:`_generator`).
+    Every array operation is the one of the straightforward version (the
+    same products, sums and reductions in the same order, so the same bits;
+    ``tests/test_verify.py`` keeps that version as the reference), with
+    fewer and larger numpy calls: the four coordinate rows gathered at once
+    (``take``, not fancy indexing), the hypotheses' solver inlined, x and y
+    residuals as one ``(2, H, N)`` array written into this thread's kept
+    buffers (:func:`_workspace`), an int seed's samples from its kept raw
+    stream (:func:`_samples`); after the first chunk, the sample checks and
+    the solver of all the chunks the adaptive bound asks for at once, and
+    the hypotheses of consecutive chunks scored together, the stop rule
+    replayed chunk by chunk on their costs (a cost is its own row's sum).
     """
     n = len(p)
     thr = config.threshold
