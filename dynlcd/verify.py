@@ -362,8 +362,8 @@ def _generator(seed: int | np.random.Generator) -> np.random.Generator:
 _RNGS_MAX = 64
 
 
-def _samples(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.ndarray, np.ndarray]:
-    """RANSAC's sample pairs: ``a = rng.integers(0, n, iters)``, ``b = (a + rng.integers(1, n, iters)) % n``.
+def _samples(seed: int | np.random.Generator, n: int, iters: int) -> np.ndarray:
+    """RANSAC's sample pairs, rows ``a = rng.integers(0, n, iters)``, ``b = (a + rng.integers(1, n, iters)) % n``.
 
     ``rng`` is ``numpy.random.default_rng(seed)`` (:func:`_generator`), or
     ``seed`` itself when it is a Generator (its stream advances as those
@@ -382,10 +382,10 @@ def _samples(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.nd
     b = rng.integers(1, n, iters, dtype=itype)
     np.add(b, a, out=b)
     np.remainder(b, n, out=b)
-    return a, b
+    return np.stack((a, b))
 
 
-def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> tuple[np.ndarray, np.ndarray] | None:
+def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> np.ndarray | None:
     """:func:`_samples` of an int seed without a Generator call, or None when this cannot tell them.
 
     ``Generator.integers(low, high, size)`` with ``high - low < 2**32`` is
@@ -412,7 +412,7 @@ def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> tuple[n
     return _lemire_draws(int(seed), n, iters)
 
 
-def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray] | None:
+def _lemire_draws(seed: int, n: int, iters: int) -> np.ndarray | None:
     """The body of :func:`_fresh_draws` (``2 <= n < 2**30``, ``0 < iters <= _FRESH_MAX``)."""
     both = n > 2  # the offsets' range n - 1: one value, 1, without a draw when n == 2
     u = _fresh_raw(seed, iters if both else (iters + 1) // 2).view(np.uint32)
@@ -425,13 +425,14 @@ def _lemire_draws(seed: int, n: int, iters: int) -> tuple[np.ndarray, np.ndarray
         return None
     m >>= 32
     v = m.view(np.int64)
-    a = v[:iters]
     if not both:
-        return a, 1 - a  # (a + 1) % 2
-    b = v[iters:] + 1
-    b += a
+        return np.stack((v, 1 - v))  # b = (a + 1) % 2
+    v = v.reshape(2, iters)
+    b = v[1]
+    b += 1
+    b += v[0]
     np.subtract(b, n, out=b, where=b >= n)  # (a + offset) % n of a sum below 2 n
-    return a, b
+    return v
 
 
 def _fresh_raw(seed: int, k: int) -> np.ndarray:
@@ -488,12 +489,12 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     thr2 = thr**2
     iters = config.iterations
     # all samples drawn up front (same seed, same draws whatever the early stop)
-    a, b = _samples(seed, n, iters)
+    ab = _samples(seed, n, iters)  # rows a, b
     # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
     pq = np.empty((4, n))
     pq[:2] = p.T
     pq[2:] = q.T
-    px, py, qx, qy = pq
+    px, py = pq[0], pq[1]
     chunk = config.chunk
     hmax = min(chunk, iters)  # hypotheses scored at once: at most one chunk's worth (this thread's buffers)
     work = _workspace(4 * hmax * n)
@@ -513,9 +514,9 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     while lo < iters and done < needed:
         # this part: the first chunk, then the chunks the current bound `needed` asks for (at least one)
         hi = hmax if lo == 0 else min(iters, max(-(-needed // chunk) * chunk, lo + chunk))
-        sa, sb = a[lo:hi], b[lo:hi]
         c = hi - lo
-        ga, gb = pq.take(sa, 1), pq.take(sb, 1)  # take: the same copies as pq[:, sa], without fancy indexing's set-up
+        g = pq.take(ab[:, lo:hi], 1)  # take: the same copies as pq[:, ab[:, lo:hi]], without fancy indexing's set-up
+        ga, gb = g[:, 0], g[:, 1]
         # rows dpx, dpy, dqx, dqy (the differences), then p[a] + p[b] and q[a] + q[b] (twice the midpoints)
         dm = np.empty((8, c))
         d = np.subtract(gb, ga, out=dm[:4])
@@ -604,17 +605,14 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
 
     def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
+        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then on its two columns
         # (a sum over an axis of length 2 is its two terms added: the same bits, without N tiny loops)
-        e = p @ R.T
-        x = e[:, 0] + t[0]
-        x -= qx
-        x *= x
-        y = e[:, 1] + t[1]
-        y -= qy
-        y *= y
-        x += y
-        return x
+        e = p @ R.T  # a new C-ordered (N, 2) array
+        et = e.T  # its columns as rows: x + t[0] - qx, y + t[1] - qy in one call each
+        et += t[:, None]
+        et -= q_rows[:, 0]
+        np.square(e, out=e)
+        return np.add(e[:, 0], e[:, 1])
 
     inl = residuals(best_R, best_t) <= thr2
     Rb, tb = best_R, best_t
