@@ -15,6 +15,7 @@ Candidates are then ranked "time-consistency first, geometry dominated".
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import sys
@@ -232,7 +233,7 @@ def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         # the same kernel, the same result), checked on Python floats
         h00, h01, h10, h11 = h.ravel().tolist()
         if math.isfinite(h00 + h01 + h10 + h11):
-            u, s, vt = _SVD_F(h, signature="d->ddd")
+            u, s, vt = _SVD_F(h)  # the "d->ddd" loop: float64 input casts safely to no other real loop
             s0, s1 = s.tolist()
             if math.isfinite(s0 + s1):
                 return u, s, vt
@@ -462,10 +463,17 @@ def _fresh_draws_agree() -> bool:
 
 
 _FRESH_OK: bool | None = None
+
 #: The 32-bit halves of a 64-bit output in numpy's order (low first) only on a little-endian machine.
 _LITTLE_ENDIAN = sys.byteorder == "little"
 #: Most samples :func:`_fresh_draws` makes (a kept raw stream per seed of at most this many 64-bit values).
 _FRESH_MAX = 1 << 12
+
+
+@functools.lru_cache(maxsize=64)
+def _log1m(confidence: float) -> float:
+    """``numpy.log(1 - confidence)`` (kept: the adaptive stop's numerator)."""
+    return np.log(1 - confidence)
 
 
 def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
@@ -494,7 +502,7 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     pq = np.empty((4, n))
     pq[:2] = p.T
     pq[2:] = q.T
-    px, py = pq[0], pq[1]
+    px, py, qx, qy = pq
     chunk = config.chunk
     hmax = min(chunk, iters)  # hypotheses scored at once: at most one chunk's worth (this thread's buffers)
     work = _workspace(4 * hmax * n)
@@ -526,16 +534,19 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
         lp = lpq[0]
         ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
-        sel = ok.nonzero()[0]
-        # the chunks of this part and where their hypotheses start among `sel` (a chunk's samples are consecutive)
+        # the chunks of this part and where their hypotheses start among the kept samples (a chunk's samples
+        # are consecutive)
         c_lo, c_hi = lo // chunk, -(-hi // chunk)
         if c_hi - c_lo == 1:
-            starts = [0, len(sel)]
+            dk = dm.compress(ok, 1)
+            H = dk.shape[1]
+            starts = [0, H]
         else:
-            starts = [0, *np.bincount((sel + lo) // chunk - c_lo, minlength=c_hi - c_lo).cumsum().tolist()]
-        H = len(sel)
-        if H:
+            sel = ok.nonzero()[0]
             dk = dm.take(sel, 1)
+            H = len(sel)
+            starts = [0, *np.bincount((sel + lo) // chunk - c_lo, minlength=c_hi - c_lo).cumsum().tolist()]
+        if H:
             # the two-point solver (two_point_rigid without its checks and stacked copies)
             ang = np.arctan2(dk[1:4:2], dk[0:4:2])  # rows: direction of dp, of dq
             theta = ang[1] - ang[0]
@@ -596,7 +607,7 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
                         needed = 0
                     elif w > 0:
                         if log_conf is None:
-                            log_conf = np.log(1 - config.confidence)
+                            log_conf = _log1m(config.confidence)
                         needed = min(iters, math.ceil(log_conf / np.log(1 - w * w)))
             k0 = k1
         lo = hi
@@ -605,14 +616,17 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
 
     def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then on its two columns
+        # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
         # (a sum over an axis of length 2 is its two terms added: the same bits, without N tiny loops)
-        e = p @ R.T  # a new C-ordered (N, 2) array
-        et = e.T  # its columns as rows: x + t[0] - qx, y + t[1] - qy in one call each
-        et += t[:, None]
-        et -= q_rows[:, 0]
-        np.square(e, out=e)
-        return np.add(e[:, 0], e[:, 1])
+        e = p @ R.T
+        x = e[:, 0] + t[0]
+        x -= qx
+        x *= x
+        y = e[:, 1] + t[1]
+        y -= qy
+        y *= y
+        x += y
+        return x
 
     inl = residuals(best_R, best_t) <= thr2
     Rb, tb = best_R, best_t
