@@ -28,7 +28,8 @@ call (pipelined: without the next frame's features, made meanwhile), the CPU sec
 CPU seconds (``time.thread_time`` of the thread that ran the stage; torch's
 own intra-op threads of ``fused`` at 2 threads are only in the process CPU). It
 prints the medians, the ratios old / new, our 2-point RANSAC vs
-``cv2.estimateAffinePartial2D`` on the same matches, and with ``--out FILE``
+``cv2.estimateAffinePartial2D`` on the same matches (of each set's first
+frame, with 40 % outliers), and with ``--out FILE``
 writes them as JSON (plus ``FILE`` with ``.md``: the table for the book page).
 On a loaded machine wall times are inflated; the CPU seconds are not. "Busiest
 thread" is the CPU seconds of the stages on a frame's busier thread (features
@@ -305,6 +306,63 @@ def _markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _ransac_vs_opencv(keep, label: str) -> dict:
+    """Our RANSAC vs ``cv2.estimateAffinePartial2D`` on one frame's matches (shifted, 40 % outliers), printed.
+
+    One call per candidate pair as the pipeline makes them, both on one
+    thread, median CPU per call of 40 interleaved batches of 10.
+    """
+    import cv2
+
+    from dynlcd import _threads
+    from dynlcd.features.matching import mutual_nn
+    from dynlcd.verify import RansacConfig, ransac_rigid_2d
+
+    rng = np.random.default_rng(0)
+    cand_xy = keep.xy + [3.0, 0.5]
+    m = mutual_nn(keep.desc, keep.desc)
+    src, dst = keep.xy[m[:, 0]], cand_xy[m[:, 1]]
+    noisy = dst + 0.05 * rng.normal(size=dst.shape)
+    out = rng.random(len(noisy)) < 0.4
+    noisy[out] = rng.uniform(-40, 40, (out.sum(), 2))
+    rc = RansacConfig(threshold=0.8, iterations=500, min_inliers=10)
+    s32, d32 = src.astype(np.float32), noisy.astype(np.float32)
+
+    def ours_fn():
+        return ransac_rigid_2d(src, noisy, rc, seed=0)
+
+    def cv_fn():
+        return cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500,
+                                           confidence=0.999)
+
+    with _threads.policy():  # both on one thread (OpenCV's RANSAC would otherwise use its pool)
+        cpu: dict[str, list[float]] = {"ours": [], "cv": []}
+        for f in (ours_fn, cv_fn):
+            f()
+        for _ in range(40):  # interleaved batches: a load change hits both sides alike
+            for key, f in (("ours", ours_fn), ("cv", cv_fn)):
+                c0 = time.process_time()
+                for _ in range(10):
+                    f()
+                cpu[key].append((time.process_time() - c0) / 10)
+        t_ours, t_cv = statistics.median(cpu["ours"]), statistics.median(cpu["cv"])
+        ours = ours_fn()
+        M, inl = cv_fn()
+    same = int((ours.inliers == inl.ravel().astype(bool)).sum()) if inl is not None else 0
+    load = os.getloadavg()[0]
+    print(f"\nRANSAC on {len(src)} matches of {label} (40 % outliers, 500 iterations, threshold 0.8 px), one call per "
+          f"candidate pair as the pipeline makes them, both on one thread, median CPU per call of 40 batches of 10 "
+          f"({_cpu_name()}): ours {1e3 * t_ours:.3f} ms, OpenCV estimateAffinePartial2D {1e3 * t_cv:.3f} ms, ratio "
+          f"ours/OpenCV {t_ours / t_cv:.2f} (goal <= 3); inliers ours {ours.n_inliers}, OpenCV "
+          f"{int(inl.sum()) if inl is not None else 0}, same verdict on {same}/{len(src)} matches; "
+          f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None} "
+          f"(load average {load:.1f})")
+    return {"matches": len(src), "ours_cpu": t_ours, "opencv_cpu": t_cv, "ratio": t_ours / t_cv,
+            "batches": 40, "calls_per_batch": 10, "load": load,
+            "inliers_ours": ours.n_inliers, "inliers_opencv": int(inl.sum()) if inl is not None else 0,
+            "same_verdict": same}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", default=None, help="shared data folder (default: dynlcd.paths.data_root())")
@@ -324,16 +382,13 @@ def main(argv=None):
     if args.out is not None and not Path(args.out).parent.is_dir():
         ap.error(f"--out: folder {Path(args.out).parent} does not exist")
 
-    import cv2
     import torch
 
     from dynlcd._io import atomic_write
     from dynlcd.features import alike_available
-    from dynlcd.features.matching import mutual_nn
     from dynlcd.paths import data_root
     from dynlcd.pipeline import PIPELINE_PRESETS, LoopPipeline
     from dynlcd.pipeline.online import STAGES
-    from dynlcd.verify import RansacConfig, ransac_rigid_2d
 
     try:
         root = None if args.synthetic else data_root(args.data_root)
@@ -359,7 +414,7 @@ def main(argv=None):
     pipes = {c.name: LoopPipeline(c, weights=weights) for c in (old, new)}
     results: dict = {"machine": machine, "environment": env, "command": "python benchmarks/pipeline_speed.py " + " ".join(argv or []),
                      "presets": {"old": old.name, "new": new.name}, "sets": {}}
-    keep = None
+    keeps = []  # (set label, its first frame's features)
     for label, frames, calib in sets:
         f0 = frames[0]
         img = f0.image_0 if f0.image_0 is not None else f0.image_2
@@ -367,7 +422,7 @@ def main(argv=None):
               f"extractor {pipes[old.name].extractor.name}, top_k {old.top_k}, rotations {old.rotations}")
         feats = pipes[old.name].frame_features(f0, calib)[0]
         layer = pipes[old.name].fit_vocabulary([feats])
-        keep = keep or feats
+        keeps.append((label, feats))
         load0 = os.getloadavg()[0]
         cols, steps = [], {}
         for threads in args.threads:
@@ -425,51 +480,12 @@ def main(argv=None):
             for s_ in STAGES:
                 print(f"  {s_} (CPU) {1e3 * d['stage_cpu'][s_]:.1f} vs {1e3 * p['stage_cpu'][s_]:.1f} ms")
 
-    # our RANSAC vs OpenCV on the same matches
-    rng = np.random.default_rng(0)
-    cand_xy = keep.xy + [3.0, 0.5]
-    m = mutual_nn(keep.desc, keep.desc)
-    src, dst = keep.xy[m[:, 0]], cand_xy[m[:, 1]]
-    noisy = dst + 0.05 * rng.normal(size=dst.shape)
-    out = rng.random(len(noisy)) < 0.4
-    noisy[out] = rng.uniform(-40, 40, (out.sum(), 2))
-    rc = RansacConfig(threshold=0.8, iterations=500, min_inliers=10)
-    s32, d32 = src.astype(np.float32), noisy.astype(np.float32)
-
-    def ours_fn():
-        return ransac_rigid_2d(src, noisy, rc, seed=0)
-
-    def cv_fn():
-        return cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500,
-                                           confidence=0.999)
-
-    from dynlcd import _threads
-
-    with _threads.policy():  # both on one thread (OpenCV's RANSAC would otherwise use its pool)
-        cpu = {"ours": [], "cv": []}
-        for f in (ours_fn, cv_fn):
-            f()
-        for _ in range(40):  # interleaved batches: a load change hits both sides alike
-            for key, f in (("ours", ours_fn), ("cv", cv_fn)):
-                c0 = time.process_time()
-                for _ in range(10):
-                    f()
-                cpu[key].append((time.process_time() - c0) / 10)
-        t_ours, t_cv = statistics.median(cpu["ours"]), statistics.median(cpu["cv"])
-        ours = ours_fn()
-        M, inl = cv_fn()
-    same = int((ours.inliers == inl.ravel().astype(bool)).sum()) if inl is not None else 0
-    print(f"\nRANSAC on {len(src)} matches (40 % outliers, 500 iterations, threshold 0.8 px), one call per candidate "
-          f"pair as the pipeline makes them, both on one thread, median CPU per call of 40 batches of 10 ({_cpu_name()}): "
-          f"ours {1e3 * t_ours:.3f} ms, OpenCV estimateAffinePartial2D {1e3 * t_cv:.3f} ms, ratio ours/OpenCV "
-          f"{t_ours / t_cv:.2f} (goal <= 3); inliers ours {ours.n_inliers}, OpenCV "
-          f"{int(inl.sum()) if inl is not None else 0}, same verdict on {same}/{len(src)} matches; "
-          f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None} "
-          f"(load average {os.getloadavg()[0]:.1f})")
-    results["ransac"] = {"matches": len(src), "ours_cpu": t_ours, "opencv_cpu": t_cv, "ratio": t_ours / t_cv,
-                         "batches": 40, "calls_per_batch": 10, "load": os.getloadavg()[0],
-                         "inliers_ours": ours.n_inliers, "inliers_opencv": int(inl.sum()) if inl is not None else 0,
-                         "same_verdict": same}
+    # our RANSAC vs OpenCV on the same matches, each set's first frame (the synthetic one first, as before)
+    results["ransac_sets"] = {}
+    for label, feats in keeps:
+        rec = _ransac_vs_opencv(feats, label)
+        results["ransac_sets"][label] = rec
+        results.setdefault("ransac", rec)
     if args.out is not None:
         path = Path(args.out)
         atomic_write(path, json.dumps(results, indent=1) + "\n")
