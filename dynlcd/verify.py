@@ -518,7 +518,9 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     # for several consecutive chunks at a time (up to `hmax`), and the rule replayed chunk by chunk on the
     # costs: each hypothesis's cost is its own row's sum, whatever the rows around it, so the same costs,
     # the same winner, the same stop (a batch past a stop only costs its scoring).
-    lo = 0
+    if chunk == 0:
+        raise ValueError("RansacConfig.chunk: expected a positive number of samples, got 0")
+    lo = 0 if chunk > 0 else iters  # a negative chunk: no sample taken (as range(0, iters, chunk) before)
     while lo < iters and done < needed:
         # this part: the first chunk, then the chunks the current bound `needed` asks for (at least one)
         hi = hmax if lo == 0 else min(iters, max(-(-needed // chunk) * chunk, lo + chunk))
