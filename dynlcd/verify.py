@@ -432,7 +432,7 @@ def _lemire_draws(seed: int, n: int, iters: int) -> np.ndarray | None:
     b = v[1]
     b += 1
     b += v[0]
-    np.subtract(b, n, out=b, where=b >= n)  # (a + offset) % n of a sum below 2 n
+    np.remainder(b, n, out=b)  # (a + offset) % n
     return v
 
 
