@@ -15,7 +15,10 @@ Candidates are then ranked "time-consistency first, geometry dominated".
 
 from __future__ import annotations
 
+import functools
 import logging
+import math
+import sys
 import threading
 from dataclasses import dataclass, field
 
@@ -66,7 +69,11 @@ class RansacConfig:
         Adaptive stop: sampling ends once an all-inlier pair has been drawn
         with this probability, given the best inlier ratio so far.
     chunk : int
-        Hypotheses scored at once (vectorised).
+        Samples per step of the adaptive stop: the stop is tested before
+        each chunk and a chunk's best hypothesis replaces the best so far
+        when strictly lower. At most this many hypotheses are scored at once
+        (one vectorised array; after the first chunk, several chunks' at a
+        time when their checks leave fewer).
     """
 
     threshold: float = 3.0
@@ -212,13 +219,34 @@ _DIAG_KEEP, _DIAG_FLIP = np.diag([1.0, 1.0]), np.diag([1.0, -1.0])
 _SVD_F = getattr(getattr(np.linalg, "_umath_linalg", None), "svd_f", None)
 
 
+# numpy.einsum without its Python wrapper: with optimize=False (its default) numpy.einsum is this call
+try:
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # numpy < 2
+    _einsum = np.einsum
+
+
 def _svd(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``numpy.linalg.svd(h)`` of a finite float64 ``(2, 2)`` array."""
-    if _SVD_F is not None and np.isfinite(h).all():
-        u, s, vt = _SVD_F(h, signature="d->ddd")
-        if np.isfinite(s).all():
-            return u, s, vt
+    if _SVD_F is not None:
+        # every entry finite when their sum is (a finite sum's overflow only takes numpy.linalg.svd's path:
+        # the same kernel, the same result), checked on Python floats
+        h00, h01, h10, h11 = h.ravel().tolist()
+        if math.isfinite(h00 + h01 + h10 + h11):
+            u, s, vt = _SVD_F(h)  # the "d->ddd" loop: float64 input casts safely to no other real loop
+            s0, s1 = s.tolist()
+            if math.isfinite(s0 + s1):
+                return u, s, vt
     return np.linalg.svd(h)  # its checks and errors (non-finite input: "SVD did not converge")
+
+
+def _centred(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``x - m`` of ``(k, 2)`` points and a ``(2,)`` mean, column by column (the same differences in the same
+    C-ordered ``(k, 2)`` array, without a broadcast's k two-element loops)."""
+    out = np.empty(x.shape)
+    np.subtract(x[:, 0], m[0], out=out[:, 0])
+    np.subtract(x[:, 1], m[1], out=out[:, 1])
+    return out
 
 
 def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -226,10 +254,19 @@ def _kabsch(p: np.ndarray, q: np.ndarray, weights: np.ndarray | None) -> tuple[n
     k = len(p)
     # unweighted: every weight 1 / k (what ones(k) / ones(k).sum() computes: the sum of ones is exact),
     # so the weighting of q - mq is a product with that one number
-    w = np.full(k, 1.0 / k) if weights is None else weights / weights.sum()
+    if weights is None:
+        w = np.empty(k)
+        w.fill(1.0 / k)
+    else:
+        w = weights / weights.sum()
     mp = w @ p
     mq = w @ q
-    h = (p - mp).T @ ((q - mq) * (1.0 / k if weights is None else w[:, None]))
+    dq = _centred(q, mq)
+    if weights is None:
+        dq *= 1.0 / k
+    else:
+        dq *= w[:, None]
+    h = _centred(p, mp).T @ dq
     u, _, vt = _svd(h)
     # the sign of det(V U^T) = det(V) det(U), both +-1 (orthogonal): no reflection
     # (the same double products as on numpy scalars, on Python floats)
@@ -326,99 +363,259 @@ def _generator(seed: int | np.random.Generator) -> np.random.Generator:
 _RNGS_MAX = 64
 
 
+def _samples(seed: int | np.random.Generator, n: int, iters: int) -> np.ndarray:
+    """RANSAC's sample pairs, rows ``a = rng.integers(0, n, iters)``, ``b = (a + rng.integers(1, n, iters)) % n``.
+
+    ``rng`` is ``numpy.random.default_rng(seed)`` (:func:`_generator`), or
+    ``seed`` itself when it is a Generator (its stream advances as those
+    two calls advance it). For an int seed the same values come from
+    :func:`_fresh_draws` when it can give them.
+    """
+    if not isinstance(seed, np.random.Generator):
+        ab = _fresh_draws(seed, n, iters)
+        if ab is not None:
+            return ab
+    rng = _generator(seed)
+    # as int32 when n allows: numpy draws a bounded int64 below 2**32 with the same 32-bit Lemire steps
+    # as an int32 (the same values, the same stream afterwards), int32 only skips the wider fill
+    itype = np.int32 if n < 2**30 else np.int64
+    a = rng.integers(0, n, iters, dtype=itype)
+    b = rng.integers(1, n, iters, dtype=itype)
+    np.add(b, a, out=b)
+    np.remainder(b, n, out=b)
+    return np.stack((a, b))
+
+
+def _fresh_draws(seed: int | np.random.Generator, n: int, iters: int) -> np.ndarray | None:
+    """:func:`_samples` of an int seed without a Generator call, or None when this cannot tell them.
+
+    ``Generator.integers(low, high, size)`` with ``high - low < 2**32`` is
+    numpy's Lemire draw on the bit generator's 32-bit outputs: each value is
+    ``low + (u * r) >> 32`` of the next 32-bit output ``u`` (the low, then
+    the high half of each 64-bit PCG64 output) and the range
+    ``r = high - low``, redrawn only when ``(u * r) mod 2**32`` is below
+    ``2**32 mod r``. Here the 64-bit outputs of a fresh ``default_rng(seed)``
+    are kept per thread and per seed (:func:`_fresh_raw`) and the draws made
+    as array products. When one of them might be redrawn, or this numpy's
+    integers do not pass :func:`_fresh_draws_agree` (checked once), or the
+    machine is big-endian, it returns None and :func:`_samples` calls the
+    Generator. (Python's call of ``integers`` costs about ten times its
+    draws here.)
+    """
+    global _FRESH_OK
+    if (not _LITTLE_ENDIAN or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 2 <= n < 2**30
+            or not 0 < iters <= _FRESH_MAX):
+        return None
+    if _FRESH_OK is None:
+        _FRESH_OK = _fresh_draws_agree()
+    if not _FRESH_OK:
+        return None
+    return _lemire_draws(int(seed), n, iters)
+
+
+def _lemire_draws(seed: int, n: int, iters: int) -> np.ndarray | None:
+    """The body of :func:`_fresh_draws` (``2 <= n < 2**30``, ``0 < iters <= _FRESH_MAX``)."""
+    both = n > 2  # the offsets' range n - 1: one value, 1, without a draw when n == 2
+    u = _fresh_raw(seed, iters if both else (iters + 1) // 2).view(np.uint32)
+    m = u[:2 * iters if both else iters].astype(np.uint64)
+    m[:iters] *= n
+    m[iters:] *= n - 1
+    # numpy's redraw rule, value < 2**32 mod range, tested against the larger threshold (a false alarm only
+    # takes the Generator's path)
+    if m.view(np.uint32)[0::2].min() < max((1 << 32) % n, (1 << 32) % (n - 1) if both else 0):  # the low halves
+        return None
+    m >>= 32
+    v = m.view(np.int64)
+    if not both:
+        return np.stack((v, 1 - v))  # b = (a + 1) % 2
+    v = v.reshape(2, iters)
+    b = v[1]
+    b += 1
+    b += v[0]
+    np.remainder(b, n, out=b)  # (a + offset) % n
+    return v
+
+
+def _fresh_raw(seed: int, k: int) -> np.ndarray:
+    """The first ``k`` 64-bit outputs of ``default_rng(seed)``'s bit generator (this thread's kept copy)."""
+    kept = getattr(_work, "raw", None)
+    if kept is None or len(kept) >= _RNGS_MAX:
+        kept = _work.raw = {}
+    raw = kept.get(seed)
+    if raw is None or len(raw) < k:
+        raw = kept[seed] = np.random.default_rng(seed).bit_generator.random_raw(max(k, 512))
+    return raw[:k]
+
+
+def _fresh_draws_agree() -> bool:
+    """Whether :func:`_fresh_draws` gives ``Generator.integers``' values on this numpy (checked once)."""
+    for seed in (0, 1, 7, 2**40 + 3):
+        for n in (2, 3, 5, 496, 1000, 65537, 2**29 + 11):
+            for iters in (1, 2, 7, 64, 500):
+                rng = np.random.default_rng(seed)
+                a = rng.integers(0, n, iters)
+                b = (a + rng.integers(1, n, iters)) % n
+                got = _lemire_draws(seed, n, iters)
+                if got is not None and not (np.array_equal(got[0], a) and np.array_equal(got[1], b)):
+                    log.debug("numpy's bounded integers differ from the Lemire draws: Generator.integers used")
+                    return False
+    return True
+
+
+_FRESH_OK: bool | None = None
+
+#: The 32-bit halves of a 64-bit output in numpy's order (low first) only on a little-endian machine.
+_LITTLE_ENDIAN = sys.byteorder == "little"
+#: Most samples :func:`_fresh_draws` makes (a kept raw stream per seed of at most this many 64-bit values).
+_FRESH_MAX = 1 << 12
+
+
+@functools.lru_cache(maxsize=64)
+def _log1m(confidence: float) -> float:
+    """``numpy.log(1 - confidence)`` (kept: the adaptive stop's numerator)."""
+    return np.log(1 - confidence)
+
+
 def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.random.Generator,
             wt: np.ndarray | None) -> RigidTransform2D:
     """The body of :func:`ransac_rigid_2d` on checked float64 ``(N, 2)`` inputs, N >= 2.
 
-    Every array operation is the one of the straightforward version (the same
-    products, sums and reductions in the same order, so the same bits), with
-    fewer and larger numpy calls: the four coordinate rows gathered at once,
-    the hypotheses' solver inlined, x and y residuals as one ``(2, H, N)``
-    array written into this thread's kept buffers (:func:`_workspace`), an
-    int seed's generator reset rather than re-seeded (:func:`_generator`).
+    Every array operation is the one of the straightforward version (the
+    same products, sums and reductions in the same order, so the same bits;
+    ``tests/test_verify.py`` keeps that version as the reference), with
+    fewer and larger numpy calls: the four coordinate rows gathered at once
+    (``take``, not fancy indexing), the hypotheses' solver inlined, x and y
+    residuals as one ``(2, H, N)`` array written into this thread's kept
+    buffers (:func:`_workspace`), an int seed's samples from its kept raw
+    stream (:func:`_samples`); after the first chunk, the sample checks and
+    the solver of all the chunks the adaptive bound asks for at once, and
+    the hypotheses of consecutive chunks scored together, the stop rule
+    replayed chunk by chunk on their costs (a cost is its own row's sum).
     """
     n = len(p)
-    rng = _generator(seed)
     thr = config.threshold
     thr2 = thr**2
+    iters = config.iterations
     # all samples drawn up front (same seed, same draws whatever the early stop)
-    a = rng.integers(0, n, config.iterations)
-    b = (a + rng.integers(1, n, config.iterations)) % n
+    ab = _samples(seed, n, iters)  # rows a, b
     # coordinates as contiguous rows px, py, qx, qy: a chunk's residuals are (H, N) rows, one numpy call per operation
     pq = np.empty((4, n))
     pq[:2] = p.T
     pq[2:] = q.T
     px, py, qx, qy = pq
     chunk = config.chunk
-    work = _workspace(4 * min(chunk, config.iterations) * n)
+    hmax = min(chunk, iters)  # hypotheses scored at once: at most one chunk's worth (this thread's buffers)
+    work = _workspace(4 * hmax * n)
     q_rows = pq[2:, None, :]  # (2, 1, N): qx, qy
     best_cost, best_R, best_t = np.inf, None, None
     done = 0
-    needed = config.iterations
-    for s0 in range(0, config.iterations, chunk):
-        if done >= needed:
-            break
-        sa, sb = a[s0:s0 + chunk], b[s0:s0 + chunk]
-        done += len(sa)
+    needed = iters
+    log_conf = None
+    # The sequential rule: chunk after chunk (of `chunk` samples) until `needed` samples are done, the
+    # chunk's lowest-cost hypothesis (the first of equal ones) replacing the best when strictly lower,
+    # which updates `needed`. Here the first chunk alone (the adaptive stop mostly ends there), then the
+    # chunks the bound asks for in parts: a part's sample checks and solver at once, its hypotheses scored
+    # for several consecutive chunks at a time (up to `hmax`), and the rule replayed chunk by chunk on the
+    # costs: each hypothesis's cost is its own row's sum, whatever the rows around it, so the same costs,
+    # the same winner, the same stop (a batch past a stop only costs its scoring).
+    if chunk == 0:
+        raise ValueError("RansacConfig.chunk: expected a positive number of samples, got 0")
+    lo = 0 if chunk > 0 else iters  # a negative chunk: no sample taken (as range(0, iters, chunk) before)
+    while lo < iters and done < needed:
+        # this part: the first chunk, then the chunks the current bound `needed` asks for (at least one)
+        hi = hmax if lo == 0 else min(iters, max(-(-needed // chunk) * chunk, lo + chunk))
+        c = hi - lo
+        g = pq.take(ab[:, lo:hi], 1)  # take: the same copies as pq[:, ab[:, lo:hi]], without fancy indexing's set-up
+        ga, gb = g[:, 0], g[:, 1]
+        # rows dpx, dpy, dqx, dqy (the differences), then p[a] + p[b] and q[a] + q[b] (twice the midpoints)
+        dm = np.empty((8, c))
+        d = np.subtract(gb, ga, out=dm[:4])
+        np.add(ga, gb, out=dm[4:])
         # a rigid motion keeps distances: drop degenerate or inconsistent samples before scoring
-        ga, gb = pq[:, sa], pq[:, sb]
-        d = gb - ga  # rows dpx, dpy, dqx, dqy
         d2 = d * d
         lpq = np.sqrt(d2[0::2] + d2[1::2])  # rows |dp|, |dq|
         lp = lpq[0]
         ok = (lp > thr) & (np.abs(lp - lpq[1]) <= 2 * thr)
-        if not ok.any():
-            continue
-        dk = d[:, ok]
-        H = len(dk[0])
-        # the two-point solver (two_point_rigid without its checks and stacked copies)
-        ang = np.arctan2(dk[1::2], dk[0::2])  # rows: direction of dp, of dq
-        theta = ang[1] - ang[0]
-        cs = np.empty((4, H))  # rows r00, r01, r10, r11 = cos, -sin, sin, cos
-        np.cos(theta, out=cs[0])
-        np.sin(theta, out=cs[2])
-        np.negative(cs[2], out=cs[1])
-        cs[3] = cs[0]
-        R = cs.T.reshape(H, 2, 2)
-        ga += gb
-        m = ga[:, ok]
-        m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
-        t = m[2:].T - np.einsum("...ij,...j->...i", R, m[:2].T)
-        # residuals of every match under every hypothesis, x and y stacked as (2, H, N):
-        # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
-        # so the bits equal the (H, N, 2) einsum's
-        e = work[:2 * H * n].reshape(2, H, n)
-        f = work[2 * H * n:4 * H * n].reshape(2, H, n)
-        np.multiply(cs[0::2, :, None], px, out=e)  # r00 px, r10 px
-        np.multiply(cs[1::2, :, None], py, out=f)  # r01 py, r11 py
-        e += f
-        e += t.T[:, :, None]
-        e -= q_rows
-        e *= e
-        r2 = np.add(e[0], e[1], out=f[0])
-        # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
-        trunc = np.minimum(r2, thr2, out=f[1])
-        if wt is not None:
-            trunc *= wt
-        cost = np.add.reduce(trunc, 1)
-        h = int(cost.argmin())
-        if cost[h] < best_cost:
-            best_cost, best_R, best_t = float(cost[h]), R[h], t[h]
-            # inlier share (weighted: of the total weight)
-            if wt is None:
-                w = int(np.count_nonzero(r2[h] <= thr2)) / n
-            else:
-                w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
-            # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
-            if w >= 1.0:
-                needed = 0
-            elif w > 0:
-                needed = min(config.iterations,
-                             int(np.ceil(np.log(1 - config.confidence) / np.log(1 - w * w))))
+        # the chunks of this part and where their hypotheses start among the kept samples (a chunk's samples
+        # are consecutive)
+        c_lo, c_hi = lo // chunk, -(-hi // chunk)
+        if c_hi - c_lo == 1:
+            dk = dm.compress(ok, 1)
+            H = dk.shape[1]
+            starts = [0, H]
+        else:
+            sel = ok.nonzero()[0]
+            dk = dm.take(sel, 1)
+            H = len(sel)
+            starts = [0, *np.bincount((sel + lo) // chunk - c_lo, minlength=c_hi - c_lo).cumsum().tolist()]
+        if H:
+            # the two-point solver (two_point_rigid without its checks and stacked copies)
+            ang = np.arctan2(dk[1:4:2], dk[0:4:2])  # rows: direction of dp, of dq
+            theta = ang[1] - ang[0]
+            R = np.empty((H, 2, 2))  # cos, -sin; sin, cos
+            np.cos(theta, out=R[:, 0, 0])
+            np.sin(theta, out=R[:, 1, 0])
+            np.negative(R[:, 1, 0], out=R[:, 0, 1])
+            R[:, 1, 1] = R[:, 0, 0]
+            m = dk[4:]
+            m /= 2  # midpoints (p[a] + p[b]) / 2: rows mpx, mpy, mqx, mqy
+            t = m[2:].T - _einsum("...ij,...j->...i", R, m[:2].T)
+        k0 = 0  # the first chunk (of this part) not replayed yet
+        while k0 < c_hi - c_lo and done < needed:
+            # a batch: chunks k0 .. k1 - 1, their hypotheses h0 .. h1 - 1 (at most hmax, at least one chunk)
+            k1 = k0 + 1
+            while k1 < c_hi - c_lo and starts[k1 + 1] - starts[k0] <= hmax:
+                k1 += 1
+            h0, h1 = starts[k0], starts[k1]
+            Hb = h1 - h0
+            if Hb:
+                # residuals of every match under every hypothesis, x and y stacked as (2, Hb, N):
+                # (R @ p + t - q)², each product and sum in the order of R @ p (no fused multiply-add),
+                # so the bits equal the (Hb, N, 2) einsum's. The products r00 px, r10 px (then r01 py, r11 py)
+                # as one einsum outer product: each element the one rounded product (einsum adds it to the
+                # output's zero, which changes at most the sign of a zero, and the squares below remove it)
+                e = work[:2 * Hb * n].reshape(2, Hb, n)
+                f = work[2 * Hb * n:4 * Hb * n].reshape(2, Hb, n)
+                Rh, th = R[h0:h1], t[h0:h1]
+                _einsum("ah,n->ahn", Rh[:, :, 0].T, px, out=e)
+                _einsum("ah,n->ahn", Rh[:, :, 1].T, py, out=f)
+                e += f
+                e += th.T[:, :, None]
+                e -= q_rows
+                np.square(e, out=e)  # e * e, one operand read
+                r2 = np.add(e[0], e[1], out=f[0])
+                # MSAC cost: truncated squared residuals (each times its match's weight); the lowest wins
+                trunc = np.minimum(r2, thr2, out=f[1])
+                if wt is not None:
+                    trunc *= wt
+                cost = np.add.reduce(trunc, 1)
+            for k in range(k0, k1):  # the sequential rule, chunk by chunk
+                if done >= needed:
+                    break
+                done += min(chunk, iters - (c_lo + k) * chunk)
+                s, s1 = starts[k] - h0, starts[k + 1] - h0
+                if s == s1:
+                    continue
+                h = s + int(cost[s:s1].argmin())
+                if cost[h] < best_cost:
+                    best_cost, best_R, best_t = float(cost[h]), R[h0 + h], t[h0 + h]
+                    # inlier share (weighted: of the total weight)
+                    if wt is None:
+                        w = int(np.count_nonzero(r2[h] <= thr2)) / n
+                    else:
+                        w = float(wt[r2[h] <= thr2].sum() / max(wt.sum(), 1e-12))
+                    # adaptive stop: enough samples to draw one all-inlier pair with the given confidence
+                    if w >= 1.0:
+                        needed = 0
+                    elif w > 0:
+                        if log_conf is None:
+                            log_conf = _log1m(config.confidence)
+                        needed = min(iters, math.ceil(log_conf / np.log(1 - w * w)))
+            k0 = k1
+        lo = hi
     if best_R is None or best_t is None:
         out = RigidTransform2D.failed(n)
         return out if wt is None else RigidTransform2D(out.R, out.t, out.inliers, False, weights=wt)
-    qx, qy = pq[2], pq[3]
 
     def residuals(R: np.ndarray, t: np.ndarray) -> np.ndarray:
         # ((p @ R.T + t) - q)² summed over x, y: the same matrix product, then column by column
@@ -437,26 +634,25 @@ def _ransac(p: np.ndarray, q: np.ndarray, config: RansacConfig, seed: int | np.r
     Rb, tb = best_R, best_t
     res2 = None  # the residuals of (Rb, tb) once a refinement computed them
     for _ in range(config.refine_steps):
-        k = int(np.count_nonzero(inl))
-        if k < 2:
+        idx = inl.nonzero()[0]
+        if len(idx) < 2:
             break
-        idx = np.flatnonzero(inl)
         if wt is None:
-            Rb, tb = _kabsch(p[idx], q[idx], None)
+            Rb, tb = _kabsch(p.take(idx, 0), q.take(idx, 0), None)
         else:
-            wi = wt[idx]
+            wi = wt.take(idx)
             if wi.sum() <= 0:
                 break
-            Rb, tb = _kabsch(p[idx], q[idx], wi)
+            Rb, tb = _kabsch(p.take(idx, 0), q.take(idx, 0), wi)
         res2 = residuals(Rb, tb)
         new = res2 <= thr2
-        if np.array_equal(new, inl):
+        if not (new ^ inl).any():  # the same inlier set
             break
         inl = new
     if res2 is None:
         res2 = residuals(Rb, tb)
     k = int(np.count_nonzero(inl))
-    rmse = float(np.sqrt(np.add.reduce(res2[inl]) / k)) if k else float("nan")
+    rmse = math.sqrt(np.add.reduce(res2.compress(inl)) / k) if k else float("nan")
     support = k if wt is None else float(wt[inl].sum())
     verified = config.accepts(support, n)
     return RigidTransform2D(Rb, tb, inl, bool(verified), rmse, weights=wt)

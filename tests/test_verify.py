@@ -233,6 +233,53 @@ def test_ransac_equals_the_einsum_reference_bit_for_bit(outliers, n):
                          _ransac_reference(src, dst, cfg, seed=seed, weights=w))
 
 
+def _kabsch_reference(src, dst, weights=None):
+    """kabsch_2d as first written (dynlcd 0.x, kept verbatim, input checks aside): the reference of the fast one."""
+    p = np.asarray(src, float)
+    q = np.asarray(dst, float)
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mp = w @ p
+    mq = w @ q
+    h = (p - mp).T @ ((q - mq) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    R = vt.T @ np.diag([1.0, d]) @ u.T
+    t = mq - R @ mp
+    return R, t
+
+
+def test_kabsch_equals_the_reference_bit_for_bit():
+    # _ransac_reference refines with the library's kabsch_2d: this pins kabsch_2d itself to its first version
+    rng = np.random.default_rng(3)
+    for i in range(300):
+        k = int(rng.integers(2, 400))
+        p = rng.normal(size=(k, 2)) * [1.0, 100.0, 1e-3][i % 3]
+        if i % 4 == 0:
+            p = np.rint(p)  # integer pixels: zero entries and ties
+        q = p @ _rot(rng.uniform(-3, 3)).T + rng.normal(size=(k, 2)) * [0.0, 0.1, 10.0][i % 3]
+        if i % 7 == 0:
+            q = p * [1.0, -1.0]  # a reflection: the det(+1) correction
+        if i % 5 == 0:
+            p = np.asfortranarray(p)
+        w = None if i % 2 else rng.random(k)
+        a, b = kabsch_2d(p, q, w), _kabsch_reference(p, q, w)
+        assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes(), i
+
+
+def test_ransac_equals_the_reference_without_refinement():
+    # refine_steps=0: the model is the winning hypothesis itself, its inliers and rmse from its own residuals
+    for seed in range(4):
+        for outliers in (0.0, 0.4, 0.9):
+            src, dst, *_ = _scene(seed, n=300, outlier_frac=outliers, noise=0.3)
+            for cfg in (RansacConfig(threshold=0.5, iterations=37, chunk=7, refine_steps=0),
+                        RansacConfig(threshold=2.0, refine_steps=0)):
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+                w = np.random.default_rng(seed).random(300)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed, weights=w),
+                             _ransac_reference(src, dst, cfg, seed=seed, weights=w))
+
+
 def test_ransac_equals_the_reference_on_integer_pixels_and_ties():
     # BEV keypoints are integer pixels: many equal distances and equal costs (argmin's first-minimum rule)
     rng = np.random.default_rng(7)
@@ -243,6 +290,43 @@ def test_ransac_equals_the_reference_on_integer_pixels_and_ties():
         for thr in (0.5, 1.0, 3.0):
             cfg = RansacConfig(threshold=thr)
             assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+
+
+def test_ransac_batched_chunks_equal_the_sequential_loop():
+    # after the first chunk the hypotheses of several chunks are scored at once and the stop rule replayed
+    # chunk by chunk: the reference's one-chunk-at-a-time loop must give the same bytes, whatever the chunk
+    # size, an iteration count that is no multiple of it, and the early stop falling inside a batch
+    rng = np.random.default_rng(11)
+    for seed in range(3):
+        for outliers in (0.5, 0.7, 0.85, 0.95, 1.0):
+            src, dst, *_ = _scene(seed, n=150, outlier_frac=outliers, noise=0.3)
+            if seed == 2:
+                src, dst = np.rint(src), np.rint(dst)  # integer pixels: equal costs across chunks
+            for chunk, iters in ((1, 40), (3, 100), (7, 131), (16, 500), (64, 500), (500, 500), (600, 500)):
+                cfg = RansacConfig(threshold=1.5, iterations=iters, chunk=chunk, confidence=0.99)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed), _ransac_reference(src, dst, cfg, seed=seed))
+                w = rng.random(150)
+                assert _same(ransac_rigid_2d(src, dst, cfg, seed=seed, weights=w),
+                             _ransac_reference(src, dst, cfg, seed=seed, weights=w))
+
+
+def test_ransac_samples_are_the_generators_draws(monkeypatch):
+    # an int seed's samples come from its kept raw stream by numpy's Lemire steps: the Generator's values
+    from dynlcd import verify
+
+    for seed in (0, 3, 2**40 + 1):
+        for n in (2, 3, 4, 97, 496, 70001):
+            for iters in (1, 2, 9, 500):
+                rng = np.random.default_rng(seed)
+                a = rng.integers(0, n, iters)
+                b = (a + rng.integers(1, n, iters)) % n
+                got = verify._samples(seed, n, iters)
+                assert np.array_equal(got[0], a) and np.array_equal(got[1], b)
+    # and the same RANSAC bytes with the Generator's own draws
+    src, dst, *_ = _scene(4, n=200, outlier_frac=0.6, noise=0.3)
+    fast = [ransac_rigid_2d(src, dst, RansacConfig(threshold=1.0), seed=s) for s in range(3)]
+    monkeypatch.setattr(verify, "_FRESH_OK", False)
+    assert all(_same(f, ransac_rigid_2d(src, dst, RansacConfig(threshold=1.0), seed=s)) for s, f in enumerate(fast))
 
 
 def test_temporal_consistency_keeps_the_mode_and_rejects_outliers():
