@@ -173,7 +173,8 @@ class WorldConfig:
         "street_tree_share": (0.0, 1.0), "facade_relief": (0.0, 1.0), "garden_shrubs": (0.0, 100.0),
         "fence_share": (0.0, 1.0), "pole_spacing": (0.0, 1000.0), "tree_trunk_scale": (0.0, 10.0),
         "ground_relief": (0.0, 0.5), "ground_relief_scale": (0.1, 1000.0), "sidewalk_spread": (0.0, 0.9),
-        "bay_jitter": (0.0, 0.6), "bay_offset": (0.0, 0.3)}
+        "bay_jitter": (0.0, 0.6), "bay_offset": (0.0, 0.3), "lane_narrowing": (0.0, 10.0),
+        "parking_sides": (0.0, 1.0)}
 
     block_min: float = 55.0         # block side length range, metres (centre line to centre line)
     block_max: float = 85.0
@@ -209,6 +210,11 @@ class WorldConfig:
     sidewalk_spread: float = 0.0    # each block side's sidewalk is sidewalk_width * U(1 - spread, 1 + spread) wide
     bay_jitter: float = 0.0         # metres: each parking bay's pitch is 6.5 m + U(-jitter, +jitter), each side apart
     bay_offset: float = 0.0         # metres: each bay's car stands U(-offset, +offset) off the parking lane's centre
+    # The road's own cross-section per street (issue 29: with these at their defaults every street has the same
+    # kerb-to-kerb width, the kerbs at the same offsets from the ego). Only the road changes: the lots stay put.
+    lane_narrowing: float = 0.0     # metres: each street's lanes are lane_width - U(0, lane_narrowing) wide
+    parking_sides: float = 1.0      # share of block sides (a street's side between two crossings) with a parking
+                                    # lane; on the others the kerb is at the lane's edge and no car parks
 
     def validate(self, name: str = "world") -> None:
         _check_limits(self, name)
@@ -238,10 +244,18 @@ class WorldConfig:
         if self.gap_max < 2:
             raise ValueError(f"{name}.gap_max must be >= 2 m, got {self.gap_max}")
         for k in ("setback_max", "garden_shrubs", "pole_spacing", "lot_trees", "ground_relief", "sidewalk_spread",
-                  "bay_jitter", "bay_offset"):
+                  "bay_jitter", "bay_offset", "lane_narrowing"):
             _nonneg(f"{name}.{k}", getattr(self, k))
         _positive(f"{name}.tree_trunk_scale", self.tree_trunk_scale)
         _positive(f"{name}.ground_relief_scale", self.ground_relief_scale)
+        narrowest = self.lane_width - self.lane_narrowing
+        if self.lane_narrowing > 0 and narrowest < self.lane_width / 2 + 0.9:
+            raise ValueError(
+                f"{name}.lane_narrowing={self.lane_narrowing} makes lanes as narrow as {narrowest:g} m: the ego drives "
+                f"lane_width / 2 = {self.lane_width / 2:g} m right of the centre line, so a 1.8 m wide car needs lanes "
+                f"of at least {self.lane_width / 2 + 0.9:g} m; it must be <= {self.lane_width / 2 - 0.9:g}")
+        if not 0 <= self.parking_sides <= 1:
+            raise ValueError(f"{name}.parking_sides must be in [0, 1], got {self.parking_sides}")
         if self.ground_relief > 0.5:
             raise ValueError(f"{name}.ground_relief must be <= 0.5 m (a bumpy road, not a hill), got {self.ground_relief}")
         if not 0 <= self.height_spread < 1:

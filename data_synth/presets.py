@@ -118,9 +118,23 @@ def _loops(cfg: SynthConfig, name: str) -> SynthConfig:
     the longest van 5.9 m; ``world.bay_offset``: up to 0.25 m off the lane's centre), each side of a
     street on its own. Set from those lengths before the re-measurement; the bands it must meet are
     unchanged: every band of ``baseline_diagnosis.REGIME_BANDS`` and of ``calibration.BANDS``.
+
+    Each street has its own road (a second change, after the second ``regime-full`` measurement, issue 29):
+    there 72 of the 100 wrong verifications were still parallel streets registered at the identity, now on
+    the road itself: re-checked on 10 of them, none reached 25 inliers without the road, parking lane and
+    markings, or without sidewalk and terrain. What the first change left alike in every street was the
+    road's cross-section, every lane 3.5 m wide, so the kerbs and lane edges at the same offsets from the
+    ego in every street. German urban lanes are 2.75-3.50 m wide (RASt 06), the calibrated 3.5 m the widest:
+    each street's lanes are now 3.5 - U(0, 0.75) m (``world.lane_narrowing``), both directions alike, the
+    kerbs, lane edges and parking lanes with them; the lots stay where they were (the sidewalk takes up the
+    difference), the ego and the moving cars keep driving 1.75 m from the centre line. Streets without a
+    parking lane on some sides (``world.parking_sides``) were written too but are not enabled: with half the
+    sides parking, the calibration's structure cells fell out of their band on the calibration test's town
+    (seed 0, four scans: 1922 against at least 0.7 x the real 3030; 2303 with lanes narrowed alone), and no
+    real share of such sides could be measured on the six unlabelled real scans.
     """
     world = dataclasses.replace(cfg.world, ground_relief=0.2, ground_relief_scale=3.0, sidewalk_spread=0.4,
-                                bay_jitter=0.5, bay_offset=0.25)
+                                bay_jitter=0.5, bay_offset=0.25, lane_narrowing=0.75)
     return dataclasses.replace(cfg, preset=name, route="town-nested", step=1.0, world=world)
 
 

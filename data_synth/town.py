@@ -5,7 +5,10 @@ The town is an irregular grid of streets (block sides drawn between
 edge is the kerb and whose top is sidewalk or grass. Buildings line the
 block fronts with varied footprints, heights and facades; lamps, signs and
 trees stand on the sidewalks; lane and centre markings, parking lanes and
-zebra crossings are painted in the ground raster.
+zebra crossings are painted in the ground raster. With ``lane_narrowing`` each
+street has its own lane width and with ``parking_sides`` < 1 each side of a
+street segment has a parking lane or none; the kerb follows the road, the lots
+stay where the full-width road puts them.
 """
 
 from __future__ import annotations
@@ -115,39 +118,46 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
         return int(np.clip(round((y - y0) / res), 0, H))
 
     xa, xb, ya, yb = xs[0] - hw, xs[-1] + hw, ys[0] - hw, ys[-1] + hw
-    lw, pw = cfg.lane_width, cfg.parking_width
-    for x in xs:   # streets along y
+    pw = cfg.parking_width
+    # The road's cross-section per street (``lane_narrowing``, ``parking_sides``), from its own stream, so a town
+    # without them is drawn exactly as before: lanes of each street (along y at xs[i], along x at ys[j]), and per
+    # side of each street segment between two crossings whether it has a parking lane.
+    lane_x, lane_y, park_x, park_y = _cross_sections(cfg, seed, len(xs), len(ys))
+    cross = cfg.lane_narrowing > 0 or cfg.parking_sides < 1
+    for i, x in enumerate(xs):   # streets along y
         code[iy(ya):iy(yb), ix(x - hw):ix(x + hw)] = G_PARKING
-        code[iy(ya):iy(yb), ix(x - lw):ix(x + lw)] = G_ROAD
-    for y in ys:   # streets along x
+        code[iy(ya):iy(yb), ix(x - lane_x[i]):ix(x + lane_x[i])] = G_ROAD
+    for j, y in enumerate(ys):   # streets along x
         code[iy(y - hw):iy(y + hw), ix(xa):ix(xb)] = G_PARKING
-        code[iy(y - lw):iy(y + lw), ix(xa):ix(xb)] = G_ROAD
+        code[iy(y - lane_y[j]):iy(y + lane_y[j]), ix(xa):ix(xb)] = G_ROAD
     for x in xs:   # intersections are plain road
         for y in ys:
             code[iy(y - hw):iy(y + hw), ix(x - hw):ix(x + hw)] = G_ROAD
     # Markings: dashed centre line, solid lane edges, zebra crossings.
     dash = 3.0
-    for x in xs:
+    for i, x in enumerate(xs):
+        lwi = lane_x[i]
         for j in range(len(ys) - 1):
             a, b = ys[j] + hw + 1.0, ys[j + 1] - hw - 1.0
             for y in np.arange(a, b - dash, 2.5 * dash):
                 code[iy(y):iy(y + dash), ix(x - 0.075):ix(x + 0.075)] = G_MARKING
-            for e in (x - lw, x + lw):
+            for e in (x - lwi, x + lwi):
                 code[iy(a):iy(b), ix(e - 0.06):ix(e + 0.06)] = G_MARKING
             for e in (a - 1.0, b + 1.0 - 3.0):
                 if rng.random() < 0.5:
-                    for k in np.arange(x - lw + 0.3, x + lw - 0.3, 1.0):
+                    for k in np.arange(x - lwi + 0.3, x + lwi - 0.3, 1.0):
                         code[iy(e):iy(e + 3.0), ix(k):ix(k + 0.5)] = G_MARKING
-    for y in ys:
+    for j, y in enumerate(ys):
+        lwj = lane_y[j]
         for i in range(len(xs) - 1):
             a, b = xs[i] + hw + 1.0, xs[i + 1] - hw - 1.0
             for x in np.arange(a, b - dash, 2.5 * dash):
                 code[iy(y - 0.075):iy(y + 0.075), ix(x):ix(x + dash)] = G_MARKING
-            for e in (y - lw, y + lw):
+            for e in (y - lwj, y + lwj):
                 code[iy(e - 0.06):iy(e + 0.06), ix(a):ix(b)] = G_MARKING
             for e in (a - 1.0, b + 1.0 - 3.0):
                 if rng.random() < 0.5:
-                    for k in np.arange(y - lw + 0.3, y + lw - 0.3, 1.0):
+                    for k in np.arange(y - lwj + 0.3, y + lwj - 0.3, 1.0):
                         code[iy(k):iy(k + 0.5), ix(e):ix(e + 3.0)] = G_MARKING
 
     pb = PrimBuilder()
@@ -170,19 +180,23 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
             ax0, ax1 = lines_x[bi], lines_x[bi + 1]
             by0, by1 = lines_y[bj], lines_y[bj + 1]
             road = [real_x[bi], real_x[bi + 1], real_y[bj], real_y[bj + 1]]  # W, E, S, N sides
-            # Plinth from kerb to kerb.
-            px0 = ax0 + hw if road[0] else ax0
-            px1 = ax1 - hw if road[1] else ax1
-            py0 = by0 + hw if road[2] else by0
-            py1 = by1 - hw if road[3] else by1
+            # Plinth from kerb to kerb (each side's kerb where its street's lanes and parking lane end).
+            kerb = _block_kerbs(bi, bj, lane_x, lane_y, park_x, park_y, pw) if cross else (hw, hw, hw, hw)
+            px0 = ax0 + kerb[0] if road[0] else ax0
+            px1 = ax1 - kerb[1] if road[1] else ax1
+            py0 = by0 + kerb[2] if road[2] else by0
+            py1 = by1 - kerb[3] if road[3] else by1
+            # the lots stay where the full-width road puts them: a narrower road leaves a wider sidewalk
+            qx0, qx1 = (ax0 + hw if road[0] else ax0), (ax1 - hw if road[1] else ax1)
+            qy0, qy1 = (by0 + hw if road[2] else by0), (by1 - hw if road[3] else by1)
             pb.box(((px0 + px1) / 2, (py0 + py1) / 2, PLINTH / 2), ((px1 - px0) / 2, (py1 - py0) / 2, PLINTH / 2),
                    label=LABELS["sidewalk"], material=m_ground)
             # Lot inside the sidewalks (each block side its own width when ``sidewalk_spread`` > 0).
             sws = _sidewalks(vary, sw, cfg.sidewalk_spread)
-            lx0 = px0 + (sws[0] if road[0] else 0)
-            lx1 = px1 - (sws[1] if road[1] else 0)
-            ly0 = py0 + (sws[2] if road[2] else 0)
-            ly1 = py1 - (sws[3] if road[3] else 0)
+            lx0 = qx0 + (sws[0] if road[0] else 0)
+            lx1 = qx1 - (sws[1] if road[1] else 0)
+            ly0 = qy0 + (sws[2] if road[2] else 0)
+            ly1 = qy1 - (sws[3] if road[3] else 0)
             paved = rng.random() < 0.35
             code[iy(py0):iy(py1), ix(px0):ix(px1)] = G_SIDEWALK
             if not paved:
@@ -215,7 +229,22 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
     # Parking slots along every street (both sides), away from intersections.
     off = hw - pw / 2
     jitter, lateral = cfg.bay_jitter, cfg.bay_offset
-    if jitter == 0 and lateral == 0:   # the same 6.5 m grid on both sides of every street
+    if cross:   # each street side between two crossings with or without a parking lane, at its street's lanes
+        for i, x in enumerate(xs):
+            for j in range(len(ys) - 1):
+                for sgn, yaw in ((1, np.pi / 2), (-1, -np.pi / 2)):
+                    if park_x[i, j, int(sgn > 0)]:
+                        o = lane_x[i] + pw / 2
+                        for y in _bays(vary, ys[j] + hw + 8, ys[j + 1] - hw - 8, jitter):
+                            slots.append(Slot(x + sgn * (o + vary.uniform(-lateral, lateral)), y, yaw))
+        for j, y in enumerate(ys):
+            for i in range(len(xs) - 1):
+                for sgn, yaw in ((-1, 0.0), (1, np.pi)):
+                    if park_y[j, i, int(sgn > 0)]:
+                        o = lane_y[j] + pw / 2
+                        for x in _bays(vary, xs[i] + hw + 8, xs[i + 1] - hw - 8, jitter):
+                            slots.append(Slot(x, y + sgn * (o + vary.uniform(-lateral, lateral)), yaw))
+    elif jitter == 0 and lateral == 0:   # the same 6.5 m grid on both sides of every street
         for x in xs:
             for j in range(len(ys) - 1):
                 for y in np.arange(ys[j] + hw + 8, ys[j + 1] - hw - 8, BAY_PITCH):
@@ -243,6 +272,9 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
     world = World(prims=pb.build(), materials=mats.arrays(), ground=ground, lamps=np.asarray(lamps).reshape(-1, 3),
                   info={"xs": xs.tolist(), "ys": ys.tolist(), "road_half_width": hw, "materials": mats,
                         "lane_offset": cfg.lane_width / 2})
+    if cross:   # each street's lane width and, per segment side, whether it has a parking lane (tests, diagnosis)
+        world.info["lanes"] = {"x": lane_x.tolist(), "y": lane_y.tolist()}
+        world.info["parking"] = {"x": park_x.tolist(), "y": park_y.tolist()}
     if cfg.ground_relief > 0:   # uneven ground (LiDAR): world-fixed bumps, seeded apart from the rest of the town
         world.info["ground_relief"] = (cfg.ground_relief, cfg.ground_relief_scale, int(seed) * 7919 + 17)
     return world, route, slots
@@ -250,6 +282,43 @@ def build_town(cfg: WorldConfig, rng: np.random.Generator, seed: int,
 
 #: Distance (m) between the centres of two neighbouring parking bays (a car is 3.9-4.8 m long, a van 4.9-5.9 m).
 BAY_PITCH = 6.5
+
+
+def _cross_sections(cfg: WorldConfig, seed: int, nx: int, ny: int):
+    """Per street its lane width, and per side of each of its segments whether it has a parking lane.
+
+    Returns ``lane_x`` ``(nx,)`` (the streets along y, at ``xs``), ``lane_y`` ``(ny,)``, ``park_x``
+    ``(nx, ny - 1, 2)`` (street ``i``, segment ``j`` between crossings ``j`` and ``j + 1``, side 0 towards
+    -x, 1 towards +x) and ``park_y`` ``(ny, nx - 1, 2)``. With ``lane_narrowing`` 0 and ``parking_sides`` 1
+    (the defaults) every lane is ``lane_width`` and every side parks, and nothing is drawn.
+    """
+    lw = cfg.lane_width
+    if cfg.lane_narrowing <= 0 and cfg.parking_sides >= 1:
+        return (np.full(nx, lw), np.full(ny, lw), np.ones((nx, max(ny - 1, 0), 2), bool),
+                np.ones((ny, max(nx - 1, 0), 2), bool))
+    rng = np.random.default_rng([int(seed), 29, 1])
+    lane_x = lw - rng.uniform(0, cfg.lane_narrowing, nx)
+    lane_y = lw - rng.uniform(0, cfg.lane_narrowing, ny)
+    park_x = rng.random((nx, max(ny - 1, 0), 2)) < cfg.parking_sides
+    park_y = rng.random((ny, max(nx - 1, 0), 2)) < cfg.parking_sides
+    return lane_x, lane_y, park_x, park_y
+
+
+def _block_kerbs(bi: int, bj: int, lane_x, lane_y, park_x, park_y, pw: float) -> tuple[float, float, float, float]:
+    """Distance (m) from each street's centre line to the kerb of block ``(bi, bj)``'s W, E, S and N sides.
+
+    A side faces one street segment: its lanes, plus ``pw`` when that side of the segment has a parking
+    lane. Blocks of the outer ring face no real segment along their long side (the full parking lane).
+    """
+
+    def side(lanes, park, street, seg, s):
+        if not 0 <= street < len(lanes):
+            return 0.0   # no street on this side (the flag ``road`` says so too)
+        has = park[street, seg, s] if 0 <= seg < park.shape[1] else True
+        return float(lanes[street] + (pw if has else 0.0))
+
+    return (side(lane_x, park_x, bi - 1, bj - 1, 1), side(lane_x, park_x, bi, bj - 1, 0),
+            side(lane_y, park_y, bj - 1, bi - 1, 1), side(lane_y, park_y, bj, bi - 1, 0))
 
 
 def _sidewalks(rng: np.random.Generator, width: float, spread: float) -> np.ndarray:
