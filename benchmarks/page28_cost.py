@@ -72,7 +72,9 @@ def main(argv=None) -> None:
     ap.add_argument("--page", action="store_true",
                     help="the whole page's calls (Table 3 at both levels, Fig. 7, the real-time check, Table 2, "
                          "gallery) on the named confs, --seeds ignored")
-    args = parse_args(ap, argv, quick={"conf": "test", "frames": 40, "val_frames": 16})
+    # --quick only checks that every stage runs and its shares print (tests/test_benchmarks.py): a town's
+    # fixed cost (world, traffic calibration) dominates, so a dozen frames do it at half the CPU of 40
+    args = parse_args(ap, argv, quick={"conf": "test", "frames": 12, "val_frames": 6})
     import torch
 
     torch.set_num_threads(1)

@@ -23,8 +23,10 @@ def _config():
 
 @pytest.fixture(scope="module")
 def kitti_root(tmp_path_factory):
+    # serial and Dask runs (quiet or beside a CPU hog) must agree byte for byte whatever the sequence's size:
+    # 16 frames a lap still give closures and rejected candidates (asserted below) at less CPU than 20
     root = tmp_path_factory.mktemp("pole") / "kitti"
-    _write_kitti_layout(PoleWorld(n_per_lap=20), root)
+    _write_kitti_layout(PoleWorld(n_per_lap=16), root)
     return root
 
 
@@ -48,15 +50,23 @@ def _same_features(a, b):
             np.testing.assert_array_equal(ra.desc, rb.desc)
 
 
-def test_extract_on_process_workers_equals_serial(kitti_root, process_client, load):
+@pytest.fixture(scope="module")
+def serial_extract(kitti_root):
+    """The serial features, made once (quiet) for both loads: each Dask run, quiet or beside a CPU hog, must equal them."""
+    from dynlcd.datasets import KittiOdometry
+
+    serial = LoopPipeline(_config()).extract(KittiOdometry(kitti_root, "00"))
+    assert serial.rotated  # the rotated query copies are part of what is compared
+    return serial
+
+
+def test_extract_on_process_workers_equals_serial(serial_extract, kitti_root, process_client, load):
     from dynlcd.datasets import KittiOdometry
 
     ds = KittiOdometry(kitti_root, "00")
     pipe = LoopPipeline(_config())
-    serial = pipe.extract(ds)
-    assert serial.rotated  # the rotated query copies are part of what is compared
     dask = pipe.extract(ds, client=process_client, batch=7)
-    _same_features(serial, dask)
+    _same_features(serial_extract, dask)
 
 
 def _same_result(a, b):
@@ -70,14 +80,38 @@ def _ran(c, prefix):
     return prefix in c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
 
 
+#: the acceptance rule of the second run on the same features (its checks are cached)
+STRICTER = {"ransac": replace(_config().ransac, min_inliers=12)}
+
+
+@pytest.fixture(scope="module")
+def serial_runs(kitti_root):
+    """Per rotation search, the serial run made once (quiet): ``(features after the runs, result, stricter result)``.
+
+    Both loads compare their Dask run with it, so a result that depends on the load shows up as a difference.
+    """
+    from dynlcd.datasets import KittiOdometry
+
+    out = {}
+
+    def get(search):
+        if search not in out:
+            pipe = LoopPipeline(replace(_config(), rotation_search=search, rotations=4))
+            feats = pipe.extract(KittiOdometry(kitti_root, "00"))
+            result = pipe.run(feats)
+            out[search] = feats, result, pipe.run(feats, config=STRICTER)
+        return out[search]
+
+    return get
+
+
 @pytest.mark.parametrize("search", ["all", "lazy", "odometry"])
-def test_verify_on_process_workers_equals_serial(kitti_root, process_client, search, load):
+def test_verify_on_process_workers_equals_serial(serial_runs, kitti_root, process_client, search, load):
     from dynlcd.datasets import KittiOdometry
 
     ds = KittiOdometry(kitti_root, "00")
     pipe = LoopPipeline(replace(_config(), rotation_search=search, rotations=4))
-    serial_feats = pipe.extract(ds)
-    serial = pipe.run(serial_feats)
+    serial_feats, serial, serial_stricter = serial_runs(search)
     assert serial.closures and ((serial.tiers == 1).any() or (serial.tiers == 0).any())  # decisions of every kind
     feats = pipe.extract(ds)
     c = process_client
@@ -94,9 +128,8 @@ def test_verify_on_process_workers_equals_serial(kitti_root, process_client, sea
     for key, check in serial_feats.pairs.items():
         np.testing.assert_array_equal(feats.pairs[key].inliers, check.inliers)
     # another acceptance rule reuses the cached checks (nothing new is made) and still equals the serial run
-    stricter = {"ransac": replace(_config().ransac, min_inliers=12)}
     n_pairs = len(feats.pairs)
-    _same_result(pipe.run(feats, client=c, config=stricter), pipe.run(serial_feats, config=stricter))
+    _same_result(pipe.run(feats, client=c, config=STRICTER), serial_stricter)
     assert len(feats.pairs) == n_pairs
 
 
@@ -135,16 +168,32 @@ class _Shared:
         return False
 
 
-def test_cli_run_with_workers_or_threads_writes_the_serial_run_folder(kitti_root, tmp_path, monkeypatch, capsys,
-                                                                       process_client, load):
+def _cli_args(kitti_root):
+    return ["run", "--dataset", "kitti", "--root", str(kitti_root), "--sequence", "00", "--config", "fast",
+            "--min-gap", "15", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def serial_run_folder(kitti_root, tmp_path_factory):
+    """``dynlcd run --threads 1``, once (quiet): the folder both loads' runs on threads and on workers must write."""
+    from dynlcd import pipeline as P
+    from dynlcd.cli import main
+
+    out = tmp_path_factory.mktemp("cli") / "serial"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(P.PIPELINE_PRESETS._presets, "fast", _config())
+        assert main([*_cli_args(kitti_root), "--out", str(out), "--threads", "1"]) == 0
+    return out
+
+
+def test_cli_run_with_workers_or_threads_writes_the_serial_run_folder(serial_run_folder, kitti_root, tmp_path,
+                                                                       monkeypatch, capsys, process_client, load):
     from dynlcd import parallel
     from dynlcd import pipeline as P
     from dynlcd.cli import main
 
     monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", _config())
-    args = ["run", "--dataset", "kitti", "--root", str(kitti_root), "--sequence", "00", "--config", "fast",
-            "--min-gap", "15", "--no-progress"]
-    assert main([*args, "--out", str(tmp_path / "serial"), "--threads", "1"]) == 0
+    args = _cli_args(kitti_root)
     assert main([*args, "--out", str(tmp_path / "threads"), "--threads", "2"]) == 0
     asked: list = []
     monkeypatch.setattr(parallel, "client", _Shared(process_client, asked))
@@ -154,11 +203,11 @@ def test_cli_run_with_workers_or_threads_writes_the_serial_run_folder(kitti_root
     monkeypatch.setitem(P.PIPELINE_PRESETS._presets, "fast", _config())
     # extraction and the geometric checks ran as tasks, or torch had two threads: the folders are equal byte
     # for byte but for the recorded thread policy
-    serial, threads = _folder(tmp_path / "serial"), _folder(tmp_path / "threads")
+    serial, threads = _folder(serial_run_folder), _folder(tmp_path / "threads")
     assert serial["run.json"].pop("threads")["policy"]["name"] == "reproducible"
     assert threads["run.json"].pop("threads")["policy"]["torch"] == 2
     assert serial == threads
-    assert _folder(tmp_path / "serial") == _folder(tmp_path / "dask")
+    assert _folder(serial_run_folder) == _folder(tmp_path / "dask")
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--workers", "0"]) == 1
     assert "--workers: expected an integer from 1 to" in capsys.readouterr().err
