@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -48,22 +49,55 @@ def dask_config():
         yield
 
 
+#: The clusters open now (fixture name -> the stack that closes it) and the last test (node id) naming each.
+_CLUSTERS: dict[str, contextlib.ExitStack] = {}
+_LAST_USER: dict[str, str] = {}
+
+
+def _cluster(name: str, **kwargs):
+    """Open a cluster for the fixture ``name``; :func:`pytest_runtest_teardown` closes it after its last test."""
+    from dynlcd.parallel import client
+
+    with contextlib.ExitStack() as stack:
+        c = stack.enter_context(client(**kwargs))
+        _CLUSTERS[name] = stack
+        yield c
+        _CLUSTERS.pop(name, None)
+
+
 @pytest.fixture(scope="session")
 def dask_processes(dask_config):
-    """One LocalCluster of two process workers, shared by every test that needs one."""
-    from dynlcd.parallel import client
-
-    with client(workers=2) as c:
-        yield c
+    """One LocalCluster of two process workers, shared by every test that needs one (closed after the last)."""
+    yield from _cluster("dask_processes", workers=2)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def dask_threads(dask_config):
-    """One LocalCluster of two thread workers, shared."""
-    from dynlcd.parallel import client
+    """A LocalCluster of two thread workers for a module (in this process: cheap to start, not to keep idle)."""
+    yield from _cluster("dask_threads", workers=2, processes=False)
 
-    with client(workers=2, processes=False) as c:
-        yield c
+
+def pytest_collection_finish(session):
+    """Note the last test that names each cluster fixture (directly or through another fixture)."""
+    _LAST_USER.clear()
+    for item in session.items:
+        for name in ("dask_processes", "dask_threads"):
+            if name in getattr(item, "fixturenames", ()):
+                _LAST_USER[name] = item.nodeid
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    """Close a cluster once its last test has run, not at the end of the session (or module).
+
+    An idle LocalCluster still costs CPU (heartbeats of the scheduler and
+    the workers: about a tenth of a core for the two of them), which the
+    rest of the session would pay for minutes. A test must name the fixture
+    (an argument, or a fixture's argument) to be counted as a user.
+    """
+    for name, nodeid in _LAST_USER.items():
+        if item.nodeid == nodeid and name in _CLUSTERS:
+            _CLUSTERS.pop(name).close()
 
 
 #: Longest a CPU hog may run (it is stopped at the end of its test; this only bounds a killed session).

@@ -32,9 +32,8 @@ def _strip(out):
     return {k: (list(v) if isinstance(v, list) else v) for k, v in out.items()}
 
 
-def test_fig5_sweep_on_a_local_cluster_equals_serial_and_resumes(table2_conf, tmp_path):
+def test_fig5_sweep_on_a_local_cluster_equals_serial_and_resumes(table2_conf, tmp_path, dask_processes):
     from dynlcd.experiments import roms_fig5, roms_table2
-    from dynlcd.parallel import client
 
     conf = roms_fig5.Conf(table2=table2_conf, modalities=("hog", "intensity"))
     serial = roms_fig5.main(conf, cache_dir=tmp_path / "serial")
@@ -53,18 +52,20 @@ def test_fig5_sweep_on_a_local_cluster_equals_serial_and_resumes(table2_conf, tm
     assert len(roms_fig5.verdicts(serial)) == 4 * len(conf.scores)
 
     cache = tmp_path / "dask"
-    with client(workers=2) as c:
-        dask = roms_fig5.main(conf, cache_dir=cache, client=c)
-        assert "roms_point" in c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
-        assert _strip(dask) == _strip(serial)
+    # the session's two process workers (tests/conftest.py), not a cluster of its own whose start-up (two
+    # processes importing the library) is paid again: what is compared is the results and the cache folder
+    c = dask_processes
+    dask = roms_fig5.main(conf, cache_dir=cache, client=c)
+    assert "roms_point" in c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
+    assert _strip(dask) == _strip(serial)
 
-        # interrupted: two points and the assembled results are lost; a rerun makes only those again
-        points = sorted((cache / "roms_point").glob("*.json"))
-        assert len(points) >= 8  # 4 full + 4 single-regulariser at s_ref, s=3, the strides and modalities
-        for p in [*points[:2], *(cache / "roms_fig5").glob("*.json"), *(cache / "roms_table2").glob("*.json")]:
-            p.unlink()
-        kept = {p: p.stat().st_mtime_ns for p in points[2:]}
-        again = roms_fig5.main(conf, cache_dir=cache, client=c)
+    # interrupted: two points and the assembled results are lost; a rerun makes only those again
+    points = sorted((cache / "roms_point").glob("*.json"))
+    assert len(points) >= 8  # 4 full + 4 single-regulariser at s_ref, s=3, the strides and modalities
+    for p in [*points[:2], *(cache / "roms_fig5").glob("*.json"), *(cache / "roms_table2").glob("*.json")]:
+        p.unlink()
+    kept = {p: p.stat().st_mtime_ns for p in points[2:]}
+    again = roms_fig5.main(conf, cache_dir=cache, client=c)
     assert _strip(again) == _strip(serial)
     assert sorted((cache / "roms_point").glob("*.json")) == points
     assert {p: p.stat().st_mtime_ns for p in points[2:]} == kept  # read, not recomputed
