@@ -868,12 +868,29 @@ def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table,
     have = set(row_names(result))
     pooled = {r: pool_towns(towns, r) for r in {x for p in pairs for x in p} if r in have}
     n = int(sum(t["queries"] for t in towns))
+    at = {id(ix): k for k, ix in enumerate(samples)}
+    memo: dict[tuple[str, str], dict[int, float]] = {}
+
+    def metric(row: str, m: str):
+        """``fns[m]`` on ``row``, each resample's value computed once for every pair the row is in (the baseline's)."""
+        f, d, seen = fns[m], pooled[row], memo.setdefault((row, m), {})
+
+        def value(ix):
+            k = at.get(id(ix))
+            if k is None or samples[k] is not ix:   # the full sample (or anything else): computed as asked
+                return f(d, ix)
+            if k not in seen:
+                seen[k] = f(d, ix)
+            return seen[k]
+
+        return value
+
     rows, boots = [], {}
     for a, b in pairs:
         if a not in pooled or b not in pooled:
             continue
-        for m, f in fns.items():
-            res = _paired.paired(functools.partial(f, pooled[a]), functools.partial(f, pooled[b]), n, samples)
+        for m in fns:
+            res = _paired.paired(metric(a, m), metric(b, m), n, samples)
             boots[(a, b, m)] = res.pop("boot")
             rows.append({"row": b, "against": a, "metric": m, "diff": res["diff"], "low": res["low"],
                          "high": res["high"], "p": res["p"], "significant": bool(res["low"] > 0 or res["high"] < 0),
