@@ -822,20 +822,61 @@ def _samples(result: dict) -> list[np.ndarray]:
     return _paired.resamples(n, int(result["conf"]["n_boot"]), seed=0)
 
 
-def summary(result: dict) -> Table:
-    """One row per Table 3 row: every metric pooled over the towns, AP with its 95 % bootstrap interval, counts."""
-    towns, thr = result["towns"], result["conf"]["thresholds"]
-    fns = metric_fns(thr)
-    samples = _samples(result)
+class _Resampled:
+    """The rows of one result pooled over its towns, and each row's metrics on its resamples computed once.
+
+    :func:`summary` and :func:`compare` share one while :func:`assemble`
+    makes the tables: the baseline's resampled AP, for one, is in every
+    comparison and in the summary, and is the same number each time.
+    """
+
+    def __init__(self, result: dict):
+        self.towns = result["towns"]
+        self.fns = metric_fns(result["conf"]["thresholds"])
+        self.samples = _samples(result)
+        self._at = {id(ix): k for k, ix in enumerate(self.samples)}
+        self._pooled: dict[str, dict] = {}
+        self._memo: dict[tuple[str, str], dict[int, float]] = {}
+
+    def pooled(self, row: str) -> dict:
+        """:func:`pool_towns` of ``row``, made once."""
+        if row not in self._pooled:
+            self._pooled[row] = pool_towns(self.towns, row)
+        return self._pooled[row]
+
+    def metric(self, row: str, m: str):
+        """``ix -> fns[m](pooled(row), ix)``, remembered for the resamples (anything else computed as asked)."""
+        f, d, seen = self.fns[m], self.pooled(row), self._memo.setdefault((row, m), {})
+
+        def value(ix):
+            k = self._at.get(id(ix))
+            if k is None or self.samples[k] is not ix:
+                return f(d, ix)
+            if k not in seen:
+                seen[k] = f(d, ix)
+            return seen[k]
+
+        return value
+
+
+def summary(result: dict, resampled: _Resampled | None = None) -> Table:
+    """One row per Table 3 row: every metric pooled over the towns, AP with its 95 % bootstrap interval, counts.
+
+    ``resampled`` (:class:`_Resampled` of ``result``) shares the resampled metrics with :func:`compare`.
+    """
+    thr = result["conf"]["thresholds"]
+    rs = _Resampled(result) if resampled is None else resampled
+    fns, samples = rs.fns, rs.samples
     rows = []
     for name in row_names(result):
-        d = pool_towns(towns, name)
+        d = rs.pooled(name)
         ix = np.arange(len(d["has"]))
         r: dict[str, Any] = {"row": name, "queries": int(len(d["has"])), "loop queries": int(d["has"].sum())}
         for m, f in fns.items():
             r[m] = f(d, ix)
             if m.startswith("AP"):
-                boot = np.array([f(d, s) for s in samples], float)
+                g = rs.metric(name, m)
+                boot = np.array([g(s) for s in samples], float)
                 boot = boot[np.isfinite(boot)]
                 r[f"{m} low"], r[f"{m} high"] = (np.percentile(boot, [2.5, 97.5]).tolist() if len(boot)
                                                  else (float("nan"),) * 2)
@@ -862,39 +903,22 @@ def compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict
 
 
 def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
-    towns, conf = result["towns"], result["conf"]
-    fns = metric_fns(conf["thresholds"])
-    samples = _samples(result)
+    rs = _SHARED.get(id(result))
+    if rs is None or rs.towns is not result["towns"]:
+        rs = _Resampled(result)
+    samples = rs.samples
     have = set(row_names(result))
-    pooled = {r: pool_towns(towns, r) for r in {x for p in pairs for x in p} if r in have}
-    n = int(sum(t["queries"] for t in towns))
-    at = {id(ix): k for k, ix in enumerate(samples)}
-    memo: dict[tuple[str, str], dict[int, float]] = {}
-
-    def metric(row: str, m: str):
-        """``fns[m]`` on ``row``, each resample's value computed once for every pair the row is in (the baseline's)."""
-        f, d, seen = fns[m], pooled[row], memo.setdefault((row, m), {})
-
-        def value(ix):
-            k = at.get(id(ix))
-            if k is None or samples[k] is not ix:   # the full sample (or anything else): computed as asked
-                return f(d, ix)
-            if k not in seen:
-                seen[k] = f(d, ix)
-            return seen[k]
-
-        return value
-
+    n = int(sum(t["queries"] for t in result["towns"]))
     rows, boots = [], {}
     for a, b in pairs:
-        if a not in pooled or b not in pooled:
+        if a not in have or b not in have:
             continue
-        for m in fns:
-            res = _paired.paired(metric(a, m), metric(b, m), n, samples)
+        for m in rs.fns:
+            res = _paired.paired(rs.metric(a, m), rs.metric(b, m), n, samples)
             boots[(a, b, m)] = res.pop("boot")
             rows.append({"row": b, "against": a, "metric": m, "diff": res["diff"], "low": res["low"],
                          "high": res["high"], "p": res["p"], "significant": bool(res["low"] > 0 or res["high"] < 0),
-                         "queries": n, "loop queries": int(pooled[a]["has"].sum())})
+                         "queries": n, "loop queries": int(rs.pooled(a)["has"].sum())})
     return Table(rows), boots
 
 
@@ -1200,13 +1224,25 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     # page 28 asks for the same tables several times (Table 3, Fig. 7, Table 2, the real-time check):
     # the bootstrap runs once per (conf, towns) in a process
     result["key"] = cache.key("table3_tables", conf, inputs=[], extra=[towns]).digest
-    tables = cache.memo("table3_tables", conf, lambda: (summary(result), differences(result)), inputs=[],
-                        extra=[towns], maxsize=16)
+    tables = cache.memo("table3_tables", conf, lambda: _tables(result), inputs=[], extra=[towns], maxsize=16)
     result["summary"], result["differences"] = (Table([dict(r) for r in t]) for t in tables)
     result["verdicts"] = Table([*metric_verdicts(result["differences"]),
                                 *(metric_verdicts(result["differences"], "fused+ransac")
                                   if "fused+ransac" in row_names(result) else [])])
     return result
+
+
+#: the :class:`_Resampled` of a result whose tables :func:`_tables` is making (by ``id``), for :func:`compare`
+_SHARED: dict[int, _Resampled] = {}
+
+
+def _tables(result: dict) -> tuple[Table, Table]:
+    """:func:`summary` and :func:`differences` of ``result``, sharing its resampled metrics."""
+    rs = _SHARED[id(result)] = _Resampled(result)
+    try:
+        return summary(result, rs), differences(result)
+    finally:
+        _SHARED.pop(id(result), None)
 
 
 def _town_task(conf: Table3Conf, **kwargs) -> dict:
