@@ -92,7 +92,7 @@ def test_assemble_bootstraps_once_per_conf_and_towns(monkeypatch):
     conf = table3.Table3Conf(test_seeds=(201,), n_boot=150, val_seeds=(101,))
     calls = []
     real = table3.differences
-    monkeypatch.setattr(table3, "differences", lambda r: calls.append(1) or real(r))
+    monkeypatch.setattr(table3, "differences", lambda r, *a: calls.append(1) or real(r, *a))
     a = table3.assemble(conf, towns)
     a["differences"][0]["diff"] = 99.0                       # a caller's edit does not reach the memo
     b = table3.assemble(conf, copy.deepcopy(towns))

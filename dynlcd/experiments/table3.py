@@ -887,25 +887,26 @@ def summary(result: dict, resampled: _Resampled | None = None) -> Table:
     return Table(rows)
 
 
-def compare(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
+def compare(result: dict, pairs: Sequence[tuple[str, str]],
+            resampled: _Resampled | None = None) -> tuple[Table, dict]:
     """``b - a`` for each pair of rows and metric: paired-bootstrap rows, and the resampled values by (a, b, metric).
 
     Memoised per assembled result (its ``key``) and pairs: a page asks for
-    the same comparisons several times.
+    the same comparisons several times. ``resampled`` (:class:`_Resampled`
+    of ``result``) shares the resampled metrics with :func:`summary`.
     """
     pairs = [(str(a), str(b)) for a, b in pairs]
     if result.get("key") is None:
-        out = _compare_now(result, pairs)
+        out = _compare_now(result, pairs, resampled)
     else:
         out = cache.memo("table3_compare", {"result": result["key"], "pairs": pairs},
-                         lambda: _compare_now(result, pairs), inputs=[], maxsize=64)
+                         lambda: _compare_now(result, pairs, resampled), inputs=[], maxsize=64)
     return Table([dict(r) for r in out[0]]), dict(out[1])
 
 
-def _compare_now(result: dict, pairs: Sequence[tuple[str, str]]) -> tuple[Table, dict]:
-    rs = _SHARED.get(id(result))
-    if rs is None or rs.towns is not result["towns"]:
-        rs = _Resampled(result)
+def _compare_now(result: dict, pairs: Sequence[tuple[str, str]],
+                 resampled: _Resampled | None = None) -> tuple[Table, dict]:
+    rs = _Resampled(result) if resampled is None else resampled
     samples = rs.samples
     have = set(row_names(result))
     n = int(sum(t["queries"] for t in result["towns"]))
@@ -932,9 +933,12 @@ def against_baseline(result: dict) -> list[tuple[str, str]]:
     return [("baseline", r) for r in row_names(result)[1:]]
 
 
-def differences(result: dict) -> Table:
-    """Row minus baseline for every metric, with paired-bootstrap 95 % intervals and p-values over queries."""
-    return compare(result, against_baseline(result))[0]
+def differences(result: dict, resampled: _Resampled | None = None) -> Table:
+    """Row minus baseline for every metric, with paired-bootstrap 95 % intervals and p-values over queries.
+
+    ``resampled`` (:class:`_Resampled` of ``result``) shares the resampled metrics with :func:`summary`.
+    """
+    return compare(result, against_baseline(result), resampled)[0]
 
 
 def contrasts(result: dict) -> Table:
@@ -1232,17 +1236,10 @@ def assemble(conf: Table3Conf | str, towns: list[dict]) -> dict:
     return result
 
 
-#: the :class:`_Resampled` of a result whose tables :func:`_tables` is making (by ``id``), for :func:`compare`
-_SHARED: dict[int, _Resampled] = {}
-
-
 def _tables(result: dict) -> tuple[Table, Table]:
     """:func:`summary` and :func:`differences` of ``result``, sharing its resampled metrics."""
-    rs = _SHARED[id(result)] = _Resampled(result)
-    try:
-        return summary(result, rs), differences(result)
-    finally:
-        _SHARED.pop(id(result), None)
+    rs = _Resampled(result)
+    return summary(result, rs), differences(result, rs)
 
 
 def _town_task(conf: Table3Conf, **kwargs) -> dict:
