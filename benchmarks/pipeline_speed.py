@@ -306,6 +306,25 @@ def _markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _wait_until_quiet(limit: float = 5.0, step: float = 0.2) -> float:
+    """Sleep until this process's other threads have gone quiet; the seconds waited.
+
+    The pipeline timed just before leaves work in other threads for up to a
+    second (measured: the process's CPU beside the calling thread's doubled
+    our RANSAC's per call for the first ~0.6 s, then vanished). The RANSAC
+    lines compare process CPU, so they start once a ``step``-second sleep
+    costs the process under 1 % of it in CPU (at most ``limit`` seconds).
+    """
+    waited = 0.0
+    while waited < limit:
+        c0, t0 = time.process_time(), time.thread_time()
+        time.sleep(step)
+        waited += step
+        if (time.process_time() - c0) - (time.thread_time() - t0) < 0.01 * step:
+            break
+    return waited
+
+
 def _ransac_vs_opencv(keep, label: str) -> dict:
     """Our RANSAC vs ``cv2.estimateAffinePartial2D`` on one frame's matches (shifted, 40 % outliers), printed.
 
@@ -335,17 +354,21 @@ def _ransac_vs_opencv(keep, label: str) -> dict:
         return cv2.estimateAffinePartial2D(s32, d32, method=cv2.RANSAC, ransacReprojThreshold=0.8, maxIters=500,
                                            confidence=0.999)
 
+    waited = _wait_until_quiet()
     with _threads.policy():  # both on one thread (OpenCV's RANSAC would otherwise use its pool)
-        cpu: dict[str, list[float]] = {"ours": [], "cv": []}
+        cpu: dict[str, list[float]] = {"ours": [], "cv": [], "ours_thread": []}
         for f in (ours_fn, cv_fn):
             f()
         for _ in range(40):  # interleaved batches: a load change hits both sides alike
             for key, f in (("ours", ours_fn), ("cv", cv_fn)):
-                c0 = time.process_time()
+                c0, t0 = time.process_time(), time.thread_time()
                 for _ in range(10):
                     f()
                 cpu[key].append((time.process_time() - c0) / 10)
+                if key == "ours":  # the calling thread alone: what the call itself costs
+                    cpu["ours_thread"].append((time.thread_time() - t0) / 10)
         t_ours, t_cv = statistics.median(cpu["ours"]), statistics.median(cpu["cv"])
+        t_thread = statistics.median(cpu["ours_thread"])
         ours = ours_fn()
         M, inl = cv_fn()
     same = int((ours.inliers == inl.ravel().astype(bool)).sum()) if inl is not None else 0
@@ -353,11 +376,14 @@ def _ransac_vs_opencv(keep, label: str) -> dict:
     print(f"\nRANSAC on {len(src)} matches of {label} (40 % outliers, 500 iterations, threshold 0.8 px), one call per "
           f"candidate pair as the pipeline makes them, both on one thread, median CPU per call of 40 batches of 10 "
           f"({_cpu_name()}): ours {1e3 * t_ours:.3f} ms, OpenCV estimateAffinePartial2D {1e3 * t_cv:.3f} ms, ratio "
-          f"ours/OpenCV {t_ours / t_cv:.2f} (goal <= 3); inliers ours {ours.n_inliers}, OpenCV "
+          f"ours/OpenCV {t_ours / t_cv:.2f} (goal <= 3; the calling thread alone {1e3 * t_thread:.3f} ms, "
+          f"{t_thread / t_cv:.2f}; started after {waited:.1f} s for the process's other threads to go quiet); "
+          f"inliers ours {ours.n_inliers}, OpenCV "
           f"{int(inl.sum()) if inl is not None else 0}, same verdict on {same}/{len(src)} matches; "
           f"t ours {np.round(ours.t, 2)}, OpenCV {np.round(M[:, 2], 2) if M is not None else None} "
           f"(load average {load:.1f})")
     return {"matches": len(src), "ours_cpu": t_ours, "opencv_cpu": t_cv, "ratio": t_ours / t_cv,
+            "ours_thread_cpu": t_thread, "waited_s": waited,
             "batches": 40, "calls_per_batch": 10, "load": load,
             "inliers_ours": ours.n_inliers, "inliers_opencv": int(inl.sum()) if inl is not None else 0,
             "same_verdict": same}
